@@ -1,0 +1,1 @@
+"""pcckit.codegen: CasADi functions of a robot model -> deterministic C sources."""

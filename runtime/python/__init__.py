@@ -1,0 +1,1 @@
+"""pcckit.runtime: solvers, command line and bindings."""

@@ -1,0 +1,85 @@
+"""Numeric helpers: configuration conversions, quaternions, attitude and pose errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def to_bending(sections_ab) -> np.ndarray:
+    """Stacked bending vectors u from (alpha, beta) pairs (any alpha sign)."""
+    ab = np.asarray(sections_ab, dtype=float).reshape(-1, 2)
+    return np.column_stack([ab[:, 0] * np.sin(ab[:, 1]), ab[:, 0] * np.cos(ab[:, 1])]).ravel()
+
+
+def to_alpha_beta(u) -> np.ndarray:
+    """(alpha, beta) pairs with alpha >= 0 and beta in (-pi, pi]; beta = 0 when straight."""
+    uu = np.asarray(u, dtype=float).reshape(-1, 2)
+    alpha = np.hypot(uu[:, 0], uu[:, 1])
+    beta = np.where(alpha > 0, np.arctan2(uu[:, 0], uu[:, 1]), 0.0)
+    return np.column_stack([alpha, beta])
+
+
+def paper_to_alpha_beta(xi) -> np.ndarray:
+    """Normalise the paper's (alpha, beta) pairs, which may carry alpha < 0, to alpha >= 0."""
+    return to_alpha_beta(to_bending(xi))
+
+
+def quaternion_to_rotation(q) -> np.ndarray:
+    """Rotation matrix of a quaternion (w, x, y, z); non-unit quaternions are normalised."""
+    q = np.asarray(q, dtype=float)
+    n = np.linalg.norm(q)
+    if not np.isfinite(n) or n < 1e-12:
+        raise ValueError("quaternion has zero length")
+    w, x, y, z = q / n
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def rotation_to_quaternion(R) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) with w >= 0 of a rotation matrix (Shepperd's method)."""
+    R = np.asarray(R, dtype=float)
+    tr = np.trace(R)
+    diag = [tr, R[0, 0], R[1, 1], R[2, 2]]
+    k = int(np.argmax(diag))
+    if k == 0:
+        s = 2 * math.sqrt(1 + tr)
+        q = [s / 4, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    elif k == 1:
+        s = 2 * math.sqrt(1 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = [(R[2, 1] - R[1, 2]) / s, s / 4, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
+    elif k == 2:
+        s = 2 * math.sqrt(1 - R[0, 0] + R[1, 1] - R[2, 2])
+        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, s / 4, (R[1, 2] + R[2, 1]) / s]
+    else:
+        s = 2 * math.sqrt(1 - R[0, 0] - R[1, 1] + R[2, 2])
+        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, s / 4]
+    q = np.array(q)
+    q /= np.linalg.norm(q)
+    return q if q[0] >= 0 else -q
+
+
+def rotation_angle_between(Ra, Rb) -> float:
+    """Angle (rad) of Ra^T Rb, accurate for small angles: |Ra - Rb|_F = 2 sqrt(2) sin(angle/2)."""
+    d = np.linalg.norm(np.asarray(Ra) - np.asarray(Rb)) / (2 * math.sqrt(2))
+    return 2 * math.asin(min(1.0, d))
+
+
+def vector_angle(a, b) -> float:
+    """Angle (rad) between two vectors, accurate for small angles."""
+    a = np.asarray(a, float) / np.linalg.norm(a)
+    b = np.asarray(b, float) / np.linalg.norm(b)
+    return 2 * math.atan2(np.linalg.norm(a - b), np.linalg.norm(a + b))
+
+
+def gravity_from_roll_pitch(rp) -> np.ndarray:
+    """Stacked base-z directions in the disk frames, third rows of eq. (3), from (roll, pitch) pairs."""
+    rp = np.asarray(rp, dtype=float).reshape(-1, 2)
+    r, p = rp[:, 0], rp[:, 1]
+    return np.column_stack([-np.sin(p), np.cos(p) * np.sin(r), np.cos(p) * np.cos(r)]).ravel()

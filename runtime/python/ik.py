@@ -1,0 +1,286 @@
+"""Inverse kinematics: the configuration that puts the tip at a 6-DOF pose or a 3-DOF position.
+
+Solvers:
+- ``lm`` (default): projected Levenberg-Marquardt on the weighted eq. (10) residual in bending
+  vectors, with the bending bounds, restarting from a fixed table of start configurations when an
+  attempt stalls. Position-only targets first solve a problem regularised towards the start
+  configuration, then polish the position alone, so redundancy resolves towards the start.
+- ``paper-gd``: the paper's Algorithm 2, xi += mu J^T (T_d - T), mu = 0.0515, in (alpha, beta).
+- ``ipopt``: IPOPT through ``casadi.nlpsol`` with the same bounds, as a reference.
+
+An unreachable target returns the best configuration found with ``converged = False``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from pcckit.symbolic import RobotModel, model_functions
+
+from .fk import InputError
+from .geometry import paper_to_alpha_beta, quaternion_to_rotation, rotation_angle_between, to_bending
+from .lm import levenberg_marquardt
+from .results import Solution
+
+IK_SOLVERS = ("lm", "paper-gd", "ipopt")
+PAPER_MU = 0.0515
+REGULARISATION = 1e-3  # weight of |u - u_start| in the first position-only phase
+
+
+@dataclass(frozen=True)
+class IKSettings:
+    """Tolerances and budgets of an IK solve."""
+
+    position_tol: float = 1e-9  # m
+    orientation_tol: float = 1e-9  # rad
+    max_iter: int = 60  # LM trial steps per attempt
+    max_restarts: int = 24
+    paper_max_iter: int = 5000
+
+
+@dataclass(frozen=True)
+class Target:
+    """A tip target: position (m) and, for a 6-DOF target, a rotation matrix."""
+
+    position: np.ndarray
+    rotation: np.ndarray | None = None
+
+    @classmethod
+    def from_values(cls, position, quaternion=None) -> "Target":
+        p = np.asarray(position, dtype=float).ravel()
+        if p.size != 3:
+            raise InputError(f"expected 3 position values (x y z), got {p.size}")
+        if not np.all(np.isfinite(p)):
+            raise InputError("position must be finite numbers (got NaN or infinity)")
+        if quaternion is None:
+            return cls(p, None)
+        q = np.asarray(quaternion, dtype=float).ravel()
+        if q.size != 4:
+            raise InputError(f"expected 4 quaternion values (w x y z), got {q.size}")
+        if not np.all(np.isfinite(q)):
+            raise InputError("quaternion must be finite numbers (got NaN or infinity)")
+        try:
+            R = quaternion_to_rotation(q)
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+        return cls(p, R)
+
+
+@lru_cache(maxsize=None)
+def restart_table(model: RobotModel, count: int = 64) -> np.ndarray:
+    """Deterministic start configurations (bending vectors) within the bounds; row 0 is straight."""
+    rng = np.random.default_rng(20240917)
+    n = model.n_sections
+    radii = np.array(model.max_bending)
+    rows = [np.zeros(2 * n)]
+    for _ in range(count - 1):
+        alpha = radii * np.sqrt(rng.uniform(0, 1, n)) * 0.9
+        beta = rng.uniform(-math.pi, math.pi, n)
+        rows.append(to_bending(np.column_stack([alpha, beta])))
+    return np.array(rows)
+
+
+def _np(x):
+    return np.asarray(x, dtype=float)
+
+
+def _errors(fns, u, target: Target):
+    p, R = fns.tip_pose(u)
+    p, R = _np(p).ravel(), _np(R)
+    perr = float(np.linalg.norm(p - target.position))
+    oerr = 0.0 if target.rotation is None else rotation_angle_between(R, target.rotation)
+    return perr, oerr, p, R
+
+
+def _solution(model, fns, u, target, solver, iterations, restarts, settings, message="") -> Solution:
+    perr, oerr, p, R = _errors(fns, u, target)
+    slack = 1 + 1e-9
+    converged = perr <= settings.position_tol * slack and oerr <= settings.orientation_tol * slack
+    if target.rotation is None:
+        residual = perr / fns.position_scale
+    else:
+        residual = float(np.linalg.norm(_np(fns.ik_pose_residual(u, target.position, target.rotation)[0])))
+    return Solution(
+        kind="ik",
+        solver=solver,
+        converged=bool(converged),
+        iterations=int(iterations),
+        u=np.asarray(u, dtype=float),
+        position_error=perr,
+        orientation_error=None if target.rotation is None else oerr,
+        tendon_lengths=_np(fns.tendon_lengths(u)[0]).ravel(),
+        tip_position=p,
+        tip_rotation=R,
+        residual=residual,
+        restarts=restarts,
+        message=message if not converged else "",
+    )
+
+
+def solve_ik(
+    model: RobotModel,
+    target: Target,
+    solver: str = "lm",
+    start=None,
+    settings: IKSettings = IKSettings(),
+) -> Solution:
+    """Solve one IK target from ``start`` (stacked bending vector; straight when None)."""
+    if solver not in IK_SOLVERS:
+        raise InputError(f"unknown IK solver '{solver}' (expected one of: {', '.join(IK_SOLVERS)})")
+    u0 = np.zeros(model.n_config) if start is None else np.asarray(start, dtype=float).ravel()
+    if u0.size != model.n_config or not np.all(np.isfinite(u0)):
+        raise InputError(f"start must be {model.n_config} finite numbers")
+    if solver == "lm":
+        return _solve_lm(model, target, u0, settings)
+    if solver == "paper-gd":
+        return solve_ik_paper_batch(model, [target], settings, u0)[0]
+    return _solve_ipopt(model, target, u0, settings)
+
+
+def _solve_lm(model, target, u0, settings) -> Solution:
+    fns = model_functions(model)
+    radii = np.array(model.max_bending)
+    scale = fns.position_scale
+    ptol = settings.position_tol / scale
+    otol = settings.orientation_tol
+    pd = target.position
+
+    if target.rotation is None:
+        f = fns.ik_position_residual
+
+        def evaluate(u):
+            r, J = f(u, pd)
+            return _np(r).ravel(), _np(J)
+
+        def done(u, r):
+            return float(np.linalg.norm(r)) <= ptol
+
+        def evaluate_reg(u, anchor):
+            r, J = evaluate(u)
+            return np.concatenate([r, REGULARISATION * (u - anchor)]), np.vstack([J, REGULARISATION * np.eye(u.size)])
+
+    else:
+        Rd = target.rotation
+        f = fns.ik_pose_residual
+
+        def evaluate(u):
+            r, J = f(u, pd, Rd)
+            return _np(r).ravel(), _np(J)
+
+        # |R - R_d|_F / sqrt(2) = 2 sin(angle / 2) <= angle
+        def done(u, r):
+            return float(np.linalg.norm(r[:3])) <= ptol and float(np.linalg.norm(r[3:])) <= otol
+
+    total = 0
+    best_u, best_cost = u0, math.inf
+    starts = restart_table(model)
+    attempts = min(settings.max_restarts + 1, len(starts))
+    for attempt in range(attempts):
+        s = u0 if attempt == 0 else starts[attempt]
+        if target.rotation is None:
+            anchor = s
+            pre = levenberg_marquardt(
+                lambda u: evaluate_reg(u, anchor), s, lambda u, r: False, settings.max_iter // 2, radii
+            )
+            total += pre.iterations
+            s = pre.u
+        out = levenberg_marquardt(evaluate, s, done, settings.max_iter, radii)
+        total += out.iterations
+        cost = float(out.r @ out.r)
+        if cost < best_cost:
+            best_u, best_cost = out.u, cost
+        if out.status == "done":
+            return _solution(model, fns, out.u, target, "lm", total, attempt, settings)
+    return _solution(
+        model, fns, best_u, target, "lm", total, attempts - 1, settings,
+        "target not reached: it may lie outside the workspace or the bending bounds",
+    )
+
+
+def solve_ik_paper_batch(model: RobotModel, targets, settings: IKSettings = IKSettings(), start=None):
+    """Algorithm 2 on many 6-DOF targets at once (vectorised over targets); one Solution each.
+
+    Position-only targets use the position rows of eq. (10) alone.
+    """
+    fns = model_functions(model)
+    m = len(targets)
+    n = model.n_config
+    xi = np.zeros((n, m))
+    if start is not None:
+        xi[:] = paper_to_alpha_beta(start).ravel()[:, None]
+    P = np.column_stack([t.position for t in targets])
+    Rs = np.hstack([t.rotation if t.rotation is not None else np.eye(3) for t in targets])
+    pos_only = np.array([t.rotation is None for t in targets])
+    mask = np.ones((12, m))
+    mask[:9, pos_only] = 0.0
+    F = fns.ik_paper.map(m)
+    active = np.ones(m, dtype=bool)
+    iters = np.zeros(m, dtype=int)
+    for k in range(1, settings.paper_max_iter + 1):
+        e, J = F(xi, P, Rs)
+        e = _np(e) * mask  # 12 x m
+        Jb = _np(J).reshape(12, m, n)  # block j of the 12 x (n m) map output is target j's Jacobian
+        perr = np.linalg.norm(e[9:], axis=0)
+        oerr = np.linalg.norm(e[:9], axis=0) / (2 * math.sqrt(2))
+        now_done = (perr <= settings.position_tol) & (oerr <= settings.orientation_tol / 2)
+        active &= ~now_done
+        if not active.any():
+            break
+        step = -PAPER_MU * np.einsum("ijc,ij->cj", Jb, e)
+        xi[:, active] += step[:, active]
+        iters[active] = k
+    out = []
+    for j, t in enumerate(targets):
+        u = to_bending(paper_to_alpha_beta(xi[:, j]))
+        out.append(_solution(model, fns, u, t, "paper-gd", iters[j], 0, settings,
+                             "gradient descent did not reach the tolerance within its iteration budget"))
+    return out
+
+
+@lru_cache(maxsize=None)
+def _ipopt_solver(model: RobotModel, position_only: bool):
+    fns = model_functions(model)
+    n = model.n_config
+    u = ca.SX.sym("u", n)
+    pd = ca.SX.sym("p_d", 3)
+    g = ca.vertcat(*[u[2 * i] ** 2 + u[2 * i + 1] ** 2 for i in range(model.n_sections)])
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 300}
+    if position_only:
+        u_start = ca.SX.sym("u_start", n)
+        r = fns.ik_position_residual(u, pd)[0]
+        # min |u - u_start|^2 / 2 subject to reaching the position and the bounds
+        nlp = {"x": u, "p": ca.vertcat(pd, u_start), "f": 0.5 * ca.sumsqr(u - u_start), "g": ca.vertcat(r, g)}
+        opts["ipopt.tol"] = 1e-14
+        opts["ipopt.constr_viol_tol"] = 1e-14
+    else:
+        Rd = ca.SX.sym("R_d", 3, 3)
+        r = fns.ik_pose_residual(u, pd, Rd)[0]
+        nlp = {"x": u, "p": ca.vertcat(pd, ca.vec(Rd)), "f": 0.5 * ca.sumsqr(r), "g": g}
+        opts["ipopt.tol"] = 1e-20
+        opts["ipopt.acceptable_iter"] = 0
+    return ca.nlpsol("pcckit_ik_ipopt", "ipopt", nlp, opts)
+
+
+def _solve_ipopt(model, target, u0, settings) -> Solution:
+    fns = model_functions(model)
+    radii_sq = np.array(model.max_bending) ** 2
+    solver = _ipopt_solver(model, target.rotation is None)
+    if target.rotation is None:
+        p = np.concatenate([target.position, u0])
+        lbg = np.concatenate([np.zeros(3), np.zeros(model.n_sections)])
+        ubg = np.concatenate([np.zeros(3), radii_sq])
+    else:
+        p = np.concatenate([target.position, target.rotation.ravel(order="F")])
+        lbg, ubg = np.zeros(model.n_sections), radii_sq
+    sol = solver(x0=u0, p=p, lbg=lbg, ubg=ubg)
+    stats = solver.stats()
+    u = _np(sol["x"]).ravel()
+    if not np.all(np.isfinite(u)):
+        u = u0
+    return _solution(model, fns, u, target, "ipopt", stats.get("iter_count", 0), 0, settings,
+                     f"IPOPT: {stats.get('return_status', 'unknown')}")

@@ -1,0 +1,73 @@
+"""Projected Levenberg-Marquardt over stacked bending vectors, with per-section bending bounds."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+LAMBDA_INIT = 1e-3
+LAMBDA_MIN = 1e-12
+LAMBDA_MAX = 1e10
+
+
+def project_to_bounds(u: np.ndarray, radii: np.ndarray | None) -> np.ndarray:
+    """Scale each section's bending vector back onto the disk |u_i| <= max_bending_i."""
+    if radii is None:
+        return u
+    uu = u.reshape(-1, 2)
+    norms = np.hypot(uu[:, 0], uu[:, 1])
+    scale = np.where(norms > radii, radii / np.maximum(norms, 1e-300), 1.0)
+    return (uu * scale[:, None]).ravel()
+
+
+@dataclass
+class LMOutcome:
+    u: np.ndarray
+    r: np.ndarray
+    J: np.ndarray
+    iterations: int  # residual evaluations after the first, i.e. trial steps
+    status: str  # "done", "stalled", "max_iter"
+
+
+def levenberg_marquardt(
+    evaluate: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    u0: np.ndarray,
+    done: Callable[[np.ndarray, np.ndarray], bool],
+    max_iter: int,
+    radii: np.ndarray | None = None,
+    grad_tol: float = 1e-15,
+) -> LMOutcome:
+    """Minimise |r(u)|^2 / 2 from u0 until ``done(u, r)``, a stall, or ``max_iter`` trial steps.
+
+    Each trial solves (J^T J + lambda I) du = -J^T r, projects u + du onto the bounds and is
+    accepted when it lowers the cost (lambda / 3), else rejected (lambda * 10). A stall is lambda
+    above 1e10 or a gradient below ``grad_tol``: a local minimum for the caller to restart from.
+    """
+    u = project_to_bounds(np.asarray(u0, dtype=float).copy(), radii)
+    r, J = evaluate(u)
+    cost = 0.5 * float(r @ r)
+    lam = LAMBDA_INIT
+    n = u.size
+    it = 0
+    while it < max_iter:
+        if done(u, r):
+            return LMOutcome(u, r, J, it, "done")
+        g = J.T @ r
+        if float(np.max(np.abs(g))) < grad_tol:
+            return LMOutcome(u, r, J, it, "stalled")
+        H = J.T @ J
+        du = np.linalg.solve(H + lam * np.eye(n), -g)
+        un = project_to_bounds(u + du, radii)
+        rn, Jn = evaluate(un)
+        it += 1
+        cn = 0.5 * float(rn @ rn)
+        if cn < cost:
+            u, r, J, cost = un, rn, Jn, cn
+            lam = max(lam / 3, LAMBDA_MIN)
+        else:
+            lam *= 10
+            if lam > LAMBDA_MAX:
+                return LMOutcome(u, r, J, it, "stalled")
+    return LMOutcome(u, r, J, it, "done" if done(u, r) else "max_iter")

@@ -1,0 +1,16 @@
+"""pcckit.symbolic: robot model files and CasADi expressions of PCC kinematics, residuals and costs."""
+
+from .functions import ModelFunctions, model_functions
+from .model import DEFAULT_MODEL, ModelError, RobotModel, Section, load_model, parse_model, shipped_models
+
+__all__ = [
+    "DEFAULT_MODEL",
+    "ModelError",
+    "ModelFunctions",
+    "RobotModel",
+    "Section",
+    "load_model",
+    "model_functions",
+    "parse_model",
+    "shipped_models",
+]

@@ -1,0 +1,181 @@
+"""Numeric CasADi functions of one robot model: the single source for the Python solvers and
+for code generation.
+
+Configuration inputs named ``u`` are stacked bending vectors u_i = alpha_i (sin b_i, cos b_i);
+inputs named ``xi`` or ``zeta`` are the paper's (alpha_i, beta_i) pairs. Every residual function
+also returns its exact Jacobian (automatic differentiation).
+
+IK weighting (eq. (10) made dimensionless): the 6-DOF residual is
+``r = [(t_ee - t_d) / l ; vec(R_ee - R_d) / sqrt(2)]`` with ``l`` the robot's total length, so
+``|r|^2 ~ (position error / l)^2 + (orientation error angle)^2`` for small errors
+(``|R - R_d|_F = 2 sqrt(2) sin(angle / 2)``). The paper's baseline uses the unweighted
+``vec(T_d - T_ee)`` of eq. (10) as written.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+
+from . import kinematics as kin
+from .model import RobotModel
+
+ORIENTATION_WEIGHT = 1 / math.sqrt(2)
+
+
+def _jac(name, inputs, in_names, residual, wrt, out_names=("r", "J")):
+    return ca.Function(name, inputs, [residual, ca.jacobian(residual, wrt)], list(in_names), list(out_names))
+
+
+def paper_to_bending(xi, n):
+    """Stacked u from stacked (alpha, beta) pairs."""
+    return ca.vertcat(*[kin.bending_vector(xi[2 * i], xi[2 * i + 1]) for i in range(n)])
+
+
+@dataclass(frozen=True)
+class ModelFunctions:
+    """The CasADi functions of one robot model, built on first use."""
+
+    model: RobotModel
+
+    @property
+    def n(self) -> int:
+        return self.model.n_sections
+
+    @property
+    def lengths(self) -> list[float]:
+        return [s.length for s in self.model.sections]
+
+    @property
+    def position_scale(self) -> float:
+        """Length that divides position errors in the IK residual (total robot length, m)."""
+        return self.model.total_length
+
+    def _u(self):
+        return ca.SX.sym("u", self.model.n_config)
+
+    @cached_property
+    def tip_pose(self) -> ca.Function:
+        """u -> (p[3], R[3x3]) (eq. (9))."""
+        u = self._u()
+        R, p = kin.tip_pose(u, self.lengths)
+        return ca.Function("tip_pose", [u], [p, R], ["u"], ["p", "R"])
+
+    @cached_property
+    def disk_poses(self) -> ca.Function:
+        """u -> (P[3xN] disk positions, R[3x3N] disk rotations side by side)."""
+        u = self._u()
+        poses = kin.disk_poses(u, self.lengths)
+        P = ca.horzcat(*[p for _, p in poses])
+        R = ca.horzcat(*[r for r, _ in poses])
+        return ca.Function("disk_poses", [u], [P, R], ["u"], ["P", "R"])
+
+    @cached_property
+    def imu_gravity(self) -> ca.Function:
+        """u -> g[3N]: base z axis in each end-disk frame, third rows of eqs. (4)-(6)."""
+        u = self._u()
+        g = ca.vertcat(*kin.disk_gravity_directions(u, self.lengths))
+        return ca.Function("imu_gravity", [u], [g], ["u"], ["g"])
+
+    @cached_property
+    def imu_roll_pitch(self) -> ca.Function:
+        """u -> (roll_1, pitch_1, ..., roll_N, pitch_N) an ideal IMU on each end disk reads."""
+        u = self._u()
+        out = []
+        for g in kin.disk_gravity_directions(u, self.lengths):
+            out += list(kin.roll_pitch_of_gravity(g))
+        return ca.Function("imu_roll_pitch", [u], [ca.vertcat(*out)], ["u"], ["rp"])
+
+    @cached_property
+    def fk_residual(self) -> ca.Function:
+        """(u, g_meas[3N]) -> (r = g(u) - g_meas, J = dr/du): stacked eq. (7) for all sections."""
+        u = self._u()
+        gm = ca.SX.sym("g", 3 * self.n)
+        r = ca.vertcat(*kin.disk_gravity_directions(u, self.lengths)) - gm
+        return _jac("fk_residual", [u, gm], ["u", "g"], r, u)
+
+    @cached_property
+    def fk_section_paper(self) -> ca.Function:
+        """(zeta=(alpha, beta), g_prev[3], g_meas[3]) -> (r, J = dr/dzeta) of eq. (7), one section.
+
+        r = g_meas - R(alpha, beta)^T g_prev, the residual Algorithm 1 steps along.
+        """
+        z = ca.SX.sym("zeta", 2)
+        gp = ca.SX.sym("g_prev", 3)
+        gm = ca.SX.sym("g_meas", 3)
+        R = kin.section_rotation(kin.bending_vector(z[0], z[1]))
+        r = gm - R.T @ gp
+        return _jac("fk_section_paper", [z, gp, gm], ["zeta", "g_prev", "g_meas"], r, z)
+
+    @cached_property
+    def ik_pose_residual(self) -> ca.Function:
+        """(u, p_d[3], R_d[3x3]) -> (r[12], J[12x2N]): weighted eq. (10) residual."""
+        u = self._u()
+        pd = ca.SX.sym("p_d", 3)
+        Rd = ca.SX.sym("R_d", 3, 3)
+        R, p = kin.tip_pose(u, self.lengths)
+        r = ca.vertcat((p - pd) / self.position_scale, ORIENTATION_WEIGHT * ca.vec(R - Rd))
+        return _jac("ik_pose_residual", [u, pd, Rd], ["u", "p_d", "R_d"], r, u)
+
+    @cached_property
+    def ik_position_residual(self) -> ca.Function:
+        """(u, p_d[3]) -> (r[3], J[3x2N]): position-only target residual, scaled as above."""
+        u = self._u()
+        pd = ca.SX.sym("p_d", 3)
+        _, p = kin.tip_pose(u, self.lengths)
+        return _jac("ik_position_residual", [u, pd], ["u", "p_d"], (p - pd) / self.position_scale, u)
+
+    @cached_property
+    def ik_cost(self) -> ca.Function:
+        """(u, p_d, R_d) -> (cost = |r|^2 / 2, gradient): the weighted eq. (10) cost."""
+        u = self._u()
+        pd = ca.SX.sym("p_d", 3)
+        Rd = ca.SX.sym("R_d", 3, 3)
+        r = self.ik_pose_residual(u, pd, Rd)[0]
+        c = 0.5 * ca.dot(r, r)
+        return ca.Function("ik_cost", [u, pd, Rd], [c, ca.gradient(c, u)], ["u", "p_d", "R_d"], ["cost", "grad"])
+
+    @cached_property
+    def ik_paper(self) -> ca.Function:
+        """(xi, p_d, R_d) -> (e = vec(T_d - T_ee) over its 12 non-constant entries, J = de/dxi).
+
+        Algorithm 2 steps xi -= mu J^T e, i.e. xi += mu (dT/dxi)^T (T_d - T) (eq. (10) unweighted).
+        """
+        xi = ca.SX.sym("xi", self.model.n_config)
+        pd = ca.SX.sym("p_d", 3)
+        Rd = ca.SX.sym("R_d", 3, 3)
+        R, p = kin.tip_pose(paper_to_bending(xi, self.n), self.lengths)
+        T = ca.vertcat(ca.vec(R), p)
+        e = ca.vertcat(ca.vec(Rd), pd) - T
+        return _jac("ik_paper", [xi, pd, Rd], ["xi", "p_d", "R_d"], e, xi, ("e", "J"))
+
+    @cached_property
+    def tendon_lengths(self) -> ca.Function:
+        """u -> (l[M], dl/du[M x 2N]): every tendon's length, section 1's tendons first."""
+        u = self._u()
+        lengths = kin.tendon_lengths(u, self.model.sections)
+        return _jac("tendon_lengths", [u], ["u"], lengths, u, ("l", "J"))
+
+    def jacobian_functions(self) -> dict[str, tuple[ca.Function, int]]:
+        """Functions with an exact-Jacobian output: name -> (function, index of the input it differentiates)."""
+        return {
+            "fk_residual": (self.fk_residual, 0),
+            "fk_section_paper": (self.fk_section_paper, 0),
+            "ik_pose_residual": (self.ik_pose_residual, 0),
+            "ik_position_residual": (self.ik_position_residual, 0),
+            "ik_paper": (self.ik_paper, 0),
+            "tendon_lengths": (self.tendon_lengths, 0),
+        }
+
+
+_CACHE: dict[RobotModel, ModelFunctions] = {}
+
+
+def model_functions(model: RobotModel) -> ModelFunctions:
+    """The (cached) function set of a model."""
+    if model not in _CACHE:
+        _CACHE[model] = ModelFunctions(model)
+    return _CACHE[model]

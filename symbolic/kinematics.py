@@ -1,0 +1,165 @@
+"""Piecewise-constant-curvature kinematics as CasADi expressions.
+
+Configuration of section i: bending angle alpha_i >= 0 and bending direction beta_i. The
+distal disk normal of a section is (sin a sin b, sin a cos b, cos a) in the proximal frame.
+
+Solvers work in the *bending vector* u_i = alpha_i * (sin beta_i, cos beta_i), which is smooth
+at the straight configuration where (alpha, beta) is singular. Every map here is written
+through the even functions sinc(alpha) = sin(alpha)/alpha and
+versc(alpha) = (1 - cos(alpha))/alpha**2 of theta = alpha**2, evaluated by a Taylor series near
+alpha = 0, so values and all derivatives are exact and finite at and near the straight pose.
+
+Functions take CasADi SX expressions and return SX expressions; `pcckit.symbolic.functions`
+wraps them into numeric `casadi.Function` objects.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+
+# Below alpha**2 = _THETA_SWITCH the Taylor series is used. At the switch the series
+# truncation error is < 1e-18 and the closed form's derivative cancellation error < 3e-15.
+_THETA_SWITCH = 0.04
+_SINC_TAYLOR = (1.0, -1 / 6, 1 / 120, -1 / 5040, 1 / 362880, -1 / 39916800, 1 / 6227020800)
+
+
+def sinc_of_sq(theta):
+    """sin(a)/a as a function of theta = a**2 (smooth, exact at theta = 0)."""
+    small = theta < _THETA_SWITCH
+    safe = ca.if_else(small, _THETA_SWITCH, theta)
+    a = ca.sqrt(safe)
+    closed = ca.sin(a) / a
+    series = 0
+    for c in reversed(_SINC_TAYLOR):
+        series = series * theta + c
+    return ca.if_else(small, series, closed)
+
+
+def versc_of_sq(theta):
+    """(1 - cos a)/a**2 as a function of theta = a**2; equals sinc(a/2)**2 / 2 (no cancellation)."""
+    s = sinc_of_sq(theta / 4)
+    return 0.5 * s * s
+
+
+def skew(w):
+    """Cross-product matrix [w]x."""
+    return ca.vertcat(
+        ca.horzcat(0, -w[2], w[1]),
+        ca.horzcat(w[2], 0, -w[0]),
+        ca.horzcat(-w[1], w[0], 0),
+    )
+
+
+def bending_vector(alpha, beta):
+    """u = alpha * (sin beta, cos beta)."""
+    return ca.vertcat(alpha * ca.sin(beta), alpha * ca.cos(beta))
+
+
+def section_rotation(u):
+    """Rotation R_{i-1}^i of one section from its bending vector u (eq. (1)).
+
+    Rodrigues' formula about the in-plane axis (-cos beta, sin beta, 0) by alpha; identical to
+    eq. (1) entry by entry.
+    """
+    ux, uy = u[0], u[1]
+    theta = ux * ux + uy * uy
+    w = ca.vertcat(-uy, ux, 0)
+    K = skew(w)
+    return ca.SX.eye(3) + sinc_of_sq(theta) * K + versc_of_sq(theta) * (K @ K)
+
+
+def section_translation(u, length):
+    """Translation t_{i-1}^i of one section from its bending vector u (eq. (8)).
+
+    (L/a (1 - cos a) sin b, L/a (1 - cos a) cos b, L/a sin a) = L (versc * u, sinc).
+    """
+    theta = u[0] * u[0] + u[1] * u[1]
+    v = versc_of_sq(theta)
+    return length * ca.vertcat(v * u[0], v * u[1], sinc_of_sq(theta))
+
+
+def split_config(u, n_sections: int):
+    """Per-section 2-vectors of a stacked configuration vector."""
+    return [u[2 * i : 2 * i + 2] for i in range(n_sections)]
+
+
+def disk_poses(u, lengths):
+    """Base-frame poses (R_b^i, p_b^i) of every end disk, i = 1..N (eq. (9) applied per disk)."""
+    R = ca.SX.eye(3)
+    p = ca.vertcat(0, 0, 0)
+    poses = []
+    for ui, L in zip(split_config(u, len(lengths)), lengths):
+        p = p + R @ section_translation(ui, L)
+        R = R @ section_rotation(ui)
+        poses.append((R, p))
+    return poses
+
+
+def tip_pose(u, lengths):
+    """Tip pose (R_ee, t_ee) (eq. (9))."""
+    return disk_poses(u, lengths)[-1]
+
+
+def euler_zyx_rotation(roll, pitch, yaw):
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (eq. (3))."""
+    cr, sr = ca.cos(roll), ca.sin(roll)
+    cp, sp = ca.cos(pitch), ca.sin(pitch)
+    cy, sy = ca.cos(yaw), ca.sin(yaw)
+    return ca.vertcat(
+        ca.horzcat(cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        ca.horzcat(sy * cp, cy * cr + sy * sp * sr, sy * sp * cr - cy * sr),
+        ca.horzcat(-sp, cp * sr, cp * cr),
+    )
+
+
+def gravity_direction(roll, pitch):
+    """Third row of eq. (3) as a column: the base z axis in the disk frame (yaw-free)."""
+    return ca.vertcat(-ca.sin(pitch), ca.cos(pitch) * ca.sin(roll), ca.cos(pitch) * ca.cos(roll))
+
+
+def disk_gravity_directions(u, lengths):
+    """(R_b^i)^T e_z for every end disk: what an accelerometer-only IMU observes (eqs. (4)-(6))."""
+    return [R[2, :].T for R, _ in disk_poses(u, lengths)]
+
+
+def roll_pitch_of_gravity(g):
+    """(roll, pitch) whose eq. (3) third row equals the unit vector g."""
+    return ca.atan2(g[1], g[2]), ca.atan2(-g[0], ca.sqrt(g[1] * g[1] + g[2] * g[2]))
+
+
+def tendon_length_changes(u, sections):
+    """Length of every tendon minus its straight length, section by section.
+
+    Under PCC a tendon at angle t and pitch radius r in a section with bending vector u is
+    shortened by r * (cos t * u_x + sin t * u_y) (the arc offset r * alpha * cos(t - bend
+    direction)); tendon j of section i runs through sections 1..i at its own (t, r).
+    """
+    us = split_config(u, len(sections))
+    out = []
+    for i, sec in enumerate(sections):
+        for t in sec.tendon_angles:
+            c, s = _cos_sin(t)
+            dl = 0
+            for k in range(i + 1):
+                dl = dl - sec.pitch_radius * (c * us[k][0] + s * us[k][1])
+            out.append(dl)
+    return ca.vertcat(*out)
+
+
+def tendon_lengths(u, sections):
+    """Absolute tendon lengths: sum of proximal arc lengths plus the bending change."""
+    straight = []
+    for i, sec in enumerate(sections):
+        base = sum(s.length for s in sections[: i + 1])
+        straight += [base] * len(sec.tendon_angles)
+    return ca.vertcat(*straight) + tendon_length_changes(u, sections)
+
+
+def _cos_sin(t: float):
+    c, s = math.cos(t), math.sin(t)
+    # exact zeros for the common multiples of 90 degrees keep generated code tidy
+    c = 0.0 if abs(c) < 1e-15 else c
+    s = 0.0 if abs(s) < 1e-15 else s
+    return c, s

@@ -1,0 +1,192 @@
+"""Robot model files: a TOML description of a piecewise-constant-curvature continuum robot.
+
+A model file names the robot and lists its sections from the base outwards::
+
+    name = "hku-triple"
+    [[sections]]
+    length = 0.12                      # arc length L_i in m
+    pitch_radius = 0.012               # tendon distance from the backbone in m
+    tendon_angles_deg = [0, 120, 240]  # tendon positions around the disk
+    max_bending = 1.5707963            # upper bound on alpha_i in rad
+
+Optional top-level key: ``description`` (string). Tendons of section i are anchored on
+section i's end disk and run through the routing holes of every proximal section at the
+same angle and pitch radius.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+DEFAULT_MODEL = "hku-triple"
+
+_SECTION_KEYS = {
+    "length": "a positive number (m)",
+    "pitch_radius": "a positive number (m)",
+    "tendon_angles_deg": "a list of at least 2 finite numbers (deg)",
+    "max_bending": "a number in (0, pi] (rad)",
+}
+_TOP_KEYS = {"name", "description", "sections"}
+
+
+class ModelError(ValueError):
+    """A model file that cannot be read or does not describe a valid robot."""
+
+
+@dataclass(frozen=True)
+class Section:
+    """One constant-curvature section."""
+
+    length: float
+    pitch_radius: float
+    tendon_angles_deg: tuple[float, ...]
+    max_bending: float
+
+    @property
+    def tendon_angles(self) -> tuple[float, ...]:
+        """Tendon angles around the disk in rad."""
+        return tuple(math.radians(a) for a in self.tendon_angles_deg)
+
+
+@dataclass(frozen=True)
+class RobotModel:
+    """A continuum robot: sections from the base outwards, plus where it came from."""
+
+    name: str
+    sections: tuple[Section, ...]
+    description: str = ""
+    source: str = "<memory>"
+    source_sha256: str = field(default="", compare=False)
+
+    @property
+    def n_sections(self) -> int:
+        return len(self.sections)
+
+    @property
+    def n_config(self) -> int:
+        """Number of configuration variables (2 per section)."""
+        return 2 * len(self.sections)
+
+    @property
+    def n_tendons(self) -> int:
+        return sum(len(s.tendon_angles_deg) for s in self.sections)
+
+    @property
+    def total_length(self) -> float:
+        return sum(s.length for s in self.sections)
+
+    @property
+    def max_bending(self) -> tuple[float, ...]:
+        return tuple(s.max_bending for s in self.sections)
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "description": self.description,
+            "source": self.source,
+            "sha256": self.source_sha256,
+            "n_sections": self.n_sections,
+            "n_tendons": self.n_tendons,
+            "total_length": self.total_length,
+            "sections": [
+                {
+                    "length": s.length,
+                    "pitch_radius": s.pitch_radius,
+                    "tendon_angles_deg": list(s.tendon_angles_deg),
+                    "max_bending": s.max_bending,
+                }
+                for s in self.sections
+            ],
+        }
+
+
+def shipped_models() -> list[str]:
+    """Names of the model files shipped with pcckit."""
+    root = resources.files("pcckit.symbolic") / "models"
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def shipped_model_path(name: str = DEFAULT_MODEL) -> Path:
+    """Path of a shipped model file by name."""
+    return Path(str(resources.files("pcckit.symbolic") / "models" / f"{name}.toml"))
+
+
+def _number(where: str, value, expected: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ModelError(f"{where}: expected {expected}, got {type(value).__name__} {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ModelError(f"{where}: expected {expected}, got {value!r}")
+    return value
+
+
+def parse_model(data: dict, source: str = "<memory>", sha256: str = "") -> RobotModel:
+    """Validate a decoded TOML document and build the model; errors name source and key."""
+    for key in data:
+        if key not in _TOP_KEYS:
+            raise ModelError(f"{source}: unknown key '{key}' (expected one of: {', '.join(sorted(_TOP_KEYS))})")
+    name = data.get("name")
+    if not isinstance(name, str) or not name.strip():
+        raise ModelError(f"{source}: name: expected a non-empty string, got {name!r}")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise ModelError(f"{source}: description: expected a string, got {type(description).__name__}")
+    raw_sections = data.get("sections")
+    if raw_sections is None:
+        raise ModelError(f"{source}: sections: missing (expected at least one [[sections]] table)")
+    if not isinstance(raw_sections, list) or not all(isinstance(s, dict) for s in raw_sections):
+        raise ModelError(f"{source}: sections: expected an array of tables ([[sections]])")
+    if len(raw_sections) == 0:
+        raise ModelError(f"{source}: sections: expected at least one section, got 0")
+    sections = []
+    for i, raw in enumerate(raw_sections):
+        here = f"{source}: sections[{i}]"
+        for key in raw:
+            if key not in _SECTION_KEYS:
+                raise ModelError(f"{here}: unknown key '{key}' (expected one of: {', '.join(_SECTION_KEYS)})")
+        for key, expected in _SECTION_KEYS.items():
+            if key not in raw:
+                raise ModelError(f"{here}.{key}: missing (expected {expected})")
+        length = _number(f"{here}.length", raw["length"], _SECTION_KEYS["length"])
+        if length <= 0:
+            raise ModelError(f"{here}.length: expected a positive number (m), got {length!r}")
+        radius = _number(f"{here}.pitch_radius", raw["pitch_radius"], _SECTION_KEYS["pitch_radius"])
+        if radius <= 0:
+            raise ModelError(f"{here}.pitch_radius: expected a positive number (m), got {radius!r}")
+        angles = raw["tendon_angles_deg"]
+        if not isinstance(angles, list) or len(angles) < 2:
+            raise ModelError(f"{here}.tendon_angles_deg: expected {_SECTION_KEYS['tendon_angles_deg']}, got {angles!r}")
+        angles = tuple(
+            _number(f"{here}.tendon_angles_deg[{j}]", a, "a finite number (deg)") for j, a in enumerate(angles)
+        )
+        max_bending = _number(f"{here}.max_bending", raw["max_bending"], _SECTION_KEYS["max_bending"])
+        if not 0 < max_bending <= math.pi + 1e-12:
+            raise ModelError(f"{here}.max_bending: expected a number in (0, pi] (rad), got {max_bending!r}")
+        sections.append(Section(length, radius, angles, max_bending))
+    return RobotModel(name.strip(), tuple(sections), description, source, sha256)
+
+
+def load_model(path_or_name: str | Path | None = None) -> RobotModel:
+    """Load a model file by path, or a shipped model by name; the default robot when None."""
+    if path_or_name is None:
+        path = shipped_model_path(DEFAULT_MODEL)
+    else:
+        path = Path(path_or_name)
+        if not path.exists() and str(path_or_name) in shipped_models():
+            path = shipped_model_path(str(path_or_name))
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ModelError(f"{path}: cannot read model file: {exc.strerror or exc}") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ModelError(f"{path}: not a UTF-8 text file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ModelError(f"{path}: invalid TOML: {exc}") from None
+    return parse_model(data, str(path), hashlib.sha256(raw).hexdigest())
