@@ -33,15 +33,16 @@ def _np(x) -> np.ndarray:
 
 
 def check_imu(model: RobotModel, imu) -> np.ndarray:
-    """Validate (roll, pitch) per disk; returns an (N, 2) array."""
+    """Validate (roll, pitch) per disk, one or more readings; returns a (K, N, 2) array."""
     a = np.asarray(imu, dtype=float)
-    if a.size != 2 * model.n_sections:
+    n = 2 * model.n_sections
+    if a.size == 0 or a.size % n:
         raise InputError(
-            f"expected {2 * model.n_sections} IMU values (roll and pitch of {model.n_sections} disks), got {a.size}"
+            f"expected {n} IMU values (roll and pitch of {model.n_sections} disks) per reading, got {a.size}"
         )
     if not np.all(np.isfinite(a)):
         raise InputError("IMU values must be finite numbers (got NaN or infinity)")
-    return a.reshape(-1, 2)
+    return a.reshape(-1, model.n_sections, 2)
 
 
 def closed_form_section(g_prev: np.ndarray, g_meas: np.ndarray) -> np.ndarray:
@@ -91,10 +92,15 @@ def solve_fk(
     max_iter: int | None = None,
     start=None,
 ) -> Solution:
-    """Configuration from end-disk (roll, pitch) pairs, rad; ``start`` is a stacked u (paper-gd)."""
+    """Configuration from end-disk (roll, pitch) pairs in rad, base disk first.
+
+    ``imu`` holds one reading (2N values) or K readings (K x 2N) fitted together in the least
+    squares sense. ``start`` is a stacked u (paper-gd only).
+    """
     rp = check_imu(model, imu)
     fns = model_functions(model)
-    g_meas = gravity_from_roll_pitch(rp)
+    samples = [gravity_from_roll_pitch(r) for r in rp]
+    g_meas = np.mean(samples, axis=0)
     n = model.n_sections
     if solver == "exact":
         u = np.zeros(2 * n)
@@ -104,8 +110,8 @@ def solve_fk(
             g_prev = _np(fns.imu_gravity(u)).ravel()[3 * i : 3 * i + 3]
 
         def evaluate(x):
-            r, J = fns.fk_residual(x, g_meas)
-            return _np(r).ravel(), _np(J)
+            rs, Js = zip(*(fns.fk_residual(x, g) for g in samples))
+            return np.concatenate([_np(r).ravel() for r in rs]), np.vstack([_np(J) for J in Js])
 
         def stationary(x, r):
             return float(np.linalg.norm(r)) <= tol
@@ -114,8 +120,11 @@ def solve_fk(
         # noisy or over-determined data leaves a residual: converged means a stationary point
         grad = float(np.max(np.abs(out.J.T @ out.r)))
         converged = out.status == "done" or grad <= 1e-10
-        return _finish(model, fns, out.u, g_meas, solver, converged, out.iterations)
+        sol = _finish(model, fns, out.u, g_meas, solver, converged, out.iterations)
+        sol.residual = float(np.linalg.norm(out.r))
+        return sol
     if solver == "paper-gd":
+        g_meas = np.concatenate([g / np.linalg.norm(g) for g in g_meas.reshape(-1, 3)])
         return _paper_gd(model, fns, g_meas, tol, max_iter or 5000, start)
     raise InputError(f"unknown FK solver '{solver}' (expected one of: {', '.join(FK_SOLVERS)})")
 

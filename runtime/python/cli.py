@@ -1,0 +1,263 @@
+"""The ``pcckit`` command line: model inspection, FK, IK and Jacobian checks.
+
+Exit codes: 0 success; 1 a solve or check that did not succeed; 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from pcckit.symbolic import ModelError, RobotModel, load_model
+
+from .fk import FK_SOLVERS, InputError, solve_fk
+from .ik import IK_SOLVERS, Target, solve_ik
+
+
+class UsageError(Exception):
+    """Bad command-line input; reported as one line with exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, no usage dump
+        raise UsageError(message)
+
+
+def _model(args) -> RobotModel:
+    return load_model(args.model)
+
+
+def _fmt(x) -> str:
+    return "n/a" if x is None else f"{x:.3e}"
+
+
+def _print_solution(sol, out=None):
+    out = out or sys.stdout
+    status = "converged" if sol.converged else "NOT converged"
+    print(f"{sol.kind.upper()} ({sol.solver}): {status} after {sol.iterations} iterations"
+          + (f", {sol.restarts} restarts" if sol.restarts else ""), file=out)
+    if sol.kind == "ik":
+        print(f"  position error    {_fmt(sol.position_error)} m", file=out)
+        if sol.orientation_error is not None:
+            print(f"  orientation error {_fmt(sol.orientation_error)} rad", file=out)
+    else:
+        print(f"  residual          {_fmt(sol.residual)}", file=out)
+        print(f"  worst tilt error  {_fmt(sol.orientation_error)} rad", file=out)
+    print("  section   alpha [rad]   beta [rad]", file=out)
+    for i, (a, b) in enumerate(sol.sections, 1):
+        print(f"  {i:7d}  {a:12.9f}  {b:11.9f}", file=out)
+    j = sol.to_json()
+    print("  tip position   " + " ".join(f"{x:.9f}" for x in j["tip"]["position"]) + " m", file=out)
+    print("  tip quaternion " + " ".join(f"{x:.9f}" for x in j["tip"]["quaternion"]) + " (w x y z)", file=out)
+    print("  tendon lengths " + " ".join(f"{x:.6f}" for x in sol.tendon_lengths) + " m", file=out)
+    if sol.message:
+        print(f"  note: {sol.message}", file=out)
+
+
+def _batch_lines(path: str):
+    """(line number, decoded object or error string) for every non-blank line of a JSONL file."""
+    try:
+        text = Path(path).read_text(encoding="utf-8") if path != "-" else sys.stdin.read()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{path}: cannot read batch file: {getattr(exc, 'strerror', None) or exc}") from None
+    for no, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            obj = json.loads(line)
+        except json.JSONDecodeError as exc:
+            yield no, f"bad JSON: {exc.msg} (column {exc.colno})"
+            continue
+        if not isinstance(obj, dict):
+            yield no, "expected a JSON object"
+            continue
+        yield no, obj
+
+
+def _numbers(obj, key, where_required=True):
+    if key not in obj:
+        if where_required:
+            raise InputError(f"missing key '{key}'")
+        return None
+    v = obj[key]
+    if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        raise InputError(f"'{key}' must be a list of numbers")
+    return v
+
+
+def _run_batch(args, solve_line) -> int:
+    """Solve every line, print one JSON result (or error object) per line in order."""
+    bad = 0
+    failed = 0
+    for no, obj in _batch_lines(args.batch):
+        try:
+            if isinstance(obj, str):
+                raise InputError(obj)
+            sol = solve_line(obj)
+        except InputError as exc:
+            bad += 1
+            print(f"pcckit: error: {args.batch}:{no}: {exc}", file=sys.stderr)
+            print(json.dumps({"line": no, "error": str(exc)}), flush=True)
+            continue
+        failed += not sol.converged
+        rec = sol.to_json()
+        rec["line"] = no
+        if args.json:
+            print(json.dumps(rec), flush=True)
+        else:
+            print(f"line {no}:")
+            _print_solution(sol)
+    if bad:
+        return 2
+    return 1 if failed else 0
+
+
+def cmd_ik(args) -> int:
+    model = _model(args)
+    if args.batch:
+        if args.position or args.quaternion:
+            raise UsageError("--batch cannot be combined with --position/--quaternion")
+
+        def line(obj):
+            unknown = set(obj) - {"position", "quaternion"}
+            if unknown:
+                raise InputError(f"unknown key '{sorted(unknown)[0]}' (expected position, quaternion)")
+            t = Target.from_values(_numbers(obj, "position"), _numbers(obj, "quaternion", False))
+            return solve_ik(model, t, solver=args.solver)
+
+        return _run_batch(args, line)
+    if args.position is None:
+        raise UsageError("ik needs --position X Y Z (or --batch FILE)")
+    target = Target.from_values(args.position, args.quaternion)
+    sol = solve_ik(model, target, solver=args.solver)
+    if args.json:
+        print(json.dumps(sol.to_json()))
+    else:
+        _print_solution(sol)
+    return 0 if sol.converged else 1
+
+
+def cmd_fk(args) -> int:
+    model = _model(args)
+    if args.batch:
+        if args.imu:
+            raise UsageError("--batch cannot be combined with --imu")
+
+        def line(obj):
+            unknown = set(obj) - {"imu"}
+            if unknown:
+                raise InputError(f"unknown key '{sorted(unknown)[0]}' (expected imu)")
+            imu = obj.get("imu")
+            if not isinstance(imu, list) or not all(
+                isinstance(p, list) and len(p) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in p)
+                for p in imu
+            ):
+                raise InputError("'imu' must be a list of [roll, pitch] pairs")
+            return solve_fk(model, np.array(imu, dtype=float).ravel(), solver=args.solver)
+
+        return _run_batch(args, line)
+    if not args.imu:
+        raise UsageError(f"fk needs --imu with {2 * model.n_sections} values (roll pitch per disk), or --batch FILE")
+    sol = solve_fk(model, args.imu, solver=args.solver)
+    if args.json:
+        print(json.dumps(sol.to_json()))
+    else:
+        _print_solution(sol)
+    return 0 if sol.converged else 1
+
+
+def cmd_check_jacobians(args) -> int:
+    from .jacobian_check import TOLERANCE, check_jacobians
+
+    model = _model(args)
+    reports = check_jacobians(model, count=args.points, seed=args.seed)
+    ok = all(r.ok for r in reports)
+    if args.json:
+        print(json.dumps({"tolerance": TOLERANCE, "ok": ok, "functions": [r.__dict__ for r in reports]}))
+    else:
+        print(f"Exact Jacobians vs central differences (model {model.name}), tolerance {TOLERANCE:.0e} on the relative error")
+        print(f"{'function':24s} {'points':>6s} {'max abs err':>12s} {'max rel err':>12s}  result")
+        for r in reports:
+            print(f"{r.name:24s} {r.points:6d} {r.max_abs_error:12.3e} {r.max_rel_error:12.3e}  {'ok' if r.ok else 'FAIL'}")
+    return 0 if ok else 1
+
+
+def cmd_model_show(args) -> int:
+    model = _model(args)
+    if args.json:
+        print(json.dumps(model.to_dict()))
+        return 0
+    print(f"model {model.name}: {model.n_sections} sections, {model.n_tendons} tendons, "
+          f"total length {model.total_length:.4f} m")
+    print(f"  source {model.source}")
+    if model.description:
+        print(f"  {model.description}")
+    print("  section  length [m]  pitch radius [m]  max bending [rad]  tendon angles [deg]")
+    for i, s in enumerate(model.sections, 1):
+        print(f"  {i:7d}  {s.length:10.4f}  {s.pitch_radius:16.4f}  {s.max_bending:17.6f}  "
+              + ", ".join(f"{a:g}" for a in s.tendon_angles_deg))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="pcckit", description="Kinematics of tendon-driven continuum robots (PCC).")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+
+    def common(sp):
+        sp.add_argument("--model", metavar="FILE", help="robot model file or shipped model name (default: hku-triple)")
+        sp.add_argument("--json", action="store_true", help="print JSON (one object per result)")
+
+    ik = sub.add_parser("ik", help="inverse kinematics to a tip pose or position")
+    common(ik)
+    ik.add_argument("--position", nargs=3, type=float, metavar=("X", "Y", "Z"), help="tip position in m")
+    ik.add_argument("--quaternion", nargs=4, type=float, metavar=("W", "X", "Y", "Z"),
+                    help="tip orientation (normalised); omit for a position-only target")
+    ik.add_argument("--solver", choices=IK_SOLVERS, default="lm")
+    ik.add_argument("--batch", metavar="FILE.jsonl", help='one target a line: {"position": [..], "quaternion": [..]}')
+    ik.set_defaults(func=cmd_ik)
+
+    fk = sub.add_parser("fk", help="forward kinematics from end-disk roll and pitch")
+    common(fk)
+    fk.add_argument("--imu", nargs="+", type=float, metavar="ANGLE", help="roll pitch of each end disk in rad, base first")
+    fk.add_argument("--solver", choices=FK_SOLVERS, default="exact")
+    fk.add_argument("--batch", metavar="FILE.jsonl", help='one reading a line: {"imu": [[roll, pitch], ...]}')
+    fk.set_defaults(func=cmd_fk)
+
+    cj = sub.add_parser("check-jacobians", help="exact Jacobians against finite differences")
+    common(cj)
+    cj.add_argument("--points", type=int, default=40, help="random points per function (plus fixed straight ones)")
+    cj.add_argument("--seed", type=int, default=0)
+    cj.set_defaults(func=cmd_check_jacobians)
+
+    mdl = sub.add_parser("model", help="robot model files")
+    msub = mdl.add_subparsers(dest="model_command", parser_class=_Parser)
+    show = msub.add_parser("show", help="print a model")
+    common(show)
+    show.set_defaults(func=cmd_model_show)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if not hasattr(args, "func"):
+            parser.print_help()
+            return 2
+        return args.func(args)
+    except (UsageError, InputError, ModelError) as exc:
+        print(f"pcckit: error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        return 0
+    except KeyboardInterrupt:
+        print("pcckit: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

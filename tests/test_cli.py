@@ -1,0 +1,173 @@
+"""The command line: good and bad input, JSON schema, batch mode, exit codes."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pcckit.runtime.cli import main
+from pcckit.runtime.geometry import rotation_to_quaternion, to_bending
+
+from conftest import arr
+
+KEYS = {"converged", "iterations", "position_error", "orientation_error", "sections", "tendon_lengths", "tip", "residual"}
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def pose(fns, ab):
+    p, R = fns.tip_pose(to_bending(ab))
+    return list(arr(p).ravel()), list(rotation_to_quaternion(arr(R)))
+
+
+def test_ik_pose_json(capsys, fns):
+    p, q = pose(fns, [[0.5, 1.0], [0.3, -0.5], [0.8, 2.5]])
+    code, out, err = run(capsys, "ik", "--position", *map(str, p), "--quaternion", *map(str, q), "--json")
+    assert code == 0 and err == ""
+    res = json.loads(out)
+    assert KEYS <= res.keys() and res["converged"] is True
+    assert res["position_error"] < 1e-9 and res["orientation_error"] < 1e-9
+    np.testing.assert_allclose(res["tip"]["position"], p, atol=1e-9)
+    assert len(res["sections"]) == 3 and len(res["tendon_lengths"]) == 9
+    fwd = fns.tip_pose(to_bending([[s["alpha"], s["beta"]] for s in res["sections"]]))[0]
+    np.testing.assert_allclose(arr(fwd).ravel(), p, atol=1e-9)
+
+
+def test_ik_non_unit_quaternion_is_normalised(capsys, fns):
+    p, q = pose(fns, [[0.5, 1.0], [0.3, -0.5], [0.8, 2.5]])
+    code, out, _ = run(capsys, "ik", "--position", *map(str, p), "--quaternion", *[str(3 * x) for x in q], "--json")
+    assert code == 0 and json.loads(out)["orientation_error"] < 1e-9
+
+
+def test_ik_text_output(capsys):
+    code, out, _ = run(capsys, "ik", "--position", "0.1", "0.05", "0.3")
+    assert code == 0 and "converged" in out and "position error" in out
+
+
+def test_ik_unreachable_exit_1(capsys):
+    code, out, _ = run(capsys, "ik", "--position", "0", "0", "0.5", "--json")
+    res = json.loads(out)
+    assert code == 1 and res["converged"] is False and math.isfinite(res["position_error"])
+
+
+@pytest.mark.parametrize(
+    "argv, msg",
+    [
+        (["ik", "--position", "1", "2"], "expected 3"),
+        (["ik", "--position", "0", "nan", "0.3"], "finite"),
+        (["ik", "--position", "0", "inf", "0.3"], "finite"),
+        (["ik", "--position", "0", "0", "0.3", "--quaternion", "0", "0", "0", "0"], "zero length"),
+        (["ik", "--position", "0", "0", "x"], "invalid float"),
+        (["ik"], "needs --position"),
+        (["ik", "--position", "0", "0", "0.3", "--model", "/nonexistent.toml"], "cannot read"),
+        (["ik", "--position", "0", "0", "0.3", "--solver", "magic"], "invalid choice"),
+        (["fk", "--imu", "0.1", "0.2"], "expected 6"),
+        (["fk", "--imu", "0.1", "0.2", "0", "0", "0", "nan"], "finite"),
+        (["fk"], "needs --imu"),
+    ],
+)
+def test_bad_input_one_line_exit_2(capsys, argv, msg):
+    code, out, err = run(capsys, *argv)
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and err.startswith("pcckit: error:") and msg in err
+
+
+def test_fk_json(capsys, fns):
+    u = to_bending([[0.4, 0.1], [0.7, -2.0], [0.2, 1.0]])
+    rp = arr(fns.imu_roll_pitch(u)).ravel()
+    code, out, _ = run(capsys, "fk", "--imu", *map(str, rp), "--json")
+    res = json.loads(out)
+    assert code == 0 and KEYS <= res.keys() and res["residual"] < 1e-12
+    np.testing.assert_allclose(to_bending([[s["alpha"], s["beta"]] for s in res["sections"]]), u, atol=1e-9)
+    np.testing.assert_allclose(res["tip"]["position"], arr(fns.tip_pose(u)[0]).ravel(), atol=1e-9)
+
+
+def test_ik_batch_keeps_order_and_reports_bad_lines(capsys, tmp_path, fns):
+    p1, q1 = pose(fns, [[0.5, 1.0], [0.3, -0.5], [0.8, 2.5]])
+    p2, _ = pose(fns, [[0.2, 0.0], [0.9, 1.5], [0.1, -1.0]])
+    lines = [
+        json.dumps({"position": p1, "quaternion": q1}),
+        "",
+        json.dumps({"position": p2}),
+        "{not json",
+        json.dumps({"position": [0, 0]}),
+        json.dumps({"position": p2, "colour": 1}),
+    ]
+    f = tmp_path / "targets.jsonl"
+    f.write_text("\n".join(lines) + "\n")
+    code, out, err = run(capsys, "ik", "--batch", str(f), "--json")
+    recs = [json.loads(x) for x in out.splitlines()]
+    assert code == 2
+    assert [r["line"] for r in recs] == [1, 3, 4, 5, 6]
+    assert recs[0]["converged"] and recs[1]["converged"] and recs[1]["orientation_error"] is None
+    np.testing.assert_allclose(recs[1]["tip"]["position"], p2, atol=1e-9)
+    assert "error" in recs[2] and "bad JSON" in recs[2]["error"]
+    assert f"{f}:4:" in err and f"{f}:5:" in err and f"{f}:6:" in err and ":1:" not in err
+
+
+def test_fk_batch(capsys, tmp_path, fns):
+    rows = []
+    us = [to_bending([[0.1 * k, 0.3 * k], [0.2, -0.1 * k], [0.05 * k, 1.0]]) for k in range(1, 5)]
+    for u in us:
+        rp = arr(fns.imu_roll_pitch(u)).reshape(-1, 2)
+        rows.append(json.dumps({"imu": rp.tolist()}))
+    f = tmp_path / "imu.jsonl"
+    f.write_text("\n".join(rows))
+    code, out, _ = run(capsys, "fk", "--batch", str(f), "--json")
+    assert code == 0
+    for line, u in zip(out.splitlines(), us):
+        res = json.loads(line)
+        np.testing.assert_allclose(to_bending([[s["alpha"], s["beta"]] for s in res["sections"]]), u, atol=1e-9)
+
+
+def test_batch_unreadable_file(capsys, tmp_path):
+    code, out, err = run(capsys, "fk", "--batch", str(tmp_path / "missing.jsonl"), "--json")
+    assert code == 2 and "cannot read" in err and err.count("\n") == 1
+
+
+def test_check_jacobians_passes(capsys):
+    code, out, _ = run(capsys, "check-jacobians", "--points", "10", "--json")
+    res = json.loads(out)
+    assert code == 0 and res["ok"]
+    names = {f["name"] for f in res["functions"]}
+    assert {"fk_residual", "ik_pose_residual", "ik_position_residual", "tendon_lengths", "ik_paper"} <= names
+    assert all(f["max_rel_error"] < 1e-6 for f in res["functions"])
+
+
+def test_check_jacobians_catches_a_wrong_jacobian(model):
+    """The checker is not vacuous: a Jacobian off by 1e-4 in one entry is reported."""
+    from pcckit.runtime.jacobian_check import check_jacobians
+    from pcckit.symbolic import model_functions
+
+    f = model_functions(model).tendon_lengths
+
+    def wrong(u):
+        l, J = f(u)
+        J = arr(J)
+        J[0, 0] += 1e-4
+        return l, J
+
+    reports = {r.name: r for r in check_jacobians(model, count=3, evaluators={"tendon_lengths": wrong})}
+    assert not reports["tendon_lengths"].ok and reports["fk_residual"].ok
+
+
+def test_model_show(capsys, tmp_path):
+    code, out, _ = run(capsys, "model", "show", "--json")
+    res = json.loads(out)
+    assert code == 0 and res["name"] == "hku-triple" and res["n_sections"] == 3
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[[sections]]\nlength = 0\npitch_radius = 0.01\ntendon_angles_deg = [0, 180]\nmax_bending = 1\n')
+    code, out, err = run(capsys, "model", "show", "--model", str(bad))
+    assert code == 2 and "sections[0].length" in err and str(bad) in err
+
+
+def test_console_script_no_traceback():
+    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "fk", "--imu", "nan"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr and proc.stderr.startswith("pcckit: error:")
