@@ -31,6 +31,15 @@ def eq1(a, b):
     )
 
 
+def eq8(a, b, L=0.12):
+    """eq. (8) as printed; its 0/0 at alpha -> 0 taken by the limit below 1e-4 (series to 1e-20)."""
+    if a < 1e-4:
+        v, s = a / 2 - a**3 / 24, 1 - a**2 / 6 + a**4 / 120
+    else:
+        v, s = (1 - math.cos(a)) / a, math.sin(a) / a
+    return L * np.array([v * math.sin(b), v * math.cos(b), s])
+
+
 def rodrigues(axis, angle):
     k = np.asarray(axis, float) / np.linalg.norm(axis)
     K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
@@ -110,10 +119,7 @@ def test_tip_pose_is_chain_of_eq1_eq8(fns, alphas, betas):
     R = np.eye(3)
     p = np.zeros(3)
     for a, b in zip(alphas, betas):
-        t = np.zeros(3) if a == 0 else 0.12 / a * np.array([(1 - math.cos(a)) * math.sin(b), (1 - math.cos(a)) * math.cos(b), math.sin(a)])
-        if a == 0:
-            t[2] = 0.12
-        p = p + R @ t
+        p = p + R @ eq8(a, b)
         R = R @ eq1(a, b)
     pt, Rt = fns.tip_pose(to_bending(np.column_stack([alphas, betas])))
     np.testing.assert_allclose(arr(pt).ravel(), p, atol=1e-13)
@@ -147,12 +153,10 @@ def test_tendon_lengths_against_discretised_arc(model, fns, alphas, betas):
                 for s in range(1, steps + 1):
                     f = s / steps
                     aa = a * f
-                    t = (np.array([0, 0, 0.12 * f]) if aa == 0 else
-                         0.12 * f / aa * np.array([(1 - math.cos(aa)) * math.sin(b), (1 - math.cos(aa)) * math.cos(b), math.sin(aa)]))
-                    q = p + R @ (t + eq1(aa, b) @ off)
+                    q = p + R @ (eq8(aa, b, 0.12 * f) + eq1(aa, b) @ off)
                     total += np.linalg.norm(q - prev)
                     prev = q
-                p = p + R @ (np.array([0, 0, 0.12]) if a == 0 else 0.12 / a * np.array([(1 - math.cos(a)) * math.sin(b), (1 - math.cos(a)) * math.cos(b), math.sin(a)]))
+                p = p + R @ eq8(a, b)
                 R = R @ eq1(a, b)
             assert abs(total - lengths[k]) < 2e-6
             k += 1

@@ -32,8 +32,9 @@ def test_fk_round_trip(model, fns, ab):
     rp = arr(fns.imu_roll_pitch(u)).ravel()
     sol = solve_fk(model, rp)
     assert sol.converged
-    # the fitted configuration reproduces the readings exactly
-    np.testing.assert_allclose(arr(fns.imu_roll_pitch(sol.u)).ravel(), rp, atol=1e-12)
+    # the fitted configuration reproduces the readings exactly (compared as tilt directions:
+    # roll is undefined at pitch = +-90 degrees)
+    np.testing.assert_allclose(arr(fns.imu_gravity(sol.u)).ravel(), gravity_from_roll_pitch(rp), atol=1e-12)
     # and is the configuration itself wherever the readings determine it
     # (a bend about the gravity direction is invisible to an accelerometer)
     assume(observability(fns, u) > 1e-3)

@@ -196,6 +196,15 @@ def _solve_lm(model, target, u0, settings) -> Solution:
             best_u, best_cost = out.u, cost
         if out.status == "done":
             return _solution(model, fns, out.u, target, "lm", total, attempt, settings)
+    # no attempt converged: polish the best one with a larger budget (slow convergence near
+    # singular configurations looks like a stall within one attempt's budget)
+    start = best_u
+    if target.rotation is None:
+        start = levenberg_marquardt(lambda u: evaluate_reg(u, u0), best_u, lambda u, r: False, settings.max_iter, radii).u
+    out = levenberg_marquardt(evaluate, start, done, 4 * settings.max_iter, radii)
+    total += out.iterations
+    if out.status == "done" or float(out.r @ out.r) < best_cost:
+        best_u = out.u
     return _solution(
         model, fns, best_u, target, "lm", total, attempts - 1, settings,
         "target not reached: it may lie outside the workspace or the bending bounds",

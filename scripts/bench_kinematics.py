@@ -1,0 +1,149 @@
+#!/usr/bin/env python3
+"""Benchmark: IK and FK solvers of pcckit.runtime on the same random reachable targets, one run.
+
+Targets are tip poses of random configurations within the bending bounds (alpha uniform in the
+disk |u_i| <= max_bending, 10 % of them near-straight with alpha in [1e-8, 1e-2]), each solved
+from the straight start. Success: position error <= 1e-6 m and orientation error <= 1e-6 rad.
+
+    python scripts/bench_kinematics.py [--n 10000] [--ipopt-n N] [--out docs/bench/kinematics.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import time
+
+import numpy as np
+
+from pcckit.runtime.fk import solve_fk
+from pcckit.runtime.geometry import rotation_to_quaternion, to_bending
+from pcckit.runtime.ik import IKSettings, Target, solve_ik, solve_ik_paper_batch
+from pcckit.symbolic import load_model, model_functions
+
+SUCCESS_TOL = 1e-6
+
+
+def random_configs(model, n, rng, near_straight=0.1):
+    radii = np.array(model.max_bending)
+    k = model.n_sections
+    alpha = radii * np.sqrt(rng.uniform(0, 1, (n, k)))
+    m = int(near_straight * n)
+    alpha[:m] = 10 ** rng.uniform(-8, -2, (m, k))
+    beta = rng.uniform(-math.pi, math.pi, (n, k))
+    return np.array([to_bending(np.column_stack([a, b])) for a, b in zip(alpha, beta)])
+
+
+def summarise(name, sols, seconds):
+    ok = np.array([s.position_error <= SUCCESS_TOL and (s.orientation_error or 0.0) <= SUCCESS_TOL for s in sols])
+    it = np.array([s.iterations for s in sols])
+    return {
+        "solver": name,
+        "targets": len(sols),
+        "success_rate": float(ok.mean()),
+        "iterations_median": float(np.median(it)),
+        "iterations_p99": float(np.percentile(it, 99)),
+        "time_per_solve_s": seconds / len(sols),
+        "median_position_error": float(np.median([s.position_error for s in sols])),
+    }
+
+
+def timed_each(fn, items):
+    out, times = [], []
+    for x in items:
+        t = time.perf_counter()
+        out.append(fn(x))
+        times.append(time.perf_counter() - t)
+    return out, np.array(times)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=10000)
+    ap.add_argument("--ipopt-n", type=int, default=None, help="IPOPT on the first N targets (default: all)")
+    ap.add_argument("--fk-paper-n", type=int, default=200, help="paper Algorithm 1 FK on the first N readings")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args()
+
+    model = load_model()
+    fns = model_functions(model)
+    rng = np.random.default_rng(args.seed)
+    configs = random_configs(model, args.n, rng)
+    targets = []
+    for u in configs:
+        p, R = fns.tip_pose(u)
+        targets.append(Target(np.asarray(p, float).ravel(), np.asarray(R, float)))
+
+    rows = []
+    sols, times = timed_each(lambda t: solve_ik(model, t, "lm"), targets)
+    row = summarise("lm", sols, times.sum())
+    row["time_median_s"], row["time_p99_s"] = float(np.median(times)), float(np.percentile(times, 99))
+    row["restarts_max"] = int(max(s.restarts for s in sols))
+    rows.append(row)
+    print(f"lm done: {row['success_rate']:.4%}", file=sys.stderr)
+
+    t0 = time.perf_counter()
+    paper = solve_ik_paper_batch(model, targets, IKSettings())
+    rows.append(summarise("paper-gd", paper, time.perf_counter() - t0))
+    rows[-1]["note"] = "vectorised over all targets; time is total / targets; 5000-iteration budget, mu = 0.0515"
+    print("paper-gd done", file=sys.stderr)
+
+    n_ip = args.ipopt_n or args.n
+    sols, times = timed_each(lambda t: solve_ik(model, t, "ipopt"), targets[:n_ip])
+    row = summarise("ipopt", sols, times.sum())
+    row["time_median_s"], row["time_p99_s"] = float(np.median(times)), float(np.percentile(times, 99))
+    rows.append(row)
+    print("ipopt done", file=sys.stderr)
+
+    # FK on simulated IMU readings of the same configurations
+    readings = [np.asarray(fns.imu_roll_pitch(u), float).ravel() for u in configs]
+    fk_rows = []
+    for name, items in (("exact", readings), ("paper-gd", readings[: args.fk_paper_n])):
+        sols, times = timed_each(lambda r: solve_fk(model, r, solver=name), items)
+        tilt = np.array([s.orientation_error for s in sols])
+        cfg_err = np.array([np.max(np.abs(s.u - u)) for s, u in zip(sols, configs)])
+        fk_rows.append({
+            "solver": name,
+            "readings": len(items),
+            "tilt_error_max_rad": float(tilt.max()),
+            "tilt_success_rate": float(np.mean(tilt <= SUCCESS_TOL)),
+            "config_error_median": float(np.median(cfg_err)),
+            "config_error_p99": float(np.percentile(cfg_err, 99)),
+            "iterations_median": float(np.median([s.iterations for s in sols])),
+            "time_median_s": float(np.median(times)),
+        })
+
+    result = {
+        "machine": platform.platform(),
+        "python": platform.python_version(),
+        "targets": args.n,
+        "seed": args.seed,
+        "success_tolerance": SUCCESS_TOL,
+        "ik": rows,
+        "fk": fk_rows,
+    }
+    lm = rows[0]
+    for r in rows:
+        r["time_ratio_vs_lm"] = r["time_per_solve_s"] / lm["time_per_solve_s"]
+    print("| IK solver | targets | success | iterations median | p99 | time per solve | vs lm |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['solver']} | {r['targets']} | {r['success_rate']:.2%} | {r['iterations_median']:.0f} | "
+              f"{r['iterations_p99']:.0f} | {r['time_per_solve_s'] * 1e3:.2f} ms | {r['time_ratio_vs_lm']:.1f}x |")
+    print()
+    print("| FK solver | readings | tilt error max | config error median | p99 | iterations median | time median |")
+    print("|---|---|---|---|---|---|---|")
+    for r in fk_rows:
+        print(f"| {r['solver']} | {r['readings']} | {r['tilt_error_max_rad']:.1e} | {r['config_error_median']:.1e} | "
+              f"{r['config_error_p99']:.1e} | {r['iterations_median']:.0f} | {r['time_median_s'] * 1e6:.0f} us |")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(result, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
