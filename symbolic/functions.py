@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import casadi as ca
+import numpy as np
 
 from . import kinematics as kin
 from .model import RobotModel
@@ -169,6 +170,23 @@ class ModelFunctions:
             "ik_paper": (self.ik_paper, 0),
             "tendon_lengths": (self.tendon_lengths, 0),
         }
+
+
+@lru_cache(maxsize=None)
+def ik_start_table(model: RobotModel, count: int = 64) -> np.ndarray:
+    """Deterministic IK start configurations (bending vectors) within the bounds; row 0 is straight.
+
+    Shared by the Python and the generated C solvers so both restart from the same points.
+    """
+    rng = np.random.default_rng(20240917)
+    n = model.n_sections
+    radii = np.array(model.max_bending)
+    rows = [np.zeros(2 * n)]
+    for _ in range(count - 1):
+        alpha = radii * np.sqrt(rng.uniform(0, 1, n)) * 0.9
+        beta = rng.uniform(-math.pi, math.pi, n)
+        rows.append(np.column_stack([alpha * np.sin(beta), alpha * np.cos(beta)]).ravel())
+    return np.array(rows)
 
 
 _CACHE: dict[RobotModel, ModelFunctions] = {}

@@ -116,6 +116,53 @@ def _run_batch(args, solve_line) -> int:
     return 1 if failed else 0
 
 
+def _c_batch(args, model, kind) -> int:
+    """Batch mode on the C backend: validate every line, then one C call for the whole batch."""
+    from .fk import check_imu
+
+    if kind == "ik" and args.solver == "ipopt":
+        raise UsageError("--solver ipopt has no C backend (use lm or paper-gd)")
+    lib = _c_library(model)
+    items, bad = [], 0
+    for no, obj in _batch_lines(args.batch):
+        try:
+            if isinstance(obj, str):
+                raise InputError(obj)
+            allowed = {"position", "quaternion"} if kind == "ik" else {"imu"}
+            unknown = set(obj) - allowed
+            if unknown:
+                raise InputError(f"unknown key '{sorted(unknown)[0]}' (expected {', '.join(sorted(allowed))})")
+            if kind == "ik":
+                items.append((no, Target.from_values(_numbers(obj, "position"), _numbers(obj, "quaternion", False))))
+            else:
+                imu = obj.get("imu")
+                if not isinstance(imu, list) or not all(isinstance(p, list) and len(p) == 2 for p in imu):
+                    raise InputError("'imu' must be a list of [roll, pitch] pairs")
+                items.append((no, check_imu(model, np.array(imu, dtype=float).ravel()).ravel()))
+        except (InputError, ValueError, TypeError) as exc:
+            bad += 1
+            print(f"pcckit: error: {args.batch}:{no}: {exc}", file=sys.stderr)
+            items.append((no, str(exc)))
+    good = [(no, x) for no, x in items if not isinstance(x, str)]
+    sols = (lib.ik_batch if kind == "ik" else lib.fk_batch)([x for _, x in good], args.solver) if good else []
+    by_line = {no: s for (no, _), s in zip(good, sols)}
+    failed = 0
+    for no, x in items:
+        if isinstance(x, str):
+            print(json.dumps({"line": no, "error": x}), flush=True)
+            continue
+        sol = by_line[no]
+        failed += not sol.converged
+        rec = sol.to_json()
+        rec["line"] = no
+        if args.json:
+            print(json.dumps(rec), flush=True)
+        else:
+            print(f"line {no}:")
+            _print_solution(sol)
+    return 2 if bad else (1 if failed else 0)
+
+
 def cmd_ik(args) -> int:
     model = _model(args)
     if args.batch:
@@ -129,11 +176,18 @@ def cmd_ik(args) -> int:
             t = Target.from_values(_numbers(obj, "position"), _numbers(obj, "quaternion", False))
             return solve_ik(model, t, solver=args.solver)
 
+        if args.backend == "c":
+            return _c_batch(args, model, "ik")
         return _run_batch(args, line)
     if args.position is None:
         raise UsageError("ik needs --position X Y Z (or --batch FILE)")
     target = Target.from_values(args.position, args.quaternion)
-    sol = solve_ik(model, target, solver=args.solver)
+    if args.backend == "c":
+        if args.solver == "ipopt":
+            raise UsageError("--solver ipopt has no C backend (use lm or paper-gd)")
+        sol = _c_library(model).ik(target, args.solver)
+    else:
+        sol = solve_ik(model, target, solver=args.solver)
     if args.json:
         print(json.dumps(sol.to_json()))
     else:
@@ -159,10 +213,17 @@ def cmd_fk(args) -> int:
                 raise InputError("'imu' must be a list of [roll, pitch] pairs")
             return solve_fk(model, np.array(imu, dtype=float).ravel(), solver=args.solver)
 
+        if args.backend == "c":
+            return _c_batch(args, model, "fk")
         return _run_batch(args, line)
     if not args.imu:
         raise UsageError(f"fk needs --imu with {2 * model.n_sections} values (roll pitch per disk), or --batch FILE")
-    sol = solve_fk(model, args.imu, solver=args.solver)
+    if args.backend == "c":
+        from .fk import check_imu
+
+        sol = _c_library(model).fk(check_imu(model, args.imu).ravel(), args.solver)
+    else:
+        sol = solve_fk(model, args.imu, solver=args.solver)
     if args.json:
         print(json.dumps(sol.to_json()))
     else:
@@ -174,7 +235,13 @@ def cmd_check_jacobians(args) -> int:
     from .jacobian_check import TOLERANCE, check_jacobians
 
     model = _model(args)
-    reports = check_jacobians(model, count=args.points, seed=args.seed)
+    evaluators = None
+    if args.backend == "c":
+        lib = _c_library(model)
+        evaluators = {name: (lambda *a, _n=name: lib.evaluate(_n, *a)) for name in
+                      ("fk_residual", "fk_section_paper", "ik_pose_residual", "ik_position_residual", "ik_paper",
+                       "tendon_lengths")}
+    reports = check_jacobians(model, count=args.points, seed=args.seed, evaluators=evaluators)
     ok = all(r.ok for r in reports)
     if args.json:
         print(json.dumps({"tolerance": TOLERANCE, "ok": ok, "functions": [r.__dict__ for r in reports]}))
@@ -184,6 +251,33 @@ def cmd_check_jacobians(args) -> int:
         for r in reports:
             print(f"{r.name:24s} {r.points:6d} {r.max_abs_error:12.3e} {r.max_rel_error:12.3e}  {'ok' if r.ok else 'FAIL'}")
     return 0 if ok else 1
+
+
+def cmd_generate(args) -> int:
+    from pcckit.codegen.generate import PRECISIONS, check, default_output_dir, generate
+
+    model = _model(args)
+    out = Path(args.out) if args.out else default_output_dir(model)
+    if args.check:
+        differ = check(model, out)
+        if differ:
+            print(f"pcckit: generated C is stale (regenerate with 'pcckit generate'): {', '.join(differ)}", file=sys.stderr)
+            return 1
+        print(f"{out}: up to date")
+        return 0
+    precisions = PRECISIONS if args.precision == "both" else (args.precision,)
+    for f in generate(model, out, precisions):
+        print(f)
+    return 0
+
+
+def _c_library(model):
+    from .clib import BuildError, load
+
+    try:
+        return load(model, "double")
+    except BuildError as exc:
+        raise UsageError(f"{str(exc).splitlines()[0]} (build it with: cmake -S runtime -B build && cmake --build build)") from None
 
 
 def cmd_model_show(args) -> int:
@@ -218,6 +312,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="tip orientation (normalised); omit for a position-only target")
     ik.add_argument("--solver", choices=IK_SOLVERS, default="lm")
     ik.add_argument("--batch", metavar="FILE.jsonl", help='one target a line: {"position": [..], "quaternion": [..]}')
+    ik.add_argument("--backend", choices=("python", "c"), default="python",
+                    help="python (CasADi) or c (the generated C runtime, built on first use)")
     ik.set_defaults(func=cmd_ik)
 
     fk = sub.add_parser("fk", help="forward kinematics from end-disk roll and pitch")
@@ -225,13 +321,23 @@ def build_parser() -> argparse.ArgumentParser:
     fk.add_argument("--imu", nargs="+", type=float, metavar="ANGLE", help="roll pitch of each end disk in rad, base first")
     fk.add_argument("--solver", choices=FK_SOLVERS, default="exact")
     fk.add_argument("--batch", metavar="FILE.jsonl", help='one reading a line: {"imu": [[roll, pitch], ...]}')
+    fk.add_argument("--backend", choices=("python", "c"), default="python")
     fk.set_defaults(func=cmd_fk)
 
     cj = sub.add_parser("check-jacobians", help="exact Jacobians against finite differences")
     common(cj)
     cj.add_argument("--points", type=int, default=40, help="random points per function (plus fixed straight ones)")
     cj.add_argument("--seed", type=int, default=0)
+    cj.add_argument("--backend", choices=("python", "c"), default="python",
+                    help="check CasADi's Jacobians (python) or the compiled double-precision C (c)")
     cj.set_defaults(func=cmd_check_jacobians)
+
+    gen = sub.add_parser("generate", help="generate C for a robot model")
+    gen.add_argument("--model", metavar="FILE", help="robot model file or shipped model name (default: hku-triple)")
+    gen.add_argument("--out", metavar="DIR", help="output folder (default: generated/<model name>)")
+    gen.add_argument("--precision", choices=("double", "float", "both"), default="both")
+    gen.add_argument("--check", action="store_true", help="regenerate to a temporary folder and fail on any difference")
+    gen.set_defaults(func=cmd_generate)
 
     mdl = sub.add_parser("model", help="robot model files")
     msub = mdl.add_subparsers(dest="model_command", parser_class=_Parser)

@@ -21,6 +21,7 @@ import casadi as ca
 import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
+from pcckit.symbolic.functions import ik_start_table
 
 from .fk import InputError
 from .geometry import paper_to_alpha_beta, quaternion_to_rotation, rotation_angle_between, to_bending
@@ -69,20 +70,6 @@ class Target:
         except ValueError as exc:
             raise InputError(str(exc)) from None
         return cls(p, R)
-
-
-@lru_cache(maxsize=None)
-def restart_table(model: RobotModel, count: int = 64) -> np.ndarray:
-    """Deterministic start configurations (bending vectors) within the bounds; row 0 is straight."""
-    rng = np.random.default_rng(20240917)
-    n = model.n_sections
-    radii = np.array(model.max_bending)
-    rows = [np.zeros(2 * n)]
-    for _ in range(count - 1):
-        alpha = radii * np.sqrt(rng.uniform(0, 1, n)) * 0.9
-        beta = rng.uniform(-math.pi, math.pi, n)
-        rows.append(to_bending(np.column_stack([alpha, beta])))
-    return np.array(rows)
 
 
 def _np(x):
@@ -178,7 +165,7 @@ def _solve_lm(model, target, u0, settings) -> Solution:
 
     total = 0
     best_u, best_cost = u0, math.inf
-    starts = restart_table(model)
+    starts = ik_start_table(model)
     attempts = min(settings.max_restarts + 1, len(starts))
     for attempt in range(attempts):
         s = u0 if attempt == 0 else starts[attempt]

@@ -1,0 +1,126 @@
+/*
+ * pcckit C runtime: FK and IK solvers for one generated robot model.
+ *
+ * Compile runtime/src/pcckit.c together with one generated model folder (pcc_model.h and
+ * pcc_functions_<precision>.c on the include path); define PCC_FLOAT for single precision.
+ *
+ * Style: a const model (pcc_model), caller-owned work memory of compile-time size (pcc_work),
+ * settings (pcc_settings), and an info struct per solve (pcc_info). No dynamic memory, no
+ * recursion, no global mutable state, bounded iteration counts. Every entry point returns a
+ * status code; NaN or infinite input returns PCC_ERR_INPUT and writes zeros, never NaN.
+ *
+ * Configurations are stacked bending vectors u_i = alpha_i (sin beta_i, cos beta_i), i = 1..N;
+ * pcc_to_alpha_beta converts to (alpha >= 0, beta). Rotations are 3x3 column-major.
+ */
+#ifndef PCCKIT_H
+#define PCCKIT_H
+
+#ifdef PCC_FLOAT
+typedef float pcc_real;
+#define PCC_R(x) x##f
+#else
+typedef double pcc_real;
+#define PCC_R(x) x
+#endif
+
+#include "pcc_model.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* largest residual: FK 3N rows, 6-DOF IK 12 rows, regularised position IK 3 + 2N rows */
+#define PCC_MAX2(a, b) ((a) > (b) ? (a) : (b))
+#define PCC_NR PCC_MAX2(PCC_MAX2(3 * PCC_N_SECTIONS, 12), 3 + PCC_NU)
+
+enum pcc_status {
+    PCC_OK = 0,              /* converged */
+    PCC_NOT_CONVERGED = 1,   /* best result written, tolerance not met (e.g. unreachable target) */
+    PCC_ERR_INPUT = -1,      /* NaN, infinity or zero-length quaternion in the input */
+    PCC_ERR_ARGUMENT = -2,   /* NULL pointer or invalid settings */
+    PCC_ERR_EVAL = -3        /* a generated function failed */
+};
+
+enum pcc_algorithm {
+    PCC_ALG_DEFAULT = 0,     /* FK: closed form + Gauss-Newton; IK: bounded LM with restarts */
+    PCC_ALG_PAPER = 1        /* the paper's Algorithm 1 (FK) / Algorithm 2 (IK) gradient descent */
+};
+
+typedef struct {
+    int n_sections, nu, n_tendons, n_starts;
+    pcc_real total_length;                       /* m; divides position errors in the IK residual */
+    pcc_real section_length[PCC_N_SECTIONS];     /* m */
+    pcc_real max_bending[PCC_N_SECTIONS];        /* rad */
+    pcc_real starts[PCC_N_STARTS][PCC_NU];       /* IK restart table, row 0 straight */
+} pcc_model;
+
+typedef struct {
+    int algorithm;              /* enum pcc_algorithm */
+    int max_iter;               /* LM trial steps per attempt */
+    int max_restarts;           /* IK restarts from the start table */
+    int paper_max_iter;         /* gradient-descent iterations for PCC_ALG_PAPER */
+    pcc_real position_tol;      /* m */
+    pcc_real orientation_tol;   /* rad */
+    pcc_real fk_tol;            /* FK residual norm */
+} pcc_settings;
+
+typedef struct {
+    int status;                 /* enum pcc_status */
+    int iterations;
+    int restarts;
+    pcc_real position_error;    /* IK: m; FK: 0 */
+    pcc_real orientation_error; /* IK: rad (0 for position-only); FK: worst disk tilt error, rad */
+    pcc_real residual;
+} pcc_info;
+
+typedef struct {
+    pcc_real u[PCC_NU], u_trial[PCC_NU], best[PCC_NU], anchor[PCC_NU];
+    pcc_real r[PCC_NR], r_trial[PCC_NR];
+    pcc_real J[PCC_NR * PCC_NU], J_trial[PCC_NR * PCC_NU];
+    pcc_real H[PCC_NU * PCC_NU], g[PCC_NU], du[PCC_NU];
+    pcc_real target[12];        /* p_d (3) then R_d (9, column-major) or g_meas (3N) */
+    pcc_real tmp[PCC_MAX2(3 * PCC_N_SECTIONS, 12)];
+    const pcc_real *arg[PCC_SZ_ARG];
+    pcc_real *res[PCC_SZ_RES];
+    int iw[PCC_SZ_IW];
+    pcc_real w[PCC_SZ_W];
+} pcc_work;
+
+/* The generated model (constants from pcc_model.h). */
+const pcc_model *pcc_default_model(void);
+void pcc_default_settings(pcc_settings *settings);
+unsigned long pcc_work_size(void);   /* sizeof(pcc_work), for bindings */
+const char *pcc_model_name(void);
+int pcc_real_size(void);             /* sizeof(pcc_real) */
+
+/* IK to a tip position p_d[3] and rotation R_d[9] (column-major), or position only when R_d is
+ * NULL. u0[NU] is the start (NULL = straight); u_out[NU] receives the configuration. */
+int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const pcc_real *p_d,
+                 const pcc_real *R_d, const pcc_real *u0, pcc_real *u_out, pcc_info *info);
+
+/* IK on count targets: p_d[3 count], R_d[9 count] or NULL, u_out[NU count], info[count]; each
+ * from the straight start. Returns PCC_OK when all converged, else the worst status. */
+int pcc_ik_solve_batch(const pcc_model *m, const pcc_settings *s, pcc_work *w, int count,
+                       const pcc_real *p_d, const pcc_real *R_d, pcc_real *u_out, pcc_info *info);
+
+/* FK from roll and pitch of every end disk, imu[2N] = (roll_1, pitch_1, ...), rad. */
+int pcc_fk_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const pcc_real *imu,
+                 pcc_real *u_out, pcc_info *info);
+int pcc_fk_solve_batch(const pcc_model *m, const pcc_settings *s, pcc_work *w, int count,
+                       const pcc_real *imu, pcc_real *u_out, pcc_info *info);
+
+/* Maps of a configuration u[NU]. */
+int pcc_tip_pose(pcc_work *w, const pcc_real *u, pcc_real *p, pcc_real *R);
+int pcc_tendon_lengths(pcc_work *w, const pcc_real *u, pcc_real *lengths);
+int pcc_to_alpha_beta(const pcc_real *u, pcc_real *alpha_beta);
+
+/* Direct evaluation of a generated function by index (0 .. pcc_n_functions()-1), as the
+ * bindings' parity tests and Jacobian checks use it; outputs dense, column-major. */
+int pcc_n_functions(void);
+const char *pcc_function_name(int index);
+int pcc_function_eval(pcc_work *w, int index, const pcc_real *const *inputs, pcc_real *const *outputs);
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* PCCKIT_H */

@@ -1,0 +1,526 @@
+/* pcckit C runtime: model-independent FK/IK solvers around one generated model (see pcckit.h).
+ * The algorithms mirror pcckit.runtime (Python) step for step. */
+#include "pcckit.h"
+
+#include <math.h>
+#include <stddef.h>
+
+#ifdef PCC_FLOAT
+#include "pcc_functions_float.h"
+#define P_SQRT sqrtf
+#define P_SIN sinf
+#define P_COS cosf
+#define P_ATAN2 atan2f
+#define P_ASIN asinf
+#define P_FABS fabsf
+#define GRAD_TOL PCC_R(1e-12)
+#define FK_STATIONARY PCC_R(1e-5)
+#define DEFAULT_PTOL PCC_R(1e-6)
+#define DEFAULT_OTOL PCC_R(1e-5)
+#define DEFAULT_FKTOL PCC_R(1e-6)
+#else
+#include "pcc_functions_double.h"
+#define P_SQRT sqrt
+#define P_SIN sin
+#define P_COS cos
+#define P_ATAN2 atan2
+#define P_ASIN asin
+#define P_FABS fabs
+#define GRAD_TOL PCC_R(1e-15)
+#define FK_STATIONARY PCC_R(1e-10)
+#define DEFAULT_PTOL PCC_R(1e-9)
+#define DEFAULT_OTOL PCC_R(1e-9)
+#define DEFAULT_FKTOL PCC_R(1e-12)
+#endif
+
+#define LAMBDA_INIT PCC_R(1e-3)
+#define LAMBDA_MIN PCC_R(1e-12)
+#define LAMBDA_MAX PCC_R(1e10)
+#define REGULARISATION PCC_R(1e-3)
+#define PAPER_MU PCC_R(0.0515)
+#define PAPER_EPS PCC_R(0.05)
+#define FK_MAX_ITER 50
+#define NU PCC_NU
+#define NS PCC_N_SECTIONS
+
+typedef int (*casadi_fn)(const casadi_real **, casadi_real **, casadi_int *, casadi_real *, int);
+
+static const pcc_model MODEL = {
+    PCC_N_SECTIONS, PCC_NU, PCC_N_TENDONS, PCC_N_STARTS, PCC_TOTAL_LENGTH,
+    PCC_SECTION_LENGTHS, PCC_MAX_BENDING, PCC_STARTS};
+
+const pcc_model *pcc_default_model(void) { return &MODEL; }
+unsigned long pcc_work_size(void) { return (unsigned long)sizeof(pcc_work); }
+const char *pcc_model_name(void) { return PCC_MODEL_NAME; }
+int pcc_real_size(void) { return (int)sizeof(pcc_real); }
+
+void pcc_default_settings(pcc_settings *s) {
+    if (!s) return;
+    s->algorithm = PCC_ALG_DEFAULT;
+    s->max_iter = 60;
+    s->max_restarts = 24;
+    s->paper_max_iter = 5000;
+    s->position_tol = DEFAULT_PTOL;
+    s->orientation_tol = DEFAULT_OTOL;
+    s->fk_tol = DEFAULT_FKTOL;
+}
+
+/* ---- generated functions ------------------------------------------------------------------ */
+
+static const struct {
+    const char *name;
+    casadi_fn fn;
+    int n_in, n_out;
+} FUNCS[] = {
+    {"fk_residual", pccgen_fk_residual, 2, 2},
+    {"fk_section_paper", pccgen_fk_section_paper, 3, 2},
+    {"ik_pose_residual", pccgen_ik_pose_residual, 3, 2},
+    {"ik_position_residual", pccgen_ik_position_residual, 2, 2},
+    {"ik_paper", pccgen_ik_paper, 3, 2},
+    {"tip_pose", pccgen_tip_pose, 1, 2},
+    {"imu_gravity", pccgen_imu_gravity, 1, 1},
+    {"tendon_lengths", pccgen_tendon_lengths, 1, 2},
+    {"section_rotation", pccgen_section_rotation, 1, 1},
+};
+enum { F_FK, F_FK_PAPER, F_IK_POSE, F_IK_POS, F_IK_PAPER, F_TIP, F_IMU, F_TENDON, F_ROT, F_COUNT };
+
+int pcc_n_functions(void) { return F_COUNT; }
+const char *pcc_function_name(int i) { return (i >= 0 && i < F_COUNT) ? FUNCS[i].name : NULL; }
+
+static int call(pcc_work *w, int f, const pcc_real *a0, const pcc_real *a1, const pcc_real *a2,
+                pcc_real *r0, pcc_real *r1) {
+    w->arg[0] = a0;
+    if (PCC_SZ_ARG > 1) w->arg[1 % PCC_SZ_ARG] = FUNCS[f].n_in > 1 ? a1 : NULL;
+    if (PCC_SZ_ARG > 2) w->arg[2 % PCC_SZ_ARG] = FUNCS[f].n_in > 2 ? a2 : NULL;
+    w->res[0] = r0;
+    if (PCC_SZ_RES > 1) w->res[1 % PCC_SZ_RES] = FUNCS[f].n_out > 1 ? r1 : NULL;
+    return FUNCS[f].fn(w->arg, w->res, w->iw, w->w, 0) ? PCC_ERR_EVAL : PCC_OK;
+}
+
+int pcc_function_eval(pcc_work *w, int index, const pcc_real *const *in, pcc_real *const *out) {
+    if (!w || !in || !out || index < 0 || index >= F_COUNT) return PCC_ERR_ARGUMENT;
+    return call(w, index, in[0], FUNCS[index].n_in > 1 ? in[1] : NULL, FUNCS[index].n_in > 2 ? in[2] : NULL,
+                out[0], FUNCS[index].n_out > 1 ? out[1] : NULL);
+}
+
+/* ---- small dense linear algebra ------------------------------------------------------------ */
+
+static int all_finite(const pcc_real *x, int n) {
+    int i;
+    for (i = 0; i < n; ++i)
+        if (!(x[i] - x[i] == x[i] - x[i])) return 0; /* NaN or inf gives NaN */
+    return 1;
+}
+
+static pcc_real dot(const pcc_real *a, const pcc_real *b, int n) {
+    pcc_real s = PCC_R(0.0);
+    int i;
+    for (i = 0; i < n; ++i) s += a[i] * b[i];
+    return s;
+}
+
+static void copy(pcc_real *dst, const pcc_real *src, int n) {
+    int i;
+    for (i = 0; i < n; ++i) dst[i] = src[i];
+}
+
+static void zero(pcc_real *dst, int n) {
+    int i;
+    for (i = 0; i < n; ++i) dst[i] = PCC_R(0.0);
+}
+
+/* Solve (A + lam I) x = b for symmetric positive definite A (n x n, column-major) by Cholesky
+ * in place on a copy in H. Returns 0 on success. */
+static int chol_solve(pcc_real *H, const pcc_real *A, pcc_real lam, const pcc_real *b, pcc_real *x, int n) {
+    int i, j, k;
+    for (j = 0; j < n; ++j)
+        for (i = 0; i < n; ++i) H[i + j * n] = A[i + j * n] + (i == j ? lam : PCC_R(0.0));
+    for (j = 0; j < n; ++j) {
+        pcc_real d = H[j + j * n];
+        for (k = 0; k < j; ++k) d -= H[j + k * n] * H[j + k * n];
+        if (!(d > PCC_R(0.0))) return 1;
+        d = P_SQRT(d);
+        H[j + j * n] = d;
+        for (i = j + 1; i < n; ++i) {
+            pcc_real v = H[i + j * n];
+            for (k = 0; k < j; ++k) v -= H[i + k * n] * H[j + k * n];
+            H[i + j * n] = v / d;
+        }
+    }
+    for (i = 0; i < n; ++i) { /* L y = b */
+        pcc_real v = b[i];
+        for (k = 0; k < i; ++k) v -= H[i + k * n] * x[k];
+        x[i] = v / H[i + i * n];
+    }
+    for (i = n - 1; i >= 0; --i) { /* L^T x = y */
+        pcc_real v = x[i];
+        for (k = i + 1; k < n; ++k) v -= H[k + i * n] * x[k];
+        x[i] = v / H[i + i * n];
+    }
+    return 0;
+}
+
+static void project(const pcc_model *m, pcc_real *u) {
+    int i;
+    for (i = 0; i < NS; ++i) {
+        pcc_real nrm = P_SQRT(u[2 * i] * u[2 * i] + u[2 * i + 1] * u[2 * i + 1]);
+        if (nrm > m->max_bending[i]) {
+            pcc_real s = m->max_bending[i] / nrm;
+            u[2 * i] *= s;
+            u[2 * i + 1] *= s;
+        }
+    }
+}
+
+int pcc_to_alpha_beta(const pcc_real *u, pcc_real *ab) {
+    int i;
+    if (!u || !ab) return PCC_ERR_ARGUMENT;
+    for (i = 0; i < NS; ++i) {
+        pcc_real a = P_SQRT(u[2 * i] * u[2 * i] + u[2 * i + 1] * u[2 * i + 1]);
+        ab[2 * i] = a;
+        ab[2 * i + 1] = a > PCC_R(0.0) ? P_ATAN2(u[2 * i], u[2 * i + 1]) : PCC_R(0.0);
+    }
+    return PCC_OK;
+}
+
+/* ---- Levenberg-Marquardt -------------------------------------------------------------------- */
+
+enum { MODE_FK, MODE_POSE, MODE_POS, MODE_POS_REG };
+enum { LM_DONE, LM_STALLED, LM_MAX_ITER, LM_ERROR };
+
+typedef struct {
+    int mode, bounded;
+    pcc_real ptol, otol, rtol; /* scaled position, orientation, plain residual tolerances */
+} lm_problem;
+
+static int n_rows(int mode) {
+    switch (mode) {
+    case MODE_FK: return 3 * NS;
+    case MODE_POSE: return 12;
+    case MODE_POS: return 3;
+    default: return 3 + NU;
+    }
+}
+
+/* r, J (column-major, n_rows x NU) at u */
+static int evaluate(pcc_work *w, int mode, const pcc_real *u, pcc_real *r, pcc_real *J) {
+    int nr = n_rows(mode), i, j;
+    if (mode == MODE_FK) return call(w, F_FK, u, w->target, NULL, r, J);
+    if (mode == MODE_POSE) return call(w, F_IK_POSE, u, w->target, w->target + 3, r, J);
+    if (mode == MODE_POS) return call(w, F_IK_POS, u, w->target, NULL, r, J);
+    /* regularised: [r_pos; rho (u - anchor)], J = [J_pos; rho I]; J_pos rows 3 */
+    if (call(w, F_IK_POS, u, w->target, NULL, w->tmp, w->H)) return PCC_ERR_EVAL;
+    for (i = 0; i < 3; ++i) r[i] = w->tmp[i];
+    for (i = 0; i < NU; ++i) r[3 + i] = REGULARISATION * (u[i] - w->anchor[i]);
+    for (j = 0; j < NU; ++j) {
+        for (i = 0; i < 3; ++i) J[i + j * nr] = w->H[i + j * 3];
+        for (i = 0; i < NU; ++i) J[3 + i + j * nr] = i == j ? REGULARISATION : PCC_R(0.0);
+    }
+    return PCC_OK;
+}
+
+static int is_done(const lm_problem *p, const pcc_real *r) {
+    switch (p->mode) {
+    case MODE_POSE: return P_SQRT(dot(r, r, 3)) <= p->ptol && P_SQRT(dot(r + 3, r + 3, 9)) <= p->otol;
+    case MODE_POS: return P_SQRT(dot(r, r, 3)) <= p->ptol;
+    case MODE_FK: return P_SQRT(dot(r, r, 3 * NS)) <= p->rtol;
+    default: return 0;
+    }
+}
+
+/* Minimise |r|^2/2 from w->u; result in w->u, w->r, w->J. Mirrors pcckit.runtime.lm. */
+static int lm(const pcc_model *m, pcc_work *w, const lm_problem *p, int max_iter, int *iters) {
+    int nr = n_rows(p->mode), it = 0, i, j;
+    pcc_real lam = LAMBDA_INIT, cost;
+    if (p->bounded) project(m, w->u);
+    if (evaluate(w, p->mode, w->u, w->r, w->J)) return LM_ERROR;
+    cost = PCC_R(0.5) * dot(w->r, w->r, nr);
+    while (it < max_iter) {
+        pcc_real gmax = PCC_R(0.0), cn;
+        pcc_real A[NU * NU];
+        if (is_done(p, w->r)) { *iters += it; return LM_DONE; }
+        for (j = 0; j < NU; ++j) {
+            w->g[j] = dot(w->J + j * nr, w->r, nr);
+            if (P_FABS(w->g[j]) > gmax) gmax = P_FABS(w->g[j]);
+        }
+        if (gmax < GRAD_TOL) { *iters += it; return LM_STALLED; }
+        for (j = 0; j < NU; ++j)
+            for (i = 0; i < NU; ++i) A[i + j * NU] = dot(w->J + i * nr, w->J + j * nr, nr);
+        for (j = 0; j < NU; ++j) w->g[j] = -w->g[j];
+        if (chol_solve(w->H, A, lam, w->g, w->du, NU)) { *iters += it; return LM_STALLED; }
+        for (i = 0; i < NU; ++i) w->u_trial[i] = w->u[i] + w->du[i];
+        if (p->bounded) project(m, w->u_trial);
+        if (evaluate(w, p->mode, w->u_trial, w->r_trial, w->J_trial)) return LM_ERROR;
+        ++it;
+        cn = PCC_R(0.5) * dot(w->r_trial, w->r_trial, nr);
+        if (cn < cost) {
+            copy(w->u, w->u_trial, NU);
+            copy(w->r, w->r_trial, nr);
+            copy(w->J, w->J_trial, nr * NU);
+            cost = cn;
+            lam = lam / PCC_R(3.0);
+            if (lam < LAMBDA_MIN) lam = LAMBDA_MIN;
+        } else {
+            lam *= PCC_R(10.0);
+            if (lam > LAMBDA_MAX) { *iters += it; return LM_STALLED; }
+        }
+    }
+    *iters += it;
+    return is_done(p, w->r) ? LM_DONE : LM_MAX_ITER;
+}
+
+/* ---- IK -------------------------------------------------------------------------------------- */
+
+static pcc_real rotation_angle(const pcc_real *Ra, const pcc_real *Rb) {
+    pcc_real s = PCC_R(0.0), d;
+    int i;
+    for (i = 0; i < 9; ++i) s += (Ra[i] - Rb[i]) * (Ra[i] - Rb[i]);
+    d = P_SQRT(s) / (PCC_R(2.0) * P_SQRT(PCC_R(2.0)));
+    if (d > PCC_R(1.0)) d = PCC_R(1.0);
+    return PCC_R(2.0) * P_ASIN(d);
+}
+
+static int finish_ik(const pcc_model *m, const pcc_settings *s, pcc_work *w, int pos_only,
+                     const pcc_real *u, pcc_real *u_out, pcc_info *info) {
+    pcc_real p[3], R[9], d[3];
+    int i;
+    (void)m;
+    if (call(w, F_TIP, u, NULL, NULL, p, R)) return PCC_ERR_EVAL;
+    for (i = 0; i < 3; ++i) d[i] = p[i] - w->target[i];
+    info->position_error = P_SQRT(dot(d, d, 3));
+    info->orientation_error = pos_only ? PCC_R(0.0) : rotation_angle(R, w->target + 3);
+    if (pos_only) {
+        info->residual = info->position_error / m->total_length;
+    } else {
+        if (call(w, F_IK_POSE, u, w->target, w->target + 3, w->r, w->J)) return PCC_ERR_EVAL;
+        info->residual = P_SQRT(dot(w->r, w->r, 12));
+    }
+    copy(u_out, u, NU);
+    info->status = (info->position_error <= s->position_tol && info->orientation_error <= s->orientation_tol)
+                       ? PCC_OK : PCC_NOT_CONVERGED;
+    return info->status;
+}
+
+static int ik_paper(const pcc_model *m, const pcc_settings *s, pcc_work *w, int pos_only,
+                    pcc_real *u_out, pcc_info *info) {
+    /* Algorithm 2 in (alpha, beta): xi -= mu J^T e, J = de/dxi; e = vec(T_d - T) */
+    pcc_real *xi = w->u_trial, *e = w->r, *J = w->J;
+    int k, i, j, st;
+    pcc_to_alpha_beta(w->u, xi);
+    for (k = 1; k <= s->paper_max_iter; ++k) {
+        if (call(w, F_IK_PAPER, xi, w->target, w->target + 3, e, J)) return PCC_ERR_EVAL;
+        if (pos_only) zero(e, 9);
+        if (P_SQRT(dot(e + 9, e + 9, 3)) <= s->position_tol &&
+            P_SQRT(dot(e, e, 9)) / (PCC_R(2.0) * P_SQRT(PCC_R(2.0))) <= s->orientation_tol / PCC_R(2.0))
+            break;
+        for (j = 0; j < NU; ++j) xi[j] -= PAPER_MU * dot(J + j * 12, e, 12);
+        info->iterations = k;
+    }
+    for (i = 0; i < NS; ++i) {
+        w->best[2 * i] = xi[2 * i] * P_SIN(xi[2 * i + 1]);
+        w->best[2 * i + 1] = xi[2 * i] * P_COS(xi[2 * i + 1]);
+    }
+    st = finish_ik(m, s, w, pos_only, w->best, u_out, info);
+    return st;
+}
+
+int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const pcc_real *p_d,
+                 const pcc_real *R_d, const pcc_real *u0, pcc_real *u_out, pcc_info *info) {
+    int pos_only = R_d == NULL, attempt, attempts, total = 0, st;
+    pcc_real best_cost = PCC_R(-1.0), cost, start0[NU];
+    lm_problem prob, reg;
+    if (!m || !s || !w || !p_d || !u_out || !info || s->max_iter < 1 || s->max_restarts < 0) return PCC_ERR_ARGUMENT;
+    info->status = PCC_ERR_INPUT;
+    info->iterations = info->restarts = 0;
+    info->position_error = info->orientation_error = info->residual = PCC_R(0.0);
+    zero(u_out, NU);
+    if (!all_finite(p_d, 3) || (R_d && !all_finite(R_d, 9)) || (u0 && !all_finite(u0, NU))) return PCC_ERR_INPUT;
+    copy(w->target, p_d, 3);
+    if (!pos_only) copy(w->target + 3, R_d, 9);
+    if (u0) copy(w->u, u0, NU); else zero(w->u, NU);
+    if (s->algorithm == PCC_ALG_PAPER) return ik_paper(m, s, w, pos_only, u_out, info);
+
+    prob.mode = pos_only ? MODE_POS : MODE_POSE;
+    prob.bounded = 1;
+    prob.ptol = s->position_tol / m->total_length;
+    prob.otol = s->orientation_tol;
+    prob.rtol = PCC_R(0.0);
+    reg = prob;
+    reg.mode = MODE_POS_REG;
+    copy(start0, w->u, NU);
+    copy(w->best, w->u, NU);
+    attempts = s->max_restarts + 1 < m->n_starts ? s->max_restarts + 1 : m->n_starts;
+    for (attempt = 0; attempt < attempts; ++attempt) {
+        copy(w->u, attempt == 0 ? start0 : m->starts[attempt], NU);
+        if (pos_only) { /* first towards this attempt's start, then the position alone */
+            copy(w->anchor, w->u, NU);
+            if (lm(m, w, &reg, s->max_iter / 2, &total) == LM_ERROR) return PCC_ERR_EVAL;
+        }
+        st = lm(m, w, &prob, s->max_iter, &total);
+        if (st == LM_ERROR) return PCC_ERR_EVAL;
+        cost = dot(w->r, w->r, n_rows(prob.mode));
+        if (best_cost < PCC_R(0.0) || cost < best_cost) { best_cost = cost; copy(w->best, w->u, NU); }
+        if (st == LM_DONE) {
+            info->iterations = total;
+            info->restarts = attempt;
+            return finish_ik(m, s, w, pos_only, w->u, u_out, info);
+        }
+    }
+    /* polish the best attempt with a larger budget */
+    copy(w->u, w->best, NU);
+    copy(w->anchor, start0, NU);
+    if (pos_only && lm(m, w, &reg, s->max_iter, &total) == LM_ERROR) return PCC_ERR_EVAL;
+    st = lm(m, w, &prob, 4 * s->max_iter, &total);
+    if (st == LM_ERROR) return PCC_ERR_EVAL;
+    cost = dot(w->r, w->r, n_rows(prob.mode));
+    if (st == LM_DONE || cost < best_cost) copy(w->best, w->u, NU);
+    info->iterations = total;
+    info->restarts = attempts - 1;
+    return finish_ik(m, s, w, pos_only, w->best, u_out, info);
+}
+
+int pcc_ik_solve_batch(const pcc_model *m, const pcc_settings *s, pcc_work *w, int count,
+                       const pcc_real *p_d, const pcc_real *R_d, pcc_real *u_out, pcc_info *info) {
+    int k, worst = PCC_OK;
+    if (count < 0 || !p_d || !u_out || !info) return PCC_ERR_ARGUMENT;
+    for (k = 0; k < count; ++k) {
+        int st = pcc_ik_solve(m, s, w, p_d + 3 * k, R_d ? R_d + 9 * k : NULL, NULL, u_out + NU * k, info + k);
+        if (st < 0 && (worst >= 0 || st < worst)) worst = st;
+        if (st > 0 && worst == PCC_OK) worst = st;
+    }
+    return worst;
+}
+
+/* ---- FK -------------------------------------------------------------------------------------- */
+
+/* u2 with R(u2)^T a = b for unit a, b (eq. (6) in closed form; see pcckit.runtime.fk) */
+static void closed_form_section(const pcc_real *a, const pcc_real *b, pcc_real *u2) {
+    pcc_real wx = b[0] - a[0], wy = b[1] - a[1], c, cc, sc, ax, bx, alpha;
+    if (wx == PCC_R(0.0) && wy == PCC_R(0.0)) { u2[0] = u2[1] = PCC_R(0.0); return; }
+    c = P_ATAN2(wy, wx);
+    cc = P_COS(c);
+    sc = P_SIN(c);
+    ax = cc * a[0] + sc * a[1];
+    bx = cc * b[0] + sc * b[1];
+    alpha = P_ATAN2(b[2] * ax - bx * a[2], b[2] * a[2] + bx * ax);
+    u2[0] = alpha * cc;
+    u2[1] = alpha * sc;
+}
+
+static pcc_real vector_angle(const pcc_real *a, const pcc_real *b) {
+    pcc_real d[3], s[3];
+    int i;
+    for (i = 0; i < 3; ++i) { d[i] = a[i] - b[i]; s[i] = a[i] + b[i]; }
+    return PCC_R(2.0) * P_ATAN2(P_SQRT(dot(d, d, 3)), P_SQRT(dot(s, s, 3)));
+}
+
+int pcc_fk_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const pcc_real *imu,
+                 pcc_real *u_out, pcc_info *info) {
+    pcc_real *gm = w ? w->target : NULL, gp[3], R[9], gfit[3 * NS];
+    int i, j, k, st, it = 0;
+    if (!m || !s || !w || !imu || !u_out || !info) return PCC_ERR_ARGUMENT;
+    info->status = PCC_ERR_INPUT;
+    info->iterations = info->restarts = 0;
+    info->position_error = info->orientation_error = info->residual = PCC_R(0.0);
+    zero(u_out, NU);
+    if (!all_finite(imu, 2 * NS)) return PCC_ERR_INPUT;
+    for (i = 0; i < NS; ++i) { /* third row of eq. (3) */
+        pcc_real r = imu[2 * i], p = imu[2 * i + 1];
+        gm[3 * i] = -P_SIN(p);
+        gm[3 * i + 1] = P_COS(p) * P_SIN(r);
+        gm[3 * i + 2] = P_COS(p) * P_COS(r);
+    }
+    if (s->algorithm == PCC_ALG_PAPER) {
+        pcc_real *zeta = w->u_trial, r3[3], J3[6];
+        zero(zeta, NU);
+        for (k = 1; k <= s->paper_max_iter; ++k) {
+            pcc_real worst = PCC_R(0.0);
+            gp[0] = gp[1] = PCC_R(0.0);
+            gp[2] = PCC_R(1.0);
+            for (i = 0; i < NS; ++i) {
+                pcc_real nr, ui[2], g2[3];
+                if (call(w, F_FK_PAPER, zeta + 2 * i, gp, gm + 3 * i, r3, J3)) return PCC_ERR_EVAL;
+                zeta[2 * i] -= PAPER_EPS * dot(J3, r3, 3);
+                zeta[2 * i + 1] -= PAPER_EPS * dot(J3 + 3, r3, 3);
+                nr = P_SQRT(dot(r3, r3, 3));
+                if (nr > worst) worst = nr;
+                ui[0] = zeta[2 * i] * P_SIN(zeta[2 * i + 1]);
+                ui[1] = zeta[2 * i] * P_COS(zeta[2 * i + 1]);
+                if (call(w, F_ROT, ui, NULL, NULL, R, NULL)) return PCC_ERR_EVAL;
+                for (j = 0; j < 3; ++j) g2[j] = R[3 * j] * gp[0] + R[3 * j + 1] * gp[1] + R[3 * j + 2] * gp[2];
+                copy(gp, g2, 3);
+            }
+            it = k;
+            if (worst <= s->fk_tol) break;
+        }
+        for (i = 0; i < NS; ++i) {
+            w->u[2 * i] = zeta[2 * i] * P_SIN(zeta[2 * i + 1]);
+            w->u[2 * i + 1] = zeta[2 * i] * P_COS(zeta[2 * i + 1]);
+        }
+        st = LM_MAX_ITER;
+    } else {
+        lm_problem prob;
+        gp[0] = gp[1] = PCC_R(0.0);
+        gp[2] = PCC_R(1.0);
+        for (i = 0; i < NS; ++i) {
+            pcc_real g2[3];
+            closed_form_section(gp, gm + 3 * i, w->u + 2 * i);
+            if (call(w, F_ROT, w->u + 2 * i, NULL, NULL, R, NULL)) return PCC_ERR_EVAL;
+            /* g_i = R_i^T g_{i-1}; R column-major: (R^T g)_j = sum_k R[k + 3j] g_k */
+            for (j = 0; j < 3; ++j) g2[j] = R[3 * j] * gp[0] + R[3 * j + 1] * gp[1] + R[3 * j + 2] * gp[2];
+            copy(gp, g2, 3);
+        }
+        prob.mode = MODE_FK;
+        prob.bounded = 0;
+        prob.ptol = prob.otol = PCC_R(0.0);
+        prob.rtol = s->fk_tol;
+        st = lm(m, w, &prob, FK_MAX_ITER, &it);
+        if (st == LM_ERROR) return PCC_ERR_EVAL;
+        if (st != LM_DONE) {
+            pcc_real gmax = PCC_R(0.0);
+            for (j = 0; j < NU; ++j) {
+                pcc_real gj = P_FABS(dot(w->J + j * 3 * NS, w->r, 3 * NS));
+                if (gj > gmax) gmax = gj;
+            }
+            if (gmax <= FK_STATIONARY) st = LM_DONE;
+        }
+    }
+    if (call(w, F_IMU, w->u, NULL, NULL, gfit, NULL)) return PCC_ERR_EVAL;
+    for (i = 0; i < NS; ++i) {
+        pcc_real a = vector_angle(gfit + 3 * i, gm + 3 * i);
+        if (a > info->orientation_error) info->orientation_error = a;
+    }
+    for (i = 0; i < 3 * NS; ++i) gfit[i] -= gm[i];
+    info->residual = P_SQRT(dot(gfit, gfit, 3 * NS));
+    info->iterations = it;
+    if (s->algorithm == PCC_ALG_PAPER) st = info->residual <= PCC_R(10.0) * s->fk_tol ? LM_DONE : LM_MAX_ITER;
+    copy(u_out, w->u, NU);
+    info->status = st == LM_DONE ? PCC_OK : PCC_NOT_CONVERGED;
+    return info->status;
+}
+
+int pcc_fk_solve_batch(const pcc_model *m, const pcc_settings *s, pcc_work *w, int count,
+                       const pcc_real *imu, pcc_real *u_out, pcc_info *info) {
+    int k, worst = PCC_OK;
+    if (count < 0 || !imu || !u_out || !info) return PCC_ERR_ARGUMENT;
+    for (k = 0; k < count; ++k) {
+        int st = pcc_fk_solve(m, s, w, imu + 2 * NS * k, u_out + NU * k, info + k);
+        if (st < 0 && (worst >= 0 || st < worst)) worst = st;
+        if (st > 0 && worst == PCC_OK) worst = st;
+    }
+    return worst;
+}
+
+/* ---- maps ------------------------------------------------------------------------------------ */
+
+int pcc_tip_pose(pcc_work *w, const pcc_real *u, pcc_real *p, pcc_real *R) {
+    if (!w || !u || !p || !R) return PCC_ERR_ARGUMENT;
+    if (!all_finite(u, NU)) { zero(p, 3); zero(R, 9); return PCC_ERR_INPUT; }
+    return call(w, F_TIP, u, NULL, NULL, p, R);
+}
+
+int pcc_tendon_lengths(pcc_work *w, const pcc_real *u, pcc_real *lengths) {
+    if (!w || !u || !lengths) return PCC_ERR_ARGUMENT;
+    if (!all_finite(u, NU)) { zero(lengths, PCC_N_TENDONS); return PCC_ERR_INPUT; }
+    return call(w, F_TENDON, u, NULL, NULL, lengths, NULL);
+}
