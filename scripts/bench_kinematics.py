@@ -5,7 +5,7 @@ Targets are tip poses of random configurations within the bending bounds (alpha 
 disk |u_i| <= max_bending, 10 % of them near-straight with alpha in [1e-8, 1e-2]), each solved
 from the straight start. Success: position error <= 1e-6 m and orientation error <= 1e-6 rad.
 
-    python scripts/bench_kinematics.py [--n 10000] [--ipopt-n N] [--out docs/bench/kinematics.json]
+    python scripts/bench_kinematics.py [--n 10000] [--ipopt-n N] [--paper-n N] [--out docs/bench/kinematics.json]
 """
 
 from __future__ import annotations
@@ -64,6 +64,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=10000)
     ap.add_argument("--ipopt-n", type=int, default=None, help="IPOPT on the first N targets (default: all)")
+    ap.add_argument("--paper-n", type=int, default=None, help="paper Algorithm 2 IK on the first N targets (default: all)")
     ap.add_argument("--fk-paper-n", type=int, default=200, help="paper Algorithm 1 FK on the first N readings")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", default=None)
@@ -87,7 +88,7 @@ def main():
     print(f"lm done: {row['success_rate']:.4%}", file=sys.stderr)
 
     t0 = time.perf_counter()
-    paper = solve_ik_paper_batch(model, targets, IKSettings())
+    paper = solve_ik_paper_batch(model, targets[: args.paper_n or args.n], IKSettings())
     rows.append(summarise("paper-gd", paper, time.perf_counter() - t0))
     rows[-1]["note"] = "vectorised over all targets; time is total / targets; 5000-iteration budget, mu = 0.0515"
     print("paper-gd done", file=sys.stderr)

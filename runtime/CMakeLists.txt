@@ -1,0 +1,50 @@
+# pcckit C runtime: static and shared library for one generated model, plus examples.
+#   cmake -S runtime -B build [-DPCC_MODEL_DIR=path/to/generated/model] [-DPCC_FLOAT=ON]
+#   cmake --build build
+cmake_minimum_required(VERSION 3.16)
+project(pcckit C)
+
+set(PCC_MODEL_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../generated/hku-triple" CACHE PATH "generated model folder")
+option(PCC_FLOAT "build the single-precision runtime" OFF)
+option(PCC_SANITIZE "build with address and undefined-behaviour sanitizers" OFF)
+
+set(CMAKE_C_STANDARD 99)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+set(CMAKE_C_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+
+if(PCC_FLOAT)
+  set(PCC_PRECISION float)
+else()
+  set(PCC_PRECISION double)
+endif()
+
+set(PCC_SOURCES src/pcckit.c ${PCC_MODEL_DIR}/pcc_functions_${PCC_PRECISION}.c)
+set(PCC_WARNINGS -pedantic -Wall -Wextra -Werror)
+if(PCC_FLOAT)
+  list(APPEND PCC_WARNINGS -Wdouble-promotion)
+endif()
+
+foreach(kind STATIC SHARED)
+  string(TOLOWER ${kind} suffix)
+  add_library(pcckit_${suffix} ${kind} ${PCC_SOURCES})
+  set_target_properties(pcckit_${suffix} PROPERTIES OUTPUT_NAME pcckit_${PCC_PRECISION})
+  target_include_directories(pcckit_${suffix} PUBLIC include ${PCC_MODEL_DIR})
+  target_compile_options(pcckit_${suffix} PRIVATE ${PCC_WARNINGS})
+  if(PCC_FLOAT)
+    target_compile_definitions(pcckit_${suffix} PUBLIC PCC_FLOAT)
+  endif()
+  target_link_libraries(pcckit_${suffix} PUBLIC m)
+  if(PCC_SANITIZE)
+    target_compile_options(pcckit_${suffix} PUBLIC -fsanitize=address,undefined -fno-sanitize-recover=all -g)
+    target_link_options(pcckit_${suffix} PUBLIC -fsanitize=address,undefined)
+  endif()
+endforeach()
+
+add_executable(pcckit_example examples/example.c)
+target_compile_options(pcckit_example PRIVATE ${PCC_WARNINGS})
+target_link_libraries(pcckit_example PRIVATE pcckit_static)
+
+add_executable(pcckit_bench examples/bench.c)
+target_compile_options(pcckit_bench PRIVATE ${PCC_WARNINGS})
+target_link_libraries(pcckit_bench PRIVATE pcckit_static)

@@ -1,0 +1,124 @@
+#!/usr/bin/env python3
+"""Benchmark: the generated C solvers (double and float) on the core benchmark's targets.
+
+Builds runtime/ with CMake (Release) for both precisions, times every IK and FK solve in C
+(best of 5 repeats per target, the machine is shared), and in the same run times IPOPT and the
+paper's Algorithm 2 (C, PCC_ALG_PAPER) on a subset, reported as ratios to the C LM median.
+
+    python scripts/bench_c.py [--n 10000] [--ipopt-n 300] [--paper-n 300] [--out docs/bench/c.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_kinematics import SUCCESS_TOL, random_configs  # noqa: E402
+
+from pcckit.runtime.clib import load  # noqa: E402
+from pcckit.runtime.ik import Target, solve_ik  # noqa: E402
+from pcckit.symbolic import load_model, model_functions  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def build(tmp: Path, precision: str) -> Path:
+    b = tmp / precision
+    flag = "ON" if precision == "float" else "OFF"
+    subprocess.run(["cmake", "-S", str(ROOT / "runtime"), "-B", str(b), "-DCMAKE_BUILD_TYPE=Release",
+                    f"-DPCC_FLOAT={flag}"], check=True, capture_output=True)
+    subprocess.run(["cmake", "--build", str(b), "-j2", "--target", "pcckit_bench"], check=True, capture_output=True)
+    return b / "pcckit_bench"
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=10000)
+    ap.add_argument("--ipopt-n", type=int, default=300)
+    ap.add_argument("--paper-n", type=int, default=300)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--out")
+    args = ap.parse_args()
+
+    model = load_model()
+    fns = model_functions(model)
+    configs = random_configs(model, args.n, np.random.default_rng(args.seed))
+    lines, targets = [str(args.n)], []
+    for u in configs:
+        p, R = fns.tip_pose(u)
+        p, R = np.asarray(p, float).ravel(), np.asarray(R, float)
+        rp = np.asarray(fns.imu_roll_pitch(u), float).ravel()
+        targets.append(Target(p, R))
+        lines.append(" ".join(repr(float(x)) for x in np.concatenate([p, R.ravel(order="F"), rp])))
+    data = "\n".join(lines) + "\n"
+
+    rows = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for precision in ("double", "float"):
+            exe = build(Path(tmp), precision)
+            out = subprocess.run([str(exe), "repeat"], input=data, capture_output=True, text=True, check=True).stdout
+            a = np.array([[float(x) for x in line.split()] for line in out.splitlines()])
+            tol_p, tol_o = (SUCCESS_TOL, SUCCESS_TOL) if precision == "double" else (2e-6, 2e-5)
+            ok = (a[:, 3] <= tol_p) & (a[:, 4] <= tol_o)
+            rows[precision] = {
+                "targets": len(a),
+                "success_tolerance_m_rad": [tol_p, tol_o],
+                "ik_success_rate": float(ok.mean()),
+                "ik_iterations_median": float(np.median(a[:, 1])),
+                "ik_iterations_p99": float(np.percentile(a[:, 1], 99)),
+                "ik_time_median_us": float(np.median(a[:, 2]) / 1e3),
+                "ik_time_p99_us": float(np.percentile(a[:, 2], 99) / 1e3),
+                "fk_time_median_us": float(np.median(a[:, 6]) / 1e3),
+                "fk_time_p99_us": float(np.percentile(a[:, 6], 99) / 1e3),
+                "fk_tilt_error_max_rad": float(a[:, 7].max()),
+                "fk_converged_rate": float(np.mean(a[:, 5] == 0)),
+            }
+            print(precision, rows[precision], file=sys.stderr)
+
+    # the same run: IPOPT (Python/CasADi) and Algorithm 2 (C) on subsets
+    sub = targets[: args.ipopt_n]
+    times = []
+    ok = 0
+    for t in sub:
+        t0 = time.perf_counter()
+        s = solve_ik(model, t, "ipopt")
+        times.append(time.perf_counter() - t0)
+        ok += s.position_error <= SUCCESS_TOL and s.orientation_error <= SUCCESS_TOL
+    ipopt = {"targets": len(sub), "success_rate": ok / len(sub), "time_median_us": float(np.median(times) * 1e6)}
+    lib = load(model, "double")
+    sub = targets[: args.paper_n]
+    t0 = time.perf_counter()
+    paper = lib.ik_batch(sub, "paper-gd")
+    dt = (time.perf_counter() - t0) / len(sub)
+    paper_row = {"targets": len(sub), "success_rate": float(np.mean([s.position_error <= SUCCESS_TOL and
+                                                                     s.orientation_error <= SUCCESS_TOL for s in paper])),
+                 "time_mean_us": dt * 1e6, "iterations_median": float(np.median([s.iterations for s in paper]))}
+    base = rows["double"]["ik_time_median_us"]
+    ipopt["ratio_vs_c_lm_median"] = ipopt["time_median_us"] / base
+    paper_row["ratio_vs_c_lm_median"] = paper_row["time_mean_us"] / base
+    result = {"c": rows, "ipopt": ipopt, "paper_gd_c": paper_row}
+
+    print("| solver | targets | IK success | iterations median / p99 | IK time median / p99 | FK time median / p99 |")
+    print("|---|---|---|---|---|---|")
+    for prec, r in rows.items():
+        print(f"| C LM ({prec}) | {r['targets']} | {r['ik_success_rate']:.2%} | {r['ik_iterations_median']:.0f} / "
+              f"{r['ik_iterations_p99']:.0f} | {r['ik_time_median_us']:.2f} / {r['ik_time_p99_us']:.1f} us | "
+              f"{r['fk_time_median_us']:.3f} / {r['fk_time_p99_us']:.3f} us |")
+    print(f"| IPOPT (CasADi) | {ipopt['targets']} | {ipopt['success_rate']:.2%} | | {ipopt['time_median_us']:.0f} us "
+          f"({ipopt['ratio_vs_c_lm_median']:.0f}x) | |")
+    print(f"| Algorithm 2 (C) | {paper_row['targets']} | {paper_row['success_rate']:.2%} | {paper_row['iterations_median']:.0f} | "
+          f"{paper_row['time_mean_us']:.0f} us mean ({paper_row['ratio_vs_c_lm_median']:.0f}x) | |")
+    if args.out:
+        Path(args.out).write_text(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()

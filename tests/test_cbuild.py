@@ -1,0 +1,51 @@
+"""CMake build of the C runtime (static, shared, example) and a sanitizer run of the C solvers."""
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pcckit.runtime.geometry import to_bending
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not installed")
+
+
+def cmake_build(tmp_path, *options):
+    b = tmp_path / "build"
+    subprocess.run(["cmake", "-S", str(ROOT / "runtime"), "-B", str(b), *options], check=True, capture_output=True)
+    proc = subprocess.run(["cmake", "--build", str(b), "-j2"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return b
+
+
+@pytest.mark.parametrize("float_", ["OFF", "ON"])
+def test_cmake_static_shared_example(tmp_path, float_):
+    b = cmake_build(tmp_path, f"-DPCC_FLOAT={float_}")
+    prec = "float" if float_ == "ON" else "double"
+    assert (b / f"libpcckit_{prec}.a").exists() and (b / f"libpcckit_{prec}.so").exists()
+    out = subprocess.run([str(b / "pcckit_example")], capture_output=True, text=True, check=True).stdout
+    assert "IK status 0" in out and "FK status 0" in out
+
+
+def test_sanitizers_on_solvers(tmp_path, fns):
+    """Address + undefined-behaviour sanitizers over IK/FK on random, straight and unreachable inputs."""
+    b = cmake_build(tmp_path, "-DPCC_SANITIZE=ON", "-DCMAKE_BUILD_TYPE=Debug")
+    rng = np.random.default_rng(4)
+    rows = []
+    for k in range(40):
+        a = np.pi / 2 * rng.uniform(0, 1, 3) if k else np.zeros(3)
+        u = to_bending(np.column_stack([a, rng.uniform(-np.pi, np.pi, 3)]))
+        p, R = fns.tip_pose(u)
+        rp = np.asarray(fns.imu_roll_pitch(u)).ravel()
+        rows.append(np.concatenate([np.asarray(p).ravel(), np.asarray(R).ravel(order="F"), rp]))
+    rows.append(np.concatenate([[0, 0, 1.0], np.eye(3).ravel(), np.zeros(6)]))  # unreachable
+    rows.append(np.concatenate([[np.nan, 0, 0.3], np.eye(3).ravel(), [np.inf] + [0] * 5]))  # invalid
+    data = f"{len(rows)}\n" + "\n".join(" ".join(repr(float(x)) for x in r) for r in rows) + "\n"
+    proc = subprocess.run([str(b / "pcckit_bench")], input=data, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "runtime error" not in proc.stderr and "AddressSanitizer" not in proc.stderr
+    status = [int(line.split()[0]) for line in proc.stdout.splitlines()]
+    assert status[:40] == [0] * 40 and status[40] == 1 and status[41] == -1
