@@ -171,3 +171,33 @@ def test_model_show(capsys, tmp_path):
 def test_console_script_no_traceback():
     proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "fk", "--imu", "nan"], capture_output=True, text=True)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and proc.stderr.startswith("pcckit: error:")
+
+
+def test_generate_check_and_out(capsys, tmp_path):
+    code, out, _ = run(capsys, "generate", "--check")
+    assert code == 0 and "up to date" in out
+    code, out, _ = run(capsys, "generate", "--out", str(tmp_path), "--precision", "float")
+    assert code == 0 and (tmp_path / "pcc_functions_float.c").exists() and not (tmp_path / "pcc_functions_double.c").exists()
+    code, _, err = run(capsys, "generate", "--check", "--out", str(tmp_path))
+    assert code == 1 and "pcc_functions_double.c" in err
+
+
+def test_backend_c_matches_python(capsys, tmp_path, fns):
+    p, q = pose(fns, [[0.5, 1.0], [0.3, -0.5], [0.8, 2.5]])
+    argv = ["ik", "--position", *map(str, p), "--quaternion", *map(str, q), "--json"]
+    _, py_out, _ = run(capsys, *argv)
+    code, c_out, _ = run(capsys, *argv, "--backend", "c")
+    py, c = json.loads(py_out), json.loads(c_out)
+    assert code == 0 and c["converged"] and c["iterations"] == py["iterations"]
+    for a, b in zip(py["sections"], c["sections"]):
+        assert abs(a["alpha"] - b["alpha"]) < 1e-10 and abs(a["beta"] - b["beta"]) < 1e-10
+    f = tmp_path / "t.jsonl"
+    f.write_text(json.dumps({"position": p, "quaternion": q}) + "\n" + "[1]\n" + json.dumps({"position": p}) + "\n")
+    code, out, err = run(capsys, "ik", "--batch", str(f), "--json", "--backend", "c")
+    recs = [json.loads(x) for x in out.splitlines()]
+    assert code == 2 and [r["line"] for r in recs] == [1, 2, 3] and "error" in recs[1] and recs[2]["converged"]
+    assert f"{f}:2:" in err
+    code, out, _ = run(capsys, "check-jacobians", "--backend", "c", "--points", "4", "--json")
+    assert code == 0 and json.loads(out)["ok"]
+    code, _, err = run(capsys, "fk", "--imu", "0", "0", "0", "0", "0", "nan", "--backend", "c")
+    assert code == 2 and "finite" in err
