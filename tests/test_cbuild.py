@@ -49,3 +49,22 @@ def test_sanitizers_on_solvers(tmp_path, fns):
     assert "runtime error" not in proc.stderr and "AddressSanitizer" not in proc.stderr
     status = [int(line.split()[0]) for line in proc.stdout.splitlines()]
     assert status[:40] == [0] * 40 and status[40] == 1 and status[41] == -1
+
+
+@pytest.mark.skipif(shutil.which("clang") is None, reason="clang not installed")
+def test_libfuzzer_solvers_briefly(tmp_path):
+    """Arbitrary bytes into the C IK/FK entry points under ASan/UBSan: no crash, no NaN output."""
+    gen = ROOT / "generated" / "hku-triple"
+    exe = tmp_path / "fuzz"
+    build = subprocess.run(
+        ["clang", "-O1", "-g", "-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=all",
+         "-I", str(ROOT / "runtime" / "include"), "-I", str(gen), str(ROOT / "runtime" / "fuzz" / "fuzz_solvers.c"),
+         str(ROOT / "runtime" / "src" / "pcckit.c"), str(gen / "pcc_functions_double.c"), "-lm", "-o", str(exe)],
+        capture_output=True, text=True)
+    if build.returncode and "fuzzer" in build.stderr and "cannot find" in build.stderr:
+        pytest.skip("clang has no libFuzzer runtime")
+    assert build.returncode == 0, build.stderr[-3000:]
+    proc = subprocess.run([str(exe), "-max_total_time=10", "-seed=1", f"-artifact_prefix={tmp_path}/"],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "Done" in proc.stderr

@@ -112,6 +112,15 @@ static int all_finite(const pcc_real *x, int n) {
     return 1;
 }
 
+/* finite and of a size the solvers can square without overflow (|x| <= 1e6) */
+static int in_range(const pcc_real *x, int n) {
+    int i;
+    if (!all_finite(x, n)) return 0;
+    for (i = 0; i < n; ++i)
+        if (P_FABS(x[i]) > PCC_R(1e6)) return 0;
+    return 1;
+}
+
 static pcc_real dot(const pcc_real *a, const pcc_real *b, int n) {
     pcc_real s = PCC_R(0.0);
     int i;
@@ -253,7 +262,7 @@ static int lm(const pcc_model *m, pcc_work *w, const lm_problem *p, int max_iter
         if (evaluate(w, p->mode, w->u_trial, w->r_trial, w->J_trial)) return LM_ERROR;
         ++it;
         cn = PCC_R(0.5) * dot(w->r_trial, w->r_trial, nr);
-        if (cn < cost) {
+        if (cn < cost && all_finite(w->u_trial, NU)) {
             copy(w->u, w->u_trial, NU);
             copy(w->r, w->r_trial, nr);
             copy(w->J, w->J_trial, nr * NU);
@@ -295,6 +304,11 @@ static int finish_ik(const pcc_model *m, const pcc_settings *s, pcc_work *w, int
         if (call(w, F_IK_POSE, u, w->target, w->target + 3, w->r, w->J)) return PCC_ERR_EVAL;
         info->residual = P_SQRT(dot(w->r, w->r, 12));
     }
+    if (!all_finite(u, NU) || !all_finite(&info->position_error, 1) || !all_finite(&info->orientation_error, 1) ||
+        !all_finite(&info->residual, 1)) {
+        info->position_error = info->orientation_error = info->residual = PCC_R(0.0);
+        return info->status = PCC_ERR_EVAL;
+    }
     copy(u_out, u, NU);
     info->status = (info->position_error <= s->position_tol && info->orientation_error <= s->orientation_tol)
                        ? PCC_OK : PCC_NOT_CONVERGED;
@@ -334,7 +348,7 @@ int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
     info->iterations = info->restarts = 0;
     info->position_error = info->orientation_error = info->residual = PCC_R(0.0);
     zero(u_out, NU);
-    if (!all_finite(p_d, 3) || (R_d && !all_finite(R_d, 9)) || (u0 && !all_finite(u0, NU))) return PCC_ERR_INPUT;
+    if (!in_range(p_d, 3) || (R_d && !in_range(R_d, 9)) || (u0 && !in_range(u0, NU))) return PCC_ERR_INPUT;
     copy(w->target, p_d, 3);
     if (!pos_only) copy(w->target + 3, R_d, 9);
     if (u0) copy(w->u, u0, NU); else zero(w->u, NU);
@@ -423,7 +437,7 @@ int pcc_fk_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
     info->iterations = info->restarts = 0;
     info->position_error = info->orientation_error = info->residual = PCC_R(0.0);
     zero(u_out, NU);
-    if (!all_finite(imu, 2 * NS)) return PCC_ERR_INPUT;
+    if (!in_range(imu, 2 * NS)) return PCC_ERR_INPUT;
     for (i = 0; i < NS; ++i) { /* third row of eq. (3) */
         pcc_real r = imu[2 * i], p = imu[2 * i + 1];
         gm[3 * i] = -P_SIN(p);
@@ -494,6 +508,10 @@ int pcc_fk_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
     info->residual = P_SQRT(dot(gfit, gfit, 3 * NS));
     info->iterations = it;
     if (s->algorithm == PCC_ALG_PAPER) st = info->residual <= PCC_R(10.0) * s->fk_tol ? LM_DONE : LM_MAX_ITER;
+    if (!all_finite(w->u, NU) || !all_finite(&info->residual, 1) || !all_finite(&info->orientation_error, 1)) {
+        info->orientation_error = info->residual = PCC_R(0.0);
+        return info->status = PCC_ERR_EVAL;
+    }
     copy(u_out, w->u, NU);
     info->status = st == LM_DONE ? PCC_OK : PCC_NOT_CONVERGED;
     return info->status;
