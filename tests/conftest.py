@@ -16,3 +16,10 @@ def fns(model):
 
 def arr(x):
     return np.asarray(x, dtype=float)
+
+
+# Deterministic property tests: the same examples on every run and machine.
+from hypothesis import settings as _settings  # noqa: E402
+
+_settings.register_profile("pcckit", derandomize=True, deadline=None, print_blob=True)
+_settings.load_profile("pcckit")
