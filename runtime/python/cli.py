@@ -89,6 +89,32 @@ def _numbers(obj, key, where_required=True):
     return v
 
 
+def _only_keys(obj, allowed):
+    unknown = set(obj) - set(allowed)
+    if unknown:
+        raise InputError(f"unknown key '{sorted(unknown)[0]}' (expected {', '.join(sorted(allowed))})")
+
+
+def _target_of_line(obj) -> Target:
+    """An IK batch line: {"position": [x, y, z], "quaternion": [w, x, y, z] (optional)}."""
+    _only_keys(obj, ("position", "quaternion"))
+    return Target.from_values(_numbers(obj, "position"), _numbers(obj, "quaternion", False))
+
+
+def _imu_of_line(model, obj) -> np.ndarray:
+    """An FK batch line: {"imu": [[roll, pitch], ...]}; returns the validated flat reading."""
+    from .fk import check_imu
+
+    _only_keys(obj, ("imu",))
+    imu = obj.get("imu")
+    if not isinstance(imu, list) or not all(
+        isinstance(p, list) and len(p) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in p)
+        for p in imu
+    ):
+        raise InputError("'imu' must be a list of [roll, pitch] pairs")
+    return check_imu(model, np.array(imu, dtype=float).ravel()).ravel()
+
+
 def _run_batch(args, solve_line) -> int:
     """Solve every line, print one JSON result (or error object) per line in order."""
     bad = 0
@@ -118,8 +144,6 @@ def _run_batch(args, solve_line) -> int:
 
 def _c_batch(args, model, kind) -> int:
     """Batch mode on the C backend: validate every line, then one C call for the whole batch."""
-    from .fk import check_imu
-
     if kind == "ik" and args.solver == "ipopt":
         raise UsageError("--solver ipopt has no C backend (use lm or paper-gd)")
     lib = _c_library(model)
@@ -128,17 +152,7 @@ def _c_batch(args, model, kind) -> int:
         try:
             if isinstance(obj, str):
                 raise InputError(obj)
-            allowed = {"position", "quaternion"} if kind == "ik" else {"imu"}
-            unknown = set(obj) - allowed
-            if unknown:
-                raise InputError(f"unknown key '{sorted(unknown)[0]}' (expected {', '.join(sorted(allowed))})")
-            if kind == "ik":
-                items.append((no, Target.from_values(_numbers(obj, "position"), _numbers(obj, "quaternion", False))))
-            else:
-                imu = obj.get("imu")
-                if not isinstance(imu, list) or not all(isinstance(p, list) and len(p) == 2 for p in imu):
-                    raise InputError("'imu' must be a list of [roll, pitch] pairs")
-                items.append((no, check_imu(model, np.array(imu, dtype=float).ravel()).ravel()))
+            items.append((no, _target_of_line(obj) if kind == "ik" else _imu_of_line(model, obj)))
         except (InputError, ValueError, TypeError) as exc:
             bad += 1
             print(f"pcckit: error: {args.batch}:{no}: {exc}", file=sys.stderr)
@@ -170,11 +184,7 @@ def cmd_ik(args) -> int:
             raise UsageError("--batch cannot be combined with --position/--quaternion")
 
         def line(obj):
-            unknown = set(obj) - {"position", "quaternion"}
-            if unknown:
-                raise InputError(f"unknown key '{sorted(unknown)[0]}' (expected position, quaternion)")
-            t = Target.from_values(_numbers(obj, "position"), _numbers(obj, "quaternion", False))
-            return solve_ik(model, t, solver=args.solver)
+            return solve_ik(model, _target_of_line(obj), solver=args.solver)
 
         if args.backend == "c":
             return _c_batch(args, model, "ik")
@@ -202,16 +212,7 @@ def cmd_fk(args) -> int:
             raise UsageError("--batch cannot be combined with --imu")
 
         def line(obj):
-            unknown = set(obj) - {"imu"}
-            if unknown:
-                raise InputError(f"unknown key '{sorted(unknown)[0]}' (expected imu)")
-            imu = obj.get("imu")
-            if not isinstance(imu, list) or not all(
-                isinstance(p, list) and len(p) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in p)
-                for p in imu
-            ):
-                raise InputError("'imu' must be a list of [roll, pitch] pairs")
-            return solve_fk(model, np.array(imu, dtype=float).ravel(), solver=args.solver)
+            return solve_fk(model, _imu_of_line(model, obj), solver=args.solver)
 
         if args.backend == "c":
             return _c_batch(args, model, "fk")
