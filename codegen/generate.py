@@ -20,7 +20,7 @@ from pathlib import Path
 import casadi as ca
 
 from pcckit.symbolic import RobotModel, model_functions
-from pcckit.symbolic.functions import ik_start_table
+from pcckit.symbolic.functions import OPTIONS, ik_start_table
 
 CASADI_VERSION = "3.8.2"  # the version generated/ was made with; generate refuses any other
 PREFIX = "pccgen_"
@@ -53,7 +53,7 @@ def _section_rotation() -> ca.Function:
     from pcckit.symbolic import kinematics as kin
 
     u = ca.SX.sym("u", 2)
-    return ca.Function("section_rotation", [u], [kin.section_rotation(u)], ["u"], ["R"])
+    return ca.Function("section_rotation", [u], [kin.section_rotation(u)], ["u"], ["R"], OPTIONS)
 
 
 def c_functions(model: RobotModel) -> list[ca.Function]:
@@ -64,7 +64,7 @@ def c_functions(model: RobotModel) -> list[ca.Function]:
         f = _section_rotation() if name == "section_rotation" else getattr(fns, name)
         args = f.sx_in()
         res = [ca.densify(r) for r in f.call(args)]
-        out.append(ca.Function(PREFIX + name, args, res, f.name_in(), f.name_out()))
+        out.append(ca.Function(PREFIX + name, args, res, f.name_in(), f.name_out(), OPTIONS))
     return out
 
 

@@ -26,9 +26,12 @@ from .model import RobotModel
 
 ORIENTATION_WEIGHT = 1 / math.sqrt(2)
 
+# Every function merges common subexpressions (values and Jacobians share sin/cos, products).
+OPTIONS = {"cse": True}
+
 
 def _jac(name, inputs, in_names, residual, wrt, out_names=("r", "J")):
-    return ca.Function(name, inputs, [residual, ca.jacobian(residual, wrt)], list(in_names), list(out_names))
+    return ca.Function(name, inputs, [residual, ca.jacobian(residual, wrt)], list(in_names), list(out_names), OPTIONS)
 
 
 def paper_to_bending(xi, n):
@@ -63,7 +66,7 @@ class ModelFunctions:
         """u -> (p[3], R[3x3]) (eq. (9))."""
         u = self._u()
         R, p = kin.tip_pose(u, self.lengths)
-        return ca.Function("tip_pose", [u], [p, R], ["u"], ["p", "R"])
+        return ca.Function("tip_pose", [u], [p, R], ["u"], ["p", "R"], OPTIONS)
 
     @cached_property
     def disk_poses(self) -> ca.Function:
@@ -72,14 +75,14 @@ class ModelFunctions:
         poses = kin.disk_poses(u, self.lengths)
         P = ca.horzcat(*[p for _, p in poses])
         R = ca.horzcat(*[r for r, _ in poses])
-        return ca.Function("disk_poses", [u], [P, R], ["u"], ["P", "R"])
+        return ca.Function("disk_poses", [u], [P, R], ["u"], ["P", "R"], OPTIONS)
 
     @cached_property
     def imu_gravity(self) -> ca.Function:
         """u -> g[3N]: base z axis in each end-disk frame, third rows of eqs. (4)-(6)."""
         u = self._u()
         g = ca.vertcat(*kin.disk_gravity_directions(u, self.lengths))
-        return ca.Function("imu_gravity", [u], [g], ["u"], ["g"])
+        return ca.Function("imu_gravity", [u], [g], ["u"], ["g"], OPTIONS)
 
     @cached_property
     def imu_roll_pitch(self) -> ca.Function:
@@ -88,7 +91,7 @@ class ModelFunctions:
         out = []
         for g in kin.disk_gravity_directions(u, self.lengths):
             out += list(kin.roll_pitch_of_gravity(g))
-        return ca.Function("imu_roll_pitch", [u], [ca.vertcat(*out)], ["u"], ["rp"])
+        return ca.Function("imu_roll_pitch", [u], [ca.vertcat(*out)], ["u"], ["rp"], OPTIONS)
 
     @cached_property
     def fk_residual(self) -> ca.Function:
@@ -137,7 +140,7 @@ class ModelFunctions:
         Rd = ca.SX.sym("R_d", 3, 3)
         r = self.ik_pose_residual(u, pd, Rd)[0]
         c = 0.5 * ca.dot(r, r)
-        return ca.Function("ik_cost", [u, pd, Rd], [c, ca.gradient(c, u)], ["u", "p_d", "R_d"], ["cost", "grad"])
+        return ca.Function("ik_cost", [u, pd, Rd], [c, ca.gradient(c, u)], ["u", "p_d", "R_d"], ["cost", "grad"], OPTIONS)
 
     @cached_property
     def ik_paper(self) -> ca.Function:

@@ -19,27 +19,42 @@ import math
 
 import casadi as ca
 
-# Below alpha**2 = _THETA_SWITCH the Taylor series is used. At the switch the series
-# truncation error is < 1e-18 and the closed form's derivative cancellation error < 3e-15.
+# Below alpha**2 = _THETA_SWITCH the Taylor series are used. At the switch the series
+# truncation errors are < 1e-20 and the closed forms' derivative cancellation errors < 3e-14.
 _THETA_SWITCH = 0.04
 _SINC_TAYLOR = (1.0, -1 / 6, 1 / 120, -1 / 5040, 1 / 362880, -1 / 39916800, 1 / 6227020800)
+_COS_TAYLOR = (1.0, -1 / 2, 1 / 24, -1 / 720, 1 / 40320, -1 / 3628800, 1 / 479001600)
+
+
+def _series(coefficients, x):
+    out = 0
+    for c in reversed(coefficients):
+        out = out * x + c
+    return out
+
+
+def half_angle_terms(theta):
+    """(sin(h)/h, cos(h)) with h = a/2, as smooth functions of theta = a**2.
+
+    Every PCC map needs only these two, so each section costs one sine/cosine pair.
+    """
+    small = theta < _THETA_SWITCH
+    h = ca.sqrt(ca.if_else(small, _THETA_SWITCH, theta)) / 2
+    q = theta / 4  # h**2
+    s = ca.if_else(small, _series(_SINC_TAYLOR, q), ca.sin(h) / h)
+    c = ca.if_else(small, _series(_COS_TAYLOR, q), ca.cos(h))
+    return s, c
 
 
 def sinc_of_sq(theta):
-    """sin(a)/a as a function of theta = a**2 (smooth, exact at theta = 0)."""
-    small = theta < _THETA_SWITCH
-    safe = ca.if_else(small, _THETA_SWITCH, theta)
-    a = ca.sqrt(safe)
-    closed = ca.sin(a) / a
-    series = 0
-    for c in reversed(_SINC_TAYLOR):
-        series = series * theta + c
-    return ca.if_else(small, series, closed)
+    """sin(a)/a as a function of theta = a**2 (smooth, exact at theta = 0): sinc(a/2) cos(a/2)."""
+    s, c = half_angle_terms(theta)
+    return s * c
 
 
 def versc_of_sq(theta):
     """(1 - cos a)/a**2 as a function of theta = a**2; equals sinc(a/2)**2 / 2 (no cancellation)."""
-    s = sinc_of_sq(theta / 4)
+    s, _ = half_angle_terms(theta)
     return 0.5 * s * s
 
 

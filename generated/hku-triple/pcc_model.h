@@ -13,7 +13,7 @@
 #define PCC_SZ_ARG 3
 #define PCC_SZ_RES 2
 #define PCC_SZ_IW 1
-#define PCC_SZ_W 269
+#define PCC_SZ_W 165
 
 /* PCC_R(x) is defined by pcckit.h as x (double) or x##f (float) */
 #define PCC_TOTAL_LENGTH PCC_R(0.36)

@@ -138,35 +138,51 @@ static void zero(pcc_real *dst, int n) {
     for (i = 0; i < n; ++i) dst[i] = PCC_R(0.0);
 }
 
-/* Solve (A + lam I) x = b for symmetric positive definite A (n x n, column-major) by Cholesky
- * in place on a copy in H. Returns 0 on success. */
-static int chol_solve(pcc_real *H, const pcc_real *A, pcc_real lam, const pcc_real *b, pcc_real *x, int n) {
+/* Solve (A + lam I) x = b for symmetric positive definite A (NU x NU, column-major) by an
+ * LDL^T factorisation in locals (no square roots). Returns 0 on success, 1 when not positive definite. */
+static int ldl_solve(const pcc_real *restrict A, pcc_real lam, const pcc_real *restrict b, pcc_real *restrict x) {
+    pcc_real L[NU * NU], D[NU], inv[NU];
     int i, j, k;
-    for (j = 0; j < n; ++j)
-        for (i = 0; i < n; ++i) H[i + j * n] = A[i + j * n] + (i == j ? lam : PCC_R(0.0));
-    for (j = 0; j < n; ++j) {
-        pcc_real d = H[j + j * n];
-        for (k = 0; k < j; ++k) d -= H[j + k * n] * H[j + k * n];
+    for (j = 0; j < NU; ++j) {
+        pcc_real d = A[j + j * NU] + lam, t[NU];
+        for (k = 0; k < j; ++k) {
+            t[k] = L[j + k * NU] * D[k];
+            d -= t[k] * L[j + k * NU];
+        }
         if (!(d > PCC_R(0.0))) return 1;
-        d = P_SQRT(d);
-        H[j + j * n] = d;
-        for (i = j + 1; i < n; ++i) {
-            pcc_real v = H[i + j * n];
-            for (k = 0; k < j; ++k) v -= H[i + k * n] * H[j + k * n];
-            H[i + j * n] = v / d;
+        D[j] = d;
+        inv[j] = PCC_R(1.0) / d;
+        for (i = j + 1; i < NU; ++i) {
+            pcc_real v = A[i + j * NU];
+            for (k = 0; k < j; ++k) v -= L[i + k * NU] * t[k];
+            L[i + j * NU] = v * inv[j];
         }
     }
-    for (i = 0; i < n; ++i) { /* L y = b */
+    for (i = 0; i < NU; ++i) { /* L y = b */
         pcc_real v = b[i];
-        for (k = 0; k < i; ++k) v -= H[i + k * n] * x[k];
-        x[i] = v / H[i + i * n];
+        for (k = 0; k < i; ++k) v -= L[i + k * NU] * x[k];
+        x[i] = v;
     }
-    for (i = n - 1; i >= 0; --i) { /* L^T x = y */
-        pcc_real v = x[i];
-        for (k = i + 1; k < n; ++k) v -= H[k + i * n] * x[k];
-        x[i] = v / H[i + i * n];
+    for (i = NU - 1; i >= 0; --i) { /* D L^T x = y */
+        pcc_real v = x[i] * inv[i];
+        for (k = i + 1; k < NU; ++k) v -= L[k + i * NU] * x[k];
+        x[i] = v;
     }
     return 0;
+}
+
+/* A = J^T J (NU x NU) for J column-major with nr rows: one contiguous two-accumulator dot per
+ * pair of columns, lower triangle mirrored. */
+static void gram(const pcc_real *J, int nr, pcc_real *A) {
+    int i, j, k;
+    for (j = 0; j < NU; ++j)
+        for (i = j; i < NU; ++i) {
+            const pcc_real *a = J + i * nr, *b = J + j * nr;
+            pcc_real s0 = PCC_R(0.0), s1 = PCC_R(0.0);
+            for (k = 0; k + 1 < nr; k += 2) { s0 += a[k] * b[k]; s1 += a[k + 1] * b[k + 1]; }
+            if (k < nr) s0 += a[k] * b[k];
+            A[i + j * NU] = A[j + i * NU] = s0 + s1;
+        }
 }
 
 static void project(const pcc_model *m, pcc_real *u) {
@@ -237,71 +253,76 @@ static int is_done(const lm_problem *p, const pcc_real *r) {
     }
 }
 
-/* Minimise |r|^2/2 from w->u; result in w->u, w->r, w->J. Mirrors pcckit.runtime.lm. */
+/* Minimise |r|^2/2 from w->u; result in w->u, w->r, w->J. Mirrors pcckit.runtime.lm.
+ * The current and trial (r, J) swap buffers on acceptance; the normal equations are rebuilt
+ * only when the point moved. */
 static int lm(const pcc_model *m, pcc_work *w, const lm_problem *p, int max_iter, int *iters) {
-    int nr = n_rows(p->mode), it = 0, i, j;
-    pcc_real lam = LAMBDA_INIT, cost;
+    int nr = n_rows(p->mode), it = 0, i, j, status = LM_MAX_ITER, fresh = 1;
+    pcc_real lam = LAMBDA_INIT, cost, A[NU * NU] = {PCC_R(0.0)};
+    pcc_real *r = w->r, *J = w->J, *rt = w->r_trial, *Jt = w->J_trial, *tmp;
     if (p->bounded) project(m, w->u);
-    if (evaluate(w, p->mode, w->u, w->r, w->J)) return LM_ERROR;
-    cost = PCC_R(0.5) * dot(w->r, w->r, nr);
-    while (it < max_iter) {
-        pcc_real gmax = PCC_R(0.0), cn;
-        pcc_real A[NU * NU];
-        if (is_done(p, w->r)) { *iters += it; return LM_DONE; }
-        for (j = 0; j < NU; ++j) {
-            w->g[j] = dot(w->J + j * nr, w->r, nr);
-            if (P_FABS(w->g[j]) > gmax) gmax = P_FABS(w->g[j]);
+    if (evaluate(w, p->mode, w->u, r, J)) return LM_ERROR;
+    cost = PCC_R(0.5) * dot(r, r, nr);
+    for (;;) {
+        pcc_real cn;
+        if (is_done(p, r)) { status = LM_DONE; break; }
+        if (it >= max_iter) break;
+        if (fresh) {
+            pcc_real gmax = PCC_R(0.0);
+            for (j = 0; j < NU; ++j) {
+                w->g[j] = -dot(J + j * nr, r, nr);
+                if (P_FABS(w->g[j]) > gmax) gmax = P_FABS(w->g[j]);
+            }
+            if (gmax < GRAD_TOL) { status = LM_STALLED; break; }
+            gram(J, nr, A);
+            fresh = 0;
         }
-        if (gmax < GRAD_TOL) { *iters += it; return LM_STALLED; }
-        for (j = 0; j < NU; ++j)
-            for (i = 0; i < NU; ++i) A[i + j * NU] = dot(w->J + i * nr, w->J + j * nr, nr);
-        for (j = 0; j < NU; ++j) w->g[j] = -w->g[j];
-        if (chol_solve(w->H, A, lam, w->g, w->du, NU)) { *iters += it; return LM_STALLED; }
+        if (ldl_solve(A, lam, w->g, w->du)) { status = LM_STALLED; break; }
         for (i = 0; i < NU; ++i) w->u_trial[i] = w->u[i] + w->du[i];
         if (p->bounded) project(m, w->u_trial);
-        if (evaluate(w, p->mode, w->u_trial, w->r_trial, w->J_trial)) return LM_ERROR;
+        if (evaluate(w, p->mode, w->u_trial, rt, Jt)) return LM_ERROR;
         ++it;
-        cn = PCC_R(0.5) * dot(w->r_trial, w->r_trial, nr);
+        cn = PCC_R(0.5) * dot(rt, rt, nr);
         if (cn < cost && all_finite(w->u_trial, NU)) {
             copy(w->u, w->u_trial, NU);
-            copy(w->r, w->r_trial, nr);
-            copy(w->J, w->J_trial, nr * NU);
+            tmp = r; r = rt; rt = tmp;
+            tmp = J; J = Jt; Jt = tmp;
             cost = cn;
+            fresh = 1;
             lam = lam / PCC_R(3.0);
             if (lam < LAMBDA_MIN) lam = LAMBDA_MIN;
         } else {
             lam *= PCC_R(10.0);
-            if (lam > LAMBDA_MAX) { *iters += it; return LM_STALLED; }
+            if (lam > LAMBDA_MAX) { status = LM_STALLED; break; }
         }
     }
+    if (r != w->r) {
+        copy(w->r, r, nr);
+        copy(w->J, J, nr * NU);
+    }
     *iters += it;
-    return is_done(p, w->r) ? LM_DONE : LM_MAX_ITER;
+    return status;
 }
 
 /* ---- IK -------------------------------------------------------------------------------------- */
 
-static pcc_real rotation_angle(const pcc_real *Ra, const pcc_real *Rb) {
-    pcc_real s = PCC_R(0.0), d;
-    int i;
-    for (i = 0; i < 9; ++i) s += (Ra[i] - Rb[i]) * (Ra[i] - Rb[i]);
-    d = P_SQRT(s) / (PCC_R(2.0) * P_SQRT(PCC_R(2.0)));
-    if (d > PCC_R(1.0)) d = PCC_R(1.0);
-    return PCC_R(2.0) * P_ASIN(d);
-}
-
-static int finish_ik(const pcc_model *m, const pcc_settings *s, pcc_work *w, int pos_only,
-                     const pcc_real *u, pcc_real *u_out, pcc_info *info) {
-    pcc_real p[3], R[9], d[3];
-    int i;
-    (void)m;
-    if (call(w, F_TIP, u, NULL, NULL, p, R)) return PCC_ERR_EVAL;
-    for (i = 0; i < 3; ++i) d[i] = p[i] - w->target[i];
-    info->position_error = P_SQRT(dot(d, d, 3));
-    info->orientation_error = pos_only ? PCC_R(0.0) : rotation_angle(R, w->target + 3);
+/* Errors of u from its IK residual r (eq. (10) weighted, see pcckit.symbolic.functions):
+ * position error = l |r_p|, orientation angle = 2 asin(|R - R_d|_F / (2 sqrt 2)), |R - R_d|_F = sqrt 2 |r_R|. */
+static int finish_ik(const pcc_model *m, const pcc_settings *s, pcc_work *w, int pos_only, const pcc_real *u,
+                     int have_r, pcc_real *u_out, pcc_info *info) {
+    pcc_real d;
+    if (!have_r) {
+        int st = pos_only ? call(w, F_IK_POS, u, w->target, NULL, w->r, w->J)
+                          : call(w, F_IK_POSE, u, w->target, w->target + 3, w->r, w->J);
+        if (st) return PCC_ERR_EVAL;
+    }
+    info->position_error = m->total_length * P_SQRT(dot(w->r, w->r, 3));
     if (pos_only) {
+        info->orientation_error = PCC_R(0.0);
         info->residual = info->position_error / m->total_length;
     } else {
-        if (call(w, F_IK_POSE, u, w->target, w->target + 3, w->r, w->J)) return PCC_ERR_EVAL;
+        d = P_SQRT(dot(w->r + 3, w->r + 3, 9)) / PCC_R(2.0);
+        info->orientation_error = PCC_R(2.0) * P_ASIN(d > PCC_R(1.0) ? PCC_R(1.0) : d);
         info->residual = P_SQRT(dot(w->r, w->r, 12));
     }
     if (!all_finite(u, NU) || !all_finite(&info->position_error, 1) || !all_finite(&info->orientation_error, 1) ||
@@ -334,13 +355,13 @@ static int ik_paper(const pcc_model *m, const pcc_settings *s, pcc_work *w, int 
         w->best[2 * i] = xi[2 * i] * P_SIN(xi[2 * i + 1]);
         w->best[2 * i + 1] = xi[2 * i] * P_COS(xi[2 * i + 1]);
     }
-    st = finish_ik(m, s, w, pos_only, w->best, u_out, info);
+    st = finish_ik(m, s, w, pos_only, w->best, 0, u_out, info);
     return st;
 }
 
 int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const pcc_real *p_d,
                  const pcc_real *R_d, const pcc_real *u0, pcc_real *u_out, pcc_info *info) {
-    int pos_only = R_d == NULL, attempt, attempts, total = 0, st;
+    int pos_only = R_d == NULL, attempt, attempts, total = 0, st, polished;
     pcc_real best_cost = PCC_R(-1.0), cost, start0[NU];
     lm_problem prob, reg;
     if (!m || !s || !w || !p_d || !u_out || !info || s->max_iter < 1 || s->max_restarts < 0) return PCC_ERR_ARGUMENT;
@@ -377,7 +398,7 @@ int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
         if (st == LM_DONE) {
             info->iterations = total;
             info->restarts = attempt;
-            return finish_ik(m, s, w, pos_only, w->u, u_out, info);
+            return finish_ik(m, s, w, pos_only, w->u, 1, u_out, info);
         }
     }
     /* polish the best attempt with a larger budget */
@@ -387,10 +408,11 @@ int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
     st = lm(m, w, &prob, 4 * s->max_iter, &total);
     if (st == LM_ERROR) return PCC_ERR_EVAL;
     cost = dot(w->r, w->r, n_rows(prob.mode));
-    if (st == LM_DONE || cost < best_cost) copy(w->best, w->u, NU);
+    polished = st == LM_DONE || cost < best_cost;
+    if (polished) copy(w->best, w->u, NU);
     info->iterations = total;
     info->restarts = attempts - 1;
-    return finish_ik(m, s, w, pos_only, w->best, u_out, info);
+    return finish_ik(m, s, w, pos_only, w->best, polished, u_out, info);
 }
 
 int pcc_ik_solve_batch(const pcc_model *m, const pcc_settings *s, pcc_work *w, int count,
@@ -407,31 +429,50 @@ int pcc_ik_solve_batch(const pcc_model *m, const pcc_settings *s, pcc_work *w, i
 
 /* ---- FK -------------------------------------------------------------------------------------- */
 
-/* u2 with R(u2)^T a = b for unit a, b (eq. (6) in closed form; see pcckit.runtime.fk) */
-static void closed_form_section(const pcc_real *a, const pcc_real *b, pcc_real *u2) {
-    pcc_real wx = b[0] - a[0], wy = b[1] - a[1], c, cc, sc, ax, bx, alpha;
-    if (wx == PCC_R(0.0) && wy == PCC_R(0.0)) { u2[0] = u2[1] = PCC_R(0.0); return; }
-    c = P_ATAN2(wy, wx);
-    cc = P_COS(c);
-    sc = P_SIN(c);
+/* u2 with R(u2)^T a = b for unit a, b (eq. (6) in closed form; see pcckit.runtime.fk), and
+ * g = R(u2)^T a by Rodrigues' formula (eq. (1): axis k = (-u_y, u_x, 0) / alpha). */
+static void closed_form_section(const pcc_real *a, const pcc_real *b, pcc_real *u2, pcc_real *g) {
+    pcc_real wx = b[0] - a[0], wy = b[1] - a[1], n = P_SQRT(wx * wx + wy * wy);
+    pcc_real cc, sc, ax, bx, X, Y, h, alpha, cos_a, sin_a, k[3], kxa[3], ka;
+    int j;
+    if (n == PCC_R(0.0)) { u2[0] = u2[1] = PCC_R(0.0); copy(g, a, 3); return; }
+    cc = wx / n;
+    sc = wy / n;
     ax = cc * a[0] + sc * a[1];
     bx = cc * b[0] + sc * b[1];
-    alpha = P_ATAN2(b[2] * ax - bx * a[2], b[2] * a[2] + bx * ax);
+    X = b[2] * a[2] + bx * ax;
+    Y = b[2] * ax - bx * a[2];
+    h = P_SQRT(X * X + Y * Y);
+    alpha = P_ATAN2(Y, X);
     u2[0] = alpha * cc;
     u2[1] = alpha * sc;
+    cos_a = h > PCC_R(0.0) ? X / h : PCC_R(1.0);
+    sin_a = h > PCC_R(0.0) ? Y / h : PCC_R(0.0);
+    k[0] = -sc; k[1] = cc; k[2] = PCC_R(0.0);
+    kxa[0] = k[1] * a[2];
+    kxa[1] = -k[0] * a[2];
+    kxa[2] = k[0] * a[1] - k[1] * a[0];
+    ka = k[0] * a[0] + k[1] * a[1];
+    for (j = 0; j < 3; ++j) g[j] = a[j] * cos_a - kxa[j] * sin_a + (PCC_R(1.0) - cos_a) * ka * k[j];
 }
 
+/* angle between a and b (robust at all angles; series for nearly equal vectors) */
 static pcc_real vector_angle(const pcc_real *a, const pcc_real *b) {
-    pcc_real d[3], s[3];
+    pcc_real d[3], s[3], t;
     int i;
     for (i = 0; i < 3; ++i) { d[i] = a[i] - b[i]; s[i] = a[i] + b[i]; }
+    t = dot(s, s, 3);
+    if (t > PCC_R(0.0)) {
+        t = P_SQRT(dot(d, d, 3) / t);
+        if (t < PCC_R(1e-4)) return PCC_R(2.0) * t * (PCC_R(1.0) - t * t / PCC_R(3.0)); /* 2 atan t */
+    }
     return PCC_R(2.0) * P_ATAN2(P_SQRT(dot(d, d, 3)), P_SQRT(dot(s, s, 3)));
 }
 
 int pcc_fk_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const pcc_real *imu,
                  pcc_real *u_out, pcc_info *info) {
     pcc_real *gm = w ? w->target : NULL, gp[3], R[9], gfit[3 * NS];
-    int i, j, k, st, it = 0;
+    int i, j, k, st, it = 0, fitted = 0;
     if (!m || !s || !w || !imu || !u_out || !info) return PCC_ERR_ARGUMENT;
     info->status = PCC_ERR_INPUT;
     info->iterations = info->restarts = 0;
@@ -474,32 +515,34 @@ int pcc_fk_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
         st = LM_MAX_ITER;
     } else {
         lm_problem prob;
+        pcc_real res2 = PCC_R(0.0);
         gp[0] = gp[1] = PCC_R(0.0);
         gp[2] = PCC_R(1.0);
-        for (i = 0; i < NS; ++i) {
-            pcc_real g2[3];
-            closed_form_section(gp, gm + 3 * i, w->u + 2 * i);
-            if (call(w, F_ROT, w->u + 2 * i, NULL, NULL, R, NULL)) return PCC_ERR_EVAL;
-            /* g_i = R_i^T g_{i-1}; R column-major: (R^T g)_j = sum_k R[k + 3j] g_k */
-            for (j = 0; j < 3; ++j) g2[j] = R[3 * j] * gp[0] + R[3 * j + 1] * gp[1] + R[3 * j + 2] * gp[2];
-            copy(gp, g2, 3);
+        for (i = 0; i < NS; ++i) { /* g_i = R_i^T g_{i-1} */
+            closed_form_section(gp, gm + 3 * i, w->u + 2 * i, gfit + 3 * i);
+            copy(gp, gfit + 3 * i, 3);
+            for (j = 0; j < 3; ++j) res2 += (gfit[3 * i + j] - gm[3 * i + j]) * (gfit[3 * i + j] - gm[3 * i + j]);
         }
-        prob.mode = MODE_FK;
-        prob.bounded = 0;
-        prob.ptol = prob.otol = PCC_R(0.0);
-        prob.rtol = s->fk_tol;
-        st = lm(m, w, &prob, FK_MAX_ITER, &it);
-        if (st == LM_ERROR) return PCC_ERR_EVAL;
-        if (st != LM_DONE) {
-            pcc_real gmax = PCC_R(0.0);
-            for (j = 0; j < NU; ++j) {
-                pcc_real gj = P_FABS(dot(w->J + j * 3 * NS, w->r, 3 * NS));
-                if (gj > gmax) gmax = gj;
+        fitted = P_SQRT(res2) <= s->fk_tol; /* exact: no refinement needed */
+        st = LM_DONE;
+        if (!fitted) {
+            prob.mode = MODE_FK;
+            prob.bounded = 0;
+            prob.ptol = prob.otol = PCC_R(0.0);
+            prob.rtol = s->fk_tol;
+            st = lm(m, w, &prob, FK_MAX_ITER, &it);
+            if (st == LM_ERROR) return PCC_ERR_EVAL;
+            if (st != LM_DONE) {
+                pcc_real gmax = PCC_R(0.0);
+                for (j = 0; j < NU; ++j) {
+                    pcc_real gj = P_FABS(dot(w->J + j * 3 * NS, w->r, 3 * NS));
+                    if (gj > gmax) gmax = gj;
+                }
+                if (gmax <= FK_STATIONARY) st = LM_DONE;
             }
-            if (gmax <= FK_STATIONARY) st = LM_DONE;
         }
     }
-    if (call(w, F_IMU, w->u, NULL, NULL, gfit, NULL)) return PCC_ERR_EVAL;
+    if (!fitted && call(w, F_IMU, w->u, NULL, NULL, gfit, NULL)) return PCC_ERR_EVAL;
     for (i = 0; i < NS; ++i) {
         pcc_real a = vector_angle(gfit + 3 * i, gm + 3 * i);
         if (a > info->orientation_error) info->orientation_error = a;
