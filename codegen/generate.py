@@ -37,6 +37,7 @@ C_FUNCTIONS = (
     "imu_gravity",
     "tendon_lengths",
     "section_rotation",
+    "ik_pose_normal",
 )
 
 _FLOAT_FUNCS = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sqrt", "fabs", "fmin", "fmax",

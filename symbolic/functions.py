@@ -120,17 +120,46 @@ class ModelFunctions:
         u = self._u()
         pd = ca.SX.sym("p_d", 3)
         Rd = ca.SX.sym("R_d", 3, 3)
-        R, p = kin.tip_pose(u, self.lengths)
+        R, p, dR, dp = kin.tip_pose_jacobian(u, self.lengths, self.position_scale, ORIENTATION_WEIGHT)
         r = ca.vertcat((p - pd) / self.position_scale, ORIENTATION_WEIGHT * ca.vec(R - Rd))
-        return _jac("ik_pose_residual", [u, pd, Rd], ["u", "p_d", "R_d"], r, u)
+        J = ca.horzcat(*[ca.vertcat(dpj, ca.vec(dRj)) for dpj, dRj in zip(dp, dR)])
+        return ca.Function("ik_pose_residual", [u, pd, Rd], [r, J], ["u", "p_d", "R_d"], ["r", "J"], OPTIONS)
+
+    @cached_property
+    def ik_pose_normal(self) -> ca.Function:
+        """(u, p_d, R_d) -> (r[12], A = J^T J [2Nx2N], g = J^T r [2N]) of `ik_pose_residual`.
+
+        The Gauss-Newton normal equations without forming J: with dp_j and the spatial angular
+        velocities w_j of `kinematics.tip_pose_jacobian` (weighted by c = 1/sqrt(2)), and because
+        R is orthogonal, <[w_a]x R, [w_b]x R>_F = 2 w_a.w_b and
+        <[w]x R, R - R_d>_F = -w . sum_k (R e_k) x (R_d e_k).
+        """
+        u = self._u()
+        pd = ca.SX.sym("p_d", 3)
+        Rd = ca.SX.sym("R_d", 3, 3)
+        c = ORIENTATION_WEIGHT
+        R, p, _, dp, w = kin.tip_pose_jacobian(u, self.lengths, self.position_scale, c, angular=True)
+        rp = (p - pd) / self.position_scale
+        r = ca.vertcat(rp, c * ca.vec(R - Rd))
+        v = sum(ca.cross(R[:, k], Rd[:, k]) for k in range(3))
+        n = len(dp)
+        A = ca.SX(n, n)
+        g = ca.SX(n, 1)
+        for a in range(n):
+            g[a] = ca.dot(dp[a], rp) - c * ca.dot(w[a], v)
+            for b in range(a + 1):
+                A[a, b] = A[b, a] = ca.dot(dp[a], dp[b]) + 2 * ca.dot(w[a], w[b])
+        return ca.Function("ik_pose_normal", [u, pd, Rd], [r, A, g], ["u", "p_d", "R_d"], ["r", "A", "g"], OPTIONS)
 
     @cached_property
     def ik_position_residual(self) -> ca.Function:
         """(u, p_d[3]) -> (r[3], J[3x2N]): position-only target residual, scaled as above."""
         u = self._u()
         pd = ca.SX.sym("p_d", 3)
-        _, p = kin.tip_pose(u, self.lengths)
-        return _jac("ik_position_residual", [u, pd], ["u", "p_d"], (p - pd) / self.position_scale, u)
+        _, p, _, dp = kin.tip_pose_jacobian(u, self.lengths, self.position_scale)
+        J = ca.horzcat(*dp)
+        return ca.Function("ik_position_residual", [u, pd], [(p - pd) / self.position_scale, J], ["u", "p_d"],
+                           ["r", "J"], OPTIONS)
 
     @cached_property
     def ik_cost(self) -> ca.Function:

@@ -24,6 +24,7 @@ import casadi as ca
 _THETA_SWITCH = 0.04
 _SINC_TAYLOR = (1.0, -1 / 6, 1 / 120, -1 / 5040, 1 / 362880, -1 / 39916800, 1 / 6227020800)
 _COS_TAYLOR = (1.0, -1 / 2, 1 / 24, -1 / 720, 1 / 40320, -1 / 3628800, 1 / 479001600)
+_LEFT_JACOBIAN_TAYLOR = tuple((-1) ** k / math.factorial(2 * k + 3) for k in range(8))
 
 
 def _series(coefficients, x):
@@ -56,6 +57,14 @@ def versc_of_sq(theta):
     """(1 - cos a)/a**2 as a function of theta = a**2; equals sinc(a/2)**2 / 2 (no cancellation)."""
     s, _ = half_angle_terms(theta)
     return 0.5 * s * s
+
+
+def left_jacobian_coefficient_of_sq(theta):
+    """(a - sin a)/a**3 = (1 - sinc a)/a**2 as a function of theta = a**2 (SO(3) left Jacobian)."""
+    small = theta < _THETA_SWITCH
+    safe = ca.if_else(small, 1.0, theta)
+    series = _series(_LEFT_JACOBIAN_TAYLOR, theta)
+    return ca.if_else(small, series, (1 - sinc_of_sq(theta)) / safe)
 
 
 def skew(w):
@@ -115,6 +124,46 @@ def disk_poses(u, lengths):
 def tip_pose(u, lengths):
     """Tip pose (R_ee, t_ee) (eq. (9))."""
     return disk_poses(u, lengths)[-1]
+
+
+def section_angular_jacobian(u):
+    """Body-frame angular velocity of R(u) per unit change of u_x and of u_y (3x2).
+
+    R(u) = exp([phi]x) with phi = (-u_y, u_x, 0) (eq. (1)); d R = [J_l(phi) d phi]x R with the
+    SO(3) left Jacobian J_l = I + versc [phi]x + ((a - sin a)/a^3) [phi]x^2.
+    """
+    theta = u[0] * u[0] + u[1] * u[1]
+    K = skew(ca.vertcat(-u[1], u[0], 0))
+    Jl = ca.SX.eye(3) + versc_of_sq(theta) * K + left_jacobian_coefficient_of_sq(theta) * (K @ K)
+    return ca.horzcat(Jl[:, 1], -Jl[:, 0])
+
+
+def tip_pose_jacobian(u, lengths, position_scale=1.0, rotation_scale=1.0, angular=False):
+    """Tip pose (R, p) and the exact derivatives of p / position_scale and of
+    R * rotation_scale: lists dR[j] (3x3) and dp[j] (3), one per entry of u; with ``angular``
+    also the spatial angular velocities w[j] (3, times rotation_scale), dR[j] = [w[j]]x R.
+
+    Geometric form of the derivative of eq. (9): a change of u_ij turns everything distal of the
+    base of section i by the spatial angular velocity w = P_{i-1} w_body, so
+    dR = [w]x R and dp = P_{i-1} dt_i + w x (p_tip - p_i). Equal to automatic differentiation of
+    `tip_pose`, in fewer operations (the scales are folded into w and the lever arms).
+    """
+    us = split_config(u, len(lengths))
+    poses = disk_poses(u, lengths)
+    R, p = poses[-1]
+    dR, dp, ws = [], [], []
+    prev_R = ca.SX.eye(3)
+    for i, (ui, L) in enumerate(zip(us, lengths)):
+        W = prev_R @ section_angular_jacobian(ui)
+        DT = prev_R @ ca.jacobian(section_translation(ui, L / position_scale), ui)
+        lever = (p - poses[i][1]) / position_scale
+        for j in range(2):
+            w = W[:, j]
+            ws.append(rotation_scale * w)
+            dR.append(skew(ws[-1]) @ R)
+            dp.append(DT[:, j] + ca.cross(w, lever))
+        prev_R = poses[i][0]
+    return (R, p, dR, dp, ws) if angular else (R, p, dR, dp)
 
 
 def euler_zyx_rotation(roll, pitch, yaw):

@@ -160,3 +160,41 @@ def test_tendon_lengths_against_discretised_arc(model, fns, alphas, betas):
                 R = R @ eq1(a, b)
             assert abs(total - lengths[k]) < 2e-6
             k += 1
+
+
+def _configs(rng, n):
+    """Random, near-straight and exactly straight configurations of three sections."""
+    out = [np.zeros(6)]
+    for k in range(n):
+        scale = (1.0, 1e-3, 1e-9)[k % 3]
+        out.append(rng.uniform(-1.1, 1.1, 6) * scale)
+    return out
+
+
+def test_geometric_tip_jacobian_equals_automatic_differentiation(model):
+    lengths = [s.length for s in model.sections]
+    u = ca.SX.sym("u", 6)
+    R, p, dR, dp, w = kin.tip_pose_jacobian(u, lengths, 0.36, 0.5, angular=True)
+    R_ad, p_ad = kin.tip_pose(u, lengths)
+    geometric = ca.Function("g", [u], [ca.horzcat(*dp), ca.horzcat(*[ca.vec(d) for d in dR]), ca.horzcat(*w)])
+    ad = ca.Function("a", [u], [ca.jacobian(p_ad / 0.36, u), ca.jacobian(0.5 * ca.vec(R_ad), u), R_ad])
+    for x in _configs(np.random.default_rng(3), 60):
+        Jp, JR, W = (arr(v) for v in geometric(x))
+        Jp_ad, JR_ad, Rx = (arr(v) for v in ad(x))
+        np.testing.assert_allclose(Jp, Jp_ad, atol=1e-14)
+        np.testing.assert_allclose(JR, JR_ad, atol=1e-14)
+        for j in range(6):  # dR = [w]x R
+            np.testing.assert_allclose(arr(kin.skew(W[:, j])) @ Rx, JR[:, j].reshape(3, 3, order="F"), atol=1e-14)
+
+
+def test_normal_equations_equal_those_of_the_residual(fns):
+    from pcckit.runtime.geometry import quaternion_to_rotation
+
+    rng = np.random.default_rng(4)
+    for x in _configs(rng, 60):
+        pd, Rd = rng.normal(size=3) * 0.2, quaternion_to_rotation(rng.normal(size=4))
+        r, J = (arr(v) for v in fns.ik_pose_residual(x, pd, Rd))
+        r2, A, g = (arr(v) for v in fns.ik_pose_normal(x, pd, Rd))
+        np.testing.assert_array_equal(r2, r)
+        np.testing.assert_allclose(A, J.T @ J, atol=1e-13)
+        np.testing.assert_allclose(g.ravel(), J.T @ r.ravel(), atol=1e-13)

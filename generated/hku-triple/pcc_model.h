@@ -11,7 +11,7 @@
 #define PCC_N_TENDONS 9
 #define PCC_N_STARTS 64       /* rows of the IK restart table */
 #define PCC_SZ_ARG 3
-#define PCC_SZ_RES 2
+#define PCC_SZ_RES 3
 #define PCC_SZ_IW 1
 #define PCC_SZ_W 165
 

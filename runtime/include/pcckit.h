@@ -76,8 +76,10 @@ typedef struct {
 typedef struct {
     pcc_real u[PCC_NU], u_trial[PCC_NU], best[PCC_NU], anchor[PCC_NU];
     pcc_real r[PCC_NR], r_trial[PCC_NR];
-    pcc_real J[PCC_NR * PCC_NU], J_trial[PCC_NR * PCC_NU];
-    pcc_real H[PCC_NU * PCC_NU], g[PCC_NU], du[PCC_NU];
+    pcc_real J[PCC_NR * PCC_NU];                    /* residual Jacobian (scratch) */
+    pcc_real A[PCC_NU * PCC_NU], A_trial[PCC_NU * PCC_NU]; /* normal matrix J^T J */
+    pcc_real g[PCC_NU], g_trial[PCC_NU], du[PCC_NU]; /* gradient J^T r, step */
+    pcc_real H[PCC_NU * PCC_NU];
     pcc_real target[12];        /* p_d (3) then R_d (9, column-major) or g_meas (3N) */
     pcc_real tmp[PCC_MAX2(3 * PCC_N_SECTIONS, 12)];
     const pcc_real *arg[PCC_SZ_ARG];

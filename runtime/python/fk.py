@@ -17,7 +17,7 @@ import numpy as np
 from pcckit.symbolic import RobotModel, model_functions
 
 from .geometry import gravity_from_roll_pitch, paper_to_alpha_beta, to_alpha_beta, to_bending, vector_angle
-from .lm import levenberg_marquardt
+from .lm import levenberg_marquardt, normal_equations
 from .results import Solution
 
 FK_SOLVERS = ("exact", "paper-gd")
@@ -111,14 +111,14 @@ def solve_fk(
 
         def evaluate(x):
             rs, Js = zip(*(fns.fk_residual(x, g) for g in samples))
-            return np.concatenate([_np(r).ravel() for r in rs]), np.vstack([_np(J) for J in Js])
+            return normal_equations(np.concatenate([_np(r).ravel() for r in rs]), np.vstack([_np(J) for J in Js]))
 
         def stationary(x, r):
             return float(np.linalg.norm(r)) <= tol
 
         out = levenberg_marquardt(evaluate, u, stationary, max_iter or 50)
         # noisy or over-determined data leaves a residual: converged means a stationary point
-        grad = float(np.max(np.abs(out.J.T @ out.r)))
+        grad = float(np.max(np.abs(out.g)))
         converged = out.status == "done" or grad <= 1e-10
         sol = _finish(model, fns, out.u, g_meas, solver, converged, out.iterations)
         sol.residual = float(np.linalg.norm(out.r))

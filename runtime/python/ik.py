@@ -25,7 +25,7 @@ from pcckit.symbolic.functions import ik_start_table
 
 from .fk import InputError
 from .geometry import paper_to_alpha_beta, quaternion_to_rotation, rotation_angle_between, to_bending
-from .lm import levenberg_marquardt
+from .lm import levenberg_marquardt, normal_equations
 from .results import Solution
 
 IK_SOLVERS = ("lm", "paper-gd", "ipopt")
@@ -142,22 +142,23 @@ def _solve_lm(model, target, u0, settings) -> Solution:
 
         def evaluate(u):
             r, J = f(u, pd)
-            return _np(r).ravel(), _np(J)
+            return normal_equations(_np(r).ravel(), _np(J))
 
         def done(u, r):
             return float(np.linalg.norm(r)) <= ptol
 
         def evaluate_reg(u, anchor):
-            r, J = evaluate(u)
-            return np.concatenate([r, REGULARISATION * (u - anchor)]), np.vstack([J, REGULARISATION * np.eye(u.size)])
+            r, J = f(u, pd)
+            return normal_equations(np.concatenate([_np(r).ravel(), REGULARISATION * (u - anchor)]),
+                                    np.vstack([_np(J), REGULARISATION * np.eye(u.size)]))
 
     else:
         Rd = target.rotation
-        f = fns.ik_pose_residual
+        f = fns.ik_pose_normal
 
         def evaluate(u):
-            r, J = f(u, pd, Rd)
-            return _np(r).ravel(), _np(J)
+            r, A, g = f(u, pd, Rd)
+            return _np(r).ravel(), _np(A), _np(g).ravel()
 
         # |R - R_d|_F / sqrt(2) = 2 sin(angle / 2) <= angle
         def done(u, r):

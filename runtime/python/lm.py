@@ -22,17 +22,23 @@ def project_to_bounds(u: np.ndarray, radii: np.ndarray | None) -> np.ndarray:
     return (uu * scale[:, None]).ravel()
 
 
+def normal_equations(r: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(r, J^T J, J^T r): what `levenberg_marquardt` needs from a residual and its Jacobian."""
+    return r, J.T @ J, J.T @ r
+
+
 @dataclass
 class LMOutcome:
     u: np.ndarray
     r: np.ndarray
-    J: np.ndarray
+    A: np.ndarray  # J^T J at u
+    g: np.ndarray  # J^T r at u
     iterations: int  # residual evaluations after the first, i.e. trial steps
     status: str  # "done", "stalled", "max_iter"
 
 
 def levenberg_marquardt(
-    evaluate: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    evaluate: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]],
     u0: np.ndarray,
     done: Callable[[np.ndarray, np.ndarray], bool],
     max_iter: int,
@@ -41,33 +47,32 @@ def levenberg_marquardt(
 ) -> LMOutcome:
     """Minimise |r(u)|^2 / 2 from u0 until ``done(u, r)``, a stall, or ``max_iter`` trial steps.
 
-    Each trial solves (J^T J + lambda I) du = -J^T r, projects u + du onto the bounds and is
-    accepted when it lowers the cost (lambda / 3), else rejected (lambda * 10). A stall is lambda
-    above 1e10 or a gradient below ``grad_tol``: a local minimum for the caller to restart from.
+    ``evaluate(u)`` returns (r, J^T J, J^T r) (see `normal_equations`). Each trial solves
+    (J^T J + lambda I) du = -J^T r, projects u + du onto the bounds and is accepted when it lowers
+    the cost (lambda / 3), else rejected (lambda * 10). A stall is lambda above 1e10 or a gradient
+    below ``grad_tol``: a local minimum for the caller to restart from.
     """
     u = project_to_bounds(np.asarray(u0, dtype=float).copy(), radii)
-    r, J = evaluate(u)
+    r, A, g = evaluate(u)
     cost = 0.5 * float(r @ r)
     lam = LAMBDA_INIT
     n = u.size
     it = 0
     while it < max_iter:
         if done(u, r):
-            return LMOutcome(u, r, J, it, "done")
-        g = J.T @ r
+            return LMOutcome(u, r, A, g, it, "done")
         if float(np.max(np.abs(g))) < grad_tol:
-            return LMOutcome(u, r, J, it, "stalled")
-        H = J.T @ J
-        du = np.linalg.solve(H + lam * np.eye(n), -g)
+            return LMOutcome(u, r, A, g, it, "stalled")
+        du = np.linalg.solve(A + lam * np.eye(n), -g)
         un = project_to_bounds(u + du, radii)
-        rn, Jn = evaluate(un)
+        rn, An, gn = evaluate(un)
         it += 1
         cn = 0.5 * float(rn @ rn)
         if cn < cost:
-            u, r, J, cost = un, rn, Jn, cn
+            u, r, A, g, cost = un, rn, An, gn, cn
             lam = max(lam / 3, LAMBDA_MIN)
         else:
             lam *= 10
             if lam > LAMBDA_MAX:
-                return LMOutcome(u, r, J, it, "stalled")
-    return LMOutcome(u, r, J, it, "done" if done(u, r) else "max_iter")
+                return LMOutcome(u, r, A, g, it, "stalled")
+    return LMOutcome(u, r, A, g, it, "done" if done(u, r) else "max_iter")

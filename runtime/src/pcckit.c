@@ -81,26 +81,33 @@ static const struct {
     {"imu_gravity", pccgen_imu_gravity, 1, 1},
     {"tendon_lengths", pccgen_tendon_lengths, 1, 2},
     {"section_rotation", pccgen_section_rotation, 1, 1},
+    {"ik_pose_normal", pccgen_ik_pose_normal, 3, 3},
 };
-enum { F_FK, F_FK_PAPER, F_IK_POSE, F_IK_POS, F_IK_PAPER, F_TIP, F_IMU, F_TENDON, F_ROT, F_COUNT };
+enum { F_FK, F_FK_PAPER, F_IK_POSE, F_IK_POS, F_IK_PAPER, F_TIP, F_IMU, F_TENDON, F_ROT, F_IK_NORMAL, F_COUNT };
 
 int pcc_n_functions(void) { return F_COUNT; }
 const char *pcc_function_name(int i) { return (i >= 0 && i < F_COUNT) ? FUNCS[i].name : NULL; }
 
-static int call(pcc_work *w, int f, const pcc_real *a0, const pcc_real *a1, const pcc_real *a2,
-                pcc_real *r0, pcc_real *r1) {
+static int call3(pcc_work *w, int f, const pcc_real *a0, const pcc_real *a1, const pcc_real *a2,
+                 pcc_real *r0, pcc_real *r1, pcc_real *r2) {
     w->arg[0] = a0;
     if (PCC_SZ_ARG > 1) w->arg[1 % PCC_SZ_ARG] = FUNCS[f].n_in > 1 ? a1 : NULL;
     if (PCC_SZ_ARG > 2) w->arg[2 % PCC_SZ_ARG] = FUNCS[f].n_in > 2 ? a2 : NULL;
     w->res[0] = r0;
     if (PCC_SZ_RES > 1) w->res[1 % PCC_SZ_RES] = FUNCS[f].n_out > 1 ? r1 : NULL;
+    if (PCC_SZ_RES > 2) w->res[2 % PCC_SZ_RES] = FUNCS[f].n_out > 2 ? r2 : NULL;
     return FUNCS[f].fn(w->arg, w->res, w->iw, w->w, 0) ? PCC_ERR_EVAL : PCC_OK;
+}
+
+static int call(pcc_work *w, int f, const pcc_real *a0, const pcc_real *a1, const pcc_real *a2,
+                pcc_real *r0, pcc_real *r1) {
+    return call3(w, f, a0, a1, a2, r0, r1, NULL);
 }
 
 int pcc_function_eval(pcc_work *w, int index, const pcc_real *const *in, pcc_real *const *out) {
     if (!w || !in || !out || index < 0 || index >= F_COUNT) return PCC_ERR_ARGUMENT;
-    return call(w, index, in[0], FUNCS[index].n_in > 1 ? in[1] : NULL, FUNCS[index].n_in > 2 ? in[2] : NULL,
-                out[0], FUNCS[index].n_out > 1 ? out[1] : NULL);
+    return call3(w, index, in[0], FUNCS[index].n_in > 1 ? in[1] : NULL, FUNCS[index].n_in > 2 ? in[2] : NULL,
+                 out[0], FUNCS[index].n_out > 1 ? out[1] : NULL, FUNCS[index].n_out > 2 ? out[2] : NULL);
 }
 
 /* ---- small dense linear algebra ------------------------------------------------------------ */
@@ -227,11 +234,11 @@ static int n_rows(int mode) {
     }
 }
 
-/* r, J (column-major, n_rows x NU) at u */
-static int evaluate(pcc_work *w, int mode, const pcc_real *u, pcc_real *r, pcc_real *J) {
+/* r, J (column-major, n_rows x NU) at u into r and w->J */
+static int residual_jacobian(pcc_work *w, int mode, const pcc_real *u, pcc_real *r) {
     int nr = n_rows(mode), i, j;
+    pcc_real *J = w->J;
     if (mode == MODE_FK) return call(w, F_FK, u, w->target, NULL, r, J);
-    if (mode == MODE_POSE) return call(w, F_IK_POSE, u, w->target, w->target + 3, r, J);
     if (mode == MODE_POS) return call(w, F_IK_POS, u, w->target, NULL, r, J);
     /* regularised: [r_pos; rho (u - anchor)], J = [J_pos; rho I]; J_pos rows 3 */
     if (call(w, F_IK_POS, u, w->target, NULL, w->tmp, w->H)) return PCC_ERR_EVAL;
@@ -244,6 +251,16 @@ static int evaluate(pcc_work *w, int mode, const pcc_real *u, pcc_real *r, pcc_r
     return PCC_OK;
 }
 
+/* r, normal matrix A = J^T J and gradient g = J^T r at u (6-DOF IK: generated directly) */
+static int evaluate(pcc_work *w, int mode, const pcc_real *u, pcc_real *r, pcc_real *A, pcc_real *g) {
+    int nr = n_rows(mode), j;
+    if (mode == MODE_POSE) return call3(w, F_IK_NORMAL, u, w->target, w->target + 3, r, A, g);
+    if (residual_jacobian(w, mode, u, r)) return PCC_ERR_EVAL;
+    gram(w->J, nr, A);
+    for (j = 0; j < NU; ++j) g[j] = dot(w->J + j * nr, r, nr);
+    return PCC_OK;
+}
+
 static int is_done(const lm_problem *p, const pcc_real *r) {
     switch (p->mode) {
     case MODE_POSE: return P_SQRT(dot(r, r, 3)) <= p->ptol && P_SQRT(dot(r + 3, r + 3, 9)) <= p->otol;
@@ -253,42 +270,34 @@ static int is_done(const lm_problem *p, const pcc_real *r) {
     }
 }
 
-/* Minimise |r|^2/2 from w->u; result in w->u, w->r, w->J. Mirrors pcckit.runtime.lm.
- * The current and trial (r, J) swap buffers on acceptance; the normal equations are rebuilt
- * only when the point moved. */
+/* Minimise |r|^2/2 from w->u; result in w->u, w->r, w->A, w->g. Mirrors pcckit.runtime.lm.
+ * The current and trial (r, A, g) swap buffers on acceptance. */
 static int lm(const pcc_model *m, pcc_work *w, const lm_problem *p, int max_iter, int *iters) {
-    int nr = n_rows(p->mode), it = 0, i, j, status = LM_MAX_ITER, fresh = 1;
-    pcc_real lam = LAMBDA_INIT, cost, A[NU * NU] = {PCC_R(0.0)};
-    pcc_real *r = w->r, *J = w->J, *rt = w->r_trial, *Jt = w->J_trial, *tmp;
+    int nr = n_rows(p->mode), it = 0, i, j, status = LM_MAX_ITER;
+    pcc_real lam = LAMBDA_INIT, cost, *tmp;
+    pcc_real *r = w->r, *A = w->A, *g = w->g, *rt = w->r_trial, *At = w->A_trial, *gt = w->g_trial;
     if (p->bounded) project(m, w->u);
-    if (evaluate(w, p->mode, w->u, r, J)) return LM_ERROR;
+    if (evaluate(w, p->mode, w->u, r, A, g)) return LM_ERROR;
     cost = PCC_R(0.5) * dot(r, r, nr);
     for (;;) {
-        pcc_real cn;
+        pcc_real cn, gmax = PCC_R(0.0);
         if (is_done(p, r)) { status = LM_DONE; break; }
         if (it >= max_iter) break;
-        if (fresh) {
-            pcc_real gmax = PCC_R(0.0);
-            for (j = 0; j < NU; ++j) {
-                w->g[j] = -dot(J + j * nr, r, nr);
-                if (P_FABS(w->g[j]) > gmax) gmax = P_FABS(w->g[j]);
-            }
-            if (gmax < GRAD_TOL) { status = LM_STALLED; break; }
-            gram(J, nr, A);
-            fresh = 0;
-        }
-        if (ldl_solve(A, lam, w->g, w->du)) { status = LM_STALLED; break; }
-        for (i = 0; i < NU; ++i) w->u_trial[i] = w->u[i] + w->du[i];
+        for (j = 0; j < NU; ++j)
+            if (P_FABS(g[j]) > gmax) gmax = P_FABS(g[j]);
+        if (gmax < GRAD_TOL) { status = LM_STALLED; break; }
+        if (ldl_solve(A, lam, g, w->du)) { status = LM_STALLED; break; }
+        for (i = 0; i < NU; ++i) w->u_trial[i] = w->u[i] - w->du[i];
         if (p->bounded) project(m, w->u_trial);
-        if (evaluate(w, p->mode, w->u_trial, rt, Jt)) return LM_ERROR;
+        if (evaluate(w, p->mode, w->u_trial, rt, At, gt)) return LM_ERROR;
         ++it;
         cn = PCC_R(0.5) * dot(rt, rt, nr);
         if (cn < cost && all_finite(w->u_trial, NU)) {
             copy(w->u, w->u_trial, NU);
             tmp = r; r = rt; rt = tmp;
-            tmp = J; J = Jt; Jt = tmp;
+            tmp = A; A = At; At = tmp;
+            tmp = g; g = gt; gt = tmp;
             cost = cn;
-            fresh = 1;
             lam = lam / PCC_R(3.0);
             if (lam < LAMBDA_MIN) lam = LAMBDA_MIN;
         } else {
@@ -298,7 +307,8 @@ static int lm(const pcc_model *m, pcc_work *w, const lm_problem *p, int max_iter
     }
     if (r != w->r) {
         copy(w->r, r, nr);
-        copy(w->J, J, nr * NU);
+        copy(w->A, A, NU * NU);
+        copy(w->g, g, NU);
     }
     *iters += it;
     return status;
@@ -532,12 +542,10 @@ int pcc_fk_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
             prob.rtol = s->fk_tol;
             st = lm(m, w, &prob, FK_MAX_ITER, &it);
             if (st == LM_ERROR) return PCC_ERR_EVAL;
-            if (st != LM_DONE) {
+            if (st != LM_DONE) { /* noisy readings: converged means stationary */
                 pcc_real gmax = PCC_R(0.0);
-                for (j = 0; j < NU; ++j) {
-                    pcc_real gj = P_FABS(dot(w->J + j * 3 * NS, w->r, 3 * NS));
-                    if (gj > gmax) gmax = gj;
-                }
+                for (j = 0; j < NU; ++j)
+                    if (P_FABS(w->g[j]) > gmax) gmax = P_FABS(w->g[j]);
                 if (gmax <= FK_STATIONARY) st = LM_DONE;
             }
         }
