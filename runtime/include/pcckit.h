@@ -62,6 +62,7 @@ typedef struct {
     pcc_real position_tol;      /* m */
     pcc_real orientation_tol;   /* rad */
     pcc_real fk_tol;            /* FK residual norm */
+    pcc_real lambda_init;       /* IK: initial LM damping; 1e-3 from afar, ~1e-6 for warm starts */
 } pcc_settings;
 
 typedef struct {

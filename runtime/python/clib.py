@@ -96,7 +96,7 @@ class CLibrary:
         class Settings(ctypes.Structure):
             _fields_ = [("algorithm", ctypes.c_int), ("max_iter", ctypes.c_int), ("max_restarts", ctypes.c_int),
                         ("paper_max_iter", ctypes.c_int), ("position_tol", real), ("orientation_tol", real),
-                        ("fk_tol", real)]
+                        ("fk_tol", real), ("lambda_init", real)]
 
         class Info(ctypes.Structure):
             _fields_ = [("status", ctypes.c_int), ("iterations", ctypes.c_int), ("restarts", ctypes.c_int),

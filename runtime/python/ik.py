@@ -42,6 +42,7 @@ class IKSettings:
     max_iter: int = 60  # LM trial steps per attempt
     max_restarts: int = 24
     paper_max_iter: int = 5000
+    lambda_init: float = 1e-3  # initial LM damping; ~1e-6 suits warm starts near the solution
 
 
 @dataclass(frozen=True)
@@ -172,12 +173,11 @@ def _solve_lm(model, target, u0, settings) -> Solution:
         s = u0 if attempt == 0 else starts[attempt]
         if target.rotation is None:
             anchor = s
-            pre = levenberg_marquardt(
-                lambda u: evaluate_reg(u, anchor), s, lambda u, r: False, settings.max_iter // 2, radii
-            )
+            pre = levenberg_marquardt(lambda u: evaluate_reg(u, anchor), s, lambda u, r: False, settings.max_iter // 2,
+                                      radii, lambda_init=settings.lambda_init)
             total += pre.iterations
             s = pre.u
-        out = levenberg_marquardt(evaluate, s, done, settings.max_iter, radii)
+        out = levenberg_marquardt(evaluate, s, done, settings.max_iter, radii, lambda_init=settings.lambda_init)
         total += out.iterations
         cost = float(out.r @ out.r)
         if cost < best_cost:
@@ -188,8 +188,9 @@ def _solve_lm(model, target, u0, settings) -> Solution:
     # singular configurations looks like a stall within one attempt's budget)
     start = best_u
     if target.rotation is None:
-        start = levenberg_marquardt(lambda u: evaluate_reg(u, u0), best_u, lambda u, r: False, settings.max_iter, radii).u
-    out = levenberg_marquardt(evaluate, start, done, 4 * settings.max_iter, radii)
+        start = levenberg_marquardt(lambda u: evaluate_reg(u, u0), best_u, lambda u, r: False, settings.max_iter, radii,
+                                    lambda_init=settings.lambda_init).u
+    out = levenberg_marquardt(evaluate, start, done, 4 * settings.max_iter, radii, lambda_init=settings.lambda_init)
     total += out.iterations
     if out.status == "done" or float(out.r @ out.r) < best_cost:
         best_u = out.u

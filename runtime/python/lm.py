@@ -44,6 +44,7 @@ def levenberg_marquardt(
     max_iter: int,
     radii: np.ndarray | None = None,
     grad_tol: float = 1e-15,
+    lambda_init: float = LAMBDA_INIT,
 ) -> LMOutcome:
     """Minimise |r(u)|^2 / 2 from u0 until ``done(u, r)``, a stall, or ``max_iter`` trial steps.
 
@@ -55,7 +56,7 @@ def levenberg_marquardt(
     u = project_to_bounds(np.asarray(u0, dtype=float).copy(), radii)
     r, A, g = evaluate(u)
     cost = 0.5 * float(r @ r)
-    lam = LAMBDA_INIT
+    lam = lambda_init
     n = u.size
     it = 0
     while it < max_iter:

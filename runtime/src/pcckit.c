@@ -33,6 +33,17 @@
 #define DEFAULT_FKTOL PCC_R(1e-12)
 #endif
 
+/* PCC_WITH_PAPER=0 leaves out the paper's Algorithms 1 and 2 (and their generated functions,
+ * with -ffunction-sections and --gc-sections): PCC_ALG_PAPER then returns PCC_ERR_ARGUMENT. */
+#ifndef PCC_WITH_PAPER
+#define PCC_WITH_PAPER 1
+#endif
+#if PCC_WITH_PAPER
+#define PAPER_FN(f) f
+#else
+#define PAPER_FN(f) NULL
+#endif
+
 #define LAMBDA_INIT PCC_R(1e-3)
 #define LAMBDA_MIN PCC_R(1e-12)
 #define LAMBDA_MAX PCC_R(1e10)
@@ -63,6 +74,7 @@ void pcc_default_settings(pcc_settings *s) {
     s->position_tol = DEFAULT_PTOL;
     s->orientation_tol = DEFAULT_OTOL;
     s->fk_tol = DEFAULT_FKTOL;
+    s->lambda_init = LAMBDA_INIT;
 }
 
 /* ---- generated functions ------------------------------------------------------------------ */
@@ -73,10 +85,10 @@ static const struct {
     int n_in, n_out;
 } FUNCS[] = {
     {"fk_residual", pccgen_fk_residual, 2, 2},
-    {"fk_section_paper", pccgen_fk_section_paper, 3, 2},
+    {"fk_section_paper", PAPER_FN(pccgen_fk_section_paper), 3, 2},
     {"ik_pose_residual", pccgen_ik_pose_residual, 3, 2},
     {"ik_position_residual", pccgen_ik_position_residual, 2, 2},
-    {"ik_paper", pccgen_ik_paper, 3, 2},
+    {"ik_paper", PAPER_FN(pccgen_ik_paper), 3, 2},
     {"tip_pose", pccgen_tip_pose, 1, 2},
     {"imu_gravity", pccgen_imu_gravity, 1, 1},
     {"tendon_lengths", pccgen_tendon_lengths, 1, 2},
@@ -90,6 +102,7 @@ const char *pcc_function_name(int i) { return (i >= 0 && i < F_COUNT) ? FUNCS[i]
 
 static int call3(pcc_work *w, int f, const pcc_real *a0, const pcc_real *a1, const pcc_real *a2,
                  pcc_real *r0, pcc_real *r1, pcc_real *r2) {
+    if (!FUNCS[f].fn) return PCC_ERR_ARGUMENT;
     w->arg[0] = a0;
     if (PCC_SZ_ARG > 1) w->arg[1 % PCC_SZ_ARG] = FUNCS[f].n_in > 1 ? a1 : NULL;
     if (PCC_SZ_ARG > 2) w->arg[2 % PCC_SZ_ARG] = FUNCS[f].n_in > 2 ? a2 : NULL;
@@ -223,6 +236,7 @@ enum { LM_DONE, LM_STALLED, LM_MAX_ITER, LM_ERROR };
 typedef struct {
     int mode, bounded;
     pcc_real ptol, otol, rtol; /* scaled position, orientation, plain residual tolerances */
+    pcc_real lambda_init;
 } lm_problem;
 
 static int n_rows(int mode) {
@@ -274,7 +288,7 @@ static int is_done(const lm_problem *p, const pcc_real *r) {
  * The current and trial (r, A, g) swap buffers on acceptance. */
 static int lm(const pcc_model *m, pcc_work *w, const lm_problem *p, int max_iter, int *iters) {
     int nr = n_rows(p->mode), it = 0, i, j, status = LM_MAX_ITER;
-    pcc_real lam = LAMBDA_INIT, cost, *tmp;
+    pcc_real lam = p->lambda_init, cost, *tmp;
     pcc_real *r = w->r, *A = w->A, *g = w->g, *rt = w->r_trial, *At = w->A_trial, *gt = w->g_trial;
     if (p->bounded) project(m, w->u);
     if (evaluate(w, p->mode, w->u, r, A, g)) return LM_ERROR;
@@ -374,7 +388,9 @@ int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
     int pos_only = R_d == NULL, attempt, attempts, total = 0, st, polished;
     pcc_real best_cost = PCC_R(-1.0), cost, start0[NU];
     lm_problem prob, reg;
-    if (!m || !s || !w || !p_d || !u_out || !info || s->max_iter < 1 || s->max_restarts < 0) return PCC_ERR_ARGUMENT;
+    if (!m || !s || !w || !p_d || !u_out || !info || s->max_iter < 1 || s->max_restarts < 0 ||
+        !(s->lambda_init > PCC_R(0.0) && s->lambda_init < LAMBDA_MAX))
+        return PCC_ERR_ARGUMENT;
     info->status = PCC_ERR_INPUT;
     info->iterations = info->restarts = 0;
     info->position_error = info->orientation_error = info->residual = PCC_R(0.0);
@@ -383,13 +399,14 @@ int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
     copy(w->target, p_d, 3);
     if (!pos_only) copy(w->target + 3, R_d, 9);
     if (u0) copy(w->u, u0, NU); else zero(w->u, NU);
-    if (s->algorithm == PCC_ALG_PAPER) return ik_paper(m, s, w, pos_only, u_out, info);
+    if (s->algorithm == PCC_ALG_PAPER) return PCC_WITH_PAPER ? ik_paper(m, s, w, pos_only, u_out, info) : PCC_ERR_ARGUMENT;
 
     prob.mode = pos_only ? MODE_POS : MODE_POSE;
     prob.bounded = 1;
     prob.ptol = s->position_tol / m->total_length;
     prob.otol = s->orientation_tol;
     prob.rtol = PCC_R(0.0);
+    prob.lambda_init = s->lambda_init;
     reg = prob;
     reg.mode = MODE_POS_REG;
     copy(start0, w->u, NU);
@@ -495,6 +512,7 @@ int pcc_fk_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
         gm[3 * i + 1] = P_COS(p) * P_SIN(r);
         gm[3 * i + 2] = P_COS(p) * P_COS(r);
     }
+    if (s->algorithm == PCC_ALG_PAPER && !PCC_WITH_PAPER) return PCC_ERR_ARGUMENT;
     if (s->algorithm == PCC_ALG_PAPER) {
         pcc_real *zeta = w->u_trial, r3[3], J3[6];
         zero(zeta, NU);
@@ -540,6 +558,7 @@ int pcc_fk_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
             prob.bounded = 0;
             prob.ptol = prob.otol = PCC_R(0.0);
             prob.rtol = s->fk_tol;
+        prob.lambda_init = LAMBDA_INIT;
             st = lm(m, w, &prob, FK_MAX_ITER, &it);
             if (st == LM_ERROR) return PCC_ERR_EVAL;
             if (st != LM_DONE) { /* noisy readings: converged means stationary */

@@ -1,0 +1,130 @@
+/*
+ * Test-vector runner on QEMU's mps2-an386 (Cortex-M4F): FK and IK on the vectors of
+ * pcc_test_vectors.h (written by scripts/firmware-test), then the 1 kHz loop along a trajectory.
+ * Results go to the host through semihosting, one line per solve, floats as exact bit patterns.
+ * Timing: SysTick on the CPU clock; under `qemu -icount shift=0` one instruction is 1 ns of
+ * virtual time, so ticks convert to instructions with the calibration line (CAL).
+ */
+#include <stdint.h>
+
+#include "control_loop.h"
+#include "pcc_test_vectors.h"
+#include "semihost.h"
+#include "startup.h"
+
+#define SYST_CSR (*(volatile uint32_t *)0xE000E010u)
+#define SYST_RVR (*(volatile uint32_t *)0xE000E014u)
+#define SYST_CVR (*(volatile uint32_t *)0xE000E018u)
+#define FK_REPEATS 16
+#define CAL_LOOPS 100000
+
+static pcc_loop loop;
+static pcc_tendon_p_controller controller = {PCC_R(20.0), PCC_R(0.02)};
+
+static uint32_t now(void) { return SYST_CVR; }
+static uint32_t elapsed(uint32_t start, uint32_t end) { return (start - end) & 0xFFFFFFu; } /* down-counter */
+
+static void calibrate(void) {
+    uint32_t t0, t1, t2, n = CAL_LOOPS;
+    t0 = now();
+    t1 = now();
+    __asm__ volatile("1: subs %0, %0, #1\n\tbne 1b" : "+r"(n) : : "cc"); /* 2 instructions per loop */
+    t2 = now();
+    line_str("CAL ");
+    line_int(2L * CAL_LOOPS);
+    line_str(" ");
+    line_int((long)elapsed(t1, t2));
+    line_str(" ");
+    line_int((long)elapsed(t0, t1));
+    line_end();
+}
+
+static void put_u(const pcc_real *u) {
+    int i;
+    for (i = 0; i < PCC_NU; ++i) {
+        line_str(" ");
+        line_real(u[i]);
+    }
+}
+
+int main(void) {
+    static pcc_work work;
+    const pcc_model *model = pcc_default_model();
+    pcc_settings s;
+    pcc_info info;
+    pcc_real u[PCC_NU];
+    uint32_t t0, dt;
+    int k, r, st, failed = 0;
+
+    SYST_RVR = 0xFFFFFFu;
+    SYST_CVR = 0;
+    SYST_CSR = 5u; /* processor clock, no interrupt, enable */
+    pcc_default_settings(&s);
+    calibrate();
+
+    for (k = 0; k < PCC_TEST_N; ++k) {
+        t0 = now();
+        for (r = 0; r < FK_REPEATS; ++r) st = pcc_fk_solve(model, &s, &work, TEST_IMU[k], u, &info);
+        dt = elapsed(t0, now());
+        failed |= st < 0;
+        line_str("FK ");
+        line_int(k);
+        line_str(" ");
+        line_int(st);
+        line_str(" ");
+        line_int(info.iterations);
+        line_str(" ");
+        line_int((long)dt);
+        line_str(" ");
+        line_int(FK_REPEATS);
+        put_u(u);
+        line_end();
+    }
+    for (k = 0; k < PCC_TEST_N; ++k) {
+        const pcc_real *R = TEST_POSITION_ONLY[k] ? 0 : TEST_R[k];
+        t0 = now();
+        st = pcc_ik_solve(model, &s, &work, TEST_P[k], R, 0, u, &info);
+        dt = elapsed(t0, now());
+        failed |= st < 0;
+        line_str("IK ");
+        line_int(k);
+        line_str(" ");
+        line_int(st);
+        line_str(" ");
+        line_int(info.iterations);
+        line_str(" ");
+        line_int((long)dt);
+        line_str(" 1");
+        put_u(u);
+        line_end();
+    }
+
+    /* the 1 kHz loop along the trajectory: a new tip target (IK warm-started from the current
+     * configuration) and fresh attitudes (FK) every step, then the controller */
+    pcc_loop_init(&loop, pcc_tendon_p_control, &controller);
+    for (k = 0; k < PCC_TRAJ_N; ++k) {
+        pcc_info ik_info;
+        t0 = now();
+        st = pcc_loop_step(&loop, TRAJ_IMU[k], TRAJ_P[k], TRAJ_R[k]);
+        dt = elapsed(t0, now());
+        ik_info = loop.ik;
+        failed |= st < 0 || ik_info.status < 0;
+        line_str("STEP ");
+        line_int(k);
+        line_str(" ");
+        line_int(ik_info.status);
+        line_str(" ");
+        line_int((long)dt);
+        line_str(" ");
+        line_int(ik_info.iterations);
+        put_u(loop.u_desired);
+        line_end();
+    }
+    line_str("STACK ");
+    line_int((long)startup_stack_high_water());
+    line_end();
+    line_str(failed ? "FAILED" : "DONE");
+    line_end();
+    sh_exit(failed);
+    return 0;
+}
