@@ -158,34 +158,36 @@ static void zero(pcc_real *dst, int n) {
     for (i = 0; i < n; ++i) dst[i] = PCC_R(0.0);
 }
 
-/* Solve (A + lam I) x = b for symmetric positive definite A (NU x NU, column-major) by a
- * right-looking LDL^T factorisation in locals and column-oriented substitutions (short dependency
- * chains, no square roots). Returns 0 on success, 1 when not positive definite. */
+/* Solve (A + lam I) x = b for symmetric positive definite A (NU x NU, column-major) by an
+ * LDL^T factorisation in locals (no square roots). Returns 0 on success, 1 when not positive definite. */
 static int ldl_solve(const pcc_real *restrict A, pcc_real lam, const pcc_real *restrict b, pcc_real *restrict x) {
-    pcc_real M[NU * NU], inv[NU], y[NU];
+    pcc_real L[NU * NU], D[NU], inv[NU];
     int i, j, k;
-    for (j = 0; j < NU; ++j) { /* lower triangle of A + lam I */
-        M[j + j * NU] = A[j + j * NU] + lam;
-        for (i = j + 1; i < NU; ++i) M[i + j * NU] = A[i + j * NU];
-    }
-    for (j = 0; j < NU; ++j) { /* column j of L below the diagonal overwrites M; D_j stays on it */
-        pcc_real d = M[j + j * NU];
-        if (!(d > PCC_R(0.0))) return 1;
-        inv[j] = PCC_R(1.0) / d;
-        for (k = j + 1; k < NU; ++k) {
-            pcc_real lkd = M[k + j * NU]; /* L_kj D_j */
-            pcc_real lk = lkd * inv[j];
-            for (i = k; i < NU; ++i) M[i + k * NU] -= M[i + j * NU] * lk;
+    for (j = 0; j < NU; ++j) {
+        pcc_real d = A[j + j * NU] + lam, t[NU];
+        for (k = 0; k < j; ++k) {
+            t[k] = L[j + k * NU] * D[k];
+            d -= t[k] * L[j + k * NU];
         }
-        for (i = j + 1; i < NU; ++i) M[i + j * NU] *= inv[j];
+        if (!(d > PCC_R(0.0))) return 1;
+        D[j] = d;
+        inv[j] = PCC_R(1.0) / d;
+        for (i = j + 1; i < NU; ++i) {
+            pcc_real v = A[i + j * NU];
+            for (k = 0; k < j; ++k) v -= L[i + k * NU] * t[k];
+            L[i + j * NU] = v * inv[j];
+        }
     }
-    for (i = 0; i < NU; ++i) y[i] = b[i];
-    for (k = 0; k < NU; ++k) /* L y = b */
-        for (i = k + 1; i < NU; ++i) y[i] -= M[i + k * NU] * y[k];
-    for (i = 0; i < NU; ++i) y[i] *= inv[i];
-    for (k = NU - 1; k >= 0; --k) /* L^T x = D^-1 y */
-        for (i = 0; i < k; ++i) y[i] -= M[k + i * NU] * y[k];
-    for (i = 0; i < NU; ++i) x[i] = y[i];
+    for (i = 0; i < NU; ++i) { /* L y = b */
+        pcc_real v = b[i];
+        for (k = 0; k < i; ++k) v -= L[i + k * NU] * x[k];
+        x[i] = v;
+    }
+    for (i = NU - 1; i >= 0; --i) { /* D L^T x = y */
+        pcc_real v = x[i] * inv[i];
+        for (k = i + 1; k < NU; ++k) v -= L[k + i * NU] * x[k];
+        x[i] = v;
+    }
     return 0;
 }
 
