@@ -20,7 +20,10 @@ from pathlib import Path
 import casadi as ca
 
 from pcckit.symbolic import RobotModel, model_functions
+from pcckit.symbolic.control import QP_PARAMS, qp_functions, qp_parameters
 from pcckit.symbolic.functions import OPTIONS, ik_start_table
+
+from .qp import generate_qp
 
 CASADI_VERSION = "3.8.2"  # the version generated/ was made with; generate refuses any other
 PREFIX = "pccgen_"
@@ -38,6 +41,8 @@ C_FUNCTIONS = (
     "tendon_lengths",
     "section_rotation",
     "ik_pose_normal",
+    "imu_attitude",
+    "qp_data",
 )
 
 _FLOAT_FUNCS = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sqrt", "fabs", "fmin", "fmax",
@@ -62,7 +67,12 @@ def c_functions(model: RobotModel) -> list[ca.Function]:
     fns = model_functions(model)
     out = []
     for name in C_FUNCTIONS:
-        f = _section_rotation() if name == "section_rotation" else getattr(fns, name)
+        if name == "section_rotation":
+            f = _section_rotation()
+        elif name == "qp_data":
+            f = qp_functions(model).qp_data
+        else:
+            f = getattr(fns, name)
         args = f.sx_in()
         res = [ca.densify(r) for r in f.call(args)]
         out.append(ca.Function(PREFIX + name, args, res, f.name_in(), f.name_out(), OPTIONS))
@@ -106,7 +116,7 @@ def _array(values) -> str:
     return "{" + ", ".join(f"PCC_R({_fmt(v, 'double')})" for v in values) + "}"
 
 
-def model_header(model: RobotModel, functions: list[ca.Function]) -> str:
+def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> str:
     """pcc_model.h: the model's constants for the C runtime (both precisions)."""
     n = model.n_sections
     starts = ik_start_table(model)
@@ -141,7 +151,24 @@ def model_header(model: RobotModel, functions: list[ca.Function]) -> str:
         "#define PCC_STARTS { \\",
     ]
     lines += [f"  {_array(row)}, \\" for row in starts]
-    lines += ["}", "", "#endif /* PCC_MODEL_H */", ""]
+    lines += ["}", ""]
+    c = model.control
+    lines += ["/* controller defaults from the model file's [control] and [plant] tables */"]
+    for key in ("attitude_gain", "rate_gain", "rate_integral_gain", "motor_gain", "motor_integral_gain",
+                "motor_derivative_gain"):
+        lines.append(f"#define PCC_CONTROL_{key.upper()} PCC_R({_fmt(getattr(c, key), 'double')})")
+    lines.append(f"#define PCC_CONTROL_DT PCC_R({_fmt(model.plant.time_step, 'double')})")
+    if qp is not None:
+        lines += [
+            "/* the velocity-level QP (pcckit.symbolic.control; OSQP workspace in qp_<precision>/) */",
+            f"#define PCC_QP_N {qp.n}",
+            f"#define PCC_QP_M {qp.m}",
+            f"#define PCC_QP_P_NNZ {qp.P.nnz()}",
+            f"#define PCC_QP_A_NNZ {qp.A.nnz()}",
+            f"#define PCC_QP_N_PARAMS {len(QP_PARAMS)}",
+            f"#define PCC_QP_PARAMS {_array(qp_parameters(model))} /* {', '.join(QP_PARAMS)} */",
+        ]
+    lines += ["", "#endif /* PCC_MODEL_H */", ""]
     return "\n".join(lines)
 
 
@@ -175,8 +202,9 @@ def generate(model: RobotModel, out: Path, precisions=PRECISIONS) -> list[Path]:
                 target.write_text(header + code)
                 written.append(target)
     target = out / "pcc_model.h"
-    target.write_text(model_header(model, functions))
+    target.write_text(model_header(model, functions, qp_functions(model)))
     written.append(target)
+    written += generate_qp(model, out, precisions)
     return written
 
 
@@ -186,7 +214,7 @@ def check(model: RobotModel, committed: Path) -> list[str]:
         files = generate(model, Path(tmp))
         differ = []
         for f in files:
-            other = Path(committed) / f.name
+            other = Path(committed) / f.relative_to(tmp)
             if not other.exists() or not filecmp.cmp(f, other, shallow=False):
                 differ.append(str(other))
         return differ

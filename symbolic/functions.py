@@ -94,6 +94,14 @@ class ModelFunctions:
         return ca.Function("imu_roll_pitch", [u], [ca.vertcat(*out)], ["u"], ["rp"], OPTIONS)
 
     @cached_property
+    def imu_attitude(self) -> ca.Function:
+        """u -> (q = roll/pitch of every end disk [2N], dq/du [2N x 2N]): the attitude space of
+        eqs. (18)-(19) and its Jacobian."""
+        u = self._u()
+        q = self.imu_roll_pitch(u)
+        return ca.Function("imu_attitude", [u], [q, ca.jacobian(q, u)], ["u"], ["q", "J"], OPTIONS)
+
+    @cached_property
     def fk_residual(self) -> ca.Function:
         """(u, g_meas[3N]) -> (r = g(u) - g_meas, J = dr/du): stacked eq. (7) for all sections."""
         u = self._u()
@@ -201,6 +209,7 @@ class ModelFunctions:
             "ik_position_residual": (self.ik_position_residual, 0),
             "ik_paper": (self.ik_paper, 0),
             "tendon_lengths": (self.tendon_lengths, 0),
+            "imu_attitude": (self.imu_attitude, 0),
         }
 
 

@@ -12,10 +12,14 @@ A model file names the robot and lists its sections from the base outwards::
 Optional top-level key: ``description`` (string). Tendons of section i are anchored on
 section i's end disk and run through the routing holes of every proximal section at the
 same angle and pitch radius.
+
+Optional tables ``[plant]`` (the simulator's physical parameters, `PlantParams`) and
+``[control]`` (controller gains, `ControlParams`); every key has a documented default.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import tomllib
@@ -31,7 +35,58 @@ _SECTION_KEYS = {
     "tendon_angles_deg": "a list of at least 2 finite numbers (deg)",
     "max_bending": "a number in (0, pi] (rad)",
 }
-_TOP_KEYS = {"name", "description", "sections"}
+_TOP_KEYS = {"name", "description", "sections", "plant", "control"}
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Physical parameters of the simulated robot (pcckit.runtime.plant), after eq. (11).
+
+    Defaults make the shipped 0.36 m robot behave like a small tendon-driven arm: a 1.5 mm
+    nickel-titanium backbone (E I = 0.02 N m^2), 30 g end disks, 0.4 mm polymer tendons
+    (2e4 N/m over the robot's length) with 0.2 mm of slack and 5 N of pretension, and tendon
+    motors limited to 20 mm/s and 0.5 m/s^2 with a 5 ms velocity response.
+    """
+
+    disk_mass: float = 0.03                 # kg, each end disk; inertia m L_i^2 about the section base
+    bending_stiffness: float = 0.02         # N m^2, backbone E I; elastic torque E I / L_i * alpha (eq. (11))
+    backbone_damping: float = 0.02          # N m s / rad, structural damping of each section
+    tendon_stiffness: float = 2.0e4         # N/m, tendon elasticity (sigma in eq. (16))
+    tendon_friction: float = 20.0           # N s / m, friction along the tendon (f_mu in eq. (11))
+    tendon_slack: float = 2.0e-4            # m, loose length of every tendon (iota in eq. (16))
+    pretension: float = 5.0                 # N, tension of every tendon at the straight start
+    motor_max_velocity: float = 0.02        # m/s of tendon
+    motor_max_acceleration: float = 0.5     # m/s^2
+    motor_time_constant: float = 0.005      # s, first-order response of the motor velocity loop
+    time_step: float = 0.001                # s, control period (1 kHz)
+    substeps: int = 4                       # integration steps per control period
+    imu_noise: float = 1.0e-3               # rad, standard deviation of roll and pitch
+    imu_bias: float = 2.0e-3                # rad, largest constant roll/pitch bias (drawn per IMU)
+    accel_noise: float = 0.02               # m/s^2, raw accelerometer noise (attitude-filter option)
+    gyro_noise: float = 5.0e-3              # rad/s, raw gyroscope noise
+    gyro_bias: float = 0.01                 # rad/s, largest constant gyroscope bias
+    filter_gain: float = 0.02               # complementary filter: accelerometer weight per sample
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """Controller gains: the paper's cascade (eqs. (12)-(20)) and the OSQP velocity controller."""
+
+    attitude_gain: float = 8.0              # K_q, 1/s: attitude error -> angular-rate demand (eq. (19))
+    rate_gain: float = 1.0                  # K_omega: angular-rate error -> motor velocity (eq. (19))
+    rate_integral_gain: float = 2.0         # I_omega, 1/s
+    motor_gain: float = 0.5                 # K_v: motor velocity error correction (eq. (20))
+    motor_integral_gain: float = 5.0        # I_v, 1/s
+    motor_derivative_gain: float = 0.0      # D_v, s
+    qp_task_gain: float = 10.0              # 1/s, tip position error -> tip velocity demand
+    qp_config_gain: float = 10.0            # 1/s, configuration error -> configuration rate demand
+    qp_task_weight: float = 1.0             # weight of the tip velocity term (per (m/s)^2 / L^2)
+    qp_config_weight: float = 0.05          # weight of the configuration rate term (per (rad/s)^2)
+    qp_coupling_weight: float = 1.0e4       # weight of motor velocity = tendon rate (per (m/s)^2)
+    qp_pretension_gain: float = 5.0         # 1/s, tendon stretch error -> extra pull-in velocity
+    qp_horizon: float = 0.02                # s, look-ahead of the tendon stretch bounds
+    qp_stretch_min: float = 3.0e-4          # m, estimated stretch (slack included) kept above this
+    qp_slack_weight: float = 1.0e8          # weight of violating that bound (per m^2)
 
 
 class ModelError(ValueError):
@@ -62,6 +117,8 @@ class RobotModel:
     description: str = ""
     source: str = "<memory>"
     source_sha256: str = field(default="", compare=False)
+    plant: PlantParams = field(default_factory=PlantParams)
+    control: ControlParams = field(default_factory=ControlParams)
 
     @property
     def n_sections(self) -> int:
@@ -102,6 +159,8 @@ class RobotModel:
                 }
                 for s in self.sections
             ],
+            "plant": dataclasses.asdict(self.plant),
+            "control": dataclasses.asdict(self.control),
         }
 
 
@@ -168,7 +227,40 @@ def parse_model(data: dict, source: str = "<memory>", sha256: str = "") -> Robot
         if not 0 < max_bending <= math.pi + 1e-12:
             raise ModelError(f"{here}.max_bending: expected a number in (0, pi] (rad), got {max_bending!r}")
         sections.append(Section(length, radius, angles, max_bending))
-    return RobotModel(name.strip(), tuple(sections), description, source, sha256)
+    plant = _parameters(data.get("plant", {}), PlantParams, f"{source}: plant")
+    control = _parameters(data.get("control", {}), ControlParams, f"{source}: control")
+    if plant.substeps < 1:
+        raise ModelError(f"{source}: plant.substeps: expected a positive integer, got {plant.substeps}")
+    return RobotModel(name.strip(), tuple(sections), description, source, sha256, plant, control)
+
+
+# parameters that may be zero (everything else must be positive)
+_MAY_BE_ZERO = {"backbone_damping", "tendon_friction", "tendon_slack", "imu_noise", "imu_bias", "accel_noise",
+                "gyro_noise", "gyro_bias", "rate_integral_gain", "motor_gain", "motor_integral_gain",
+                "motor_derivative_gain", "qp_pretension_gain", "qp_config_weight", "qp_stretch_min"}
+
+
+def _parameters(raw, cls, where: str):
+    """A parameter table: known keys only, finite numbers, positive (or >= 0 where allowed)."""
+    if not isinstance(raw, dict):
+        raise ModelError(f"{where}: expected a table ([{where.rsplit(' ', 1)[-1]}])")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values = {}
+    for key, value in raw.items():
+        if key not in fields:
+            raise ModelError(f"{where}: unknown key '{key}' (expected one of: {', '.join(fields)})")
+        if fields[key].type in ("int", int):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ModelError(f"{where}.{key}: expected an integer, got {value!r}")
+            values[key] = value
+            continue
+        expected = "a number >= 0" if key in _MAY_BE_ZERO else "a positive number"
+        v = _number(f"{where}.{key}", value, expected)
+        if v < 0 or (v == 0 and key not in _MAY_BE_ZERO):
+            raise ModelError(f"{where}.{key}: expected {expected}, got {v!r}")
+        values[key] = v
+    out = cls(**values)
+    return out
 
 
 def load_model(path_or_name: str | Path | None = None) -> RobotModel:

@@ -198,6 +198,42 @@ int pccgen_ik_pose_normal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
 #define pccgen_ik_pose_normal_SZ_RES 3
 #define pccgen_ik_pose_normal_SZ_IW 0
 #define pccgen_ik_pose_normal_SZ_W 0
+int pccgen_imu_attitude(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int pccgen_imu_attitude_checkout(void);
+void pccgen_imu_attitude_release(int mem);
+void pccgen_imu_attitude_incref(void);
+void pccgen_imu_attitude_decref(void);
+casadi_int pccgen_imu_attitude_n_in(void);
+casadi_int pccgen_imu_attitude_n_out(void);
+casadi_real pccgen_imu_attitude_default_in(casadi_int i);
+const char* pccgen_imu_attitude_name_in(casadi_int i);
+const char* pccgen_imu_attitude_name_out(casadi_int i);
+const casadi_int* pccgen_imu_attitude_sparsity_in(casadi_int i);
+const casadi_int* pccgen_imu_attitude_sparsity_out(casadi_int i);
+int pccgen_imu_attitude_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int pccgen_imu_attitude_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define pccgen_imu_attitude_SZ_ARG 1
+#define pccgen_imu_attitude_SZ_RES 2
+#define pccgen_imu_attitude_SZ_IW 0
+#define pccgen_imu_attitude_SZ_W 0
+int pccgen_qp_data(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int pccgen_qp_data_checkout(void);
+void pccgen_qp_data_release(int mem);
+void pccgen_qp_data_incref(void);
+void pccgen_qp_data_decref(void);
+casadi_int pccgen_qp_data_n_in(void);
+casadi_int pccgen_qp_data_n_out(void);
+casadi_real pccgen_qp_data_default_in(casadi_int i);
+const char* pccgen_qp_data_name_in(casadi_int i);
+const char* pccgen_qp_data_name_out(casadi_int i);
+const casadi_int* pccgen_qp_data_sparsity_in(casadi_int i);
+const casadi_int* pccgen_qp_data_sparsity_out(casadi_int i);
+int pccgen_qp_data_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int pccgen_qp_data_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define pccgen_qp_data_SZ_ARG 8
+#define pccgen_qp_data_SZ_RES 5
+#define pccgen_qp_data_SZ_IW 0
+#define pccgen_qp_data_SZ_W 0
 void pcc_functions_double_casadi_version(int* major, int* minor, int* patch);
 int pcc_functions_double_casadi_int_size(void);
 int pcc_functions_double_casadi_real_size(void);

@@ -10,8 +10,8 @@
 #define PCC_NU 6            /* configuration size: bending vectors */
 #define PCC_N_TENDONS 9
 #define PCC_N_STARTS 64       /* rows of the IK restart table */
-#define PCC_SZ_ARG 3
-#define PCC_SZ_RES 3
+#define PCC_SZ_ARG 8
+#define PCC_SZ_RES 5
 #define PCC_SZ_IW 1
 #define PCC_SZ_W 165
 
@@ -88,5 +88,21 @@
   {PCC_R(-1.0544489795789185), PCC_R(-0.2901097986732629), PCC_R(-0.6579298043175894), PCC_R(1.208928096497951), PCC_R(-0.03134973382397511), PCC_R(1.098688375087996)}, \
   {PCC_R(-0.024854060242618756), PCC_R(-0.6101908191621511), PCC_R(0.8751314618767586), PCC_R(-0.8332225001358005), PCC_R(-0.6280316324431893), PCC_R(0.309310314196054)}, \
 }
+
+/* controller defaults from the model file's [control] and [plant] tables */
+#define PCC_CONTROL_ATTITUDE_GAIN PCC_R(8.0)
+#define PCC_CONTROL_RATE_GAIN PCC_R(1.0)
+#define PCC_CONTROL_RATE_INTEGRAL_GAIN PCC_R(2.0)
+#define PCC_CONTROL_MOTOR_GAIN PCC_R(0.5)
+#define PCC_CONTROL_MOTOR_INTEGRAL_GAIN PCC_R(5.0)
+#define PCC_CONTROL_MOTOR_DERIVATIVE_GAIN PCC_R(0.0)
+#define PCC_CONTROL_DT PCC_R(0.001)
+/* the velocity-level QP (pcckit.symbolic.control; OSQP workspace in qp_<precision>/) */
+#define PCC_QP_N 18
+#define PCC_QP_M 27
+#define PCC_QP_P_NNZ 54
+#define PCC_QP_A_NNZ 108
+#define PCC_QP_N_PARAMS 13
+#define PCC_QP_PARAMS {PCC_R(10.0), PCC_R(10.0), PCC_R(1.0), PCC_R(0.05), PCC_R(10000.0), PCC_R(5.0), PCC_R(0.02), PCC_R(0.0003), PCC_R(100000000.0), PCC_R(0.00045), PCC_R(0.02), PCC_R(0.5), PCC_R(0.001)} /* task_gain, config_gain, task_weight, config_weight, coupling_weight, pretension_gain, horizon, stretch_min, slack_weight, stretch_ref, v_max, a_max, dt */
 
 #endif /* PCC_MODEL_H */

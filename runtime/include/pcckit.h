@@ -117,8 +117,15 @@ int pcc_tip_pose(pcc_work *w, const pcc_real *u, pcc_real *p, pcc_real *R);
 int pcc_tendon_lengths(pcc_work *w, const pcc_real *u, pcc_real *lengths);
 int pcc_to_alpha_beta(const pcc_real *u, pcc_real *alpha_beta);
 
-/* Direct evaluation of a generated function by index (0 .. pcc_n_functions()-1), as the
- * bindings' parity tests and Jacobian checks use it; outputs dense, column-major. */
+/* The generated functions (pcckit.codegen.generate.C_FUNCTIONS, in this order). */
+enum pcc_function {
+    PCC_FN_FK_RESIDUAL, PCC_FN_FK_SECTION_PAPER, PCC_FN_IK_POSE_RESIDUAL, PCC_FN_IK_POSITION_RESIDUAL,
+    PCC_FN_IK_PAPER, PCC_FN_TIP_POSE, PCC_FN_IMU_GRAVITY, PCC_FN_TENDON_LENGTHS, PCC_FN_SECTION_ROTATION,
+    PCC_FN_IK_POSE_NORMAL, PCC_FN_IMU_ATTITUDE, PCC_FN_QP_DATA, PCC_FN_COUNT
+};
+
+/* Direct evaluation of a generated function by index (enum pcc_function), as the controllers,
+ * the bindings' parity tests and Jacobian checks use it; inputs and outputs dense, column-major. */
 int pcc_n_functions(void);
 const char *pcc_function_name(int index);
 int pcc_function_eval(pcc_work *w, int index, const pcc_real *const *inputs, pcc_real *const *outputs);

@@ -13,6 +13,7 @@ import hashlib
 import os
 import shutil
 import subprocess
+import tempfile
 from functools import lru_cache
 from pathlib import Path
 
@@ -26,6 +27,7 @@ from .results import Solution
 
 ROOT = Path(__file__).resolve().parents[2]
 RUNTIME_SRC = ROOT / "runtime" / "src" / "pcckit.c"
+CONTROL_SRC = ROOT / "runtime" / "src" / "pcc_control.c"
 RUNTIME_INCLUDE = ROOT / "runtime" / "include"
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 
@@ -60,9 +62,13 @@ def _real(precision: str):
 def build_library(model: RobotModel, precision: str = "double") -> Path:
     """Compile (once, cached by source hash) the shared library for a model and precision."""
     gen = generated_dir(model)
-    sources = [RUNTIME_SRC, gen / f"pcc_functions_{precision}.c"]
+    sources = [RUNTIME_SRC, CONTROL_SRC, gen / f"pcc_functions_{precision}.c"]
+    qp_sources = sorted((gen / "qp" / "src").glob("*.c")) + [gen / f"qp_{precision}" / "pccqp_workspace.c"]
+    qp_includes = ["-I", str(gen / f"qp_{precision}"), "-I", str(gen / "qp" / "inc" / "public"),
+                   "-I", str(gen / "qp" / "inc" / "private")]
     digest = hashlib.sha256()
-    for f in sources + [gen / "pcc_model.h", RUNTIME_INCLUDE / "pcckit.h", gen / f"pcc_functions_{precision}.h"]:
+    for f in sources + qp_sources + [gen / "pcc_model.h", RUNTIME_INCLUDE / "pcckit.h", RUNTIME_INCLUDE / "pcc_control.h",
+                                     gen / f"pcc_functions_{precision}.h"]:
         digest.update(f.read_bytes())
     lib = cache_dir() / f"lib-{model.name}-{precision}-{digest.hexdigest()[:16]}.so"
     if lib.exists():
@@ -73,8 +79,19 @@ def build_library(model: RobotModel, precision: str = "double") -> Path:
     lib.parent.mkdir(parents=True, exist_ok=True)
     defs = ["-DPCC_FLOAT"] if precision == "float" else []
     tmp = lib.with_suffix(f".{os.getpid()}.tmp")
-    cmd = [cc, *CFLAGS, *defs, "-I", str(RUNTIME_INCLUDE), "-I", str(gen), *map(str, sources), "-o", str(tmp), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    with tempfile.TemporaryDirectory() as objdir:
+        # OSQP's embedded sources: third-party code, built without the runtime's -Werror
+        objs = []
+        for src in qp_sources:
+            obj = Path(objdir) / (src.stem + ".o")
+            cmd = [cc, "-std=c99", "-O2", "-fPIC", "-w", *defs, *qp_includes, "-c", str(src), "-o", str(obj)]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode:
+                raise BuildError(f"building OSQP failed: {' '.join(cmd)}\n{proc.stderr[-2000:]}")
+            objs.append(str(obj))
+        cmd = [cc, *CFLAGS, *defs, "-I", str(RUNTIME_INCLUDE), "-I", str(gen), *qp_includes, *map(str, sources),
+               *objs, "-o", str(tmp), "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode:
         raise BuildError(f"building the C library failed: {' '.join(cmd)}\n{proc.stderr[-2000:]}")
     os.replace(tmp, lib)
@@ -196,6 +213,26 @@ class CLibrary:
 
     def fk(self, imu, solver="exact", **settings) -> Solution:
         return self.fk_batch([imu], solver, **settings)[0]
+
+    def ik_raw(self, position, rotation, start, settings=None):
+        """One IK solve from ``start`` (warm start), no result object: (status, u, iterations)."""
+        p = self._arr(position, 3)
+        R = None if rotation is None else self._arr(np.asarray(rotation).ravel(order="F"), 9)
+        u0 = self._arr(start, self.nu)
+        u = np.zeros(self.nu, dtype=self.dtype)
+        info = self.Info()
+        st = self.lib.pcc_ik_solve(self._model_ptr, ctypes.byref(settings or self.settings), self._work, self._ptr(p),
+                                   self._ptr(R), self._ptr(u0), self._ptr(u), ctypes.byref(info))
+        return st, u.astype(float), info.iterations
+
+    def fk_raw(self, imu, settings=None):
+        """One FK solve, no result object: (status, u)."""
+        a = self._arr(imu, self.nu)
+        u = np.zeros(self.nu, dtype=self.dtype)
+        info = self.Info()
+        st = self.lib.pcc_fk_solve(self._model_ptr, ctypes.byref(settings or self.settings), self._work, self._ptr(a),
+                                   self._ptr(u), ctypes.byref(info))
+        return st, u.astype(float)
 
     def status_of_ik(self, position, rotation=None):
         """Raw C status and info for one IK call (for input-validation tests)."""

@@ -94,8 +94,17 @@ static const struct {
     {"tendon_lengths", pccgen_tendon_lengths, 1, 2},
     {"section_rotation", pccgen_section_rotation, 1, 1},
     {"ik_pose_normal", pccgen_ik_pose_normal, 3, 3},
+    {"imu_attitude", pccgen_imu_attitude, 1, 2},
+    {"qp_data", pccgen_qp_data, 8, 5},
 };
-enum { F_FK, F_FK_PAPER, F_IK_POSE, F_IK_POS, F_IK_PAPER, F_TIP, F_IMU, F_TENDON, F_ROT, F_IK_NORMAL, F_COUNT };
+enum {
+    F_FK = PCC_FN_FK_RESIDUAL, F_FK_PAPER = PCC_FN_FK_SECTION_PAPER, F_IK_POSE = PCC_FN_IK_POSE_RESIDUAL,
+    F_IK_POS = PCC_FN_IK_POSITION_RESIDUAL, F_IK_PAPER = PCC_FN_IK_PAPER, F_TIP = PCC_FN_TIP_POSE,
+    F_IMU = PCC_FN_IMU_GRAVITY, F_TENDON = PCC_FN_TENDON_LENGTHS, F_ROT = PCC_FN_SECTION_ROTATION,
+    F_IK_NORMAL = PCC_FN_IK_POSE_NORMAL, F_COUNT = PCC_FN_COUNT
+};
+/* the table above lists every generated function, in the order of enum pcc_function */
+typedef char funcs_table_matches_enum[sizeof FUNCS / sizeof FUNCS[0] == PCC_FN_COUNT ? 1 : -1];
 
 int pcc_n_functions(void) { return F_COUNT; }
 const char *pcc_function_name(int i) { return (i >= 0 && i < F_COUNT) ? FUNCS[i].name : NULL; }
@@ -118,9 +127,11 @@ static int call(pcc_work *w, int f, const pcc_real *a0, const pcc_real *a1, cons
 }
 
 int pcc_function_eval(pcc_work *w, int index, const pcc_real *const *in, pcc_real *const *out) {
-    if (!w || !in || !out || index < 0 || index >= F_COUNT) return PCC_ERR_ARGUMENT;
-    return call3(w, index, in[0], FUNCS[index].n_in > 1 ? in[1] : NULL, FUNCS[index].n_in > 2 ? in[2] : NULL,
-                 out[0], FUNCS[index].n_out > 1 ? out[1] : NULL, FUNCS[index].n_out > 2 ? out[2] : NULL);
+    int i;
+    if (!w || !in || !out || index < 0 || index >= F_COUNT || !FUNCS[index].fn) return PCC_ERR_ARGUMENT;
+    for (i = 0; i < FUNCS[index].n_in; ++i) w->arg[i] = in[i];
+    for (i = 0; i < FUNCS[index].n_out; ++i) w->res[i] = out[i];
+    return FUNCS[index].fn(w->arg, w->res, w->iw, w->w, 0) ? PCC_ERR_EVAL : PCC_OK;
 }
 
 /* ---- small dense linear algebra ------------------------------------------------------------ */

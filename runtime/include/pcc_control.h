@@ -1,0 +1,80 @@
+/*
+ * pcckit controllers: the paper's cascade (eqs. (12)-(20)) and the OSQP velocity-level QP
+ * (pcckit.symbolic.control), the same C in simulation and in firmware.
+ *
+ * Both map the desired configuration (from IK) and the measured state to one velocity command
+ * per tendon motor (m/s of tendon length, + pays out). Gains default to the model file's
+ * [control] table (PCC_CONTROL_* in pcc_model.h). State structs are caller-owned; nothing is
+ * allocated. The QP controller uses the generated OSQP workspace (one per program: OSQP's
+ * embedded code keeps it in static storage).
+ */
+#ifndef PCC_CONTROL_H
+#define PCC_CONTROL_H
+
+#include "pcckit.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* ---- the paper's cascade ------------------------------------------------------------------- */
+
+typedef struct {
+    pcc_real attitude_gain;          /* K_q (eq. (19)), 1/s */
+    pcc_real rate_gain;              /* K_omega */
+    pcc_real rate_integral_gain;     /* I_omega, 1/s */
+    pcc_real motor_gain;             /* K_v (eq. (20)) */
+    pcc_real motor_integral_gain;    /* I_v, 1/s */
+    pcc_real motor_derivative_gain;  /* D_v, s */
+    pcc_real dt;                     /* control period, s */
+} pcc_pid_gains;
+
+typedef struct {
+    pcc_real rate_integral[2 * PCC_N_SECTIONS];  /* integral of Omega_e (eq. (19)) */
+    pcc_real velocity_integral[PCC_N_TENDONS];   /* integral of v_e (eq. (20)) */
+    pcc_real velocity_error[PCC_N_TENDONS];      /* last v_e, for its derivative */
+    pcc_real v_desired[PCC_N_TENDONS];           /* last v_d */
+    int started;
+} pcc_pid_state;
+
+void pcc_pid_default_gains(pcc_pid_gains *g);
+void pcc_pid_reset(pcc_pid_state *st);
+
+/* One period. attitude[2N] and attitude_rate[2N]: measured roll/pitch of every end disk and
+ * their rates; u_current from FK; motor_velocity[M] measured. command[M] receives
+ * v_d + K_v v_e + I_v int v_e + D_v dv_e/dt, where v_d = J_l udot_d and udot_d solves
+ * (dq/du) udot_d = K_omega Omega_e + I_omega int Omega_e, Omega_e = K_q (q_d - q) - Omega. */
+int pcc_pid_step(const pcc_pid_gains *g, pcc_pid_state *st, pcc_work *w, const pcc_real *u_desired,
+                 const pcc_real *u_current, const pcc_real *attitude, const pcc_real *attitude_rate,
+                 const pcc_real *motor_velocity, pcc_real *command);
+
+/* ---- the OSQP velocity-level controller ------------------------------------------------------ */
+
+#ifdef PCC_QP_N
+typedef struct {
+    pcc_real params[PCC_QP_N_PARAMS]; /* see pcckit.symbolic.control.QP_PARAMS */
+} pcc_qp_settings;
+
+typedef struct {
+    pcc_real v_prev[PCC_N_TENDONS];   /* last command (acceleration limit) */
+    int status;                       /* last OSQP status value (1 solved) */
+    int iterations;                   /* last OSQP iteration count */
+    long solves, fallbacks;           /* QPs solved; periods that fell back to the clipped command */
+} pcc_qp_state;
+
+void pcc_qp_default_settings(pcc_qp_settings *s);
+void pcc_qp_reset(pcc_qp_state *st);
+
+/* One period: tip target p_d[3] and its velocity dp_d[3], desired configuration u_d and its rate
+ * du_d (from IK), the FK configuration u_current and the motors' encoder lengths L_c[M].
+ * command[M] receives the QP's motor velocities (warm-started from the last period). When OSQP
+ * does not solve, the motors decelerate within the limits and st->fallbacks counts it. */
+int pcc_qp_step(const pcc_qp_settings *s, pcc_qp_state *st, pcc_work *w, const pcc_real *p_d,
+                const pcc_real *dp_d, const pcc_real *u_desired, const pcc_real *du_desired,
+                const pcc_real *u_current, const pcc_real *encoder_lengths, pcc_real *command);
+#endif
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* PCC_CONTROL_H */

@@ -1,0 +1,85 @@
+"""The C controllers (runtime/src/pcc_control.c) from Python: the paper's PID cascade and the
+OSQP velocity-level controller, each one call per control period."""
+
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+
+from pcckit.symbolic import RobotModel
+from pcckit.symbolic.control import QP_PARAMS, qp_parameters
+
+from .clib import CLibrary, load
+
+CONTROLLERS = ("pid", "osqp")
+
+
+class PIDCascade:
+    """eqs. (12)-(20): attitude error -> angular-rate PI -> motor velocity -> motor velocity PID."""
+
+    def __init__(self, model: RobotModel, lib: CLibrary | None = None):
+        self.lib = lib or load(model, "double")
+        real, n, M = self.lib.real, model.n_sections, model.n_tendons
+
+        class Gains(ctypes.Structure):
+            _fields_ = [(k, real) for k in ("attitude_gain", "rate_gain", "rate_integral_gain", "motor_gain",
+                                             "motor_integral_gain", "motor_derivative_gain", "dt")]
+
+        class State(ctypes.Structure):
+            _fields_ = [("rate_integral", real * (2 * n)), ("velocity_integral", real * M),
+                        ("velocity_error", real * M), ("v_desired", real * M), ("started", ctypes.c_int)]
+
+        self.gains, self.state = Gains(), State()
+        self.lib.lib.pcc_pid_default_gains(ctypes.byref(self.gains))
+        self.M = M
+        self.reset()
+
+    def reset(self):
+        self.lib.lib.pcc_pid_reset(ctypes.byref(self.state))
+
+    def step(self, u_desired, u_current, attitude, attitude_rate, motor_velocity) -> np.ndarray:
+        L = self.lib
+        cmd = np.zeros(self.M, dtype=L.dtype)
+        args = [L._arr(x) for x in (u_desired, u_current, attitude, attitude_rate, motor_velocity)]
+        st = L.lib.pcc_pid_step(ctypes.byref(self.gains), ctypes.byref(self.state), L._work,
+                                *[L._ptr(a) for a in args], L._ptr(cmd))
+        if st:
+            raise RuntimeError(f"pcc_pid_step: status {st}")
+        return cmd.astype(float)
+
+
+class QPController:
+    """The OSQP velocity-level QP (pcckit.symbolic.control), generated C, warm-started."""
+
+    def __init__(self, model: RobotModel, lib: CLibrary | None = None):
+        self.lib = lib or load(model, "double")
+        real, M = self.lib.real, model.n_tendons
+
+        class Settings(ctypes.Structure):
+            _fields_ = [("params", real * len(QP_PARAMS))]
+
+        class State(ctypes.Structure):
+            _fields_ = [("v_prev", real * M), ("status", ctypes.c_int), ("iterations", ctypes.c_int),
+                        ("solves", ctypes.c_long), ("fallbacks", ctypes.c_long)]
+
+        self.settings, self.state = Settings(), State()
+        self.lib.lib.pcc_qp_default_settings(ctypes.byref(self.settings))
+        defaults = np.array(self.settings.params[:])
+        if not np.allclose(defaults, qp_parameters(model), rtol=1e-6):
+            raise RuntimeError("compiled QP defaults differ from the model file; regenerate (pcckit generate)")
+        self.M = M
+        self.reset()
+
+    def reset(self):
+        self.lib.lib.pcc_qp_reset(ctypes.byref(self.state))
+
+    def step(self, p_d, dp_d, u_desired, du_desired, u_current, encoder_lengths) -> np.ndarray:
+        L = self.lib
+        cmd = np.zeros(self.M, dtype=L.dtype)
+        args = [L._arr(x) for x in (p_d, dp_d, u_desired, du_desired, u_current, encoder_lengths)]
+        st = L.lib.pcc_qp_step(ctypes.byref(self.settings), ctypes.byref(self.state), L._work,
+                               *[L._ptr(a) for a in args], L._ptr(cmd))
+        if st:
+            raise RuntimeError(f"pcc_qp_step: status {st}")
+        return cmd.astype(float)

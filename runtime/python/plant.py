@@ -1,0 +1,178 @@
+"""Plant simulator: a tendon-driven PCC robot with tendon motors and end-disk IMUs.
+
+Dynamics after eq. (11), written in the bending vectors u_i of every section:
+
+    I_i u_i'' = -(J_l^T T)_i - (E I / L_i) u_i - c u_i' - (J_l^T f_mu J_l u')_i
+
+with I_i = m L_i^2 (the end disk's mass at the section's length), the backbone's elastic torque
+E I / L_i * alpha (eq. (11)'s E_rod / L_i alpha), structural damping c, tendon friction f_mu,
+and tendon tensions T_j = k_t max(0, l_j(u) - (L_c,j + iota)): the tendon is a spring between its
+path length l_j(u) through the disks and the free length the motor has paid out (the encoder
+length L_c plus the slack iota; eq. (16) reads L_c = l - sigma - iota with the stretch sigma).
+
+Motors take velocity commands (m/s of tendon length, + pays out), clipped to the velocity limit,
+and follow them with a first-order response limited to the acceleration limit. Commands beyond
+either limit are counted as violations. The IMU on each end disk reports roll and pitch with
+noise and a constant bias (yaw is not observable), or, as an option, raw accelerometer and
+gyroscope samples fused by a complementary filter, as the paper's IMUs do.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pcckit.symbolic import RobotModel, model_functions
+from pcckit.symbolic.control import tendon_jacobian
+
+GRAVITY = 9.81
+
+
+@dataclass
+class PlantState:
+    u: np.ndarray                 # bending vectors
+    du: np.ndarray                # their rates
+    encoder: np.ndarray           # tendon lengths the motors have paid out (L_c), m
+    motor_velocity: np.ndarray    # m/s
+    t: float = 0.0
+
+
+@dataclass
+class StepInfo:
+    violations: int = 0           # motors whose command broke a velocity or acceleration limit
+    slack: int = 0                # tendons without tension after the step
+    tension: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+class Plant:
+    """The simulated robot; `step(command)` advances one control period."""
+
+    def __init__(self, model: RobotModel, seed: int = 0):
+        self.model = model
+        self.p = model.plant
+        self.fns = model_functions(model)
+        self.J = tendon_jacobian(model)
+        self.l0 = np.asarray(self.fns.tendon_lengths(np.zeros(model.n_config))[0], float).ravel()
+        lengths = np.repeat([s.length for s in model.sections], 2)
+        self.inertia = self.p.disk_mass * lengths**2
+        self.stiffness = self.p.bending_stiffness / lengths
+        self.friction = self.p.tendon_friction * self.J.T @ self.J
+        self.dt = self.p.time_step
+        self.rng = np.random.default_rng(seed)
+        self.reset()
+
+    def reset(self, u0=None):
+        nu, M = self.model.n_config, self.model.n_tendons
+        u = np.zeros(nu) if u0 is None else np.asarray(u0, float).copy()
+        encoder = self.tendon_lengths(u) - self.p.tendon_slack - self.p.pretension / self.p.tendon_stiffness
+        self.state = PlantState(u, np.zeros(nu), encoder, np.zeros(M))
+        self.last_command = np.zeros(M)
+
+    def tendon_lengths(self, u) -> np.ndarray:
+        """Path lengths through the disks (linear in u for PCC routing)."""
+        return self.l0 + self.J @ u
+
+    def tensions(self, u=None, encoder=None) -> np.ndarray:
+        u = self.state.u if u is None else u
+        encoder = self.state.encoder if encoder is None else encoder
+        stretch = self.tendon_lengths(u) - encoder - self.p.tendon_slack
+        return self.p.tendon_stiffness * np.maximum(stretch, 0.0)
+
+    def count_violations(self, command) -> int:
+        p = self.p
+        over_v = np.abs(command) > p.motor_max_velocity * (1 + 1e-9) + 1e-12
+        over_a = np.abs(command - self.last_command) > p.motor_max_acceleration * self.dt * (1 + 1e-6) + 1e-12
+        return int(np.count_nonzero(over_v | over_a))
+
+    def step(self, command) -> StepInfo:
+        p, s = self.p, self.state
+        command = np.asarray(command, float)
+        info = StepInfo(violations=self.count_violations(command))
+        self.last_command = command.copy()
+        target = np.clip(command, -p.motor_max_velocity, p.motor_max_velocity)
+        h = self.dt / p.substeps
+        for _ in range(p.substeps):
+            accel = np.clip((target - s.motor_velocity) / p.motor_time_constant, -p.motor_max_acceleration,
+                            p.motor_max_acceleration)
+            s.motor_velocity = s.motor_velocity + h * accel
+            s.encoder = s.encoder + h * s.motor_velocity
+            T = self.tensions(s.u, s.encoder)
+            force = -self.J.T @ T - self.stiffness * s.u - p.backbone_damping * s.du - self.friction @ s.du
+            s.du = s.du + h * force / self.inertia
+            s.u = s.u + h * s.du
+        s.t += self.dt
+        info.tension = self.tensions()
+        info.slack = int(np.count_nonzero(info.tension <= 0.0))
+        return info
+
+    def tip_position(self, u=None) -> np.ndarray:
+        return np.asarray(self.fns.tip_pose(self.state.u if u is None else u)[0], float).ravel()
+
+
+class IMUs:
+    """Roll and pitch of every end disk as the IMUs report them, and their rates.
+
+    ``mode="attitude"``: the IMUs' own attitude output, with noise and a constant bias per axis.
+    ``mode="raw"``: accelerometer (gravity in the disk frame) and gyroscope (disk angular
+    velocity, with bias) samples fused by a complementary filter, as the paper's IMUs do.
+    """
+
+    def __init__(self, model: RobotModel, dt: float, mode: str = "attitude", seed: int = 1):
+        if mode not in ("attitude", "raw"):
+            raise ValueError(f"unknown IMU mode '{mode}' (expected attitude or raw)")
+        self.model, self.dt, self.mode = model, dt, mode
+        self.p = model.plant
+        self.fns = model_functions(model)
+        self.rng = np.random.default_rng(seed)
+        n = model.n_sections
+        self.bias = self.rng.uniform(-self.p.imu_bias, self.p.imu_bias, 2 * n)
+        self.gyro_bias = self.rng.uniform(-self.p.gyro_bias, self.p.gyro_bias, (n, 3))
+        self.estimate = None
+        self.rate = np.zeros(2 * n)
+        self.prev_R = None
+
+    def _rotations(self, u):
+        R = np.asarray(self.fns.disk_poses(u)[1], float)
+        return [R[:, 3 * i : 3 * i + 3] for i in range(self.model.n_sections)]
+
+    def read(self, u) -> tuple[np.ndarray, np.ndarray]:
+        """(roll_pitch[2N], roll_pitch_rate[2N]) for the configuration u."""
+        if self.mode == "attitude":
+            rp = np.asarray(self.fns.imu_roll_pitch(u), float).ravel() + self.bias
+            rp = rp + self.rng.normal(0.0, self.p.imu_noise, rp.size) if self.p.imu_noise > 0 else rp
+            if self.estimate is not None:  # rate: first-order filtered difference (20 ms)
+                raw = (rp - self.estimate) / self.dt
+                self.rate += min(1.0, self.dt / 0.02) * (raw - self.rate)
+            self.estimate = rp
+            return rp.copy(), self.rate.copy()
+        return self._read_raw(u)
+
+    def _read_raw(self, u):
+        Rs = self._rotations(u)
+        n = self.model.n_sections
+        if self.prev_R is None:
+            self.prev_R = Rs
+        out = np.zeros(2 * n)
+        rate = np.zeros(2 * n)
+        if self.estimate is None:
+            self.estimate = np.asarray(self.fns.imu_roll_pitch(u), float).ravel()
+        for i, (R, Rp) in enumerate(zip(Rs, self.prev_R)):
+            # gyroscope: body angular velocity from the rotation over the last period
+            dR = Rp.T @ R
+            w = np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]]) / (2 * self.dt)
+            w = w + self.gyro_bias[i] + self.rng.normal(0.0, self.p.gyro_noise, 3)
+            # accelerometer: gravity in the disk frame (quasi-static: disk accelerations neglected)
+            a = GRAVITY * R.T @ np.array([0.0, 0.0, 1.0]) + self.rng.normal(0.0, self.p.accel_noise, 3)
+            roll_a, pitch_a = np.arctan2(a[1], a[2]), np.arctan2(-a[0], np.hypot(a[1], a[2]))
+            roll, pitch = self.estimate[2 * i : 2 * i + 2]
+            droll = w[0] + np.tan(pitch) * (np.sin(roll) * w[1] + np.cos(roll) * w[2])
+            dpitch = np.cos(roll) * w[1] - np.sin(roll) * w[2]
+            k = self.p.filter_gain
+            roll = (1 - k) * (roll + droll * self.dt) + k * roll_a
+            pitch = (1 - k) * (pitch + dpitch * self.dt) + k * pitch_a
+            out[2 * i : 2 * i + 2] = roll, pitch
+            rate[2 * i : 2 * i + 2] = droll, dpitch
+        self.prev_R = Rs
+        self.estimate = out
+        return out.copy(), rate

@@ -1,0 +1,267 @@
+"""Closed-loop simulation: IK (desired configuration), FK on the IMUs (current one), a C
+controller, and the plant, at the model's control rate; the scenarios of the paper's Figs. 8 and 9.
+
+Each period: IMU roll/pitch -> FK (C) -> tip target -> IK (C, warm-started from the last desired
+configuration) -> controller (C: the paper's cascade or the OSQP QP) -> motor commands -> plant.
+Errors are measured on the simulated robot's true tip (not the FK estimate).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from pcckit.symbolic import RobotModel, model_functions
+
+from .clib import load
+from .control import CONTROLLERS, PIDCascade, QPController
+from .plant import IMUs, Plant
+
+SETTLE_TOLERANCE = 2e-3  # m: settled once the tip error stays below this
+APPROACH_TIME = 1.5      # s: from the straight pose to the start of the path, not scored
+
+
+class SimulationError(ValueError):
+    """Bad simulation input (unknown scenario or controller, bad speed)."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    path: Callable[[float], np.ndarray]   # tip position at time t (s) of the scored phase
+    duration: float                       # s, scored phase
+
+
+def _polyline(points, speed: float, closed: bool = True):
+    pts = np.asarray(points, float)
+    if closed:
+        pts = np.vstack([pts, pts[:1]])
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    total = cum[-1]
+
+    def at(t):
+        s = min(max(t * speed, 0.0), total)
+        i = min(int(np.searchsorted(cum, s, side="right") - 1), len(seg) - 1)
+        f = (s - cum[i]) / seg[i] if seg[i] > 0 else 0.0
+        return pts[i] + f * (pts[i + 1] - pts[i])
+
+    return at, total / speed
+
+
+def _plane(points2d, centre, plane: str):
+    c = np.asarray(centre, float)
+    out = []
+    for a, b in points2d:
+        out.append(c + (np.array([a, b, 0.0]) if plane == "horizontal" else np.array([a, 0.0, b])))
+    return out
+
+
+def _letters_hku():
+    h, w = 0.025, 0.0125
+    return [(-0.06, -h), (-0.06, h), (-0.06, 0), (-0.035, 0), (-0.035, h), (-0.035, -h),  # H
+            (-w, -h), (-w, h), (-w, 0), (w, h), (-w, 0), (w, -h),                        # K
+            (0.035, h), (0.035, -h), (0.06, -h), (0.06, h)]                               # U
+
+
+PATH_SPEED = 0.02  # m/s along the Fig. 8 shapes
+HORIZONTAL = (0.0, 0.0, 0.33)
+VERTICAL = (0.05, 0.0, 0.31)
+
+
+def scenarios(speed: float | None = None) -> dict[str, Scenario]:
+    """Fig. 8's six shapes (horizontal and vertical plane) and Fig. 9's 3D circle."""
+    v = PATH_SPEED
+    shapes = {
+        "triangle": ("triangle, horizontal plane (Fig. 8a)", "horizontal",
+                     [(0.04, 0.0), (-0.02, 0.035), (-0.02, -0.035)], True),
+        "rectangle": ("rectangle, horizontal plane (Fig. 8b)", "horizontal",
+                      [(0.04, 0.025), (-0.04, 0.025), (-0.04, -0.025), (0.04, -0.025)], True),
+        "hku": ("the letters HKU, horizontal plane (Fig. 8c)", "horizontal", _letters_hku(), False),
+        "irregular-block": ("irregular block, vertical plane (Fig. 8d)", "vertical",
+                            [(-0.03, -0.02), (0.01, -0.03), (0.03, -0.01), (0.02, 0.03), (-0.01, 0.02), (-0.03, 0.01)],
+                            True),
+        "double-triangle": ("double triangle, vertical plane (Fig. 8e)", "vertical",
+                            [(-0.03, -0.025), (0.03, 0.025), (0.03, -0.025), (-0.03, 0.025)], True),
+    }
+    out = {}
+    for name, (desc, plane, pts, closed) in shapes.items():
+        centre = HORIZONTAL if plane == "horizontal" else VERTICAL
+        f, duration = _polyline(_plane(pts, centre, plane), v, closed)
+        out[name] = Scenario(name, desc, f, duration)
+    r = 0.025
+    c = np.asarray(VERTICAL)
+    out["circle"] = Scenario("circle", "circle, vertical plane (Fig. 8f)",
+                             lambda t: c + r * np.array([math.cos(v * t / r), 0.0, math.sin(v * t / r)]),
+                             2 * math.pi * r / v)
+    w = 0.52 if speed is None else speed
+    out["circle3d"] = Scenario(
+        "circle3d", f"3D circle [0.27 sin wt, 0.27 cos wt, 3.3 + 0.02 sin wt] dm at w = {w} rad/s (Fig. 9)",
+        lambda t: np.array([0.027 * math.sin(w * t), 0.027 * math.cos(w * t), 0.33 + 0.002 * math.sin(w * t)]),
+        2 * math.pi / w)
+    return out
+
+
+SCENARIOS = tuple(scenarios())
+
+
+@dataclass
+class SimulationResult:
+    scenario: str
+    controller: str
+    speed: float | None
+    t: np.ndarray
+    desired: np.ndarray          # tip targets, (steps, 3)
+    actual: np.ndarray           # true tip positions
+    estimated: np.ndarray        # FK tip positions from the IMUs
+    commands: np.ndarray         # motor commands
+    scored: np.ndarray           # bool: after the approach
+    violations: int
+    counters: dict = field(default_factory=dict)
+
+    def metrics(self) -> dict:
+        err = np.linalg.norm(self.actual - self.desired, axis=1)
+        e = err[self.scored]
+        t = self.t[self.scored] - self.t[self.scored][0]
+        above = np.nonzero(e >= SETTLE_TOLERANCE)[0]
+        if len(above) == 0:
+            settling = 0.0
+        elif above[-1] == len(e) - 1:
+            settling = None  # never settles within the run
+        else:
+            settling = float(t[above[-1] + 1])
+        fk_err = np.linalg.norm(self.estimated - self.actual, axis=1)[self.scored]
+        return {
+            "scenario": self.scenario,
+            "controller": self.controller,
+            "speed_rad_s": self.speed,
+            "duration_s": float(t[-1]),
+            "rms_tip_error": float(np.sqrt(np.mean(e**2))),
+            "max_tip_error": float(e.max()),
+            "settling_time": settling,
+            "limit_violations": int(self.violations),
+            "fk_rms_tip_error": float(np.sqrt(np.mean(fk_err**2))),
+            **self.counters,
+        }
+
+
+def simulate(model: RobotModel, scenario: str, controller: str = "pid", speed: float | None = None,
+             imu_mode: str = "attitude", seed: int = 0, progress: bool = False,
+             duration: float | None = None) -> SimulationResult:
+    """Run one scenario in closed loop; ``duration`` shortens the scored phase."""
+    if controller not in CONTROLLERS:
+        raise SimulationError(f"unknown controller '{controller}' (expected one of: {', '.join(CONTROLLERS)})")
+    if speed is not None and not (math.isfinite(speed) and 0 < speed <= 20):
+        raise SimulationError(f"--speed must be a positive number of rad/s up to 20, got {speed}")
+    all_sc = scenarios(speed)
+    if scenario not in all_sc:
+        raise SimulationError(f"unknown scenario '{scenario}' (expected one of: {', '.join(all_sc)})")
+    if speed is not None and scenario != "circle3d":
+        raise SimulationError("--speed applies to the circle3d scenario only")
+    sc = all_sc[scenario]
+    fns = model_functions(model)
+    lib = load(model, "double")
+    plant = Plant(model, seed)
+    imus = IMUs(model, plant.dt, imu_mode, seed + 1)
+    ctl = PIDCascade(model, lib) if controller == "pid" else QPController(model, lib)
+    ik_settings = lib._settings(0, position_tol=1e-6, lambda_init=1e-6, max_restarts=4)
+    dt = plant.dt
+    scored_time = sc.duration if duration is None else min(duration, sc.duration)
+    steps = int(round((APPROACH_TIME + scored_time) / dt))
+    p_home = plant.tip_position()
+    p_start = sc.path(0.0)
+
+    def target(t):
+        if t < APPROACH_TIME:
+            s = min(t / (APPROACH_TIME - 0.5), 1.0)
+            s = s * s * (3 - 2 * s)  # smoothstep, then hold for 0.5 s
+            return p_home + s * (p_start - p_home)
+        return sc.path(t - APPROACH_TIME)
+
+    nu, M = model.n_config, model.n_tendons
+    T = np.arange(steps) * dt
+    desired, actual, estimated = np.zeros((steps, 3)), np.zeros((steps, 3)), np.zeros((steps, 3))
+    commands = np.zeros((steps, M))
+    u_d = np.zeros(nu)
+    du_d = np.zeros(nu)
+    p_prev = target(0.0)
+    counters = {"ik_failures": 0, "fk_failures": 0, "slack_tendon_steps": 0}
+    violations = 0
+    bar = None
+    if progress and steps > 3000:
+        from tqdm import tqdm
+
+        bar = tqdm(total=steps, desc=f"{scenario} ({controller})", unit="step", leave=False)
+    for k in range(steps):
+        t = T[k]
+        rp, rate = imus.read(plant.state.u)
+        st, u_c = lib.fk_raw(rp)
+        if st < 0:
+            counters["fk_failures"] += 1
+            u_c = u_d
+        p_d = target(t)
+        dp_d = (p_d - p_prev) / dt if k else np.zeros(3)
+        p_prev = p_d
+        st, u_new, _ = lib.ik_raw(p_d, None, u_d, ik_settings)
+        if st < 0:
+            counters["ik_failures"] += 1
+            u_new = u_d
+        elif st > 0:
+            counters["ik_failures"] += 1
+        du_d += min(1.0, dt / 0.01) * ((u_new - u_d) / dt - du_d)  # 10 ms filtered feedforward
+        u_d = u_new
+        if controller == "pid":
+            cmd = ctl.step(u_d, u_c, rp, rate, plant.state.motor_velocity)
+        else:
+            cmd = ctl.step(p_d, dp_d, u_d, du_d, u_c, plant.state.encoder)
+        info = plant.step(cmd)
+        violations += info.violations
+        counters["slack_tendon_steps"] += info.slack
+        desired[k], commands[k] = p_d, cmd
+        actual[k] = plant.tip_position()
+        estimated[k] = np.asarray(fns.tip_pose(u_c)[0], float).ravel()
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    if controller == "osqp":
+        counters["qp_fallbacks"] = int(ctl.state.fallbacks)
+    return SimulationResult(scenario, controller, speed if scenario == "circle3d" else None, T, desired, actual,
+                            estimated, commands, T >= APPROACH_TIME, violations, counters)
+
+
+def plot(result: SimulationResult, path: str) -> None:
+    """Desired and actual tip paths (view of the path's plane) and the tip error over time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    d, a, e = result.desired, result.actual, result.estimated
+    s = result.scored
+    vertical = np.ptp(d[s, 1]) < 1e-9
+    i, j, labels = (0, 2, ("x (m)", "z (m)")) if vertical else (0, 1, ("x (m)", "y (m)"))
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    ax1.plot(d[s, i], d[s, j], "k--", label="desired")
+    ax1.plot(a[s, i], a[s, j], "C0", label="actual tip")
+    ax1.plot(e[s, i], e[s, j], "C1", alpha=0.6, lw=0.8, label="FK estimate")
+    ax1.set_xlabel(labels[0])
+    ax1.set_ylabel(labels[1])
+    ax1.set_aspect("equal", adjustable="datalim")
+    ax1.legend(loc="best", fontsize=8)
+    ax1.set_title(f"{result.scenario}: {result.controller}")
+    err = np.linalg.norm(a - d, axis=1) * 1e3
+    ax2.plot(result.t, err, "C0")
+    ax2.axvline(result.t[s][0], color="0.6", lw=0.8)
+    ax2.set_xlabel("t (s)")
+    ax2.set_ylabel("tip error (mm)")
+    m = result.metrics()
+    ax2.set_title(f"RMS {m['rms_tip_error'] * 1e3:.2f} mm, max {m['max_tip_error'] * 1e3:.2f} mm, "
+                  f"{m['limit_violations']} limit violations", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,121 @@
+"""The velocity-level QP of the OSQP controller, as CasADi expressions of the robot state.
+
+Each control period the controller chooses the tendon motor velocities v [M] (m/s of tendon
+length, + pays out) and slacks e [M] >= 0 by solving (in the scaled variables v / v_max and
+e / s_ref, so that OSQP sees numbers of order one)
+
+    min_v,e  1/2 w_t |J_p(u_c) J_l^+ v - pdot_ref|^2 / l^2        tip velocity (task)
+           + 1/2 w_c |J_l^+ v - udot_ref|^2                        configuration rate
+           + 1/2 w_s |N v - k_s (s - s_ref)|^2                     pretension regulation
+           + 1/2 w_e |e|^2 + w_e s_ref sum(e)                      softened slack bound
+    s.t.   max(-v_max, v_prev - a_max dt) <= v <= min(v_max, v_prev + a_max dt)
+           s - h N v + e >= s_min,  e >= 0                          no slack tendon ahead
+
+with pdot_ref = pdot_d + K_t (p_d - p_c), udot_ref = udot_d + K_c (u_d - u_c), the tendon
+Jacobian J_l = dl/du (constant for PCC routing: tendon lengths are linear in the bending
+vectors), its pseudo-inverse J_l^+ (the configuration rate the tendon velocities produce) and
+N = I - J_l J_l^+ (the part of v that stretches tendons instead of moving the robot). The
+estimated stretch s = l(u_c) - L_c compares the kinematic tendon lengths of the FK configuration
+with the motors' encoder lengths L_c (eq. (16)). J_p, and so the QP's matrices, change with the
+configuration: the QP is generated with OSQP's `parameters='matrices'`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from . import kinematics as kin
+from .functions import OPTIONS, model_functions
+from .model import RobotModel
+
+#: order of the entries of the ``params`` input of `qp_data`
+QP_PARAMS = ("task_gain", "config_gain", "task_weight", "config_weight", "coupling_weight", "pretension_gain",
+             "horizon", "stretch_min", "slack_weight", "stretch_ref", "v_max", "a_max", "dt")
+#: an upper bound OSQP treats as infinite, representable in float32
+QP_INFINITY = 1e20
+
+
+def qp_parameters(model: RobotModel) -> np.ndarray:
+    """The ``params`` vector of `qp_data` from the model file's [control] and [plant] tables."""
+    c, p = model.control, model.plant
+    values = {
+        "task_gain": c.qp_task_gain, "config_gain": c.qp_config_gain, "task_weight": c.qp_task_weight,
+        "config_weight": c.qp_config_weight, "coupling_weight": c.qp_coupling_weight,
+        "pretension_gain": c.qp_pretension_gain, "horizon": c.qp_horizon, "stretch_min": c.qp_stretch_min,
+        "slack_weight": c.qp_slack_weight, "stretch_ref": p.pretension / p.tendon_stiffness + p.tendon_slack,
+        "v_max": p.motor_max_velocity, "a_max": p.motor_max_acceleration, "dt": p.time_step,
+    }
+    return np.array([values[k] for k in QP_PARAMS])
+
+
+def tendon_jacobian(model: RobotModel) -> np.ndarray:
+    """dl/du, checked to be independent of the configuration."""
+    u = ca.SX.sym("u", model.n_config)
+    J = ca.jacobian(kin.tendon_lengths(u, model.sections), u)
+    if ca.jacobian(ca.vec(J), u).nnz() != 0:
+        raise ValueError("the tendon Jacobian depends on the configuration; the QP assumes it does not")
+    return np.asarray(ca.Function("J", [u], [J])(np.zeros(model.n_config)), float)
+
+
+@dataclass(frozen=True)
+class QPFunctions:
+    """qp_data and the sparsity patterns the generated OSQP workspace is built with."""
+
+    qp_data: ca.Function        # (u_c, u_d, du_d, p_d, dp_d, L_c, v_prev, params) -> (P_x, q, A_x, l, u)
+    P: ca.Sparsity              # upper triangle, CSC
+    A: ca.Sparsity
+    n: int                      # variables: motor velocities, then slacks
+    m: int                      # constraints
+
+
+@lru_cache(maxsize=None)
+def qp_functions(model: RobotModel) -> QPFunctions:
+    fns = model_functions(model)
+    nu, M = model.n_config, model.n_tendons
+    Jl = tendon_jacobian(model)
+    Jl_pinv = np.linalg.pinv(Jl)
+    N = np.eye(M) - Jl @ Jl_pinv
+    N[np.abs(N) < 1e-14] = 0.0
+
+    uc, ud, dud = ca.SX.sym("u_c", nu), ca.SX.sym("u_d", nu), ca.SX.sym("du_d", nu)
+    pd, dpd = ca.SX.sym("p_d", 3), ca.SX.sym("dp_d", 3)
+    Lc, vprev = ca.SX.sym("L_c", M), ca.SX.sym("v_prev", M)
+    prm = ca.SX.sym("params", len(QP_PARAMS))
+    k = {name: prm[i] for i, name in enumerate(QP_PARAMS)}
+    # OSQP solves in scaled variables x = [v / v_max; e / s_ref], each of order one
+    xv, xe = ca.SX.sym("xv", M), ca.SX.sym("xe", M)
+    x = ca.vertcat(xv, xe)
+    v, e = k["v_max"] * xv, k["stretch_ref"] * xe
+
+    r_pos, J_pos = fns.ik_position_residual(uc, pd)  # (p_c - p_d) / l and its Jacobian / l
+    l_total = model.total_length
+    pdot_ref = dpd - k["task_gain"] * r_pos * l_total
+    udot_ref = dud + k["config_gain"] * (ud - uc)
+    s = fns.tendon_lengths(uc)[0] - Lc
+    w = ca.DM(Jl_pinv) @ v
+    e_task = J_pos @ w - pdot_ref / l_total
+    e_cfg = w - udot_ref
+    e_slack = ca.DM(N) @ v - k["pretension_gain"] * (s - k["stretch_ref"])
+    cost = 0.5 * (k["task_weight"] * ca.dot(e_task, e_task) + k["config_weight"] * ca.dot(e_cfg, e_cfg)
+                  + k["coupling_weight"] * ca.dot(e_slack, e_slack) + k["slack_weight"] * ca.dot(e, e)) \
+        + k["slack_weight"] * k["stretch_ref"] * ca.sum1(e)
+    H = ca.hessian(cost, x)[0]
+    q = ca.substitute(ca.gradient(cost, x), x, ca.DM.zeros(2 * M))
+    P = ca.triu(H)
+    I, Z = ca.SX.eye(M), ca.SX(M, M)
+    A = ca.vertcat(ca.horzcat(I, Z), ca.horzcat(-k["horizon"] * k["v_max"] / k["stretch_ref"] * ca.DM(N), I),
+                   ca.horzcat(Z, I))
+    step = k["a_max"] * k["dt"]
+    big = ca.DM.ones(M) * QP_INFINITY
+    lo = ca.vertcat(ca.fmax(-k["v_max"], vprev - step) / k["v_max"], (k["stretch_min"] - s) / k["stretch_ref"],
+                    ca.DM.zeros(M))
+    hi = ca.vertcat(ca.fmin(k["v_max"], vprev + step) / k["v_max"], big, big)
+    f = ca.Function("qp_data", [uc, ud, dud, pd, dpd, Lc, vprev, prm],
+                    [ca.vertcat(*P.nonzeros()), q, ca.vertcat(*A.nonzeros()), lo, hi],
+                    ["u_c", "u_d", "du_d", "p_d", "dp_d", "L_c", "v_prev", "params"],
+                    ["P_x", "q", "A_x", "l", "u"], OPTIONS)
+    return QPFunctions(f, P.sparsity(), A.sparsity(), 2 * M, A.size1())
