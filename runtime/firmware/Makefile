@@ -3,20 +3,23 @@
 #   make TARGET=stm32f427                 the control-loop firmware for an STM32F427 (build only)
 #   make TARGET=mps2-an386 VECTORS=DIR    the test-vector runner for QEMU's mps2-an386
 #                                         (DIR holds pcc_test_vectors.h; scripts/firmware-test writes it)
-# Options: MODEL_DIR (generated model folder), BUILD (output folder), OPT (optimisation flag).
+# Options: MODEL_DIR (generated model folder), BUILD (output folder), OPT (optimisation flag),
+#          CONTROL=1 (link the C controllers and the float32 OSQP solver for the QP controller).
 
 TARGET    ?= mps2-an386
 MODEL_DIR ?= ../../generated/hku-triple
 BUILD     ?= build/$(TARGET)
 VECTORS   ?= $(BUILD)
 OPT       ?= -O2
+CONTROL   ?= 0
 CC        := arm-none-eabi-gcc
 SIZE      := arm-none-eabi-size
 
 CPU      := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
 WARN     := -std=c99 -pedantic -Wall -Wextra -Werror -Wdouble-promotion
 CFLAGS   := $(CPU) $(OPT) $(WARN) -ffunction-sections -fdata-sections -fno-math-errno -fstack-usage -MMD -MP \
-            -DPCC_FLOAT -DPCC_WITH_PAPER=0 -I../include -I$(MODEL_DIR) -Icommon -I$(TARGET) -I$(VECTORS)
+            -DPCC_FLOAT -DPCC_WITH_PAPER=0 -DPCC_WITH_CONTROL=$(CONTROL) -I../include -I$(MODEL_DIR) -Icommon \
+            -I$(TARGET) -I$(VECTORS)
 LDFLAGS  := $(CPU) -nostartfiles --specs=nano.specs -Lcommon -T $(TARGET)/$(TARGET).ld \
             -Wl,--gc-sections -Wl,-Map=$(BUILD)/firmware.map
 LDLIBS   := -lm -lc -lgcc
@@ -31,16 +34,28 @@ else
 $(error unknown TARGET '$(TARGET)' (expected stm32f427 or mps2-an386))
 endif
 
+ifeq ($(CONTROL),1)
+# the C controllers with OSQP's embedded solver (float32 workspace); OSQP is third-party code,
+# built without -Werror
+SOLVER   += ../src/pcc_control.c
+QP_SRCS  := $(wildcard $(MODEL_DIR)/qp/src/*.c) $(MODEL_DIR)/qp_float/pccqp_workspace.c
+CFLAGS   += -I$(MODEL_DIR)/qp_float -I$(MODEL_DIR)/qp/inc/public -I$(MODEL_DIR)/qp/inc/private
+endif
+
 SRCS := $(SOLVER) $(COMMON) $(APP)
 OBJS := $(addprefix $(BUILD)/,$(notdir $(SRCS:.c=.o)))
-vpath %.c $(sort $(dir $(SRCS)))
+QP_OBJS := $(addprefix $(BUILD)/qp_,$(notdir $(QP_SRCS:.c=.o)))
+vpath %.c $(sort $(dir $(SRCS) $(QP_SRCS)))
 
-$(BUILD)/firmware.elf: $(OBJS) $(TARGET)/$(TARGET).ld common/cortex_m.ld.inc
-	$(CC) $(LDFLAGS) $(OBJS) $(LDLIBS) -o $@
+$(BUILD)/firmware.elf: $(OBJS) $(QP_OBJS) $(TARGET)/$(TARGET).ld common/cortex_m.ld.inc
+	$(CC) $(LDFLAGS) $(OBJS) $(QP_OBJS) $(LDLIBS) -o $@
 	$(SIZE) $@
 
 $(BUILD)/%.o: %.c | $(BUILD)
 	$(CC) $(CFLAGS) -c $< -o $@
+
+$(BUILD)/qp_%.o: %.c | $(BUILD)
+	$(CC) $(CPU) $(OPT) -std=c99 -w -ffunction-sections -fdata-sections -fno-math-errno $(CFLAGS) -c $< -o $@
 
 $(BUILD):
 	mkdir -p $@

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -241,7 +242,7 @@ def cmd_check_jacobians(args) -> int:
         lib = _c_library(model)
         evaluators = {name: (lambda *a, _n=name: lib.evaluate(_n, *a)) for name in
                       ("fk_residual", "fk_section_paper", "ik_pose_residual", "ik_position_residual", "ik_paper",
-                       "tendon_lengths")}
+                       "tendon_lengths", "imu_attitude")}
     reports = check_jacobians(model, count=args.points, seed=args.seed, evaluators=evaluators)
     ok = all(r.ok for r in reports)
     if args.json:
@@ -272,6 +273,42 @@ def cmd_generate(args) -> int:
     return 0
 
 
+def cmd_simulate(args) -> int:
+    from .simulate import SimulationError, plot, simulate
+
+    model = _model(args)
+    if args.plot:
+        folder = Path(args.plot).resolve().parent
+        if not folder.is_dir():
+            raise UsageError(f"--plot: folder {folder} does not exist")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError(f"--duration must be a positive number of seconds, got {args.duration}")
+    _c_library(model)
+    try:
+        result = simulate(model, args.scenario, args.controller, args.speed, imu_mode=args.imu, seed=args.seed,
+                          progress=not args.json and sys.stderr.isatty(), duration=args.duration)
+    except SimulationError as exc:
+        raise UsageError(str(exc)) from None
+    metrics = result.metrics()
+    if args.plot:
+        plot(result, args.plot)
+        metrics["plot"] = str(args.plot)
+    if args.json:
+        print(json.dumps(metrics))
+        return 0
+    print(f"{args.scenario} with the {args.controller} controller ({model.name}, {metrics['duration_s']:.2f} s scored)")
+    for key in ("rms_tip_error", "max_tip_error", "fk_rms_tip_error"):
+        print(f"  {key:22s} {metrics[key] * 1e3:10.3f} mm")
+    settle = metrics["settling_time"]
+    print(f"  {'settling_time':22s} {'never' if settle is None else f'{settle:.3f} s':>13s}")
+    for key in ("limit_violations", "ik_failures", "fk_failures", "slack_tendon_steps", "qp_fallbacks"):
+        if key in metrics:
+            print(f"  {key:22s} {metrics[key]:10d}")
+    if args.plot:
+        print(f"  plot written to {args.plot}")
+    return 0
+
+
 def _c_library(model):
     from .clib import BuildError, load
 
@@ -299,7 +336,7 @@ def cmd_model_show(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="pcckit", description="Kinematics of tendon-driven continuum robots (PCC).")
+    p = _Parser(prog="pcckit", description="Kinematics and control of tendon-driven continuum robots (PCC).")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
 
     def common(sp):
@@ -339,6 +376,23 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--precision", choices=("double", "float", "both"), default="both")
     gen.add_argument("--check", action="store_true", help="regenerate to a temporary folder and fail on any difference")
     gen.set_defaults(func=cmd_generate)
+
+    from .control import CONTROLLERS
+    from .simulate import SCENARIOS
+
+    sim = sub.add_parser("simulate", help="closed-loop tracking of a scenario on the simulated robot")
+    common(sim)
+    sim.add_argument("--scenario", choices=SCENARIOS, required=True,
+                     help="Fig. 8 shapes (triangle ... circle) or Fig. 9's 3D circle (circle3d)")
+    sim.add_argument("--controller", choices=CONTROLLERS, default="osqp",
+                     help="pid: the paper's cascade, eqs. (12)-(20); osqp: the velocity-level QP")
+    sim.add_argument("--speed", type=float, metavar="W", help="circle3d angular speed in rad/s (default 0.52)")
+    sim.add_argument("--imu", choices=("attitude", "raw"), default="attitude",
+                     help="IMU attitude output, or raw accelerometer + gyroscope through a complementary filter")
+    sim.add_argument("--duration", type=float, metavar="S", help="score only the first S seconds of the path")
+    sim.add_argument("--seed", type=int, default=0, help="noise seed")
+    sim.add_argument("--plot", metavar="FILE.png", help="write the desired and actual paths and the error")
+    sim.set_defaults(func=cmd_simulate)
 
     mdl = sub.add_parser("model", help="robot model files")
     msub = mdl.add_subparsers(dest="model_command", parser_class=_Parser)

@@ -43,6 +43,15 @@
 #else
 #define PAPER_FN(f) NULL
 #endif
+/* PCC_WITH_CONTROL=0 leaves out the functions only the controllers (pcc_control.c) use. */
+#ifndef PCC_WITH_CONTROL
+#define PCC_WITH_CONTROL 1
+#endif
+#if PCC_WITH_CONTROL
+#define CONTROL_FN(f) f
+#else
+#define CONTROL_FN(f) NULL
+#endif
 
 #define LAMBDA_INIT PCC_R(1e-3)
 #define LAMBDA_MIN PCC_R(1e-12)
@@ -94,8 +103,8 @@ static const struct {
     {"tendon_lengths", pccgen_tendon_lengths, 1, 2},
     {"section_rotation", pccgen_section_rotation, 1, 1},
     {"ik_pose_normal", pccgen_ik_pose_normal, 3, 3},
-    {"imu_attitude", pccgen_imu_attitude, 1, 2},
-    {"qp_data", pccgen_qp_data, 8, 5},
+    {"imu_attitude", CONTROL_FN(pccgen_imu_attitude), 1, 2},
+    {"qp_data", CONTROL_FN(pccgen_qp_data), 8, 5},
 };
 enum {
     F_FK = PCC_FN_FK_RESIDUAL, F_FK_PAPER = PCC_FN_FK_SECTION_PAPER, F_IK_POSE = PCC_FN_IK_POSE_RESIDUAL,
