@@ -149,7 +149,7 @@ class SimulationResult:
         }
 
 
-def simulate(model: RobotModel, scenario: str, controller: str = "pid", speed: float | None = None,
+def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid", speed: float | None = None,
              imu_mode: str = "attitude", seed: int = 0, progress: bool = False,
              duration: float | None = None) -> SimulationResult:
     """Run one scenario in closed loop; ``duration`` shortens the scored phase."""
@@ -157,12 +157,16 @@ def simulate(model: RobotModel, scenario: str, controller: str = "pid", speed: f
         raise SimulationError(f"unknown controller '{controller}' (expected one of: {', '.join(CONTROLLERS)})")
     if speed is not None and not (math.isfinite(speed) and 0 < speed <= 20):
         raise SimulationError(f"--speed must be a positive number of rad/s up to 20, got {speed}")
-    all_sc = scenarios(speed)
-    if scenario not in all_sc:
-        raise SimulationError(f"unknown scenario '{scenario}' (expected one of: {', '.join(all_sc)})")
-    if speed is not None and scenario != "circle3d":
-        raise SimulationError("--speed applies to the circle3d scenario only")
-    sc = all_sc[scenario]
+    if isinstance(scenario, Scenario):
+        sc = scenario
+    else:
+        all_sc = scenarios(speed)
+        if scenario not in all_sc:
+            raise SimulationError(f"unknown scenario '{scenario}' (expected one of: {', '.join(all_sc)})")
+        if speed is not None and scenario != "circle3d":
+            raise SimulationError("--speed applies to the circle3d scenario only")
+        sc = all_sc[scenario]
+    scenario = sc.name
     fns = model_functions(model)
     lib = load(model, "double")
     plant = Plant(model, seed)

@@ -1,0 +1,176 @@
+"""Plant, controllers and closed loop: statics, QP against independent solvers, convergence."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import osqp
+import pytest
+import scipy.sparse as sp
+from scipy.optimize import LinearConstraint, minimize
+
+from pcckit.codegen.qp import SETTINGS
+from pcckit.runtime.control import PIDCascade, QPController
+from pcckit.runtime.plant import IMUs, Plant
+from pcckit.runtime.simulate import Scenario, simulate
+from pcckit.symbolic import ModelError, load_model, model_functions, parse_model
+from pcckit.symbolic.control import QP_PARAMS, qp_functions, qp_parameters, tendon_jacobian
+
+from conftest import arr
+
+SECTION = '[[sections]]\nlength = 0.1\npitch_radius = 0.01\ntendon_angles_deg = [0, 90, 180, 270]\nmax_bending = 1.5\n'
+
+
+def test_tendon_lengths_by_hand():
+    """One section bent by alpha towards +y (u = (0, alpha)): the tendon on the inside of the arc
+    (90 deg) runs at radius R - r and is L - r alpha long, the outer one L + r alpha, the two on
+    the neutral plane L."""
+    import tomllib
+
+    m = parse_model(tomllib.loads('name = "one"\n' + SECTION))
+    alpha = 0.5
+    lengths = arr(model_functions(m).tendon_lengths(np.array([0.0, alpha]))[0]).ravel()
+    np.testing.assert_allclose(lengths, [0.1, 0.1 - 0.01 * alpha, 0.1, 0.1 + 0.01 * alpha], atol=1e-15)
+
+
+def test_plant_rests_and_balances_forces(model):
+    plant = Plant(model)
+    for _ in range(300):
+        plant.step(np.zeros(model.n_tendons))
+    assert np.abs(plant.state.u).max() < 1e-12
+    np.testing.assert_allclose(plant.tensions(), model.plant.pretension, rtol=1e-9)
+    # pull one tendon of section 1 in by 1 mm: the robot settles where tendon forces and
+    # backbone elasticity balance (statics of eq. (11)), and that tendon got shorter
+    cmd = np.zeros(model.n_tendons)
+    cmd[0] = -0.005
+    for _ in range(200):
+        plant.step(cmd)
+    for _ in range(3000):
+        plant.step(np.zeros(model.n_tendons))
+    u = plant.state.u
+    assert np.abs(plant.state.du).max() < 1e-6
+    J = tendon_jacobian(model)
+    residual = -J.T @ plant.tensions() - plant.stiffness * u
+    assert np.abs(residual).max() < 1e-6 * np.abs(J.T @ plant.tensions()).max() + 1e-9
+    assert (J @ u)[0] < -5e-4
+
+
+def test_plant_counts_limit_violations(model):
+    plant = Plant(model)
+    p = model.plant
+    ok = np.full(model.n_tendons, p.motor_max_acceleration * p.time_step * 0.5)
+    assert plant.step(ok).violations == 0
+    too_fast = ok.copy()
+    too_fast[2] = p.motor_max_velocity * 2
+    assert plant.step(too_fast).violations == 1  # beyond both limits, counted once
+    assert np.abs(plant.state.motor_velocity).max() <= p.motor_max_velocity + 1e-15
+
+
+def test_raw_imu_filter_tracks_attitude(model):
+    fns = model_functions(model)
+    u = np.array([0.3, -0.2, 0.4, 0.1, -0.3, 0.2])
+    imu = IMUs(model, 1e-3, "raw", seed=3)
+    for _ in range(2000):
+        rp, rate = imu.read(u)
+    truth = arr(fns.imu_roll_pitch(u)).ravel()
+    # bias-free accelerometer: the filter settles within noise of the truth
+    assert np.abs(rp - truth).max() < 5e-3
+    assert np.abs(rate).max() < 0.5
+
+
+def _qp_state(model, rng):
+    fns = model_functions(model)
+    nu, M = model.n_config, model.n_tendons
+    uc = rng.uniform(-0.6, 0.6, nu)
+    L = arr(fns.tendon_lengths(uc)[0]).ravel() - model.plant.tendon_slack - rng.uniform(1e-4, 6e-4, M)
+    p_d = arr(fns.tip_pose(uc + rng.normal(0, 0.02, nu))[0]).ravel()
+    return dict(p_d=p_d, dp_d=rng.normal(0, 0.01, 3), u_d=uc + rng.normal(0, 0.02, nu), du_d=rng.normal(0, 0.05, nu),
+                u_c=uc, L_c=L)
+
+
+def _qp_data(model, st, v_prev):
+    Q = qp_functions(model)
+    Px, q, Ax, lo, hi = (arr(x).ravel() for x in Q.qp_data(st["u_c"], st["u_d"], st["du_d"], st["p_d"], st["dp_d"],
+                                                            st["L_c"], v_prev, qp_parameters(model)))
+    P = sp.csc_matrix((Px, Q.P.row(), Q.P.colind()), shape=Q.P.shape)
+    A = sp.csc_matrix((Ax, Q.A.row(), Q.A.colind()), shape=Q.A.shape)
+    return P, q, A, lo, hi
+
+
+def test_qp_against_osqp_python_and_a_dense_solve(model):
+    """The generated C QP (one solve after a reset) against OSQP's Python interface and against a
+    dense SLSQP solve of the same problem; agreement to OSQP's tolerance in scaled units."""
+    ctl = QPController(model)
+    v_max = model.plant.motor_max_velocity
+    rng = np.random.default_rng(11)
+    M = model.n_tendons
+    for _ in range(8):
+        st = _qp_state(model, rng)
+        ctl.reset()
+        got = ctl.step(st["p_d"], st["dp_d"], st["u_d"], st["du_d"], st["u_c"], st["L_c"])
+        assert ctl.state.status in (1, 2) and ctl.state.fallbacks == 0
+        P, q, A, lo, hi = _qp_data(model, st, np.zeros(M))
+        solver = osqp.OSQP()
+        solver.setup(P, q, A, lo, hi, **{**SETTINGS, "eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 100000})
+        ref = solver.solve(raise_error=False).x
+        H = (P + sp.triu(P, 1).T).toarray()
+        Ad = A.toarray()
+        upper = np.where(hi < 1e19, hi, np.inf)
+        dense = minimize(lambda x: 0.5 * x @ H @ x + q @ x, np.zeros(2 * M), jac=lambda x: H @ x + q,
+                         hess=lambda x: H, constraints=[LinearConstraint(Ad, lo, upper)], method="trust-constr",
+                         options={"gtol": 1e-12, "xtol": 1e-14, "maxiter": 5000})
+        assert dense.status in (1, 2), dense.message
+        np.testing.assert_allclose(ref, dense.x, atol=1e-4)  # scaled units: 1e-4 v_max
+        np.testing.assert_allclose(got / v_max, ref[:M], atol=2e-2)
+
+
+def test_pid_cascade_signs(model):
+    """A desired bend of section 1 towards +y asks for shortening the tendons on the +y side."""
+    pid = PIDCascade(model)
+    u_d = np.zeros(model.n_config)
+    u_d[1] = 0.2
+    zeros = np.zeros(model.n_config)
+    cmd = pid.step(u_d, zeros, zeros, zeros, np.zeros(model.n_tendons))
+    J = tendon_jacobian(model)
+    assert np.all(np.sign(cmd[np.abs(J[:, 1]) > 1e-3]) == np.sign(J[np.abs(J[:, 1]) > 1e-3, 1]))
+
+
+@pytest.mark.parametrize("controller", ["pid", "osqp"])
+def test_closed_loop_reaches_a_static_target(model, controller):
+    fns = model_functions(model)
+    goal = arr(fns.tip_pose(np.array([0.25, 0.1, -0.1, 0.2, 0.15, -0.05]))[0]).ravel()
+    hold = Scenario("hold", "static target", lambda t: goal, 3.0)
+    m = simulate(model, hold, controller).metrics()
+    assert m["ik_failures"] == 0 and m["fk_failures"] == 0
+    final = m["max_tip_error"] if m["settling_time"] is not None else None
+    assert m["settling_time"] is not None and m["settling_time"] < 2.0, m
+    assert final is not None
+
+
+def test_bad_gains_in_model_file(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text('name = "bad"\n[control]\nattitude_gain = -1.0\n' + SECTION)
+    with pytest.raises(ModelError, match=r"control\.attitude_gain: expected a positive number"):
+        load_model(path)
+    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--scenario", "triangle",
+                           "--model", str(path)], capture_output=True, text=True)
+    assert proc.returncode == 2 and "attitude_gain" in proc.stderr and "Traceback" not in proc.stderr
+    path.write_text('name = "bad"\n[plant]\nmotor_max_velocity = "fast"\n' + SECTION)
+    with pytest.raises(ModelError, match=r"plant\.motor_max_velocity"):
+        load_model(path)
+
+
+def test_simulate_cli_json_and_bad_input():
+    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--scenario", "circle3d",
+                           "--speed", "1.3", "--duration", "0.5", "--json"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads(proc.stdout)
+    for key in ("rms_tip_error", "max_tip_error", "settling_time", "limit_violations"):
+        assert key in m
+    assert m["speed_rad_s"] == 1.3
+    for bad in (["--speed", "nan"], ["--speed", "-1"], ["--duration", "0"]):
+        proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--scenario", "circle3d", *bad],
+                              capture_output=True, text=True)
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr, bad
+    assert len(QP_PARAMS) == len(qp_parameters(load_model()))
