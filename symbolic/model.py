@@ -72,9 +72,9 @@ class PlantParams:
 class ControlParams:
     """Controller gains: the paper's cascade (eqs. (12)-(20)) and the OSQP velocity controller."""
 
-    attitude_gain: float = 8.0              # K_q, 1/s: attitude error -> angular-rate demand (eq. (19))
+    attitude_gain: float = 15.0             # K_q, 1/s: attitude error -> angular-rate demand (eq. (19))
     rate_gain: float = 1.0                  # K_omega: angular-rate error -> motor velocity (eq. (19))
-    rate_integral_gain: float = 2.0         # I_omega, 1/s
+    rate_integral_gain: float = 5.0         # I_omega, 1/s
     motor_gain: float = 0.5                 # K_v: motor velocity error correction (eq. (20))
     motor_integral_gain: float = 5.0        # I_v, 1/s
     motor_derivative_gain: float = 0.0      # D_v, s

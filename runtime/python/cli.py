@@ -6,6 +6,7 @@ Exit codes: 0 success; 1 a solve or check that did not succeed; 2 bad input.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -332,6 +333,9 @@ def cmd_model_show(args) -> int:
     for i, s in enumerate(model.sections, 1):
         print(f"  {i:7d}  {s.length:10.4f}  {s.pitch_radius:16.4f}  {s.max_bending:17.6f}  "
               + ", ".join(f"{a:g}" for a in s.tendon_angles_deg))
+    for title, table in (("plant", model.plant), ("control", model.control)):
+        items = [f"{k} = {v:g}" for k, v in dataclasses.asdict(table).items()]
+        print(f"  [{title}] " + ", ".join(items))
     return 0
 
 
