@@ -229,7 +229,7 @@ def _tracking_plot(runs, path: Path, title: str):
     ax1.set_ylabel("z (m)" if vertical else "y (m)")
     ax1.set_aspect("equal", adjustable="datalim")
     ax1.legend(fontsize=8)
-    ax1.set_title(title)
+    ax1.set_title(title, fontsize=9)
     ax2.set_xlabel("t (s)")
     ax2.set_ylabel("tip error (mm)")
     ax2.set_yscale("log")
@@ -341,6 +341,25 @@ def write_table(all_results: dict, path: Path) -> None:
                      for c in ("pid", "osqp")]
             lines.append(f"| {w} rad/s | {paper[w]} | {cells[0]} | {cells[1]} |")
         lines.append("")
+    lines += [
+        "## Notes",
+        "",
+        "- Fig. 6: Algorithm 1 works in the paper's (alpha, beta). From the exactly straight pose a bend",
+        "  about an axis orthogonal to the initial beta is a saddle of that parametrisation, which is why",
+        "  it hardly starts the pitch-only swing of (b) and needs thousands of iterations for (a). The",
+        "  closed-form FK is exact to rounding every period, whatever the attitudes.",
+        "- Fig. 7: lengths in metres. The position part of eq. (10) is then small beside the rotation",
+        "  part, so gradient descent corrects the orientation first and the position slowly; the paper",
+        "  gives no units for its simulation. Error rate = error / initial error. Poses 2 and 4 of (c)",
+        "  lie orthogonal to the initial beta and start at the saddle.",
+        "- PID limit violations: IMU noise reaches the motor commands through the attitude-rate",
+        "  feedback, and command changes beyond a_max dt = 0.5 mm/s per period count as violations (the",
+        "  simulated drivers clip them). The cascade does not regulate tendon pretension: tendons go",
+        "  slack (`slack_tendon_steps` in the JSON), which the QP's stretch bound prevents.",
+        "- The remaining OSQP error (0.4 mm) is mostly the IMU bias: FK from biased attitudes puts the",
+        "  estimated tip about that far from the true one (`fk_rms_tip_error`).",
+        "",
+    ]
     path.write_text("\n".join(lines))
 
 
