@@ -166,6 +166,7 @@ def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> st
             f"#define PCC_QP_P_NNZ {qp.P.nnz()}",
             f"#define PCC_QP_A_NNZ {qp.A.nnz()}",
             f"#define PCC_QP_N_PARAMS {len(QP_PARAMS)}",
+            f"#define PCC_QP_PARAM_V_MAX {QP_PARAMS.index('v_max')}",
             f"#define PCC_QP_PARAMS {_array(qp_parameters(model))} /* {', '.join(QP_PARAMS)} */",
         ]
     lines += ["", "#endif /* PCC_MODEL_H */", ""]

@@ -1,21 +1,21 @@
 """The velocity-level QP of the OSQP controller, as CasADi expressions of the robot state.
 
 Each control period the controller chooses the tendon motor velocities v [M] (m/s of tendon
-length, + pays out) and slacks e [M] >= 0 by solving (in the scaled variables v / v_max and
-e / s_ref, so that OSQP sees numbers of order one)
+length, + pays out) by solving (in the scaled variables v / v_max, so that OSQP sees numbers of
+order one)
 
-    min_v,e  1/2 w_t |J_p(u_c) J_l^+ v - pdot_ref|^2 / l^2        tip velocity (task)
-           + 1/2 w_c |J_l^+ v - udot_ref|^2                        configuration rate
-           + 1/2 w_s |N v - k_s (s - s_ref)|^2                     pretension regulation
-           + 1/2 w_e |e|^2 + w_e s_ref sum(e)                      softened slack bound
+    min_v  1/2 w_t |J_p(u_c) J_l^+ v - pdot_ref|^2 / l^2          tip velocity (task)
+         + 1/2 w_c |J_l^+ v - udot_ref|^2                          configuration rate
+         + 1/2 w_s |N v - k_s (s - s_ref)|^2                       pretension regulation
     s.t.   max(-v_max, v_prev - a_max dt) <= v <= min(v_max, v_prev + a_max dt)
-           s - h N v + e >= s_min,  e >= 0                          no slack tendon ahead
 
 with pdot_ref = pdot_d + K_t (p_d - p_c), udot_ref = udot_d + K_c (u_d - u_c), the tendon
 Jacobian J_l = dl/du (constant for PCC routing: tendon lengths are linear in the bending
 vectors), its pseudo-inverse J_l^+ (the configuration rate the tendon velocities produce) and
-N = I - J_l J_l^+ (the part of v that stretches tendons instead of moving the robot). The
-estimated stretch s = l(u_c) - L_c compares the kinematic tendon lengths of the FK configuration
+N = I - J_l J_l^+ (the part of v that stretches tendons instead of moving the robot): the
+pretension term pulls every tendon's stretch towards the pretension's. (A tendon can still go
+slack when the pretension is too low for the bend: bending moments need tension differences
+that the common-mode adjustment cannot supply; the shipped robot's 15 N suffice.) The estimated stretch s = l(u_c) - L_c compares the kinematic tendon lengths of the FK configuration
 with the motors' encoder lengths L_c (eq. (16)). J_p, and so the QP's matrices, change with the
 configuration: the QP is generated with OSQP's `parameters='matrices'`.
 """
@@ -34,9 +34,7 @@ from .model import RobotModel
 
 #: order of the entries of the ``params`` input of `qp_data`
 QP_PARAMS = ("task_gain", "config_gain", "task_weight", "config_weight", "coupling_weight", "pretension_gain",
-             "horizon", "stretch_min", "slack_weight", "stretch_ref", "v_max", "a_max", "dt")
-#: an upper bound OSQP treats as infinite, representable in float32
-QP_INFINITY = 1e20
+             "stretch_ref", "v_max", "a_max", "dt")
 
 
 def qp_parameters(model: RobotModel) -> np.ndarray:
@@ -45,8 +43,8 @@ def qp_parameters(model: RobotModel) -> np.ndarray:
     values = {
         "task_gain": c.qp_task_gain, "config_gain": c.qp_config_gain, "task_weight": c.qp_task_weight,
         "config_weight": c.qp_config_weight, "coupling_weight": c.qp_coupling_weight,
-        "pretension_gain": c.qp_pretension_gain, "horizon": c.qp_horizon, "stretch_min": c.qp_stretch_min,
-        "slack_weight": c.qp_slack_weight, "stretch_ref": p.pretension / p.tendon_stiffness + p.tendon_slack,
+        "pretension_gain": c.qp_pretension_gain,
+        "stretch_ref": p.pretension / p.tendon_stiffness + p.tendon_slack,
         "v_max": p.motor_max_velocity, "a_max": p.motor_max_acceleration, "dt": p.time_step,
     }
     return np.array([values[k] for k in QP_PARAMS])
@@ -68,7 +66,7 @@ class QPFunctions:
     qp_data: ca.Function        # (u_c, u_d, du_d, p_d, dp_d, L_c, v_prev, params) -> (P_x, q, A_x, l, u)
     P: ca.Sparsity              # upper triangle, CSC
     A: ca.Sparsity
-    n: int                      # variables: motor velocities, then slacks
+    n: int                      # variables: motor velocities / v_max
     m: int                      # constraints
 
 
@@ -86,10 +84,9 @@ def qp_functions(model: RobotModel) -> QPFunctions:
     Lc, vprev = ca.SX.sym("L_c", M), ca.SX.sym("v_prev", M)
     prm = ca.SX.sym("params", len(QP_PARAMS))
     k = {name: prm[i] for i, name in enumerate(QP_PARAMS)}
-    # OSQP solves in scaled variables x = [v / v_max; e / s_ref], each of order one
-    xv, xe = ca.SX.sym("xv", M), ca.SX.sym("xe", M)
-    x = ca.vertcat(xv, xe)
-    v, e = k["v_max"] * xv, k["stretch_ref"] * xe
+    # OSQP solves in the scaled variables x = v / v_max, of order one
+    x = ca.SX.sym("x", M)
+    v = k["v_max"] * x
 
     r_pos, J_pos = fns.ik_position_residual(uc, pd)  # (p_c - p_d) / l and its Jacobian / l
     l_total = model.total_length
@@ -101,21 +98,16 @@ def qp_functions(model: RobotModel) -> QPFunctions:
     e_cfg = w - udot_ref
     e_slack = ca.DM(N) @ v - k["pretension_gain"] * (s - k["stretch_ref"])
     cost = 0.5 * (k["task_weight"] * ca.dot(e_task, e_task) + k["config_weight"] * ca.dot(e_cfg, e_cfg)
-                  + k["coupling_weight"] * ca.dot(e_slack, e_slack) + k["slack_weight"] * ca.dot(e, e)) \
-        + k["slack_weight"] * k["stretch_ref"] * ca.sum1(e)
+                  + k["coupling_weight"] * ca.dot(e_slack, e_slack))
     H = ca.hessian(cost, x)[0]
-    q = ca.substitute(ca.gradient(cost, x), x, ca.DM.zeros(2 * M))
+    q = ca.substitute(ca.gradient(cost, x), x, ca.DM.zeros(M))
     P = ca.triu(H)
-    I, Z = ca.SX.eye(M), ca.SX(M, M)
-    A = ca.vertcat(ca.horzcat(I, Z), ca.horzcat(-k["horizon"] * k["v_max"] / k["stretch_ref"] * ca.DM(N), I),
-                   ca.horzcat(Z, I))
+    A = ca.SX.eye(M)
     step = k["a_max"] * k["dt"]
-    big = ca.DM.ones(M) * QP_INFINITY
-    lo = ca.vertcat(ca.fmax(-k["v_max"], vprev - step) / k["v_max"], (k["stretch_min"] - s) / k["stretch_ref"],
-                    ca.DM.zeros(M))
-    hi = ca.vertcat(ca.fmin(k["v_max"], vprev + step) / k["v_max"], big, big)
+    lo = ca.fmax(-k["v_max"], vprev - step) / k["v_max"]
+    hi = ca.fmin(k["v_max"], vprev + step) / k["v_max"]
     f = ca.Function("qp_data", [uc, ud, dud, pd, dpd, Lc, vprev, prm],
                     [ca.vertcat(*P.nonzeros()), q, ca.vertcat(*A.nonzeros()), lo, hi],
                     ["u_c", "u_d", "du_d", "p_d", "dp_d", "L_c", "v_prev", "params"],
                     ["P_x", "q", "A_x", "l", "u"], OPTIONS)
-    return QPFunctions(f, P.sparsity(), A.sparsity(), 2 * M, A.size1())
+    return QPFunctions(f, P.sparsity(), A.sparsity(), M, A.size1())

@@ -44,7 +44,7 @@ class PlantParams:
 
     Defaults make the shipped 0.36 m robot behave like a small tendon-driven arm: a 1.5 mm
     nickel-titanium backbone (E I = 0.02 N m^2), 30 g end disks, 0.4 mm polymer tendons
-    (2e4 N/m over the robot's length) with 0.2 mm of slack and 5 N of pretension, and tendon
+    (2e4 N/m over the robot's length) with 0.2 mm of slack and 15 N of pretension, and tendon
     motors limited to 20 mm/s and 0.5 m/s^2 with a 5 ms velocity response.
     """
 
@@ -54,7 +54,7 @@ class PlantParams:
     tendon_stiffness: float = 2.0e4         # N/m, tendon elasticity (sigma in eq. (16))
     tendon_friction: float = 20.0           # N s / m, friction along the tendon (f_mu in eq. (11))
     tendon_slack: float = 2.0e-4            # m, loose length of every tendon (iota in eq. (16))
-    pretension: float = 5.0                 # N, tension of every tendon at the straight start
+    pretension: float = 15.0                # N, tension of every tendon at the straight start
     motor_max_velocity: float = 0.02        # m/s of tendon
     motor_max_acceleration: float = 0.5     # m/s^2
     motor_time_constant: float = 0.005      # s, first-order response of the motor velocity loop
@@ -84,9 +84,6 @@ class ControlParams:
     qp_config_weight: float = 0.05          # weight of the configuration rate term (per (rad/s)^2)
     qp_coupling_weight: float = 1.0e4       # weight of motor velocity = tendon rate (per (m/s)^2)
     qp_pretension_gain: float = 5.0         # 1/s, tendon stretch error -> extra pull-in velocity
-    qp_horizon: float = 0.02                # s, look-ahead of the tendon stretch bounds
-    qp_stretch_min: float = 3.0e-4          # m, estimated stretch (slack included) kept above this
-    qp_slack_weight: float = 1.0e8          # weight of violating that bound (per m^2)
 
 
 class ModelError(ValueError):
@@ -237,7 +234,7 @@ def parse_model(data: dict, source: str = "<memory>", sha256: str = "") -> Robot
 # parameters that may be zero (everything else must be positive)
 _MAY_BE_ZERO = {"backbone_damping", "tendon_friction", "tendon_slack", "imu_noise", "imu_bias", "accel_noise",
                 "gyro_noise", "gyro_bias", "rate_integral_gain", "motor_gain", "motor_integral_gain",
-                "motor_derivative_gain", "qp_pretension_gain", "qp_config_weight", "qp_stretch_min"}
+                "motor_derivative_gain", "qp_pretension_gain", "qp_config_weight"}
 
 
 def _parameters(raw, cls, where: str):

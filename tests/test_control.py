@@ -117,7 +117,7 @@ def test_qp_against_osqp_python_and_a_dense_solve(model):
         H = (P + sp.triu(P, 1).T).toarray()
         Ad = A.toarray()
         upper = np.where(hi < 1e19, hi, np.inf)
-        dense = minimize(lambda x: 0.5 * x @ H @ x + q @ x, np.zeros(2 * M), jac=lambda x: H @ x + q,
+        dense = minimize(lambda x: 0.5 * x @ H @ x + q @ x, np.zeros(M), jac=lambda x: H @ x + q,
                          hess=lambda x: H, constraints=[LinearConstraint(Ad, lo, upper)], method="trust-constr",
                          options={"gtol": 1e-12, "xtol": 1e-14, "maxiter": 5000})
         assert dense.status in (1, 2), dense.message

@@ -65,9 +65,7 @@ class QPController:
 
         self.settings, self.state = Settings(), State()
         self.lib.lib.pcc_qp_default_settings(ctypes.byref(self.settings))
-        defaults = np.array(self.settings.params[:])
-        if not np.allclose(defaults, qp_parameters(model), rtol=1e-6):
-            raise RuntimeError("compiled QP defaults differ from the model file; regenerate (pcckit generate)")
+        self.settings.params[:] = list(qp_parameters(model))  # the model file's values, at run time
         self.M = M
         self.reset()
 

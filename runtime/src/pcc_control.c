@@ -155,8 +155,6 @@ int pcc_pid_step(const pcc_pid_gains *g, pcc_pid_state *st, pcc_work *w, const p
 #include "osqp.h"
 #include "pccqp_workspace.h"
 
-#define QP_V_MAX 10 /* index of v_max in the parameters (pcckit.symbolic.control.QP_PARAMS) */
-
 void pcc_qp_default_settings(pcc_qp_settings *s) {
     static const pcc_real defaults[PCC_QP_N_PARAMS] = PCC_QP_PARAMS;
     int i;
@@ -177,7 +175,7 @@ int pcc_qp_step(const pcc_qp_settings *s, pcc_qp_state *st, pcc_work *w, const p
                 const pcc_real *dp_d, const pcc_real *u_desired, const pcc_real *du_desired,
                 const pcc_real *u_current, const pcc_real *encoder_lengths, pcc_real *command) {
     pcc_real Px[PCC_QP_P_NNZ], q[PCC_QP_N], Ax[PCC_QP_A_NNZ], lo[PCC_QP_M], hi[PCC_QP_M];
-    /* variables: NM motor velocities, then NM slacks of the stretch bound */
+    /* variables: the NM motor velocities / v_max; constraints: their velocity and acceleration box */
     const pcc_real *in[8];
     pcc_real *out[5];
     int j, ok;
@@ -210,12 +208,12 @@ int pcc_qp_step(const pcc_qp_settings *s, pcc_qp_state *st, pcc_work *w, const p
     ok = ok && (st->status == OSQP_SOLVED || st->status == OSQP_SOLVED_INACCURATE) &&
          finite_all(pccqp_solver.solution->x, PCC_QP_N);
     for (j = 0; j < NM; ++j) {
-        /* the velocity and acceleration box (the first NM constraint rows) holds even for an
-         * inaccurate solve; without a solution the motors decelerate towards rest within it */
+        /* the velocity and acceleration box holds even for an inaccurate solve; without a
+         * solution the motors decelerate towards rest within it */
         pcc_real v = ok ? pccqp_solver.solution->x[j] : PCC_R(0.0); /* scaled by 1 / v_max */
         if (v < lo[j]) v = lo[j];
         if (v > hi[j]) v = hi[j];
-        command[j] = v * s->params[QP_V_MAX];
+        command[j] = v * s->params[PCC_QP_PARAM_V_MAX];
         st->v_prev[j] = command[j];
     }
     if (!ok) {

@@ -21,6 +21,10 @@ int board_read_attitudes(pcc_real *roll_pitch);
  * Returns 1 when a new target arrived, 0 otherwise. */
 int board_read_target(pcc_real *p, pcc_real *R);
 
+/* Tendon lengths the motors have paid out, from their encoders (m), one per tendon (used by the
+ * QP controller's pretension regulation). */
+void board_read_encoders(pcc_real *lengths);
+
 /* Tendon motor commands, one velocity per tendon (m/s of tendon length, + = lengthen). */
 void board_write_motors(const pcc_real *velocity);
 

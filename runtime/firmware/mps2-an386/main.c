@@ -9,6 +9,9 @@
 
 #include "control_loop.h"
 #include "pcc_test_vectors.h"
+#if PCC_WITH_CONTROL
+#include "pcc_control.h"
+#endif
 #include "semihost.h"
 #include "startup.h"
 
@@ -120,6 +123,35 @@ int main(void) {
         put_u(loop.u_desired);
         line_end();
     }
+#if PCC_WITH_CONTROL && defined(PCC_QP_TEST_N)
+    { /* the OSQP velocity-level controller (float32 workspace) on a recorded input sequence */
+        pcc_qp_settings qs;
+        pcc_qp_state qst;
+        pcc_real cmd[PCC_N_TENDONS];
+        int j;
+        pcc_qp_default_settings(&qs);
+        pcc_qp_reset(&qst);
+        for (k = 0; k < PCC_QP_TEST_N; ++k) {
+            t0 = now();
+            st = pcc_qp_step(&qs, &qst, &work, QP_P[k], QP_DP[k], QP_UD[k], QP_DUD[k], QP_UC[k], QP_LC[k], cmd);
+            dt = elapsed(t0, now());
+            failed |= st < 0;
+            line_str("QP ");
+            line_int(k);
+            line_str(" ");
+            line_int(qst.status);
+            line_str(" ");
+            line_int(qst.iterations);
+            line_str(" ");
+            line_int((long)dt);
+            for (j = 0; j < PCC_N_TENDONS; ++j) {
+                line_str(" ");
+                line_real(cmd[j]);
+            }
+            line_end();
+        }
+    }
+#endif
     line_str("STACK ");
     line_int((long)startup_stack_high_water());
     line_end();

@@ -42,6 +42,12 @@ int board_read_target(pcc_real *p, pcc_real *R) {
     return 0;
 }
 
+void board_read_encoders(pcc_real *lengths) {
+    /* port: encoder counts -> paid-out tendon length per motor */
+    int i;
+    for (i = 0; i < PCC_N_TENDONS; ++i) lengths[i] = PCC_R(0.0);
+}
+
 void board_write_motors(const pcc_real *velocity) {
     /* port: one velocity command per tendon motor */
     (void)velocity;
