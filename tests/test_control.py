@@ -174,3 +174,15 @@ def test_simulate_cli_json_and_bad_input():
                               capture_output=True, text=True)
         assert proc.returncode == 2 and "Traceback" not in proc.stderr, bad
     assert len(QP_PARAMS) == len(qp_parameters(load_model()))
+
+
+def test_experiments_script_runs(tmp_path):
+    """scripts/experiments.py in its short form writes figures, JSON and the results table."""
+    proc = subprocess.run([sys.executable, "scripts/experiments.py", "--figs", "7", "9", "--quick", "--out",
+                           str(tmp_path), "--table", str(tmp_path / "table.md")], capture_output=True, text=True,
+                          cwd=str(__import__("pathlib").Path(__file__).resolve().parents[1]), timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    fig9 = json.loads((tmp_path / "fig9.json").read_text())
+    assert set(fig9) == {"0.52", "1.30", "2.61"} and fig9["0.52"]["osqp"]["limit_violations"] == 0
+    assert (tmp_path / "fig7_ik.png").stat().st_size > 10000
+    assert "| 0.52 rad/s | 25 mm |" in (tmp_path / "table.md").read_text()
