@@ -6,16 +6,16 @@ order one)
 
     min_v  1/2 w_t |J_p(u_c) J_l^+ v - pdot_ref|^2 / l^2          tip velocity (task)
          + 1/2 w_c |J_l^+ v - udot_ref|^2                          configuration rate
-         + 1/2 w_s |N v - k_s (s - s_ref)|^2                       pretension regulation
+         + 1/2 w_s |N v - k_s (s_min,sec - s_ref)|^2               pretension regulation
     s.t.   max(-v_max, v_prev - a_max dt) <= v <= min(v_max, v_prev + a_max dt)
 
 with pdot_ref = pdot_d + K_t (p_d - p_c), udot_ref = udot_d + K_c (u_d - u_c), the tendon
 Jacobian J_l = dl/du (constant for PCC routing: tendon lengths are linear in the bending
 vectors), its pseudo-inverse J_l^+ (the configuration rate the tendon velocities produce) and
-N = I - J_l J_l^+ (the part of v that stretches tendons instead of moving the robot): the
-pretension term pulls every tendon's stretch towards the pretension's. (A tendon can still go
-slack when the pretension is too low for the bend: bending moments need tension differences
-that the common-mode adjustment cannot supply; the shipped robot's 15 N suffice.) The estimated stretch s = l(u_c) - L_c compares the kinematic tendon lengths of the FK configuration
+N = I - J_l J_l^+ (the part of v that stretches tendons instead of moving the robot; its range
+is each section's common mode): the pretension term drives the stretch of each section's
+loosest tendon, s_min,sec, to the pretension's, so bending moments raise the tension of the
+others instead of letting one go slack. The estimated stretch s = l(u_c) - L_c compares the kinematic tendon lengths of the FK configuration
 with the motors' encoder lengths L_c (eq. (16)). J_p, and so the QP's matrices, change with the
 configuration: the QP is generated with OSQP's `parameters='matrices'`.
 """
@@ -59,6 +59,13 @@ def tendon_jacobian(model: RobotModel) -> np.ndarray:
     return np.asarray(ca.Function("J", [u], [J])(np.zeros(model.n_config)), float)
 
 
+def _min(values):
+    out = values[0]
+    for v in values[1:]:
+        out = ca.fmin(out, v)
+    return out
+
+
 @dataclass(frozen=True)
 class QPFunctions:
     """qp_data and the sparsity patterns the generated OSQP workspace is built with."""
@@ -96,7 +103,13 @@ def qp_functions(model: RobotModel) -> QPFunctions:
     w = ca.DM(Jl_pinv) @ v
     e_task = J_pos @ w - pdot_ref / l_total
     e_cfg = w - udot_ref
-    e_slack = ca.DM(N) @ v - k["pretension_gain"] * (s - k["stretch_ref"])
+    # the loosest tendon of each section sets that section's common mode (the range of N)
+    groups, start = [], 0
+    for sec in model.sections:
+        groups.append(range(start, start + len(sec.tendon_angles_deg)))
+        start += len(sec.tendon_angles_deg)
+    loosest = ca.vertcat(*[_min([s[j] for j in g]) for g in groups for _ in g])
+    e_slack = ca.DM(N) @ v - k["pretension_gain"] * (loosest - k["stretch_ref"])
     cost = 0.5 * (k["task_weight"] * ca.dot(e_task, e_task) + k["config_weight"] * ca.dot(e_cfg, e_cfg)
                   + k["coupling_weight"] * ca.dot(e_slack, e_slack))
     H = ca.hessian(cost, x)[0]

@@ -44,7 +44,7 @@ class PlantParams:
 
     Defaults make the shipped 0.36 m robot behave like a small tendon-driven arm: a 1.5 mm
     nickel-titanium backbone (E I = 0.02 N m^2), 30 g end disks, 0.4 mm polymer tendons
-    (2e4 N/m over the robot's length) with 0.2 mm of slack and 15 N of pretension, and tendon
+    (2e4 N/m over the robot's length) with 0.2 mm of slack and 5 N of pretension, and tendon
     motors limited to 20 mm/s and 0.5 m/s^2 with a 5 ms velocity response.
     """
 
@@ -54,7 +54,7 @@ class PlantParams:
     tendon_stiffness: float = 2.0e4         # N/m, tendon elasticity (sigma in eq. (16))
     tendon_friction: float = 20.0           # N s / m, friction along the tendon (f_mu in eq. (11))
     tendon_slack: float = 2.0e-4            # m, loose length of every tendon (iota in eq. (16))
-    pretension: float = 15.0                # N, tension of every tendon at the straight start
+    pretension: float = 5.0                 # N, tension of every tendon at the straight start
     motor_max_velocity: float = 0.02        # m/s of tendon
     motor_max_acceleration: float = 0.5     # m/s^2
     motor_time_constant: float = 0.005      # s, first-order response of the motor velocity loop
