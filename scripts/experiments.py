@@ -316,31 +316,22 @@ def write_table(all_results: dict, path: Path) -> None:
                     for v in fp.values())
         lines += [f"| (c) four poses from the vertical | <= 0.15 at 0.25 s | worst {worst:.3f} after 250 it. | "
                   f"{max(v['ours_lm_iterations'] for v in fp.values())} iterations at most |", ""]
+    def tracking(title, first_col, rows):
+        out = [title, "", f"| {first_col} | paper (hardware) | our PID cascade | our OSQP controller |", "|---|---|---|---|"]
+        for label, paper, m in rows:
+            cells = [f"{_mm(m[c]['rms_tip_error'])} / {_mm(m[c]['max_tip_error'])}, {m[c]['limit_violations']}, "
+                     f"{m[c]['slack_tendon_steps']}" for c in ("pid", "osqp")]
+            out.append(f"| {label} | {paper} | {cells[0]} | {cells[1]} |")
+        return out + [""]
+
     if f8:
-        lines += [
-            "## Fig. 8: trajectory tracking (RMS / max tip error, limit violations)",
-            "",
-            "| trajectory | paper (hardware) | our PID cascade | our OSQP controller |",
-            "|---|---|---|---|",
-        ]
-        for name, m in f8.items():
-            cells = [f"{_mm(m[c]['rms_tip_error'])} / {_mm(m[c]['max_tip_error'])}, {m[c]['limit_violations']}"
-                     for c in ("pid", "osqp")]
-            lines.append(f"| {name} | < 20 mm | {cells[0]} | {cells[1]} |")
-        lines.append("")
+        lines += tracking("## Fig. 8: trajectory tracking (RMS / max tip error, limit violations, slack tendon-periods)",
+                          "trajectory", [(name, "< 20 mm", m) for name, m in f8.items()])
     if f9:
         paper = {"0.52": "25 mm", "1.30": "276 mm", "2.61": "340 mm"}
-        lines += [
-            "## Fig. 9: 3D circle (read in decimetres: radius 27 mm at 0.33 m height)",
-            "",
-            "| speed | paper (hardware) | our PID cascade | our OSQP controller |",
-            "|---|---|---|---|",
-        ]
-        for w, m in f9.items():
-            cells = [f"{_mm(m[c]['rms_tip_error'])} / {_mm(m[c]['max_tip_error'])}, {m[c]['limit_violations']}"
-                     for c in ("pid", "osqp")]
-            lines.append(f"| {w} rad/s | {paper[w]} | {cells[0]} | {cells[1]} |")
-        lines.append("")
+        lines += tracking("## Fig. 9: 3D circle, read in decimetres: radius 27 mm at 0.33 m height (RMS / max tip "
+                          "error, limit violations, slack tendon-periods)", "speed",
+                          [(f"{w} rad/s", paper[w], m) for w, m in f9.items()])
     lines += [
         "## Notes",
         "",

@@ -55,7 +55,8 @@ $(BUILD)/%.o: %.c | $(BUILD)
 	$(CC) $(CFLAGS) -c $< -o $@
 
 $(BUILD)/qp_%.o: %.c | $(BUILD)
-	$(CC) $(CPU) $(OPT) -std=c99 -w -ffunction-sections -fdata-sections -fno-math-errno $(CFLAGS) -c $< -o $@
+	$(CC) $(CPU) $(OPT) -std=c99 -w -fsingle-precision-constant -ffunction-sections -fdata-sections -fno-math-errno \
+	    $(CFLAGS) -c $< -o $@
 
 $(BUILD):
 	mkdir -p $@
