@@ -22,6 +22,9 @@ else()
 endif()
 
 set(PCC_SOURCES src/pcckit.c src/pcc_control.c ${PCC_MODEL_DIR}/pcc_functions_${PCC_PRECISION}.c)
+# The solvers' small dense loops (6x6 LDL^T, LM bookkeeping) run faster at -O2 with unrolling than
+# at -O3 (about 14 % on the IK benchmark, scripts/bench_c.py); the generated code stays at -O3.
+set_source_files_properties(src/pcckit.c PROPERTIES COMPILE_OPTIONS "$<$<CONFIG:Release>:-O2;-funroll-loops>")
 # OSQP's embedded library and the generated QP workspace (third-party code: built without -Werror)
 file(GLOB PCC_QP_SOURCES ${PCC_MODEL_DIR}/qp/src/*.c)
 list(APPEND PCC_QP_SOURCES ${PCC_MODEL_DIR}/qp_${PCC_PRECISION}/pccqp_workspace.c)

@@ -181,10 +181,10 @@ static void zero(pcc_real *dst, int n) {
 /* Solve (A + lam I) x = b for symmetric positive definite A (NU x NU, column-major) by an
  * LDL^T factorisation in locals (no square roots). Returns 0 on success, 1 when not positive definite. */
 static int ldl_solve(const pcc_real *restrict A, pcc_real lam, const pcc_real *restrict b, pcc_real *restrict x) {
-    pcc_real L[NU * NU], D[NU], inv[NU];
+    pcc_real L[NU * NU], D[NU], inv[NU], t[NU] = {PCC_R(0.0)}; /* t_k = L_jk D_k of the current row */
     int i, j, k;
     for (j = 0; j < NU; ++j) {
-        pcc_real d = A[j + j * NU] + lam, t[NU];
+        pcc_real d = A[j + j * NU] + lam;
         for (k = 0; k < j; ++k) {
             t[k] = L[j + k * NU] * D[k];
             d -= t[k] * L[j + k * NU];
