@@ -68,3 +68,26 @@ def test_libfuzzer_solvers_briefly(tmp_path):
                           capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "Done" in proc.stderr
+
+
+def test_libfuzzer_controllers_briefly(tmp_path):
+    """Arbitrary bytes into the PID cascade and the OSQP QP under ASan/UBSan: no crash, no NaN,
+    QP commands within the velocity limit."""
+    gen = ROOT / "generated" / "hku-triple"
+    qp_src = sorted((gen / "qp" / "src").glob("*.c")) + [gen / "qp_double" / "pccqp_workspace.c"]
+    inc = ["-I", str(gen / "qp_double"), "-I", str(gen / "qp" / "inc" / "public"), "-I", str(gen / "qp" / "inc" / "private")]
+    exe = tmp_path / "fuzz_control"
+    build = subprocess.run(
+        ["clang", "-O1", "-g", "-w", "-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=all",
+         "-I", str(ROOT / "runtime" / "include"), "-I", str(gen), *inc,
+         str(ROOT / "runtime" / "fuzz" / "fuzz_control.c"), str(ROOT / "runtime" / "src" / "pcckit.c"),
+         str(ROOT / "runtime" / "src" / "pcc_control.c"), str(gen / "pcc_functions_double.c"), *map(str, qp_src),
+         "-lm", "-o", str(exe)],
+        capture_output=True, text=True)
+    if build.returncode and "fuzzer" in build.stderr and "cannot find" in build.stderr:
+        pytest.skip("clang has no libFuzzer runtime")
+    assert build.returncode == 0, build.stderr[-3000:]
+    proc = subprocess.run([str(exe), "-max_total_time=10", "-seed=1", f"-artifact_prefix={tmp_path}/"],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "Done" in proc.stderr

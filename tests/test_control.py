@@ -186,3 +186,16 @@ def test_experiments_script_runs(tmp_path):
     assert set(fig9) == {"0.52", "1.30", "2.61"} and fig9["0.52"]["osqp"]["limit_violations"] == 0
     assert (tmp_path / "fig7_ik.png").stat().st_size > 10000
     assert "| 0.52 rad/s | 25 mm |" in (tmp_path / "table.md").read_text()
+
+
+def test_controllers_reject_bad_input(model):
+    nu, M = model.n_config, model.n_tendons
+    pid, qp = PIDCascade(model), QPController(model)
+    z = np.zeros(nu)
+    for bad in (np.nan, np.inf, 1e9):
+        u = z.copy()
+        u[2] = bad
+        with pytest.raises(RuntimeError, match="status -1"):
+            pid.step(u, z, z, z, np.zeros(M))
+        with pytest.raises(RuntimeError, match="status -1"):
+            qp.step([0, 0, 0.3], [0, 0, 0], z, z, u, np.full(M, 0.1))

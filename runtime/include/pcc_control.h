@@ -5,7 +5,8 @@
  * Both map the desired configuration (from IK) and the measured state to one velocity command
  * per tendon motor (m/s of tendon length, + pays out). Gains default to the model file's
  * [control] table (PCC_CONTROL_* in pcc_model.h). State structs are caller-owned; nothing is
- * allocated. The QP controller uses the generated OSQP workspace (one per program: OSQP's
+ * allocated. Non-finite inputs, or inputs beyond 1e6, return PCC_ERR_INPUT with zero commands;
+ * commands are never NaN. The QP controller uses the generated OSQP workspace (one per program: OSQP's
  * embedded code keeps it in static storage).
  */
 #ifndef PCC_CONTROL_H

@@ -29,6 +29,15 @@ static int finite_all(const pcc_real *x, int n) {
     return 1;
 }
 
+/* inputs: finite and of a size the controllers can square without overflow, as the solvers ask */
+static int in_range(const pcc_real *x, int n) {
+    int i;
+    if (!finite_all(x, n)) return 0;
+    for (i = 0; i < n; ++i)
+        if (C_FABS(x[i]) > PCC_R(1e6)) return 0;
+    return 1;
+}
+
 static void zero(pcc_real *x, int n) {
     int i;
     for (i = 0; i < n; ++i) x[i] = PCC_R(0.0);
@@ -107,8 +116,8 @@ int pcc_pid_step(const pcc_pid_gains *g, pcc_pid_state *st, pcc_work *w, const p
         !(g->dt > PCC_R(0.0)))
         return PCC_ERR_ARGUMENT;
     zero(command, NM);
-    if (!finite_all(u_desired, NU) || !finite_all(u_current, NU) || !finite_all(attitude, NQ) ||
-        !finite_all(attitude_rate, NQ) || !finite_all(motor_velocity, NM))
+    if (!in_range(u_desired, NU) || !in_range(u_current, NU) || !in_range(attitude, NQ) ||
+        !in_range(attitude_rate, NQ) || !in_range(motor_velocity, NM))
         return PCC_ERR_INPUT;
     /* desired end-disk attitudes q_d (eq. (18)) */
     in[0] = u_desired;
@@ -181,8 +190,8 @@ int pcc_qp_step(const pcc_qp_settings *s, pcc_qp_state *st, pcc_work *w, const p
     int j, ok;
     if (!s || !st || !w || !p_d || !dp_d || !u_desired || !du_desired || !u_current || !encoder_lengths || !command)
         return PCC_ERR_ARGUMENT;
-    if (!finite_all(p_d, 3) || !finite_all(dp_d, 3) || !finite_all(u_desired, NU) || !finite_all(du_desired, NU) ||
-        !finite_all(u_current, NU) || !finite_all(encoder_lengths, NM)) {
+    if (!in_range(p_d, 3) || !in_range(dp_d, 3) || !in_range(u_desired, NU) || !in_range(du_desired, NU) ||
+        !in_range(u_current, NU) || !in_range(encoder_lengths, NM)) {
         zero(command, NM);
         return PCC_ERR_INPUT;
     }
