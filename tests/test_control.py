@@ -199,3 +199,19 @@ def test_controllers_reject_bad_input(model):
             pid.step(u, z, z, z, np.zeros(M))
         with pytest.raises(RuntimeError, match="status -1"):
             qp.step([0, 0, 0.3], [0, 0, 0], z, z, u, np.full(M, 0.1))
+
+
+def test_closed_loop_on_a_user_model(tmp_path, monkeypatch):
+    """A two-section model with four tendons per section: generated (kinematics and QP) into the
+    cache, compiled, and run in closed loop with both controllers."""
+    monkeypatch.setenv("PCCKIT_CACHE", str(tmp_path / "cache"))
+    path = tmp_path / "two.toml"
+    path.write_text('name = "two"\n' + "".join(
+        f"[[sections]]\nlength = 0.18\npitch_radius = 0.012\ntendon_angles_deg = [{a}, {a + 90}, {a + 180}, {a + 270}]\n"
+        "max_bending = 1.5\n" for a in (0, 45)))
+    m = load_model(path)
+    assert m.n_tendons == 8
+    for controller in ("osqp", "pid"):
+        r = simulate(m, "circle3d", controller, duration=0.5).metrics()
+        assert r["ik_failures"] == 0 and r["fk_failures"] == 0
+        assert r["rms_tip_error"] < (1e-3 if controller == "osqp" else 2e-2), r
