@@ -161,6 +161,17 @@ def test_bad_gains_in_model_file(tmp_path):
         load_model(path)
 
 
+def test_simulate_cli_plot(tmp_path):
+    png = tmp_path / "run.png"
+    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--scenario", "hku", "--duration", "0.5",
+                           "--plot", str(png)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and "rms_tip_error" in proc.stdout
+    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--scenario", "hku",
+                           "--plot", str(tmp_path / "missing" / "run.png")], capture_output=True, text=True)
+    assert proc.returncode == 2 and "does not exist" in proc.stderr
+
+
 def test_simulate_cli_json_and_bad_input():
     proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--scenario", "circle3d",
                            "--speed", "1.3", "--duration", "0.5", "--json"], capture_output=True, text=True)
