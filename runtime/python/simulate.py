@@ -62,10 +62,12 @@ def _plane(points2d, centre, plane: str):
 
 
 def _letters_hku():
+    """One continuous stroke: H, K, then U, joined along the baseline (the U's left bar is
+    drawn up and back down)."""
     h, w = 0.025, 0.0125
     return [(-0.06, -h), (-0.06, h), (-0.06, 0), (-0.035, 0), (-0.035, h), (-0.035, -h),  # H
             (-w, -h), (-w, h), (-w, 0), (w, h), (-w, 0), (w, -h),                        # K
-            (0.035, h), (0.035, -h), (0.06, -h), (0.06, h)]                               # U
+            (0.035, -h), (0.035, h), (0.035, -h), (0.06, -h), (0.06, h)]                  # U
 
 
 PATH_SPEED = 0.02  # m/s along the Fig. 8 shapes
