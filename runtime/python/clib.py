@@ -68,7 +68,7 @@ def build_library(model: RobotModel, precision: str = "double") -> Path:
                    "-I", str(gen / "qp" / "inc" / "private")]
     digest = hashlib.sha256()
     for f in sources + qp_sources + [gen / "pcc_model.h", RUNTIME_INCLUDE / "pcckit.h", RUNTIME_INCLUDE / "pcc_control.h",
-                                     gen / f"pcc_functions_{precision}.h"]:
+                                     RUNTIME_SRC.parent / "pcc_linalg.h", gen / f"pcc_functions_{precision}.h"]:
         digest.update(f.read_bytes())
     lib = cache_dir() / f"lib-{model.name}-{precision}-{digest.hexdigest()[:16]}.so"
     if lib.exists():

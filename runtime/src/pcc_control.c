@@ -1,86 +1,21 @@
 /* pcckit controllers (see pcc_control.h). */
 #include "pcc_control.h"
 
-#include <math.h>
-
-#ifdef PCC_FLOAT
-#define C_SIN sinf
-#define C_COS cosf
-#define C_ATAN2 atan2f
-#define C_FABS fabsf
-#define C_SQRT sqrtf
-#else
-#define C_SIN sin
-#define C_COS cos
-#define C_ATAN2 atan2
-#define C_FABS fabs
-#define C_SQRT sqrt
-#endif
+#include "pcc_linalg.h"
 
 #define NU PCC_NU
 #define NQ (2 * PCC_N_SECTIONS)
 #define NM PCC_N_TENDONS
 #define DLS_DAMPING PCC_R(1e-6)
 
-static int finite_all(const pcc_real *x, int n) {
-    int i;
-    for (i = 0; i < n; ++i)
-        if (!(x[i] - x[i] == x[i] - x[i])) return 0;
-    return 1;
-}
-
-/* inputs: finite and of a size the controllers can square without overflow, as the solvers ask */
-static int in_range(const pcc_real *x, int n) {
-    int i;
-    if (!finite_all(x, n)) return 0;
-    for (i = 0; i < n; ++i)
-        if (C_FABS(x[i]) > PCC_R(1e6)) return 0;
-    return 1;
-}
-
-static void zero(pcc_real *x, int n) {
-    int i;
-    for (i = 0; i < n; ++i) x[i] = PCC_R(0.0);
-}
-
-/* x = (J^T J + d I)^-1 J^T b for square J (n x n, column-major): damped least squares, finite
- * near singular attitudes. Cholesky in place; returns 0 on success. */
+/* x = (J^T J + d I)^-1 J^T b for square J (NQ x NU, column-major): damped least squares, finite
+ * near singular attitudes. Returns 0 on success. */
 static int damped_solve(const pcc_real *J, const pcc_real *b, pcc_real *x) {
     pcc_real A[NU * NU], y[NU];
-    int i, j, k;
-    for (j = 0; j < NU; ++j) {
-        pcc_real s = PCC_R(0.0);
-        for (k = 0; k < NQ; ++k) s += J[k + j * NQ] * b[k];
-        y[j] = s;
-        for (i = j; i < NU; ++i) {
-            s = i == j ? DLS_DAMPING : PCC_R(0.0);
-            for (k = 0; k < NQ; ++k) s += J[k + i * NQ] * J[k + j * NQ];
-            A[i + j * NU] = s;
-        }
-    }
-    for (j = 0; j < NU; ++j) { /* A = L L^T, L in the lower triangle */
-        pcc_real d = A[j + j * NU];
-        for (k = 0; k < j; ++k) d -= A[j + k * NU] * A[j + k * NU];
-        if (!(d > PCC_R(0.0))) return 1;
-        d = C_SQRT(d);
-        A[j + j * NU] = d;
-        for (i = j + 1; i < NU; ++i) {
-            pcc_real v = A[i + j * NU];
-            for (k = 0; k < j; ++k) v -= A[i + k * NU] * A[j + k * NU];
-            A[i + j * NU] = v / d;
-        }
-    }
-    for (i = 0; i < NU; ++i) {
-        pcc_real v = y[i];
-        for (k = 0; k < i; ++k) v -= A[i + k * NU] * x[k];
-        x[i] = v / A[i + i * NU];
-    }
-    for (i = NU - 1; i >= 0; --i) {
-        pcc_real v = x[i];
-        for (k = i + 1; k < NU; ++k) v -= A[k + i * NU] * x[k];
-        x[i] = v / A[i + i * NU];
-    }
-    return 0;
+    int j;
+    gram(J, NQ, A);
+    for (j = 0; j < NU; ++j) y[j] = dot(J + j * NQ, b, NQ);
+    return ldl_solve(A, DLS_DAMPING, y, x);
 }
 
 /* ---- the paper's cascade ------------------------------------------------------------------- */
@@ -130,7 +65,7 @@ int pcc_pid_step(const pcc_pid_gains *g, pcc_pid_state *st, pcc_work *w, const p
     if (pcc_function_eval(w, PCC_FN_IMU_ATTITUDE, in, out)) return PCC_ERR_EVAL;
     for (i = 0; i < NQ; ++i) { /* eq. (19): Omega_e = K_q q_e - Omega; PI on Omega_e */
         pcc_real d = qd[i] - attitude[i];
-        pcc_real qe = C_ATAN2(C_SIN(d), C_COS(d));
+        pcc_real qe = P_ATAN2(P_SIN(d), P_COS(d));
         pcc_real oe = g->attitude_gain * qe - attitude_rate[i];
         st->rate_integral[i] += oe * g->dt;
         rate_cmd[i] = g->rate_gain * oe + g->rate_integral_gain * st->rate_integral[i];
@@ -151,7 +86,7 @@ int pcc_pid_step(const pcc_pid_gains *g, pcc_pid_state *st, pcc_work *w, const p
                      g->motor_derivative_gain * dve;
     }
     st->started = 1;
-    if (!finite_all(command, NM)) {
+    if (!all_finite(command, NM)) {
         zero(command, NM);
         return PCC_ERR_EVAL;
     }
@@ -215,7 +150,7 @@ int pcc_qp_step(const pcc_qp_settings *s, pcc_qp_state *st, pcc_work *w, const p
     st->iterations = (int)pccqp_solver.info->iter;
     ++st->solves;
     ok = ok && (st->status == OSQP_SOLVED || st->status == OSQP_SOLVED_INACCURATE) &&
-         finite_all(pccqp_solver.solution->x, PCC_QP_N);
+         all_finite(pccqp_solver.solution->x, PCC_QP_N);
     for (j = 0; j < NM; ++j) {
         /* the velocity and acceleration box holds even for an inaccurate solve; without a
          * solution the motors decelerate towards rest within it */

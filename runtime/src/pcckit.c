@@ -2,17 +2,12 @@
  * The algorithms mirror pcckit.runtime (Python) step for step. */
 #include "pcckit.h"
 
-#include <math.h>
 #include <stddef.h>
+
+#include "pcc_linalg.h"
 
 #ifdef PCC_FLOAT
 #include "pcc_functions_float.h"
-#define P_SQRT sqrtf
-#define P_SIN sinf
-#define P_COS cosf
-#define P_ATAN2 atan2f
-#define P_ASIN asinf
-#define P_FABS fabsf
 #define GRAD_TOL PCC_R(1e-12)
 #define FK_STATIONARY PCC_R(1e-5)
 #define DEFAULT_PTOL PCC_R(1e-6)
@@ -20,12 +15,6 @@
 #define DEFAULT_FKTOL PCC_R(1e-6)
 #else
 #include "pcc_functions_double.h"
-#define P_SQRT sqrt
-#define P_SIN sin
-#define P_COS cos
-#define P_ATAN2 atan2
-#define P_ASIN asin
-#define P_FABS fabs
 #define GRAD_TOL PCC_R(1e-15)
 #define FK_STATIONARY PCC_R(1e-10)
 #define DEFAULT_PTOL PCC_R(1e-9)
@@ -141,88 +130,6 @@ int pcc_function_eval(pcc_work *w, int index, const pcc_real *const *in, pcc_rea
     for (i = 0; i < FUNCS[index].n_in; ++i) w->arg[i] = in[i];
     for (i = 0; i < FUNCS[index].n_out; ++i) w->res[i] = out[i];
     return FUNCS[index].fn(w->arg, w->res, w->iw, w->w, 0) ? PCC_ERR_EVAL : PCC_OK;
-}
-
-/* ---- small dense linear algebra ------------------------------------------------------------ */
-
-static int all_finite(const pcc_real *x, int n) {
-    int i;
-    for (i = 0; i < n; ++i)
-        if (!(x[i] - x[i] == x[i] - x[i])) return 0; /* NaN or inf gives NaN */
-    return 1;
-}
-
-/* finite and of a size the solvers can square without overflow (|x| <= 1e6) */
-static int in_range(const pcc_real *x, int n) {
-    int i;
-    if (!all_finite(x, n)) return 0;
-    for (i = 0; i < n; ++i)
-        if (P_FABS(x[i]) > PCC_R(1e6)) return 0;
-    return 1;
-}
-
-static pcc_real dot(const pcc_real *a, const pcc_real *b, int n) {
-    pcc_real s = PCC_R(0.0);
-    int i;
-    for (i = 0; i < n; ++i) s += a[i] * b[i];
-    return s;
-}
-
-static void copy(pcc_real *dst, const pcc_real *src, int n) {
-    int i;
-    for (i = 0; i < n; ++i) dst[i] = src[i];
-}
-
-static void zero(pcc_real *dst, int n) {
-    int i;
-    for (i = 0; i < n; ++i) dst[i] = PCC_R(0.0);
-}
-
-/* Solve (A + lam I) x = b for symmetric positive definite A (NU x NU, column-major) by an
- * LDL^T factorisation in locals (no square roots). Returns 0 on success, 1 when not positive definite. */
-static int ldl_solve(const pcc_real *restrict A, pcc_real lam, const pcc_real *restrict b, pcc_real *restrict x) {
-    pcc_real L[NU * NU], D[NU], inv[NU], t[NU] = {PCC_R(0.0)}; /* t_k = L_jk D_k of the current row */
-    int i, j, k;
-    for (j = 0; j < NU; ++j) {
-        pcc_real d = A[j + j * NU] + lam;
-        for (k = 0; k < j; ++k) {
-            t[k] = L[j + k * NU] * D[k];
-            d -= t[k] * L[j + k * NU];
-        }
-        if (!(d > PCC_R(0.0))) return 1;
-        D[j] = d;
-        inv[j] = PCC_R(1.0) / d;
-        for (i = j + 1; i < NU; ++i) {
-            pcc_real v = A[i + j * NU];
-            for (k = 0; k < j; ++k) v -= L[i + k * NU] * t[k];
-            L[i + j * NU] = v * inv[j];
-        }
-    }
-    for (i = 0; i < NU; ++i) { /* L y = b */
-        pcc_real v = b[i];
-        for (k = 0; k < i; ++k) v -= L[i + k * NU] * x[k];
-        x[i] = v;
-    }
-    for (i = NU - 1; i >= 0; --i) { /* D L^T x = y */
-        pcc_real v = x[i] * inv[i];
-        for (k = i + 1; k < NU; ++k) v -= L[k + i * NU] * x[k];
-        x[i] = v;
-    }
-    return 0;
-}
-
-/* A = J^T J (NU x NU) for J column-major with nr rows: one contiguous two-accumulator dot per
- * pair of columns, lower triangle mirrored. */
-static void gram(const pcc_real *J, int nr, pcc_real *A) {
-    int i, j, k;
-    for (j = 0; j < NU; ++j)
-        for (i = j; i < NU; ++i) {
-            const pcc_real *a = J + i * nr, *b = J + j * nr;
-            pcc_real s0 = PCC_R(0.0), s1 = PCC_R(0.0);
-            for (k = 0; k + 1 < nr; k += 2) { s0 += a[k] * b[k]; s1 += a[k + 1] * b[k + 1]; }
-            if (k < nr) s0 += a[k] * b[k];
-            A[i + j * NU] = A[j + i * NU] = s0 + s1;
-        }
 }
 
 static void project(const pcc_model *m, pcc_real *u) {
