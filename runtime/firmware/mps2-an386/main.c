@@ -42,12 +42,21 @@ static void calibrate(void) {
     line_end();
 }
 
-static void put_u(const pcc_real *u) {
+/* one result line: "TAG k i_1 .. i_n x_1 .. x_m", the reals as exact bit patterns */
+static void report(const char *tag, int k, const long *ints, int n_ints, const pcc_real *x, int n_x) {
     int i;
-    for (i = 0; i < PCC_NU; ++i) {
+    line_str(tag);
+    line_str(" ");
+    line_int(k);
+    for (i = 0; i < n_ints; ++i) {
         line_str(" ");
-        line_real(u[i]);
+        line_int(ints[i]);
     }
+    for (i = 0; i < n_x; ++i) {
+        line_str(" ");
+        line_real(x[i]);
+    }
+    line_end();
 }
 
 int main(void) {
@@ -70,18 +79,10 @@ int main(void) {
         for (r = 0; r < FK_REPEATS; ++r) st = pcc_fk_solve(model, &s, &work, TEST_IMU[k], u, &info);
         dt = elapsed(t0, now());
         failed |= st < 0;
-        line_str("FK ");
-        line_int(k);
-        line_str(" ");
-        line_int(st);
-        line_str(" ");
-        line_int(info.iterations);
-        line_str(" ");
-        line_int((long)dt);
-        line_str(" ");
-        line_int(FK_REPEATS);
-        put_u(u);
-        line_end();
+        {
+            long v[4] = {st, info.iterations, (long)dt, FK_REPEATS};
+            report("FK", k, v, 4, u, PCC_NU);
+        }
     }
     for (k = 0; k < PCC_TEST_N; ++k) {
         const pcc_real *R = TEST_POSITION_ONLY[k] ? 0 : TEST_R[k];
@@ -89,21 +90,14 @@ int main(void) {
         st = pcc_ik_solve(model, &s, &work, TEST_P[k], R, 0, u, &info);
         dt = elapsed(t0, now());
         failed |= st < 0;
-        line_str("IK ");
-        line_int(k);
-        line_str(" ");
-        line_int(st);
-        line_str(" ");
-        line_int(info.iterations);
-        line_str(" ");
-        line_int((long)dt);
-        line_str(" 1");
-        put_u(u);
-        line_end();
+        {
+            long v[4] = {st, info.iterations, (long)dt, 1};
+            report("IK", k, v, 4, u, PCC_NU);
+        }
     }
 
-    /* the 1 kHz loop along the trajectory: a new tip target (IK warm-started from the current
-     * configuration) and fresh attitudes (FK) every step, then the controller */
+    /* the 1 kHz loop along the trajectory: fresh attitudes (FK) and a new tip target (IK
+     * warm-started from the last desired configuration) every step, then the controller */
     pcc_loop_init(&loop, pcc_tendon_p_control, &controller);
     for (k = 0; k < PCC_TRAJ_N; ++k) {
         pcc_info ik_info;
@@ -112,23 +106,16 @@ int main(void) {
         dt = elapsed(t0, now());
         ik_info = loop.ik;
         failed |= st < 0 || ik_info.status < 0;
-        line_str("STEP ");
-        line_int(k);
-        line_str(" ");
-        line_int(ik_info.status);
-        line_str(" ");
-        line_int((long)dt);
-        line_str(" ");
-        line_int(ik_info.iterations);
-        put_u(loop.u_desired);
-        line_end();
+        {
+            long v[3] = {ik_info.status, (long)dt, ik_info.iterations};
+            report("STEP", k, v, 3, loop.u_desired, PCC_NU);
+        }
     }
 #if PCC_WITH_CONTROL && defined(PCC_QP_TEST_N)
     { /* the OSQP velocity-level controller (float32 workspace) on a recorded input sequence */
         pcc_qp_settings qs;
         pcc_qp_state qst;
         pcc_real cmd[PCC_N_TENDONS];
-        int j;
         pcc_qp_default_settings(&qs);
         pcc_qp_reset(&qst);
         for (k = 0; k < PCC_QP_TEST_N; ++k) {
@@ -136,19 +123,10 @@ int main(void) {
             st = pcc_qp_step(&qs, &qst, &work, QP_P[k], QP_DP[k], QP_UD[k], QP_DUD[k], QP_UC[k], QP_LC[k], cmd);
             dt = elapsed(t0, now());
             failed |= st < 0;
-            line_str("QP ");
-            line_int(k);
-            line_str(" ");
-            line_int(qst.status);
-            line_str(" ");
-            line_int(qst.iterations);
-            line_str(" ");
-            line_int((long)dt);
-            for (j = 0; j < PCC_N_TENDONS; ++j) {
-                line_str(" ");
-                line_real(cmd[j]);
+            {
+                long v[3] = {qst.status, qst.iterations, (long)dt};
+                report("QP", k, v, 3, cmd, PCC_N_TENDONS);
             }
-            line_end();
         }
     }
 #endif
