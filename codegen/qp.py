@@ -65,7 +65,7 @@ def generate_qp(model: RobotModel, out: Path, precisions=("double", "float")) ->
             solver.codegen(str(folder), parameters="matrices", use_float=precision == "float", prefix=PREFIX,
                            extension_name=None, include_codegen_src=True, force_rewrite=True)
             lib = out / "qp"
-            if not written or precision == precisions[0]:
+            if precision == precisions[0]:  # the library sources are the same for both
                 if lib.exists():
                     shutil.rmtree(lib)
                 for sub in ("src", "inc"):

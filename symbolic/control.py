@@ -59,13 +59,6 @@ def tendon_jacobian(model: RobotModel) -> np.ndarray:
     return np.asarray(ca.Function("J", [u], [J])(np.zeros(model.n_config)), float)
 
 
-def _min(values):
-    out = values[0]
-    for v in values[1:]:
-        out = ca.fmin(out, v)
-    return out
-
-
 @dataclass(frozen=True)
 class QPFunctions:
     """qp_data and the sparsity patterns the generated OSQP workspace is built with."""
@@ -108,7 +101,7 @@ def qp_functions(model: RobotModel) -> QPFunctions:
     for sec in model.sections:
         groups.append(range(start, start + len(sec.tendon_angles_deg)))
         start += len(sec.tendon_angles_deg)
-    loosest = ca.vertcat(*[_min([s[j] for j in g]) for g in groups for _ in g])
+    loosest = ca.vertcat(*[ca.mmin(s[g.start:g.stop]) for g in groups for _ in g])
     e_slack = ca.DM(N) @ v - k["pretension_gain"] * (loosest - k["stretch_ref"])
     cost = 0.5 * (k["task_weight"] * ca.dot(e_task, e_task) + k["config_weight"] * ca.dot(e_cfg, e_cfg)
                   + k["coupling_weight"] * ca.dot(e_slack, e_slack))
