@@ -24,6 +24,8 @@ import scipy.sparse as sp
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.control import qp_functions, qp_parameters
 
+from .cstrings import c_string
+
 OSQP_VERSION = "1.1.3"
 PREFIX = "pccqp_"
 #: OSQP settings baked into the generated workspace. No Ruiz scaling: qp_data already works in
@@ -50,7 +52,7 @@ def sample_problem(model: RobotModel):
 
 
 def generate_qp(model: RobotModel, out: Path, precisions=("double", "float")) -> list[Path]:
-    """Write qp/ and qp_<precision>/ into ``out``; returns the files written."""
+    """Write qp/ and qp_<precision>/ into the fresh folder ``out``; returns the files written."""
     if osqp.__version__ != OSQP_VERSION:
         raise RuntimeError(f"OSQP {osqp.__version__} is installed but generated code is pinned to {OSQP_VERSION}: "
                            f"pip install osqp=={OSQP_VERSION}")
@@ -66,16 +68,14 @@ def generate_qp(model: RobotModel, out: Path, precisions=("double", "float")) ->
                            extension_name=None, include_codegen_src=True, force_rewrite=True)
             lib = out / "qp"
             if precision == precisions[0]:  # the library sources are the same for both
-                if lib.exists():
-                    shutil.rmtree(lib)
                 for sub in ("src", "inc"):
-                    shutil.copytree(folder / sub, lib / sub)
+                    shutil.copytree(folder / sub, lib / sub, dirs_exist_ok=True)
                 written += sorted(p for p in lib.rglob("*") if p.is_file())
             ws = out / f"qp_{precision}"
             ws.mkdir(parents=True, exist_ok=True)
             for name in (f"{PREFIX}workspace.c", f"{PREFIX}workspace.h", "osqp_configure.h"):
-                text = _STAMP.sub(r"\1 " + OSQP_VERSION + f" for model {model.name} (pcckit.codegen.qp)",
-                                  (folder / name).read_text())
+                stamp = f" {OSQP_VERSION} for model {c_string(model.name)} (pcckit.codegen.qp)"
+                text = _STAMP.sub(lambda m: m.group(1) + stamp, (folder / name).read_text())
                 (ws / name).write_text(text)
                 written.append(ws / name)
     return written

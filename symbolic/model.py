@@ -21,11 +21,14 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import json
 import math
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
+
+from .limits import PLANT_BOUNDS, valid_model_name
 
 DEFAULT_MODEL = "hku-triple"
 
@@ -138,6 +141,15 @@ class RobotModel:
     def max_bending(self) -> tuple[float, ...]:
         return tuple(s.max_bending for s in self.sections)
 
+    @property
+    def content_sha256(self) -> str:
+        """sha256 of everything that shapes the generated C (name, sections, [plant], [control]),
+        in a canonical JSON form: equal for equal models however they were written or loaded."""
+        d = self.to_dict()
+        for key in ("source", "sha256", "description"):
+            d.pop(key)
+        return hashlib.sha256(json.dumps(d, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
     def to_dict(self) -> dict:
         return {
             "name": self.name,
@@ -187,8 +199,9 @@ def parse_model(data: dict, source: str = "<memory>", sha256: str = "") -> Robot
         if key not in _TOP_KEYS:
             raise ModelError(f"{source}: unknown key '{key}' (expected one of: {', '.join(sorted(_TOP_KEYS))})")
     name = data.get("name")
-    if not isinstance(name, str) or not name.strip():
-        raise ModelError(f"{source}: name: expected a non-empty string, got {name!r}")
+    if not valid_model_name(name):
+        raise ModelError(f"{source}: name: expected 1 to 64 letters, digits, '_', '.' or '-' (not '.' or '..'), "
+                         f"got {name!r}")
     description = data.get("description", "")
     if not isinstance(description, str):
         raise ModelError(f"{source}: description: expected a string, got {type(description).__name__}")
@@ -226,9 +239,11 @@ def parse_model(data: dict, source: str = "<memory>", sha256: str = "") -> Robot
         sections.append(Section(length, radius, angles, max_bending))
     plant = _parameters(data.get("plant", {}), PlantParams, f"{source}: plant")
     control = _parameters(data.get("control", {}), ControlParams, f"{source}: control")
-    if plant.substeps < 1:
-        raise ModelError(f"{source}: plant.substeps: expected a positive integer, got {plant.substeps}")
-    return RobotModel(name.strip(), tuple(sections), description, source, sha256, plant, control)
+    for key, (lo, hi) in PLANT_BOUNDS.items():
+        v = getattr(plant, key)
+        if not lo <= v <= hi:
+            raise ModelError(f"{source}: plant.{key}: expected a value in [{lo:g}, {hi:g}], got {v!r}")
+    return RobotModel(name, tuple(sections), description, source, sha256, plant, control)
 
 
 # parameters that may be zero (everything else must be positive)

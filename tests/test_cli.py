@@ -105,10 +105,11 @@ def test_ik_batch_keeps_order_and_reports_bad_lines(capsys, tmp_path, fns):
     code, out, err = run(capsys, "ik", "--batch", str(f), "--json")
     recs = [json.loads(x) for x in out.splitlines()]
     assert code == 2
-    assert [r["line"] for r in recs] == [1, 3, 4, 5, 6]
-    assert recs[0]["converged"] and recs[1]["converged"] and recs[1]["orientation_error"] is None
-    np.testing.assert_allclose(recs[1]["tip"]["position"], p2, atol=1e-9)
-    assert "error" in recs[2] and "bad JSON" in recs[2]["error"]
+    assert [r["line"] for r in recs] == [1, 2, 3, 4, 5, 6]  # every line answered, blank ones too
+    assert recs[1] == {"line": 2, "skipped": "blank line"}
+    assert recs[0]["converged"] and recs[2]["converged"] and recs[2]["orientation_error"] is None
+    np.testing.assert_allclose(recs[2]["tip"]["position"], p2, atol=1e-9)
+    assert "error" in recs[3] and "bad JSON" in recs[3]["error"]
     assert f"{f}:4:" in err and f"{f}:5:" in err and f"{f}:6:" in err and ":1:" not in err
 
 

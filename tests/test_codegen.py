@@ -41,7 +41,7 @@ def test_generation_is_deterministic(tmp_path, model):
     for x, y in zip(a, b):
         assert x.read_bytes() == y.read_bytes()
     header = (tmp_path / "a" / "pcc_model.h").read_text()
-    assert model.source_sha256 in header and "3.8.2" in header
+    assert model.content_sha256 in header and "3.8.2" in header
 
 
 def test_check_detects_a_stale_file(tmp_path, model):

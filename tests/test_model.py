@@ -49,7 +49,7 @@ def test_custom_model(tmp_path):
         (lambda t: t.replace("max_bending = 2.0", "max_bending = 4.0"), "sections[1].max_bending", "(0, pi]"),
         (lambda t: t.replace("pitch_radius = 0.01\n", "pitch_radius = 0.01\ncolour = 3\n", 1), "colour", "unknown key"),
         (lambda t: t + "\nextra = 1\n", "extra", "unknown key"),
-        (lambda t: t.replace('name = "two"', "name = 3"), "name", "non-empty string"),
+        (lambda t: t.replace('name = "two"', "name = 3"), "name", "letters, digits"),
         (lambda t: t.replace("[0, 90, 180, 270]", "[0]"), "tendon_angles_deg", "at least 2"),
         (lambda t: t.replace("[0, 90, 180, 270]", '[0, "a"]'), "tendon_angles_deg[1]", "finite number"),
         (lambda t: 'name = "none"\nsections = []\n', "sections", "at least one section"),

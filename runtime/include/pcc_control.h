@@ -5,9 +5,11 @@
  * Both map the desired configuration (from IK) and the measured state to one velocity command
  * per tendon motor (m/s of tendon length, + pays out). Gains default to the model file's
  * [control] table (PCC_CONTROL_* in pcc_model.h). State structs are caller-owned; nothing is
- * allocated. Non-finite inputs, or inputs beyond 1e6, return PCC_ERR_INPUT with zero commands;
- * commands are never NaN. The QP controller uses the generated OSQP workspace (one per program: OSQP's
- * embedded code keeps it in static storage).
+ * allocated. Non-finite inputs, or inputs beyond PCC_INPUT_LIMIT, return PCC_ERR_INPUT with zero
+ * commands; commands are never NaN. The PID cascade keeps all its state in pcc_pid_state. The QP
+ * controller uses the generated OSQP workspace, one per loaded program (OSQP's embedded code
+ * keeps it in static storage): one pcc_qp_state at a time may use it, from one thread. The
+ * Python bindings give each QPController its own loaded copy of the library.
  */
 #ifndef PCC_CONTROL_H
 #define PCC_CONTROL_H

@@ -6,8 +6,11 @@
  *
  * Style: a const model (pcc_model), caller-owned work memory of compile-time size (pcc_work),
  * settings (pcc_settings), and an info struct per solve (pcc_info). No dynamic memory, no
- * recursion, no global mutable state, bounded iteration counts. Every entry point returns a
- * status code; NaN or infinite input returns PCC_ERR_INPUT and writes zeros, never NaN.
+ * recursion, bounded iteration counts. The solvers keep no global mutable state: every call
+ * touches only its arguments, so calls with distinct pcc_work may run in parallel threads (the
+ * OSQP controller in pcc_control.h is the exception: its workspace is one static object). Every
+ * entry point returns a status code; NaN, infinite or out-of-range input (|x| > PCC_INPUT_LIMIT)
+ * returns PCC_ERR_INPUT and writes zeros, never NaN.
  *
  * Configurations are stacked bending vectors u_i = alpha_i (sin beta_i, cos beta_i), i = 1..N;
  * pcc_to_alpha_beta converts to (alpha >= 0, beta). Rotations are 3x3 column-major.
@@ -32,6 +35,8 @@ extern "C" {
 /* largest residual: FK 3N rows, 6-DOF IK 12 rows, regularised position IK 3 + 2N rows */
 #define PCC_MAX2(a, b) ((a) > (b) ? (a) : (b))
 #define PCC_NR PCC_MAX2(PCC_MAX2(3 * PCC_N_SECTIONS, 12), 3 + PCC_NU)
+/* solver target: p_d (3) and R_d (9), or the measured gravity directions (3N) */
+#define PCC_NT PCC_MAX2(12, 3 * PCC_N_SECTIONS)
 
 enum pcc_status {
     PCC_OK = 0,              /* converged */
@@ -59,6 +64,7 @@ typedef struct {
     int max_iter;               /* LM trial steps per attempt */
     int max_restarts;           /* IK restarts from the start table */
     int paper_max_iter;         /* gradient-descent iterations for PCC_ALG_PAPER */
+    int fk_max_iter;            /* FK: LM trial steps after the closed form (inconsistent readings) */
     pcc_real position_tol;      /* m */
     pcc_real orientation_tol;   /* rad */
     pcc_real fk_tol;            /* FK residual norm */
@@ -71,7 +77,8 @@ typedef struct {
     int restarts;
     pcc_real position_error;    /* IK: m; FK: 0 */
     pcc_real orientation_error; /* IK: rad (0 for position-only); FK: worst disk tilt error, rad */
-    pcc_real residual;
+    pcc_real residual;          /* IK: |r| of eq. (10) weighted; FK: |g(u) - g_k| over all readings */
+    int beyond_bounds;          /* FK: sections with alpha_i > max_bending_i (then not PCC_OK) */
 } pcc_info;
 
 typedef struct {
@@ -80,9 +87,9 @@ typedef struct {
     pcc_real J[PCC_NR * PCC_NU];                    /* residual Jacobian (scratch) */
     pcc_real A[PCC_NU * PCC_NU], A_trial[PCC_NU * PCC_NU]; /* normal matrix J^T J */
     pcc_real g[PCC_NU], g_trial[PCC_NU], du[PCC_NU]; /* gradient J^T r, step */
-    pcc_real H[PCC_NU * PCC_NU];
-    pcc_real target[12];        /* p_d (3) then R_d (9, column-major) or g_meas (3N) */
-    pcc_real tmp[PCC_MAX2(3 * PCC_N_SECTIONS, 12)];
+    pcc_real Jp[3 * PCC_NU];    /* position Jacobian of the regularised position IK */
+    pcc_real target[PCC_NT];    /* p_d (3) then R_d (9, column-major), or g_meas (3N) */
+    pcc_real tmp[PCC_NT];
     const pcc_real *arg[PCC_SZ_ARG];
     pcc_real *res[PCC_SZ_RES];
     int iw[PCC_SZ_IW];
@@ -94,7 +101,13 @@ const pcc_model *pcc_default_model(void);
 void pcc_default_settings(pcc_settings *settings);
 unsigned long pcc_work_size(void);   /* sizeof(pcc_work), for bindings */
 const char *pcc_model_name(void);
+const char *pcc_model_hash(void);    /* PCC_MODEL_SHA256: sha256 of the model's canonical content */
+pcc_real pcc_input_limit(void);      /* PCC_INPUT_LIMIT */
 int pcc_real_size(void);             /* sizeof(pcc_real) */
+/* sizeof of the public structs, for bindings that check their layout at load: index 0
+ * pcc_settings, 1 pcc_info, 2 pcc_work, 3 pcc_pid_gains, 4 pcc_pid_state, 5 pcc_qp_settings,
+ * 6 pcc_qp_state (0 when built without them); -1 past the end. */
+long pcc_struct_size(int index);
 
 /* IK to a tip position p_d[3] and rotation R_d[9] (column-major), or position only when R_d is
  * NULL. u0[NU] is the start (NULL = straight); u_out[NU] receives the configuration. */
@@ -106,9 +119,16 @@ int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
 int pcc_ik_solve_batch(const pcc_model *m, const pcc_settings *s, pcc_work *w, int count,
                        const pcc_real *p_d, const pcc_real *R_d, pcc_real *u_out, pcc_info *info);
 
-/* FK from roll and pitch of every end disk, imu[2N] = (roll_1, pitch_1, ...), rad. */
+/* FK from roll and pitch of every end disk, imu[2N] = (roll_1, pitch_1, ...), rad. PCC_OK means
+ * the fitted disk tilts reproduce the readings within s->fk_tol and every alpha_i is within its
+ * max_bending; a fit beyond the bounds is returned with PCC_NOT_CONVERGED and info->beyond_bounds. */
 int pcc_fk_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const pcc_real *imu,
                  pcc_real *u_out, pcc_info *info);
+/* FK fitted jointly to n_readings readings imu[2N n_readings] of one configuration (least squares
+ * over all of them: the fit of each disk's mean gravity direction). PCC_OK means that mean is fit
+ * within s->fk_tol; info->residual is the spread over all readings. n_readings >= 1. */
+int pcc_fk_solve_readings(const pcc_model *m, const pcc_settings *s, pcc_work *w, int n_readings,
+                          const pcc_real *imu, pcc_real *u_out, pcc_info *info);
 int pcc_fk_solve_batch(const pcc_model *m, const pcc_settings *s, pcc_work *w, int count,
                        const pcc_real *imu, pcc_real *u_out, pcc_info *info);
 

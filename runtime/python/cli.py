@@ -1,23 +1,30 @@
-"""The ``pcckit`` command line: model inspection, FK, IK and Jacobian checks.
+"""The ``pcckit`` command line: model inspection, FK, IK, Jacobian checks, generation, simulation.
 
-Exit codes: 0 success; 1 a solve or check that did not succeed; 2 bad input.
+Exit codes: 0 success; 1 a solve or check that did not succeed; 2 bad input, or a build, cache or
+output failure (one line on stderr, never a traceback).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import errno
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
 import numpy as np
+import orjson
 
 from pcckit.symbolic import ModelError, RobotModel, load_model
 
-from .fk import FK_SOLVERS, InputError, solve_fk
+from .cbuild import BuildError
+from .fk import FK_SOLVERS, InputError, check_imu, solve_fk
 from .ik import IK_SOLVERS, Target, solve_ik
+
+BLANK = object()  # a blank batch line: answered with {"line": N, "skipped": "blank line"}
 
 
 class UsageError(Exception):
@@ -61,17 +68,30 @@ def _print_solution(sol, out=None):
 
 
 def _batch_lines(path: str):
-    """(line number, decoded object or error string) for every non-blank line of a JSONL file."""
+    """(line number, decoded object, or BLANK, or an error string) for every line of a JSONL file.
+
+    Lines are split on "\n" only (a final "\n" ends the last line); every line is answered,
+    blank ones included, so output line k answers input line k.
+    """
     try:
-        text = Path(path).read_text(encoding="utf-8") if path != "-" else sys.stdin.read()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UsageError(f"{path}: cannot read batch file: {getattr(exc, 'strerror', None) or exc}") from None
-    for no, line in enumerate(text.splitlines(), 1):
-        if not line.strip():
+        data = Path(path).read_bytes() if path != "-" else sys.stdin.buffer.read()
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot read batch file: {exc.strerror or exc}") from None
+    lines = data.split(b"\n")
+    if lines and lines[-1] == b"":
+        lines.pop()
+    for no, raw in enumerate(lines, 1):
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            yield no, f"line is not valid UTF-8 (byte {exc.start + 1})"
+            continue
+        if not text.strip(" \t\r"):
+            yield no, BLANK
             continue
         try:
-            obj = json.loads(line)
-        except json.JSONDecodeError as exc:
+            obj = orjson.loads(text)
+        except orjson.JSONDecodeError as exc:
             yield no, f"bad JSON: {exc.msg} (column {exc.colno})"
             continue
         if not isinstance(obj, dict):
@@ -80,21 +100,33 @@ def _batch_lines(path: str):
         yield no, obj
 
 
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _float_list(values, what: str) -> list[float]:
+    """Numbers as floats; refuses what no float can hold (huge integers)."""
+    try:
+        return [float(x) for x in values]
+    except OverflowError:
+        raise InputError(f"{what}: number too large") from None
+
+
 def _numbers(obj, key, where_required=True):
     if key not in obj:
         if where_required:
             raise InputError(f"missing key '{key}'")
         return None
     v = obj[key]
-    if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+    if not isinstance(v, list) or not all(_is_number(x) for x in v):
         raise InputError(f"'{key}' must be a list of numbers")
-    return v
+    return _float_list(v, f"'{key}'")
 
 
 def _only_keys(obj, allowed):
     unknown = set(obj) - set(allowed)
     if unknown:
-        raise InputError(f"unknown key '{sorted(unknown)[0]}' (expected {', '.join(sorted(allowed))})")
+        raise InputError(f"unknown key {json.dumps(sorted(unknown)[0])} (expected {', '.join(sorted(allowed))})")
 
 
 def _target_of_line(obj) -> Target:
@@ -104,78 +136,95 @@ def _target_of_line(obj) -> Target:
 
 
 def _imu_of_line(model, obj) -> np.ndarray:
-    """An FK batch line: {"imu": [[roll, pitch], ...]}; returns the validated flat reading."""
-    from .fk import check_imu
-
+    """An FK batch line: {"imu": [[roll, pitch], ...]}, one or more readings of every disk
+    (several are fitted jointly); returns the validated (K, 2N) readings."""
     _only_keys(obj, ("imu",))
     imu = obj.get("imu")
     if not isinstance(imu, list) or not all(
-        isinstance(p, list) and len(p) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in p)
-        for p in imu
+        isinstance(p, list) and len(p) == 2 and all(_is_number(x) for x in p) for p in imu
     ):
         raise InputError("'imu' must be a list of [roll, pitch] pairs")
-    return check_imu(model, np.array(imu, dtype=float).ravel()).ravel()
+    values = _float_list([x for pair in imu for x in pair], "'imu'")
+    return check_imu(model, np.array(values, dtype=float)).reshape(-1, 2 * model.n_sections)
 
 
-def _run_batch(args, solve_line) -> int:
-    """Solve every line, print one JSON result (or error object) per line in order."""
-    bad = 0
-    failed = 0
+def _emit(args, no, sol) -> int:
+    """Print one result line; returns 1 when it did not converge."""
+    rec = sol.to_json()
+    rec["line"] = no
+    if args.json:
+        print(json.dumps(rec), flush=True)
+    else:
+        print(f"line {no}:")
+        _print_solution(sol)
+    return 0 if sol.converged else 1
+
+
+def _emit_error(args, no, message) -> None:
+    print(f"pcckit: error: {args.batch}:{no}: {message}", file=sys.stderr)
+    print(json.dumps({"line": no, "error": message}), flush=True)
+
+
+def _emit_blank(args, no) -> None:
+    if args.json:
+        print(json.dumps({"line": no, "skipped": "blank line"}), flush=True)
+    else:
+        print(f"line {no}: skipped (blank line)")
+
+
+def _run_batch(args, model, kind) -> int:
+    """Solve every line (Python backend), one output line per input line, in order."""
+    bad = failed = 0
     for no, obj in _batch_lines(args.batch):
+        if obj is BLANK:
+            _emit_blank(args, no)
+            continue
         try:
             if isinstance(obj, str):
                 raise InputError(obj)
-            sol = solve_line(obj)
+            if kind == "ik":
+                sol = solve_ik(model, _target_of_line(obj), solver=args.solver)
+            else:
+                sol = solve_fk(model, _imu_of_line(model, obj), solver=args.solver)
         except InputError as exc:
             bad += 1
-            print(f"pcckit: error: {args.batch}:{no}: {exc}", file=sys.stderr)
-            print(json.dumps({"line": no, "error": str(exc)}), flush=True)
+            _emit_error(args, no, str(exc))
             continue
-        failed += not sol.converged
-        rec = sol.to_json()
-        rec["line"] = no
-        if args.json:
-            print(json.dumps(rec), flush=True)
-        else:
-            print(f"line {no}:")
-            _print_solution(sol)
-    if bad:
-        return 2
-    return 1 if failed else 0
+        failed += _emit(args, no, sol)
+    return 2 if bad else (1 if failed else 0)
 
 
 def _c_batch(args, model, kind) -> int:
     """Batch mode on the C backend: validate every line, then one C call for the whole batch."""
+    from .clib import CError
+
     if kind == "ik" and args.solver == "ipopt":
         raise UsageError("--solver ipopt has no C backend (use lm or paper-gd)")
     lib = _c_library(model)
-    items, bad = [], 0
+    items = []
     for no, obj in _batch_lines(args.batch):
-        try:
-            if isinstance(obj, str):
-                raise InputError(obj)
-            items.append((no, _target_of_line(obj) if kind == "ik" else _imu_of_line(model, obj)))
-        except (InputError, ValueError, TypeError) as exc:
-            bad += 1
-            print(f"pcckit: error: {args.batch}:{no}: {exc}", file=sys.stderr)
-            items.append((no, str(exc)))
-    good = [(no, x) for no, x in items if not isinstance(x, str)]
-    sols = (lib.ik_batch if kind == "ik" else lib.fk_batch)([x for _, x in good], args.solver) if good else []
-    by_line = {no: s for (no, _), s in zip(good, sols)}
-    failed = 0
-    for no, x in items:
-        if isinstance(x, str):
-            print(json.dumps({"line": no, "error": x}), flush=True)
+        if obj is BLANK or isinstance(obj, str):
+            items.append((no, obj))
             continue
-        sol = by_line[no]
-        failed += not sol.converged
-        rec = sol.to_json()
-        rec["line"] = no
-        if args.json:
-            print(json.dumps(rec), flush=True)
+        try:
+            items.append((no, _target_of_line(obj) if kind == "ik" else _imu_of_line(model, obj)))
+        except InputError as exc:
+            items.append((no, str(exc)))
+    good = [(no, x) for no, x in items if not (x is BLANK or isinstance(x, str))]
+    try:
+        sols = (lib.ik_batch if kind == "ik" else lib.fk_batch)([x for _, x in good], args.solver) if good else []
+    except CError as exc:
+        raise UsageError(str(exc)) from None
+    by_line = {no: s for (no, _), s in zip(good, sols)}
+    bad = failed = 0
+    for no, x in items:
+        if x is BLANK:
+            _emit_blank(args, no)
+        elif isinstance(x, str):
+            bad += 1
+            _emit_error(args, no, x)
         else:
-            print(f"line {no}:")
-            _print_solution(sol)
+            failed += _emit(args, no, by_line[no])
     return 2 if bad else (1 if failed else 0)
 
 
@@ -185,21 +234,15 @@ def cmd_ik(args) -> int:
         if args.position or args.quaternion:
             raise UsageError("--batch cannot be combined with --position/--quaternion")
 
-        def line(obj):
-            return solve_ik(model, _target_of_line(obj), solver=args.solver)
-
         if args.backend == "c":
             return _c_batch(args, model, "ik")
-        return _run_batch(args, line)
+        return _run_batch(args, model, "ik")
     if args.position is None:
         raise UsageError("ik needs --position X Y Z (or --batch FILE)")
     target = Target.from_values(args.position, args.quaternion)
     if args.backend == "c":
-        if args.solver == "ipopt":
-            raise UsageError("--solver ipopt has no C backend (use lm or paper-gd)")
-        sol = _c_library(model).ik(target, args.solver)
-    else:
-        sol = solve_ik(model, target, solver=args.solver)
+        _c_library(model)
+    sol = solve_ik(model, target, solver=args.solver, backend=args.backend)
     if args.json:
         print(json.dumps(sol.to_json()))
     else:
@@ -213,20 +256,14 @@ def cmd_fk(args) -> int:
         if args.imu:
             raise UsageError("--batch cannot be combined with --imu")
 
-        def line(obj):
-            return solve_fk(model, _imu_of_line(model, obj), solver=args.solver)
-
         if args.backend == "c":
             return _c_batch(args, model, "fk")
-        return _run_batch(args, line)
+        return _run_batch(args, model, "fk")
     if not args.imu:
         raise UsageError(f"fk needs --imu with {2 * model.n_sections} values (roll pitch per disk), or --batch FILE")
     if args.backend == "c":
-        from .fk import check_imu
-
-        sol = _c_library(model).fk(check_imu(model, args.imu).ravel(), args.solver)
-    else:
-        sol = solve_fk(model, args.imu, solver=args.solver)
+        _c_library(model)
+    sol = solve_fk(model, args.imu, solver=args.solver, backend=args.backend)
     if args.json:
         print(json.dumps(sol.to_json()))
     else:
@@ -238,6 +275,10 @@ def cmd_check_jacobians(args) -> int:
     from .jacobian_check import TOLERANCE, check_jacobians
 
     model = _model(args)
+    if args.seed < 0:
+        raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
+    if not 1 <= args.points <= 100000:
+        raise UsageError(f"--points must be an integer from 1 to 100000, got {args.points}")
     evaluators = None
     if args.backend == "c":
         lib = _c_library(model)
@@ -257,20 +298,41 @@ def cmd_check_jacobians(args) -> int:
 
 
 def cmd_generate(args) -> int:
-    from pcckit.codegen.generate import PRECISIONS, check, default_output_dir, generate
+    from pcckit.codegen.generate import PRECISIONS, GenerateError, check, default_output_dir, generate
 
     model = _model(args)
     out = Path(args.out) if args.out else default_output_dir(model)
-    if args.check:
-        differ = check(model, out)
-        if differ:
-            print(f"pcckit: generated C is stale (regenerate with 'pcckit generate'): {', '.join(differ)}", file=sys.stderr)
-            return 1
-        print(f"{out}: up to date")
-        return 0
-    precisions = PRECISIONS if args.precision == "both" else (args.precision,)
-    for f in generate(model, out, precisions):
+    try:
+        if args.check:
+            differ = check(model, out)
+            if differ:
+                print(f"pcckit: generated C is stale (regenerate with 'pcckit generate'): {', '.join(differ)}",
+                      file=sys.stderr)
+                return 1
+            print(f"{out}: up to date")
+            return 0
+        precisions = PRECISIONS if args.precision == "both" else (args.precision,)
+        files = generate(model, out, precisions, force=args.force)
+    except GenerateError as exc:
+        raise UsageError(str(exc)) from None
+    except OSError as exc:
+        raise UsageError(f"{out}: cannot write generated C: {exc.strerror or exc}") from None
+    for f in files:
         print(f)
+    return 0
+
+
+def cmd_cache(args) -> int:
+    from .cbuild import BuildError, cache_dir, clear_cache
+
+    if args.cache_command == "clear":
+        try:
+            removed = clear_cache()
+        except (OSError, BuildError) as exc:
+            raise UsageError(f"cannot clear the cache {cache_dir()}: {getattr(exc, 'strerror', None) or exc}") from None
+        print(f"{cache_dir()}: removed {len(removed)} pcckit entries")
+        return 0
+    print(cache_dir())
     return 0
 
 
@@ -279,11 +341,12 @@ def cmd_simulate(args) -> int:
 
     model = _model(args)
     if args.plot:
-        folder = Path(args.plot).resolve().parent
-        if not folder.is_dir():
-            raise UsageError(f"--plot: folder {folder} does not exist")
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise UsageError(f"--duration must be a positive number of seconds, got {args.duration}")
+        _check_plot_path(args.plot)
+    dt = model.plant.time_step
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= dt):
+        raise UsageError(f"--duration must be at least one control period ({dt:g} s), got {args.duration}")
+    if args.seed < 0:
+        raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
     _c_library(model)
     try:
         result = simulate(model, args.scenario, args.controller, args.speed, imu_mode=args.imu, seed=args.seed,
@@ -310,13 +373,44 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def _check_plot_path(path: str) -> None:
+    """Refuse, before a run, a plot file that cannot be written or has no image format."""
+    import tempfile
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    target = Path(path)
+    formats = Figure().canvas.get_supported_filetypes()
+    ext = target.suffix.lower().lstrip(".")
+    if ext not in formats:
+        raise UsageError(f"--plot: unsupported file type '{target.suffix or target.name}' "
+                         f"(expected one of: {', '.join('.' + f for f in sorted(formats))})")
+    if target.is_dir():
+        raise UsageError(f"--plot: {target} is a folder")
+    folder = target.resolve().parent
+    if not folder.is_dir():
+        raise UsageError(f"--plot: folder {folder} does not exist")
+    try:
+        if target.exists():
+            with open(target, "ab"):
+                pass
+        else:
+            with tempfile.NamedTemporaryFile(dir=folder, prefix=".pcckit-plot-"):
+                pass
+    except OSError as exc:
+        raise UsageError(f"--plot: cannot write {target}: {exc.strerror or exc}") from None
+
+
 def _c_library(model):
     from .clib import BuildError, load
 
     try:
         return load(model, "double")
     except BuildError as exc:
-        raise UsageError(f"{str(exc).splitlines()[0]} (build it with: cmake -S runtime -B build && cmake --build build)") from None
+        raise UsageError(f"C backend: {exc}") from None
 
 
 def cmd_model_show(args) -> int:
@@ -379,7 +473,14 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--out", metavar="DIR", help="output folder (default: generated/<model name>)")
     gen.add_argument("--precision", choices=("double", "float", "both"), default="both")
     gen.add_argument("--check", action="store_true", help="regenerate to a temporary folder and fail on any difference")
+    gen.add_argument("--force", action="store_true",
+                     help="write into a non-empty folder that holds no earlier generate output (its files are kept)")
     gen.set_defaults(func=cmd_generate)
+
+    cache = sub.add_parser("cache", help="the C build cache: where it is, and clearing it")
+    csub = cache.add_subparsers(dest="cache_command", parser_class=_Parser)
+    csub.add_parser("path", help="print the cache folder").set_defaults(func=cmd_cache)
+    csub.add_parser("clear", help="remove pcckit's entries from the cache").set_defaults(func=cmd_cache)
 
     from .control import CONTROLLERS
     from .simulate import SCENARIOS
@@ -406,6 +507,18 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+_OUTPUT_ERRORS = {errno.ENOSPC, errno.EIO, errno.EFBIG, errno.EDQUOT, errno.EBADF}
+
+
+def _silence_stdout() -> None:
+    """Point fd 1 at /dev/null so the interpreter's final flush cannot fail again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     try:
@@ -413,12 +526,22 @@ def main(argv=None) -> int:
         if not hasattr(args, "func"):
             parser.print_help()
             return 2
-        return args.func(args)
-    except (UsageError, InputError, ModelError) as exc:
+        code = args.func(args)
+        sys.stdout.flush()
+        return code
+    except (UsageError, InputError, ModelError, BuildError) as exc:
         print(f"pcckit: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:
+        _silence_stdout()
         return 0
+    except OSError as exc:
+        if exc.errno not in _OUTPUT_ERRORS:
+            print(f"pcckit: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+            return 2
+        _silence_stdout()  # output to a full device, a closed terminal, ...
+        print(f"pcckit: error: cannot write output: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("pcckit: interrupted", file=sys.stderr)
         return 130

@@ -1,9 +1,17 @@
 """The C controllers (runtime/src/pcc_control.c) from Python: the paper's PID cascade and the
-OSQP velocity-level controller, each one call per control period."""
+OSQP velocity-level controller, each one call per control period.
+
+Instances share no state: each owns its pcc_work and controller state, and each live
+``QPController`` runs on a loaded copy of the library of its own, since OSQP's generated
+workspace is one static object per loaded library. An instance itself is not meant to be
+stepped from two threads at once (a lock keeps such calls in turn).
+"""
 
 from __future__ import annotations
 
 import ctypes
+import threading
+import weakref
 
 import numpy as np
 
@@ -30,20 +38,28 @@ class PIDCascade:
             _fields_ = [("rate_integral", real * (2 * n)), ("velocity_integral", real * M),
                         ("velocity_error", real * M), ("v_desired", real * M), ("started", ctypes.c_int)]
 
+        self.lib.check_struct(3, Gains)
+        self.lib.check_struct(4, State)
         self.gains, self.state = Gains(), State()
         self.lib.lib.pcc_pid_default_gains(ctypes.byref(self.gains))
         self.M = M
+        self._work = self.lib.new_work()
+        self._lock = threading.Lock()
+        self._sizes = (model.n_config, model.n_config, 2 * n, 2 * n, M)
         self.reset()
 
     def reset(self):
-        self.lib.lib.pcc_pid_reset(ctypes.byref(self.state))
+        with self._lock:
+            self.lib.lib.pcc_pid_reset(ctypes.byref(self.state))
 
     def step(self, u_desired, u_current, attitude, attitude_rate, motor_velocity) -> np.ndarray:
         L = self.lib
         cmd = np.zeros(self.M, dtype=L.dtype)
-        args = [L._arr(x) for x in (u_desired, u_current, attitude, attitude_rate, motor_velocity)]
-        st = L.lib.pcc_pid_step(ctypes.byref(self.gains), ctypes.byref(self.state), L._work,
-                                *[L._ptr(a) for a in args], L._ptr(cmd))
+        args = [L._arr(x, n) for x, n in zip((u_desired, u_current, attitude, attitude_rate, motor_velocity),
+                                             self._sizes)]
+        with self._lock:
+            st = L.lib.pcc_pid_step(ctypes.byref(self.gains), ctypes.byref(self.state), self._work,
+                                    *[L._ptr(a) for a in args], L._ptr(cmd))
         if st:
             raise RuntimeError(f"pcc_pid_step: status {st}")
         return cmd.astype(float)
@@ -63,21 +79,40 @@ class QPController:
             _fields_ = [("v_prev", real * M), ("status", ctypes.c_int), ("iterations", ctypes.c_int),
                         ("solves", ctypes.c_long), ("fallbacks", ctypes.c_long)]
 
+        self.lib.check_struct(5, Settings)
+        self.lib.check_struct(6, State)
         self.settings, self.state = Settings(), State()
-        self.lib.lib.pcc_qp_default_settings(ctypes.byref(self.settings))
+        self._qp = self.lib.acquire_qp()  # OSQP's workspace: this instance's alone until closed
+        self._release = weakref.finalize(self, self.lib.release_qp, self._qp)
+        self._qp.pcc_qp_default_settings(ctypes.byref(self.settings))
         self.settings.params[:] = list(qp_parameters(model))  # the model file's values, at run time
         self.M = M
+        self._work = self.lib.new_work()
+        self._lock = threading.Lock()
+        self._sizes = (3, 3, model.n_config, model.n_config, model.n_config, M)
         self.reset()
 
+    def close(self) -> None:
+        """Give the OSQP workspace back (also done when the controller is garbage-collected)."""
+        self._release()
+
     def reset(self):
-        self.lib.lib.pcc_qp_reset(ctypes.byref(self.state))
+        with self._lock:
+            self._live().pcc_qp_reset(ctypes.byref(self.state))
+
+    def _live(self):
+        if not self._release.alive:
+            raise RuntimeError("QPController is closed")
+        return self._qp
 
     def step(self, p_d, dp_d, u_desired, du_desired, u_current, encoder_lengths) -> np.ndarray:
         L = self.lib
         cmd = np.zeros(self.M, dtype=L.dtype)
-        args = [L._arr(x) for x in (p_d, dp_d, u_desired, du_desired, u_current, encoder_lengths)]
-        st = L.lib.pcc_qp_step(ctypes.byref(self.settings), ctypes.byref(self.state), L._work,
-                               *[L._ptr(a) for a in args], L._ptr(cmd))
+        args = [L._arr(x, n) for x, n in zip((p_d, dp_d, u_desired, du_desired, u_current, encoder_lengths),
+                                             self._sizes)]
+        with self._lock:
+            st = self._live().pcc_qp_step(ctypes.byref(self.settings), ctypes.byref(self.state), self._work,
+                                          *[L._ptr(a) for a in args], L._ptr(cmd))
         if st:
             raise RuntimeError(f"pcc_qp_step: status {st}")
         return cmd.astype(float)

@@ -1,8 +1,14 @@
 """Forward kinematics: section configurations from the roll and pitch of every end disk.
 
 Default solver ``exact``: each section's eqs. (4)-(7) solved in closed form from the disk below,
-then Gauss-Newton/Levenberg-Marquardt on the stacked residual (which also fits noisy data).
-Baseline ``paper-gd``: the paper's Algorithm 1, gradient steps with eps = 0.05.
+refined by Levenberg-Marquardt when the readings are inconsistent. Several readings of one
+configuration are fitted jointly in the least-squares sense, which is the exact fit of every
+disk's mean gravity direction. Baseline ``paper-gd``: the paper's Algorithm 1, gradient steps
+with eps = 0.05.
+
+``converged`` means the fitted disk tilts reproduce the (mean) readings within ``tol`` and every
+section is within its ``max_bending``; a fit beyond the bounds is returned, flagged in
+``beyond_max_bending`` and not converged.
 
 Yaw is not observable; rotations about the gravity direction are not either, so a section
 whose bending axis is parallel to gravity in the frame below is not determined by the data.
@@ -15,6 +21,7 @@ import math
 import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
+from pcckit.symbolic.limits import INPUT_LIMIT
 
 from .geometry import gravity_from_roll_pitch, paper_to_alpha_beta, to_alpha_beta, to_bending, vector_angle
 from .lm import levenberg_marquardt, normal_equations
@@ -22,6 +29,7 @@ from .results import Solution
 
 FK_SOLVERS = ("exact", "paper-gd")
 PAPER_EPS = 0.05
+BOUND_SLACK = 1e-6  # relative: alpha_i beyond max_bending_i (1 + BOUND_SLACK) is out of bounds
 
 
 class InputError(ValueError):
@@ -42,7 +50,31 @@ def check_imu(model: RobotModel, imu) -> np.ndarray:
         )
     if not np.all(np.isfinite(a)):
         raise InputError("IMU values must be finite numbers (got NaN or infinity)")
+    check_range(a, "IMU values")
     return a.reshape(-1, model.n_sections, 2)
+
+
+def check_range(a, what: str) -> None:
+    """Refuse magnitudes beyond INPUT_LIMIT (as the C runtime does)."""
+    if np.any(np.abs(a) > INPUT_LIMIT):
+        raise InputError(f"{what} must be at most {INPUT_LIMIT:g} in magnitude")
+
+
+def beyond_bounds(model: RobotModel, u, slack: float = BOUND_SLACK) -> list[int]:
+    """1-based indices of the sections whose alpha exceeds max_bending (relative ``slack``)."""
+    alpha = np.hypot(np.asarray(u, float)[0::2], np.asarray(u, float)[1::2])
+    return [i + 1 for i, (a, b) in enumerate(zip(alpha, model.max_bending)) if a > b * (1 + slack)]
+
+
+def mean_direction(samples: np.ndarray, n_sections: int) -> np.ndarray:
+    """Each disk's mean measured gravity direction (unit), over the readings ``samples`` (K x 3N)."""
+    if len(samples) == 1:
+        return samples[0]
+    g = np.mean(samples, axis=0).reshape(n_sections, 3)
+    norm = np.linalg.norm(g, axis=1)
+    if np.any(norm <= 1e-6):
+        raise InputError(f"the readings of disk {int(np.argmax(norm <= 1e-6)) + 1} cancel out: no mean tilt")
+    return (g / norm[:, None]).ravel()
 
 
 def closed_form_section(g_prev: np.ndarray, g_meas: np.ndarray) -> np.ndarray:
@@ -63,15 +95,20 @@ def closed_form_section(g_prev: np.ndarray, g_meas: np.ndarray) -> np.ndarray:
     return np.array([alpha * cc, alpha * sc])
 
 
-def _finish(model, fns, u, g_meas, solver, converged, iterations, message="") -> Solution:
+def _finish(model, fns, u, g_mean, samples, solver, fit_tol, iterations) -> Solution:
     g_fit = _np(fns.imu_gravity(u)).ravel()
-    r = g_fit - g_meas
-    worst = max(vector_angle(g_fit[3 * i : 3 * i + 3], g_meas[3 * i : 3 * i + 3]) for i in range(model.n_sections))
+    fit_error = float(np.linalg.norm(g_fit - g_mean))
+    worst = max(vector_angle(g_fit[3 * i : 3 * i + 3], g_mean[3 * i : 3 * i + 3]) for i in range(model.n_sections))
     p, R = fns.tip_pose(u)
+    beyond = beyond_bounds(model, u)
+    fitted = fit_error <= fit_tol
+    message = "" if fitted else "the readings are not fit within the tolerance"
+    if beyond:
+        message = f"sections {', '.join(map(str, beyond))} bend beyond max_bending"
     return Solution(
         kind="fk",
         solver=solver,
-        converged=converged,
+        converged=bool(fitted and not beyond),
         iterations=iterations,
         u=u,
         position_error=None,
@@ -79,8 +116,9 @@ def _finish(model, fns, u, g_meas, solver, converged, iterations, message="") ->
         tendon_lengths=_np(fns.tendon_lengths(u)[0]).ravel(),
         tip_position=_np(p).ravel(),
         tip_rotation=_np(R),
-        residual=float(np.linalg.norm(r)),
+        residual=float(np.linalg.norm(samples - g_fit[None, :])),
         message=message,
+        extra={"beyond_max_bending": beyond},
     )
 
 
@@ -91,45 +129,57 @@ def solve_fk(
     tol: float = 1e-12,
     max_iter: int | None = None,
     start=None,
+    backend: str = "python",
 ) -> Solution:
     """Configuration from end-disk (roll, pitch) pairs in rad, base disk first.
 
-    ``imu`` holds one reading (2N values) or K readings (K x 2N) fitted together in the least
-    squares sense. ``start`` is a stacked u (paper-gd only).
+    ``imu`` holds one reading (2N values) or K readings (K x 2N) of one configuration, fitted
+    jointly in the least-squares sense. ``start`` is a stacked u (paper-gd, Python backend only).
+    ``backend`` is ``"python"`` (CasADi) or ``"c"`` (the generated C runtime, double precision);
+    both give the same answer and are safe to call from any number of threads.
     """
     rp = check_imu(model, imu)
+    if solver not in FK_SOLVERS:
+        raise InputError(f"unknown FK solver '{solver}' (expected one of: {', '.join(FK_SOLVERS)})")
+    if max_iter is not None and (isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 0):
+        raise InputError(f"max_iter must be a non-negative integer, got {max_iter!r}")
+    if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0):
+        raise InputError(f"tol must be a positive number, got {tol!r}")
+    if backend == "c":
+        from .clib import load
+
+        if start is not None:
+            raise InputError("start is not supported by the C backend's FK")
+        budget = {"paper_max_iter": max_iter} if solver == "paper-gd" else {"fk_max_iter": max_iter}
+        settings = {k: v for k, v in budget.items() if v is not None}
+        return load(model, "double").fk(rp.reshape(len(rp), -1), solver, fk_tol=tol, **settings)
+    if backend != "python":
+        raise InputError(f"unknown backend '{backend}' (expected python or c)")
     fns = model_functions(model)
-    samples = [gravity_from_roll_pitch(r) for r in rp]
-    g_meas = np.mean(samples, axis=0)
+    samples = np.array([gravity_from_roll_pitch(r) for r in rp])
+    g_mean = mean_direction(samples, model.n_sections)
     n = model.n_sections
     if solver == "exact":
         u = np.zeros(2 * n)
         g_prev = np.array([0.0, 0.0, 1.0])
         for i in range(n):
-            u[2 * i : 2 * i + 2] = closed_form_section(g_prev, g_meas[3 * i : 3 * i + 3])
+            u[2 * i : 2 * i + 2] = closed_form_section(g_prev, g_mean[3 * i : 3 * i + 3])
             g_prev = _np(fns.imu_gravity(u)).ravel()[3 * i : 3 * i + 3]
+        iterations = 0
+        if float(np.linalg.norm(_np(fns.imu_gravity(u)).ravel() - g_mean)) > tol:
 
-        def evaluate(x):
-            rs, Js = zip(*(fns.fk_residual(x, g) for g in samples))
-            return normal_equations(np.concatenate([_np(r).ravel() for r in rs]), np.vstack([_np(J) for J in Js]))
+            def evaluate(x):
+                r, J = fns.fk_residual(x, g_mean)
+                return normal_equations(_np(r).ravel(), _np(J))
 
-        def stationary(x, r):
-            return float(np.linalg.norm(r)) <= tol
-
-        out = levenberg_marquardt(evaluate, u, stationary, max_iter or 50)
-        # noisy or over-determined data leaves a residual: converged means a stationary point
-        grad = float(np.max(np.abs(out.g)))
-        converged = out.status == "done" or grad <= 1e-10
-        sol = _finish(model, fns, out.u, g_meas, solver, converged, out.iterations)
-        sol.residual = float(np.linalg.norm(out.r))
-        return sol
-    if solver == "paper-gd":
-        g_meas = np.concatenate([g / np.linalg.norm(g) for g in g_meas.reshape(-1, 3)])
-        return _paper_gd(model, fns, g_meas, tol, max_iter or 5000, start)
-    raise InputError(f"unknown FK solver '{solver}' (expected one of: {', '.join(FK_SOLVERS)})")
+            out = levenberg_marquardt(evaluate, u, lambda x, r: float(np.linalg.norm(r)) <= tol,
+                                      50 if max_iter is None else max_iter)
+            u, iterations = out.u, out.iterations
+        return _finish(model, fns, u, g_mean, samples, solver, tol, iterations)
+    return _paper_gd(model, fns, g_mean, samples, tol, 5000 if max_iter is None else max_iter, start)
 
 
-def _paper_gd(model, fns, g_meas, tol, max_iter, start) -> Solution:
+def _paper_gd(model, fns, g_meas, samples, tol, max_iter, start) -> Solution:
     """Algorithm 1: zeta_k += eps J_k^T (g_meas_k - R_k^T g_{k-1}), section by section."""
     n = model.n_sections
     zeta = np.zeros((n, 2)) if start is None else to_alpha_beta(start)
@@ -147,5 +197,4 @@ def _paper_gd(model, fns, g_meas, tol, max_iter, start) -> Solution:
         if worst <= tol:
             break
     u = to_bending(paper_to_alpha_beta(zeta))
-    g_fit = _np(fns.imu_gravity(u)).ravel()
-    return _finish(model, fns, u, g_meas, "paper-gd", bool(np.linalg.norm(g_fit - g_meas) <= 10 * tol), it)
+    return _finish(model, fns, u, g_meas, samples, "paper-gd", 10 * tol, it)

@@ -23,7 +23,7 @@ import numpy as np
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.functions import ik_start_table
 
-from .fk import InputError
+from .fk import InputError, check_range
 from .geometry import paper_to_alpha_beta, quaternion_to_rotation, rotation_angle_between, to_bending
 from .lm import levenberg_marquardt, normal_equations
 from .results import Solution
@@ -59,6 +59,7 @@ class Target:
             raise InputError(f"expected 3 position values (x y z), got {p.size}")
         if not np.all(np.isfinite(p)):
             raise InputError("position must be finite numbers (got NaN or infinity)")
+        check_range(p, "position values (m)")
         if quaternion is None:
             return cls(p, None)
         q = np.asarray(quaternion, dtype=float).ravel()
@@ -66,6 +67,7 @@ class Target:
             raise InputError(f"expected 4 quaternion values (w x y z), got {q.size}")
         if not np.all(np.isfinite(q)):
             raise InputError("quaternion must be finite numbers (got NaN or infinity)")
+        check_range(q, "quaternion values")
         try:
             R = quaternion_to_rotation(q)
         except ValueError as exc:
@@ -116,18 +118,50 @@ def solve_ik(
     solver: str = "lm",
     start=None,
     settings: IKSettings = IKSettings(),
+    backend: str = "python",
 ) -> Solution:
-    """Solve one IK target from ``start`` (stacked bending vector; straight when None)."""
+    """Solve one IK target from ``start`` (stacked bending vector; straight when None).
+
+    ``backend`` is ``"python"`` (CasADi) or ``"c"`` (the generated C runtime, double precision,
+    solvers ``lm`` and ``paper-gd``). Both take the same steps and are safe to call from any
+    number of threads; ``converged`` is only reported when the recomputed tip pose meets the
+    tolerances.
+    """
     if solver not in IK_SOLVERS:
         raise InputError(f"unknown IK solver '{solver}' (expected one of: {', '.join(IK_SOLVERS)})")
+    if not isinstance(target, Target):
+        raise InputError(f"target must be a Target (Target.from_values(position, quaternion)), got {type(target).__name__}")
     u0 = np.zeros(model.n_config) if start is None else np.asarray(start, dtype=float).ravel()
     if u0.size != model.n_config or not np.all(np.isfinite(u0)):
         raise InputError(f"start must be {model.n_config} finite numbers")
+    check_range(u0, "start values")
+    _check_settings(settings)
+    if backend == "c":
+        if solver == "ipopt":
+            raise InputError("--solver ipopt has no C backend (use lm or paper-gd)")
+        from dataclasses import asdict
+
+        from .clib import load
+
+        return load(model, "double").ik(target, solver, None if start is None else u0, **asdict(settings))
+    if backend != "python":
+        raise InputError(f"unknown backend '{backend}' (expected python or c)")
     if solver == "lm":
         return _solve_lm(model, target, u0, settings)
     if solver == "paper-gd":
         return solve_ik_paper_batch(model, [target], settings, u0)[0]
     return _solve_ipopt(model, target, u0, settings)
+
+
+def _check_settings(settings: IKSettings) -> None:
+    for key in ("position_tol", "orientation_tol", "lambda_init"):
+        v = getattr(settings, key)
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v < 1e10):
+            raise InputError(f"IK setting {key} must be a positive number, got {v!r}")
+    for key, low in (("max_iter", 1), ("max_restarts", 0), ("paper_max_iter", 0)):
+        v = getattr(settings, key)
+        if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= 10**7:
+            raise InputError(f"IK setting {key} must be an integer of at least {low}, got {v!r}")
 
 
 def _solve_lm(model, target, u0, settings) -> Solution:

@@ -30,12 +30,13 @@ static inline int all_finite(const pcc_real *x, int n) {
     return 1;
 }
 
-/* finite and of a size the solvers and controllers can square without overflow (|x| <= 1e6) */
+/* finite and of a size the solvers and controllers can square without overflow (|x| <= PCC_INPUT_LIMIT,
+ * pcckit.symbolic.limits.INPUT_LIMIT through pcc_model.h) */
 static inline int in_range(const pcc_real *x, int n) {
     int i;
     if (!all_finite(x, n)) return 0;
     for (i = 0; i < n; ++i)
-        if (P_FABS(x[i]) > PCC_R(1e6)) return 0;
+        if (P_FABS(x[i]) > PCC_INPUT_LIMIT) return 0;
     return 1;
 }
 

@@ -4,19 +4,19 @@
 
 #include <stddef.h>
 
+#include "pcc_control.h"
+
 #include "pcc_linalg.h"
 
 #ifdef PCC_FLOAT
 #include "pcc_functions_float.h"
 #define GRAD_TOL PCC_R(1e-12)
-#define FK_STATIONARY PCC_R(1e-5)
 #define DEFAULT_PTOL PCC_R(1e-6)
 #define DEFAULT_OTOL PCC_R(1e-5)
 #define DEFAULT_FKTOL PCC_R(1e-6)
 #else
 #include "pcc_functions_double.h"
 #define GRAD_TOL PCC_R(1e-15)
-#define FK_STATIONARY PCC_R(1e-10)
 #define DEFAULT_PTOL PCC_R(1e-9)
 #define DEFAULT_OTOL PCC_R(1e-9)
 #define DEFAULT_FKTOL PCC_R(1e-12)
@@ -48,7 +48,6 @@
 #define REGULARISATION PCC_R(1e-3)
 #define PAPER_MU PCC_R(0.0515)
 #define PAPER_EPS PCC_R(0.05)
-#define FK_MAX_ITER 50
 #define NU PCC_NU
 #define NS PCC_N_SECTIONS
 
@@ -61,7 +60,26 @@ static const pcc_model MODEL = {
 const pcc_model *pcc_default_model(void) { return &MODEL; }
 unsigned long pcc_work_size(void) { return (unsigned long)sizeof(pcc_work); }
 const char *pcc_model_name(void) { return PCC_MODEL_NAME; }
+const char *pcc_model_hash(void) { return PCC_MODEL_SHA256; }
+pcc_real pcc_input_limit(void) { return PCC_INPUT_LIMIT; }
 int pcc_real_size(void) { return (int)sizeof(pcc_real); }
+
+long pcc_struct_size(int index) {
+    switch (index) {
+    case 0: return (long)sizeof(pcc_settings);
+    case 1: return (long)sizeof(pcc_info);
+    case 2: return (long)sizeof(pcc_work);
+    case 3: return (long)sizeof(pcc_pid_gains);
+    case 4: return (long)sizeof(pcc_pid_state);
+#ifdef PCC_QP_N
+    case 5: return (long)sizeof(pcc_qp_settings);
+    case 6: return (long)sizeof(pcc_qp_state);
+#else
+    case 5: case 6: return 0;
+#endif
+    default: return -1;
+    }
+}
 
 void pcc_default_settings(pcc_settings *s) {
     if (!s) return;
@@ -69,6 +87,7 @@ void pcc_default_settings(pcc_settings *s) {
     s->max_iter = 60;
     s->max_restarts = 24;
     s->paper_max_iter = 5000;
+    s->fk_max_iter = 50;
     s->position_tol = DEFAULT_PTOL;
     s->orientation_tol = DEFAULT_OTOL;
     s->fk_tol = DEFAULT_FKTOL;
@@ -182,11 +201,11 @@ static int residual_jacobian(pcc_work *w, int mode, const pcc_real *u, pcc_real 
     if (mode == MODE_FK) return call(w, F_FK, u, w->target, NULL, r, J);
     if (mode == MODE_POS) return call(w, F_IK_POS, u, w->target, NULL, r, J);
     /* regularised: [r_pos; rho (u - anchor)], J = [J_pos; rho I]; J_pos rows 3 */
-    if (call(w, F_IK_POS, u, w->target, NULL, w->tmp, w->H)) return PCC_ERR_EVAL;
+    if (call(w, F_IK_POS, u, w->target, NULL, w->tmp, w->Jp)) return PCC_ERR_EVAL;
     for (i = 0; i < 3; ++i) r[i] = w->tmp[i];
     for (i = 0; i < NU; ++i) r[3 + i] = REGULARISATION * (u[i] - w->anchor[i]);
     for (j = 0; j < NU; ++j) {
-        for (i = 0; i < 3; ++i) J[i + j * nr] = w->H[i + j * 3];
+        for (i = 0; i < 3; ++i) J[i + j * nr] = w->Jp[i + j * 3];
         for (i = 0; i < NU; ++i) J[3 + i + j * nr] = i == j ? REGULARISATION : PCC_R(0.0);
     }
     return PCC_OK;
@@ -319,7 +338,7 @@ int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
         !(s->lambda_init > PCC_R(0.0) && s->lambda_init < LAMBDA_MAX))
         return PCC_ERR_ARGUMENT;
     info->status = PCC_ERR_INPUT;
-    info->iterations = info->restarts = 0;
+    info->iterations = info->restarts = info->beyond_bounds = 0;
     info->position_error = info->orientation_error = info->residual = PCC_R(0.0);
     zero(u_out, NU);
     if (!in_range(p_d, 3) || (R_d && !in_range(R_d, 9)) || (u0 && !in_range(u0, NU))) return PCC_ERR_INPUT;
@@ -423,22 +442,37 @@ static pcc_real vector_angle(const pcc_real *a, const pcc_real *b) {
     return PCC_R(2.0) * P_ATAN2(P_SQRT(dot(d, d, 3)), P_SQRT(dot(s, s, 3)));
 }
 
-int pcc_fk_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const pcc_real *imu,
-                 pcc_real *u_out, pcc_info *info) {
-    pcc_real *gm = w ? w->target : NULL, gp[3], R[9], gfit[3 * NS];
+/* unit gravity direction in a disk's frame from its roll and pitch (third row of eq. (3)) */
+static void gravity_of(const pcc_real *roll_pitch, pcc_real *g) {
+    pcc_real r = roll_pitch[0], p = roll_pitch[1];
+    g[0] = -P_SIN(p);
+    g[1] = P_COS(p) * P_SIN(r);
+    g[2] = P_COS(p) * P_COS(r);
+}
+
+int pcc_fk_solve_readings(const pcc_model *m, const pcc_settings *s, pcc_work *w, int n_readings,
+                          const pcc_real *imu, pcc_real *u_out, pcc_info *info) {
+    pcc_real *gm = w ? w->target : NULL, gp[3], R[9], gfit[3 * NS], gk[3];
     int i, j, k, st, it = 0, fitted = 0;
-    if (!m || !s || !w || !imu || !u_out || !info) return PCC_ERR_ARGUMENT;
+    if (!m || !s || !w || !imu || !u_out || !info || n_readings < 1 || s->fk_max_iter < 0 || s->paper_max_iter < 0)
+        return PCC_ERR_ARGUMENT;
     info->status = PCC_ERR_INPUT;
-    info->iterations = info->restarts = 0;
+    info->iterations = info->restarts = info->beyond_bounds = 0;
     info->position_error = info->orientation_error = info->residual = PCC_R(0.0);
     zero(u_out, NU);
-    if (!in_range(imu, 2 * NS)) return PCC_ERR_INPUT;
-    for (i = 0; i < NS; ++i) { /* third row of eq. (3) */
-        pcc_real r = imu[2 * i], p = imu[2 * i + 1];
-        gm[3 * i] = -P_SIN(p);
-        gm[3 * i + 1] = P_COS(p) * P_SIN(r);
-        gm[3 * i + 2] = P_COS(p) * P_COS(r);
-    }
+    if (!in_range(imu, 2 * NS * n_readings)) return PCC_ERR_INPUT;
+    zero(gm, 3 * NS);
+    for (k = 0; k < n_readings; ++k) /* the mean gravity direction of every disk */
+        for (i = 0; i < NS; ++i) {
+            gravity_of(imu + 2 * NS * k + 2 * i, gk);
+            for (j = 0; j < 3; ++j) gm[3 * i + j] += gk[j];
+        }
+    if (n_readings > 1)
+        for (i = 0; i < NS; ++i) {
+            pcc_real n = P_SQRT(dot(gm + 3 * i, gm + 3 * i, 3));
+            if (!(n > PCC_R(1e-6) * (pcc_real)n_readings)) return PCC_ERR_INPUT; /* readings cancel out */
+            for (j = 0; j < 3; ++j) gm[3 * i + j] /= n;
+        }
     if (s->algorithm == PCC_ALG_PAPER && !PCC_WITH_PAPER) return PCC_ERR_ARGUMENT;
     if (s->algorithm == PCC_ALG_PAPER) {
         pcc_real *zeta = w->u_trial, r3[3], J3[6];
@@ -467,7 +501,6 @@ int pcc_fk_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
             w->u[2 * i] = zeta[2 * i] * P_SIN(zeta[2 * i + 1]);
             w->u[2 * i + 1] = zeta[2 * i] * P_COS(zeta[2 * i + 1]);
         }
-        st = LM_MAX_ITER;
     } else {
         lm_problem prob;
         pcc_real res2 = PCC_R(0.0);
@@ -479,39 +512,46 @@ int pcc_fk_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
             for (j = 0; j < 3; ++j) res2 += (gfit[3 * i + j] - gm[3 * i + j]) * (gfit[3 * i + j] - gm[3 * i + j]);
         }
         fitted = P_SQRT(res2) <= s->fk_tol; /* exact: no refinement needed */
-        st = LM_DONE;
         if (!fitted) {
             prob.mode = MODE_FK;
             prob.bounded = 0;
             prob.ptol = prob.otol = PCC_R(0.0);
             prob.rtol = s->fk_tol;
-        prob.lambda_init = LAMBDA_INIT;
-            st = lm(m, w, &prob, FK_MAX_ITER, &it);
+            prob.lambda_init = LAMBDA_INIT;
+            st = lm(m, w, &prob, s->fk_max_iter, &it);
             if (st == LM_ERROR) return PCC_ERR_EVAL;
-            if (st != LM_DONE) { /* noisy readings: converged means stationary */
-                pcc_real gmax = PCC_R(0.0);
-                for (j = 0; j < NU; ++j)
-                    if (P_FABS(w->g[j]) > gmax) gmax = P_FABS(w->g[j]);
-                if (gmax <= FK_STATIONARY) st = LM_DONE;
-            }
         }
     }
     if (!fitted && call(w, F_IMU, w->u, NULL, NULL, gfit, NULL)) return PCC_ERR_EVAL;
     for (i = 0; i < NS; ++i) {
-        pcc_real a = vector_angle(gfit + 3 * i, gm + 3 * i);
+        pcc_real a = vector_angle(gfit + 3 * i, gm + 3 * i), alpha;
         if (a > info->orientation_error) info->orientation_error = a;
+        alpha = P_SQRT(w->u[2 * i] * w->u[2 * i] + w->u[2 * i + 1] * w->u[2 * i + 1]);
+        if (alpha > m->max_bending[i] * (PCC_R(1.0) + PCC_R(1e-6))) ++info->beyond_bounds;
     }
-    for (i = 0; i < 3 * NS; ++i) gfit[i] -= gm[i];
-    info->residual = P_SQRT(dot(gfit, gfit, 3 * NS));
+    for (i = 0; i < 3 * NS; ++i) gm[i] -= gfit[i]; /* fit error of the mean direction */
+    st = P_SQRT(dot(gm, gm, 3 * NS)) <= (s->algorithm == PCC_ALG_PAPER ? PCC_R(10.0) : PCC_R(1.0)) * s->fk_tol;
+    info->residual = PCC_R(0.0);
+    for (k = 0; k < n_readings; ++k) /* |g(u) - g_k| over every reading */
+        for (i = 0; i < NS; ++i) {
+            gravity_of(imu + 2 * NS * k + 2 * i, gk);
+            for (j = 0; j < 3; ++j) info->residual += (gfit[3 * i + j] - gk[j]) * (gfit[3 * i + j] - gk[j]);
+        }
+    info->residual = P_SQRT(info->residual);
     info->iterations = it;
-    if (s->algorithm == PCC_ALG_PAPER) st = info->residual <= PCC_R(10.0) * s->fk_tol ? LM_DONE : LM_MAX_ITER;
     if (!all_finite(w->u, NU) || !all_finite(&info->residual, 1) || !all_finite(&info->orientation_error, 1)) {
         info->orientation_error = info->residual = PCC_R(0.0);
+        info->beyond_bounds = 0;
         return info->status = PCC_ERR_EVAL;
     }
     copy(u_out, w->u, NU);
-    info->status = st == LM_DONE ? PCC_OK : PCC_NOT_CONVERGED;
+    info->status = st && !info->beyond_bounds ? PCC_OK : PCC_NOT_CONVERGED;
     return info->status;
+}
+
+int pcc_fk_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const pcc_real *imu,
+                 pcc_real *u_out, pcc_info *info) {
+    return pcc_fk_solve_readings(m, s, w, 1, imu, u_out, info);
 }
 
 int pcc_fk_solve_batch(const pcc_model *m, const pcc_settings *s, pcc_work *w, int count,
