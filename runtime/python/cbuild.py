@@ -210,7 +210,9 @@ def compiler() -> tuple[tuple[str, ...], str]:
     except OSError as exc:
         raise BuildError(f"C compiler {cmd[0]} cannot run: {exc.strerror or exc}") from None
     if proc.returncode:
-        raise BuildError(f"C compiler {' '.join(cmd)} failed on --version: {_diagnostics(proc)}")
+        first = ((proc.stderr or "").strip() or (proc.stdout or "").strip() or "no output").splitlines()[0]
+        raise BuildError(f"C compiler {' '.join(cmd)} does not work: '--version' exited with status "
+                         f"{proc.returncode} ({first})")
     return tuple(cmd), (proc.stdout.strip().splitlines() or [""])[0]
 
 
