@@ -135,6 +135,18 @@ def _remove_entry(path: Path) -> None:
         path.unlink()
 
 
+def discard_entry(entry: Path) -> None:
+    """Remove a library entry found broken after loading (under its lock), if it is one of ours."""
+    from filelock import FileLock
+
+    entry = Path(entry)
+    if entry.parent.resolve() != cache_dir().resolve() or not ENTRY.fullmatch(entry.name):
+        return
+    with FileLock(str(entry.parent / f".{entry.name}.lock"), timeout=LOCK_TIMEOUT):
+        if entry.exists():
+            _remove_entry(entry)
+
+
 def _ensure(name: str, is_valid, build) -> Path:
     """The valid entry ``name`` of the cache, built by ``build(folder)`` under its lock if needed."""
     from filelock import FileLock, Timeout

@@ -211,18 +211,16 @@ def _c_batch(args, model, kind) -> int:
         except InputError as exc:
             items.append((no, str(exc)))
     good = [(no, x) for no, x in items if not (x is BLANK or isinstance(x, str))]
-    try:
-        sols = (lib.ik_batch if kind == "ik" else lib.fk_batch)([x for _, x in good], args.solver) if good else []
-    except CError as exc:
-        raise UsageError(str(exc)) from None
+    solve = lib.ik_batch if kind == "ik" else lib.fk_batch
+    sols = solve([x for _, x in good], args.solver, errors="return") if good else []
     by_line = {no: s for (no, _), s in zip(good, sols)}
     bad = failed = 0
     for no, x in items:
         if x is BLANK:
             _emit_blank(args, no)
-        elif isinstance(x, str):
+        elif isinstance(x, str) or isinstance(by_line[no], CError):
             bad += 1
-            _emit_error(args, no, x)
+            _emit_error(args, no, x if isinstance(x, str) else str(by_line[no]))
         else:
             failed += _emit(args, no, by_line[no])
     return 2 if bad else (1 if failed else 0)

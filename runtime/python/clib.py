@@ -25,7 +25,7 @@ from pcckit.codegen.generate import C_FUNCTIONS, c_functions
 from pcckit.symbolic import RobotModel
 from pcckit.symbolic.limits import INPUT_LIMIT
 
-from .cbuild import BuildError, build_library, c_runtime_dir, cache_dir, generated_dir  # noqa: F401
+from .cbuild import BuildError, build_library, c_runtime_dir, cache_dir, discard_entry, generated_dir  # noqa: F401
 from .results import Solution
 
 RUNTIME_SRC = c_runtime_dir() / "src" / "pcckit.c"
@@ -95,8 +95,9 @@ class CLibrary:
             if L.pcc_struct_size(index) != ctypes.sizeof(struct):
                 problems.append(f"{struct.__name__} is {L.pcc_struct_size(index)} bytes in C, "
                                 f"{ctypes.sizeof(struct)} here")
-        if problems:
-            raise BuildError(f"{self.path}: " + "; ".join(problems) + " (remove it; pcckit rebuilds it)")
+        if problems:  # the marker lied: drop the entry so that the next use rebuilds it
+            discard_entry(self.path.parent)
+            raise BuildError(f"{self.path}: " + "; ".join(problems) + " (removed; the next use rebuilds it)")
 
     def check_struct(self, index: int, struct) -> None:
         """Fail when ``struct`` (ctypes) does not have the size of C struct ``index`` (pcc_struct_size)."""
@@ -206,12 +207,22 @@ class CLibrary:
     def model_beyond_bounds(self, u) -> list[int]:
         from .fk import beyond_bounds
 
-        return beyond_bounds(self.model, u, 1e-6)
+        return beyond_bounds(self.model, u, 1e-6 if self.precision == "double" else 1e-4)  # BOUND_SLACK in C
 
     # -- solvers --
-    def ik_batch(self, targets, solver="lm", start=None, **settings) -> list[Solution]:
+    def _result(self, errors, *args):
+        """A Solution, or (errors="return") the CError of an item the C refused."""
+        try:
+            return self._solution(*args)
+        except CError as exc:
+            if errors == "return":
+                return exc
+            raise
+
+    def ik_batch(self, targets, solver="lm", start=None, errors="raise", **settings) -> list[Solution]:
         """Solve every target in one C call per kind (6-DOF, position-only), each from ``start``
-        (straight when None); results in the order of ``targets``."""
+        (straight when None); results in the order of ``targets``. With ``errors="return"`` an
+        item the C refuses is a CError in the list instead of raising."""
         targets = list(targets)
         alg = 1 if solver == "paper-gd" else 0
         s = self._settings(alg, **settings)
@@ -237,15 +248,16 @@ class CLibrary:
                                           self._ptr(R[9 * j:]) if with_R else None, self._ptr(u0),
                                           self._ptr(u[self.nu * j:]), ctypes.byref(inf[j]))
             for j, i in enumerate(idx):
-                out[i] = self._solution("ik", solver, u[self.nu * j: self.nu * (j + 1)], inf[j], targets[i], s, work)
+                out[i] = self._result(errors, "ik", solver, u[self.nu * j: self.nu * (j + 1)], inf[j], targets[i], s,
+                                      work)
         return out
 
     def ik(self, target, solver="lm", start=None, **settings) -> Solution:
         return self.ik_batch([target], solver, start, **settings)[0]
 
-    def fk_batch(self, readings, solver="exact", **settings) -> list[Solution]:
+    def fk_batch(self, readings, solver="exact", errors="raise", **settings) -> list[Solution]:
         """One solve per item: a single reading (2N values) or several readings of one
-        configuration (K x 2N), fitted jointly."""
+        configuration (K x 2N), fitted jointly. ``errors`` as for ``ik_batch``."""
         readings = [np.asarray(r, dtype=float).reshape(-1, self.nu) for r in readings]
         s = self._settings(1 if solver == "paper-gd" else 0, **settings)
         work = self.new_work()
@@ -258,7 +270,7 @@ class CLibrary:
             infos = (self.Info * m)()
             self.lib.pcc_fk_solve_batch(self._model_ptr, ctypes.byref(s), work, m, self._ptr(imu), self._ptr(u), infos)
             for j, i in enumerate(single):
-                out[i] = self._solution("fk", solver, u[self.nu * j: self.nu * (j + 1)], infos[j], None, s, work)
+                out[i] = self._result(errors, "fk", solver, u[self.nu * j: self.nu * (j + 1)], infos[j], None, s, work)
         for i, r in enumerate(readings):
             if out[i] is None:
                 imu = self._arr(r)
@@ -266,7 +278,7 @@ class CLibrary:
                 info = self.Info()
                 self.lib.pcc_fk_solve_readings(self._model_ptr, ctypes.byref(s), work, len(r), self._ptr(imu),
                                                self._ptr(u), ctypes.byref(info))
-                out[i] = self._solution("fk", solver, u, info, None, s, work)
+                out[i] = self._result(errors, "fk", solver, u, info, None, s, work)
         return out
 
     def fk(self, imu, solver="exact", **settings) -> Solution:

@@ -13,13 +13,15 @@
 #define GRAD_TOL PCC_R(1e-12)
 #define DEFAULT_PTOL PCC_R(1e-6)
 #define DEFAULT_OTOL PCC_R(1e-5)
-#define DEFAULT_FKTOL PCC_R(1e-6)
+#define DEFAULT_FKTOL PCC_R(1e-5) /* float round-off in the 3N tilt components reaches ~1e-6 */
+#define BOUND_SLACK PCC_R(1e-4)    /* relative: alpha beyond max_bending (1 + slack) is out of bounds */
 #else
 #include "pcc_functions_double.h"
 #define GRAD_TOL PCC_R(1e-15)
 #define DEFAULT_PTOL PCC_R(1e-9)
 #define DEFAULT_OTOL PCC_R(1e-9)
 #define DEFAULT_FKTOL PCC_R(1e-12)
+#define BOUND_SLACK PCC_R(1e-6)
 #endif
 
 /* PCC_WITH_PAPER=0 leaves out the paper's Algorithms 1 and 2 (and their generated functions,
@@ -527,17 +529,20 @@ int pcc_fk_solve_readings(const pcc_model *m, const pcc_settings *s, pcc_work *w
         pcc_real a = vector_angle(gfit + 3 * i, gm + 3 * i), alpha;
         if (a > info->orientation_error) info->orientation_error = a;
         alpha = P_SQRT(w->u[2 * i] * w->u[2 * i] + w->u[2 * i + 1] * w->u[2 * i + 1]);
-        if (alpha > m->max_bending[i] * (PCC_R(1.0) + PCC_R(1e-6))) ++info->beyond_bounds;
+        if (alpha > m->max_bending[i] * (PCC_R(1.0) + BOUND_SLACK)) ++info->beyond_bounds;
     }
     for (i = 0; i < 3 * NS; ++i) gm[i] -= gfit[i]; /* fit error of the mean direction */
-    st = P_SQRT(dot(gm, gm, 3 * NS)) <= (s->algorithm == PCC_ALG_PAPER ? PCC_R(10.0) : PCC_R(1.0)) * s->fk_tol;
-    info->residual = PCC_R(0.0);
-    for (k = 0; k < n_readings; ++k) /* |g(u) - g_k| over every reading */
-        for (i = 0; i < NS; ++i) {
-            gravity_of(imu + 2 * NS * k + 2 * i, gk);
-            for (j = 0; j < 3; ++j) info->residual += (gfit[3 * i + j] - gk[j]) * (gfit[3 * i + j] - gk[j]);
-        }
-    info->residual = P_SQRT(info->residual);
+    info->residual = P_SQRT(dot(gm, gm, 3 * NS));
+    st = info->residual <= (s->algorithm == PCC_ALG_PAPER ? PCC_R(10.0) : PCC_R(1.0)) * s->fk_tol;
+    if (n_readings > 1) { /* the residual over every reading, |g(u) - g_k| stacked */
+        info->residual = PCC_R(0.0);
+        for (k = 0; k < n_readings; ++k)
+            for (i = 0; i < NS; ++i) {
+                gravity_of(imu + 2 * NS * k + 2 * i, gk);
+                for (j = 0; j < 3; ++j) info->residual += (gfit[3 * i + j] - gk[j]) * (gfit[3 * i + j] - gk[j]);
+            }
+        info->residual = P_SQRT(info->residual);
+    }
     info->iterations = it;
     if (!all_finite(w->u, NU) || !all_finite(&info->residual, 1) || !all_finite(&info->orientation_error, 1)) {
         info->orientation_error = info->residual = PCC_R(0.0);
