@@ -87,6 +87,12 @@ def test_both_backends_answer_bad_lines_alike(capsys, tmp_path, fns):
     f.write_bytes(b'{"position": [2e6, 0, 0.3]}\n{"position": [0, 0]}\n\xfe\n{"imu": []}\n{"position": [1, 2, 3]}\x0b\n')
     answers = [run(capsys, "ik", "--batch", str(f), "--json", "--backend", b)[1:] for b in BACKENDS]
     assert answers[0] == answers[1]
+    pi = 3.141592653589793
+    g = tmp_path / "fk.jsonl"
+    g.write_text(json.dumps({"imu": [[0, 0]] * 3 + [[pi, 0]] * 3}) + "\n"  # two readings that cancel out
+                 + json.dumps({"imu": [[0, 0]] * 3 + [[0, 3e6]] * 3}) + "\n" + '{"imu": [[0, 0], [0]]}\n')
+    answers = [run(capsys, "fk", "--batch", str(g), "--json", "--backend", b)[1:] for b in BACKENDS]
+    assert answers[0] == answers[1] and "cancel out" in answers[0][0]
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

@@ -21,7 +21,8 @@ import orjson
 from pcckit.symbolic import ModelError, RobotModel, load_model
 
 from .cbuild import BuildError
-from .fk import FK_SOLVERS, InputError, check_imu, solve_fk
+from .fk import FK_SOLVERS, InputError, check_imu, mean_direction, solve_fk
+from .geometry import gravity_from_roll_pitch
 from .ik import IK_SOLVERS, Target, solve_ik
 
 BLANK = object()  # a blank batch line: answered with {"line": N, "skipped": "blank line"}
@@ -145,7 +146,10 @@ def _imu_of_line(model, obj) -> np.ndarray:
     ):
         raise InputError("'imu' must be a list of [roll, pitch] pairs")
     values = _float_list([x for pair in imu for x in pair], "'imu'")
-    return check_imu(model, np.array(values, dtype=float)).reshape(-1, 2 * model.n_sections)
+    rp = check_imu(model, np.array(values, dtype=float))
+    if len(rp) > 1:
+        mean_direction(np.array([gravity_from_roll_pitch(r) for r in rp]), model.n_sections)
+    return rp.reshape(-1, 2 * model.n_sections)
 
 
 def _emit(args, no, sol) -> int:

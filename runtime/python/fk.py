@@ -139,6 +139,8 @@ def solve_fk(
     both give the same answer and are safe to call from any number of threads.
     """
     rp = check_imu(model, imu)
+    samples = np.array([gravity_from_roll_pitch(r) for r in rp])
+    g_mean = mean_direction(samples, model.n_sections)  # refuses readings that cancel out, on both backends
     if solver not in FK_SOLVERS:
         raise InputError(f"unknown FK solver '{solver}' (expected one of: {', '.join(FK_SOLVERS)})")
     if max_iter is not None and (isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 0):
@@ -156,8 +158,6 @@ def solve_fk(
     if backend != "python":
         raise InputError(f"unknown backend '{backend}' (expected python or c)")
     fns = model_functions(model)
-    samples = np.array([gravity_from_roll_pitch(r) for r in rp])
-    g_mean = mean_direction(samples, model.n_sections)
     n = model.n_sections
     if solver == "exact":
         u = np.zeros(2 * n)
