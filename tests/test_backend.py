@@ -327,3 +327,18 @@ def test_generate_refuses_a_foreign_folder_unless_forced(tmp_path):
 def test_generate_into_an_empty_folder(tmp_path, model):
     files = generate(model, tmp_path)
     assert (tmp_path / MANIFEST) in files and all(tmp_path in f.parents for f in files)
+
+
+def test_refused_solves_report_no_errors(model):
+    """An input the C refuses never becomes a result with position_error 0.0: it raises, or (batch
+    with errors="return") is returned as the error of its item alone."""
+    from pcckit.runtime.clib import CError
+
+    lib = load(model)
+    bad = Target(np.array([np.nan, 0.0, 0.3]), None)  # built around Target.from_values' checks
+    good = Target.from_values([0.1, 0.05, 0.3])
+    with pytest.raises(CError, match="invalid input"):
+        lib.ik(bad)
+    out = lib.ik_batch([good, bad, good], errors="return")
+    assert isinstance(out[1], CError) and out[0].converged and out[2].converged
+    assert out[0].position_error > 0 and np.array_equal(out[0].u, out[2].u)
