@@ -136,6 +136,9 @@ int pcc_fk_solve_batch(const pcc_model *m, const pcc_settings *s, pcc_work *w, i
 int pcc_tip_pose(pcc_work *w, const pcc_real *u, pcc_real *p, pcc_real *R);
 int pcc_tendon_lengths(pcc_work *w, const pcc_real *u, pcc_real *lengths);
 int pcc_to_alpha_beta(const pcc_real *u, pcc_real *alpha_beta);
+/* Tip pose and tendon lengths of count configurations u[NU count]: p[3 count], R[9 count]
+ * (column-major), lengths[PCC_N_TENDONS count]. Returns the worst status. */
+int pcc_maps_batch(pcc_work *w, int count, const pcc_real *u, pcc_real *p, pcc_real *R, pcc_real *lengths);
 
 /* The generated functions (pcckit.codegen.generate.C_FUNCTIONS, in this order). */
 enum pcc_function {

@@ -66,6 +66,11 @@ class CLibrary:
                         ("beyond_bounds", ctypes.c_int)]
 
         self.Settings, self.Info = Settings, Info
+        ctype_format = {ctypes.c_int: np.intc, ctypes.c_double: np.float64, ctypes.c_float: np.float32}
+        self._info_dtype = np.dtype({"names": [f for f, _ in Info._fields_],
+                                     "formats": [ctype_format[t] for _, t in Info._fields_],
+                                     "offsets": [getattr(Info, f).offset for f, _ in Info._fields_],
+                                     "itemsize": ctypes.sizeof(Info)})
         _declare(self.lib, real)
         self._check_abi(model)
         self._model_ptr = ctypes.c_void_p(self.lib.pcc_default_model())
@@ -169,87 +174,156 @@ class CLibrary:
             raise CError(f"C maps: status {STATUS.get(st, st)}")
         return p.astype(float), R.astype(float).reshape(3, 3, order="F"), lengths.astype(float)
 
-    def _solution(self, kind, solver, u, info, target=None, settings=None, work=None) -> Solution:
-        from .geometry import rotation_angle_between
+    def _c_settings(self, solver, settings):
+        """C settings from an IKSettings, a dict of C setting names, or None (the defaults)."""
+        from dataclasses import asdict, is_dataclass
 
-        if info.status < 0:
-            raise CError(f"C {kind.upper()}: {STATUS.get(info.status, info.status)}")
-        u = np.asarray(u, dtype=float)
-        p, R, lengths = self.maps(u, work)
-        s = settings or self.settings
-        message = "" if info.status == 0 else f"C status: {STATUS.get(info.status, info.status)}"
-        converged = info.status == 0
-        extra = {}
-        if kind == "ik":  # recomputed from the tip pose, and checked against the C verdict
-            pos_only = target.rotation is None
-            perr = float(np.linalg.norm(p - target.position))
-            oerr = None if pos_only else rotation_angle_between(R, target.rotation)
-            slack = 1 + (1e-6 if self.precision == "double" else 1e-2)
-            floor = 0.0 if self.precision == "double" else 4 * float(np.finfo(np.float32).eps) * (1 + np.abs(p).max())
-            if converged and (perr > s.position_tol * slack + floor or
-                              (oerr is not None and oerr > s.orientation_tol * slack + 4 * floor)):
-                converged = False
-                message = "the C solver's result failed the recomputed tolerance check"
-        else:
-            perr, oerr = None, float(info.orientation_error)
-            beyond = self.model_beyond_bounds(u)
-            extra["beyond_max_bending"] = beyond
-            if beyond:
-                converged = False
-                message = f"sections {', '.join(map(str, beyond))} bend beyond max_bending"
-        return Solution(
-            kind=kind, solver=f"{solver} (C {self.precision})", converged=converged,
-            iterations=int(info.iterations), u=u, position_error=perr, orientation_error=oerr,
-            tendon_lengths=lengths, tip_position=p, tip_rotation=R,
-            residual=float(info.residual), restarts=int(info.restarts), message=message, extra=extra,
-        )
+        kw = asdict(settings) if is_dataclass(settings) else dict(settings or {})
+        return self._settings(1 if solver == "paper-gd" else 0, **kw)
 
-    def model_beyond_bounds(self, u) -> list[int]:
-        from .fk import beyond_bounds
+    def _infos(self, infos) -> np.ndarray:
+        """A ctypes array of pcc_info as a numpy structured array (a view, no copy)."""
+        return np.frombuffer(infos, dtype=self._info_dtype, count=len(infos))
 
-        return beyond_bounds(self.model, u, 1e-6 if self.precision == "double" else 1e-4)  # BOUND_SLACK in C
+    def _run_parts(self, n, parts, body):
+        """body(work, start, count) for each slice of the rows, in parallel threads."""
+        from .batch import _parallel
 
-    # -- solvers --
-    def _result(self, errors, *args):
-        """A Solution, or (errors="return") the CError of an item the C refused."""
-        try:
-            return self._solution(*args)
-        except CError as exc:
-            if errors == "return":
-                return exc
-            raise
+        def run(sl):
+            body(self.new_work(), sl.start, sl.stop - sl.start)
+
+        _parallel(run, parts or [slice(0, n)])
+
+    def _ptr_at(self, a, offset):
+        return ctypes.cast(a.ctypes.data + offset * a.itemsize, ctypes.POINTER(self.real))
+
+    def solve_ik_arrays(self, P, Rd, u0, solver="lm", settings=None, parts=None):
+        """IK of the rows P (N, 3) and Rd (N, 3, 3) or None, from u0 (or straight): a BatchResult."""
+        from .batch import BatchResult
+        from .geometry import rotation_angles
+
+        n, nu, M = len(P), self.nu, self.model.n_tendons
+        s = self._c_settings(solver, settings)
+        p = self._arr(P)
+        R = None if Rd is None else self._arr(np.asarray(Rd).transpose(0, 2, 1))  # column-major per matrix
+        start = None if u0 is None else self._arr(u0, nu)
+        u = np.zeros(n * nu, self.dtype)
+        tp, tR, lengths = np.zeros(3 * n, self.dtype), np.zeros(9 * n, self.dtype), np.zeros(M * n, self.dtype)
+        infos = (self.Info * n)()
+        size = ctypes.sizeof(self.Info)
+
+        def body(work, a, k):
+            info_at = ctypes.cast(ctypes.addressof(infos) + a * size, ctypes.POINTER(self.Info))
+            if start is None:
+                self.lib.pcc_ik_solve_batch(self._model_ptr, ctypes.byref(s), work, k, self._ptr_at(p, 3 * a),
+                                            None if R is None else self._ptr_at(R, 9 * a), self._ptr_at(u, nu * a),
+                                            info_at)
+            else:
+                for j in range(a, a + k):
+                    self.lib.pcc_ik_solve(self._model_ptr, ctypes.byref(s), work, self._ptr_at(p, 3 * j),
+                                          None if R is None else self._ptr_at(R, 9 * j), self._ptr(start),
+                                          self._ptr_at(u, nu * j), ctypes.byref(infos[j]))
+            self.lib.pcc_maps_batch(work, k, self._ptr_at(u, nu * a), self._ptr_at(tp, 3 * a),
+                                    self._ptr_at(tR, 9 * a), self._ptr_at(lengths, M * a))
+
+        self._run_parts(n, parts, body)
+        info = self._infos(infos)
+        status = info["status"].astype(int)
+        tip_p = tp.astype(float).reshape(n, 3)
+        tip_R = tR.astype(float).reshape(n, 3, 3).transpose(0, 2, 1)
+        perr = np.sqrt(np.sum((tip_p - np.asarray(P, float)) ** 2, axis=1))
+        oerr = np.full(n, np.nan) if Rd is None else rotation_angles(tip_R, np.asarray(Rd, float))
+        # converged only when the recomputed errors meet the tolerances (the C verdict is checked)
+        slack = 1 + (1e-6 if self.precision == "double" else 1e-2)
+        floor = 0.0 if self.precision == "double" else 4 * float(np.finfo(np.float32).eps) * (
+            1 + np.max(np.abs(tip_p), axis=1))
+        ok = perr <= s.position_tol * slack + floor
+        if Rd is not None:
+            ok &= oerr <= s.orientation_tol * slack + 4 * floor
+        converged = (status == 0) & ok
+        messages = ["" if st == 0 and good else
+                    (f"C status: {STATUS.get(st, st)}" if st else "the C solver's result failed the recomputed tolerance check")
+                    for st, good in zip(status.tolist(), ok.tolist())]
+        return BatchResult(kind="ik", solver=f"{solver} (C {self.precision})", converged=converged, status=status,
+                           iterations=info["iterations"].astype(int), restarts=info["restarts"].astype(int),
+                           u=u.astype(float).reshape(n, nu), position_error=perr, orientation_error=oerr,
+                           residual=info["residual"].astype(float), tendon_lengths=lengths.astype(float).reshape(n, M),
+                           tip_position=tip_p, tip_rotation=tip_R, messages=messages)
+
+    def solve_fk_arrays(self, A, solver="exact", tol=None, parts=None, settings=None):
+        """FK of single readings A (N, 2n): a BatchResult."""
+        n, nu, M = len(A), self.nu, self.model.n_tendons
+        kw = dict(settings or {})
+        if tol is not None:
+            kw["fk_tol"] = tol
+        s = self._settings(1 if solver == "paper-gd" else 0, **kw)
+        imu = self._arr(A)
+        u = np.zeros(n * nu, self.dtype)
+        tp, tR, lengths = np.zeros(3 * n, self.dtype), np.zeros(9 * n, self.dtype), np.zeros(M * n, self.dtype)
+        infos = (self.Info * n)()
+        size = ctypes.sizeof(self.Info)
+
+        def body(work, a, k):
+            info_at = ctypes.cast(ctypes.addressof(infos) + a * size, ctypes.POINTER(self.Info))
+            self.lib.pcc_fk_solve_batch(self._model_ptr, ctypes.byref(s), work, k, self._ptr_at(imu, nu * a),
+                                        self._ptr_at(u, nu * a), info_at)
+            self.lib.pcc_maps_batch(work, k, self._ptr_at(u, nu * a), self._ptr_at(tp, 3 * a),
+                                    self._ptr_at(tR, 9 * a), self._ptr_at(lengths, M * a))
+
+        self._run_parts(n, parts, body)
+        return self._fk_result(solver, self._infos(infos), u, tp, tR, lengths, n)
+
+    def _fk_result(self, solver, info, u, tp, tR, lengths, n):
+        from .batch import BatchResult
+        from .fk import beyond_bounds_rows
+
+        nu, M = self.nu, self.model.n_tendons
+        status = info["status"].astype(int)
+        uu = u.astype(float).reshape(n, nu)
+        beyond = beyond_bounds_rows(self.model, uu, 1e-6 if self.precision == "double" else 1e-4)  # BOUND_SLACK in C
+        converged = (status == 0) & ~beyond.any(axis=1)
+        messages = []
+        for st, row in zip(status.tolist(), beyond):
+            if row.any():
+                messages.append(f"sections {', '.join(str(int(k) + 1) for k in np.nonzero(row)[0])} bend beyond max_bending")
+            else:
+                messages.append("" if st == 0 else f"C status: {STATUS.get(st, st)}")
+        return BatchResult(kind="fk", solver=f"{solver} (C {self.precision})", converged=converged, status=status,
+                           iterations=info["iterations"].astype(int), restarts=info["restarts"].astype(int), u=uu,
+                           position_error=np.full(n, np.nan), orientation_error=info["orientation_error"].astype(float),
+                           residual=info["residual"].astype(float), tendon_lengths=lengths.astype(float).reshape(n, M),
+                           tip_position=tp.astype(float).reshape(n, 3),
+                           tip_rotation=tR.astype(float).reshape(n, 3, 3).transpose(0, 2, 1), messages=messages,
+                           beyond_max_bending=beyond)
+
+    # -- solvers on Target objects and reading lists --
+    def _rows_of(self, res, errors):
+        out = []
+        for i in range(len(res)):
+            if res.status[i] < 0:
+                exc = CError(f"C {res.kind.upper()}: {STATUS.get(int(res.status[i]), int(res.status[i]))}")
+                if errors != "return":
+                    raise exc
+                out.append(exc)
+            else:
+                out.append(res.solution(i))
+        return out
 
     def ik_batch(self, targets, solver="lm", start=None, errors="raise", **settings) -> list[Solution]:
-        """Solve every target in one C call per kind (6-DOF, position-only), each from ``start``
+        """Solve every target (6-DOF and position-only ones in one C call each), each from ``start``
         (straight when None); results in the order of ``targets``. With ``errors="return"`` an
         item the C refuses is a CError in the list instead of raising."""
         targets = list(targets)
-        alg = 1 if solver == "paper-gd" else 0
-        s = self._settings(alg, **settings)
-        work = self.new_work()
-        u0 = None if start is None else self._arr(start, self.nu)
         out: list = [None] * len(targets)
-        pose_idx = [i for i, t in enumerate(targets) if t.rotation is not None]
-        pos_idx = [i for i, t in enumerate(targets) if t.rotation is None]
-        for idx, with_R in ((pose_idx, True), (pos_idx, False)):
+        for with_R in (True, False):
+            idx = [i for i, t in enumerate(targets) if (t.rotation is not None) == with_R]
             if not idx:
                 continue
-            k = len(idx)
-            p = self._arr([targets[i].position for i in idx], 3 * k)
-            R = self._arr([targets[i].rotation.ravel(order="F") for i in idx]) if with_R else None
-            u = np.zeros(self.nu * k, dtype=self.dtype)
-            inf = (self.Info * k)()
-            if u0 is None:
-                self.lib.pcc_ik_solve_batch(self._model_ptr, ctypes.byref(s), work, k, self._ptr(p), self._ptr(R),
-                                            self._ptr(u), inf)
-            else:
-                for j in range(k):
-                    self.lib.pcc_ik_solve(self._model_ptr, ctypes.byref(s), work, self._ptr(p[3 * j:]),
-                                          self._ptr(R[9 * j:]) if with_R else None, self._ptr(u0),
-                                          self._ptr(u[self.nu * j:]), ctypes.byref(inf[j]))
-            for j, i in enumerate(idx):
-                out[i] = self._result(errors, "ik", solver, u[self.nu * j: self.nu * (j + 1)], inf[j], targets[i], s,
-                                      work)
+            P = np.array([targets[i].position for i in idx], float).reshape(len(idx), 3)
+            Rd = np.array([targets[i].rotation for i in idx], float).reshape(len(idx), 3, 3) if with_R else None
+            res = self.solve_ik_arrays(P, Rd, start, solver, settings)
+            for i, sol in zip(idx, self._rows_of(res, errors)):
+                out[i] = sol
         return out
 
     def ik(self, target, solver="lm", start=None, **settings) -> Solution:
@@ -259,26 +333,28 @@ class CLibrary:
         """One solve per item: a single reading (2N values) or several readings of one
         configuration (K x 2N), fitted jointly. ``errors`` as for ``ik_batch``."""
         readings = [np.asarray(r, dtype=float).reshape(-1, self.nu) for r in readings]
-        s = self._settings(1 if solver == "paper-gd" else 0, **settings)
-        work = self.new_work()
         out: list = [None] * len(readings)
         single = [i for i, r in enumerate(readings) if len(r) == 1]
         if single:
-            m = len(single)
-            imu = self._arr([readings[i] for i in single], self.nu * m)
-            u = np.zeros(self.nu * m, dtype=self.dtype)
-            infos = (self.Info * m)()
-            self.lib.pcc_fk_solve_batch(self._model_ptr, ctypes.byref(s), work, m, self._ptr(imu), self._ptr(u), infos)
-            for j, i in enumerate(single):
-                out[i] = self._result(errors, "fk", solver, u[self.nu * j: self.nu * (j + 1)], infos[j], None, s, work)
+            res = self.solve_fk_arrays(np.array([readings[i][0] for i in single]).reshape(-1, self.nu), solver,
+                                       settings=settings)
+            for i, sol in zip(single, self._rows_of(res, errors)):
+                out[i] = sol
+        s = self._settings(1 if solver == "paper-gd" else 0, **settings)
         for i, r in enumerate(readings):
-            if out[i] is None:
-                imu = self._arr(r)
-                u = np.zeros(self.nu, dtype=self.dtype)
-                info = self.Info()
-                self.lib.pcc_fk_solve_readings(self._model_ptr, ctypes.byref(s), work, len(r), self._ptr(imu),
-                                               self._ptr(u), ctypes.byref(info))
-                out[i] = self._result(errors, "fk", solver, u, info, None, s, work)
+            if out[i] is not None:
+                continue
+            work = self._work
+            imu = self._arr(r)
+            u = np.zeros(self.nu, dtype=self.dtype)
+            info = (self.Info * 1)()
+            self.lib.pcc_fk_solve_readings(self._model_ptr, ctypes.byref(s), work, len(r), self._ptr(imu),
+                                           self._ptr(u), info)
+            tp, tR = np.zeros(3, self.dtype), np.zeros(9, self.dtype)
+            lengths = np.zeros(self.model.n_tendons, self.dtype)
+            self.lib.pcc_maps_batch(work, 1, self._ptr(u), self._ptr(tp), self._ptr(tR), self._ptr(lengths))
+            res = self._fk_result(solver, self._infos(info), u, tp, tR, lengths, 1)
+            out[i] = self._rows_of(res, errors)[0]
         return out
 
     def fk(self, imu, solver="exact", **settings) -> Solution:

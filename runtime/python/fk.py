@@ -62,8 +62,13 @@ def check_range(a, what: str) -> None:
 
 def beyond_bounds(model: RobotModel, u, slack: float = BOUND_SLACK) -> list[int]:
     """1-based indices of the sections whose alpha exceeds max_bending (relative ``slack``)."""
-    alpha = np.hypot(np.asarray(u, float)[0::2], np.asarray(u, float)[1::2])
-    return [i + 1 for i, (a, b) in enumerate(zip(alpha, model.max_bending)) if a > b * (1 + slack)]
+    return [int(i) + 1 for i in np.nonzero(beyond_bounds_rows(model, np.asarray(u, float)[None, :], slack)[0])[0]]
+
+
+def beyond_bounds_rows(model: RobotModel, u: np.ndarray, slack: float = BOUND_SLACK) -> np.ndarray:
+    """(N, n) bool: which sections of each row of u (N, 2n) bend beyond max_bending."""
+    uu = u.reshape(len(u), -1, 2)
+    return np.hypot(uu[..., 0], uu[..., 1]) > np.asarray(model.max_bending) * (1 + slack)
 
 
 def mean_direction(samples: np.ndarray, n_sections: int) -> np.ndarray:

@@ -28,18 +28,22 @@ def paper_to_alpha_beta(xi) -> np.ndarray:
 
 def quaternion_to_rotation(q) -> np.ndarray:
     """Rotation matrix of a quaternion (w, x, y, z); non-unit quaternions are normalised."""
-    q = np.asarray(q, dtype=float)
-    n = np.linalg.norm(q)
+    q = np.asarray(q, dtype=float).reshape(1, 4)
+    n = float(np.sqrt(np.sum(q * q)))
     if not np.isfinite(n) or n < 1e-12:
         raise ValueError("quaternion has zero length")
-    w, x, y, z = q / n
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return quaternions_to_rotations(q)[0]
+
+
+def quaternions_to_rotations(q: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotation matrices of (N, 4) quaternions (w, x, y, z), normalised."""
+    n = np.sqrt(np.sum(q * q, axis=1))
+    w, x, y, z = (q / n[:, None]).T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1),
+    ], axis=1)
 
 
 def rotation_to_quaternion(R) -> np.ndarray:
@@ -67,8 +71,13 @@ def rotation_to_quaternion(R) -> np.ndarray:
 
 def rotation_angle_between(Ra, Rb) -> float:
     """Angle (rad) of Ra^T Rb, accurate for small angles: |Ra - Rb|_F = 2 sqrt(2) sin(angle/2)."""
-    d = np.linalg.norm(np.asarray(Ra) - np.asarray(Rb)) / (2 * math.sqrt(2))
-    return 2 * math.asin(min(1.0, d))
+    return float(rotation_angles(np.asarray(Ra, float).reshape(1, 3, 3), np.asarray(Rb, float).reshape(1, 3, 3))[0])
+
+
+def rotation_angles(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
+    """Angles of Ra_k^T Rb_k for (N, 3, 3) stacks (as rotation_angle_between)."""
+    d = np.sqrt(np.sum((Ra - Rb).reshape(len(Ra), 9) ** 2, axis=1)) / (2 * math.sqrt(2))
+    return 2 * np.arcsin(np.minimum(1.0, d))
 
 
 def vector_angle(a, b) -> float:

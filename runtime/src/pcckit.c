@@ -584,3 +584,14 @@ int pcc_tendon_lengths(pcc_work *w, const pcc_real *u, pcc_real *lengths) {
     if (!all_finite(u, NU)) { zero(lengths, PCC_N_TENDONS); return PCC_ERR_INPUT; }
     return call(w, F_TENDON, u, NULL, NULL, lengths, NULL);
 }
+
+int pcc_maps_batch(pcc_work *w, int count, const pcc_real *u, pcc_real *p, pcc_real *R, pcc_real *lengths) {
+    int k, worst = PCC_OK;
+    if (!w || count < 0 || !u || !p || !R || !lengths) return PCC_ERR_ARGUMENT;
+    for (k = 0; k < count; ++k) {
+        int st = pcc_tip_pose(w, u + NU * k, p + 3 * k, R + 9 * k);
+        if (!st) st = pcc_tendon_lengths(w, u + NU * k, lengths + PCC_N_TENDONS * k);
+        if (st < worst) worst = st;
+    }
+    return worst;
+}

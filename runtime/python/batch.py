@@ -1,0 +1,206 @@
+"""Batch solving at C speed: numpy in, numpy out.
+
+``solve_ik_batch(model, positions, quaternions=None, ...)`` and ``solve_fk_batch(model, imu, ...)``
+solve every row in the C runtime (or, with ``backend="python"``, one by one in Python) and return
+a ``BatchResult`` of arrays. The rows are split over ``threads`` threads, each with work memory
+of its own; ctypes releases the GIL during every C call. Results equal solving the rows one by
+one with ``solve_ik`` / ``solve_fk``, whatever the thread count.
+
+The functions are pure and the model and settings pickle, so they can be handed to a process
+pool (or Dask, Ray) unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pcckit.symbolic import RobotModel
+
+from .fk import FK_SOLVERS, InputError, check_range
+from .geometry import quaternions_to_rotations, rotation_angles  # noqa: F401
+from .ik import IK_SOLVERS, IKSettings, _check_settings
+from .results import Solution
+
+MIN_ROWS_PER_THREAD = 256
+
+
+def rotations_to_quaternions(R: np.ndarray) -> np.ndarray:
+    """(N, 4) unit quaternions (w >= 0) of (N, 3, 3) rotations (Shepperd's method, vectorised)."""
+    from .geometry import rotation_to_quaternion
+
+    return np.array([rotation_to_quaternion(r) for r in R]).reshape(-1, 4)
+
+
+@dataclass
+class BatchResult:
+    """Results of a batch, one row per input row (N rows).
+
+    ``position_error`` is NaN for FK; ``orientation_error`` is NaN for position-only IK targets.
+    ``beyond_max_bending`` (FK) marks sections bent beyond their bound.
+    """
+
+    kind: str
+    solver: str
+    converged: np.ndarray          # bool (N,)
+    status: np.ndarray             # int (N,): 0 ok, 1 not converged (C status codes)
+    iterations: np.ndarray         # int (N,)
+    restarts: np.ndarray           # int (N,)
+    u: np.ndarray                  # (N, 2n) bending vectors
+    position_error: np.ndarray     # (N,) m
+    orientation_error: np.ndarray  # (N,) rad
+    residual: np.ndarray           # (N,)
+    tendon_lengths: np.ndarray     # (N, M) m
+    tip_position: np.ndarray       # (N, 3) m
+    tip_rotation: np.ndarray       # (N, 3, 3)
+    messages: list = field(default_factory=list)
+    beyond_max_bending: np.ndarray | None = None  # bool (N, n), FK
+
+    def __len__(self) -> int:
+        return len(self.converged)
+
+    @property
+    def sections(self) -> np.ndarray:
+        """(N, n, 2): (alpha >= 0, beta) of every section."""
+        uu = self.u.reshape(len(self), -1, 2)
+        alpha = np.hypot(uu[..., 0], uu[..., 1])
+        beta = np.where(alpha > 0, np.arctan2(uu[..., 0], uu[..., 1]), 0.0)
+        return np.stack([alpha, beta], axis=-1)
+
+    @property
+    def tip_quaternion(self) -> np.ndarray:
+        return rotations_to_quaternions(self.tip_rotation)
+
+    def solution(self, i: int) -> Solution:
+        """Row i as a Solution (the object solve_ik / solve_fk return)."""
+        extra = {}
+        if self.beyond_max_bending is not None:
+            extra["beyond_max_bending"] = [int(k) + 1 for k in np.nonzero(self.beyond_max_bending[i])[0]]
+        perr, oerr = float(self.position_error[i]), float(self.orientation_error[i])
+        return Solution(kind=self.kind, solver=self.solver, converged=bool(self.converged[i]),
+                        iterations=int(self.iterations[i]), u=self.u[i].copy(),
+                        position_error=None if math.isnan(perr) else perr,
+                        orientation_error=None if math.isnan(oerr) else oerr,
+                        tendon_lengths=self.tendon_lengths[i].copy(), tip_position=self.tip_position[i].copy(),
+                        tip_rotation=self.tip_rotation[i].copy(), residual=float(self.residual[i]),
+                        restarts=int(self.restarts[i]), message=self.messages[i], extra=extra)
+
+
+def _rows(a, width: int, what: str) -> np.ndarray:
+    try:
+        arr = np.asarray(a, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be numbers") from None
+    if arr.ndim == 1 and arr.size == width:
+        arr = arr[None, :]
+    arr = arr.reshape(len(arr), -1) if arr.ndim > 2 else arr
+    if arr.ndim != 2 or arr.shape[1] != width:
+        raise InputError(f"{what} must have shape (N, {width}), got {np.shape(a)}")
+    bad = ~np.all(np.isfinite(arr), axis=1)
+    if bad.any():
+        raise InputError(f"{what} row {int(np.argmax(bad))}: NaN or infinity")
+    try:
+        check_range(arr, what)
+    except InputError:
+        row = int(np.argmax(np.any(np.abs(arr) > 1e6, axis=1)))
+        raise InputError(f"{what} row {row}: values must be at most 1e+06 in magnitude") from None
+    return np.ascontiguousarray(arr)
+
+
+def _split(n: int, threads: int | None) -> list[slice]:
+    if threads is None:
+        threads = os.cpu_count() or 1
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise InputError(f"threads must be a positive integer, got {threads!r}")
+    k = max(1, min(threads, n // MIN_ROWS_PER_THREAD))
+    edges = np.linspace(0, n, k + 1).astype(int)
+    return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def _parallel(fn, parts):
+    if len(parts) == 1:
+        return [fn(parts[0])]
+    with ThreadPoolExecutor(len(parts)) as ex:
+        return list(ex.map(fn, parts))
+
+
+def solve_ik_batch(model: RobotModel, positions, quaternions=None, backend: str = "c", threads: int | None = None,
+                   settings: IKSettings = IKSettings(), solver: str = "lm", start=None) -> BatchResult:
+    """IK for N targets: ``positions`` (N, 3) m, ``quaternions`` (N, 4) (w, x, y, z) or None for
+    position-only targets; each from ``start`` (straight when None)."""
+    if solver not in IK_SOLVERS or (backend == "c" and solver == "ipopt"):
+        raise InputError(f"solver {solver!r} is not available on the {backend} backend")
+    _check_settings(settings)
+    P = _rows(positions, 3, "positions")
+    Rd = None
+    if quaternions is not None:
+        Q = _rows(quaternions, 4, "quaternions")
+        if len(Q) != len(P):
+            raise InputError(f"{len(P)} positions but {len(Q)} quaternions")
+        zero = np.linalg.norm(Q, axis=1) < 1e-12
+        if zero.any():
+            raise InputError(f"quaternions row {int(np.argmax(zero))}: quaternion has zero length")
+        Rd = quaternions_to_rotations(Q)
+    u0 = None
+    if start is not None:
+        u0 = _rows(start, model.n_config, "start")[0]
+    if backend == "python":
+        from .ik import Target, solve_ik
+
+        sols = [solve_ik(model, Target(P[i], None if Rd is None else Rd[i]), solver, u0, settings) for i in range(len(P))]
+        return _from_solutions("ik", solver, sols, model)
+    if backend != "c":
+        raise InputError(f"unknown backend '{backend}' (expected python or c)")
+    from .clib import load
+
+    lib = load(model, "double")
+    return lib.solve_ik_arrays(P, Rd, u0, solver, settings, _split(len(P), threads))
+
+
+def solve_fk_batch(model: RobotModel, imu, backend: str = "c", threads: int | None = None, solver: str = "exact",
+                   tol: float = 1e-12) -> BatchResult:
+    """FK for N readings: ``imu`` (N, n, 2) or (N, 2n) roll and pitch of every end disk, rad."""
+    if solver not in FK_SOLVERS:
+        raise InputError(f"unknown FK solver '{solver}' (expected one of: {', '.join(FK_SOLVERS)})")
+    if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0):
+        raise InputError(f"tol must be a positive number, got {tol!r}")
+    A = _rows(imu, model.n_config, "imu")
+    if backend == "python":
+        from .fk import solve_fk
+
+        return _from_solutions("fk", solver, [solve_fk(model, a, solver, tol) for a in A], model)
+    if backend != "c":
+        raise InputError(f"unknown backend '{backend}' (expected python or c)")
+    from .clib import load
+
+    return load(model, "double").solve_fk_arrays(A, solver, tol, _split(len(A), threads))
+
+
+def _from_solutions(kind, solver, sols, model) -> BatchResult:
+    n = len(sols)
+    nan = float("nan")
+    res = BatchResult(
+        kind=kind, solver=sols[0].solver if sols else solver,
+        converged=np.array([s.converged for s in sols], bool), status=np.array([0 if s.converged else 1 for s in sols]),
+        iterations=np.array([s.iterations for s in sols], int), restarts=np.array([s.restarts for s in sols], int),
+        u=np.array([s.u for s in sols]).reshape(n, model.n_config),
+        position_error=np.array([nan if s.position_error is None else s.position_error for s in sols]),
+        orientation_error=np.array([nan if s.orientation_error is None else s.orientation_error for s in sols]),
+        residual=np.array([s.residual for s in sols]),
+        tendon_lengths=np.array([s.tendon_lengths for s in sols]).reshape(n, model.n_tendons),
+        tip_position=np.array([s.tip_position for s in sols]).reshape(n, 3),
+        tip_rotation=np.array([s.tip_rotation for s in sols]).reshape(n, 3, 3),
+        messages=[s.message for s in sols])
+    if kind == "fk":
+        res.beyond_max_bending = np.zeros((n, model.n_sections), bool)
+        for i, s in enumerate(sols):
+            for k in s.extra.get("beyond_max_bending", []):
+                res.beyond_max_bending[i, k - 1] = True
+    return res
+
+
+__all__ = ["BatchResult", "solve_fk_batch", "solve_ik_batch"]

@@ -1,0 +1,105 @@
+"""Batch API: numpy in and out, equal to one-by-one solves on any thread count, picklable for
+process pools, bad input refused."""
+
+import pickle
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pytest
+
+from pcckit.runtime import IKSettings, InputError, Target, solve_fk, solve_fk_batch, solve_ik, solve_ik_batch
+from pcckit.runtime.geometry import rotation_to_quaternion, to_bending
+from pcckit.symbolic import load_model
+
+from conftest import arr
+
+
+def targets(fns, n, seed=0, near_straight=0.2):
+    rng = np.random.default_rng(seed)
+    us, P, Q = [], [], []
+    for k in range(n):
+        a = np.pi / 2 * np.sqrt(rng.uniform(0, 1, 3)) if rng.uniform() > near_straight else rng.uniform(0, 1e-3, 3)
+        u = to_bending(np.column_stack([a, rng.uniform(-np.pi, np.pi, 3)]))
+        p, R = fns.tip_pose(u)
+        us.append(u)
+        P.append(arr(p).ravel())
+        Q.append(rotation_to_quaternion(arr(R)))
+    return np.array(us), np.array(P), np.array(Q)
+
+
+def test_ik_batch_equals_one_by_one_on_any_thread_count(model, fns):
+    _, P, Q = targets(fns, 600)
+    ref = [solve_ik(model, Target.from_values(p, q), backend="c") for p, q in zip(P, Q)]
+    for threads in (1, 2, 3):
+        res = solve_ik_batch(model, P, Q, threads=threads)
+        assert len(res) == 600 and res.u.shape == (600, 6) and res.sections.shape == (600, 3, 2)
+        for i, s in enumerate(ref):
+            assert res.converged[i] == s.converged and res.iterations[i] == s.iterations
+            np.testing.assert_array_equal(res.u[i], s.u)
+            assert res.position_error[i] == s.position_error and res.orientation_error[i] == s.orientation_error
+            assert res.solution(i).to_json() == s.to_json()
+    assert res.converged.mean() >= 0.999
+    # independent check: the reported tip pose is the forward kinematics of the configuration
+    for i in range(0, 600, 37):
+        p, R = fns.tip_pose(res.u[i])
+        np.testing.assert_allclose(res.tip_position[i], arr(p).ravel(), atol=1e-14)
+        np.testing.assert_allclose(res.tip_rotation[i], arr(R), atol=1e-14)
+        np.testing.assert_allclose(res.tendon_lengths[i], arr(fns.tendon_lengths(res.u[i])[0]).ravel(), atol=1e-14)
+    np.testing.assert_allclose(res.position_error, np.linalg.norm(res.tip_position - P, axis=1), rtol=0, atol=0)
+
+
+def test_position_only_batch_and_python_backend(model, fns):
+    _, P, Q = targets(fns, 40, seed=1)
+    c = solve_ik_batch(model, P, threads=2)
+    py = solve_ik_batch(model, P, backend="python")
+    assert c.converged.all() and py.converged.all() and np.isnan(c.orientation_error).all()
+    assert np.all(c.position_error <= 1e-9) and np.all(py.position_error <= 1e-9)
+    pose = solve_ik_batch(model, P[:10], Q[:10], backend="python")
+    np.testing.assert_allclose(pose.u, solve_ik_batch(model, P[:10], Q[:10]).u, atol=1e-10)
+
+
+def test_fk_batch_equals_one_by_one(model, fns):
+    us, _, _ = targets(fns, 500, seed=2)
+    imu = np.array([arr(fns.imu_roll_pitch(u)).reshape(3, 2) for u in us])
+    res = solve_fk_batch(model, imu, threads=2)
+    for i in range(0, 500, 7):
+        s = solve_fk(model, imu[i], backend="c")
+        np.testing.assert_array_equal(res.u[i], s.u)
+        assert res.solution(i).to_json() == s.to_json()
+    assert res.converged.all() and not res.beyond_max_bending.any()
+    np.testing.assert_allclose(res.u, us, atol=1e-9)
+    py = solve_fk_batch(model, imu[:20], backend="python")
+    np.testing.assert_allclose(py.u, res.u[:20], atol=1e-10)
+
+
+def test_bad_batches_are_refused(model):
+    P = np.tile([0.1, 0.05, 0.3], (5, 1))
+    for bad, msg in [(np.zeros((5, 2)), "shape"), (np.where(np.eye(5, 3) > 0, np.nan, P), "row 0"),
+                     (P * [1, 1, 1e7], "row 0"), ("abc", "numbers")]:
+        with pytest.raises(InputError, match=msg):
+            solve_ik_batch(model, bad)
+    with pytest.raises(InputError, match="4 quaternions"):
+        solve_ik_batch(model, P, np.tile([1.0, 0, 0, 0], (4, 1)))
+    with pytest.raises(InputError, match="zero length"):
+        solve_ik_batch(model, P, np.zeros((5, 4)))
+    with pytest.raises(InputError, match="threads"):
+        solve_ik_batch(model, P, threads=0)
+    with pytest.raises(InputError, match="shape"):
+        solve_fk_batch(model, np.zeros((3, 4)))
+    assert len(solve_ik_batch(model, np.zeros((0, 3)))) == 0
+
+
+def _solve_chunk(args):
+    model, P, Q, settings = args
+    return solve_ik_batch(model, P, Q, settings=settings, threads=1)
+
+
+def test_model_settings_and_results_pickle_for_process_pools(model, fns):
+    _, P, Q = targets(fns, 64, seed=3)
+    settings = IKSettings(position_tol=1e-8)
+    assert pickle.loads(pickle.dumps(model)) == model and pickle.loads(pickle.dumps(settings)) == settings
+    local = solve_ik_batch(model, P, Q, settings=settings)
+    with ProcessPoolExecutor(2) as ex:
+        parts = list(ex.map(_solve_chunk, [(model, P[:32], Q[:32], settings), (model, P[32:], Q[32:], settings)]))
+    np.testing.assert_array_equal(np.vstack([parts[0].u, parts[1].u]), local.u)
+    assert pickle.loads(pickle.dumps(local)).converged.tolist() == local.converged.tolist()
