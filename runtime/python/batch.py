@@ -22,18 +22,11 @@ import numpy as np
 from pcckit.symbolic import RobotModel
 
 from .fk import FK_SOLVERS, InputError, check_range
-from .geometry import quaternions_to_rotations, rotation_angles  # noqa: F401
+from .geometry import quaternions_to_rotations, rotation_angles, rotations_to_quaternions  # noqa: F401
 from .ik import IK_SOLVERS, IKSettings, _check_settings
 from .results import Solution
 
 MIN_ROWS_PER_THREAD = 256
-
-
-def rotations_to_quaternions(R: np.ndarray) -> np.ndarray:
-    """(N, 4) unit quaternions (w >= 0) of (N, 3, 3) rotations (Shepperd's method, vectorised)."""
-    from .geometry import rotation_to_quaternion
-
-    return np.array([rotation_to_quaternion(r) for r in R]).reshape(-1, 4)
 
 
 @dataclass
@@ -75,6 +68,32 @@ class BatchResult:
     def tip_quaternion(self) -> np.ndarray:
         return rotations_to_quaternions(self.tip_rotation)
 
+    def records(self, lines=None) -> list[dict]:
+        """Every row as the JSON object of docs/json-schema.md (what Solution.to_json gives), with
+        ``"line"`` added when ``lines`` are given."""
+        n = len(self)
+        sections = self.sections.tolist()
+        quats = self.tip_quaternion.tolist()
+        pos, lengths = self.tip_position.tolist(), self.tendon_lengths.tolist()
+        perr, oerr, res = (_nullable(x) for x in (self.position_error, self.orientation_error, self.residual))
+        conv, iters, rest = self.converged.tolist(), self.iterations.tolist(), self.restarts.tolist()
+        beyond = None if self.beyond_max_bending is None else [
+            [k + 1 for k, b in enumerate(row) if b] for row in self.beyond_max_bending.tolist()]
+        out = []
+        for i in range(n):
+            rec = {"kind": self.kind, "solver": self.solver, "converged": conv[i], "iterations": iters[i],
+                   "restarts": rest[i], "position_error": perr[i], "orientation_error": oerr[i],
+                   "sections": [{"alpha": a, "beta": b} for a, b in sections[i]], "tendon_lengths": lengths[i],
+                   "tip": {"position": pos[i], "quaternion": quats[i]}, "residual": res[i]}
+            if self.messages[i]:
+                rec["message"] = self.messages[i]
+            if beyond is not None:
+                rec["beyond_max_bending"] = beyond[i]
+            if lines is not None:
+                rec["line"] = lines[i]
+            out.append(rec)
+        return out
+
     def solution(self, i: int) -> Solution:
         """Row i as a Solution (the object solve_ik / solve_fk return)."""
         extra = {}
@@ -88,6 +107,11 @@ class BatchResult:
                         tendon_lengths=self.tendon_lengths[i].copy(), tip_position=self.tip_position[i].copy(),
                         tip_rotation=self.tip_rotation[i].copy(), residual=float(self.residual[i]),
                         restarts=int(self.restarts[i]), message=self.messages[i], extra=extra)
+
+
+def _nullable(a: np.ndarray) -> list:
+    """Floats, with None for NaN and infinities (JSON null)."""
+    return [x if math.isfinite(x) else None for x in a.tolist()]
 
 
 def _rows(a, width: int, what: str) -> np.ndarray:

@@ -21,9 +21,14 @@ import orjson
 from pcckit.symbolic import ModelError, RobotModel, load_model
 
 from .cbuild import BuildError
-from .fk import FK_SOLVERS, InputError, check_imu, mean_direction, solve_fk
+from .fk import FK_SOLVERS, InputError, check_imu_values, mean_direction, solve_fk
 from .geometry import gravity_from_roll_pitch
-from .ik import IK_SOLVERS, Target, solve_ik
+from .ik import IK_SOLVERS, Target, check_target_values, solve_ik
+
+def _dumps(obj) -> str:
+    """One JSON object, compact (orjson; NaN and infinities become null)."""
+    return orjson.dumps(obj, option=orjson.OPT_SERIALIZE_NUMPY).decode()
+
 
 BLANK = object()  # a blank batch line: answered with {"line": N, "skipped": "blank line"}
 
@@ -46,59 +51,80 @@ def _fmt(x) -> str:
 
 
 def _print_solution(sol, out=None):
-    out = out or sys.stdout
-    status = "converged" if sol.converged else "NOT converged"
-    print(f"{sol.kind.upper()} ({sol.solver}): {status} after {sol.iterations} iterations"
-          + (f", {sol.restarts} restarts" if sol.restarts else ""), file=out)
-    if sol.kind == "ik":
-        print(f"  position error    {_fmt(sol.position_error)} m", file=out)
-        if sol.orientation_error is not None:
-            print(f"  orientation error {_fmt(sol.orientation_error)} rad", file=out)
+    _print_record(sol.to_json(), out or sys.stdout)
+
+
+def _print_record(j: dict, out) -> None:
+    """The text form of one result (its JSON object)."""
+    status = "converged" if j["converged"] else "NOT converged"
+    print(f"{j['kind'].upper()} ({j['solver']}): {status} after {j['iterations']} iterations"
+          + (f", {j['restarts']} restarts" if j["restarts"] else ""), file=out)
+    if j["kind"] == "ik":
+        print(f"  position error    {_fmt(j['position_error'])} m", file=out)
+        if j["orientation_error"] is not None:
+            print(f"  orientation error {_fmt(j['orientation_error'])} rad", file=out)
     else:
-        print(f"  residual          {_fmt(sol.residual)}", file=out)
-        print(f"  worst tilt error  {_fmt(sol.orientation_error)} rad", file=out)
+        print(f"  residual          {_fmt(j['residual'])}", file=out)
+        print(f"  worst tilt error  {_fmt(j['orientation_error'])} rad", file=out)
     print("  section   alpha [rad]   beta [rad]", file=out)
-    for i, (a, b) in enumerate(sol.sections, 1):
-        print(f"  {i:7d}  {a:12.9f}  {b:11.9f}", file=out)
-    j = sol.to_json()
+    for i, sec in enumerate(j["sections"], 1):
+        print(f"  {i:7d}  {sec['alpha']:12.9f}  {sec['beta']:11.9f}", file=out)
     print("  tip position   " + " ".join(f"{x:.9f}" for x in j["tip"]["position"]) + " m", file=out)
     print("  tip quaternion " + " ".join(f"{x:.9f}" for x in j["tip"]["quaternion"]) + " (w x y z)", file=out)
-    print("  tendon lengths " + " ".join(f"{x:.6f}" for x in sol.tendon_lengths) + " m", file=out)
-    if sol.message:
-        print(f"  note: {sol.message}", file=out)
+    print("  tendon lengths " + " ".join(f"{x:.6f}" for x in j["tendon_lengths"]) + " m", file=out)
+    if j.get("message"):
+        print(f"  note: {j['message']}", file=out)
+
+
+CHUNK = 4096  # batch lines solved per C call: memory stays flat on files of any length
 
 
 def _batch_lines(path: str):
-    """(line number, decoded object, or BLANK, or an error string) for every line of a JSONL file.
+    """(line number, decoded object, or BLANK, or an error string) for every line of a JSONL file,
+    read as a stream.
 
     Lines are split on "\n" only (a final "\n" ends the last line); every line is answered,
     blank ones included, so output line k answers input line k.
     """
     try:
-        data = Path(path).read_bytes() if path != "-" else sys.stdin.buffer.read()
+        fh = open(path, "rb") if path != "-" else sys.stdin.buffer
     except OSError as exc:
         raise UsageError(f"{path}: cannot read batch file: {exc.strerror or exc}") from None
-    lines = data.split(b"\n")
-    if lines and lines[-1] == b"":
-        lines.pop()
-    for no, raw in enumerate(lines, 1):
-        try:
-            text = raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            yield no, f"line is not valid UTF-8 (byte {exc.start + 1})"
-            continue
-        if not text.strip(" \t\r"):
-            yield no, BLANK
-            continue
-        try:
-            obj = orjson.loads(text)
-        except orjson.JSONDecodeError as exc:
-            yield no, f"bad JSON: {exc.msg} (column {exc.colno})"
-            continue
-        if not isinstance(obj, dict):
-            yield no, "expected a JSON object"
-            continue
-        yield no, obj
+    with fh if path != "-" else _nullcontext():
+        no = 0
+        while True:
+            try:
+                raw = fh.readline()
+            except OSError as exc:
+                raise UsageError(f"{path}: cannot read batch file: {exc.strerror or exc}") from None
+            if not raw:
+                return
+            no += 1
+            yield no, _decode_line(raw[:-1] if raw.endswith(b"\n") else raw)
+
+
+class _nullcontext:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def _decode_line(raw: bytes):
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        return f"line is not valid UTF-8 (byte {exc.start + 1})"
+    if not text.strip(" \t\r"):
+        return BLANK
+    try:
+        obj = orjson.loads(text)
+    except orjson.JSONDecodeError as exc:
+        return f"bad JSON: {exc.msg} (column {exc.colno})"
+    if not isinstance(obj, dict):
+        return "expected a JSON object"
+    return obj
 
 
 def _is_number(x) -> bool:
@@ -119,21 +145,31 @@ def _numbers(obj, key, where_required=True):
             raise InputError(f"missing key '{key}'")
         return None
     v = obj[key]
-    if not isinstance(v, list) or not all(_is_number(x) for x in v):
+    if type(v) is not list:
+        raise InputError(f"'{key}' must be a list of numbers")
+    kinds = set(map(type, v))
+    if kinds <= {float}:
+        return v
+    if not kinds <= {float, int}:  # bool is not a number here
         raise InputError(f"'{key}' must be a list of numbers")
     return _float_list(v, f"'{key}'")
 
 
 def _only_keys(obj, allowed):
-    unknown = set(obj) - set(allowed)
+    unknown = obj.keys() - allowed
     if unknown:
         raise InputError(f"unknown key {json.dumps(sorted(unknown)[0])} (expected {', '.join(sorted(allowed))})")
 
 
 def _target_of_line(obj) -> Target:
     """An IK batch line: {"position": [x, y, z], "quaternion": [w, x, y, z] (optional)}."""
+    return Target.from_values(*_target_values_of_line(obj))
+
+
+def _target_values_of_line(obj):
+    """The validated (position, quaternion or None) lists of an IK batch line."""
     _only_keys(obj, ("position", "quaternion"))
-    return Target.from_values(_numbers(obj, "position"), _numbers(obj, "quaternion", False))
+    return check_target_values(_numbers(obj, "position"), _numbers(obj, "quaternion", False))
 
 
 def _imu_of_line(model, obj) -> np.ndarray:
@@ -146,10 +182,11 @@ def _imu_of_line(model, obj) -> np.ndarray:
     ):
         raise InputError("'imu' must be a list of [roll, pitch] pairs")
     values = _float_list([x for pair in imu for x in pair], "'imu'")
-    rp = check_imu(model, np.array(values, dtype=float))
-    if len(rp) > 1:
+    k = check_imu_values(model, values)
+    rp = np.array(values, dtype=float).reshape(k, 2 * model.n_sections)
+    if k > 1:
         mean_direction(np.array([gravity_from_roll_pitch(r) for r in rp]), model.n_sections)
-    return rp.reshape(-1, 2 * model.n_sections)
+    return rp
 
 
 def _emit(args, no, sol) -> int:
@@ -157,7 +194,7 @@ def _emit(args, no, sol) -> int:
     rec = sol.to_json()
     rec["line"] = no
     if args.json:
-        print(json.dumps(rec), flush=True)
+        print(_dumps(rec), flush=True)
     else:
         print(f"line {no}:")
         _print_solution(sol)
@@ -166,12 +203,12 @@ def _emit(args, no, sol) -> int:
 
 def _emit_error(args, no, message) -> None:
     print(f"pcckit: error: {args.batch}:{no}: {message}", file=sys.stderr)
-    print(json.dumps({"line": no, "error": message}), flush=True)
+    print(_dumps({"line": no, "error": message}), flush=True)
 
 
 def _emit_blank(args, no) -> None:
     if args.json:
-        print(json.dumps({"line": no, "skipped": "blank line"}), flush=True)
+        print(_dumps({"line": no, "skipped": "blank line"}), flush=True)
     else:
         print(f"line {no}: skipped (blank line)")
 
@@ -198,36 +235,101 @@ def _run_batch(args, model, kind) -> int:
     return 2 if bad else (1 if failed else 0)
 
 
-def _c_batch(args, model, kind) -> int:
-    """Batch mode on the C backend: validate every line, then one C call for the whole batch."""
-    from .clib import CError
+def _chunks(iterable, size):
+    chunk = []
+    for item in iterable:
+        chunk.append(item)
+        if len(chunk) == size:
+            yield chunk
+            chunk = []
+    if chunk:
+        yield chunk
 
+
+def _c_batch(args, model, kind) -> int:
+    """Batch mode on the C backend: lines are validated and solved in chunks (one C call per kind
+    of target in a chunk), and every line answered in order."""
     if kind == "ik" and args.solver == "ipopt":
         raise UsageError("--solver ipopt has no C backend (use lm or paper-gd)")
     lib = _c_library(model)
-    items = []
-    for no, obj in _batch_lines(args.batch):
-        if obj is BLANK or isinstance(obj, str):
-            items.append((no, obj))
-            continue
-        try:
-            items.append((no, _target_of_line(obj) if kind == "ik" else _imu_of_line(model, obj)))
-        except InputError as exc:
-            items.append((no, str(exc)))
-    good = [(no, x) for no, x in items if not (x is BLANK or isinstance(x, str))]
-    solve = lib.ik_batch if kind == "ik" else lib.fk_batch
-    sols = solve([x for _, x in good], args.solver, errors="return") if good else []
-    by_line = {no: s for (no, _), s in zip(good, sols)}
+    import gc
+
+    gc.freeze()  # the long-lived objects (CasADi, numpy, the library) leave the collector's scans
     bad = failed = 0
-    for no, x in items:
-        if x is BLANK:
-            _emit_blank(args, no)
-        elif isinstance(x, str) or isinstance(by_line[no], CError):
-            bad += 1
-            _emit_error(args, no, x if isinstance(x, str) else str(by_line[no]))
-        else:
-            failed += _emit(args, no, by_line[no])
+    for chunk in _chunks(_batch_lines(args.batch), CHUNK):
+        items = []
+        for no, obj in chunk:
+            if obj is BLANK or isinstance(obj, str):
+                items.append((no, obj))
+                continue
+            try:
+                items.append((no, _target_values_of_line(obj) if kind == "ik" else _imu_of_line(model, obj)))
+            except InputError as exc:
+                items.append((no, str(exc)))
+        answers = _solve_chunk(lib, kind, args.solver, items)
+        lines_out = []
+        for no, x in items:
+            answer = answers.get(no)
+            if x is BLANK:
+                lines_out.append(_blank_text(args, no))
+            elif isinstance(x, str) or isinstance(answer, str):
+                bad += 1
+                message = x if isinstance(x, str) else answer
+                print(f"pcckit: error: {args.batch}:{no}: {message}", file=sys.stderr)
+                lines_out.append(_dumps({"line": no, "error": message}))
+            else:
+                failed += not answer["converged"]
+                lines_out.append(_dumps(answer) if args.json else _text_of_record(answer))
+        sys.stdout.write("\n".join(lines_out) + ("\n" if lines_out else ""))
+        sys.stdout.flush()
     return 2 if bad else (1 if failed else 0)
+
+
+def _solve_chunk(lib, kind, solver, items) -> dict:
+    """{line: JSON record or error string} for the valid items of one chunk."""
+    from .batch import _split
+    from .clib import STATUS
+
+    answers = {}
+    if kind == "ik":
+        from .geometry import quaternions_to_rotations
+
+        groups = [[(no, x) for no, x in items if isinstance(x, tuple) and (x[1] is not None) == pose]
+                  for pose in (True, False)]
+        for pose, group in zip((True, False), groups):
+            if group:
+                P = np.array([x[0] for _, x in group], dtype=float).reshape(-1, 3)
+                Rd = quaternions_to_rotations(np.array([x[1] for _, x in group], dtype=float)) if pose else None
+                res = lib.solve_ik_arrays(P, Rd, None, solver, parts=_split(len(P), None))
+                _collect(answers, res, [no for no, _ in group], STATUS)
+    else:
+        single = [(no, x) for no, x in items if isinstance(x, np.ndarray) and len(x) == 1]
+        if single:
+            res = lib.solve_fk_arrays(np.array([x[0] for _, x in single]), solver, parts=_split(len(single), None))
+            _collect(answers, res, [no for no, _ in single], STATUS)
+        for no, x in items:  # several readings of one configuration: a joint fit each
+            if isinstance(x, np.ndarray) and len(x) > 1:
+                sol = lib.fk_batch([x], solver, errors="return")[0]
+                answers[no] = str(sol) if not hasattr(sol, "to_json") else {**sol.to_json(), "line": no}
+    return answers
+
+
+def _collect(answers, res, lines, STATUS):
+    for no, rec, st in zip(lines, res.records(lines), res.status.tolist()):
+        answers[no] = rec if st >= 0 else f"C {res.kind.upper()}: {STATUS.get(st, st)}"
+
+
+def _blank_text(args, no) -> str:
+    return _dumps({"line": no, "skipped": "blank line"}) if args.json else f"line {no}: skipped (blank line)"
+
+
+def _text_of_record(rec) -> str:
+    import io
+
+    buf = io.StringIO()
+    print(f"line {rec['line']}:", file=buf)
+    _print_record(rec, buf)
+    return buf.getvalue().rstrip("\n")
 
 
 def cmd_ik(args) -> int:
@@ -246,7 +348,7 @@ def cmd_ik(args) -> int:
         _c_library(model)
     sol = solve_ik(model, target, solver=args.solver, backend=args.backend)
     if args.json:
-        print(json.dumps(sol.to_json()))
+        print(_dumps(sol.to_json()))
     else:
         _print_solution(sol)
     return 0 if sol.converged else 1
@@ -267,7 +369,7 @@ def cmd_fk(args) -> int:
         _c_library(model)
     sol = solve_fk(model, args.imu, solver=args.solver, backend=args.backend)
     if args.json:
-        print(json.dumps(sol.to_json()))
+        print(_dumps(sol.to_json()))
     else:
         _print_solution(sol)
     return 0 if sol.converged else 1
@@ -290,7 +392,7 @@ def cmd_check_jacobians(args) -> int:
     reports = check_jacobians(model, count=args.points, seed=args.seed, evaluators=evaluators)
     ok = all(r.ok for r in reports)
     if args.json:
-        print(json.dumps({"tolerance": TOLERANCE, "ok": ok, "functions": [r.__dict__ for r in reports]}))
+        print(_dumps({"tolerance": TOLERANCE, "ok": ok, "functions": [r.__dict__ for r in reports]}))
     else:
         print(f"Exact Jacobians vs central differences (model {model.name}), tolerance {TOLERANCE:.0e} on the relative error")
         print(f"{'function':24s} {'points':>6s} {'max abs err':>12s} {'max rel err':>12s}  result")
@@ -360,7 +462,7 @@ def cmd_simulate(args) -> int:
         plot(result, args.plot)
         metrics["plot"] = str(args.plot)
     if args.json:
-        print(json.dumps(metrics))
+        print(_dumps(metrics))
         return 0
     print(f"{args.scenario} with the {args.controller} controller ({model.name}, {metrics['duration_s']:.2f} s scored)")
     for key in ("rms_tip_error", "max_tip_error", "fk_rms_tip_error"):
@@ -418,7 +520,7 @@ def _c_library(model):
 def cmd_model_show(args) -> int:
     model = _model(args)
     if args.json:
-        print(json.dumps(model.to_dict()))
+        print(_dumps(model.to_dict()))
         return 0
     print(f"model {model.name}: {model.n_sections} sections, {model.n_tendons} tendons, "
           f"total length {model.total_length:.4f} m")

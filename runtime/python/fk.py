@@ -43,15 +43,23 @@ def _np(x) -> np.ndarray:
 def check_imu(model: RobotModel, imu) -> np.ndarray:
     """Validate (roll, pitch) per disk, one or more readings; returns a (K, N, 2) array."""
     a = np.asarray(imu, dtype=float)
-    n = 2 * model.n_sections
-    if a.size == 0 or a.size % n:
-        raise InputError(
-            f"expected {n} IMU values (roll and pitch of {model.n_sections} disks) per reading, got {a.size}"
-        )
-    if not np.all(np.isfinite(a)):
-        raise InputError("IMU values must be finite numbers (got NaN or infinity)")
-    check_range(a, "IMU values")
+    check_imu_values(model, a.ravel().tolist())
     return a.reshape(-1, model.n_sections, 2)
+
+
+def check_imu_values(model: RobotModel, values: list) -> int:
+    """Validate flat (roll, pitch) values of one or more readings; returns the reading count.
+    The one check every FK entry point (CLI lines, solve_fk, both backends) goes through."""
+    n = 2 * model.n_sections
+    if not values or len(values) % n:
+        raise InputError(
+            f"expected {n} IMU values (roll and pitch of {model.n_sections} disks) per reading, got {len(values)}"
+        )
+    if not all(map(math.isfinite, values)):
+        raise InputError("IMU values must be finite numbers (got NaN or infinity)")
+    if max(map(abs, values)) > INPUT_LIMIT:
+        raise InputError(f"IMU values must be at most {INPUT_LIMIT:g} in magnitude")
+    return len(values) // n
 
 
 def check_range(a, what: str) -> None:

@@ -48,25 +48,29 @@ def quaternions_to_rotations(q: np.ndarray) -> np.ndarray:
 
 def rotation_to_quaternion(R) -> np.ndarray:
     """Unit quaternion (w, x, y, z) with w >= 0 of a rotation matrix (Shepperd's method)."""
-    R = np.asarray(R, dtype=float)
-    tr = np.trace(R)
-    diag = [tr, R[0, 0], R[1, 1], R[2, 2]]
-    k = int(np.argmax(diag))
-    if k == 0:
-        s = 2 * math.sqrt(1 + tr)
-        q = [s / 4, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    elif k == 1:
-        s = 2 * math.sqrt(1 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [(R[2, 1] - R[1, 2]) / s, s / 4, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
-    elif k == 2:
-        s = 2 * math.sqrt(1 - R[0, 0] + R[1, 1] - R[2, 2])
-        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, s / 4, (R[1, 2] + R[2, 1]) / s]
-    else:
-        s = 2 * math.sqrt(1 - R[0, 0] - R[1, 1] + R[2, 2])
-        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, s / 4]
-    q = np.array(q)
-    q /= np.linalg.norm(q)
-    return q if q[0] >= 0 else -q
+    return rotations_to_quaternions(np.asarray(R, dtype=float).reshape(1, 3, 3))[0]
+
+
+def rotations_to_quaternions(R: np.ndarray) -> np.ndarray:
+    """(N, 4) unit quaternions (w >= 0) of (N, 3, 3) rotations, Shepperd's method (the largest of
+    the trace and the diagonal picks the stable formula), vectorised."""
+    R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
+    tr = R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2]
+    k = np.argmax(np.stack([tr, R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]], axis=1), axis=1)
+    d21, d02, d10 = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
+    s01, s02, s12 = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = 2 * np.sqrt(np.maximum(np.select(
+            [k == 0, k == 1, k == 2],
+            [1 + tr, 1 + R[:, 0, 0] - R[:, 1, 1] - R[:, 2, 2], 1 - R[:, 0, 0] + R[:, 1, 1] - R[:, 2, 2]],
+            1 - R[:, 0, 0] - R[:, 1, 1] + R[:, 2, 2]), 0.0))
+        q = np.select([(k == 0)[:, None], (k == 1)[:, None], (k == 2)[:, None]], [
+            np.stack([s / 4, d21 / s, d02 / s, d10 / s], axis=1),
+            np.stack([d21 / s, s / 4, s01 / s, s02 / s], axis=1),
+            np.stack([d02 / s, s01 / s, s / 4, s12 / s], axis=1)],
+            np.stack([d10 / s, s02 / s, s12 / s, s / 4], axis=1))
+    q = q / np.sqrt(np.sum(q * q, axis=1))[:, None]
+    return np.where(q[:, :1] >= 0, q, -q)
 
 
 def rotation_angle_between(Ra, Rb) -> float:

@@ -22,6 +22,7 @@ import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.functions import ik_start_table
+from pcckit.symbolic.limits import INPUT_LIMIT
 
 from .fk import InputError, check_range
 from .geometry import paper_to_alpha_beta, quaternion_to_rotation, rotation_angle_between, to_bending
@@ -54,25 +55,33 @@ class Target:
 
     @classmethod
     def from_values(cls, position, quaternion=None) -> "Target":
-        p = np.asarray(position, dtype=float).ravel()
-        if p.size != 3:
-            raise InputError(f"expected 3 position values (x y z), got {p.size}")
-        if not np.all(np.isfinite(p)):
-            raise InputError("position must be finite numbers (got NaN or infinity)")
-        check_range(p, "position values (m)")
-        if quaternion is None:
-            return cls(p, None)
-        q = np.asarray(quaternion, dtype=float).ravel()
-        if q.size != 4:
-            raise InputError(f"expected 4 quaternion values (w x y z), got {q.size}")
-        if not np.all(np.isfinite(q)):
-            raise InputError("quaternion must be finite numbers (got NaN or infinity)")
-        check_range(q, "quaternion values")
-        try:
-            R = quaternion_to_rotation(q)
-        except ValueError as exc:
-            raise InputError(str(exc)) from None
-        return cls(p, R)
+        p, q = check_target_values(np.asarray(position, dtype=float).ravel().tolist(),
+                                   None if quaternion is None else np.asarray(quaternion, dtype=float).ravel().tolist())
+        if q is None:
+            return cls(np.array(p), None)
+        return cls(np.array(p), quaternion_to_rotation(q))
+
+
+def check_target_values(position: list, quaternion: list | None):
+    """Validate a target's position (3 floats, m) and quaternion (4 floats or None); returns them.
+    The one check every IK entry point (CLI lines, Target.from_values, both backends) goes through."""
+    if len(position) != 3:
+        raise InputError(f"expected 3 position values (x y z), got {len(position)}")
+    if not all(map(math.isfinite, position)):
+        raise InputError("position must be finite numbers (got NaN or infinity)")
+    if max(map(abs, position)) > INPUT_LIMIT:
+        raise InputError(f"position values (m) must be at most {INPUT_LIMIT:g} in magnitude")
+    if quaternion is None:
+        return position, None
+    if len(quaternion) != 4:
+        raise InputError(f"expected 4 quaternion values (w x y z), got {len(quaternion)}")
+    if not all(map(math.isfinite, quaternion)):
+        raise InputError("quaternion must be finite numbers (got NaN or infinity)")
+    if max(map(abs, quaternion)) > INPUT_LIMIT:
+        raise InputError(f"quaternion values must be at most {INPUT_LIMIT:g} in magnitude")
+    if math.hypot(*quaternion) < 1e-12:
+        raise InputError("quaternion has zero length")
+    return position, quaternion
 
 
 def _np(x):

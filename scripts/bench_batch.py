@@ -1,0 +1,159 @@
+#!/usr/bin/env python3
+"""Benchmark: batch solving through the numpy API and the CLI, on the shipped robot.
+
+In one run, side by side (medians of --repeats runs; the machine is shared):
+- solve_ik_batch / solve_fk_batch (C backend) on 1 and 2 threads: targets per second and the ratio;
+- `pcckit ik --batch` / `pcckit fk --batch` (C backend, JSON out) end to end, start-up excluded:
+  (N - 1) / (time of N lines - time of 1 line);
+- peak memory (max RSS) of `pcckit ik --batch` on N and 10 N lines (streaming keeps it flat);
+- near-straight targets (every alpha_i uniform in [0, 1e-3]): success, trial steps, both backends.
+
+    python scripts/bench_batch.py [--n 100000] [--repeats 3] [--out docs/bench/batch.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_kinematics import SUCCESS_TOL, random_configs  # noqa: E402
+
+from pcckit.runtime import solve_fk_batch, solve_ik_batch  # noqa: E402
+from pcckit.runtime.geometry import rotations_to_quaternions  # noqa: E402
+from pcckit.symbolic import load_model, model_functions  # noqa: E402
+
+
+def poses(model, U):
+    fns = model_functions(model)
+    n = len(U)
+    p, R = fns.tip_pose.map(n)(U.T)
+    return np.asarray(p).T, np.asarray(R).reshape(3, n, 3).transpose(1, 0, 2)
+
+
+def median_time(fn, repeats):
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
+
+
+def cli_time(args, repeats):
+    """Median wall time and peak RSS (KB) of a pcckit command."""
+    times, rss = [], 0
+    for _ in range(repeats):
+        t = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", *args], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+        times.append(time.perf_counter() - t)
+        if proc.returncode not in (0, 1):
+            raise SystemExit(f"pcckit {' '.join(args)} failed with {proc.returncode}")
+        rss = max(rss, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
+    return float(np.median(times)), rss
+
+
+def child_peak_rss(args) -> int:
+    """Peak RSS (KB) of one run, measured by GNU time (getrusage of children is a running maximum)."""
+    out = subprocess.run(["/usr/bin/time", "-f", "%M", sys.executable, "-m", "pcckit.runtime.cli", *args],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    return int(out.stderr.strip().splitlines()[-1])
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, default=100000)
+    ap.add_argument("--near-n", type=int, default=10000)
+    ap.add_argument("--near-python-n", type=int, default=1000)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args()
+    model = load_model()
+    rng = np.random.default_rng(2026)
+    U = random_configs(model, args.n, rng)
+    P, R = poses(model, U)
+    Q = rotations_to_quaternions(R)
+    imu = np.asarray(model_functions(model).imu_roll_pitch.map(args.n)(U.T)).T.reshape(args.n, -1)
+    solve_ik_batch(model, P[:10], Q[:10])  # build and load the library outside the timings
+
+    rows = {}
+    for kind, fn in (("ik", lambda t: solve_ik_batch(model, P, Q, threads=t)),
+                     ("fk", lambda t: solve_fk_batch(model, imu, threads=t))):
+        t1 = median_time(lambda: fn(1), args.repeats)
+        t2 = median_time(lambda: fn(2), args.repeats)
+        rows[f"{kind}_batch_api"] = {"targets": args.n, "per_s_1_thread": args.n / t1, "per_s_2_threads": args.n / t2,
+                                     "speedup_2_threads": t1 / t2}
+    res = solve_ik_batch(model, P, Q)
+    ok = (res.position_error <= SUCCESS_TOL) & (res.orientation_error <= SUCCESS_TOL)
+    rows["ik_batch_api"].update(success_rate=float(ok.mean()), converged_rate=float(res.converged.mean()),
+                                iterations_median=float(np.median(res.iterations)),
+                                iterations_p99=float(np.percentile(res.iterations, 99)))
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        ik_lines = [json.dumps({"position": p.tolist(), "quaternion": q.tolist()}) for p, q in zip(P, Q)]
+        fk_lines = [json.dumps({"imu": a.reshape(-1, 2).tolist()}) for a in imu]
+        for kind, lines in (("ik", ik_lines), ("fk", fk_lines)):
+            big, one = tmp / f"{kind}.jsonl", tmp / f"{kind}1.jsonl"
+            big.write_text("\n".join(lines) + "\n")
+            one.write_text(lines[0] + "\n")
+            t_one, _ = cli_time([kind, "--batch", str(one), "--json", "--backend", "c"], args.repeats)
+            t_big, _ = cli_time([kind, "--batch", str(big), "--json", "--backend", "c"], args.repeats)
+            rows[f"{kind}_cli"] = {"lines": args.n, "seconds": t_big, "startup_seconds": t_one,
+                                   "lines_per_s": (args.n - 1) / (t_big - t_one)}
+        ten = tmp / "ik10.jsonl"
+        with open(ten, "w") as fh:
+            for _ in range(10):
+                fh.write("\n".join(ik_lines) + "\n")
+        rss_n = child_peak_rss(["ik", "--batch", str(tmp / "ik.jsonl"), "--json", "--backend", "c"])
+        rss_10n = child_peak_rss(["ik", "--batch", str(ten), "--json", "--backend", "c"])
+        rows["ik_cli_memory"] = {"lines": [args.n, 10 * args.n], "peak_rss_kb": [rss_n, rss_10n],
+                                 "extra_kb_per_line_beyond_n": (rss_10n - rss_n) / (9 * args.n)}
+
+    # near-straight targets: every alpha_i uniform in [0, 1e-3]
+    k = model.n_sections
+    alpha = rng.uniform(0, 1e-3, (args.near_n, k))
+    beta = rng.uniform(-math.pi, math.pi, (args.near_n, k))
+    Un = np.stack([alpha * np.sin(beta), alpha * np.cos(beta)], axis=2).reshape(args.near_n, -1)
+    Pn, Rn = poses(model, Un)
+    Qn = rotations_to_quaternions(Rn)
+    for backend, n in (("c", args.near_n), ("python", args.near_python_n)):
+        r = solve_ik_batch(model, Pn[:n], Qn[:n], backend=backend)
+        rows[f"near_straight_{backend}"] = {"targets": n, "converged_rate": float(r.converged.mean()),
+                                            "iterations_median": float(np.median(r.iterations)),
+                                            "iterations_p99": float(np.percentile(r.iterations, 99)),
+                                            "iterations_max": int(r.iterations.max())}
+
+    print("| measurement | result |\n|---|---|")
+    for kind in ("ik", "fk"):
+        b = rows[f"{kind}_batch_api"]
+        print(f"| {kind.upper()} batch API, {b['targets']} targets | {b['per_s_1_thread']:,.0f}/s on 1 thread, "
+              f"{b['per_s_2_threads']:,.0f}/s on 2 ({b['speedup_2_threads']:.2f}x) |")
+    for kind in ("ik", "fk"):
+        c = rows[f"{kind}_cli"]
+        print(f"| `pcckit {kind} --batch --backend c --json`, {c['lines']} lines | {c['lines_per_s']:,.0f} lines/s "
+              f"(start-up {c['startup_seconds']:.2f} s excluded) |")
+    mem = rows["ik_cli_memory"]
+    print(f"| peak RSS of `pcckit ik --batch` on {mem['lines'][0]:,} / {mem['lines'][1]:,} lines | "
+          f"{mem['peak_rss_kb'][0] / 1024:.0f} / {mem['peak_rss_kb'][1] / 1024:.0f} MB |")
+    for backend in ("c", "python"):
+        r = rows[f"near_straight_{backend}"]
+        print(f"| near straight (alpha_i in [0, 1e-3]), {backend}, {r['targets']} targets | converged "
+              f"{100 * r['converged_rate']:.2f} %, trial steps median {r['iterations_median']:.0f}, "
+              f"p99 {r['iterations_p99']:.0f}, max {r['iterations_max']} |")
+    if args.out:
+        args.out.write_text(json.dumps(rows, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
