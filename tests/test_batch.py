@@ -39,6 +39,7 @@ def test_ik_batch_equals_one_by_one_on_any_thread_count(model, fns):
             assert res.position_error[i] == s.position_error and res.orientation_error[i] == s.orientation_error
             assert res.solution(i).to_json() == s.to_json()
     assert res.converged.mean() >= 0.999
+    assert res.records() == [res.solution(i).to_json() for i in range(len(res))]  # the CLI's JSON objects
     # independent check: the reported tip pose is the forward kinematics of the configuration
     for i in range(0, 600, 37):
         p, R = fns.tip_pose(res.u[i])
@@ -67,6 +68,7 @@ def test_fk_batch_equals_one_by_one(model, fns):
         np.testing.assert_array_equal(res.u[i], s.u)
         assert res.solution(i).to_json() == s.to_json()
     assert res.converged.all() and not res.beyond_max_bending.any()
+    assert res.records(list(range(1, 501))) == [{**res.solution(i).to_json(), "line": i + 1} for i in range(500)]
     np.testing.assert_allclose(res.u, us, atol=1e-9)
     py = solve_fk_batch(model, imu[:20], backend="python")
     np.testing.assert_allclose(py.u, res.u[:20], atol=1e-10)
