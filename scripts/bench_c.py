@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_kinematics import SUCCESS_TOL, random_configs  # noqa: E402
+from bench_kinematics import SUCCESS_TOL, near_straight_configs, random_configs  # noqa: E402
 
 from pcckit.runtime.clib import load  # noqa: E402
 from pcckit.runtime.ik import Target, solve_ik  # noqa: E402
@@ -44,26 +44,39 @@ def main():
     ap.add_argument("--n", type=int, default=10000)
     ap.add_argument("--ipopt-n", type=int, default=300)
     ap.add_argument("--paper-n", type=int, default=300)
+    ap.add_argument("--near-n", type=int, default=10000, help="near-straight targets (alpha_i in [0, 1e-3])")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out")
     args = ap.parse_args()
 
     model = load_model()
     fns = model_functions(model)
-    configs = random_configs(model, args.n, np.random.default_rng(args.seed))
-    lines, targets = [str(args.n)], []
-    for u in configs:
-        p, R = fns.tip_pose(u)
-        p, R = np.asarray(p, float).ravel(), np.asarray(R, float)
-        rp = np.asarray(fns.imu_roll_pitch(u), float).ravel()
-        targets.append(Target(p, R))
-        lines.append(" ".join(repr(float(x)) for x in np.concatenate([p, R.ravel(order="F"), rp])))
-    data = "\n".join(lines) + "\n"
+    targets = []
+
+    def bench_input(configs, keep):
+        lines = [str(len(configs))]
+        for u in configs:
+            p, R = fns.tip_pose(u)
+            p, R = np.asarray(p, float).ravel(), np.asarray(R, float)
+            rp = np.asarray(fns.imu_roll_pitch(u), float).ravel()
+            if keep:
+                targets.append(Target(p, R))
+            lines.append(" ".join(repr(float(x)) for x in np.concatenate([p, R.ravel(order="F"), rp])))
+        return "\n".join(lines) + "\n"
+
+    data = bench_input(random_configs(model, args.n, np.random.default_rng(args.seed)), True)
+    near_data = bench_input(near_straight_configs(model, args.near_n, np.random.default_rng(args.seed + 1)), False)
 
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
         for precision in ("double", "float"):
             exe = build(Path(tmp), precision)
+            out = subprocess.run([str(exe)], input=near_data, capture_output=True, text=True, check=True).stdout
+            a = np.array([[float(x) for x in line.split()] for line in out.splitlines()])
+            rows[f"{precision}, near straight"] = {
+                "targets": len(a), "ik_converged_rate": float(np.mean(a[:, 0] == 0)),
+                "ik_iterations_median": float(np.median(a[:, 1])), "ik_iterations_p99": float(np.percentile(a[:, 1], 99)),
+                "ik_time_median_us": float(np.median(a[:, 2]) / 1e3)}
             out = subprocess.run([str(exe), "repeat"], input=data, capture_output=True, text=True, check=True).stdout
             a = np.array([[float(x) for x in line.split()] for line in out.splitlines()])
             tol_p, tol_o = (SUCCESS_TOL, SUCCESS_TOL) if precision == "double" else (2e-6, 2e-5)
@@ -109,6 +122,10 @@ def main():
     print("| solver | targets | IK success | iterations median / p99 | IK time median / p99 | FK time median / p99 |")
     print("|---|---|---|---|---|---|")
     for prec, r in rows.items():
+        if "near" in prec:
+            print(f"| C LM ({prec}) | {r['targets']} | {r['ik_converged_rate']:.2%} converged | "
+                  f"{r['ik_iterations_median']:.0f} / {r['ik_iterations_p99']:.0f} | {r['ik_time_median_us']:.2f} us | |")
+            continue
         print(f"| C LM ({prec}) | {r['targets']} | {r['ik_success_rate']:.2%} | {r['ik_iterations_median']:.0f} / "
               f"{r['ik_iterations_p99']:.0f} | {r['ik_time_median_us']:.2f} / {r['ik_time_p99_us']:.1f} us | "
               f"{r['fk_time_median_us']:.3f} / {r['fk_time_p99_us']:.3f} us |")

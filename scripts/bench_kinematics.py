@@ -37,6 +37,14 @@ def random_configs(model, n, rng, near_straight=0.1):
     return np.array([to_bending(np.column_stack([a, b])) for a, b in zip(alpha, beta)])
 
 
+def near_straight_configs(model, n, rng, alpha_max=1e-3):
+    """Configurations with every alpha_i uniform in [0, alpha_max] (near the singular straight pose)."""
+    k = model.n_sections
+    alpha = rng.uniform(0, alpha_max, (n, k))
+    beta = rng.uniform(-math.pi, math.pi, (n, k))
+    return np.array([to_bending(np.column_stack([a, b])) for a, b in zip(alpha, beta)])
+
+
 def summarise(name, sols, seconds):
     ok = np.array([s.position_error <= SUCCESS_TOL and (s.orientation_error or 0.0) <= SUCCESS_TOL for s in sols])
     it = np.array([s.iterations for s in sols])
@@ -66,6 +74,7 @@ def main():
     ap.add_argument("--ipopt-n", type=int, default=None, help="IPOPT on the first N targets (default: all)")
     ap.add_argument("--paper-n", type=int, default=None, help="paper Algorithm 2 IK on the first N targets (default: all)")
     ap.add_argument("--fk-paper-n", type=int, default=200, help="paper Algorithm 1 FK on the first N readings")
+    ap.add_argument("--near-n", type=int, default=10000, help="near-straight targets (alpha_i in [0, 1e-3])")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
@@ -86,6 +95,16 @@ def main():
     row["restarts_max"] = int(max(s.restarts for s in sols))
     rows.append(row)
     print(f"lm done: {row['success_rate']:.4%}", file=sys.stderr)
+
+    near = []
+    for u in near_straight_configs(model, args.near_n, np.random.default_rng(args.seed + 1)):
+        p, R = fns.tip_pose(u)
+        near.append(Target(np.asarray(p, float).ravel(), np.asarray(R, float)))
+    sols, times = timed_each(lambda t: solve_ik(model, t, "lm"), near)
+    row = summarise("lm, near straight", sols, times.sum())
+    row["converged_rate"] = float(np.mean([s.converged for s in sols]))
+    row["time_median_s"] = float(np.median(times))
+    rows.append(row)
 
     t0 = time.perf_counter()
     paper = solve_ik_paper_batch(model, targets[: args.paper_n or args.n], IKSettings())
