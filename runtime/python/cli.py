@@ -446,6 +446,8 @@ def cmd_simulate(args) -> int:
     model = _model(args)
     if args.plot:
         _check_plot_path(args.plot)
+    if args.record:
+        _check_output_path(args.record, "--record", (".mcap",))
     dt = model.plant.time_step
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= dt):
         raise UsageError(f"--duration must be at least one control period ({dt:g} s), got {args.duration}")
@@ -454,13 +456,22 @@ def cmd_simulate(args) -> int:
     _c_library(model)
     try:
         result = simulate(model, args.scenario, args.controller, args.speed, imu_mode=args.imu, seed=args.seed,
-                          progress=not args.json and sys.stderr.isatty(), duration=args.duration)
+                          progress=not args.json and sys.stderr.isatty(), duration=args.duration,
+                          record=bool(args.record))
     except SimulationError as exc:
         raise UsageError(str(exc)) from None
     metrics = result.metrics()
     if args.plot:
         plot(result, args.plot)
         metrics["plot"] = str(args.plot)
+    if args.record:
+        from .record import write_mcap
+
+        try:
+            write_mcap(args.record, model, result)
+        except OSError as exc:
+            raise UsageError(f"--record: cannot write {args.record}: {exc.strerror or exc}") from None
+        metrics["record"] = str(args.record)
     if args.json:
         print(_dumps(metrics))
         return 0
@@ -474,13 +485,13 @@ def cmd_simulate(args) -> int:
             print(f"  {key:22s} {metrics[key]:10d}")
     if args.plot:
         print(f"  plot written to {args.plot}")
+    if args.record:
+        print(f"  run recorded to {args.record} (MCAP, ROS 2 messages)")
     return 0
 
 
 def _check_plot_path(path: str) -> None:
     """Refuse, before a run, a plot file that cannot be written or has no image format."""
-    import tempfile
-
     import matplotlib
 
     matplotlib.use("Agg")
@@ -492,20 +503,30 @@ def _check_plot_path(path: str) -> None:
     if ext not in formats:
         raise UsageError(f"--plot: unsupported file type '{target.suffix or target.name}' "
                          f"(expected one of: {', '.join('.' + f for f in sorted(formats))})")
+    _check_output_path(path, "--plot", None)
+
+
+def _check_output_path(path: str, option: str, extensions) -> None:
+    """Refuse, before a run, an output file of the wrong type or that cannot be written."""
+    import tempfile
+
+    target = Path(path)
+    if extensions and target.suffix.lower() not in extensions:
+        raise UsageError(f"{option}: expected a {' or '.join(extensions)} file, got '{target.name}'")
     if target.is_dir():
-        raise UsageError(f"--plot: {target} is a folder")
+        raise UsageError(f"{option}: {target} is a folder")
     folder = target.resolve().parent
     if not folder.is_dir():
-        raise UsageError(f"--plot: folder {folder} does not exist")
+        raise UsageError(f"{option}: folder {folder} does not exist")
     try:
         if target.exists():
             with open(target, "ab"):
                 pass
         else:
-            with tempfile.NamedTemporaryFile(dir=folder, prefix=".pcckit-plot-"):
+            with tempfile.NamedTemporaryFile(dir=folder, prefix=".pcckit-out-"):
                 pass
     except OSError as exc:
-        raise UsageError(f"--plot: cannot write {target}: {exc.strerror or exc}") from None
+        raise UsageError(f"{option}: cannot write {target}: {exc.strerror or exc}") from None
 
 
 def _c_library(model):
@@ -601,6 +622,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--duration", type=float, metavar="S", help="score only the first S seconds of the path")
     sim.add_argument("--seed", type=int, default=0, help="noise seed")
     sim.add_argument("--plot", metavar="FILE.png", help="write the desired and actual paths and the error")
+    sim.add_argument("--record", metavar="RUN.mcap",
+                     help="record the run as MCAP with ROS 2 messages (Foxglove, ros2 bag play)")
     sim.set_defaults(func=cmd_simulate)
 
     mdl = sub.add_parser("model", help="robot model files")

@@ -174,6 +174,19 @@ class CLibrary:
             raise CError(f"C maps: status {STATUS.get(st, st)}")
         return p.astype(float), R.astype(float).reshape(3, 3, order="F"), lengths.astype(float)
 
+    def maps_batch(self, U, work=None):
+        """Tip positions (N, 3), rotations (N, 3, 3) and tendon lengths (N, M) of configurations U (N, 2n)."""
+        U = np.asarray(U, dtype=float).reshape(-1, self.nu)
+        n, M = len(U), self.model.n_tendons
+        u = self._arr(U)
+        tp, tR, lengths = np.zeros(3 * n, self.dtype), np.zeros(9 * n, self.dtype), np.zeros(M * n, self.dtype)
+        st = self.lib.pcc_maps_batch(work if work is not None else self._work, n, self._ptr(u), self._ptr(tp),
+                                     self._ptr(tR), self._ptr(lengths))
+        if st:
+            raise CError(f"C maps: status {STATUS.get(st, st)}")
+        return (tp.astype(float).reshape(n, 3), tR.astype(float).reshape(n, 3, 3).transpose(0, 2, 1),
+                lengths.astype(float).reshape(n, M))
+
     def _c_settings(self, solver, settings):
         """C settings from an IKSettings, a dict of C setting names, or None (the defaults)."""
         from dataclasses import asdict, is_dataclass

@@ -124,6 +124,7 @@ class SimulationResult:
     scored: np.ndarray           # bool: after the approach
     violations: int
     counters: dict = field(default_factory=dict)
+    log: dict | None = None      # with record=True: per-period states for pcckit.runtime.record
 
     def metrics(self) -> dict:
         err = np.linalg.norm(self.actual - self.desired, axis=1)
@@ -153,8 +154,10 @@ class SimulationResult:
 
 def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid", speed: float | None = None,
              imu_mode: str = "attitude", seed: int = 0, progress: bool = False,
-             duration: float | None = None) -> SimulationResult:
-    """Run one scenario in closed loop; ``duration`` shortens the scored phase."""
+             duration: float | None = None, record: bool = False) -> SimulationResult:
+    """Run one scenario in closed loop; ``duration`` shortens the scored phase. ``record`` keeps
+    every period's configurations, IMU readings, encoder lengths and tensions in ``result.log``
+    (for pcckit.runtime.record.write_mcap)."""
     if controller not in CONTROLLERS:
         raise SimulationError(f"unknown controller '{controller}' (expected one of: {', '.join(CONTROLLERS)})")
     if speed is not None and not (math.isfinite(speed) and 0 < speed <= 20):
@@ -196,6 +199,11 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
     du_d = np.zeros(nu)
     p_prev = target(0.0)
     counters = {"ik_failures": 0, "fk_failures": 0, "slack_tendon_steps": 0}
+    log = None
+    if record:
+        log = {"u_true": np.zeros((steps, nu)), "u_estimated": np.zeros((steps, nu)), "u_desired": np.zeros((steps, nu)),
+               "imu": np.zeros((steps, 2 * model.n_sections)), "imu_rate": np.zeros((steps, 2 * model.n_sections)),
+               "encoder": np.zeros((steps, M)), "tension": np.zeros((steps, M))}
     violations = 0
     bar = None
     if progress and steps > 3000:
@@ -229,6 +237,10 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         counters["slack_tendon_steps"] += info.slack
         desired[k], commands[k] = p_d, cmd
         actual[k] = plant.tip_position()
+        if log is not None:
+            log["u_true"][k], log["u_estimated"][k], log["u_desired"][k] = plant.state.u, u_c, u_d
+            log["imu"][k], log["imu_rate"][k] = rp, rate
+            log["encoder"][k], log["tension"][k] = plant.state.encoder, info.tension
         estimated[k] = np.asarray(fns.tip_pose(u_c)[0], float).ravel()
         if bar is not None:
             bar.update(1)
@@ -237,7 +249,7 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
     if controller == "osqp":
         counters["qp_fallbacks"] = int(ctl.state.fallbacks)
     return SimulationResult(scenario, controller, speed if scenario == "circle3d" else None, T, desired, actual,
-                            estimated, commands, T >= APPROACH_TIME, violations, counters)
+                            estimated, commands, T >= APPROACH_TIME, violations, counters, log)
 
 
 def plot(result: SimulationResult, path: str) -> None:
