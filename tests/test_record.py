@@ -24,7 +24,7 @@ TOPICS = {
     "/pcckit/imu_2": ("sensor_msgs/Imu", RATES["state"]),
     "/pcckit/imu_3": ("sensor_msgs/Imu", RATES["state"]),
     "/tf": ("tf2_msgs/TFMessage", RATES["tf"]),
-    "/pcckit/shape": ("visualization_msgs/MarkerArray", RATES["tf"]),
+    "/pcckit/shape": ("visualization_msgs/MarkerArray", RATES["shape"]),
 }
 
 
@@ -103,3 +103,9 @@ def test_two_decoders_agree_and_rms_matches_simulate(recorded, model):
     imu = decoded_mcap["/pcckit/imu_1"][-1][1]
     g = np.array([imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z])
     assert abs(np.linalg.norm(g) - 9.81) < 1e-9
+    # the backbone ends at the last disk of the true shape
+    shape_ns, shape = decoded_rosbags["/pcckit/shape"][-1]
+    tf_at = dict(decoded_rosbags["/tf"])[shape_ns]
+    end = shape.markers[0].points[-1]
+    d3 = tf_at.transforms[-1].transform.translation
+    assert np.linalg.norm(np.array([end.x - d3.x, end.y - d3.y, end.z - d3.z])) < 1e-12

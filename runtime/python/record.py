@@ -16,7 +16,7 @@ Topics (frame ``base``: the robot's base frame, metres):
     /pcckit/imu_<i>                 sensor_msgs/Imu             100 Hz roll and pitch (yaw unobservable:
                                                                        its variance is 1e6), rates, gravity
     /tf                             tf2_msgs/TFMessage          50 Hz  base -> disk_<i> (true shape)
-    /pcckit/shape                   visualization_msgs/MarkerArray 50 Hz backbone arcs and end disks
+    /pcckit/shape                   visualization_msgs/MarkerArray 10 Hz backbone arcs and end disks
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
 
-RATES = {"pose": 1, "state": 10, "tf": 20}  # record every k-th control period
+RATES = {"pose": 1, "state": 10, "tf": 20, "shape": 100}  # record every k-th control period
 GRAVITY = 9.81
 ARC_POINTS = 8  # backbone points per section in /pcckit/shape
 
@@ -53,7 +53,7 @@ def _stamp(T, t: float):
 def write_mcap(path, model: RobotModel, result) -> dict:
     """Write ``result`` (a SimulationResult recorded with ``record=True``) to ``path``; returns
     the message count per topic."""
-    from mcap.writer import CompressionType, Writer
+    from mcap.writer import CompressionType, IndexType, Writer
 
     from .clib import load
 
@@ -74,7 +74,8 @@ def write_mcap(path, model: RobotModel, result) -> dict:
     p_true, R_true = poses_of(log["u_true"])
     p_est, R_est = poses_of(log["u_estimated"])
     _, R_des = poses_of(log["u_desired"])
-    q_true, q_est, q_des = _quaternions(R_true), _quaternions(R_est), _quaternions(R_des)
+    q_true, q_est, q_des = (_quaternions(R).tolist() for R in (R_true, R_est, R_des))
+    p_true, p_est, p_target = p_true.tolist(), p_est.tolist(), result.desired.tolist()
 
     Header, Pose, Point, Quat = (T[k] for k in ("std_msgs/msg/Header", "geometry_msgs/msg/Pose",
                                                 "geometry_msgs/msg/Point", "geometry_msgs/msg/Quaternion"))
@@ -83,7 +84,7 @@ def write_mcap(path, model: RobotModel, result) -> dict:
     counts: dict[str, int] = {}
     path = Path(path)
     with open(path, "wb") as fh:
-        writer = Writer(fh, compression=CompressionType.LZ4)
+        writer = Writer(fh, compression=CompressionType.LZ4, index_types=IndexType.CHUNK)
         writer.start(profile="ros2", library="pcckit")
         channels = {}
 
@@ -103,9 +104,8 @@ def write_mcap(path, model: RobotModel, result) -> dict:
             counts[topic] = counts.get(topic, 0) + 1
 
         def pose_msg(stamp, p, q):
-            return PoseStamped(Header(stamp, "base"), Pose(Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
-                                                           Quat(x=float(q[1]), y=float(q[2]), z=float(q[3]),
-                                                                w=float(q[0]))))
+            return PoseStamped(Header(stamp, "base"), Pose(Point(x=p[0], y=p[1], z=p[2]),
+                                                           Quat(x=q[1], y=q[2], z=q[3], w=q[0])))
 
         rec = np.arange(0, steps, RATES["state"])
         imu = log["imu"][rec].reshape(len(rec), n, 2)
@@ -114,10 +114,15 @@ def write_mcap(path, model: RobotModel, result) -> dict:
         tendon_names = [f"tendon_{j}" for j in range(1, M + 1)]
         empty = np.zeros(0)
         imu_cov = np.diag([model.plant.imu_noise ** 2, model.plant.imu_noise ** 2, 1e6]).ravel()
+        tf_steps = np.arange(0, steps, RATES["tf"])
+        disk_p, disk_R = fns.disk_poses.map(len(tf_steps))(log["u_true"][tf_steps].T)
+        disk_p = np.asarray(disk_p).reshape(3, len(tf_steps), n).transpose(1, 2, 0)        # (K, n, 3)
+        disk_R = np.asarray(disk_R).reshape(3, len(tf_steps), n, 3).transpose(1, 2, 0, 3)  # (K, n, 3, 3)
+        disk_q = _quaternions(disk_R.reshape(-1, 3, 3)).reshape(len(tf_steps), n, 4)
         for k in range(steps):
             t = float(result.t[k])
             stamp = _stamp(T, t)
-            emit("/pcckit/target", "geometry_msgs/msg/PoseStamped", pose_msg(stamp, result.desired[k], q_des[k]), t)
+            emit("/pcckit/target", "geometry_msgs/msg/PoseStamped", pose_msg(stamp, p_target[k], q_des[k]), t)
             emit("/pcckit/tip/true", "geometry_msgs/msg/PoseStamped", pose_msg(stamp, p_true[k], q_true[k]), t)
             if k % RATES["state"] == 0:
                 emit("/pcckit/tip/estimated", "geometry_msgs/msg/PoseStamped", pose_msg(stamp, p_est[k], q_est[k]), t)
@@ -139,9 +144,11 @@ def write_mcap(path, model: RobotModel, result) -> dict:
                              Vector3(x=float(rate[0]), y=float(rate[1]), z=0.0), np.zeros(9),
                              Vector3(x=g[0], y=g[1], z=g[2]), np.zeros(9)), t)
             if k % RATES["tf"] == 0:
-                tf, markers = _shape_messages(T, fns, model, log["u_true"][k], stamp)
-                emit("/tf", "tf2_msgs/msg/TFMessage", tf, t)
-                emit("/pcckit/shape", "visualization_msgs/msg/MarkerArray", markers, t)
+                j = k // RATES["tf"]
+                emit("/tf", "tf2_msgs/msg/TFMessage", _tf_message(T, disk_p[j], disk_q[j], stamp), t)
+                if k % RATES["shape"] == 0:
+                    emit("/pcckit/shape", "visualization_msgs/msg/MarkerArray",
+                         _shape_message(T, model, log["u_true"][k], disk_p[j], disk_R[j], disk_q[j], stamp), t)
         writer.finish()
     return counts
 
@@ -161,20 +168,21 @@ def _rpy_batch(roll: np.ndarray, pitch: np.ndarray) -> np.ndarray:
                      np.stack([-sp, cp * sr, cp * cr], -1)], axis=1)
 
 
-def _shape_messages(T, fns, model, u, stamp):
-    """/tf (base -> disk_i) and /pcckit/shape (backbone line strip and end disks) of configuration u."""
-    P, R = (np.asarray(x, float) for x in fns.disk_poses(u))
+def _tf_message(T, P, Q, stamp):
+    """/tf: base -> disk_i for disk positions P (n, 3) and quaternions Q (n, 4)."""
     Header, TransformStamped, Transform, Vector3, Quat = (T[k] for k in (
         "std_msgs/msg/Header", "geometry_msgs/msg/TransformStamped", "geometry_msgs/msg/Transform",
         "geometry_msgs/msg/Vector3", "geometry_msgs/msg/Quaternion"))
-    n = model.n_sections
-    rots = np.array([R[:, 3 * i: 3 * i + 3] for i in range(n)])
-    quats = _quaternions(rots)
-    transforms = [TransformStamped(Header(stamp, "base"), f"disk_{i + 1}",
-                                   Transform(Vector3(x=P[0, i], y=P[1, i], z=P[2, i]),
-                                             Quat(x=quats[i, 1], y=quats[i, 2], z=quats[i, 3], w=quats[i, 0])))
-                   for i in range(n)]
-    tf = T["tf2_msgs/msg/TFMessage"](transforms)
+    return T["tf2_msgs/msg/TFMessage"]([
+        TransformStamped(Header(stamp, "base"), f"disk_{i + 1}",
+                         Transform(Vector3(x=p[0], y=p[1], z=p[2]), Quat(x=q[1], y=q[2], z=q[3], w=q[0])))
+        for i, (p, q) in enumerate(zip(P.tolist(), Q.tolist()))])
+
+
+def _shape_message(T, model, u, P, R, Q, stamp):
+    """/pcckit/shape: the backbone as a line strip (ARC_POINTS per section) and the end disks."""
+    Header, Vector3, Quat = (T[k] for k in ("std_msgs/msg/Header", "geometry_msgs/msg/Vector3",
+                                            "geometry_msgs/msg/Quaternion"))
     Marker, Point, Pose, ColorRGBA, Duration = (T[k] for k in (
         "visualization_msgs/msg/Marker", "geometry_msgs/msg/Point", "geometry_msgs/msg/Pose",
         "std_msgs/msg/ColorRGBA", "builtin_interfaces/msg/Duration"))
@@ -197,11 +205,11 @@ def _shape_messages(T, fns, model, u, stamp):
         arc = sec.length * s[:, None] * np.column_stack([versc * w[:, 0], versc * w[:, 1], sinc])
         for q in (pb + arc @ Rb.T).tolist():
             backbone.append(Point(x=q[0], y=q[1], z=q[2]))
-        pb, Rb = P[:, i], rots[i]
+        pb, Rb = P[i], R[i]
     markers = [marker(0, Marker.LINE_STRIP, identity, (0.002, 0.0, 0.0), (0.2, 0.4, 0.9), backbone)]
-    for i, sec in enumerate(model.sections):
-        pose = Pose(Point(x=P[0, i], y=P[1, i], z=P[2, i]), Quat(x=quats[i, 1], y=quats[i, 2], z=quats[i, 3],
-                                                                   w=quats[i, 0]))
+    for i, (sec, p, q) in enumerate(zip(model.sections, P.tolist(), Q.tolist())):
         d = 2 * sec.pitch_radius * 1.3
-        markers.append(marker(1 + i, Marker.CYLINDER, pose, (d, d, 0.003), (0.6, 0.6, 0.6), []))
-    return tf, T["visualization_msgs/msg/MarkerArray"](markers)
+        markers.append(marker(1 + i, Marker.CYLINDER, Pose(Point(x=p[0], y=p[1], z=p[2]),
+                                                            Quat(x=q[1], y=q[2], z=q[3], w=q[0])),
+                              (d, d, 0.003), (0.6, 0.6, 0.6), []))
+    return T["visualization_msgs/msg/MarkerArray"](markers)
