@@ -19,6 +19,7 @@ TOPICS = {
     "/pcckit/tip/estimated": ("geometry_msgs/PoseStamped", RATES["state"]),
     "/pcckit/configuration/desired": ("sensor_msgs/JointState", RATES["state"]),
     "/pcckit/configuration/estimated": ("sensor_msgs/JointState", RATES["state"]),
+    "/pcckit/configuration/true": ("sensor_msgs/JointState", RATES["state"]),
     "/pcckit/tendons": ("sensor_msgs/JointState", RATES["state"]),
     "/pcckit/imu_1": ("sensor_msgs/Imu", RATES["state"]),
     "/pcckit/imu_2": ("sensor_msgs/Imu", RATES["state"]),

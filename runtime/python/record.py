@@ -10,6 +10,7 @@ Topics (frame ``base``: the robot's base frame, metres):
     /pcckit/tip/estimated           geometry_msgs/PoseStamped   100 Hz the tip of the FK configuration
     /pcckit/configuration/desired   sensor_msgs/JointState      100 Hz alpha_i, beta_i from IK
     /pcckit/configuration/estimated sensor_msgs/JointState      100 Hz alpha_i, beta_i from FK
+    /pcckit/configuration/true      sensor_msgs/JointState      100 Hz the simulated robot's (for replay)
     /pcckit/tendons                 sensor_msgs/JointState      100 Hz position: encoder length (m),
                                                                        velocity: motor command (m/s),
                                                                        effort: tension (N)
@@ -126,7 +127,7 @@ def write_mcap(path, model: RobotModel, result) -> dict:
             emit("/pcckit/tip/true", "geometry_msgs/msg/PoseStamped", pose_msg(stamp, p_true[k], q_true[k]), t)
             if k % RATES["state"] == 0:
                 emit("/pcckit/tip/estimated", "geometry_msgs/msg/PoseStamped", pose_msg(stamp, p_est[k], q_est[k]), t)
-                for topic, key in (("desired", "u_desired"), ("estimated", "u_estimated")):
+                for topic, key in (("desired", "u_desired"), ("estimated", "u_estimated"), ("true", "u_true")):
                     ab = _alpha_beta(log[key][k])
                     emit(f"/pcckit/configuration/{topic}", "sensor_msgs/msg/JointState",
                          JointState(Header(stamp, "base"), names, ab, empty, empty), t)

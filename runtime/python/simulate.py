@@ -152,6 +152,69 @@ class SimulationResult:
         }
 
 
+class ClosedLoop:
+    """One closed loop at the model's control rate: IMUs -> FK (C) -> IK to the tip target (C,
+    warm-started from the last desired configuration) -> controller (C) -> plant. ``step(p_d)``
+    runs one period; ``simulate`` and the live viewer drive it."""
+
+    def __init__(self, model: RobotModel, controller: str = "osqp", imu_mode: str = "attitude", seed: int = 0):
+        if controller not in CONTROLLERS + ("none",):
+            raise SimulationError(f"unknown controller '{controller}' (expected one of: {', '.join(CONTROLLERS)}, none)")
+        self.model, self.controller = model, controller
+        self.lib = load(model, "double")
+        self.plant = Plant(model, seed)
+        self.imus = IMUs(model, self.plant.dt, imu_mode, seed + 1)
+        self.ctl = None
+        if controller == "pid":
+            self.ctl = PIDCascade(model, self.lib)
+        elif controller == "osqp":
+            self.ctl = QPController(model, self.lib)
+        self.ik_settings = self.lib._settings(0, position_tol=1e-6, lambda_init=1e-6, max_restarts=4)
+        self.dt = self.plant.dt
+        self.u_d = np.zeros(model.n_config)
+        self.du_d = np.zeros(model.n_config)
+        self.u_c = np.zeros(model.n_config)
+        self.p_prev = None
+        self.counters = {"ik_failures": 0, "fk_failures": 0, "slack_tendon_steps": 0}
+        self.violations = 0
+        self.last = {}
+
+    def step(self, p_d, R_d=None) -> dict:
+        """One period towards the tip target p_d (and rotation R_d, or position only)."""
+        lib, plant, dt = self.lib, self.plant, self.dt
+        rp, rate = self.imus.read(plant.state.u)
+        st, u_c = lib.fk_raw(rp)
+        if st < 0:
+            self.counters["fk_failures"] += 1
+            u_c = self.u_d
+        dp_d = (p_d - self.p_prev) / dt if self.p_prev is not None else np.zeros(3)
+        self.p_prev = p_d
+        st, u_new, ik_iterations = lib.ik_raw(p_d, R_d, self.u_d, self.ik_settings)
+        if st < 0:
+            self.counters["ik_failures"] += 1
+            u_new = self.u_d
+        elif st > 0:
+            self.counters["ik_failures"] += 1
+        self.du_d += min(1.0, dt / 0.01) * ((u_new - self.u_d) / dt - self.du_d)  # 10 ms filtered feedforward
+        self.u_d = u_new
+        if self.controller == "pid":
+            cmd = self.ctl.step(self.u_d, u_c, rp, rate, plant.state.motor_velocity)
+        elif self.controller == "osqp":
+            cmd = self.ctl.step(p_d, dp_d, self.u_d, self.du_d, u_c, plant.state.encoder)
+        else:
+            cmd = np.zeros(self.model.n_tendons)
+        info = plant.step(cmd)
+        self.violations += info.violations
+        self.counters["slack_tendon_steps"] += info.slack
+        self.u_c = u_c
+        self.last = {"rp": rp, "rate": rate, "cmd": cmd, "info": info, "ik_status": st, "ik_iterations": ik_iterations}
+        return self.last
+
+    def close(self) -> None:
+        if isinstance(self.ctl, QPController):
+            self.ctl.close()
+
+
 def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid", speed: float | None = None,
              imu_mode: str = "attitude", seed: int = 0, progress: bool = False,
              duration: float | None = None, record: bool = False) -> SimulationResult:
@@ -173,12 +236,9 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         sc = all_sc[scenario]
     scenario = sc.name
     fns = model_functions(model)
-    lib = load(model, "double")
-    plant = Plant(model, seed)
-    imus = IMUs(model, plant.dt, imu_mode, seed + 1)
-    ctl = PIDCascade(model, lib) if controller == "pid" else QPController(model, lib)
-    ik_settings = lib._settings(0, position_tol=1e-6, lambda_init=1e-6, max_restarts=4)
-    dt = plant.dt
+    loop = ClosedLoop(model, controller, imu_mode, seed)
+    plant = loop.plant
+    dt = loop.dt
     scored_time = sc.duration if duration is None else min(duration, sc.duration)
     steps = int(round((APPROACH_TIME + scored_time) / dt))
     p_home = plant.tip_position()
@@ -195,59 +255,34 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
     T = np.arange(steps) * dt
     desired, actual, estimated = np.zeros((steps, 3)), np.zeros((steps, 3)), np.zeros((steps, 3))
     commands = np.zeros((steps, M))
-    u_d = np.zeros(nu)
-    du_d = np.zeros(nu)
-    p_prev = target(0.0)
-    counters = {"ik_failures": 0, "fk_failures": 0, "slack_tendon_steps": 0}
     log = None
     if record:
         log = {"u_true": np.zeros((steps, nu)), "u_estimated": np.zeros((steps, nu)), "u_desired": np.zeros((steps, nu)),
                "imu": np.zeros((steps, 2 * model.n_sections)), "imu_rate": np.zeros((steps, 2 * model.n_sections)),
                "encoder": np.zeros((steps, M)), "tension": np.zeros((steps, M))}
-    violations = 0
     bar = None
     if progress and steps > 3000:
         from tqdm import tqdm
 
         bar = tqdm(total=steps, desc=f"{scenario} ({controller})", unit="step", leave=False)
     for k in range(steps):
-        t = T[k]
-        rp, rate = imus.read(plant.state.u)
-        st, u_c = lib.fk_raw(rp)
-        if st < 0:
-            counters["fk_failures"] += 1
-            u_c = u_d
-        p_d = target(t)
-        dp_d = (p_d - p_prev) / dt if k else np.zeros(3)
-        p_prev = p_d
-        st, u_new, _ = lib.ik_raw(p_d, None, u_d, ik_settings)
-        if st < 0:
-            counters["ik_failures"] += 1
-            u_new = u_d
-        elif st > 0:
-            counters["ik_failures"] += 1
-        du_d += min(1.0, dt / 0.01) * ((u_new - u_d) / dt - du_d)  # 10 ms filtered feedforward
-        u_d = u_new
-        if controller == "pid":
-            cmd = ctl.step(u_d, u_c, rp, rate, plant.state.motor_velocity)
-        else:
-            cmd = ctl.step(p_d, dp_d, u_d, du_d, u_c, plant.state.encoder)
-        info = plant.step(cmd)
-        violations += info.violations
-        counters["slack_tendon_steps"] += info.slack
-        desired[k], commands[k] = p_d, cmd
+        p_d = target(T[k])
+        out = loop.step(p_d)
+        desired[k], commands[k] = p_d, out["cmd"]
         actual[k] = plant.tip_position()
         if log is not None:
-            log["u_true"][k], log["u_estimated"][k], log["u_desired"][k] = plant.state.u, u_c, u_d
-            log["imu"][k], log["imu_rate"][k] = rp, rate
-            log["encoder"][k], log["tension"][k] = plant.state.encoder, info.tension
-        estimated[k] = np.asarray(fns.tip_pose(u_c)[0], float).ravel()
+            log["u_true"][k], log["u_estimated"][k], log["u_desired"][k] = plant.state.u, loop.u_c, loop.u_d
+            log["imu"][k], log["imu_rate"][k] = out["rp"], out["rate"]
+            log["encoder"][k], log["tension"][k] = plant.state.encoder, out["info"].tension
+        estimated[k] = np.asarray(fns.tip_pose(loop.u_c)[0], float).ravel()
         if bar is not None:
             bar.update(1)
     if bar is not None:
         bar.close()
+    counters, violations = loop.counters, loop.violations
     if controller == "osqp":
-        counters["qp_fallbacks"] = int(ctl.state.fallbacks)
+        counters["qp_fallbacks"] = int(loop.ctl.state.fallbacks)
+    loop.close()
     return SimulationResult(scenario, controller, speed if scenario == "circle3d" else None, T, desired, actual,
                             estimated, commands, T >= APPROACH_TIME, violations, counters, log)
 
