@@ -3,7 +3,6 @@ libraries, threads, controllers that share nothing, safe model names and generat
 generate's manifest."""
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -11,7 +10,6 @@ import textwrap
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import numpy as np
 import pytest

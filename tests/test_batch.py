@@ -9,7 +9,6 @@ import pytest
 
 from pcckit.runtime import IKSettings, InputError, Target, solve_fk, solve_fk_batch, solve_ik, solve_ik_batch
 from pcckit.runtime.geometry import rotation_to_quaternion, to_bending
-from pcckit.symbolic import load_model
 
 from conftest import arr
 

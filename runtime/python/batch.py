@@ -22,7 +22,7 @@ import numpy as np
 from pcckit.symbolic import RobotModel
 
 from .fk import FK_SOLVERS, InputError, check_range
-from .geometry import quaternions_to_rotations, rotation_angles, rotations_to_quaternions  # noqa: F401
+from .geometry import quaternions_to_rotations, rotations_to_quaternions
 from .ik import IK_SOLVERS, IKSettings, _check_settings
 from .results import Solution
 

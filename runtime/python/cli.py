@@ -13,6 +13,7 @@ import json
 import math
 import os
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -538,6 +539,40 @@ def _c_library(model):
         raise UsageError(f"C backend: {exc}") from None
 
 
+def cmd_view(args) -> int:
+    from .simulate import SCENARIOS
+    from .view import Viewer
+
+    model = _model(args)
+    if not 0 < args.port < 65536:
+        raise UsageError(f"--port must be in 1..65535, got {args.port}")
+    if args.replay and not Path(args.replay).is_file():
+        raise UsageError(f"--replay: {args.replay}: no such file")
+    if args.scenario and args.scenario not in SCENARIOS:
+        raise UsageError(f"unknown scenario '{args.scenario}'")
+    if args.speed is not None and not (math.isfinite(args.speed) and 0 < args.speed <= 20):
+        raise UsageError(f"--speed must be a positive number of rad/s up to 20, got {args.speed}")
+    _c_library(model)
+    try:
+        viewer = Viewer(model, args.controller, args.scenario, args.speed, args.replay, args.host, args.port)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        url = viewer.start()
+    except OSError as exc:
+        raise UsageError(f"cannot serve on {args.host}:{args.port}: {exc.strerror or exc}") from None
+    print(f"pcckit view: {url}  (Ctrl+C stops)", flush=True)
+    try:
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        viewer.stop()
+    print("pcckit view: stopped", file=sys.stderr)
+    return 0
+
+
 def cmd_model_show(args) -> int:
     model = _model(args)
     if args.json:
@@ -625,6 +660,16 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--record", metavar="RUN.mcap",
                      help="record the run as MCAP with ROS 2 messages (Foxglove, ros2 bag play)")
     sim.set_defaults(func=cmd_simulate)
+
+    view = sub.add_parser("view", help="live 3D view in the browser with a 6-DOF target interactor")
+    view.add_argument("--model", metavar="FILE", help="robot model file or shipped model name (default: hku-triple)")
+    view.add_argument("--controller", choices=CONTROLLERS + ("none",), default="osqp")
+    view.add_argument("--scenario", choices=SCENARIOS, help="play a Fig. 8 or Fig. 9 path as the moving target")
+    view.add_argument("--speed", type=float, metavar="W", help="circle3d angular speed in rad/s")
+    view.add_argument("--replay", metavar="RUN.mcap", help="play a recorded run (simulate --record) with a time slider")
+    view.add_argument("--host", default="127.0.0.1")
+    view.add_argument("--port", type=int, default=8080)
+    view.set_defaults(func=cmd_view)
 
     mdl = sub.add_parser("model", help="robot model files")
     msub = mdl.add_subparsers(dest="model_command", parser_class=_Parser)

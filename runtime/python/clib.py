@@ -25,7 +25,7 @@ from pcckit.codegen.generate import C_FUNCTIONS, c_functions
 from pcckit.symbolic import RobotModel
 from pcckit.symbolic.limits import INPUT_LIMIT
 
-from .cbuild import BuildError, build_library, c_runtime_dir, cache_dir, discard_entry, generated_dir  # noqa: F401
+from .cbuild import BuildError, build_library, c_runtime_dir, discard_entry
 from .results import Solution
 
 RUNTIME_SRC = c_runtime_dir() / "src" / "pcckit.c"
@@ -198,9 +198,13 @@ class CLibrary:
         """A ctypes array of pcc_info as a numpy structured array (a view, no copy)."""
         return np.frombuffer(infos, dtype=self._info_dtype, count=len(infos))
 
-    def _run_parts(self, n, parts, body):
-        """body(work, start, count) for each slice of the rows, in parallel threads."""
+    def _run_parts(self, n, parts, body, work=None):
+        """body(work, start, count) for each slice of the rows, in parallel threads (with ``work``,
+        one call on the caller's pcc_work)."""
         from .batch import _parallel
+
+        if work is not None:
+            return body(work, 0, n)
 
         def run(sl):
             body(self.new_work(), sl.start, sl.stop - sl.start)
@@ -210,7 +214,7 @@ class CLibrary:
     def _ptr_at(self, a, offset):
         return ctypes.cast(a.ctypes.data + offset * a.itemsize, ctypes.POINTER(self.real))
 
-    def solve_ik_arrays(self, P, Rd, u0, solver="lm", settings=None, parts=None):
+    def solve_ik_arrays(self, P, Rd, u0, solver="lm", settings=None, parts=None, work=None):
         """IK of the rows P (N, 3) and Rd (N, 3, 3) or None, from u0 (or straight): a BatchResult."""
         from .batch import BatchResult
         from .geometry import rotation_angles
@@ -239,7 +243,7 @@ class CLibrary:
             self.lib.pcc_maps_batch(work, k, self._ptr_at(u, nu * a), self._ptr_at(tp, 3 * a),
                                     self._ptr_at(tR, 9 * a), self._ptr_at(lengths, M * a))
 
-        self._run_parts(n, parts, body)
+        self._run_parts(n, parts, body, work)
         info = self._infos(infos)
         status = info["status"].astype(int)
         tip_p = tp.astype(float).reshape(n, 3)
@@ -339,8 +343,12 @@ class CLibrary:
                 out[i] = sol
         return out
 
-    def ik(self, target, solver="lm", start=None, **settings) -> Solution:
-        return self.ik_batch([target], solver, start, **settings)[0]
+    def ik(self, target, solver="lm", start=None, work=None, **settings) -> Solution:
+        if work is None:
+            return self.ik_batch([target], solver, start, **settings)[0]
+        P = np.asarray(target.position, float).reshape(1, 3)
+        Rd = None if target.rotation is None else np.asarray(target.rotation, float).reshape(1, 3, 3)
+        return self._rows_of(self.solve_ik_arrays(P, Rd, start, solver, settings, work=work), "raise")[0]
 
     def fk_batch(self, readings, solver="exact", errors="raise", **settings) -> list[Solution]:
         """One solve per item: a single reading (2N values) or several readings of one

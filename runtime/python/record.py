@@ -65,7 +65,7 @@ def write_mcap(path, model: RobotModel, result) -> dict:
     T = ts.types
     lib = load(model, "double")
     fns = model_functions(model)
-    n, nu, M = model.n_sections, model.n_config, model.n_tendons
+    n, M = model.n_sections, model.n_tendons
     steps = len(result.t)
 
     def poses_of(U):
@@ -195,18 +195,10 @@ def _shape_message(T, model, u, P, R, Q, stamp):
                       points, [], "", Image(Header(stamp, ""), "", np.zeros(0, np.uint8)), [], "", "",
                       MeshFile("", np.zeros(0, np.uint8)), False)
 
+    from .shape import backbone as backbone_points
+
     identity = Pose(Point(x=0.0, y=0.0, z=0.0), Quat(x=0.0, y=0.0, z=0.0, w=1.0))
-    backbone = [Point(x=0.0, y=0.0, z=0.0)]
-    Rb, pb = np.eye(3), np.zeros(3)
-    for i, sec in enumerate(model.sections):
-        s = np.linspace(0, 1, ARC_POINTS + 1)[1:]
-        w = np.outer(s, u[2 * i: 2 * i + 2])
-        a = np.hypot(w[:, 0], w[:, 1])
-        sinc, versc = np.sinc(a / np.pi), 0.5 * np.sinc(a / (2 * np.pi)) ** 2  # sin a / a, (1 - cos a) / a^2
-        arc = sec.length * s[:, None] * np.column_stack([versc * w[:, 0], versc * w[:, 1], sinc])
-        for q in (pb + arc @ Rb.T).tolist():
-            backbone.append(Point(x=q[0], y=q[1], z=q[2]))
-        pb, Rb = P[i], R[i]
+    backbone = [Point(x=q[0], y=q[1], z=q[2]) for q in backbone_points(model, u, P, R, ARC_POINTS).tolist()]
     markers = [marker(0, Marker.LINE_STRIP, identity, (0.002, 0.0, 0.0), (0.2, 0.4, 0.9), backbone)]
     for i, (sec, p, q) in enumerate(zip(model.sections, P.tolist(), Q.tolist())):
         d = 2 * sec.pitch_radius * 1.3

@@ -1,0 +1,150 @@
+"""pcckit view in a real browser (Debian's chromium, headless, SwiftShader WebGL, driven by
+Playwright): the robot is drawn, a target set through the page's own controls is reached by the
+drawn tip; replay of a recording; a clean Ctrl+C."""
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="Debian's chromium is not installed")
+ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def robot_pixels(png: bytes) -> dict:
+    """Pixels near each shape's colour in a screenshot."""
+    import io
+
+    from matplotlib.image import imread
+
+    from pcckit.runtime.view import COLORS
+
+    img = (imread(io.BytesIO(png), format="png")[..., :3] * 255).astype(int)
+    return {name: int(np.sum(np.all(np.abs(img - np.array(c)) <= 40, axis=-1))) for name, c in COLORS.items()}
+
+
+def wait_until(predicate, timeout):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if predicate():
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.fixture
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        yield b
+        b.close()
+
+
+def test_live_view_draws_the_robot_and_follows_the_target(browser, model, tmp_path):
+    from pcckit.runtime.view import Viewer
+
+    viewer = Viewer(model, "osqp", port=free_port())
+    url = viewer.start()
+    try:
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        page.goto(url)
+        page.wait_for_selector("canvas", timeout=60000)
+        assert wait_until(lambda: page.locator("input:visible").count() >= 3, 30)
+        time.sleep(2)
+        before = robot_pixels(page.screenshot())
+        assert sum(before.values()) > 200, before  # the robot's colours are on the canvas
+        goal = np.array([0.05, 0.03, 0.33])
+        inputs = page.locator("input:visible")
+        for i, value in enumerate(goal):  # the page's own target fields
+            inputs.nth(i).fill(str(value))
+            inputs.nth(i).press("Enter")
+        assert wait_until(lambda: np.allclose(viewer.state()["target"], goal), 20)
+        state = viewer.state()
+        assert state["ik"]["converged"] and np.linalg.norm(state["tips"]["desired"] - goal) < 1e-6
+        assert wait_until(lambda: viewer.state()["tip_error_true"] < 2e-3, 20), viewer.state()
+        state = viewer.state()
+        assert np.linalg.norm(state["tips"]["estimated"] - goal) < 5e-3 and state["sim_time"] > 1.0
+        time.sleep(1)
+        shot = page.screenshot()
+        (tmp_path / "view.png").write_bytes(shot)
+        after = robot_pixels(shot)
+        assert sum(after.values()) > 200, after
+        # a second tab sees the same scene
+        other = browser.new_page(viewport={"width": 1280, "height": 800})
+        other.goto(url)
+        other.wait_for_selector("canvas", timeout=60000)
+        values = lambda: other.locator("input").evaluate_all("els => els.map(e => e.value)")  # noqa: E731
+        assert wait_until(lambda: all(f"{x:g}" in values() for x in goal), 30), values()
+    finally:
+        viewer.stop()
+    assert not viewer.thread.is_alive()
+
+
+def test_unreachable_target_is_shown_as_such(model):
+    from pcckit.runtime.view import Viewer
+
+    viewer = Viewer(model, "none", port=free_port())
+    viewer.start()
+    try:
+        viewer.set_target([0.0, 0.0, 0.5])  # beyond the robot's length
+        s = viewer.state()
+        assert not s["ik"]["converged"] and s["ik"]["position_error"] > 0.1
+        assert "NOT converged" in viewer.gui_ik.content
+        viewer._on_reset_target()
+        assert viewer.state()["ik"]["converged"]
+    finally:
+        viewer.stop()
+
+
+def test_replay_of_a_recording(model, tmp_path):
+    from pcckit.runtime.view import Viewer
+
+    run = tmp_path / "run.mcap"
+    subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--scenario", "circle", "--duration", "0.5",
+                    "--record", str(run), "--json"], check=True, capture_output=True)
+    viewer = Viewer(model, replay=run, port=free_port())
+    viewer.start()
+    try:
+        assert wait_until(lambda: viewer.state()["sim_time"] > 0.5, 10)
+        viewer.replay_clock = 1.9  # as the time slider would
+        assert wait_until(lambda: abs(viewer.state()["sim_time"] - 1.9) < 0.05, 5)
+        k = viewer.replay.index(1.9)
+        from pcckit.symbolic import model_functions
+
+        tip = np.asarray(model_functions(model).tip_pose(viewer.replay.u["true"][k])[0], float).ravel()
+        assert wait_until(lambda: np.linalg.norm(viewer.state()["tips"]["true"] - tip) < 0.01, 5)
+    finally:
+        viewer.stop()
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not an mcap")
+    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "view", "--replay", str(bad), "--port",
+                           str(free_port())], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "not a pcckit recording" in proc.stderr
+
+
+def test_ctrl_c_stops_cleanly():
+    proc = subprocess.Popen([sys.executable, "-m", "pcckit.runtime.cli", "view", "--port", str(free_port())],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()
+    while line and "pcckit view: http" not in line:
+        line = proc.stdout.readline()
+    assert "pcckit view: http://127.0.0.1:" in line
+    time.sleep(1)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0 and "Traceback" not in err and "stopped" in err
