@@ -214,6 +214,20 @@ class CLibrary:
     def _ptr_at(self, a, offset):
         return ctypes.cast(a.ctypes.data + offset * a.itemsize, ctypes.POINTER(self.real))
 
+    def _outputs(self, n):
+        """Output buffers of n solves in C layout: u, tip positions, tip rotations, tendon lengths, infos."""
+        M = self.model.n_tendons
+        return (np.zeros(n * self.nu, self.dtype), np.zeros(3 * n, self.dtype), np.zeros(9 * n, self.dtype),
+                np.zeros(M * n, self.dtype), (self.Info * n)())
+
+    def _info_at(self, infos, a):
+        return ctypes.cast(ctypes.addressof(infos) + a * ctypes.sizeof(self.Info), ctypes.POINTER(self.Info))
+
+    def _maps_at(self, work, a, k, u, tp, tR, lengths):
+        """Tip poses and tendon lengths of rows a .. a + k of u, into the same rows of the outputs."""
+        self.lib.pcc_maps_batch(work, k, self._ptr_at(u, self.nu * a), self._ptr_at(tp, 3 * a),
+                                self._ptr_at(tR, 9 * a), self._ptr_at(lengths, self.model.n_tendons * a))
+
     def solve_ik_arrays(self, P, Rd, u0, solver="lm", settings=None, parts=None, work=None):
         """IK of the rows P (N, 3) and Rd (N, 3, 3) or None, from u0 (or straight): a BatchResult."""
         from .batch import BatchResult
@@ -224,24 +238,19 @@ class CLibrary:
         p = self._arr(P)
         R = None if Rd is None else self._arr(np.asarray(Rd).transpose(0, 2, 1))  # column-major per matrix
         start = None if u0 is None else self._arr(u0, nu)
-        u = np.zeros(n * nu, self.dtype)
-        tp, tR, lengths = np.zeros(3 * n, self.dtype), np.zeros(9 * n, self.dtype), np.zeros(M * n, self.dtype)
-        infos = (self.Info * n)()
-        size = ctypes.sizeof(self.Info)
+        u, tp, tR, lengths, infos = self._outputs(n)
 
         def body(work, a, k):
-            info_at = ctypes.cast(ctypes.addressof(infos) + a * size, ctypes.POINTER(self.Info))
             if start is None:
                 self.lib.pcc_ik_solve_batch(self._model_ptr, ctypes.byref(s), work, k, self._ptr_at(p, 3 * a),
                                             None if R is None else self._ptr_at(R, 9 * a), self._ptr_at(u, nu * a),
-                                            info_at)
+                                            self._info_at(infos, a))
             else:
                 for j in range(a, a + k):
                     self.lib.pcc_ik_solve(self._model_ptr, ctypes.byref(s), work, self._ptr_at(p, 3 * j),
                                           None if R is None else self._ptr_at(R, 9 * j), self._ptr(start),
                                           self._ptr_at(u, nu * j), ctypes.byref(infos[j]))
-            self.lib.pcc_maps_batch(work, k, self._ptr_at(u, nu * a), self._ptr_at(tp, 3 * a),
-                                    self._ptr_at(tR, 9 * a), self._ptr_at(lengths, M * a))
+            self._maps_at(work, a, k, u, tp, tR, lengths)
 
         self._run_parts(n, parts, body, work)
         info = self._infos(infos)
@@ -269,23 +278,18 @@ class CLibrary:
 
     def solve_fk_arrays(self, A, solver="exact", tol=None, parts=None, settings=None):
         """FK of single readings A (N, 2n): a BatchResult."""
-        n, nu, M = len(A), self.nu, self.model.n_tendons
+        n, nu = len(A), self.nu
         kw = dict(settings or {})
         if tol is not None:
             kw["fk_tol"] = tol
         s = self._settings(1 if solver == "paper-gd" else 0, **kw)
         imu = self._arr(A)
-        u = np.zeros(n * nu, self.dtype)
-        tp, tR, lengths = np.zeros(3 * n, self.dtype), np.zeros(9 * n, self.dtype), np.zeros(M * n, self.dtype)
-        infos = (self.Info * n)()
-        size = ctypes.sizeof(self.Info)
+        u, tp, tR, lengths, infos = self._outputs(n)
 
         def body(work, a, k):
-            info_at = ctypes.cast(ctypes.addressof(infos) + a * size, ctypes.POINTER(self.Info))
             self.lib.pcc_fk_solve_batch(self._model_ptr, ctypes.byref(s), work, k, self._ptr_at(imu, nu * a),
-                                        self._ptr_at(u, nu * a), info_at)
-            self.lib.pcc_maps_batch(work, k, self._ptr_at(u, nu * a), self._ptr_at(tp, 3 * a),
-                                    self._ptr_at(tR, 9 * a), self._ptr_at(lengths, M * a))
+                                        self._ptr_at(u, nu * a), self._info_at(infos, a))
+            self._maps_at(work, a, k, u, tp, tR, lengths)
 
         self._run_parts(n, parts, body)
         return self._fk_result(solver, self._infos(infos), u, tp, tR, lengths, n)
@@ -367,13 +371,10 @@ class CLibrary:
                 continue
             work = self._work
             imu = self._arr(r)
-            u = np.zeros(self.nu, dtype=self.dtype)
-            info = (self.Info * 1)()
+            u, tp, tR, lengths, info = self._outputs(1)
             self.lib.pcc_fk_solve_readings(self._model_ptr, ctypes.byref(s), work, len(r), self._ptr(imu),
                                            self._ptr(u), info)
-            tp, tR = np.zeros(3, self.dtype), np.zeros(9, self.dtype)
-            lengths = np.zeros(self.model.n_tendons, self.dtype)
-            self.lib.pcc_maps_batch(work, 1, self._ptr(u), self._ptr(tp), self._ptr(tR), self._ptr(lengths))
+            self._maps_at(work, 0, 1, u, tp, tR, lengths)
             res = self._fk_result(solver, self._infos(info), u, tp, tR, lengths, 1)
             out[i] = self._rows_of(res, errors)[0]
         return out
