@@ -29,6 +29,7 @@ from .simulate import ClosedLoop, scenarios
 
 COLORS = {"desired": (255, 140, 0), "true": (30, 100, 230), "estimated": (40, 170, 80)}
 SCENE_RATE = 30.0  # Hz: scene updates sent to the browsers
+PANEL_RATE = 4.0  # Hz: panel text updates
 MAX_STEPS_PER_TICK = 200  # periods simulated per tick at most (the sim falls behind rather than freezing)
 
 
@@ -273,7 +274,10 @@ class Viewer:
             us = {k: np.array(v, float) for k, v in us.items()}
         for name, u in us.items():
             self._draw(name, u)
-        self._panel()
+        now = time.perf_counter()
+        if now - getattr(self, "_panel_at", 0.0) >= 1.0 / PANEL_RATE:
+            self._panel()
+            self._panel_at = now
 
     def _draw(self, name, u):
         from .geometry import rotations_to_quaternions
