@@ -20,8 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pcckit.symbolic import RobotModel
+from pcckit.symbolic.limits import INPUT_LIMIT
 
-from .fk import FK_SOLVERS, InputError, check_range
+from .fk import FK_SOLVERS, InputError
 from .geometry import quaternions_to_rotations, rotations_to_quaternions
 from .ik import IK_SOLVERS, IKSettings, _check_settings
 from .results import Solution
@@ -127,11 +128,9 @@ def _rows(a, width: int, what: str) -> np.ndarray:
     bad = ~np.all(np.isfinite(arr), axis=1)
     if bad.any():
         raise InputError(f"{what} row {int(np.argmax(bad))}: NaN or infinity")
-    try:
-        check_range(arr, what)
-    except InputError:
-        row = int(np.argmax(np.any(np.abs(arr) > 1e6, axis=1)))
-        raise InputError(f"{what} row {row}: values must be at most 1e+06 in magnitude") from None
+    big = np.any(np.abs(arr) > INPUT_LIMIT, axis=1)
+    if big.any():
+        raise InputError(f"{what} row {int(np.argmax(big))}: values must be at most {INPUT_LIMIT:g} in magnitude")
     return np.ascontiguousarray(arr)
 
 

@@ -164,15 +164,8 @@ class CLibrary:
 
     def maps(self, u, work=None):
         """Tip position, tip rotation and tendon lengths of u, from the C maps."""
-        w = work if work is not None else self._work
-        ua = self._arr(u, self.nu)
-        p, R = np.zeros(3, self.dtype), np.zeros(9, self.dtype)
-        lengths = np.zeros(self.model.n_tendons, self.dtype)
-        st = self.lib.pcc_tip_pose(w, self._ptr(ua), self._ptr(p), self._ptr(R)) or \
-            self.lib.pcc_tendon_lengths(w, self._ptr(ua), self._ptr(lengths))
-        if st:
-            raise CError(f"C maps: status {STATUS.get(st, st)}")
-        return p.astype(float), R.astype(float).reshape(3, 3, order="F"), lengths.astype(float)
+        p, R, lengths = self.maps_batch(self._arr(u, self.nu), work)
+        return p[0], R[0], lengths[0]
 
     def maps_batch(self, U, work=None):
         """Tip positions (N, 3), rotations (N, 3, 3) and tendon lengths (N, M) of configurations U (N, 2n)."""

@@ -55,11 +55,17 @@ def check_imu_values(model: RobotModel, values: list) -> int:
         raise InputError(
             f"expected {n} IMU values (roll and pitch of {model.n_sections} disks) per reading, got {len(values)}"
         )
-    if not all(map(math.isfinite, values)):
-        raise InputError("IMU values must be finite numbers (got NaN or infinity)")
-    if max(map(abs, values)) > INPUT_LIMIT:
-        raise InputError(f"IMU values must be at most {INPUT_LIMIT:g} in magnitude")
+    check_finite_in_range(values, "IMU values", "IMU values")
     return len(values) // n
+
+
+def check_finite_in_range(values: list, name: str, range_name: str) -> None:
+    """Refuse NaN, infinities and magnitudes beyond INPUT_LIMIT (as the C runtime does) in a
+    non-empty list of floats; ``name`` and ``range_name`` name them in the two messages."""
+    if not all(map(math.isfinite, values)):
+        raise InputError(f"{name} must be finite numbers (got NaN or infinity)")
+    if max(map(abs, values)) > INPUT_LIMIT:
+        raise InputError(f"{range_name} must be at most {INPUT_LIMIT:g} in magnitude")
 
 
 def check_range(a, what: str) -> None:

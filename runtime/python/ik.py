@@ -22,9 +22,8 @@ import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.functions import ik_start_table
-from pcckit.symbolic.limits import INPUT_LIMIT
 
-from .fk import InputError, check_range
+from .fk import InputError, check_finite_in_range, check_range
 from .geometry import paper_to_alpha_beta, quaternion_to_rotation, rotation_angle_between, to_bending
 from .lm import levenberg_marquardt, normal_equations
 from .results import Solution
@@ -67,18 +66,12 @@ def check_target_values(position: list, quaternion: list | None):
     The one check every IK entry point (CLI lines, Target.from_values, both backends) goes through."""
     if len(position) != 3:
         raise InputError(f"expected 3 position values (x y z), got {len(position)}")
-    if not all(map(math.isfinite, position)):
-        raise InputError("position must be finite numbers (got NaN or infinity)")
-    if max(map(abs, position)) > INPUT_LIMIT:
-        raise InputError(f"position values (m) must be at most {INPUT_LIMIT:g} in magnitude")
+    check_finite_in_range(position, "position", "position values (m)")
     if quaternion is None:
         return position, None
     if len(quaternion) != 4:
         raise InputError(f"expected 4 quaternion values (w x y z), got {len(quaternion)}")
-    if not all(map(math.isfinite, quaternion)):
-        raise InputError("quaternion must be finite numbers (got NaN or infinity)")
-    if max(map(abs, quaternion)) > INPUT_LIMIT:
-        raise InputError(f"quaternion values must be at most {INPUT_LIMIT:g} in magnitude")
+    check_finite_in_range(quaternion, "quaternion", "quaternion values")
     if math.hypot(*quaternion) < 1e-12:
         raise InputError("quaternion has zero length")
     return position, quaternion
