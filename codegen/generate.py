@@ -28,7 +28,7 @@ import casadi as ca
 
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.control import QP_PARAMS, qp_functions, qp_parameters
-from pcckit.symbolic.functions import OPTIONS, ik_start_table
+from pcckit.symbolic.functions import ORIENTATION_WEIGHT, OPTIONS, ik_start_features, ik_start_table
 from pcckit.symbolic.limits import INPUT_LIMIT
 
 from .cstrings import c_string
@@ -131,6 +131,7 @@ def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> st
     """pcc_model.h: the model's constants for the C runtime (both precisions)."""
     n = model.n_sections
     starts = ik_start_table(model)
+    start_features = ik_start_features(model, starts)
     sz = {k: max(getattr(f, k)() for f in functions) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
     tendon_section = [i for i, s in enumerate(model.sections) for _ in s.tendon_angles_deg]
     tendon_angles = [a for s in model.sections for a in s.tendon_angles]
@@ -146,13 +147,14 @@ def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> st
         f"#define PCC_N_SECTIONS {n}",
         f"#define PCC_NU {2 * n}            /* configuration size: bending vectors */",
         f"#define PCC_N_TENDONS {model.n_tendons}",
-        f"#define PCC_N_STARTS {len(starts)}       /* rows of the IK restart table */",
+        f"#define PCC_N_STARTS {len(starts)}       /* rows of the IK start table (pcckit.symbolic.functions) */",
         f"#define PCC_SZ_ARG {sz['sz_arg']}",
         f"#define PCC_SZ_RES {sz['sz_res']}",
         f"#define PCC_SZ_IW {max(sz['sz_iw'], 1)}",
         f"#define PCC_SZ_W {max(sz['sz_w'], 1)}",
         "",
         "/* PCC_R(x) is defined by pcckit.h as x (double) or x##f (float) */",
+        f"#define PCC_ORIENTATION_WEIGHT PCC_R({_fmt(ORIENTATION_WEIGHT, 'double')}) /* of R in the IK residual */",
         f"#define PCC_INPUT_LIMIT PCC_R({_fmt(INPUT_LIMIT, 'double')}) /* pcckit.symbolic.limits.INPUT_LIMIT */",
         f"#define PCC_TOTAL_LENGTH PCC_R({_fmt(model.total_length, 'double')})",
         f"#define PCC_SECTION_LENGTHS {_array([s.length for s in model.sections])}",
@@ -163,6 +165,9 @@ def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> st
         "#define PCC_STARTS { \\",
     ]
     lines += [f"  {_array(row)}, \\" for row in starts]
+    lines += ["}", "/* their tip poses, one row per feature: p / L (3), vec(R) / sqrt(2) (9, column-major) */",
+              "#define PCC_START_FEATURES { \\"]
+    lines += [f"  {_array(row)}, \\" for row in start_features.T]
     lines += ["}", ""]
     c = model.control
     lines += ["/* controller defaults from the model file's [control] and [plant] tables */"]

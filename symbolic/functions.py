@@ -213,21 +213,66 @@ class ModelFunctions:
         }
 
 
-@lru_cache(maxsize=None)
-def ik_start_table(model: RobotModel, count: int = 64) -> np.ndarray:
-    """Deterministic IK start configurations (bending vectors) within the bounds; row 0 is straight.
+START_COUNT = 512  # rows of the IK start table
 
-    Shared by the Python and the generated C solvers so both restart from the same points.
+
+@lru_cache(maxsize=None)
+def ik_start_table(model: RobotModel, count: int = START_COUNT) -> np.ndarray:
+    """Deterministic IK start configurations (bending vectors) spread over the bending bounds.
+
+    Shared by the Python and the generated C solvers: an attempt that fails restarts from the
+    rows whose tip poses (`ik_start_features`) lie nearest the target, nearest first.
     """
     rng = np.random.default_rng(20240917)
     n = model.n_sections
     radii = np.array(model.max_bending)
-    rows = [np.zeros(2 * n)]
-    for _ in range(count - 1):
-        alpha = radii * np.sqrt(rng.uniform(0, 1, n)) * 0.9
-        beta = rng.uniform(-math.pi, math.pi, n)
-        rows.append(np.column_stack([alpha * np.sin(beta), alpha * np.cos(beta)]).ravel())
+    alpha = radii * np.sqrt(rng.uniform(0, 1, (count, n)))
+    beta = rng.uniform(-math.pi, math.pi, (count, n))
+    return np.stack([alpha * np.sin(beta), alpha * np.cos(beta)], axis=-1).reshape(count, 2 * n)
+
+
+def ik_start_features(model: RobotModel, table: np.ndarray) -> np.ndarray:
+    """The start table's tip poses as rows of 12 features, p / L (3) then vec(R) / sqrt(2) (9,
+    column-major): the weighted eq. (10) residual at a row is its features minus the target's."""
+    fns = model_functions(model)
+    rows = []
+    for u in table:
+        p, R = fns.tip_pose(u)
+        rows.append(np.concatenate([np.asarray(p, float).ravel() / model.total_length,
+                                    ORIENTATION_WEIGHT * np.asarray(R, float).ravel(order="F")]))
     return np.array(rows)
+
+
+def restart_rows(model: RobotModel, features: np.ndarray, p_d: np.ndarray, R_d: np.ndarray | None) -> list[int]:
+    """The start-table row of every IK restart k = 1, 2, ..., in the C runtime's order.
+
+    Restarts 1, 2 and every odd one take the unused row of lowest cost |r|^2 of the weighted
+    eq. (10) residual at its tip pose (position rows alone for a position-only target; ties by
+    row); the others the lowest unused row, so that the restarts mix the rows nearest the target
+    with rows spread over the table.
+    """
+    t = list(np.asarray(p_d, dtype=float) / model.total_length)
+    if R_d is not None:
+        t += list(ORIENTATION_WEIGHT * np.asarray(R_d, dtype=float).ravel(order="F"))
+    d = np.zeros(len(features))
+    for i, ti in enumerate(t):  # summed in the C runtime's order
+        e = features[:, i] - ti
+        d = d + e * e
+    nearest = list(np.argsort(d, kind="stable"))
+    used = np.zeros(len(features), bool)
+    rows, low, near = [], 0, 0
+    for k in range(1, len(features) + 1):
+        if k <= 2 or k % 2 == 1:
+            while used[nearest[near]]:
+                near += 1
+            row = int(nearest[near])
+        else:
+            while used[low]:
+                low += 1
+            row = low
+        used[row] = True
+        rows.append(row)
+    return rows
 
 
 _CACHE: dict[RobotModel, ModelFunctions] = {}

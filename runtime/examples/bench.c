@@ -40,8 +40,8 @@ int main(int argc, char **argv) {
             t = now_ns() - t;
             if (t < best_fk) best_fk = t;
         }
-        printf("%d %d %.0f %.3e %.3e %d %.0f %.3e\n", ik.status, ik.iterations, best_ik, (double)ik.position_error,
-               (double)ik.orientation_error, fk.status, best_fk, (double)fk.orientation_error);
+        printf("%d %d %.0f %.3e %.3e %d %.0f %.3e %d\n", ik.status, ik.iterations, best_ik, (double)ik.position_error,
+               (double)ik.orientation_error, fk.status, best_fk, (double)fk.orientation_error, ik.restarts);
     }
     return 0;
 }

@@ -56,19 +56,23 @@ typedef struct {
     pcc_real total_length;                       /* m; divides position errors in the IK residual */
     pcc_real section_length[PCC_N_SECTIONS];     /* m */
     pcc_real max_bending[PCC_N_SECTIONS];        /* rad */
-    pcc_real starts[PCC_N_STARTS][PCC_NU];       /* IK restart table, row 0 straight */
+    pcc_real starts[PCC_N_STARTS][PCC_NU];       /* IK start table */
+    pcc_real start_features[12][PCC_N_STARTS];   /* its tip poses, feature-major: p / L (3), vec(R) / sqrt 2 (9) */
 } pcc_model;
 
 typedef struct {
     int algorithm;              /* enum pcc_algorithm */
     int max_iter;               /* LM trial steps per attempt */
-    int max_restarts;           /* IK restarts from the start table */
+    int max_restarts;           /* IK restarts from the start table, nearest tip pose first */
     int paper_max_iter;         /* gradient-descent iterations for PCC_ALG_PAPER */
     int fk_max_iter;            /* FK: LM trial steps after the closed form (inconsistent readings) */
+    int max_total_iter;         /* IK: cap on trial steps over all attempts, 0 = none; when it is hit the
+                                   best configuration so far is returned (PCC_NOT_CONVERGED unless it
+                                   meets the tolerances): a bound on one solve's time, e.g. per tick */
     pcc_real position_tol;      /* m */
     pcc_real orientation_tol;   /* rad */
     pcc_real fk_tol;            /* FK residual norm */
-    pcc_real lambda_init;       /* IK: initial LM damping; 1e-3 from afar, ~1e-6 for warm starts */
+    pcc_real lambda_init;       /* IK: initial mu of the LM damping lambda = mu |r|; ~1e-6 for warm starts */
 } pcc_settings;
 
 typedef struct {
@@ -90,6 +94,7 @@ typedef struct {
     pcc_real Jp[3 * PCC_NU];    /* position Jacobian of the regularised position IK */
     pcc_real target[PCC_NT];    /* p_d (3) then R_d (9, column-major), or g_meas (3N) */
     pcc_real tmp[PCC_NT];
+    pcc_real start_cost[PCC_N_STARTS]; /* IK: |r|^2 at each start-table row (restart order) */
     const pcc_real *arg[PCC_SZ_ARG];
     pcc_real *res[PCC_SZ_RES];
     int iw[PCC_SZ_IW];

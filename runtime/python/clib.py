@@ -57,7 +57,8 @@ class CLibrary:
 
         class Settings(ctypes.Structure):
             _fields_ = [("algorithm", ctypes.c_int), ("max_iter", ctypes.c_int), ("max_restarts", ctypes.c_int),
-                        ("paper_max_iter", ctypes.c_int), ("fk_max_iter", ctypes.c_int), ("position_tol", real),
+                        ("paper_max_iter", ctypes.c_int), ("fk_max_iter", ctypes.c_int), ("max_total_iter", ctypes.c_int),
+                        ("position_tol", real),
                         ("orientation_tol", real), ("fk_tol", real), ("lambda_init", real)]
 
         class Info(ctypes.Structure):

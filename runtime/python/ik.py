@@ -21,7 +21,7 @@ import casadi as ca
 import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
-from pcckit.symbolic.functions import ik_start_table
+from pcckit.symbolic.functions import ik_start_features, ik_start_table, restart_rows
 
 from .fk import InputError, check_finite_in_range, check_range
 from .geometry import paper_to_alpha_beta, quaternion_to_rotation, rotation_angle_between, to_bending
@@ -39,10 +39,11 @@ class IKSettings:
 
     position_tol: float = 1e-9  # m
     orientation_tol: float = 1e-9  # rad
-    max_iter: int = 60  # LM trial steps per attempt
-    max_restarts: int = 24
+    max_iter: int = 20  # LM trial steps per attempt
+    max_restarts: int = 12  # further attempts from the start table, nearest tip pose first
     paper_max_iter: int = 5000
-    lambda_init: float = 1e-3  # initial LM damping; ~1e-6 suits warm starts near the solution
+    max_total_iter: int = 0  # cap on LM trial steps over all attempts (0: none); then the best so far
+    lambda_init: float = 0.5  # initial mu of the LM damping lambda = mu |r|; ~1e-6 suits warm starts
 
 
 @dataclass(frozen=True)
@@ -160,10 +161,16 @@ def _check_settings(settings: IKSettings) -> None:
         v = getattr(settings, key)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v < 1e10):
             raise InputError(f"IK setting {key} must be a positive number, got {v!r}")
-    for key, low in (("max_iter", 1), ("max_restarts", 0), ("paper_max_iter", 0)):
+    for key, low in (("max_iter", 1), ("max_restarts", 0), ("paper_max_iter", 0), ("max_total_iter", 0)):
         v = getattr(settings, key)
         if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= 10**7:
             raise InputError(f"IK setting {key} must be an integer of at least {low}, got {v!r}")
+
+
+@lru_cache(maxsize=16)
+def _start_table(model: RobotModel):
+    table = ik_start_table(model)
+    return table, ik_start_features(model, table)
 
 
 def _solve_lm(model, target, u0, settings) -> Solution:
@@ -203,35 +210,55 @@ def _solve_lm(model, target, u0, settings) -> Solution:
 
     total = 0
     best_u, best_cost = u0, math.inf
-    starts = ik_start_table(model)
-    attempts = min(settings.max_restarts + 1, len(starts))
+    starts, features = _start_table(model)
+    attempts = min(settings.max_restarts + 1, len(starts) + 1)
+    order = None
+
+    def budget(want):  # as the C runtime's: what is left of max_total_iter, when set
+        left = settings.max_total_iter - total
+        return left if settings.max_total_iter > 0 and left < want else want
+
+    attempt = 0
     for attempt in range(attempts):
-        s = u0 if attempt == 0 else starts[attempt]
+        if budget(1) < 1:
+            break
+        if attempt == 1:
+            order = restart_rows(model, features, pd, target.rotation)
+        s = u0 if attempt == 0 else starts[order[attempt - 1]]
         if target.rotation is None:
             anchor = s
-            pre = levenberg_marquardt(lambda u: evaluate_reg(u, anchor), s, lambda u, r: False, settings.max_iter // 2,
-                                      radii, lambda_init=settings.lambda_init)
+            pre = levenberg_marquardt(lambda u: evaluate_reg(u, anchor), s, lambda u, r: False,
+                                      budget(settings.max_iter // 2), radii, lambda_init=settings.lambda_init,
+                                      scaled=True)
             total += pre.iterations
             s = pre.u
-        out = levenberg_marquardt(evaluate, s, done, settings.max_iter, radii, lambda_init=settings.lambda_init)
+        out = levenberg_marquardt(evaluate, s, done, budget(settings.max_iter), radii, lambda_init=settings.lambda_init,
+                                  scaled=True, abandon=True)
         total += out.iterations
         cost = float(out.r @ out.r)
         if cost < best_cost:
             best_u, best_cost = out.u, cost
         if out.status == "done":
             return _solution(model, fns, out.u, target, "lm", total, attempt, settings)
+    else:
+        attempt = attempts
+    restarts = max(attempt - 1, 0)
     # no attempt converged: polish the best one with a larger budget (slow convergence near
     # singular configurations looks like a stall within one attempt's budget)
-    start = best_u
-    if target.rotation is None:
-        start = levenberg_marquardt(lambda u: evaluate_reg(u, u0), best_u, lambda u, r: False, settings.max_iter, radii,
-                                    lambda_init=settings.lambda_init).u
-    out = levenberg_marquardt(evaluate, start, done, 4 * settings.max_iter, radii, lambda_init=settings.lambda_init)
-    total += out.iterations
-    if out.status == "done" or float(out.r @ out.r) < best_cost:
-        best_u = out.u
+    if budget(1) >= 1:
+        start = best_u
+        if target.rotation is None:
+            pre = levenberg_marquardt(lambda u: evaluate_reg(u, u0), best_u, lambda u, r: False, budget(settings.max_iter),
+                                      radii, lambda_init=settings.lambda_init, scaled=True)
+            total += pre.iterations
+            start = pre.u
+        out = levenberg_marquardt(evaluate, start, done, budget(4 * settings.max_iter), radii,
+                                  lambda_init=settings.lambda_init, scaled=True)
+        total += out.iterations
+        if out.status == "done" or float(out.r @ out.r) < best_cost:
+            best_u = out.u
     return _solution(
-        model, fns, best_u, target, "lm", total, attempts - 1, settings,
+        model, fns, best_u, target, "lm", total, restarts, settings,
         "target not reached: it may lie outside the workspace or the bending bounds",
     )
 

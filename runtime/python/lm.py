@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from typing import Callable
 
@@ -10,6 +12,11 @@ import numpy as np
 LAMBDA_INIT = 1e-3
 LAMBDA_MIN = 1e-12
 LAMBDA_MAX = 1e10
+# An attempt with |r|^2 / 2 above ABANDON_COST after ABANDON_ITER trial steps is given up (IK
+# restarts from the next start): near a zero-residual solution LM converges fast, so such an
+# attempt is almost always in a wrong basin. The C runtime uses the same constants.
+ABANDON_ITER = 10
+ABANDON_COST = 1e-2
 
 
 def project_to_bounds(u: np.ndarray, radii: np.ndarray | None) -> np.ndarray:
@@ -45,13 +52,19 @@ def levenberg_marquardt(
     radii: np.ndarray | None = None,
     grad_tol: float = 1e-15,
     lambda_init: float = LAMBDA_INIT,
+    scaled: bool = False,
+    abandon: bool = False,
 ) -> LMOutcome:
     """Minimise |r(u)|^2 / 2 from u0 until ``done(u, r)``, a stall, or ``max_iter`` trial steps.
 
     ``evaluate(u)`` returns (r, J^T J, J^T r) (see `normal_equations`). Each trial solves
     (J^T J + lambda I) du = -J^T r, projects u + du onto the bounds and is accepted when it lowers
-    the cost (lambda / 3), else rejected (lambda * 10). A stall is lambda above 1e10 or a gradient
-    below ``grad_tol``: a local minimum for the caller to restart from.
+    the cost (mu / 3), else rejected (mu * 10). The damping is lambda = mu, or with ``scaled``
+    lambda = mu |r| (Fan and Yuan 2005), which vanishes with the residual at a zero-residual
+    solution, so convergence stays fast where J^T J is singular (the straight pose). A stall is mu
+    above 1e10 or a gradient below ``grad_tol``: a local minimum for the caller to restart from.
+    With ``abandon``, an attempt still above ABANDON_COST after ABANDON_ITER steps ends as
+    "max_iter".
     """
     u = project_to_bounds(np.asarray(u0, dtype=float).copy(), radii)
     r, A, g = evaluate(u)
@@ -62,9 +75,12 @@ def levenberg_marquardt(
     while it < max_iter:
         if done(u, r):
             return LMOutcome(u, r, A, g, it, "done")
+        if abandon and it == ABANDON_ITER and cost > ABANDON_COST:
+            return LMOutcome(u, r, A, g, it, "max_iter")
         if float(np.max(np.abs(g))) < grad_tol:
             return LMOutcome(u, r, A, g, it, "stalled")
-        du = np.linalg.solve(A + lam * np.eye(n), -g)
+        damp = max(lam * math.sqrt(2.0 * cost), LAMBDA_MIN) if scaled else lam
+        du = np.linalg.solve(A + damp * np.eye(n), -g)
         un = project_to_bounds(u + du, radii)
         rn, An, gn = evaluate(un)
         it += 1

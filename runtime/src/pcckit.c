@@ -44,10 +44,16 @@
 #define CONTROL_FN(f) NULL
 #endif
 
-#define LAMBDA_INIT PCC_R(1e-3)
+#define LAMBDA_INIT PCC_R(0.5)  /* IK: mu of lambda = mu |r| */
+#define FK_LAMBDA PCC_R(1e-3)   /* FK: lambda */
 #define LAMBDA_MIN PCC_R(1e-12)
 #define LAMBDA_MAX PCC_R(1e10)
 #define REGULARISATION PCC_R(1e-3)
+/* An IK attempt with |r|^2 / 2 still above ABANDON_COST after ABANDON_ITER trial steps is given
+ * up for the next start: near a zero-residual solution LM converges fast, so such an attempt is
+ * almost always in a wrong basin (pcckit.runtime.lm.ABANDON). */
+#define ABANDON_ITER 10
+#define ABANDON_COST PCC_R(1e-2)
 #define PAPER_MU PCC_R(0.0515)
 #define PAPER_EPS PCC_R(0.05)
 #define NU PCC_NU
@@ -57,7 +63,7 @@ typedef int (*casadi_fn)(const casadi_real **, casadi_real **, casadi_int *, cas
 
 static const pcc_model MODEL = {
     PCC_N_SECTIONS, PCC_NU, PCC_N_TENDONS, PCC_N_STARTS, PCC_TOTAL_LENGTH,
-    PCC_SECTION_LENGTHS, PCC_MAX_BENDING, PCC_STARTS};
+    PCC_SECTION_LENGTHS, PCC_MAX_BENDING, PCC_STARTS, PCC_START_FEATURES};
 
 const pcc_model *pcc_default_model(void) { return &MODEL; }
 unsigned long pcc_work_size(void) { return (unsigned long)sizeof(pcc_work); }
@@ -86,10 +92,11 @@ long pcc_struct_size(int index) {
 void pcc_default_settings(pcc_settings *s) {
     if (!s) return;
     s->algorithm = PCC_ALG_DEFAULT;
-    s->max_iter = 60;
-    s->max_restarts = 24;
+    s->max_iter = 20;
+    s->max_restarts = 12;
     s->paper_max_iter = 5000;
     s->fk_max_iter = 50;
+    s->max_total_iter = 0;
     s->position_tol = DEFAULT_PTOL;
     s->orientation_tol = DEFAULT_OTOL;
     s->fk_tol = DEFAULT_FKTOL;
@@ -182,7 +189,8 @@ enum { MODE_FK, MODE_POSE, MODE_POS, MODE_POS_REG };
 enum { LM_DONE, LM_STALLED, LM_MAX_ITER, LM_ERROR };
 
 typedef struct {
-    int mode, bounded;
+    int mode, bounded, scaled; /* scaled: damping lambda = mu |r| (IK), else lambda = mu (FK) */
+    int abandon;               /* give up after ABANDON_ITER steps with cost above ABANDON_COST */
     pcc_real ptol, otol, rtol; /* scaled position, orientation, plain residual tolerances */
     pcc_real lambda_init;
 } lm_problem;
@@ -232,6 +240,13 @@ static int is_done(const lm_problem *p, const pcc_real *r) {
     }
 }
 
+/* The IK damping lambda = mu |r| (Fan and Yuan 2005): at a zero-residual solution it vanishes with
+ * the residual, so LM converges fast even where J^T J is singular, as at the straight pose. */
+static pcc_real damping(pcc_real mu, pcc_real cost) {
+    pcc_real lam = mu * P_SQRT(PCC_R(2.0) * cost);
+    return lam > LAMBDA_MIN ? lam : LAMBDA_MIN;
+}
+
 /* Minimise |r|^2/2 from w->u; result in w->u, w->r, w->A, w->g. Mirrors pcckit.runtime.lm.
  * The current and trial (r, A, g) swap buffers on acceptance. */
 static int lm(const pcc_model *m, pcc_work *w, const lm_problem *p, int max_iter, int *iters) {
@@ -245,10 +260,11 @@ static int lm(const pcc_model *m, pcc_work *w, const lm_problem *p, int max_iter
         pcc_real cn, gmax = PCC_R(0.0);
         if (is_done(p, r)) { status = LM_DONE; break; }
         if (it >= max_iter) break;
+        if (p->abandon && it == ABANDON_ITER && cost > ABANDON_COST) break; /* far from any solution: restart */
         for (j = 0; j < NU; ++j)
             if (P_FABS(g[j]) > gmax) gmax = P_FABS(g[j]);
         if (gmax < GRAD_TOL) { status = LM_STALLED; break; }
-        if (ldl_solve(A, lam, g, w->du)) { status = LM_STALLED; break; }
+        if (ldl_solve(A, p->scaled ? damping(lam, cost) : lam, g, w->du)) { status = LM_STALLED; break; }
         for (i = 0; i < NU; ++i) w->u_trial[i] = w->u[i] - w->du[i];
         if (p->bounded) project(m, w->u_trial);
         if (evaluate(w, p->mode, w->u_trial, rt, At, gt)) return LM_ERROR;
@@ -331,12 +347,46 @@ static int ik_paper(const pcc_model *m, const pcc_settings *s, pcc_work *w, int 
     return st;
 }
 
+/* w->start_cost[k] = |r|^2 of the weighted eq. (10) residual at start row k's tip pose (position
+ * rows alone for a position-only target), summed as pcckit.symbolic.functions.restart_rows. */
+static void start_costs(const pcc_model *m, pcc_work *w, int pos_only) {
+    int k, i, nf = pos_only ? 3 : 12;
+    pcc_real t, e, *d = w->start_cost;
+    for (k = 0; k < m->n_starts; ++k) d[k] = PCC_R(0.0);
+    for (i = 0; i < nf; ++i) { /* feature-major: each row's sum in feature order, vectorisable over rows */
+        const pcc_real *q = m->start_features[i];
+        t = i < 3 ? w->target[i] / m->total_length : PCC_ORIENTATION_WEIGHT * w->target[i];
+        for (k = 0; k < m->n_starts; ++k) { e = q[k] - t; d[k] += e * e; }
+    }
+}
+
+/* The start row of restart k >= 1, marked used: the unused row of lowest cost (ties: lowest row)
+ * for k <= 2 and odd k, else the lowest unused row, so that the restarts mix the target's nearest
+ * rows with rows spread over the table (pcckit.symbolic.functions.restart_rows). */
+static int next_start(const pcc_model *m, pcc_work *w, int k) {
+    int i, best = -1, nearest = k <= 2 || k % 2 == 1;
+    for (i = 0; i < m->n_starts; ++i) {
+        if (w->start_cost[i] < PCC_R(0.0)) continue;
+        if (!nearest) { best = i; break; }
+        if (best < 0 || w->start_cost[i] < w->start_cost[best]) best = i;
+    }
+    if (best < 0) best = 0;
+    w->start_cost[best] = PCC_R(-1.0);
+    return best;
+}
+
+/* Trial steps an LM run may take: want, or what is left of s->max_total_iter when that is set. */
+static int budget(const pcc_settings *s, int total, int want) {
+    int left = s->max_total_iter - total;
+    return s->max_total_iter > 0 && left < want ? left : want;
+}
+
 int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const pcc_real *p_d,
                  const pcc_real *R_d, const pcc_real *u0, pcc_real *u_out, pcc_info *info) {
     int pos_only = R_d == NULL, attempt, attempts, total = 0, st, polished;
     pcc_real best_cost = PCC_R(-1.0), cost, start0[NU];
     lm_problem prob, reg;
-    if (!m || !s || !w || !p_d || !u_out || !info || s->max_iter < 1 || s->max_restarts < 0 ||
+    if (!m || !s || !w || !p_d || !u_out || !info || s->max_iter < 1 || s->max_restarts < 0 || s->max_total_iter < 0 ||
         !(s->lambda_init > PCC_R(0.0) && s->lambda_init < LAMBDA_MAX))
         return PCC_ERR_ARGUMENT;
     info->status = PCC_ERR_INPUT;
@@ -351,22 +401,27 @@ int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
 
     prob.mode = pos_only ? MODE_POS : MODE_POSE;
     prob.bounded = 1;
+    prob.scaled = 1;
+    prob.abandon = 1;
     prob.ptol = s->position_tol / m->total_length;
     prob.otol = s->orientation_tol;
     prob.rtol = PCC_R(0.0);
     prob.lambda_init = s->lambda_init;
     reg = prob;
     reg.mode = MODE_POS_REG;
+    reg.abandon = 0;
     copy(start0, w->u, NU);
     copy(w->best, w->u, NU);
-    attempts = s->max_restarts + 1 < m->n_starts ? s->max_restarts + 1 : m->n_starts;
+    attempts = s->max_restarts < m->n_starts ? s->max_restarts + 1 : m->n_starts + 1;
     for (attempt = 0; attempt < attempts; ++attempt) {
-        copy(w->u, attempt == 0 ? start0 : m->starts[attempt], NU);
+        if (budget(s, total, 1) < 1) break; /* the per-solve cap: return the best so far */
+        if (attempt == 1) start_costs(m, w, pos_only);
+        copy(w->u, attempt == 0 ? start0 : m->starts[next_start(m, w, attempt)], NU);
         if (pos_only) { /* first towards this attempt's start, then the position alone */
             copy(w->anchor, w->u, NU);
-            if (lm(m, w, &reg, s->max_iter / 2, &total) == LM_ERROR) return PCC_ERR_EVAL;
+            if (lm(m, w, &reg, budget(s, total, s->max_iter / 2), &total) == LM_ERROR) return PCC_ERR_EVAL;
         }
-        st = lm(m, w, &prob, s->max_iter, &total);
+        st = lm(m, w, &prob, budget(s, total, s->max_iter), &total);
         if (st == LM_ERROR) return PCC_ERR_EVAL;
         cost = dot(w->r, w->r, n_rows(prob.mode));
         if (best_cost < PCC_R(0.0) || cost < best_cost) { best_cost = cost; copy(w->best, w->u, NU); }
@@ -376,17 +431,20 @@ int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
             return finish_ik(m, s, w, pos_only, w->u, 1, u_out, info);
         }
     }
-    /* polish the best attempt with a larger budget */
-    copy(w->u, w->best, NU);
-    copy(w->anchor, start0, NU);
-    if (pos_only && lm(m, w, &reg, s->max_iter, &total) == LM_ERROR) return PCC_ERR_EVAL;
-    st = lm(m, w, &prob, 4 * s->max_iter, &total);
-    if (st == LM_ERROR) return PCC_ERR_EVAL;
-    cost = dot(w->r, w->r, n_rows(prob.mode));
-    polished = st == LM_DONE || cost < best_cost;
-    if (polished) copy(w->best, w->u, NU);
+    info->restarts = attempt > 0 ? attempt - 1 : 0;
+    polished = 0;
+    if (budget(s, total, 1) >= 1) { /* polish the best attempt with a larger budget */
+        copy(w->u, w->best, NU);
+        copy(w->anchor, start0, NU);
+        if (pos_only && lm(m, w, &reg, budget(s, total, s->max_iter), &total) == LM_ERROR) return PCC_ERR_EVAL;
+        prob.abandon = 0;
+        st = lm(m, w, &prob, budget(s, total, 4 * s->max_iter), &total);
+        if (st == LM_ERROR) return PCC_ERR_EVAL;
+        cost = dot(w->r, w->r, n_rows(prob.mode));
+        polished = st == LM_DONE || cost < best_cost;
+        if (polished) copy(w->best, w->u, NU);
+    }
     info->iterations = total;
-    info->restarts = attempts - 1;
     return finish_ik(m, s, w, pos_only, w->best, polished, u_out, info);
 }
 
@@ -517,9 +575,11 @@ int pcc_fk_solve_readings(const pcc_model *m, const pcc_settings *s, pcc_work *w
         if (!fitted) {
             prob.mode = MODE_FK;
             prob.bounded = 0;
+            prob.scaled = 0;
+            prob.abandon = 0;
             prob.ptol = prob.otol = PCC_R(0.0);
             prob.rtol = s->fk_tol;
-            prob.lambda_init = LAMBDA_INIT;
+            prob.lambda_init = FK_LAMBDA;
             st = lm(m, w, &prob, s->fk_max_iter, &it);
             if (st == LM_ERROR) return PCC_ERR_EVAL;
         }
