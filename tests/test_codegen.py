@@ -14,6 +14,7 @@ from pcckit.runtime.fk import solve_fk
 from pcckit.runtime.geometry import rotation_to_quaternion, to_bending
 from pcckit.runtime.ik import Target, solve_ik
 from pcckit.symbolic import load_model, model_functions
+from pcckit.symbolic.functions import START_COUNT
 
 from conftest import arr
 
@@ -47,7 +48,10 @@ def test_generation_is_deterministic(tmp_path, model):
 def test_check_detects_a_stale_file(tmp_path, model):
     generate(model, tmp_path)
     f = tmp_path / "pcc_model.h"
-    f.write_text(f.read_text().replace("#define PCC_N_STARTS 64", "#define PCC_N_STARTS 63"))
+    text = f.read_text()
+    stale = text.replace(f"#define PCC_N_STARTS {START_COUNT} ", f"#define PCC_N_STARTS {START_COUNT - 1} ")
+    assert stale != text
+    f.write_text(stale)
     assert check(model, tmp_path) == [str(f)]
 
 
@@ -194,7 +198,8 @@ def test_generate_compile_run_other_section_counts(tmp_path, monkeypatch, n):
     for _ in range(20):
         u = to_bending(np.column_stack([1.3 * np.sqrt(rng.uniform(0, 1, n)), rng.uniform(-np.pi, np.pi, n)]))
         p, R = f.tip_pose(u)
-        s = lib.ik(Target(arr(p).ravel(), arr(R)))
+        # redundant robots need longer attempts than the defaults (tuned for three sections)
+        s = lib.ik(Target(arr(p).ravel(), arr(R)), max_iter=60, max_restarts=24)
         assert s.position_error < 1e-8
         fk = lib.fk(arr(f.imu_roll_pitch(u)).ravel())
         np.testing.assert_allclose(arr(f.imu_gravity(fk.u)).ravel(), arr(f.imu_gravity(u)).ravel(), atol=1e-12)

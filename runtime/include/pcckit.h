@@ -72,7 +72,7 @@ typedef struct {
     pcc_real position_tol;      /* m */
     pcc_real orientation_tol;   /* rad */
     pcc_real fk_tol;            /* FK residual norm */
-    pcc_real lambda_init;       /* IK: initial mu of the LM damping lambda = mu |r|; ~1e-6 for warm starts */
+    pcc_real lambda_init;       /* IK: initial mu of the LM damping lambda = mu |r|; ~1e-3 for warm starts */
 } pcc_settings;
 
 typedef struct {

@@ -43,7 +43,7 @@ class IKSettings:
     max_restarts: int = 12  # further attempts from the start table, nearest tip pose first
     paper_max_iter: int = 5000
     max_total_iter: int = 0  # cap on LM trial steps over all attempts (0: none); then the best so far
-    lambda_init: float = 0.5  # initial mu of the LM damping lambda = mu |r|; ~1e-6 suits warm starts
+    lambda_init: float = 0.5  # initial mu of the LM damping lambda = mu |r|; ~1e-3 suits warm starts
 
 
 @dataclass(frozen=True)

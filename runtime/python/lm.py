@@ -80,7 +80,14 @@ def levenberg_marquardt(
         if float(np.max(np.abs(g))) < grad_tol:
             return LMOutcome(u, r, A, g, it, "stalled")
         damp = max(lam * math.sqrt(2.0 * cost), LAMBDA_MIN) if scaled else lam
-        du = np.linalg.solve(A + damp * np.eye(n), -g)
+        try:  # the C runtime's LDL^T: a matrix that is not positive definite raises the damping
+            c = np.linalg.cholesky(A + damp * np.eye(n))
+        except np.linalg.LinAlgError:
+            lam *= 10
+            if lam > LAMBDA_MAX:
+                return LMOutcome(u, r, A, g, it, "stalled")
+            continue
+        du = -np.linalg.solve(c.T, np.linalg.solve(c, g))
         un = project_to_bounds(u + du, radii)
         rn, An, gn = evaluate(un)
         it += 1

@@ -169,7 +169,7 @@ class ClosedLoop:
             self.ctl = PIDCascade(model, self.lib)
         elif controller == "osqp":
             self.ctl = QPController(model, self.lib)
-        self.ik_settings = self.lib._settings(0, position_tol=1e-6, lambda_init=1e-6, max_restarts=4)
+        self.ik_settings = self.lib._settings(0, position_tol=1e-6, lambda_init=1e-3, max_restarts=4)
         self.dt = self.plant.dt
         self.u_d = np.zeros(model.n_config)
         self.du_d = np.zeros(model.n_config)

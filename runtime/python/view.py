@@ -197,7 +197,7 @@ class Viewer:
         """IK for the interactor's target, warm-started from the last solution."""
         R = None if self.position_only else self.target_R
         t0 = time.perf_counter()
-        sol = self.lib.ik(_target(self.target_p, R), start=self.u_desired, lambda_init=1e-6, work=self._ik_work)
+        sol = self.lib.ik(_target(self.target_p, R), start=self.u_desired, lambda_init=1e-3, work=self._ik_work)
         dt = time.perf_counter() - t0
         if not sol.converged:  # a warm start can stall where a cold one does not
             cold = self.lib.ik(_target(self.target_p, R))

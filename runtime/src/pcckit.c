@@ -264,7 +264,11 @@ static int lm(const pcc_model *m, pcc_work *w, const lm_problem *p, int max_iter
         for (j = 0; j < NU; ++j)
             if (P_FABS(g[j]) > gmax) gmax = P_FABS(g[j]);
         if (gmax < GRAD_TOL) { status = LM_STALLED; break; }
-        if (ldl_solve(A, p->scaled ? damping(lam, cost) : lam, g, w->du)) { status = LM_STALLED; break; }
+        if (ldl_solve(A, p->scaled ? damping(lam, cost) : lam, g, w->du)) { /* not positive definite */
+            lam *= PCC_R(10.0);
+            if (lam > LAMBDA_MAX) { status = LM_STALLED; break; }
+            continue;
+        }
         for (i = 0; i < NU; ++i) w->u_trial[i] = w->u[i] - w->du[i];
         if (p->bounded) project(m, w->u_trial);
         if (evaluate(w, p->mode, w->u_trial, rt, At, gt)) return LM_ERROR;

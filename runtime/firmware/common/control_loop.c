@@ -27,7 +27,8 @@ void pcc_loop_init(pcc_loop *loop, pcc_controller_fn controller, void *controlle
      * float32 rounding of the tip pose, so warm-started IK needs a few iterations per tick */
     loop->settings.position_tol = PCC_R(1e-5);
     loop->settings.orientation_tol = PCC_R(1e-4);
-    loop->settings.lambda_init = PCC_R(1e-6); /* warm starts: take the Gauss-Newton step at once */
+    loop->settings.lambda_init = PCC_R(1e-3); /* warm starts: near Gauss-Newton steps (lambda = mu |r|) */
+    loop->settings.max_total_iter = PCC_LOOP_IK_MAX_ITER; /* no target can overrun a tick */
     loop->controller = controller;
     loop->controller_ctx = controller_ctx;
     zero(loop->u_current, PCC_NU);

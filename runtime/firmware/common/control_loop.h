@@ -37,8 +37,19 @@ typedef struct {
     unsigned long steps, fk_failures, ik_failures;
 } pcc_loop;
 
-/* Straight desired configuration; solver defaults except IK tolerances of 1e-5 m and 1e-4 rad
- * and an initial LM damping of 1e-6 (targets arrive every tick, close to the last one). */
+/* The per-tick cap on IK: at most PCC_LOOP_IK_MAX_ITER LM trial steps per target (settings
+ * max_total_iter). A target not reached within them keeps the best configuration so far as the
+ * desired one (status PCC_NOT_CONVERGED, counted in ik_failures), and the next tick continues
+ * from it, so a far target is reached over a few ticks and none overruns one. On the Cortex-M4F
+ * one trial step costs at most about 4,300 instructions (scripts/firmware-test reports the
+ * measured per-tick worst case). */
+#ifndef PCC_LOOP_IK_MAX_ITER
+#define PCC_LOOP_IK_MAX_ITER 3
+#endif
+
+/* Straight desired configuration; solver defaults except IK tolerances of 1e-5 m and 1e-4 rad,
+ * an initial LM damping factor mu of 1e-3 (targets arrive every tick, close to the last one) and the
+ * per-tick cap above. */
 void pcc_loop_init(pcc_loop *loop, pcc_controller_fn controller, void *controller_ctx);
 
 /* IK to a new tip target (p[3], R[9] column-major, or R = NULL for position only), warm-started

@@ -1,0 +1,107 @@
+"""The IK's bounded worst case: near-straight targets converge fast under the default settings,
+restarts follow the start table's nearest tip poses identically in C and Python, and the
+max_total_iter cap returns the best configuration so far, never a false `converged`."""
+
+import numpy as np
+
+from pcckit.runtime import IKSettings, solve_ik_batch
+from pcckit.runtime.geometry import rotation_angles, rotation_to_quaternion, to_bending
+from pcckit.symbolic.functions import ORIENTATION_WEIGHT, ik_start_features, ik_start_table, restart_rows
+
+from conftest import arr
+
+
+def poses(fns, us):
+    P, Q, R = [], [], []
+    for u in us:
+        p, r = fns.tip_pose(u)
+        P.append(arr(p).ravel())
+        R.append(arr(r))
+        Q.append(rotation_to_quaternion(arr(r)))
+    return np.array(P), np.array(Q), np.array(R)
+
+
+def configs(rng, n, low, high):
+    a = rng.uniform(low, high, (n, 3))
+    return np.array([to_bending(np.column_stack([ai, rng.uniform(-np.pi, np.pi, 3)])) for ai in a])
+
+
+def test_near_straight_targets_converge_fast_on_both_backends(model, fns):
+    rng = np.random.default_rng(11)
+    us = configs(rng, 2000, 0.0, 1e-3)
+    us[:5] = 0.0  # the straight pose itself
+    P, Q, R = poses(fns, us)
+    c = solve_ik_batch(model, P, Q, threads=2)
+    assert c.converged.all()
+    assert np.median(c.iterations) <= 15 and c.iterations.max() <= 20
+    # independent check: the configuration's forward kinematics reaches the target
+    assert np.all(c.position_error <= 1e-9) and np.all(c.orientation_error <= 1e-9)
+    np.testing.assert_array_less(rotation_angles(c.tip_rotation, R), 1e-9)
+    py = solve_ik_batch(model, P[:60], Q[:60], backend="python")
+    assert py.converged.all()
+    np.testing.assert_array_equal(py.iterations, c.iterations[:60])
+    np.testing.assert_allclose(py.u, c.u[:60], atol=1e-10)
+
+
+def test_restarts_follow_the_nearest_start_poses_in_both_backends(model, fns):
+    table = ik_start_table(model)
+    features = ik_start_features(model, table)
+    # the features are the weighted residual's terms: a row's cost is |r|^2 of eq. (10) at that row
+    p, R = fns.tip_pose(table[3])
+    np.testing.assert_allclose(features[3, :3], arr(p).ravel() / model.total_length, rtol=1e-15)
+    np.testing.assert_allclose(features[3, 3:], ORIENTATION_WEIGHT * arr(R).ravel(order="F"), rtol=1e-15)
+    pd, Rd = arr(fns.tip_pose(table[7])[0]).ravel(), arr(fns.tip_pose(table[7])[1])
+    rows = restart_rows(model, features, pd, Rd)
+    assert rows[0] == 7 and sorted(rows) == list(range(len(table)))  # nearest first; each row once
+    r = arr(fns.ik_pose_residual(table[rows[1]], pd, Rd)[0]).ravel()
+    costs = [float(np.sum(arr(fns.ik_pose_residual(u, pd, Rd)[0]) ** 2)) for u in table]
+    assert abs(float(r @ r) - sorted(costs)[1]) <= 1e-12  # restart 2 is the second nearest
+    # targets whose first attempt fails: the same restarts, steps and result in C and Python
+    rng = np.random.default_rng(5)
+    us = configs(rng, 3000, 0.9, 1.55)
+    P, Q, _ = poses(fns, us)
+    c = solve_ik_batch(model, P, Q, threads=2)
+    hard = np.flatnonzero(c.restarts > 0)[:25]
+    assert len(hard) >= 10
+    py = solve_ik_batch(model, P[hard], Q[hard], backend="python")
+    np.testing.assert_array_equal(py.restarts, c.restarts[hard])
+    np.testing.assert_array_equal(py.iterations, c.iterations[hard])
+    np.testing.assert_array_equal(py.converged, c.converged[hard])
+    np.testing.assert_allclose(py.u, c.u[hard], atol=1e-9)
+    assert c.converged.mean() >= 0.999
+    # the worst case is bounded by the budget: 13 attempts of 20 steps and a polish of 80
+    s = IKSettings()
+    assert c.iterations.max() <= (s.max_restarts + 1) * s.max_iter + 4 * s.max_iter
+
+
+def test_iteration_cap_returns_the_best_so_far(model, fns):
+    rng = np.random.default_rng(8)
+    us = configs(rng, 200, 0.5, 1.5)
+    P, Q, _ = poses(fns, us)
+    free = solve_ik_batch(model, P, Q)
+    for cap in (1, 3, 12):
+        s = IKSettings(max_total_iter=cap)
+        c = solve_ik_batch(model, P, Q, settings=s)
+        assert c.iterations.max() <= cap
+        # converged exactly where the free solve converged within the cap, with the same result
+        quick = free.converged & (free.iterations <= cap)
+        np.testing.assert_array_equal(c.converged, quick)
+        np.testing.assert_array_equal(c.u[quick], free.u[quick])
+        # a capped, unconverged answer is recomputed from its configuration and says so
+        miss = ~c.converged
+        assert np.all((c.position_error[miss] > 1e-9) | (c.orientation_error[miss] > 1e-9))
+        np.testing.assert_allclose(c.position_error, np.linalg.norm(c.tip_position - P, axis=1), atol=0)
+        py = solve_ik_batch(model, P[:8], Q[:8], settings=s, backend="python")
+        np.testing.assert_array_equal(py.iterations, c.iterations[:8])
+        np.testing.assert_allclose(py.u, c.u[:8], atol=1e-9)
+    # the cap continues across calls as the firmware loop does: warm starts reach a target that the
+    # first attempt reaches (a far jump into another basin needs restarts, so an uncapped solve)
+    k = int(np.flatnonzero((free.restarts == 0) & (free.iterations > 6))[0])
+    u = np.zeros(6)
+    for _ in range(30):
+        r = solve_ik_batch(model, P[k:k + 1], Q[k:k + 1], settings=IKSettings(max_total_iter=3),
+                           start=u)
+        u = r.u[0]
+        if r.converged[0]:
+            break
+    assert r.converged[0] and r.position_error[0] <= 1e-9
