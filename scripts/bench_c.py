@@ -89,6 +89,9 @@ def main():
                 "ik_iterations_p99": float(np.percentile(a[:, 1], 99)),
                 "ik_time_median_us": float(np.median(a[:, 2]) / 1e3),
                 "ik_time_p99_us": float(np.percentile(a[:, 2], 99) / 1e3),
+                "ik_time_max_us": float(a[:, 2].max() / 1e3),
+                "ik_iterations_max": float(a[:, 1].max()),
+                "ik_restarted_rate": float(np.mean(a[:, 8] > 0)),
                 "fk_time_median_us": float(np.median(a[:, 6]) / 1e3),
                 "fk_time_p99_us": float(np.percentile(a[:, 6], 99) / 1e3),
                 "fk_tilt_error_max_rad": float(a[:, 7].max()),
@@ -119,7 +122,7 @@ def main():
     paper_row["ratio_vs_c_lm_median"] = paper_row["time_mean_us"] / base
     result = {"c": rows, "ipopt": ipopt, "paper_gd_c": paper_row}
 
-    print("| solver | targets | IK success | iterations median / p99 | IK time median / p99 | FK time median / p99 |")
+    print("| solver | targets | IK success | iterations median / p99 / max | IK time median / p99 / max | FK time median / p99 |")
     print("|---|---|---|---|---|---|")
     for prec, r in rows.items():
         if "near" in prec:
@@ -127,7 +130,8 @@ def main():
                   f"{r['ik_iterations_median']:.0f} / {r['ik_iterations_p99']:.0f} | {r['ik_time_median_us']:.2f} us | |")
             continue
         print(f"| C LM ({prec}) | {r['targets']} | {r['ik_success_rate']:.2%} | {r['ik_iterations_median']:.0f} / "
-              f"{r['ik_iterations_p99']:.0f} | {r['ik_time_median_us']:.2f} / {r['ik_time_p99_us']:.1f} us | "
+              f"{r['ik_iterations_p99']:.0f} / {r['ik_iterations_max']:.0f} | {r['ik_time_median_us']:.2f} / "
+              f"{r['ik_time_p99_us']:.1f} / {r['ik_time_max_us']:.0f} us | "
               f"{r['fk_time_median_us']:.3f} / {r['fk_time_p99_us']:.3f} us |")
     print(f"| IPOPT (CasADi) | {ipopt['targets']} | {ipopt['success_rate']:.2%} | | {ipopt['time_median_us']:.0f} us "
           f"({ipopt['ratio_vs_c_lm_median']:.0f}x) | |")
