@@ -2,8 +2,10 @@
 
 Solvers:
 - ``lm`` (default): projected Levenberg-Marquardt on the weighted eq. (10) residual in bending
-  vectors, with the bending bounds, restarting from a fixed table of start configurations when an
-  attempt stalls. Position-only targets first solve a problem regularised towards the start
+  vectors, with the bending bounds and the damping lambda = mu |r| (fast at the singular straight
+  pose). An attempt that stalls, or is still far from any solution after 10 trial steps, restarts
+  from the generated start table's rows nearest the target's tip pose. ``max_total_iter`` caps
+  the trial steps of one solve. Position-only targets first solve a problem regularised towards the start
   configuration, then polish the position alone, so redundancy resolves towards the start.
 - ``paper-gd``: the paper's Algorithm 2, xi += mu J^T (T_d - T), mu = 0.0515, in (alpha, beta).
 - ``ipopt``: IPOPT through ``casadi.nlpsol`` with the same bounds, as a reference.
