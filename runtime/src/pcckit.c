@@ -51,7 +51,7 @@
 #define REGULARISATION PCC_R(1e-3)
 /* An IK attempt with |r|^2 / 2 still above ABANDON_COST after ABANDON_ITER trial steps is given
  * up for the next start: near a zero-residual solution LM converges fast, so such an attempt is
- * almost always in a wrong basin (pcckit.runtime.lm.ABANDON). */
+ * almost always in a wrong basin (the same constants as pcckit.runtime.lm.ABANDON_ITER, ABANDON_COST). */
 #define ABANDON_ITER 10
 #define ABANDON_COST PCC_R(1e-2)
 #define PAPER_MU PCC_R(0.0515)
