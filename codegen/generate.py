@@ -54,6 +54,7 @@ C_FUNCTIONS = (
     "ik_pose_normal",
     "imu_attitude",
     "qp_data",
+    "qp_dense",
 )
 
 _FLOAT_FUNCS = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sqrt", "fabs", "fmin", "fmax",
@@ -80,8 +81,8 @@ def c_functions(model: RobotModel) -> list[ca.Function]:
     for name in C_FUNCTIONS:
         if name == "section_rotation":
             f = _section_rotation()
-        elif name == "qp_data":
-            f = qp_functions(model).qp_data
+        elif name in ("qp_data", "qp_dense"):
+            f = getattr(qp_functions(model), name)
         else:
             f = getattr(fns, name)
         args = f.sx_in()

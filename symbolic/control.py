@@ -17,7 +17,8 @@ is each section's common mode): the pretension term drives the stretch of each s
 loosest tendon, s_min,sec, to the pretension's, so bending moments raise the tension of the
 others instead of letting one go slack. The estimated stretch s = l(u_c) - L_c compares the kinematic tendon lengths of the FK configuration
 with the motors' encoder lengths L_c (eq. (16)). J_p, and so the QP's matrices, change with the
-configuration: the QP is generated with OSQP's `parameters='matrices'`.
+configuration: the QP is generated with OSQP's `parameters='matrices'` (``qp_data``), and as the dense
+box-constrained QP (``qp_dense``) that the runtime's exact active-set solver takes.
 """
 
 from __future__ import annotations
@@ -59,11 +60,18 @@ def tendon_jacobian(model: RobotModel) -> np.ndarray:
     return np.asarray(ca.Function("J", [u], [J])(np.zeros(model.n_config)), float)
 
 
+def _split(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x as hi + lo, hi representable in float32 (generated float code keeps both parts)."""
+    hi = np.asarray(x, np.float32).astype(float)
+    return hi, np.asarray(x, float) - hi
+
+
 @dataclass(frozen=True)
 class QPFunctions:
     """qp_data and the sparsity patterns the generated OSQP workspace is built with."""
 
     qp_data: ca.Function        # (u_c, u_d, du_d, p_d, dp_d, L_c, v_prev, params) -> (P_x, q, A_x, l, u)
+    qp_dense: ca.Function       # the same inputs -> (H [n x n, full], q, l, u): the box QP min 1/2 x'Hx + q'x, l <= x <= u
     P: ca.Sparsity              # upper triangle, CSC
     A: ca.Sparsity
     n: int                      # variables: motor velocities / v_max
@@ -92,7 +100,13 @@ def qp_functions(model: RobotModel) -> QPFunctions:
     l_total = model.total_length
     pdot_ref = dpd - k["task_gain"] * r_pos * l_total
     udot_ref = dud + k["config_gain"] * (ud - uc)
-    s = fns.tendon_lengths(uc)[0] - Lc
+    # s = l(u_c) - L_c, a fraction of a mm against lengths of 0.1 m, as (l(0) - L_c) + J_l u_c (the
+    # lengths are linear in u), with l(0) and J_l each a float32 part plus a remainder: l(0)_hi - L_c
+    # is exact in floating point (Sterbenz), so float32 keeps the stretch to about 1e-9 m, where
+    # l(0) - L_c with l(0) rounded would lose up to 1e-8 m
+    l0 = np.asarray(fns.tendon_lengths(np.zeros(nu))[0], float).ravel()
+    (l0_hi, l0_lo), (Jl_hi, Jl_lo) = _split(l0), _split(Jl)
+    s = ((ca.DM(l0_hi) - Lc) + ca.DM(l0_lo)) + (ca.DM(Jl_hi) @ uc + ca.DM(Jl_lo) @ uc)
     w = ca.DM(Jl_pinv) @ v
     e_task = J_pos @ w - pdot_ref / l_total
     e_cfg = w - udot_ref
@@ -116,4 +130,22 @@ def qp_functions(model: RobotModel) -> QPFunctions:
                     [ca.vertcat(*P.nonzeros()), q, ca.vertcat(*A.nonzeros()), lo, hi],
                     ["u_c", "u_d", "du_d", "p_d", "dp_d", "L_c", "v_prev", "params"],
                     ["P_x", "q", "A_x", "l", "u"], OPTIONS)
-    return QPFunctions(f, P.sparsity(), A.sparsity(), M, A.size1())
+    # the same H and q assembled from their factors: H = v_max^2 (w_t B'B + w_c J_l^+'J_l^+ + w_s N'N),
+    # B = J_p J_l^+ (3 x M), built once per unique entry (H symmetric), far fewer operations than
+    # the Hessian of the cost above
+    B = J_pos @ ca.DM(Jl_pinv)
+    C_cfg, C_slack = Jl_pinv.T @ Jl_pinv, N.T @ N
+    vv = k["v_max"] * k["v_max"]
+    Hd = ca.SX.zeros(M, M)
+    for j in range(M):
+        for i in range(j + 1):
+            h = vv * (k["task_weight"] * ca.dot(B[:, i], B[:, j]) + k["config_weight"] * float(C_cfg[i, j])
+                      + k["coupling_weight"] * float(C_slack[i, j]))
+            Hd[i, j] = h
+            Hd[j, i] = h
+    slack_ref = k["pretension_gain"] * (loosest - k["stretch_ref"])
+    qd = -k["v_max"] * (k["task_weight"] * (B.T @ (pdot_ref / l_total)) + k["config_weight"] * (ca.DM(Jl_pinv.T) @ udot_ref)
+                        + k["coupling_weight"] * (ca.DM(N.T) @ slack_ref))
+    dense = ca.Function("qp_dense", [uc, ud, dud, pd, dpd, Lc, vprev, prm], [ca.densify(Hd), qd, lo, hi],
+                        ["u_c", "u_d", "du_d", "p_d", "dp_d", "L_c", "v_prev", "params"], ["H", "q", "l", "u"], OPTIONS)
+    return QPFunctions(f, dense, P.sparsity(), A.sparsity(), M, A.size1())

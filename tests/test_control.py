@@ -11,7 +11,11 @@ import scipy.sparse as sp
 from scipy.optimize import LinearConstraint, minimize
 
 from pcckit.codegen.qp import SETTINGS
-from pcckit.runtime.control import PIDCascade, QPController
+from hypothesis import given, settings
+from hypothesis import strategies as hs
+
+from pcckit.runtime.clib import load
+from pcckit.runtime.control import PIDCascade, QPController, solve_box_qp
 from pcckit.runtime.plant import IMUs, Plant
 from pcckit.runtime.simulate import Scenario, simulate
 from pcckit.symbolic import ModelError, load_model, model_functions, parse_model
@@ -99,17 +103,22 @@ def _qp_data(model, st, v_prev):
 
 
 def test_qp_against_osqp_python_and_a_dense_solve(model):
-    """The generated C QP (one solve after a reset) against OSQP's Python interface and against a
-    dense SLSQP solve of the same problem; agreement to OSQP's tolerance in scaled units."""
-    ctl = QPController(model)
+    """The generated C QP (one solve after a reset), exact and by OSQP, against OSQP's Python
+    interface at 1e-9 and against a dense trust-region solve of the same problem: the exact solver
+    to 1e-6 v_max, the OSQP controller to its tolerance."""
+    exact, ctl = QPController(model), QPController(model, solver="osqp")
     v_max = model.plant.motor_max_velocity
     rng = np.random.default_rng(11)
     M = model.n_tendons
     for _ in range(8):
         st = _qp_state(model, rng)
         ctl.reset()
-        got = ctl.step(st["p_d"], st["dp_d"], st["u_d"], st["du_d"], st["u_c"], st["L_c"])
+        exact.reset()
+        args = (st["p_d"], st["dp_d"], st["u_d"], st["du_d"], st["u_c"], st["L_c"])
+        got = ctl.step(*args)
         assert ctl.state.status in (1, 2) and ctl.state.fallbacks == 0
+        got_exact = exact.step(*args)
+        assert exact.state.status == 1 and exact.state.fallbacks == 0
         P, q, A, lo, hi = _qp_data(model, st, np.zeros(M))
         solver = osqp.OSQP()
         solver.setup(P, q, A, lo, hi, **{**SETTINGS, "eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 100000})
@@ -123,6 +132,120 @@ def test_qp_against_osqp_python_and_a_dense_solve(model):
         assert dense.status in (1, 2), dense.message
         np.testing.assert_allclose(ref, dense.x, atol=1e-4)  # scaled units: 1e-4 v_max
         np.testing.assert_allclose(got / v_max, ref[:M], atol=2e-2)
+        np.testing.assert_allclose(got_exact / v_max, ref[:M], atol=1e-6)
+    ctl.close()
+
+
+def _kkt_violation(H, q, lo, hi, x):
+    """The largest violation of the box QP's optimality conditions at x."""
+    g = H @ x + q
+    free, fixed = (x > lo) & (x < hi), lo == hi  # a fixed variable's multiplier may have either sign
+    at_lo, at_hi = (x <= lo) & ~free & ~fixed, (x >= hi) & ~free & ~fixed
+    return max(np.max(np.abs(g[free]), initial=0.0), np.max(-g[at_lo], initial=0.0),
+               np.max(g[at_hi], initial=0.0), np.max(lo - x), np.max(x - hi))
+
+
+def _enumerated_box_qp(H, q, lo, hi):
+    """The box QP's solution by trying every assignment of each variable to lo, hi or free (3^n)."""
+    n = len(q)
+    for code in range(3 ** n):
+        a = [(code // 3 ** i) % 3 - 1 for i in range(n)]
+        x = np.where(np.array(a) < 0, lo, hi).astype(float)
+        F = np.array([i for i in range(n) if a[i] == 0], int)
+        if F.size:
+            W = np.setdiff1d(np.arange(n), F)
+            x[F] = np.linalg.solve(H[np.ix_(F, F)], -(q[F] + H[np.ix_(F, W)] @ x[W]))
+        if _kkt_violation(H, q, lo, hi, x) < 1e-9:
+            return x
+    raise AssertionError("no assignment satisfies the KKT conditions")
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=hs.integers(0, 2**32 - 1), warm=hs.booleans())
+def test_box_qp_solver_against_enumeration(model, seed, warm):
+    """pcc_boxqp_solve on random strictly convex box QPs (9 variables, random and warm working
+    sets) gives the unique solution, found independently by enumerating the active sets."""
+    rng = np.random.default_rng(seed)
+    n = model.n_tendons
+    A = rng.normal(size=(n, n))
+    H = A @ A.T + rng.uniform(0.01, 1.0) * np.eye(n)
+    q = rng.normal(size=n) * rng.uniform(0.1, 10.0)
+    lo = -rng.uniform(0, 1, n)
+    hi = lo + rng.uniform(0, 2, n)
+    fixed = rng.random(n) < 0.1  # lo == hi: a variable with no freedom
+    hi[fixed] = lo[fixed]
+    active = rng.integers(-1, 2, n) if warm else None
+    st, x, act, it = solve_box_qp(H, q, lo, hi, x0=rng.uniform(-2, 2, n), active=active, model=model)
+    assert st == 0 and 1 <= it <= 100
+    assert np.all(x >= lo) and np.all(x <= hi)
+    assert _kkt_violation(H, q, lo, hi, x) < 1e-9
+    np.testing.assert_allclose(x, _enumerated_box_qp(H, q, lo, hi), atol=1e-8)
+    np.testing.assert_array_equal(x[act < 0], lo[act < 0])
+    np.testing.assert_array_equal(x[act > 0], hi[act > 0])
+
+
+def test_box_qp_solver_cap_and_bad_input(model):
+    """At the iteration cap the solver says so (PCC_NOT_CONVERGED) and returns a feasible point no
+    worse than its start; bad data is rejected with a status, not solved."""
+    rng = np.random.default_rng(5)
+    n = model.n_tendons
+    A = rng.normal(size=(n, n))
+    H, q = A @ A.T + 0.05 * np.eye(n), 5 * rng.normal(size=n)
+    lo, hi = -0.3 * np.ones(n), 0.3 * np.ones(n)
+    cost = lambda x: 0.5 * x @ H @ x + q @ x  # noqa: E731
+    st, x_ref, _, it_ref = solve_box_qp(H, q, lo, hi, model=model)
+    assert st == 0 and it_ref > 1
+    st, x, _, it = solve_box_qp(H, q, lo, hi, max_iter=1, model=model)
+    assert st == 1 and it == 1  # PCC_NOT_CONVERGED
+    assert np.all(x >= lo) and np.all(x <= hi) and cost(x) <= cost(np.zeros(n)) + 1e-12
+    assert cost(x) > cost(x_ref)
+    assert solve_box_qp(H, q, hi, lo, model=model)[0] == -1  # lo > hi: PCC_ERR_INPUT
+    assert solve_box_qp(H, np.full(n, np.nan), lo, hi, model=model)[0] == -1
+    assert solve_box_qp(-H, q, lo, hi, model=model)[0] < 0  # not positive definite
+
+
+def test_dense_qp_data_equals_the_sparse_one(model):
+    """qp_dense (assembled from its factors) and qp_data (the Hessian and gradient of the cost)
+    give the same QP, in CasADi and in the generated C."""
+    Q = qp_functions(model)
+    lib = load(model, "double")
+    rng = np.random.default_rng(3)
+    M = model.n_tendons
+    for _ in range(5):
+        st = _qp_state(model, rng)
+        args = (st["u_c"], st["u_d"], st["du_d"], st["p_d"], st["dp_d"], st["L_c"], rng.uniform(-0.01, 0.01, M),
+                qp_parameters(model))
+        Px, q, _, lo, hi = (arr(a).ravel() for a in Q.qp_data(*args))
+        P = np.zeros((M, M))
+        P[Q.P.get_triplet()] = Px
+        H, qd, lo2, hi2 = (arr(a) for a in Q.qp_dense(*args))
+        np.testing.assert_allclose(H, H.T, rtol=0, atol=0)
+        np.testing.assert_allclose(np.triu(H), P, rtol=1e-12, atol=1e-12 * np.abs(P).max())
+        np.testing.assert_allclose(qd.ravel(), q, rtol=1e-10, atol=1e-12 * np.abs(q).max())
+        np.testing.assert_array_equal(lo2.ravel(), lo)
+        Hc, qc, _, _ = lib.evaluate("qp_dense", *args)
+        np.testing.assert_allclose(Hc, H, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(qc.ravel(), qd.ravel(), rtol=1e-10, atol=1e-15)
+
+
+def test_exact_qp_controller_threads_share_no_state(model):
+    """Exact QP controllers keep all their state in their own structs: two run interleaved and in
+    threads give the commands each gives alone."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(9)
+    states = [_qp_state(model, rng) for _ in range(30)]
+    seqs = [[(s["p_d"], s["dp_d"], s["u_d"], s["du_d"], s["u_c"], s["L_c"]) for s in states[i::2]] for i in range(2)]
+
+    def run(seq):
+        c = QPController(model)
+        return np.array([c.step(*a) for a in seq])
+
+    alone = [run(seq) for seq in seqs]
+    with ThreadPoolExecutor(2) as pool:
+        together = list(pool.map(run, seqs))
+    for a, b in zip(alone, together):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_pid_cascade_signs(model):
@@ -136,7 +259,7 @@ def test_pid_cascade_signs(model):
     assert np.all(np.sign(cmd[np.abs(J[:, 1]) > 1e-3]) == np.sign(J[np.abs(J[:, 1]) > 1e-3, 1]))
 
 
-@pytest.mark.parametrize("controller", ["pid", "osqp"])
+@pytest.mark.parametrize("controller", ["pid", "qp", "osqp"])
 def test_closed_loop_reaches_a_static_target(model, controller):
     fns = model_functions(model)
     goal = arr(fns.tip_pose(np.array([0.25, 0.1, -0.1, 0.2, 0.15, -0.05]))[0]).ravel()
@@ -222,7 +345,7 @@ def test_closed_loop_on_a_user_model(tmp_path, monkeypatch):
         "max_bending = 1.5\n" for a in (0, 45)))
     m = load_model(path)
     assert m.n_tendons == 8
-    for controller in ("osqp", "pid"):
+    for controller in ("qp", "osqp", "pid"):
         r = simulate(m, "circle3d", controller, duration=0.5).metrics()
         assert r["ik_failures"] == 0 and r["fk_failures"] == 0
-        assert r["rms_tip_error"] < (1e-3 if controller == "osqp" else 2e-2), r
+        assert r["rms_tip_error"] < (2e-2 if controller == "pid" else 1e-3), r

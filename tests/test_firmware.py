@@ -27,6 +27,8 @@ def test_firmware_agrees_with_pc(firmware_run):
     for key in ("fk_instructions", "ik_instructions", "flash_bytes", "ram_bytes", "stack_bytes", "max_error_vs_pc"):
         assert result[key] > 0, key
     assert result["instructions_per_tick"] == pytest.approx(40.0)  # 25 MHz SysTick, 1 instruction/ns
+    # the float32 exact QP controller on the recorded sequence agrees with the PC's double one
+    assert 0 < result["qp_max_error_vs_pc_vmax"] <= 1e-5 and result["qp_step_instructions"] > 0
 
 
 def test_firmware_test_reports_a_mismatch(tmp_path):

@@ -4,7 +4,8 @@
 #   make TARGET=mps2-an386 VECTORS=DIR    the test-vector runner for QEMU's mps2-an386
 #                                         (DIR holds pcc_test_vectors.h; scripts/firmware-test writes it)
 # Options: MODEL_DIR (generated model folder), BUILD (output folder), OPT (optimisation flag),
-#          CONTROL=1 (link the C controllers and the float32 OSQP solver for the QP controller).
+#          CONTROL=1 (link the C controllers: the PID cascade and the exact active-set QP controller),
+#          OSQP=1 (with CONTROL=1: also the same QP solved by OSQP, float32 workspace, for comparison).
 
 TARGET    ?= mps2-an386
 MODEL_DIR ?= ../../generated/hku-triple
@@ -12,6 +13,7 @@ BUILD     ?= build/$(TARGET)
 VECTORS   ?= $(BUILD)
 OPT       ?= -O2
 CONTROL   ?= 0
+OSQP      ?= 0
 CC        := arm-none-eabi-gcc
 SIZE      := arm-none-eabi-size
 
@@ -35,11 +37,16 @@ $(error unknown TARGET '$(TARGET)' (expected stm32f427 or mps2-an386))
 endif
 
 ifeq ($(CONTROL),1)
-# the C controllers with OSQP's embedded solver (float32 workspace); OSQP is third-party code,
-# built without -Werror
 SOLVER   += ../src/pcc_control.c
+ifeq ($(OSQP),1)
+# OSQP's embedded solver (float32 workspace) is third-party code, built without -Werror
 QP_SRCS  := $(wildcard $(MODEL_DIR)/qp/src/*.c) $(MODEL_DIR)/qp_float/pccqp_workspace.c
-CFLAGS   += -I$(MODEL_DIR)/qp_float -I$(MODEL_DIR)/qp/inc/public -I$(MODEL_DIR)/qp/inc/private
+CFLAGS   += -DPCC_WITH_OSQP=1 -I$(MODEL_DIR)/qp_float -I$(MODEL_DIR)/qp/inc/public -I$(MODEL_DIR)/qp/inc/private
+else
+CFLAGS   += -DPCC_WITH_OSQP=0
+endif
+else
+CFLAGS   += -DPCC_WITH_OSQP=0
 endif
 
 SRCS := $(SOLVER) $(COMMON) $(APP)

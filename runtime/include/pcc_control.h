@@ -1,15 +1,13 @@
 /*
- * pcckit controllers: the paper's cascade (eqs. (12)-(20)) and the OSQP velocity-level QP
+ * pcckit controllers: the paper's cascade (eqs. (12)-(20)) and the velocity-level QP
  * (pcckit.symbolic.control), the same C in simulation and in firmware.
  *
  * Both map the desired configuration (from IK) and the measured state to one velocity command
  * per tendon motor (m/s of tendon length, + pays out). Gains default to the model file's
  * [control] table (PCC_CONTROL_* in pcc_model.h). State structs are caller-owned; nothing is
  * allocated. Non-finite inputs, or inputs beyond PCC_INPUT_LIMIT, return PCC_ERR_INPUT with zero
- * commands; commands are never NaN. The PID cascade keeps all its state in pcc_pid_state. The QP
- * controller uses the generated OSQP workspace, one per loaded program (OSQP's embedded code
- * keeps it in static storage): one pcc_qp_state at a time may use it, from one thread. The
- * Python bindings give each QPController its own loaded copy of the library.
+ * commands; commands are never NaN. The PID cascade and the exact QP controller keep all their
+ * state in their state structs; the OSQP variant uses OSQP's static workspace (see below).
  */
 #ifndef PCC_CONTROL_H
 #define PCC_CONTROL_H
@@ -51,17 +49,37 @@ int pcc_pid_step(const pcc_pid_gains *g, pcc_pid_state *st, pcc_work *w, const p
                  const pcc_real *u_current, const pcc_real *attitude, const pcc_real *attitude_rate,
                  const pcc_real *motor_velocity, pcc_real *command);
 
-/* ---- the OSQP velocity-level controller ------------------------------------------------------ */
+/* ---- the velocity-level QP controller --------------------------------------------------------- */
+
+/* The exact solver of a strictly convex box-constrained QP in PCC_N_TENDONS variables,
+ *     min 1/2 x'Hx + q'x  s.t.  lo <= x <= hi,
+ * H (column-major, symmetric positive definite): a primal active-set method, each step a Newton
+ * step on the free variables with the working set held at its bounds. active[i] is the working
+ * set (-1 at lo, +1 at hi, 0 free): in, the set to start from (a previous solution's, or zeros);
+ * out, the solution's. x is the start (clipped into the box) and receives the solution.
+ * Returns PCC_OK when the KKT conditions hold, PCC_NOT_CONVERGED after max_iter steps (x is then
+ * feasible, of lower cost than the start), PCC_ERR_EVAL when H is not positive definite on a free
+ * set, PCC_ERR_INPUT for non-finite data or lo > hi. iterations receives the steps taken. */
+int pcc_boxqp_solve(const pcc_real *H, const pcc_real *q, const pcc_real *lo, const pcc_real *hi, int max_iter,
+                    int *active, pcc_real *x, int *iterations);
 
 #ifdef PCC_QP_N
+/* the active-set steps allowed per period: every bound may enter and leave the working set once */
+#ifndef PCC_QP_MAX_ITER
+#define PCC_QP_MAX_ITER (3 * PCC_N_TENDONS + 3)
+#endif
+
 typedef struct {
     pcc_real params[PCC_QP_N_PARAMS]; /* see pcckit.symbolic.control.QP_PARAMS */
+    int max_iter;                     /* active-set steps per period (pcc_qp_step only) */
 } pcc_qp_settings;
 
 typedef struct {
     pcc_real v_prev[PCC_N_TENDONS];   /* last command (acceleration limit) */
-    int status;                       /* last OSQP status value (1 solved) */
-    int iterations;                   /* last OSQP iteration count */
+    int active[PCC_N_TENDONS];        /* last working set (pcc_qp_step's warm start) */
+    int status;                       /* 1 solved, 2 iteration cap reached (feasible, inexact), < 0 no solution;
+                                         pcc_osqp_step: OSQP's status value (1 solved, 2 inaccurate) */
+    int iterations;                   /* last solve's iterations */
     long solves, fallbacks;           /* QPs solved; periods that fell back to the clipped command */
 } pcc_qp_state;
 
@@ -70,11 +88,23 @@ void pcc_qp_reset(pcc_qp_state *st);
 
 /* One period: tip target p_d[3] and its velocity dp_d[3], desired configuration u_d and its rate
  * du_d (from IK), the FK configuration u_current and the motors' encoder lengths L_c[M].
- * command[M] receives the QP's motor velocities (warm-started from the last period). When OSQP
- * does not solve, the motors decelerate within the limits and st->fallbacks counts it. */
+ * command[M] receives the QP's motor velocities: the exact optimum by pcc_boxqp_solve,
+ * warm-started from the last period's working set. Without a solution the motors decelerate
+ * within the limits and st->fallbacks counts it. All state is in st: any number of controllers
+ * may run at once, from any threads. */
 int pcc_qp_step(const pcc_qp_settings *s, pcc_qp_state *st, pcc_work *w, const pcc_real *p_d,
                 const pcc_real *dp_d, const pcc_real *u_desired, const pcc_real *du_desired,
                 const pcc_real *u_current, const pcc_real *encoder_lengths, pcc_real *command);
+
+#if !defined(PCC_WITH_OSQP) || PCC_WITH_OSQP
+/* The same QP solved by OSQP (generated workspace, eps 1e-3, warm-started), for comparison. OSQP's
+ * embedded code keeps its workspace in static storage: one pcc_qp_state at a time may use it,
+ * from one thread (the Python bindings give each OSQP controller its own loaded library). */
+void pcc_osqp_reset(pcc_qp_state *st);
+int pcc_osqp_step(const pcc_qp_settings *s, pcc_qp_state *st, pcc_work *w, const pcc_real *p_d,
+                  const pcc_real *dp_d, const pcc_real *u_desired, const pcc_real *du_desired,
+                  const pcc_real *u_current, const pcc_real *encoder_lengths, pcc_real *command);
+#endif
 #endif
 
 #ifdef __cplusplus

@@ -149,7 +149,7 @@ int pcc_maps_batch(pcc_work *w, int count, const pcc_real *u, pcc_real *p, pcc_r
 enum pcc_function {
     PCC_FN_FK_RESIDUAL, PCC_FN_FK_SECTION_PAPER, PCC_FN_IK_POSE_RESIDUAL, PCC_FN_IK_POSITION_RESIDUAL,
     PCC_FN_IK_PAPER, PCC_FN_TIP_POSE, PCC_FN_IMU_GRAVITY, PCC_FN_TENDON_LENGTHS, PCC_FN_SECTION_ROTATION,
-    PCC_FN_IK_POSE_NORMAL, PCC_FN_IMU_ATTITUDE, PCC_FN_QP_DATA, PCC_FN_COUNT
+    PCC_FN_IK_POSE_NORMAL, PCC_FN_IMU_ATTITUDE, PCC_FN_QP_DATA, PCC_FN_QP_DENSE, PCC_FN_COUNT
 };
 
 /* Direct evaluation of a generated function by index (enum pcc_function), as the controllers,

@@ -649,8 +649,9 @@ def build_parser() -> argparse.ArgumentParser:
     common(sim)
     sim.add_argument("--scenario", choices=SCENARIOS, required=True,
                      help="Fig. 8 shapes (triangle ... circle) or Fig. 9's 3D circle (circle3d)")
-    sim.add_argument("--controller", choices=CONTROLLERS, default="osqp",
-                     help="pid: the paper's cascade, eqs. (12)-(20); osqp: the velocity-level QP")
+    sim.add_argument("--controller", choices=CONTROLLERS, default="qp",
+                     help="pid: the paper's cascade, eqs. (12)-(20); qp: the velocity-level QP, solved exactly "
+                          "(active set); osqp: the same QP solved by OSQP")
     sim.add_argument("--speed", type=float, metavar="W", help="circle3d angular speed in rad/s (default 0.52)")
     sim.add_argument("--imu", choices=("attitude", "raw"), default="attitude",
                      help="IMU attitude output, or raw accelerometer + gyroscope through a complementary filter")
@@ -663,7 +664,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     view = sub.add_parser("view", help="live 3D view in the browser with a 6-DOF target interactor")
     view.add_argument("--model", metavar="FILE", help="robot model file or shipped model name (default: hku-triple)")
-    view.add_argument("--controller", choices=CONTROLLERS + ("none",), default="osqp")
+    view.add_argument("--controller", choices=CONTROLLERS + ("none",), default="qp")
     view.add_argument("--scenario", choices=SCENARIOS, help="play a Fig. 8 or Fig. 9 path as the moving target")
     view.add_argument("--speed", type=float, metavar="W", help="circle3d angular speed in rad/s")
     view.add_argument("--replay", metavar="RUN.mcap", help="play a recorded run (simulate --record) with a time slider")

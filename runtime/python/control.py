@@ -1,7 +1,7 @@
 """The C controllers (runtime/src/pcc_control.c) from Python: the paper's PID cascade and the
-OSQP velocity-level controller, each one call per control period.
+velocity-level QP controller (exact active set, or OSQP), each one call per control period.
 
-Instances share no state: each owns its pcc_work and controller state, and each live
+Instances share no state: each owns its pcc_work and controller state, and each live OSQP
 ``QPController`` runs on a loaded copy of the library of its own, since OSQP's generated
 workspace is one static object per loaded library. An instance itself is not meant to be
 stepped from two threads at once (a lock keeps such calls in turn).
@@ -20,7 +20,9 @@ from pcckit.symbolic.control import QP_PARAMS, qp_parameters
 
 from .clib import CLibrary, load
 
-CONTROLLERS = ("pid", "osqp")
+#: the controllers: the paper's cascade, the QP solved exactly (active set), the same QP by OSQP
+CONTROLLERS = ("pid", "qp", "osqp")
+QP_SOLVERS = ("active-set", "osqp")
 
 
 class PIDCascade:
@@ -66,24 +68,39 @@ class PIDCascade:
 
 
 class QPController:
-    """The OSQP velocity-level QP (pcckit.symbolic.control), generated C, warm-started."""
+    """The velocity-level QP (pcckit.symbolic.control) in generated C, warm-started each period.
 
-    def __init__(self, model: RobotModel, lib: CLibrary | None = None):
+    ``solver="active-set"`` (the ``qp`` controller) solves it exactly with pcc_boxqp_solve and
+    keeps all its state here; ``solver="osqp"`` (the ``osqp`` controller) uses OSQP's generated
+    workspace, one static object per loaded library, so each such instance runs on a loaded copy
+    of the library of its own.
+    """
+
+    def __init__(self, model: RobotModel, lib: CLibrary | None = None, solver: str = "active-set"):
+        if solver not in QP_SOLVERS:
+            raise ValueError(f"unknown QP solver {solver!r} (expected one of {', '.join(QP_SOLVERS)})")
         self.lib = lib or load(model, "double")
+        self.solver = solver
         real, M = self.lib.real, model.n_tendons
 
         class Settings(ctypes.Structure):
-            _fields_ = [("params", real * len(QP_PARAMS))]
+            _fields_ = [("params", real * len(QP_PARAMS)), ("max_iter", ctypes.c_int)]
 
         class State(ctypes.Structure):
-            _fields_ = [("v_prev", real * M), ("status", ctypes.c_int), ("iterations", ctypes.c_int),
-                        ("solves", ctypes.c_long), ("fallbacks", ctypes.c_long)]
+            _fields_ = [("v_prev", real * M), ("active", ctypes.c_int * M), ("status", ctypes.c_int),
+                        ("iterations", ctypes.c_int), ("solves", ctypes.c_long), ("fallbacks", ctypes.c_long)]
 
         self.lib.check_struct(5, Settings)
         self.lib.check_struct(6, State)
         self.settings, self.state = Settings(), State()
-        self._qp = self.lib.acquire_qp()  # OSQP's workspace: this instance's alone until closed
-        self._release = weakref.finalize(self, self.lib.release_qp, self._qp)
+        if solver == "osqp":  # OSQP's workspace: this instance's alone until closed
+            self._qp = self.lib.acquire_qp()
+            self._release = weakref.finalize(self, self.lib.release_qp, self._qp)
+            self._step, self._reset = self._qp.pcc_osqp_step, self._qp.pcc_osqp_reset
+        else:
+            self._qp = self.lib.lib
+            self._release = weakref.finalize(self, lambda: None)
+            self._step, self._reset = self._qp.pcc_qp_step, self._qp.pcc_qp_reset
         self._qp.pcc_qp_default_settings(ctypes.byref(self.settings))
         self.settings.params[:] = list(qp_parameters(model))  # the model file's values, at run time
         self.M = M
@@ -98,7 +115,8 @@ class QPController:
 
     def reset(self):
         with self._lock:
-            self._live().pcc_qp_reset(ctypes.byref(self.state))
+            self._live()
+            self._reset(ctypes.byref(self.state))
 
     def _live(self):
         if not self._release.alive:
@@ -111,8 +129,27 @@ class QPController:
         args = [L._arr(x, n) for x, n in zip((p_d, dp_d, u_desired, du_desired, u_current, encoder_lengths),
                                              self._sizes)]
         with self._lock:
-            st = self._live().pcc_qp_step(ctypes.byref(self.settings), ctypes.byref(self.state), self._work,
-                                          *[L._ptr(a) for a in args], L._ptr(cmd))
+            self._live()
+            st = self._step(ctypes.byref(self.settings), ctypes.byref(self.state), self._work,
+                            *[L._ptr(a) for a in args], L._ptr(cmd))
         if st:
-            raise RuntimeError(f"pcc_qp_step: status {st}")
+            raise RuntimeError(f"QP step: status {st}")
         return cmd.astype(float)
+
+
+def solve_box_qp(H, q, lo, hi, x0=None, active=None, max_iter: int = 100, lib: CLibrary | None = None,
+                 model: RobotModel | None = None):
+    """pcc_boxqp_solve on one box QP in ``model.n_tendons`` variables (double library):
+    (status, x, active set, iterations). For tests and for users checking the controller's solver."""
+    if lib is None:
+        from pcckit.symbolic import load_model
+        lib = load(model or load_model(), "double")
+    n = lib.model.n_tendons
+    H = np.ascontiguousarray(np.asarray(H, dtype=lib.dtype).reshape(n, n).ravel(order="F"))
+    arrs = [np.ascontiguousarray(np.asarray(v, dtype=lib.dtype).reshape(n)) for v in (q, lo, hi)]
+    x = np.ascontiguousarray(np.zeros(n) if x0 is None else np.asarray(x0, float).reshape(n), dtype=lib.dtype)
+    act = (ctypes.c_int * n)(*([0] * n if active is None else [int(a) for a in active]))
+    it = ctypes.c_int(0)
+    st = lib.lib.pcc_boxqp_solve(lib._ptr(H), *[lib._ptr(a) for a in arrs], int(max_iter), act, lib._ptr(x),
+                                 ctypes.byref(it))
+    return int(st), x.astype(float), np.array(list(act)), int(it.value)

@@ -6,7 +6,8 @@ Solvers:
   pose). An attempt that stalls, or is still far from any solution after 10 trial steps, restarts
   from the generated start table's rows nearest the target's tip pose. ``max_total_iter`` caps
   the trial steps of one solve. Position-only targets first solve a problem regularised towards the start
-  configuration, then polish the position alone, so redundancy resolves towards the start.
+  configuration until the position is reached, then polish the position alone, so redundancy resolves
+  towards the start.
 - ``paper-gd``: the paper's Algorithm 2, xi += mu J^T (T_d - T), mu = 0.0515, in (alpha, beta).
 - ``ipopt``: IPOPT through ``casadi.nlpsol`` with the same bounds, as a reference.
 
@@ -193,6 +194,9 @@ def _solve_lm(model, target, u0, settings) -> Solution:
         def done(u, r):
             return float(np.linalg.norm(r)) <= ptol
 
+        def done_reg(u, r):  # the regularised problem: its position rows reach the target
+            return float(np.linalg.norm(r[:3])) <= ptol
+
         def evaluate_reg(u, anchor):
             r, J = f(u, pd)
             return normal_equations(np.concatenate([_np(r).ravel(), REGULARISATION * (u - anchor)]),
@@ -209,6 +213,8 @@ def _solve_lm(model, target, u0, settings) -> Solution:
         # |R - R_d|_F / sqrt(2) = 2 sin(angle / 2) <= angle
         def done(u, r):
             return float(np.linalg.norm(r[:3])) <= ptol and float(np.linalg.norm(r[3:])) <= otol
+
+        done_reg = None
 
     total = 0
     best_u, best_cost = u0, math.inf
@@ -229,10 +235,12 @@ def _solve_lm(model, target, u0, settings) -> Solution:
         s = u0 if attempt == 0 else starts[order[attempt - 1]]
         if target.rotation is None:
             anchor = s
-            pre = levenberg_marquardt(lambda u: evaluate_reg(u, anchor), s, lambda u, r: False,
+            pre = levenberg_marquardt(lambda u: evaluate_reg(u, anchor), s, done_reg,
                                       budget(settings.max_iter // 2), radii, lambda_init=settings.lambda_init,
                                       scaled=True)
             total += pre.iterations
+            if pre.status == "done":  # the position reached
+                return _solution(model, fns, pre.u, target, "lm", total, attempt, settings)
             s = pre.u
         out = levenberg_marquardt(evaluate, s, done, budget(settings.max_iter), radii, lambda_init=settings.lambda_init,
                                   scaled=True, abandon=True)
@@ -250,7 +258,7 @@ def _solve_lm(model, target, u0, settings) -> Solution:
     if budget(1) >= 1:
         start = best_u
         if target.rotation is None:
-            pre = levenberg_marquardt(lambda u: evaluate_reg(u, u0), best_u, lambda u, r: False, budget(settings.max_iter),
+            pre = levenberg_marquardt(lambda u: evaluate_reg(u, u0), best_u, done_reg, budget(settings.max_iter),
                                       radii, lambda_init=settings.lambda_init, scaled=True)
             total += pre.iterations
             start = pre.u

@@ -2,7 +2,7 @@
 controller, and the plant, at the model's control rate; the scenarios of the paper's Figs. 8 and 9.
 
 Each period: IMU roll/pitch -> FK (C) -> tip target -> IK (C, warm-started from the last desired
-configuration) -> controller (C: the paper's cascade or the OSQP QP) -> motor commands -> plant.
+configuration) -> controller (C: the paper's cascade or the velocity-level QP, exact or by OSQP) -> motor commands -> plant.
 Errors are measured on the simulated robot's true tip (not the FK estimate).
 """
 
@@ -157,7 +157,7 @@ class ClosedLoop:
     warm-started from the last desired configuration) -> controller (C) -> plant. ``step(p_d)``
     runs one period; ``simulate`` and the live viewer drive it."""
 
-    def __init__(self, model: RobotModel, controller: str = "osqp", imu_mode: str = "attitude", seed: int = 0):
+    def __init__(self, model: RobotModel, controller: str = "qp", imu_mode: str = "attitude", seed: int = 0):
         if controller not in CONTROLLERS + ("none",):
             raise SimulationError(f"unknown controller '{controller}' (expected one of: {', '.join(CONTROLLERS)}, none)")
         self.model, self.controller = model, controller
@@ -167,8 +167,8 @@ class ClosedLoop:
         self.ctl = None
         if controller == "pid":
             self.ctl = PIDCascade(model, self.lib)
-        elif controller == "osqp":
-            self.ctl = QPController(model, self.lib)
+        elif controller in ("qp", "osqp"):
+            self.ctl = QPController(model, self.lib, "osqp" if controller == "osqp" else "active-set")
         self.ik_settings = self.lib._settings(0, position_tol=1e-6, lambda_init=1e-3, max_restarts=4)
         self.dt = self.plant.dt
         self.u_d = np.zeros(model.n_config)
@@ -199,7 +199,7 @@ class ClosedLoop:
         self.u_d = u_new
         if self.controller == "pid":
             cmd = self.ctl.step(self.u_d, u_c, rp, rate, plant.state.motor_velocity)
-        elif self.controller == "osqp":
+        elif self.controller in ("qp", "osqp"):
             cmd = self.ctl.step(p_d, dp_d, self.u_d, self.du_d, u_c, plant.state.encoder)
         else:
             cmd = np.zeros(self.model.n_tendons)
@@ -280,7 +280,7 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
     if bar is not None:
         bar.close()
     counters, violations = loop.counters, loop.violations
-    if controller == "osqp":
+    if controller in ("qp", "osqp"):
         counters["qp_fallbacks"] = int(loop.ctl.state.fallbacks)
     loop.close()
     return SimulationResult(scenario, controller, speed if scenario == "circle3d" else None, T, desired, actual,

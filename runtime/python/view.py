@@ -36,7 +36,7 @@ MAX_STEPS_PER_TICK = 200  # periods simulated per tick at most (the sim falls be
 class Viewer:
     """The live viewer: ``start()``, then ``stop()``; ``state()`` is a snapshot of what is drawn."""
 
-    def __init__(self, model: RobotModel, controller: str = "osqp", scenario: str | None = None,
+    def __init__(self, model: RobotModel, controller: str = "qp", scenario: str | None = None,
                  speed: float | None = None, replay: str | Path | None = None, host: str = "127.0.0.1",
                  port: int = 8080, seed: int = 0):
         self.model, self.controller, self.host, self.port, self.seed = model, controller, host, port, seed
@@ -127,7 +127,7 @@ class Viewer:
             g.add_button("reset to straight").on_click(lambda _: self._on_reset_target())
             self.gui_ik = g.add_markdown("")
         with g.add_folder("Simulation"):
-            self.gui_controller = g.add_dropdown("controller", ("osqp", "pid", "none"), initial_value=self.controller)
+            self.gui_controller = g.add_dropdown("controller", ("qp", "osqp", "pid", "none"), initial_value=self.controller)
             self.gui_controller.on_update(lambda _: self._on_controller())
             self.gui_pause = g.add_checkbox("pause", initial_value=False)
             self.gui_pause.on_update(lambda _: setattr(self, "paused", self.gui_pause.value))

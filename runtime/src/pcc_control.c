@@ -7,6 +7,9 @@
 #define NQ (2 * PCC_N_SECTIONS)
 #define NM PCC_N_TENDONS
 #define DLS_DAMPING PCC_R(1e-6)
+#ifndef PCC_WITH_OSQP
+#define PCC_WITH_OSQP 1 /* 0: build without OSQP's sources (pcc_osqp_step left out) */
+#endif
 
 /* x = (J^T J + d I)^-1 J^T b for square J (NQ x NU, column-major): damped least squares, finite
  * near singular attitudes. Returns 0 on success. */
@@ -93,40 +96,308 @@ int pcc_pid_step(const pcc_pid_gains *g, pcc_pid_state *st, pcc_work *w, const p
     return PCC_OK;
 }
 
-/* ---- the OSQP velocity-level controller ------------------------------------------------------ */
+/* ---- the exact box-constrained QP ---------------------------------------------------------- */
+
+#ifdef PCC_FLOAT
+#define QP_EPS PCC_R(1.1920929e-07) /* FLT_EPSILON */
+#else
+#define QP_EPS PCC_R(2.220446049250313e-16) /* DBL_EPSILON */
+#endif
+
+/* Solve H_FF d_F = b_F on the free set F (idx[0..k-1]) by an LDL^T factorisation of the k x k
+ * principal submatrix of H (NM x NM, column-major). Returns 0, or 1 when not positive definite. */
+static int free_solve(const pcc_real *H, const int *idx, int k, const pcc_real *b, pcc_real *d) {
+    pcc_real L[NM * NM], D[NM], inv[NM], t[NM]; /* L row-major: row i at L + i NM, contiguous dots */
+    int i, j, m;
+    for (j = 0; j < k; ++j) {
+        const pcc_real *Lj = L + j * NM, *Hj = H + idx[j] * NM; /* H symmetric: column idx[j] is its row */
+        pcc_real v = Hj[idx[j]];
+        for (m = 0; m < j; ++m) {
+            t[m] = Lj[m] * D[m];
+            v -= t[m] * Lj[m];
+        }
+        if (!(v > PCC_R(0.0))) return 1;
+        D[j] = v;
+        inv[j] = PCC_R(1.0) / v;
+        for (i = j + 1; i < k; ++i) {
+            pcc_real *Li = L + i * NM;
+            Li[j] = (Hj[idx[i]] - dot(Li, t, j)) * inv[j];
+        }
+    }
+    for (i = 0; i < k; ++i) d[i] = b[i] - dot(L + i * NM, d, i);
+    for (i = k - 1; i >= 0; --i) {
+        pcc_real v = d[i] * inv[i];
+        for (m = i + 1; m < k; ++m) v -= L[m * NM + i] * d[m];
+        d[i] = v;
+    }
+    return 0;
+}
+
+/* g_i = (H x + q)_i for the rows with (active[i] != 0) == bound, H symmetric: row i is column i */
+static void qp_gradient_rows(const pcc_real *H, const pcc_real *q, const pcc_real *x, const int *active, int bound,
+                             pcc_real *g) {
+    int i;
+    for (i = 0; i < NM; ++i)
+        if ((active[i] != 0) == bound) g[i] = q[i] + dot(H + i * NM, x, NM);
+}
+
+/* x_F += the Newton step on the free set, the working set held at its bounds (x_W set to them
+ * first); returns the step in d (free-set order, idx), or 1 when H_FF is not positive definite */
+static int free_newton(const pcc_real *H, const pcc_real *q, const pcc_real *lo, const pcc_real *hi,
+                       const int *active, pcc_real *x, pcc_real *g, int *idx, int *k_out, pcc_real *d) {
+    pcc_real b[NM];
+    int i, k = 0;
+    for (i = 0; i < NM; ++i)
+        if (active[i]) x[i] = active[i] < 0 ? lo[i] : hi[i];
+    qp_gradient_rows(H, q, x, active, 0, g);
+    for (i = 0; i < NM; ++i)
+        if (!active[i]) {
+            idx[k] = i;
+            b[k++] = -g[i];
+        }
+    *k_out = k;
+    return k > 0 && free_solve(H, idx, k, b, d);
+}
+
+/* PDAS_STEPS primal-dual active-set steps come first (Hintermueller, Ito and Kunisch 2002): each
+ * moves every bound whose multiplier or position is wrong at once, so a warm start whose set
+ * changed in one or two places is solved in two or three steps. Should they not settle, the
+ * primal active-set method, monotone and finite, takes over from the clipped point. */
+#define PDAS_STEPS 4
+
+int pcc_boxqp_solve(const pcc_real *H, const pcc_real *q, const pcc_real *lo, const pcc_real *hi, int max_iter,
+                    int *active, pcc_real *x, int *iterations) {
+    pcc_real g[NM], d[NM], scale = PCC_R(1.0), tol, xtol;
+    int idx[NM], i, k, it = 0;
+    if (iterations) *iterations = 0;
+    if (!H || !q || !lo || !hi || !active || !x || max_iter < 1) return PCC_ERR_ARGUMENT;
+    if (!all_finite(H, NM * NM) || !all_finite(q, NM) || !all_finite(lo, NM) || !all_finite(hi, NM))
+        return PCC_ERR_INPUT;
+    for (i = 0; i < NM; ++i) {
+        if (!(lo[i] <= hi[i])) return PCC_ERR_INPUT;
+        if (!(H[i + i * NM] > PCC_R(0.0))) return PCC_ERR_EVAL;
+        if (!(x[i] - x[i] == PCC_R(0.0))) x[i] = PCC_R(0.0); /* a non-finite start is replaced */
+        /* the working set given (a previous period's) puts x on its bounds, the rest is clipped */
+        if (active[i] < 0 || lo[i] == hi[i]) {
+            active[i] = -1;
+        } else if (active[i] > 0) {
+            active[i] = 1;
+        } else {
+            active[i] = 0;
+            if (x[i] < lo[i]) x[i] = lo[i];
+            if (x[i] > hi[i]) x[i] = hi[i];
+        }
+        if (P_FABS(q[i]) > scale) scale = P_FABS(q[i]);
+        if (P_FABS(H[i + i * NM]) > scale) scale = P_FABS(H[i + i * NM]);
+    }
+    tol = PCC_R(64.0) * QP_EPS * scale; /* multipliers below it count as zero */
+    xtol = PCC_R(64.0) * QP_EPS;        /* and positions this far outside the box as on its bound */
+    for (i = 0; i < NM; ++i) {
+        if (P_FABS(lo[i]) * PCC_R(64.0) * QP_EPS > xtol) xtol = P_FABS(lo[i]) * PCC_R(64.0) * QP_EPS;
+        if (P_FABS(hi[i]) * PCC_R(64.0) * QP_EPS > xtol) xtol = P_FABS(hi[i]) * PCC_R(64.0) * QP_EPS;
+    }
+
+    /* primal-dual active-set steps */
+    while (it < max_iter && it < PDAS_STEPS) {
+        int optimal = 1;
+        ++it;
+        if (iterations) *iterations = it;
+        if (free_newton(H, q, lo, hi, active, x, g, idx, &k, d)) return PCC_ERR_EVAL;
+        for (i = 0; i < k; ++i) x[idx[i]] += d[i];
+        qp_gradient_rows(H, q, x, active, 1, g); /* the multipliers; the free rows are zero */
+        for (i = 0; i < NM; ++i) {
+            int a = active[i];
+            if (lo[i] == hi[i]) continue;
+            if (!a) { /* free: inside the box */
+                if (x[i] < lo[i] - xtol) a = -1;
+                else if (x[i] > hi[i] + xtol) a = 1;
+            } else if ((a < 0 ? -g[i] : g[i]) > tol) { /* a bound whose multiplier has the wrong sign */
+                pcc_real t = x[i] - g[i] / H[i + i * NM];
+                a = t > hi[i] ? 1 : t < lo[i] ? -1 : 0;
+            }
+            if (a != active[i]) {
+                optimal = 0;
+                active[i] = a;
+            }
+        }
+        if (optimal) {
+            for (i = 0; i < NM; ++i) {
+                if (x[i] < lo[i]) x[i] = lo[i];
+                if (x[i] > hi[i]) x[i] = hi[i];
+            }
+            return PCC_OK;
+        }
+    }
+    /* primal active-set steps from the clipped point, the working set on its bounds */
+    for (i = 0; i < NM; ++i) {
+        if (active[i]) x[i] = active[i] < 0 ? lo[i] : hi[i];
+        if (x[i] < lo[i]) x[i] = lo[i];
+        if (x[i] > hi[i]) x[i] = hi[i];
+    }
+    while (it < max_iter) {
+        pcc_real step = PCC_R(1.0);
+        int block = -1, side = 0, worst = -1;
+        pcc_real worst_value = tol;
+        ++it;
+        if (iterations) *iterations = it;
+        if (free_newton(H, q, lo, hi, active, x, g, idx, &k, d)) return PCC_ERR_EVAL;
+        for (i = 0; i < k; ++i) { /* the first bound it meets */
+            int j = idx[i];
+            pcc_real xn = x[j] + d[i];
+            if (xn < lo[j] && d[i] < PCC_R(0.0) && (lo[j] - x[j]) / d[i] < step) {
+                step = (lo[j] - x[j]) / d[i];
+                block = j;
+                side = -1;
+            } else if (xn > hi[j] && d[i] > PCC_R(0.0) && (hi[j] - x[j]) / d[i] < step) {
+                step = (hi[j] - x[j]) / d[i];
+                block = j;
+                side = 1;
+            }
+        }
+        if (step < PCC_R(0.0)) step = PCC_R(0.0);
+        for (i = 0; i < k; ++i) {
+            int j = idx[i];
+            x[j] += step * d[i];
+            if (x[j] < lo[j]) x[j] = lo[j];
+            if (x[j] > hi[j]) x[j] = hi[j];
+        }
+        if (block >= 0) { /* blocked: the bound joins the working set */
+            active[block] = side;
+            x[block] = side < 0 ? lo[block] : hi[block];
+            continue;
+        }
+        /* stationary on the free set: a bound whose multiplier has the wrong sign leaves it */
+        qp_gradient_rows(H, q, x, active, 1, g);
+        for (i = 0; i < NM; ++i) {
+            pcc_real wrong = active[i] < 0 ? -g[i] : g[i]; /* > 0: the cost falls into the box */
+            if (!active[i] || lo[i] == hi[i]) continue;
+            if (wrong > worst_value) {
+                worst_value = wrong;
+                worst = i;
+            }
+        }
+        if (worst < 0) return PCC_OK;
+        active[worst] = 0;
+    }
+    return PCC_NOT_CONVERGED;
+}
+
+/* ---- the velocity-level QP controller --------------------------------------------------------- */
 
 #ifdef PCC_QP_N
-#include "osqp.h"
-#include "pccqp_workspace.h"
+typedef char qp_size_is_tendon_count[PCC_QP_N == NM ? 1 : -1];
 
 void pcc_qp_default_settings(pcc_qp_settings *s) {
     static const pcc_real defaults[PCC_QP_N_PARAMS] = PCC_QP_PARAMS;
     int i;
     if (!s) return;
     for (i = 0; i < PCC_QP_N_PARAMS; ++i) s->params[i] = defaults[i];
+    s->max_iter = PCC_QP_MAX_ITER;
 }
 
 void pcc_qp_reset(pcc_qp_state *st) {
+    int j;
     if (!st) return;
     zero(st->v_prev, NM);
+    for (j = 0; j < NM; ++j) st->active[j] = 0;
     st->status = 0;
     st->iterations = 0;
     st->solves = st->fallbacks = 0;
-    osqp_cold_start(&pccqp_solver);
+}
+
+static int qp_inputs_ok(const pcc_real *p_d, const pcc_real *dp_d, const pcc_real *u_desired,
+                        const pcc_real *du_desired, const pcc_real *u_current, const pcc_real *encoder_lengths) {
+    return in_range(p_d, 3) && in_range(dp_d, 3) && in_range(u_desired, NU) && in_range(du_desired, NU) &&
+           in_range(u_current, NU) && in_range(encoder_lengths, NM);
+}
+
+/* the command from the scaled solution x (or, without one, the motors decelerating within the
+ * box); the box holds in every case */
+static void qp_command(const pcc_qp_settings *s, pcc_qp_state *st, const pcc_real *x, const pcc_real *lo,
+                       const pcc_real *hi, pcc_real *command) {
+    int j;
+    for (j = 0; j < NM; ++j) {
+        pcc_real v = x ? x[j] : PCC_R(0.0);
+        if (v < lo[j]) v = lo[j];
+        if (v > hi[j]) v = hi[j];
+        command[j] = v * s->params[PCC_QP_PARAM_V_MAX];
+        st->v_prev[j] = command[j];
+    }
 }
 
 int pcc_qp_step(const pcc_qp_settings *s, pcc_qp_state *st, pcc_work *w, const pcc_real *p_d,
                 const pcc_real *dp_d, const pcc_real *u_desired, const pcc_real *du_desired,
                 const pcc_real *u_current, const pcc_real *encoder_lengths, pcc_real *command) {
+    pcc_real H[NM * NM], q[NM], lo[NM], hi[NM], x[NM], v_max;
+    const pcc_real *in[8];
+    pcc_real *out[4];
+    int j, r, iters = 0;
+    if (!s || !st || !w || !p_d || !dp_d || !u_desired || !du_desired || !u_current || !encoder_lengths || !command)
+        return PCC_ERR_ARGUMENT;
+    v_max = s->params[PCC_QP_PARAM_V_MAX];
+    if (!in_range(s->params, PCC_QP_N_PARAMS) || !(v_max > PCC_R(0.0)) || s->max_iter < 1) return PCC_ERR_ARGUMENT;
+    if (!qp_inputs_ok(p_d, dp_d, u_desired, du_desired, u_current, encoder_lengths)) {
+        zero(command, NM);
+        return PCC_ERR_INPUT;
+    }
+    in[0] = u_current;
+    in[1] = u_desired;
+    in[2] = du_desired;
+    in[3] = p_d;
+    in[4] = dp_d;
+    in[5] = encoder_lengths;
+    in[6] = st->v_prev;
+    in[7] = s->params;
+    out[0] = H;
+    out[1] = q;
+    out[2] = lo;
+    out[3] = hi;
+    if (pcc_function_eval(w, PCC_FN_QP_DENSE, in, out)) return PCC_ERR_EVAL;
+    for (j = 0; j < NM; ++j) x[j] = st->v_prev[j] / v_max; /* feasible: the box holds v_prev */
+    r = pcc_boxqp_solve(H, q, lo, hi, s->max_iter, st->active, x, &iters);
+    st->iterations = iters;
+    ++st->solves;
+    /* 1 solved exactly, 2 iteration cap (a feasible point of lower cost), else no solution */
+    st->status = r == PCC_OK ? 1 : r == PCC_NOT_CONVERGED ? 2 : r;
+    if (r != PCC_OK && r != PCC_NOT_CONVERGED) {
+        ++st->fallbacks;
+        for (j = 0; j < NM; ++j) st->active[j] = 0;
+        if (!all_finite(lo, NM) || !all_finite(hi, NM)) {
+            zero(command, NM);
+            zero(st->v_prev, NM);
+            return PCC_OK;
+        }
+        qp_command(s, st, 0, lo, hi, command);
+        return PCC_OK;
+    }
+    qp_command(s, st, x, lo, hi, command);
+    return PCC_OK;
+}
+
+/* ---- the same QP solved by OSQP ---------------------------------------------------------------- */
+
+#if PCC_WITH_OSQP
+#include "osqp.h"
+#include "pccqp_workspace.h"
+
+void pcc_osqp_reset(pcc_qp_state *st) {
+    pcc_qp_reset(st);
+    osqp_cold_start(&pccqp_solver);
+}
+
+int pcc_osqp_step(const pcc_qp_settings *s, pcc_qp_state *st, pcc_work *w, const pcc_real *p_d,
+                  const pcc_real *dp_d, const pcc_real *u_desired, const pcc_real *du_desired,
+                  const pcc_real *u_current, const pcc_real *encoder_lengths, pcc_real *command) {
     pcc_real Px[PCC_QP_P_NNZ], q[PCC_QP_N], Ax[PCC_QP_A_NNZ], lo[PCC_QP_M], hi[PCC_QP_M];
     /* variables: the NM motor velocities / v_max; constraints: their velocity and acceleration box */
     const pcc_real *in[8];
     pcc_real *out[5];
-    int j, ok;
+    int ok;
     if (!s || !st || !w || !p_d || !dp_d || !u_desired || !du_desired || !u_current || !encoder_lengths || !command)
         return PCC_ERR_ARGUMENT;
-    if (!in_range(p_d, 3) || !in_range(dp_d, 3) || !in_range(u_desired, NU) || !in_range(du_desired, NU) ||
-        !in_range(u_current, NU) || !in_range(encoder_lengths, NM)) {
+    if (!in_range(s->params, PCC_QP_N_PARAMS) || !(s->params[PCC_QP_PARAM_V_MAX] > PCC_R(0.0)))
+        return PCC_ERR_ARGUMENT;
+    if (!qp_inputs_ok(p_d, dp_d, u_desired, du_desired, u_current, encoder_lengths)) {
         zero(command, NM);
         return PCC_ERR_INPUT;
     }
@@ -151,19 +422,12 @@ int pcc_qp_step(const pcc_qp_settings *s, pcc_qp_state *st, pcc_work *w, const p
     ++st->solves;
     ok = ok && (st->status == OSQP_SOLVED || st->status == OSQP_SOLVED_INACCURATE) &&
          all_finite(pccqp_solver.solution->x, PCC_QP_N);
-    for (j = 0; j < NM; ++j) {
-        /* the velocity and acceleration box holds even for an inaccurate solve; without a
-         * solution the motors decelerate towards rest within it */
-        pcc_real v = ok ? pccqp_solver.solution->x[j] : PCC_R(0.0); /* scaled by 1 / v_max */
-        if (v < lo[j]) v = lo[j];
-        if (v > hi[j]) v = hi[j];
-        command[j] = v * s->params[PCC_QP_PARAM_V_MAX];
-        st->v_prev[j] = command[j];
-    }
+    qp_command(s, st, ok ? pccqp_solver.solution->x : 0, lo, hi, command);
     if (!ok) {
         ++st->fallbacks;
         osqp_cold_start(&pccqp_solver);
     }
     return PCC_OK;
 }
+#endif
 #endif

@@ -43,6 +43,15 @@
 #else
 #define CONTROL_FN(f) NULL
 #endif
+/* PCC_WITH_OSQP=0 also leaves out the QP data in OSQP's sparse form (only pcc_osqp_step uses it). */
+#ifndef PCC_WITH_OSQP
+#define PCC_WITH_OSQP PCC_WITH_CONTROL
+#endif
+#if PCC_WITH_CONTROL && PCC_WITH_OSQP
+#define OSQP_FN(f) f
+#else
+#define OSQP_FN(f) NULL
+#endif
 
 #define LAMBDA_INIT PCC_R(0.5)  /* IK: mu of lambda = mu |r| */
 #define FK_LAMBDA PCC_R(1e-3)   /* FK: lambda */
@@ -121,7 +130,8 @@ static const struct {
     {"section_rotation", pccgen_section_rotation, 1, 1},
     {"ik_pose_normal", pccgen_ik_pose_normal, 3, 3},
     {"imu_attitude", CONTROL_FN(pccgen_imu_attitude), 1, 2},
-    {"qp_data", CONTROL_FN(pccgen_qp_data), 8, 5},
+    {"qp_data", OSQP_FN(pccgen_qp_data), 8, 5},
+    {"qp_dense", CONTROL_FN(pccgen_qp_dense), 8, 4},
 };
 enum {
     F_FK = PCC_FN_FK_RESIDUAL, F_FK_PAPER = PCC_FN_FK_SECTION_PAPER, F_IK_POSE = PCC_FN_IK_POSE_RESIDUAL,
@@ -236,7 +246,7 @@ static int is_done(const lm_problem *p, const pcc_real *r) {
     case MODE_POSE: return P_SQRT(dot(r, r, 3)) <= p->ptol && P_SQRT(dot(r + 3, r + 3, 9)) <= p->otol;
     case MODE_POS: return P_SQRT(dot(r, r, 3)) <= p->ptol;
     case MODE_FK: return P_SQRT(dot(r, r, 3 * NS)) <= p->rtol;
-    default: return 0;
+    default: return P_SQRT(dot(r, r, 3)) <= p->ptol; /* regularised: its position rows reach the target */
     }
 }
 
@@ -423,7 +433,13 @@ int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
         copy(w->u, attempt == 0 ? start0 : m->starts[next_start(m, w, attempt)], NU);
         if (pos_only) { /* first towards this attempt's start, then the position alone */
             copy(w->anchor, w->u, NU);
-            if (lm(m, w, &reg, budget(s, total, s->max_iter / 2), &total) == LM_ERROR) return PCC_ERR_EVAL;
+            st = lm(m, w, &reg, budget(s, total, s->max_iter / 2), &total);
+            if (st == LM_ERROR) return PCC_ERR_EVAL;
+            if (st == LM_DONE) { /* the position reached: w->r starts with its residual */
+                info->iterations = total;
+                info->restarts = attempt;
+                return finish_ik(m, s, w, pos_only, w->u, 1, u_out, info);
+            }
         }
         st = lm(m, w, &prob, budget(s, total, s->max_iter), &total);
         if (st == LM_ERROR) return PCC_ERR_EVAL;

@@ -112,7 +112,7 @@ int main(void) {
         }
     }
 #if PCC_WITH_CONTROL && defined(PCC_QP_TEST_N)
-    { /* the OSQP velocity-level controller (float32 workspace) on a recorded input sequence */
+    { /* the QP controller (exact active set, float32) on a recorded input sequence, and OSQP on it */
         pcc_qp_settings qs;
         pcc_qp_state qst;
         pcc_real cmd[PCC_N_TENDONS];
@@ -126,6 +126,44 @@ int main(void) {
             {
                 long v[3] = {qst.status, qst.iterations, (long)dt};
                 report("QP", k, v, 3, cmd, PCC_N_TENDONS);
+            }
+        }
+#if PCC_WITH_OSQP
+        pcc_osqp_reset(&qst);
+        for (k = 0; k < PCC_QP_TEST_N; ++k) {
+            t0 = now();
+            st = pcc_osqp_step(&qs, &qst, &work, QP_P[k], QP_DP[k], QP_UD[k], QP_DUD[k], QP_UC[k], QP_LC[k], cmd);
+            dt = elapsed(t0, now());
+            failed |= st < 0;
+            {
+                long v[3] = {qst.status, qst.iterations, (long)dt};
+                report("OSQP", k, v, 3, cmd, PCC_N_TENDONS);
+            }
+        }
+#endif
+        /* the whole 1 kHz step with the QP controller, as runtime/firmware/stm32f427/main.c runs it:
+         * FK from the recorded IMU readings, warm IK to the recorded target, the QP on the loop's
+         * configurations and the recorded encoder lengths */
+        pcc_qp_reset(&qst);
+        pcc_loop_init(&loop, 0, 0);
+        {
+            pcc_real u_prev[PCC_NU], du_d[PCC_NU];
+            int i;
+            for (k = 0; k < PCC_QP_TEST_N; ++k) {
+                t0 = now();
+                st = pcc_loop_step(&loop, QP_IMU[k], QP_P[k], 0);
+                for (i = 0; i < PCC_NU; ++i) {
+                    du_d[i] = k ? (loop.u_desired[i] - u_prev[i]) / PCC_CONTROL_DT : PCC_R(0.0);
+                    u_prev[i] = loop.u_desired[i];
+                }
+                st |= pcc_qp_step(&qs, &qst, &loop.work, QP_P[k], QP_DP[k], loop.u_desired, du_d, loop.u_current,
+                                  QP_LC[k], loop.motor_velocity);
+                dt = elapsed(t0, now());
+                failed |= st < 0;
+                {
+                    long v[5] = {loop.ik.status, (long)dt, loop.ik.iterations, qst.status, qst.iterations};
+                    report("QPSTEP", k, v, 5, loop.motor_velocity, PCC_N_TENDONS);
+                }
             }
         }
     }

@@ -1,6 +1,6 @@
 /* Firmware example: the 1 kHz pose-tracking loop on an STM32F427 (see ../README.md).
- * Built with CONTROL=1 the OSQP velocity-level controller (pcc_control.h) computes the motor
- * commands; otherwise the loop's tendon-length P controller does. */
+ * Built with CONTROL=1 the velocity-level QP controller (pcc_control.h, exact active set) computes
+ * the motor commands; otherwise the loop's tendon-length P controller does. */
 #include "board.h"
 #include "control_loop.h"
 #if PCC_WITH_CONTROL
