@@ -94,7 +94,9 @@ typedef struct {
     pcc_real Jp[3 * PCC_NU];    /* position Jacobian of the regularised position IK */
     pcc_real target[PCC_NT];    /* p_d (3) then R_d (9, column-major), or g_meas (3N) */
     pcc_real tmp[PCC_NT];
-    pcc_real start_cost[PCC_N_STARTS]; /* IK: |r|^2 at each start-table row (restart order) */
+    pcc_real start_cost[PCC_N_STARTS]; /* IK: |r|^2 at each start-table row (restart order): the
+                                          position rows' part until start_state says complete */
+    unsigned char start_state[PCC_N_STARTS]; /* 0 position part, 1 complete, 2 used */
     const pcc_real *arg[PCC_SZ_ARG];
     pcc_real *res[PCC_SZ_RES];
     int iw[PCC_SZ_IW];

@@ -361,31 +361,64 @@ static int ik_paper(const pcc_model *m, const pcc_settings *s, pcc_work *w, int 
     return st;
 }
 
-/* w->start_cost[k] = |r|^2 of the weighted eq. (10) residual at start row k's tip pose (position
- * rows alone for a position-only target), summed as pcckit.symbolic.functions.restart_rows. */
+/* The target's features, as the start table's (pcckit.symbolic.functions.ik_start_features). */
+static pcc_real target_feature(const pcc_model *m, const pcc_work *w, int i) {
+    return i < 3 ? w->target[i] / m->total_length : PCC_ORIENTATION_WEIGHT * w->target[i];
+}
+
+/* w->start_cost[k] = |r|^2 of the weighted eq. (10) residual at start row k's tip pose, summed in
+ * feature order as pcckit.symbolic.functions.restart_rows: here its position rows only (all of it
+ * for a position-only target); next_start completes a row's sum when the row could be nearest.
+ * Rows in blocks of 8, their sums in registers. */
 static void start_costs(const pcc_model *m, pcc_work *w, int pos_only) {
-    int k, i, nf = pos_only ? 3 : 12;
-    pcc_real t, e, *d = w->start_cost;
-    for (k = 0; k < m->n_starts; ++k) d[k] = PCC_R(0.0);
-    for (i = 0; i < nf; ++i) { /* feature-major: each row's sum in feature order, vectorisable over rows */
-        const pcc_real *q = m->start_features[i];
-        t = i < 3 ? w->target[i] / m->total_length : PCC_ORIENTATION_WEIGHT * w->target[i];
-        for (k = 0; k < m->n_starts; ++k) { e = q[k] - t; d[k] += e * e; }
+    enum { B = 8 };
+    pcc_real t[3];
+    int k, i, b;
+    for (i = 0; i < 3; ++i) t[i] = target_feature(m, w, i);
+    for (k = 0; k < PCC_N_STARTS; k += B) {
+        pcc_real acc[B] = {PCC_R(0.0)};
+        int n = PCC_N_STARTS - k < B ? PCC_N_STARTS - k : B;
+        for (i = 0; i < 3; ++i) {
+            const pcc_real *q = m->start_features[i] + k;
+            for (b = 0; b < n; ++b) {
+                pcc_real e = q[b] - t[i];
+                acc[b] += e * e;
+            }
+        }
+        for (b = 0; b < n; ++b) {
+            w->start_cost[k + b] = acc[b];
+            w->start_state[k + b] = pos_only ? 1 : 0;
+        }
     }
 }
 
 /* The start row of restart k >= 1, marked used: the unused row of lowest cost (ties: lowest row)
  * for k <= 2 and odd k, else the lowest unused row, so that the restarts mix the target's nearest
- * rows with rows spread over the table (pcckit.symbolic.functions.restart_rows). */
+ * rows with rows spread over the table (pcckit.symbolic.functions.restart_rows). A row whose
+ * position part alone is no lower than the best complete cost so far cannot be nearer (sums of
+ * squares only grow), so its orientation rows are summed only when it might be. */
 static int next_start(const pcc_model *m, pcc_work *w, int k) {
-    int i, best = -1, nearest = k <= 2 || k % 2 == 1;
+    int i, j, best = -1, nearest = k <= 2 || k % 2 == 1;
+    pcc_real t[12];
+    for (j = 3; j < 12; ++j) t[j] = target_feature(m, w, j);
     for (i = 0; i < m->n_starts; ++i) {
-        if (w->start_cost[i] < PCC_R(0.0)) continue;
+        if (w->start_state[i] == 2) continue;
         if (!nearest) { best = i; break; }
-        if (best < 0 || w->start_cost[i] < w->start_cost[best]) best = i;
+        if (best >= 0 && !(w->start_cost[i] < w->start_cost[best])) continue;
+        if (w->start_state[i] == 0) { /* complete the sum with the orientation rows, in order */
+            pcc_real acc = w->start_cost[i];
+            for (j = 3; j < 12; ++j) {
+                pcc_real e = m->start_features[j][i] - t[j];
+                acc += e * e;
+            }
+            w->start_cost[i] = acc;
+            w->start_state[i] = 1;
+            if (best >= 0 && !(acc < w->start_cost[best])) continue;
+        }
+        best = i;
     }
     if (best < 0) best = 0;
-    w->start_cost[best] = PCC_R(-1.0);
+    w->start_state[best] = 2;
     return best;
 }
 
