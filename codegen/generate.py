@@ -30,6 +30,7 @@ from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.control import QP_PARAMS, qp_functions, qp_parameters
 from pcckit.symbolic.functions import ORIENTATION_WEIGHT, OPTIONS, ik_start_features, ik_start_table
 from pcckit.symbolic.limits import INPUT_LIMIT
+from pcckit.symbolic.lm_constants import C_CONSTANTS as LM_C_CONSTANTS
 
 from .cstrings import c_string
 from .qp import OSQP_VERSION, generate_qp
@@ -157,6 +158,9 @@ def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> st
         "/* PCC_R(x) is defined by pcckit.h as x (double) or x##f (float) */",
         f"#define PCC_ORIENTATION_WEIGHT PCC_R({_fmt(ORIENTATION_WEIGHT, 'double')}) /* of R in the IK residual */",
         f"#define PCC_INPUT_LIMIT PCC_R({_fmt(INPUT_LIMIT, 'double')}) /* pcckit.symbolic.limits.INPUT_LIMIT */",
+        "/* Levenberg-Marquardt constants (pcckit.symbolic.lm_constants) */",
+        *[f"#define {name} {int(v)}" if is_int else f"#define {name} PCC_R({_fmt(v, 'double')})"
+          for name, v, is_int in LM_C_CONSTANTS],
         f"#define PCC_TOTAL_LENGTH PCC_R({_fmt(model.total_length, 'double')})",
         f"#define PCC_SECTION_LENGTHS {_array([s.length for s in model.sections])}",
         f"#define PCC_MAX_BENDING {_array(model.max_bending)}",

@@ -18,6 +18,17 @@
 /* PCC_R(x) is defined by pcckit.h as x (double) or x##f (float) */
 #define PCC_ORIENTATION_WEIGHT PCC_R(0.7071067811865475) /* of R in the IK residual */
 #define PCC_INPUT_LIMIT PCC_R(1000000.0) /* pcckit.symbolic.limits.INPUT_LIMIT */
+/* Levenberg-Marquardt constants (pcckit.symbolic.lm_constants) */
+#define PCC_LM_IK_MU_INIT PCC_R(0.5)
+#define PCC_LM_FK_LAMBDA PCC_R(0.001)
+#define PCC_LM_LAMBDA_MIN PCC_R(1e-12)
+#define PCC_LM_LAMBDA_MAX PCC_R(10000000000.0)
+#define PCC_LM_DECREASE PCC_R(2.0)
+#define PCC_LM_INCREASE PCC_R(4.0)
+#define PCC_LM_SINGULAR PCC_R(10.0)
+#define PCC_LM_REGULARISATION PCC_R(0.001)
+#define PCC_LM_ABANDON_ITER 10
+#define PCC_LM_ABANDON_COST PCC_R(0.01)
 #define PCC_TOTAL_LENGTH PCC_R(0.36)
 #define PCC_SECTION_LENGTHS {PCC_R(0.12), PCC_R(0.12), PCC_R(0.12)}
 #define PCC_MAX_BENDING {PCC_R(1.5707963267948966), PCC_R(1.5707963267948966), PCC_R(1.5707963267948966)}

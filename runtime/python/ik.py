@@ -25,6 +25,7 @@ import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.functions import ik_start_features, ik_start_table, restart_rows
+from pcckit.symbolic.lm_constants import IK_MU_INIT, REGULARISATION
 
 from .fk import InputError, check_finite_in_range, check_range
 from .geometry import paper_to_alpha_beta, quaternion_to_rotation, rotation_angle_between, to_bending
@@ -33,7 +34,6 @@ from .results import Solution
 
 IK_SOLVERS = ("lm", "paper-gd", "ipopt")
 PAPER_MU = 0.0515
-REGULARISATION = 1e-3  # weight of |u - u_start| in the first position-only phase
 
 
 @dataclass(frozen=True)
@@ -46,7 +46,7 @@ class IKSettings:
     max_restarts: int = 12  # further attempts from the start table, nearest tip pose first
     paper_max_iter: int = 5000
     max_total_iter: int = 0  # cap on LM trial steps over all attempts (0: none); then the best so far
-    lambda_init: float = 0.5  # initial mu of the LM damping lambda = mu |r|; ~1e-3 suits warm starts
+    lambda_init: float = IK_MU_INIT  # initial mu of the LM damping lambda = mu |r|; ~1e-3 suits warm starts
 
 
 @dataclass(frozen=True)

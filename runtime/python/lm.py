@@ -9,14 +9,10 @@ from typing import Callable
 
 import numpy as np
 
-LAMBDA_INIT = 1e-3
-LAMBDA_MIN = 1e-12
-LAMBDA_MAX = 1e10
-# An attempt with |r|^2 / 2 above ABANDON_COST after ABANDON_ITER trial steps is given up (IK
-# restarts from the next start): near a zero-residual solution LM converges fast, so such an
-# attempt is almost always in a wrong basin. The C runtime uses the same constants.
-ABANDON_ITER = 10
-ABANDON_COST = 1e-2
+from pcckit.symbolic.lm_constants import (ABANDON_COST, ABANDON_ITER, DECREASE, FK_LAMBDA, INCREASE, LAMBDA_MAX,
+                                          LAMBDA_MIN, SINGULAR)
+
+LAMBDA_INIT = FK_LAMBDA  # the default: constant damping, as the FK
 
 
 def project_to_bounds(u: np.ndarray, radii: np.ndarray | None) -> np.ndarray:
@@ -59,7 +55,7 @@ def levenberg_marquardt(
 
     ``evaluate(u)`` returns (r, J^T J, J^T r) (see `normal_equations`). Each trial solves
     (J^T J + lambda I) du = -J^T r, projects u + du onto the bounds and is accepted when it lowers
-    the cost (mu / 3), else rejected (mu * 10). The damping is lambda = mu, or with ``scaled``
+    the cost (mu / DECREASE), else rejected (mu * INCREASE; pcckit.symbolic.lm_constants). The damping is lambda = mu, or with ``scaled``
     lambda = mu |r| (Fan and Yuan 2005), which vanishes with the residual at a zero-residual
     solution, so convergence stays fast where J^T J is singular (the straight pose). A stall is mu
     above 1e10 or a gradient below ``grad_tol``: a local minimum for the caller to restart from.
@@ -83,7 +79,7 @@ def levenberg_marquardt(
         try:  # the C runtime's LDL^T: a matrix that is not positive definite raises the damping
             c = np.linalg.cholesky(A + damp * np.eye(n))
         except np.linalg.LinAlgError:
-            lam *= 10
+            lam *= SINGULAR
             if lam > LAMBDA_MAX:
                 return LMOutcome(u, r, A, g, it, "stalled")
             continue
@@ -94,9 +90,9 @@ def levenberg_marquardt(
         cn = 0.5 * float(rn @ rn)
         if cn < cost:
             u, r, A, g, cost = un, rn, An, gn, cn
-            lam = max(lam / 3, LAMBDA_MIN)
+            lam = max(lam / DECREASE, LAMBDA_MIN)
         else:
-            lam *= 10
+            lam *= INCREASE
             if lam > LAMBDA_MAX:
                 return LMOutcome(u, r, A, g, it, "stalled")
     return LMOutcome(u, r, A, g, it, "done" if done(u, r) else "max_iter")

@@ -53,16 +53,17 @@
 #define OSQP_FN(f) NULL
 #endif
 
-#define LAMBDA_INIT PCC_R(0.5)  /* IK: mu of lambda = mu |r| */
-#define FK_LAMBDA PCC_R(1e-3)   /* FK: lambda */
-#define LAMBDA_MIN PCC_R(1e-12)
-#define LAMBDA_MAX PCC_R(1e10)
-#define REGULARISATION PCC_R(1e-3)
+/* the Levenberg-Marquardt constants, pcckit.symbolic.lm_constants through pcc_model.h (the Python
+ * solvers use the same) */
+#define LAMBDA_INIT PCC_LM_IK_MU_INIT /* IK: mu of lambda = mu |r| */
+#define FK_LAMBDA PCC_LM_FK_LAMBDA    /* FK: lambda */
+#define LAMBDA_MIN PCC_LM_LAMBDA_MIN
+#define LAMBDA_MAX PCC_LM_LAMBDA_MAX
+#define REGULARISATION PCC_LM_REGULARISATION
 /* An IK attempt with |r|^2 / 2 still above ABANDON_COST after ABANDON_ITER trial steps is given
- * up for the next start: near a zero-residual solution LM converges fast, so such an attempt is
- * almost always in a wrong basin (the same constants as pcckit.runtime.lm.ABANDON_ITER, ABANDON_COST). */
-#define ABANDON_ITER 10
-#define ABANDON_COST PCC_R(1e-2)
+ * up for the next start. */
+#define ABANDON_ITER PCC_LM_ABANDON_ITER
+#define ABANDON_COST PCC_LM_ABANDON_COST
 #define PAPER_MU PCC_R(0.0515)
 #define PAPER_EPS PCC_R(0.05)
 #define NU PCC_NU
@@ -275,7 +276,7 @@ static int lm(const pcc_model *m, pcc_work *w, const lm_problem *p, int max_iter
             if (P_FABS(g[j]) > gmax) gmax = P_FABS(g[j]);
         if (gmax < GRAD_TOL) { status = LM_STALLED; break; }
         if (ldl_solve(A, p->scaled ? damping(lam, cost) : lam, g, w->du)) { /* not positive definite */
-            lam *= PCC_R(10.0);
+            lam *= PCC_LM_SINGULAR;
             if (lam > LAMBDA_MAX) { status = LM_STALLED; break; }
             continue;
         }
@@ -290,10 +291,10 @@ static int lm(const pcc_model *m, pcc_work *w, const lm_problem *p, int max_iter
             tmp = A; A = At; At = tmp;
             tmp = g; g = gt; gt = tmp;
             cost = cn;
-            lam = lam / PCC_R(3.0);
+            lam = lam / PCC_LM_DECREASE;
             if (lam < LAMBDA_MIN) lam = LAMBDA_MIN;
         } else {
-            lam *= PCC_R(10.0);
+            lam *= PCC_LM_INCREASE;
             if (lam > LAMBDA_MAX) { status = LM_STALLED; break; }
         }
     }
