@@ -202,3 +202,36 @@ def test_backend_c_matches_python(capsys, tmp_path, fns):
     assert code == 0 and json.loads(out)["ok"]
     code, _, err = run(capsys, "fk", "--imu", "0", "0", "0", "0", "0", "nan", "--backend", "c")
     assert code == 2 and "finite" in err
+
+
+@pytest.mark.parametrize("kind", ["ik", "fk"])
+def test_batch_chunks_at_once_equal_line_by_line(capsys, tmp_path, fns, monkeypatch, kind):
+    """Chunks of valid lines are parsed, checked and encoded at once (cli._fast_parse); the output
+    is byte for byte that of the line-by-line path, on chunks that take either path (a chunk with
+    a bad, a blank or an integer-valued line goes line by line) and across chunk boundaries."""
+    from pcckit.runtime import cli
+
+    monkeypatch.setattr(cli, "CHUNK", 7)
+    rng = np.random.default_rng(4)
+    lines = []
+    for k in range(30):
+        ab = [[rng.uniform(0, 1.2), rng.uniform(-3, 3)] for _ in range(3)]
+        if kind == "ik":
+            p, q = pose(fns, ab)
+            lines.append(json.dumps({"position": p, "quaternion": q} if k < 20 else {"position": p}))
+        else:
+            lines.append(json.dumps({"imu": arr(fns.imu_roll_pitch(to_bending(ab))).reshape(-1, 2).tolist()}))
+    lines[9] = ""  # chunk 2: blank
+    lines[16] = json.dumps({"position": [0, 0, 0.3], "quaternion": [1, 0, 0, 0]} if kind == "ik" else
+                           {"imu": [[0, 0], [0, 0], [0, 0]]})  # chunk 3: integers, valid
+    lines[24] = '{"position": [true, 0, 0.3]}' if kind == "ik" else '{"imu": [[0, 0], [0, 0]]}'  # chunk 4: bad
+    f = tmp_path / "batch.jsonl"
+    f.write_text("\n".join(lines) + "\n")
+    fast = run(capsys, kind, "--batch", str(f), "--json", "--backend", "c")
+    calls = []
+    original = cli._fast_parse
+    monkeypatch.setattr(cli, "_fast_parse", lambda *a: calls.append(original(*a) is not None))
+    slow = run(capsys, kind, "--batch", str(f), "--json", "--backend", "c")
+    assert calls.count(True) >= 2 and calls.count(False) >= 2  # both paths taken
+    assert fast == slow and fast[0] == 2
+    assert [json.loads(x)["line"] for x in fast[1].splitlines()] == list(range(1, 31))

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import errno
+import itertools
 import json
 import math
 import os
@@ -20,6 +21,7 @@ import numpy as np
 import orjson
 
 from pcckit.symbolic import ModelError, RobotModel, load_model
+from pcckit.symbolic.limits import INPUT_LIMIT
 
 from .cbuild import BuildError
 from .fk import FK_SOLVERS, InputError, check_imu_values, mean_direction, solve_fk
@@ -80,9 +82,8 @@ def _print_record(j: dict, out) -> None:
 CHUNK = 4096  # batch lines solved per C call: memory stays flat on files of any length
 
 
-def _batch_lines(path: str):
-    """(line number, decoded object, or BLANK, or an error string) for every line of a JSONL file,
-    read as a stream.
+def _raw_batch_lines(path: str):
+    """(line number, raw bytes without the newline) for every line of a JSONL file, read as a stream.
 
     Lines are split on "\n" only (a final "\n" ends the last line); every line is answered,
     blank ones included, so output line k answers input line k.
@@ -101,7 +102,14 @@ def _batch_lines(path: str):
             if not raw:
                 return
             no += 1
-            yield no, _decode_line(raw[:-1] if raw.endswith(b"\n") else raw)
+            yield no, raw[:-1] if raw.endswith(b"\n") else raw
+
+
+def _batch_lines(path: str):
+    """(line number, decoded object, or BLANK, or an error string) for every line of a JSONL file,
+    read as a stream (see _raw_batch_lines)."""
+    for no, raw in _raw_batch_lines(path):
+        yield no, _decode_line(raw)
 
 
 class _nullcontext:
@@ -256,34 +264,141 @@ def _c_batch(args, model, kind) -> int:
     import gc
 
     gc.freeze()  # the long-lived objects (CasADi, numpy, the library) leave the collector's scans
+    gc.disable()  # and the chunks' records, acyclic and freed by reference counting, never enter them
+    from concurrent.futures import ThreadPoolExecutor
+
     bad = failed = 0
-    for chunk in _chunks(_batch_lines(args.batch), CHUNK):
-        items = []
-        for no, obj in chunk:
-            if obj is BLANK or isinstance(obj, str):
-                items.append((no, obj))
-                continue
-            try:
-                items.append((no, _target_values_of_line(obj) if kind == "ik" else _imu_of_line(model, obj)))
-            except InputError as exc:
-                items.append((no, str(exc)))
-        answers = _solve_chunk(lib, kind, args.solver, items)
-        lines_out = []
-        for no, x in items:
-            answer = answers.get(no)
-            if x is BLANK:
-                lines_out.append(_blank_text(args, no))
-            elif isinstance(x, str) or isinstance(answer, str):
-                bad += 1
-                message = x if isinstance(x, str) else answer
-                print(f"pcckit: error: {args.batch}:{no}: {message}", file=sys.stderr)
-                lines_out.append(_dumps({"line": no, "error": message}))
-            else:
-                failed += not answer["converged"]
-                lines_out.append(_dumps(answer) if args.json else _text_of_record(answer))
-        sys.stdout.write("\n".join(lines_out) + ("\n" if lines_out else ""))
-        sys.stdout.flush()
+    # a pipeline: while one chunk's answers are encoded (Python), the next chunk is solved (C,
+    # without the GIL); the chunks are answered in order
+    with ThreadPoolExecutor(1) as solver:
+        pending = None
+        for raw_chunk in _chunks(_raw_batch_lines(args.batch), CHUNK):
+            job = _start_chunk(solver, lib, model, kind, args, raw_chunk)
+            if pending is not None:
+                b, f = _finish_chunk(lib, model, kind, args, *pending)
+                bad, failed = bad + b, failed + f
+            pending = (raw_chunk, job)
+        if pending is not None:
+            b, f = _finish_chunk(lib, model, kind, args, *pending)
+            bad, failed = bad + b, failed + f
     return 2 if bad else (1 if failed else 0)
+
+
+def _start_chunk(solver, lib, model, kind, args, raw_chunk):
+    """The C solve of a chunk whose lines are all of the common form, started (a Future of
+    (line numbers, BatchResult)); None when any line is not: the chunk then goes line by line."""
+    from .batch import _split
+    from .geometry import quaternions_to_rotations
+
+    if not args.json:
+        return None
+    parsed = _fast_parse(model, kind, raw_chunk)
+    if parsed is None:
+        return None
+    lines, X, Q = parsed
+    if kind == "ik":
+        return solver.submit(lambda: (lines, lib.solve_ik_arrays(X, None if Q is None else quaternions_to_rotations(Q),
+                                                                 None, args.solver, parts=_split(len(X), None))))
+    return solver.submit(lambda: (lines, lib.solve_fk_arrays(X, args.solver, parts=_split(len(X), None))))
+
+
+def _finish_chunk(lib, model, kind, args, raw_chunk, job) -> tuple[int, int]:
+    """Write a chunk's answers in order; returns (bad lines, lines that did not converge)."""
+    if job is not None:
+        lines, res = job.result()
+        if np.all(res.status >= 0):
+            # one encoder call for the chunk: each record starts with its "kind" key, and the text
+            # ',{"kind":' cannot occur inside a record (quotes in strings are escaped)
+            records = res.records(lines)
+            text = orjson.dumps(records, option=orjson.OPT_SERIALIZE_NUMPY).decode()[1:-1]
+            out = text.replace(',{"kind":', '\n{"kind":')
+            if out.count("\n") == len(records) - 1:
+                sys.stdout.write(out + "\n")
+                sys.stdout.flush()
+                return 0, int(np.count_nonzero(~res.converged))
+    bad = failed = 0
+    chunk = [(no, _decode_line(raw)) for no, raw in raw_chunk]
+    items = []
+    for no, obj in chunk:
+        if obj is BLANK or isinstance(obj, str):
+            items.append((no, obj))
+            continue
+        try:
+            items.append((no, _target_values_of_line(obj) if kind == "ik" else _imu_of_line(model, obj)))
+        except InputError as exc:
+            items.append((no, str(exc)))
+    answers = _solve_chunk(lib, kind, args.solver, items)
+    lines_out = []
+    for no, x in items:
+        answer = answers.get(no)
+        if x is BLANK:
+            lines_out.append(_blank_text(args, no))
+        elif isinstance(x, str) or isinstance(answer, str):
+            bad += 1
+            message = x if isinstance(x, str) else answer
+            print(f"pcckit: error: {args.batch}:{no}: {message}", file=sys.stderr)
+            lines_out.append(_dumps({"line": no, "error": message}))
+        else:
+            failed += not answer["converged"]
+            lines_out.append(_dumps(answer) if args.json else _text_of_record(answer))
+    sys.stdout.write("\n".join(lines_out) + ("\n" if lines_out else ""))
+    sys.stdout.flush()
+    return bad, failed
+
+
+_IK_KEYS = (frozenset(("position",)), frozenset(("position", "quaternion")))
+
+
+def _fast_parse(model, kind, raw_chunk):
+    """(line numbers, positions or IMU readings, quaternions or None) of a chunk in which every
+    line is a valid target of the common form (IK: all with a quaternion, or all without; FK: one
+    reading each), parsed and checked for the chunk at once; None when any line is not. Such a
+    chunk is then answered exactly as line by line: the same solves, records and encoder."""
+    try:
+        objs = orjson.loads(b"[" + b",".join(raw for _, raw in raw_chunk) + b"]")
+    except orjson.JSONDecodeError:
+        return None
+    if len(objs) != len(raw_chunk) or not all(type(o) is dict for o in objs):
+        return None  # a blank line, or a line holding several values
+    lines = [no for no, _ in raw_chunk]
+    try:
+        if kind == "ik":
+            if not all(o.keys() in _IK_KEYS for o in objs):
+                return None
+            pose = len(objs[0]) == 2
+            if not all((len(o) == 2) == pose for o in objs):
+                return None  # mixed: grouped line by line
+            P = _fast_numbers([o["position"] for o in objs], 3)
+            Q = _fast_numbers([o["quaternion"] for o in objs], 4) if pose else None
+            if Q is not None and not np.all(np.sqrt(np.einsum("ij,ij->i", Q, Q)) > 1e-11):
+                return None  # near-zero quaternions: the line-by-line check decides
+            return lines, P, Q
+        n = model.n_sections
+        if not all(len(o) == 1 and "imu" in o for o in objs):
+            return None
+        readings = [o["imu"] for o in objs]
+        if not all(type(r) is list and len(r) == n for r in readings):
+            return None
+        imu = _fast_numbers([pair for r in readings for pair in r], 2).reshape(len(objs), 2 * n)
+        return lines, imu, None
+    except ValueError:
+        return None
+
+
+def _fast_numbers(rows, width: int) -> np.ndarray:
+    """rows of exactly ``width`` JSON numbers (no booleans), finite and within INPUT_LIMIT, as an
+    (N, width) array; ValueError for anything else."""
+    if not all(type(r) is list and len(r) == width for r in rows):
+        raise ValueError
+    if not set(map(type, itertools.chain.from_iterable(rows))) <= {float, int}:
+        raise ValueError
+    try:
+        a = np.array(rows, dtype=float)
+    except OverflowError:
+        raise ValueError from None
+    if not (np.all(np.isfinite(a)) and np.all(np.abs(a) <= INPUT_LIMIT)):
+        raise ValueError
+    return a
 
 
 def _solve_chunk(lib, kind, solver, items) -> dict:
