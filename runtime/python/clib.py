@@ -298,9 +298,9 @@ class CLibrary:
         beyond = beyond_bounds_rows(self.model, uu, 1e-6 if self.precision == "double" else 1e-4)  # BOUND_SLACK in C
         converged = (status == 0) & ~beyond.any(axis=1)
         messages = []
-        for st, row in zip(status.tolist(), beyond):
-            if row.any():
-                messages.append(f"sections {', '.join(str(int(k) + 1) for k in np.nonzero(row)[0])} bend beyond max_bending")
+        for st, any_beyond, row in zip(status.tolist(), beyond.any(axis=1).tolist(), beyond.tolist()):
+            if any_beyond:
+                messages.append(f"sections {', '.join(str(k + 1) for k, b in enumerate(row) if b)} bend beyond max_bending")
             else:
                 messages.append("" if st == 0 else f"C status: {STATUS.get(st, st)}")
         return BatchResult(kind="fk", solver=f"{solver} (C {self.precision})", converged=converged, status=status,
