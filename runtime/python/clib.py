@@ -245,14 +245,20 @@ class CLibrary:
                                           None if R is None else self._ptr_at(R, 9 * j), self._ptr(start),
                                           self._ptr_at(u, nu * j), ctypes.byref(infos[j]))
             self._maps_at(work, a, k, u, tp, tR, lengths)
+            # the errors recomputed from the C maps, per part (numpy releases the GIL on them)
+            rows = slice(a, a + k)
+            tip_p[rows] = tp[3 * a:3 * (a + k)].astype(float).reshape(k, 3)
+            tip_R[rows] = tR[9 * a:9 * (a + k)].astype(float).reshape(k, 3, 3).transpose(0, 2, 1)
+            perr[rows] = np.sqrt(np.sum((tip_p[rows] - P_f[rows]) ** 2, axis=1))
+            if Rd is not None:
+                oerr[rows] = rotation_angles(tip_R[rows], Rd_f[rows])
 
+        tip_p, tip_R, perr, oerr = np.empty((n, 3)), np.empty((n, 3, 3)), np.empty(n), np.full(n, np.nan)
+        P_f = np.asarray(P, float)
+        Rd_f = None if Rd is None else np.asarray(Rd, float)
         self._run_parts(n, parts, body, work)
         info = self._infos(infos)
         status = info["status"].astype(int)
-        tip_p = tp.astype(float).reshape(n, 3)
-        tip_R = tR.astype(float).reshape(n, 3, 3).transpose(0, 2, 1)
-        perr = np.sqrt(np.sum((tip_p - np.asarray(P, float)) ** 2, axis=1))
-        oerr = np.full(n, np.nan) if Rd is None else rotation_angles(tip_R, np.asarray(Rd, float))
         # converged only when the recomputed errors meet the tolerances (the C verdict is checked)
         slack = 1 + (1e-6 if self.precision == "double" else 1e-2)
         floor = 0.0 if self.precision == "double" else 4 * float(np.finfo(np.float32).eps) * (
