@@ -2,7 +2,8 @@
 """Benchmark: pcckit view on the shipped robot with one browser connected (headless chromium).
 
 - interactor latency, server side: from a target event (as a gizmo drag sends it) to the desired
-  shape's scene update sent, over --events targets moving along a path (warm IK each);
+  shape's scene update sent, over --events targets moving along a path (warm IK each), at --rate
+  events per second (a browser sends one per animation frame) while the simulation runs;
 - the live simulation's real-time factor over --seconds of wall time.
 
     python scripts/bench_view.py [--events 500] [--seconds 10] [--out docs/bench/view.json]
@@ -23,25 +24,54 @@ from pcckit.runtime.view import Viewer
 from pcckit.symbolic import load_model
 
 
+BROWSER = """
+import sys
+from playwright.sync_api import sync_playwright
+with sync_playwright() as p:
+    b = p.chromium.launch(executable_path="/usr/bin/chromium",
+                          args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"])
+    page = b.new_page(viewport={"width": int(sys.argv[2]), "height": int(sys.argv[3])})
+    page.goto(sys.argv[1])
+    page.wait_for_selector("canvas", timeout=60000)
+    print("ready", flush=True)
+    sys.stdin.read()  # until the benchmark closes the pipe
+    b.close()
+"""
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--events", type=int, default=500)
     ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--width", type=int, default=1280, help="browser viewport")
+    ap.add_argument("--height", type=int, default=800)
+    ap.add_argument("--pin", action=argparse.BooleanOptionalAction, default=True,
+                    help="the browser on the last core, the server on the others (software WebGL needs a core)")
+    ap.add_argument("--rate", type=float, default=60.0, help="drag events per second (a browser sends one per frame)")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
-    from playwright.sync_api import sync_playwright
+    import os
+    import subprocess
+    import sys
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    viewer = Viewer(load_model(), "osqp", port=port)
+    # The browser runs in a process of its own, as a user's does. Headless chromium renders WebGL in
+    # software (SwiftShader) and takes a core for it; with --pin (and 2+ cores) it gets the last
+    # core and the server the others, as a browser rendering on a GPU would leave them.
+    cpus = sorted(os.sched_getaffinity(0))
+    pin = args.pin and len(cpus) > 1
+    if pin:
+        os.sched_setaffinity(0, cpus[:-1])  # before the server's threads start: they inherit it
+    viewer = Viewer(load_model(), "qp", port=port)
     url = viewer.start()
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path="/usr/bin/chromium",
-                                    args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"])
-        page = browser.new_page(viewport={"width": 1280, "height": 800})
-        page.goto(url)
-        page.wait_for_selector("canvas", timeout=60000)
+    browser = subprocess.Popen([sys.executable, "-c", BROWSER, url, str(args.width), str(args.height)],
+                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                               preexec_fn=(lambda: os.sched_setaffinity(0, cpus[-1:])) if pin else None)
+    try:
+        if browser.stdout.readline().strip() != "ready":
+            raise SystemExit("bench_view: the browser did not load the page")
         time.sleep(2)
         sim0, wall0 = viewer.state()["sim_time"], time.perf_counter()
         time.sleep(args.seconds)
@@ -56,10 +86,13 @@ def main():
             t0 = time.perf_counter()
             viewer._on_gizmo()  # the gizmo's update callback
             latency.append(time.perf_counter() - t0)
-        browser.close()
-    viewer.stop()
+            time.sleep(max(0.0, 1.0 / args.rate - (time.perf_counter() - t0)))
+    finally:
+        browser.stdin.close()
+        browser.wait(timeout=60)
+        viewer.stop()
     lat = np.array(latency) * 1e3
-    row = {"events": args.events, "latency_ms_median": float(np.median(lat)), "latency_ms_p99": float(np.percentile(lat, 99)),
+    row = {"events": args.events, "event_rate_hz": args.rate, "browser_pinned": pin, "latency_ms_median": float(np.median(lat)), "latency_ms_p99": float(np.percentile(lat, 99)),
            "latency_ms_max": float(lat.max()), "real_time_factor": rtf, "seconds": args.seconds}
     print(f"| interactor event to scene update (server side), {args.events} events | median {row['latency_ms_median']:.2f} ms, "
           f"p99 {row['latency_ms_p99']:.2f} ms, max {row['latency_ms_max']:.2f} ms |")

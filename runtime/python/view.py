@@ -24,7 +24,7 @@ import numpy as np
 from pcckit.symbolic import RobotModel, model_functions
 
 from .geometry import quaternion_to_rotation, rotation_to_quaternion
-from .shape import backbone, polyline_segments, tendon_paths
+from .shape import ShapeGeometry, backbone, polyline_segments, tendon_paths
 from .simulate import ClosedLoop, scenarios
 
 COLORS = {"desired": (255, 140, 0), "true": (30, 100, 230), "estimated": (40, 170, 80)}
@@ -41,9 +41,15 @@ class Viewer:
                  port: int = 8080, seed: int = 0):
         self.model, self.controller, self.host, self.port, self.seed = model, controller, host, port, seed
         self.fns = model_functions(model)
+        self.geometry = ShapeGeometry(model)
         self.scenario = scenarios(speed)[scenario] if scenario else None
         self.replay = _Replay(replay, model) if replay else None
-        self.lock = threading.RLock()
+        self.lock = threading.RLock()  # the state: target, configurations, simulation
+        self.draw_lock = threading.Lock()  # viser's handles: updated from one thread at a time
+        # interactor events waiting or running: the simulation thread lets them go first (Python's
+        # locks are not fair: without this it can take the lock back period after period)
+        self._events = 0
+        self._events_lock = threading.Lock()
         self.stop_event = threading.Event()
         self.paused = False
         self.position_only = False
@@ -59,6 +65,9 @@ class Viewer:
         self.event_latency: list[float] = []  # s, from an interactor event to its scene update
         self.recording = None
         self._ik_work = self.lib.new_work()
+        self._ik_settings = self.lib._settings(0, lambda_init=1e-3)  # warm starts
+        self._cold_settings = self.lib._settings(0)
+        self._panel_dirty = False  # the target and IK text wait for the next panel update
         self.thread = None
         self.server = None
 
@@ -69,7 +78,7 @@ class Viewer:
         import viser
 
         self._switch_interval = sys.getswitchinterval()
-        sys.setswitchinterval(5e-4)  # the server thread gets the GIL within 0.5 ms of an event
+        sys.setswitchinterval(5e-5)  # an interactor event gets the GIL within 0.05 ms
         self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
         sc = self.server.scene
         sc.set_up_direction("+z")
@@ -88,6 +97,10 @@ class Viewer:
 
         self._solve_target()
         self._draw_all()
+        import gc
+
+        gc.freeze()  # the long-lived objects (CasADi, numpy, viser) leave the collector's scans, whose
+        # full passes over them took tens of milliseconds in whichever thread ran them
         self.thread = threading.Thread(target=self._run, name="pcckit-sim", daemon=True)
         self.thread.start()
         return f"http://{self.host}:{self.server.get_port()}"
@@ -103,13 +116,18 @@ class Viewer:
         strings = np.concatenate([polyline_segments(t) for t in tendon_paths(self.model, straight_p, straight_R)])
         width = {"true": 0.006, "desired": 0.0042, "estimated": 0.0025}[name]  # all three stay visible
         radii = np.array([1.4 * s.pitch_radius for s in self.model.sections])
+        disk_mesh = _disk_mesh(0.003 / radii.mean())  # unit radius; each disk scaled by its radius
+        frame_scales = np.array([1.0] * n + [1.75])  # the tip frame drawn larger than the IMU frames
+        identity = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
         return {
             "backbone": sc.add_line_segments(f"/{name}/backbone", spine, color, thickness=width),
             "tendons": sc.add_line_segments(f"/{name}/tendons", strings, color, thickness=0.0008),
-            "disks": [sc.add_cylinder(f"/{name}/disk_{i + 1}", radius=r, height=0.003, color=color)
-                      for i, r in enumerate(radii)],
-            "frames": [sc.add_frame(f"/{name}/imu_{i + 1}", axes_length=0.02, axes_radius=0.0012) for i in range(n)]
-            + [sc.add_frame(f"/{name}/tip", axes_length=0.035, axes_radius=0.002)],
+            "disks": sc.add_batched_meshes_simple(f"/{name}/disks", *disk_mesh, batched_wxyzs=identity,
+                                                  batched_positions=straight_p, batched_scales=radii,
+                                                  batched_colors=color, lod="off"),
+            "frames": sc.add_batched_axes(f"/{name}/frames", np.vstack([identity, identity[-1:]]),
+                                          np.vstack([straight_p, straight_p[-1:]]), frame_scales,
+                                          axes_length=0.02, axes_radius=0.0012),
             "tip": np.zeros(3),
             "width": width,
         }
@@ -149,14 +167,28 @@ class Viewer:
 
     # ---- interactor ---------------------------------------------------------------------------
     def _on_gizmo(self):
+        """A drag: IK and the desired shape at once; the panel's target and IK text follow with
+        the next panel update (PANEL_RATE)."""
         t0 = time.perf_counter()
-        with self.lock:
-            self.target_p = np.array(self.gizmo.position, float)
-            self.target_R = quaternion_to_rotation(np.array(self.gizmo.wxyz, float))
-            self.gui_target.value = tuple(np.round(self.target_p, 6))
-            self._solve_target()
-            self._draw("desired", self.u_desired)
+        with self._events_lock:
+            self._events += 1
+        try:
+            with self.lock:
+                self.target_p = np.array(self.gizmo.position, float)
+                self.target_R = quaternion_to_rotation(np.array(self.gizmo.wxyz, float))
+                self._solve_target(text=False)
+                u = self.u_desired.copy()
+            self._draw("desired", u)
+        finally:
+            with self._events_lock:
+                self._events -= 1
         self.event_latency.append(time.perf_counter() - t0)
+
+    def _yield_to_events(self, limit: float = 0.05):
+        """Wait (at most ``limit`` s) while an interactor event is waiting or running."""
+        t0 = time.perf_counter()
+        while self._events > 0 and time.perf_counter() - t0 < limit:
+            time.sleep(0.0002)
 
     def _on_target_field(self):
         with self.lock:
@@ -171,11 +203,12 @@ class Viewer:
             self.target_p = np.asarray(position, float)
             if rotation is not None:
                 self.target_R = np.asarray(rotation, float)
-            self.gizmo.position = tuple(self.target_p)
-            self.gizmo.wxyz = tuple(rotation_to_quaternion(self.target_R))
-            self.gui_target.value = tuple(np.round(self.target_p, 6))
-            self._solve_target()
-            self._draw("desired", self.u_desired)
+            with self.draw_lock:
+                self.gizmo.position = tuple(self.target_p)
+                self.gizmo.wxyz = tuple(rotation_to_quaternion(self.target_R))
+            self._solve_target()  # the target field and IK text with it
+            u = self.u_desired.copy()
+        self._draw("desired", u)
 
     def _on_position_only(self):
         with self.lock:
@@ -193,24 +226,51 @@ class Viewer:
                 self.loop = ClosedLoop(self.model, self.controller, seed=self.seed)
                 self.sim_time = 0.0
 
-    def _solve_target(self):
-        """IK for the interactor's target, warm-started from the last solution."""
+    def _solve_target(self, text: bool = True):
+        """IK for the interactor's target, warm-started from the last solution (C), its errors
+        recomputed from the C maps; ``text``: the panel's IK line now, else at the next panel update."""
         R = None if self.position_only else self.target_R
         t0 = time.perf_counter()
-        sol = self.lib.ik(_target(self.target_p, R), start=self.u_desired, lambda_init=1e-3, work=self._ik_work)
+        st, u, iterations = self.lib.ik_raw(self.target_p, R, self.u_desired, self._ik_settings)
+        perr, oerr, ok = self._check(u, R, st)
+        if not ok:  # a warm start can stall where a cold one does not
+            st2, u2, it2 = self.lib.ik_raw(self.target_p, R, np.zeros(self.model.n_config), self._cold_settings)
+            perr2, oerr2, ok2 = self._check(u2, R, st2)
+            iterations += it2
+            if ok2 or perr2 + oerr2 < perr + oerr:
+                u, perr, oerr, ok = u2, perr2, oerr2, ok2
         dt = time.perf_counter() - t0
-        if not sol.converged:  # a warm start can stall where a cold one does not
-            cold = self.lib.ik(_target(self.target_p, R))
-            if cold.converged or cold.residual < sol.residual:
-                sol = cold
-        self.u_desired = sol.u
-        self.ik = {"converged": bool(sol.converged), "iterations": sol.iterations, "time_us": dt * 1e6,
-                   "position_error": sol.position_error, "orientation_error": sol.orientation_error or 0.0}
-        text = (f"IK **{'converged' if sol.converged else 'NOT converged'}** in {sol.iterations} steps, "
-                f"{dt * 1e6:.0f} us  \nposition error {sol.position_error * 1e3:.3g} mm")
-        if R is not None:
-            text += f", orientation error {np.degrees(sol.orientation_error):.3g} deg"
-        self.gui_ik.content = text
+        self.u_desired = u
+        self.ik = {"converged": bool(ok), "iterations": int(iterations), "time_us": dt * 1e6,
+                   "position_error": perr, "orientation_error": oerr}
+        self._panel_dirty = True
+        if text:
+            self._panel_text()
+
+    def _check(self, u, R, status):
+        """(position error, orientation error, converged) of an IK result, recomputed from the
+        drawn shape's tip (ShapeGeometry, independent of the C solver)."""
+        from .geometry import rotation_angle_between
+
+        s = self._ik_settings
+        disk_p, disk_R, *_ = self.geometry(u)
+        perr = float(np.linalg.norm(disk_p[-1] - self.target_p))
+        oerr = 0.0 if R is None else rotation_angle_between(disk_R[-1], R)
+        slack = 1 + 1e-6
+        ok = status == 0 and perr <= s.position_tol * slack + 1e-12 and oerr <= s.orientation_tol * slack + 1e-12
+        return perr, oerr, ok
+
+    def _panel_text(self):
+        """The target field and the IK line of the panel."""
+        self._panel_dirty = False
+        ik = self.ik
+        text = (f"IK **{'converged' if ik['converged'] else 'NOT converged'}** in {ik['iterations']} steps, "
+                f"{ik['time_us']:.0f} us  \nposition error {ik['position_error'] * 1e3:.3g} mm")
+        if not self.position_only:
+            text += f", orientation error {np.degrees(ik['orientation_error']):.3g} deg"
+        with self.draw_lock:  # the lock order is always self.lock, then draw_lock
+            self.gui_target.value = tuple(np.round(self.target_p, 6))
+            self.gui_ik.content = text
 
     # ---- the live loop ------------------------------------------------------------------------
     def _run(self):
@@ -227,6 +287,7 @@ class Viewer:
                 due = (now - wall0) - (self.sim_time - sim0)
                 steps = min(int(due / self.loop.dt), MAX_STEPS_PER_TICK)
                 for _ in range(steps):
+                    self._yield_to_events()
                     with self.lock:
                         self._step()
                 if steps == MAX_STEPS_PER_TICK:  # behind: drop the backlog rather than race
@@ -236,8 +297,7 @@ class Viewer:
             if now - last_draw >= 1.0 / SCENE_RATE:
                 elapsed = now - wall0
                 self.rtf = (self.sim_time - sim0) / elapsed if elapsed > 0.5 else self.rtf
-                with self.lock:  # scene updates come from one thread at a time (viser's handles are not
-                    self._draw_all()  # safe to update from two threads at once)
+                self._draw_all()
                 last_draw = now
             previous = now
             time.sleep(0.002)
@@ -260,7 +320,8 @@ class Viewer:
         if self.sim_time != float(self.replay.t[k]):
             self.sim_time = float(self.replay.t[k])
             self.target_p = self.replay.target[k]
-            self.gui_time.value = round(min(self.replay_clock, end), 2)
+            with self.draw_lock:
+                self.gui_time.value = round(min(self.replay_clock, end), 2)
 
     # ---- drawing ------------------------------------------------------------------------------
     def _draw_all(self):
@@ -273,6 +334,8 @@ class Viewer:
                 us = {"desired": self.u_desired, "true": self.loop.plant.state.u, "estimated": self.loop.u_c}
             us = {k: np.array(v, float) for k, v in us.items()}
         for name, u in us.items():
+            if threading.current_thread() is self.thread:
+                self._yield_to_events()
             self._draw(name, u)
         now = time.perf_counter()
         if now - getattr(self, "_panel_at", 0.0) >= 1.0 / PANEL_RATE:
@@ -280,40 +343,44 @@ class Viewer:
             self._panel_at = now
 
     def _draw(self, name, u):
-        from .geometry import rotations_to_quaternions
-
+        """Send one shape's scene updates (the geometry is computed first, then sent under the draw
+        lock: an interactor event waits for one shape at most)."""
         h = self.handles[name]
         if "u" in h and np.array_equal(h["u"], u):
             return  # unchanged: nothing to send
-        h["u"] = np.array(u, float)
-        P, R = (np.asarray(x, float) for x in self.fns.disk_poses(u))
-        n = self.model.n_sections
-        disk_p = np.ascontiguousarray(P.T)
-        disk_R = R.reshape(3, n, 3).transpose(1, 0, 2)
-        q = rotations_to_quaternions(disk_R)
-        h["backbone"].points = polyline_segments(backbone(self.model, u, disk_p, disk_R))
-        h["tendons"].points = np.concatenate([polyline_segments(t) for t in tendon_paths(self.model, disk_p, disk_R)])
-        for i, disk in enumerate(h["disks"]):
-            disk.position, disk.wxyz = disk_p[i], q[i]
-        for frame, position, wxyz in zip(h["frames"], np.vstack([disk_p, disk_p[-1:]]), np.vstack([q, q[-1:]])):
-            frame.position, frame.wxyz = position, wxyz
-        h["tip"] = disk_p[-1].copy()
+        disk_p, _, q, spine, strings = self.geometry(u)
+        frames_p, frames_q = np.vstack([disk_p, disk_p[-1:]]), np.vstack([q, q[-1:]])
+        with self.draw_lock, self.server.atomic():  # one shape's updates reach the clients together
+            h["backbone"].points = spine
+            h["tendons"].points = strings
+            h["disks"].batched_positions, h["disks"].batched_wxyzs = disk_p, q
+            h["frames"].batched_positions, h["frames"].batched_wxyzs = frames_p, frames_q
+            h["u"] = np.array(u, float)  # reference assignments: state() sees the old or the new shape
+            h["tip"] = disk_p[-1].copy()
 
     def _panel(self):
+        if self._panel_dirty:
+            with self.lock:
+                self._panel_text()
         s = self.state()
         lines = [f"sim time {s['sim_time']:.2f} s, real-time factor {self.rtf:.2f}",
                  f"tip error: true {s['tip_error_true'] * 1e3:.2f} mm, FK-estimated {s['tip_error_estimated'] * 1e3:.2f} mm"]
         if self.recording is not None:
             lines.append(f"recording: {len(self.recording.t)} periods")
-        self.gui_status.content = "  \n".join(lines)
+        tendons = None
         if self.loop is not None:
-            info = self.loop.last.get("info")
-            lengths = self.loop.plant.state.encoder
-            tensions = info.tension if info is not None else np.zeros_like(lengths)
+            with self.lock:
+                info = self.loop.last.get("info")
+                lengths = np.array(self.loop.plant.state.encoder, float)
+                tensions = np.array(info.tension, float) if info is not None else np.zeros_like(lengths)
             rows = ["| tendon | length (mm) | tension (N) |", "|---|---|---|"]
             for j, (L, T) in enumerate(zip(lengths, tensions), 1):
                 rows.append(f"| {j} | {L * 1e3:.2f} | {T:.2f}{' **slack**' if T <= 0 else ''} |")
-            self.gui_tendons.content = "\n".join(rows)
+            tendons = "\n".join(rows)
+        with self.draw_lock:
+            self.gui_status.content = "  \n".join(lines)
+            if tendons is not None:
+                self.gui_tendons.content = tendons
 
     def state(self) -> dict:
         """What the scene shows now: target, drawn tips, IK outcome, errors (for tests and benchmarks)."""
@@ -337,7 +404,8 @@ class Viewer:
             self.gui_record.label = "record"
         out = Path(path or f"pcckit-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
         rec.write(out)
-        self.gui_status.content = f"recorded {len(rec.t)} periods to {out}"
+        with self.draw_lock:
+            self.gui_status.content = f"recorded {len(rec.t)} periods to {out}"
         return out
 
     def stop(self):
@@ -424,6 +492,21 @@ def _target(p, R):
     from .ik import Target
 
     return Target(np.asarray(p, float), None if R is None else np.asarray(R, float))
+
+
+def _disk_mesh(height: float, segments: int = 24):
+    """(vertices, faces) of a closed cylinder of radius 1 and the given height about the z axis."""
+    a = np.linspace(0.0, 2 * np.pi, segments, endpoint=False)
+    ring = np.column_stack([np.cos(a), np.sin(a)])
+    top = np.column_stack([ring, np.full(segments, height / 2)])
+    bottom = np.column_stack([ring, np.full(segments, -height / 2)])
+    vertices = np.vstack([top, bottom, [[0, 0, height / 2], [0, 0, -height / 2]]])
+    faces = []
+    for i in range(segments):
+        j = (i + 1) % segments
+        faces += [[i, segments + i, j], [j, segments + i, segments + j],  # side
+                  [2 * segments, i, j], [2 * segments + 1, segments + j, segments + i]]  # caps
+    return vertices.astype(np.float32), np.array(faces, np.uint32)
 
 
 def _load(model):
