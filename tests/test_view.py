@@ -24,6 +24,19 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def colour_centroid(png: bytes, name: str):
+    """Mean (x, y) of the pixels near one shape's colour, and their count."""
+    import io
+
+    from matplotlib.image import imread
+
+    from pcckit.runtime.view import COLORS
+
+    img = (imread(io.BytesIO(png), format="png")[..., :3] * 255).astype(int)
+    ys, xs = np.nonzero(np.all(np.abs(img - np.array(COLORS[name])) <= 40, axis=-1))
+    return np.array([xs.mean(), ys.mean()]) if len(xs) else None, len(xs)
+
+
 def robot_pixels(png: bytes) -> dict:
     """Pixels near each shape's colour in a screenshot."""
     import io
@@ -66,7 +79,8 @@ def test_live_view_draws_the_robot_and_follows_the_target(browser, model, tmp_pa
         page.wait_for_selector("canvas", timeout=60000)
         assert wait_until(lambda: page.locator("input:visible").count() >= 3, 30)
         time.sleep(2)
-        before = robot_pixels(page.screenshot())
+        shot0 = page.screenshot()
+        before = robot_pixels(shot0)
         assert sum(before.values()) > 200, before  # the robot's colours are on the canvas
         goal = np.array([0.05, 0.03, 0.33])
         inputs = page.locator("input:visible")
@@ -84,6 +98,11 @@ def test_live_view_draws_the_robot_and_follows_the_target(browser, model, tmp_pa
         (tmp_path / "view.png").write_bytes(shot)
         after = robot_pixels(shot)
         assert sum(after.values()) > 200, after
+        # the drawing itself followed, not only the server's state: the desired shape's colour
+        # moved on the canvas (the goal bends the robot by about 30 degrees)
+        (c0, n0), (c1, n1) = colour_centroid(shot0, "desired"), colour_centroid(shot, "desired")
+        assert n0 > 30 and n1 > 30, (n0, n1)
+        assert np.linalg.norm(c1 - c0) > 5, (c0, c1)
         # a second tab sees the same scene
         other = browser.new_page(viewport={"width": 1280, "height": 800})
         other.goto(url)

@@ -15,6 +15,7 @@ plays a recorded run with a time slider instead of simulating.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from pathlib import Path
@@ -170,19 +171,25 @@ class Viewer:
         """A drag: IK and the desired shape at once; the panel's target and IK text follow with
         the next panel update (PANEL_RATE)."""
         t0 = time.perf_counter()
-        with self._events_lock:
-            self._events += 1
-        try:
+        with self._event():
             with self.lock:
                 self.target_p = np.array(self.gizmo.position, float)
                 self.target_R = quaternion_to_rotation(np.array(self.gizmo.wxyz, float))
                 self._solve_target(text=False)
                 u = self.u_desired.copy()
             self._draw("desired", u)
+        self.event_latency.append(time.perf_counter() - t0)
+
+    @contextlib.contextmanager
+    def _event(self):
+        """An interactor event: the simulation thread waits while it runs."""
+        with self._events_lock:
+            self._events += 1
+        try:
+            yield
         finally:
             with self._events_lock:
                 self._events -= 1
-        self.event_latency.append(time.perf_counter() - t0)
 
     def _yield_to_events(self, limit: float = 0.05):
         """Wait (at most ``limit`` s) while an interactor event is waiting or running."""
@@ -199,7 +206,7 @@ class Viewer:
 
     def set_target(self, position, rotation=None):
         """Move the interactor's target (as a drag would): IK, desired shape, gizmo."""
-        with self.lock:
+        with self._event(), self.lock:
             self.target_p = np.asarray(position, float)
             if rotation is not None:
                 self.target_R = np.asarray(rotation, float)
@@ -208,7 +215,8 @@ class Viewer:
                 self.gizmo.wxyz = tuple(rotation_to_quaternion(self.target_R))
             self._solve_target()  # the target field and IK text with it
             u = self.u_desired.copy()
-        self._draw("desired", u)
+        with self._event():
+            self._draw("desired", u)
 
     def _on_position_only(self):
         with self.lock:
