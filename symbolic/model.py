@@ -13,8 +13,9 @@ Optional top-level key: ``description`` (string). Tendons of section i are ancho
 section i's end disk and run through the routing holes of every proximal section at the
 same angle and pitch radius.
 
-Optional tables ``[plant]`` (the simulator's physical parameters, `PlantParams`) and
-``[control]`` (controller gains, `ControlParams`); every key has a documented default.
+Optional tables ``[plant]`` (the simulator's physical parameters, `PlantParams`),
+``[control]`` (controller gains, `ControlParams`) and ``[mechanics]`` (backbone, disks, masses
+and gravity for rod statics, `MechanicsParams`); every key has a documented default.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ _SECTION_KEYS = {
     "tendon_angles_deg": "a list of at least 2 finite numbers (deg)",
     "max_bending": "a number in (0, pi] (rad)",
 }
-_TOP_KEYS = {"name", "description", "sections", "plant", "control"}
+_TOP_KEYS = {"name", "description", "sections", "plant", "control", "mechanics"}
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,39 @@ class ControlParams:
     qp_pretension_gain: float = 5.0         # 1/s, tendon stretch error -> extra pull-in velocity
 
 
+@dataclass(frozen=True)
+class MechanicsParams:
+    """The robot's mechanics for rod statics: a solid circular backbone, disks equally spaced along
+    each section (the last at its end), their masses, a payload and gravity.
+
+    ``disks_per_section`` holds one count per section (a single number in the model file applies
+    to every section). Gravity is in the base frame.
+    """
+
+    youngs_modulus: float = 54.0e9          # Pa, E of the backbone
+    poisson_ratio: float = 0.3              # shear modulus G = E / (2 (1 + nu))
+    backbone_radius: float = 0.0007         # m, solid circular backbone
+    disks_per_section: tuple[int, ...] = ()  # per section; () gives 10 for every section
+    disk_mass: float = 0.0                  # kg per disk
+    backbone_density: float = 0.0           # kg/m^3
+    tip_mass: float = 0.0                   # kg, payload at the tip
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)  # m/s^2, base frame
+
+    @property
+    def shear_modulus(self) -> float:
+        return self.youngs_modulus / (2.0 * (1.0 + self.poisson_ratio))
+
+    @property
+    def area(self) -> float:
+        """Cross-section area A (m^2)."""
+        return math.pi * self.backbone_radius ** 2
+
+    @property
+    def second_moment(self) -> float:
+        """Second moment of area I = pi r^4 / 4 (m^4); J = 2 I."""
+        return math.pi * self.backbone_radius ** 4 / 4.0
+
+
 class ModelError(ValueError):
     """A model file that cannot be read or does not describe a valid robot."""
 
@@ -119,6 +153,12 @@ class RobotModel:
     source_sha256: str = field(default="", compare=False)
     plant: PlantParams = field(default_factory=PlantParams)
     control: ControlParams = field(default_factory=ControlParams)
+    mechanics: MechanicsParams = field(default_factory=MechanicsParams)
+
+    def __post_init__(self):
+        if not self.mechanics.disks_per_section:  # the default: 10 disks per section
+            object.__setattr__(self, "mechanics", dataclasses.replace(
+                self.mechanics, disks_per_section=(10,) * len(self.sections)))
 
     @property
     def n_sections(self) -> int:
@@ -146,7 +186,9 @@ class RobotModel:
         """sha256 of everything that shapes the generated C (name, sections, [plant], [control]),
         in a canonical JSON form: equal for equal models however they were written or loaded."""
         d = self.to_dict()
-        for key in ("source", "sha256", "description"):
+        # [mechanics] does not shape the generated C yet: it joins the hash with the first
+        # generated function that uses it
+        for key in ("source", "sha256", "description", "mechanics"):
             d.pop(key)
         return hashlib.sha256(json.dumps(d, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
@@ -170,6 +212,9 @@ class RobotModel:
             ],
             "plant": dataclasses.asdict(self.plant),
             "control": dataclasses.asdict(self.control),
+            "mechanics": {**dataclasses.asdict(self.mechanics),
+                          "disks_per_section": list(self.mechanics.disks_per_section),
+                          "gravity": list(self.mechanics.gravity)},
         }
 
 
@@ -243,7 +288,52 @@ def parse_model(data: dict, source: str = "<memory>", sha256: str = "") -> Robot
         v = getattr(plant, key)
         if not lo <= v <= hi:
             raise ModelError(f"{source}: plant.{key}: expected a value in [{lo:g}, {hi:g}], got {v!r}")
-    return RobotModel(name, tuple(sections), description, source, sha256, plant, control)
+    mechanics = _mechanics(data.get("mechanics", {}), sections, f"{source}: mechanics")
+    return RobotModel(name, tuple(sections), description, source, sha256, plant, control, mechanics)
+
+
+def _mechanics(raw, sections, where: str) -> MechanicsParams:
+    """The [mechanics] table, validated: every problem names its key."""
+    if not isinstance(raw, dict):
+        raise ModelError(f"{where}: expected a table ([mechanics])")
+    fields = [f.name for f in dataclasses.fields(MechanicsParams)]
+    for key in raw:
+        if key not in fields:
+            raise ModelError(f"{where}: unknown key '{key}' (expected one of: {', '.join(fields)})")
+    values = {}
+    for key in ("youngs_modulus", "backbone_radius"):
+        if key in raw:
+            values[key] = _number(f"{where}.{key}", raw[key], "a positive number")
+            if values[key] <= 0:
+                raise ModelError(f"{where}.{key}: expected a positive number, got {values[key]!r}")
+    if "poisson_ratio" in raw:
+        nu = _number(f"{where}.poisson_ratio", raw["poisson_ratio"], "a number in [0, 0.5)")
+        if not 0 <= nu < 0.5:
+            raise ModelError(f"{where}.poisson_ratio: expected a number in [0, 0.5), got {nu!r}")
+        values["poisson_ratio"] = nu
+    for key in ("disk_mass", "backbone_density", "tip_mass"):
+        if key in raw:
+            values[key] = _number(f"{where}.{key}", raw[key], "a number >= 0")
+            if values[key] < 0:
+                raise ModelError(f"{where}.{key}: expected a number >= 0, got {values[key]!r}")
+    disks = raw.get("disks_per_section", 10)
+    counts = disks if isinstance(disks, list) else [disks] * len(sections)
+    if len(counts) != len(sections) or not all(isinstance(c, int) and not isinstance(c, bool) and 1 <= c <= 1000
+                                               for c in counts):
+        raise ModelError(f"{where}.disks_per_section: expected an integer in [1, 1000] or a list of {len(sections)} "
+                         f"of them (one per section), got {disks!r}")
+    values["disks_per_section"] = tuple(counts)
+    if "gravity" in raw:
+        g = raw["gravity"]
+        if not isinstance(g, list) or len(g) != 3:
+            raise ModelError(f"{where}.gravity: expected 3 numbers (m/s^2, base frame), got {g!r}")
+        values["gravity"] = tuple(_number(f"{where}.gravity[{j}]", x, "a finite number") for j, x in enumerate(g))
+    out = MechanicsParams(**values)
+    for i, sec in enumerate(sections):
+        if out.backbone_radius >= sec.pitch_radius:
+            raise ModelError(f"{where}.backbone_radius: {out.backbone_radius!r} m is not inside the tendons of "
+                             f"sections[{i}] (pitch radius {sec.pitch_radius!r} m)")
+    return out
 
 
 # parameters that may be zero (everything else must be positive)

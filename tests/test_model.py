@@ -1,4 +1,5 @@
 import math
+import re
 
 import pytest
 
@@ -68,3 +69,40 @@ def test_malformed_model_names_file_and_key(tmp_path, edit, key, expected):
 def test_missing_file(tmp_path):
     with pytest.raises(ModelError, match="cannot read"):
         load_model(tmp_path / "nope.toml")
+
+
+def test_mechanics_table(tmp_path):
+    """[mechanics]: defaults, a count per section or one for all, derived moduli; it does not
+    change the content hash of the generated C (nothing generated uses it yet)."""
+    plain = load_model(write(tmp_path, GOOD))
+    mech = plain.mechanics
+    assert mech.disks_per_section == (10, 10) and mech.gravity == (0.0, 0.0, -9.81) and mech.tip_mass == 0.0
+    text = GOOD + ('[mechanics]\nyoungs_modulus = 70e9\npoisson_ratio = 0.25\nbackbone_radius = 0.0005\n'
+                   'disks_per_section = [4, 7]\ndisk_mass = 0.002\nbackbone_density = 6450\ntip_mass = 0.02\n'
+                   'gravity = [0, -9.81, 0]\n')
+    m = load_model(write(tmp_path, text)).mechanics
+    assert m.disks_per_section == (4, 7) and m.gravity == (0.0, -9.81, 0.0) and m.backbone_density == 6450
+    assert math.isclose(m.shear_modulus, 70e9 / 2.5) and math.isclose(m.second_moment, math.pi * 0.0005 ** 4 / 4)
+    assert math.isclose(m.area, math.pi * 0.0005 ** 2)
+    assert load_model(write(tmp_path, text)).content_sha256 == plain.content_sha256
+    rao = load_model("rao2021-two-section")
+    assert rao.n_sections == 2 and rao.mechanics.disks_per_section == (10, 10) and rao.mechanics.gravity == (0, 0, 0)
+    assert [s.tendon_angles_deg for s in rao.sections] == [(90, -30, 210)] * 2
+
+
+@pytest.mark.parametrize("table, message", [
+    ("colour = 1", "unknown key 'colour'"),
+    ("youngs_modulus = -1.0", "youngs_modulus: expected a positive number"),
+    ("youngs_modulus = 'steel'", "youngs_modulus: expected a positive number"),
+    ("poisson_ratio = 0.5", "poisson_ratio: expected a number in [0, 0.5)"),
+    ("disks_per_section = [10]", "disks_per_section: expected an integer in [1, 1000] or a list of 2"),
+    ("disks_per_section = 0", "disks_per_section"),
+    ("disks_per_section = true", "disks_per_section"),
+    ("tip_mass = -0.1", "tip_mass: expected a number >= 0"),
+    ("gravity = [0, 0]", "gravity: expected 3 numbers"),
+    ("gravity = [0, 0, nan]", "gravity[2]"),
+    ("backbone_radius = 0.01", "is not inside the tendons of sections[0]"),
+])
+def test_bad_mechanics_table(tmp_path, table, message):
+    with pytest.raises(ModelError, match=re.escape(message)):
+        load_model(write(tmp_path, GOOD + "[mechanics]\n" + table + "\n"))
