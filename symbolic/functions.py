@@ -78,6 +78,18 @@ class ModelFunctions:
         return ca.Function("disk_poses", [u], [P, R], ["u"], ["P", "R"], OPTIONS)
 
     @cached_property
+    def disk_pose_residual(self) -> ca.Function:
+        """(u, P_d[3xN], R_d[3x3N]) -> (r, J = dr/du): the eq. (10)-weighted pose residual of every
+        end disk at once (a PCC fit of a measured or simulated shape)."""
+        u = self._u()
+        Pd = ca.SX.sym("P_d", 3, self.n)
+        Rd = ca.SX.sym("R_d", 3, 3 * self.n)
+        r = []
+        for i, (R, p) in enumerate(kin.disk_poses(u, self.lengths)):
+            r += [(p - Pd[:, i]) / self.position_scale, ORIENTATION_WEIGHT * ca.vec(R - Rd[:, 3 * i:3 * i + 3])]
+        return _jac("disk_pose_residual", [u, Pd, Rd], ["u", "P_d", "R_d"], ca.vertcat(*r), u)
+
+    @cached_property
     def imu_gravity(self) -> ca.Function:
         """u -> g[3N]: base z axis in each end-disk frame, third rows of eqs. (4)-(6)."""
         u = self._u()

@@ -74,3 +74,30 @@ def test_jacobian_against_finite_differences(rao):
 def test_bad_statics_input(rao, tensions, kw, message):
     with pytest.raises(InputError, match=message):
         solve_statics(rao, tensions, **kw)
+
+
+def test_statics_cli(tmp_path, capsys):
+    import json
+
+    from pcckit.runtime.cli import main
+
+    assert main(["statics", "--model", "rao2021-two-section", "--tensions", "4", "0", "0", "0", "2", "0", "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    assert rec["converged"] and set(rec) >= {"iterations", "tip", "disks", "sections", "tendon_lengths"}
+    assert len(rec["disks"]) == 20 and len(rec["sections"]) == 2 and len(rec["tendon_lengths"]) == 6
+    np.testing.assert_allclose(rec["tip"]["position"], [0.129371, 0.145941, 0.334201], atol=5e-4)
+    assert rec["disks"][-1] == rec["tip"]
+    # tendon path lengths: section 1's tendons are shorter than section 2's, the pulled one shortest
+    lengths = rec["tendon_lengths"]
+    assert lengths[0] < min(lengths[1:3]) and max(lengths[:3]) < min(lengths[3:])
+    f = tmp_path / "cases.jsonl"
+    f.write_text('{"tensions": [4, 0, 0, 0, 2, 0]}\n\n{"tensions": [1]}\n{"tensions": [0, 0, 0, 0, 0, 0], '
+                 '"tip_force": [0.001, 0, 0]}\n')
+    assert main(["statics", "--model", "rao2021-two-section", "--batch", str(f), "--json"]) == 2
+    out, err = capsys.readouterr()
+    recs = [json.loads(x) for x in out.splitlines()]
+    assert [r["line"] for r in recs] == [1, 2, 3, 4] and "error" in recs[2] and recs[3]["converged"]
+    assert err.count("\n") == 1 and ":3:" in err
+    for bad in (["--tensions", "1", "2"], ["--tensions", "1", "0", "0", "0", "nan", "0"], []):
+        assert main(["statics", "--model", "rao2021-two-section", *bad]) == 2
+        assert capsys.readouterr().err.count("\n") == 1

@@ -491,6 +491,55 @@ def cmd_fk(args) -> int:
     return 0 if sol.converged else 1
 
 
+def cmd_statics(args) -> int:
+    """Rod statics of the model (the disks model): one case from the options, or a JSONL batch."""
+    from .statics import solve_statics
+
+    model = _model(args)
+    if args.batch:
+        if args.tensions is not None or args.tip_force is not None or args.tip_moment is not None:
+            raise UsageError("--batch cannot be combined with --tensions/--tip-force/--tip-moment")
+        bad = failed = 0
+        start = None
+        for no, obj in _batch_lines(args.batch):
+            if obj is BLANK:
+                _emit_blank(args, no)
+                continue
+            try:
+                if isinstance(obj, str):
+                    raise InputError(obj)
+                _only_keys(obj, ("tensions", "tip_force", "tip_moment"))
+                res = solve_statics(model, _numbers(obj, "tensions"), _numbers(obj, "tip_force", False) or (0, 0, 0),
+                                    _numbers(obj, "tip_moment", False) or (0, 0, 0), args.method, start=start)
+            except InputError as exc:
+                bad += 1
+                _emit_error(args, no, str(exc))
+                continue
+            start = res.strains if res.converged else None  # the next case starts from this shape
+            failed += not res.converged
+            rec = {**res.to_json(), "line": no}
+            print(_dumps(rec) if args.json else _statics_text(rec), flush=True)
+        return 2 if bad else (1 if failed else 0)
+    if args.tensions is None:
+        raise UsageError(f"statics needs --tensions with {model.n_tendons} values (N), or --batch FILE")
+    res = solve_statics(model, args.tensions, args.tip_force or (0, 0, 0), args.tip_moment or (0, 0, 0), args.method)
+    rec = res.to_json()
+    print(_dumps(rec) if args.json else _statics_text(rec))
+    return 0 if res.converged else 1
+
+
+def _statics_text(rec) -> str:
+    lines = [f"{'line ' + str(rec['line']) + ': ' if 'line' in rec else ''}statics ({rec['method']}): "
+             f"{'converged' if rec['converged'] else 'NOT converged'} in {rec['iterations']} Newton steps, "
+             f"largest imbalance {rec['residual']:.2e}",
+             "  tip position (m): " + " ".join(f"{x:.6f}" for x in rec["tip"]["position"]),
+             "  tip quaternion (w x y z): " + " ".join(f"{x:.6f}" for x in rec["tip"]["quaternion"]),
+             "  PCC fit: " + ", ".join(f"section {i + 1} alpha {s['alpha']:.4f} beta {s['beta']:.4f}"
+                                       for i, s in enumerate(rec["sections"])),
+             "  tendon lengths (m): " + " ".join(f"{x:.6f}" for x in rec["tendon_lengths"])]
+    return "\n".join(lines)
+
+
 def cmd_check_jacobians(args) -> int:
     from .jacobian_check import TOLERANCE, check_jacobians
 
@@ -734,6 +783,18 @@ def build_parser() -> argparse.ArgumentParser:
     fk.add_argument("--batch", metavar="FILE.jsonl", help='one reading a line: {"imu": [[roll, pitch], ...]}')
     fk.add_argument("--backend", choices=("python", "c"), default="python")
     fk.set_defaults(func=cmd_fk)
+
+    st = sub.add_parser("statics", help="rod statics: the shape under tendon tensions and a tip load")
+    common(st)
+    st.add_argument("--tensions", nargs="+", type=float, metavar="T",
+                    help="tendon tensions in N, in the model's tendon order (section 1's first)")
+    st.add_argument("--tip-force", nargs=3, type=float, metavar=("FX", "FY", "FZ"), help="N, base frame")
+    st.add_argument("--tip-moment", nargs=3, type=float, metavar=("MX", "MY", "MZ"), help="N m, base frame")
+    st.add_argument("--method", choices=("disks",), default="disks",
+                    help="disks: a Cosserat rod between neighbouring disks (tdcr-modeling's subsegment model)")
+    st.add_argument("--batch", metavar="FILE.jsonl",
+                    help='one case a line: {"tensions": [...], "tip_force": [...], "tip_moment": [...]}')
+    st.set_defaults(func=cmd_statics)
 
     cj = sub.add_parser("check-jacobians", help="exact Jacobians against finite differences")
     common(cj)

@@ -96,3 +96,12 @@ def gravity_from_roll_pitch(rp) -> np.ndarray:
     rp = np.asarray(rp, dtype=float).reshape(-1, 2)
     r, p = rp[:, 0], rp[:, 1]
     return np.column_stack([-np.sin(p), np.cos(p) * np.sin(r), np.cos(p) * np.cos(r)]).ravel()
+
+
+def rotation_to_axis_angle_bending(R) -> np.ndarray:
+    """The bending vector u = alpha (sin beta, cos beta) of the PCC rotation that turns the disk
+    normal as R does (R's twist about the normal is dropped): R e3 = (sin a sin b, sin a cos b, cos a)."""
+    z = np.asarray(R, float)[:, 2]
+    lateral = math.hypot(z[0], z[1])
+    alpha = math.atan2(lateral, z[2])
+    return np.zeros(2) if lateral == 0.0 else alpha * np.array([z[0], z[1]]) / lateral
