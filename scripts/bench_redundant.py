@@ -1,0 +1,56 @@
+#!/usr/bin/env python3
+"""Benchmark: IK success on a redundant robot (4 sections, 4 tendons each; C backend, double)
+under the default settings and under longer attempts, on random reachable 6-DOF targets.
+
+    python scripts/bench_redundant.py [--n 2000] [--out docs/bench/redundant.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=2000)
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="pcckit-redundant-"))
+    os.environ.setdefault("PCCKIT_CACHE", str(tmp / "cache"))
+    from pcckit.runtime.clib import CLibrary
+    from pcckit.runtime.geometry import to_bending
+    from pcckit.runtime.ik import Target
+    from pcckit.symbolic import load_model, model_functions
+
+    n = 4
+    path = tmp / "robot4.toml"
+    path.write_text('name = "robot4"\n' + "".join(
+        f"[[sections]]\nlength = {0.08 + 0.02 * i}\npitch_radius = 0.01\ntendon_angles_deg = [0, 90, 180, 270]\n"
+        "max_bending = 1.3\n" for i in range(n)))
+    model = load_model(path)
+    fns, lib = model_functions(model), CLibrary(model, "double")
+    rows = {}
+    for name, kw in (("defaults", {}), ("max_iter=60, max_restarts=24", {"max_iter": 60, "max_restarts": 24})):
+        rng = np.random.default_rng(4)
+        ok, steps = 0, []
+        for _ in range(args.n):
+            u = to_bending(np.column_stack([1.3 * np.sqrt(rng.uniform(0, 1, n)), rng.uniform(-np.pi, np.pi, n)]))
+            p, R = fns.tip_pose(u)
+            s = lib.ik(Target(np.asarray(p, float).ravel(), np.asarray(R, float)), **kw)
+            ok += s.converged
+            steps.append(s.iterations)
+        rows[name] = {"targets": args.n, "converged_rate": ok / args.n, "iterations_median": float(np.median(steps)),
+                      "iterations_p99": float(np.percentile(steps, 99))}
+        print(f"| {name} | {args.n} | {100 * ok / args.n:.2f} % | {np.median(steps):.0f} / {np.percentile(steps, 99):.0f} |")
+    if args.out:
+        args.out.write_text(json.dumps({"model": "4 sections x 4 tendons, 0.08-0.14 m", **rows}, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
