@@ -222,8 +222,9 @@ def _emit_blank(args, no) -> None:
         print(f"line {no}: skipped (blank line)")
 
 
-def _run_batch(args, model, kind) -> int:
-    """Solve every line (Python backend), one output line per input line, in order."""
+def _each_line(args, answer) -> int:
+    """Answer every batch line in order, one output line each: ``answer(no, obj)`` solves a
+    decoded line and prints its result, returning whether it converged, or raises InputError."""
     bad = failed = 0
     for no, obj in _batch_lines(args.batch):
         if obj is BLANK:
@@ -232,16 +233,24 @@ def _run_batch(args, model, kind) -> int:
         try:
             if isinstance(obj, str):
                 raise InputError(obj)
-            if kind == "ik":
-                sol = solve_ik(model, _target_of_line(obj), solver=args.solver)
-            else:
-                sol = solve_fk(model, _imu_of_line(model, obj), solver=args.solver)
+            failed += not answer(no, obj)
         except InputError as exc:
             bad += 1
             _emit_error(args, no, str(exc))
-            continue
-        failed += _emit(args, no, sol)
     return 2 if bad else (1 if failed else 0)
+
+
+def _run_batch(args, model, kind) -> int:
+    """Solve every line (Python backend), one output line per input line, in order."""
+
+    def answer(no, obj):
+        if kind == "ik":
+            sol = solve_ik(model, _target_of_line(obj), solver=args.solver)
+        else:
+            sol = solve_fk(model, _imu_of_line(model, obj), solver=args.solver)
+        return _emit(args, no, sol) == 0
+
+    return _each_line(args, answer)
 
 
 def _chunks(iterable, size):
@@ -499,27 +508,19 @@ def cmd_statics(args) -> int:
     if args.batch:
         if args.tensions is not None or args.tip_force is not None or args.tip_moment is not None:
             raise UsageError("--batch cannot be combined with --tensions/--tip-force/--tip-moment")
-        bad = failed = 0
         start = None
-        for no, obj in _batch_lines(args.batch):
-            if obj is BLANK:
-                _emit_blank(args, no)
-                continue
-            try:
-                if isinstance(obj, str):
-                    raise InputError(obj)
-                _only_keys(obj, ("tensions", "tip_force", "tip_moment"))
-                res = solve_statics(model, _numbers(obj, "tensions"), _numbers(obj, "tip_force", False) or (0, 0, 0),
-                                    _numbers(obj, "tip_moment", False) or (0, 0, 0), args.method, start=start)
-            except InputError as exc:
-                bad += 1
-                _emit_error(args, no, str(exc))
-                continue
+
+        def answer(no, obj):
+            nonlocal start
+            _only_keys(obj, ("tensions", "tip_force", "tip_moment"))
+            res = solve_statics(model, _numbers(obj, "tensions"), _numbers(obj, "tip_force", False) or (0, 0, 0),
+                                _numbers(obj, "tip_moment", False) or (0, 0, 0), args.method, start=start)
             start = res.strains if res.converged else None  # the next case starts from this shape
-            failed += not res.converged
             rec = {**res.to_json(), "line": no}
             print(_dumps(rec) if args.json else _statics_text(rec), flush=True)
-        return 2 if bad else (1 if failed else 0)
+            return res.converged
+
+        return _each_line(args, answer)
     if args.tensions is None:
         raise UsageError(f"statics needs --tensions with {model.n_tendons} values (N), or --batch FILE")
     res = solve_statics(model, args.tensions, args.tip_force or (0, 0, 0), args.tip_moment or (0, 0, 0), args.method)

@@ -71,39 +71,12 @@ def solve_statics(model: RobotModel, tensions, tip_force=(0.0, 0.0, 0.0), tip_mo
     x = np.array(S.strain_start if start is None else start, float)
     if x.shape != (S.n_unknowns,):
         raise InputError(f"start must hold {S.n_unknowns} values, got {x.size}")
-    out = _newton(model, S, x, tensions, f, l, tol, max_iter)
-    if not out.converged and start is not None:  # a warm start far from the answer: from straight
-        cold = _newton(model, S, S.strain_start.copy(), tensions, f, l, tol, max_iter)
-        cold.iterations += out.iterations
-        out = cold if cold.converged or cold.residual < out.residual else out
-    return out
-
-
-def _newton(model, S, x, tensions, f, l, tol, max_iter) -> StaticsResult:
-    with np.errstate(all="ignore"):  # a diverging run ends as not converged, without warnings
-        return _newton_steps(model, S, x, tensions, f, l, tol, max_iter)
-
-
-def _newton_steps(model, S, x, tensions, f, l, tol, max_iter) -> StaticsResult:
-    it, norm = 0, np.inf
-    for it in range(max_iter + 1):
-        r, J = (np.asarray(a, float) for a in S.residual(x, tensions, f, l))
-        r = r.ravel()
-        norm = float(np.max(np.abs(r)))
-        if norm <= tol or it == max_iter or not np.isfinite(norm):
-            break
-        try:
-            dx = np.linalg.solve(J, -r)
-        except np.linalg.LinAlgError:
-            dx = np.linalg.lstsq(J, -r, rcond=None)[0]
-        step = 1.0  # backtracking on the residual's norm
-        while step > 1e-6:
-            trial = x + step * dx
-            r_trial = np.asarray(S.residual(trial, tensions, f, l)[0], float).ravel()
-            if np.linalg.norm(r_trial) < np.linalg.norm(r):
-                break
-            step /= 2
-        x = trial
+    x, it, norm = _newton(S, x, tensions, f, l, tol, max_iter)
+    if norm > tol and start is not None:  # a warm start far from the answer: from straight
+        x2, it2, norm2 = _newton(S, S.strain_start.copy(), tensions, f, l, tol, max_iter)
+        it += it2
+        if norm2 <= tol or norm2 < norm:
+            x, norm = x2, norm2
     P, R = (np.asarray(a, float) for a in S.frames(x))
     D = S.n_disks
     positions, rotations = P.T.copy(), R.reshape(3, D, 3).transpose(1, 0, 2)
@@ -111,6 +84,31 @@ def _newton_steps(model, S, x, tensions, f, l, tol, max_iter) -> StaticsResult:
     return StaticsResult(bool(norm <= tol), it, norm, positions, rotations, x,
                          pcc_fit(model, positions[ends], rotations[ends]),
                          tendon_path_lengths(model, positions, rotations))
+
+
+def _newton(S, x, tensions, f, l, tol, max_iter) -> tuple[np.ndarray, int, float]:
+    """(x, Newton steps, largest imbalance) from x; a diverging run ends as not converged."""
+    it, norm = 0, np.inf
+    with np.errstate(all="ignore"):
+        for it in range(max_iter + 1):
+            r, J = (np.asarray(a, float) for a in S.residual(x, tensions, f, l))
+            r = r.ravel()
+            norm = float(np.max(np.abs(r)))
+            if norm <= tol or it == max_iter or not np.isfinite(norm):
+                break
+            try:
+                dx = np.linalg.solve(J, -r)
+            except np.linalg.LinAlgError:
+                dx = np.linalg.lstsq(J, -r, rcond=None)[0]
+            step = 1.0  # backtracking on the residual's norm
+            while step > 1e-6:
+                trial = x + step * dx
+                r_trial = np.asarray(S.residual(trial, tensions, f, l)[0], float).ravel()
+                if np.linalg.norm(r_trial) < np.linalg.norm(r):
+                    break
+                step /= 2
+            x = trial
+    return x, it, norm
 
 
 def tendon_path_lengths(model: RobotModel, positions, rotations) -> np.ndarray:

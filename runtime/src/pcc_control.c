@@ -305,10 +305,30 @@ void pcc_qp_reset(pcc_qp_state *st) {
     st->solves = st->fallbacks = 0;
 }
 
-static int qp_inputs_ok(const pcc_real *p_d, const pcc_real *dp_d, const pcc_real *u_desired,
-                        const pcc_real *du_desired, const pcc_real *u_current, const pcc_real *encoder_lengths) {
-    return in_range(p_d, 3) && in_range(dp_d, 3) && in_range(u_desired, NU) && in_range(du_desired, NU) &&
-           in_range(u_current, NU) && in_range(encoder_lengths, NM);
+/* The checks both QP steps make, and the inputs of the generated QP data functions (qp_dense,
+ * qp_data) in their order; PCC_OK, or the status to return (zero commands on bad input). */
+static int qp_begin(const pcc_qp_settings *s, const pcc_qp_state *st, const pcc_work *w, const pcc_real *p_d,
+                    const pcc_real *dp_d, const pcc_real *u_desired, const pcc_real *du_desired,
+                    const pcc_real *u_current, const pcc_real *encoder_lengths, pcc_real *command,
+                    const pcc_real **in) {
+    if (!s || !st || !w || !p_d || !dp_d || !u_desired || !du_desired || !u_current || !encoder_lengths || !command)
+        return PCC_ERR_ARGUMENT;
+    if (!in_range(s->params, PCC_QP_N_PARAMS) || !(s->params[PCC_QP_PARAM_V_MAX] > PCC_R(0.0)))
+        return PCC_ERR_ARGUMENT;
+    if (!in_range(p_d, 3) || !in_range(dp_d, 3) || !in_range(u_desired, NU) || !in_range(du_desired, NU) ||
+        !in_range(u_current, NU) || !in_range(encoder_lengths, NM)) {
+        zero(command, NM);
+        return PCC_ERR_INPUT;
+    }
+    in[0] = u_current;
+    in[1] = u_desired;
+    in[2] = du_desired;
+    in[3] = p_d;
+    in[4] = dp_d;
+    in[5] = encoder_lengths;
+    in[6] = st->v_prev;
+    in[7] = s->params;
+    return PCC_OK;
 }
 
 /* the command from the scaled solution x (or, without one, the motors decelerating within the
@@ -332,22 +352,10 @@ int pcc_qp_step(const pcc_qp_settings *s, pcc_qp_state *st, pcc_work *w, const p
     const pcc_real *in[8];
     pcc_real *out[4];
     int j, r, iters = 0;
-    if (!s || !st || !w || !p_d || !dp_d || !u_desired || !du_desired || !u_current || !encoder_lengths || !command)
-        return PCC_ERR_ARGUMENT;
+    if (s && s->max_iter < 1) return PCC_ERR_ARGUMENT;
+    r = qp_begin(s, st, w, p_d, dp_d, u_desired, du_desired, u_current, encoder_lengths, command, in);
+    if (r != PCC_OK) return r;
     v_max = s->params[PCC_QP_PARAM_V_MAX];
-    if (!in_range(s->params, PCC_QP_N_PARAMS) || !(v_max > PCC_R(0.0)) || s->max_iter < 1) return PCC_ERR_ARGUMENT;
-    if (!qp_inputs_ok(p_d, dp_d, u_desired, du_desired, u_current, encoder_lengths)) {
-        zero(command, NM);
-        return PCC_ERR_INPUT;
-    }
-    in[0] = u_current;
-    in[1] = u_desired;
-    in[2] = du_desired;
-    in[3] = p_d;
-    in[4] = dp_d;
-    in[5] = encoder_lengths;
-    in[6] = st->v_prev;
-    in[7] = s->params;
     out[0] = H;
     out[1] = q;
     out[2] = lo;
@@ -392,23 +400,8 @@ int pcc_osqp_step(const pcc_qp_settings *s, pcc_qp_state *st, pcc_work *w, const
     /* variables: the NM motor velocities / v_max; constraints: their velocity and acceleration box */
     const pcc_real *in[8];
     pcc_real *out[5];
-    int ok;
-    if (!s || !st || !w || !p_d || !dp_d || !u_desired || !du_desired || !u_current || !encoder_lengths || !command)
-        return PCC_ERR_ARGUMENT;
-    if (!in_range(s->params, PCC_QP_N_PARAMS) || !(s->params[PCC_QP_PARAM_V_MAX] > PCC_R(0.0)))
-        return PCC_ERR_ARGUMENT;
-    if (!qp_inputs_ok(p_d, dp_d, u_desired, du_desired, u_current, encoder_lengths)) {
-        zero(command, NM);
-        return PCC_ERR_INPUT;
-    }
-    in[0] = u_current;
-    in[1] = u_desired;
-    in[2] = du_desired;
-    in[3] = p_d;
-    in[4] = dp_d;
-    in[5] = encoder_lengths;
-    in[6] = st->v_prev;
-    in[7] = s->params;
+    int ok = qp_begin(s, st, w, p_d, dp_d, u_desired, du_desired, u_current, encoder_lengths, command, in);
+    if (ok != PCC_OK) return ok;
     out[0] = Px;
     out[1] = q;
     out[2] = Ax;

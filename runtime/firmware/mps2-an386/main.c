@@ -113,34 +113,36 @@ int main(void) {
     }
 #if PCC_WITH_CONTROL && defined(PCC_QP_TEST_N)
     { /* the QP controller (exact active set, float32) on a recorded input sequence, and OSQP on it */
+        static const struct {
+            const char *tag;
+            int (*step)(const pcc_qp_settings *, pcc_qp_state *, pcc_work *, const pcc_real *, const pcc_real *,
+                        const pcc_real *, const pcc_real *, const pcc_real *, const pcc_real *, pcc_real *);
+            void (*reset)(pcc_qp_state *);
+        } solvers[] = {
+            {"QP", pcc_qp_step, pcc_qp_reset},
+#if PCC_WITH_OSQP
+            {"OSQP", pcc_osqp_step, pcc_osqp_reset},
+#endif
+        };
         pcc_qp_settings qs;
         pcc_qp_state qst;
         pcc_real cmd[PCC_N_TENDONS];
+        unsigned n;
         pcc_qp_default_settings(&qs);
-        pcc_qp_reset(&qst);
-        for (k = 0; k < PCC_QP_TEST_N; ++k) {
-            t0 = now();
-            st = pcc_qp_step(&qs, &qst, &work, QP_P[k], QP_DP[k], QP_UD[k], QP_DUD[k], QP_UC[k], QP_LC[k], cmd);
-            dt = elapsed(t0, now());
-            failed |= st < 0;
-            {
-                long v[3] = {qst.status, qst.iterations, (long)dt};
-                report("QP", k, v, 3, cmd, PCC_N_TENDONS);
+        for (n = 0; n < sizeof solvers / sizeof solvers[0]; ++n) {
+            solvers[n].reset(&qst);
+            for (k = 0; k < PCC_QP_TEST_N; ++k) {
+                t0 = now();
+                st = solvers[n].step(&qs, &qst, &work, QP_P[k], QP_DP[k], QP_UD[k], QP_DUD[k], QP_UC[k], QP_LC[k],
+                                     cmd);
+                dt = elapsed(t0, now());
+                failed |= st < 0;
+                {
+                    long v[3] = {qst.status, qst.iterations, (long)dt};
+                    report(solvers[n].tag, k, v, 3, cmd, PCC_N_TENDONS);
+                }
             }
         }
-#if PCC_WITH_OSQP
-        pcc_osqp_reset(&qst);
-        for (k = 0; k < PCC_QP_TEST_N; ++k) {
-            t0 = now();
-            st = pcc_osqp_step(&qs, &qst, &work, QP_P[k], QP_DP[k], QP_UD[k], QP_DUD[k], QP_UC[k], QP_LC[k], cmd);
-            dt = elapsed(t0, now());
-            failed |= st < 0;
-            {
-                long v[3] = {qst.status, qst.iterations, (long)dt};
-                report("OSQP", k, v, 3, cmd, PCC_N_TENDONS);
-            }
-        }
-#endif
         /* the whole 1 kHz step with the QP controller, as runtime/firmware/stm32f427/main.c runs it:
          * FK from the recorded IMU readings, warm IK to the recorded target, the QP on the loop's
          * configurations and the recorded encoder lengths */
