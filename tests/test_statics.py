@@ -1,5 +1,6 @@
-"""Rod statics (the disks model): tdcr-modeling's published example, Euler-Bernoulli, an exact
-Jacobian, loads that must agree, and bad input."""
+"""Rod statics (the disks and cosserat models): tdcr-modeling's published example, Euler-Bernoulli,
+constant curvature under one tendon, an independent shooting solution, exact Jacobians, loads that
+must agree, and bad input."""
 
 import dataclasses
 
@@ -9,7 +10,7 @@ import pytest
 from pcckit.runtime.fk import InputError
 from pcckit.runtime.statics import solve_statics
 from pcckit.symbolic import load_model
-from pcckit.symbolic.mechanics import disks_statics
+from pcckit.symbolic.mechanics import METHODS, statics_model
 
 
 @pytest.fixture(scope="module")
@@ -30,38 +31,141 @@ def test_rao_example_matches_tdcr_modeling(rao):
     np.testing.assert_allclose(R @ R.transpose(0, 2, 1), np.tile(np.eye(3), (len(R), 1, 1)), atol=1e-8)
 
 
-def test_cantilever_against_euler_bernoulli(rao):
+@pytest.mark.parametrize("method", METHODS)
+def test_cantilever_against_euler_bernoulli(rao, method):
     """No tension, a small lateral tip force: the tip deflects F L^3 / (3 E I)."""
     F, L = 1e-3, sum(s.length for s in rao.sections)
     EI = rao.mechanics.youngs_modulus * rao.mechanics.second_moment
-    r = solve_statics(rao, np.zeros(6), tip_force=[F, 0, 0])
+    r = solve_statics(rao, np.zeros(6), tip_force=[F, 0, 0], method=method)
     assert r.converged
     assert r.tip_position[0] == pytest.approx(F * L ** 3 / (3 * EI), rel=2e-3)
     assert abs(r.tip_position[1]) < 1e-12 and r.tip_position[2] == pytest.approx(L, abs=1e-5)
 
 
-def test_payload_equals_a_tip_force(rao):
+@pytest.mark.parametrize("method", METHODS)
+def test_payload_equals_a_tip_force(rao, method):
     """A tip mass under gravity and the same weight as an external tip force give one shape."""
     heavy = dataclasses.replace(rao, mechanics=dataclasses.replace(rao.mechanics, tip_mass=0.01,
                                                                    gravity=(0.0, -9.81, 0.0)))
-    a = solve_statics(heavy, [1, 0, 0, 0, 0.5, 0])
-    b = solve_statics(rao, [1, 0, 0, 0, 0.5, 0], tip_force=[0, -0.0981, 0])
+    a = solve_statics(heavy, [1, 0, 0, 0, 0.5, 0], method=method)
+    b = solve_statics(rao, [1, 0, 0, 0, 0.5, 0], tip_force=[0, -0.0981, 0], method=method)
     assert a.converged and b.converged
     np.testing.assert_allclose(a.disk_positions, b.disk_positions, atol=1e-10)
 
 
-def test_jacobian_against_finite_differences(rao):
-    S = disks_statics(rao)
+@pytest.mark.parametrize("method", METHODS)
+def test_jacobian_against_finite_differences(rao, method):
+    S = statics_model(rao, method)
     rng = np.random.default_rng(2)
-    x = S.strain_start + rng.normal(0, 1e-2, S.n_unknowns) * np.tile([1e-3, 1e-3, 1e-3, 1, 1, 1], S.n_disks)
+    x = S.strain_start + rng.normal(0, 1e-2, S.n_unknowns) * np.tile([1e-3, 1e-3, 1e-3, 1, 1, 1], S.n_unknowns // 6)
     args = ([2, 0.5, 0, 1, 0, 0.3], [0.01, 0, -0.02], [0, 0.001, 0])
     r0, J = (np.asarray(a, float) for a in S.residual(x, *args))
-    for j in rng.choice(S.n_unknowns, 12, replace=False):
-        h = 1e-7 * max(1.0, abs(x[j]))
+    for j in rng.choice(S.n_unknowns, min(12, S.n_unknowns), replace=False):
+        h = 1e-9 if j % 6 < 3 else 1e-5  # shear/extension strains are stiff, bending ones are not
         e = np.zeros_like(x)
         e[j] = h
         fd = (np.asarray(S.residual(x + e, *args)[0], float) - np.asarray(S.residual(x - e, *args)[0], float)) / (2 * h)
         np.testing.assert_allclose(J[:, j], fd.ravel(), rtol=1e-5, atol=1e-6 * np.abs(J).max())
+
+
+def test_cosserat_one_tendon_gives_constant_curvature(rao):
+    """One section, one tendon at pitch radius r pulled with T, no gravity: u = T r / (E I) about
+    the disk x axis and the extension 1 - T / (E A) everywhere, so the disks lie on a circle."""
+    mech = dataclasses.replace(rao.mechanics, disks_per_section=(10,))
+    one = dataclasses.replace(rao, sections=rao.sections[:1], mechanics=mech)
+    T, r, L = 3.0, rao.sections[0].pitch_radius, rao.sections[0].length
+    res = solve_statics(one, [T, 0, 0], method="cosserat")
+    assert res.converged
+    kappa, stretch = T * r / (mech.youngs_modulus * mech.second_moment), 1 - T / (mech.youngs_modulus * mech.area)
+    np.testing.assert_allclose(res.strains, [0, 0, stretch, -kappa, 0, 0], atol=1e-9)
+    s = L * np.arange(1, 11) / 10  # the tendon at +y bends the section towards +y
+    expected = stretch * np.stack([0 * s, (1 - np.cos(kappa * s)) / kappa, np.sin(kappa * s) / kappa], axis=1)
+    np.testing.assert_allclose(res.disk_positions, expected, atol=1e-9)
+
+
+def _shooting_cosserat(model, tensions, tip_force, base_strains):
+    """The cosserat model written independently: Rucker & Webster's rod with continuous tendons in
+    numpy, integrated by scipy's adaptive RK45 from the base strains (tdcr-modeling's scheme: six
+    unknowns, the point loads of section 1's tendons applied where it ends). Returns the tip
+    balance residual (N, N m) and the tip position."""
+    from scipy.integrate import solve_ivp
+
+    mech = model.mechanics
+    E, G, A, I = mech.youngs_modulus, mech.shear_modulus, mech.area, mech.second_moment
+    Kse, Kbt = np.diag([G * A, G * A, E * A]), np.diag([E * I, E * I, 2 * G * I])
+    hat = lambda w: np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    holes = [np.array([s.pitch_radius * np.cos(t), s.pitch_radius * np.sin(t), 0]) for s in model.sections
+             for t in s.tendon_angles]
+    tau = np.asarray(tensions, float)
+    e3 = np.array([0, 0, 1.0])
+
+    def ode(_, y, active):
+        R, v, u = y[3:12].reshape(3, 3), y[12:15], y[15:18]
+        M, rhs = np.block([[Kse, np.zeros((3, 3))], [np.zeros((3, 3)), Kbt]]), np.zeros(6)
+        rhs[:3] = -hat(u) @ Kse @ (v - e3)
+        rhs[3:] = -hat(u) @ Kbt @ u - hat(v) @ Kse @ (v - e3)
+        for k in active:
+            pd = hat(u) @ holes[k] + v
+            Ak = -tau[k] * hat(pd) @ hat(pd) / np.linalg.norm(pd) ** 3
+            Bk = hat(holes[k]) @ Ak
+            M[:3, :3] += Ak
+            M[:3, 3:] -= Ak @ hat(holes[k])
+            M[3:, :3] += Bk
+            M[3:, 3:] -= Bk @ hat(holes[k])
+            ak = Ak @ hat(u) @ pd
+            rhs[:3] -= ak
+            rhs[3:] -= hat(holes[k]) @ ak
+        vu = np.linalg.solve(M, rhs)
+        return np.concatenate([R @ v, (R @ hat(u)).ravel(), vu])
+
+    def point_load(y, ks):
+        R, v, u = y[3:12].reshape(3, 3), y[12:15], y[15:18]
+        F, L = np.zeros(3), np.zeros(3)
+        for k in ks:
+            pd = R @ (hat(u) @ holes[k] + v)
+            Fk = -tau[k] * pd / np.linalg.norm(pd)
+            F, L = F + Fk, L + np.cross(R @ holes[k], Fk)
+        return F, L
+
+    def shoot(guess):
+        y = np.concatenate([np.zeros(3), np.eye(3).ravel(), guess])
+        for j, sec in enumerate(model.sections):
+            active = [k for k in range(6) if k >= 3 * j]
+            y = solve_ivp(ode, (0, sec.length), y, args=(active,), rtol=1e-10, atol=1e-12).y[:, -1]
+            F, L = point_load(y, range(3 * j, 3 * j + 3))
+            R = y[3:12].reshape(3, 3)
+            if j == 0:  # n(s-) = n(s+) + F
+                y[12:15] -= np.linalg.solve(Kse, R.T @ F)
+                y[15:18] -= np.linalg.solve(Kbt, R.T @ L)
+        n = R @ Kse @ (y[12:15] - e3)
+        m = R @ Kbt @ y[15:18]
+        return np.concatenate([n - F - tip_force, m - L]), y
+
+    r, y = shoot(np.asarray(base_strains, float))
+    return r, y[:3]
+
+
+@pytest.mark.parametrize("tensions, tip_force", [([4, 0, 0, 0, 2, 0], [0, 0, 0]),
+                                                 ([0, 3, 0, 1.5, 0, 2.5], [0.05, -0.1, 0.02])])
+def test_cosserat_against_independent_shooting(rao, tensions, tip_force):
+    """The solution satisfies the independently written equations, to their integration tolerance."""
+    res = solve_statics(rao, tensions, tip_force=tip_force, method="cosserat")
+    assert res.converged
+    balance, tip = _shooting_cosserat(rao, tensions, np.array(tip_force), res.strains[:6])
+    assert np.max(np.abs(balance[:3])) < 1e-5 and np.max(np.abs(balance[3:])) < 1e-7
+    np.testing.assert_allclose(res.tip_position, tip, atol=2e-6)
+
+
+def test_disks_approach_cosserat_as_disks_multiply(rao):
+    """Straight tendon segments between ever closer disks approach continuous routing."""
+    def gap(n):
+        model = dataclasses.replace(rao, mechanics=dataclasses.replace(rao.mechanics, disks_per_section=(n, n)))
+        a, b = (solve_statics(model, [4, 0, 0, 0, 2, 0], method=m) for m in ("disks", "cosserat"))
+        assert a.converged and b.converged
+        return np.linalg.norm(a.tip_position - b.tip_position)
+
+    g10, g40 = gap(10), gap(40)
+    assert g40 < 5e-4 and g40 < g10 / 10  # a second-order approach: 16x closer for 4x the disks
 
 
 @pytest.mark.parametrize("tensions, kw, message", [

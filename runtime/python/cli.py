@@ -501,7 +501,7 @@ def cmd_fk(args) -> int:
 
 
 def cmd_statics(args) -> int:
-    """Rod statics of the model (the disks model): one case from the options, or a JSONL batch."""
+    """Rod statics of the model (disks or cosserat): one case from the options, or a JSONL batch."""
     from .statics import solve_statics
 
     model = _model(args)
@@ -791,8 +791,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="tendon tensions in N, in the model's tendon order (section 1's first)")
     st.add_argument("--tip-force", nargs=3, type=float, metavar=("FX", "FY", "FZ"), help="N, base frame")
     st.add_argument("--tip-moment", nargs=3, type=float, metavar=("MX", "MY", "MZ"), help="N m, base frame")
-    st.add_argument("--method", choices=("disks",), default="disks",
-                    help="disks: a Cosserat rod between neighbouring disks (tdcr-modeling's subsegment model)")
+    st.add_argument("--method", choices=("disks", "cosserat"), default="disks",
+                    help="disks: a Cosserat rod between neighbouring disks (tdcr-modeling's subsegment model); "
+                         "cosserat: one rod per section with continuously routed tendons (Rucker & Webster 2011)")
     st.add_argument("--batch", metavar="FILE.jsonl",
                     help='one case a line: {"tensions": [...], "tip_force": [...], "tip_moment": [...]}')
     st.set_defaults(func=cmd_statics)

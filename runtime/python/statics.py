@@ -8,12 +8,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
-from pcckit.symbolic.mechanics import disks_statics
+from pcckit.symbolic.mechanics import METHODS as STATICS_METHODS, statics_model
 
 from .fk import InputError, check_finite_in_range
 from .geometry import rotations_to_quaternions
 
-STATICS_METHODS = ("disks",)
 
 
 @dataclass
@@ -26,6 +25,7 @@ class StaticsResult:
     strains: np.ndarray            # the solution x (warm start of the next solve)
     u_fit: np.ndarray              # the PCC configuration that fits the section ends best (bending vectors)
     tendon_lengths: np.ndarray     # m, each tendon's path: straight segments from its base hole to its anchor
+    method: str = "disks"
 
     @property
     def tip_position(self) -> np.ndarray:
@@ -41,7 +41,7 @@ class StaticsResult:
         alpha = np.hypot(uu[:, 0], uu[:, 1])
         beta = np.where(alpha > 0, np.arctan2(uu[:, 0], uu[:, 1]), 0.0)
         quats = rotations_to_quaternions(self.disk_rotations)
-        return {"kind": "statics", "method": "disks", "converged": self.converged, "iterations": self.iterations,
+        return {"kind": "statics", "method": self.method, "converged": self.converged, "iterations": self.iterations,
                 "residual": self.residual,
                 "tip": {"position": self.tip_position.tolist(), "quaternion": quats[-1].tolist()},
                 "disks": [{"position": p.tolist(), "quaternion": q.tolist()} for p, q in zip(self.disk_positions, quats)],
@@ -67,7 +67,7 @@ def solve_statics(model: RobotModel, tensions, tip_force=(0.0, 0.0, 0.0), tip_mo
         if v.size != 3:
             raise InputError(f"expected 3 {name} values, got {v.size}")
         check_finite_in_range(list(v), name, f"{name} values")
-    S = disks_statics(model)
+    S = statics_model(model, method)
     x = np.array(S.strain_start if start is None else start, float)
     if x.shape != (S.n_unknowns,):
         raise InputError(f"start must hold {S.n_unknowns} values, got {x.size}")
@@ -77,13 +77,13 @@ def solve_statics(model: RobotModel, tensions, tip_force=(0.0, 0.0, 0.0), tip_mo
         it += it2
         if norm2 <= tol or norm2 < norm:
             x, norm = x2, norm2
-    P, R = (np.asarray(a, float) for a in S.frames(x))
+    P, R = (np.asarray(a, float) for a in S.frames(x, tensions))
     D = S.n_disks
     positions, rotations = P.T.copy(), R.reshape(3, D, 3).transpose(1, 0, 2)
     ends = np.cumsum(model.mechanics.disks_per_section) - 1
     return StaticsResult(bool(norm <= tol), it, norm, positions, rotations, x,
                          pcc_fit(model, positions[ends], rotations[ends]),
-                         tendon_path_lengths(model, positions, rotations))
+                         tendon_path_lengths(model, positions, rotations), method)
 
 
 def _newton(S, x, tensions, f, l, tol, max_iter) -> tuple[np.ndarray, int, float]:
