@@ -7,6 +7,7 @@ Output (for ``--out DIR``)::
     DIR/pcc_functions_float.c/.h    the same in single precision (float maths and literals only)
     DIR/pcc_model.h                 dimensions, lengths, tendon layout, bounds, restart table
     DIR/qp/, qp_double/, qp_float/  the controller's QP as OSQP embedded code (codegen.qp)
+    DIR/pcc_statics*.{c,h}          rod statics, double only, for models with [mechanics] (codegen.statics)
     DIR/pcckit-manifest.json        every file written, with its sha256
 
 Generation is deterministic: the same model and CasADi version give identical bytes. A folder is
@@ -34,6 +35,7 @@ from pcckit.symbolic.lm_constants import C_CONSTANTS as LM_C_CONSTANTS
 
 from .cstrings import c_string
 from .qp import OSQP_VERSION, generate_qp
+from .statics import generate_statics
 
 MANIFEST = "pcckit-manifest.json"
 
@@ -225,6 +227,8 @@ def _write_sources(model: RobotModel, out: Path, precisions) -> list[Path]:
     target.write_text(model_header(model, functions, qp_functions(model)))
     written.append(target)
     written += generate_qp(model, out, precisions)
+    if model.has_mechanics:
+        written += generate_statics(model, out)
     return written
 
 

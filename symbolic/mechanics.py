@@ -22,9 +22,12 @@ the rod along its length, and each ends with a point force and moment at its anc
 point masses at their arc lengths.
 
 Both take the tendon tensions, a tip force and moment (base frame), gravity, the disk masses, the
-backbone's own weight and the payload. Every rod is integrated by fixed-step RK4. The functions are
-MX graphs calling small SX functions (one RK4 step, one disk balance), so their exact Jacobians and
-generated C stay compact.
+backbone's own weight and the payload. Every rod is integrated by fixed-step RK4. Each model is one
+MX function that returns the residual, its exact Jacobians with respect to the unknowns and the
+tensions, and every tendon's path length with its Jacobians. The Jacobians are propagated
+explicitly (forward sensitivities through every RK4 step, chained into the balances), from small
+SX functions that carry their own exact derivatives (one RK4 step, one disk balance, one section
+end), so the generated C stays compact and needs no automatic differentiation of the whole graph.
 """
 
 from __future__ import annotations
@@ -38,8 +41,10 @@ import numpy as np
 
 from .model import RobotModel
 
-#: RK4 steps per subsegment (the rod between two neighbouring disks); both models
+#: RK4 steps per subsegment (the rod between two neighbouring disks) of the disks model
 RK4_STEPS = 4
+#: the cosserat model's RK4 steps per section: at least this many, and at least one per disk spacing
+COSSERAT_MIN_STEPS = 10
 METHODS = ("disks", "cosserat")
 
 _E3 = ca.DM([0.0, 0.0, 1.0])
@@ -50,7 +55,9 @@ class Statics:
     """One statics model's functions and sizes."""
 
     method: str
-    residual: ca.Function     # (x, tensions, tip_force, tip_moment) -> (r, dr/dx dense)
+    residual: ca.Function     # (x, tensions, tip_force, tip_moment) -> (r, J = dr/dx, J_tau = dr/dtensions,
+                              #   lengths, dl/dx, dl/dtensions), the Jacobians dense
+    balance: ca.Function      # (x, tensions, tip_force, tip_moment) -> (r, lengths), cheap: no sensitivities
     frames: ca.Function       # (x, tensions) -> (disk positions 3 x D, disk rotations 3 x 3D), base excluded
     n_unknowns: int
     n_disks: int
@@ -79,39 +86,17 @@ def tendon_anchor(model: RobotModel) -> list[int]:
     return [i for i, s in enumerate(model.sections) for _ in s.tendon_angles]
 
 
-def _rk4_step(model: RobotModel, holes: tuple) -> ca.Function:
-    """One RK4 step of the rod equations, (y, tau, h) -> y, with the tendons at ``holes`` routed
-    along it (none: a bare rod)."""
+def _bare_rod_step(model: RobotModel) -> ca.Function:
+    """One RK4 step of a rod without tendons: (y, h) -> (y_next, dy_next/dy)."""
     Kse, Kbt = stiffness(model)
-    mech = model.mechanics
-    f_rod = ca.DM(mech.backbone_density * mech.area * np.asarray(mech.gravity, float))  # N/m
-    tau = ca.SX.sym("tau", len(holes))
+    Kse_inv, Kbt_inv = np.linalg.inv(Kse), np.linalg.inv(Kbt)
+    f_rod = ca.DM(_rod_weight(model))
 
     def rod(y):
-        R = ca.reshape(y[3:12], 3, 3)
-        v, u = y[12:15], y[15:18]
+        R, v, u = ca.reshape(y[3:12], 3, 3), y[12:15], y[15:18]
         n_b = ca.mtimes(Kse, v - _E3)
-        c = -ca.cross(u, ca.mtimes(Kbt, u)) - ca.cross(v, n_b)
-        d = -ca.cross(u, n_b) - ca.mtimes(R.T, f_rod)
-        if not holes:
-            dv, du = ca.mtimes(np.linalg.inv(Kse), d), ca.mtimes(np.linalg.inv(Kbt), c)
-        else:  # Rucker & Webster 2011, eq. (17)-(18), straight routing (r' = 0)
-            A, G, H = ca.SX.zeros(3, 3), ca.SX.zeros(3, 3), ca.SX.zeros(3, 3)
-            a, b, B = ca.SX.zeros(3), ca.SX.zeros(3), ca.SX.zeros(3, 3)
-            for k, r in enumerate(holes):
-                r = ca.DM(r)
-                rh = _skew(r)
-                pd = ca.cross(u, r) + v
-                pdh = _skew(pd)
-                Ak = -tau[k] / ca.norm_2(pd) ** 3 * ca.mtimes(pdh, pdh)
-                Bk = ca.mtimes(rh, Ak)
-                ak = ca.mtimes(Ak, ca.cross(u, pd))
-                A, B = A + Ak, B + Bk
-                G, H = G - ca.mtimes(Ak, rh), H - ca.mtimes(Bk, rh)
-                a, b = a + ak, b + ca.mtimes(rh, ak)
-            M = ca.vertcat(ca.horzcat(Kse + A, G), ca.horzcat(B, Kbt + H))
-            vu = ca.solve(M, ca.vertcat(d - a, c - b))
-            dv, du = vu[0:3], vu[3:6]
+        dv = ca.mtimes(Kse_inv, -ca.cross(u, n_b) - ca.mtimes(R.T, f_rod))
+        du = ca.mtimes(Kbt_inv, -ca.cross(u, ca.mtimes(Kbt, u)) - ca.cross(v, n_b))
         return ca.vertcat(ca.mtimes(R, v), ca.vec(ca.mtimes(R, _skew(u))), dv, du)
 
     y, h = ca.SX.sym("y", 18), ca.SX.sym("h")
@@ -119,27 +104,64 @@ def _rk4_step(model: RobotModel, holes: tuple) -> ca.Function:
     k2 = rod(y + h / 2 * k1)
     k3 = rod(y + h / 2 * k2)
     k4 = rod(y + h * k3)
-    return ca.Function("rod_step", [y, tau, h], [y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)], ["y", "tau", "h"], ["y_next"])
+    yn = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("rod_step", [y, h], [yn, ca.jacobian(yn, y)], ["y", "h"], ["y_next", "dy_dy"])
 
 
-def _tendon_end(holes) -> ca.Function:
-    """(R, v, u, tau) -> (F, L): the point force and moment (base frame) of tendons ending on the rod
-    with strains (v, u), pulling back along their continuous path (Rucker & Webster 2011, eq. (10))."""
-    R, v, u = ca.SX.sym("R", 3, 3), ca.SX.sym("v", 3), ca.SX.sym("u", 3)
-    tau = ca.SX.sym("tau", len(holes))
-    F, L = ca.SX.zeros(3), ca.SX.zeros(3)
+def _rod_weight(model: RobotModel) -> np.ndarray:
+    """The backbone's distributed weight (N/m, base frame)."""
+    mech = model.mechanics
+    return mech.backbone_density * mech.area * np.asarray(mech.gravity, float)
+
+
+def _tendon_rod_parts(model: RobotModel, holes: tuple) -> tuple[ca.Function, ca.Function]:
+    """The rod equations with tendons at ``holes`` routed continuously along it (Rucker & Webster
+    2011, eqs. (13)-(18), straight routing r' = 0), split around their linear system
+    M (v', u') = rhs so that the system is solved numerically and differentiated exactly:
+
+    - parts: (y, tau) -> (M, rhs, the pose rate (p', vec R'), its Jacobian w.r.t. y);
+    - residual_jac: (y, tau, w) -> (d(M w - rhs)/dy, d(M w - rhs)/dtau), so that at w = (v', u')
+      d(v', u')/dy = -M^-1 d(M w - rhs)/dy (the implicit function theorem).
+    """
+    Kse, Kbt = stiffness(model)
+    f_rod = ca.DM(_rod_weight(model))
+    y, tau, w = ca.SX.sym("y", 18), ca.SX.sym("tau", len(holes)), ca.SX.sym("w", 6)
+    R, v, u = ca.reshape(y[3:12], 3, 3), y[12:15], y[15:18]
+    n_b = ca.mtimes(Kse, v - _E3)
+    c = -ca.cross(u, ca.mtimes(Kbt, u)) - ca.cross(v, n_b)
+    d = -ca.cross(u, n_b) - ca.mtimes(R.T, f_rod)
+    A, G, H = ca.SX.zeros(3, 3), ca.SX.zeros(3, 3), ca.SX.zeros(3, 3)
+    a, b, B = ca.SX.zeros(3), ca.SX.zeros(3), ca.SX.zeros(3, 3)
     for k, r in enumerate(holes):
-        pd = ca.mtimes(R, ca.cross(u, ca.DM(r)) + v)
-        Fk = -tau[k] * pd / ca.norm_2(pd)
-        F, L = F + Fk, L + ca.cross(ca.mtimes(R, ca.DM(r)), Fk)
-    return ca.Function("tendon_end", [R, v, u, tau], [F, L])
+        r = ca.DM(r)
+        rh = _skew(r)
+        pd = ca.cross(u, r) + v
+        pdh = _skew(pd)
+        Ak = -tau[k] / ca.norm_2(pd) ** 3 * ca.mtimes(pdh, pdh)
+        Bk = ca.mtimes(rh, Ak)
+        ak = ca.mtimes(Ak, ca.cross(u, pd))
+        A, B = A + Ak, B + Bk
+        G, H = G - ca.mtimes(Ak, rh), H - ca.mtimes(Bk, rh)
+        a, b = a + ak, b + ca.mtimes(rh, ak)
+    M = ca.vertcat(ca.horzcat(Kse + A, G), ca.horzcat(B, Kbt + H))
+    rhs = ca.vertcat(d - a, c - b)
+    pose = ca.vertcat(ca.mtimes(R, v), ca.vec(ca.mtimes(R, _skew(u))))
+    tag = len(holes)
+    parts = ca.Function(f"tendon_rod_{tag}", [y, tau], [M, rhs, pose, ca.jacobian(pose, y)])
+    g = ca.mtimes(M, w) - rhs
+    residual_jac = ca.Function(f"tendon_rod_jac_{tag}", [y, tau, w], [ca.jacobian(g, y), ca.jacobian(g, tau)])
+    return parts, residual_jac
 
 
-def _integrate(step: ca.Function, y, tau, length: float):
-    h = length / RK4_STEPS
-    for _ in range(RK4_STEPS):
-        y = step(y, tau, h)
-    return y
+def _selection(rows: int, cols: int, first_col: int) -> ca.DM:
+    """rows x cols, identity in columns first_col .. first_col + rows - 1 (structurally sparse)."""
+    return ca.DM(ca.Sparsity.triplet(rows, cols, list(range(rows)), list(range(first_col, first_col + rows))),
+                 1.0)
+
+
+def _pick(indices, n: int) -> ca.DM:
+    """len(indices) x n: row k selects entry indices[k]."""
+    return ca.DM(ca.Sparsity.triplet(len(indices), n, list(range(len(indices))), list(indices)), 1.0)
 
 
 def _layout(model: RobotModel):
@@ -154,19 +176,25 @@ def _symbols(model: RobotModel, n_x: int):
             ca.MX.sym("tip_moment", 3))
 
 
-def _start(R, p, strains):
-    return ca.vertcat(p, ca.vec(R), strains)
-
-
-def _finish(method, model, x, tau, f_tip, l_tip, res, frames, n_start):
-    r = ca.vertcat(*res)
-    residual = ca.Function(f"{method}_residual", [x, tau, f_tip, l_tip], [r, ca.densify(ca.jacobian(r, x))],
-                           ["x", "tensions", "tip_force", "tip_moment"], ["r", "J"])
-    P = ca.horzcat(*[f[0] for f in frames])
-    Rs = ca.horzcat(*[f[1] for f in frames])
+def _finish(method, x, tau, f_tip, l_tip, outputs, frames):
+    r, J, Jt, lengths, dl, dlt = outputs
+    balance = ca.Function(f"{method}_balance", [x, tau, f_tip, l_tip], [r, lengths],
+                          ["x", "tensions", "tip_force", "tip_moment"], ["r", "lengths"])
+    residual = ca.Function(f"{method}_statics", [x, tau, f_tip, l_tip],
+                           [r, ca.densify(J), ca.densify(Jt), lengths, ca.densify(dl), ca.densify(dlt)],
+                           ["x", "tensions", "tip_force", "tip_moment"],
+                           ["r", "J", "J_tau", "lengths", "dl_dx", "dl_dtau"])
+    P = ca.horzcat(*[f[0:3] for f in frames])
+    Rs = ca.horzcat(*[ca.reshape(f[3:12], 3, 3) for f in frames])
     frames_fn = ca.Function(f"{method}_frames", [x, tau], [P, Rs], ["x", "tensions"], ["positions", "rotations"])
-    start = np.tile([0.0, 0.0, 1.0, 0.0, 0.0, 0.0], n_start)
-    return Statics(method, residual, frames_fn, x.numel(), len(frames), start)
+    n = x.numel()
+    return Statics(method, residual, balance, frames_fn, n, len(frames), np.tile([0.0, 0.0, 1.0, 0.0, 0.0, 0.0], n // 6))
+
+
+def _with_jacobians(name, inputs, outputs, wrt):
+    """SX function inputs -> outputs followed by the Jacobian of every output w.r.t. each of ``wrt``."""
+    jacs = [ca.jacobian(o, w) for o in outputs for w in wrt]
+    return ca.Function(name, inputs, list(outputs) + jacs)
 
 
 @lru_cache(maxsize=None)
@@ -179,62 +207,84 @@ def disks_statics(model: RobotModel) -> Statics:
     last_disk = np.cumsum(counts)  # disk index (1-based) that ends each section
     holes, anchor = tendon_holes(model), tendon_anchor(model)
     D, T = len(seg_len), len(holes)
-    step = _rk4_step(model, ())
-    x, tau, f_tip, l_tip = _symbols(model, 6 * D)
+    NX = 6 * D
+    step = _bare_rod_step(model)
+    x, tau, f_tip, l_tip = _symbols(model, NX)
 
-    y = _start(ca.DM.eye(3), ca.DM.zeros(3), x[0:6])
-    frames, ends = [(ca.DM.zeros(3), ca.DM.eye(3))], []
+    # the rod through every subsegment: frames (p, vec R) and end strains, with their sensitivities to x
+    y = ca.vertcat(ca.DM.zeros(3), ca.vec(ca.DM.eye(3)), x[0:6])
+    S = ca.vertcat(ca.MX(12, NX), _selection(6, NX, 0))
+    frames = [(y[0:12], ca.MX(12, NX))]
+    ends = []
     for i in range(D):
-        ye = _integrate(step, y, ca.DM.zeros(0), seg_len[i])
-        frames.append((ye[0:3], ca.reshape(ye[3:12], 3, 3)))
-        ends.append(ye)
+        h = seg_len[i] / RK4_STEPS
+        Phi = None
+        for _ in range(RK4_STEPS):  # the subsegment's transition matrix, then the sensitivities once
+            y, Phi_k = step(y, h)
+            Phi = Phi_k if Phi is None else ca.mtimes(Phi_k, Phi)
+        S = ca.mtimes(Phi, S)
+        frames.append((y[0:12], S[0:12, :]))
+        ends.append((y[12:18], S[12:18, :]))
         if i + 1 < D:
-            y = ca.vertcat(ye[0:12], x[6 * (i + 1):6 * (i + 2)])
+            y = ca.vertcat(y[0:12], x[6 * (i + 1):6 * (i + 2)])
+            S = ca.vertcat(S[0:12, :], _selection(6, NX, 6 * (i + 1)))
 
-    balance_fns = {}
+    # SX pieces with their own Jacobians: a tendon segment's pull on a disk, the rod's force jump
+    f, fo = ca.SX.sym("frame", 12), ca.SX.sym("frame_other", 12)
+    hole, t_k = ca.SX.sym("hole", 3), ca.SX.sym("tau")
+    R, Ro = ca.reshape(f[3:12], 3, 3), ca.reshape(fo[3:12], 3, 3)
+    d = fo[0:3] + ca.mtimes(Ro, hole) - f[0:3] - ca.mtimes(R, hole)
+    pull = {}
+    for anchored in (False, True):
+        fk = t_k * d / ca.norm_2(d)
+        if not anchored:  # it slides through the hole: the component along the disk normal is dropped
+            fk = fk - ca.dot(R[:, 2], fk) * R[:, 2]
+        w = ca.vertcat(fk, ca.cross(ca.mtimes(R, hole), fk))
+        pull[anchored] = _with_jacobians(f"tendon_pull_{int(anchored)}", [f, fo, hole, t_k], [w], [f, fo, t_k])
+    chord = _with_jacobians("tendon_chord", [f, fo, hole], [ca.norm_2(d)], [f, fo])
+    sc, sn = ca.SX.sym("strain_before", 6), ca.SX.sym("strain_after", 6)
+    jump = _with_jacobians("rod_jump", [f, sc, sn], [ca.vertcat(
+        ca.mtimes(R, ca.mtimes(Kse, sc[0:3] - sn[0:3])) - mech.disk_mass * g,
+        ca.mtimes(R, ca.mtimes(Kbt, sc[3:6] - sn[3:6])))], [f, sc, sn])
 
-    def balance(flags, last):
-        """SX: one disk's balance residual for its tendons' (before, after, anchored) flags."""
-        key = (flags, last)
-        if key not in balance_fns:
-            p, R = ca.SX.sym("p", 3), ca.SX.sym("R", 3, 3)
-            pp, Rp, pn, Rn = ca.SX.sym("pp", 3), ca.SX.sym("Rp", 3, 3), ca.SX.sym("pn", 3), ca.SX.sym("Rn", 3, 3)
-            sc, sn = ca.SX.sym("sc", 6), ca.SX.sym("sn", 6)
-            t, ft, lt = ca.SX.sym("tau", T), ca.SX.sym("ft", 3), ca.SX.sym("lt", 3)
-            force = ca.mtimes(R, ca.mtimes(Kse, sc[0:3] - sn[0:3]))
-            moment = ca.mtimes(R, ca.mtimes(Kbt, sc[3:6] - sn[3:6]))
-            F, M, z = ca.DM(mech.disk_mass * g), ca.SX.zeros(3), R[:, 2]
-            for k, (before, after, anchored) in enumerate(flags):
-                hole = p + ca.mtimes(R, holes[k])
-                for use, (po, Ro) in ((before, (pp, Rp)), (after, (pn, Rn))):
-                    if not use:
-                        continue
-                    d = po + ca.mtimes(Ro, holes[k]) - hole
-                    fk = t[k] * d / ca.norm_2(d)
-                    if not anchored:
-                        fk = fk - ca.dot(z, fk) * z
-                    F = F + fk
-                    M = M + ca.cross(ca.mtimes(R, holes[k]), fk)
-            if last:
-                F = F + mech.tip_mass * g + ft
-                M = M + lt
-            balance_fns[key] = ca.Function(f"disk_balance_{len(balance_fns)}", [p, R, pp, Rp, pn, Rn, sc, sn, t, ft, lt],
-                                           [ca.vertcat(force - F, moment - M)])
-        return balance_fns[key]
-
-    res = []
+    res, J, Jt = [], [], []
     unloaded = ca.DM([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
-    for i in range(1, D + 1):  # disk i ends subsegment i - 1
+    for i in range(1, D + 1):  # disk i ends subsegment i - 1: the rod's force jump = the loads on it
         sec = seg_sec[i - 1]
-        flags = tuple((anchor[k] >= seg_sec[i - 1],  # the tendon runs along the subsegment before the disk
-                       i < D and anchor[k] >= seg_sec[i],  # ... and along the one after it
-                       anchor[k] == sec and i == last_disk[sec]) for k in range(T))
-        nxt = frames[i + 1] if i < D else frames[i]
-        s_next = x[6 * i:6 * i + 6] if i < D else unloaded
-        fn = balance(flags, i == D)
-        res.append(fn(frames[i][0], frames[i][1], frames[i - 1][0], frames[i - 1][1], nxt[0], nxt[1],
-                      ends[i - 1][12:18], s_next, tau, f_tip, l_tip))
-    return _finish("disks", model, x, tau, f_tip, l_tip, res, frames[1:], D)
+        s_next, E_next = (x[6 * i:6 * i + 6], _selection(6, NX, 6 * i)) if i < D else (unloaded, ca.DM(6, NX))
+        b, Jf, Jsc, Jsn = jump(frames[i][0], ends[i - 1][0], s_next)
+        Jp, Jn, Jtau = ca.MX(6, 12), ca.MX(6, 12), ca.MX(6, T)
+        for k in range(T):
+            anchored = anchor[k] == sec and i == last_disk[sec]
+            for use, j in ((anchor[k] >= seg_sec[i - 1], i - 1),  # the tendon runs along the subsegment before
+                           (i < D and anchor[k] >= seg_sec[i], i + 1)):  # ... and along the one after
+                if use:
+                    wk, Wf, Wo, Wt = pull[anchored](frames[i][0], frames[j][0], ca.DM(holes[k]), tau[k])
+                    b, Jf = b - wk, Jf - Wf
+                    if j < i:
+                        Jp = Jp - Wo
+                    else:
+                        Jn = Jn - Wo
+                    Jtau = Jtau - ca.mtimes(Wt, _selection(1, T, k))
+        if i == D:
+            b = b - ca.vertcat(mech.tip_mass * g + f_tip, l_tip)
+        after = frames[i + 1][1] if i < D else ca.MX(12, NX)
+        res.append(b)
+        J.append(ca.mtimes(Jf, frames[i][1]) + ca.mtimes(Jp, frames[i - 1][1]) + ca.mtimes(Jn, after)
+                 + ca.mtimes(Jsc, ends[i - 1][1]) + ca.mtimes(Jsn, E_next))
+        Jt.append(Jtau)
+
+    # tendon paths: straight segments between the holes of consecutive disks, up to the anchor
+    lengths, dl = ca.MX(T, 1), ca.MX(T, NX)
+    for i in range(D):
+        for k in range(T):
+            if anchor[k] >= seg_sec[i]:
+                c, Ja, Jb = chord(frames[i][0], frames[i + 1][0], ca.DM(holes[k]))
+                e_k = _selection(1, T, k).T
+                lengths = lengths + ca.mtimes(e_k, c)
+                dl = dl + ca.mtimes(e_k, ca.mtimes(Ja, frames[i][1]) + ca.mtimes(Jb, frames[i + 1][1]))
+    outputs = (ca.vertcat(*res), ca.vertcat(*J), ca.vertcat(*Jt), lengths, dl, ca.MX(T, T))
+    return _finish("disks", x, tau, f_tip, l_tip, outputs, [f[0] for f in frames[1:]])
 
 
 @lru_cache(maxsize=None)
@@ -243,40 +293,94 @@ def cosserat_statics(model: RobotModel) -> Statics:
     mech = model.mechanics
     Kse, Kbt = stiffness(model)
     Kse_inv = np.linalg.inv(Kse)
-    weight = ca.DM(mech.disk_mass * np.asarray(mech.gravity, float))
+    weight = mech.disk_mass * np.asarray(mech.gravity, float)
     counts, seg_len, seg_sec = _layout(model)
     holes, anchor = tendon_holes(model), tendon_anchor(model)
     n, T = model.n_sections, len(holes)
-    x, tau, f_tip, l_tip = _symbols(model, 6 * n)
+    NX = 6 * n
+    x, tau, f_tip, l_tip = _symbols(model, NX)
 
-    frames, res = [], []
-    y = _start(ca.DM.eye(3), ca.DM.zeros(3), x[0:6])
+    ys = ca.SX.sym("y", 18)
+    Rs = ca.reshape(ys[3:12], 3, 3)
+    jump = _with_jacobians("disk_weight", [ys], [ca.vertcat(  # an inner disk's weight: n jumps by it
+        ys[0:12], ys[12:15] - ca.mtimes(Kse_inv, ca.mtimes(Rs.T, weight)), ys[15:18])], [ys])
+    speed = _with_jacobians("tendon_speeds", [ys], [ca.vertcat(*[  # |d(tendon path)/ds| of every tendon
+        ca.norm_2(ca.cross(ys[15:18], ca.DM(hk)) + ys[12:15]) for hk in holes])], [ys])
+
+    y = ca.vertcat(ca.DM.zeros(3), ca.vec(ca.DM.eye(3)), x[0:6])
+    Sx = ca.vertcat(ca.MX(12, NX), _selection(6, NX, 0))
+    St = ca.MX(18, T)
+    frames, res, J, Jt = [], [], [], []
+    lengths, dl, dlt = ca.MX(T, 1), ca.MX(T, NX), ca.MX(T, T)
     disk = 0
     for j in range(n):
         routed = [k for k in range(T) if anchor[k] >= j]  # tendons along section j
         ending = [k for k in range(T) if anchor[k] == j]
-        step = _rk4_step(model, tuple(tuple(holes[k]) for k in routed))
-        tau_j = ca.vertcat(*[tau[k] for k in routed])
+        parts, residual_jac = _tendon_rod_parts(model, tuple(tuple(holes[k]) for k in routed))
+        pick, mask = _pick(routed, T), ca.DM(np.diag([1.0 if k in routed else 0.0 for k in range(T)]))
+        tau_j = ca.mtimes(pick, tau)
+        inject = ca.horzcat(ca.DM(len(routed), NX), pick)  # d tau_j / d (x, tau)
+
+        def rate(yy, SS):
+            """(y', d y'/d(x, tau) for y's sensitivities SS), solving the 6 x 6 system numerically."""
+            M, rhs, pose, dpose = parts(yy, tau_j)
+            sol = ca.solve(M, ca.horzcat(rhs, ca.DM.eye(6)), "qr")  # one factorisation: (v', u') and M^-1
+            vu, M_inv = sol[:, 0], sol[:, 1:]
+            Gy, Gt = residual_jac(yy, tau_j, vu)
+            dvu = -ca.mtimes(M_inv, ca.mtimes(Gy, SS) + ca.mtimes(Gt, inject))
+            return ca.vertcat(pose, vu), ca.vertcat(ca.mtimes(dpose, SS), dvu)
+
+        per_disk = max(1, -(-COSSERAT_MIN_STEPS // counts[j]))
         for d in range(counts[j]):
-            y = _integrate(step, y, tau_j, seg_len[disk])
-            R = ca.reshape(y[3:12], 3, 3)
-            frames.append((y[0:3], R))
+            h = seg_len[disk] / per_disk
+            for _ in range(per_disk):
+                S = ca.horzcat(Sx, St)
+                s0, G0 = speed(y)
+                k1, K1 = rate(y, S)
+                k2, K2 = rate(y + h / 2 * k1, S + h / 2 * K1)
+                k3, K3 = rate(y + h / 2 * k2, S + h / 2 * K2)
+                k4, K4 = rate(y + h * k3, S + h * K3)
+                y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+                S1 = S + h / 6 * (K1 + 2 * K2 + 2 * K3 + K4)
+                s1, G1 = speed(y)  # path lengths by the trapezoidal rule on every step
+                lengths = lengths + ca.mtimes(mask, h / 2 * (s0 + s1))
+                dboth = h / 2 * ca.mtimes(mask, ca.mtimes(G0, S) + ca.mtimes(G1, S1))
+                dl, dlt = dl + dboth[:, 0:NX], dlt + dboth[:, NX:]
+                Sx, St = S1[:, 0:NX], S1[:, NX:]
+            frames.append(y[0:12])
             disk += 1
-            if d + 1 < counts[j] and mech.disk_mass:  # an inner disk's weight: n jumps by it
-                y = ca.vertcat(y[0:12], y[12:15] - ca.mtimes(Kse_inv, ca.mtimes(R.T, weight)), y[15:18])
-        # the section's end: n(s-) = n(s+) + F, m(s-) = m(s+) + L
-        R, v, u = ca.reshape(y[3:12], 3, 3), y[12:15], y[15:18]
-        F, L = _tendon_end(tuple(tuple(holes[k]) for k in ending))(R, v, u, ca.vertcat(*[tau[k] for k in ending]))
-        F = F + weight
-        if j + 1 < n:
-            v_n, u_n = x[6 * (j + 1):6 * (j + 1) + 3], x[6 * (j + 1) + 3:6 * (j + 2)]
+            if d + 1 < counts[j] and mech.disk_mass:
+                y, Jj = jump(y)
+                Sx, St = ca.mtimes(Jj, Sx), ca.mtimes(Jj, St)
+        # the section's end: n(s-) = n(s+) + F, m(s-) = m(s+) + L (tendon point loads, disk weight)
+        ye, sn, te = ca.SX.sym("y", 18), ca.SX.sym("strain_after", 6), ca.SX.sym("tau", len(ending))
+        ft, lt = ca.SX.sym("ft", 3), ca.SX.sym("lt", 3)
+        R, v, u = ca.reshape(ye[3:12], 3, 3), ye[12:15], ye[15:18]
+        F, L = ca.DM(weight), ca.SX.zeros(3)
+        for q, k in enumerate(ending):
+            pd = ca.mtimes(R, ca.cross(u, ca.DM(holes[k])) + v)
+            Fk = -te[q] * pd / ca.norm_2(pd)
+            F, L = F + Fk, L + ca.cross(ca.mtimes(R, ca.DM(holes[k])), Fk)
+        last = j + 1 == n
+        if last:
+            F, L = F + mech.tip_mass * ca.DM(mech.gravity) + ft, L + lt
+        b = ca.vertcat(ca.mtimes(R, ca.mtimes(Kse, v - sn[0:3])) - F, ca.mtimes(R, ca.mtimes(Kbt, u - sn[3:6])) - L)
+        end = _with_jacobians(f"section_end_{j}", [ye, sn, te, ft, lt], [b], [ye, sn, te])
+        if last:
+            s_next, E_next = ca.DM([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]), ca.DM(6, NX)
         else:
-            v_n, u_n = _E3, ca.DM.zeros(3)
-            F, L = F + mech.tip_mass * ca.DM(mech.gravity) + f_tip, L + l_tip
-        res += [ca.mtimes(R, ca.mtimes(Kse, v - v_n)) - F, ca.mtimes(R, ca.mtimes(Kbt, u - u_n)) - L]
-        if j + 1 < n:
-            y = ca.vertcat(y[0:12], v_n, u_n)
-    return _finish("cosserat", model, x, tau, f_tip, l_tip, res, frames, n)
+            s_next, E_next = x[6 * (j + 1):6 * (j + 2)], _selection(6, NX, 6 * (j + 1))
+        pick_end = _pick(ending, T)
+        r_j, Jy, Js, Jte = end(y, s_next, ca.mtimes(pick_end, tau), f_tip, l_tip)
+        res.append(r_j)
+        J.append(ca.mtimes(Jy, Sx) + ca.mtimes(Js, E_next))
+        Jt.append(ca.mtimes(Jy, St) + ca.mtimes(Jte, pick_end))
+        if not last:
+            y = ca.vertcat(y[0:12], s_next)
+            Sx = ca.vertcat(Sx[0:12, :], E_next)
+            St = ca.vertcat(St[0:12, :], ca.MX(6, T))
+    outputs = (ca.vertcat(*res), ca.vertcat(*J), ca.vertcat(*Jt), lengths, dl, dlt)
+    return _finish("cosserat", x, tau, f_tip, l_tip, outputs, frames)
 
 
 def statics_model(model: RobotModel, method: str) -> Statics:

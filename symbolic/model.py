@@ -154,6 +154,8 @@ class RobotModel:
     plant: PlantParams = field(default_factory=PlantParams)
     control: ControlParams = field(default_factory=ControlParams)
     mechanics: MechanicsParams = field(default_factory=MechanicsParams)
+    #: the model file has a [mechanics] table: its rod statics are generated as C too
+    has_mechanics: bool = False
 
     def __post_init__(self):
         if not self.mechanics.disks_per_section:  # the default: 10 disks per section
@@ -183,12 +185,11 @@ class RobotModel:
 
     @property
     def content_sha256(self) -> str:
-        """sha256 of everything that shapes the generated C (name, sections, [plant], [control]),
-        in a canonical JSON form: equal for equal models however they were written or loaded."""
+        """sha256 of everything that shapes the generated C (name, sections, [plant], [control] and,
+        when the model file has one, [mechanics]), in a canonical JSON form: equal for equal models
+        however they were written or loaded."""
         d = self.to_dict()
-        # [mechanics] does not shape the generated C yet: it joins the hash with the first
-        # generated function that uses it
-        for key in ("source", "sha256", "description", "mechanics"):
+        for key in ("source", "sha256", "description") + (() if self.has_mechanics else ("mechanics",)):
             d.pop(key)
         return hashlib.sha256(json.dumps(d, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
@@ -289,7 +290,8 @@ def parse_model(data: dict, source: str = "<memory>", sha256: str = "") -> Robot
         if not lo <= v <= hi:
             raise ModelError(f"{source}: plant.{key}: expected a value in [{lo:g}, {hi:g}], got {v!r}")
     mechanics = _mechanics(data.get("mechanics", {}), sections, f"{source}: mechanics")
-    return RobotModel(name, tuple(sections), description, source, sha256, plant, control, mechanics)
+    return RobotModel(name, tuple(sections), description, source, sha256, plant, control, mechanics,
+                      "mechanics" in data)
 
 
 def _mechanics(raw, sections, where: str) -> MechanicsParams:

@@ -72,8 +72,8 @@ def test_missing_file(tmp_path):
 
 
 def test_mechanics_table(tmp_path):
-    """[mechanics]: defaults, a count per section or one for all, derived moduli; it does not
-    change the content hash of the generated C (nothing generated uses it yet)."""
+    """[mechanics]: defaults, a count per section or one for all, derived moduli; a model file with
+    the table has statics C generated, so the table joins its content hash."""
     plain = load_model(write(tmp_path, GOOD))
     mech = plain.mechanics
     assert mech.disks_per_section == (10, 10) and mech.gravity == (0.0, 0.0, -9.81) and mech.tip_mass == 0.0
@@ -84,7 +84,10 @@ def test_mechanics_table(tmp_path):
     assert m.disks_per_section == (4, 7) and m.gravity == (0.0, -9.81, 0.0) and m.backbone_density == 6450
     assert math.isclose(m.shear_modulus, 70e9 / 2.5) and math.isclose(m.second_moment, math.pi * 0.0005 ** 4 / 4)
     assert math.isclose(m.area, math.pi * 0.0005 ** 2)
-    assert load_model(write(tmp_path, text)).content_sha256 == plain.content_sha256
+    with_table = load_model(write(tmp_path, text))
+    assert with_table.has_mechanics and not plain.has_mechanics
+    assert with_table.content_sha256 != plain.content_sha256
+    assert load_model(write(tmp_path, text + "\n# a comment\n")).content_sha256 == with_table.content_sha256
     rao = load_model("rao2021-two-section")
     assert rao.n_sections == 2 and rao.mechanics.disks_per_section == (10, 10) and rao.mechanics.gravity == (0, 0, 0)
     assert [s.tendon_angles_deg for s in rao.sections] == [(90, -30, 210)] * 2

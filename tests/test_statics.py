@@ -59,13 +59,25 @@ def test_jacobian_against_finite_differences(rao, method):
     rng = np.random.default_rng(2)
     x = S.strain_start + rng.normal(0, 1e-2, S.n_unknowns) * np.tile([1e-3, 1e-3, 1e-3, 1, 1, 1], S.n_unknowns // 6)
     args = ([2, 0.5, 0, 1, 0, 0.3], [0.01, 0, -0.02], [0, 0.001, 0])
-    r0, J = (np.asarray(a, float) for a in S.residual(x, *args))
+    out = [np.asarray(a, float) for a in S.residual(x, *args)]
+    J, J_tau, dl, dl_tau = out[1], out[2], out[4], out[5]
+
+    def value(xx, tt):
+        o = S.residual(xx, tt, *args[1:])
+        return np.concatenate([np.asarray(o[0], float).ravel(), np.asarray(o[3], float).ravel()])
+
+    both, both_tau = np.vstack([J, dl]), np.vstack([J_tau, dl_tau])
     for j in rng.choice(S.n_unknowns, min(12, S.n_unknowns), replace=False):
         h = 1e-9 if j % 6 < 3 else 1e-5  # shear/extension strains are stiff, bending ones are not
         e = np.zeros_like(x)
         e[j] = h
-        fd = (np.asarray(S.residual(x + e, *args)[0], float) - np.asarray(S.residual(x - e, *args)[0], float)) / (2 * h)
-        np.testing.assert_allclose(J[:, j], fd.ravel(), rtol=1e-5, atol=1e-6 * np.abs(J).max())
+        fd = (value(x + e, args[0]) - value(x - e, args[0])) / (2 * h)
+        np.testing.assert_allclose(both[:, j], fd, rtol=1e-5, atol=1e-6 * np.abs(both).max())
+    for k in range(6):  # the tensions
+        e = np.zeros(6)
+        e[k] = 1e-4
+        fd = (value(x, np.add(args[0], e)) - value(x, np.subtract(args[0], e))) / 2e-4
+        np.testing.assert_allclose(both_tau[:, k], fd, rtol=1e-5, atol=1e-7 * max(np.abs(both_tau).max(), 1.0))
 
 
 def test_cosserat_one_tendon_gives_constant_curvature(rao):
@@ -80,7 +92,18 @@ def test_cosserat_one_tendon_gives_constant_curvature(rao):
     np.testing.assert_allclose(res.strains, [0, 0, stretch, -kappa, 0, 0], atol=1e-9)
     s = L * np.arange(1, 11) / 10  # the tendon at +y bends the section towards +y
     expected = stretch * np.stack([0 * s, (1 - np.cos(kappa * s)) / kappa, np.sin(kappa * s) / kappa], axis=1)
-    np.testing.assert_allclose(res.disk_positions, expected, atol=1e-9)
+    np.testing.assert_allclose(res.disk_positions, expected, atol=1e-7)  # RK4, one step per disk spacing
+    # the tendon paths run at r from the backbone: (1 - T/EA) - kappa r_y per unit length
+    r_y = r * np.sin(np.radians(one.sections[0].tendon_angles_deg))
+    np.testing.assert_allclose(res.tendon_lengths, L * (stretch - kappa * r_y), atol=1e-12)
+
+
+def test_disks_tendon_lengths_are_the_hole_to_hole_paths(rao):
+    from pcckit.runtime.statics import tendon_path_lengths
+
+    res = solve_statics(rao, [2, 0, 1, 0, 3, 0], tip_force=[0.02, 0, 0])
+    np.testing.assert_allclose(res.tendon_lengths, tendon_path_lengths(rao, res.disk_positions, res.disk_rotations),
+                               atol=1e-14)
 
 
 def _shooting_cosserat(model, tensions, tip_force, base_strains):
@@ -205,3 +228,81 @@ def test_statics_cli(tmp_path, capsys):
     for bad in (["--tensions", "1", "2"], ["--tensions", "1", "0", "0", "0", "nan", "0"], []):
         assert main(["statics", "--model", "rao2021-two-section", *bad]) == 2
         assert capsys.readouterr().err.count("\n") == 1
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_c_statics_equal_python(rao, method):
+    """The generated C takes the same Newton steps as the Python backend, to rounding."""
+    for tensions, force in (([4, 0, 0, 0, 2, 0], [0, 0, 0]), ([0, 1.5, 0, 2, 0, 1], [0.05, -0.1, 0.02])):
+        a = solve_statics(rao, tensions, force, method=method)
+        b = solve_statics(rao, tensions, force, method=method, backend="c")
+        assert a.converged and b.converged and a.iterations == b.iterations
+        np.testing.assert_allclose(b.disk_positions, a.disk_positions, atol=1e-12)
+        np.testing.assert_allclose(b.disk_rotations, a.disk_rotations, atol=1e-12)
+        np.testing.assert_allclose(b.tendon_lengths, a.tendon_lengths, atol=1e-13)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_c_statics_kept_jacobian_reaches_the_same_shapes(rao, method):
+    """Warm solves that keep the factorisation (chord steps, refactored when they stop contracting)
+    end where fresh solves do; two works in two threads do not disturb each other."""
+    import threading
+
+    from pcckit.runtime.statics import c_statics
+
+    cs = c_statics(rao)
+    todo = [(np.array([4, 0, 0, 0, 2, 0]) + 0.05 * k * np.array([-1, 1, 0, 0, 0, 1]), np.array([0.01 * k, 0, 0]))
+            for k in range(12)]
+    fresh = [solve_statics(rao, t, f, method=method).strains for t, f in todo]
+
+    def run(out):
+        work, x = cs.new_work(), statics_model(rao, method).strain_start.copy()
+        for t, f in todo:
+            info = cs.solve_raw(method, t, f, np.zeros(3), x, reuse_jacobian=True, work=work)
+            out.append((info.status, info.jacobians, x.copy()))
+
+    results = [[], []]
+    threads = [threading.Thread(target=run, args=(r,)) for r in results]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert results[0][0][0] == 0 and [r[:2] for r in results[0]] == [r[:2] for r in results[1]]
+    assert sum(r[1] for r in results[0]) < len(todo)  # most solves reuse the factorisation
+    for (status, _, x), ref in zip(results[0], fresh):
+        assert status == 0
+        np.testing.assert_allclose(x, ref, atol=1e-6 * np.abs(ref).max())
+
+
+def test_c_statics_refuse_bad_input(rao):
+    from pcckit.runtime.statics import c_statics
+
+    cs = c_statics(rao)
+    x = statics_model(rao, "disks").strain_start.copy()
+    for tensions in ([1, 0, 0, np.nan, 0, 0], [1, 0, 0, -1, 0, 0], [np.inf, 0, 0, 0, 0, 0]):
+        assert cs.solve_raw("disks", tensions, np.zeros(3), np.zeros(3), x).status == -1
+    assert cs.solve_raw("disks", [1, 0, 0, 0, 0, 0], [0, np.nan, 0], np.zeros(3), x).status == -1
+    with pytest.raises(Exception, match="no \\[mechanics\\] table"):
+        c_statics(dataclasses.replace(rao, has_mechanics=False))
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_c_statics_with_tendon_springs(rao, method):
+    """Tendons as springs (tension = k max(0, path - free length)), solved with the shape: the
+    tensions match the stretch of the solved paths, and the plain solve with those tensions gives
+    the same shape; a tendon paid out beyond its path goes slack."""
+    from pcckit.runtime.statics import c_statics
+
+    cs = c_statics(rao)
+    S = statics_model(rao, method)
+    k = 2e4
+    straight = solve_statics(rao, np.zeros(6), method=method)
+    free = straight.tendon_lengths - np.array([2e-4, 0, 0, 0, 1e-4, 0]) + np.array([0, 5e-3, 0, 0, 0, 0])
+    x, tau = S.strain_start.copy(), np.zeros(6)
+    info = cs.solve_stretch_raw(method, free, k, [0.01, 0, 0], np.zeros(3), x, tau)
+    assert info.status == 0
+    lengths = cs.lengths(method, x, tau)[0]
+    np.testing.assert_allclose(tau, k * np.maximum(0, lengths - free), atol=1e-8)
+    assert tau[1] == 0 and tau[0] > 0.1 and tau[4] > 0.05
+    plain = solve_statics(rao, tau, [0.01, 0, 0], method=method, backend="c")
+    np.testing.assert_allclose(plain.strains, x, atol=1e-7)  # both within the 1e-9 N balance tolerance

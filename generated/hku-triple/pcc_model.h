@@ -4,7 +4,7 @@
 #define PCC_MODEL_H
 
 #define PCC_MODEL_NAME "hku-triple"
-#define PCC_MODEL_SHA256 "165f74b7dbea3d302221404bb5d13a012efe899d7cc4bda8187a0cc53414a9d4" /* RobotModel.content_sha256 */
+#define PCC_MODEL_SHA256 "29f97d0da90e1fed622534c63293b75b25ef5c75c62db45e4cab1b9d5f4b045d" /* RobotModel.content_sha256 */
 #define PCC_CASADI_VERSION "3.8.2"
 #define PCC_N_SECTIONS 3
 #define PCC_NU 6            /* configuration size: bending vectors */

@@ -8,7 +8,8 @@ Entries:
 
     pcckit-gen-<key>/   generated C of one model (when the committed generated/<name> does not
                         match the model), with its manifest
-    pcckit-lib-<key>/   one shared library (libpcckit.so) and entry.json, its completion marker
+    pcckit-lib-<key>/   one shared library (libpcckit.so, or libpcckit_statics.so for rod statics)
+                        and entry.json, its completion marker
 
 A key is the sha256 of everything the entry is made from: for generated C the model's canonical
 content, the pcckit, CasADi and OSQP versions and the Python sources of pcckit.symbolic and
@@ -39,6 +40,10 @@ from pcckit.symbolic import RobotModel
 ENTRY = re.compile(r"pcckit-(gen|lib)-[0-9a-f]{32}")
 MARKER = "entry.json"
 LIBRARY = "libpcckit.so"
+STATICS_LIBRARY = "libpcckit_statics.so"
+# the statics' generated functions are long straight-line code: -O1 builds them 3x faster than -O2
+# for about 30 % more run time (scripts/bench_statics.py)
+STATICS_CFLAGS = ["-std=c99", "-O1", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 QP_CFLAGS = ["-std=c99", "-O2", "-fPIC", "-w"]
 LOCK_TIMEOUT = 900  # s: a first build takes seconds; a lock held this long is reported, not waited on
@@ -295,6 +300,45 @@ def build_library(model: RobotModel, precision: str = "double") -> Path:
     entry = _ensure(f"pcckit-lib-{key[:32]}", lambda e: library_marker(e, model, precision) is not None,
                     lambda folder: _build_library(model, gen, precision, cc, folder))
     return entry / LIBRARY
+
+
+def statics_sources() -> list[Path]:
+    root = c_runtime_dir()
+    return [root / "src" / "pcc_statics.c", root / "include" / "pcc_statics.h"]
+
+
+def _build_statics_library(model: RobotModel, gen: Path, cc: tuple, folder: Path) -> None:
+    lib = folder / STATICS_LIBRARY
+    _compile([*cc, *STATICS_CFLAGS, "-shared", "-I", str(c_runtime_dir() / "include"), "-I", str(gen),
+              str(statics_sources()[0]), str(gen / "pcc_statics_functions.c"), "-o", str(lib), "-lm"],
+             "the C statics")
+    marker = {"sha256": _file_sha256(lib), "model": model.name, "model_sha256": model.content_sha256,
+              "precision": "statics", "compiler": " ".join(cc), **_versions()}
+    (folder / MARKER).write_text(json.dumps(marker, indent=1, sort_keys=True) + "\n")
+
+
+def build_statics_library(model: RobotModel) -> Path:
+    """The shared library of the model's rod statics (double), built once per content key, checked.
+    Needs a model file with a [mechanics] table (its statics are generated only then)."""
+    if not model.has_mechanics:
+        raise BuildError(f"model {model.name!r} has no [mechanics] table, so no statics C is generated for it "
+                         f"(add the table to {model.source}, or use the Python backend)")
+    gen = generated_dir(model)
+    cc, identity = compiler()
+    manifest = read_manifest(gen) or {}
+    key = _digest("statics", STATICS_CFLAGS, list(cc), identity, manifest.get("files", {}),
+                  [[p.name, _file_sha256(p)] for p in statics_sources()], _versions())
+
+    def valid(e: Path) -> bool:
+        try:
+            marker = json.loads((e / MARKER).read_text())
+            return (isinstance(marker, dict) and marker.get("model_sha256") == model.content_sha256
+                    and marker.get("sha256") == _file_sha256(e / STATICS_LIBRARY))
+        except (OSError, ValueError):
+            return False
+
+    entry = _ensure(f"pcckit-lib-{key[:32]}", valid, lambda folder: _build_statics_library(model, gen, cc, folder))
+    return entry / STATICS_LIBRARY
 
 
 def clear_cache() -> list[Path]:

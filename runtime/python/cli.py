@@ -514,7 +514,8 @@ def cmd_statics(args) -> int:
             nonlocal start
             _only_keys(obj, ("tensions", "tip_force", "tip_moment"))
             res = solve_statics(model, _numbers(obj, "tensions"), _numbers(obj, "tip_force", False) or (0, 0, 0),
-                                _numbers(obj, "tip_moment", False) or (0, 0, 0), args.method, start=start)
+                                _numbers(obj, "tip_moment", False) or (0, 0, 0), args.method, start=start,
+                                backend=args.backend)
             start = res.strains if res.converged else None  # the next case starts from this shape
             rec = {**res.to_json(), "line": no}
             print(_dumps(rec) if args.json else _statics_text(rec), flush=True)
@@ -523,7 +524,8 @@ def cmd_statics(args) -> int:
         return _each_line(args, answer)
     if args.tensions is None:
         raise UsageError(f"statics needs --tensions with {model.n_tendons} values (N), or --batch FILE")
-    res = solve_statics(model, args.tensions, args.tip_force or (0, 0, 0), args.tip_moment or (0, 0, 0), args.method)
+    res = solve_statics(model, args.tensions, args.tip_force or (0, 0, 0), args.tip_moment or (0, 0, 0), args.method,
+                        backend=args.backend)
     rec = res.to_json()
     print(_dumps(rec) if args.json else _statics_text(rec))
     return 0 if res.converged else 1
@@ -794,6 +796,8 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--method", choices=("disks", "cosserat"), default="disks",
                     help="disks: a Cosserat rod between neighbouring disks (tdcr-modeling's subsegment model); "
                          "cosserat: one rod per section with continuously routed tendons (Rucker & Webster 2011)")
+    st.add_argument("--backend", choices=("python", "c"), default="python",
+                    help="c: the generated C statics (models with a [mechanics] table; built on first use)")
     st.add_argument("--batch", metavar="FILE.jsonl",
                     help='one case a line: {"tensions": [...], "tip_force": [...], "tip_moment": [...]}')
     st.set_defaults(func=cmd_statics)

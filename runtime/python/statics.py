@@ -1,9 +1,18 @@
 """Rod statics of the robot (pcckit.symbolic.mechanics): the shape under tendon tensions, a tip
-force and moment, gravity, disk masses and a payload, by Newton's method with the exact Jacobian."""
+force and moment, gravity, disk masses and a payload, by Newton's method with the exact Jacobian.
+
+Two backends: ``python`` evaluates the CasADi functions; ``c`` runs the generated C
+(runtime/src/pcc_statics.c on generated/<model>/pcc_statics_functions.c, for models whose file has a
+[mechanics] table) through `CStatics`, which also keeps the Jacobian's factorisation between
+warm-started solves when asked to (``reuse_jacobian``, as a simulation does).
+"""
 
 from __future__ import annotations
 
+import ctypes
+import threading
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -24,7 +33,8 @@ class StaticsResult:
     disk_rotations: np.ndarray     # (D, 3, 3)
     strains: np.ndarray            # the solution x (warm start of the next solve)
     u_fit: np.ndarray              # the PCC configuration that fits the section ends best (bending vectors)
-    tendon_lengths: np.ndarray     # m, each tendon's path: straight segments from its base hole to its anchor
+    tendon_lengths: np.ndarray     # m, each tendon's path from its base hole to its anchor (disks: straight
+                                   # segments between holes; cosserat: along the continuous routing)
     method: str = "disks"
 
     @property
@@ -50,10 +60,13 @@ class StaticsResult:
 
 
 def solve_statics(model: RobotModel, tensions, tip_force=(0.0, 0.0, 0.0), tip_moment=(0.0, 0.0, 0.0),
-                  method: str = "disks", start=None, tol: float = 1e-9, max_iter: int = 50) -> StaticsResult:
+                  method: str = "disks", start=None, tol: float = 1e-9, max_iter: int = 50,
+                  backend: str = "python") -> StaticsResult:
     """The static shape for tendon ``tensions`` (N, model tendon order: section 1's first), from
     ``start`` (a previous result's ``strains``) or the straight rod. Converged when every force
     (N) and moment (N m) balance is within ``tol``."""
+    if backend not in ("python", "c"):
+        raise InputError(f"unknown backend {backend!r} (expected python or c)")
     if method not in STATICS_METHODS:
         raise InputError(f"unknown statics method {method!r} (expected one of: {', '.join(STATICS_METHODS)})")
     tensions = [float(t) for t in np.ravel(tensions)]
@@ -71,19 +84,29 @@ def solve_statics(model: RobotModel, tensions, tip_force=(0.0, 0.0, 0.0), tip_mo
     x = np.array(S.strain_start if start is None else start, float)
     if x.shape != (S.n_unknowns,):
         raise InputError(f"start must hold {S.n_unknowns} values, got {x.size}")
+    check_finite_in_range(list(x), "start", "start values")
+    if backend == "c":
+        return c_statics(model).solve(method, tensions, f, l, x, tol=tol, max_iter=max_iter)
     x, it, norm = _newton(S, x, tensions, f, l, tol, max_iter)
     if norm > tol and start is not None:  # a warm start far from the answer: from straight
         x2, it2, norm2 = _newton(S, S.strain_start.copy(), tensions, f, l, tol, max_iter)
         it += it2
         if norm2 <= tol or norm2 < norm:
             x, norm = x2, norm2
-    P, R = (np.asarray(a, float) for a in S.frames(x, tensions))
+    return _result(model, S, method, x, tensions, f, l, norm, tol, it)
+
+
+def _result(model, S, method, x, tensions, f, l, norm, tol, it, frames=None, lengths=None) -> StaticsResult:
+    if frames is None:
+        frames = S.frames(x, tensions)
+    P, R = (np.asarray(a, float) for a in frames)
     D = S.n_disks
     positions, rotations = P.T.copy(), R.reshape(3, D, 3).transpose(1, 0, 2)
     ends = np.cumsum(model.mechanics.disks_per_section) - 1
+    if lengths is None:
+        lengths = np.asarray(S.residual(x, tensions, f, l)[3], float).ravel()
     return StaticsResult(bool(norm <= tol), it, norm, positions, rotations, x,
-                         pcc_fit(model, positions[ends], rotations[ends]),
-                         tendon_path_lengths(model, positions, rotations), method)
+                         pcc_fit(model, positions[ends], rotations[ends]), lengths, method)
 
 
 def _newton(S, x, tensions, f, l, tol, max_iter) -> tuple[np.ndarray, int, float]:
@@ -91,8 +114,8 @@ def _newton(S, x, tensions, f, l, tol, max_iter) -> tuple[np.ndarray, int, float
     it, norm = 0, np.inf
     with np.errstate(all="ignore"):
         for it in range(max_iter + 1):
-            r, J = (np.asarray(a, float) for a in S.residual(x, tensions, f, l))
-            r = r.ravel()
+            out = S.residual(x, tensions, f, l)
+            r, J = np.asarray(out[0], float).ravel(), np.asarray(out[1], float)
             norm = float(np.max(np.abs(r)))
             if norm <= tol or it == max_iter or not np.isfinite(norm):
                 break
@@ -103,7 +126,7 @@ def _newton(S, x, tensions, f, l, tol, max_iter) -> tuple[np.ndarray, int, float
             step = 1.0  # backtracking on the residual's norm
             while step > 1e-6:
                 trial = x + step * dx
-                r_trial = np.asarray(S.residual(trial, tensions, f, l)[0], float).ravel()
+                r_trial = np.asarray(S.balance(trial, tensions, f, l)[0], float).ravel()
                 if np.linalg.norm(r_trial) < np.linalg.norm(r):
                     break
                 step /= 2
@@ -148,3 +171,126 @@ def pcc_fit(model: RobotModel, end_positions, end_rotations, iterations: int = 3
         if np.max(np.abs(step)) < 1e-13:
             break
     return u
+
+
+class CStatics:
+    """The generated C statics of one model (double). Each thread works on its own
+    pcc_statics_work; ``work`` may also be passed to keep a Jacobian factorisation between the
+    calls of one user (a simulated plant)."""
+
+    METHOD = {"disks": 0, "cosserat": 1}
+
+    def __init__(self, model: RobotModel):
+        from .cbuild import BuildError, build_statics_library, discard_entry
+
+        self.model = model
+        self.path = build_statics_library(model)
+        L = self.lib = ctypes.CDLL(str(self.path))
+
+        class Settings(ctypes.Structure):
+            _fields_ = [("max_iter", ctypes.c_int), ("reuse_jacobian", ctypes.c_int), ("tol", ctypes.c_double)]
+
+        class Info(ctypes.Structure):
+            _fields_ = [("status", ctypes.c_int), ("iterations", ctypes.c_int), ("jacobians", ctypes.c_int),
+                        ("residual", ctypes.c_double)]
+
+        self.Settings, self.Info = Settings, Info
+        dp, vp = ctypes.POINTER(ctypes.c_double), ctypes.c_void_p
+        L.pcc_statics_solve.argtypes = [ctypes.c_int, dp, dp, dp, dp, ctypes.POINTER(Settings), vp, ctypes.POINTER(Info)]
+        L.pcc_statics_solve_stretch.argtypes = [ctypes.c_int, dp, ctypes.c_double, dp, dp, dp, dp,
+                                                ctypes.POINTER(Settings), vp, ctypes.POINTER(Info)]
+        L.pcc_statics_frames.argtypes = [ctypes.c_int, dp, dp, dp, dp, vp]
+        L.pcc_statics_lengths.argtypes = [ctypes.c_int, dp, dp, dp, dp, vp]
+        L.pcc_statics_init_work.argtypes = [vp]
+        L.pcc_statics_model_hash.restype = ctypes.c_char_p
+        L.pcc_statics_work_size.restype = ctypes.c_size_t
+        L.pcc_statics_struct_size.restype = ctypes.c_size_t
+        L.pcc_statics_struct_size.argtypes = [ctypes.c_int]
+        problems = []
+        if L.pcc_statics_model_hash().decode() != model.content_sha256:
+            problems.append("model hash differs")
+        for index, struct in ((0, Settings), (1, Info)):
+            if L.pcc_statics_struct_size(index) != ctypes.sizeof(struct):
+                problems.append(f"{struct.__name__} is {L.pcc_statics_struct_size(index)} bytes in C")
+        if problems:
+            discard_entry(self.path.parent)
+            raise BuildError(f"{self.path}: " + "; ".join(problems) + " (removed; the next use rebuilds it)")
+        self.work_size = int(L.pcc_statics_work_size())
+        self._local = threading.local()
+        self.n_unknowns = {m: statics_model(model, m).n_unknowns for m in STATICS_METHODS}
+
+    def new_work(self):
+        work = ctypes.create_string_buffer(self.work_size)
+        self.lib.pcc_statics_init_work(work)
+        return work
+
+    @property
+    def _work(self):
+        w = getattr(self._local, "work", None)
+        if w is None:
+            w = self._local.work = self.new_work()
+        return w
+
+    @staticmethod
+    def _ptr(a):
+        return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+    def solve_raw(self, method: str, tensions, tip_force, tip_moment, x, tol: float = 1e-9, max_iter: int = 50,
+                  reuse_jacobian: bool = False, work=None):
+        """Solve in place: x (float64, contiguous) in = start, out = solution; returns the Info."""
+        settings = self.Settings(int(max_iter), int(bool(reuse_jacobian)), float(tol))
+        info = self.Info()
+        t = np.ascontiguousarray(tensions, float)
+        fv, lv = np.ascontiguousarray(tip_force, float), np.ascontiguousarray(tip_moment, float)
+        self.lib.pcc_statics_solve(self.METHOD[method], self._ptr(t), self._ptr(fv), self._ptr(lv), self._ptr(x),
+                                   ctypes.byref(settings), work if work is not None else self._work, ctypes.byref(info))
+        return info
+
+    def solve_stretch_raw(self, method: str, free_lengths, stiffness: float, tip_force, tip_moment, x, tensions,
+                          tol: float = 1e-9, max_iter: int = 50, reuse_jacobian: bool = False, work=None):
+        """The shape for tendons that are springs (tension = stiffness * max(0, path length -
+        free length)), solved in place for x and the tensions (float64, contiguous); returns the Info."""
+        settings = self.Settings(int(max_iter), int(bool(reuse_jacobian)), float(tol))
+        info = self.Info()
+        fl = np.ascontiguousarray(free_lengths, float)
+        fv, lv = np.ascontiguousarray(tip_force, float), np.ascontiguousarray(tip_moment, float)
+        self.lib.pcc_statics_solve_stretch(self.METHOD[method], self._ptr(fl), float(stiffness), self._ptr(fv),
+                                           self._ptr(lv), self._ptr(x), self._ptr(tensions), ctypes.byref(settings),
+                                           work if work is not None else self._work, ctypes.byref(info))
+        return info
+
+    def frames(self, method: str, x, tensions, work=None):
+        D = statics_model(self.model, method).n_disks
+        P, R = np.zeros((D, 3)), np.zeros((3 * D, 3))  # column-major 3 x D and 3 x 3D
+        t = np.ascontiguousarray(tensions, float)
+        rc = self.lib.pcc_statics_frames(self.METHOD[method], self._ptr(np.ascontiguousarray(x, float)), self._ptr(t),
+                                         self._ptr(P), self._ptr(R), work if work is not None else self._work)
+        if rc:
+            raise RuntimeError(f"pcc_statics_frames failed with status {rc}")
+        return P.T, R.T
+
+    def lengths(self, method: str, x, tensions, work=None):
+        """(tendon path lengths, d lengths / dx) at x."""
+        T, n = self.model.n_tendons, self.n_unknowns[method]
+        lengths, dl = np.zeros(T), np.zeros((n, T))
+        rc = self.lib.pcc_statics_lengths(self.METHOD[method], self._ptr(np.ascontiguousarray(x, float)),
+                                          self._ptr(np.ascontiguousarray(tensions, float)), self._ptr(lengths),
+                                          self._ptr(dl), work if work is not None else self._work)
+        if rc:
+            raise RuntimeError(f"pcc_statics_lengths failed with status {rc}")
+        return lengths, dl.T
+
+    def solve(self, method, tensions, f, l, x, tol=1e-9, max_iter=50) -> StaticsResult:
+        x = np.array(x, float)
+        info = self.solve_raw(method, tensions, f, l, x, tol, max_iter)
+        if info.status < 0:
+            raise InputError(f"the C statics refused the input (status {info.status})")
+        S = statics_model(self.model, method)
+        return _result(self.model, S, method, x, tensions, f, l, info.residual, tol, info.iterations,
+                       frames=self.frames(method, x, tensions), lengths=self.lengths(method, x, tensions)[0])
+
+
+@lru_cache(maxsize=None)
+def c_statics(model: RobotModel) -> CStatics:
+    """The C statics of ``model`` (built on first use)."""
+    return CStatics(model)

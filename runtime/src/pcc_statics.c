@@ -1,0 +1,346 @@
+/* Rod statics in C: Newton's method with backtracking on the generated balance and its exact
+ * Jacobian (pcc_statics_functions.c, from pcckit.symbolic.mechanics). See pcc_statics.h. */
+#include "pcc_statics.h"
+
+#include <math.h>
+#include <stddef.h>
+#include <string.h>
+
+#include "pcc_statics_functions.h"
+
+#define MIN_STEP 1e-6        /* backtracking stops halving here (as pcckit.runtime.statics._newton) */
+#define CHORD_CONTRACTION 0.5 /* a reused factorisation must at least halve the residual norm */
+#define INPUT_LIMIT 1e6
+
+typedef int (*casadi_fn)(const double **arg, double **res, int *iw, double *w, int mem);
+
+static const casadi_fn STATICS[2] = {pccst_disks_statics, pccst_cosserat_statics};
+static const casadi_fn BALANCE[2] = {pccst_disks_balance, pccst_cosserat_balance};
+static const casadi_fn FRAMES[2] = {pccst_disks_frames, pccst_cosserat_frames};
+
+void pcc_statics_default_settings(pcc_statics_settings *s) {
+    s->max_iter = 50;
+    s->reuse_jacobian = 0;
+    s->tol = 1e-9;
+}
+
+void pcc_statics_init_work(pcc_statics_work *work) { work->lu_method = -1; }
+
+int pcc_statics_n_unknowns(int method) {
+    return method == PCC_ST_DISKS ? PCC_ST_NX_DISKS : method == PCC_ST_COSSERAT ? PCC_ST_NX_COSSERAT : 0;
+}
+
+void pcc_statics_straight(int method, double *x) {
+    int i, n = pcc_statics_n_unknowns(method);
+    for (i = 0; i < n; ++i) x[i] = (i % 6 == 2) ? 1.0 : 0.0;
+}
+
+const char *pcc_statics_model_hash(void) { return PCC_ST_MODEL_SHA256; }
+size_t pcc_statics_work_size(void) { return sizeof(pcc_statics_work); }
+size_t pcc_statics_struct_size(int which) {
+    return which == 0 ? sizeof(pcc_statics_settings) : which == 1 ? sizeof(pcc_statics_info) : 0;
+}
+
+static int finite_all(const double *v, int n, double limit) {
+    int i;
+    for (i = 0; i < n; ++i)
+        if (!(fabs(v[i]) <= limit)) return 0; /* false for NaN too */
+    return 1;
+}
+
+static double max_abs(const double *v, int n) {
+    double m = 0.0;
+    int i;
+    for (i = 0; i < n; ++i) {
+        double a = fabs(v[i]);
+        if (!(a <= m)) m = a; /* a NaN wins */
+    }
+    return m;
+}
+
+static double norm2(const double *v, int n) {
+    double s = 0.0;
+    int i;
+    for (i = 0; i < n; ++i) s += v[i] * v[i];
+    return sqrt(s);
+}
+
+static int eval(casadi_fn f, const double *x, const double *tau, const double *ft, const double *lt,
+                double **outs, int n_outs, pcc_statics_work *w) {
+    int i;
+    w->arg[0] = x;
+    w->arg[1] = tau;
+    w->arg[2] = ft;
+    w->arg[3] = lt;
+    for (i = 0; i < n_outs; ++i) w->res[i] = outs[i];
+    return f(w->arg, w->res, w->iw, w->w, 0);
+}
+
+/* one system to solve: the balance for given tensions, or with the tensions as unknowns too */
+typedef struct {
+    int method, stretch, nx, n;
+    const double *tau;            /* the tensions (without stretch) */
+    const double *free_lengths;   /* with stretch */
+    double stiffness;
+    const double *ft, *lt;
+} problem;
+
+/* F(z) into out (n values) */
+static int residual(const problem *P, const double *z, double *out, pcc_statics_work *w) {
+    double *outs[2];
+    int j;
+    outs[0] = out;
+    outs[1] = w->lengths;
+    if (eval(BALANCE[P->method], z, P->stretch ? z + P->nx : P->tau, P->ft, P->lt, outs, 2, w))
+        return PCC_ST_EVAL_FAILED;
+    if (P->stretch)
+        for (j = 0; j < PCC_ST_N_TENDONS; ++j) {
+            double stretch = w->lengths[j] - P->free_lengths[j];
+            out[P->nx + j] = z[P->nx + j] - P->stiffness * (stretch > 0.0 ? stretch : 0.0);
+        }
+    return PCC_ST_OK;
+}
+
+/* dF/dz at z into w->J (n x n, column-major), then its LU factors in place */
+static int factorise(const problem *P, const double *z, pcc_statics_work *w) {
+    int n = P->n, nx = P->nx, T = PCC_ST_N_TENDONS, i, j, k;
+    double *outs[6];
+    outs[0] = w->r_trial; /* scratch */
+    outs[1] = P->stretch ? w->Jx : w->J;
+    outs[2] = w->J_tau;
+    outs[3] = w->lengths;
+    outs[4] = w->dl_dx;
+    outs[5] = w->dl_dtau;
+    w->lu_method = -1;
+    if (eval(STATICS[P->method], z, P->stretch ? z + nx : P->tau, P->ft, P->lt, outs, 6, w)) return PCC_ST_EVAL_FAILED;
+    if (P->stretch) { /* [[dr/dx, dr/dT], [-k a dl/dx, I - k a dl/dT]], a: the taut tendons */
+        for (j = 0; j < nx; ++j)
+            for (i = 0; i < nx; ++i) w->J[i + j * n] = w->Jx[i + j * nx];
+        for (k = 0; k < T; ++k)
+            for (i = 0; i < nx; ++i) w->J[i + (nx + k) * n] = w->J_tau[i + k * nx];
+        for (k = 0; k < T; ++k) {
+            double a = w->lengths[k] - P->free_lengths[k] > 0.0 ? P->stiffness : 0.0;
+            for (j = 0; j < nx; ++j) w->J[nx + k + j * n] = -a * w->dl_dx[k + j * T];
+            for (j = 0; j < T; ++j) w->J[nx + k + (nx + j) * n] = (k == j ? 1.0 : 0.0) - a * w->dl_dtau[k + j * T];
+        }
+    }
+    for (k = 0; k < n; ++k) { /* LU with partial pivoting, column-major */
+        int p = k;
+        double big = fabs(w->J[k + k * n]);
+        for (i = k + 1; i < n; ++i)
+            if (fabs(w->J[i + k * n]) > big) {
+                big = fabs(w->J[i + k * n]);
+                p = i;
+            }
+        if (!(big > 0.0)) return PCC_ST_EVAL_FAILED; /* singular or NaN */
+        w->piv[k] = p;
+        if (p != k)
+            for (j = 0; j < n; ++j) {
+                double t = w->J[k + j * n];
+                w->J[k + j * n] = w->J[p + j * n];
+                w->J[p + j * n] = t;
+            }
+        for (i = k + 1; i < n; ++i) w->J[i + k * n] /= w->J[k + k * n];
+        for (j = k + 1; j < n; ++j) {
+            double a = w->J[k + j * n];
+            if (a != 0.0)
+                for (i = k + 1; i < n; ++i) w->J[i + j * n] -= w->J[i + k * n] * a;
+        }
+    }
+    w->lu_method = P->method + 2 * P->stretch;
+    return PCC_ST_OK;
+}
+
+/* dx = -J^-1 r from the factors */
+static void lu_step(int n, pcc_statics_work *w) {
+    int i, k;
+    for (i = 0; i < n; ++i) w->dx[i] = -w->r[i];
+    for (k = 0; k < n; ++k) { /* every row swap first: the factors' rows are in their final order */
+        int p = w->piv[k];
+        if (p != k) {
+            double t = w->dx[k];
+            w->dx[k] = w->dx[p];
+            w->dx[p] = t;
+        }
+    }
+    for (k = 0; k < n; ++k)
+        for (i = k + 1; i < n; ++i) w->dx[i] -= w->J[i + k * n] * w->dx[k];
+    for (k = n - 1; k >= 0; --k) {
+        w->dx[k] /= w->J[k + k * n];
+        for (i = 0; i < k; ++i) w->dx[i] -= w->J[i + k * n] * w->dx[k];
+    }
+}
+
+/* Newton from z (backtracking on |F|); the largest |F| at the final z into *norm_out */
+static int newton(const problem *P, double *z, const pcc_statics_settings *s, pcc_statics_work *w,
+                  pcc_statics_info *info, double *norm_out) {
+    int n = P->n, it = 0, i, fresh = 0, key = P->method + 2 * P->stretch;
+    double norm, norm_r;
+    if (!s->reuse_jacobian || w->lu_method != key) w->lu_method = -1;
+    if (residual(P, z, w->r, w)) return PCC_ST_EVAL_FAILED;
+    norm = max_abs(w->r, n);
+    while (norm > s->tol && it < s->max_iter && norm == norm) {
+        double step = 1.0, n_trial;
+        int accepted = 0;
+        if (w->lu_method != key) {
+            if (factorise(P, z, w)) break;
+            info->jacobians++;
+            fresh = 1;
+        }
+        lu_step(n, w);
+        norm_r = norm2(w->r, n);
+        for (;;) { /* backtracking on the residual's norm */
+            for (i = 0; i < n; ++i) w->trial[i] = z[i] + step * w->dx[i];
+            if (residual(P, w->trial, w->r_trial, w)) return PCC_ST_EVAL_FAILED;
+            n_trial = norm2(w->r_trial, n);
+            if (n_trial < norm_r) {
+                accepted = 1;
+                break;
+            }
+            step /= 2;
+            if (!(step > MIN_STEP)) break;
+        }
+        if (!fresh && (!accepted || n_trial > CHORD_CONTRACTION * norm_r)) {
+            w->lu_method = -1; /* a stale factorisation that does not contract: refactor here */
+            continue;
+        }
+        memcpy(z, w->trial, sizeof(double) * (size_t)n);
+        memcpy(w->r, w->r_trial, sizeof(double) * (size_t)n);
+        norm = max_abs(w->r, n);
+        ++it;
+        fresh = 0;
+        if (!s->reuse_jacobian) w->lu_method = -1;
+    }
+    info->iterations += it;
+    *norm_out = norm;
+    return PCC_ST_OK;
+}
+
+static int check_settings(const pcc_statics_settings *settings, pcc_statics_settings *s) {
+    *s = *settings;
+    if (s->max_iter < 0 || !(s->tol > 0.0) || !(s->tol < 1.0)) return PCC_ST_INVALID_ARGUMENT;
+    if (s->max_iter > PCC_ST_MAX_ITER_LIMIT) s->max_iter = PCC_ST_MAX_ITER_LIMIT;
+    return PCC_ST_OK;
+}
+
+/* Newton from z, then (when that fails and z was not straight) from straight; the better kept */
+static int solve(const problem *P, double *z, const double *straight_tau, const pcc_statics_settings *s,
+                 pcc_statics_work *work, pcc_statics_info *info) {
+    int i, straight = 1, rc;
+    double norm = INFINITY, norm2_ = INFINITY;
+    for (i = 0; i < P->nx; ++i)
+        if (z[i] != ((i % 6 == 2) ? 1.0 : 0.0)) straight = 0;
+    rc = newton(P, z, s, work, info, &norm);
+    if (rc == PCC_ST_OK && !(norm <= s->tol) && !straight) { /* a warm start far from the answer */
+        memcpy(work->best, z, sizeof(double) * (size_t)P->n);
+        pcc_statics_straight(P->method, z);
+        if (P->stretch) memcpy(z + P->nx, straight_tau, sizeof(double) * PCC_ST_N_TENDONS);
+        rc = newton(P, z, s, work, info, &norm2_);
+        if (rc == PCC_ST_OK && !(norm2_ <= s->tol) && !(norm2_ < norm))
+            memcpy(z, work->best, sizeof(double) * (size_t)P->n);
+        else
+            norm = norm2_;
+    }
+    if (rc != PCC_ST_OK) {
+        info->status = rc;
+        return rc;
+    }
+    info->residual = norm;
+    info->status = norm <= s->tol ? PCC_ST_OK : PCC_ST_NOT_CONVERGED;
+    return info->status;
+}
+
+static int begin(pcc_statics_info *info) {
+    if (!info) return PCC_ST_INVALID_ARGUMENT;
+    info->status = PCC_ST_INVALID_ARGUMENT;
+    info->iterations = info->jacobians = 0;
+    info->residual = INFINITY;
+    return PCC_ST_OK;
+}
+
+int pcc_statics_solve(int method, const double *tensions, const double *tip_force, const double *tip_moment,
+                      double *x, const pcc_statics_settings *settings, pcc_statics_work *work,
+                      pcc_statics_info *info) {
+    pcc_statics_settings s;
+    problem P;
+    int n = pcc_statics_n_unknowns(method), i;
+    if (begin(info)) return PCC_ST_INVALID_ARGUMENT;
+    if (!n || !tensions || !tip_force || !tip_moment || !x || !settings || !work) return PCC_ST_INVALID_ARGUMENT;
+    if (check_settings(settings, &s)) return PCC_ST_INVALID_ARGUMENT;
+    info->status = PCC_ST_INVALID_INPUT;
+    if (!finite_all(tensions, PCC_ST_N_TENDONS, INPUT_LIMIT) || !finite_all(tip_force, 3, INPUT_LIMIT) ||
+        !finite_all(tip_moment, 3, INPUT_LIMIT) || !finite_all(x, n, INPUT_LIMIT))
+        return PCC_ST_INVALID_INPUT;
+    for (i = 0; i < PCC_ST_N_TENDONS; ++i)
+        if (tensions[i] < 0.0) return PCC_ST_INVALID_INPUT;
+    P.method = method;
+    P.stretch = 0;
+    P.nx = P.n = n;
+    P.tau = tensions;
+    P.free_lengths = NULL;
+    P.stiffness = 0.0;
+    P.ft = tip_force;
+    P.lt = tip_moment;
+    return solve(&P, x, NULL, &s, work, info);
+}
+
+int pcc_statics_solve_stretch(int method, const double *free_lengths, double stiffness, const double *tip_force,
+                              const double *tip_moment, double *x, double *tensions,
+                              const pcc_statics_settings *settings, pcc_statics_work *work, pcc_statics_info *info) {
+    pcc_statics_settings s;
+    problem P;
+    static const double slack_tau[PCC_ST_N_TENDONS] = {0.0};
+    int nx = pcc_statics_n_unknowns(method), T = PCC_ST_N_TENDONS, rc;
+    if (begin(info)) return PCC_ST_INVALID_ARGUMENT;
+    if (!nx || !free_lengths || !tip_force || !tip_moment || !x || !tensions || !settings || !work)
+        return PCC_ST_INVALID_ARGUMENT;
+    if (check_settings(settings, &s)) return PCC_ST_INVALID_ARGUMENT;
+    info->status = PCC_ST_INVALID_INPUT;
+    if (!finite_all(free_lengths, T, INPUT_LIMIT) || !(stiffness > 0.0 && stiffness <= INPUT_LIMIT) ||
+        !finite_all(tip_force, 3, INPUT_LIMIT) || !finite_all(tip_moment, 3, INPUT_LIMIT) ||
+        !finite_all(x, nx, INPUT_LIMIT) || !finite_all(tensions, T, INPUT_LIMIT))
+        return PCC_ST_INVALID_INPUT;
+    P.method = method;
+    P.stretch = 1;
+    P.nx = nx;
+    P.n = nx + T;
+    P.tau = NULL;
+    P.free_lengths = free_lengths;
+    P.stiffness = stiffness;
+    P.ft = tip_force;
+    P.lt = tip_moment;
+    memcpy(work->z, x, sizeof(double) * (size_t)nx);
+    memcpy(work->z + nx, tensions, sizeof(double) * (size_t)T);
+    rc = solve(&P, work->z, slack_tau, &s, work, info);
+    if (rc >= 0) {
+        memcpy(x, work->z, sizeof(double) * (size_t)nx);
+        memcpy(tensions, work->z + nx, sizeof(double) * (size_t)T);
+    }
+    return rc;
+}
+
+int pcc_statics_frames(int method, const double *x, const double *tensions, double *positions, double *rotations,
+                       pcc_statics_work *work) {
+    double *outs[2];
+    static const double zero3[3] = {0.0, 0.0, 0.0};
+    if (!pcc_statics_n_unknowns(method) || !x || !tensions || !positions || !rotations || !work)
+        return PCC_ST_INVALID_ARGUMENT;
+    outs[0] = positions;
+    outs[1] = rotations;
+    return eval(FRAMES[method], x, tensions, zero3, zero3, outs, 2, work) ? PCC_ST_EVAL_FAILED : PCC_ST_OK;
+}
+
+int pcc_statics_lengths(int method, const double *x, const double *tensions, double *lengths, double *dl_dx,
+                        pcc_statics_work *work) {
+    static const double zero3[3] = {0.0, 0.0, 0.0};
+    int n = pcc_statics_n_unknowns(method);
+    double *outs[6];
+    if (!n || !x || !tensions || !lengths || !work) return PCC_ST_INVALID_ARGUMENT;
+    outs[0] = work->r_trial;
+    outs[1] = work->Jx;
+    outs[2] = work->J_tau;
+    outs[3] = lengths;
+    outs[4] = dl_dx ? dl_dx : work->dl_dx;
+    outs[5] = work->dl_dtau;
+    return eval(STATICS[method], x, tensions, zero3, zero3, outs, 6, work) ? PCC_ST_EVAL_FAILED : PCC_ST_OK;
+}
