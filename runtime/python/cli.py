@@ -621,13 +621,23 @@ def cmd_simulate(args) -> int:
         raise UsageError(f"--duration must be at least one control period ({dt:g} s), got {args.duration}")
     if args.seed < 0:
         raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
+    rate = args.plant_rate
+    divider = round(1.0 / (rate * dt)) if math.isfinite(rate) and rate > 0 else 0
+    if args.plant != "pcc" and not (1 <= divider <= 1000 and math.isclose(divider * rate * dt, 1.0, rel_tol=1e-6)):
+        raise UsageError(f"--plant-rate must divide the control rate ({1 / dt:g} Hz) by a whole number up to 1000, "
+                         f"got {rate:g}")
     _c_library(model)
+    from .rod_plant import Mismatch
+
     try:
         result = simulate(model, args.scenario, args.controller, args.speed, imu_mode=args.imu, seed=args.seed,
                           progress=not args.json and sys.stderr.isatty(), duration=args.duration,
-                          record=bool(args.record))
+                          record=bool(args.record), plant=args.plant,
+                          mismatch=Mismatch() if args.mismatch else None, plant_divider=max(divider, 1))
     except SimulationError as exc:
         raise UsageError(str(exc)) from None
+    except BuildError as exc:
+        raise UsageError(f"the C statics could not be built: {exc}") from None
     metrics = result.metrics()
     if args.plot:
         plot(result, args.plot)
@@ -643,12 +653,15 @@ def cmd_simulate(args) -> int:
     if args.json:
         print(_dumps(metrics))
         return 0
-    print(f"{args.scenario} with the {args.controller} controller ({model.name}, {metrics['duration_s']:.2f} s scored)")
+    plant = args.plant + (" plant with mismatch" if args.mismatch else " plant")
+    print(f"{args.scenario} with the {args.controller} controller on the {plant} ({model.name}, "
+          f"{metrics['duration_s']:.2f} s scored)")
     for key in ("rms_tip_error", "max_tip_error", "fk_rms_tip_error"):
         print(f"  {key:22s} {metrics[key] * 1e3:10.3f} mm")
     settle = metrics["settling_time"]
     print(f"  {'settling_time':22s} {'never' if settle is None else f'{settle:.3f} s':>13s}")
-    for key in ("limit_violations", "ik_failures", "fk_failures", "slack_tendon_steps", "qp_fallbacks"):
+    for key in ("limit_violations", "ik_failures", "fk_failures", "slack_tendon_steps", "qp_fallbacks", "plant_solves",
+                "plant_solve_failures"):
         if key in metrics:
             print(f"  {key:22s} {metrics[key]:10d}")
     if args.plot:
@@ -839,6 +852,16 @@ def build_parser() -> argparse.ArgumentParser:
                      help="IMU attitude output, or raw accelerometer + gyroscope through a complementary filter")
     sim.add_argument("--duration", type=float, metavar="S", help="score only the first S seconds of the path")
     sim.add_argument("--seed", type=int, default=0, help="noise seed")
+    sim.add_argument("--plant", choices=("pcc", "disks", "cosserat"), default="pcc",
+                     help="the simulated robot: pcc (the controllers' own model), or a Cosserat rod: disks "
+                          "(tdcr-modeling's subsegment model) or cosserat (continuous routing); rod plants need a "
+                          "[mechanics] table")
+    sim.add_argument("--plant-rate", type=float, default=100.0, metavar="HZ",
+                     help="rod plants: statics solves per second, the shape interpolated between them (default 100)")
+    sim.add_argument("--mismatch", action="store_true",
+                     help="rod plants: perturb the plant's section lengths (2 %%), pitch radii (5 %%), tendon angles "
+                          "(2 deg), IMU mounting (1 deg), tendon stiffness (10 %%) and slack (25 %%), and add a 20 g "
+                          "payload; the controllers keep the model file")
     sim.add_argument("--plot", metavar="FILE.png", help="write the desired and actual paths and the error")
     sim.add_argument("--record", metavar="RUN.mcap",
                      help="record the run as MCAP with ROS 2 messages (Foxglove, ros2 bag play)")

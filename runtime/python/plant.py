@@ -136,27 +136,31 @@ class IMUs:
         R = np.asarray(self.fns.disk_poses(u)[1], float)
         return [R[:, 3 * i : 3 * i + 3] for i in range(self.model.n_sections)]
 
-    def read(self, u) -> tuple[np.ndarray, np.ndarray]:
-        """(roll_pitch[2N], roll_pitch_rate[2N]) for the configuration u."""
+    def read(self, u=None, rotations=None) -> tuple[np.ndarray, np.ndarray]:
+        """(roll_pitch[2N], roll_pitch_rate[2N]) for the PCC configuration u, or for the IMUs' own
+        rotations in the base frame (N, 3, 3) when a plant gives them (the rod plant)."""
         if self.mode == "attitude":
-            rp = np.asarray(self.fns.imu_roll_pitch(u), float).ravel() + self.bias
+            ideal = (np.asarray(self.fns.imu_roll_pitch(u), float).ravel() if rotations is None
+                     else roll_pitch_of_rotations(rotations))
+            rp = ideal + self.bias
             rp = rp + self.rng.normal(0.0, self.p.imu_noise, rp.size) if self.p.imu_noise > 0 else rp
             if self.estimate is not None:  # rate: first-order filtered difference (20 ms)
                 raw = (rp - self.estimate) / self.dt
                 self.rate += min(1.0, self.dt / 0.02) * (raw - self.rate)
             self.estimate = rp
             return rp.copy(), self.rate.copy()
-        return self._read_raw(u)
+        return self._read_raw(u, rotations)
 
-    def _read_raw(self, u):
-        Rs = self._rotations(u)
+    def _read_raw(self, u, rotations=None):
+        Rs = self._rotations(u) if rotations is None else list(rotations)
         n = self.model.n_sections
         if self.prev_R is None:
             self.prev_R = Rs
         out = np.zeros(2 * n)
         rate = np.zeros(2 * n)
         if self.estimate is None:
-            self.estimate = np.asarray(self.fns.imu_roll_pitch(u), float).ravel()
+            self.estimate = (np.asarray(self.fns.imu_roll_pitch(u), float).ravel() if rotations is None
+                             else roll_pitch_of_rotations(rotations))
         for i, (R, Rp) in enumerate(zip(Rs, self.prev_R)):
             # gyroscope: body angular velocity from the rotation over the last period
             dR = Rp.T @ R
@@ -176,3 +180,12 @@ class IMUs:
         self.prev_R = Rs
         self.estimate = out
         return out.copy(), rate
+
+
+def roll_pitch_of_rotations(rotations) -> np.ndarray:
+    """(roll_1, pitch_1, ...) an ideal IMU reads for each rotation (N, 3, 3) in the base frame: the
+    roll and pitch whose eq. (3) third row is the rotation's third row (as imu_roll_pitch)."""
+    g = np.asarray(rotations, float)[:, 2, :]
+    roll = np.arctan2(g[:, 1], g[:, 2])
+    pitch = np.arctan2(-g[:, 0], np.hypot(g[:, 1], g[:, 2]))
+    return np.stack([roll, pitch], axis=1).ravel()

@@ -19,6 +19,7 @@ from pcckit.symbolic import RobotModel, model_functions
 from .clib import load
 from .control import CONTROLLERS, PIDCascade, QPController
 from .plant import IMUs, Plant
+from .rod_plant import PLANT_METHODS, Mismatch, RodPlant
 
 SETTLE_TOLERANCE = 2e-3  # m: settled once the tip error stays below this
 APPROACH_TIME = 1.5      # s: from the straight pose to the start of the path, not scored
@@ -157,12 +158,19 @@ class ClosedLoop:
     warm-started from the last desired configuration) -> controller (C) -> plant. ``step(p_d)``
     runs one period; ``simulate`` and the live viewer drive it."""
 
-    def __init__(self, model: RobotModel, controller: str = "qp", imu_mode: str = "attitude", seed: int = 0):
+    def __init__(self, model: RobotModel, controller: str = "qp", imu_mode: str = "attitude", seed: int = 0,
+                 plant: str = "pcc", mismatch=None, plant_divider: int = 10):
         if controller not in CONTROLLERS + ("none",):
             raise SimulationError(f"unknown controller '{controller}' (expected one of: {', '.join(CONTROLLERS)}, none)")
+        if plant not in PLANT_METHODS:
+            raise SimulationError(f"unknown plant '{plant}' (expected one of: {', '.join(PLANT_METHODS)})")
+        if plant == "pcc" and mismatch is not None:
+            raise SimulationError("--mismatch needs a rod plant (--plant disks or cosserat)")
+        if plant != "pcc" and not model.has_mechanics:
+            raise SimulationError(f"--plant {plant} needs a [mechanics] table in the model file ({model.source})")
         self.model, self.controller = model, controller
         self.lib = load(model, "double")
-        self.plant = Plant(model, seed)
+        self.plant = Plant(model, seed) if plant == "pcc" else RodPlant(model, plant, seed, plant_divider, mismatch)
         self.imus = IMUs(model, self.plant.dt, imu_mode, seed + 1)
         self.ctl = None
         if controller == "pid":
@@ -182,7 +190,8 @@ class ClosedLoop:
     def step(self, p_d, R_d=None) -> dict:
         """One period towards the tip target p_d (and rotation R_d, or position only)."""
         lib, plant, dt = self.lib, self.plant, self.dt
-        rp, rate = self.imus.read(plant.state.u)
+        rods = getattr(plant, "imu_rotations", None)
+        rp, rate = self.imus.read(rotations=rods()) if rods else self.imus.read(plant.state.u)
         st, u_c = lib.fk_raw(rp)
         if st < 0:
             self.counters["fk_failures"] += 1
@@ -217,7 +226,8 @@ class ClosedLoop:
 
 def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid", speed: float | None = None,
              imu_mode: str = "attitude", seed: int = 0, progress: bool = False,
-             duration: float | None = None, record: bool = False) -> SimulationResult:
+             duration: float | None = None, record: bool = False, plant: str = "pcc",
+             mismatch: Mismatch | None = None, plant_divider: int = 10) -> SimulationResult:
     """Run one scenario in closed loop; ``duration`` shortens the scored phase. ``record`` keeps
     every period's configurations, IMU readings, encoder lengths and tensions in ``result.log``
     (for pcckit.runtime.record.write_mcap)."""
@@ -236,7 +246,7 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         sc = all_sc[scenario]
     scenario = sc.name
     fns = model_functions(model)
-    loop = ClosedLoop(model, controller, imu_mode, seed)
+    loop = ClosedLoop(model, controller, imu_mode, seed, plant, mismatch, plant_divider)
     plant = loop.plant
     dt = loop.dt
     scored_time = sc.duration if duration is None else min(duration, sc.duration)
@@ -282,6 +292,9 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
     counters, violations = loop.counters, loop.violations
     if controller in ("qp", "osqp"):
         counters["qp_fallbacks"] = int(loop.ctl.state.fallbacks)
+    if isinstance(plant, RodPlant):
+        counters["plant_solves"] = plant.solves["count"]
+        counters["plant_solve_failures"] = plant.solves["failures"]
     loop.close()
     return SimulationResult(scenario, controller, speed if scenario == "circle3d" else None, T, desired, actual,
                             estimated, commands, T >= APPROACH_TIME, violations, counters, log)
