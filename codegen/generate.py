@@ -182,6 +182,7 @@ def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> st
                 "motor_derivative_gain"):
         lines.append(f"#define PCC_CONTROL_{key.upper()} PCC_R({_fmt(getattr(c, key), 'double')})")
     lines.append(f"#define PCC_CONTROL_DT PCC_R({_fmt(model.plant.time_step, 'double')})")
+    lines.append(f"#define PCC_CONTROL_MOTOR_MAX_VELOCITY PCC_R({_fmt(model.plant.motor_max_velocity, 'double')})")
     if qp is not None:
         lines += [
             "/* the velocity-level QP (pcckit.symbolic.control; OSQP workspace in qp_<precision>/) */",

@@ -259,6 +259,29 @@ def test_pid_cascade_signs(model):
     assert np.all(np.sign(cmd[np.abs(J[:, 1]) > 1e-3]) == np.sign(J[np.abs(J[:, 1]) > 1e-3, 1]))
 
 
+def test_pid_integrators_saturate(model):
+    """A bend the motors never follow (stalled: measured velocity 0, attitude unchanged) for 20 s:
+    each integral stays within what the motors can do, and when the error reverses the command
+    follows within a few periods instead of unwinding for seconds."""
+    pid = PIDCascade(model)
+    v_max, I_v, I_w = model.plant.motor_max_velocity, model.control.motor_integral_gain, model.control.rate_integral_gain
+    r_min = min(s.pitch_radius for s in model.sections)
+    u_d = np.zeros(model.n_config)
+    u_d[1] = 0.2
+    zeros, M = np.zeros(model.n_config), model.n_tendons
+    for _ in range(20000):
+        cmd = pid.step(u_d, zeros, zeros, zeros, np.zeros(M))
+    vi, ri = np.ctypeslib.as_array(pid.state.velocity_integral), np.ctypeslib.as_array(pid.state.rate_integral)
+    assert np.all(np.abs(vi) <= v_max / I_v * (1 + 1e-12)) and np.all(np.abs(ri) <= v_max / r_min / I_w * (1 + 1e-12))
+    assert np.abs(cmd).max() > v_max  # saturated all along: unclamped integrals would have wound up
+    j = int(np.argmax(np.abs(cmd)))
+    sign = np.sign(cmd[j])
+    for k in range(1, 2000):
+        if np.sign(pid.step(-u_d, zeros, zeros, zeros, np.zeros(M))[j]) == -sign:
+            break
+    assert k < 50
+
+
 @pytest.mark.parametrize("controller", ["pid", "qp", "osqp"])
 def test_closed_loop_reaches_a_static_target(model, controller):
     fns = model_functions(model)

@@ -573,6 +573,7 @@
 #define PCC_CONTROL_MOTOR_INTEGRAL_GAIN PCC_R(5.0)
 #define PCC_CONTROL_MOTOR_DERIVATIVE_GAIN PCC_R(0.0)
 #define PCC_CONTROL_DT PCC_R(0.001)
+#define PCC_CONTROL_MOTOR_MAX_VELOCITY PCC_R(0.02)
 /* the velocity-level QP (pcckit.symbolic.control; OSQP workspace in qp_<precision>/) */
 #define PCC_QP_N 9
 #define PCC_QP_M 9

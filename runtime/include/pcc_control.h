@@ -28,6 +28,7 @@ typedef struct {
     pcc_real motor_integral_gain;    /* I_v, 1/s */
     pcc_real motor_derivative_gain;  /* D_v, s */
     pcc_real dt;                     /* control period, s */
+    pcc_real v_max;                  /* motor velocity limit, m/s: the integrators saturate at it */
 } pcc_pid_gains;
 
 typedef struct {
@@ -44,7 +45,11 @@ void pcc_pid_reset(pcc_pid_state *st);
 /* One period. attitude[2N] and attitude_rate[2N]: measured roll/pitch of every end disk and
  * their rates; u_current from FK; motor_velocity[M] measured. command[M] receives
  * v_d + K_v v_e + I_v int v_e + D_v dv_e/dt, where v_d = J_l udot_d and udot_d solves
- * (dq/du) udot_d = K_omega Omega_e + I_omega int Omega_e, Omega_e = K_q (q_d - q) - Omega. */
+ * (dq/du) udot_d = K_omega Omega_e + I_omega int Omega_e, Omega_e = K_q (q_d - q) - Omega.
+ * Integrator saturation (anti-windup): each integral is clamped so that its term alone stays within
+ * what the motors can do (I_v |int v_e| <= v_max; I_omega |int Omega_e| <= v_max / r_min, the
+ * attitude rate the fastest tendon of the smallest pitch radius gives), and it is not integrated
+ * further while the command it feeds is beyond v_max in the same direction. */
 int pcc_pid_step(const pcc_pid_gains *g, pcc_pid_state *st, pcc_work *w, const pcc_real *u_desired,
                  const pcc_real *u_current, const pcc_real *attitude, const pcc_real *attitude_rate,
                  const pcc_real *motor_velocity, pcc_real *command);

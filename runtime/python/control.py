@@ -34,7 +34,7 @@ class PIDCascade:
 
         class Gains(ctypes.Structure):
             _fields_ = [(k, real) for k in ("attitude_gain", "rate_gain", "rate_integral_gain", "motor_gain",
-                                             "motor_integral_gain", "motor_derivative_gain", "dt")]
+                                             "motor_integral_gain", "motor_derivative_gain", "dt", "v_max")]
 
         class State(ctypes.Structure):
             _fields_ = [("rate_integral", real * (2 * n)), ("velocity_integral", real * M),

@@ -113,7 +113,8 @@ class Plant:
 class IMUs:
     """Roll and pitch of every end disk as the IMUs report them, and their rates.
 
-    ``mode="attitude"``: the IMUs' own attitude output, with noise and a constant bias per axis.
+    ``mode="attitude"``: the IMUs' own attitude output, with noise and a constant bias per axis, and
+    roll/pitch rates from their gyroscopes (angular velocity with noise and bias).
     ``mode="raw"``: accelerometer (gravity in the disk frame) and gyroscope (disk angular
     velocity, with bias) samples fused by a complementary filter, as the paper's IMUs do.
     """
@@ -140,16 +141,30 @@ class IMUs:
         """(roll_pitch[2N], roll_pitch_rate[2N]) for the PCC configuration u, or for the IMUs' own
         rotations in the base frame (N, 3, 3) when a plant gives them (the rod plant)."""
         if self.mode == "attitude":
+            Rs = self._rotations(u) if rotations is None else list(rotations)
             ideal = (np.asarray(self.fns.imu_roll_pitch(u), float).ravel() if rotations is None
                      else roll_pitch_of_rotations(rotations))
             rp = ideal + self.bias
             rp = rp + self.rng.normal(0.0, self.p.imu_noise, rp.size) if self.p.imu_noise > 0 else rp
-            if self.estimate is not None:  # rate: first-order filtered difference (20 ms)
-                raw = (rp - self.estimate) / self.dt
-                self.rate += min(1.0, self.dt / 0.02) * (raw - self.rate)
+            self.rate = self._gyro_rates(Rs, rp)
             self.estimate = rp
             return rp.copy(), self.rate.copy()
         return self._read_raw(u, rotations)
+
+    def _gyro_rates(self, Rs, rp) -> np.ndarray:
+        """Roll and pitch rates from the gyroscopes (body angular velocity over the last period, with
+        bias and noise), at the attitudes rp; zero at the first reading."""
+        rate = np.zeros(2 * self.model.n_sections)
+        if self.prev_R is not None:
+            for i, (R, Rp) in enumerate(zip(Rs, self.prev_R)):
+                dR = Rp.T @ R
+                w = np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]]) / (2 * self.dt)
+                w = w + self.gyro_bias[i] + self.rng.normal(0.0, self.p.gyro_noise, 3)
+                roll, pitch = rp[2 * i:2 * i + 2]
+                rate[2 * i] = w[0] + np.tan(pitch) * (np.sin(roll) * w[1] + np.cos(roll) * w[2])
+                rate[2 * i + 1] = np.cos(roll) * w[1] - np.sin(roll) * w[2]
+        self.prev_R = Rs
+        return rate
 
     def _read_raw(self, u, rotations=None):
         Rs = self._rotations(u) if rotations is None else list(rotations)

@@ -32,6 +32,16 @@ void pcc_pid_default_gains(pcc_pid_gains *g) {
     g->motor_integral_gain = PCC_CONTROL_MOTOR_INTEGRAL_GAIN;
     g->motor_derivative_gain = PCC_CONTROL_MOTOR_DERIVATIVE_GAIN;
     g->dt = PCC_CONTROL_DT;
+    g->v_max = PCC_CONTROL_MOTOR_MAX_VELOCITY;
+}
+
+static pcc_real clamp(pcc_real x, pcc_real limit) { return x > limit ? limit : (x < -limit ? -limit : x); }
+
+/* the integral after one more step of e, saturated at +-limit and held while out (its command) is
+ * beyond out_limit in the direction e would push it */
+static pcc_real integrate(pcc_real integral, pcc_real e, pcc_real dt, pcc_real limit, pcc_real out, pcc_real out_limit) {
+    if ((out > out_limit && e > PCC_R(0.0)) || (out < -out_limit && e < PCC_R(0.0))) return integral;
+    return clamp(integral + e * dt, limit);
 }
 
 void pcc_pid_reset(pcc_pid_state *st) {
@@ -46,13 +56,18 @@ void pcc_pid_reset(pcc_pid_state *st) {
 int pcc_pid_step(const pcc_pid_gains *g, pcc_pid_state *st, pcc_work *w, const pcc_real *u_desired,
                  const pcc_real *u_current, const pcc_real *attitude, const pcc_real *attitude_rate,
                  const pcc_real *motor_velocity, pcc_real *command) {
+    static const pcc_real pitch_radii[PCC_N_SECTIONS] = PCC_PITCH_RADII;
     pcc_real qd[NQ], Jq[NQ * NU], q_unused[NQ], rate_cmd[NQ], udot[NU], lengths[NM], Jl[NM * NU];
+    pcc_real r_min = pitch_radii[0], rate_limit;
     const pcc_real *in[1];
     pcc_real *out[2];
     int i, j;
     if (!g || !st || !w || !u_desired || !u_current || !attitude || !attitude_rate || !motor_velocity || !command ||
-        !(g->dt > PCC_R(0.0)))
+        !(g->dt > PCC_R(0.0)) || !(g->v_max > PCC_R(0.0)))
         return PCC_ERR_ARGUMENT;
+    for (i = 1; i < PCC_N_SECTIONS; ++i)
+        if (pitch_radii[i] < r_min) r_min = pitch_radii[i];
+    rate_limit = g->v_max / r_min;
     zero(command, NM);
     if (!in_range(u_desired, NU) || !in_range(u_current, NU) || !in_range(attitude, NQ) ||
         !in_range(attitude_rate, NQ) || !in_range(motor_velocity, NM))
@@ -70,7 +85,10 @@ int pcc_pid_step(const pcc_pid_gains *g, pcc_pid_state *st, pcc_work *w, const p
         pcc_real d = qd[i] - attitude[i];
         pcc_real qe = P_ATAN2(P_SIN(d), P_COS(d));
         pcc_real oe = g->attitude_gain * qe - attitude_rate[i];
-        st->rate_integral[i] += oe * g->dt;
+        pcc_real previous = g->rate_gain * oe + g->rate_integral_gain * st->rate_integral[i];
+        if (g->rate_integral_gain > PCC_R(0.0))
+            st->rate_integral[i] = integrate(st->rate_integral[i], oe, g->dt, rate_limit / g->rate_integral_gain,
+                                             previous, rate_limit);
         rate_cmd[i] = g->rate_gain * oe + g->rate_integral_gain * st->rate_integral[i];
     }
     if (damped_solve(Jq, rate_cmd, udot)) return PCC_ERR_EVAL;
@@ -82,7 +100,11 @@ int pcc_pid_step(const pcc_pid_gains *g, pcc_pid_state *st, pcc_work *w, const p
         for (i = 0; i < NU; ++i) vd += Jl[j + i * NM] * udot[i];
         ve = vd - motor_velocity[j];
         dve = st->started ? (ve - st->velocity_error[j]) / g->dt : PCC_R(0.0);
-        st->velocity_integral[j] += ve * g->dt;
+        if (g->motor_integral_gain > PCC_R(0.0)) {
+            pcc_real previous = vd + g->motor_gain * ve + g->motor_integral_gain * st->velocity_integral[j];
+            st->velocity_integral[j] = integrate(st->velocity_integral[j], ve, g->dt,
+                                                 g->v_max / g->motor_integral_gain, previous, g->v_max);
+        }
         st->velocity_error[j] = ve;
         st->v_desired[j] = vd;
         command[j] = vd + g->motor_gain * ve + g->motor_integral_gain * st->velocity_integral[j] +
