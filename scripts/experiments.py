@@ -1,10 +1,14 @@
 #!/usr/bin/env python3
-"""The paper's experiments in simulation: Figs. 6 (FK), 7 (IK), 8 (tracking) and 9 (3D circle).
+"""The paper's experiments in simulation: Figs. 6 (FK), 7 (IK), 8 (tracking) and 9 (3D circle),
+and every tracking scenario on three plants (the PCC model, the disks rod, the disks rod with a
+model mismatch and a 20 g payload).
 
 Writes one PNG per experiment and one JSON file of metrics per figure into --out, and the
-results table docs/experiments.md (paper figure, paper number, our PID, our OSQP).
+results table docs/experiments.md (paper figure, paper number, our PID, our QP).
 
-    python scripts/experiments.py [--figs 6 7 8 9] [--out docs/experiments] [--quick]
+    python scripts/experiments.py [--figs 6 7 8 9 10] [--out docs/experiments] [--quick]
+
+"10" is the plants table (not a figure of the paper).
 
 --quick shortens every run (for smoke tests); the committed results are from a full run.
 """
@@ -37,6 +41,19 @@ STEP_SIZES = (0.0015, 0.0115, 0.0515, 0.1015)
 CIRCLE_AMPLITUDES = (0.698, 1.047, 1.396)
 FK_RATE = 1000.0          # Hz: FK runs once per control period
 FK_PAPER_ITERATIONS = 50  # Algorithm 1 iterations per period, warm-started
+#: Algorithms 1 and 2 start here, not at alpha = 0 (a stationary point of their parametrisation):
+#: every section bent by START_BEND rad towards a random direction, as noise leaves real hardware
+START_BEND = 0.01
+CONTROLLERS = ("pid", "qp")
+
+
+def generic_start(model, seed: int):
+    """(alpha, beta) pairs (flattened) of the generic start: START_BEND towards random directions."""
+    rng = np.random.default_rng(seed)
+    xi = np.zeros(model.n_config)
+    xi[0::2] = START_BEND
+    xi[1::2] = rng.uniform(-math.pi, math.pi, model.n_sections)
+    return xi
 
 
 def attitude_error(fns, u, target):
@@ -56,10 +73,11 @@ def fig6(model, out: Path, quick: bool) -> dict:
     # (a) an arbitrary attitude set, from the straight configuration
     u_true = to_bending(np.column_stack([[0.5, 0.7, 0.4], [0.3, 2.0, -1.2]]))
     target = np.asarray(fns.imu_roll_pitch(u_true), float).ravel()
-    errs, u = [], None
+    u0 = to_bending(generic_start(model, 6).reshape(-1, 2))
+    errs, u = [], u0
     n_iter = 200 if quick else 3000
     for k in range(n_iter):
-        sol = solve_fk(model, target.reshape(-1, 2), "paper-gd", tol=0.0, max_iter=1, start=u)
+        sol = solve_fk(model, target.reshape(-1, 2), "paper-gd", tol=1e-300, max_iter=1, start=u)
         u = sol.u
         errs.append(attitude_error(fns, u, target))
     errs = np.array(errs)
@@ -82,9 +100,9 @@ def fig6(model, out: Path, quick: bool) -> dict:
 
     def track(name, attitudes, ax, title):
         T = attitudes.shape[0]
-        e_paper, e_ours, u = np.zeros(T), np.zeros(T), None
+        e_paper, e_ours, u = np.zeros(T), np.zeros(T), u0
         for k in range(T):
-            sol = solve_fk(model, attitudes[k].reshape(-1, 2), "paper-gd", tol=0.0, max_iter=FK_PAPER_ITERATIONS,
+            sol = solve_fk(model, attitudes[k].reshape(-1, 2), "paper-gd", tol=1e-300, max_iter=FK_PAPER_ITERATIONS,
                            start=u)
             u = sol.u
             e_paper[k] = attitude_error(fns, u, attitudes[k])
@@ -159,8 +177,7 @@ def fig7(model, out: Path, quick: bool) -> dict:
     }
     results = {}
     fig, axes = plt.subplots(2, 3, figsize=(14, 7), sharex=True)
-    xi0 = np.zeros(model.n_config)
-    xi0[0::2] = 1e-6  # the paper's parametrisation is singular exactly at alpha = 0
+    xi0 = generic_start(model, 7)
     for col, (name, u_t) in enumerate(cases.items()):
         p, R = (np.asarray(x, float) for x in fns.tip_pose(u_t))
         p = p.ravel()
@@ -243,7 +260,7 @@ def fig8(model, out: Path, quick: bool) -> dict:
     results = {}
     sc = scenarios()
     for name in ("triangle", "rectangle", "hku", "irregular-block", "double-triangle", "circle"):
-        runs = [simulate(model, name, c, duration=2.0 if quick else None) for c in ("pid", "osqp")]
+        runs = [simulate(model, name, c, duration=2.0 if quick else None) for c in CONTROLLERS]
         results[name] = {r.controller: r.metrics() for r in runs}
         _tracking_plot(runs, out / f"fig8_{name}.png", sc[name].description)
         print(f"  fig 8 {name}: " + ", ".join(f"{c} RMS {m['rms_tip_error'] * 1e3:.2f} mm"
@@ -254,13 +271,82 @@ def fig8(model, out: Path, quick: bool) -> dict:
 def fig9(model, out: Path, quick: bool) -> dict:
     results = {}
     for w in (0.52, 1.30, 2.61):
-        runs = [simulate(model, "circle3d", c, speed=w, duration=2.0 if quick else None) for c in ("pid", "osqp")]
+        runs = [simulate(model, "circle3d", c, speed=w, duration=2.0 if quick else None) for c in CONTROLLERS]
         results[f"{w:.2f}"] = {r.controller: r.metrics() for r in runs}
         _tracking_plot(runs, out / f"fig9_circle3d_{w:.2f}.png", scenarios(w)["circle3d"].description)
         print(f"  fig 9 {w} rad/s: " + ", ".join(f"{c} RMS {m['rms_tip_error'] * 1e3:.2f} mm, "
                                                  f"{m['limit_violations']} violations"
                                                  for c, m in results[f'{w:.2f}'].items()), flush=True)
     return results
+
+
+# ---- every scenario on three plants --------------------------------------------------------------
+
+PLANTS = (("pcc", "pcc", None), ("disks", "disks", None), ("disks + mismatch", "disks", "mismatch"))
+
+
+def fig10(model, out: Path, quick: bool) -> dict:
+    from pcckit.runtime.rod_plant import Mismatch
+
+    results = {}
+    names = ("triangle", "rectangle", "hku", "irregular-block", "double-triangle", "circle", "circle3d")
+    for name in names:
+        results[name] = {}
+        for label, plant, mm in PLANTS:
+            for c in CONTROLLERS:
+                r = simulate(model, name, c, duration=2.0 if quick else None, plant=plant,
+                             mismatch=Mismatch() if mm else None)
+                results[name][f"{label} / {c}"] = r.metrics()
+            print(f"  plants {name} {label}: " + ", ".join(
+                f"{c} RMS {results[name][f'{label} / {c}']['rms_tip_error'] * 1e3:.2f} mm" for c in CONTROLLERS),
+                flush=True)
+    shape_plot(model, out / "fig10_shapes.png", quick)
+    return results
+
+
+def shape_plot(model, path: Path, quick: bool) -> None:
+    """The true shape of the disks plant with mismatch and payload against the PCC shape the
+    controllers estimate from its IMUs (closed-form FK), at instants of the circle3d run."""
+    from pcckit.runtime.rod_plant import Mismatch
+    from pcckit.runtime.shape import ShapeGeometry
+    from pcckit.runtime.simulate import APPROACH_TIME, ClosedLoop
+
+    loop = ClosedLoop(model, "qp", plant="disks", mismatch=Mismatch())
+    geom = ShapeGeometry(model)
+    sc = scenarios()["circle3d"]
+    p_home = loop.plant.tip_position()
+    times = (APPROACH_TIME, APPROACH_TIME + 1.5, APPROACH_TIME + 3.0) if not quick else (0.5, 1.0, 1.5)
+    snaps, k = [], 0
+    while len(snaps) < len(times):
+        t = k * loop.dt
+        if t < APPROACH_TIME:
+            s_ = min(t / (APPROACH_TIME - 0.5), 1.0)
+            p_d = p_home + s_ * s_ * (3 - 2 * s_) * (sc.path(0.0) - p_home)
+        else:
+            p_d = sc.path(t - APPROACH_TIME)
+        loop.step(p_d)
+        k += 1
+        if t >= times[len(snaps)]:
+            P, _ = loop.plant.frames()
+            _, _, _, bb, _ = geom(loop.u_c)
+            snaps.append((t, np.vstack([np.zeros(3), P]), np.vstack([bb[:, 0], bb[-1:, 1]]), p_d))
+    loop.close()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5))
+    for ax, (i, j, lab) in zip(axes, ((0, 2, ("x (m)", "z (m)")), (1, 2, ("y (m)", "z (m)")))):
+        for n, (t, disks, pcc, p_d) in enumerate(snaps):
+            ax.plot(disks[:, i], disks[:, j], "o-", color=f"C{n}", ms=3, lw=1, label=f"true rod, t = {t:.1f} s")
+            ax.plot(pcc[:, i], pcc[:, j], "--", color=f"C{n}", lw=1.5, label=f"PCC estimate (FK), t = {t:.1f} s")
+            ax.plot(p_d[i], p_d[j], "x", color=f"C{n}", ms=8)
+        ax.set_xlabel(lab[0])
+        ax.set_ylabel(lab[1])
+        ax.invert_yaxis()  # the robot hangs: z points down
+        ax.set_aspect("equal", adjustable="datalim")
+    axes[0].legend(fontsize=7)
+    fig.suptitle("disks plant with mismatch and a 20 g payload (circle3d, QP): true shape vs PCC estimate; x: target",
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 # ---- the results table ------------------------------------------------------------------------
@@ -282,7 +368,7 @@ def write_table(all_results: dict, path: Path) -> None:
         "the acceleration limit.",
         "",
     ]
-    f6, f7, f8, f9 = (all_results.get(k) for k in ("fig6", "fig7", "fig8", "fig9"))
+    f6, f7, f8, f9, f10 = (all_results.get(k) for k in ("fig6", "fig7", "fig8", "fig9", "fig10"))
     if f6:
         a = f6["arbitrary"]
         lines += [
@@ -317,10 +403,10 @@ def write_table(all_results: dict, path: Path) -> None:
         lines += [f"| (c) four poses from the vertical | <= 0.15 at 0.25 s | worst {worst:.3f} after 250 it. | "
                   f"{max(v['ours_lm_iterations'] for v in fp.values())} iterations at most |", ""]
     def tracking(title, first_col, rows):
-        out = [title, "", f"| {first_col} | paper (hardware) | our PID cascade | our OSQP controller |", "|---|---|---|---|"]
+        out = [title, "", f"| {first_col} | paper (hardware) | our PID cascade | our QP controller |", "|---|---|---|---|"]
         for label, paper, m in rows:
             cells = [f"{_mm(m[c]['rms_tip_error'])} / {_mm(m[c]['max_tip_error'])}, {m[c]['limit_violations']}, "
-                     f"{m[c]['slack_tendon_steps']}" for c in ("pid", "osqp")]
+                     f"{m[c]['slack_tendon_steps']}" for c in CONTROLLERS]
             out.append(f"| {label} | {paper} | {cells[0]} | {cells[1]} |")
         return out + [""]
 
@@ -328,28 +414,56 @@ def write_table(all_results: dict, path: Path) -> None:
         lines += tracking("## Fig. 8: trajectory tracking (RMS / max tip error, limit violations, slack tendon-periods)",
                           "trajectory", [(name, "< 20 mm", m) for name, m in f8.items()])
     if f9:
-        paper = {"0.52": "25 mm", "1.30": "276 mm", "2.61": "340 mm"}
+        paper = {"0.52": "0.025 (2.5 mm)", "1.30": "0.276 (27.6 mm)", "2.61": "0.34 (34 mm)"}
         lines += tracking("## Fig. 9: 3D circle, read in decimetres: radius 27 mm at 0.33 m height (RMS / max tip "
-                          "error, limit violations, slack tendon-periods)", "speed",
+                          "error, limit violations, slack tendon-periods); the paper's errors in the trajectory's "
+                          "own unit (dm), in mm in brackets", "speed",
                           [(f"{w} rad/s", paper[w], m) for w, m in f9.items()])
+    if f10:
+        lines += ["## Every scenario on three plants (RMS / max tip error, limit violations, slack tendon-periods)",
+                  "",
+                  "Plants: `pcc` is the controllers' own PCC model (as above); `disks` is the Cosserat rod between",
+                  "disks (tdcr-modeling's subsegment model) hanging under gravity, with tendons as springs, solved at",
+                  "100 Hz; `disks + mismatch` also perturbs the plant's section lengths (2 %), pitch radii (5 %),",
+                  "tendon angles (2 deg), IMU mounting (1 deg), tendon stiffness (10 %) and slack (25 %) and adds a",
+                  "20 g tip payload (`pcckit simulate --plant disks --mismatch`). The controllers keep the model",
+                  "file in every case.",
+                  "",
+                  "| scenario | " + " | ".join(f"{lab} / {c}" for lab, _, _ in PLANTS for c in CONTROLLERS) + " |",
+                  "|---|" + "---|" * (len(PLANTS) * len(CONTROLLERS))]
+        for name, runs in f10.items():
+            cells = []
+            for lab, _, _ in PLANTS:
+                for c in CONTROLLERS:
+                    m = runs[f"{lab} / {c}"]
+                    cells.append(f"{_mm(m['rms_tip_error'])} / {_mm(m['max_tip_error'])}, {m['limit_violations']}, "
+                                 f"{m['slack_tendon_steps']}")
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines += ["", "![true shape against the PCC estimate](experiments/fig10_shapes.png)", ""]
     lines += [
         "## Notes",
         "",
-        "- Fig. 6: Algorithm 1 works in the paper's (alpha, beta). From the exactly straight pose a bend",
-        "  about an axis orthogonal to the initial beta is a saddle of that parametrisation, which is why",
-        "  it hardly starts the pitch-only swing of (b) and needs thousands of iterations for (a). The",
-        "  closed-form FK is exact to rounding every period, whatever the attitudes.",
+        f"- Starts: Algorithms 1 and 2 start from every section bent by {START_BEND} rad towards a random",
+        "  direction (seeded), as IMU noise leaves real hardware, not from alpha = 0: there a pitch-only",
+        "  reading gives J^T r = 0 in the paper's (alpha, beta), a stationary point it never leaves. The",
+        "  closed-form FK needs no start and is exact to rounding every period, whatever the attitudes.",
         "- Fig. 7: lengths in metres. The position part of eq. (10) is then small beside the rotation",
         "  part, so gradient descent corrects the orientation first and the position slowly; the paper",
-        "  gives no units for its simulation. Error rate = error / initial error. Poses 2 and 4 of (c)",
-        "  lie orthogonal to the initial beta and start at the saddle.",
-        "- PID limit violations: IMU noise reaches the motor commands through the attitude-rate",
-        "  feedback, and command changes beyond a_max dt = 0.5 mm/s per period count as violations (the",
+        "  gives no units for its simulation. Error rate = error / initial error.",
+        "- Fig. 9: the trajectory [0.27 sin wt, 0.27 cos wt, 3.3 + 0.02 sin wt] only fits the robot in",
+        "  decimetres, so the paper's errors (0.025, 0.276, 0.34, printed as metres) are read in the same",
+        "  unit: 2.5, 27.6 and 34 mm.",
+        "- The PID cascade runs as its authors would: its integrators saturate at what the motors can do",
+        "  (and hold while the command is saturated), and its rate feedback is the IMUs' gyroscopes",
+        "  (noise 5 mrad/s, bias up to 10 mrad/s). Limit violations remain: attitude noise times K_q",
+        "  reaches the commands, and command changes beyond a_max dt = 0.5 mm/s per period count (the",
         "  simulated drivers clip them). The cascade does not regulate tendon pretension: with the 5 N",
         "  pretension, bending moments let tendons go slack (`slack_tendon_steps` in the JSON); the QP",
         "  raises each section's common-mode tension until its loosest tendon is at the pretension.",
-        "- The remaining OSQP error (0.4 mm) is mostly the IMU bias: FK from biased attitudes puts the",
-        "  estimated tip about that far from the true one (`fk_rms_tip_error`).",
+        "- The remaining QP error on the PCC plant (0.4 mm) is mostly the IMU bias: FK from biased",
+        "  attitudes puts the estimated tip about that far from the true one (`fk_rms_tip_error`). On the",
+        "  rod plants the error is what PCC cannot describe (gravity sag, non-constant curvature, the",
+        "  mismatch): the controllers track the FK estimate, which is that far from the true tip.",
         "",
     ]
     path.write_text("\n".join(lines))
@@ -357,7 +471,7 @@ def write_table(all_results: dict, path: Path) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--figs", nargs="+", type=int, default=[6, 7, 8, 9], choices=[6, 7, 8, 9])
+    ap.add_argument("--figs", nargs="+", type=int, default=[6, 7, 8, 9, 10], choices=[6, 7, 8, 9, 10])
     ap.add_argument("--out", default=str(ROOT / "docs" / "experiments"))
     ap.add_argument("--table", default=str(ROOT / "docs" / "experiments.md"))
     ap.add_argument("--quick", action="store_true", help="short runs (smoke test)")
@@ -366,14 +480,14 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     model = load_model()
     results = {}
-    for k in ("fig6", "fig7", "fig8", "fig9"):
+    for k in ("fig6", "fig7", "fig8", "fig9", "fig10"):
         f = out / f"{k}.json"
         if f.exists():
             results[k] = json.loads(f.read_text())
     for fig in args.figs:
         t0 = time.perf_counter()
         print(f"Fig. {fig} ...", flush=True)
-        res = {6: fig6, 7: fig7, 8: fig8, 9: fig9}[fig](model, out, args.quick)
+        res = {6: fig6, 7: fig7, 8: fig8, 9: fig9, 10: fig10}[fig](model, out, args.quick)
         results[f"fig{fig}"] = res
         (out / f"fig{fig}.json").write_text(json.dumps(res, indent=1) + "\n")
         print(f"Fig. {fig} done in {time.perf_counter() - t0:.0f} s", flush=True)

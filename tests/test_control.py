@@ -340,9 +340,9 @@ def test_experiments_script_runs(tmp_path):
                           cwd=str(__import__("pathlib").Path(__file__).resolve().parents[1]), timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     fig9 = json.loads((tmp_path / "fig9.json").read_text())
-    assert set(fig9) == {"0.52", "1.30", "2.61"} and fig9["0.52"]["osqp"]["limit_violations"] == 0
+    assert set(fig9) == {"0.52", "1.30", "2.61"} and fig9["0.52"]["qp"]["limit_violations"] == 0
     assert (tmp_path / "fig7_ik.png").stat().st_size > 10000
-    assert "| 0.52 rad/s | 25 mm |" in (tmp_path / "table.md").read_text()
+    assert "| 0.52 rad/s | 0.025 (2.5 mm) |" in (tmp_path / "table.md").read_text()
 
 
 def test_controllers_reject_bad_input(model):

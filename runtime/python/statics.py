@@ -24,6 +24,9 @@ from .geometry import rotations_to_quaternions
 
 
 
+CONTINUATION_STEPS = 4  # as pcc_statics.c
+
+
 @dataclass
 class StaticsResult:
     converged: bool
@@ -93,6 +96,14 @@ def solve_statics(model: RobotModel, tensions, tip_force=(0.0, 0.0, 0.0), tip_mo
         it += it2
         if norm2 <= tol or norm2 < norm:
             x, norm = x2, norm2
+    if norm > tol:  # last resort: the loads in quarters from straight, each solve warm (as the C)
+        xk, nk = S.strain_start.copy(), np.inf
+        for k in range(1, CONTINUATION_STEPS + 1):
+            s = k / CONTINUATION_STEPS
+            xk, itk, nk = _newton(S, xk, [s * t for t in tensions], s * f, s * l, tol, max_iter)
+            it += itk
+        if nk <= tol or nk < norm:
+            x, norm = xk, nk
     return _result(model, S, method, x, tensions, f, l, norm, tol, it)
 
 

@@ -11,6 +11,7 @@
 #define MIN_STEP 1e-6        /* backtracking stops halving here (as pcckit.runtime.statics._newton) */
 #define CHORD_CONTRACTION 0.5 /* a reused factorisation must at least halve the residual norm */
 #define INPUT_LIMIT 1e6
+#define CONTINUATION_STEPS 4  /* last resort: the loads in quarters from straight, each solve warm */
 
 typedef int (*casadi_fn)(const double **arg, double **res, int *iw, double *w, int mem);
 
@@ -240,6 +241,29 @@ static int solve(const problem *P, double *z, const double *straight_tau, const 
             memcpy(z, work->best, sizeof(double) * (size_t)P->n);
         else
             norm = norm2_;
+    }
+    if (rc == PCC_ST_OK && !(norm <= s->tol) && !P->stretch) { /* load continuation from straight */
+        problem Q = *P;
+        double tau[PCC_ST_N_TENDONS], ft[3], lt[3], nk = INFINITY;
+        int k, j;
+        memcpy(work->best, z, sizeof(double) * (size_t)P->n);
+        pcc_statics_straight(P->method, z);
+        Q.tau = tau;
+        Q.ft = ft;
+        Q.lt = lt;
+        for (k = 1; k <= CONTINUATION_STEPS && rc == PCC_ST_OK; ++k) {
+            double f = (double)k / CONTINUATION_STEPS;
+            for (j = 0; j < PCC_ST_N_TENDONS; ++j) tau[j] = f * P->tau[j];
+            for (j = 0; j < 3; ++j) {
+                ft[j] = f * P->ft[j];
+                lt[j] = f * P->lt[j];
+            }
+            rc = newton(&Q, z, s, work, info, &nk);
+        }
+        if (rc == PCC_ST_OK && (nk <= s->tol || nk < norm))
+            norm = nk;
+        else
+            memcpy(z, work->best, sizeof(double) * (size_t)P->n);
     }
     if (rc != PCC_ST_OK) {
         info->status = rc;
