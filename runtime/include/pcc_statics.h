@@ -3,8 +3,10 @@
  *
  * Every call takes a caller-owned pcc_statics_work (no allocation, no globals, so any number of
  * threads may each use their own). The work keeps the last LU factorisation of the Jacobian: with
- * settings.reuse_jacobian a warm-started solve reuses it as long as each step at least halves the
- * residual (a chord step), and refactors at the current point otherwise. */
+ * settings.reuse_jacobian a warm-started solve reuses it, corrected by Broyden's good update after
+ * every full step (Kelley's formulation on the kept LU factors), as long as each step at least
+ * halves the residual, and refactors at the current point otherwise. Without it every step is an
+ * exact Newton step. */
 #ifndef PCC_STATICS_H
 #define PCC_STATICS_H
 
@@ -41,6 +43,7 @@ typedef struct {
 } pcc_statics_info;
 
 #define PCC_ST_NZ_MAX (PCC_ST_NX_MAX + PCC_ST_N_TENDONS) /* unknowns of the tendon-stretch problem */
+#define PCC_ST_BROYDEN_MAX 16 /* Broyden updates on a kept factorisation before it is refreshed */
 
 typedef struct {
     double J[PCC_ST_NZ_MAX * PCC_ST_NZ_MAX];   /* LU factors (column-major) of the last Jacobian */
@@ -48,6 +51,8 @@ typedef struct {
     int lu_method;                            /* problem the factors belong to (method, + 2 with stretch), -1: none */
     double r[PCC_ST_NZ_MAX], dx[PCC_ST_NZ_MAX], trial[PCC_ST_NZ_MAX], r_trial[PCC_ST_NZ_MAX], best[PCC_ST_NZ_MAX];
     double z[PCC_ST_NZ_MAX];
+    double broyden[PCC_ST_BROYDEN_MAX][PCC_ST_NZ_MAX];  /* steps since the last factorisation */
+    double broyden_norm2[PCC_ST_BROYDEN_MAX];
     double Jx[PCC_ST_NX_MAX * PCC_ST_NX_MAX];
     double J_tau[PCC_ST_NX_MAX * PCC_ST_N_TENDONS];
     double lengths[PCC_ST_N_TENDONS];

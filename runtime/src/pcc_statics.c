@@ -173,9 +173,16 @@ static void lu_step(int n, pcc_statics_work *w) {
 }
 
 /* Newton from z (backtracking on |F|); the largest |F| at the final z into *norm_out */
+static double dot(const double *a, const double *b, int n) {
+    double s = 0.0;
+    int i;
+    for (i = 0; i < n; ++i) s += a[i] * b[i];
+    return s;
+}
+
 static int newton(const problem *P, double *z, const pcc_statics_settings *s, pcc_statics_work *w,
                   pcc_statics_info *info, double *norm_out) {
-    int n = P->n, it = 0, i, fresh = 0, key = P->method + 2 * P->stretch;
+    int n = P->n, it = 0, i, j, fresh = 0, key = P->method + 2 * P->stretch, nb = 0, have_dx = 0;
     double norm, norm_r;
     if (!s->reuse_jacobian || w->lu_method != key) w->lu_method = -1;
     if (residual(P, z, w->r, w)) return PCC_ST_EVAL_FAILED;
@@ -187,8 +194,10 @@ static int newton(const problem *P, double *z, const pcc_statics_settings *s, pc
             if (factorise(P, z, w)) break;
             info->jacobians++;
             fresh = 1;
+            nb = have_dx = 0;
         }
-        lu_step(n, w);
+        if (!have_dx) lu_step(n, w); /* Newton or chord; else the Broyden step computed last time */
+        have_dx = 0;
         norm_r = norm2(w->r, n);
         for (;;) { /* backtracking on the residual's norm */
             for (i = 0; i < n; ++i) w->trial[i] = z[i] + step * w->dx[i];
@@ -210,7 +219,32 @@ static int newton(const problem *P, double *z, const pcc_statics_settings *s, pc
         norm = max_abs(w->r, n);
         ++it;
         fresh = 0;
-        if (!s->reuse_jacobian) w->lu_method = -1;
+        if (!s->reuse_jacobian) {
+            w->lu_method = -1;
+            continue;
+        }
+        if (step == 1.0 && nb < PCC_ST_BROYDEN_MAX && norm > s->tol) {
+            /* Broyden's good update (Kelley): s_{n+1} = z / (1 - s_n'z / |s_n|^2) with
+             * z = -B_0^-1 F(x_{n+1}) + sum_j s_{j+1} s_j'z / |s_j|^2 */
+            double c;
+            memcpy(w->broyden[nb], w->dx, sizeof(double) * (size_t)n);
+            w->broyden_norm2[nb] = dot(w->dx, w->dx, n);
+            ++nb;
+            lu_step(n, w);
+            for (j = 0; j + 1 < nb; ++j) {
+                c = dot(w->broyden[j], w->dx, n) / w->broyden_norm2[j];
+                for (i = 0; i < n; ++i) w->dx[i] += c * w->broyden[j + 1][i];
+            }
+            c = 1.0 - dot(w->broyden[nb - 1], w->dx, n) / w->broyden_norm2[nb - 1];
+            if (fabs(c) > 1e-12) {
+                for (i = 0; i < n; ++i) w->dx[i] /= c;
+                have_dx = 1;
+            } else {
+                nb = 0;
+            }
+        } else {
+            nb = 0;
+        }
     }
     info->iterations += it;
     *norm_out = norm;
