@@ -153,6 +153,15 @@ def _tendon_rod_parts(model: RobotModel, holes: tuple) -> tuple[ca.Function, ca.
     return parts, residual_jac
 
 
+def _tendon_rod_rate(model: RobotModel, holes: tuple) -> ca.Function:
+    """(y, tau) -> y' of the rod with tendons at ``holes``, its 6 x 6 system solved symbolically
+    (values only: no derivatives are taken of it)."""
+    parts, _ = _tendon_rod_parts(model, holes)
+    y, tau = ca.SX.sym("y", 18), ca.SX.sym("tau", len(holes))
+    M, rhs, pose, _ = parts(y, tau)
+    return ca.Function(f"tendon_rod_rate_{len(holes)}", [y, tau], [ca.vertcat(pose, ca.solve(M, rhs))])
+
+
 def _selection(rows: int, cols: int, first_col: int) -> ca.DM:
     """rows x cols, identity in columns first_col .. first_col + rows - 1 (structurally sparse)."""
     return ca.DM(ca.Sparsity.triplet(rows, cols, list(range(rows)), list(range(first_col, first_col + rows))),
@@ -176,9 +185,12 @@ def _symbols(model: RobotModel, n_x: int):
             ca.MX.sym("tip_moment", 3))
 
 
-def _finish(method, x, tau, f_tip, l_tip, outputs, frames):
+def _finish(method, x, tau, f_tip, l_tip, outputs, frames, values=None):
+    """The model's functions; ``values``: (r, lengths) from a cheaper graph of the same model, for
+    the balance alone."""
     r, J, Jt, lengths, dl, dlt = outputs
-    balance = ca.Function(f"{method}_balance", [x, tau, f_tip, l_tip], [r, lengths],
+    r_b, lengths_b = values if values is not None else (r, lengths)
+    balance = ca.Function(f"{method}_balance", [x, tau, f_tip, l_tip], [r_b, lengths_b],
                           ["x", "tensions", "tip_force", "tip_moment"], ["r", "lengths"])
     residual = ca.Function(f"{method}_statics", [x, tau, f_tip, l_tip],
                            [r, ca.densify(J), ca.densify(Jt), lengths, ca.densify(dl), ca.densify(dlt)],
@@ -289,7 +301,18 @@ def disks_statics(model: RobotModel) -> Statics:
 
 @lru_cache(maxsize=None)
 def cosserat_statics(model: RobotModel) -> Statics:
-    """The ``cosserat`` model: continuous tendon routing (Rucker & Webster 2011)."""
+    """The ``cosserat`` model: continuous tendon routing (Rucker & Webster 2011). Its balance alone
+    comes from a second graph without sensitivities, whose 6 x 6 systems are solved symbolically
+    (cheaper than a numeric factorisation when nothing else needs it)."""
+    x, tau, f_tip, l_tip = _symbols(model, 6 * model.n_sections)
+    outputs, frames = _cosserat_graph(model, x, tau, f_tip, l_tip, sensitivities=True)
+    values, _ = _cosserat_graph(model, x, tau, f_tip, l_tip, sensitivities=False)
+    return _finish("cosserat", x, tau, f_tip, l_tip, outputs, frames, (values[0], values[3]))
+
+
+def _cosserat_graph(model: RobotModel, x, tau, f_tip, l_tip, sensitivities: bool):
+    """(r, J, J_tau, lengths, dl/dx, dl/dtau) and the disk frames of the cosserat model as MX; without
+    ``sensitivities`` the Jacobians are left out (None)."""
     mech = model.mechanics
     Kse, Kbt = stiffness(model)
     Kse_inv = np.linalg.inv(Kse)
@@ -298,7 +321,6 @@ def cosserat_statics(model: RobotModel) -> Statics:
     holes, anchor = tendon_holes(model), tendon_anchor(model)
     n, T = model.n_sections, len(holes)
     NX = 6 * n
-    x, tau, f_tip, l_tip = _symbols(model, NX)
 
     ys = ca.SX.sym("y", 18)
     Rs = ca.reshape(ys[3:12], 3, 3)
@@ -317,12 +339,15 @@ def cosserat_statics(model: RobotModel) -> Statics:
         routed = [k for k in range(T) if anchor[k] >= j]  # tendons along section j
         ending = [k for k in range(T) if anchor[k] == j]
         parts, residual_jac = _tendon_rod_parts(model, tuple(tuple(holes[k]) for k in routed))
+        rate_sx = _tendon_rod_rate(model, tuple(tuple(holes[k]) for k in routed))
         pick, mask = _pick(routed, T), ca.DM(np.diag([1.0 if k in routed else 0.0 for k in range(T)]))
         tau_j = ca.mtimes(pick, tau)
         inject = ca.horzcat(ca.DM(len(routed), NX), pick)  # d tau_j / d (x, tau)
 
         def rate(yy, SS):
             """(y', d y'/d(x, tau) for y's sensitivities SS), solving the 6 x 6 system numerically."""
+            if not sensitivities:
+                return rate_sx(yy, tau_j), SS
             M, rhs, pose, dpose = parts(yy, tau_j)
             sol = ca.solve(M, ca.horzcat(rhs, ca.DM.eye(6)), "qr")  # one factorisation: (v', u') and M^-1
             vu, M_inv = sol[:, 0], sol[:, 1:]
@@ -334,24 +359,32 @@ def cosserat_statics(model: RobotModel) -> Statics:
         for d in range(counts[j]):
             h = seg_len[disk] / per_disk
             for _ in range(per_disk):
-                S = ca.horzcat(Sx, St)
+                S = ca.horzcat(Sx, St) if sensitivities else None
                 s0, G0 = speed(y)
-                k1, K1 = rate(y, S)
-                k2, K2 = rate(y + h / 2 * k1, S + h / 2 * K1)
-                k3, K3 = rate(y + h / 2 * k2, S + h / 2 * K2)
-                k4, K4 = rate(y + h * k3, S + h * K3)
+                if sensitivities:
+                    k1, K1 = rate(y, S)
+                    k2, K2 = rate(y + h / 2 * k1, S + h / 2 * K1)
+                    k3, K3 = rate(y + h / 2 * k2, S + h / 2 * K2)
+                    k4, K4 = rate(y + h * k3, S + h * K3)
+                else:
+                    k1 = rate(y, None)[0]
+                    k2 = rate(y + h / 2 * k1, None)[0]
+                    k3 = rate(y + h / 2 * k2, None)[0]
+                    k4 = rate(y + h * k3, None)[0]
                 y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-                S1 = S + h / 6 * (K1 + 2 * K2 + 2 * K3 + K4)
                 s1, G1 = speed(y)  # path lengths by the trapezoidal rule on every step
                 lengths = lengths + ca.mtimes(mask, h / 2 * (s0 + s1))
-                dboth = h / 2 * ca.mtimes(mask, ca.mtimes(G0, S) + ca.mtimes(G1, S1))
-                dl, dlt = dl + dboth[:, 0:NX], dlt + dboth[:, NX:]
-                Sx, St = S1[:, 0:NX], S1[:, NX:]
+                if sensitivities:
+                    S1 = S + h / 6 * (K1 + 2 * K2 + 2 * K3 + K4)
+                    dboth = h / 2 * ca.mtimes(mask, ca.mtimes(G0, S) + ca.mtimes(G1, S1))
+                    dl, dlt = dl + dboth[:, 0:NX], dlt + dboth[:, NX:]
+                    Sx, St = S1[:, 0:NX], S1[:, NX:]
             frames.append(y[0:12])
             disk += 1
             if d + 1 < counts[j] and mech.disk_mass:
                 y, Jj = jump(y)
-                Sx, St = ca.mtimes(Jj, Sx), ca.mtimes(Jj, St)
+                if sensitivities:
+                    Sx, St = ca.mtimes(Jj, Sx), ca.mtimes(Jj, St)
         # the section's end: n(s-) = n(s+) + F, m(s-) = m(s+) + L (tendon point loads, disk weight)
         ye, sn, te = ca.SX.sym("y", 18), ca.SX.sym("strain_after", 6), ca.SX.sym("tau", len(ending))
         ft, lt = ca.SX.sym("ft", 3), ca.SX.sym("lt", 3)
@@ -373,14 +406,17 @@ def cosserat_statics(model: RobotModel) -> Statics:
         pick_end = _pick(ending, T)
         r_j, Jy, Js, Jte = end(y, s_next, ca.mtimes(pick_end, tau), f_tip, l_tip)
         res.append(r_j)
-        J.append(ca.mtimes(Jy, Sx) + ca.mtimes(Js, E_next))
-        Jt.append(ca.mtimes(Jy, St) + ca.mtimes(Jte, pick_end))
+        if sensitivities:
+            J.append(ca.mtimes(Jy, Sx) + ca.mtimes(Js, E_next))
+            Jt.append(ca.mtimes(Jy, St) + ca.mtimes(Jte, pick_end))
         if not last:
             y = ca.vertcat(y[0:12], s_next)
-            Sx = ca.vertcat(Sx[0:12, :], E_next)
-            St = ca.vertcat(St[0:12, :], ca.MX(6, T))
-    outputs = (ca.vertcat(*res), ca.vertcat(*J), ca.vertcat(*Jt), lengths, dl, dlt)
-    return _finish("cosserat", x, tau, f_tip, l_tip, outputs, frames)
+            if sensitivities:
+                Sx = ca.vertcat(Sx[0:12, :], E_next)
+                St = ca.vertcat(St[0:12, :], ca.MX(6, T))
+    if not sensitivities:
+        return (ca.vertcat(*res), None, None, lengths, None, None), frames
+    return (ca.vertcat(*res), ca.vertcat(*J), ca.vertcat(*Jt), lengths, dl, dlt), frames
 
 
 def statics_model(model: RobotModel, method: str) -> Statics:

@@ -107,7 +107,7 @@ int pccst_cosserat_balance_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
 #define pccst_cosserat_balance_SZ_ARG 9
 #define pccst_cosserat_balance_SZ_RES 6
 #define pccst_cosserat_balance_SZ_IW 0
-#define pccst_cosserat_balance_SZ_W 1354
+#define pccst_cosserat_balance_SZ_W 1281
 int pccst_cosserat_frames(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int pccst_cosserat_frames_checkout(void);
 void pccst_cosserat_frames_release(int mem);
