@@ -73,3 +73,16 @@ target_link_libraries(pcckit_example PRIVATE pcckit_static)
 add_executable(pcckit_bench examples/bench.c)
 target_compile_options(pcckit_bench PRIVATE ${PCC_WARNINGS})
 target_link_libraries(pcckit_bench PRIVATE pcckit_static)
+
+# Rod statics (double only), for models whose file has a [mechanics] table: -DPCC_STATICS=ON.
+# Its generated functions are long straight-line code, built at -O1 (pcckit.runtime.cbuild does the same).
+option(PCC_STATICS "build the rod statics library (pcc_statics.h)" OFF)
+if(PCC_STATICS)
+  if(NOT EXISTS ${PCC_MODEL_DIR}/pcc_statics_functions.c)
+    message(FATAL_ERROR "${PCC_MODEL_DIR} has no statics: its model file has no [mechanics] table")
+  endif()
+  add_library(pcckit_statics STATIC src/pcc_statics.c ${PCC_MODEL_DIR}/pcc_statics_functions.c)
+  target_include_directories(pcckit_statics PUBLIC include ${PCC_MODEL_DIR})
+  target_compile_options(pcckit_statics PRIVATE ${PCC_WARNINGS} -O1)
+  target_link_libraries(pcckit_statics PUBLIC m)
+endif()
