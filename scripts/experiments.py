@@ -464,7 +464,7 @@ def write_table(all_results: dict, path: Path) -> None:
         "  attitudes puts the estimated tip about that far from the true one (`fk_rms_tip_error`). On the",
         "  rod plants the error is what PCC cannot describe (gravity sag, non-constant curvature, the",
         "  mismatch): the controllers track the FK estimate, which is that far from the true tip.",
-        "- Plants table: on the rod plants the QP's lead over the PID cascade mostly goes (1.6-5 mm",
+        "- Plants table: on the rod plants the QP's lead over the PID cascade mostly goes (1.6-5.2 mm",
         "  against 2.1-4.9 mm RMS; with mismatch the cascade is ahead on four of seven paths), because",
         "  both follow the same PCC estimate; the QP still commands within the motor limits. The mismatch",
         "  moves the error by up to 3 mm either way: its longer or shorter sections shift where the FK",
