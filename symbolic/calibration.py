@@ -146,52 +146,59 @@ class Calibration:
         has_tip = [s.tip_position is not None for s in samples]
         free = self.free & ~np.isin(self.names, list(fixed))
         P = len(self.names)
-        th = ca.SX.sym("theta", P)
-        u = ca.SX.sym("u", nu)
-        g_pred, tip_pred = self._predict(th, u)
-        per_sample = ca.Function("predict", [th, u], [g_pred, tip_pred])
-        # unknowns: the free parameters (scaled) and every configuration
-        z_th = ca.MX.sym("theta_free", int(free.sum()))
-        U = ca.MX.sym("U", nu, K)
-        theta = []
-        j = 0
+        nf = int(free.sum())
+        # one sample's weighted residual in the scaled free parameters and its configuration (SX),
+        # the measurements as inputs; mapped over the samples
+        zt, u = ca.SX.sym("theta_free", nf), ca.SX.sym("u", nu)
+        gm, tm, has = ca.SX.sym("g_meas", 3 * n), ca.SX.sym("tip_meas", 3), ca.SX.sym("has_tip")
+        theta, j = [], 0
         for i in range(P):
             if free[i]:
-                theta.append(self.nominal[i] + self.scale[i] * z_th[j])
+                theta.append(self.nominal[i] + self.scale[i] * zt[j])
                 j += 1
             else:
-                theta.append(ca.MX(self.nominal[i]))
-        theta = ca.vertcat(*theta)
+                theta.append(ca.SX(self.nominal[i]))
+        g_pred, tip_pred = self._predict(ca.vertcat(*theta), u)
+        r_k = ca.vertcat((g_pred - gm) / self.imu_noise, has * (tip_pred - tm) / self.tracker_noise)
+        blocks = ca.Function("sample", [zt, u, gm, tm, has], [r_k, ca.jacobian(r_k, zt), ca.jacobian(r_k, u)])
         G_meas = np.array([np.concatenate([gravity_row(*rp) for rp in s.imu]) for s in samples]).T  # 3n x K
         T_meas = np.array([s.tip_position if s.tip_position is not None else np.zeros(3) for s in samples]).T
-        mapped = per_sample.map(K)
-        Gp, Tp = mapped(ca.repmat(theta, 1, K), U)
-        r_imu = ca.vec(Gp - G_meas) / self.imu_noise
-        mask = np.array(has_tip, float)
-        r_tip = ca.vec((Tp - T_meas) * ca.repmat(ca.DM(mask).T, 3, 1)) / self.tracker_noise
-        r = ca.vertcat(r_imu, r_tip)
+        mask = np.array(has_tip, float)[None, :]
+        # the NLP: unknowns the free parameters (scaled) and every configuration
+        z_th, U = ca.MX.sym("theta_free", nf), ca.MX.sym("U", nu, K)
+        residual = ca.Function("r", [zt, u, gm, tm, has], [r_k]).map(K)
+        R = residual(ca.repmat(z_th, 1, K), U, G_meas, T_meas, mask)
         z = ca.vertcat(z_th, ca.vec(U))
-        nlp = {"x": z, "f": 0.5 * ca.sumsqr(r)}
+        nlp = {"x": z, "f": 0.5 * ca.sumsqr(R)}
         solver = ca.nlpsol("calibration", "ipopt", nlp, {"ipopt.print_level": 0, "print_time": False,
                                                          "ipopt.max_iter": max_iter, "ipopt.tol": 1e-12})
         if start_u is None:
             start_u = np.zeros((nu, K))
-        z0 = np.concatenate([np.zeros(int(free.sum())), np.asarray(start_u, float).ravel(order="F")])
-        res_fn = ca.Function("r", [z], [r_imu, r_tip, ca.jacobian(r, z)])
-        before = self._residual_stats(res_fn, z0, has_tip)
+        z0 = np.concatenate([np.zeros(nf), np.asarray(start_u, float).ravel(order="F")])
+        mapped = blocks.map(K)
+
+        def evaluate(zv):
+            out = mapped(np.repeat(zv[:nf, None], K, axis=1), zv[nf:].reshape(nu, K, order="F"), G_meas, T_meas, mask)
+            return [np.asarray(o, float) for o in out]
+
+        before = self._residual_stats(evaluate(z0)[0], has_tip)
         sol = solver(x0=z0)
         zs = np.asarray(sol["x"], float).ravel()
         stats = solver.stats()
-        after = self._residual_stats(res_fn, zs, has_tip)
-        # covariance of the free parameters with the configurations eliminated
-        ri, rt, J = res_fn(zs)
-        J = np.asarray(ca.densify(J), float)
-        nf = int(free.sum())
-        rr = np.concatenate([np.asarray(ri).ravel(), np.asarray(rt).ravel()])
-        dof = max(1, np.count_nonzero(J.any(axis=1)) - J.shape[1])
-        sigma2 = float(rr @ rr) / dof
-        Jt, Ju = J[:, :nf], J[:, nf:]
-        info = Jt.T @ Jt - Jt.T @ Ju @ np.linalg.solve(Ju.T @ Ju + 1e-12 * np.eye(Ju.shape[1]), Ju.T @ Jt)
+        rr, Jt_all, Ju_all = evaluate(zs)
+        after = self._residual_stats(rr, has_tip)
+        # covariance of the free parameters with the configurations eliminated, sample by sample:
+        # info = sum_k Jt_k' Jt_k - Jt_k' Ju_k (Ju_k' Ju_k)^-1 Ju_k' Jt_k
+        info = np.zeros((nf, nf))
+        for k in range(K):
+            Jt = Jt_all[:, k * nf:(k + 1) * nf]
+            Ju = Ju_all[:, k * nu:(k + 1) * nu]
+            keep = np.any(Jt != 0, axis=1) | np.any(Ju != 0, axis=1)
+            Jt, Ju = Jt[keep], Ju[keep]
+            info += Jt.T @ Jt - Jt.T @ Ju @ np.linalg.solve(Ju.T @ Ju + 1e-12 * np.eye(nu), Ju.T @ Jt)
+        n_res = 2 * n * K + 3 * int(mask.sum())  # a gravity row carries two of its three components
+        dof = max(1, n_res - nf - nu * K)
+        sigma2 = float(np.sum(rr ** 2)) / dof
         evals, evecs = np.linalg.eigh(info)
         names_free = [nm for nm, f in zip(self.names, free) if f]
         weak = evals < IDENTIFIABILITY_RTOL * max(evals.max(), 1e-300)
@@ -217,10 +224,12 @@ class Calibration:
                                  zs[nf:].reshape(nu, K, order="F").T, before, after, int(stats["iter_count"]),
                                  bool(stats["success"]))
 
-    def _residual_stats(self, res_fn, z, has_tip) -> dict:
-        ri, rt, _ = res_fn(z)
-        ri = np.asarray(ri, float).ravel() * self.imu_noise
-        rt = np.asarray(rt, float).ravel().reshape(-1, 3) * self.tracker_noise
+    def _residual_stats(self, rr, has_tip) -> dict:
+        """RMS and max of the IMU gravity-row and the tracked tip residuals (unweighted) from the
+        per-sample residual columns rr (3n + 3, K)."""
+        n = self.n
+        ri = rr[:3 * n].ravel() * self.imu_noise
+        rt = rr[3 * n:].T * self.tracker_noise
         tip = np.linalg.norm(rt, axis=1)[np.asarray(has_tip)]
         return {"imu_rms": float(np.sqrt(np.mean(ri ** 2))), "imu_max": float(np.abs(ri).max()),
                 "tip_rms": float(np.sqrt(np.mean(tip ** 2))) if tip.size else None,

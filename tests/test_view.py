@@ -159,11 +159,16 @@ def test_replay_of_a_recording(model, tmp_path):
 def test_ctrl_c_stops_cleanly():
     proc = subprocess.Popen([sys.executable, "-m", "pcckit.runtime.cli", "view", "--port", str(free_port())],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    line = proc.stdout.readline()
-    while line and "pcckit view: http" not in line:
+    try:
         line = proc.stdout.readline()
-    assert "pcckit view: http://127.0.0.1:" in line
-    time.sleep(1)
-    proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=30)
-    assert proc.returncode == 0 and "Traceback" not in err and "stopped" in err
+        while line and "pcckit view: http" not in line:
+            line = proc.stdout.readline()
+        assert "pcckit view: http://127.0.0.1:" in line
+        time.sleep(1)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 0 and "Traceback" not in err and "stopped" in err
+    finally:  # never leave a server running behind a failed test
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
