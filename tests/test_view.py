@@ -157,8 +157,10 @@ def test_replay_of_a_recording(model, tmp_path):
 
 
 def test_ctrl_c_stops_cleanly():
+    # a shell's background job ignores SIGINT, and children inherit that: give the server the default
     proc = subprocess.Popen([sys.executable, "-m", "pcckit.runtime.cli", "view", "--port", str(free_port())],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         line = proc.stdout.readline()
         while line and "pcckit view: http" not in line:
