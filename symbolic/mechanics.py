@@ -114,6 +114,7 @@ def _rod_weight(model: RobotModel) -> np.ndarray:
     return mech.backbone_density * mech.area * np.asarray(mech.gravity, float)
 
 
+@lru_cache(maxsize=None)
 def _tendon_rod_parts(model: RobotModel, holes: tuple) -> tuple[ca.Function, ca.Function]:
     """The rod equations with tendons at ``holes`` routed continuously along it (Rucker & Webster
     2011, eqs. (13)-(18), straight routing r' = 0), split around their linear system
@@ -153,6 +154,7 @@ def _tendon_rod_parts(model: RobotModel, holes: tuple) -> tuple[ca.Function, ca.
     return parts, residual_jac
 
 
+@lru_cache(maxsize=None)
 def _tendon_rod_rate(model: RobotModel, holes: tuple) -> ca.Function:
     """(y, tau) -> y' of the rod with tendons at ``holes``, its 6 x 6 system solved symbolically
     (values only: no derivatives are taken of it)."""

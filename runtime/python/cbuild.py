@@ -262,9 +262,14 @@ def _build_library(model: RobotModel, gen: Path, precision: str, cc: tuple, fold
               str(gen / f"pcc_functions_{precision}.c"), *objs, "-o", str(lib), "-lm"], "the C runtime")
     for obj in objs:
         os.unlink(obj)
+    _write_marker(folder, lib, model, precision, cc)
+
+
+def _write_marker(folder: Path, lib: Path, model: RobotModel, precision: str, cc: tuple) -> None:
+    """The entry's completion marker, written last: the library's checksum, model and build."""
     marker = {"sha256": _file_sha256(lib), "model": model.name, "model_sha256": model.content_sha256,
               "precision": precision, "compiler": " ".join(cc), **_versions()}
-    (folder / MARKER).write_text(json.dumps(marker, indent=1, sort_keys=True) + "\n")  # last: the entry is complete
+    (folder / MARKER).write_text(json.dumps(marker, indent=1, sort_keys=True) + "\n")
 
 
 def _compile(cmd, what: str) -> None:
@@ -276,12 +281,12 @@ def _compile(cmd, what: str) -> None:
         raise BuildError(f"compiling {what} failed ({cmd[0]}): {_diagnostics(proc)}")
 
 
-def library_marker(entry: Path, model: RobotModel, precision: str) -> dict | None:
+def library_marker(entry: Path, model: RobotModel, precision: str, library: str = LIBRARY) -> dict | None:
     """The marker of a complete library entry whose checksum and model match, else None."""
     try:
         marker = json.loads((entry / MARKER).read_text())
         ok = (isinstance(marker, dict) and marker.get("model_sha256") == model.content_sha256
-              and marker.get("precision") == precision and marker.get("sha256") == _file_sha256(entry / LIBRARY))
+              and marker.get("precision") == precision and marker.get("sha256") == _file_sha256(entry / library))
     except (OSError, ValueError):
         return None
     return marker if ok else None
@@ -312,9 +317,7 @@ def _build_statics_library(model: RobotModel, gen: Path, cc: tuple, folder: Path
     _compile([*cc, *STATICS_CFLAGS, "-shared", "-I", str(c_runtime_dir() / "include"), "-I", str(gen),
               str(statics_sources()[0]), str(gen / "pcc_statics_functions.c"), "-o", str(lib), "-lm"],
              "the C statics")
-    marker = {"sha256": _file_sha256(lib), "model": model.name, "model_sha256": model.content_sha256,
-              "precision": "statics", "compiler": " ".join(cc), **_versions()}
-    (folder / MARKER).write_text(json.dumps(marker, indent=1, sort_keys=True) + "\n")
+    _write_marker(folder, lib, model, "statics", cc)
 
 
 def build_statics_library(model: RobotModel) -> Path:
@@ -328,16 +331,9 @@ def build_statics_library(model: RobotModel) -> Path:
     manifest = read_manifest(gen) or {}
     key = _digest("statics", STATICS_CFLAGS, list(cc), identity, manifest.get("files", {}),
                   [[p.name, _file_sha256(p)] for p in statics_sources()], _versions())
-
-    def valid(e: Path) -> bool:
-        try:
-            marker = json.loads((e / MARKER).read_text())
-            return (isinstance(marker, dict) and marker.get("model_sha256") == model.content_sha256
-                    and marker.get("sha256") == _file_sha256(e / STATICS_LIBRARY))
-        except (OSError, ValueError):
-            return False
-
-    entry = _ensure(f"pcckit-lib-{key[:32]}", valid, lambda folder: _build_statics_library(model, gen, cc, folder))
+    entry = _ensure(f"pcckit-lib-{key[:32]}",
+                    lambda e: library_marker(e, model, "statics", STATICS_LIBRARY) is not None,
+                    lambda folder: _build_statics_library(model, gen, cc, folder))
     return entry / STATICS_LIBRARY
 
 

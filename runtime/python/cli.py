@@ -22,6 +22,7 @@ import orjson
 
 from pcckit.symbolic import ModelError, RobotModel, load_model
 from pcckit.symbolic.limits import INPUT_LIMIT
+from pcckit.symbolic.mechanics import METHODS as STATICS_METHODS
 
 from .cbuild import BuildError
 from .fk import FK_SOLVERS, InputError, check_imu_values, mean_direction, solve_fk
@@ -806,7 +807,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="tendon tensions in N, in the model's tendon order (section 1's first)")
     st.add_argument("--tip-force", nargs=3, type=float, metavar=("FX", "FY", "FZ"), help="N, base frame")
     st.add_argument("--tip-moment", nargs=3, type=float, metavar=("MX", "MY", "MZ"), help="N m, base frame")
-    st.add_argument("--method", choices=("disks", "cosserat"), default="disks",
+    st.add_argument("--method", choices=STATICS_METHODS, default="disks",
                     help="disks: a Cosserat rod between neighbouring disks (tdcr-modeling's subsegment model); "
                          "cosserat: one rod per section with continuously routed tendons (Rucker & Webster 2011)")
     st.add_argument("--backend", choices=("python", "c"), default="python",
@@ -852,7 +853,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="IMU attitude output, or raw accelerometer + gyroscope through a complementary filter")
     sim.add_argument("--duration", type=float, metavar="S", help="score only the first S seconds of the path")
     sim.add_argument("--seed", type=int, default=0, help="noise seed")
-    sim.add_argument("--plant", choices=("pcc", "disks", "cosserat"), default="pcc",
+    sim.add_argument("--plant", choices=("pcc", *STATICS_METHODS), default="pcc",
                      help="the simulated robot: pcc (the controllers' own model), or a Cosserat rod: disks "
                           "(tdcr-modeling's subsegment model) or cosserat (continuous routing); rod plants need a "
                           "[mechanics] table")

@@ -43,6 +43,15 @@ def _real(precision: str):
     return ctypes.c_float if precision == "float" else ctypes.c_double
 
 
+def thread_work(owner):
+    """The calling thread's own work memory of ``owner`` (made by its ``new_work()`` on first use,
+    kept in its ``_local`` threading.local)."""
+    w = getattr(owner._local, "work", None)
+    if w is None:
+        w = owner._local.work = owner.new_work()
+    return w
+
+
 class CLibrary:
     """The compiled C FK/IK for one model and precision."""
 
@@ -116,13 +125,7 @@ class CLibrary:
         """A fresh pcc_work (caller-owned work memory for one thread or one object)."""
         return ctypes.create_string_buffer(self.work_size)
 
-    @property
-    def _work(self):
-        """This thread's pcc_work."""
-        w = getattr(self._local, "work", None)
-        if w is None:
-            w = self._local.work = self.new_work()
-        return w
+    _work = property(lambda self: thread_work(self))
 
     def acquire_qp(self) -> ctypes.CDLL:
         """A loaded copy of this library whose OSQP workspace (static in C) no one else uses."""

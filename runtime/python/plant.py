@@ -45,7 +45,34 @@ class StepInfo:
     tension: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
-class Plant:
+class TendonMotors:
+    """The tendon motors every plant shares: velocity commands clipped to the velocity limit,
+    followed with a first-order response limited to the acceleration limit; commands beyond
+    either limit counted. Needs ``p`` (PlantParams), ``dt``, ``state`` and ``last_command``."""
+
+    def count_violations(self, command) -> int:
+        p = self.p
+        over_v = np.abs(command) > p.motor_max_velocity * (1 + 1e-9) + 1e-12
+        over_a = np.abs(command - self.last_command) > p.motor_max_acceleration * self.dt * (1 + 1e-6) + 1e-12
+        return int(np.count_nonzero(over_v | over_a))
+
+    def _take_command(self, command) -> tuple[StepInfo, np.ndarray, float]:
+        """(this period's StepInfo with its violations, the clipped velocity target, the substep)."""
+        p = self.p
+        command = np.asarray(command, float)
+        info = StepInfo(violations=self.count_violations(command))
+        self.last_command = command.copy()
+        return info, np.clip(command, -p.motor_max_velocity, p.motor_max_velocity), self.dt / p.substeps
+
+    def _motor_substep(self, target, h) -> None:
+        p, s = self.p, self.state
+        accel = np.clip((target - s.motor_velocity) / p.motor_time_constant, -p.motor_max_acceleration,
+                        p.motor_max_acceleration)
+        s.motor_velocity = s.motor_velocity + h * accel
+        s.encoder = s.encoder + h * s.motor_velocity
+
+
+class Plant(TendonMotors):
     """The simulated robot; `step(command)` advances one control period."""
 
     def __init__(self, model: RobotModel, seed: int = 0):
@@ -79,24 +106,11 @@ class Plant:
         stretch = self.tendon_lengths(u) - encoder - self.p.tendon_slack
         return self.p.tendon_stiffness * np.maximum(stretch, 0.0)
 
-    def count_violations(self, command) -> int:
-        p = self.p
-        over_v = np.abs(command) > p.motor_max_velocity * (1 + 1e-9) + 1e-12
-        over_a = np.abs(command - self.last_command) > p.motor_max_acceleration * self.dt * (1 + 1e-6) + 1e-12
-        return int(np.count_nonzero(over_v | over_a))
-
     def step(self, command) -> StepInfo:
         p, s = self.p, self.state
-        command = np.asarray(command, float)
-        info = StepInfo(violations=self.count_violations(command))
-        self.last_command = command.copy()
-        target = np.clip(command, -p.motor_max_velocity, p.motor_max_velocity)
-        h = self.dt / p.substeps
+        info, target, h = self._take_command(command)
         for _ in range(p.substeps):
-            accel = np.clip((target - s.motor_velocity) / p.motor_time_constant, -p.motor_max_acceleration,
-                            p.motor_max_acceleration)
-            s.motor_velocity = s.motor_velocity + h * accel
-            s.encoder = s.encoder + h * s.motor_velocity
+            self._motor_substep(target, h)
             T = self.tensions(s.u, s.encoder)
             force = -self.J.T @ T - self.stiffness * s.u - p.backbone_damping * s.du - self.friction @ s.du
             s.du = s.du + h * force / self.inertia

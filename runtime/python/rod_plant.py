@@ -29,12 +29,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from pcckit.symbolic import RobotModel
-from pcckit.symbolic.mechanics import statics_model
+from pcckit.symbolic.mechanics import METHODS, statics_model
 
-from .plant import PlantState, StepInfo
+from .plant import PlantState, StepInfo, TendonMotors
 from .statics import c_statics, pcc_fit
 
-PLANT_METHODS = ("pcc", "disks", "cosserat")
+PLANT_METHODS = ("pcc", *METHODS)
 
 
 @dataclass(frozen=True)
@@ -101,12 +101,12 @@ class RodState(PlantState):
         return self._plant.pcc_configuration()
 
 
-class RodPlant:
+class RodPlant(TendonMotors):
     """The simulated robot as a Cosserat rod; same interface as `pcckit.runtime.plant.Plant`."""
 
     def __init__(self, model: RobotModel, method: str = "disks", seed: int = 0, divider: int = 10,
                  mismatch: Mismatch | None = None):
-        if method not in ("disks", "cosserat"):
+        if method not in METHODS:
             raise ValueError(f"unknown rod plant {method!r} (expected disks or cosserat)")
         if not model.has_mechanics:
             raise ValueError(f"model {model.name!r} has no [mechanics] table: the rod plant needs one")
@@ -188,25 +188,11 @@ class RodPlant:
     def tensions(self, u=None, encoder=None) -> np.ndarray:
         return self._current()[1]
 
-    # -- motors --
-    def count_violations(self, command) -> int:
-        p = self.p
-        over_v = np.abs(command) > p.motor_max_velocity * (1 + 1e-9) + 1e-12
-        over_a = np.abs(command - self.last_command) > p.motor_max_acceleration * self.dt * (1 + 1e-6) + 1e-12
-        return int(np.count_nonzero(over_v | over_a))
-
     def step(self, command) -> StepInfo:
         p, s = self.p, self.state
-        command = np.asarray(command, float)
-        info = StepInfo(violations=self.count_violations(command))
-        self.last_command = command.copy()
-        target = np.clip(command, -p.motor_max_velocity, p.motor_max_velocity)
-        h = self.dt / p.substeps
+        info, target, h = self._take_command(command)
         for _ in range(p.substeps):
-            accel = np.clip((target - s.motor_velocity) / p.motor_time_constant, -p.motor_max_acceleration,
-                            p.motor_max_acceleration)
-            s.motor_velocity = s.motor_velocity + h * accel
-            s.encoder = s.encoder + h * s.motor_velocity
+            self._motor_substep(target, h)
         self.k += 1
         if self.k % self.divider == 0:  # a new equilibrium; the shape moves towards it over the next period
             self.x_prev, self.tau_prev = self.x_next, self.tau_next

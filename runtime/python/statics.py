@@ -19,6 +19,7 @@ import numpy as np
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.mechanics import METHODS as STATICS_METHODS, statics_model
 
+from .clib import thread_work
 from .fk import InputError, check_finite_in_range
 from .geometry import rotations_to_quaternions
 
@@ -115,7 +116,7 @@ def _result(model, S, method, x, tensions, f, l, norm, tol, it, frames=None, len
     positions, rotations = P.T.copy(), R.reshape(3, D, 3).transpose(1, 0, 2)
     ends = np.cumsum(model.mechanics.disks_per_section) - 1
     if lengths is None:
-        lengths = np.asarray(S.residual(x, tensions, f, l)[3], float).ravel()
+        lengths = np.asarray(S.balance(x, tensions, f, l)[1], float).ravel()
     return StaticsResult(bool(norm <= tol), it, norm, positions, rotations, x,
                          pcc_fit(model, positions[ends], rotations[ends]), lengths, method)
 
@@ -235,12 +236,7 @@ class CStatics:
         self.lib.pcc_statics_init_work(work)
         return work
 
-    @property
-    def _work(self):
-        w = getattr(self._local, "work", None)
-        if w is None:
-            w = self._local.work = self.new_work()
-        return w
+    _work = property(lambda self: thread_work(self))  # this thread's pcc_statics_work
 
     @staticmethod
     def _ptr(a):
