@@ -169,6 +169,9 @@ def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> st
         f"#define PCC_PITCH_RADII {_array([s.pitch_radius for s in model.sections])}",
         f"#define PCC_TENDON_SECTION {{{', '.join(str(i) for i in tendon_section)}}}",
         f"#define PCC_TENDON_ANGLES {_array(tendon_angles)}",
+        "/* each IMU's mounting on its end disk, M = Rz(yaw) Ry(pitch) Rx(roll) row-major: g_disk = M g_imu */",
+        f"#define PCC_IMU_MOUNTED {int(model.has_imu_mounting)}",
+        f"#define PCC_IMU_MOUNTING {_array([x for m in model.imu_mountings for x in m])}",
         "#define PCC_STARTS { \\",
     ]
     lines += [f"  {_array(row)}, \\" for row in starts]

@@ -24,6 +24,7 @@ box-constrained QP (``qp_dense``) that the runtime's exact active-set solver tak
 from __future__ import annotations
 
 from dataclasses import dataclass
+from fractions import Fraction
 from functools import lru_cache
 
 import casadi as ca
@@ -60,6 +61,56 @@ def tendon_jacobian(model: RobotModel) -> np.ndarray:
     return np.asarray(ca.Function("J", [u], [J])(np.zeros(model.n_config)), float)
 
 
+def exact_pinv(A: np.ndarray) -> np.ndarray:
+    """Moore-Penrose pseudo-inverse in exact rational arithmetic, rounded once to double: the same
+    bits on every machine (LAPACK's SVD is not), so the generated C is too.
+
+    A full-rank factorisation A = C F from the reduced row echelon form (C: A's pivot columns, F:
+    the nonzero rows) gives A^+ = F^T (F F^T)^-1 (C^T C)^-1 C^T.
+    """
+    m, n = A.shape
+    R = [[Fraction(float(x)) for x in row] for row in A]
+    pivots, row = [], 0
+    for col in range(n):  # reduced row echelon form
+        k = next((i for i in range(row, m) if R[i][col] != 0), None)
+        if k is None:
+            continue
+        R[row], R[k] = R[k], R[row]
+        piv = R[row][col]
+        R[row] = [x / piv for x in R[row]]
+        for i in range(m):
+            if i != row and R[i][col] != 0:
+                f = R[i][col]
+                R[i] = [a - f * b for a, b in zip(R[i], R[row])]
+        pivots.append(col)
+        row += 1
+        if row == m:
+            break
+    r = len(pivots)
+    C = [[Fraction(float(A[i, j])) for j in pivots] for i in range(m)]  # m x r
+    F = R[:r]                                                           # r x n
+
+    def mul(X, Y):
+        return [[sum(a * b for a, b in zip(xr, yc)) for yc in zip(*Y)] for xr in X]
+
+    def inv(X):  # Gauss-Jordan on a nonsingular square matrix
+        k = len(X)
+        W = [list(xr) + [Fraction(int(i == j)) for j in range(k)] for i, xr in enumerate(X)]
+        for c in range(k):
+            p = next(i for i in range(c, k) if W[i][c] != 0)
+            W[c], W[p] = W[p], W[c]
+            W[c] = [x / W[c][c] for x in W[c]]
+            for i in range(k):
+                if i != c and W[i][c] != 0:
+                    f = W[i][c]
+                    W[i] = [a - f * b for a, b in zip(W[i], W[c])]
+        return [wr[k:] for wr in W]
+
+    Ft, Ct = [list(c) for c in zip(*F)], [list(c) for c in zip(*C)]
+    P = mul(mul(Ft, inv(mul(F, Ft))), mul(inv(mul(Ct, C)), Ct))
+    return np.array([[float(x) for x in pr] for pr in P]) if r else np.zeros((n, m))
+
+
 def _split(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """x as hi + lo, hi representable in float32 (generated float code keeps both parts)."""
     hi = np.asarray(x, np.float32).astype(float)
@@ -83,8 +134,9 @@ def qp_functions(model: RobotModel) -> QPFunctions:
     fns = model_functions(model)
     nu, M = model.n_config, model.n_tendons
     Jl = tendon_jacobian(model)
-    Jl_pinv = np.linalg.pinv(Jl)
-    N = np.eye(M) - Jl @ Jl_pinv
+    Jl_pinv = exact_pinv(Jl)
+    N = np.array([[float(int(i == j) - sum(Fraction(float(a)) * Fraction(float(b)) for a, b in zip(Jl[i], Jl_pinv[:, j])))
+                   for j in range(M)] for i in range(M)])  # I - J_l J_l^+, exactly rounded (BLAS sums vary)
     N[np.abs(N) < 1e-14] = 0.0
 
     uc, ud, dud = ca.SX.sym("u_c", nu), ca.SX.sym("u_d", nu), ca.SX.sym("du_d", nu)

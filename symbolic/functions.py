@@ -91,17 +91,19 @@ class ModelFunctions:
 
     @cached_property
     def imu_gravity(self) -> ca.Function:
-        """u -> g[3N]: base z axis in each end-disk frame, third rows of eqs. (4)-(6)."""
+        """u -> g[3N]: base z axis in each end-disk frame, third rows of eqs. (4)-(6) (FK compares it
+        with the IMUs' readings turned into their disks' frames, `imu_disk_gravity`)."""
         u = self._u()
         g = ca.vertcat(*kin.disk_gravity_directions(u, self.lengths))
         return ca.Function("imu_gravity", [u], [g], ["u"], ["g"], OPTIONS)
 
     @cached_property
     def imu_roll_pitch(self) -> ca.Function:
-        """u -> (roll_1, pitch_1, ..., roll_N, pitch_N) an ideal IMU on each end disk reads."""
+        """u -> (roll_1, pitch_1, ..., roll_N, pitch_N) an ideal IMU on each end disk reads, mounted
+        as the model says (`RobotModel.imu_mountings`)."""
         u = self._u()
         out = []
-        for g in kin.disk_gravity_directions(u, self.lengths):
+        for g in kin.imu_gravity_directions(u, self.lengths, self.model.imu_mountings):
             out += list(kin.roll_pitch_of_gravity(g))
         return ca.Function("imu_roll_pitch", [u], [ca.vertcat(*out)], ["u"], ["rp"], OPTIONS)
 
@@ -240,7 +242,9 @@ def ik_start_table(model: RobotModel, count: int = START_COUNT) -> np.ndarray:
     radii = np.array(model.max_bending)
     alpha = radii * np.sqrt(rng.uniform(0, 1, (count, n)))
     beta = rng.uniform(-math.pi, math.pi, (count, n))
-    return np.stack([alpha * np.sin(beta), alpha * np.cos(beta)], axis=-1).reshape(count, 2 * n)
+    # libm's sine and cosine, not numpy's: its vectorised ones differ by an ulp between CPUs
+    sin, cos = np.vectorize(math.sin), np.vectorize(math.cos)
+    return np.stack([alpha * sin(beta), alpha * cos(beta)], axis=-1).reshape(count, 2 * n)
 
 
 def ik_start_features(model: RobotModel, table: np.ndarray) -> np.ndarray:

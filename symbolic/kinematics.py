@@ -188,6 +188,18 @@ def disk_gravity_directions(u, lengths):
     return [R[2, :].T for R, _ in disk_poses(u, lengths)]
 
 
+def imu_gravity_directions(u, lengths, mountings):
+    """R_imu^T e_z for every IMU, R_imu = R_disk M (M row-major 9-tuples, `RobotModel.imu_mountings`):
+    the gravity direction a mounted IMU observes, M^T times its disk's."""
+    out = []
+    for g, m in zip(disk_gravity_directions(u, lengths), mountings):
+        if tuple(m) == (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0):
+            out.append(g)
+        else:
+            out.append(ca.DM(ca.reshape(ca.DM(m), 3, 3)) @ g)  # reshape is column-major: M^T
+    return out
+
+
 def roll_pitch_of_gravity(g):
     """(roll, pitch) whose eq. (3) third row equals the unit vector g."""
     return ca.atan2(g[1], g[2]), ca.atan2(-g[0], ca.sqrt(g[1] * g[1] + g[2] * g[2]))

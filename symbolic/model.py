@@ -8,6 +8,11 @@ A model file names the robot and lists its sections from the base outwards::
     pitch_radius = 0.012               # tendon distance from the backbone in m
     tendon_angles_deg = [0, 120, 240]  # tendon positions around the disk
     max_bending = 1.5707963            # upper bound on alpha_i in rad
+    imu_mounting_rpy = [0, 0, 0]       # optional: the IMU's rotation on its end disk (rad)
+
+``imu_mounting_rpy`` (roll, pitch, yaw) is the fixed rotation of the section's IMU on its end
+disk: R_imu = R_disk Rz(yaw) Ry(pitch) Rx(roll); the IMU reports the roll and pitch of R_imu
+(eq. (3)). FK, the controllers, the simulated IMUs and the generated C all take it from here.
 
 Optional top-level key: ``description`` (string). Tendons of section i are anchored on
 section i's end disk and run through the routing holes of every proximal section at the
@@ -15,7 +20,8 @@ same angle and pitch radius.
 
 Optional tables ``[plant]`` (the simulator's physical parameters, `PlantParams`),
 ``[control]`` (controller gains, `ControlParams`) and ``[mechanics]`` (backbone, disks, masses
-and gravity for rod statics, `MechanicsParams`); every key has a documented default.
+and gravity for rod statics, `MechanicsParams`) and ``[tracker]`` (the base frame in an external
+tip tracker's frame, `TrackerParams`, used by calibration only); every key has a documented default.
 """
 
 from __future__ import annotations
@@ -39,7 +45,10 @@ _SECTION_KEYS = {
     "tendon_angles_deg": "a list of at least 2 finite numbers (deg)",
     "max_bending": "a number in (0, pi] (rad)",
 }
-_TOP_KEYS = {"name", "description", "sections", "plant", "control", "mechanics"}
+_OPTIONAL_SECTION_KEYS = {"imu_mounting_rpy": "3 finite numbers (rad): roll, pitch, yaw"}
+_TOP_KEYS = {"name", "description", "sections", "plant", "control", "mechanics", "tracker"}
+#: [plant] keys that describe the simulated sensors only: they shape no generated C
+_PLANT_SENSOR_ONLY = ("tracker_noise", "tracker_position", "tracker_quaternion")
 
 
 @dataclass(frozen=True)
@@ -70,6 +79,9 @@ class PlantParams:
     gyro_noise: float = 5.0e-3              # rad/s, raw gyroscope noise
     gyro_bias: float = 0.01                 # rad/s, largest constant gyroscope bias
     filter_gain: float = 0.02               # complementary filter: accelerometer weight per sample
+    tracker_noise: float = 1.0e-4           # m, standard deviation of each tracked tip coordinate
+    tracker_position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m: the simulated tracker's frame,
+    tracker_quaternion: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # as [tracker] (w, x, y, z)
 
 
 @dataclass(frozen=True)
@@ -123,6 +135,15 @@ class MechanicsParams:
         return math.pi * self.backbone_radius ** 4 / 4.0
 
 
+@dataclass(frozen=True)
+class TrackerParams:
+    """The robot's base frame in the frame of an external tip tracker: p_tracker = R p_base + t,
+    R the rotation of the unit ``quaternion`` (w, x, y, z) and t = ``position`` (m)."""
+
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    quaternion: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+
+
 class ModelError(ValueError):
     """A model file that cannot be read or does not describe a valid robot."""
 
@@ -135,6 +156,7 @@ class Section:
     pitch_radius: float
     tendon_angles_deg: tuple[float, ...]
     max_bending: float
+    imu_mounting_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def tendon_angles(self) -> tuple[float, ...]:
@@ -154,6 +176,7 @@ class RobotModel:
     plant: PlantParams = field(default_factory=PlantParams)
     control: ControlParams = field(default_factory=ControlParams)
     mechanics: MechanicsParams = field(default_factory=MechanicsParams)
+    tracker: TrackerParams = field(default_factory=TrackerParams)
     #: the model file has a [mechanics] table: its rod statics are generated as C too
     has_mechanics: bool = False
 
@@ -189,8 +212,13 @@ class RobotModel:
         when the model file has one, [mechanics]), in a canonical JSON form: equal for equal models
         however they were written or loaded."""
         d = self.to_dict()
-        for key in ("source", "sha256", "description") + (() if self.has_mechanics else ("mechanics",)):
+        for key in ("source", "sha256", "description", "tracker") + (() if self.has_mechanics else ("mechanics",)):
             d.pop(key)
+        for key in _PLANT_SENSOR_ONLY:
+            d["plant"].pop(key)
+        for sec in d["sections"]:  # a straight mounting is the default: the same model as without the key
+            if not any(sec["imu_mounting_rpy"]):
+                sec.pop("imu_mounting_rpy")
         return hashlib.sha256(json.dumps(d, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
     def to_dict(self) -> dict:
@@ -208,15 +236,36 @@ class RobotModel:
                     "pitch_radius": s.pitch_radius,
                     "tendon_angles_deg": list(s.tendon_angles_deg),
                     "max_bending": s.max_bending,
+                    "imu_mounting_rpy": list(s.imu_mounting_rpy),
                 }
                 for s in self.sections
             ],
-            "plant": dataclasses.asdict(self.plant),
+            "plant": {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self.plant).items()},
             "control": dataclasses.asdict(self.control),
             "mechanics": {**dataclasses.asdict(self.mechanics),
                           "disks_per_section": list(self.mechanics.disks_per_section),
                           "gravity": list(self.mechanics.gravity)},
+            "tracker": {"position": list(self.tracker.position), "quaternion": list(self.tracker.quaternion)},
         }
+
+    @property
+    def imu_mountings(self) -> tuple[tuple[float, ...], ...]:
+        """Every section's IMU mounting rotation Rz(yaw) Ry(pitch) Rx(roll), row-major (9 numbers)."""
+        return tuple(rpy_matrix(*s.imu_mounting_rpy) for s in self.sections)
+
+    @property
+    def has_imu_mounting(self) -> bool:
+        return any(any(s.imu_mounting_rpy) for s in self.sections)
+
+
+def rpy_matrix(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
+    """Rz(yaw) Ry(pitch) Rx(roll) row-major (the eq. (3) convention), exact for zero angles."""
+    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw),
+                              math.sin(yaw))
+    m = (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+         sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+         -sp, cp * sr, cp * cr)
+    return tuple(x + 0.0 for x in m)  # no negative zeros
 
 
 def shipped_models() -> list[str]:
@@ -262,8 +311,9 @@ def parse_model(data: dict, source: str = "<memory>", sha256: str = "") -> Robot
     for i, raw in enumerate(raw_sections):
         here = f"{source}: sections[{i}]"
         for key in raw:
-            if key not in _SECTION_KEYS:
-                raise ModelError(f"{here}: unknown key '{key}' (expected one of: {', '.join(_SECTION_KEYS)})")
+            if key not in _SECTION_KEYS and key not in _OPTIONAL_SECTION_KEYS:
+                raise ModelError(f"{here}: unknown key '{key}' (expected one of: "
+                                 f"{', '.join([*_SECTION_KEYS, *_OPTIONAL_SECTION_KEYS])})")
         for key, expected in _SECTION_KEYS.items():
             if key not in raw:
                 raise ModelError(f"{here}.{key}: missing (expected {expected})")
@@ -282,7 +332,13 @@ def parse_model(data: dict, source: str = "<memory>", sha256: str = "") -> Robot
         max_bending = _number(f"{here}.max_bending", raw["max_bending"], _SECTION_KEYS["max_bending"])
         if not 0 < max_bending <= math.pi + 1e-12:
             raise ModelError(f"{here}.max_bending: expected a number in (0, pi] (rad), got {max_bending!r}")
-        sections.append(Section(length, radius, angles, max_bending))
+        mounting = (0.0, 0.0, 0.0)
+        if "imu_mounting_rpy" in raw:
+            mounting = _vector(f"{here}.imu_mounting_rpy", raw["imu_mounting_rpy"], 3,
+                               _OPTIONAL_SECTION_KEYS["imu_mounting_rpy"])
+            if max(abs(a) for a in mounting) > math.pi:
+                raise ModelError(f"{here}.imu_mounting_rpy: expected angles in [-pi, pi] (rad), got {list(mounting)!r}")
+        sections.append(Section(length, radius, angles, max_bending, mounting))
     plant = _parameters(data.get("plant", {}), PlantParams, f"{source}: plant")
     control = _parameters(data.get("control", {}), ControlParams, f"{source}: control")
     for key, (lo, hi) in PLANT_BOUNDS.items():
@@ -290,8 +346,38 @@ def parse_model(data: dict, source: str = "<memory>", sha256: str = "") -> Robot
         if not lo <= v <= hi:
             raise ModelError(f"{source}: plant.{key}: expected a value in [{lo:g}, {hi:g}], got {v!r}")
     mechanics = _mechanics(data.get("mechanics", {}), sections, f"{source}: mechanics")
-    return RobotModel(name, tuple(sections), description, source, sha256, plant, control, mechanics,
+    tracker = _tracker(data.get("tracker", {}), f"{source}: tracker")
+    return RobotModel(name, tuple(sections), description, source, sha256, plant, control, mechanics, tracker,
                       "mechanics" in data)
+
+
+def _vector(where: str, value, size: int, expected: str) -> tuple[float, ...]:
+    if not isinstance(value, list) or len(value) != size:
+        raise ModelError(f"{where}: expected {expected}, got {value!r}")
+    return tuple(_number(f"{where}[{j}]", x, "a finite number") for j, x in enumerate(value))
+
+
+def _quaternion(where: str, value) -> tuple[float, ...]:
+    q = _vector(where, value, 4, "4 finite numbers (w, x, y, z)")
+    norm = math.sqrt(sum(x * x for x in q))
+    if abs(norm - 1.0) > 1e-6:
+        raise ModelError(f"{where}: expected a unit quaternion (w, x, y, z), got {list(q)!r} of norm {norm:.9g}")
+    return q
+
+
+def _tracker(raw, where: str) -> TrackerParams:
+    """The [tracker] table: the base frame in the tracker's frame."""
+    if not isinstance(raw, dict):
+        raise ModelError(f"{where}: expected a table ([tracker])")
+    for key in raw:
+        if key not in ("position", "quaternion"):
+            raise ModelError(f"{where}: unknown key '{key}' (expected one of: position, quaternion)")
+    values = {}
+    if "position" in raw:
+        values["position"] = _vector(f"{where}.position", raw["position"], 3, "3 finite numbers (m)")
+    if "quaternion" in raw:
+        values["quaternion"] = _quaternion(f"{where}.quaternion", raw["quaternion"])
+    return TrackerParams(**values)
 
 
 def _mechanics(raw, sections, where: str) -> MechanicsParams:
@@ -340,7 +426,7 @@ def _mechanics(raw, sections, where: str) -> MechanicsParams:
 
 # parameters that may be zero (everything else must be positive)
 _MAY_BE_ZERO = {"backbone_damping", "tendon_friction", "tendon_slack", "imu_noise", "imu_bias", "accel_noise",
-                "gyro_noise", "gyro_bias", "rate_integral_gain", "motor_gain", "motor_integral_gain",
+                "gyro_noise", "gyro_bias", "tracker_noise", "rate_integral_gain", "motor_gain", "motor_integral_gain",
                 "motor_derivative_gain", "qp_pretension_gain", "qp_config_weight"}
 
 
@@ -353,6 +439,12 @@ def _parameters(raw, cls, where: str):
     for key, value in raw.items():
         if key not in fields:
             raise ModelError(f"{where}: unknown key '{key}' (expected one of: {', '.join(fields)})")
+        if key == "tracker_position":
+            values[key] = _vector(f"{where}.{key}", value, 3, "3 finite numbers (m)")
+            continue
+        if key == "tracker_quaternion":
+            values[key] = _quaternion(f"{where}.{key}", value)
+            continue
         if fields[key].type in ("int", int):
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ModelError(f"{where}.{key}: expected an integer, got {value!r}")

@@ -25,8 +25,7 @@ from pcckit.symbolic.limits import INPUT_LIMIT
 from pcckit.symbolic.mechanics import METHODS as STATICS_METHODS
 
 from .cbuild import BuildError
-from .fk import FK_SOLVERS, InputError, check_imu_values, mean_direction, solve_fk
-from .geometry import gravity_from_roll_pitch
+from .fk import FK_SOLVERS, InputError, check_imu_values, imu_disk_gravity, mean_direction, solve_fk
 from .ik import IK_SOLVERS, Target, check_target_values, solve_ik
 
 def _dumps(obj) -> str:
@@ -195,7 +194,7 @@ def _imu_of_line(model, obj) -> np.ndarray:
     k = check_imu_values(model, values)
     rp = np.array(values, dtype=float).reshape(k, 2 * model.n_sections)
     if k > 1:
-        mean_direction(np.array([gravity_from_roll_pitch(r) for r in rp]), model.n_sections)
+        mean_direction(np.array([imu_disk_gravity(model, r) for r in rp]), model.n_sections)
     return rp
 
 

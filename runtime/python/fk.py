@@ -40,6 +40,16 @@ def _np(x) -> np.ndarray:
     return np.asarray(x, dtype=float)
 
 
+def imu_disk_gravity(model: RobotModel, rp) -> np.ndarray:
+    """Stacked gravity directions in the end-disk frames from one reading's (roll, pitch) pairs:
+    the IMU's own (third rows of eq. (3)) turned by its mounting, g_disk = M g_imu."""
+    g = gravity_from_roll_pitch(rp)
+    if not model.has_imu_mounting:
+        return g
+    M = np.array(model.imu_mountings).reshape(-1, 3, 3)
+    return np.einsum("nij,nj->ni", M, g.reshape(-1, 3)).ravel()
+
+
 def check_imu(model: RobotModel, imu) -> np.ndarray:
     """Validate (roll, pitch) per disk, one or more readings; returns a (K, N, 2) array."""
     a = np.asarray(imu, dtype=float)
@@ -158,7 +168,7 @@ def solve_fk(
     both give the same answer and are safe to call from any number of threads.
     """
     rp = check_imu(model, imu)
-    samples = np.array([gravity_from_roll_pitch(r) for r in rp])
+    samples = np.array([imu_disk_gravity(model, r) for r in rp])
     g_mean = mean_direction(samples, model.n_sections)  # refuses readings that cancel out, on both backends
     if solver not in FK_SOLVERS:
         raise InputError(f"unknown FK solver '{solver}' (expected one of: {', '.join(FK_SOLVERS)})")

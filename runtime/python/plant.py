@@ -148,8 +148,10 @@ class IMUs:
         self.prev_R = None
 
     def _rotations(self, u):
+        """Each IMU's rotation in the base frame: its end disk's times its mounting."""
         R = np.asarray(self.fns.disk_poses(u)[1], float)
-        return [R[:, 3 * i : 3 * i + 3] for i in range(self.model.n_sections)]
+        M = np.array(self.model.imu_mountings, float).reshape(-1, 3, 3)
+        return [R[:, 3 * i : 3 * i + 3] @ M[i] for i in range(self.model.n_sections)]
 
     def read(self, u=None, rotations=None) -> tuple[np.ndarray, np.ndarray]:
         """(roll_pitch[2N], roll_pitch_rate[2N]) for the PCC configuration u, or for the IMUs' own

@@ -14,7 +14,7 @@ What it simulates, each control period:
 - between two solves, the shape is interpolated linearly (strains and tensions) from the previous
   solution to the latest one, so the robot lags its motors by one plant period: quasi-static
   mechanics with a first-order lag in place of the disk dynamics;
-- the IMUs read the true end-disk frames (times their mounting rotation, under mismatch).
+- the IMUs read the true end-disk frames times their mounting (the model's, turned further under mismatch).
 
 The controllers keep the nominal PCC model: FK, IK and the QP's slack and stiffness are the model
 file's, never the plant's. `mismatched` perturbs the plant's own model.
@@ -52,7 +52,8 @@ class Mismatch:
 
 
 def mismatched(model: RobotModel, mismatch: Mismatch) -> tuple[RobotModel, np.ndarray]:
-    """(the plant's own model, the IMU mounting rotations (N, 3, 3)) drawn from ``mismatch``."""
+    """(the plant's own model, the IMU mounting rotations (N, 3, 3)) drawn from ``mismatch``: the
+    model's mountings turned by up to ``imu_mounting_deg`` about each axis."""
     rng = np.random.default_rng(mismatch.seed)
     sections = []
     for s in model.sections:
@@ -67,10 +68,15 @@ def mismatched(model: RobotModel, mismatch: Mismatch) -> tuple[RobotModel, np.nd
     true = dataclasses.replace(model, name=model.name + "-mismatched", sections=tuple(sections), plant=plant,
                                mechanics=mech)
     mounts = []
-    for _ in model.sections:
+    for M in model_mountings(model):
         r, p, y = np.radians(rng.uniform(-1, 1, 3) * mismatch.imu_mounting_deg)
-        mounts.append(_rz(y) @ _ry(p) @ _rx(r))
+        mounts.append(M @ _rz(y) @ _ry(p) @ _rx(r))
     return true, np.array(mounts)
+
+
+def model_mountings(model: RobotModel) -> np.ndarray:
+    """The model's IMU mounting rotations (N, 3, 3)."""
+    return np.array(model.imu_mountings, float).reshape(-1, 3, 3)
 
 
 def _rx(a):
@@ -111,7 +117,7 @@ class RodPlant(TendonMotors):
         if not model.has_mechanics:
             raise ValueError(f"model {model.name!r} has no [mechanics] table: the rod plant needs one")
         self.model, self.method, self.divider = model, method, int(divider)
-        self.true, self.mounting = (model, np.tile(np.eye(3), (model.n_sections, 1, 1))) if mismatch is None \
+        self.true, self.mounting = (model, model_mountings(model)) if mismatch is None \
             else mismatched(model, mismatch)
         self.p = self.true.plant
         self.dt = self.p.time_step

@@ -556,12 +556,28 @@ static pcc_real vector_angle(const pcc_real *a, const pcc_real *b) {
     return PCC_R(2.0) * P_ATAN2(P_SQRT(dot(d, d, 3)), P_SQRT(dot(s, s, 3)));
 }
 
-/* unit gravity direction in a disk's frame from its roll and pitch (third row of eq. (3)) */
-static void gravity_of(const pcc_real *roll_pitch, pcc_real *g) {
+#if PCC_IMU_MOUNTED
+static const pcc_real imu_mounting[9 * NS] = PCC_IMU_MOUNTING;
+#endif
+
+/* unit gravity direction in section i's end-disk frame from its IMU's roll and pitch: the third
+ * row of eq. (3), turned by the IMU's mounting (g_disk = M g_imu) */
+static void gravity_of(const pcc_real *roll_pitch, int i, pcc_real *g) {
     pcc_real r = roll_pitch[0], p = roll_pitch[1];
+#if PCC_IMU_MOUNTED
+    const pcc_real *M = imu_mounting + 9 * i;
+    pcc_real gi[3];
+    int j;
+    gi[0] = -P_SIN(p);
+    gi[1] = P_COS(p) * P_SIN(r);
+    gi[2] = P_COS(p) * P_COS(r);
+    for (j = 0; j < 3; ++j) g[j] = M[3 * j] * gi[0] + M[3 * j + 1] * gi[1] + M[3 * j + 2] * gi[2];
+#else
+    (void)i;
     g[0] = -P_SIN(p);
     g[1] = P_COS(p) * P_SIN(r);
     g[2] = P_COS(p) * P_COS(r);
+#endif
 }
 
 int pcc_fk_solve_readings(const pcc_model *m, const pcc_settings *s, pcc_work *w, int n_readings,
@@ -578,7 +594,7 @@ int pcc_fk_solve_readings(const pcc_model *m, const pcc_settings *s, pcc_work *w
     zero(gm, 3 * NS);
     for (k = 0; k < n_readings; ++k) /* the mean gravity direction of every disk */
         for (i = 0; i < NS; ++i) {
-            gravity_of(imu + 2 * NS * k + 2 * i, gk);
+            gravity_of(imu + 2 * NS * k + 2 * i, i, gk);
             for (j = 0; j < 3; ++j) gm[3 * i + j] += gk[j];
         }
     if (n_readings > 1)
@@ -652,7 +668,7 @@ int pcc_fk_solve_readings(const pcc_model *m, const pcc_settings *s, pcc_work *w
         info->residual = PCC_R(0.0);
         for (k = 0; k < n_readings; ++k)
             for (i = 0; i < NS; ++i) {
-                gravity_of(imu + 2 * NS * k + 2 * i, gk);
+                gravity_of(imu + 2 * NS * k + 2 * i, i, gk);
                 for (j = 0; j < 3; ++j) info->residual += (gfit[3 * i + j] - gk[j]) * (gfit[3 * i + j] - gk[j]);
             }
         info->residual = P_SQRT(info->residual);
