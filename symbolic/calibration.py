@@ -1,21 +1,28 @@
 """Calibration of a robot's PCC model from static samples, as one CasADi NLP solved by IPOPT.
 
-Conventions (issue "Calibration"):
+Conventions (the model-file keys of `pcckit.symbolic.model`):
 
 - IMU mounting: R_imu = R_disk Rz(yaw) Ry(pitch) Rx(roll) for each section's (roll, pitch, yaw);
   the IMU reports the roll and pitch of R_imu in the base frame with the convention of eq. (3), so
   its reading fixes the third row of R_imu: (-sin p, cos p sin r, cos p cos r).
 - Tracker: the base frame in the frame of an external tip tracker, p_tracker = R p_base + t.
+- Encoders: every tendon's length under PCC (`kinematics.tendon_lengths`), in the model's tendon
+  order, with each section's pitch radius and a turn of all its tendon angles (an offset) free.
 
 Unknowns: the chosen parameters (section lengths, every IMU's mounting, the tracker transform as a
-small rotation from its nominal one and a translation) and every sample's configuration u_k.
-Residuals, weighted by the sensors' noise: each IMU's measured against predicted gravity row,
-and each tracked tip position. The Jacobians and Hessian are CasADi's exact ones.
+small rotation after its nominal one and a translation, each section's pitch radius and tendon
+angle offset) and every sample's configuration u_k. Residuals, each divided by its sensor's noise:
+each IMU's measured against predicted gravity row, each tracked tip position and each encoder
+length; the loss is their squares or Huber's function of them. The gradient and the Hessian are
+exact: CasADi differentiates one sample's loss (SX) in its parameters and configuration, and the
+NLP's Hessian is assembled from those blocks (the configurations couple only through the
+parameters).
 
-After the solve, the parameters' covariance is the Gauss-Newton one with the configurations
-eliminated (a Schur complement), scaled by the residuals' variance; directions the data cannot
-determine (tiny eigenvalues of that information matrix) are named, their parameters held at
-their nominal values and the NLP solved again.
+After the solve the parameters' covariance is the Gauss-Newton one with the configurations
+eliminated (a Schur complement per sample), scaled by the residuals' variance. Its eigenvalues are
+the squared singular values of that reduced parameter Jacobian: directions whose value is tiny
+beside the largest are named as unidentifiable, their largest parameter held at its nominal value
+and the NLP solved again (the held parameters are fixed by bounds: one solver serves every solve).
 """
 
 from __future__ import annotations
@@ -27,34 +34,50 @@ import casadi as ca
 import numpy as np
 
 from . import kinematics as kin
-from .model import RobotModel
+from .model import RobotModel, rpy_matrix as _rpy_tuple
 
-PARAMETER_GROUPS = ("lengths", "imu_mounting", "tracker")
+PARAMETER_GROUPS = ("lengths", "imu_mounting", "tracker", "tendons")
+LOSSES = ("l2", "huber")
+#: Huber's threshold, in units of each residual's noise (95 % efficiency is 1.345)
+HUBER_DELTA = 1.345
 #: an information-matrix eigenvalue below this fraction of the largest (parameters scaled to
-#: their natural size: lengths relative, angles in rad, the tracker translation per 0.1 m) marks a
-#: direction the data cannot determine
+#: their natural size: lengths and pitch radii relative, angles in rad, the tracker translation
+#: per 0.1 m) marks a direction the data cannot determine
 IDENTIFIABILITY_RTOL = 1e-8
+MAX_ITER = 200
+IPOPT_EXTRA = {}
 
 
 @dataclass
 class Sample:
-    imu: np.ndarray                      # (n, 2) raw roll, pitch of every end-disk IMU, base first
-    tip_position: np.ndarray | None      # (3,) in the tracker frame
+    """One static sample: the raw readings of every end-disk IMU (n, 2) base first, and optionally
+    the tracked tip position (3,) in the tracker frame and the encoder lengths of every tendon."""
+
+    imu: np.ndarray
+    tip_position: np.ndarray | None = None
+    tendon_lengths: np.ndarray | None = None
 
 
 @dataclass
 class CalibrationResult:
     names: list[str]                     # every parameter, in order
+    groups: list[str]                    # the group of each
     nominal: np.ndarray
     estimate: np.ndarray
-    std_error: np.ndarray                # NaN where held
+    std_error: np.ndarray                # NaN where held or not calibrated
+    free: list[str]                      # the parameters calibrated
     held: list[str]                      # parameters the data cannot determine, kept at nominal
     unidentifiable: list[str]            # the directions, as combinations of parameters
+    singular_values: np.ndarray          # of the reduced, noise-weighted parameter Jacobian, largest first
     configurations: np.ndarray           # (K, 2n) per-sample bending vectors
     residuals_before: dict = field(default_factory=dict)
     residuals_after: dict = field(default_factory=dict)
     iterations: int = 0
     success: bool = False
+    status: str = ""
+
+    def value(self, name: str) -> float:
+        return float(self.estimate[self.names.index(name)])
 
 
 def rpy_matrix(r, p, y):
@@ -65,172 +88,371 @@ def rpy_matrix(r, p, y):
                       ca.horzcat(-sp, cp * sr, cp * cr))
 
 
-def gravity_row(roll, pitch):
-    """The third row of a rotation with this eq. (3) roll and pitch."""
-    return np.array([-math.sin(pitch), math.cos(pitch) * math.sin(roll), math.cos(pitch) * math.cos(roll)])
+def gravity_rows(imu: np.ndarray) -> np.ndarray:
+    """(..., n, 2) roll, pitch -> (..., 3n): the third rows of eq. (3)."""
+    r, p = imu[..., 0], imu[..., 1]
+    g = np.stack([-np.sin(p), np.cos(p) * np.sin(r), np.cos(p) * np.cos(r)], axis=-1)
+    return g.reshape(*g.shape[:-2], -1)
 
 
 def _rotvec(w):
     """Rotation matrix of the rotation vector w (Rodrigues), smooth at 0."""
-    th2 = ca.dot(w, w) + 1e-300
-    th = ca.sqrt(th2)
+    th2 = ca.dot(w, w)
+    th = ca.sqrt(ca.fmax(th2, 1e-300))
     K = ca.vertcat(ca.horzcat(0, -w[2], w[1]), ca.horzcat(w[2], 0, -w[0]), ca.horzcat(-w[1], w[0], 0))
-    a = ca.if_else(th2 > 1e-16, ca.sin(th) / th, 1 - th2 / 6)
-    b = ca.if_else(th2 > 1e-16, (1 - ca.cos(th)) / th2, 0.5 - th2 / 24)
+    a = ca.if_else(th2 > 1e-12, ca.sin(th) / th, 1 - th2 / 6)
+    b = ca.if_else(th2 > 1e-12, (1 - ca.cos(th)) / th2, 0.5 - th2 / 24)
     return ca.DM.eye(3) + a * K + b * ca.mtimes(K, K)
 
 
-def _quat_matrix(q):
-    w, x, y, z = (float(v) for v in q / np.linalg.norm(q))
+def rotvec_matrix(w) -> np.ndarray:
+    return np.asarray(ca.Function("R", [s := ca.SX.sym("w", 3)], [_rotvec(s)])(np.asarray(w, float)), float)
+
+
+def quaternion_matrix(q) -> np.ndarray:
+    w, x, y, z = (float(v) for v in np.asarray(q, float) / np.linalg.norm(q))
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
-class Calibration:
-    """The NLP for one model, one set of parameter groups and one sample layout."""
+def matrix_quaternion(R) -> np.ndarray:
+    """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix."""
+    R = np.asarray(R, float)
+    tr = np.trace(R)
+    k = int(np.argmax([tr, R[0, 0], R[1, 1], R[2, 2]]))
+    if k == 0:
+        s = 2 * math.sqrt(1 + tr)
+        q = [s / 4, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    elif k == 1:
+        s = 2 * math.sqrt(1 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = [(R[2, 1] - R[1, 2]) / s, s / 4, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
+    elif k == 2:
+        s = 2 * math.sqrt(1 + R[1, 1] - R[0, 0] - R[2, 2])
+        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, s / 4, (R[1, 2] + R[2, 1]) / s]
+    else:
+        s = 2 * math.sqrt(1 + R[2, 2] - R[0, 0] - R[1, 1])
+        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, s / 4]
+    q = np.array(q)
+    return q if q[0] >= 0 else -q
 
-    def __init__(self, model: RobotModel, groups=PARAMETER_GROUPS, imu_noise: float = 1e-3,
-                 tracker_noise: float = 1e-4, tracker_position=(0.0, 0.0, 0.0), tracker_quaternion=(1, 0, 0, 0),
-                 mounting_rpy=None):
+
+class Calibration:
+    """The NLP for one model and one choice of parameter groups and loss; solvers are built once per
+    sample count and reused."""
+
+    def __init__(self, model: RobotModel, groups=PARAMETER_GROUPS[:3], loss: str = "l2", imu_noise: float | None = None,
+                 tracker_noise: float | None = None, encoder_noise: float | None = None):
         unknown = set(groups) - set(PARAMETER_GROUPS)
         if unknown:
             raise ValueError(f"unknown parameter groups {sorted(unknown)} (expected: {', '.join(PARAMETER_GROUPS)})")
-        self.model, self.groups = model, tuple(g for g in PARAMETER_GROUPS if g in groups)
-        self.n = model.n_sections
-        self.imu_noise, self.tracker_noise = float(imu_noise), float(tracker_noise)
-        self.t0 = np.asarray(tracker_position, float)
-        self.R0 = _quat_matrix(np.asarray(tracker_quaternion, float))
-        self.mount0 = np.zeros((self.n, 3)) if mounting_rpy is None else np.asarray(mounting_rpy, float)
-        names, nominal, scale = [], [], []
-        for i, s in enumerate(model.sections):
-            names.append(f"length_{i + 1}")
-            nominal.append(s.length)
-            scale.append(s.length)
-        for i in range(self.n):
-            for k, axis in enumerate(("roll", "pitch", "yaw")):
-                names.append(f"imu_{i + 1}_{axis}")
-                nominal.append(self.mount0[i, k])
-                scale.append(1.0)
-        for axis in "xyz":
-            names.append(f"tracker_rotation_{axis}")
-            nominal.append(0.0)
-            scale.append(1.0)
-        for k, axis in enumerate("xyz"):
-            names.append(f"tracker_{axis}")
-            nominal.append(self.t0[k])
-            scale.append(0.1)
-        self.names, self.nominal, self.scale = names, np.array(nominal), np.array(scale)
-        group_of = (["lengths"] * self.n + ["imu_mounting"] * 3 * self.n + ["tracker"] * 6)
-        self.free = np.array([g in self.groups for g in group_of])
+        if loss not in LOSSES:
+            raise ValueError(f"unknown loss {loss!r} (expected: {', '.join(LOSSES)})")
+        self.model, self.groups, self.loss = model, tuple(g for g in PARAMETER_GROUPS if g in groups), loss
+        self.n = n = model.n_sections
+        self.nu, self.m = 2 * n, model.n_tendons
+        p = model.plant
+        self.imu_noise = float(p.imu_noise if imu_noise is None else imu_noise) or 1e-3
+        self.tracker_noise = float(p.tracker_noise if tracker_noise is None else tracker_noise) or 1e-4
+        self.encoder_noise = float(p.encoder_noise if encoder_noise is None else encoder_noise) or 1e-5
+        self.R0 = quaternion_matrix(model.tracker.quaternion)
+        names, nominal, scale, group_of = [], [], [], []
 
-    # -- the model's predictions, symbolic in the parameters and one sample's configuration --
-    def _predict(self, theta, u):
+        def add(name, value, s, group):
+            names.append(name)
+            nominal.append(value)
+            scale.append(s)
+            group_of.append(group)
+
+        for i, s in enumerate(model.sections):
+            add(f"length_{i + 1}", s.length, s.length, "lengths")
+        for i, s in enumerate(model.sections):
+            for k, axis in enumerate(("roll", "pitch", "yaw")):
+                add(f"imu_{i + 1}_{axis}", s.imu_mounting_rpy[k], 1.0, "imu_mounting")
+        for axis in "xyz":
+            add(f"tracker_rotation_{axis}", 0.0, 1.0, "tracker")
+        for k, axis in enumerate("xyz"):
+            add(f"tracker_{axis}", model.tracker.position[k], 0.1, "tracker")
+        for i, s in enumerate(model.sections):
+            add(f"pitch_radius_{i + 1}", s.pitch_radius, s.pitch_radius, "tendons")
+        for i in range(n):
+            add(f"tendon_offset_{i + 1}", 0.0, 1.0, "tendons")
+        self.names, self.group_of = names, group_of
+        self.nominal, self.scale = np.array(nominal), np.array(scale)
+        self.free = np.array([g in self.groups for g in group_of])
+        self.zidx = np.nonzero(self.free)[0]       # the calibrated groups' parameters: the NLP's z
+        self.zset = set(int(i) for i in self.zidx)
+        self.P = len(names)
+        self._sample_functions: dict = {}
+        self._solvers: dict = {}
+
+    # -- one sample, symbolic ------------------------------------------------------------------
+    def parameters(self, z):
+        """The whole parameter vector from the scaled deviations z of the calibrated groups' ones
+        (numbers, or CasADi symbols)."""
+        if isinstance(z, np.ndarray):
+            theta = self.nominal.copy()
+            theta[self.zidx] += self.scale[self.zidx] * z
+            return theta
+        parts, j = [], 0
+        for i in range(self.P):
+            if i in self.zset:
+                parts.append(self.nominal[i] + self.scale[i] * z[j])
+                j += 1
+            else:
+                parts.append(ca.SX(self.nominal[i]) if isinstance(z, ca.SX) else ca.MX(self.nominal[i]))
+        return ca.vertcat(*parts)
+
+    def predict(self, theta, u, parts=("imu", "tip", "encoder")):
+        """(gravity rows of every IMU [3n], tracked tip [3], encoder lengths [M]) for parameters theta
+        and configuration u; the parts not asked for are empty."""
         n = self.n
         lengths = [theta[i] for i in range(n)]
         poses = kin.disk_poses(u, lengths)
-        g = []
+        g, tip, tendon = [], [], []
         for i, (R, _) in enumerate(poses):
             m = theta[n + 3 * i:n + 3 * i + 3]
             g.append(ca.mtimes(R, rpy_matrix(m[0], m[1], m[2]))[2, :].T)
-        w, t = theta[4 * n:4 * n + 3], theta[4 * n + 3:4 * n + 6]
-        tip = ca.mtimes(ca.mtimes(ca.DM(self.R0), _rotvec(w)), poses[-1][1]) + t
-        return ca.vertcat(*g), tip
+        if "tip" in parts:
+            w, t = theta[4 * n:4 * n + 3], theta[4 * n + 3:4 * n + 6]
+            tip = [ca.mtimes(ca.mtimes(ca.DM(self.R0), _rotvec(w)), poses[-1][1]) + t]
+        if "encoder" in parts:
+            radii, offsets = theta[4 * n + 6:5 * n + 6], theta[5 * n + 6:6 * n + 6]
+            us = kin.split_config(u, n)
+            for i, sec in enumerate(self.model.sections):
+                straight = sum(lengths[: i + 1])
+                for a in sec.tendon_angles:
+                    c, s = ca.cos(a + offsets[i]), ca.sin(a + offsets[i])
+                    tendon.append(straight - radii[i] * sum(c * us[k][0] + s * us[k][1] for k in range(i + 1)))
+        return ca.vertcat(*g), ca.vertcat(*tip), ca.vertcat(*tendon)
 
-    def solve(self, samples: list[Sample], fixed=(), max_iter: int = 200, start_u=None) -> CalibrationResult:
-        """Calibrate from ``samples``; ``fixed`` names parameters held at nominal; ``start_u``
-        (2n x K): the configurations to start from (FK on the raw readings is a good one), default
-        straight."""
-        n, K = self.n, len(samples)
-        nu = 2 * n
-        has_tip = [s.tip_position is not None for s in samples]
-        free = self.free & ~np.isin(self.names, list(fixed))
-        P = len(self.names)
-        nf = int(free.sum())
-        # one sample's weighted residual in the scaled free parameters and its configuration (SX),
-        # the measurements as inputs; mapped over the samples
-        zt, u = ca.SX.sym("theta_free", nf), ca.SX.sym("u", nu)
-        gm, tm, has = ca.SX.sym("g_meas", 3 * n), ca.SX.sym("tip_meas", 3), ca.SX.sym("has_tip")
-        theta, j = [], 0
-        for i in range(P):
-            if free[i]:
-                theta.append(self.nominal[i] + self.scale[i] * zt[j])
-                j += 1
-            else:
-                theta.append(ca.SX(self.nominal[i]))
-        g_pred, tip_pred = self._predict(ca.vertcat(*theta), u)
-        r_k = ca.vertcat((g_pred - gm) / self.imu_noise, has * (tip_pred - tm) / self.tracker_noise)
-        blocks = ca.Function("sample", [zt, u, gm, tm, has], [r_k, ca.jacobian(r_k, zt), ca.jacobian(r_k, u)])
-        G_meas = np.array([np.concatenate([gravity_row(*rp) for rp in s.imu]) for s in samples]).T  # 3n x K
-        T_meas = np.array([s.tip_position if s.tip_position is not None else np.zeros(3) for s in samples]).T
-        mask = np.array(has_tip, float)[None, :]
-        # the NLP: unknowns the free parameters (scaled) and every configuration
-        z_th, U = ca.MX.sym("theta_free", nf), ca.MX.sym("U", nu, K)
-        residual = ca.Function("r", [zt, u, gm, tm, has], [r_k]).map(K)
-        R = residual(ca.repmat(z_th, 1, K), U, G_meas, T_meas, mask)
-        z = ca.vertcat(z_th, ca.vec(U))
-        nlp = {"x": z, "f": 0.5 * ca.sumsqr(R)}
-        solver = ca.nlpsol("calibration", "ipopt", nlp, {"ipopt.print_level": 0, "print_time": False,
-                                                         "ipopt.max_iter": max_iter, "ipopt.tol": 1e-12})
-        if start_u is None:
-            start_u = np.zeros((nu, K))
-        z0 = np.concatenate([np.zeros(nf), np.asarray(start_u, float).ravel(order="F")])
-        mapped = blocks.map(K)
+    def _functions(self, layout: tuple[bool, bool]):
+        """(loss, Hessian blocks, residual and Jacobians) of one sample, for samples that carry
+        (tracker, encoder) data as ``layout`` says (the others' rows are left out)."""
+        if layout in self._sample_functions:
+            return self._sample_functions[layout]
+        n, nu, m = self.n, self.nu, self.m
+        nz = self.zidx.size
+        z, u = ca.SX.sym("z", nz), ca.SX.sym("u", nu)
+        gm, tm, lm = ca.SX.sym("g_meas", 3 * n), ca.SX.sym("tip_meas", 3), ca.SX.sym("lengths_meas", m)
+        ht, hl = ca.SX.sym("has_tip"), ca.SX.sym("has_lengths")
+        parts = ("imu",) + (("tip",) if layout[0] else ()) + (("encoder",) if layout[1] else ())
+        g, tip, lengths = self.predict(self.parameters(z), u, parts)
+        r = [(g - gm) / self.imu_noise]
+        if layout[0]:
+            r.append(ht * (tip - tm) / self.tracker_noise)
+        if layout[1]:
+            r.append(hl * (lengths - lm) / self.encoder_noise)
+        r = ca.vertcat(*r)
+        if self.loss == "huber":
+            d = HUBER_DELTA
+            a = ca.fabs(r)
+            loss = ca.sum1(ca.if_else(a <= d, 0.5 * r * r, d * (a - 0.5 * d)))
+        else:
+            loss = 0.5 * ca.sumsqr(r)
+        H = ca.hessian(loss, ca.vertcat(z, u))[0]
+        ins, names = [z, u, gm, tm, lm, ht, hl], ["z", "u", "g", "tip", "lengths", "has_tip", "has_lengths"]
+        out = (ca.Function("sample_loss", ins, [loss], names, ["loss"]),
+               ca.Function("sample_hessian", ins, [H[:nz, :nz], H[:nz, nz:], H[nz:, nz:]], names,
+                           ["Hzz", "Hzu", "Huu"]),
+               ca.Function("sample_jacobian", ins, [r, ca.jacobian(r, z), ca.jacobian(r, u)], names, ["r", "Jz", "Ju"]))
+        self._sample_functions[layout] = out
+        return out
 
-        def evaluate(zv):
-            out = mapped(np.repeat(zv[:nf, None], K, axis=1), zv[nf:].reshape(nu, K, order="F"), G_meas, T_meas, mask)
-            return [np.asarray(o, float) for o in out]
+    def _solver(self, K: int, layout) -> ca.Function:
+        """IPOPT over x = (z, vec(U) [2n K]) with the measurements as parameters."""
+        key = (K, layout)
+        if key in self._solvers:
+            return self._solvers[key]
+        loss_fn, hess_fn, _ = self._functions(layout)
+        n, nu, m, nz = self.n, self.nu, self.m, self.zidx.size
+        z, U = ca.MX.sym("z", nz), ca.MX.sym("U", nu, K)
+        G, T, L = ca.MX.sym("G", 3 * n, K), ca.MX.sym("T", 3, K), ca.MX.sym("L", m, K)
+        HT, HL = ca.MX.sym("HT", 1, K), ca.MX.sym("HL", 1, K)
+        x = ca.vertcat(z, ca.vec(U))
+        p = ca.vertcat(ca.vec(G), ca.vec(T), ca.vec(L), HT.T, HL.T)
+        args = [ca.repmat(z, 1, K), U, G, T, L, HT, HL]
+        f = ca.sum2(loss_fn.map(K)(*args))
+        Hzz, Hzu, Huu = hess_fn.map(K)(*args)
+        Hzz = ca.mtimes(Hzz, ca.DM(np.tile(np.eye(nz), (K, 1))))   # the sum of the K blocks
+        block = ca.diagcat(*[ca.DM.ones(nu, nu)] * K).sparsity()
+        H = ca.vertcat(ca.horzcat(Hzz, Hzu), ca.horzcat(Hzu.T, ca.MX(block, ca.vec(Huu))))
+        sigma, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0, 1)
+        hess_lag = ca.Function("nlp_hess_l", [x, p, sigma, lam_g], [ca.triu(sigma * H)])
+        opts = {"hess_lag": hess_lag, "print_time": False,
+                "ipopt": {"print_level": 0, "sb": "yes", "max_iter": MAX_ITER, "tol": 1e-10, **IPOPT_EXTRA}}
+        self._solvers[key] = ca.nlpsol("calibration", "ipopt", {"x": x, "p": p, "f": f}, opts)
+        return self._solvers[key]
 
-        before = self._residual_stats(evaluate(z0)[0], has_tip)
-        sol = solver(x0=z0)
-        zs = np.asarray(sol["x"], float).ravel()
-        stats = solver.stats()
-        rr, Jt_all, Ju_all = evaluate(zs)
-        after = self._residual_stats(rr, has_tip)
-        # covariance of the free parameters with the configurations eliminated, sample by sample:
-        # info = sum_k Jt_k' Jt_k - Jt_k' Ju_k (Ju_k' Ju_k)^-1 Ju_k' Jt_k
-        info = np.zeros((nf, nf))
-        for k in range(K):
-            Jt = Jt_all[:, k * nf:(k + 1) * nf]
-            Ju = Ju_all[:, k * nu:(k + 1) * nu]
-            keep = np.any(Jt != 0, axis=1) | np.any(Ju != 0, axis=1)
-            Jt, Ju = Jt[keep], Ju[keep]
-            info += Jt.T @ Jt - Jt.T @ Ju @ np.linalg.solve(Ju.T @ Ju + 1e-12 * np.eye(nu), Ju.T @ Jt)
-        n_res = 2 * n * K + 3 * int(mask.sum())  # a gravity row carries two of its three components
-        dof = max(1, n_res - nf - nu * K)
-        sigma2 = float(np.sum(rr ** 2)) / dof
-        evals, evecs = np.linalg.eigh(info)
-        names_free = [nm for nm, f in zip(self.names, free) if f]
-        weak = evals < IDENTIFIABILITY_RTOL * max(evals.max(), 1e-300)
-        directions, to_hold = [], set()
-        for k in np.nonzero(weak)[0]:
-            v = evecs[:, k]
-            big = np.argsort(-np.abs(v))
-            parts = [f"{v[b]:+.2f} {names_free[b]}" for b in big if abs(v[b]) > 0.2]
-            directions.append(" ".join(parts))
-            to_hold.add(names_free[big[0]])
-        if to_hold and not set(fixed) >= to_hold:  # hold them at nominal and solve again
-            again = self.solve(samples, tuple(fixed) + tuple(sorted(to_hold)), max_iter,
-                               start_u=zs[nf:].reshape(nu, K, order="F"))
-            again.unidentifiable = directions + again.unidentifiable
-            again.residuals_before = before
-            return again
-        cov = sigma2 * np.linalg.inv(info)
-        est = self.nominal.copy()
-        se = np.full(P, np.nan)
-        est[free] = self.nominal[free] + self.scale[free] * zs[:nf]
-        se[free] = self.scale[free] * np.sqrt(np.maximum(np.diag(cov), 0))
-        return CalibrationResult(self.names, self.nominal.copy(), est, se, [nm for nm in fixed], directions,
-                                 zs[nf:].reshape(nu, K, order="F").T, before, after, int(stats["iter_count"]),
-                                 bool(stats["success"]))
+    # -- data ----------------------------------------------------------------------------------
+    def _measurements(self, samples: list[Sample]):
+        K, n, m = len(samples), self.n, self.m
+        G = gravity_rows(np.array([np.asarray(s.imu, float).reshape(n, 2) for s in samples])).T
+        T = np.zeros((3, K))
+        L = np.zeros((m, K))
+        HT, HL = np.zeros((1, K)), np.zeros((1, K))
+        for k, s in enumerate(samples):
+            if s.tip_position is not None:
+                T[:, k], HT[0, k] = s.tip_position, 1.0
+            if s.tendon_lengths is not None:
+                L[:, k], HL[0, k] = s.tendon_lengths, 1.0
+        return G, T, L, HT, HL
 
-    def _residual_stats(self, rr, has_tip) -> dict:
-        """RMS and max of the IMU gravity-row and the tracked tip residuals (unweighted) from the
-        per-sample residual columns rr (3n + 3, K)."""
+    def _layout(self, meas) -> tuple[bool, bool]:
+        """(tracker rows, encoder rows) in the residual: encoder lengths count only when the tendon
+        routing is calibrated too (an encoder reads the motor, and so carries the tendon's stretch)."""
+        return bool(meas[3].any()), bool(meas[4].any()) and "tendons" in self.groups
+
+    def _evaluate(self, z, U, meas, layout=None):
+        K = U.shape[1]
+        fn = self._functions(self._layout(meas) if layout is None else layout)[2]
+        out = fn.map(K)(np.repeat(z[:, None], K, axis=1), U, *meas)
+        return [np.asarray(o, float) for o in out]
+
+    def fk(self, z: np.ndarray, samples: list[Sample], start: np.ndarray, iterations: int = 30) -> np.ndarray:
+        """Every sample's configuration (2n x K) from its IMU readings alone, under the parameters
+        z (scaled deviations of the calibrated ones): batched Gauss-Newton with step halving."""
+        G, T, L, HT, HL = self._measurements(samples)
+        meas = (G, T, L, 0 * HT, 0 * HL)
+        U = np.array(start, float)
+        K = U.shape[1]
+
+        def ev(V):
+            return self._evaluate(z, V, meas, (False, False))
+
+        r, _, Ju = ev(U)
+        cost = np.sum(r ** 2, axis=0)
+        for _ in range(iterations):
+            J = Ju.reshape(-1, K, self.nu).transpose(1, 0, 2)                   # K x rows x nu
+            A = np.einsum("kri,krj->kij", J, J) + 1e-12 * np.eye(self.nu)
+            b = np.einsum("kri,rk->ki", J, r)
+            step = -np.linalg.solve(A, b[..., None])[..., 0].T
+            t = np.ones(K)
+            for _ in range(8):
+                trial = U + t * step
+                ct = np.sum(ev(trial)[0] ** 2, axis=0)
+                better = ct <= cost
+                if better.all():
+                    break
+                t = np.where(better, t, t / 2)
+            U = np.where(better, trial, U)
+            r, _, Ju = ev(U)
+            new = np.sum(r ** 2, axis=0)
+            done = np.all(cost - new <= 1e-14 * (1 + cost))
+            cost = new
+            if done:
+                break
+        return U
+
+    def residual_stats(self, z: np.ndarray, U: np.ndarray, samples: list[Sample]) -> dict:
+        """RMS and max (unweighted) of the IMU gravity rows (rad), the tracked tip (m) and the encoder
+        lengths (m) at parameters z and configurations U."""
+        meas = self._measurements(samples)
+        HT, HL = meas[3], meas[4]
+        r = self._evaluate(z, U, meas, (True, True))[0]
+        HL = HL * (self._layout(meas)[1])
         n = self.n
-        ri = rr[:3 * n].ravel() * self.imu_noise
-        rt = rr[3 * n:].T * self.tracker_noise
-        tip = np.linalg.norm(rt, axis=1)[np.asarray(has_tip)]
-        return {"imu_rms": float(np.sqrt(np.mean(ri ** 2))), "imu_max": float(np.abs(ri).max()),
-                "tip_rms": float(np.sqrt(np.mean(tip ** 2))) if tip.size else None,
-                "tip_max": float(tip.max()) if tip.size else None}
+        imu = r[:3 * n] * self.imu_noise
+        tip = np.linalg.norm(r[3 * n:3 * n + 3], axis=0)[HT[0] > 0] * self.tracker_noise
+        enc = (r[3 * n + 3:] * self.encoder_noise)[:, HL[0] > 0].ravel()
+
+        def rms_max(v):
+            return (float(np.sqrt(np.mean(v ** 2))), float(np.abs(v).max())) if v.size else (None, None)
+
+        out = {}
+        for key, v in (("imu", np.linalg.norm(imu.reshape(n, 3, -1), axis=1).ravel()), ("tip", tip),
+                       ("encoder", enc)):
+            out[f"{key}_rms"], out[f"{key}_max"] = rms_max(v)
+        return out
+
+    # -- the solve -----------------------------------------------------------------------------
+    def solve(self, samples: list[Sample], fixed=(), start_u=None) -> CalibrationResult:
+        """Calibrate from ``samples``; ``fixed`` names parameters held at nominal; ``start_u``
+        (2n x K): the configurations to start from (FK of the nominal model is a good one),
+        default straight."""
+        K, nu, P, nz = len(samples), self.nu, self.P, self.zidx.size
+        unknown = set(fixed) - set(self.names)
+        if unknown:
+            raise ValueError(f"unknown parameters {sorted(unknown)}")
+        meas = self._measurements(samples)
+        layout = self._layout(meas)
+        p = np.concatenate([m.ravel(order="F") for m in meas[:3]] + [meas[3].ravel(), meas[4].ravel()])
+        U = np.zeros((nu, K)) if start_u is None else np.asarray(start_u, float).reshape(nu, K)
+        z = np.zeros(nz)
+        before = self.residual_stats(z, U, samples)
+        solver = self._solver(K, layout)
+        names_z = [self.names[i] for i in self.zidx]
+        held = [nm for nm in fixed if nm in names_z]
+        directions: list[str] = []
+        stats = {"iter_count": 0, "success": True, "return_status": "no free parameters"}
+        iterations, solved = 0, False
+        for _ in range(nz + 2):
+            free = ~np.isin(names_z, held)
+            info, sigma2 = self._information(z, U, meas, free)
+            evals, evecs = np.linalg.eigh(info) if free.any() else (np.zeros(0), np.zeros((0, 0)))
+            weak = evals < IDENTIFIABILITY_RTOL * max(evals.max(initial=0.0), 1e-300)
+            fidx = np.nonzero(free)[0]
+            for k in np.nonzero(weak)[0]:  # hold them at nominal and (re)solve
+                v = evecs[:, k]
+                big = np.argsort(-np.abs(v), kind="stable")
+                directions.append(" ".join(f"{v[b]:+.2f} {names_z[fidx[b]]}" for b in big if abs(v[b]) > 0.2))
+                # the first parameter (in model order) among the direction's largest is held
+                held.append(names_z[fidx[int(np.argmax(np.abs(v) >= 0.9 * np.abs(v).max()))]])
+            if solved and not weak.any():
+                break
+            free = ~np.isin(names_z, held)
+            z[~free] = 0.0
+            bound = np.where(free, np.inf, 0.0)
+            lbx = np.concatenate([-bound, np.full(nu * K, -np.inf)])
+            ubx = np.concatenate([bound, np.full(nu * K, np.inf)])
+            if free.any() or not solved:
+                sol = solver(x0=np.concatenate([z, U.ravel(order="F")]), p=p, lbx=lbx, ubx=ubx)
+                x = np.asarray(sol["x"], float).ravel()
+                stats = solver.stats()
+                iterations += int(stats["iter_count"])
+                z, U = x[:nz], x[nz:].reshape(nu, K, order="F")
+            solved = True
+        free = ~np.isin(names_z, held)
+        info, sigma2 = self._information(z, U, meas, free)
+        fidx = self.zidx[free]
+        se = np.full(P, np.nan)
+        sv = np.zeros(0)
+        if fidx.size:
+            cov = sigma2 * np.linalg.inv(info)
+            se[fidx] = self.scale[fidx] * np.sqrt(np.maximum(np.diag(cov), 0))
+            sv = np.sqrt(np.maximum(np.linalg.eigvalsh(info)[::-1], 0))
+        return CalibrationResult(
+            list(self.names), list(self.group_of), self.nominal.copy(), self.parameters(z), se,
+            [self.names[i] for i in fidx], list(fixed) + [h for h in held if h not in fixed], directions, sv,
+            U.T.copy(), before, self.residual_stats(z, U, samples), iterations, bool(stats["success"]),
+            str(stats["return_status"]))
+
+    def _information(self, z, U, meas, free):
+        """(information matrix of the free scaled parameters with the configurations eliminated,
+        residual variance) at (z, U); with the Huber loss, its weights."""
+        K, nu = U.shape[1], self.nu
+        r, Jz, Ju = self._evaluate(z, U, meas)
+        nz = self.zidx.size
+        Jz = Jz.reshape(-1, K, nz).transpose(1, 0, 2)[:, :, free]    # K x rows x nf
+        Ju = Ju.reshape(-1, K, nu).transpose(1, 0, 2)               # K x rows x nu
+        rk = r.T                                                    # K x rows
+        if self.loss == "huber":
+            w = np.sqrt(np.minimum(1.0, HUBER_DELTA / np.maximum(np.abs(rk), 1e-300)))
+            Jz, Ju, rk = Jz * w[..., None], Ju * w[..., None], rk * w
+        A = np.einsum("kri,krj->kij", Ju, Ju) + 1e-12 * np.eye(nu)
+        B = np.einsum("kri,krj->kij", Ju, Jz)
+        info = np.einsum("kri,krj->ij", Jz, Jz) - np.einsum("kji,kjl->il", B, np.linalg.solve(A, B))
+        HT, HL = meas[3], meas[4]
+        n_res = 2 * self.n * K + 3 * int(HT.sum()) + self.m * int(HL.sum()) * self._layout(meas)[1]  # a gravity row carries 2 of its 3
+        dof = max(1, n_res - int(free.sum()) - nu * K)
+        return 0.5 * (info + info.T), float(np.sum(rk ** 2)) / dof
+
+    def tracker_quaternion(self, result: CalibrationResult) -> np.ndarray:
+        """The calibrated tracker rotation as a unit quaternion (w, x, y, z)."""
+        k = self.names.index("tracker_rotation_x")
+        return matrix_quaternion(self.R0 @ rotvec_matrix(result.estimate[k:k + 3]))
+
+
+def mounting_matrix(rpy) -> np.ndarray:
+    """Rz(yaw) Ry(pitch) Rx(roll) (3 x 3)."""
+    return np.array(_rpy_tuple(*rpy)).reshape(3, 3)

@@ -48,7 +48,7 @@ _SECTION_KEYS = {
 _OPTIONAL_SECTION_KEYS = {"imu_mounting_rpy": "3 finite numbers (rad): roll, pitch, yaw"}
 _TOP_KEYS = {"name", "description", "sections", "plant", "control", "mechanics", "tracker"}
 #: [plant] keys that describe the simulated sensors only: they shape no generated C
-_PLANT_SENSOR_ONLY = ("tracker_noise", "tracker_position", "tracker_quaternion")
+_PLANT_SENSOR_ONLY = ("tracker_noise", "encoder_noise", "tracker_position", "tracker_quaternion")
 
 
 @dataclass(frozen=True)
@@ -80,6 +80,7 @@ class PlantParams:
     gyro_bias: float = 0.01                 # rad/s, largest constant gyroscope bias
     filter_gain: float = 0.02               # complementary filter: accelerometer weight per sample
     tracker_noise: float = 1.0e-4           # m, standard deviation of each tracked tip coordinate
+    encoder_noise: float = 1.0e-5           # m, standard deviation of each tendon length from its encoder
     tracker_position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m: the simulated tracker's frame,
     tracker_quaternion: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # as [tracker] (w, x, y, z)
 
@@ -426,7 +427,7 @@ def _mechanics(raw, sections, where: str) -> MechanicsParams:
 
 # parameters that may be zero (everything else must be positive)
 _MAY_BE_ZERO = {"backbone_damping", "tendon_friction", "tendon_slack", "imu_noise", "imu_bias", "accel_noise",
-                "gyro_noise", "gyro_bias", "tracker_noise", "rate_integral_gain", "motor_gain", "motor_integral_gain",
+                "gyro_noise", "gyro_bias", "tracker_noise", "encoder_noise", "rate_integral_gain", "motor_gain", "motor_integral_gain",
                 "motor_derivative_gain", "qp_pretension_gain", "qp_config_weight"}
 
 

@@ -24,6 +24,9 @@ from pcckit.symbolic import ModelError, RobotModel, load_model
 from pcckit.symbolic.limits import INPUT_LIMIT
 from pcckit.symbolic.mechanics import METHODS as STATICS_METHODS
 
+from pcckit.symbolic.calibration import LOSSES as CALIBRATION_LOSSES
+from pcckit.symbolic.calibration import PARAMETER_GROUPS as CALIBRATION_GROUPS
+
 from .cbuild import BuildError
 from .fk import FK_SOLVERS, InputError, check_imu_values, imu_disk_gravity, mean_direction, solve_fk
 from .ik import IK_SOLVERS, Target, check_target_values, solve_ik
@@ -594,6 +597,42 @@ def cmd_generate(args) -> int:
     return 0
 
 
+def cmd_calibrate(args) -> int:
+    from .calibrate import DataError, calibrate, calibrated_model_text, check_sufficient, read_samples, write_atomic
+
+    model = _model(args)
+    groups = [g.strip() for g in args.params.split(",") if g.strip()]
+    bad = sorted(set(groups) - set(CALIBRATION_GROUPS))
+    if bad or not groups:
+        raise UsageError(f"--params: unknown parameter group '{bad[0] if bad else args.params}' "
+                         f"(expected a comma-separated list of {', '.join(CALIBRATION_GROUPS)})")
+    if args.out:
+        _check_output_path(args.out, "--out", (".toml",))
+        if Path(model.source).exists() and Path(args.out).resolve() == Path(model.source).resolve():
+            raise UsageError(f"--out {args.out} is the nominal model file: write the calibrated model elsewhere")
+    try:
+        samples = read_samples(model, args.data)
+        check_sufficient(model, samples, groups, args.data)
+    except DataError as exc:
+        raise UsageError(str(exc)) from None
+    report = calibrate(model, samples, groups, args.loss)
+    if args.out and report.converged:
+        try:
+            nominal_text = Path(model.source).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise UsageError(f"{model.source}: cannot read the nominal model file: {exc.strerror or exc}") from None
+        write_atomic(args.out, calibrated_model_text(nominal_text, report, args.data))
+        load_model(args.out)  # what was written loads back
+    if args.json:
+        print(_dumps({**report.to_json(), "out": args.out if args.out and report.converged else None}))
+    else:
+        print(report.text())
+        if args.out:
+            print("" if report.converged else "not converged: no model file written",
+                  f"calibrated model: {args.out}" if report.converged else "", sep="")
+    return 0 if report.converged else 1
+
+
 def cmd_cache(args) -> int:
     from .cbuild import BuildError, cache_dir, clear_cache
 
@@ -616,7 +655,11 @@ def cmd_simulate(args) -> int:
         _check_plot_path(args.plot)
     if args.record:
         _check_output_path(args.record, "--record", (".mcap",))
+    if args.log:
+        _check_output_path(args.log, "--log", (".jsonl",))
     dt = model.plant.time_step
+    if not (math.isfinite(args.log_every) and dt <= args.log_every <= 3600):
+        raise UsageError(f"--log-every must be between one control period ({dt:g} s) and 3600 s, got {args.log_every}")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= dt):
         raise UsageError(f"--duration must be at least one control period ({dt:g} s), got {args.duration}")
     if args.seed < 0:
@@ -633,12 +676,17 @@ def cmd_simulate(args) -> int:
         result = simulate(model, args.scenario, args.controller, args.speed, imu_mode=args.imu, seed=args.seed,
                           progress=not args.json and sys.stderr.isatty(), duration=args.duration,
                           record=bool(args.record), plant=args.plant,
-                          mismatch=Mismatch() if args.mismatch else None, plant_divider=max(divider, 1))
+                          mismatch=Mismatch() if args.mismatch else None, plant_divider=max(divider, 1),
+                          log_every=args.log_every if args.log else None,
+                          plant_model=load_model(args.plant_model) if args.plant_model else None)
     except SimulationError as exc:
         raise UsageError(str(exc)) from None
     except BuildError as exc:
         raise UsageError(f"the C statics could not be built: {exc}") from None
     metrics = result.metrics()
+    if args.log:
+        _write_lines(args.log, result.samples)
+        metrics["log"], metrics["log_samples"] = str(args.log), len(result.samples)
     if args.plot:
         plot(result, args.plot)
         metrics["plot"] = str(args.plot)
@@ -668,7 +716,52 @@ def cmd_simulate(args) -> int:
         print(f"  plot written to {args.plot}")
     if args.record:
         print(f"  run recorded to {args.record} (MCAP, ROS 2 messages)")
+    if args.log:
+        print(f"  {len(result.samples)} calibration samples written to {args.log}")
     return 0
+
+
+def _write_lines(path: str, lines: list[dict]) -> None:
+    """A JSONL file, written whole through a temporary file and a rename."""
+    from .calibrate import write_atomic
+
+    try:
+        write_atomic(path, "".join(orjson.dumps(x).decode() + "\n" for x in lines))
+    except OSError as exc:
+        raise UsageError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def cmd_collect(args) -> int:
+    from .collect import MAX_BEND, collect
+    from .rod_plant import Mismatch
+
+    model = _model(args)
+    _check_output_path(args.out, "--out", (".jsonl",))
+    if not 1 <= args.poses <= 1_000_000:
+        raise UsageError(f"--poses must be between 1 and 1000000, got {args.poses}")
+    if args.seed < 0:
+        raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
+    bend = MAX_BEND if args.max_bend is None else args.max_bend
+    if not (math.isfinite(bend) and 0 < bend <= 1):
+        raise UsageError(f"--max-bend must be a fraction of max_bending in (0, 1], got {bend}")
+    if args.plant != "pcc" and not model.has_mechanics:
+        raise UsageError(f"--plant {args.plant} needs a [mechanics] table in the model file ({model.source})")
+    if args.mismatch and args.plant == "pcc":
+        raise UsageError("--mismatch needs a rod plant (--plant disks or cosserat)")
+    try:
+        lines, skipped = collect(model, args.poses, args.plant, Mismatch() if args.mismatch else None, args.seed,
+                                 bend, tracker=not args.no_tracker, encoders=not args.no_encoders)
+    except BuildError as exc:
+        raise UsageError(f"the C statics could not be built: {exc}") from None
+    _write_lines(args.out, lines)
+    summary = {"out": args.out, "samples": len(lines), "skipped": skipped, "plant": args.plant,
+               "mismatch": bool(args.mismatch)}
+    if args.json:
+        print(_dumps(summary))
+    else:
+        print(f"{len(lines)} static samples from the {args.plant} plant{' with mismatch' if args.mismatch else ''} "
+              f"written to {args.out}" + (f" ({skipped} poses skipped: no equilibrium)" if skipped else ""))
+    return 0 if lines else 1
 
 
 def _check_plot_path(path: str) -> None:
@@ -865,7 +958,29 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--plot", metavar="FILE.png", help="write the desired and actual paths and the error")
     sim.add_argument("--record", metavar="RUN.mcap",
                      help="record the run as MCAP with ROS 2 messages (Foxglove, ros2 bag play)")
+    sim.add_argument("--plant-model", metavar="FILE",
+                     help="the robot the plant simulates (default: --model, the controllers' own), before "
+                          "--mismatch: run a calibrated --model against the robot it was calibrated on")
+    sim.add_argument("--log", metavar="SAMPLES.jsonl",
+                     help="write calibration samples from the plant's sensors (the pcckit calibrate format)")
+    sim.add_argument("--log-every", type=float, default=0.1, metavar="S",
+                     help="--log: one sample every S seconds (default 0.1)")
     sim.set_defaults(func=cmd_simulate)
+
+    col = sub.add_parser("collect", help="hold static poses on the simulated robot and record calibration samples")
+    common(col)
+    col.add_argument("--out", metavar="SAMPLES.jsonl", required=True)
+    col.add_argument("--poses", type=int, default=200, help="poses to hold (default 200)")
+    col.add_argument("--plant", choices=("pcc", *STATICS_METHODS), default="pcc",
+                     help="pcc, or a Cosserat rod (disks, cosserat; needs a [mechanics] table)")
+    col.add_argument("--mismatch", action="store_true",
+                     help="rod plants: the plant's own parameters perturbed as simulate --mismatch")
+    col.add_argument("--max-bend", type=float, metavar="FRACTION",
+                     help="bend each section up to this fraction of its max_bending (default 0.6)")
+    col.add_argument("--seed", type=int, default=0)
+    col.add_argument("--no-tracker", action="store_true", help="leave out the tracked tip position")
+    col.add_argument("--no-encoders", action="store_true", help="leave out the encoder lengths")
+    col.set_defaults(func=cmd_collect)
 
     view = sub.add_parser("view", help="live 3D view in the browser with a 6-DOF target interactor")
     view.add_argument("--model", metavar="FILE", help="robot model file or shipped model name (default: hku-triple)")
@@ -876,6 +991,20 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--host", default="127.0.0.1")
     view.add_argument("--port", type=int, default=8080)
     view.set_defaults(func=cmd_view)
+
+    cal = sub.add_parser("calibrate", help="identify the robot's model from recorded static samples (IPOPT)")
+    common(cal)
+    cal.add_argument("--data", metavar="FILE.jsonl", required=True,
+                     help='one static sample a line: {"imu": [[roll, pitch], ...], "tip_position": [x, y, z], '
+                          '"tendon_lengths": [...]} (only imu is required)')
+    cal.add_argument("--out", metavar="FILE.toml", help="write the calibrated model file (the nominal one's other "
+                                                         "keys and comments kept)")
+    cal.add_argument("--params", default="lengths,imu_mounting,tracker",
+                     help=f"parameter groups to calibrate, of {', '.join(CALIBRATION_GROUPS)} "
+                          "(default: lengths,imu_mounting,tracker; tendons needs encoder data)")
+    cal.add_argument("--loss", choices=CALIBRATION_LOSSES, default="l2",
+                     help="l2: least squares; huber: robust to outlying samples")
+    cal.set_defaults(func=cmd_calibrate)
 
     mdl = sub.add_parser("model", help="robot model files")
     msub = mdl.add_subparsers(dest="model_command", parser_class=_Parser)

@@ -123,6 +123,29 @@ class Plant(TendonMotors):
     def tip_position(self, u=None) -> np.ndarray:
         return np.asarray(self.fns.tip_pose(self.state.u if u is None else u)[0], float).ravel()
 
+    def hold(self, encoder) -> bool:
+        """Stop the motors at the encoder lengths ``encoder`` and settle: the static equilibrium
+        K u + J^T tau(u) = 0, tau = k max(0, stretch), the minimum of a convex energy (Newton on its
+        active set of taut tendons). Returns whether it converged."""
+        p, s = self.p, self.state
+        s.encoder = np.asarray(encoder, float).copy()
+        s.motor_velocity = np.zeros_like(s.encoder)
+        self.last_command = np.zeros_like(s.encoder)
+        u = s.u.copy()
+        K = np.diag(self.stiffness)
+        for _ in range(50):
+            stretch = self.tendon_lengths(u) - s.encoder - p.tendon_slack
+            taut = stretch > 0
+            grad = self.stiffness * u + p.tendon_stiffness * self.J.T @ np.where(taut, stretch, 0.0)
+            H = K + p.tendon_stiffness * self.J[taut].T @ self.J[taut]
+            step = np.linalg.solve(H, grad)
+            u = u - step
+            if np.abs(step).max() < 1e-13:
+                s.u, s.du = u, np.zeros_like(u)
+                return True
+        s.u, s.du = u, np.zeros_like(u)
+        return False
+
 
 class IMUs:
     """Roll and pitch of every end disk as the IMUs report them, and their rates.

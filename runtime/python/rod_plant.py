@@ -194,6 +194,25 @@ class RodPlant(TendonMotors):
     def tensions(self, u=None, encoder=None) -> np.ndarray:
         return self._current()[1]
 
+    def hold(self, encoder) -> bool:
+        """Stop the motors at the encoder lengths ``encoder`` and settle: the statics solved to
+        equilibrium from the current shape (from the relaxed one if that fails). Returns whether it
+        converged."""
+        s = self.state
+        s.encoder = np.asarray(encoder, float).copy()
+        s.motor_velocity = np.zeros_like(s.encoder)
+        self.last_command = np.zeros_like(s.encoder)
+        failures = self.solves["failures"]
+        x, tau = self._solve(self.x_next, self.tau_next, s.encoder)
+        if self.solves["failures"] > failures:  # again from the relaxed shape
+            failures = self.solves["failures"]
+            x, tau = self._solve(self.S.strain_start.copy(), np.full(self.model.n_tendons, self.p.pretension),
+                                 s.encoder)
+        self.x_prev, self.tau_prev = x, tau
+        self.x_next, self.tau_next = x.copy(), tau.copy()
+        self._frames_cache = self._fit_cache = None
+        return self.solves["failures"] == failures and bool(np.all(np.isfinite(x)))
+
     def step(self, command) -> StepInfo:
         p, s = self.p, self.state
         info, target, h = self._take_command(command)

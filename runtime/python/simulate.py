@@ -126,6 +126,7 @@ class SimulationResult:
     violations: int
     counters: dict = field(default_factory=dict)
     log: dict | None = None      # with record=True: per-period states for pcckit.runtime.record
+    samples: list | None = None  # with log_every: calibration data lines (pcckit.runtime.collect)
 
     def metrics(self) -> dict:
         err = np.linalg.norm(self.actual - self.desired, axis=1)
@@ -159,18 +160,21 @@ class ClosedLoop:
     runs one period; ``simulate`` and the live viewer drive it."""
 
     def __init__(self, model: RobotModel, controller: str = "qp", imu_mode: str = "attitude", seed: int = 0,
-                 plant: str = "pcc", mismatch=None, plant_divider: int = 10):
+                 plant: str = "pcc", mismatch=None, plant_divider: int = 10, plant_model: RobotModel | None = None):
         if controller not in CONTROLLERS + ("none",):
             raise SimulationError(f"unknown controller '{controller}' (expected one of: {', '.join(CONTROLLERS)}, none)")
         if plant not in PLANT_METHODS:
             raise SimulationError(f"unknown plant '{plant}' (expected one of: {', '.join(PLANT_METHODS)})")
         if plant == "pcc" and mismatch is not None:
             raise SimulationError("--mismatch needs a rod plant (--plant disks or cosserat)")
-        if plant != "pcc" and not model.has_mechanics:
-            raise SimulationError(f"--plant {plant} needs a [mechanics] table in the model file ({model.source})")
         self.model, self.controller = model, controller
         self.lib = load(model, "double")
-        self.plant = Plant(model, seed) if plant == "pcc" else RodPlant(model, plant, seed, plant_divider, mismatch)
+        truth = model if plant_model is None else plant_model  # the robot the plant simulates
+        if truth.n_sections != model.n_sections or truth.n_tendons != model.n_tendons:
+            raise SimulationError(f"the plant's model {truth.name!r} has other sections or tendons than {model.name!r}")
+        if plant != "pcc" and not truth.has_mechanics:
+            raise SimulationError(f"--plant {plant} needs a [mechanics] table in the model file ({truth.source})")
+        self.plant = Plant(truth, seed) if plant == "pcc" else RodPlant(truth, plant, seed, plant_divider, mismatch)
         self.imus = IMUs(model, self.plant.dt, imu_mode, seed + 1)
         self.ctl = None
         if controller == "pid":
@@ -227,10 +231,14 @@ class ClosedLoop:
 def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid", speed: float | None = None,
              imu_mode: str = "attitude", seed: int = 0, progress: bool = False,
              duration: float | None = None, record: bool = False, plant: str = "pcc",
-             mismatch: Mismatch | None = None, plant_divider: int = 10) -> SimulationResult:
+             mismatch: Mismatch | None = None, plant_divider: int = 10,
+             log_every: float | None = None, plant_model: RobotModel | None = None) -> SimulationResult:
     """Run one scenario in closed loop; ``duration`` shortens the scored phase. ``record`` keeps
     every period's configurations, IMU readings, encoder lengths and tensions in ``result.log``
-    (for pcckit.runtime.record.write_mcap)."""
+    (for pcckit.runtime.record.write_mcap). ``log_every`` (s) records a calibration sample from
+    the plant's sensors (the IMU readings the controller got, the tracker, the encoders) that
+    often, in ``result.samples``. ``plant_model``: the robot the plant simulates (default
+    ``model``, the controllers' own), before ``mismatch``."""
     if controller not in CONTROLLERS:
         raise SimulationError(f"unknown controller '{controller}' (expected one of: {', '.join(CONTROLLERS)})")
     if speed is not None and not (math.isfinite(speed) and 0 < speed <= 20):
@@ -246,7 +254,7 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         sc = all_sc[scenario]
     scenario = sc.name
     fns = model_functions(model)
-    loop = ClosedLoop(model, controller, imu_mode, seed, plant, mismatch, plant_divider)
+    loop = ClosedLoop(model, controller, imu_mode, seed, plant, mismatch, plant_divider, plant_model)
     plant = loop.plant
     dt = loop.dt
     scored_time = sc.duration if duration is None else min(duration, sc.duration)
@@ -270,6 +278,12 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         log = {"u_true": np.zeros((steps, nu)), "u_estimated": np.zeros((steps, nu)), "u_desired": np.zeros((steps, nu)),
                "imu": np.zeros((steps, 2 * model.n_sections)), "imu_rate": np.zeros((steps, 2 * model.n_sections)),
                "encoder": np.zeros((steps, M)), "tension": np.zeros((steps, M))}
+    samples, sensors, every = None, None, 0
+    if log_every is not None:
+        from .collect import Sensors
+
+        samples, sensors = [], Sensors(model, seed + 2)
+        every = max(1, int(round(log_every / dt)))
     bar = None
     if progress and steps > 3000:
         from tqdm import tqdm
@@ -285,6 +299,10 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
             log["imu"][k], log["imu_rate"][k] = out["rp"], out["rate"]
             log["encoder"][k], log["tension"][k] = plant.state.encoder, out["info"].tension
         estimated[k] = np.asarray(fns.tip_pose(loop.u_c)[0], float).ravel()
+        if samples is not None and (k + 1) % every == 0:
+            from .collect import record as sample_line
+
+            samples.append(sample_line(out["rp"], sensors.tracker(actual[k]), sensors.encoders(plant.state.encoder)))
         if bar is not None:
             bar.update(1)
     if bar is not None:
@@ -297,7 +315,7 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         counters["plant_solve_failures"] = plant.solves["failures"]
     loop.close()
     return SimulationResult(scenario, controller, speed if scenario == "circle3d" else None, T, desired, actual,
-                            estimated, commands, T >= APPROACH_TIME, violations, counters, log)
+                            estimated, commands, T >= APPROACH_TIME, violations, counters, log, samples)
 
 
 def plot(result: SimulationResult, path: str) -> None:

@@ -1,0 +1,298 @@
+"""`pcckit calibrate`: read static samples, calibrate with `pcckit.symbolic.calibration`, report, and
+write the calibrated model file.
+
+A data file has one JSON object per line (blank lines are skipped)::
+
+    {"imu": [[roll, pitch], ...], "tip_position": [x, y, z], "tendon_lengths": [...]}
+
+``imu`` (rad) holds the raw readings of every end-disk IMU, base disk first; ``tip_position`` (m)
+the tracker's reading in its own frame; ``tendon_lengths`` (m) the encoders' lengths in the
+model's tendon order. Only ``imu`` is required.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import orjson
+
+from pcckit.symbolic import RobotModel, model_functions
+from pcckit.symbolic.calibration import PARAMETER_GROUPS, Calibration, CalibrationResult, Sample
+
+from .fk import closed_form_section, imu_disk_gravity
+
+DATA_KEYS = ("imu", "tip_position", "tendon_lengths")
+#: what each parameter group needs in the data
+NEEDS = {"lengths": ("tip_position", "tendon_lengths"), "tracker": ("tip_position",), "tendons": ("tendon_lengths",)}
+UNITS = {"length": "m", "imu": "rad", "tracker_rotation": "rad", "tracker": "m", "pitch_radius": "m",
+         "tendon_offset": "rad"}
+
+
+class DataError(ValueError):
+    """A data file that cannot be calibrated from: the message names the line and the problem."""
+
+
+def _numbers(value, count: int, what: str) -> list[float]:
+    if not isinstance(value, list) or len(value) != count or not all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in value):
+        raise ValueError(f"'{what}' must be a list of {count} numbers")
+    out = [float(x) for x in value]
+    if not all(math.isfinite(x) for x in out):
+        raise ValueError(f"'{what}' holds a value that is not finite")
+    return out
+
+
+def parse_sample(model: RobotModel, obj) -> Sample:
+    """One data line's sample, validated (ValueError names the problem)."""
+    if not isinstance(obj, dict):
+        raise ValueError("expected a JSON object")
+    unknown = sorted(set(obj) - set(DATA_KEYS))
+    if unknown:
+        raise ValueError(f"unknown key '{unknown[0]}' (expected {', '.join(DATA_KEYS)})")
+    if "imu" not in obj:
+        raise ValueError("missing key 'imu'")
+    n = model.n_sections
+    imu = obj["imu"]
+    if not isinstance(imu, list) or len(imu) != n:
+        raise ValueError(f"'imu' must hold {n} [roll, pitch] pairs, one per section (got "
+                         f"{len(imu) if isinstance(imu, list) else type(imu).__name__})")
+    pairs = [_numbers(p, 2, f"imu[{i}]") for i, p in enumerate(imu)]
+    if any(abs(x) > math.pi for p in pairs for x in p):
+        raise ValueError("'imu' angles must lie in [-pi, pi] rad")
+    if any(abs(p[1]) > math.pi / 2 for p in pairs):
+        raise ValueError("'imu' pitch angles must lie in [-pi/2, pi/2] rad")
+    tip = obj.get("tip_position")
+    if tip is not None:
+        tip = np.array(_numbers(tip, 3, "tip_position"))
+        if np.abs(tip).max() > 1e3:
+            raise ValueError("'tip_position' is beyond 1 km: not in metres?")
+    lengths = obj.get("tendon_lengths")
+    if lengths is not None:
+        lengths = np.array(_numbers(lengths, model.n_tendons, "tendon_lengths"))
+        if lengths.min() <= 0 or lengths.max() > 1e3:
+            raise ValueError("'tendon_lengths' must be positive lengths in m")
+    return Sample(np.array(pairs), tip, lengths)
+
+
+def read_samples(model: RobotModel, path: str | Path) -> list[Sample]:
+    """Every sample of a data file; DataError names the first bad line."""
+    samples = []
+    try:
+        f = open(path, "rb")
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    with f:
+        for no, raw in enumerate(f, 1):
+            if not raw.strip():
+                continue
+            try:
+                obj = orjson.loads(raw)
+            except orjson.JSONDecodeError as exc:
+                raise DataError(f"{path}: line {no}: invalid JSON: {exc}") from None
+            try:
+                samples.append(parse_sample(model, obj))
+            except ValueError as exc:
+                raise DataError(f"{path}: line {no}: {exc}") from None
+    if not samples:
+        raise DataError(f"{path}: no samples")
+    return samples
+
+
+def check_sufficient(model: RobotModel, samples: list[Sample], groups, where: str) -> None:
+    """Refuse, before the solve, data that cannot determine the chosen parameters."""
+    has = {"tip_position": sum(s.tip_position is not None for s in samples),
+           "tendon_lengths": sum(s.tendon_lengths is not None for s in samples)}
+    for g in groups:
+        if g in NEEDS and not any(has[k] for k in NEEDS[g]):
+            raise DataError(f"{where}: --params {g} needs samples with {' or '.join(NEEDS[g])}; the data has none")
+    cal = Calibration(model, groups)
+    unknowns = int(cal.free.sum())
+    equations = 3 * has["tip_position"] + model.n_tendons * has["tendon_lengths"]
+    if equations < 2 * unknowns:
+        raise DataError(f"{where}: {len(samples)} samples give {equations} tracker and encoder equations for "
+                        f"{unknowns} parameters: record at least {math.ceil(2 * unknowns / 3)} tracked poses")
+    bent = [max(float(np.abs(s.imu).max()), 0.0) for s in samples]
+    if max(bent) < 1e-3 and "imu_mounting" in groups:
+        raise DataError(f"{where}: every sample is straight (all IMU angles below 1 mrad): the robot must move "
+                        "to calibrate its IMU mountings")
+
+
+def fk_starts(model: RobotModel, samples: list[Sample]) -> np.ndarray:
+    """Each sample's configuration by the closed-form FK of the nominal model (eq. (6) section by
+    section): the start of the calibration (2n x K)."""
+    fns = model_functions(model)
+    n = model.n_sections
+    out = np.zeros((2 * n, len(samples)))
+    for k, s in enumerate(samples):
+        g = imu_disk_gravity(model, s.imu)
+        u = np.zeros(2 * n)
+        g_prev = np.array([0.0, 0.0, 1.0])
+        for i in range(n):
+            u[2 * i:2 * i + 2] = closed_form_section(g_prev, g[3 * i:3 * i + 3])
+            g_prev = np.asarray(fns.imu_gravity(u), float).ravel()[3 * i:3 * i + 3]
+        out[:, k] = u
+    return out
+
+
+@dataclass
+class Report:
+    model: RobotModel
+    calibration: Calibration
+    result: CalibrationResult
+    samples: list[Sample]
+    fk_before: dict
+    fk_after: dict
+    noise_ratio: float
+    seconds: float
+
+    @property
+    def converged(self) -> bool:
+        return self.result.success
+
+    def unit(self, name: str) -> str:
+        return next(u for k, u in sorted(UNITS.items(), key=lambda kv: -len(kv[0])) if name.startswith(k))
+
+    def to_json(self) -> dict:
+        r = self.result
+        cal = self.calibration
+        params = []
+        for i, name in enumerate(r.names):
+            if r.groups[i] not in cal.groups:
+                continue
+            params.append({"name": name, "group": r.groups[i], "unit": self.unit(name), "nominal": r.nominal[i],
+                           "estimate": r.estimate[i],
+                           "std_error": None if not np.isfinite(r.std_error[i]) else r.std_error[i],
+                           "held": name in r.held})
+        return {
+            "model": self.model.name, "samples": len(self.samples),
+            "tracked": sum(s.tip_position is not None for s in self.samples),
+            "with_encoders": sum(s.tendon_lengths is not None for s in self.samples),
+            "loss": cal.loss, "params": list(cal.groups), "converged": self.converged, "status": r.status,
+            "iterations": r.iterations, "seconds": self.seconds,
+            "noise_ratio": self.noise_ratio,
+            "residuals": {"before": r.residuals_before, "after": r.residuals_after},
+            "fk_tip_error": {"before": {"rms": self.fk_before["tip_rms"], "max": self.fk_before["tip_max"]},
+                             "after": {"rms": self.fk_after["tip_rms"], "max": self.fk_after["tip_max"]}},
+            "parameters": params,
+            "tracker_quaternion": list(cal.tracker_quaternion(r)),
+            "identifiability": {"singular_values": list(r.singular_values), "unidentifiable": r.unidentifiable,
+                                "held": r.held},
+        }
+
+    def text(self) -> str:
+        r, cal, j = self.result, self.calibration, self.to_json()
+        lines = [f"pcckit calibrate: model {self.model.name}, {j['samples']} samples ({j['tracked']} tracked, "
+                 f"{j['with_encoders']} with encoders), loss {cal.loss}, parameters {', '.join(cal.groups)}",
+                 f"IPOPT: {r.status}, {r.iterations} iterations, {self.seconds:.2f} s; residuals "
+                 f"{self.noise_ratio:.2f} x the sensor noise", "",
+                 f"{'residual':34s} {'before':>12s} {'after':>12s}"]
+
+        def row(label, key, scale, src=(r.residuals_before, r.residuals_after)):
+            a, b = (s.get(key) for s in src)
+            if a is None and b is None:
+                return
+            lines.append(f"  {label:32s} {'' if a is None else f'{a * scale:12.4f}'} "
+                         f"{'' if b is None else f'{b * scale:12.4f}'}")
+
+        row("tip vs tracker, RMS [mm]", "tip_rms", 1e3)
+        row("tip vs tracker, max [mm]", "tip_max", 1e3)
+        row("IMU gravity row, RMS [mrad]", "imu_rms", 1e3)
+        row("IMU gravity row, max [mrad]", "imu_max", 1e3)
+        row("encoder lengths, RMS [mm]", "encoder_rms", 1e3)
+        row("encoder lengths, max [mm]", "encoder_max", 1e3)
+        row("FK (IMUs alone) tip, RMS [mm]", "tip_rms", 1e3, (self.fk_before, self.fk_after))
+        row("FK (IMUs alone) tip, max [mm]", "tip_max", 1e3, (self.fk_before, self.fk_after))
+        lines += ["", f"{'parameter':22s} {'nominal':>12s} {'estimate':>12s} {'std error':>11s} {'change':>11s}"]
+        for p in j["parameters"]:
+            deg = p["unit"] == "rad"
+            k, unit = (180 / math.pi, "deg") if deg else (1e3, "mm")
+            se = "held" if p["held"] else ("" if p["std_error"] is None else f"{p['std_error'] * k:11.4f}")
+            lines.append(f"  {p['name'] + ' [' + unit + ']':20s} {p['nominal'] * k:12.4f} {p['estimate'] * k:12.4f} "
+                         f"{se:>11s} {(p['estimate'] - p['nominal']) * k:+11.4f}")
+        q = j["tracker_quaternion"]
+        lines.append(f"  tracker quaternion (w, x, y, z): {q[0]:.6f} {q[1]:.6f} {q[2]:.6f} {q[3]:.6f}")
+        sv = r.singular_values
+        lines += ["", "identifiability (singular values of the noise-weighted parameter Jacobian, configurations "
+                  "eliminated):"]
+        if sv.size:
+            lines.append(f"  {sv.size} determined: largest {sv[0]:.3e}, smallest {sv[-1]:.3e} "
+                         f"(condition {sv[0] / max(sv[-1], 1e-300):.2e})")
+        for d in r.unidentifiable:
+            lines.append(f"  not determined by the data: {d}")
+        if r.held:
+            lines.append(f"  held at nominal: {', '.join(r.held)}")
+        if not r.unidentifiable:
+            lines.append("  every calibrated parameter is determined by the data")
+        return "\n".join(lines)
+
+
+def calibrate(model: RobotModel, samples: list[Sample], groups=PARAMETER_GROUPS[:3], loss: str = "l2") -> Report:
+    """Calibrate ``model`` from ``samples``; the report holds the result and the FK tip errors of
+    the nominal and the calibrated model."""
+    import time
+
+    t0 = time.perf_counter()
+    cal = Calibration(model, groups, loss)
+    starts = fk_starts(model, samples)
+    result = cal.solve(samples, start_u=starts)
+    seconds = time.perf_counter() - t0
+    z0 = np.zeros(cal.zidx.size)
+    zs = (result.estimate[cal.zidx] - cal.nominal[cal.zidx]) / cal.scale[cal.zidx]
+    fk_before = cal.residual_stats(z0, starts, samples)
+    fk_after = cal.residual_stats(zs, cal.fk(zs, samples, result.configurations.T), samples)
+    meas = cal._measurements(samples)
+    free = np.isin([cal.names[i] for i in cal.zidx], result.free)
+    _, sigma2 = cal._information(zs, result.configurations.T, meas, free)
+    return Report(model, cal, result, samples, fk_before, fk_after, math.sqrt(sigma2), seconds)
+
+
+def calibrated_model_text(nominal_text: str, report: Report, data_name: str) -> str:
+    """The nominal model file with the calibrated values written in (comments and every other key
+    kept)."""
+    import tomlkit
+
+    doc = tomlkit.parse(nominal_text)
+    r, cal = report.result, report.calibration
+    n = report.model.n_sections
+    sections = doc["sections"]
+    for i in range(n):
+        sec = sections[i]
+        if "lengths" in cal.groups:
+            sec["length"] = r.value(f"length_{i + 1}")
+        if "imu_mounting" in cal.groups:
+            sec["imu_mounting_rpy"] = [r.value(f"imu_{i + 1}_{a}") for a in ("roll", "pitch", "yaw")]
+        if "tendons" in cal.groups:
+            sec["pitch_radius"] = r.value(f"pitch_radius_{i + 1}")
+            offset = math.degrees(r.value(f"tendon_offset_{i + 1}"))
+            sec["tendon_angles_deg"] = [a + offset for a in report.model.sections[i].tendon_angles_deg]
+    if "tracker" in cal.groups:
+        table = doc.get("tracker")
+        if table is None:
+            table = tomlkit.table()
+            doc["tracker"] = table
+        table["position"] = [r.value(f"tracker_{a}") for a in "xyz"]
+        table["quaternion"] = [float(x) for x in cal.tracker_quaternion(r)]
+    header = (f"# calibrated by pcckit calibrate from {os.path.basename(data_name)} ({len(report.samples)} samples, "
+              f"parameters {', '.join(cal.groups)})\n")
+    return header + tomlkit.dumps(doc)
+
+
+def write_atomic(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
