@@ -28,6 +28,7 @@ and the NLP solved again (the held parameters are fixed by bounds: one solver se
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -45,6 +46,8 @@ HUBER_DELTA = 1.345
 #: per 0.1 m) marks a direction the data cannot determine
 IDENTIFIABILITY_RTOL = 1e-8
 MAX_ITER = 200
+#: how the per-sample functions are mapped over the samples: CasADi's thread map, one per core
+MAP = ("thread", max(1, min(8, os.cpu_count() or 1)))
 IPOPT_EXTRA = {}
 
 
@@ -185,6 +188,7 @@ class Calibration:
         self.P = len(names)
         self._sample_functions: dict = {}
         self._solvers: dict = {}
+        self._maps: dict = {}
 
     # -- one sample, symbolic ------------------------------------------------------------------
     def parameters(self, z):
@@ -255,7 +259,8 @@ class Calibration:
         out = (ca.Function("sample_loss", ins, [loss], names, ["loss"]),
                ca.Function("sample_hessian", ins, [H[:nz, :nz], H[:nz, nz:], H[nz:, nz:]], names,
                            ["Hzz", "Hzu", "Huu"]),
-               ca.Function("sample_jacobian", ins, [r, ca.jacobian(r, z), ca.jacobian(r, u)], names, ["r", "Jz", "Ju"]))
+               ca.Function("sample_jacobian", ins, [r, ca.jacobian(r, z), ca.jacobian(r, u)], names, ["r", "Jz", "Ju"]),
+               ca.Function("sample_residual", ins, [r], names, ["r"]))
         self._sample_functions[layout] = out
         return out
 
@@ -264,7 +269,7 @@ class Calibration:
         key = (K, layout)
         if key in self._solvers:
             return self._solvers[key]
-        loss_fn, hess_fn, _ = self._functions(layout)
+        loss_fn, hess_fn = self._functions(layout)[:2]
         n, nu, m, nz = self.n, self.nu, self.m, self.zidx.size
         z, U = ca.MX.sym("z", nz), ca.MX.sym("U", nu, K)
         G, T, L = ca.MX.sym("G", 3 * n, K), ca.MX.sym("T", 3, K), ca.MX.sym("L", m, K)
@@ -272,8 +277,8 @@ class Calibration:
         x = ca.vertcat(z, ca.vec(U))
         p = ca.vertcat(ca.vec(G), ca.vec(T), ca.vec(L), HT.T, HL.T)
         args = [ca.repmat(z, 1, K), U, G, T, L, HT, HL]
-        f = ca.sum2(loss_fn.map(K)(*args))
-        Hzz, Hzu, Huu = hess_fn.map(K)(*args)
+        f = ca.sum2(loss_fn.map(K, *MAP)(*args))
+        Hzz, Hzu, Huu = hess_fn.map(K, *MAP)(*args)
         Hzz = ca.mtimes(Hzz, ca.DM(np.tile(np.eye(nz), (K, 1))))   # the sum of the K blocks
         block = ca.diagcat(*[ca.DM.ones(nu, nu)] * K).sparsity()
         H = ca.vertcat(ca.horzcat(Hzz, Hzu), ca.horzcat(Hzu.T, ca.MX(block, ca.vec(Huu))))
@@ -303,45 +308,48 @@ class Calibration:
         routing is calibrated too (an encoder reads the motor, and so carries the tendon's stretch)."""
         return bool(meas[3].any()), bool(meas[4].any()) and "tendons" in self.groups
 
-    def _evaluate(self, z, U, meas, layout=None):
-        K = U.shape[1]
-        fn = self._functions(self._layout(meas) if layout is None else layout)[2]
-        out = fn.map(K)(np.repeat(z[:, None], K, axis=1), U, *meas)
-        return [np.asarray(o, float) for o in out]
+    def _mapped(self, layout, K: int, which: int = 2) -> ca.Function:
+        key = (layout, K, which)
+        if key not in self._maps:
+            self._maps[key] = self._functions(layout)[which].map(K, *MAP)
+        return self._maps[key]
 
-    def fk(self, z: np.ndarray, samples: list[Sample], start: np.ndarray, iterations: int = 30) -> np.ndarray:
+    def _evaluate(self, z, U, meas, layout=None, which: int = 2):
+        K = U.shape[1]
+        fn = self._mapped(self._layout(meas) if layout is None else layout, K, which)
+        out = fn(np.repeat(z[:, None], K, axis=1), U, *meas)
+        return [np.asarray(o, float) for o in out] if isinstance(out, (list, tuple)) else np.asarray(out, float)
+
+    def fk(self, z: np.ndarray, samples: list[Sample], start: np.ndarray, iterations: int = 25) -> np.ndarray:
         """Every sample's configuration (2n x K) from its IMU readings alone, under the parameters
-        z (scaled deviations of the calibrated ones): batched Gauss-Newton with step halving."""
+        z (scaled deviations of the calibrated ones): Levenberg-Marquardt, batched over the samples
+        (each with its own damping), from ``start``."""
         G, T, L, HT, HL = self._measurements(samples)
         meas = (G, T, L, 0 * HT, 0 * HL)
         U = np.array(start, float)
-        K = U.shape[1]
-
-        def ev(V):
-            return self._evaluate(z, V, meas, (False, False))
-
-        r, _, Ju = ev(U)
+        K, nu = U.shape[1], self.nu
+        layout = (False, False)
+        r, _, Ju = self._evaluate(z, U, meas, layout)
         cost = np.sum(r ** 2, axis=0)
+        mu = np.full(K, 1e-6)
+        active = np.ones(K, bool)
         for _ in range(iterations):
-            J = Ju.reshape(-1, K, self.nu).transpose(1, 0, 2)                   # K x rows x nu
-            A = np.einsum("kri,krj->kij", J, J) + 1e-12 * np.eye(self.nu)
+            J = Ju.reshape(-1, K, nu).transpose(1, 0, 2)                        # K x rows x nu
+            A = np.einsum("kri,krj->kij", J, J)
+            A = A + (mu[:, None, None] * np.einsum("kii->ki", A)[:, :, None] + 1e-14) * np.eye(nu)
             b = np.einsum("kri,rk->ki", J, r)
-            step = -np.linalg.solve(A, b[..., None])[..., 0].T
-            t = np.ones(K)
-            for _ in range(8):
-                trial = U + t * step
-                ct = np.sum(ev(trial)[0] ** 2, axis=0)
-                better = ct <= cost
-                if better.all():
-                    break
-                t = np.where(better, t, t / 2)
+            step = np.where(active, -np.linalg.solve(A, b[..., None])[..., 0].T, 0.0)
+            trial = U + step
+            ct = np.sum(self._evaluate(z, trial, meas, layout, which=3) ** 2, axis=0)
+            better = (ct <= cost) & active
             U = np.where(better, trial, U)
-            r, _, Ju = ev(U)
-            new = np.sum(r ** 2, axis=0)
-            done = np.all(cost - new <= 1e-14 * (1 + cost))
-            cost = new
-            if done:
+            gain = cost - np.where(better, ct, cost)
+            mu = np.where(better, np.maximum(mu / 3, 1e-9), mu * 8)
+            active &= ~(better & (gain <= 1e-12 * (1 + cost))) & (mu < 1e6) & (np.abs(step).max(axis=0) > 1e-13)
+            cost = np.where(better, ct, cost)
+            if not active.any():
                 break
+            r, _, Ju = self._evaluate(z, U, meas, layout)
         return U
 
     def residual_stats(self, z: np.ndarray, U: np.ndarray, samples: list[Sample]) -> dict:

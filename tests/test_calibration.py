@@ -149,3 +149,11 @@ def test_fk_under_calibrated_parameters_matches_the_runtime_fk():
 def test_unknown_parameter_group():
     with pytest.raises(ValueError, match="unknown parameter groups"):
         Calibration(load_model("hku-triple"), groups=("lengths", "stiffness"))
+
+
+def test_vectorised_fk_starts_equal_the_runtime_fk():
+    from pcckit.runtime.calibrate import fk_starts
+
+    model = load_model("hku-triple")
+    samples, starts, _ = synthetic(model, seed=4, count=40)
+    assert np.abs(fk_starts(model, samples) - starts).max() < 1e-12

@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import orjson
 
-from pcckit.symbolic import RobotModel, model_functions
+from pcckit.symbolic import RobotModel
 from pcckit.symbolic.calibration import PARAMETER_GROUPS, Calibration, CalibrationResult, Sample
 
-from .fk import closed_form_section, imu_disk_gravity
+from .fk import imu_disk_gravity
 
 DATA_KEYS = ("imu", "tip_position", "tendon_lengths")
 #: what each parameter group needs in the data
@@ -124,18 +124,30 @@ def check_sufficient(model: RobotModel, samples: list[Sample], groups, where: st
 
 def fk_starts(model: RobotModel, samples: list[Sample]) -> np.ndarray:
     """Each sample's configuration by the closed-form FK of the nominal model (eq. (6) section by
-    section): the start of the calibration (2n x K)."""
-    fns = model_functions(model)
-    n = model.n_sections
-    out = np.zeros((2 * n, len(samples)))
-    for k, s in enumerate(samples):
-        g = imu_disk_gravity(model, s.imu)
-        u = np.zeros(2 * n)
-        g_prev = np.array([0.0, 0.0, 1.0])
-        for i in range(n):
-            u[2 * i:2 * i + 2] = closed_form_section(g_prev, g[3 * i:3 * i + 3])
-            g_prev = np.asarray(fns.imu_gravity(u), float).ravel()[3 * i:3 * i + 3]
-        out[:, k] = u
+    section, as `pcckit.runtime.fk.closed_form_section`, vectorised over the samples): the start of
+    the calibration (2n x K)."""
+    n, K = model.n_sections, len(samples)
+    g = np.array([imu_disk_gravity(model, s.imu) for s in samples]).reshape(K, n, 3)
+    out = np.zeros((2 * n, K))
+    a = np.tile([0.0, 0.0, 1.0], (K, 1))
+    for i in range(n):
+        a = a / np.linalg.norm(a, axis=1, keepdims=True)
+        b = g[:, i] / np.linalg.norm(g[:, i], axis=1, keepdims=True)
+        wx, wy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+        c = np.arctan2(wy, wx)
+        cc, sc = np.cos(c), np.sin(c)
+        ax, bx = cc * a[:, 0] + sc * a[:, 1], cc * b[:, 0] + sc * b[:, 1]
+        alpha = np.arctan2(b[:, 2] * ax - bx * a[:, 2], b[:, 2] * a[:, 2] + bx * ax)
+        alpha = np.where(np.hypot(wx, wy) < 1e-300, 0.0, alpha)
+        ux, uy = alpha * cc, alpha * sc
+        out[2 * i], out[2 * i + 1] = ux, uy
+        # the next section's reference: R(u)^T a, R = exp([w]x), w = (-u_y, u_x, 0) (eq. (1))
+        w = np.stack([-uy, ux, np.zeros(K)], axis=1)
+        th = np.abs(alpha)
+        s1 = np.where(th > 1e-8, np.sin(th) / np.where(th > 1e-8, th, 1.0), 1 - th ** 2 / 6)
+        s2 = np.where(th > 1e-8, (1 - np.cos(th)) / np.where(th > 1e-8, th, 1.0) ** 2, 0.5 - th ** 2 / 24)
+        wxa = np.cross(w, a)
+        a = a - s1[:, None] * wxa + s2[:, None] * np.cross(w, wxa)
     return out
 
 

@@ -188,6 +188,10 @@ class ClosedLoop:
         self.u_c = np.zeros(model.n_config)
         self.p_prev = None
         self.counters = {"ik_failures": 0, "fk_failures": 0, "slack_tendon_steps": 0}
+        # the QP's encoder zero, set when homing at the first period (straight and pretensioned): the
+        # model's tendon lengths there minus the stretch the pretension gives, less the encoders
+        self.encoder_offset = None
+        self.stretch_ref = model.plant.pretension / model.plant.tendon_stiffness + model.plant.tendon_slack
         self.violations = 0
         self.last = {}
 
@@ -213,7 +217,10 @@ class ClosedLoop:
         if self.controller == "pid":
             cmd = self.ctl.step(self.u_d, u_c, rp, rate, plant.state.motor_velocity)
         elif self.controller in ("qp", "osqp"):
-            cmd = self.ctl.step(p_d, dp_d, self.u_d, self.du_d, u_c, plant.state.encoder)
+            if self.encoder_offset is None:  # homing: encoders are relative, the model's lengths nominal
+                l_c = np.asarray(model_functions(self.model).tendon_lengths(u_c)[0], float).ravel()
+                self.encoder_offset = l_c - self.stretch_ref - plant.state.encoder
+            cmd = self.ctl.step(p_d, dp_d, self.u_d, self.du_d, u_c, plant.state.encoder + self.encoder_offset)
         else:
             cmd = np.zeros(self.model.n_tendons)
         info = plant.step(cmd)
