@@ -129,3 +129,19 @@ def test_simulated_pid_tracking_with_mounted_imus(tmp_path):
                                      "--scenario", "circle3d", "--controller", "pid", "--duration", "3", "--json"],
                                     capture_output=True, text=True).stdout)
     assert report["rms_tip_error"] < 1.5 * ref["rms_tip_error"]  # 1.37 mm against 1.16 mm when measured
+
+
+def test_model_show_prints_mounting_and_tracker(tmp_path):
+    text = "".join(f"[[sections]]\nlength = 0.1\npitch_radius = 0.01\ntendon_angles_deg = [0, 120, 240]\n"
+                   f"max_bending = 1.5\nimu_mounting_rpy = {m}\n" for m in MOUNTS)
+    path = tmp_path / "m.toml"
+    path.write_text('name = "shown"\n' + text + "[tracker]\nposition = [0.1, 0.0, 0.4]\nquaternion = [1, 0, 0, 0]\n"
+                    "[plant]\ntracker_position = [0.1, 0.0, 0.4]\n")
+    out = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "model", "show", "--model", str(path)],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "IMU mounting" in out.stdout and "22.9183" in out.stdout  # 0.4 rad
+    assert "[tracker] position 0.1, 0, 0.4" in out.stdout and "tracker_position = [0.1, 0, 0.4]" in out.stdout
+    js = json.loads(subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "model", "show", "--model", str(path),
+                                    "--json"], capture_output=True, text=True).stdout)
+    assert js["sections"][0]["imu_mounting_rpy"] == MOUNTS[0] and js["tracker"]["position"] == [0.1, 0.0, 0.4]

@@ -860,8 +860,16 @@ def cmd_model_show(args) -> int:
     for i, s in enumerate(model.sections, 1):
         print(f"  {i:7d}  {s.length:10.4f}  {s.pitch_radius:16.4f}  {s.max_bending:17.6f}  "
               + ", ".join(f"{a:g}" for a in s.tendon_angles_deg))
+    if model.has_imu_mounting:
+        print("  IMU mounting (roll, pitch, yaw) [deg]: " + "; ".join(
+            ", ".join(f"{math.degrees(a):.4f}" for a in s.imu_mounting_rpy) for s in model.sections))
+    t = model.tracker
+    if t.position != (0.0, 0.0, 0.0) or t.quaternion != (1.0, 0.0, 0.0, 0.0):
+        print(f"  [tracker] position {', '.join(f'{x:g}' for x in t.position)} m, quaternion "
+              f"{', '.join(f'{x:.6f}' for x in t.quaternion)}")
     for title, table in (("plant", model.plant), ("control", model.control)):
-        items = [f"{k} = {v:g}" for k, v in dataclasses.asdict(table).items()]
+        items = [f"{k} = [{', '.join(f'{x:g}' for x in v)}]" if isinstance(v, tuple) else f"{k} = {v:g}"
+                 for k, v in dataclasses.asdict(table).items()]
         print(f"  [{title}] " + ", ".join(items))
     return 0
 
