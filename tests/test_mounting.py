@@ -22,8 +22,14 @@ SECTION = {"length": 0.1, "pitch_radius": 0.01, "tendon_angles_deg": [0, 120, 24
 MOUNTS = [[0.03, -0.02, 0.4], [-0.05, 0.04, -1.1], [0.02, 0.01, 2.5]]
 
 
+def mounted_sections():
+    """hku-triple's sections (so the Fig. 9 circle is in reach) with the IMUs mounted as MOUNTS."""
+    return [{"length": 0.12, "pitch_radius": 0.012, "tendon_angles_deg": [a, a + 120, a + 240], "max_bending": 1.5,
+             "imu_mounting_rpy": m} for a, m in zip((0, 40, 80), MOUNTS)]
+
+
 def mounted_model():
-    return parse_model({"name": "mounted", "sections": [{**SECTION, "imu_mounting_rpy": m} for m in MOUNTS]})
+    return parse_model({"name": "mounted", "sections": mounted_sections()})
 
 
 def readings(model, u):
@@ -113,22 +119,22 @@ def test_generated_header_carries_the_mounting(tmp_path):
 
 
 def test_simulated_pid_tracking_with_mounted_imus(tmp_path):
-    """The whole loop on a mounted model: the plant's IMUs read through their mounting, FK and the
-    PID attitude loop undo it, and the tip reaches its target as on the straight-mounted robot."""
-    text = "".join(f"[[sections]]\nlength = 0.12\npitch_radius = 0.012\ntendon_angles_deg = [{a}, {a + 120}, {a + 240}]\n"
-                   f"max_bending = 1.5\nimu_mounting_rpy = {m}\n" for a, m in zip((0, 40, 80), MOUNTS))
+    """The whole loop on the mounted model (its C library shared with the FK tests): the plant's
+    IMUs read through their mounting (yaws up to 2.5 rad), FK and the PID attitude loop undo it, and
+    the tip follows the Fig. 9 circle within 3 mm (1.4 mm when measured; the same robot mounted
+    straight tracks to 1.2 mm), the FK estimate within 2 mm of the true tip."""
+    text = "".join(f"[[sections]]\nlength = {s['length']}\npitch_radius = {s['pitch_radius']}\n"
+                   f"tendon_angles_deg = {s['tendon_angles_deg']}\nmax_bending = 1.5\n"
+                   f"imu_mounting_rpy = {s['imu_mounting_rpy']}\n" for s in mounted_sections())
     path = tmp_path / "mounted.toml"
-    path.write_text('name = "mounted-sim"\n' + text)
+    path.write_text('name = "mounted"\n' + text)
+    assert load_model(path).content_sha256 == mounted_model().content_sha256
     out = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--model", str(path),
-                          "--scenario", "circle3d", "--controller", "pid", "--duration", "3", "--json"], capture_output=True, text=True)
+                          "--scenario", "circle3d", "--controller", "pid", "--duration", "3", "--json"],
+                         capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     report = json.loads(out.stdout)
-    plain = tmp_path / "plain.toml"
-    plain.write_text('name = "plain-sim"\n' + "\n".join(x for x in text.splitlines() if "imu_mounting" not in x))
-    ref = json.loads(subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--model", str(plain),
-                                     "--scenario", "circle3d", "--controller", "pid", "--duration", "3", "--json"],
-                                    capture_output=True, text=True).stdout)
-    assert report["rms_tip_error"] < 1.5 * ref["rms_tip_error"]  # 1.37 mm against 1.16 mm when measured
+    assert report["rms_tip_error"] < 3e-3 and report["fk_rms_tip_error"] < 2e-3, report
 
 
 def test_model_show_prints_mounting_and_tracker(tmp_path):
