@@ -35,7 +35,7 @@ import casadi as ca
 import numpy as np
 
 from . import kinematics as kin
-from .model import RobotModel, rpy_matrix as _rpy_tuple
+from .model import RobotModel
 
 PARAMETER_GROUPS = ("lengths", "imu_mounting", "tracker", "tendons")
 LOSSES = ("l2", "huber")
@@ -81,14 +81,6 @@ class CalibrationResult:
 
     def value(self, name: str) -> float:
         return float(self.estimate[self.names.index(name)])
-
-
-def rpy_matrix(r, p, y):
-    """Rz(y) Ry(p) Rx(r) as CasADi or numbers."""
-    cr, sr, cp, sp, cy, sy = ca.cos(r), ca.sin(r), ca.cos(p), ca.sin(p), ca.cos(y), ca.sin(y)
-    return ca.vertcat(ca.horzcat(cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
-                      ca.horzcat(sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
-                      ca.horzcat(-sp, cp * sr, cp * cr))
 
 
 def gravity_rows(imu: np.ndarray) -> np.ndarray:
@@ -216,7 +208,7 @@ class Calibration:
         g, tip, tendon = [], [], []
         for i, (R, _) in enumerate(poses):
             m = theta[n + 3 * i:n + 3 * i + 3]
-            g.append(ca.mtimes(R, rpy_matrix(m[0], m[1], m[2]))[2, :].T)
+            g.append(ca.mtimes(R, kin.euler_zyx_rotation(m[0], m[1], m[2]))[2, :].T)
         if "tip" in parts:
             w, t = theta[4 * n:4 * n + 3], theta[4 * n + 3:4 * n + 6]
             tip = [ca.mtimes(ca.mtimes(ca.DM(self.R0), _rotvec(w)), poses[-1][1]) + t]
@@ -459,8 +451,3 @@ class Calibration:
         """The calibrated tracker rotation as a unit quaternion (w, x, y, z)."""
         k = self.names.index("tracker_rotation_x")
         return matrix_quaternion(self.R0 @ rotvec_matrix(result.estimate[k:k + 3]))
-
-
-def mounting_matrix(rpy) -> np.ndarray:
-    """Rz(yaw) Ry(pitch) Rx(roll) (3 x 3)."""
-    return np.array(_rpy_tuple(*rpy)).reshape(3, 3)

@@ -16,8 +16,8 @@ import math
 import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
-from pcckit.symbolic.calibration import quaternion_matrix
 
+from .geometry import quaternion_to_rotation
 from .plant import IMUs, Plant
 from .rod_plant import PLANT_METHODS, Mismatch, RodPlant
 
@@ -30,7 +30,7 @@ class Sensors:
 
     def __init__(self, model: RobotModel, seed: int = 0):
         p = model.plant
-        self.R = quaternion_matrix(p.tracker_quaternion)
+        self.R = quaternion_to_rotation(p.tracker_quaternion)
         self.t = np.array(p.tracker_position, float)
         self.tracker_noise, self.encoder_noise = p.tracker_noise, p.encoder_noise
         self.zero = p.tendon_slack + p.pretension / p.tendon_stiffness  # encoder lengths read l(0) when homed
