@@ -3,6 +3,8 @@ controllers' attitude space, the simulated IMUs and the generated C; checked aga
 built independently with scipy."""
 
 import dataclasses
+import re
+import shutil
 import json
 import subprocess
 import sys
@@ -151,3 +153,25 @@ def test_model_show_prints_mounting_and_tracker(tmp_path):
     js = json.loads(subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "model", "show", "--model", str(path),
                                     "--json"], capture_output=True, text=True).stdout)
     assert js["sections"][0]["imu_mounting_rpy"] == MOUNTS[0] and js["tracker"]["position"] == [0.1, 0.0, 0.4]
+
+
+@pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="needs arm-none-eabi-gcc (scripts/firmware-test "
+                                                                      "installs it)")
+def test_mounted_model_builds_for_the_firmware_in_single_precision(tmp_path):
+    """The firmware's flags on the mounted model's generated C: Cortex-M4F, float, -Wdouble-promotion
+    -Werror, and no software double-precision helper in the object (the mounting path included)."""
+    from pcckit.codegen.generate import generate
+    from pcckit.runtime.clib import RUNTIME_INCLUDE, RUNTIME_SRC
+
+    gen = tmp_path / "gen"
+    generate(mounted_model(), gen, ("float",))
+    assert "#define PCC_IMU_MOUNTED 1" in (gen / "pcc_model.h").read_text()
+    flags = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-O3", "-std=c99", "-pedantic",
+             "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-fno-math-errno", "-DPCC_FLOAT",
+             "-DPCC_WITH_PAPER=0", "-I", str(RUNTIME_INCLUDE), "-I", str(gen)]
+    obj = tmp_path / "pcckit.o"
+    proc = subprocess.run(["arm-none-eabi-gcc", *flags, "-c", str(RUNTIME_SRC), "-o", str(obj)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    undefined = subprocess.run(["arm-none-eabi-nm", "-u", str(obj)], capture_output=True, text=True).stdout
+    assert not re.search(r"__aeabi_(d\w+|f2d|d2f)\b", undefined), undefined
