@@ -176,3 +176,17 @@ def test_simulate_log_writes_samples(tmp_path):
     assert abs(len(samples) - steps // 50) <= 1
     res = run("simulate", "--scenario", "circle3d", "--duration", "1", "--log", str(tmp_path / "x.csv"))
     assert res.returncode == 2 and "--log" in res.stderr
+
+
+def test_a_model_that_does_not_fit_is_reported(data, tmp_path):
+    """Data the model cannot explain to the sensors' noise (a fifth of the tracked positions 5 mm
+    off) gets a warning naming the residuals' size; clean data gets none."""
+    path, _ = data
+    clean = json.loads(run("calibrate", "--data", str(path), "--json").stdout)
+    assert clean["warnings"] == [] and 0.8 < clean["noise_ratio"] < 1.25
+    model = load_model("hku-triple")
+    samples, _, _ = synthetic(model, seed=12, count=150, yaw_1=0.0, outliers=0.2)
+    bad = tmp_path / "outliers.jsonl"
+    write_lines(bad, samples)
+    res = run("calibrate", "--data", str(bad))
+    assert res.returncode == 0 and "warning: the residuals are" in res.stdout and "--loss huber" in res.stdout

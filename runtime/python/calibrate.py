@@ -29,6 +29,8 @@ from .fk import imu_disk_gravity
 DATA_KEYS = ("imu", "tip_position", "tendon_lengths")
 #: what each parameter group needs in the data
 NEEDS = {"lengths": ("tip_position", "tendon_lengths"), "tracker": ("tip_position",), "tendons": ("tendon_lengths",)}
+#: residuals beyond this multiple of the sensor noise are reported as a model that does not fit
+NOISE_RATIO_WARN = 3.0
 UNITS = {"length": "m", "imu": "rad", "tracker_rotation": "rad", "tracker": "m", "pitch_radius": "m",
          "tendon_offset": "rad"}
 
@@ -166,6 +168,18 @@ class Report:
     def converged(self) -> bool:
         return self.result.success
 
+    @property
+    def warnings(self) -> list[str]:
+        """What the user should know before trusting the result."""
+        out = []
+        if self.noise_ratio > NOISE_RATIO_WARN:
+            out.append(f"the residuals are {self.noise_ratio:.1f} x the sensor noise: the model does not explain the "
+                       "data to the noise levels of [plant] (unmodelled mechanics, other noise levels, or outlying "
+                       "samples: try --loss huber); the standard errors are scaled by it")
+        if self.result.status != "Solve_Succeeded" and self.converged:
+            out.append(f"IPOPT stopped at {self.result.status}")
+        return out
+
     def unit(self, name: str) -> str:
         return next(u for k, u in sorted(UNITS.items(), key=lambda kv: -len(kv[0])) if name.startswith(k))
 
@@ -194,6 +208,7 @@ class Report:
             "tracker_quaternion": list(cal.tracker_quaternion(r)),
             "identifiability": {"singular_values": list(r.singular_values), "unidentifiable": r.unidentifiable,
                                 "held": r.held},
+            "warnings": self.warnings,
         }
 
     def text(self) -> str:
@@ -240,6 +255,8 @@ class Report:
             lines.append(f"  held at nominal: {', '.join(r.held)}")
         if not r.unidentifiable:
             lines.append("  every calibrated parameter is determined by the data")
+        for w in self.warnings:
+            lines.append(f"warning: {w}")
         return "\n".join(lines)
 
 
