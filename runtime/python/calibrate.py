@@ -217,13 +217,13 @@ class Report:
                  f"{j['with_encoders']} with encoders), loss {cal.loss}, parameters {', '.join(cal.groups)}",
                  f"IPOPT: {r.status}, {r.iterations} iterations, {self.seconds:.2f} s; residuals "
                  f"{self.noise_ratio:.2f} x the sensor noise", "",
-                 f"{'residual':34s} {'before':>12s} {'after':>12s}"]
+                 f"{'residual':40s} {'before':>12s} {'after':>12s}"]
 
         def row(label, key, scale, src=(r.residuals_before, r.residuals_after)):
             a, b = (s.get(key) for s in src)
             if a is None and b is None:
                 return
-            lines.append(f"  {label:32s} {'' if a is None else f'{a * scale:12.4f}'} "
+            lines.append(f"  {label:38s} {'' if a is None else f'{a * scale:12.4f}'} "
                          f"{'' if b is None else f'{b * scale:12.4f}'}")
 
         row("tip vs tracker, RMS [mm]", "tip_rms", 1e3)
@@ -234,12 +234,12 @@ class Report:
         row("encoder lengths, max [mm]", "encoder_max", 1e3)
         row("FK (IMUs alone) tip, RMS [mm]", "tip_rms", 1e3, (self.fk_before, self.fk_after))
         row("FK (IMUs alone) tip, max [mm]", "tip_max", 1e3, (self.fk_before, self.fk_after))
-        lines += ["", f"{'parameter':22s} {'nominal':>12s} {'estimate':>12s} {'std error':>11s} {'change':>11s}"]
+        lines += ["", f"{'parameter':28s} {'nominal':>12s} {'estimate':>12s} {'std error':>11s} {'change':>11s}"]
         for p in j["parameters"]:
             deg = p["unit"] == "rad"
             k, unit = (180 / math.pi, "deg") if deg else (1e3, "mm")
             se = "held" if p["held"] else ("" if p["std_error"] is None else f"{p['std_error'] * k:11.4f}")
-            lines.append(f"  {p['name'] + ' [' + unit + ']':20s} {p['nominal'] * k:12.4f} {p['estimate'] * k:12.4f} "
+            lines.append(f"  {p['name'] + ' [' + unit + ']':26s} {p['nominal'] * k:12.4f} {p['estimate'] * k:12.4f} "
                          f"{se:>11s} {(p['estimate'] - p['nominal']) * k:+11.4f}")
         q = j["tracker_quaternion"]
         lines.append(f"  tracker quaternion (w, x, y, z): {q[0]:.6f} {q[1]:.6f} {q[2]:.6f} {q[3]:.6f}")
