@@ -368,8 +368,8 @@ class Calibration:
     # -- the solve -----------------------------------------------------------------------------
     def solve(self, samples: list[Sample], fixed=(), start_u=None) -> CalibrationResult:
         """Calibrate from ``samples``; ``fixed`` names parameters held at nominal; ``start_u``
-        (2n x K): the configurations to start from (FK of the nominal model is a good one),
-        default straight."""
+        (2n x K): the configurations to start from; default FK of the nominal model from the IMU
+        readings (Levenberg-Marquardt from straight; `pcckit calibrate` starts from the closed form)."""
         K, nu, P, nz = len(samples), self.nu, self.P, self.zidx.size
         unknown = set(fixed) - set(self.names)
         if unknown:
@@ -377,8 +377,10 @@ class Calibration:
         meas = self._measurements(samples)
         layout = self._layout(meas)
         p = np.concatenate([m.ravel(order="F") for m in meas[:3]] + [meas[3].ravel(), meas[4].ravel()])
-        U = np.zeros((nu, K)) if start_u is None else np.asarray(start_u, float).reshape(nu, K)
         z = np.zeros(nz)
+        # the identifiability check runs at the start too: from the straight pose every IMU yaw would
+        # look undetermined, so the default start is FK of the nominal model
+        U = self.fk(z, samples, np.zeros((nu, K))) if start_u is None else np.asarray(start_u, float).reshape(nu, K)
         before = self.residual_stats(z, U, samples)
         solver = self._solver(K, layout)
         names_z = [self.names[i] for i in self.zidx]
