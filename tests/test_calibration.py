@@ -157,3 +157,14 @@ def test_vectorised_fk_starts_equal_the_runtime_fk():
     model = load_model("hku-triple")
     samples, starts, _ = synthetic(model, seed=4, count=40)
     assert np.abs(fk_starts(model, samples) - starts).max() < 1e-12
+
+
+def test_default_start_is_fk_of_the_nominal_model():
+    """Without start configurations the solve starts from FK (not from straight, where every IMU
+    yaw would look undetermined): the same result as from the closed-form starts."""
+    model = load_model("hku-triple")
+    samples, starts, _ = synthetic(model, seed=1)
+    cal = Calibration(model)
+    a, b = cal.solve(samples), cal.solve(samples, start_u=starts)
+    assert a.held == b.held == ["imu_1_yaw"]
+    assert np.allclose(a.estimate, b.estimate, atol=1e-9, rtol=0)
