@@ -190,3 +190,17 @@ def test_a_model_that_does_not_fit_is_reported(data, tmp_path):
     write_lines(bad, samples)
     res = run("calibrate", "--data", str(bad))
     assert res.returncode == 0 and "warning: the residuals are" in res.stdout and "--loss huber" in res.stdout
+
+
+def test_hold_keeps_named_parameters_at_nominal(data):
+    path, truth = data
+    res = run("calibrate", "--data", str(path), "--hold", "length_2,tracker_x", "--json")
+    assert res.returncode == 0, res.stderr
+    report = json.loads(res.stdout)
+    p = {q["name"]: q for q in report["parameters"]}
+    assert p["length_2"]["held"] and p["length_2"]["estimate"] == 0.12 and p["length_2"]["std_error"] is None
+    assert p["tracker_x"]["held"] and p["tracker_x"]["estimate"] == 0.0
+    assert {"length_2", "tracker_x", "imu_1_yaw"} == set(report["identifiability"]["held"])
+    assert not p["length_1"]["held"] and p["length_1"]["std_error"] > 0
+    res = run("calibrate", "--data", str(path), "--hold", "pitch_radius_1")
+    assert res.returncode == 2 and "--hold: 'pitch_radius_1' is not a parameter" in res.stderr

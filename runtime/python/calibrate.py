@@ -105,15 +105,20 @@ def read_samples(model: RobotModel, path: str | Path) -> list[Sample]:
     return samples
 
 
-def check_sufficient(model: RobotModel, samples: list[Sample], groups, where: str) -> None:
+def parameter_names(model: RobotModel, groups) -> list[str]:
+    """The names of the parameters the groups calibrate, in order."""
+    cal = Calibration(model, groups)
+    return [cal.names[i] for i in cal.zidx]
+
+
+def check_sufficient(model: RobotModel, samples: list[Sample], groups, where: str, hold=()) -> None:
     """Refuse, before the solve, data that cannot determine the chosen parameters."""
     has = {"tip_position": sum(s.tip_position is not None for s in samples),
            "tendon_lengths": sum(s.tendon_lengths is not None for s in samples)}
     for g in groups:
         if g in NEEDS and not any(has[k] for k in NEEDS[g]):
             raise DataError(f"{where}: --params {g} needs samples with {' or '.join(NEEDS[g])}; the data has none")
-    cal = Calibration(model, groups)
-    unknowns = int(cal.free.sum())
+    unknowns = len(set(parameter_names(model, groups)) - set(hold))
     equations = 3 * has["tip_position"] + model.n_tendons * has["tendon_lengths"]
     if equations < 2 * unknowns:
         raise DataError(f"{where}: {len(samples)} samples give {equations} tracker and encoder equations for "
@@ -260,15 +265,17 @@ class Report:
         return "\n".join(lines)
 
 
-def calibrate(model: RobotModel, samples: list[Sample], groups=PARAMETER_GROUPS[:3], loss: str = "l2") -> Report:
-    """Calibrate ``model`` from ``samples``; the report holds the result and the FK tip errors of
-    the nominal and the calibrated model."""
+def calibrate(model: RobotModel, samples: list[Sample], groups=PARAMETER_GROUPS[:3], loss: str = "l2",
+              hold=()) -> Report:
+    """Calibrate ``model`` from ``samples``, the parameters named in ``hold`` kept at their nominal
+    values; the report holds the result and the FK tip errors of the nominal and the calibrated
+    model."""
     import time
 
     t0 = time.perf_counter()
     cal = Calibration(model, groups, loss)
     starts = fk_starts(model, samples)
-    result = cal.solve(samples, start_u=starts)
+    result = cal.solve(samples, fixed=tuple(hold), start_u=starts)
     seconds = time.perf_counter() - t0
     z0 = np.zeros(cal.zidx.size)
     zs = (result.estimate[cal.zidx] - cal.nominal[cal.zidx]) / cal.scale[cal.zidx]

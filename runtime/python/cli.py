@@ -598,7 +598,8 @@ def cmd_generate(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    from .calibrate import DataError, calibrate, calibrated_model_text, check_sufficient, read_samples, write_atomic
+    from .calibrate import (DataError, calibrate, calibrated_model_text, check_sufficient, parameter_names, read_samples,
+                            write_atomic)
 
     model = _model(args)
     groups = [g.strip() for g in args.params.split(",") if g.strip()]
@@ -606,16 +607,22 @@ def cmd_calibrate(args) -> int:
     if bad or not groups:
         raise UsageError(f"--params: unknown parameter group '{bad[0] if bad else args.params}' "
                          f"(expected a comma-separated list of {', '.join(CALIBRATION_GROUPS)})")
+    hold = [h.strip() for h in (args.hold or "").split(",") if h.strip()]
+    names = parameter_names(model, groups)
+    unknown = [h for h in hold if h not in names]
+    if unknown:
+        raise UsageError(f"--hold: '{unknown[0]}' is not a parameter of --params {','.join(groups)} "
+                         f"(expected some of: {', '.join(names)})")
     if args.out:
         _check_output_path(args.out, "--out", (".toml",))
         if Path(model.source).exists() and Path(args.out).resolve() == Path(model.source).resolve():
             raise UsageError(f"--out {args.out} is the nominal model file: write the calibrated model elsewhere")
     try:
         samples = read_samples(model, args.data)
-        check_sufficient(model, samples, groups, args.data)
+        check_sufficient(model, samples, groups, args.data, hold)
     except DataError as exc:
         raise UsageError(str(exc)) from None
-    report = calibrate(model, samples, groups, args.loss)
+    report = calibrate(model, samples, groups, args.loss, hold)
     if args.out and report.converged:
         try:
             nominal_text = Path(model.source).read_text(encoding="utf-8")
@@ -1010,6 +1017,9 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--params", default="lengths,imu_mounting,tracker",
                      help=f"parameter groups to calibrate, of {', '.join(CALIBRATION_GROUPS)} "
                           "(default: lengths,imu_mounting,tracker; tendons needs encoder data)")
+    cal.add_argument("--hold", metavar="NAME,...",
+                     help="parameters to keep at their nominal values (names as the report gives them, e.g. "
+                          "tracker_z,length_1)")
     cal.add_argument("--loss", choices=CALIBRATION_LOSSES, default="l2",
                      help="l2: least squares; huber: robust to outlying samples")
     cal.set_defaults(func=cmd_calibrate)
