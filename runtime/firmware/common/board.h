@@ -22,7 +22,8 @@ int board_read_attitudes(pcc_real *roll_pitch);
 int board_read_target(pcc_real *p, pcc_real *R);
 
 /* Tendon lengths the motors have paid out, from their encoders (m), one per tendon (used by the
- * QP controller's pretension regulation). */
+ * QP controller's pretension regulation), homed: with the robot straight and every tendon at the
+ * pretension, each reads the model's tendon length less pretension / tendon_stiffness + slack. */
 void board_read_encoders(pcc_real *lengths);
 
 /* Tendon motor commands, one velocity per tendon (m/s of tendon length, + = lengthen). */
