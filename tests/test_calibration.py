@@ -6,6 +6,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from pcckit.runtime.calibrate import fk_starts
 from pcckit.runtime.fk import solve_fk
 from pcckit.symbolic import load_model, model_functions
 from scipy.spatial.transform import Rotation
@@ -32,18 +33,20 @@ def synthetic(model, seed, count=200, yaw_1=None, encoders=False, outliers=0.0):
                                                      for s, L in zip(model.sections, lengths)))
     fns = model_functions(true)
     R_tr = Rotation.from_rotvec(w).as_matrix()
-    samples, starts = [], []
-    for _ in range(count):
-        a, b = rng.uniform(0, 0.8, n), rng.uniform(-np.pi, np.pi, n)
-        u = np.column_stack([a * np.cos(b), a * np.sin(b)]).ravel()
-        R = np.asarray(fns.disk_poses(u)[1], float)
+    a, b = rng.uniform(0, 0.8, (count, n)), rng.uniform(-np.pi, np.pi, (count, n))
+    U = np.stack([a * np.cos(b), a * np.sin(b)], axis=-1).reshape(count, 2 * n)
+    P, R = fns.disk_poses.map(count)(U.T)
+    P, R = np.asarray(P, float).reshape(3, count, n), np.asarray(R, float).reshape(3, count, n, 3)
+    mounts = [Rotation.from_euler("ZYX", mount[i][::-1]).as_matrix() for i in range(n)]
+    samples = []
+    for k in range(count):
+        u = U[k]
         imu = []
         for i in range(n):
-            g = (R[:, 3 * i:3 * i + 3] @ Rotation.from_euler("ZYX", mount[i][::-1]).as_matrix())[2]
+            g = (R[:, k, i, :] @ mounts[i])[2]
             imu.append([np.arctan2(g[1], g[2]), np.arctan2(-g[0], np.hypot(g[1], g[2]))])
         imu = np.array(imu) + rng.normal(0, 1e-3, (n, 2))
-        tip = np.asarray(fns.tip_pose(u)[0], float).ravel()
-        tracked = R_tr @ tip + t + rng.normal(0, 1e-4, 3)
+        tracked = R_tr @ P[:, k, -1] + t + rng.normal(0, 1e-4, 3)
         if rng.uniform() < outliers:
             tracked = tracked + 5e-3 * rng.normal(size=3) / np.sqrt(3)
         tendon = None
@@ -51,13 +54,13 @@ def synthetic(model, seed, count=200, yaw_1=None, encoders=False, outliers=0.0):
             tendon = []
             for i, sec in enumerate(model.sections):
                 for ang in np.radians(sec.tendon_angles_deg) + offsets[i]:
-                    bend = sum(np.cos(ang) * u[2 * k] + np.sin(ang) * u[2 * k + 1] for k in range(i + 1))
+                    bend = sum(np.cos(ang) * u[2 * j] + np.sin(ang) * u[2 * j + 1] for j in range(i + 1))
                     tendon.append(lengths[:i + 1].sum() - radii[i] * bend)
             tendon = np.array(tendon) + rng.normal(0, 1e-5, len(tendon))
         samples.append(Sample(imu, tracked, tendon))
-        starts.append(solve_fk(model, imu).u)  # FK of the nominal model: the start
+    starts = fk_starts(model, samples)  # FK of the nominal model: the start (checked against solve_fk below)
     truth = np.concatenate([lengths, mount.ravel(), w, t, radii, offsets])
-    return samples, np.array(starts).T, truth
+    return samples, starts, truth
 
 
 def test_synthetic_recovery():
@@ -127,20 +130,29 @@ def test_encoder_parameters():
 
 
 def test_huber_loss_resists_outlying_tracker_samples():
+    """8 % of the tracked positions 5 mm off, over 3 seeds: Huber's length errors stay within 3 of
+    its standard errors and average under half of least squares' (whose standard errors the
+    outliers inflate, honestly)."""
     model = load_model("hku-triple")
-    samples, starts, truth = synthetic(model, seed=9, yaw_1=0.0, outliers=0.08)
-    errors = {}
-    for loss in ("l2", "huber"):
-        res = Calibration(model, loss=loss).solve(samples, start_u=starts)
-        assert res.success
-        errors[loss] = np.abs(res.estimate[:3] - truth[:3]).max()
-    assert errors["huber"] < 0.5 * errors["l2"], errors
+    cals = {loss: Calibration(model, loss=loss) for loss in ("l2", "huber")}
+    errors = {"l2": [], "huber": []}
+    for seed in range(9, 12):
+        samples, starts, truth = synthetic(model, seed=seed, yaw_1=0.0, outliers=0.08)
+        for loss, cal in cals.items():
+            res = cal.solve(samples, start_u=starts)
+            assert res.success
+            err = np.abs(res.estimate[:3] - truth[:3])
+            errors[loss].append(err.max())
+            if loss == "huber":
+                assert np.all(err < 3 * res.std_error[:3]), (seed, err, res.std_error[:3])
+    assert np.mean(errors["huber"]) < 0.5 * np.mean(errors["l2"]), errors
 
 
 def test_fk_under_calibrated_parameters_matches_the_runtime_fk():
     """The calibration's batched FK (IMUs alone) equals pcckit's FK on the same model."""
     model = load_model("hku-triple")
-    samples, starts, _ = synthetic(model, seed=3, count=20)
+    samples, _, _ = synthetic(model, seed=3, count=20)
+    starts = np.array([solve_fk(model, s.imu).u for s in samples]).T
     cal = Calibration(model)
     U = cal.fk(np.zeros(cal.zidx.size), samples, np.zeros_like(starts))
     assert np.abs(U - starts).max() < 1e-8
@@ -152,10 +164,9 @@ def test_unknown_parameter_group():
 
 
 def test_vectorised_fk_starts_equal_the_runtime_fk():
-    from pcckit.runtime.calibrate import fk_starts
-
     model = load_model("hku-triple")
-    samples, starts, _ = synthetic(model, seed=4, count=40)
+    samples, _, _ = synthetic(model, seed=4, count=40)
+    starts = np.array([solve_fk(model, s.imu).u for s in samples]).T
     assert np.abs(fk_starts(model, samples) - starts).max() < 1e-12
 
 
