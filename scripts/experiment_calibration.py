@@ -35,7 +35,8 @@ from pcckit.runtime.fk import solve_fk
 from pcckit.runtime.rod_plant import Mismatch
 from pcckit.runtime.simulate import simulate
 from pcckit.symbolic import load_model, model_functions
-from pcckit.symbolic.model import shipped_model_path
+from pcckit.runtime.geometry import rotation_to_quaternion
+from pcckit.symbolic.model import rpy_matrix, shipped_model_path
 from pcckit.symbolic.calibration import quaternion_matrix
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,12 +45,14 @@ TRACKER_POSITION = [0.05, -0.02, 0.40]
 TRACKER_RPY_DEG = (5.0, 0.0, 20.0)
 
 
+def rpy_quaternion(roll_deg: float, pitch_deg: float, yaw_deg: float) -> list[float]:
+    """(w, x, y, z) of Rz(yaw) Ry(pitch) Rx(roll)."""
+    R = np.array(rpy_matrix(*(math.radians(a) for a in (roll_deg, pitch_deg, yaw_deg)))).reshape(3, 3)
+    return rotation_to_quaternion(R).tolist()
+
+
 def tracker_quaternion():
-    r, p, y = (math.radians(a) for a in TRACKER_RPY_DEG)
-    cr, sr, cp, sp, cy, sy = (math.cos(r / 2), math.sin(r / 2), math.cos(p / 2), math.sin(p / 2), math.cos(y / 2),
-                              math.sin(y / 2))
-    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy]
+    return rpy_quaternion(*TRACKER_RPY_DEG)
 
 
 def fk_tracker_errors(model, lines) -> np.ndarray:
@@ -107,11 +110,7 @@ def main() -> int:
     R_true, t_true = quaternion_matrix(tracker_quaternion()), np.array(TRACKER_POSITION)
     # (a) the tracker frame known; (b) a rough one: 2 cm along each axis off and turned 2 deg about z
     off = np.array(TRACKER_POSITION) + 0.02
-    r, p, y = (math.radians(a) for a in (TRACKER_RPY_DEG[0], TRACKER_RPY_DEG[1], TRACKER_RPY_DEG[2] + 2.0))
-    rough_q = [math.cos(r / 2) * math.cos(p / 2) * math.cos(y / 2) + math.sin(r / 2) * math.sin(p / 2) * math.sin(y / 2),
-               math.sin(r / 2) * math.cos(p / 2) * math.cos(y / 2) - math.cos(r / 2) * math.sin(p / 2) * math.sin(y / 2),
-               math.cos(r / 2) * math.sin(p / 2) * math.cos(y / 2) + math.sin(r / 2) * math.cos(p / 2) * math.sin(y / 2),
-               math.cos(r / 2) * math.cos(p / 2) * math.sin(y / 2) - math.sin(r / 2) * math.sin(p / 2) * math.cos(y / 2)]
+    rough_q = rpy_quaternion(TRACKER_RPY_DEG[0], TRACKER_RPY_DEG[1], TRACKER_RPY_DEG[2] + 2.0)
     cases = {"a": ("tracker known: lengths, imu_mounting", TRACKER_POSITION, tracker_quaternion(),
                    ("lengths", "imu_mounting")),
              "b": ("tracker 2 cm / 2 deg off: lengths, imu_mounting, tracker", off.tolist(), rough_q,

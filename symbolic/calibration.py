@@ -78,6 +78,7 @@ class CalibrationResult:
     iterations: int = 0
     success: bool = False
     status: str = ""
+    noise_ratio: float = math.nan        # RMS noise-weighted residual per degree of freedom at the solution
 
     def value(self, name: str) -> float:
         return float(self.estimate[self.names.index(name)])
@@ -401,7 +402,7 @@ class Calibration:
                 # the first parameter (in model order) among the direction's largest is held
                 held.append(names_z[fidx[int(np.argmax(np.abs(v) >= 0.9 * np.abs(v).max()))]])
             if solved and not weak.any():
-                break
+                break  # info and sigma2 are the solution's, for the final free set
             free = ~np.isin(names_z, held)
             z[~free] = 0.0
             bound = np.where(free, np.inf, 0.0)
@@ -414,8 +415,9 @@ class Calibration:
                 iterations += int(stats["iter_count"])
                 z, U = x[:nz], x[nz:].reshape(nu, K, order="F")
             solved = True
-        free = ~np.isin(names_z, held)
-        info, sigma2 = self._information(z, U, meas, free)
+        else:
+            free = ~np.isin(names_z, held)
+            info, sigma2 = self._information(z, U, meas, free)
         fidx = self.zidx[free]
         se = np.full(P, np.nan)
         sv = np.zeros(0)
@@ -427,7 +429,7 @@ class Calibration:
             list(self.names), list(self.group_of), self.nominal.copy(), self.parameters(z), se,
             [self.names[i] for i in fidx], list(fixed) + [h for h in held if h not in fixed], directions, sv,
             U.T.copy(), before, self.residual_stats(z, U, samples), iterations, bool(stats["success"]),
-            str(stats["return_status"]))
+            str(stats["return_status"]), math.sqrt(sigma2))
 
     def _information(self, z, U, meas, free):
         """(information matrix of the free scaled parameters with the configurations eliminated,

@@ -39,6 +39,12 @@ QP_PARAMS = ("task_gain", "config_gain", "task_weight", "config_weight", "coupli
              "stretch_ref", "v_max", "a_max", "dt")
 
 
+def pretension_stretch(plant) -> float:
+    """The stretch plus slack of a tendon at the pretension (m), by the [plant] table: what the
+    QP regulates each section's loosest tendon to, and what homed encoders read short by."""
+    return plant.pretension / plant.tendon_stiffness + plant.tendon_slack
+
+
 def qp_parameters(model: RobotModel) -> np.ndarray:
     """The ``params`` vector of `qp_data` from the model file's [control] and [plant] tables."""
     c, p = model.control, model.plant
@@ -46,7 +52,7 @@ def qp_parameters(model: RobotModel) -> np.ndarray:
         "task_gain": c.qp_task_gain, "config_gain": c.qp_config_gain, "task_weight": c.qp_task_weight,
         "config_weight": c.qp_config_weight, "coupling_weight": c.qp_coupling_weight,
         "pretension_gain": c.qp_pretension_gain,
-        "stretch_ref": p.pretension / p.tendon_stiffness + p.tendon_slack,
+        "stretch_ref": pretension_stretch(p),
         "v_max": p.motor_max_velocity, "a_max": p.motor_max_acceleration, "dt": p.time_step,
     }
     return np.array([values[k] for k in QP_PARAMS])

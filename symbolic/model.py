@@ -413,10 +413,7 @@ def _mechanics(raw, sections, where: str) -> MechanicsParams:
                          f"of them (one per section), got {disks!r}")
     values["disks_per_section"] = tuple(counts)
     if "gravity" in raw:
-        g = raw["gravity"]
-        if not isinstance(g, list) or len(g) != 3:
-            raise ModelError(f"{where}.gravity: expected 3 numbers (m/s^2, base frame), got {g!r}")
-        values["gravity"] = tuple(_number(f"{where}.gravity[{j}]", x, "a finite number") for j, x in enumerate(g))
+        values["gravity"] = _vector(f"{where}.gravity", raw["gravity"], 3, "3 numbers (m/s^2, base frame)")
     out = MechanicsParams(**values)
     for i, sec in enumerate(sections):
         if out.backbone_radius >= sec.pitch_radius:

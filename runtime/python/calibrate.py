@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import orjson
 
-from pcckit.symbolic import RobotModel
+from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.calibration import PARAMETER_GROUPS, Calibration, CalibrationResult, Sample
 
-from .fk import imu_disk_gravity
+from .fk import closed_form_section, imu_disk_gravity
 
 DATA_KEYS = ("imu", "tip_position", "tendon_lengths")
 #: what each parameter group needs in the data
@@ -131,31 +131,17 @@ def check_sufficient(model: RobotModel, samples: list[Sample], groups, where: st
 
 def fk_starts(model: RobotModel, samples: list[Sample]) -> np.ndarray:
     """Each sample's configuration by the closed-form FK of the nominal model (eq. (6) section by
-    section, as `pcckit.runtime.fk.closed_form_section`, vectorised over the samples): the start of
-    the calibration (2n x K)."""
+    section, as `pcckit.runtime.fk.solve_fk` takes it, each section's reference mapped over the
+    samples): the start of the calibration (2n x K)."""
     n, K = model.n_sections, len(samples)
     g = np.array([imu_disk_gravity(model, s.imu) for s in samples]).reshape(K, n, 3)
-    out = np.zeros((2 * n, K))
+    gravity = model_functions(model).imu_gravity.map(K)
+    U = np.zeros((2 * n, K))
     a = np.tile([0.0, 0.0, 1.0], (K, 1))
     for i in range(n):
-        a = a / np.linalg.norm(a, axis=1, keepdims=True)
-        b = g[:, i] / np.linalg.norm(g[:, i], axis=1, keepdims=True)
-        wx, wy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
-        c = np.arctan2(wy, wx)
-        cc, sc = np.cos(c), np.sin(c)
-        ax, bx = cc * a[:, 0] + sc * a[:, 1], cc * b[:, 0] + sc * b[:, 1]
-        alpha = np.arctan2(b[:, 2] * ax - bx * a[:, 2], b[:, 2] * a[:, 2] + bx * ax)
-        alpha = np.where(np.hypot(wx, wy) < 1e-300, 0.0, alpha)
-        ux, uy = alpha * cc, alpha * sc
-        out[2 * i], out[2 * i + 1] = ux, uy
-        # the next section's reference: R(u)^T a, R = exp([w]x), w = (-u_y, u_x, 0) (eq. (1))
-        w = np.stack([-uy, ux, np.zeros(K)], axis=1)
-        th = np.abs(alpha)
-        s1 = np.where(th > 1e-8, np.sin(th) / np.where(th > 1e-8, th, 1.0), 1 - th ** 2 / 6)
-        s2 = np.where(th > 1e-8, (1 - np.cos(th)) / np.where(th > 1e-8, th, 1.0) ** 2, 0.5 - th ** 2 / 24)
-        wxa = np.cross(w, a)
-        a = a - s1[:, None] * wxa + s2[:, None] * np.cross(w, wxa)
-    return out
+        U[2 * i:2 * i + 2] = np.array([closed_form_section(a[k], g[k, i]) for k in range(K)]).T
+        a = np.asarray(gravity(U), float)[3 * i:3 * i + 3].T  # the next section's reference
+    return U
 
 
 @dataclass
@@ -277,14 +263,10 @@ def calibrate(model: RobotModel, samples: list[Sample], groups=PARAMETER_GROUPS[
     starts = fk_starts(model, samples)
     result = cal.solve(samples, fixed=tuple(hold), start_u=starts)
     seconds = time.perf_counter() - t0
-    z0 = np.zeros(cal.zidx.size)
     zs = (result.estimate[cal.zidx] - cal.nominal[cal.zidx]) / cal.scale[cal.zidx]
-    fk_before = cal.residual_stats(z0, starts, samples)
+    # before: the nominal model at the FK starts, which is FK of the nominal model
     fk_after = cal.residual_stats(zs, cal.fk(zs, samples, result.configurations.T), samples)
-    meas = cal._measurements(samples)
-    free = np.isin([cal.names[i] for i in cal.zidx], result.free)
-    _, sigma2 = cal._information(zs, result.configurations.T, meas, free)
-    return Report(model, cal, result, samples, fk_before, fk_after, math.sqrt(sigma2), seconds)
+    return Report(model, cal, result, samples, result.residuals_before, fk_after, result.noise_ratio, seconds)
 
 
 def calibrated_model_text(nominal_text: str, report: Report, data_name: str) -> str:

@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
+from pcckit.symbolic.control import pretension_stretch
 
 from .geometry import quaternion_to_rotation
 from .plant import IMUs, Plant
@@ -33,7 +34,7 @@ class Sensors:
         self.R = quaternion_to_rotation(p.tracker_quaternion)
         self.t = np.array(p.tracker_position, float)
         self.tracker_noise, self.encoder_noise = p.tracker_noise, p.encoder_noise
-        self.zero = p.tendon_slack + p.pretension / p.tendon_stiffness  # encoder lengths read l(0) when homed
+        self.zero = pretension_stretch(p)  # encoder lengths read l(0) when homed
         self.rng = np.random.default_rng(seed)
 
     def tracker(self, tip) -> np.ndarray:

@@ -23,7 +23,7 @@ import numpy as np
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.limits import INPUT_LIMIT
 
-from .geometry import gravity_from_roll_pitch, paper_to_alpha_beta, to_alpha_beta, to_bending, vector_angle
+from .geometry import gravity_from_roll_pitch, mounting_matrices, paper_to_alpha_beta, to_alpha_beta, to_bending, vector_angle
 from .lm import levenberg_marquardt, normal_equations
 from .results import Solution
 
@@ -46,8 +46,7 @@ def imu_disk_gravity(model: RobotModel, rp) -> np.ndarray:
     g = gravity_from_roll_pitch(rp)
     if not model.has_imu_mounting:
         return g
-    M = np.array(model.imu_mountings).reshape(-1, 3, 3)
-    return np.einsum("nij,nj->ni", M, g.reshape(-1, 3)).ravel()
+    return np.einsum("nij,nj->ni", mounting_matrices(model), g.reshape(-1, 3)).ravel()
 
 
 def check_imu(model: RobotModel, imu) -> np.ndarray:

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+from pcckit.symbolic.calibration import gravity_rows
+
 
 def to_bending(sections_ab) -> np.ndarray:
     """Stacked bending vectors u from (alpha, beta) pairs (any alpha sign)."""
@@ -91,11 +93,14 @@ def vector_angle(a, b) -> float:
     return 2 * math.atan2(np.linalg.norm(a - b), np.linalg.norm(a + b))
 
 
+def mounting_matrices(model) -> np.ndarray:
+    """A model's IMU mounting rotations (N, 3, 3) (`RobotModel.imu_mountings`)."""
+    return np.array(model.imu_mountings, float).reshape(-1, 3, 3)
+
+
 def gravity_from_roll_pitch(rp) -> np.ndarray:
     """Stacked base-z directions in the disk frames, third rows of eq. (3), from (roll, pitch) pairs."""
-    rp = np.asarray(rp, dtype=float).reshape(-1, 2)
-    r, p = rp[:, 0], rp[:, 1]
-    return np.column_stack([-np.sin(p), np.cos(p) * np.sin(r), np.cos(p) * np.cos(r)]).ravel()
+    return gravity_rows(np.asarray(rp, dtype=float).reshape(-1, 2))
 
 
 def rotation_to_axis_angle_bending(R) -> np.ndarray:

@@ -26,6 +26,8 @@ import numpy as np
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.control import tendon_jacobian
 
+from .geometry import mounting_matrices
+
 GRAVITY = 9.81
 
 
@@ -173,7 +175,7 @@ class IMUs:
     def _rotations(self, u):
         """Each IMU's rotation in the base frame: its end disk's times its mounting."""
         R = np.asarray(self.fns.disk_poses(u)[1], float)
-        M = np.array(self.model.imu_mountings, float).reshape(-1, 3, 3)
+        M = mounting_matrices(self.model)
         return [R[:, 3 * i : 3 * i + 3] @ M[i] for i in range(self.model.n_sections)]
 
     def read(self, u=None, rotations=None) -> tuple[np.ndarray, np.ndarray]:

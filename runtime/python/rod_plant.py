@@ -31,6 +31,7 @@ import numpy as np
 from pcckit.symbolic import RobotModel
 from pcckit.symbolic.mechanics import METHODS, statics_model
 
+from .geometry import mounting_matrices
 from .plant import PlantState, StepInfo, TendonMotors
 from .statics import c_statics, pcc_fit
 
@@ -68,15 +69,10 @@ def mismatched(model: RobotModel, mismatch: Mismatch) -> tuple[RobotModel, np.nd
     true = dataclasses.replace(model, name=model.name + "-mismatched", sections=tuple(sections), plant=plant,
                                mechanics=mech)
     mounts = []
-    for M in model_mountings(model):
+    for M in mounting_matrices(model):
         r, p, y = np.radians(rng.uniform(-1, 1, 3) * mismatch.imu_mounting_deg)
         mounts.append(M @ _rz(y) @ _ry(p) @ _rx(r))
     return true, np.array(mounts)
-
-
-def model_mountings(model: RobotModel) -> np.ndarray:
-    """The model's IMU mounting rotations (N, 3, 3)."""
-    return np.array(model.imu_mountings, float).reshape(-1, 3, 3)
 
 
 def _rx(a):
@@ -117,7 +113,7 @@ class RodPlant(TendonMotors):
         if not model.has_mechanics:
             raise ValueError(f"model {model.name!r} has no [mechanics] table: the rod plant needs one")
         self.model, self.method, self.divider = model, method, int(divider)
-        self.true, self.mounting = (model, model_mountings(model)) if mismatch is None \
+        self.true, self.mounting = (model, mounting_matrices(model)) if mismatch is None \
             else mismatched(model, mismatch)
         self.p = self.true.plant
         self.dt = self.p.time_step

@@ -15,6 +15,7 @@ from typing import Callable
 import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
+from pcckit.symbolic.control import pretension_stretch
 
 from .clib import load
 from .control import CONTROLLERS, PIDCascade, QPController
@@ -191,7 +192,7 @@ class ClosedLoop:
         # the QP's encoder zero, set when homing at the first period (straight and pretensioned): the
         # model's tendon lengths there minus the stretch the pretension gives, less the encoders
         self.encoder_offset = None
-        self.stretch_ref = model.plant.pretension / model.plant.tendon_stiffness + model.plant.tendon_slack
+        self.stretch_ref = pretension_stretch(model.plant)
         self.violations = 0
         self.last = {}
 
