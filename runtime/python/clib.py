@@ -52,6 +52,28 @@ def thread_work(owner):
     return w
 
 
+def fill(buf: np.ndarray, x) -> None:
+    """Copy the values of x into buf, which must have as many."""
+    x = np.ravel(x)
+    if x.size != buf.size:
+        raise ValueError(f"expected {buf.size} values, got {x.size}")
+    buf[:] = x
+
+
+class Scratch:
+    """Input and output buffers of one solve, with their C pointers made once: the calling
+    thread's own (CLibrary._scratch), for the one-solve paths the simulation runs every period."""
+
+    def __init__(self, lib: "CLibrary"):
+        nu = lib.nu
+        self.work = lib.new_work()
+        self.p, self.R, self.u0, self.u, self.imu = (np.zeros(n, lib.dtype) for n in (3, 9, nu, nu, nu))
+        self.p_ptr, self.R_ptr, self.u0_ptr, self.u_ptr, self.imu_ptr = (
+            lib._ptr(a) for a in (self.p, self.R, self.u0, self.u, self.imu))
+        self.info = lib.Info()
+        self.info_ref = ctypes.byref(self.info)
+
+
 class CLibrary:
     """The compiled C FK/IK for one model and precision."""
 
@@ -126,6 +148,13 @@ class CLibrary:
         return ctypes.create_string_buffer(self.work_size)
 
     _work = property(lambda self: thread_work(self))
+
+    def _scratch(self) -> Scratch:
+        """The calling thread's Scratch (made on first use)."""
+        sc = getattr(self._local, "scratch", None)
+        if sc is None:
+            sc = self._local.scratch = Scratch(self)
+        return sc
 
     def acquire_qp(self) -> ctypes.CDLL:
         """A loaded copy of this library whose OSQP workspace (static in C) no one else uses."""
@@ -387,23 +416,22 @@ class CLibrary:
 
     def ik_raw(self, position, rotation, start, settings=None):
         """One IK solve from ``start`` (warm start), no result object: (status, u, iterations)."""
-        p = self._arr(position, 3)
-        R = None if rotation is None else self._arr(np.asarray(rotation).ravel(order="F"), 9)
-        u0 = self._arr(start, self.nu)
-        u = np.zeros(self.nu, dtype=self.dtype)
-        info = self.Info()
-        st = self.lib.pcc_ik_solve(self._model_ptr, ctypes.byref(settings or self.settings), self._work, self._ptr(p),
-                                   self._ptr(R), self._ptr(u0), self._ptr(u), ctypes.byref(info))
-        return st, u.astype(float), info.iterations
+        sc = self._scratch()
+        fill(sc.p, position)
+        if rotation is not None:
+            fill(sc.R, np.asarray(rotation).ravel(order="F"))
+        fill(sc.u0, start)
+        st = self.lib.pcc_ik_solve(self._model_ptr, ctypes.byref(settings or self.settings), sc.work, sc.p_ptr,
+                                   None if rotation is None else sc.R_ptr, sc.u0_ptr, sc.u_ptr, sc.info_ref)
+        return st, sc.u.astype(float), sc.info.iterations
 
     def fk_raw(self, imu, settings=None):
         """One FK solve, no result object: (status, u)."""
-        a = self._arr(imu, self.nu)
-        u = np.zeros(self.nu, dtype=self.dtype)
-        info = self.Info()
-        st = self.lib.pcc_fk_solve(self._model_ptr, ctypes.byref(settings or self.settings), self._work, self._ptr(a),
-                                   self._ptr(u), ctypes.byref(info))
-        return st, u.astype(float)
+        sc = self._scratch()
+        fill(sc.imu, imu)
+        st = self.lib.pcc_fk_solve(self._model_ptr, ctypes.byref(settings or self.settings), sc.work, sc.imu_ptr,
+                                   sc.u_ptr, sc.info_ref)
+        return st, sc.u.astype(float)
 
     def status_of_ik(self, position, rotation=None):
         """Raw C status and info for one IK call (for input-validation tests)."""

@@ -18,7 +18,7 @@ import numpy as np
 from pcckit.symbolic import RobotModel
 from pcckit.symbolic.control import QP_PARAMS, qp_parameters
 
-from .clib import CLibrary, load
+from .clib import CLibrary, fill, load
 
 #: the controllers: the paper's cascade, the QP solved exactly (active set), the same QP by OSQP
 CONTROLLERS = ("pid", "qp", "osqp")
@@ -107,6 +107,10 @@ class QPController:
         self._work = self.lib.new_work()
         self._lock = threading.Lock()
         self._sizes = (3, 3, model.n_config, model.n_config, model.n_config, M)
+        # the step's arguments and command: buffers with their C pointers made once
+        self._args = [np.zeros(n, self.lib.dtype) for n in self._sizes]
+        self._cmd = np.zeros(M, self.lib.dtype)
+        self._ptrs = [self.lib._ptr(a) for a in (*self._args, self._cmd)]
         self.reset()
 
     def close(self) -> None:
@@ -124,17 +128,15 @@ class QPController:
         return self._qp
 
     def step(self, p_d, dp_d, u_desired, du_desired, u_current, encoder_lengths) -> np.ndarray:
-        L = self.lib
-        cmd = np.zeros(self.M, dtype=L.dtype)
-        args = [L._arr(x, n) for x, n in zip((p_d, dp_d, u_desired, du_desired, u_current, encoder_lengths),
-                                             self._sizes)]
         with self._lock:
             self._live()
-            st = self._step(ctypes.byref(self.settings), ctypes.byref(self.state), self._work,
-                            *[L._ptr(a) for a in args], L._ptr(cmd))
+            for buf, x in zip(self._args, (p_d, dp_d, u_desired, du_desired, u_current, encoder_lengths)):
+                fill(buf, x)
+            st = self._step(ctypes.byref(self.settings), ctypes.byref(self.state), self._work, *self._ptrs)
+            cmd = self._cmd.astype(float)
         if st:
             raise RuntimeError(f"QP step: status {st}")
-        return cmd.astype(float)
+        return cmd
 
 
 def solve_box_qp(H, q, lo, hi, x0=None, active=None, max_iter: int = 100, lib: CLibrary | None = None,

@@ -21,11 +21,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.control import tendon_jacobian
 
+from .evaluator import Evaluator
 from .geometry import mounting_matrices
 
 GRAVITY = 9.81
@@ -58,20 +60,33 @@ class TendonMotors:
         over_a = np.abs(command - self.last_command) > p.motor_max_acceleration * self.dt * (1 + 1e-6) + 1e-12
         return int(np.count_nonzero(over_v | over_a))
 
-    def _take_command(self, command) -> tuple[StepInfo, np.ndarray, float]:
-        """(this period's StepInfo with its violations, the clipped velocity target, the substep)."""
+    def _take_command(self, command) -> tuple[StepInfo, np.ndarray]:
+        """(this period's StepInfo with its violations, the clipped velocity target)."""
         p = self.p
         command = np.asarray(command, float)
         info = StepInfo(violations=self.count_violations(command))
         self.last_command = command.copy()
-        return info, np.clip(command, -p.motor_max_velocity, p.motor_max_velocity), self.dt / p.substeps
+        return info, np.clip(command, -p.motor_max_velocity, p.motor_max_velocity)
 
-    def _motor_substep(self, target, h) -> None:
-        p, s = self.p, self.state
-        accel = np.clip((target - s.motor_velocity) / p.motor_time_constant, -p.motor_max_acceleration,
-                        p.motor_max_acceleration)
-        s.motor_velocity = s.motor_velocity + h * accel
-        s.encoder = s.encoder + h * s.motor_velocity
+    def _motors_period(self, target) -> None:
+        """The motors over one period (p.substeps substeps) towards the velocity target."""
+        if getattr(self, "_motors", None) is None:
+            v, enc, tgt = (ca.SX.sym(n, self.model.n_tendons) for n in ("v", "encoder", "target"))
+            v1, enc1 = v, enc
+            for _ in range(self.p.substeps):
+                v1, enc1 = motor_substep(self.p, v1, enc1, tgt, self.dt / self.p.substeps)
+            self._motors = Evaluator(ca.Function("motors_period", [v, enc, tgt], [v1, enc1]))
+        s = self.state
+        v, enc = self._motors(s.motor_velocity, s.encoder, target)
+        s.motor_velocity, s.encoder = v.ravel(), enc.ravel()
+
+
+def motor_substep(p, v, encoder, target, h):
+    """One motor substep (CasADi expressions): the velocity follows the target with a first-order
+    response limited to the acceleration limit; the encoder integrates the velocity."""
+    accel = ca.fmin(ca.fmax((target - v) / p.motor_time_constant, -p.motor_max_acceleration), p.motor_max_acceleration)
+    v = v + h * accel
+    return v, encoder + h * v
 
 
 class Plant(TendonMotors):
@@ -88,6 +103,8 @@ class Plant(TendonMotors):
         self.stiffness = self.p.bending_stiffness / lengths
         self.friction = self.p.tendon_friction * self.J.T @ self.J
         self.dt = self.p.time_step
+        self._period = Evaluator(self._period_function())
+        self._tip = Evaluator(self.fns.tip_pose)
         self.rng = np.random.default_rng(seed)
         self.reset()
 
@@ -108,22 +125,40 @@ class Plant(TendonMotors):
         stretch = self.tendon_lengths(u) - encoder - self.p.tendon_slack
         return self.p.tendon_stiffness * np.maximum(stretch, 0.0)
 
-    def step(self, command) -> StepInfo:
-        p, s = self.p, self.state
-        info, target, h = self._take_command(command)
+    def _period_function(self) -> ca.Function:
+        """One control period (p.substeps semi-implicit Euler substeps of the motors and the
+        dynamics above) as a CasADi function: (u, du, encoder, motor velocity, velocity target) ->
+        the same after the period, and the tensions at its end."""
+        p, nu, M = self.p, self.model.n_config, self.model.n_tendons
+        u, du = ca.SX.sym("u", nu), ca.SX.sym("du", nu)
+        enc, v, target = ca.SX.sym("encoder", M), ca.SX.sym("v", M), ca.SX.sym("target", M)
+        J, h = ca.DM(self.J), self.dt / p.substeps
+        x = (u, du, enc, v)
+
+        def tensions(u, enc):
+            return p.tendon_stiffness * ca.fmax(ca.DM(self.l0) + J @ u - enc - p.tendon_slack, 0.0)
+
         for _ in range(p.substeps):
-            self._motor_substep(target, h)
-            T = self.tensions(s.u, s.encoder)
-            force = -self.J.T @ T - self.stiffness * s.u - p.backbone_damping * s.du - self.friction @ s.du
-            s.du = s.du + h * force / self.inertia
-            s.u = s.u + h * s.du
+            u1, du1, enc1, v1 = x
+            v1, enc1 = motor_substep(p, v1, enc1, target, h)
+            force = (-J.T @ tensions(u1, enc1) - ca.DM(self.stiffness) * u1 - p.backbone_damping * du1
+                     - ca.DM(self.friction) @ du1)
+            du1 = du1 + h * force / ca.DM(self.inertia)
+            x = (u1 + h * du1, du1, enc1, v1)
+        return ca.Function("plant_period", [u, du, enc, v, target], [*x, tensions(x[0], x[2])])
+
+    def step(self, command) -> StepInfo:
+        s = self.state
+        info, target = self._take_command(command)
+        u, du, enc, v, T = self._period(s.u, s.du, s.encoder, s.motor_velocity, target)
+        s.u, s.du, s.encoder, s.motor_velocity = u.ravel(), du.ravel(), enc.ravel(), v.ravel()
         s.t += self.dt
-        info.tension = self.tensions()
+        info.tension = T.ravel()
         info.slack = int(np.count_nonzero(info.tension <= 0.0))
         return info
 
     def tip_position(self, u=None) -> np.ndarray:
-        return np.asarray(self.fns.tip_pose(self.state.u if u is None else u)[0], float).ravel()
+        return self._tip(self.state.u if u is None else u)[0].ravel()
 
     def hold(self, encoder) -> bool:
         """Stop the motors at the encoder lengths ``encoder`` and settle: the static equilibrium
@@ -164,6 +199,9 @@ class IMUs:
         self.model, self.dt, self.mode = model, dt, mode
         self.p = model.plant
         self.fns = model_functions(model)
+        self._disk_poses, self._roll_pitch = Evaluator(self.fns.disk_poses), Evaluator(self.fns.imu_roll_pitch)
+        self.mountings = mounting_matrices(model)
+        self._rates = Evaluator(self._rates_function())
         self.rng = np.random.default_rng(seed)
         n = model.n_sections
         self.bias = self.rng.uniform(-self.p.imu_bias, self.p.imu_bias, 2 * n)
@@ -172,19 +210,17 @@ class IMUs:
         self.rate = np.zeros(2 * n)
         self.prev_R = None
 
-    def _rotations(self, u):
-        """Each IMU's rotation in the base frame: its end disk's times its mounting."""
-        R = np.asarray(self.fns.disk_poses(u)[1], float)
-        M = mounting_matrices(self.model)
-        return [R[:, 3 * i : 3 * i + 3] @ M[i] for i in range(self.model.n_sections)]
+    def _rotations(self, u) -> np.ndarray:
+        """Each IMU's rotation in the base frame (N, 3, 3): its end disk's times its mounting."""
+        R = self._disk_poses(u)[1].reshape(3, -1, 3).transpose(1, 0, 2)
+        return R @ self.mountings
 
     def read(self, u=None, rotations=None) -> tuple[np.ndarray, np.ndarray]:
         """(roll_pitch[2N], roll_pitch_rate[2N]) for the PCC configuration u, or for the IMUs' own
         rotations in the base frame (N, 3, 3) when a plant gives them (the rod plant)."""
         if self.mode == "attitude":
-            Rs = self._rotations(u) if rotations is None else list(rotations)
-            ideal = (np.asarray(self.fns.imu_roll_pitch(u), float).ravel() if rotations is None
-                     else roll_pitch_of_rotations(rotations))
+            Rs = self._rotations(u) if rotations is None else np.asarray(rotations, float)
+            ideal = self._roll_pitch(u)[0].ravel() if rotations is None else roll_pitch_of_rotations(rotations)
             rp = ideal + self.bias
             rp = rp + self.rng.normal(0.0, self.p.imu_noise, rp.size) if self.p.imu_noise > 0 else rp
             self.rate = self._gyro_rates(Rs, rp)
@@ -197,15 +233,26 @@ class IMUs:
         bias and noise), at the attitudes rp; zero at the first reading."""
         rate = np.zeros(2 * self.model.n_sections)
         if self.prev_R is not None:
-            for i, (R, Rp) in enumerate(zip(Rs, self.prev_R)):
-                dR = Rp.T @ R
-                w = np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]]) / (2 * self.dt)
-                w = w + self.gyro_bias[i] + self.rng.normal(0.0, self.p.gyro_noise, 3)
-                roll, pitch = rp[2 * i:2 * i + 2]
-                rate[2 * i] = w[0] + np.tan(pitch) * (np.sin(roll) * w[1] + np.cos(roll) * w[2])
-                rate[2 * i + 1] = np.cos(roll) * w[1] - np.sin(roll) * w[2]
+            n = self.model.n_sections
+            noise = self.rng.normal(0.0, self.p.gyro_noise, (n, 3))
+            rate = self._rates(self.prev_R.reshape(n, 9), Rs.reshape(n, 9), rp, self.gyro_bias + noise)[0].ravel()
         self.prev_R = Rs
         return rate
+
+    def _rates_function(self) -> ca.Function:
+        """(previous rotations, rotations (N x 9 each, row-major), attitudes rp, gyroscope offsets
+        (N x 3)) -> roll and pitch rates: the body angular velocity over the period, from the
+        rotation between the readings, plus the offsets, turned into Euler-angle rates at rp."""
+        n = self.model.n_sections
+        Rp, R, rp, off = ca.SX.sym("R_prev", n, 9), ca.SX.sym("R", n, 9), ca.SX.sym("rp", 2 * n), ca.SX.sym("off", n, 3)
+        out = []
+        for i in range(n):
+            dR = ca.reshape(Rp[i, :], 3, 3) @ ca.reshape(R[i, :], 3, 3).T  # row-major rows: Rp^T R
+            w = ca.vertcat(dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]) / (2 * self.dt) + off[i, :].T
+            roll, pitch = rp[2 * i], rp[2 * i + 1]
+            out += [w[0] + ca.tan(pitch) * (ca.sin(roll) * w[1] + ca.cos(roll) * w[2]),
+                    ca.cos(roll) * w[1] - ca.sin(roll) * w[2]]
+        return ca.Function("gyro_rates", [Rp, R, rp, off], [ca.vertcat(*out)])
 
     def _read_raw(self, u, rotations=None):
         Rs = self._rotations(u) if rotations is None else list(rotations)
@@ -215,7 +262,7 @@ class IMUs:
         out = np.zeros(2 * n)
         rate = np.zeros(2 * n)
         if self.estimate is None:
-            self.estimate = (np.asarray(self.fns.imu_roll_pitch(u), float).ravel() if rotations is None
+            self.estimate = (self._roll_pitch(u)[0].ravel() if rotations is None
                              else roll_pitch_of_rotations(rotations))
         for i, (R, Rp) in enumerate(zip(Rs, self.prev_R)):
             # gyroscope: body angular velocity from the rotation over the last period

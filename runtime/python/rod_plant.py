@@ -211,9 +211,8 @@ class RodPlant(TendonMotors):
 
     def step(self, command) -> StepInfo:
         p, s = self.p, self.state
-        info, target, h = self._take_command(command)
-        for _ in range(p.substeps):
-            self._motor_substep(target, h)
+        info, target = self._take_command(command)
+        self._motors_period(target)
         self.k += 1
         if self.k % self.divider == 0:  # a new equilibrium; the shape moves towards it over the next period
             self.x_prev, self.tau_prev = self.x_next, self.tau_next

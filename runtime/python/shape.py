@@ -4,10 +4,15 @@ for the live viewer and the recorded shape markers."""
 from __future__ import annotations
 
 import math
+import threading
 
+import casadi as ca
 import numpy as np
 
 from pcckit.symbolic import RobotModel
+from pcckit.symbolic import kinematics as kin
+
+from .evaluator import Evaluator
 
 ARC_POINTS = 12  # backbone points per section
 
@@ -50,15 +55,14 @@ def polyline_segments(points: np.ndarray) -> np.ndarray:
 
 
 class ShapeGeometry:
-    """Everything the live view draws of a configuration, in a few vectorised steps: end-disk poses
-    (eqs. (1), (8), (9)), their quaternions (each section a rotation by alpha about
-    (-cos beta, sin beta, 0), composed), backbone and tendon segments. Equal to `backbone`,
-    `tendon_paths` and the symbolic disk poses (tests/test_shape.py)."""
+    """Everything the live view draws of a configuration, from one CasADi function of the
+    symbolic kinematics (evaluated through preallocated buffers): end-disk poses (eqs. (1), (8),
+    (9)), their quaternions (each section a rotation by alpha about (-cos beta, sin beta, 0),
+    composed), backbone and tendon segments. Equal to `backbone`, `tendon_paths` and the
+    symbolic disk poses (tests/test_shape.py)."""
 
     def __init__(self, model: RobotModel, points: int = ARC_POINTS):
         self.model, self.n = model, model.n_sections
-        self.lengths = np.array([s.length for s in model.sections])
-        self.s = np.linspace(0, 1, points + 1)[1:]
         holes, anchor = [], []
         for i, sec in enumerate(model.sections):
             for theta in sec.tendon_angles:
@@ -72,42 +76,55 @@ class ShapeGeometry:
             chain = [t] + [T + j * T + t for j in range(k + 1)]
             pairs += list(zip(chain[:-1], chain[1:]))
         self.tendon_pairs = np.array(pairs)
+        self._eval = Evaluator(shape_function(model, points, self.holes))
+        self._lock = threading.Lock()  # the evaluator's buffers
+        self._last = (None, None)  # the last configuration and its geometry (one reference: thread-safe)
 
     def __call__(self, u):
         """(disk positions (n, 3), rotations (n, 3, 3), quaternions (n, 4) w >= 0, backbone segments,
-        tendon segments), segments as (k, 2, 3)."""
+        tendon segments), segments as (k, 2, 3). Read-only arrays: the last call's are reused when
+        u repeats (an IK result is checked, then drawn)."""
+        uu = np.asarray(u, float).reshape(2 * self.n)
+        key = uu.tobytes()
+        last_key, last = self._last
+        if key == last_key:
+            return last
         n = self.n
-        uu = np.asarray(u, float).reshape(n, 2)
-        a = np.hypot(uu[:, 0], uu[:, 1])
-        sinc, versc = np.sinc(a / np.pi), 0.5 * np.sinc(a / (2 * np.pi)) ** 2
-        wx, wy = -uu[:, 1], uu[:, 0]  # axis times alpha
-        K = np.zeros((n, 3, 3))
-        K[:, 0, 2], K[:, 1, 2], K[:, 2, 0], K[:, 2, 1] = wy, -wx, -wy, wx
-        Rs = np.eye(3) + sinc[:, None, None] * K + versc[:, None, None] * (K @ K)
-        ts = self.lengths[:, None] * np.column_stack([versc * uu[:, 0], versc * uu[:, 1], sinc])
-        half = 0.5 * np.sinc(a / (2 * np.pi))  # sin(a / 2) / a
-        qs = np.column_stack([np.cos(a / 2), half * wx, half * wy, np.zeros(n)])
-        # arcs in each section's base frame: eq. (8) at s in (0, 1]
-        w = self.s[None, :, None] * uu[:, None, :]
-        b = np.hypot(w[..., 0], w[..., 1])
-        sb, vb = np.sinc(b / np.pi), 0.5 * np.sinc(b / (2 * np.pi)) ** 2
-        arcs = (self.lengths[:, None] * self.s[None, :])[..., None] * np.stack([vb * w[..., 0], vb * w[..., 1], sb], -1)
-        disk_p, disk_R, disk_q = np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 4))
-        p, R, q = np.zeros(3), np.eye(3), np.array([1.0, 0.0, 0.0, 0.0])
-        spine = [np.zeros((1, 3))]
-        for i in range(n):
-            spine.append(p + arcs[i] @ R.T)
-            p, R, q = p + R @ ts[i], R @ Rs[i], _quat_mul(q, qs[i])
-            disk_p[i], disk_R[i], disk_q[i] = p, R, q
-        disk_q /= np.linalg.norm(disk_q, axis=1)[:, None]
-        disk_q *= np.where(disk_q[:, :1] >= 0, 1.0, -1.0)
-        pts = np.vstack(spine)
-        tendon_pts = np.vstack([self.holes, (disk_p[:, None, :] + self.holes[None] @ disk_R.transpose(0, 2, 1)).reshape(-1, 3)])
-        return (disk_p, disk_R, disk_q, np.stack([pts[:-1], pts[1:]], axis=1), tendon_pts[self.tendon_pairs])
+        with self._lock:
+            P, R, Q, spine, strings = self._eval(uu)
+        pts = spine.T
+        out = (P.T, R.reshape(3, n, 3).transpose(1, 0, 2), Q.T, np.stack([pts[:-1], pts[1:]], axis=1),
+               strings.T[self.tendon_pairs])
+        for a in out:
+            a.flags.writeable = False
+        self._last = (key, out)
+        return out
+
+
+def shape_function(model: RobotModel, points: int, holes: np.ndarray) -> ca.Function:
+    """u -> (disk positions 3 x n, rotations 3 x 3n, quaternions 4 x n with w >= 0, backbone points
+    3 x (1 + n points), tendon points 3 x (T + n T): the base holes, then every disk's holes)."""
+    n = model.n_sections
+    u = ca.SX.sym("u", 2 * n)
+    p, R, q = ca.SX.zeros(3, 1), ca.SX.eye(3), ca.vertcat(1, 0, 0, 0)
+    P, Rs, Q, spine, strings = [], [], [], [ca.SX.zeros(3, 1)], [ca.DM(holes.T)]
+    for i, (ui, sec) in enumerate(zip(kin.split_config(u, n), model.sections)):
+        for s in np.linspace(0, 1, points + 1)[1:]:  # eq. (8) at arc length s L
+            spine.append(p + R @ kin.section_translation(s * ui, s * sec.length))
+        sinc_half, cos_half = kin.half_angle_terms(ui[0] ** 2 + ui[1] ** 2)
+        qi = ca.vertcat(cos_half, -0.5 * sinc_half * ui[1], 0.5 * sinc_half * ui[0], 0)  # sin(a/2)/a times the axis
+        p, R, q = p + R @ kin.section_translation(ui, sec.length), R @ kin.section_rotation(ui), _quat_mul(q, qi)
+        P.append(p)
+        Rs.append(R)
+        strings.append(ca.repmat(p, 1, len(holes)) + R @ ca.DM(holes.T))
+        qn = q / ca.norm_2(q)
+        Q.append(ca.if_else(qn[0] >= 0, 1, -1) * qn)
+    return ca.Function("shape", [u], [ca.horzcat(*P), ca.horzcat(*Rs), ca.horzcat(*Q), ca.horzcat(*spine),
+                                      ca.horzcat(*strings)])
 
 
 def _quat_mul(a, b):
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+    aw, ax, ay, az = (a[k] for k in range(4))
+    bw, bx, by, bz = (b[k] for k in range(4))
+    return ca.vertcat(*[aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
                      aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])

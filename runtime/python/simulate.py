@@ -19,6 +19,7 @@ from pcckit.symbolic.control import pretension_stretch
 
 from .clib import load
 from .control import CONTROLLERS, PIDCascade, QPController
+from .evaluator import Evaluator
 from .plant import IMUs, Plant
 from .rod_plant import PLANT_METHODS, Mismatch, RodPlant
 
@@ -261,7 +262,7 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
             raise SimulationError("--speed applies to the circle3d scenario only")
         sc = all_sc[scenario]
     scenario = sc.name
-    fns = model_functions(model)
+    tip_of = Evaluator(model_functions(model).tip_pose)
     loop = ClosedLoop(model, controller, imu_mode, seed, plant, mismatch, plant_divider, plant_model)
     plant = loop.plant
     dt = loop.dt
@@ -306,7 +307,7 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
             log["u_true"][k], log["u_estimated"][k], log["u_desired"][k] = plant.state.u, loop.u_c, loop.u_d
             log["imu"][k], log["imu_rate"][k] = out["rp"], out["rate"]
             log["encoder"][k], log["tension"][k] = plant.state.encoder, out["info"].tension
-        estimated[k] = np.asarray(fns.tip_pose(loop.u_c)[0], float).ravel()
+        estimated[k] = tip_of(loop.u_c)[0].ravel()
         if samples is not None and (k + 1) % every == 0:
             from .collect import record as sample_line
 

@@ -32,6 +32,12 @@ COLORS = {"desired": (255, 140, 0), "true": (30, 100, 230), "estimated": (40, 17
 SCENE_RATE = 30.0  # Hz: scene updates sent to the browsers
 PANEL_RATE = 4.0  # Hz: panel text updates
 MAX_STEPS_PER_TICK = 200  # periods simulated per tick at most (the sim falls behind rather than freezing)
+# LM trial steps one interactor event may spend on IK (warm start, then cold if that fails): a drag
+# sends an event per frame, and an unreachable target would otherwise run every restart, twice.
+# Reachable targets stay well inside (cold from straight: p99 21 and max 279 on random targets,
+# docs/bench/c.json); past the cap the best configuration so far is shown as not converged.
+WARM_IK_STEPS = 100
+COLD_IK_STEPS = 200
 
 
 class Viewer:
@@ -65,9 +71,8 @@ class Viewer:
         self.rtf = 0.0
         self.event_latency: list[float] = []  # s, from an interactor event to its scene update
         self.recording = None
-        self._ik_work = self.lib.new_work()
-        self._ik_settings = self.lib._settings(0, lambda_init=1e-3)  # warm starts
-        self._cold_settings = self.lib._settings(0)
+        self._ik_settings = self.lib._settings(0, lambda_init=1e-3, max_total_iter=WARM_IK_STEPS)  # warm starts
+        self._cold_settings = self.lib._settings(0, max_total_iter=COLD_IK_STEPS)
         self._panel_dirty = False  # the target and IK text wait for the next panel update
         self.thread = None
         self.server = None
