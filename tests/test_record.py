@@ -110,3 +110,39 @@ def test_two_decoders_agree_and_rms_matches_simulate(recorded, model):
     end = shape.markers[0].points[-1]
     d3 = tf_at.transforms[-1].transform.translation
     assert np.linalg.norm(np.array([end.x - d3.x, end.y - d3.y, end.z - d3.z])) < 1e-12
+
+
+def test_streamed_recording_equals_writing_the_run_whole(recorded, model, tmp_path):
+    """The CLI's file (chunks streamed to a recording process during the run) is byte for byte the
+    file write_mcap writes from the whole run afterwards; odd chunk sizes give it too."""
+    from pcckit.runtime.record import McapRecorder, write_mcap
+    from pcckit.runtime.simulate import simulate
+
+    path, _ = recorded
+    result = simulate(model, "circle", "qp", duration=0.5, record=True)
+    whole = tmp_path / "whole.mcap"
+    write_mcap(whole, model, result)
+    assert whole.read_bytes() == path.read_bytes()
+    chunks = tmp_path / "chunks.mcap"
+    with McapRecorder(chunks, model) as rec:
+        edges = [0, 7, 500, 1234, len(result.t)]
+        for a, b in zip(edges[:-1], edges[1:]):
+            rec.add(a, result.t[a:b], result.desired[a:b], result.commands[a:b],
+                    {k: v[a:b] for k, v in result.log.items()})
+        with pytest.raises(ValueError, match="in order"):
+            rec.add(3, result.t[:1], result.desired[:1], result.commands[:1], {k: v[:1] for k, v in result.log.items()})
+    assert chunks.read_bytes() == path.read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["chunks.mcap", "whole.mcap"]  # no temporary left
+
+
+def test_failed_run_leaves_the_record_path_as_it_was(tmp_path):
+    """A run that fails (here: a bad --speed) exits 2 with a message; the recording is dropped and
+    a file already at the path keeps its content; no temporary file stays behind."""
+    path = tmp_path / "run.mcap"
+    path.write_bytes(b"an older recording")
+    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--scenario", "circle3d",
+                           "--speed", "50", "--record", str(path)], capture_output=True, text=True)
+    assert proc.returncode == 2, proc.stderr
+    assert "speed" in proc.stderr and "Traceback" not in proc.stderr
+    assert path.read_bytes() == b"an older recording"
+    assert [p.name for p in tmp_path.iterdir()] == ["run.mcap"]

@@ -598,8 +598,8 @@ def cmd_generate(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    from .calibrate import (DataError, calibrate, calibrated_model_text, check_sufficient, parameter_names, read_samples,
-                            write_atomic)
+    from .atomic import write_atomic
+    from .calibrate import DataError, calibrate, calibrated_model_text, check_sufficient, parameter_names, read_samples
 
     model = _model(args)
     groups = [g.strip() for g in args.params.split(",") if g.strip()]
@@ -679,17 +679,26 @@ def cmd_simulate(args) -> int:
     _c_library(model)
     from .rod_plant import Mismatch
 
+    recorder = None
+    if args.record:  # written by a process of its own while the run goes
+        from .record import RecorderProcess
+
+        recorder = RecorderProcess(args.record, model)
     try:
         result = simulate(model, args.scenario, args.controller, args.speed, imu_mode=args.imu, seed=args.seed,
                           progress=not args.json and sys.stderr.isatty(), duration=args.duration,
                           record=bool(args.record), plant=args.plant,
                           mismatch=Mismatch() if args.mismatch else None, plant_divider=max(divider, 1),
                           log_every=args.log_every if args.log else None,
-                          plant_model=load_model(args.plant_model) if args.plant_model else None)
-    except SimulationError as exc:
-        raise UsageError(str(exc)) from None
-    except BuildError as exc:
-        raise UsageError(f"the C statics could not be built: {exc}") from None
+                          plant_model=load_model(args.plant_model) if args.plant_model else None, recorder=recorder)
+    except BaseException as exc:
+        if recorder is not None:
+            recorder.abort()
+        if isinstance(exc, SimulationError):
+            raise UsageError(str(exc)) from None
+        if isinstance(exc, BuildError):
+            raise UsageError(f"the C statics could not be built: {exc}") from None
+        raise
     metrics = result.metrics()
     if args.log:
         _write_lines(args.log, result.samples)
@@ -698,10 +707,8 @@ def cmd_simulate(args) -> int:
         plot(result, args.plot)
         metrics["plot"] = str(args.plot)
     if args.record:
-        from .record import write_mcap
-
         try:
-            write_mcap(args.record, model, result)
+            recorder.close()
         except OSError as exc:
             raise UsageError(f"--record: cannot write {args.record}: {exc.strerror or exc}") from None
         metrics["record"] = str(args.record)
@@ -730,7 +737,7 @@ def cmd_simulate(args) -> int:
 
 def _write_lines(path: str, lines: list[dict]) -> None:
     """A JSONL file, written whole through a temporary file and a rename."""
-    from .calibrate import write_atomic
+    from .atomic import write_atomic
 
     try:
         write_atomic(path, "".join(orjson.dumps(x).decode() + "\n" for x in lines))

@@ -23,11 +23,15 @@ Topics (frame ``base``: the robot's base frame, metres):
 from __future__ import annotations
 
 import math
+import multiprocessing
+import os
 from pathlib import Path
 
 import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
+
+from .atomic import temp_beside
 
 RATES = {"pose": 1, "state": 10, "tf": 20, "shape": 100}  # record every k-th control period
 GRAVITY = 9.81
@@ -54,104 +58,236 @@ def _stamp(T, t: float):
 def write_mcap(path, model: RobotModel, result) -> dict:
     """Write ``result`` (a SimulationResult recorded with ``record=True``) to ``path``; returns
     the message count per topic."""
-    from mcap.writer import CompressionType, IndexType, Writer
-
-    from .clib import load
-
-    log = result.log
-    if log is None:
+    if result.log is None:
         raise ValueError("the run was not recorded (simulate(..., record=True))")
-    ts = _typestore()
-    T = ts.types
-    lib = load(model, "double")
-    fns = model_functions(model)
-    n, M = model.n_sections, model.n_tendons
-    steps = len(result.t)
+    with McapRecorder(path, model) as rec:
+        rec.add(0, result.t, result.desired, result.commands, result.log)
+    return rec.counts
 
-    def poses_of(U):
-        p, R, _ = lib.maps_batch(U)
-        return p, R
 
-    p_true, R_true = poses_of(log["u_true"])
-    p_est, R_est = poses_of(log["u_estimated"])
-    _, R_des = poses_of(log["u_desired"])
-    q_true, q_est, q_des = (_quaternions(R).tolist() for R in (R_true, R_est, R_des))
-    p_true, p_est, p_target = p_true.tolist(), p_est.tolist(), result.desired.tolist()
+class McapRecorder:
+    """An MCAP file written period by period: ``add(k0, t, desired, commands, log)`` appends the
+    periods k0, k0 + 1, ... (in order, in chunks of any size; the topic rates count from period
+    0), ``close()`` finishes the file. ``log`` holds the arrays of ``simulate(record=True)``."""
 
-    Header, Pose, Point, Quat = (T[k] for k in ("std_msgs/msg/Header", "geometry_msgs/msg/Pose",
-                                                "geometry_msgs/msg/Point", "geometry_msgs/msg/Quaternion"))
-    PoseStamped, JointState, Imu, Vector3 = (T[k] for k in ("geometry_msgs/msg/PoseStamped", "sensor_msgs/msg/JointState",
-                                                            "sensor_msgs/msg/Imu", "geometry_msgs/msg/Vector3"))
-    counts: dict[str, int] = {}
-    path = Path(path)
-    with open(path, "wb") as fh:
-        writer = Writer(fh, compression=CompressionType.LZ4, index_types=IndexType.CHUNK)
-        writer.start(profile="ros2", library="pcckit")
-        channels = {}
+    def __init__(self, path, model: RobotModel):
+        from mcap.writer import CompressionType, IndexType, Writer
 
-        def channel(topic, typename):
-            if topic not in channels:
-                text, _ = ts.generate_msgdef(typename, ros_version=2)
-                schema = writer.register_schema(name=typename.replace("/msg/", "/"), encoding="ros2msg",
-                                                data=text.encode())
-                channels[topic] = (writer.register_channel(topic=topic, message_encoding="cdr", schema_id=schema),
-                                   typename)
-            return channels[topic]
+        from .clib import load
 
-        def emit(topic, typename, msg, t):
-            cid, tn = channel(topic, typename)
-            ns = int(round(t * 1e9))
-            writer.add_message(channel_id=cid, log_time=ns, data=ts.serialize_cdr(msg, tn), publish_time=ns)
-            counts[topic] = counts.get(topic, 0) + 1
+        self.model, self.path = model, Path(path)
+        self.ts = _typestore()
+        self.lib = load(model, "double")
+        self.fns = model_functions(model)
+        self.counts: dict[str, int] = {}
+        self.next_period = 0
+        self._channels: dict[str, tuple[int, str]] = {}
+        # written next to the target and moved onto it when finished: a reader never sees half a file
+        fd, self._tmp = temp_beside(self.path)
+        self._fh = os.fdopen(fd, "wb")
+        self._writer = Writer(self._fh, compression=CompressionType.LZ4, index_types=IndexType.CHUNK)
+        self._writer.start(profile="ros2", library="pcckit")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, *exc):
+        if kind is None:
+            self.close()
+        else:
+            self.abort()
+
+    def close(self) -> dict:
+        """Finish the file and move it onto ``path``; the message count per topic."""
+        if self._fh is not None:
+            try:
+                self._writer.finish()
+                self._fh.close()
+                self._fh = None
+                os.replace(self._tmp, self.path)
+            except BaseException:
+                self.abort()
+                raise
+        return self.counts
+
+    def abort(self) -> None:
+        """Drop the unfinished file (``path`` is left as it was)."""
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+        if os.path.exists(self._tmp):
+            os.unlink(self._tmp)
+
+    def _channel(self, topic, typename):
+        if topic not in self._channels:
+            text, _ = self.ts.generate_msgdef(typename, ros_version=2)
+            schema = self._writer.register_schema(name=typename.replace("/msg/", "/"), encoding="ros2msg",
+                                                  data=text.encode())
+            self._channels[topic] = (self._writer.register_channel(topic=topic, message_encoding="cdr",
+                                                                   schema_id=schema), typename)
+        return self._channels[topic]
+
+    def _emit(self, topic, typename, msg, t):
+        cid, tn = self._channel(topic, typename)
+        ns = int(round(t * 1e9))
+        self._writer.add_message(channel_id=cid, log_time=ns, data=self.ts.serialize_cdr(msg, tn), publish_time=ns)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def add(self, k0: int, t, desired, commands, log) -> None:
+        """Periods k0 .. k0 + len(t) - 1."""
+        if k0 != self.next_period:
+            raise ValueError(f"periods must come in order: expected period {self.next_period}, got {k0}")
+        model, T, lib, emit = self.model, self.ts.types, self.lib, self._emit
+        n, M = model.n_sections, model.n_tendons
+        steps = len(t)
+        self.next_period += steps
+        if steps == 0:
+            return
+
+        def poses_of(U):
+            p, R, _ = lib.maps_batch(U)
+            return p, R
+
+        p_true, R_true = poses_of(log["u_true"])
+        p_est, R_est = poses_of(log["u_estimated"])
+        _, R_des = poses_of(log["u_desired"])
+        q_true, q_est, q_des = (_quaternions(R).tolist() for R in (R_true, R_est, R_des))
+        p_true, p_est, p_target = p_true.tolist(), p_est.tolist(), np.asarray(desired).tolist()
+
+        Header, Pose, Point, Quat = (T[k] for k in ("std_msgs/msg/Header", "geometry_msgs/msg/Pose",
+                                                    "geometry_msgs/msg/Point", "geometry_msgs/msg/Quaternion"))
+        PoseStamped, JointState, Imu, Vector3 = (T[k] for k in ("geometry_msgs/msg/PoseStamped",
+                                                                "sensor_msgs/msg/JointState", "sensor_msgs/msg/Imu",
+                                                                "geometry_msgs/msg/Vector3"))
 
         def pose_msg(stamp, p, q):
             return PoseStamped(Header(stamp, "base"), Pose(Point(x=p[0], y=p[1], z=p[2]),
                                                            Quat(x=q[1], y=q[2], z=q[3], w=q[0])))
 
-        rec = np.arange(0, steps, RATES["state"])
-        imu = log["imu"][rec].reshape(len(rec), n, 2)
+        def due(rate):  # this chunk's local indices of the periods recorded every `rate` periods
+            return np.arange((-k0) % rate, steps, rate)
+
+        rec = due(RATES["state"])
+        imu = np.asarray(log["imu"])[rec].reshape(len(rec), n, 2)
         imu_q = _quaternions(_rpy_batch(imu[..., 0].ravel(), imu[..., 1].ravel())).reshape(len(rec), n, 4)
         names = [f"{c}_{i}" for i in range(1, n + 1) for c in ("alpha", "beta")]
         tendon_names = [f"tendon_{j}" for j in range(1, M + 1)]
         empty = np.zeros(0)
         imu_cov = np.diag([model.plant.imu_noise ** 2, model.plant.imu_noise ** 2, 1e6]).ravel()
-        tf_steps = np.arange(0, steps, RATES["tf"])
-        disk_p, disk_R = fns.disk_poses.map(len(tf_steps))(log["u_true"][tf_steps].T)
-        disk_p = np.asarray(disk_p).reshape(3, len(tf_steps), n).transpose(1, 2, 0)        # (K, n, 3)
-        disk_R = np.asarray(disk_R).reshape(3, len(tf_steps), n, 3).transpose(1, 2, 0, 3)  # (K, n, 3, 3)
-        disk_q = _quaternions(disk_R.reshape(-1, 3, 3)).reshape(len(tf_steps), n, 4)
-        for k in range(steps):
-            t = float(result.t[k])
-            stamp = _stamp(T, t)
-            emit("/pcckit/target", "geometry_msgs/msg/PoseStamped", pose_msg(stamp, p_target[k], q_des[k]), t)
-            emit("/pcckit/tip/true", "geometry_msgs/msg/PoseStamped", pose_msg(stamp, p_true[k], q_true[k]), t)
+        tf_steps = due(RATES["tf"])
+        disk_p = disk_R = disk_q = None
+        if len(tf_steps):
+            disk_p, disk_R = self.fns.disk_poses.map(len(tf_steps))(np.asarray(log["u_true"])[tf_steps].T)
+            disk_p = np.asarray(disk_p).reshape(3, len(tf_steps), n).transpose(1, 2, 0)        # (K, n, 3)
+            disk_R = np.asarray(disk_R).reshape(3, len(tf_steps), n, 3).transpose(1, 2, 0, 3)  # (K, n, 3, 3)
+            disk_q = _quaternions(disk_R.reshape(-1, 3, 3)).reshape(len(tf_steps), n, 4)
+        state_row, tf_row = 0, 0
+        for j in range(steps):
+            k = k0 + j
+            tk = float(t[j])
+            stamp = _stamp(T, tk)
+            emit("/pcckit/target", "geometry_msgs/msg/PoseStamped", pose_msg(stamp, p_target[j], q_des[j]), tk)
+            emit("/pcckit/tip/true", "geometry_msgs/msg/PoseStamped", pose_msg(stamp, p_true[j], q_true[j]), tk)
             if k % RATES["state"] == 0:
-                emit("/pcckit/tip/estimated", "geometry_msgs/msg/PoseStamped", pose_msg(stamp, p_est[k], q_est[k]), t)
+                emit("/pcckit/tip/estimated", "geometry_msgs/msg/PoseStamped", pose_msg(stamp, p_est[j], q_est[j]), tk)
                 for topic, key in (("desired", "u_desired"), ("estimated", "u_estimated"), ("true", "u_true")):
-                    ab = _alpha_beta(log[key][k])
+                    ab = _alpha_beta(log[key][j])
                     emit(f"/pcckit/configuration/{topic}", "sensor_msgs/msg/JointState",
-                         JointState(Header(stamp, "base"), names, ab, empty, empty), t)
+                         JointState(Header(stamp, "base"), names, ab, empty, empty), tk)
                 emit("/pcckit/tendons", "sensor_msgs/msg/JointState",
-                     JointState(Header(stamp, "base"), tendon_names, log["encoder"][k].astype(float),
-                                result.commands[k].astype(float), log["tension"][k].astype(float)), t)
+                     JointState(Header(stamp, "base"), tendon_names, np.asarray(log["encoder"][j], float),
+                                np.asarray(commands[j], float), np.asarray(log["tension"][j], float)), tk)
                 for i in range(n):
-                    roll, pitch = log["imu"][k, 2 * i], log["imu"][k, 2 * i + 1]
-                    q = imu_q[k // RATES["state"], i]
+                    roll, pitch = log["imu"][j][2 * i], log["imu"][j][2 * i + 1]
+                    q = imu_q[state_row, i]
                     g = GRAVITY * np.array([-math.sin(pitch), math.cos(pitch) * math.sin(roll),
                                             math.cos(pitch) * math.cos(roll)])
-                    rate = log["imu_rate"][k, 2 * i: 2 * i + 2]
+                    rate = log["imu_rate"][j][2 * i: 2 * i + 2]
                     emit(f"/pcckit/imu_{i + 1}", "sensor_msgs/msg/Imu",
                          Imu(Header(stamp, f"imu_{i + 1}"), Quat(x=q[1], y=q[2], z=q[3], w=q[0]), imu_cov,
                              Vector3(x=float(rate[0]), y=float(rate[1]), z=0.0), np.zeros(9),
-                             Vector3(x=g[0], y=g[1], z=g[2]), np.zeros(9)), t)
+                             Vector3(x=g[0], y=g[1], z=g[2]), np.zeros(9)), tk)
+                state_row += 1
             if k % RATES["tf"] == 0:
-                j = k // RATES["tf"]
-                emit("/tf", "tf2_msgs/msg/TFMessage", _tf_message(T, disk_p[j], disk_q[j], stamp), t)
+                emit("/tf", "tf2_msgs/msg/TFMessage", _tf_message(T, disk_p[tf_row], disk_q[tf_row], stamp), tk)
                 if k % RATES["shape"] == 0:
                     emit("/pcckit/shape", "visualization_msgs/msg/MarkerArray",
-                         _shape_message(T, model, log["u_true"][k], disk_p[j], disk_R[j], disk_q[j], stamp), t)
-        writer.finish()
-    return counts
+                         _shape_message(T, model, log["u_true"][j], disk_p[tf_row], disk_R[tf_row], disk_q[tf_row],
+                                        stamp), tk)
+                tf_row += 1
+
+
+class RecorderProcess:
+    """An McapRecorder in a process of its own, sent chunks of periods while the simulation runs,
+    so that writing overlaps simulating (on a second core). ``add`` as McapRecorder's; ``close``
+    waits for the file and returns the counts; ``abort`` stops it and leaves ``path`` as it was."""
+
+    def __init__(self, path, model: RobotModel):
+        methods = multiprocessing.get_all_start_methods()
+        ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_recorder_main, args=(child, str(path), model), daemon=True,
+                                 name="pcckit-record")
+        self._proc.start()
+        child.close()
+
+    def add(self, k0: int, t, desired, commands, log) -> None:
+        self._conn.send(("add", k0, t, desired, commands, log))
+
+    def close(self) -> dict:
+        try:
+            self._conn.send(("close",))
+            kind, value = self._conn.recv()
+        except (EOFError, OSError, BrokenPipeError):
+            kind, value = "error", OSError("the recording process ended early")
+        finally:
+            self._proc.join(timeout=60)
+        if kind == "error":
+            raise value
+        return value
+
+    def abort(self) -> None:
+        try:
+            self._conn.send(("abort",))
+        except (OSError, BrokenPipeError):
+            pass
+        self._proc.join(timeout=10)
+        if self._proc.is_alive():
+            self._proc.terminate()
+
+
+def _recorder_main(conn, path, model) -> None:
+    """The recording process: McapRecorder.add for every chunk, then close or abort. A failure is
+    kept and answered at close (the parent then raises it); the unfinished file is dropped."""
+    rec, error = None, None
+    try:
+        rec = McapRecorder(path, model)
+    except BaseException as exc:
+        error = exc
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):  # the parent is gone
+            msg = ("abort",)
+        if msg[0] == "add":
+            if error is None:
+                try:
+                    rec.add(*msg[1:])
+                except BaseException as exc:
+                    error = exc
+                    rec.abort()
+            continue
+        if msg[0] == "close" and error is None:
+            try:
+                conn.send(("ok", rec.close()))
+                return
+            except BaseException as exc:
+                error = exc
+        if msg[0] == "close":
+            conn.send(("error", error if isinstance(error, OSError) else RuntimeError(f"recording failed: {error!r}")))
+        elif rec is not None:
+            rec.abort()
+        return
 
 
 def _alpha_beta(u) -> np.ndarray:

@@ -210,7 +210,7 @@ class RodPlant(TendonMotors):
         return self.solves["failures"] == failures and bool(np.all(np.isfinite(x)))
 
     def step(self, command) -> StepInfo:
-        p, s = self.p, self.state
+        s = self.state
         info, target = self._take_command(command)
         self._motors_period(target)
         self.k += 1

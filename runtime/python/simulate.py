@@ -156,6 +156,9 @@ class SimulationResult:
         }
 
 
+RECORD_CHUNK = 1000  # periods handed to a recorder at a time
+
+
 class ClosedLoop:
     """One closed loop at the model's control rate: IMUs -> FK (C) -> IK to the tip target (C,
     warm-started from the last desired configuration) -> controller (C) -> plant. ``step(p_d)``
@@ -241,13 +244,16 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
              imu_mode: str = "attitude", seed: int = 0, progress: bool = False,
              duration: float | None = None, record: bool = False, plant: str = "pcc",
              mismatch: Mismatch | None = None, plant_divider: int = 10,
-             log_every: float | None = None, plant_model: RobotModel | None = None) -> SimulationResult:
+             log_every: float | None = None, plant_model: RobotModel | None = None,
+             recorder=None) -> SimulationResult:
     """Run one scenario in closed loop; ``duration`` shortens the scored phase. ``record`` keeps
     every period's configurations, IMU readings, encoder lengths and tensions in ``result.log``
     (for pcckit.runtime.record.write_mcap). ``log_every`` (s) records a calibration sample from
     the plant's sensors (the IMU readings the controller got, the tracker, the encoders) that
     often, in ``result.samples``. ``plant_model``: the robot the plant simulates (default
-    ``model``, the controllers' own), before ``mismatch``."""
+    ``model``, the controllers' own), before ``mismatch``. ``recorder`` (with ``record``): an
+    McapRecorder or RecorderProcess given the recorded periods in chunks of RECORD_CHUNK as the
+    run goes (the caller closes it)."""
     if controller not in CONTROLLERS:
         raise SimulationError(f"unknown controller '{controller}' (expected one of: {', '.join(CONTROLLERS)})")
     if speed is not None and not (math.isfinite(speed) and 0 < speed <= 20):
@@ -312,6 +318,10 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
             from .collect import record as sample_line
 
             samples.append(sample_line(out["rp"], sensors.tracker(actual[k]), sensors.encoders(plant.state.encoder)))
+        if recorder is not None and (k + 1 == steps or (k + 1) % RECORD_CHUNK == 0):
+            k0 = k - (k % RECORD_CHUNK)
+            rows = slice(k0, k + 1)
+            recorder.add(k0, T[rows], desired[rows], commands[rows], {key: v[rows] for key, v in log.items()})
         if bar is not None:
             bar.update(1)
     if bar is not None:
