@@ -3,6 +3,8 @@
 
 In one run, side by side (medians of --repeats runs; the machine is shared):
 - solve_ik_batch / solve_fk_batch (C backend) on 1 and 2 threads: targets per second and the ratio;
+- the C solver alone on the same IK targets (one pcc_ik_solve_batch call, no Python): what the API
+  reaches of it;
 - `pcckit ik --batch` / `pcckit fk --batch` (C backend, JSON out) end to end, start-up excluded:
   (N - 1) / (time of N lines - time of 1 line);
 - peak memory (max RSS) of `pcckit ik --batch` on N and 10 N lines (streaming keeps it flat);
@@ -14,6 +16,7 @@ In one run, side by side (medians of --repeats runs; the machine is shared):
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import math
 import resource
@@ -29,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_kinematics import SUCCESS_TOL, random_configs  # noqa: E402
 
 from pcckit.runtime import solve_fk_batch, solve_ik_batch  # noqa: E402
+from pcckit.runtime.clib import load  # noqa: E402
 from pcckit.runtime.geometry import rotations_to_quaternions  # noqa: E402
 from pcckit.symbolic import load_model, model_functions  # noqa: E402
 
@@ -93,6 +97,19 @@ def main():
         t2 = median_time(lambda: fn(2), args.repeats)
         rows[f"{kind}_batch_api"] = {"targets": args.n, "per_s_1_thread": args.n / t1, "per_s_2_threads": args.n / t2,
                                      "speedup_2_threads": t1 / t2}
+    # the C solver alone on the same rows: one pcc_ik_solve_batch call, no Python around it
+    lib = load(model, "double")
+    settings, work = lib._c_settings("lm", None), lib.new_work()
+    p_c, R_c = lib._arr(P), lib._arr(R.transpose(0, 2, 1))  # rotations column-major, as the API passes them
+    u_c, _, _, _, infos = lib._outputs(args.n)
+
+    def c_alone():
+        lib.lib.pcc_ik_solve_batch(lib._model_ptr, ctypes.byref(settings), work, args.n, lib._ptr(p_c), lib._ptr(R_c),
+                                   lib._ptr(u_c), lib._info_at(infos, 0))
+
+    t_c = median_time(c_alone, args.repeats)
+    rows["ik_batch_api"]["c_solver_alone_per_s"] = args.n / t_c
+    rows["ik_batch_api"]["api_share_of_c_speed"] = rows["ik_batch_api"]["per_s_1_thread"] * t_c / args.n
     res = solve_ik_batch(model, P, Q)
     ok = (res.position_error <= SUCCESS_TOL) & (res.orientation_error <= SUCCESS_TOL)
     rows["ik_batch_api"].update(success_rate=float(ok.mean()), converged_rate=float(res.converged.mean()),
@@ -139,6 +156,9 @@ def main():
         b = rows[f"{kind}_batch_api"]
         print(f"| {kind.upper()} batch API, {b['targets']} targets | {b['per_s_1_thread']:,.0f}/s on 1 thread, "
               f"{b['per_s_2_threads']:,.0f}/s on 2 ({b['speedup_2_threads']:.2f}x) |")
+    b = rows["ik_batch_api"]
+    print(f"| C solver alone (one pcc_ik_solve_batch call), same targets | {b['c_solver_alone_per_s']:,.0f}/s; the API "
+          f"reaches {100 * b['api_share_of_c_speed']:.0f} % of it |")
     for kind in ("ik", "fk"):
         c = rows[f"{kind}_cli"]
         print(f"| `pcckit {kind} --batch --backend c --json`, {c['lines']} lines | {c['lines_per_s']:,.0f} lines/s "

@@ -37,7 +37,7 @@ from pcckit.runtime.simulate import simulate
 from pcckit.symbolic import load_model, model_functions
 from pcckit.runtime.geometry import rotation_to_quaternion
 from pcckit.symbolic.model import rpy_matrix, shipped_model_path
-from pcckit.symbolic.calibration import quaternion_matrix
+from pcckit.symbolic.rotations import quaternion_to_rotation
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the experiment's tracker: 0.4 m from the base, turned 20 deg about z and 5 deg about x
@@ -58,7 +58,7 @@ def tracker_quaternion():
 def fk_tracker_errors(model, lines) -> np.ndarray:
     """|FK tip (IMUs alone) in the tracker frame of the model's [tracker] - the tracker| per line."""
     fns = model_functions(model)
-    R, t = quaternion_matrix(model.tracker.quaternion), np.array(model.tracker.position)
+    R, t = quaternion_to_rotation(model.tracker.quaternion), np.array(model.tracker.position)
     out = []
     for line in lines:
         sol = solve_fk(model, np.array(line["imu"]).ravel())
@@ -107,7 +107,7 @@ def main() -> int:
     doc["plant"]["tracker_position"] = TRACKER_POSITION
     doc["plant"]["tracker_quaternion"] = tracker_quaternion()
     plant_text = tomlkit.dumps(doc)
-    R_true, t_true = quaternion_matrix(tracker_quaternion()), np.array(TRACKER_POSITION)
+    R_true, t_true = quaternion_to_rotation(tracker_quaternion()), np.array(TRACKER_POSITION)
     # (a) the tracker frame known; (b) a rough one: 2 cm along each axis off and turned 2 deg about z
     off = np.array(TRACKER_POSITION) + 0.02
     rough_q = rpy_quaternion(TRACKER_RPY_DEG[0], TRACKER_RPY_DEG[1], TRACKER_RPY_DEG[2] + 2.0)

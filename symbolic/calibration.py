@@ -36,6 +36,7 @@ import numpy as np
 
 from . import kinematics as kin
 from .model import RobotModel
+from .rotations import quaternion_to_rotation, rotation_to_quaternion
 
 PARAMETER_GROUPS = ("lengths", "imu_mounting", "tracker", "tendons")
 LOSSES = ("l2", "huber")
@@ -105,34 +106,6 @@ def rotvec_matrix(w) -> np.ndarray:
     return np.asarray(ca.Function("R", [s := ca.SX.sym("w", 3)], [_rotvec(s)])(np.asarray(w, float)), float)
 
 
-def quaternion_matrix(q) -> np.ndarray:
-    w, x, y, z = (float(v) for v in np.asarray(q, float) / np.linalg.norm(q))
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
-def matrix_quaternion(R) -> np.ndarray:
-    """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix."""
-    R = np.asarray(R, float)
-    tr = np.trace(R)
-    k = int(np.argmax([tr, R[0, 0], R[1, 1], R[2, 2]]))
-    if k == 0:
-        s = 2 * math.sqrt(1 + tr)
-        q = [s / 4, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    elif k == 1:
-        s = 2 * math.sqrt(1 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [(R[2, 1] - R[1, 2]) / s, s / 4, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
-    elif k == 2:
-        s = 2 * math.sqrt(1 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, s / 4, (R[1, 2] + R[2, 1]) / s]
-    else:
-        s = 2 * math.sqrt(1 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, s / 4]
-    q = np.array(q)
-    return q if q[0] >= 0 else -q
-
-
 class Calibration:
     """The NLP for one model and one choice of parameter groups and loss; solvers are built once per
     sample count and reused."""
@@ -151,7 +124,7 @@ class Calibration:
         self.imu_noise = float(p.imu_noise if imu_noise is None else imu_noise) or 1e-3
         self.tracker_noise = float(p.tracker_noise if tracker_noise is None else tracker_noise) or 1e-4
         self.encoder_noise = float(p.encoder_noise if encoder_noise is None else encoder_noise) or 1e-5
-        self.R0 = quaternion_matrix(model.tracker.quaternion)
+        self.R0 = quaternion_to_rotation(model.tracker.quaternion)
         names, nominal, scale, group_of = [], [], [], []
 
         def add(name, value, s, group):
@@ -454,4 +427,4 @@ class Calibration:
     def tracker_quaternion(self, result: CalibrationResult) -> np.ndarray:
         """The calibrated tracker rotation as a unit quaternion (w, x, y, z)."""
         k = self.names.index("tracker_rotation_x")
-        return matrix_quaternion(self.R0 @ rotvec_matrix(result.estimate[k:k + 3]))
+        return rotation_to_quaternion(self.R0 @ rotvec_matrix(result.estimate[k:k + 3]))

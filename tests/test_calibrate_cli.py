@@ -13,7 +13,7 @@ import tomllib
 from pcckit.runtime.calibrate import read_samples
 from pcckit.runtime.simulate import APPROACH_TIME
 from pcckit.symbolic import load_model
-from pcckit.symbolic.calibration import quaternion_matrix
+from pcckit.symbolic.rotations import quaternion_to_rotation
 from pcckit.symbolic.model import shipped_model_path
 
 from test_calibration import synthetic
@@ -159,7 +159,7 @@ def test_collect_on_the_pcc_plant_recovers_its_tracker(tmp_path):
     for i in range(3):
         assert abs(p[f"length_{i + 1}"]["estimate"] - 0.12) < 5 * p[f"length_{i + 1}"]["std_error"] + 2e-4
     # the tracker's yaw (20 deg... here 10 deg about z) up to the base-z gauge: its x, y tilt is zero
-    R = quaternion_matrix(report["tracker_quaternion"])
+    R = quaternion_to_rotation(report["tracker_quaternion"])
     assert abs(math.degrees(math.atan2(R[1, 0], R[0, 0])) - 10.0) < 1.0
     assert np.abs(R[2, :2]).max() < 2e-3
 

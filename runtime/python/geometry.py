@@ -7,6 +7,8 @@ import math
 import numpy as np
 
 from pcckit.symbolic.calibration import gravity_rows
+from pcckit.symbolic.rotations import (quaternion_to_rotation, quaternions_to_rotations,  # noqa: F401 (re-exported)
+                                       rotation_to_quaternion, rotations_to_quaternions)
 
 
 def to_bending(sections_ab) -> np.ndarray:
@@ -26,53 +28,6 @@ def to_alpha_beta(u) -> np.ndarray:
 def paper_to_alpha_beta(xi) -> np.ndarray:
     """Normalise the paper's (alpha, beta) pairs, which may carry alpha < 0, to alpha >= 0."""
     return to_alpha_beta(to_bending(xi))
-
-
-def quaternion_to_rotation(q) -> np.ndarray:
-    """Rotation matrix of a quaternion (w, x, y, z); non-unit quaternions are normalised."""
-    q = np.asarray(q, dtype=float).reshape(1, 4)
-    n = float(np.sqrt(np.sum(q * q)))
-    if not np.isfinite(n) or n < 1e-12:
-        raise ValueError("quaternion has zero length")
-    return quaternions_to_rotations(q)[0]
-
-
-def quaternions_to_rotations(q: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotation matrices of (N, 4) quaternions (w, x, y, z), normalised."""
-    n = np.sqrt(np.sum(q * q, axis=1))
-    w, x, y, z = (q / n[:, None]).T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1),
-    ], axis=1)
-
-
-def rotation_to_quaternion(R) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) with w >= 0 of a rotation matrix (Shepperd's method)."""
-    return rotations_to_quaternions(np.asarray(R, dtype=float).reshape(1, 3, 3))[0]
-
-
-def rotations_to_quaternions(R: np.ndarray) -> np.ndarray:
-    """(N, 4) unit quaternions (w >= 0) of (N, 3, 3) rotations, Shepperd's method (the largest of
-    the trace and the diagonal picks the stable formula), vectorised."""
-    R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
-    tr = R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2]
-    k = np.argmax(np.stack([tr, R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]], axis=1), axis=1)
-    d21, d02, d10 = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
-    s01, s02, s12 = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = 2 * np.sqrt(np.maximum(np.select(
-            [k == 0, k == 1, k == 2],
-            [1 + tr, 1 + R[:, 0, 0] - R[:, 1, 1] - R[:, 2, 2], 1 - R[:, 0, 0] + R[:, 1, 1] - R[:, 2, 2]],
-            1 - R[:, 0, 0] - R[:, 1, 1] + R[:, 2, 2]), 0.0))
-        q = np.select([(k == 0)[:, None], (k == 1)[:, None], (k == 2)[:, None]], [
-            np.stack([s / 4, d21 / s, d02 / s, d10 / s], axis=1),
-            np.stack([d21 / s, s / 4, s01 / s, s02 / s], axis=1),
-            np.stack([d02 / s, s01 / s, s / 4, s12 / s], axis=1)],
-            np.stack([d10 / s, s02 / s, s12 / s, s / 4], axis=1))
-    q = q / np.sqrt(np.sum(q * q, axis=1))[:, None]
-    return np.where(q[:, :1] >= 0, q, -q)
 
 
 def rotation_angle_between(Ra, Rb) -> float:

@@ -261,6 +261,10 @@ def _recorder_main(conn, path, model) -> None:
     kept and answered at close (the parent then raises it); the unfinished file is dropped."""
     rec, error = None, None
     try:
+        os.nice(5)  # the simulation beside it goes first where the two share a core
+    except OSError:
+        pass
+    try:
         rec = McapRecorder(path, model)
     except BaseException as exc:
         error = exc

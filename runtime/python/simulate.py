@@ -156,7 +156,7 @@ class SimulationResult:
         }
 
 
-RECORD_CHUNK = 1000  # periods handed to a recorder at a time
+RECORD_CHUNK = 250  # periods handed to a recorder at a time (the last chunk is written after the run)
 
 
 class ClosedLoop:

@@ -34,8 +34,9 @@ PANEL_RATE = 4.0  # Hz: panel text updates
 MAX_STEPS_PER_TICK = 200  # periods simulated per tick at most (the sim falls behind rather than freezing)
 # LM trial steps one interactor event may spend on IK (warm start, then cold if that fails): a drag
 # sends an event per frame, and an unreachable target would otherwise run every restart, twice.
-# Reachable targets stay well inside (cold from straight: p99 21 and max 279 on random targets,
-# docs/bench/c.json); past the cap the best configuration so far is shown as not converged.
+# Reachable targets nearly always stay inside (cold from straight: p99 21 and max 279 trial steps on
+# random targets, docs/bench/c.json); past the cap the best configuration so far is shown as not
+# converged, and the next event starts from it.
 WARM_IK_STEPS = 100
 COLD_IK_STEPS = 200
 
