@@ -60,6 +60,74 @@ def test_plant_rests_and_balances_forces(model):
     assert (J @ u)[0] < -5e-4
 
 
+def test_plant_period_equals_the_integration_written_out(model):
+    """One control period of the plant (a CasADi function of the period) against the module's
+    dynamics integrated here in numpy: motors, then semi-implicit Euler, p.substeps times."""
+    plant, p = Plant(model), model.plant
+    rng = np.random.default_rng(4)
+    J, M = tendon_jacobian(model), model.n_tendons
+    plant.state.u = rng.uniform(-0.3, 0.3, model.n_config)
+    plant.state.du = rng.uniform(-1, 1, model.n_config)
+    plant.state.motor_velocity = rng.uniform(-0.01, 0.01, M)
+    u, du, enc, v = (np.array(x, float) for x in (plant.state.u, plant.state.du, plant.state.encoder,
+                                                   plant.state.motor_velocity))
+    command = rng.uniform(-2, 2, M) * p.motor_max_velocity  # some beyond the limit
+    target = np.clip(command, -p.motor_max_velocity, p.motor_max_velocity)
+    h = p.time_step / p.substeps
+    for _ in range(p.substeps):
+        accel = np.clip((target - v) / p.motor_time_constant, -p.motor_max_acceleration, p.motor_max_acceleration)
+        v = v + h * accel
+        enc = enc + h * v
+        T = p.tendon_stiffness * np.maximum(plant.l0 + J @ u - enc - p.tendon_slack, 0.0)
+        force = -J.T @ T - plant.stiffness * u - p.backbone_damping * du - p.tendon_friction * J.T @ (J @ du)
+        du = du + h * force / plant.inertia
+        u = u + h * du
+    info = plant.step(command)
+    for got, want in ((plant.state.u, u), (plant.state.du, du), (plant.state.encoder, enc),
+                      (plant.state.motor_velocity, v)):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(info.tension, plant.tensions(), rtol=1e-12, atol=1e-12)
+    assert info.slack == int(np.count_nonzero(info.tension <= 0))
+
+
+def test_gyro_rates_equal_the_euler_rate_formula(model):
+    """The IMUs' roll and pitch rates: the body angular velocity between two readings (from the
+    rotation between them, small-angle) turned into Euler-angle rates, checked against a finite
+    difference of the roll and pitch themselves."""
+    import dataclasses
+
+    from pcckit.runtime.geometry import to_bending
+
+    p = dataclasses.replace(model.plant, imu_noise=0.0, imu_bias=0.0, gyro_noise=0.0, gyro_bias=0.0)
+    imus = IMUs(dataclasses.replace(model, plant=p), p.time_step)
+    u0 = to_bending([[0.4, 0.3], [0.5, -1.0], [0.3, 2.0]])
+    du = np.array([0.2, -0.1, 0.3, 0.1, -0.2, 0.25])
+    rp0, _ = imus.read(u0)
+    rp1, rate = imus.read(u0 + p.time_step * du)
+    np.testing.assert_allclose(rate, (rp1 - rp0) / p.time_step, rtol=2e-3, atol=1e-6)
+
+
+def test_evaluator_gives_the_functions_own_numbers(model):
+    """Evaluator(fn)(x) is fn(x) bit for bit, for one- and two-output functions, and copies."""
+    from pcckit.runtime.evaluator import Evaluator
+
+    fns = model_functions(model)
+    rng = np.random.default_rng(2)
+    for fn in (fns.tip_pose, fns.disk_poses, fns.imu_roll_pitch, fns.tendon_lengths):
+        ev = Evaluator(fn)
+        for _ in range(5):
+            u = rng.uniform(-1, 1, model.n_config)
+            want = fn(u)
+            want = want if isinstance(want, (list, tuple)) else [want]
+            got = ev(u)
+            assert len(got) == len(want)
+            for g, w in zip(got, want):
+                assert g.shape == np.asarray(w).shape and np.array_equal(g, np.asarray(w, float))
+        kept = ev(np.zeros(model.n_config))[0]
+        ev(np.ones(model.n_config))
+        assert np.array_equal(kept, np.asarray(fn(np.zeros(model.n_config))[0] if fn.n_out() > 1 else fn(np.zeros(model.n_config)), float))
+
+
 def test_plant_counts_limit_violations(model):
     plant = Plant(model)
     p = model.plant
