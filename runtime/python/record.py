@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -223,8 +224,9 @@ class RecorderProcess:
     waits for the file and returns the counts; ``abort`` stops it and leaves ``path`` as it was."""
 
     def __init__(self, path, model: RobotModel):
-        methods = multiprocessing.get_all_start_methods()
-        ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+        # fork on Linux (the child starts at once, with everything imported); elsewhere the
+        # platform's default (spawn on macOS and Windows: the model pickles)
+        ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else None)
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(target=_recorder_main, args=(child, str(path), model), daemon=True,
                                  name="pcckit-record")
