@@ -115,14 +115,25 @@ class Plant(TendonMotors):
         self.state = PlantState(u, np.zeros(nu), encoder, np.zeros(M))
         self.last_command = np.zeros(M)
 
-    def tendon_lengths(self, u) -> np.ndarray:
-        """Path lengths through the disks (linear in u for PCC routing)."""
+    def tendon_lengths(self, u):
+        """Path lengths through the disks (linear in u for PCC routing); numpy or CasADi u."""
+        if isinstance(u, (ca.SX, ca.MX)):
+            return ca.DM(self.l0) + ca.DM(self.J) @ u
         return self.l0 + self.J @ u
 
-    def tensions(self, u=None, encoder=None) -> np.ndarray:
+    def stretch(self, u, encoder):
+        """How far each tendon is stretched: path length less the free length the motor has paid
+        out (encoder length plus slack); numpy or CasADi."""
+        return self.tendon_lengths(u) - encoder - self.p.tendon_slack
+
+    def tensions(self, u=None, encoder=None):
+        """Tendon tensions k max(0, stretch) at u and the encoder lengths (the state's by default);
+        numpy or CasADi."""
         u = self.state.u if u is None else u
         encoder = self.state.encoder if encoder is None else encoder
-        stretch = self.tendon_lengths(u) - encoder - self.p.tendon_slack
+        stretch = self.stretch(u, encoder)
+        if isinstance(stretch, (ca.SX, ca.MX)):
+            return self.p.tendon_stiffness * ca.fmax(stretch, 0.0)
         return self.p.tendon_stiffness * np.maximum(stretch, 0.0)
 
     def _period_function(self) -> ca.Function:
@@ -134,18 +145,14 @@ class Plant(TendonMotors):
         enc, v, target = ca.SX.sym("encoder", M), ca.SX.sym("v", M), ca.SX.sym("target", M)
         J, h = ca.DM(self.J), self.dt / p.substeps
         x = (u, du, enc, v)
-
-        def tensions(u, enc):
-            return p.tendon_stiffness * ca.fmax(ca.DM(self.l0) + J @ u - enc - p.tendon_slack, 0.0)
-
         for _ in range(p.substeps):
             u1, du1, enc1, v1 = x
             v1, enc1 = motor_substep(p, v1, enc1, target, h)
-            force = (-J.T @ tensions(u1, enc1) - ca.DM(self.stiffness) * u1 - p.backbone_damping * du1
+            force = (-J.T @ self.tensions(u1, enc1) - ca.DM(self.stiffness) * u1 - p.backbone_damping * du1
                      - ca.DM(self.friction) @ du1)
             du1 = du1 + h * force / ca.DM(self.inertia)
             x = (u1 + h * du1, du1, enc1, v1)
-        return ca.Function("plant_period", [u, du, enc, v, target], [*x, tensions(x[0], x[2])])
+        return ca.Function("plant_period", [u, du, enc, v, target], [*x, self.tensions(x[0], x[2])])
 
     def step(self, command) -> StepInfo:
         s = self.state
@@ -171,7 +178,7 @@ class Plant(TendonMotors):
         u = s.u.copy()
         K = np.diag(self.stiffness)
         for _ in range(50):
-            stretch = self.tendon_lengths(u) - s.encoder - p.tendon_slack
+            stretch = self.stretch(u, s.encoder)
             taut = stretch > 0
             grad = self.stiffness * u + p.tendon_stiffness * self.J.T @ np.where(taut, stretch, 0.0)
             H = K + p.tendon_stiffness * self.J[taut].T @ self.J[taut]
