@@ -45,6 +45,11 @@ STATICS_LIBRARY = "libpcckit_statics.so"
 # for about 30 % more run time (scripts/bench_statics.py)
 STATICS_CFLAGS = ["-std=c99", "-O1", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+# as runtime/CMakeLists.txt's Release build: the solvers' small dense loops (6x6 LDL^T, LM
+# bookkeeping) at -O2 with unrolling, the generated functions at -O3 (about 10 % faster IK than
+# -O2 for both, scripts/bench_batch.py's C-alone row)
+SOLVER_CFLAGS = [*CFLAGS, "-funroll-loops"]
+GENERATED_CFLAGS = [f for f in CFLAGS if f != "-O2"] + ["-O3"]
 QP_CFLAGS = ["-std=c99", "-O2", "-fPIC", "-w"]
 LOCK_TIMEOUT = 900  # s: a first build takes seconds; a lock held this long is reported, not waited on
 
@@ -257,9 +262,13 @@ def _build_library(model: RobotModel, gen: Path, precision: str, cc: tuple, fold
         obj = folder / (src.stem + ".o")
         _compile([*cc, *QP_CFLAGS, *defs, *includes, "-c", str(src), "-o", str(obj)], f"OSQP source {src.name}")
         objs.append(str(obj))
+    generated = gen / f"pcc_functions_{precision}.c"
+    for src, flags in ((rt[0], SOLVER_CFLAGS), (rt[1], CFLAGS), (generated, GENERATED_CFLAGS)):
+        obj = folder / (src.stem + ".o")
+        _compile([*cc, *flags, *defs, *includes, "-c", str(src), "-o", str(obj)], f"the C runtime ({src.name})")
+        objs.append(str(obj))
     lib = folder / LIBRARY
-    _compile([*cc, *CFLAGS, "-shared", *defs, *includes, str(rt[0]), str(rt[1]),
-              str(gen / f"pcc_functions_{precision}.c"), *objs, "-o", str(lib), "-lm"], "the C runtime")
+    _compile([*cc, "-shared", *objs, "-o", str(lib), "-lm"], "the C runtime")
     for obj in objs:
         os.unlink(obj)
     _write_marker(folder, lib, model, precision, cc)
@@ -300,7 +309,8 @@ def build_library(model: RobotModel, precision: str = "double") -> Path:
     cc, identity = compiler()
     rt, qp, _ = library_sources(gen, precision)
     manifest = read_manifest(gen) or {}
-    key = _digest(precision, CFLAGS, QP_CFLAGS, list(cc), identity, manifest.get("files", {}),
+    key = _digest(precision, CFLAGS, SOLVER_CFLAGS, GENERATED_CFLAGS, QP_CFLAGS, list(cc), identity,
+                  manifest.get("files", {}),
                   [[p.name, _file_sha256(p)] for p in rt], _versions())
     entry = _ensure(f"pcckit-lib-{key[:32]}", lambda e: library_marker(e, model, precision) is not None,
                     lambda folder: _build_library(model, gen, precision, cc, folder))
