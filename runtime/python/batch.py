@@ -28,6 +28,7 @@ from .ik import IK_SOLVERS, IKSettings, _check_settings
 from .results import Solution
 
 MIN_ROWS_PER_THREAD = 256
+SLICES_PER_THREAD = 16
 
 
 @dataclass
@@ -134,20 +135,32 @@ def _rows(a, width: int, what: str) -> np.ndarray:
     return np.ascontiguousarray(arr)
 
 
-def _split(n: int, threads: int | None) -> list[slice]:
+class Split(list):
+    """Row slices of a batch and the number of threads that take them: with several threads, many
+    more slices than threads, taken in turn as each thread finishes one (rows differ in cost:
+    near-straight targets take a few trial steps, a restarted one hundreds)."""
+
+    def __init__(self, slices, workers: int):
+        super().__init__(slices)
+        self.workers = workers
+
+
+def _split(n: int, threads: int | None) -> Split:
     if threads is None:
         threads = os.cpu_count() or 1
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
         raise InputError(f"threads must be a positive integer, got {threads!r}")
-    k = max(1, min(threads, n // MIN_ROWS_PER_THREAD))
+    workers = max(1, min(threads, n // MIN_ROWS_PER_THREAD))
+    k = 1 if workers == 1 else max(workers, min(SLICES_PER_THREAD * workers, n // MIN_ROWS_PER_THREAD))
     edges = np.linspace(0, n, k + 1).astype(int)
-    return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+    return Split([slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])], workers)
 
 
 def _parallel(fn, parts):
-    if len(parts) == 1:
-        return [fn(parts[0])]
-    with ThreadPoolExecutor(len(parts)) as ex:
+    workers = getattr(parts, "workers", len(parts))
+    if len(parts) == 1 or workers == 1:
+        return [fn(part) for part in parts]
+    with ThreadPoolExecutor(workers) as ex:
         return list(ex.map(fn, parts))
 
 
@@ -159,7 +172,7 @@ def solve_ik_batch(model: RobotModel, positions, quaternions=None, backend: str 
         raise InputError(f"solver {solver!r} is not available on the {backend} backend")
     _check_settings(settings)
     P = _rows(positions, 3, "positions")
-    Rd = None
+    Q = None
     if quaternions is not None:
         Q = _rows(quaternions, 4, "quaternions")
         if len(Q) != len(P):
@@ -167,13 +180,13 @@ def solve_ik_batch(model: RobotModel, positions, quaternions=None, backend: str 
         zero = np.linalg.norm(Q, axis=1) < 1e-12
         if zero.any():
             raise InputError(f"quaternions row {int(np.argmax(zero))}: quaternion has zero length")
-        Rd = quaternions_to_rotations(Q)
     u0 = None
     if start is not None:
         u0 = _rows(start, model.n_config, "start")[0]
     if backend == "python":
         from .ik import Target, solve_ik
 
+        Rd = None if Q is None else quaternions_to_rotations(Q)
         sols = [solve_ik(model, Target(P[i], None if Rd is None else Rd[i]), solver, u0, settings) for i in range(len(P))]
         return _from_solutions("ik", solver, sols, model)
     if backend != "c":
@@ -181,7 +194,7 @@ def solve_ik_batch(model: RobotModel, positions, quaternions=None, backend: str 
     from .clib import load
 
     lib = load(model, "double")
-    return lib.solve_ik_arrays(P, Rd, u0, solver, settings, _split(len(P), threads))
+    return lib.solve_ik_arrays(P, None, u0, solver, settings, _split(len(P), threads), quaternions=Q)
 
 
 def solve_fk_batch(model: RobotModel, imu, backend: str = "c", threads: int | None = None, solver: str = "exact",

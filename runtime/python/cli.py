@@ -300,7 +300,6 @@ def _start_chunk(solver, lib, model, kind, args, raw_chunk):
     """The C solve of a chunk whose lines are all of the common form, started (a Future of
     (line numbers, BatchResult)); None when any line is not: the chunk then goes line by line."""
     from .batch import _split
-    from .geometry import quaternions_to_rotations
 
     if not args.json:
         return None
@@ -309,8 +308,8 @@ def _start_chunk(solver, lib, model, kind, args, raw_chunk):
         return None
     lines, X, Q = parsed
     if kind == "ik":
-        return solver.submit(lambda: (lines, lib.solve_ik_arrays(X, None if Q is None else quaternions_to_rotations(Q),
-                                                                 None, args.solver, parts=_split(len(X), None))))
+        return solver.submit(lambda: (lines, lib.solve_ik_arrays(X, None, None, args.solver, parts=_split(len(X), None),
+                                                                 quaternions=Q)))
     return solver.submit(lambda: (lines, lib.solve_fk_arrays(X, args.solver, parts=_split(len(X), None))))
 
 
@@ -420,15 +419,13 @@ def _solve_chunk(lib, kind, solver, items) -> dict:
 
     answers = {}
     if kind == "ik":
-        from .geometry import quaternions_to_rotations
-
         groups = [[(no, x) for no, x in items if isinstance(x, tuple) and (x[1] is not None) == pose]
                   for pose in (True, False)]
         for pose, group in zip((True, False), groups):
             if group:
                 P = np.array([x[0] for _, x in group], dtype=float).reshape(-1, 3)
-                Rd = quaternions_to_rotations(np.array([x[1] for _, x in group], dtype=float)) if pose else None
-                res = lib.solve_ik_arrays(P, Rd, None, solver, parts=_split(len(P), None))
+                Q = np.array([x[1] for _, x in group], dtype=float) if pose else None
+                res = lib.solve_ik_arrays(P, None, None, solver, parts=_split(len(P), None), quaternions=Q)
                 _collect(answers, res, [no for no, _ in group], STATUS)
     else:
         single = [(no, x) for no, x in items if isinstance(x, np.ndarray) and len(x) == 1]

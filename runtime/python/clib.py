@@ -232,7 +232,7 @@ class CLibrary:
         if work is not None:
             return body(work, 0, n)
 
-        def run(sl):
+        def run(sl):  # each slice on work memory of its own
             body(self.new_work(), sl.start, sl.stop - sl.start)
 
         _parallel(run, parts or [slice(0, n)])
@@ -254,19 +254,31 @@ class CLibrary:
         self.lib.pcc_maps_batch(work, k, self._ptr_at(u, self.nu * a), self._ptr_at(tp, 3 * a),
                                 self._ptr_at(tR, 9 * a), self._ptr_at(lengths, self.model.n_tendons * a))
 
-    def solve_ik_arrays(self, P, Rd, u0, solver="lm", settings=None, parts=None, work=None):
-        """IK of the rows P (N, 3) and Rd (N, 3, 3) or None, from u0 (or straight): a BatchResult."""
+    def solve_ik_arrays(self, P, Rd, u0, solver="lm", settings=None, parts=None, work=None, quaternions=None):
+        """IK of the rows P (N, 3) and Rd (N, 3, 3), or ``quaternions`` (N, 4) (turned into
+        rotations per part, in the parts' threads), or neither (position only), from u0 (or
+        straight): a BatchResult."""
         from .batch import BatchResult
-        from .geometry import rotation_angles
+        from .geometry import quaternions_to_rotations, rotation_angles
 
         n, nu, M = len(P), self.nu, self.model.n_tendons
         s = self._c_settings(solver, settings)
         p = self._arr(P)
-        R = None if Rd is None else self._arr(np.asarray(Rd).transpose(0, 2, 1))  # column-major per matrix
+        Q = None if quaternions is None else np.asarray(quaternions, float)
+        if Q is not None:
+            Rd = None
+            R, Rd_f = np.empty(9 * n, self.dtype), np.empty((n, 3, 3))
+        else:
+            R = None if Rd is None else self._arr(np.asarray(Rd).transpose(0, 2, 1))  # column-major per matrix
+            Rd_f = None if Rd is None else np.asarray(Rd, float)
+        pose = R is not None
         start = None if u0 is None else self._arr(u0, nu)
         u, tp, tR, lengths, infos = self._outputs(n)
 
         def body(work, a, k):
+            if Q is not None:
+                Rd_f[a:a + k] = quaternions_to_rotations(Q[a:a + k])
+                R[9 * a:9 * (a + k)] = Rd_f[a:a + k].transpose(0, 2, 1).ravel()
             if start is None:
                 self.lib.pcc_ik_solve_batch(self._model_ptr, ctypes.byref(s), work, k, self._ptr_at(p, 3 * a),
                                             None if R is None else self._ptr_at(R, 9 * a), self._ptr_at(u, nu * a),
@@ -282,12 +294,11 @@ class CLibrary:
             tip_p[rows] = tp[3 * a:3 * (a + k)].astype(float).reshape(k, 3)
             tip_R[rows] = tR[9 * a:9 * (a + k)].astype(float).reshape(k, 3, 3).transpose(0, 2, 1)
             perr[rows] = np.sqrt(np.sum((tip_p[rows] - P_f[rows]) ** 2, axis=1))
-            if Rd is not None:
+            if pose:
                 oerr[rows] = rotation_angles(tip_R[rows], Rd_f[rows])
 
         tip_p, tip_R, perr, oerr = np.empty((n, 3)), np.empty((n, 3, 3)), np.empty(n), np.full(n, np.nan)
         P_f = np.asarray(P, float)
-        Rd_f = None if Rd is None else np.asarray(Rd, float)
         self._run_parts(n, parts, body, work)
         info = self._infos(infos)
         status = info["status"].astype(int)
@@ -296,12 +307,13 @@ class CLibrary:
         floor = 0.0 if self.precision == "double" else 4 * float(np.finfo(np.float32).eps) * (
             1 + np.max(np.abs(tip_p), axis=1))
         ok = perr <= s.position_tol * slack + floor
-        if Rd is not None:
+        if pose:
             ok &= oerr <= s.orientation_tol * slack + 4 * floor
         converged = (status == 0) & ok
-        messages = ["" if st == 0 and good else
-                    (f"C status: {STATUS.get(st, st)}" if st else "the C solver's result failed the recomputed tolerance check")
-                    for st, good in zip(status.tolist(), ok.tolist())]
+        messages = [""] * n  # filled for the rows that did not converge only
+        for i in np.flatnonzero(~converged).tolist():
+            st = int(status[i])
+            messages[i] = f"C status: {STATUS.get(st, st)}" if st else "the C solver's result failed the recomputed tolerance check"
         return BatchResult(kind="ik", solver=f"{solver} (C {self.precision})", converged=converged, status=status,
                            iterations=info["iterations"].astype(int), restarts=info["restarts"].astype(int),
                            u=u.astype(float).reshape(n, nu), position_error=perr, orientation_error=oerr,
@@ -335,12 +347,11 @@ class CLibrary:
         uu = u.astype(float).reshape(n, nu)
         beyond = beyond_bounds_rows(self.model, uu, 1e-6 if self.precision == "double" else 1e-4)  # BOUND_SLACK in C
         converged = (status == 0) & ~beyond.any(axis=1)
-        messages = []
-        for st, any_beyond, row in zip(status.tolist(), beyond.any(axis=1).tolist(), beyond.tolist()):
-            if any_beyond:
-                messages.append(f"sections {', '.join(str(k + 1) for k, b in enumerate(row) if b)} bend beyond max_bending")
-            else:
-                messages.append("" if st == 0 else f"C status: {STATUS.get(st, st)}")
+        messages = [""] * n  # filled for the rows that did not converge only
+        for i in np.flatnonzero(~converged).tolist():
+            st, row = int(status[i]), beyond[i]
+            messages[i] = (f"sections {', '.join(str(k + 1) for k in np.flatnonzero(row).tolist())} bend beyond max_bending"
+                           if row.any() else f"C status: {STATUS.get(st, st)}")
         return BatchResult(kind="fk", solver=f"{solver} (C {self.precision})", converged=converged, status=status,
                            iterations=info["iterations"].astype(int), restarts=info["restarts"].astype(int), u=uu,
                            position_error=np.full(n, np.nan), orientation_error=info["orientation_error"].astype(float),
