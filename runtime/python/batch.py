@@ -29,6 +29,7 @@ from .results import Solution
 
 MIN_ROWS_PER_THREAD = 256
 SLICES_PER_THREAD = 16
+MIN_ROWS_PER_SLICE = 2048  # below, a slice's fixed costs (threads, work memory, numpy calls) show
 
 
 @dataclass
@@ -151,7 +152,7 @@ def _split(n: int, threads: int | None) -> Split:
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
         raise InputError(f"threads must be a positive integer, got {threads!r}")
     workers = max(1, min(threads, n // MIN_ROWS_PER_THREAD))
-    k = 1 if workers == 1 else max(workers, min(SLICES_PER_THREAD * workers, n // MIN_ROWS_PER_THREAD))
+    k = 1 if workers == 1 else max(workers, min(SLICES_PER_THREAD * workers, n // MIN_ROWS_PER_SLICE))
     edges = np.linspace(0, n, k + 1).astype(int)
     return Split([slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])], workers)
 
