@@ -115,15 +115,24 @@ def test_live_view_draws_the_robot_and_follows_the_target(browser, model, tmp_pa
 
 
 def test_unreachable_target_is_shown_as_such(model):
-    from pcckit.runtime.view import Viewer
+    """An unreachable target is reported with its errors, within the event's IK budget (warm then
+    cold: WARM_IK_STEPS + COLD_IK_STEPS trial steps), and the best configuration so far is drawn:
+    it is nearer the target than straight."""
+    from pcckit.runtime.view import COLD_IK_STEPS, WARM_IK_STEPS, Viewer
 
     viewer = Viewer(model, "none", port=free_port())
     viewer.start()
     try:
+        straight_error = abs(0.5 - model.total_length)
         viewer.set_target([0.0, 0.0, 0.5])  # beyond the robot's length
         s = viewer.state()
         assert not s["ik"]["converged"] and s["ik"]["position_error"] > 0.1
+        assert s["ik"]["iterations"] <= WARM_IK_STEPS + COLD_IK_STEPS
+        assert s["ik"]["position_error"] <= straight_error + 1e-9
         assert "NOT converged" in viewer.gui_ik.content
+        viewer.set_target([0.08, 0.02, 0.27])  # reachable as a position, not with the base's orientation
+        s = viewer.state()
+        assert not s["ik"]["converged"] and s["ik"]["iterations"] <= WARM_IK_STEPS + COLD_IK_STEPS
         viewer._on_reset_target()
         assert viewer.state()["ik"]["converged"]
     finally:
