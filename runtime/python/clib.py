@@ -66,7 +66,7 @@ class Scratch:
 
     def __init__(self, lib: "CLibrary"):
         nu = lib.nu
-        self.work = lib.new_work()
+        self.work = thread_work(lib)  # the thread's work memory, as every other call on it uses
         self.p, self.R, self.u0, self.u, self.imu = (np.zeros(n, lib.dtype) for n in (3, 9, nu, nu, nu))
         self.p_ptr, self.R_ptr, self.u0_ptr, self.u_ptr, self.imu_ptr = (
             lib._ptr(a) for a in (self.p, self.R, self.u0, self.u, self.imu))
@@ -266,7 +266,6 @@ class CLibrary:
         p = self._arr(P)
         Q = None if quaternions is None else np.asarray(quaternions, float)
         if Q is not None:
-            Rd = None
             R, Rd_f = np.empty(9 * n, self.dtype), np.empty((n, 3, 3))
         else:
             R = None if Rd is None else self._arr(np.asarray(Rd).transpose(0, 2, 1))  # column-major per matrix

@@ -262,31 +262,28 @@ class IMUs:
         return ca.Function("gyro_rates", [Rp, R, rp, off], [ca.vertcat(*out)])
 
     def _read_raw(self, u, rotations=None):
-        Rs = self._rotations(u) if rotations is None else list(rotations)
+        Rs = self._rotations(u) if rotations is None else np.asarray(rotations, float)
         n = self.model.n_sections
         if self.prev_R is None:
             self.prev_R = Rs
-        out = np.zeros(2 * n)
-        rate = np.zeros(2 * n)
         if self.estimate is None:
             self.estimate = (self._roll_pitch(u)[0].ravel() if rotations is None
                              else roll_pitch_of_rotations(rotations))
-        for i, (R, Rp) in enumerate(zip(Rs, self.prev_R)):
-            # gyroscope: body angular velocity from the rotation over the last period
-            dR = Rp.T @ R
-            w = np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]]) / (2 * self.dt)
-            w = w + self.gyro_bias[i] + self.rng.normal(0.0, self.p.gyro_noise, 3)
-            # accelerometer: gravity in the disk frame (quasi-static: disk accelerations neglected)
-            a = GRAVITY * R.T @ np.array([0.0, 0.0, 1.0]) + self.rng.normal(0.0, self.p.accel_noise, 3)
-            roll_a, pitch_a = np.arctan2(a[1], a[2]), np.arctan2(-a[0], np.hypot(a[1], a[2]))
-            roll, pitch = self.estimate[2 * i : 2 * i + 2]
-            droll = w[0] + np.tan(pitch) * (np.sin(roll) * w[1] + np.cos(roll) * w[2])
-            dpitch = np.cos(roll) * w[1] - np.sin(roll) * w[2]
-            k = self.p.filter_gain
-            roll = (1 - k) * (roll + droll * self.dt) + k * roll_a
-            pitch = (1 - k) * (pitch + dpitch * self.dt) + k * pitch_a
-            out[2 * i : 2 * i + 2] = roll, pitch
-            rate[2 * i : 2 * i + 2] = droll, dpitch
+        gyro_noise, accel_noise = np.zeros((n, 3)), np.zeros((n, 3))
+        for i in range(n):  # each IMU's gyroscope, then accelerometer noise, in turn
+            gyro_noise[i] = self.rng.normal(0.0, self.p.gyro_noise, 3)
+            accel_noise[i] = self.rng.normal(0.0, self.p.accel_noise, 3)
+        # gyroscope: body angular velocity from the rotation over the last period, as Euler-angle
+        # rates at the filter's attitudes
+        rate = self._rates(self.prev_R.reshape(n, 9), Rs.reshape(n, 9), self.estimate,
+                           self.gyro_bias + gyro_noise)[0].ravel()
+        # accelerometer: gravity in the disk frame (quasi-static: disk accelerations neglected)
+        a = GRAVITY * Rs[:, 2, :] + accel_noise  # R^T e_z, row by row
+        roll_a, pitch_a = np.arctan2(a[:, 1], a[:, 2]), np.arctan2(-a[:, 0], np.hypot(a[:, 1], a[:, 2]))
+        k = self.p.filter_gain
+        out = np.empty(2 * n)
+        out[0::2] = (1 - k) * (self.estimate[0::2] + rate[0::2] * self.dt) + k * roll_a
+        out[1::2] = (1 - k) * (self.estimate[1::2] + rate[1::2] * self.dt) + k * pitch_a
         self.prev_R = Rs
         self.estimate = out
         return out.copy(), rate

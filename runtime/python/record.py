@@ -240,7 +240,7 @@ class RecorderProcess:
         try:
             self._conn.send(("close",))
             kind, value = self._conn.recv()
-        except (EOFError, OSError, BrokenPipeError):
+        except (EOFError, OSError):
             kind, value = "error", OSError("the recording process ended early")
         finally:
             self._proc.join(timeout=60)
@@ -251,7 +251,7 @@ class RecorderProcess:
     def abort(self) -> None:
         try:
             self._conn.send(("abort",))
-        except (OSError, BrokenPipeError):
+        except OSError:
             pass
         self._proc.join(timeout=10)
         if self._proc.is_alive():
