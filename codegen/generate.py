@@ -5,6 +5,8 @@ Output (for ``--out DIR``)::
 
     DIR/pcc_functions_double.c/.h   CasADi functions, casadi_real = double
     DIR/pcc_functions_float.c/.h    the same in single precision (float maths and literals only)
+    DIR/pcc_lanes_double.c/.h       the batch IK's normal equations on PCC_LANES targets at once
+    DIR/pcc_lanes_float.c/.h        (codegen.lanes), both precisions
     DIR/pcc_model.h                 dimensions, lengths, tendon layout, bounds, restart table
     DIR/qp/, qp_double/, qp_float/  the controller's QP as OSQP embedded code (codegen.qp)
     DIR/pcc_statics*.{c,h}          rod statics, double only, for models with [mechanics] (codegen.statics)
@@ -34,6 +36,7 @@ from pcckit.symbolic.limits import INPUT_LIMIT
 from pcckit.symbolic.lm_constants import C_CONSTANTS as LM_C_CONSTANTS
 
 from .cstrings import c_string
+from .lanes import lane_sources
 from .qp import OSQP_VERSION, generate_qp
 from .statics import generate_statics
 
@@ -234,6 +237,11 @@ def _write_sources(model: RobotModel, out: Path, precisions) -> list[Path]:
     written = []
     for precision in precisions:
         written += write_casadi_sources(model, functions, f"pcc_functions_{precision}", precision, out)
+        code, header = lane_sources(model, dict(zip(C_FUNCTIONS, functions)), precision)
+        for text, ext in ((code, ".c"), (header, ".h")):
+            target = out / f"pcc_lanes_{precision}{ext}"
+            target.write_text(text)
+            written.append(target)
     target = out / "pcc_model.h"
     target.write_text(model_header(model, functions, qp_functions(model)))
     written.append(target)

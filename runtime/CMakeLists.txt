@@ -21,7 +21,28 @@ else()
   set(PCC_PRECISION double)
 endif()
 
-set(PCC_SOURCES src/pcckit.c src/pcc_control.c ${PCC_MODEL_DIR}/pcc_functions_${PCC_PRECISION}.c)
+set(PCC_SOURCES src/pcckit.c src/pcc_control.c ${PCC_MODEL_DIR}/pcc_functions_${PCC_PRECISION}.c
+                ${PCC_MODEL_DIR}/pcc_lanes_${PCC_PRECISION}.c)
+# The batch IK evaluates several targets at once (pcc_lanes_<precision>.c). On x86 the same file is
+# compiled a second time for AVX2 with the suffix _avx2, and the CPU chooses at run time; no fused
+# multiply-adds anywhere, so both give the scalar code's results bit for bit.
+check_c_compiler_flag(-ffp-contract=off PCC_HAVE_FP_CONTRACT)
+set(PCC_LANE_DEFINES PCC_WITH_LANES=1)
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64|i.86)$")
+  check_c_compiler_flag(-mavx2 PCC_HAVE_AVX2)
+endif()
+if(PCC_HAVE_AVX2)
+  add_library(pcckit_lanes_avx2 OBJECT ${PCC_MODEL_DIR}/pcc_lanes_${PCC_PRECISION}.c)
+  target_include_directories(pcckit_lanes_avx2 PRIVATE ${PCC_MODEL_DIR})
+  target_compile_definitions(pcckit_lanes_avx2 PRIVATE PCC_LANES_SUFFIX=_avx2)
+  target_compile_options(pcckit_lanes_avx2 PRIVATE -mavx2 -ffp-contract=off -pedantic -Wall -Wextra -Werror
+                         "$<$<CONFIG:Release>:-O3>")
+  set_target_properties(pcckit_lanes_avx2 PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  list(APPEND PCC_LANE_DEFINES PCC_LANES_AVX2=1)
+  set(PCC_LANE_OBJECTS $<TARGET_OBJECTS:pcckit_lanes_avx2>)
+endif()
+set_source_files_properties(src/pcckit.c PROPERTIES COMPILE_DEFINITIONS "${PCC_LANE_DEFINES}")
+set_source_files_properties(${PCC_MODEL_DIR}/pcc_lanes_${PCC_PRECISION}.c PROPERTIES COMPILE_OPTIONS "$<$<CONFIG:Release>:-O3>")
 # The solvers' small dense loops (6x6 LDL^T, LM bookkeeping) run faster at -O2 with unrolling than
 # at -O3 (about 14 % on the IK benchmark, scripts/bench_c.py); the generated code stays at -O3.
 set_source_files_properties(src/pcckit.c PROPERTIES COMPILE_OPTIONS "$<$<CONFIG:Release>:-O2;-funroll-loops>")
@@ -46,10 +67,13 @@ endif()
 
 foreach(kind STATIC SHARED)
   string(TOLOWER ${kind} suffix)
-  add_library(pcckit_${suffix} ${kind} ${PCC_SOURCES} $<TARGET_OBJECTS:pcckit_qp>)
+  add_library(pcckit_${suffix} ${kind} ${PCC_SOURCES} $<TARGET_OBJECTS:pcckit_qp> ${PCC_LANE_OBJECTS})
   set_target_properties(pcckit_${suffix} PROPERTIES OUTPUT_NAME pcckit_${PCC_PRECISION})
   target_include_directories(pcckit_${suffix} PUBLIC include ${PCC_MODEL_DIR} PRIVATE ${PCC_QP_INCLUDES})
   target_compile_options(pcckit_${suffix} PRIVATE ${PCC_WARNINGS})
+  if(PCC_HAVE_FP_CONTRACT)
+    target_compile_options(pcckit_${suffix} PRIVATE -ffp-contract=off)
+  endif()
   if(PCC_FLOAT)
     target_compile_definitions(pcckit_${suffix} PUBLIC PCC_FLOAT)
   endif()

@@ -138,11 +138,15 @@ class ModelFunctions:
 
     @cached_property
     def ik_pose_residual(self) -> ca.Function:
-        """(u, p_d[3], R_d[3x3]) -> (r[12], J[12x2N]): weighted eq. (10) residual."""
+        """(u, p_d[3], R_d[3x3]) -> (r[12], J[12x2N]): weighted eq. (10) residual.
+
+        Built ``bounded`` (`kinematics.half_angle_terms`), as `ik_pose_normal`: exact to rounding
+        for alpha_i <= kinematics.BOUNDED_ALPHA, which the IK's projection onto the bending
+        bounds (max_bending <= pi) guarantees."""
         u = self._u()
         pd = ca.SX.sym("p_d", 3)
         Rd = ca.SX.sym("R_d", 3, 3)
-        R, p, dR, dp = kin.tip_pose_jacobian(u, self.lengths, self.position_scale, ORIENTATION_WEIGHT)
+        R, p, dR, dp = kin.tip_pose_jacobian(u, self.lengths, self.position_scale, ORIENTATION_WEIGHT, bounded=True)
         r = ca.vertcat((p - pd) / self.position_scale, ORIENTATION_WEIGHT * ca.vec(R - Rd))
         J = ca.horzcat(*[ca.vertcat(dpj, ca.vec(dRj)) for dpj, dRj in zip(dp, dR)])
         return ca.Function("ik_pose_residual", [u, pd, Rd], [r, J], ["u", "p_d", "R_d"], ["r", "J"], OPTIONS)
@@ -155,12 +159,16 @@ class ModelFunctions:
         velocities w_j of `kinematics.tip_pose_jacobian` (weighted by c = 1/sqrt(2)), and because
         R is orthogonal, <[w_a]x R, [w_b]x R>_F = 2 w_a.w_b and
         <[w]x R, R - R_d>_F = -w . sum_k (R e_k) x (R_d e_k).
+
+        Built ``bounded``: polynomials in u, arithmetic only, exact to rounding within the IK's
+        bounds (alpha_i <= kinematics.BOUNDED_ALPHA); pcckit.codegen.lanes evaluates it on
+        several targets at once.
         """
         u = self._u()
         pd = ca.SX.sym("p_d", 3)
         Rd = ca.SX.sym("R_d", 3, 3)
         c = ORIENTATION_WEIGHT
-        R, p, _, dp, w = kin.tip_pose_jacobian(u, self.lengths, self.position_scale, c, angular=True)
+        R, p, _, dp, w = kin.tip_pose_jacobian(u, self.lengths, self.position_scale, c, angular=True, bounded=True)
         rp = (p - pd) / self.position_scale
         r = ca.vertcat(rp, c * ca.vec(R - Rd))
         v = sum(ca.cross(R[:, k], Rd[:, k]) for k in range(3))

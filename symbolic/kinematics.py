@@ -26,6 +26,16 @@ _SINC_TAYLOR = (1.0, -1 / 6, 1 / 120, -1 / 5040, 1 / 362880, -1 / 39916800, 1 / 
 _COS_TAYLOR = (1.0, -1 / 2, 1 / 24, -1 / 720, 1 / 40320, -1 / 3628800, 1 / 479001600)
 _LEFT_JACOBIAN_TAYLOR = tuple((-1) ** k / math.factorial(2 * k + 3) for k in range(8))
 
+# Within the IK's bending bounds (alpha <= max_bending <= pi, `RobotModel` validation; the solvers
+# project onto them before every evaluation) the same Taylor series serve the whole range: at
+# alpha = 1.1 pi their truncation errors are below 1e-17, relative. Functions built ``bounded``
+# are polynomials in u: no sine, cosine, square root, division or branch, so the C compiler can
+# evaluate several targets in the lanes of one vector register (pcckit.codegen.lanes).
+BOUNDED_ALPHA = 1.1 * math.pi
+_SINC_BOUNDED = tuple((-1) ** k / math.factorial(2 * k + 1) for k in range(11))
+_COS_BOUNDED = tuple((-1) ** k / math.factorial(2 * k) for k in range(12))
+_LEFT_JACOBIAN_BOUNDED = tuple((-1) ** k / math.factorial(2 * k + 3) for k in range(14))
+
 
 def _series(coefficients, x):
     out = 0
@@ -34,11 +44,15 @@ def _series(coefficients, x):
     return out
 
 
-def half_angle_terms(theta):
+def half_angle_terms(theta, bounded=False):
     """(sin(h)/h, cos(h)) with h = a/2, as smooth functions of theta = a**2.
 
-    Every PCC map needs only these two, so each section costs one sine/cosine pair.
+    Every PCC map needs only these two, so each section costs one sine/cosine pair; ``bounded``:
+    their Taylor polynomials, exact to rounding for a <= BOUNDED_ALPHA.
     """
+    if bounded:
+        q = theta / 4
+        return _series(_SINC_BOUNDED, q), _series(_COS_BOUNDED, q)
     small = theta < _THETA_SWITCH
     h = ca.sqrt(ca.if_else(small, _THETA_SWITCH, theta)) / 2
     q = theta / 4  # h**2
@@ -47,20 +61,22 @@ def half_angle_terms(theta):
     return s, c
 
 
-def sinc_of_sq(theta):
+def sinc_of_sq(theta, bounded=False):
     """sin(a)/a as a function of theta = a**2 (smooth, exact at theta = 0): sinc(a/2) cos(a/2)."""
-    s, c = half_angle_terms(theta)
+    s, c = half_angle_terms(theta, bounded)
     return s * c
 
 
-def versc_of_sq(theta):
+def versc_of_sq(theta, bounded=False):
     """(1 - cos a)/a**2 as a function of theta = a**2; equals sinc(a/2)**2 / 2 (no cancellation)."""
-    s, _ = half_angle_terms(theta)
+    s, _ = half_angle_terms(theta, bounded)
     return 0.5 * s * s
 
 
-def left_jacobian_coefficient_of_sq(theta):
+def left_jacobian_coefficient_of_sq(theta, bounded=False):
     """(a - sin a)/a**3 = (1 - sinc a)/a**2 as a function of theta = a**2 (SO(3) left Jacobian)."""
+    if bounded:
+        return _series(_LEFT_JACOBIAN_BOUNDED, theta)
     small = theta < _THETA_SWITCH
     safe = ca.if_else(small, 1.0, theta)
     series = _series(_LEFT_JACOBIAN_TAYLOR, theta)
@@ -81,27 +97,27 @@ def bending_vector(alpha, beta):
     return ca.vertcat(alpha * ca.sin(beta), alpha * ca.cos(beta))
 
 
-def section_rotation(u):
+def section_rotation(u, bounded=False):
     """Rotation R_{i-1}^i of one section from its bending vector u (eq. (1)).
 
     Rodrigues' formula about the in-plane axis (-cos beta, sin beta, 0) by alpha; identical to
-    eq. (1) entry by entry.
+    eq. (1) entry by entry. ``bounded``: see `half_angle_terms`.
     """
     ux, uy = u[0], u[1]
     theta = ux * ux + uy * uy
     w = ca.vertcat(-uy, ux, 0)
     K = skew(w)
-    return ca.SX.eye(3) + sinc_of_sq(theta) * K + versc_of_sq(theta) * (K @ K)
+    return ca.SX.eye(3) + sinc_of_sq(theta, bounded) * K + versc_of_sq(theta, bounded) * (K @ K)
 
 
-def section_translation(u, length):
+def section_translation(u, length, bounded=False):
     """Translation t_{i-1}^i of one section from its bending vector u (eq. (8)).
 
     (L/a (1 - cos a) sin b, L/a (1 - cos a) cos b, L/a sin a) = L (versc * u, sinc).
     """
     theta = u[0] * u[0] + u[1] * u[1]
-    v = versc_of_sq(theta)
-    return length * ca.vertcat(v * u[0], v * u[1], sinc_of_sq(theta))
+    v = versc_of_sq(theta, bounded)
+    return length * ca.vertcat(v * u[0], v * u[1], sinc_of_sq(theta, bounded))
 
 
 def split_config(u, n_sections: int):
@@ -109,14 +125,14 @@ def split_config(u, n_sections: int):
     return [u[2 * i : 2 * i + 2] for i in range(n_sections)]
 
 
-def disk_poses(u, lengths):
+def disk_poses(u, lengths, bounded=False):
     """Base-frame poses (R_b^i, p_b^i) of every end disk, i = 1..N (eq. (9) applied per disk)."""
     R = ca.SX.eye(3)
     p = ca.vertcat(0, 0, 0)
     poses = []
     for ui, L in zip(split_config(u, len(lengths)), lengths):
-        p = p + R @ section_translation(ui, L)
-        R = R @ section_rotation(ui)
+        p = p + R @ section_translation(ui, L, bounded)
+        R = R @ section_rotation(ui, bounded)
         poses.append((R, p))
     return poses
 
@@ -126,7 +142,7 @@ def tip_pose(u, lengths):
     return disk_poses(u, lengths)[-1]
 
 
-def section_angular_jacobian(u):
+def section_angular_jacobian(u, bounded=False):
     """Body-frame angular velocity of R(u) per unit change of u_x and of u_y (3x2).
 
     R(u) = exp([phi]x) with phi = (-u_y, u_x, 0) (eq. (1)); d R = [J_l(phi) d phi]x R with the
@@ -134,11 +150,11 @@ def section_angular_jacobian(u):
     """
     theta = u[0] * u[0] + u[1] * u[1]
     K = skew(ca.vertcat(-u[1], u[0], 0))
-    Jl = ca.SX.eye(3) + versc_of_sq(theta) * K + left_jacobian_coefficient_of_sq(theta) * (K @ K)
+    Jl = ca.SX.eye(3) + versc_of_sq(theta, bounded) * K + left_jacobian_coefficient_of_sq(theta, bounded) * (K @ K)
     return ca.horzcat(Jl[:, 1], -Jl[:, 0])
 
 
-def tip_pose_jacobian(u, lengths, position_scale=1.0, rotation_scale=1.0, angular=False):
+def tip_pose_jacobian(u, lengths, position_scale=1.0, rotation_scale=1.0, angular=False, bounded=False):
     """Tip pose (R, p) and the exact derivatives of p / position_scale and of
     R * rotation_scale: lists dR[j] (3x3) and dp[j] (3), one per entry of u; with ``angular``
     also the spatial angular velocities w[j] (3, times rotation_scale), dR[j] = [w[j]]x R.
@@ -147,15 +163,16 @@ def tip_pose_jacobian(u, lengths, position_scale=1.0, rotation_scale=1.0, angula
     base of section i by the spatial angular velocity w = P_{i-1} w_body, so
     dR = [w]x R and dp = P_{i-1} dt_i + w x (p_tip - p_i). Equal to automatic differentiation of
     `tip_pose`, in fewer operations (the scales are folded into w and the lever arms).
+    ``bounded``: see `half_angle_terms`.
     """
     us = split_config(u, len(lengths))
-    poses = disk_poses(u, lengths)
+    poses = disk_poses(u, lengths, bounded)
     R, p = poses[-1]
     dR, dp, ws = [], [], []
     prev_R = ca.SX.eye(3)
     for i, (ui, L) in enumerate(zip(us, lengths)):
-        W = prev_R @ section_angular_jacobian(ui)
-        DT = prev_R @ ca.jacobian(section_translation(ui, L / position_scale), ui)
+        W = prev_R @ section_angular_jacobian(ui, bounded)
+        DT = prev_R @ ca.jacobian(section_translation(ui, L / position_scale, bounded), ui)
         lever = (p - poses[i][1]) / position_scale
         for j in range(2):
             w = W[:, j]

@@ -67,6 +67,8 @@ def test_float_code_has_no_double_maths(model):
     assert "double" not in body
     for fn in ("sin(", "cos(", "sqrt(", "atan2("):
         assert f" {fn}" not in body and f"={fn}" not in body and f"({fn}" not in body
+    lanes = (default_output_dir(model) / "pcc_lanes_float.c").read_text()
+    assert "double" not in lanes and "LV_CONST(1.0)" not in lanes
 
 
 @pytest.mark.parametrize("cc", COMPILERS)
@@ -74,8 +76,10 @@ def test_float_code_has_no_double_maths(model):
 def test_compiles_warnings_clean(tmp_path, model, cc, precision):
     gen = default_output_dir(model)
     flags = STRICT + (["-DPCC_FLOAT", "-Wdouble-promotion"] if precision == "float" else [])
-    for src in (RUNTIME_SRC, gen / f"pcc_functions_{precision}.c"):
-        proc = subprocess.run([cc, *flags, "-O1", "-c", "-I", str(RUNTIME_INCLUDE), "-I", str(gen), str(src), "-o",
+    lanes = gen / f"pcc_lanes_{precision}.c"
+    for src, extra in ((RUNTIME_SRC, []), (RUNTIME_SRC, ["-DPCC_WITH_LANES=1", "-DPCC_LANES_AVX2=1"]),
+                       (gen / f"pcc_functions_{precision}.c", []), (lanes, []), (lanes, ["-DPCC_LANES_PORTABLE"])):
+        proc = subprocess.run([cc, *flags, *extra, "-O1", "-c", "-I", str(RUNTIME_INCLUDE), "-I", str(gen), str(src), "-o",
                                str(tmp_path / (src.stem + ".o"))], capture_output=True, text=True)
         assert proc.returncode == 0, proc.stderr[-3000:]
 

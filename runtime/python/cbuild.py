@@ -25,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import platform
 import re
 import shlex
 import shutil
@@ -44,12 +45,17 @@ STATICS_LIBRARY = "libpcckit_statics.so"
 # the statics' generated functions are long straight-line code: -O1 builds them 3x faster than -O2
 # for about 30 % more run time (scripts/bench_statics.py)
 STATICS_CFLAGS = ["-std=c99", "-O1", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic"]
-CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+# -ffp-contract=off: no fused multiply-adds, so the lanes' vector code and the scalar code round alike
+CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off"]
 # as runtime/CMakeLists.txt's Release build: the solvers' small dense loops (6x6 LDL^T, LM
 # bookkeeping) at -O2 with unrolling, the generated functions at -O3 (about 10 % faster IK than
 # -O2 for both, scripts/bench_batch.py's C-alone row)
 SOLVER_CFLAGS = [*CFLAGS, "-funroll-loops"]
 GENERATED_CFLAGS = [f for f in CFLAGS if f != "-O2"] + ["-O3"]
+# the batch IK's lanes (pcc_lanes_<precision>.c): built as the generated code, and on x86 a second
+# time for AVX2 (chosen at run time by the CPU, same results); the solvers then use them
+LANES_DEFINES = ["-DPCC_WITH_LANES=1"]
+AVX2_CFLAGS = ["-mavx2", "-DPCC_LANES_SUFFIX=_avx2"]
 QP_CFLAGS = ["-std=c99", "-O2", "-fPIC", "-w"]
 LOCK_TIMEOUT = 900  # s: a first build takes seconds; a lock held this long is reported, not waited on
 
@@ -254,16 +260,35 @@ def library_sources(gen: Path, precision: str):
     return rt, qp, includes
 
 
+def _x86() -> bool:
+    return platform.machine().lower() in ("x86_64", "amd64", "i386", "i686")
+
+
 def _build_library(model: RobotModel, gen: Path, precision: str, cc: tuple, folder: Path) -> None:
     rt, qp, includes = library_sources(gen, precision)
     defs = ["-DPCC_FLOAT"] if precision == "float" else []
     objs = []
+    lanes = gen / f"pcc_lanes_{precision}.c"
+    lane_defs = list(LANES_DEFINES)
+    obj = folder / "pcc_lanes.o"
+    _compile([*cc, *GENERATED_CFLAGS, *defs, *includes, "-c", str(lanes), "-o", str(obj)], f"the C runtime ({lanes.name})")
+    objs.append(str(obj))
+    if _x86():
+        obj = folder / "pcc_lanes_avx2.o"
+        try:
+            _compile([*cc, *GENERATED_CFLAGS, *AVX2_CFLAGS, *defs, *includes, "-c", str(lanes), "-o", str(obj)],
+                     f"the C runtime ({lanes.name}, AVX2)")
+        except BuildError:  # a compiler without -mavx2: the portable lanes alone
+            pass
+        else:
+            objs.append(str(obj))
+            lane_defs.append("-DPCC_LANES_AVX2=1")
     for src in qp:  # OSQP's embedded sources: third-party code, without the runtime's -Werror
         obj = folder / (src.stem + ".o")
         _compile([*cc, *QP_CFLAGS, *defs, *includes, "-c", str(src), "-o", str(obj)], f"OSQP source {src.name}")
         objs.append(str(obj))
     generated = gen / f"pcc_functions_{precision}.c"
-    for src, flags in ((rt[0], SOLVER_CFLAGS), (rt[1], CFLAGS), (generated, GENERATED_CFLAGS)):
+    for src, flags in ((rt[0], SOLVER_CFLAGS + lane_defs), (rt[1], CFLAGS), (generated, GENERATED_CFLAGS)):
         obj = folder / (src.stem + ".o")
         _compile([*cc, *flags, *defs, *includes, "-c", str(src), "-o", str(obj)], f"the C runtime ({src.name})")
         objs.append(str(obj))
@@ -309,7 +334,8 @@ def build_library(model: RobotModel, precision: str = "double") -> Path:
     cc, identity = compiler()
     rt, qp, _ = library_sources(gen, precision)
     manifest = read_manifest(gen) or {}
-    key = _digest(precision, CFLAGS, SOLVER_CFLAGS, GENERATED_CFLAGS, QP_CFLAGS, list(cc), identity,
+    key = _digest(precision, CFLAGS, SOLVER_CFLAGS, GENERATED_CFLAGS, LANES_DEFINES, AVX2_CFLAGS, _x86(), QP_CFLAGS,
+                  list(cc), identity,
                   manifest.get("files", {}),
                   [[p.name, _file_sha256(p)] for p in rt], _versions())
     entry = _ensure(f"pcckit-lib-{key[:32]}", lambda e: library_marker(e, model, precision) is not None,

@@ -43,6 +43,22 @@
 #else
 #define CONTROL_FN(f) NULL
 #endif
+/* PCC_WITH_LANES=1 (the CMake and Python builds set it, and compile pcc_lanes_<precision>.c) lets
+ * pcc_ik_solve_batch evaluate several 6-DOF targets at once; PCC_LANES_AVX2=1 when the build also
+ * compiled that file with -mavx2 and the suffix _avx2. Without it the batch solves row by row. */
+#ifndef PCC_WITH_LANES
+#define PCC_WITH_LANES 0
+#endif
+#ifndef PCC_LANES_AVX2
+#define PCC_LANES_AVX2 0
+#endif
+#if PCC_WITH_LANES
+#ifdef PCC_FLOAT
+#include "pcc_lanes_float.h"
+#else
+#include "pcc_lanes_double.h"
+#endif
+#endif
 /* PCC_WITH_OSQP=0 also leaves out the QP data in OSQP's sparse form (only pcc_osqp_step uses it). */
 #ifndef PCC_WITH_OSQP
 #define PCC_WITH_OSQP PCC_WITH_CONTROL
@@ -174,7 +190,9 @@ int pcc_function_eval(pcc_work *w, int index, const pcc_real *const *in, pcc_rea
 static void project(const pcc_model *m, pcc_real *u) {
     int i;
     for (i = 0; i < NS; ++i) {
-        pcc_real nrm = P_SQRT(u[2 * i] * u[2 * i] + u[2 * i + 1] * u[2 * i + 1]);
+        pcc_real sq = u[2 * i] * u[2 * i] + u[2 * i + 1] * u[2 * i + 1], inner = PCC_R(0.999) * m->max_bending[i], nrm;
+        if (sq <= inner * inner) continue; /* well inside: sqrt(sq) < max_bending without the square root */
+        nrm = P_SQRT(sq);
         if (nrm > m->max_bending[i]) {
             pcc_real s = m->max_bending[i] / nrm;
             u[2 * i] *= s;
@@ -258,53 +276,106 @@ static pcc_real damping(pcc_real mu, pcc_real cost) {
     return lam > LAMBDA_MIN ? lam : LAMBDA_MIN;
 }
 
-/* Minimise |r|^2/2 from w->u; result in w->u, w->r, w->A, w->g. Mirrors pcckit.runtime.lm.
- * The current and trial (r, A, g) swap buffers on acceptance. */
-static int lm(const pcc_model *m, pcc_work *w, const lm_problem *p, int max_iter, int *iters) {
-    int nr = n_rows(p->mode), it = 0, i, j, status = LM_MAX_ITER;
-    pcc_real lam = p->lambda_init, cost, *tmp;
-    pcc_real *r = w->r, *A = w->A, *g = w->g, *rt = w->r_trial, *At = w->A_trial, *gt = w->g_trial;
-    if (p->bounded) project(m, w->u);
-    if (evaluate(w, p->mode, w->u, r, A, g)) return LM_ERROR;
-    cost = PCC_R(0.5) * dot(r, r, nr);
+/* One LM run, stepped by lm_next and lm_take: the scalar lm() below and the batch's lanes
+ * (ik_batch_lanes) drive the same steps, so both give the same iterates bit for bit. u, u_trial
+ * and du point at the caller's storage, as do the current and trial (r, A, g), which swap on
+ * acceptance. */
+typedef struct {
+    pcc_real *u, *u_trial, *du;
+    pcc_real *r, *A, *g, *rt, *At, *gt;
+    pcc_real lam, cost;
+    int it, max_iter, status;
+} lm_run;
+
+static void lm_start(lm_run *s, const lm_problem *p, int max_iter) {
+    s->lam = p->lambda_init;
+    s->it = 0;
+    s->max_iter = max_iter;
+    s->status = LM_MAX_ITER;
+}
+
+/* The phases of one step. lm_goes_on: 1 when the run takes another step from (r, A, g) at u, else
+ * 0 (s->status). lm_lambda: the damping of its system (A + lambda I) du = g. lm_singular: that
+ * system was not positive definite; 1 to try again with more damping. lm_trial: u_trial from du. */
+static int lm_goes_on(const lm_problem *p, lm_run *s) {
+    pcc_real gmax = PCC_R(0.0);
+    int j;
+    if (is_done(p, s->r)) { s->status = LM_DONE; return 0; }
+    if (s->it >= s->max_iter) return 0;
+    if (p->abandon && s->it == ABANDON_ITER && s->cost > ABANDON_COST) return 0; /* far from any solution: restart */
+    for (j = 0; j < NU; ++j)
+        if (P_FABS(s->g[j]) > gmax) gmax = P_FABS(s->g[j]);
+    if (gmax < GRAD_TOL) { s->status = LM_STALLED; return 0; }
+    return 1;
+}
+
+static pcc_real lm_lambda(const lm_problem *p, const lm_run *s) { return p->scaled ? damping(s->lam, s->cost) : s->lam; }
+
+static int lm_singular(lm_run *s) {
+    s->lam *= PCC_LM_SINGULAR;
+    if (s->lam > LAMBDA_MAX) { s->status = LM_STALLED; return 0; }
+    return 1;
+}
+
+static void lm_trial(const pcc_model *m, const lm_problem *p, lm_run *s) {
+    int i;
+    for (i = 0; i < NU; ++i) s->u_trial[i] = s->u[i] - s->du[i];
+    if (p->bounded) project(m, s->u_trial);
+}
+
+/* After (r, A, g) at u are known: 1 with the next trial point in u_trial, or 0 when the run ends
+ * (s->status). */
+static int lm_next(const pcc_model *m, const lm_problem *p, lm_run *s) {
     for (;;) {
-        pcc_real cn, gmax = PCC_R(0.0);
-        if (is_done(p, r)) { status = LM_DONE; break; }
-        if (it >= max_iter) break;
-        if (p->abandon && it == ABANDON_ITER && cost > ABANDON_COST) break; /* far from any solution: restart */
-        for (j = 0; j < NU; ++j)
-            if (P_FABS(g[j]) > gmax) gmax = P_FABS(g[j]);
-        if (gmax < GRAD_TOL) { status = LM_STALLED; break; }
-        if (ldl_solve(A, p->scaled ? damping(lam, cost) : lam, g, w->du)) { /* not positive definite */
-            lam *= PCC_LM_SINGULAR;
-            if (lam > LAMBDA_MAX) { status = LM_STALLED; break; }
-            continue;
-        }
-        for (i = 0; i < NU; ++i) w->u_trial[i] = w->u[i] - w->du[i];
-        if (p->bounded) project(m, w->u_trial);
-        if (evaluate(w, p->mode, w->u_trial, rt, At, gt)) return LM_ERROR;
-        ++it;
-        cn = PCC_R(0.5) * dot(rt, rt, nr);
-        if (cn < cost && all_finite(w->u_trial, NU)) {
-            copy(w->u, w->u_trial, NU);
-            tmp = r; r = rt; rt = tmp;
-            tmp = A; A = At; At = tmp;
-            tmp = g; g = gt; gt = tmp;
-            cost = cn;
-            lam = lam / PCC_LM_DECREASE;
-            if (lam < LAMBDA_MIN) lam = LAMBDA_MIN;
-        } else {
-            lam *= PCC_LM_INCREASE;
-            if (lam > LAMBDA_MAX) { status = LM_STALLED; break; }
-        }
+        if (!lm_goes_on(p, s)) return 0;
+        if (!ldl_solve(s->A, lm_lambda(p, s), s->g, s->du)) break;
+        if (!lm_singular(s)) return 0; /* not positive definite */
     }
-    if (r != w->r) {
-        copy(w->r, r, nr);
-        copy(w->A, A, NU * NU);
-        copy(w->g, g, NU);
+    lm_trial(m, p, s);
+    return 1;
+}
+
+/* After (rt, At, gt) at u_trial are known: accept or reject the trial; 0 when the run ends. */
+static int lm_take(const lm_problem *p, lm_run *s) {
+    pcc_real cn, *tmp;
+    ++s->it;
+    cn = PCC_R(0.5) * dot(s->rt, s->rt, n_rows(p->mode));
+    if (cn < s->cost && all_finite(s->u_trial, NU)) {
+        copy(s->u, s->u_trial, NU);
+        tmp = s->r; s->r = s->rt; s->rt = tmp;
+        tmp = s->A; s->A = s->At; s->At = tmp;
+        tmp = s->g; s->g = s->gt; s->gt = tmp;
+        s->cost = cn;
+        s->lam = s->lam / PCC_LM_DECREASE;
+        if (s->lam < LAMBDA_MIN) s->lam = LAMBDA_MIN;
+    } else {
+        s->lam *= PCC_LM_INCREASE;
+        if (s->lam > LAMBDA_MAX) { s->status = LM_STALLED; return 0; }
     }
-    *iters += it;
-    return status;
+    return 1;
+}
+
+/* Minimise |r|^2/2 from w->u; result in w->u, w->r, w->A, w->g. Mirrors pcckit.runtime.lm. */
+static int lm(const pcc_model *m, pcc_work *w, const lm_problem *p, int max_iter, int *iters) {
+    int nr = n_rows(p->mode);
+    lm_run s;
+    s.u = w->u; s.u_trial = w->u_trial; s.du = w->du;
+    s.r = w->r; s.A = w->A; s.g = w->g; s.rt = w->r_trial; s.At = w->A_trial; s.gt = w->g_trial;
+    lm_start(&s, p, max_iter);
+    if (p->bounded) project(m, w->u);
+    if (evaluate(w, p->mode, w->u, s.r, s.A, s.g)) return LM_ERROR;
+    s.cost = PCC_R(0.5) * dot(s.r, s.r, nr);
+    while (lm_next(m, p, &s)) {
+        if (evaluate(w, p->mode, s.u_trial, s.rt, s.At, s.gt)) return LM_ERROR;
+        if (!lm_take(p, &s)) break;
+    }
+    if (s.r != w->r) {
+        copy(w->r, s.r, nr);
+        copy(w->A, s.A, NU * NU);
+        copy(w->g, s.g, NU);
+    }
+    *iters += s.it;
+    return s.status;
 }
 
 /* ---- IK -------------------------------------------------------------------------------------- */
@@ -429,11 +500,10 @@ static int budget(const pcc_settings *s, int total, int want) {
     return s->max_total_iter > 0 && left < want ? left : want;
 }
 
-int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const pcc_real *p_d,
-                 const pcc_real *R_d, const pcc_real *u0, pcc_real *u_out, pcc_info *info) {
-    int pos_only = R_d == NULL, attempt, attempts, total = 0, st, polished;
-    pcc_real best_cost = PCC_R(-1.0), cost, start0[NU];
-    lm_problem prob, reg;
+/* The argument checks and set-up of pcc_ik_solve: PCC_OK to go on (target in w->target, start
+ * in w->u, info and u_out cleared), else the status to return. */
+static int ik_prepare(const pcc_model *m, const pcc_settings *s, pcc_work *w, const pcc_real *p_d,
+                      const pcc_real *R_d, const pcc_real *u0, pcc_real *u_out, pcc_info *info) {
     if (!m || !s || !w || !p_d || !u_out || !info || s->max_iter < 1 || s->max_restarts < 0 || s->max_total_iter < 0 ||
         !(s->lambda_init > PCC_R(0.0) && s->lambda_init < LAMBDA_MAX))
         return PCC_ERR_ARGUMENT;
@@ -443,40 +513,62 @@ int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
     zero(u_out, NU);
     if (!in_range(p_d, 3) || (R_d && !in_range(R_d, 9)) || (u0 && !in_range(u0, NU))) return PCC_ERR_INPUT;
     copy(w->target, p_d, 3);
-    if (!pos_only) copy(w->target + 3, R_d, 9);
+    if (R_d) copy(w->target + 3, R_d, 9);
     if (u0) copy(w->u, u0, NU); else zero(w->u, NU);
-    if (s->algorithm == PCC_ALG_PAPER) return PCC_WITH_PAPER ? ik_paper(m, s, w, pos_only, u_out, info) : PCC_ERR_ARGUMENT;
+    return PCC_OK;
+}
 
-    prob.mode = pos_only ? MODE_POS : MODE_POSE;
-    prob.bounded = 1;
-    prob.scaled = 1;
-    prob.abandon = 1;
-    prob.ptol = s->position_tol / m->total_length;
-    prob.otol = s->orientation_tol;
-    prob.rtol = PCC_R(0.0);
-    prob.lambda_init = s->lambda_init;
-    reg = prob;
-    reg.mode = MODE_POS_REG;
-    reg.abandon = 0;
+static void ik_problems(const pcc_model *m, const pcc_settings *s, int pos_only, lm_problem *prob, lm_problem *reg) {
+    prob->mode = pos_only ? MODE_POS : MODE_POSE;
+    prob->bounded = 1;
+    prob->scaled = 1;
+    prob->abandon = 1;
+    prob->ptol = s->position_tol / m->total_length;
+    prob->otol = s->orientation_tol;
+    prob->rtol = PCC_R(0.0);
+    prob->lambda_init = s->lambda_init;
+    *reg = *prob;
+    reg->mode = MODE_POS_REG;
+    reg->abandon = 0;
+}
+
+/* The LM attempts of pcc_ik_solve from the start w->u: the first from it, the restarts from the
+ * start table, then a polish of the best. first0, when not NULL, is the first attempt's finished
+ * run (6-DOF only; the batch's lanes ran it from w->u): it is taken instead of running it. */
+static int ik_attempts(const pcc_model *m, const pcc_settings *s, pcc_work *w, int pos_only, const lm_run *first0,
+                       pcc_real *u_out, pcc_info *info) {
+    int attempt, attempts, total = 0, st, polished;
+    pcc_real best_cost = PCC_R(-1.0), cost, start0[NU];
+    lm_problem prob, reg;
+    ik_problems(m, s, pos_only, &prob, &reg);
     copy(start0, w->u, NU);
     copy(w->best, w->u, NU);
     attempts = s->max_restarts < m->n_starts ? s->max_restarts + 1 : m->n_starts + 1;
     for (attempt = 0; attempt < attempts; ++attempt) {
-        if (budget(s, total, 1) < 1) break; /* the per-solve cap: return the best so far */
-        if (attempt == 1) start_costs(m, w, pos_only);
-        copy(w->u, attempt == 0 ? start0 : m->starts[next_start(m, w, attempt)], NU);
-        if (pos_only) { /* first towards this attempt's start, then the position alone */
-            copy(w->anchor, w->u, NU);
-            st = lm(m, w, &reg, budget(s, total, s->max_iter / 2), &total);
-            if (st == LM_ERROR) return PCC_ERR_EVAL;
-            if (st == LM_DONE) { /* the position reached: w->r starts with its residual */
-                info->iterations = total;
-                info->restarts = attempt;
-                return finish_ik(m, s, w, pos_only, w->u, 1, u_out, info);
+        if (attempt == 0 && first0) {
+            copy(w->u, first0->u, NU);
+            copy(w->r, first0->r, n_rows(prob.mode));
+            copy(w->A, first0->A, NU * NU);
+            copy(w->g, first0->g, NU);
+            total = first0->it;
+            st = first0->status;
+        } else {
+            if (budget(s, total, 1) < 1) break; /* the per-solve cap: return the best so far */
+            if (attempt == 1) start_costs(m, w, pos_only);
+            copy(w->u, attempt == 0 ? start0 : m->starts[next_start(m, w, attempt)], NU);
+            if (pos_only) { /* first towards this attempt's start, then the position alone */
+                copy(w->anchor, w->u, NU);
+                st = lm(m, w, &reg, budget(s, total, s->max_iter / 2), &total);
+                if (st == LM_ERROR) return PCC_ERR_EVAL;
+                if (st == LM_DONE) { /* the position reached: w->r starts with its residual */
+                    info->iterations = total;
+                    info->restarts = attempt;
+                    return finish_ik(m, s, w, pos_only, w->u, 1, u_out, info);
+                }
             }
+            st = lm(m, w, &prob, budget(s, total, s->max_iter), &total);
+            if (st == LM_ERROR) return PCC_ERR_EVAL;
         }
-        st = lm(m, w, &prob, budget(s, total, s->max_iter), &total);
-        if (st == LM_ERROR) return PCC_ERR_EVAL;
         cost = dot(w->r, w->r, n_rows(prob.mode));
         if (best_cost < PCC_R(0.0) || cost < best_cost) { best_cost = cost; copy(w->best, w->u, NU); }
         if (st == LM_DONE) {
@@ -502,15 +594,153 @@ int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
     return finish_ik(m, s, w, pos_only, w->best, polished, u_out, info);
 }
 
+int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const pcc_real *p_d,
+                 const pcc_real *R_d, const pcc_real *u0, pcc_real *u_out, pcc_info *info) {
+    int st = ik_prepare(m, s, w, p_d, R_d, u0, u_out, info);
+    if (st != PCC_OK) return st;
+    if (s->algorithm == PCC_ALG_PAPER)
+        return PCC_WITH_PAPER ? ik_paper(m, s, w, R_d == NULL, u_out, info) : PCC_ERR_ARGUMENT;
+    return ik_attempts(m, s, w, R_d == NULL, NULL, u_out, info);
+}
+
+/* the batch's status: PCC_OK when every row converged, else the worst (errors before PCC_NOT_CONVERGED) */
+static int worse(int worst, int st) {
+    if (st < 0 && (worst >= 0 || st < worst)) return st;
+    if (st > 0 && worst == PCC_OK) return st;
+    return worst;
+}
+
+#if PCC_WITH_LANES
+/* The normal equations on PCC_LANES targets at once (pcc_lanes_<precision>.c): the AVX2 build of
+ * the same code where the library has it and the CPU runs it; equal results either way. */
+static void normal_lanes(const pcc_real *u, const pcc_real *p, const pcc_real *R, pcc_real *r, pcc_real *A, pcc_real *g) {
+#if PCC_LANES_AVX2 && (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__))
+    if (__builtin_cpu_supports("avx2")) {
+        pccgen_ik_pose_normal_lanes_avx2(u, p, R, r, A, g);
+        return;
+    }
+#endif
+    pccgen_ik_pose_normal_lanes(u, p, R, r, A, g);
+}
+
+static void ldl_lanes(const pcc_real *A, const pcc_real *lam, const pcc_real *b, pcc_real *x, pcc_real *D) {
+#if PCC_LANES_AVX2 && (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__))
+    if (__builtin_cpu_supports("avx2")) {
+        pccgen_ldl_solve_lanes_avx2(A, lam, b, x, D);
+        return;
+    }
+#endif
+    pccgen_ldl_solve_lanes(A, lam, b, x, D);
+}
+
+/* One lane of ik_batch_lanes: the first LM attempt of one batch row. */
+typedef struct {
+    pcc_real u[NU], u_trial[NU], du[NU];
+    pcc_real r[2][12], A[2][NU * NU], g[2][NU];
+    lm_run run;
+    int row;   /* batch row, -1 when idle */
+    int fresh; /* (r, A, g) at the start u still to evaluate */
+    int going; /* the run takes another step: its system is in this round's ldl_lanes */
+} ik_lane;
+
+/* pcc_ik_solve_batch for 6-DOF targets: the first attempt of PCC_LANES rows at a time, each lane's
+ * LM stepped by lm_next/lm_take as the scalar lm(), its evaluations made together; a lane whose
+ * attempt ends hands its run to ik_attempts (restarts, polish, errors) and takes the next row.
+ * Every row's result is that of pcc_ik_solve from the straight start, bit for bit. */
+static int ik_batch_lanes(const pcc_model *m, const pcc_settings *s, pcc_work *w, int count, const pcc_real *p_d,
+                          const pcc_real *R_d, pcc_real *u_out, pcc_info *info) {
+    enum { L = PCC_LANES };
+    ik_lane lane[L];
+    pcc_real in_u[NU * L] = {PCC_R(0.0)}, in_p[3 * L] = {PCC_R(0.0)}, in_R[9 * L] = {PCC_R(0.0)};
+    pcc_real out_r[12 * L], out_A[NU * NU * L], out_g[NU * L];
+    pcc_real sys_A[NU * NU * L] = {PCC_R(0.0)}, sys_lam[L] = {PCC_R(0.0)}, sys_g[NU * L] = {PCC_R(0.0)}, du[NU * L], D[NU * L];
+    lm_problem prob, reg;
+    int next = 0, worst = PCC_OK, l, i;
+    ik_problems(m, s, 0, &prob, &reg);
+    for (l = 0; l < L; ++l) lane[l].row = -1;
+    for (;;) {
+        int busy = 0;
+        for (l = 0; l < L; ++l) {
+            ik_lane *a = &lane[l];
+            while (a->row < 0 && next < count) {
+                int k = next++, st = ik_prepare(m, s, w, p_d + 3 * k, R_d + 9 * k, NULL, u_out + NU * k, info + k);
+                if (st != PCC_OK) { worst = worse(worst, st); continue; }
+                a->row = k;
+                a->fresh = 1;
+                zero(a->u, NU);
+                project(m, a->u);
+                a->run.u = a->u; a->run.u_trial = a->u_trial; a->run.du = a->du;
+                a->run.r = a->r[0]; a->run.A = a->A[0]; a->run.g = a->g[0];
+                a->run.rt = a->r[1]; a->run.At = a->A[1]; a->run.gt = a->g[1];
+                lm_start(&a->run, &prob, budget(s, 0, s->max_iter));
+                for (i = 0; i < 3; ++i) in_p[i * L + l] = p_d[3 * k + i];
+                for (i = 0; i < 9; ++i) in_R[i * L + l] = R_d[9 * k + i];
+            }
+            if (a->row >= 0) {
+                const pcc_real *x = a->fresh ? a->u : a->run.u_trial;
+                for (i = 0; i < NU; ++i) in_u[i * L + l] = x[i];
+                ++busy;
+            }
+        }
+        if (!busy) break;
+        normal_lanes(in_u, in_p, in_R, out_r, out_A, out_g); /* idle lanes evaluate stale, finite input */
+        for (l = 0; l < L; ++l) { /* each lane's evaluation; its system (A + lambda I) du = g when it goes on */
+            ik_lane *a = &lane[l];
+            pcc_real *r, *A, *g;
+            if (a->row < 0) continue;
+            r = a->fresh ? a->run.r : a->run.rt;
+            A = a->fresh ? a->run.A : a->run.At;
+            g = a->fresh ? a->run.g : a->run.gt;
+            for (i = 0; i < 12; ++i) r[i] = out_r[i * L + l];
+            for (i = 0; i < NU * NU; ++i) A[i] = out_A[i * L + l];
+            for (i = 0; i < NU; ++i) g[i] = out_g[i * L + l];
+            if (a->fresh) {
+                a->fresh = 0;
+                a->run.cost = PCC_R(0.5) * dot(a->run.r, a->run.r, 12);
+                a->going = lm_goes_on(&prob, &a->run);
+            } else {
+                a->going = lm_take(&prob, &a->run) && lm_goes_on(&prob, &a->run);
+            }
+            if (a->going) {
+                for (i = 0; i < NU * NU; ++i) sys_A[i * L + l] = a->run.A[i];
+                for (i = 0; i < NU; ++i) sys_g[i * L + l] = a->run.g[i];
+                sys_lam[l] = lm_lambda(&prob, &a->run);
+            }
+        }
+        ldl_lanes(sys_A, sys_lam, sys_g, du, D);
+        for (l = 0; l < L; ++l) { /* each lane's trial point, or the end of its first attempt */
+            ik_lane *a = &lane[l];
+            int going = a->going, definite = 1;
+            if (a->row < 0) continue;
+            if (going) {
+                for (i = 0; i < NU; ++i) {
+                    if (!(D[i * L + l] > PCC_R(0.0))) definite = 0;
+                    a->du[i] = du[i * L + l];
+                }
+                if (definite) lm_trial(m, &prob, &a->run);
+                else going = lm_singular(&a->run) && lm_next(m, &prob, &a->run); /* as lm_next goes on */
+            }
+            if (!going) { /* the first attempt is over: the rest as pcc_ik_solve */
+                int k = a->row, st = ik_prepare(m, s, w, p_d + 3 * k, R_d + 9 * k, NULL, u_out + NU * k, info + k);
+                if (st == PCC_OK) st = ik_attempts(m, s, w, 0, &a->run, u_out + NU * k, info + k);
+                worst = worse(worst, st);
+                a->row = -1;
+            }
+        }
+    }
+    return worst;
+}
+#endif
+
 int pcc_ik_solve_batch(const pcc_model *m, const pcc_settings *s, pcc_work *w, int count,
                        const pcc_real *p_d, const pcc_real *R_d, pcc_real *u_out, pcc_info *info) {
     int k, worst = PCC_OK;
     if (count < 0 || !p_d || !u_out || !info) return PCC_ERR_ARGUMENT;
-    for (k = 0; k < count; ++k) {
-        int st = pcc_ik_solve(m, s, w, p_d + 3 * k, R_d ? R_d + 9 * k : NULL, NULL, u_out + NU * k, info + k);
-        if (st < 0 && (worst >= 0 || st < worst)) worst = st;
-        if (st > 0 && worst == PCC_OK) worst = st;
-    }
+#if PCC_WITH_LANES
+    if (m && s && w && R_d && s->algorithm != PCC_ALG_PAPER) return ik_batch_lanes(m, s, w, count, p_d, R_d, u_out, info);
+#endif
+    for (k = 0; k < count; ++k)
+        worst = worse(worst, pcc_ik_solve(m, s, w, p_d + 3 * k, R_d ? R_d + 9 * k : NULL, NULL, u_out + NU * k, info + k));
     return worst;
 }
 
