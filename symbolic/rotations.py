@@ -14,15 +14,22 @@ def quaternion_to_rotation(q) -> np.ndarray:
     return quaternions_to_rotations(q)[0]
 
 
-def quaternions_to_rotations(q: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotation matrices of (N, 4) quaternions (w, x, y, z), normalised."""
+def quaternions_to_rotations(q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """(N, 3, 3) rotation matrices of (N, 4) quaternions (w, x, y, z), normalised; written into
+    ``out`` when given (any (N, 3, 3) view, e.g. the transpose of a column-major buffer)."""
     n = np.sqrt(np.sum(q * q, axis=1))
     w, x, y, z = (q / n[:, None]).T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1),
-    ], axis=1)
+    R = np.empty((len(q), 3, 3)) if out is None else out
+    R[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    R[:, 0, 1] = 2 * (x * y - w * z)
+    R[:, 0, 2] = 2 * (x * z + w * y)
+    R[:, 1, 0] = 2 * (x * y + w * z)
+    R[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    R[:, 1, 2] = 2 * (y * z - w * x)
+    R[:, 2, 0] = 2 * (x * z - w * y)
+    R[:, 2, 1] = 2 * (y * z + w * x)
+    R[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
 
 
 def rotation_to_quaternion(R) -> np.ndarray:

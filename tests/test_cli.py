@@ -212,6 +212,38 @@ def test_batch_chunks_at_once_equal_line_by_line(capsys, tmp_path, fns, monkeypa
     from pcckit.runtime import cli
 
     monkeypatch.setattr(cli, "CHUNK", 7)
+    monkeypatch.setenv("PCCKIT_BATCH_WORKERS", "0")  # in this process: the parse calls are counted here
+    f = _mixed_batch(tmp_path, fns, kind)
+    fast = run(capsys, kind, "--batch", str(f), "--json", "--backend", "c")
+    calls = []
+    original = cli._fast_parse
+    monkeypatch.setattr(cli, "_fast_parse", lambda *a: calls.append(original(*a) is not None))
+    slow = run(capsys, kind, "--batch", str(f), "--json", "--backend", "c")
+    assert calls.count(True) >= 2 and calls.count(False) >= 2  # both paths taken
+    assert fast == slow and fast[0] == 2
+    assert [json.loads(x)["line"] for x in fast[1].splitlines()] == list(range(1, 31))
+
+
+@pytest.mark.parametrize("kind", ["ik", "fk"])
+def test_batch_worker_processes_answer_as_this_process(capsys, tmp_path, fns, monkeypatch, kind):
+    """Chunks answered by forked worker processes: stdout, stderr and exit status byte for byte
+    those of the in-process pipeline, with chunks of both paths, in order."""
+    from pcckit.runtime import cli
+
+    monkeypatch.setattr(cli, "CHUNK", 5)
+    f = _mixed_batch(tmp_path, fns, kind)
+    out = {}
+    for workers in ("0", "3"):
+        monkeypatch.setenv("PCCKIT_BATCH_WORKERS", workers)
+        out[workers] = run(capsys, kind, "--batch", str(f), "--json", "--backend", "c")
+    assert out["3"] == out["0"] and out["0"][0] == 2 and out["0"][2].count("pcckit: error:") == 1
+    monkeypatch.setenv("PCCKIT_BATCH_WORKERS", "many")
+    code, _, err = run(capsys, kind, "--batch", str(f), "--json", "--backend", "c")
+    assert code == 2 and "PCCKIT_BATCH_WORKERS" in err and "Traceback" not in err
+
+
+def _mixed_batch(tmp_path, fns, kind):
+    """30 lines: valid ones, a blank, an integer-valued and a bad one, in different chunks."""
     rng = np.random.default_rng(4)
     lines = []
     for k in range(30):
@@ -227,11 +259,4 @@ def test_batch_chunks_at_once_equal_line_by_line(capsys, tmp_path, fns, monkeypa
     lines[24] = '{"position": [true, 0, 0.3]}' if kind == "ik" else '{"imu": [[0, 0], [0, 0]]}'  # chunk 4: bad
     f = tmp_path / "batch.jsonl"
     f.write_text("\n".join(lines) + "\n")
-    fast = run(capsys, kind, "--batch", str(f), "--json", "--backend", "c")
-    calls = []
-    original = cli._fast_parse
-    monkeypatch.setattr(cli, "_fast_parse", lambda *a: calls.append(original(*a) is not None))
-    slow = run(capsys, kind, "--batch", str(f), "--json", "--backend", "c")
-    assert calls.count(True) >= 2 and calls.count(False) >= 2  # both paths taken
-    assert fast == slow and fast[0] == 2
-    assert [json.loads(x)["line"] for x in fast[1].splitlines()] == list(range(1, 31))
+    return f

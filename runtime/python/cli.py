@@ -269,7 +269,12 @@ def _chunks(iterable, size):
 
 def _c_batch(args, model, kind) -> int:
     """Batch mode on the C backend: lines are validated and solved in chunks (one C call per kind
-    of target in a chunk), and every line answered in order."""
+    of target in a chunk), and every line answered in order.
+
+    On Linux with two or more CPUs the chunks are answered by forked worker processes, each chunk
+    whole (parse, solve, encode), and written in order as they come back: the encoding is Python,
+    so processes, not threads, share it out. Elsewhere a thread solves the next chunk (C, without
+    the GIL) while this one encodes. Either way the output is the same, byte for byte."""
     if kind == "ik" and args.solver == "ipopt":
         raise UsageError("--solver ipopt has no C backend (use lm or paper-gd)")
     lib = _c_library(model)
@@ -277,28 +282,88 @@ def _c_batch(args, model, kind) -> int:
 
     gc.freeze()  # the long-lived objects (CasADi, numpy, the library) leave the collector's scans
     gc.disable()  # and the chunks' records, acyclic and freed by reference counting, never enter them
+    workers = _batch_workers()
+    bad = failed = 0
+
+    def write(answer):
+        nonlocal bad, failed
+        text, errors, b, f = answer
+        for message in errors:
+            print(message, file=sys.stderr)
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        bad, failed = bad + b, failed + f
+
+    chunks = _chunks(_raw_batch_lines(args.batch), CHUNK)
+    if workers > 1:
+        import multiprocessing
+        from collections import deque
+        from concurrent.futures import ProcessPoolExecutor
+
+        global _WORKER
+        _WORKER = (lib, model, kind, args)  # inherited by the forked workers
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
+            pending = deque()
+            for raw_chunk in chunks:
+                pending.append(pool.submit(_worker_answer, raw_chunk))
+                if len(pending) > 2 * workers:  # a bounded window: memory stays flat
+                    write(pending.popleft().result())
+            while pending:
+                write(pending.popleft().result())
+        return 2 if bad else (1 if failed else 0)
     from concurrent.futures import ThreadPoolExecutor
 
-    bad = failed = 0
     # a pipeline: while one chunk's answers are encoded (Python), the next chunk is solved (C,
     # without the GIL); the chunks are answered in order
     with ThreadPoolExecutor(1) as solver:
         pending = None
-        for raw_chunk in _chunks(_raw_batch_lines(args.batch), CHUNK):
-            job = _start_chunk(solver, lib, model, kind, args, raw_chunk)
+        for raw_chunk in chunks:
+            job = _start_chunk(solver, lib, model, kind, args, raw_chunk, None)
             if pending is not None:
-                b, f = _finish_chunk(lib, model, kind, args, *pending)
-                bad, failed = bad + b, failed + f
+                write(_answer_chunk(lib, model, kind, args, *pending))
             pending = (raw_chunk, job)
         if pending is not None:
-            b, f = _finish_chunk(lib, model, kind, args, *pending)
-            bad, failed = bad + b, failed + f
+            write(_answer_chunk(lib, model, kind, args, *pending))
     return 2 if bad else (1 if failed else 0)
 
 
-def _start_chunk(solver, lib, model, kind, args, raw_chunk):
-    """The C solve of a chunk whose lines are all of the common form, started (a Future of
-    (line numbers, BatchResult)); None when any line is not: the chunk then goes line by line."""
+_WORKER = None  # (library, model, kind, args) of the batch the forked workers answer
+
+
+def _batch_workers() -> int:
+    """Worker processes for a C batch: one per CPU (at most 4) on Linux, where fork is safe here;
+    0 elsewhere (PCCKIT_BATCH_WORKERS overrides, 0 or 1 = in-process)."""
+    env = os.environ.get("PCCKIT_BATCH_WORKERS")
+    if env is not None:
+        try:
+            return max(0, int(env))
+        except ValueError:
+            raise UsageError(f"PCCKIT_BATCH_WORKERS={env!r}: expected a whole number") from None
+    if not sys.platform.startswith("linux"):
+        return 0
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return min(n, 4) if n > 1 else 0
+
+
+def _worker_answer(raw_chunk):
+    lib, model, kind, args = _WORKER
+    return _answer_chunk(lib, model, kind, args, raw_chunk, _start_chunk(None, lib, model, kind, args, raw_chunk, 1))
+
+
+class _Done:
+    """A finished job, for code that expects a Future."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def result(self):
+        return self.value
+
+
+def _start_chunk(solver, lib, model, kind, args, raw_chunk, threads):
+    """The C solve of a chunk whose lines are all of the common form, started on ``solver`` (a
+    Future of (line numbers, BatchResult)), or run here when ``solver`` is None; None when any line
+    is not: the chunk then goes line by line."""
     from .batch import _split
 
     if not args.json:
@@ -308,13 +373,16 @@ def _start_chunk(solver, lib, model, kind, args, raw_chunk):
         return None
     lines, X, Q = parsed
     if kind == "ik":
-        return solver.submit(lambda: (lines, lib.solve_ik_arrays(X, None, None, args.solver, parts=_split(len(X), None),
-                                                                 quaternions=Q)))
-    return solver.submit(lambda: (lines, lib.solve_fk_arrays(X, args.solver, parts=_split(len(X), None))))
+        run = lambda: (lines, lib.solve_ik_arrays(X, None, None, args.solver, parts=_split(len(X), threads),  # noqa: E731
+                                                  quaternions=Q))
+    else:
+        run = lambda: (lines, lib.solve_fk_arrays(X, args.solver, parts=_split(len(X), threads)))  # noqa: E731
+    return _Done(run()) if solver is None else solver.submit(run)
 
 
-def _finish_chunk(lib, model, kind, args, raw_chunk, job) -> tuple[int, int]:
-    """Write a chunk's answers in order; returns (bad lines, lines that did not converge)."""
+def _answer_chunk(lib, model, kind, args, raw_chunk, job):
+    """A chunk's answers: (output text, error messages for stderr, bad lines, lines that did not
+    converge)."""
     if job is not None:
         lines, res = job.result()
         if np.all(res.status >= 0):
@@ -324,10 +392,9 @@ def _finish_chunk(lib, model, kind, args, raw_chunk, job) -> tuple[int, int]:
             text = orjson.dumps(records, option=orjson.OPT_SERIALIZE_NUMPY).decode()[1:-1]
             out = text.replace(',{"kind":', '\n{"kind":')
             if out.count("\n") == len(records) - 1:
-                sys.stdout.write(out + "\n")
-                sys.stdout.flush()
-                return 0, int(np.count_nonzero(~res.converged))
+                return out + "\n", [], 0, int(np.count_nonzero(~res.converged))
     bad = failed = 0
+    errors = []
     chunk = [(no, _decode_line(raw)) for no, raw in raw_chunk]
     items = []
     for no, obj in chunk:
@@ -347,14 +414,12 @@ def _finish_chunk(lib, model, kind, args, raw_chunk, job) -> tuple[int, int]:
         elif isinstance(x, str) or isinstance(answer, str):
             bad += 1
             message = x if isinstance(x, str) else answer
-            print(f"pcckit: error: {args.batch}:{no}: {message}", file=sys.stderr)
+            errors.append(f"pcckit: error: {args.batch}:{no}: {message}")
             lines_out.append(_dumps({"line": no, "error": message}))
         else:
             failed += not answer["converged"]
             lines_out.append(_dumps(answer) if args.json else _text_of_record(answer))
-    sys.stdout.write("\n".join(lines_out) + ("\n" if lines_out else ""))
-    sys.stdout.flush()
-    return bad, failed
+    return "\n".join(lines_out) + ("\n" if lines_out else ""), errors, bad, failed
 
 
 _IK_KEYS = (frozenset(("position",)), frozenset(("position", "quaternion")))

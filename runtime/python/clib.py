@@ -266,7 +266,8 @@ class CLibrary:
         p = self._arr(P)
         Q = None if quaternions is None else np.asarray(quaternions, float)
         if Q is not None:
-            R, Rd_f = np.empty(9 * n, self.dtype), np.empty((n, 3, 3))
+            R = np.empty(9 * n, self.dtype)
+            Rd_f = R.reshape(n, 3, 3).transpose(0, 2, 1) if self.dtype == np.float64 else np.empty((n, 3, 3))
         else:
             R = None if Rd is None else self._arr(np.asarray(Rd).transpose(0, 2, 1))  # column-major per matrix
             Rd_f = None if Rd is None else np.asarray(Rd, float)
@@ -276,8 +277,11 @@ class CLibrary:
 
         def body(work, a, k):
             if Q is not None:
-                Rd_f[a:a + k] = quaternions_to_rotations(Q[a:a + k])
-                R[9 * a:9 * (a + k)] = Rd_f[a:a + k].transpose(0, 2, 1).ravel()
+                if self.dtype == np.float64:  # straight into the C buffer, column-major; Rd_f views it
+                    quaternions_to_rotations(Q[a:a + k], out=R[9 * a:9 * (a + k)].reshape(k, 3, 3).transpose(0, 2, 1))
+                else:
+                    Rd_f[a:a + k] = quaternions_to_rotations(Q[a:a + k])
+                    R[9 * a:9 * (a + k)] = Rd_f[a:a + k].transpose(0, 2, 1).ravel()
             if start is None:
                 self.lib.pcc_ik_solve_batch(self._model_ptr, ctypes.byref(s), work, k, self._ptr_at(p, 3 * a),
                                             None if R is None else self._ptr_at(R, 9 * a), self._ptr_at(u, nu * a),

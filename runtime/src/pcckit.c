@@ -532,66 +532,184 @@ static void ik_problems(const pcc_model *m, const pcc_settings *s, int pos_only,
     reg->abandon = 0;
 }
 
-/* The LM attempts of pcc_ik_solve from the start w->u: the first from it, the restarts from the
- * start table, then a polish of the best. first0, when not NULL, is the first attempt's finished
- * run (6-DOF only; the batch's lanes ran it from w->u): it is taken instead of running it. */
-static int ik_attempts(const pcc_model *m, const pcc_settings *s, pcc_work *w, int pos_only, const lm_run *first0,
-                       pcc_real *u_out, pcc_info *info) {
-    int attempt, attempts, total = 0, st, polished;
-    pcc_real best_cost = PCC_R(-1.0), cost, start0[NU];
+/* ---- the IK as a resumable job ------------------------------------------------------------ */
+
+/* An IK solve's attempts as a job that stops at each evaluation and each damped solve it needs:
+ * the first attempt from the start, restarts from the start table, then a polish of the best.
+ * pcc_ik_solve serves its requests one by one; the batch's lanes serve several jobs' requests at
+ * once. Both step the same job, so both give the same results, bit for bit. */
+enum { REQ_EVAL, REQ_SOLVE, REQ_DONE };
+enum { PH_PROB, PH_REG, PH_POLISH_REG, PH_POLISH };
+
+typedef struct {
+    const pcc_model *m;
+    const pcc_settings *s;
+    pcc_work *w;                /* the job's memory: target, iterates, start-table state */
+    pcc_real *u_out;
+    pcc_info *info;
     lm_problem prob, reg;
-    ik_problems(m, s, pos_only, &prob, &reg);
-    copy(start0, w->u, NU);
-    copy(w->best, w->u, NU);
-    attempts = s->max_restarts < m->n_starts ? s->max_restarts + 1 : m->n_starts + 1;
-    for (attempt = 0; attempt < attempts; ++attempt) {
-        if (attempt == 0 && first0) {
-            copy(w->u, first0->u, NU);
-            copy(w->r, first0->r, n_rows(prob.mode));
-            copy(w->A, first0->A, NU * NU);
-            copy(w->g, first0->g, NU);
-            total = first0->it;
-            st = first0->status;
+    const lm_problem *p;        /* the current run's problem */
+    lm_run run;
+    int pos_only, attempt, attempts, total, phase, polished, first;
+    pcc_real best_cost, start0[NU];
+    int req;                    /* REQ_EVAL: (r, A, g) of mode p->mode at x into run's er, eA, eg;
+                                   REQ_SOLVE: (run.A + lam I) run.du = run.g; REQ_DONE: status */
+    const pcc_real *x;
+    pcc_real *er, *eA, *eg, lam;
+    int status;
+} ik_job;
+
+static void job_done(ik_job *j, int status) {
+    j->req = REQ_DONE;
+    j->status = status;
+}
+
+/* Begin an LM run of p from w->u: request its first evaluation. */
+static void job_run(ik_job *j, const lm_problem *p, int phase, int max_iter) {
+    pcc_work *w = j->w;
+    j->p = p;
+    j->phase = phase;
+    j->run.u = w->u; j->run.u_trial = w->u_trial; j->run.du = w->du;
+    j->run.r = w->r; j->run.A = w->A; j->run.g = w->g; j->run.rt = w->r_trial; j->run.At = w->A_trial; j->run.gt = w->g_trial;
+    lm_start(&j->run, p, max_iter);
+    if (p->bounded) project(j->m, w->u);
+    j->first = 1;
+    j->req = REQ_EVAL;
+    j->x = w->u;
+    j->er = j->run.r; j->eA = j->run.A; j->eg = j->run.g;
+}
+
+/* The top of the attempt loop: the next attempt's first run, or after the last the polish. */
+static void job_attempt(ik_job *j) {
+    const pcc_model *m = j->m;
+    const pcc_settings *s = j->s;
+    pcc_work *w = j->w;
+    if (j->attempt < j->attempts && budget(s, j->total, 1) >= 1) { /* the per-solve cap: else the best so far */
+        if (j->attempt == 1) start_costs(m, w, j->pos_only);
+        copy(w->u, j->attempt == 0 ? j->start0 : m->starts[next_start(m, w, j->attempt)], NU);
+        if (j->pos_only) { /* first towards this attempt's start, then the position alone */
+            copy(w->anchor, w->u, NU);
+            job_run(j, &j->reg, PH_REG, budget(s, j->total, s->max_iter / 2));
         } else {
-            if (budget(s, total, 1) < 1) break; /* the per-solve cap: return the best so far */
-            if (attempt == 1) start_costs(m, w, pos_only);
-            copy(w->u, attempt == 0 ? start0 : m->starts[next_start(m, w, attempt)], NU);
-            if (pos_only) { /* first towards this attempt's start, then the position alone */
-                copy(w->anchor, w->u, NU);
-                st = lm(m, w, &reg, budget(s, total, s->max_iter / 2), &total);
-                if (st == LM_ERROR) return PCC_ERR_EVAL;
-                if (st == LM_DONE) { /* the position reached: w->r starts with its residual */
-                    info->iterations = total;
-                    info->restarts = attempt;
-                    return finish_ik(m, s, w, pos_only, w->u, 1, u_out, info);
-                }
-            }
-            st = lm(m, w, &prob, budget(s, total, s->max_iter), &total);
-            if (st == LM_ERROR) return PCC_ERR_EVAL;
+            job_run(j, &j->prob, PH_PROB, budget(s, j->total, s->max_iter));
         }
-        cost = dot(w->r, w->r, n_rows(prob.mode));
-        if (best_cost < PCC_R(0.0) || cost < best_cost) { best_cost = cost; copy(w->best, w->u, NU); }
-        if (st == LM_DONE) {
-            info->iterations = total;
-            info->restarts = attempt;
-            return finish_ik(m, s, w, pos_only, w->u, 1, u_out, info);
-        }
+        return;
     }
-    info->restarts = attempt > 0 ? attempt - 1 : 0;
-    polished = 0;
-    if (budget(s, total, 1) >= 1) { /* polish the best attempt with a larger budget */
+    j->info->restarts = j->attempt > 0 ? j->attempt - 1 : 0;
+    j->polished = 0;
+    if (budget(s, j->total, 1) >= 1) { /* polish the best attempt with a larger budget */
         copy(w->u, w->best, NU);
-        copy(w->anchor, start0, NU);
-        if (pos_only && lm(m, w, &reg, budget(s, total, s->max_iter), &total) == LM_ERROR) return PCC_ERR_EVAL;
-        prob.abandon = 0;
-        st = lm(m, w, &prob, budget(s, total, 4 * s->max_iter), &total);
-        if (st == LM_ERROR) return PCC_ERR_EVAL;
-        cost = dot(w->r, w->r, n_rows(prob.mode));
-        polished = st == LM_DONE || cost < best_cost;
-        if (polished) copy(w->best, w->u, NU);
+        copy(w->anchor, j->start0, NU);
+        j->prob.abandon = 0;
+        if (j->pos_only) job_run(j, &j->reg, PH_POLISH_REG, budget(s, j->total, s->max_iter));
+        else job_run(j, &j->prob, PH_POLISH, budget(s, j->total, 4 * s->max_iter));
+        return;
     }
-    info->iterations = total;
-    return finish_ik(m, s, w, pos_only, w->best, polished, u_out, info);
+    j->info->iterations = j->total;
+    job_done(j, finish_ik(m, s, w, j->pos_only, w->best, 0, j->u_out, j->info));
+}
+
+/* The current run has ended (j->run.status): on to what follows it. */
+static void job_run_ended(ik_job *j) {
+    const pcc_settings *s = j->s;
+    pcc_work *w = j->w;
+    int nr = n_rows(j->p->mode), st = j->run.status;
+    pcc_real cost;
+    if (j->run.r != w->r) {
+        copy(w->r, j->run.r, nr);
+        copy(w->A, j->run.A, NU * NU);
+        copy(w->g, j->run.g, NU);
+    }
+    j->total += j->run.it;
+    switch (j->phase) {
+    case PH_REG:
+        if (st == LM_DONE) { /* the position reached: w->r starts with its residual */
+            j->info->iterations = j->total;
+            j->info->restarts = j->attempt;
+            job_done(j, finish_ik(j->m, s, w, j->pos_only, w->u, 1, j->u_out, j->info));
+        } else {
+            job_run(j, &j->prob, PH_PROB, budget(s, j->total, s->max_iter));
+        }
+        return;
+    case PH_PROB:
+        cost = dot(w->r, w->r, nr);
+        if (j->best_cost < PCC_R(0.0) || cost < j->best_cost) { j->best_cost = cost; copy(w->best, w->u, NU); }
+        if (st == LM_DONE) {
+            j->info->iterations = j->total;
+            j->info->restarts = j->attempt;
+            job_done(j, finish_ik(j->m, s, w, j->pos_only, w->u, 1, j->u_out, j->info));
+        } else {
+            ++j->attempt;
+            job_attempt(j);
+        }
+        return;
+    case PH_POLISH_REG:
+        job_run(j, &j->prob, PH_POLISH, budget(s, j->total, 4 * s->max_iter));
+        return;
+    default: /* PH_POLISH */
+        cost = dot(w->r, w->r, nr);
+        j->polished = st == LM_DONE || cost < j->best_cost;
+        if (j->polished) copy(w->best, w->u, NU);
+        j->info->iterations = j->total;
+        job_done(j, finish_ik(j->m, s, w, j->pos_only, w->best, j->polished, j->u_out, j->info));
+    }
+}
+
+/* From the current run's iterate on: its damped system to solve, or the run's end. */
+static void job_step_from_iterate(ik_job *j) {
+    if (!lm_goes_on(j->p, &j->run)) {
+        job_run_ended(j);
+        return;
+    }
+    j->req = REQ_SOLVE;
+    j->lam = lm_lambda(j->p, &j->run);
+}
+
+/* The requested evaluation is in (er, eA, eg); ok = 0 when it failed. */
+static void job_evaluated(ik_job *j, int ok) {
+    if (!ok) { job_done(j, PCC_ERR_EVAL); return; }
+    if (j->first) {
+        j->first = 0;
+        j->run.cost = PCC_R(0.5) * dot(j->run.r, j->run.r, n_rows(j->p->mode));
+    } else if (!lm_take(j->p, &j->run)) {
+        job_run_ended(j);
+        return;
+    }
+    job_step_from_iterate(j);
+}
+
+/* The requested system is solved into run.du; definite = 0 when it was not positive definite. */
+static void job_solved(ik_job *j, int definite) {
+    if (!definite) {
+        if (lm_singular(&j->run)) job_step_from_iterate(j);
+        else job_run_ended(j);
+        return;
+    }
+    lm_trial(j->m, j->p, &j->run);
+    j->req = REQ_EVAL;
+    j->x = j->run.u_trial;
+    j->er = j->run.rt; j->eA = j->run.At; j->eg = j->run.gt;
+}
+
+/* A job for the target and start ik_prepare put into w: its first request. */
+static void job_start(ik_job *j, const pcc_model *m, const pcc_settings *s, pcc_work *w, int pos_only,
+                      pcc_real *u_out, pcc_info *info) {
+    j->m = m; j->s = s; j->w = w; j->u_out = u_out; j->info = info;
+    j->pos_only = pos_only;
+    ik_problems(m, s, pos_only, &j->prob, &j->reg);
+    copy(j->start0, w->u, NU);
+    copy(w->best, w->u, NU);
+    j->best_cost = PCC_R(-1.0);
+    j->total = 0;
+    j->attempt = 0;
+    j->attempts = s->max_restarts < m->n_starts ? s->max_restarts + 1 : m->n_starts + 1;
+    job_attempt(j);
+}
+
+/* Serve one request of j alone. */
+static void job_serve(ik_job *j) {
+    if (j->req == REQ_EVAL) job_evaluated(j, evaluate(j->w, j->p->mode, j->x, j->er, j->eA, j->eg) == PCC_OK);
+    else if (j->req == REQ_SOLVE) job_solved(j, !ldl_solve(j->run.A, j->lam, j->run.g, j->run.du));
 }
 
 int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const pcc_real *p_d,
@@ -600,7 +718,12 @@ int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
     if (st != PCC_OK) return st;
     if (s->algorithm == PCC_ALG_PAPER)
         return PCC_WITH_PAPER ? ik_paper(m, s, w, R_d == NULL, u_out, info) : PCC_ERR_ARGUMENT;
-    return ik_attempts(m, s, w, R_d == NULL, NULL, u_out, info);
+    {
+        ik_job j;
+        job_start(&j, m, s, w, R_d == NULL, u_out, info);
+        while (j.req != REQ_DONE) job_serve(&j);
+        return j.status;
+    }
 }
 
 /* the batch's status: PCC_OK when every row converged, else the worst (errors before PCC_NOT_CONVERGED) */
@@ -633,98 +756,82 @@ static void ldl_lanes(const pcc_real *A, const pcc_real *lam, const pcc_real *b,
     pccgen_ldl_solve_lanes(A, lam, b, x, D);
 }
 
-/* One lane of ik_batch_lanes: the first LM attempt of one batch row. */
-typedef struct {
-    pcc_real u[NU], u_trial[NU], du[NU];
-    pcc_real r[2][12], A[2][NU * NU], g[2][NU];
-    lm_run run;
-    int row;   /* batch row, -1 when idle */
-    int fresh; /* (r, A, g) at the start u still to evaluate */
-    int going; /* the run takes another step: its system is in this round's ldl_lanes */
-} ik_lane;
-
-/* pcc_ik_solve_batch for 6-DOF targets: the first attempt of PCC_LANES rows at a time, each lane's
- * LM stepped by lm_next/lm_take as the scalar lm(), its evaluations made together; a lane whose
- * attempt ends hands its run to ik_attempts (restarts, polish, errors) and takes the next row.
- * Every row's result is that of pcc_ik_solve from the straight start, bit for bit. */
+/* pcc_ik_solve_batch for 6-DOF targets: the jobs of PCC_LANES rows at a time, each in its own
+ * work memory, their evaluations and damped solves served together; a lane whose job is done
+ * takes the next row. Every row's result is pcc_ik_solve's from the straight start, bit for bit.
+ * Stack: PCC_LANES pcc_work and the lane buffers. */
 static int ik_batch_lanes(const pcc_model *m, const pcc_settings *s, pcc_work *w, int count, const pcc_real *p_d,
                           const pcc_real *R_d, pcc_real *u_out, pcc_info *info) {
     enum { L = PCC_LANES };
-    ik_lane lane[L];
+    pcc_work work[L];
+    ik_job job[L];
+    int row[L];
     pcc_real in_u[NU * L] = {PCC_R(0.0)}, in_p[3 * L] = {PCC_R(0.0)}, in_R[9 * L] = {PCC_R(0.0)};
     pcc_real out_r[12 * L], out_A[NU * NU * L], out_g[NU * L];
-    pcc_real sys_A[NU * NU * L] = {PCC_R(0.0)}, sys_lam[L] = {PCC_R(0.0)}, sys_g[NU * L] = {PCC_R(0.0)}, du[NU * L], D[NU * L];
-    lm_problem prob, reg;
+    pcc_real sys_lam[L] = {PCC_R(0.0)}, sys_g[NU * L] = {PCC_R(0.0)}, du[NU * L], D[NU * L];
     int next = 0, worst = PCC_OK, l, i;
-    ik_problems(m, s, 0, &prob, &reg);
-    for (l = 0; l < L; ++l) lane[l].row = -1;
+    (void)w;
+    for (l = 0; l < L; ++l) row[l] = -1;
     for (;;) {
         int busy = 0;
-        for (l = 0; l < L; ++l) {
-            ik_lane *a = &lane[l];
-            while (a->row < 0 && next < count) {
-                int k = next++, st = ik_prepare(m, s, w, p_d + 3 * k, R_d + 9 * k, NULL, u_out + NU * k, info + k);
+        for (l = 0; l < L; ++l) { /* idle lanes take rows; every busy lane's evaluation point */
+            ik_job *j = &job[l];
+            while (row[l] < 0 && next < count) {
+                int k = next++, st = ik_prepare(m, s, &work[l], p_d + 3 * k, R_d + 9 * k, NULL, u_out + NU * k, info + k);
                 if (st != PCC_OK) { worst = worse(worst, st); continue; }
-                a->row = k;
-                a->fresh = 1;
-                zero(a->u, NU);
-                project(m, a->u);
-                a->run.u = a->u; a->run.u_trial = a->u_trial; a->run.du = a->du;
-                a->run.r = a->r[0]; a->run.A = a->A[0]; a->run.g = a->g[0];
-                a->run.rt = a->r[1]; a->run.At = a->A[1]; a->run.gt = a->g[1];
-                lm_start(&a->run, &prob, budget(s, 0, s->max_iter));
+                job_start(j, m, s, &work[l], 0, u_out + NU * k, info + k);
                 for (i = 0; i < 3; ++i) in_p[i * L + l] = p_d[3 * k + i];
                 for (i = 0; i < 9; ++i) in_R[i * L + l] = R_d[9 * k + i];
+                row[l] = k;
             }
-            if (a->row >= 0) {
-                const pcc_real *x = a->fresh ? a->u : a->run.u_trial;
+            if (row[l] < 0) continue;
+            while (j->req == REQ_SOLVE || (j->req == REQ_EVAL && j->p->mode != MODE_POSE)) job_serve(j);
+            if (j->req == REQ_DONE) { /* done without a 6-DOF evaluation left: the lane takes the next row */
+                worst = worse(worst, j->status);
+                row[l] = -1;
+                --l;
+                continue;
+            }
+            {
+                const pcc_real *restrict x = j->x;
                 for (i = 0; i < NU; ++i) in_u[i * L + l] = x[i];
-                ++busy;
             }
+            ++busy;
         }
         if (!busy) break;
         normal_lanes(in_u, in_p, in_R, out_r, out_A, out_g); /* idle lanes evaluate stale, finite input */
-        for (l = 0; l < L; ++l) { /* each lane's evaluation; its system (A + lambda I) du = g when it goes on */
-            ik_lane *a = &lane[l];
-            pcc_real *r, *A, *g;
-            if (a->row < 0) continue;
-            r = a->fresh ? a->run.r : a->run.rt;
-            A = a->fresh ? a->run.A : a->run.At;
-            g = a->fresh ? a->run.g : a->run.gt;
-            for (i = 0; i < 12; ++i) r[i] = out_r[i * L + l];
-            for (i = 0; i < NU * NU; ++i) A[i] = out_A[i * L + l];
-            for (i = 0; i < NU; ++i) g[i] = out_g[i * L + l];
-            if (a->fresh) {
-                a->fresh = 0;
-                a->run.cost = PCC_R(0.5) * dot(a->run.r, a->run.r, 12);
-                a->going = lm_goes_on(&prob, &a->run);
-            } else {
-                a->going = lm_take(&prob, &a->run) && lm_goes_on(&prob, &a->run);
-            }
-            if (a->going) {
-                for (i = 0; i < NU * NU; ++i) sys_A[i * L + l] = a->run.A[i];
-                for (i = 0; i < NU; ++i) sys_g[i * L + l] = a->run.g[i];
-                sys_lam[l] = lm_lambda(&prob, &a->run);
+        for (l = 0; l < L; ++l) { /* each lane's evaluation; its damped system when it asks for one */
+            ik_job *j = &job[l];
+            pcc_real *restrict er = j->er, *restrict eA = j->eA, *restrict eg = j->eg;
+            if (row[l] < 0) continue;
+            for (i = 0; i < 12; ++i) er[i] = out_r[i * L + l];
+            for (i = 0; i < NU * NU; ++i) eA[i] = out_A[i * L + l];
+            for (i = 0; i < NU; ++i) eg[i] = out_g[i * L + l];
+            job_evaluated(j, 1);
+            if (j->req == REQ_SOLVE) { /* the system's matrix is out_A's column unless the trial was rejected */
+                const pcc_real *restrict A = j->run.A, *restrict g = j->run.g;
+                if (A != eA)
+                    for (i = 0; i < NU * NU; ++i) out_A[i * L + l] = A[i];
+                for (i = 0; i < NU; ++i) sys_g[i * L + l] = g[i];
+                sys_lam[l] = j->lam;
             }
         }
-        ldl_lanes(sys_A, sys_lam, sys_g, du, D);
-        for (l = 0; l < L; ++l) { /* each lane's trial point, or the end of its first attempt */
-            ik_lane *a = &lane[l];
-            int going = a->going, definite = 1;
-            if (a->row < 0) continue;
-            if (going) {
+        ldl_lanes(out_A, sys_lam, sys_g, du, D);
+        for (l = 0; l < L; ++l) { /* each lane's solve; lanes whose job is done become idle */
+            ik_job *j = &job[l];
+            if (row[l] < 0) continue;
+            if (j->req == REQ_SOLVE) {
+                pcc_real *restrict x = j->run.du;
+                int definite = 1;
                 for (i = 0; i < NU; ++i) {
                     if (!(D[i * L + l] > PCC_R(0.0))) definite = 0;
-                    a->du[i] = du[i * L + l];
+                    x[i] = du[i * L + l];
                 }
-                if (definite) lm_trial(m, &prob, &a->run);
-                else going = lm_singular(&a->run) && lm_next(m, &prob, &a->run); /* as lm_next goes on */
+                job_solved(j, definite);
             }
-            if (!going) { /* the first attempt is over: the rest as pcc_ik_solve */
-                int k = a->row, st = ik_prepare(m, s, w, p_d + 3 * k, R_d + 9 * k, NULL, u_out + NU * k, info + k);
-                if (st == PCC_OK) st = ik_attempts(m, s, w, 0, &a->run, u_out + NU * k, info + k);
-                worst = worse(worst, st);
-                a->row = -1;
+            if (j->req == REQ_DONE) {
+                worst = worse(worst, j->status);
+                row[l] = -1;
             }
         }
     }
