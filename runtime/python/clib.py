@@ -294,8 +294,8 @@ class CLibrary:
             self._maps_at(work, a, k, u, tp, tR, lengths)
             # the errors recomputed from the C maps, per part (numpy releases the GIL on them)
             rows = slice(a, a + k)
-            tip_p[rows] = tp[3 * a:3 * (a + k)].astype(float).reshape(k, 3)
-            tip_R[rows] = tR[9 * a:9 * (a + k)].astype(float).reshape(k, 3, 3).transpose(0, 2, 1)
+            tip_p[rows] = tp[3 * a:3 * (a + k)].reshape(k, 3)
+            tip_R[rows] = tR[9 * a:9 * (a + k)].reshape(k, 3, 3).transpose(0, 2, 1)
             perr[rows] = np.sqrt(np.sum((tip_p[rows] - P_f[rows]) ** 2, axis=1))
             if pose:
                 oerr[rows] = rotation_angles(tip_R[rows], Rd_f[rows])
@@ -319,8 +319,9 @@ class CLibrary:
             messages[i] = f"C status: {STATUS.get(st, st)}" if st else "the C solver's result failed the recomputed tolerance check"
         return BatchResult(kind="ik", solver=f"{solver} (C {self.precision})", converged=converged, status=status,
                            iterations=info["iterations"].astype(int), restarts=info["restarts"].astype(int),
-                           u=u.astype(float).reshape(n, nu), position_error=perr, orientation_error=oerr,
-                           residual=info["residual"].astype(float), tendon_lengths=lengths.astype(float).reshape(n, M),
+                           u=u.astype(float, copy=False).reshape(n, nu), position_error=perr, orientation_error=oerr,
+                           residual=info["residual"].astype(float),
+                           tendon_lengths=lengths.astype(float, copy=False).reshape(n, M),
                            tip_position=tip_p, tip_rotation=tip_R, messages=messages)
 
     def solve_fk_arrays(self, A, solver="exact", tol=None, parts=None, settings=None):

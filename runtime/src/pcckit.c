@@ -3,6 +3,7 @@
 #include "pcckit.h"
 
 #include <stddef.h>
+#include <string.h>
 
 #include "pcc_control.h"
 
@@ -769,8 +770,9 @@ static int ik_batch_lanes(const pcc_model *m, const pcc_settings *s, pcc_work *w
     pcc_real in_u[NU * L] = {PCC_R(0.0)}, in_p[3 * L] = {PCC_R(0.0)}, in_R[9 * L] = {PCC_R(0.0)};
     pcc_real out_r[12 * L], out_A[NU * NU * L], out_g[NU * L];
     pcc_real sys_lam[L] = {PCC_R(0.0)}, sys_g[NU * L] = {PCC_R(0.0)}, du[NU * L], D[NU * L];
-    int next = 0, worst = PCC_OK, l, i;
+    int next = 0, worst = PCC_OK, l, i, c;
     (void)w;
+    memset(work, 0, sizeof work); /* the lanes copy only the lower triangles of A: the rest stays zero */
     for (l = 0; l < L; ++l) row[l] = -1;
     for (;;) {
         int busy = 0;
@@ -805,13 +807,15 @@ static int ik_batch_lanes(const pcc_model *m, const pcc_settings *s, pcc_work *w
             pcc_real *restrict er = j->er, *restrict eA = j->eA, *restrict eg = j->eg;
             if (row[l] < 0) continue;
             for (i = 0; i < 12; ++i) er[i] = out_r[i * L + l];
-            for (i = 0; i < NU * NU; ++i) eA[i] = out_A[i * L + l];
+            for (c = 0; c < NU; ++c) /* the lower triangle: all that ldl_solve reads */
+                for (i = c; i < NU; ++i) eA[i + c * NU] = out_A[(i + c * NU) * L + l];
             for (i = 0; i < NU; ++i) eg[i] = out_g[i * L + l];
             job_evaluated(j, 1);
             if (j->req == REQ_SOLVE) { /* the system's matrix is out_A's column unless the trial was rejected */
                 const pcc_real *restrict A = j->run.A, *restrict g = j->run.g;
                 if (A != eA)
-                    for (i = 0; i < NU * NU; ++i) out_A[i * L + l] = A[i];
+                    for (c = 0; c < NU; ++c)
+                        for (i = c; i < NU; ++i) out_A[(i + c * NU) * L + l] = A[i + c * NU];
                 for (i = 0; i < NU; ++i) sys_g[i * L + l] = g[i];
                 sys_lam[l] = j->lam;
             }
