@@ -127,11 +127,11 @@ def _rows(a, width: int, what: str) -> np.ndarray:
     arr = arr.reshape(len(arr), -1) if arr.ndim > 2 else arr
     if arr.ndim != 2 or arr.shape[1] != width:
         raise InputError(f"{what} must have shape (N, {width}), got {np.shape(a)}")
-    bad = ~np.all(np.isfinite(arr), axis=1)
-    if bad.any():
+    if not np.isfinite(arr).all():  # whole-array checks first; the row is found only for the message
+        bad = ~np.all(np.isfinite(arr), axis=1)
         raise InputError(f"{what} row {int(np.argmax(bad))}: NaN or infinity")
-    big = np.any(np.abs(arr) > INPUT_LIMIT, axis=1)
-    if big.any():
+    if arr.size and np.max(np.abs(arr)) > INPUT_LIMIT:
+        big = np.any(np.abs(arr) > INPUT_LIMIT, axis=1)
         raise InputError(f"{what} row {int(np.argmax(big))}: values must be at most {INPUT_LIMIT:g} in magnitude")
     return np.ascontiguousarray(arr)
 
@@ -178,7 +178,7 @@ def solve_ik_batch(model: RobotModel, positions, quaternions=None, backend: str 
         Q = _rows(quaternions, 4, "quaternions")
         if len(Q) != len(P):
             raise InputError(f"{len(P)} positions but {len(Q)} quaternions")
-        zero = np.linalg.norm(Q, axis=1) < 1e-12
+        zero = np.sqrt(np.einsum("ij,ij->i", Q, Q)) < 1e-12
         if zero.any():
             raise InputError(f"quaternions row {int(np.argmax(zero))}: quaternion has zero length")
     u0 = None
