@@ -45,7 +45,7 @@ def test_ik_batch_equals_one_by_one_on_any_thread_count(model, fns):
         np.testing.assert_allclose(res.tip_position[i], arr(p).ravel(), atol=1e-14)
         np.testing.assert_allclose(res.tip_rotation[i], arr(R), atol=1e-14)
         np.testing.assert_allclose(res.tendon_lengths[i], arr(fns.tendon_lengths(res.u[i])[0]).ravel(), atol=1e-14)
-    np.testing.assert_allclose(res.position_error, np.linalg.norm(res.tip_position - P, axis=1), rtol=0, atol=0)
+    np.testing.assert_allclose(res.position_error, np.linalg.norm(res.tip_position - P, axis=1), rtol=4e-16, atol=0)
 
 
 def test_position_only_batch_and_python_backend(model, fns):

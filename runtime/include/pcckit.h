@@ -150,6 +150,12 @@ int pcc_to_alpha_beta(const pcc_real *u, pcc_real *alpha_beta);
 /* Tip pose and tendon lengths of count configurations u[NU count]: p[3 count], R[9 count]
  * (column-major), lengths[PCC_N_TENDONS count]. Returns the worst status. */
 int pcc_maps_batch(pcc_work *w, int count, const pcc_real *u, pcc_real *p, pcc_real *R, pcc_real *lengths);
+/* Errors of count tip poses p[3 count], R[9 count] against targets p_d, R_d (both column-major;
+ * R_d NULL: positions only, oerr unused): perr = |p - p_d| and oerr = the angle of R_d^T R,
+ * 2 asin(|R - R_d|_F / (2 sqrt 2)), accurate for small angles. The batch bindings recompute the
+ * reported errors with it from pcc_maps_batch's poses. */
+void pcc_pose_errors_batch(int count, const pcc_real *p, const pcc_real *R, const pcc_real *p_d, const pcc_real *R_d,
+                           pcc_real *perr, pcc_real *oerr);
 
 /* The generated functions (pcckit.codegen.generate.C_FUNCTIONS, in this order). */
 enum pcc_function {

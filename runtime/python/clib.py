@@ -292,15 +292,26 @@ class CLibrary:
                                           None if R is None else self._ptr_at(R, 9 * j), self._ptr(start),
                                           self._ptr_at(u, nu * j), ctypes.byref(infos[j]))
             self._maps_at(work, a, k, u, tp, tR, lengths)
-            # the errors recomputed from the C maps, per part (numpy releases the GIL on them)
+            # the errors recomputed from the C maps' poses, per part: in C for double (without the
+            # GIL), in numpy from the float32 poses for float
             rows = slice(a, a + k)
-            tip_p[rows] = tp[3 * a:3 * (a + k)].reshape(k, 3)
-            tip_R[rows] = tR[9 * a:9 * (a + k)].reshape(k, 3, 3).transpose(0, 2, 1)
+            if double:
+                self.lib.pcc_pose_errors_batch(k, self._ptr_at(tp, 3 * a), self._ptr_at(tR, 9 * a), self._ptr_at(p, 3 * a),
+                                               self._ptr_at(R, 9 * a) if pose else None, self._ptr_at(perr, a),
+                                               self._ptr_at(oerr, a) if pose else None)
+                return
+            tip_p[rows] = tp[3 * a:3 * (a + k)].astype(float).reshape(k, 3)
+            tip_R[rows] = tR[9 * a:9 * (a + k)].astype(float).reshape(k, 3, 3).transpose(0, 2, 1)
             perr[rows] = np.sqrt(np.sum((tip_p[rows] - P_f[rows]) ** 2, axis=1))
             if pose:
                 oerr[rows] = rotation_angles(tip_R[rows], Rd_f[rows])
 
-        tip_p, tip_R, perr, oerr = np.empty((n, 3)), np.empty((n, 3, 3)), np.empty(n), np.full(n, np.nan)
+        double = self.dtype == np.float64
+        perr, oerr = np.empty(n), np.full(n, np.nan)
+        if double:  # views of the C layout (rotations column-major)
+            tip_p, tip_R = tp.reshape(n, 3), tR.reshape(n, 3, 3).transpose(0, 2, 1)
+        else:
+            tip_p, tip_R = np.empty((n, 3)), np.empty((n, 3, 3))
         P_f = np.asarray(P, float)
         self._run_parts(n, parts, body, work)
         info = self._infos(infos)

@@ -1056,6 +1056,27 @@ int pcc_tendon_lengths(pcc_work *w, const pcc_real *u, pcc_real *lengths) {
     return call(w, F_TENDON, u, NULL, NULL, lengths, NULL);
 }
 
+void pcc_pose_errors_batch(int count, const pcc_real *p, const pcc_real *R, const pcc_real *p_d, const pcc_real *R_d,
+                           pcc_real *perr, pcc_real *oerr) {
+    int k, i;
+    if (count < 0 || !p || !p_d || !perr || (R_d && (!R || !oerr))) return;
+    for (k = 0; k < count; ++k) {
+        pcc_real sp = PCC_R(0.0), sr = PCC_R(0.0), d;
+        for (i = 0; i < 3; ++i) {
+            d = p[3 * k + i] - p_d[3 * k + i];
+            sp += d * d;
+        }
+        perr[k] = P_SQRT(sp);
+        if (!R_d) continue;
+        for (i = 0; i < 9; ++i) {
+            d = R[9 * k + i] - R_d[9 * k + i];
+            sr += d * d;
+        }
+        d = P_SQRT(sr) / (PCC_R(2.0) * P_SQRT(PCC_R(2.0)));
+        oerr[k] = PCC_R(2.0) * P_ASIN(d < PCC_R(1.0) ? d : PCC_R(1.0));
+    }
+}
+
 int pcc_maps_batch(pcc_work *w, int count, const pcc_real *u, pcc_real *p, pcc_real *R, pcc_real *lengths) {
     int k, worst = PCC_OK;
     if (!w || count < 0 || !u || !p || !R || !lengths) return PCC_ERR_ARGUMENT;
