@@ -277,10 +277,9 @@ static pcc_real damping(pcc_real mu, pcc_real cost) {
     return lam > LAMBDA_MIN ? lam : LAMBDA_MIN;
 }
 
-/* One LM run, stepped by lm_next and lm_take: the scalar lm() below and the batch's lanes
- * (ik_batch_lanes) drive the same steps, so both give the same iterates bit for bit. u, u_trial
- * and du point at the caller's storage, as do the current and trial (r, A, g), which swap on
- * acceptance. */
+/* One LM run, stepped by the functions below: lm() (the FK's runs) and the IK jobs (ik_job, which
+ * pcc_ik_solve and the batch's lanes serve) drive the same steps. u, u_trial and du point at the
+ * caller's storage, as do the current and trial (r, A, g), which swap on acceptance. */
 typedef struct {
     pcc_real *u, *u_trial, *du;
     pcc_real *r, *A, *g, *rt, *At, *gt;
