@@ -20,6 +20,8 @@ time) or NEON; any other C99 compiler gets the same operations as loops over a s
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 
 from pcckit.symbolic import RobotModel
@@ -40,6 +42,8 @@ class LaneError(ValueError):
 def casadi_constant(v: float) -> str:
     """A constant as CasADi's code generator writes it (CodeGenerator::constant), so that the
     float build rounds the same decimal string as the scalar code does."""
+    if not math.isfinite(v):
+        raise LaneError(f"constant {v!r} has no lane form")
     if float(int(v)) == v:
         return f"{int(v)}."
     return f"{v:.16e}"

@@ -47,6 +47,8 @@ def test_lane_code_refuses_instructions_it_cannot_vectorise():
     x = ca.SX.sym("x")
     with pytest.raises(LaneError, match="OP_SIN"):
         lane_body(ca.Function("f", [x], [ca.sin(x)]), "f_lanes")
+    with pytest.raises(LaneError, match="inf"):
+        lane_body(ca.Function("f", [x], [x * ca.inf]), "f_lanes")
 
 
 PARITY = r"""
