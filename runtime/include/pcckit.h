@@ -124,9 +124,9 @@ int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
 /* IK on count targets: p_d[3 count], R_d[9 count] or NULL, u_out[NU count], info[count]; each
  * from the straight start, with the result pcc_ik_solve gives it, bit for bit. Returns PCC_OK when
  * all converged, else the worst status. Built with PCC_WITH_LANES=1 (CMake and the Python
- * bindings do), 6-DOF targets are solved PCC_LANES at a time: their evaluations and damped solves
- * in the lanes of one vector (pcc_lanes_<precision>.c). That path keeps PCC_LANES pcc_work on the
- * stack (about 35 KB in double) and leaves w unused. */
+ * bindings do), two or more 6-DOF targets are solved PCC_LANES at a time: their evaluations and
+ * damped solves in the lanes of one vector (pcc_lanes_<precision>.c). That path keeps PCC_LANES
+ * pcc_work on the stack (about 35 KB in double) and leaves w unused. */
 int pcc_ik_solve_batch(const pcc_model *m, const pcc_settings *s, pcc_work *w, int count,
                        const pcc_real *p_d, const pcc_real *R_d, pcc_real *u_out, pcc_info *info);
 

@@ -350,16 +350,6 @@ def _worker_answer(raw_chunk):
     return _answer_chunk(lib, model, kind, args, raw_chunk, _start_chunk(None, lib, model, kind, args, raw_chunk, 1))
 
 
-class _Done:
-    """A finished job, for code that expects a Future."""
-
-    def __init__(self, value):
-        self.value = value
-
-    def result(self):
-        return self.value
-
-
 def _start_chunk(solver, lib, model, kind, args, raw_chunk, threads):
     """The C solve of a chunk whose lines are all of the common form, started on ``solver`` (a
     Future of (line numbers, BatchResult)), or run here when ``solver`` is None; None when any line
@@ -377,7 +367,13 @@ def _start_chunk(solver, lib, model, kind, args, raw_chunk, threads):
                                                   quaternions=Q))
     else:
         run = lambda: (lines, lib.solve_fk_arrays(X, args.solver, parts=_split(len(X), threads)))  # noqa: E731
-    return _Done(run()) if solver is None else solver.submit(run)
+    if solver is not None:
+        return solver.submit(run)
+    from concurrent.futures import Future
+
+    done = Future()
+    done.set_result(run())
+    return done
 
 
 def _answer_chunk(lib, model, kind, args, raw_chunk, job):

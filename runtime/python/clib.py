@@ -262,22 +262,26 @@ class CLibrary:
         from .geometry import quaternions_to_rotations, rotation_angles
 
         n, nu, M = len(P), self.nu, self.model.n_tendons
+        double = self.dtype == np.float64
         s = self._c_settings(solver, settings)
         p = self._arr(P)
         Q = None if quaternions is None else np.asarray(quaternions, float)
+        Rd_f = None  # float only: the targets' rotations in double, for the numpy error check
         if Q is not None:
             R = np.empty(9 * n, self.dtype)
-            Rd_f = R.reshape(n, 3, 3).transpose(0, 2, 1) if self.dtype == np.float64 else np.empty((n, 3, 3))
+            if not double:
+                Rd_f = np.empty((n, 3, 3))
         else:
             R = None if Rd is None else self._arr(np.asarray(Rd).transpose(0, 2, 1))  # column-major per matrix
-            Rd_f = None if Rd is None else np.asarray(Rd, float)
+            if Rd is not None and not double:
+                Rd_f = np.asarray(Rd, float)
         pose = R is not None
         start = None if u0 is None else self._arr(u0, nu)
         u, tp, tR, lengths, infos = self._outputs(n)
 
         def body(work, a, k):
             if Q is not None:
-                if self.dtype == np.float64:  # straight into the C buffer, column-major; Rd_f views it
+                if double:  # straight into the C buffer, column-major
                     quaternions_to_rotations(Q[a:a + k], out=R[9 * a:9 * (a + k)].reshape(k, 3, 3).transpose(0, 2, 1))
                 else:
                     Rd_f[a:a + k] = quaternions_to_rotations(Q[a:a + k])
@@ -306,13 +310,11 @@ class CLibrary:
             if pose:
                 oerr[rows] = rotation_angles(tip_R[rows], Rd_f[rows])
 
-        double = self.dtype == np.float64
         perr, oerr = np.empty(n), np.full(n, np.nan)
         if double:  # views of the C layout (rotations column-major)
-            tip_p, tip_R = tp.reshape(n, 3), tR.reshape(n, 3, 3).transpose(0, 2, 1)
+            tip_p, tip_R, P_f = tp.reshape(n, 3), tR.reshape(n, 3, 3).transpose(0, 2, 1), None
         else:
-            tip_p, tip_R = np.empty((n, 3)), np.empty((n, 3, 3))
-        P_f = np.asarray(P, float)
+            tip_p, tip_R, P_f = np.empty((n, 3)), np.empty((n, 3, 3)), np.asarray(P, float)
         self._run_parts(n, parts, body, work)
         info = self._infos(infos)
         status = info["status"].astype(int)

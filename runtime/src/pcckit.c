@@ -278,8 +278,8 @@ static pcc_real damping(pcc_real mu, pcc_real cost) {
 }
 
 /* One LM run, stepped by the functions below: lm() (the FK's runs) and the IK jobs (ik_job, which
- * pcc_ik_solve and the batch's lanes serve) drive the same steps. u, u_trial and du point at the
- * caller's storage, as do the current and trial (r, A, g), which swap on acceptance. */
+ * pcc_ik_solve and the batch's lanes serve) drive the same steps. Its pointers are a pcc_work's
+ * buffers (lm_start); the current and trial (r, A, g) swap on acceptance (lm_settle). */
 typedef struct {
     pcc_real *u, *u_trial, *du;
     pcc_real *r, *A, *g, *rt, *At, *gt;
@@ -287,7 +287,10 @@ typedef struct {
     int it, max_iter, status;
 } lm_run;
 
-static void lm_start(lm_run *s, const lm_problem *p, int max_iter) {
+/* A run on w's buffers: iterate w->u, current (r, A, g) in w->r, w->A, w->g. */
+static void lm_start(lm_run *s, pcc_work *w, const lm_problem *p, int max_iter) {
+    s->u = w->u; s->u_trial = w->u_trial; s->du = w->du;
+    s->r = w->r; s->A = w->A; s->g = w->g; s->rt = w->r_trial; s->At = w->A_trial; s->gt = w->g_trial;
     s->lam = p->lambda_init;
     s->it = 0;
     s->max_iter = max_iter;
@@ -335,6 +338,14 @@ static int lm_next(const pcc_model *m, const lm_problem *p, lm_run *s) {
     return 1;
 }
 
+/* The run has ended: its last accepted (r, A, g) into w->r, w->A, w->g (the buffers may have swapped). */
+static void lm_settle(const lm_run *s, pcc_work *w, int nr) {
+    if (s->r == w->r) return;
+    copy(w->r, s->r, nr);
+    copy(w->A, s->A, NU * NU);
+    copy(w->g, s->g, NU);
+}
+
 /* After (rt, At, gt) at u_trial are known: accept or reject the trial; 0 when the run ends. */
 static int lm_take(const lm_problem *p, lm_run *s) {
     pcc_real cn, *tmp;
@@ -359,9 +370,7 @@ static int lm_take(const lm_problem *p, lm_run *s) {
 static int lm(const pcc_model *m, pcc_work *w, const lm_problem *p, int max_iter, int *iters) {
     int nr = n_rows(p->mode);
     lm_run s;
-    s.u = w->u; s.u_trial = w->u_trial; s.du = w->du;
-    s.r = w->r; s.A = w->A; s.g = w->g; s.rt = w->r_trial; s.At = w->A_trial; s.gt = w->g_trial;
-    lm_start(&s, p, max_iter);
+    lm_start(&s, w, p, max_iter);
     if (p->bounded) project(m, w->u);
     if (evaluate(w, p->mode, w->u, s.r, s.A, s.g)) return LM_ERROR;
     s.cost = PCC_R(0.5) * dot(s.r, s.r, nr);
@@ -369,16 +378,15 @@ static int lm(const pcc_model *m, pcc_work *w, const lm_problem *p, int max_iter
         if (evaluate(w, p->mode, s.u_trial, s.rt, s.At, s.gt)) return LM_ERROR;
         if (!lm_take(p, &s)) break;
     }
-    if (s.r != w->r) {
-        copy(w->r, s.r, nr);
-        copy(w->A, s.A, NU * NU);
-        copy(w->g, s.g, NU);
-    }
+    lm_settle(&s, w, nr);
     *iters += s.it;
     return s.status;
 }
 
 /* ---- IK -------------------------------------------------------------------------------------- */
+
+/* The angle of a rotation whose |R - I|_F is 2 sqrt(2) d (accurate for small angles); NaN stays NaN. */
+static pcc_real chord_angle(pcc_real d) { return PCC_R(2.0) * P_ASIN(d > PCC_R(1.0) ? PCC_R(1.0) : d); }
 
 /* Errors of u from its IK residual r (eq. (10) weighted, see pcckit.symbolic.functions):
  * position error = l |r_p|, orientation angle = 2 asin(|R - R_d|_F / (2 sqrt 2)), |R - R_d|_F = sqrt 2 |r_R|. */
@@ -396,7 +404,7 @@ static int finish_ik(const pcc_model *m, const pcc_settings *s, pcc_work *w, int
         info->residual = info->position_error / m->total_length;
     } else {
         d = P_SQRT(dot(w->r + 3, w->r + 3, 9)) / PCC_R(2.0);
-        info->orientation_error = PCC_R(2.0) * P_ASIN(d > PCC_R(1.0) ? PCC_R(1.0) : d);
+        info->orientation_error = chord_angle(d);
         info->residual = P_SQRT(dot(w->r, w->r, 12));
     }
     if (!all_finite(u, NU) || !all_finite(&info->position_error, 1) || !all_finite(&info->orientation_error, 1) ||
@@ -569,9 +577,7 @@ static void job_run(ik_job *j, const lm_problem *p, int phase, int max_iter) {
     pcc_work *w = j->w;
     j->p = p;
     j->phase = phase;
-    j->run.u = w->u; j->run.u_trial = w->u_trial; j->run.du = w->du;
-    j->run.r = w->r; j->run.A = w->A; j->run.g = w->g; j->run.rt = w->r_trial; j->run.At = w->A_trial; j->run.gt = w->g_trial;
-    lm_start(&j->run, p, max_iter);
+    lm_start(&j->run, w, p, max_iter);
     if (p->bounded) project(j->m, w->u);
     j->first = 1;
     j->req = REQ_EVAL;
@@ -615,11 +621,7 @@ static void job_run_ended(ik_job *j) {
     pcc_work *w = j->w;
     int nr = n_rows(j->p->mode), st = j->run.status;
     pcc_real cost;
-    if (j->run.r != w->r) {
-        copy(w->r, j->run.r, nr);
-        copy(w->A, j->run.A, NU * NU);
-        copy(w->g, j->run.g, NU);
-    }
+    lm_settle(&j->run, w, nr);
     j->total += j->run.it;
     switch (j->phase) {
     case PH_REG:
@@ -734,25 +736,30 @@ static int worse(int worst, int st) {
 }
 
 #if PCC_WITH_LANES
-/* The normal equations on PCC_LANES targets at once (pcc_lanes_<precision>.c): the AVX2 build of
- * the same code where the library has it and the CPU runs it; equal results either way. */
-static void normal_lanes(const pcc_real *u, const pcc_real *p, const pcc_real *R, pcc_real *r, pcc_real *A, pcc_real *g) {
+/* The lanes' functions (pcc_lanes_<precision>.c): the AVX2 build of the same code where the
+ * library has it and the CPU runs it; equal results either way. */
+static int lanes_avx2(void) {
 #if PCC_LANES_AVX2 && (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__))
-    if (__builtin_cpu_supports("avx2")) {
-        pccgen_ik_pose_normal_lanes_avx2(u, p, R, r, A, g);
-        return;
-    }
+    return __builtin_cpu_supports("avx2");
+#else
+    return 0;
 #endif
+}
+
+static void normal_lanes(int avx2, const pcc_real *u, const pcc_real *p, const pcc_real *R, pcc_real *r, pcc_real *A,
+                         pcc_real *g) {
+#if PCC_LANES_AVX2
+    if (avx2) { pccgen_ik_pose_normal_lanes_avx2(u, p, R, r, A, g); return; }
+#endif
+    (void)avx2;
     pccgen_ik_pose_normal_lanes(u, p, R, r, A, g);
 }
 
-static void ldl_lanes(const pcc_real *A, const pcc_real *lam, const pcc_real *b, pcc_real *x, pcc_real *D) {
-#if PCC_LANES_AVX2 && (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__))
-    if (__builtin_cpu_supports("avx2")) {
-        pccgen_ldl_solve_lanes_avx2(A, lam, b, x, D);
-        return;
-    }
+static void ldl_lanes(int avx2, const pcc_real *A, const pcc_real *lam, const pcc_real *b, pcc_real *x, pcc_real *D) {
+#if PCC_LANES_AVX2
+    if (avx2) { pccgen_ldl_solve_lanes_avx2(A, lam, b, x, D); return; }
 #endif
+    (void)avx2;
     pccgen_ldl_solve_lanes(A, lam, b, x, D);
 }
 
@@ -760,8 +767,8 @@ static void ldl_lanes(const pcc_real *A, const pcc_real *lam, const pcc_real *b,
  * work memory, their evaluations and damped solves served together; a lane whose job is done
  * takes the next row. Every row's result is pcc_ik_solve's from the straight start, bit for bit.
  * Stack: PCC_LANES pcc_work and the lane buffers. */
-static int ik_batch_lanes(const pcc_model *m, const pcc_settings *s, pcc_work *w, int count, const pcc_real *p_d,
-                          const pcc_real *R_d, pcc_real *u_out, pcc_info *info) {
+static int ik_batch_lanes(const pcc_model *m, const pcc_settings *s, int count, const pcc_real *p_d, const pcc_real *R_d,
+                          pcc_real *u_out, pcc_info *info) {
     enum { L = PCC_LANES };
     pcc_work work[L];
     ik_job job[L];
@@ -769,30 +776,29 @@ static int ik_batch_lanes(const pcc_model *m, const pcc_settings *s, pcc_work *w
     pcc_real in_u[NU * L] = {PCC_R(0.0)}, in_p[3 * L] = {PCC_R(0.0)}, in_R[9 * L] = {PCC_R(0.0)};
     pcc_real out_r[12 * L], out_A[NU * NU * L], out_g[NU * L];
     pcc_real sys_lam[L] = {PCC_R(0.0)}, sys_g[NU * L] = {PCC_R(0.0)}, du[NU * L], D[NU * L];
-    int next = 0, worst = PCC_OK, l, i, c;
-    (void)w;
+    int next = 0, worst = PCC_OK, l, i, c, avx2 = lanes_avx2();
     memset(work, 0, sizeof work); /* the lanes copy only the lower triangles of A: the rest stays zero */
     for (l = 0; l < L; ++l) row[l] = -1;
     for (;;) {
         int busy = 0;
         for (l = 0; l < L; ++l) { /* idle lanes take rows; every busy lane's evaluation point */
             ik_job *j = &job[l];
-            while (row[l] < 0 && next < count) {
-                int k = next++, st = ik_prepare(m, s, &work[l], p_d + 3 * k, R_d + 9 * k, NULL, u_out + NU * k, info + k);
-                if (st != PCC_OK) { worst = worse(worst, st); continue; }
-                job_start(j, m, s, &work[l], 0, u_out + NU * k, info + k);
-                for (i = 0; i < 3; ++i) in_p[i * L + l] = p_d[3 * k + i];
-                for (i = 0; i < 9; ++i) in_R[i * L + l] = R_d[9 * k + i];
-                row[l] = k;
+            for (;;) { /* until the lane waits for a 6-DOF evaluation, or no row is left */
+                while (row[l] < 0 && next < count) {
+                    int k = next++, st = ik_prepare(m, s, &work[l], p_d + 3 * k, R_d + 9 * k, NULL, u_out + NU * k, info + k);
+                    if (st != PCC_OK) { worst = worse(worst, st); continue; }
+                    job_start(j, m, s, &work[l], 0, u_out + NU * k, info + k);
+                    for (i = 0; i < 3; ++i) in_p[i * L + l] = p_d[3 * k + i];
+                    for (i = 0; i < 9; ++i) in_R[i * L + l] = R_d[9 * k + i];
+                    row[l] = k;
+                }
+                if (row[l] < 0) break;
+                while (j->req == REQ_SOLVE || (j->req == REQ_EVAL && j->p->mode != MODE_POSE)) job_serve(j);
+                if (j->req != REQ_DONE) break;
+                worst = worse(worst, j->status); /* done without another 6-DOF evaluation: the next row */
+                row[l] = -1;
             }
             if (row[l] < 0) continue;
-            while (j->req == REQ_SOLVE || (j->req == REQ_EVAL && j->p->mode != MODE_POSE)) job_serve(j);
-            if (j->req == REQ_DONE) { /* done without a 6-DOF evaluation left: the lane takes the next row */
-                worst = worse(worst, j->status);
-                row[l] = -1;
-                --l;
-                continue;
-            }
             {
                 const pcc_real *restrict x = j->x;
                 for (i = 0; i < NU; ++i) in_u[i * L + l] = x[i];
@@ -800,7 +806,7 @@ static int ik_batch_lanes(const pcc_model *m, const pcc_settings *s, pcc_work *w
             ++busy;
         }
         if (!busy) break;
-        normal_lanes(in_u, in_p, in_R, out_r, out_A, out_g); /* idle lanes evaluate stale, finite input */
+        normal_lanes(avx2, in_u, in_p, in_R, out_r, out_A, out_g); /* idle lanes evaluate stale, finite input */
         for (l = 0; l < L; ++l) { /* each lane's evaluation; its damped system when it asks for one */
             ik_job *j = &job[l];
             pcc_real *restrict er = j->er, *restrict eA = j->eA, *restrict eg = j->eg;
@@ -819,7 +825,7 @@ static int ik_batch_lanes(const pcc_model *m, const pcc_settings *s, pcc_work *w
                 sys_lam[l] = j->lam;
             }
         }
-        ldl_lanes(out_A, sys_lam, sys_g, du, D);
+        ldl_lanes(avx2, out_A, sys_lam, sys_g, du, D);
         for (l = 0; l < L; ++l) { /* each lane's solve; lanes whose job is done become idle */
             ik_job *j = &job[l];
             if (row[l] < 0) continue;
@@ -847,7 +853,8 @@ int pcc_ik_solve_batch(const pcc_model *m, const pcc_settings *s, pcc_work *w, i
     int k, worst = PCC_OK;
     if (count < 0 || !p_d || !u_out || !info) return PCC_ERR_ARGUMENT;
 #if PCC_WITH_LANES
-    if (m && s && w && R_d && s->algorithm != PCC_ALG_PAPER) return ik_batch_lanes(m, s, w, count, p_d, R_d, u_out, info);
+    if (count > 1 && m && s && w && R_d && s->algorithm != PCC_ALG_PAPER)
+        return ik_batch_lanes(m, s, count, p_d, R_d, u_out, info);
 #endif
     for (k = 0; k < count; ++k)
         worst = worse(worst, pcc_ik_solve(m, s, w, p_d + 3 * k, R_d ? R_d + 9 * k : NULL, NULL, u_out + NU * k, info + k));
@@ -1071,8 +1078,7 @@ void pcc_pose_errors_batch(int count, const pcc_real *p, const pcc_real *R, cons
             d = R[9 * k + i] - R_d[9 * k + i];
             sr += d * d;
         }
-        d = P_SQRT(sr) / (PCC_R(2.0) * P_SQRT(PCC_R(2.0)));
-        oerr[k] = PCC_R(2.0) * P_ASIN(d < PCC_R(1.0) ? d : PCC_R(1.0));
+        oerr[k] = chord_angle(P_SQRT(sr) / (PCC_R(2.0) * P_SQRT(PCC_R(2.0))));
     }
 }
 
