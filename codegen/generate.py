@@ -31,7 +31,8 @@ import casadi as ca
 
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.control import QP_PARAMS, qp_functions, qp_parameters
-from pcckit.symbolic.functions import ORIENTATION_WEIGHT, OPTIONS, ik_start_features, ik_start_table
+from pcckit.symbolic.functions import (ORIENTATION_WEIGHT, OPTIONS, RANK_LEAD, RANK_ORDER, ik_start_features,
+                                       ik_start_table)
 from pcckit.symbolic.limits import INPUT_LIMIT
 from pcckit.symbolic.lm_constants import C_CONSTANTS as LM_C_CONSTANTS
 
@@ -61,6 +62,7 @@ C_FUNCTIONS = (
     "imu_attitude",
     "qp_data",
     "qp_dense",
+    "ik_pose_accel",
 )
 
 _FLOAT_FUNCS = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sqrt", "fabs", "fmin", "fmax",
@@ -178,9 +180,15 @@ def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> st
         "#define PCC_STARTS { \\",
     ]
     lines += [f"  {_array(row)}, \\" for row in starts]
-    lines += ["}", "/* their tip poses, one row per feature: p / L (3), vec(R) / sqrt(2) (9, column-major) */",
-              "#define PCC_START_FEATURES { \\"]
-    lines += [f"  {_array(row)}, \\" for row in start_features.T]
+    lead, rest = RANK_ORDER[:RANK_LEAD], RANK_ORDER[RANK_LEAD:]
+    lines += ["}", "/* their tip poses' features p / L (3), vec(R) / sqrt(2) (9, column-major) in the ranking's order",
+              " * (pcckit.symbolic.functions.RANK_ORDER): the first six, one row per feature (summed for every",
+              " * start), */", f"#define PCC_RANK_ORDER {{{', '.join(map(str, RANK_ORDER))}}}",
+              f"#define PCC_RANK_LEAD {RANK_LEAD}", "#define PCC_START_LEAD { \\"]
+    lines += [f"  {_array(row)}, \\" for row in start_features[:, list(lead)].T]
+    lines += ["}", "/* and the other six, one row per start (summed for the candidates only) */",
+              "#define PCC_START_REST { \\"]
+    lines += [f"  {_array(row)}, \\" for row in start_features[:, list(rest)]]
     lines += ["}", ""]
     c = model.control
     lines += ["/* controller defaults from the model file's [control] and [plant] tables */"]

@@ -182,6 +182,20 @@ class ModelFunctions:
         return ca.Function("ik_pose_normal", [u, pd, Rd], [r, A, g], ["u", "p_d", "R_d"], ["r", "A", "g"], OPTIONS)
 
     @cached_property
+    def ik_pose_accel(self) -> ca.Function:
+        """(u, v) -> h = J^T r_vv: the Jacobian of `ik_pose_residual` at u, transposed, times the
+        residual's second directional derivative along v (which the target does not change).
+
+        The geodesic acceleration of a Levenberg-Marquardt step v is -(J^T J + lambda I)^-1 h
+        (Transtrum and Sethna 2012); the IK adds half of it to the steps of an attempt that crawls
+        along a curved valley. Built ``bounded``, as the residual."""
+        u = self._u()
+        v = ca.SX.sym("v", u.numel())
+        r, J = self.ik_pose_residual(u, ca.DM.zeros(3), ca.DM.zeros(3, 3))
+        rvv = ca.jtimes(ca.jtimes(r, u, v), u, v)
+        return ca.Function("ik_pose_accel", [u, v], [ca.mtimes(J.T, rvv)], ["u", "v"], ["h"], OPTIONS)
+
+    @cached_property
     def ik_position_residual(self) -> ca.Function:
         """(u, p_d[3]) -> (r[3], J[3x2N]): position-only target residual, scaled as above."""
         u = self._u()
@@ -236,6 +250,12 @@ class ModelFunctions:
 
 
 START_COUNT = 512  # rows of the IK start table
+#: the order in which a start's cost sums its features: the position (3), the tip's z axis (3, the
+#: last column of R), then its x and y axes. The C runtime sums the first six for every start and
+#: completes the sum only for the starts whose first six do not exceed the cost of a complete one.
+RANK_ORDER = (0, 1, 2, 9, 10, 11, 3, 4, 5, 6, 7, 8)
+#: the features of every start summed first (the rest for the candidates only)
+RANK_LEAD = 6
 
 
 @lru_cache(maxsize=None)
@@ -272,15 +292,15 @@ def restart_rows(model: RobotModel, features: np.ndarray, p_d: np.ndarray, R_d: 
 
     Restarts 1, 2 and every odd one take the unused row of lowest cost |r|^2 of the weighted
     eq. (10) residual at its tip pose (position rows alone for a position-only target; ties by
-    row); the others the lowest unused row, so that the restarts mix the rows nearest the target
+    row; its squares summed in RANK_ORDER); the others the lowest unused row, so that the restarts mix the rows nearest the target
     with rows spread over the table.
     """
     t = list(np.asarray(p_d, dtype=float) / model.total_length)
     if R_d is not None:
         t += list(ORIENTATION_WEIGHT * np.asarray(R_d, dtype=float).ravel(order="F"))
     d = np.zeros(len(features))
-    for i, ti in enumerate(t):  # summed in the C runtime's order
-        e = features[:, i] - ti
+    for i in RANK_ORDER[:len(t)]:  # summed in the C runtime's order
+        e = features[:, i] - t[i]
         d = d + e * e
     nearest = list(np.argsort(d, kind="stable"))
     used = np.zeros(len(features), bool)

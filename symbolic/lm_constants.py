@@ -22,6 +22,19 @@ REGULARISATION = 1e-3
 #: in a wrong basin
 ABANDON_ITER = 10
 ABANDON_COST = 1e-2
+#: ... and so is one with PINNED_SECTIONS sections (all, with fewer) on their bending bounds and
+#: |r|^2 / 2 above PINNED_COST after PINNED_ITER steps: from the straight start, most attempts that
+#: end in a wrong basin have run into the bounds by then (scripts/bench_c.py, restarted targets)
+PINNED_ITER = 5
+PINNED_COST = 0.3
+PINNED_SECTIONS = 2
+#: a 6-DOF IK attempt at its step limit with |r|^2 / 2 below CLOSE_COST is converging slowly along a
+#: curved valley, not stuck: it takes up to EXTEND_ITER x max_iter more steps (one attempt per
+#: solve), each with half its geodesic acceleration added when that is at most GEODESIC_RATIO / 2
+#: of the step (Transtrum and Sethna 2012)
+CLOSE_COST = 1e-9
+EXTEND_ITER = 1
+GEODESIC_RATIO = 0.75
 
 #: (C name, value, is an integer) in the order pcc_model.h lists them
 C_CONSTANTS = (
@@ -30,4 +43,8 @@ C_CONSTANTS = (
     ("PCC_LM_DECREASE", DECREASE, False), ("PCC_LM_INCREASE", INCREASE, False),
     ("PCC_LM_SINGULAR", SINGULAR, False), ("PCC_LM_REGULARISATION", REGULARISATION, False),
     ("PCC_LM_ABANDON_ITER", ABANDON_ITER, True), ("PCC_LM_ABANDON_COST", ABANDON_COST, False),
+    ("PCC_LM_PINNED_ITER", PINNED_ITER, True), ("PCC_LM_PINNED_COST", PINNED_COST, False),
+    ("PCC_LM_PINNED_SECTIONS", PINNED_SECTIONS, True),
+    ("PCC_LM_CLOSE_COST", CLOSE_COST, False), ("PCC_LM_EXTEND_ITER", EXTEND_ITER, True),
+    ("PCC_LM_GEODESIC_RATIO", GEODESIC_RATIO, False),
 )

@@ -252,6 +252,24 @@ int pccgen_qp_dense_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 #define pccgen_qp_dense_SZ_RES 4
 #define pccgen_qp_dense_SZ_IW 0
 #define pccgen_qp_dense_SZ_W 0
+int pccgen_ik_pose_accel(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int pccgen_ik_pose_accel_checkout(void);
+void pccgen_ik_pose_accel_release(int mem);
+void pccgen_ik_pose_accel_incref(void);
+void pccgen_ik_pose_accel_decref(void);
+casadi_int pccgen_ik_pose_accel_n_in(void);
+casadi_int pccgen_ik_pose_accel_n_out(void);
+casadi_real pccgen_ik_pose_accel_default_in(casadi_int i);
+const char* pccgen_ik_pose_accel_name_in(casadi_int i);
+const char* pccgen_ik_pose_accel_name_out(casadi_int i);
+const casadi_int* pccgen_ik_pose_accel_sparsity_in(casadi_int i);
+const casadi_int* pccgen_ik_pose_accel_sparsity_out(casadi_int i);
+int pccgen_ik_pose_accel_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int pccgen_ik_pose_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define pccgen_ik_pose_accel_SZ_ARG 2
+#define pccgen_ik_pose_accel_SZ_RES 1
+#define pccgen_ik_pose_accel_SZ_IW 0
+#define pccgen_ik_pose_accel_SZ_W 0
 void pcc_functions_float_casadi_version(int* major, int* minor, int* patch);
 int pcc_functions_float_casadi_int_size(void);
 int pcc_functions_float_casadi_real_size(void);

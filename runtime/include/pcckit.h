@@ -57,7 +57,8 @@ typedef struct {
     pcc_real section_length[PCC_N_SECTIONS];     /* m */
     pcc_real max_bending[PCC_N_SECTIONS];        /* rad */
     pcc_real starts[PCC_N_STARTS][PCC_NU];       /* IK start table */
-    pcc_real start_features[12][PCC_N_STARTS];   /* its tip poses, feature-major: p / L (3), vec(R) / sqrt 2 (9) */
+    pcc_real start_lead[PCC_RANK_LEAD][PCC_N_STARTS];      /* its tip poses' features (p / L, vec(R) / sqrt 2) in the */
+    pcc_real start_rest[PCC_N_STARTS][12 - PCC_RANK_LEAD]; /* ranking's order: the first feature-major, the rest start-major */
 } pcc_model;
 
 typedef struct {
@@ -161,7 +162,7 @@ void pcc_pose_errors_batch(int count, const pcc_real *p, const pcc_real *R, cons
 enum pcc_function {
     PCC_FN_FK_RESIDUAL, PCC_FN_FK_SECTION_PAPER, PCC_FN_IK_POSE_RESIDUAL, PCC_FN_IK_POSITION_RESIDUAL,
     PCC_FN_IK_PAPER, PCC_FN_TIP_POSE, PCC_FN_IMU_GRAVITY, PCC_FN_TENDON_LENGTHS, PCC_FN_SECTION_ROTATION,
-    PCC_FN_IK_POSE_NORMAL, PCC_FN_IMU_ATTITUDE, PCC_FN_QP_DATA, PCC_FN_QP_DENSE, PCC_FN_COUNT
+    PCC_FN_IK_POSE_NORMAL, PCC_FN_IMU_ATTITUDE, PCC_FN_QP_DATA, PCC_FN_QP_DENSE, PCC_FN_IK_POSE_ACCEL, PCC_FN_COUNT
 };
 
 /* Direct evaluation of a generated function by index (enum pcc_function), as the controllers,

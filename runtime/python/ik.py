@@ -25,7 +25,7 @@ import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.functions import ik_start_features, ik_start_table, restart_rows
-from pcckit.symbolic.lm_constants import IK_MU_INIT, REGULARISATION
+from pcckit.symbolic.lm_constants import EXTEND_ITER, IK_MU_INIT, REGULARISATION
 
 from .fk import InputError, check_finite_in_range, check_range
 from .geometry import paper_to_alpha_beta, quaternion_to_rotation, rotation_angle_between, to_bending
@@ -215,6 +215,10 @@ def _solve_lm(model, target, u0, settings) -> Solution:
             return float(np.linalg.norm(r[:3])) <= ptol and float(np.linalg.norm(r[3:])) <= otol
 
         done_reg = None
+        fa = fns.ik_pose_accel
+
+        def accel(u, du):
+            return _np(fa(u, du)).ravel()
 
     total = 0
     best_u, best_cost = u0, math.inf
@@ -222,9 +226,11 @@ def _solve_lm(model, target, u0, settings) -> Solution:
     attempts = min(settings.max_restarts + 1, len(starts) + 1)
     order = None
 
-    def budget(want):  # as the C runtime's: what is left of max_total_iter, when set
-        left = settings.max_total_iter - total
+    def budget(want, used=0):  # as the C runtime's: what is left of max_total_iter, when set
+        left = settings.max_total_iter - total - used
         return left if settings.max_total_iter > 0 and left < want else want
+
+    extended = False  # one attempt per solve may take more, accelerated steps (pcckit.runtime.lm)
 
     attempt = 0
     for attempt in range(attempts):
@@ -242,8 +248,13 @@ def _solve_lm(model, target, u0, settings) -> Solution:
             if pre.status == "done":  # the position reached
                 return _solution(model, fns, pre.u, target, "lm", total, attempt, settings)
             s = pre.u
-        out = levenberg_marquardt(evaluate, s, done, budget(settings.max_iter), radii, lambda_init=settings.lambda_init,
-                                  scaled=True, abandon=True)
+        steps = budget(settings.max_iter)
+        extend = None
+        if target.rotation is not None and not extended:
+            extend = (budget(EXTEND_ITER * settings.max_iter, steps), accel)
+        out = levenberg_marquardt(evaluate, s, done, steps, radii, lambda_init=settings.lambda_init,
+                                  scaled=True, abandon=True, extend=extend)
+        extended = extended or out.extended
         total += out.iterations
         cost = float(out.r @ out.r)
         if cost < best_cost:

@@ -10,7 +10,8 @@ from typing import Callable
 import numpy as np
 
 from pcckit.symbolic.lm_constants import (ABANDON_COST, ABANDON_ITER, DECREASE, FK_LAMBDA, INCREASE, LAMBDA_MAX,
-                                          LAMBDA_MIN, SINGULAR)
+                                          CLOSE_COST, GEODESIC_RATIO, LAMBDA_MIN, PINNED_COST, PINNED_ITER,
+                                          PINNED_SECTIONS, SINGULAR)
 
 LAMBDA_INIT = FK_LAMBDA  # the default: constant damping, as the FK
 
@@ -23,6 +24,13 @@ def project_to_bounds(u: np.ndarray, radii: np.ndarray | None) -> np.ndarray:
     norms = np.hypot(uu[:, 0], uu[:, 1])
     scale = np.where(norms > radii, radii / np.maximum(norms, 1e-300), 1.0)
     return (uu * scale[:, None]).ravel()
+
+
+def sections_on_bound(u: np.ndarray, radii: np.ndarray) -> int:
+    """Sections of u on their bending bound, as `project_to_bounds` leaves them (to rounding)."""
+    uu = u.reshape(-1, 2)
+    r = np.asarray(radii, dtype=float) * (1.0 - 1e-6)
+    return int(np.sum(uu[:, 0] * uu[:, 0] + uu[:, 1] * uu[:, 1] >= r * r))
 
 
 def normal_equations(r: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -38,6 +46,7 @@ class LMOutcome:
     g: np.ndarray  # J^T r at u
     iterations: int  # residual evaluations after the first, i.e. trial steps
     status: str  # "done", "stalled", "max_iter"
+    extended: bool = False  # took the extra, accelerated steps of ``extend``
 
 
 def levenberg_marquardt(
@@ -50,6 +59,7 @@ def levenberg_marquardt(
     lambda_init: float = LAMBDA_INIT,
     scaled: bool = False,
     abandon: bool = False,
+    extend: tuple[int, Callable[[np.ndarray, np.ndarray], np.ndarray]] | None = None,
 ) -> LMOutcome:
     """Minimise |r(u)|^2 / 2 from u0 until ``done(u, r)``, a stall, or ``max_iter`` trial steps.
 
@@ -60,7 +70,11 @@ def levenberg_marquardt(
     solution, so convergence stays fast where J^T J is singular (the straight pose). A stall is mu
     above 1e10 or a gradient below ``grad_tol``: a local minimum for the caller to restart from.
     With ``abandon``, an attempt still above ABANDON_COST after ABANDON_ITER steps ends as
-    "max_iter".
+    "max_iter", and so does one above PINNED_COST after PINNED_ITER steps with PINNED_SECTIONS
+    sections (all, with fewer) on their bounds. With ``extend = (steps, accel)``, a run at
+    ``max_iter`` with a cost below CLOSE_COST takes up to ``steps`` more, and to each of them adds
+    half its geodesic acceleration -(J^T J + lambda I)^-1 accel(u, du) (Transtrum and Sethna 2012)
+    when that is at most GEODESIC_RATIO / 2 of the step.
     """
     u = project_to_bounds(np.asarray(u0, dtype=float).copy(), radii)
     r, A, g = evaluate(u)
@@ -68,10 +82,19 @@ def levenberg_marquardt(
     lam = lambda_init
     n = u.size
     it = 0
-    while it < max_iter:
+    extended = False
+    while True:
         if done(u, r):
-            return LMOutcome(u, r, A, g, it, "done")
+            return LMOutcome(u, r, A, g, it, "done", extended)
+        if it >= max_iter:
+            if extend is None or extended or not cost < CLOSE_COST or extend[0] < 1:
+                return LMOutcome(u, r, A, g, it, "max_iter", extended)
+            max_iter += extend[0]
+            extended = True
         if abandon and it == ABANDON_ITER and cost > ABANDON_COST:
+            return LMOutcome(u, r, A, g, it, "max_iter")
+        if (abandon and radii is not None and it == PINNED_ITER and cost > PINNED_COST
+                and sections_on_bound(u, radii) >= min(PINNED_SECTIONS, len(radii))):
             return LMOutcome(u, r, A, g, it, "max_iter")
         if float(np.max(np.abs(g))) < grad_tol:
             return LMOutcome(u, r, A, g, it, "stalled")
@@ -84,6 +107,12 @@ def levenberg_marquardt(
                 return LMOutcome(u, r, A, g, it, "stalled")
             continue
         du = -np.linalg.solve(c.T, np.linalg.solve(c, g))
+        if extended:
+            h = np.asarray(extend[1](u, du), dtype=float).ravel()
+            if np.all(np.isfinite(h)):
+                x = np.linalg.solve(c.T, np.linalg.solve(c, h))
+                if 4.0 * float(x @ x) <= GEODESIC_RATIO * GEODESIC_RATIO * float(du @ du):
+                    du = du - 0.5 * x
         un = project_to_bounds(u + du, radii)
         rn, An, gn = evaluate(un)
         it += 1
@@ -94,5 +123,4 @@ def levenberg_marquardt(
         else:
             lam *= INCREASE
             if lam > LAMBDA_MAX:
-                return LMOutcome(u, r, A, g, it, "stalled")
-    return LMOutcome(u, r, A, g, it, "done" if done(u, r) else "max_iter")
+                return LMOutcome(u, r, A, g, it, "stalled", extended)

@@ -2,6 +2,7 @@
  * The algorithms mirror pcckit.runtime (Python) step for step. */
 #include "pcckit.h"
 
+#include <math.h>
 #include <stddef.h>
 #include <string.h>
 
@@ -81,6 +82,16 @@
  * up for the next start. */
 #define ABANDON_ITER PCC_LM_ABANDON_ITER
 #define ABANDON_COST PCC_LM_ABANDON_COST
+/* ... and so is one with PINNED_SECTIONS (all, with fewer sections) on their bending bounds and a
+ * cost above PINNED_COST after PINNED_ITER steps: run into the bounds far from the target. */
+/* A 6-DOF IK attempt at its step limit with |r|^2 / 2 below CLOSE_COST takes up to EXTEND_ITER x
+ * max_iter more steps with geodesic acceleration (job_accelerate); one attempt per solve. */
+#define CLOSE_COST PCC_LM_CLOSE_COST
+#define EXTEND_ITER PCC_LM_EXTEND_ITER
+#define GEODESIC_RATIO PCC_LM_GEODESIC_RATIO
+#define PINNED_ITER PCC_LM_PINNED_ITER
+#define PINNED_COST PCC_LM_PINNED_COST
+#define PINNED_SECTIONS (PCC_LM_PINNED_SECTIONS < NS ? PCC_LM_PINNED_SECTIONS : NS)
 #define PAPER_MU PCC_R(0.0515)
 #define PAPER_EPS PCC_R(0.05)
 #define NU PCC_NU
@@ -90,7 +101,7 @@ typedef int (*casadi_fn)(const casadi_real **, casadi_real **, casadi_int *, cas
 
 static const pcc_model MODEL = {
     PCC_N_SECTIONS, PCC_NU, PCC_N_TENDONS, PCC_N_STARTS, PCC_TOTAL_LENGTH,
-    PCC_SECTION_LENGTHS, PCC_MAX_BENDING, PCC_STARTS, PCC_START_FEATURES};
+    PCC_SECTION_LENGTHS, PCC_MAX_BENDING, PCC_STARTS, PCC_START_LEAD, PCC_START_REST};
 
 const pcc_model *pcc_default_model(void) { return &MODEL; }
 unsigned long pcc_work_size(void) { return (unsigned long)sizeof(pcc_work); }
@@ -150,12 +161,13 @@ static const struct {
     {"imu_attitude", CONTROL_FN(pccgen_imu_attitude), 1, 2},
     {"qp_data", OSQP_FN(pccgen_qp_data), 8, 5},
     {"qp_dense", CONTROL_FN(pccgen_qp_dense), 8, 4},
+    {"ik_pose_accel", pccgen_ik_pose_accel, 2, 1},
 };
 enum {
     F_FK = PCC_FN_FK_RESIDUAL, F_FK_PAPER = PCC_FN_FK_SECTION_PAPER, F_IK_POSE = PCC_FN_IK_POSE_RESIDUAL,
     F_IK_POS = PCC_FN_IK_POSITION_RESIDUAL, F_IK_PAPER = PCC_FN_IK_PAPER, F_TIP = PCC_FN_TIP_POSE,
     F_IMU = PCC_FN_IMU_GRAVITY, F_TENDON = PCC_FN_TENDON_LENGTHS, F_ROT = PCC_FN_SECTION_ROTATION,
-    F_IK_NORMAL = PCC_FN_IK_POSE_NORMAL, F_COUNT = PCC_FN_COUNT
+    F_IK_NORMAL = PCC_FN_IK_POSE_NORMAL, F_IK_ACCEL = PCC_FN_IK_POSE_ACCEL, F_COUNT = PCC_FN_COUNT
 };
 /* the table above lists every generated function, in the order of enum pcc_function */
 typedef char funcs_table_matches_enum[sizeof FUNCS / sizeof FUNCS[0] == PCC_FN_COUNT ? 1 : -1];
@@ -220,7 +232,7 @@ enum { LM_DONE, LM_STALLED, LM_MAX_ITER, LM_ERROR };
 
 typedef struct {
     int mode, bounded, scaled; /* scaled: damping lambda = mu |r| (IK), else lambda = mu (FK) */
-    int abandon;               /* give up after ABANDON_ITER steps with cost above ABANDON_COST */
+    int abandon;               /* give up a run in a wrong basin (lm_goes_on) for the next start */
     pcc_real ptol, otol, rtol; /* scaled position, orientation, plain residual tolerances */
     pcc_real lambda_init;
 } lm_problem;
@@ -297,15 +309,28 @@ static void lm_start(lm_run *s, pcc_work *w, const lm_problem *p, int max_iter) 
     s->status = LM_MAX_ITER;
 }
 
+/* Sections of u on their bending bound (as the projection leaves them, to rounding). */
+static int sections_on_bound(const pcc_model *m, const pcc_real *u) {
+    int i, n = 0;
+    for (i = 0; i < NS; ++i) {
+        pcc_real r = m->max_bending[i] * (PCC_R(1.0) - PCC_R(1e-6));
+        n += u[2 * i] * u[2 * i] + u[2 * i + 1] * u[2 * i + 1] >= r * r;
+    }
+    return n;
+}
+
 /* The phases of one step. lm_goes_on: 1 when the run takes another step from (r, A, g) at u, else
  * 0 (s->status). lm_lambda: the damping of its system (A + lambda I) du = g. lm_singular: that
  * system was not positive definite; 1 to try again with more damping. lm_trial: u_trial from du. */
-static int lm_goes_on(const lm_problem *p, lm_run *s) {
+static int lm_goes_on(const pcc_model *m, const lm_problem *p, lm_run *s) {
     pcc_real gmax = PCC_R(0.0);
     int j;
     if (is_done(p, s->r)) { s->status = LM_DONE; return 0; }
     if (s->it >= s->max_iter) return 0;
-    if (p->abandon && s->it == ABANDON_ITER && s->cost > ABANDON_COST) return 0; /* far from any solution: restart */
+    if (p->abandon) { /* far from any solution: restart */
+        if (s->it == ABANDON_ITER && s->cost > ABANDON_COST) return 0;
+        if (s->it == PINNED_ITER && s->cost > PINNED_COST && sections_on_bound(m, s->u) >= PINNED_SECTIONS) return 0;
+    }
     for (j = 0; j < NU; ++j)
         if (P_FABS(s->g[j]) > gmax) gmax = P_FABS(s->g[j]);
     if (gmax < GRAD_TOL) { s->status = LM_STALLED; return 0; }
@@ -330,7 +355,7 @@ static void lm_trial(const pcc_model *m, const lm_problem *p, lm_run *s) {
  * (s->status). */
 static int lm_next(const pcc_model *m, const lm_problem *p, lm_run *s) {
     for (;;) {
-        if (!lm_goes_on(p, s)) return 0;
+        if (!lm_goes_on(m, p, s)) return 0;
         if (!ldl_solve(s->A, lm_lambda(p, s), s->g, s->du)) break;
         if (!lm_singular(s)) return 0; /* not positive definite */
     }
@@ -441,64 +466,108 @@ static int ik_paper(const pcc_model *m, const pcc_settings *s, pcc_work *w, int 
     return st;
 }
 
-/* The target's features, as the start table's (pcckit.symbolic.functions.ik_start_features). */
-static pcc_real target_feature(const pcc_model *m, const pcc_work *w, int i) {
-    return i < 3 ? w->target[i] / m->total_length : PCC_ORIENTATION_WEIGHT * w->target[i];
+/* The target's features in the ranking's order, as the start table's
+ * (pcckit.symbolic.functions.ik_start_features, RANK_ORDER). */
+static const unsigned char rank_order[12] = PCC_RANK_ORDER;
+typedef char pcc_start_rows_fit_unsigned_short[PCC_N_STARTS <= 65535 ? 1 : -1];
+typedef char pcc_rank_lead_is_six[PCC_RANK_LEAD == 6 ? 1 : -1];
+
+static void target_features(const pcc_model *m, const pcc_work *w, pcc_real *t) {
+    int i;
+    for (i = 0; i < 12; ++i) {
+        int f = rank_order[i];
+        t[i] = f < 3 ? w->target[f] / m->total_length : PCC_ORIENTATION_WEIGHT * w->target[f];
+    }
 }
 
-/* w->start_cost[k] = |r|^2 of the weighted eq. (10) residual at start row k's tip pose, summed in
- * feature order as pcckit.symbolic.functions.restart_rows: here its position rows only (all of it
- * for a position-only target); next_start completes a row's sum when the row could be nearest.
- * Rows in blocks of 8, their sums in registers. */
+/* c[k] = the sum of (q[i][k] - t[i])^2 over the first n (3 or 6) features, in order. */
+static void lead_costs(const pcc_real (*restrict q)[PCC_N_STARTS], const pcc_real *t, int n, pcc_real *restrict c) {
+    const pcc_real t0 = t[0], t1 = t[1], t2 = t[2], t3 = t[3], t4 = t[4], t5 = t[5];
+    int k;
+    if (n == 3)
+        for (k = 0; k < PCC_N_STARTS; ++k)
+            c[k] = (q[0][k] - t0) * (q[0][k] - t0) + (q[1][k] - t1) * (q[1][k] - t1) + (q[2][k] - t2) * (q[2][k] - t2);
+    else
+        for (k = 0; k < PCC_N_STARTS; ++k)
+            c[k] = (q[0][k] - t0) * (q[0][k] - t0) + (q[1][k] - t1) * (q[1][k] - t1) + (q[2][k] - t2) * (q[2][k] - t2) +
+                   (q[3][k] - t3) * (q[3][k] - t3) + (q[4][k] - t4) * (q[4][k] - t4) + (q[5][k] - t5) * (q[5][k] - t5);
+}
+
+/* w->start_cost[k] = |r|^2 of the weighted eq. (10) residual at start row k's tip pose, its
+ * squares summed in the ranking's order (pcckit.symbolic.functions.restart_rows): the first
+ * PCC_RANK_LEAD of them (the position's alone, and then complete, for a position-only target);
+ * next_start completes a row's sum when the row could be nearest. One pass per feature over the
+ * feature-major part of the table, which the compiler vectorises. */
 static void start_costs(const pcc_model *m, pcc_work *w, int pos_only) {
-    enum { B = 8 };
-    pcc_real t[3];
-    int k, i, b;
-    for (i = 0; i < 3; ++i) t[i] = target_feature(m, w, i);
-    for (k = 0; k < PCC_N_STARTS; k += B) {
-        pcc_real acc[B] = {PCC_R(0.0)};
-        int n = PCC_N_STARTS - k < B ? PCC_N_STARTS - k : B;
-        for (i = 0; i < 3; ++i) {
-            const pcc_real *q = m->start_features[i] + k;
-            for (b = 0; b < n; ++b) {
-                pcc_real e = q[b] - t[i];
-                acc[b] += e * e;
-            }
+    pcc_real t[12];
+    target_features(m, w, t);
+    lead_costs(m->start_lead, t, pos_only ? 3 : PCC_RANK_LEAD, w->start_cost);
+    memset(w->start_state, pos_only ? 1 : 0, PCC_N_STARTS);
+}
+
+/* Row i's complete cost: the rest of its squares added in order, once. */
+static pcc_real complete_cost(const pcc_model *m, pcc_work *w, const pcc_real *t, int i) {
+    if (w->start_state[i] == 0) {
+        const pcc_real *q = m->start_rest[i];
+        pcc_real acc = w->start_cost[i];
+        int j;
+        for (j = 0; j < 12 - PCC_RANK_LEAD; ++j) {
+            pcc_real e = q[j] - t[PCC_RANK_LEAD + j];
+            acc += e * e;
         }
-        for (b = 0; b < n; ++b) {
-            w->start_cost[k + b] = acc[b];
-            w->start_state[k + b] = pos_only ? 1 : 0;
-        }
+        w->start_cost[i] = acc;
+        w->start_state[i] = 1;
     }
+    return w->start_cost[i];
 }
 
 /* The start row of restart k >= 1, marked used: the unused row of lowest cost (ties: lowest row)
  * for k <= 2 and odd k, else the lowest unused row, so that the restarts mix the target's nearest
- * rows with rows spread over the table (pcckit.symbolic.functions.restart_rows). A row whose
- * position part alone is no lower than the best complete cost so far cannot be nearer (sums of
- * squares only grow), so its orientation rows are summed only when it might be. */
+ * rows with rows spread over the table (pcckit.symbolic.functions.restart_rows). A used row's cost
+ * is +infinity. A row's partial cost bounds its complete cost from below, so the row of lowest
+ * partial cost, completed, bounds the nearest: only the rows whose partial cost does not exceed
+ * that bound are completed and compared. */
 static int next_start(const pcc_model *m, pcc_work *w, int k) {
-    int i, j, best = -1, nearest = k <= 2 || k % 2 == 1;
-    pcc_real t[12];
-    for (j = 3; j < 12; ++j) t[j] = target_feature(m, w, j);
-    for (i = 0; i < m->n_starts; ++i) {
-        if (w->start_state[i] == 2) continue;
-        if (!nearest) { best = i; break; }
-        if (best >= 0 && !(w->start_cost[i] < w->start_cost[best])) continue;
-        if (w->start_state[i] == 0) { /* complete the sum with the orientation rows, in order */
-            pcc_real acc = w->start_cost[i];
-            for (j = 3; j < 12; ++j) {
-                pcc_real e = m->start_features[j][i] - t[j];
-                acc += e * e;
-            }
-            w->start_cost[i] = acc;
-            w->start_state[i] = 1;
-            if (best >= 0 && !(acc < w->start_cost[best])) continue;
+    const pcc_real *c = w->start_cost;
+    pcc_real low[4], bound, t[12];
+    unsigned short near[PCC_N_STARTS];
+    int i, n, best = 0;
+    if (!(k <= 2 || k % 2 == 1)) {
+        for (i = 0; i < PCC_N_STARTS && w->start_state[i] == 2; ++i) continue;
+        best = i < PCC_N_STARTS ? i : 0;
+    } else {
+        target_features(m, w, t);
+        for (i = 0; i < 4; ++i) low[i] = c[i];
+        for (i = 4; i + 3 < PCC_N_STARTS; i += 4) { /* four chains of minima, not one */
+            low[0] = c[i] < low[0] ? c[i] : low[0];
+            low[1] = c[i + 1] < low[1] ? c[i + 1] : low[1];
+            low[2] = c[i + 2] < low[2] ? c[i + 2] : low[2];
+            low[3] = c[i + 3] < low[3] ? c[i + 3] : low[3];
         }
-        best = i;
+        for (; i < PCC_N_STARTS; ++i) low[0] = c[i] < low[0] ? c[i] : low[0];
+        low[0] = low[0] < low[1] ? low[0] : low[1];
+        low[2] = low[2] < low[3] ? low[2] : low[3];
+        low[0] = low[0] < low[2] ? low[0] : low[2];
+        for (i = 0; i < PCC_N_STARTS && !(c[i] == low[0]); ++i) continue;
+        if (i < PCC_N_STARTS && w->start_state[i] != 2) { /* else every row is used: row 0 */
+            best = i;
+            bound = complete_cost(m, w, t, i);
+            for (i = n = 0; i < PCC_N_STARTS; ++i) { /* the rows that could be nearer, in order, without branches */
+                near[n] = (unsigned short)i;
+                n += c[i] <= bound;
+            }
+            for (k = 0; k < n; ++k) complete_cost(m, w, t, near[k]);
+            for (k = 0; k < n; ++k) {
+                i = near[k];
+                if (c[i] < bound || (c[i] == bound && i < best)) {
+                    best = i;
+                    bound = c[i];
+                }
+            }
+        }
     }
-    if (best < 0) best = 0;
     w->start_state[best] = 2;
+    w->start_cost[best] = (pcc_real)INFINITY;
     return best;
 }
 
@@ -546,7 +615,7 @@ static void ik_problems(const pcc_model *m, const pcc_settings *s, int pos_only,
  * the first attempt from the start, restarts from the start table, then a polish of the best.
  * pcc_ik_solve serves its requests one by one; the batch's lanes serve several jobs' requests at
  * once. Both step the same job, so both give the same results, bit for bit. */
-enum { REQ_EVAL, REQ_SOLVE, REQ_DONE };
+enum { REQ_EVAL, REQ_SOLVE, REQ_ACCEL, REQ_DONE };
 enum { PH_PROB, PH_REG, PH_POLISH_REG, PH_POLISH };
 
 typedef struct {
@@ -559,9 +628,11 @@ typedef struct {
     const lm_problem *p;        /* the current run's problem */
     lm_run run;
     int pos_only, attempt, attempts, total, phase, polished, first;
+    int extended, extended_once; /* the current run / one of the solve's runs took more steps */
     pcc_real best_cost, start0[NU];
     int req;                    /* REQ_EVAL: (r, A, g) of mode p->mode at x into run's er, eA, eg;
-                                   REQ_SOLVE: (run.A + lam I) run.du = run.g; REQ_DONE: status */
+                                   REQ_SOLVE: (run.A + lam I) run.du = run.g; REQ_ACCEL: the
+                                   acceleration of run.du (job_accelerate); REQ_DONE: status */
     const pcc_real *x;
     pcc_real *er, *eA, *eg, lam;
     int status;
@@ -577,6 +648,7 @@ static void job_run(ik_job *j, const lm_problem *p, int phase, int max_iter) {
     pcc_work *w = j->w;
     j->p = p;
     j->phase = phase;
+    j->extended = 0;
     lm_start(&j->run, w, p, max_iter);
     if (p->bounded) project(j->m, w->u);
     j->first = 1;
@@ -659,9 +731,20 @@ static void job_run_ended(ik_job *j) {
 
 /* From the current run's iterate on: its damped system to solve, or the run's end. */
 static void job_step_from_iterate(ik_job *j) {
-    if (!lm_goes_on(j->p, &j->run)) {
-        job_run_ended(j);
-        return;
+    while (!lm_goes_on(j->m, j->p, &j->run)) {
+        lm_run *r = &j->run;
+        int more;
+        /* an attempt at its step limit this close to a zero residual is converging slowly (along
+         * a curved valley), not stuck: it goes on, accelerated, rather than restart from the
+         * table; one attempt per solve */
+        if (j->phase != PH_PROB || j->p->mode != MODE_POSE || r->status != LM_MAX_ITER || r->it != r->max_iter ||
+            j->extended_once || !(r->cost < CLOSE_COST) ||
+            (more = budget(j->s, j->total + r->it, EXTEND_ITER * j->s->max_iter)) < 1) {
+            job_run_ended(j);
+            return;
+        }
+        r->max_iter += more;
+        j->extended = j->extended_once = 1;
     }
     j->req = REQ_SOLVE;
     j->lam = lm_lambda(j->p, &j->run);
@@ -680,6 +763,14 @@ static void job_evaluated(ik_job *j, int ok) {
     job_step_from_iterate(j);
 }
 
+/* The trial point from run.du: request its evaluation. */
+static void job_trial(ik_job *j) {
+    lm_trial(j->m, j->p, &j->run);
+    j->req = REQ_EVAL;
+    j->x = j->run.u_trial;
+    j->er = j->run.rt; j->eA = j->run.At; j->eg = j->run.gt;
+}
+
 /* The requested system is solved into run.du; definite = 0 when it was not positive definite. */
 static void job_solved(ik_job *j, int definite) {
     if (!definite) {
@@ -687,10 +778,25 @@ static void job_solved(ik_job *j, int definite) {
         else job_run_ended(j);
         return;
     }
-    lm_trial(j->m, j->p, &j->run);
-    j->req = REQ_EVAL;
-    j->x = j->run.u_trial;
-    j->er = j->run.rt; j->eA = j->run.At; j->eg = j->run.gt;
+    if (j->extended) {
+        j->req = REQ_ACCEL;
+        return;
+    }
+    job_trial(j);
+}
+
+/* The step du with half its geodesic acceleration: (A + lam I) x = h = J^T r_vv(du) (the second
+ * directional derivative is even in du), step du + x / 2 when |x| <= GEODESIC_RATIO |du| / 2;
+ * else, or when h cannot be had, du alone. */
+static void job_accelerate(ik_job *j) {
+    lm_run *r = &j->run;
+    pcc_real h[NU], x[NU];
+    int i;
+    if (call(j->w, F_IK_ACCEL, r->u, r->du, NULL, h, NULL) == PCC_OK && all_finite(h, NU) &&
+        !ldl_solve(r->A, j->lam, h, x) &&
+        PCC_R(4.0) * dot(x, x, NU) <= GEODESIC_RATIO * GEODESIC_RATIO * dot(r->du, r->du, NU))
+        for (i = 0; i < NU; ++i) r->du[i] += PCC_R(0.5) * x[i];
+    job_trial(j);
 }
 
 /* A job for the target and start ik_prepare put into w: its first request. */
@@ -703,6 +809,7 @@ static void job_start(ik_job *j, const pcc_model *m, const pcc_settings *s, pcc_
     copy(w->best, w->u, NU);
     j->best_cost = PCC_R(-1.0);
     j->total = 0;
+    j->extended_once = 0;
     j->attempt = 0;
     j->attempts = s->max_restarts < m->n_starts ? s->max_restarts + 1 : m->n_starts + 1;
     job_attempt(j);
@@ -712,6 +819,7 @@ static void job_start(ik_job *j, const pcc_model *m, const pcc_settings *s, pcc_
 static void job_serve(ik_job *j) {
     if (j->req == REQ_EVAL) job_evaluated(j, evaluate(j->w, j->p->mode, j->x, j->er, j->eA, j->eg) == PCC_OK);
     else if (j->req == REQ_SOLVE) job_solved(j, !ldl_solve(j->run.A, j->lam, j->run.g, j->run.du));
+    else if (j->req == REQ_ACCEL) job_accelerate(j);
 }
 
 int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const pcc_real *p_d,
@@ -793,7 +901,8 @@ static int ik_batch_lanes(const pcc_model *m, const pcc_settings *s, int count, 
                     row[l] = k;
                 }
                 if (row[l] < 0) break;
-                while (j->req == REQ_SOLVE || (j->req == REQ_EVAL && j->p->mode != MODE_POSE)) job_serve(j);
+                while (j->req == REQ_SOLVE || j->req == REQ_ACCEL || (j->req == REQ_EVAL && j->p->mode != MODE_POSE))
+                    job_serve(j);
                 if (j->req != REQ_DONE) break;
                 worst = worse(worst, j->status); /* done without another 6-DOF evaluation: the next row */
                 row[l] = -1;
