@@ -86,7 +86,7 @@ class ModelFunctions:
         Rd = ca.SX.sym("R_d", 3, 3 * self.n)
         r = []
         for i, (R, p) in enumerate(kin.disk_poses(u, self.lengths)):
-            r += [(p - Pd[:, i]) / self.position_scale, ORIENTATION_WEIGHT * ca.vec(R - Rd[:, 3 * i:3 * i + 3])]
+            r += [(p - Pd[:, i]) * (1.0 / self.position_scale), ORIENTATION_WEIGHT * ca.vec(R - Rd[:, 3 * i:3 * i + 3])]
         return _jac("disk_pose_residual", [u, Pd, Rd], ["u", "P_d", "R_d"], ca.vertcat(*r), u)
 
     @cached_property
@@ -147,7 +147,7 @@ class ModelFunctions:
         pd = ca.SX.sym("p_d", 3)
         Rd = ca.SX.sym("R_d", 3, 3)
         R, p, dR, dp = kin.tip_pose_jacobian(u, self.lengths, self.position_scale, ORIENTATION_WEIGHT, bounded=True)
-        r = ca.vertcat((p - pd) / self.position_scale, ORIENTATION_WEIGHT * ca.vec(R - Rd))
+        r = ca.vertcat((p - pd) * (1.0 / self.position_scale), ORIENTATION_WEIGHT * ca.vec(R - Rd))
         J = ca.horzcat(*[ca.vertcat(dpj, ca.vec(dRj)) for dpj, dRj in zip(dp, dR)])
         return ca.Function("ik_pose_residual", [u, pd, Rd], [r, J], ["u", "p_d", "R_d"], ["r", "J"], OPTIONS)
 
@@ -169,7 +169,7 @@ class ModelFunctions:
         Rd = ca.SX.sym("R_d", 3, 3)
         c = ORIENTATION_WEIGHT
         R, p, _, dp, w = kin.tip_pose_jacobian(u, self.lengths, self.position_scale, c, angular=True, bounded=True)
-        rp = (p - pd) / self.position_scale
+        rp = (p - pd) * (1.0 / self.position_scale)
         r = ca.vertcat(rp, c * ca.vec(R - Rd))
         v = sum(ca.cross(R[:, k], Rd[:, k]) for k in range(3))
         n = len(dp)
@@ -202,7 +202,7 @@ class ModelFunctions:
         pd = ca.SX.sym("p_d", 3)
         _, p, _, dp = kin.tip_pose_jacobian(u, self.lengths, self.position_scale)
         J = ca.horzcat(*dp)
-        return ca.Function("ik_position_residual", [u, pd], [(p - pd) / self.position_scale, J], ["u", "p_d"],
+        return ca.Function("ik_position_residual", [u, pd], [(p - pd) * (1.0 / self.position_scale), J], ["u", "p_d"],
                            ["r", "J"], OPTIONS)
 
     @cached_property

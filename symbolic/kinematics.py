@@ -51,11 +51,11 @@ def half_angle_terms(theta, bounded=False):
     their Taylor polynomials, exact to rounding for a <= BOUNDED_ALPHA.
     """
     if bounded:
-        q = theta / 4
+        q = theta * 0.25  # exact, and no division in the generated code
         return _series(_SINC_BOUNDED, q), _series(_COS_BOUNDED, q)
     small = theta < _THETA_SWITCH
     h = ca.sqrt(ca.if_else(small, _THETA_SWITCH, theta)) / 2
-    q = theta / 4  # h**2
+    q = theta * 0.25  # h**2
     s = ca.if_else(small, _series(_SINC_TAYLOR, q), ca.sin(h) / h)
     c = ca.if_else(small, _series(_COS_TAYLOR, q), ca.cos(h))
     return s, c
@@ -173,7 +173,7 @@ def tip_pose_jacobian(u, lengths, position_scale=1.0, rotation_scale=1.0, angula
     for i, (ui, L) in enumerate(zip(us, lengths)):
         W = prev_R @ section_angular_jacobian(ui, bounded)
         DT = prev_R @ ca.jacobian(section_translation(ui, L / position_scale, bounded), ui)
-        lever = (p - poses[i][1]) / position_scale
+        lever = (p - poses[i][1]) * (1.0 / position_scale)  # a product: no division in the generated code
         for j in range(2):
             w = W[:, j]
             ws.append(rotation_scale * w)

@@ -13,7 +13,7 @@
 #define PCC_SZ_ARG 8
 #define PCC_SZ_RES 5
 #define PCC_SZ_IW 1
-#define PCC_SZ_W 245
+#define PCC_SZ_W 244
 
 /* PCC_R(x) is defined by pcckit.h as x (double) or x##f (float) */
 #define PCC_ORIENTATION_WEIGHT PCC_R(0.7071067811865475) /* of R in the IK residual */

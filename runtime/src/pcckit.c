@@ -273,12 +273,12 @@ static int evaluate(pcc_work *w, int mode, const pcc_real *u, pcc_real *r, pcc_r
     return PCC_OK;
 }
 
+/* |r_p| <= ptol and |r_R| <= otol (or |r| <= rtol), compared squared. */
 static int is_done(const lm_problem *p, const pcc_real *r) {
     switch (p->mode) {
-    case MODE_POSE: return P_SQRT(dot(r, r, 3)) <= p->ptol && P_SQRT(dot(r + 3, r + 3, 9)) <= p->otol;
-    case MODE_POS: return P_SQRT(dot(r, r, 3)) <= p->ptol;
-    case MODE_FK: return P_SQRT(dot(r, r, 3 * NS)) <= p->rtol;
-    default: return P_SQRT(dot(r, r, 3)) <= p->ptol; /* regularised: its position rows reach the target */
+    case MODE_POSE: return dot(r, r, 3) <= p->ptol * p->ptol && dot(r + 3, r + 3, 9) <= p->otol * p->otol;
+    case MODE_FK: return dot(r, r, 3 * NS) <= p->rtol * p->rtol;
+    default: return dot(r, r, 3) <= p->ptol * p->ptol; /* MODE_POS; regularised: its position rows reach the target */
     }
 }
 
