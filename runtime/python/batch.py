@@ -127,10 +127,10 @@ def _rows(a, width: int, what: str) -> np.ndarray:
     arr = arr.reshape(len(arr), -1) if arr.ndim > 2 else arr
     if arr.ndim != 2 or arr.shape[1] != width:
         raise InputError(f"{what} must have shape (N, {width}), got {np.shape(a)}")
-    if not np.isfinite(arr).all():  # whole-array checks first; the row is found only for the message
+    if arr.size and not np.max(np.abs(arr)) <= INPUT_LIMIT:  # one pass (NaN fails it too); the row for the message
         bad = ~np.all(np.isfinite(arr), axis=1)
-        raise InputError(f"{what} row {int(np.argmax(bad))}: NaN or infinity")
-    if arr.size and np.max(np.abs(arr)) > INPUT_LIMIT:
+        if bad.any():
+            raise InputError(f"{what} row {int(np.argmax(bad))}: NaN or infinity")
         big = np.any(np.abs(arr) > INPUT_LIMIT, axis=1)
         raise InputError(f"{what} row {int(np.argmax(big))}: values must be at most {INPUT_LIMIT:g} in magnitude")
     return np.ascontiguousarray(arr)

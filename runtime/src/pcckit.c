@@ -537,14 +537,14 @@ static int next_start(const pcc_model *m, pcc_work *w, int k) {
         best = i < PCC_N_STARTS ? i : 0;
     } else {
         target_features(m, w, t);
-        for (i = 0; i < 4; ++i) low[i] = c[i];
-        for (i = 4; i + 3 < PCC_N_STARTS; i += 4) { /* four chains of minima, not one */
+        low[0] = low[1] = low[2] = low[3] = c[0];
+        for (i = 0; i + 4 <= PCC_N_STARTS; i += 4) { /* four chains of minima, not one */
             low[0] = c[i] < low[0] ? c[i] : low[0];
             low[1] = c[i + 1] < low[1] ? c[i + 1] : low[1];
             low[2] = c[i + 2] < low[2] ? c[i + 2] : low[2];
             low[3] = c[i + 3] < low[3] ? c[i + 3] : low[3];
         }
-        for (; i < PCC_N_STARTS; ++i) low[0] = c[i] < low[0] ? c[i] : low[0];
+        for (i = PCC_N_STARTS / 4 * 4; i < PCC_N_STARTS; ++i) low[0] = c[i] < low[0] ? c[i] : low[0];
         low[0] = low[0] < low[1] ? low[0] : low[1];
         low[2] = low[2] < low[3] ? low[2] : low[3];
         low[0] = low[0] < low[2] ? low[0] : low[2];
