@@ -470,6 +470,7 @@ static int ik_paper(const pcc_model *m, const pcc_settings *s, pcc_work *w, int 
  * (pcckit.symbolic.functions.ik_start_features, RANK_ORDER). */
 static const unsigned char rank_order[12] = PCC_RANK_ORDER;
 typedef char pcc_start_rows_fit_unsigned_short[PCC_N_STARTS <= 65535 ? 1 : -1];
+enum { NEAR_BLOCK = 64 }; /* rows next_start lists at a time */
 typedef char pcc_rank_lead_is_six[PCC_RANK_LEAD == 6 ? 1 : -1];
 
 static void target_features(const pcc_model *m, const pcc_work *w, pcc_real *t) {
@@ -530,7 +531,7 @@ static pcc_real complete_cost(const pcc_model *m, pcc_work *w, const pcc_real *t
 static int next_start(const pcc_model *m, pcc_work *w, int k) {
     const pcc_real *c = w->start_cost;
     pcc_real low[4], bound, t[12];
-    unsigned short near[PCC_N_STARTS];
+    unsigned short near[NEAR_BLOCK];
     int i, n, best = 0;
     if (!(k <= 2 || k % 2 == 1)) {
         for (i = 0; i < PCC_N_STARTS && w->start_state[i] == 2; ++i) continue;
@@ -552,16 +553,21 @@ static int next_start(const pcc_model *m, pcc_work *w, int k) {
         if (i < PCC_N_STARTS && w->start_state[i] != 2) { /* else every row is used: row 0 */
             best = i;
             bound = complete_cost(m, w, t, i);
-            for (i = n = 0; i < PCC_N_STARTS; ++i) { /* the rows that could be nearer, in order, without branches */
-                near[n] = (unsigned short)i;
-                n += c[i] <= bound;
-            }
-            for (k = 0; k < n; ++k) complete_cost(m, w, t, near[k]);
-            for (k = 0; k < n; ++k) {
-                i = near[k];
-                if (c[i] < bound || (c[i] == bound && i < best)) {
-                    best = i;
-                    bound = c[i];
+            int from, to, first = best;
+            const pcc_real bound0 = bound;
+            for (from = 0; from < PCC_N_STARTS; from = to) { /* in blocks: a short list on the stack */
+                to = from + NEAR_BLOCK < PCC_N_STARTS ? from + NEAR_BLOCK : PCC_N_STARTS;
+                for (i = from, n = 0; i < to; ++i) { /* the rows that could be nearer, in order, without branches */
+                    near[n] = (unsigned short)i;
+                    n += i != first && c[i] <= bound0;
+                }
+                for (k = 0; k < n; ++k) complete_cost(m, w, t, near[k]);
+                for (k = 0; k < n; ++k) {
+                    i = near[k];
+                    if (c[i] < bound || (c[i] == bound && i < best)) {
+                        best = i;
+                        bound = c[i];
+                    }
                 }
             }
         }
