@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
 """Benchmark: batch solving through the numpy API and the CLI, on the shipped robot.
 
-In one run, side by side (medians of --repeats runs; the machine is shared):
+In one run, side by side (medians of --repeats runs, the timed calls interleaved; the machine is
+shared):
 - solve_ik_batch / solve_fk_batch (C backend) on 1 and 2 threads: targets per second and the ratio;
-- the C solver alone on the same IK targets (one pcc_ik_solve_batch call, no Python): what the API
-  reaches of it;
+- the C solver alone on the same IK targets (pcc_ik_solve_batch, no Python), on 1 thread and on 2
+  (each thread half the rows): what the API reaches of it, and what two cores give this machine;
 - `pcckit ik --batch` / `pcckit fk --batch` (C backend, JSON out) end to end, start-up excluded:
   (N - 1) / (time of N lines - time of 1 line);
 - peak memory (max RSS) of `pcckit ik --batch` on N and 10 N lines (streaming keeps it flat);
@@ -24,6 +25,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -45,12 +47,19 @@ def poses(model, U):
 
 
 def median_time(fn, repeats):
-    times = []
+    return median_times([fn], repeats)[0]
+
+
+def median_times(fns, repeats):
+    """Median wall times of fns, run in turn in every repeat (interleaved: the machine's swings
+    weigh on all of them alike)."""
+    times = [[] for _ in fns]
     for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return float(np.median(times))
+        for fn, ts in zip(fns, times):
+            t = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t)
+    return [float(np.median(ts)) for ts in times]
 
 
 def cli_time(args, repeats):
@@ -90,26 +99,34 @@ def main():
     imu = np.asarray(model_functions(model).imu_roll_pitch.map(args.n)(U.T)).T.reshape(args.n, -1)
     solve_ik_batch(model, P[:10], Q[:10])  # build and load the library outside the timings
 
-    rows = {}
-    for kind, fn in (("ik", lambda t: solve_ik_batch(model, P, Q, threads=t)),
-                     ("fk", lambda t: solve_fk_batch(model, imu, threads=t))):
-        t1 = median_time(lambda: fn(1), args.repeats)
-        t2 = median_time(lambda: fn(2), args.repeats)
-        rows[f"{kind}_batch_api"] = {"targets": args.n, "per_s_1_thread": args.n / t1, "per_s_2_threads": args.n / t2,
-                                     "speedup_2_threads": t1 / t2}
-    # the C solver alone on the same rows: one pcc_ik_solve_batch call, no Python around it
+    # the C solver alone on the same rows: pcc_ik_solve_batch calls, no Python around them; on two
+    # threads each takes half the rows (ctypes releases the GIL): what two cores give this machine
     lib = load(model, "double")
-    settings, work = lib._c_settings("lm", None), lib.new_work()
+    settings, works = lib._c_settings("lm", None), [lib.new_work(), lib.new_work()]
     p_c, R_c = lib._arr(P), lib._arr(R.transpose(0, 2, 1))  # rotations column-major, as the API passes them
     u_c, _, _, _, infos = lib._outputs(args.n)
 
-    def c_alone():
-        lib.lib.pcc_ik_solve_batch(lib._model_ptr, ctypes.byref(settings), work, args.n, lib._ptr(p_c), lib._ptr(R_c),
-                                   lib._ptr(u_c), lib._info_at(infos, 0))
+    def c_rows(work, a, b):
+        lib.lib.pcc_ik_solve_batch(lib._model_ptr, ctypes.byref(settings), work, b - a, lib._ptr_at(p_c, 3 * a),
+                                   lib._ptr_at(R_c, 9 * a), lib._ptr_at(u_c, lib.nu * a), lib._info_at(infos, a))
 
-    t_c = median_time(c_alone, args.repeats)
-    rows["ik_batch_api"]["c_solver_alone_per_s"] = args.n / t_c
-    rows["ik_batch_api"]["api_share_of_c_speed"] = rows["ik_batch_api"]["per_s_1_thread"] * t_c / args.n
+    def c_alone(threads):
+        if threads == 1:
+            return c_rows(works[0], 0, args.n)
+        with ThreadPoolExecutor(2) as ex:
+            list(ex.map(lambda k: c_rows(works[k], k * args.n // 2, (k + 1) * args.n // 2), (0, 1)))
+
+    rows = {}
+    ik = lambda t: solve_ik_batch(model, P, Q, threads=t)  # noqa: E731
+    t1, t2, c1, c2 = median_times([lambda: ik(1), lambda: ik(2), lambda: c_alone(1), lambda: c_alone(2)], args.repeats)
+    rows["ik_batch_api"] = {"targets": args.n, "per_s_1_thread": args.n / t1, "per_s_2_threads": args.n / t2,
+                            "speedup_2_threads": t1 / t2, "c_solver_alone_per_s": args.n / c1,
+                            "c_solver_alone_per_s_2_threads": args.n / c2, "c_solver_alone_speedup_2_threads": c1 / c2,
+                            "api_share_of_c_speed": c1 / t1}
+    fk = lambda t: solve_fk_batch(model, imu, threads=t)  # noqa: E731
+    t1, t2 = median_times([lambda: fk(1), lambda: fk(2)], args.repeats)
+    rows["fk_batch_api"] = {"targets": args.n, "per_s_1_thread": args.n / t1, "per_s_2_threads": args.n / t2,
+                            "speedup_2_threads": t1 / t2}
     res = solve_ik_batch(model, P, Q)
     ok = (res.position_error <= SUCCESS_TOL) & (res.orientation_error <= SUCCESS_TOL)
     rows["ik_batch_api"].update(success_rate=float(ok.mean()), converged_rate=float(res.converged.mean()),
@@ -157,8 +174,9 @@ def main():
         print(f"| {kind.upper()} batch API, {b['targets']} targets | {b['per_s_1_thread']:,.0f}/s on 1 thread, "
               f"{b['per_s_2_threads']:,.0f}/s on 2 ({b['speedup_2_threads']:.2f}x) |")
     b = rows["ik_batch_api"]
-    print(f"| C solver alone (one pcc_ik_solve_batch call), same targets | {b['c_solver_alone_per_s']:,.0f}/s; the API "
-          f"reaches {100 * b['api_share_of_c_speed']:.0f} % of it |")
+    print(f"| C solver alone (pcc_ik_solve_batch, no Python), same targets | {b['c_solver_alone_per_s']:,.0f}/s on 1 thread "
+          f"(the API reaches {100 * b['api_share_of_c_speed']:.0f} % of it), {b['c_solver_alone_per_s_2_threads']:,.0f}/s "
+          f"on 2 ({b['c_solver_alone_speedup_2_threads']:.2f}x) |")
     for kind in ("ik", "fk"):
         c = rows[f"{kind}_cli"]
         print(f"| `pcckit {kind} --batch --backend c --json`, {c['lines']} lines | {c['lines_per_s']:,.0f} lines/s "

@@ -16,8 +16,10 @@ def quaternion_to_rotation(q) -> np.ndarray:
 
 def quaternions_to_rotations(q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """(N, 3, 3) rotation matrices of (N, 4) quaternions (w, x, y, z), normalised; written into
-    ``out`` when given (any (N, 3, 3) view, e.g. the transpose of a column-major buffer)."""
-    n = np.sqrt(np.sum(q * q, axis=1))
+    ``out`` when given (any (N, 3, 3) view, e.g. the transpose of a column-major buffer). The C
+    runtime's pcc_quaternions_to_rotations does these operations in this order (equal bit for bit)."""
+    q = np.asarray(q, dtype=float)
+    n = np.sqrt(((q[:, 0] * q[:, 0] + q[:, 1] * q[:, 1]) + q[:, 2] * q[:, 2]) + q[:, 3] * q[:, 3])
     w, x, y, z = (q / n[:, None]).T
     R = np.empty((len(q), 3, 3)) if out is None else out
     R[:, 0, 0] = 1 - 2 * (y * y + z * z)

@@ -104,3 +104,20 @@ def test_model_settings_and_results_pickle_for_process_pools(model, fns):
         parts = list(ex.map(_solve_chunk, [(model, P[:32], Q[:32], settings), (model, P[32:], Q[32:], settings)]))
     np.testing.assert_array_equal(np.vstack([parts[0].u, parts[1].u]), local.u)
     assert pickle.loads(pickle.dumps(local)).converged.tolist() == local.converged.tolist()
+
+
+def test_quaternions_become_the_same_rotations_in_c_and_numpy(model):
+    """The batch turns quaternions into rotations in C (without the GIL): bit for bit the numpy
+    reference that one-by-one solves use, for unnormalised quaternions of any scale."""
+    from pcckit.runtime.clib import load
+    from pcckit.symbolic.rotations import quaternions_to_rotations
+
+    lib = load(model, "double")
+    rng = np.random.default_rng(11)
+    Q = np.ascontiguousarray(rng.normal(size=(5000, 4)) * 10.0 ** rng.uniform(-3, 3, (5000, 1)))
+    R = np.empty(9 * len(Q))
+    lib.lib.pcc_quaternions_to_rotations(len(Q), lib._ptr(Q), lib._ptr(R))
+    expected = quaternions_to_rotations(Q)
+    np.testing.assert_array_equal(R.reshape(-1, 3, 3).transpose(0, 2, 1), expected)
+    np.testing.assert_allclose(expected @ expected.transpose(0, 2, 1), np.broadcast_to(np.eye(3), expected.shape),
+                               atol=1e-14)

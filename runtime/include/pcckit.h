@@ -157,6 +157,9 @@ int pcc_maps_batch(pcc_work *w, int count, const pcc_real *u, pcc_real *p, pcc_r
  * reported errors with it from pcc_maps_batch's poses. */
 void pcc_pose_errors_batch(int count, const pcc_real *p, const pcc_real *R, const pcc_real *p_d, const pcc_real *R_d,
                            pcc_real *perr, pcc_real *oerr);
+/* Rotations R[9 count] (column-major) of count quaternions q[4 count] (w, x, y, z), normalised:
+ * the operations of pcckit.symbolic.rotations.quaternions_to_rotations, in its order. */
+void pcc_quaternions_to_rotations(int count, const pcc_real *q, pcc_real *R);
 
 /* The generated functions (pcckit.codegen.generate.C_FUNCTIONS, in this order). */
 enum pcc_function {

@@ -127,7 +127,7 @@ def _rows(a, width: int, what: str) -> np.ndarray:
     arr = arr.reshape(len(arr), -1) if arr.ndim > 2 else arr
     if arr.ndim != 2 or arr.shape[1] != width:
         raise InputError(f"{what} must have shape (N, {width}), got {np.shape(a)}")
-    if arr.size and not np.max(np.abs(arr)) <= INPUT_LIMIT:  # one pass (NaN fails it too); the row for the message
+    if arr.size and not (np.max(arr) <= INPUT_LIMIT and np.min(arr) >= -INPUT_LIMIT):  # NaN fails it too
         bad = ~np.all(np.isfinite(arr), axis=1)
         if bad.any():
             raise InputError(f"{what} row {int(np.argmax(bad))}: NaN or infinity")

@@ -221,8 +221,8 @@ class CLibrary:
         return self._settings(1 if solver == "paper-gd" else 0, **kw)
 
     def _infos(self, infos) -> np.ndarray:
-        """A ctypes array of pcc_info as a numpy structured array (a view, no copy)."""
-        return np.frombuffer(infos, dtype=self._info_dtype, count=len(infos))
+        """The pcc_info rows of _outputs as a numpy structured array (they are one)."""
+        return infos
 
     def _run_parts(self, n, parts, body, work=None):
         """body(work, start, count) for each slice of the rows, in parallel threads (with ``work``,
@@ -244,10 +244,10 @@ class CLibrary:
         """Output buffers of n solves in C layout: u, tip positions, tip rotations, tendon lengths, infos."""
         M = self.model.n_tendons
         return (np.zeros(n * self.nu, self.dtype), np.zeros(3 * n, self.dtype), np.zeros(9 * n, self.dtype),
-                np.zeros(M * n, self.dtype), (self.Info * n)())
+                np.zeros(M * n, self.dtype), np.zeros(n, self._info_dtype))
 
     def _info_at(self, infos, a):
-        return ctypes.cast(ctypes.addressof(infos) + a * ctypes.sizeof(self.Info), ctypes.POINTER(self.Info))
+        return ctypes.cast(infos.ctypes.data + a * infos.itemsize, ctypes.POINTER(self.Info))
 
     def _maps_at(self, work, a, k, u, tp, tR, lengths):
         """Tip poses and tendon lengths of rows a .. a + k of u, into the same rows of the outputs."""
@@ -265,7 +265,7 @@ class CLibrary:
         double = self.dtype == np.float64
         s = self._c_settings(solver, settings)
         p = self._arr(P)
-        Q = None if quaternions is None else np.asarray(quaternions, float)
+        Q = None if quaternions is None else np.ascontiguousarray(quaternions, dtype=float)
         Rd_f = None  # float only: the targets' rotations in double, for the numpy error check
         if Q is not None:
             R = np.empty(9 * n, self.dtype)
@@ -281,8 +281,8 @@ class CLibrary:
 
         def body(work, a, k):
             if Q is not None:
-                if double:  # straight into the C buffer, column-major
-                    quaternions_to_rotations(Q[a:a + k], out=R[9 * a:9 * (a + k)].reshape(k, 3, 3).transpose(0, 2, 1))
+                if double:  # in C, without the GIL, into the C buffer (column-major)
+                    self.lib.pcc_quaternions_to_rotations(k, self._ptr_at(Q, 4 * a), self._ptr_at(R, 9 * a))
                 else:
                     Rd_f[a:a + k] = quaternions_to_rotations(Q[a:a + k])
                     R[9 * a:9 * (a + k)] = Rd_f[a:a + k].transpose(0, 2, 1).ravel()
@@ -294,7 +294,7 @@ class CLibrary:
                 for j in range(a, a + k):
                     self.lib.pcc_ik_solve(self._model_ptr, ctypes.byref(s), work, self._ptr_at(p, 3 * j),
                                           None if R is None else self._ptr_at(R, 9 * j), self._ptr(start),
-                                          self._ptr_at(u, nu * j), ctypes.byref(infos[j]))
+                                          self._ptr_at(u, nu * j), self._info_at(infos, j))
             self._maps_at(work, a, k, u, tp, tR, lengths)
             # the errors recomputed from the C maps' poses, per part: in C for double (without the
             # GIL), in numpy from the float32 poses for float
@@ -433,7 +433,7 @@ class CLibrary:
             imu = self._arr(r)
             u, tp, tR, lengths, info = self._outputs(1)
             self.lib.pcc_fk_solve_readings(self._model_ptr, ctypes.byref(s), work, len(r), self._ptr(imu),
-                                           self._ptr(u), info)
+                                           self._ptr(u), self._info_at(info, 0))
             self._maps_at(work, 0, 1, u, tp, tR, lengths)
             res = self._fk_result(solver, self._infos(info), u, tp, tR, lengths, 1)
             out[i] = self._rows_of(res, errors)[0]

@@ -1197,6 +1197,24 @@ void pcc_pose_errors_batch(int count, const pcc_real *p, const pcc_real *R, cons
     }
 }
 
+void pcc_quaternions_to_rotations(int count, const pcc_real *q, pcc_real *R) {
+    int k;
+    if (count < 0 || !q || !R) return;
+    for (k = 0; k < count; ++k, q += 4, R += 9) {
+        pcc_real n = P_SQRT(((q[0] * q[0] + q[1] * q[1]) + q[2] * q[2]) + q[3] * q[3]);
+        pcc_real w = q[0] / n, x = q[1] / n, y = q[2] / n, z = q[3] / n;
+        R[0] = PCC_R(1.0) - PCC_R(2.0) * (y * y + z * z);
+        R[1] = PCC_R(2.0) * (x * y + w * z);
+        R[2] = PCC_R(2.0) * (x * z - w * y);
+        R[3] = PCC_R(2.0) * (x * y - w * z);
+        R[4] = PCC_R(1.0) - PCC_R(2.0) * (x * x + z * z);
+        R[5] = PCC_R(2.0) * (y * z + w * x);
+        R[6] = PCC_R(2.0) * (x * z + w * y);
+        R[7] = PCC_R(2.0) * (y * z - w * x);
+        R[8] = PCC_R(1.0) - PCC_R(2.0) * (x * x + y * y);
+    }
+}
+
 int pcc_maps_batch(pcc_work *w, int count, const pcc_real *u, pcc_real *p, pcc_real *R, pcc_real *lengths) {
     int k, worst = PCC_OK;
     if (!w || count < 0 || !u || !p || !R || !lengths) return PCC_ERR_ARGUMENT;
