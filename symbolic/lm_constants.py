@@ -15,6 +15,9 @@ LAMBDA_MAX = 1e10
 DECREASE = 2.0
 INCREASE = 4.0
 SINGULAR = 10.0
+#: a 6-DOF IK restart starts from the start table's row nearest the target's pose, closer than the
+#: straight start: its damping factor starts at RESTART_DAMPING x the first attempt's
+RESTART_DAMPING = 0.1
 #: weight of |u - u_start| in the first, regularised phase of a position-only IK attempt
 REGULARISATION = 1e-3
 #: an IK attempt with |r|^2 / 2 above ABANDON_COST after ABANDON_ITER trial steps is given up for the
@@ -46,5 +49,5 @@ C_CONSTANTS = (
     ("PCC_LM_PINNED_ITER", PINNED_ITER, True), ("PCC_LM_PINNED_COST", PINNED_COST, False),
     ("PCC_LM_PINNED_SECTIONS", PINNED_SECTIONS, True),
     ("PCC_LM_CLOSE_COST", CLOSE_COST, False), ("PCC_LM_EXTEND_ITER", EXTEND_ITER, True),
-    ("PCC_LM_GEODESIC_RATIO", GEODESIC_RATIO, False),
+    ("PCC_LM_GEODESIC_RATIO", GEODESIC_RATIO, False), ("PCC_LM_RESTART_DAMPING", RESTART_DAMPING, False),
 )

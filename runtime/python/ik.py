@@ -25,7 +25,7 @@ import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.functions import ik_start_features, ik_start_table, restart_rows
-from pcckit.symbolic.lm_constants import EXTEND_ITER, IK_MU_INIT, REGULARISATION
+from pcckit.symbolic.lm_constants import EXTEND_ITER, IK_MU_INIT, REGULARISATION, RESTART_DAMPING
 
 from .fk import InputError, check_finite_in_range, check_range
 from .geometry import paper_to_alpha_beta, quaternion_to_rotation, rotation_angle_between, to_bending
@@ -252,8 +252,11 @@ def _solve_lm(model, target, u0, settings) -> Solution:
         extend = None
         if target.rotation is not None and not extended:
             extend = (budget(EXTEND_ITER * settings.max_iter, steps), accel)
-        out = levenberg_marquardt(evaluate, s, done, steps, radii, lambda_init=settings.lambda_init,
-                                  scaled=True, abandon=True, extend=extend)
+        mu = settings.lambda_init
+        if target.rotation is not None and attempt > 0:  # a restart, from a start near the target's pose
+            mu = settings.lambda_init * RESTART_DAMPING
+        out = levenberg_marquardt(evaluate, s, done, steps, radii, lambda_init=mu, scaled=True, abandon=True,
+                                  extend=extend)
         extended = extended or out.extended
         total += out.iterations
         cost = float(out.r @ out.r)

@@ -89,6 +89,8 @@
 #define CLOSE_COST PCC_LM_CLOSE_COST
 #define EXTEND_ITER PCC_LM_EXTEND_ITER
 #define GEODESIC_RATIO PCC_LM_GEODESIC_RATIO
+/* A 6-DOF restart's damping factor starts at RESTART_DAMPING x lambda_init. */
+#define RESTART_DAMPING PCC_LM_RESTART_DAMPING
 #define PINNED_ITER PCC_LM_PINNED_ITER
 #define PINNED_COST PCC_LM_PINNED_COST
 #define PINNED_SECTIONS (PCC_LM_PINNED_SECTIONS < NS ? PCC_LM_PINNED_SECTIONS : NS)
@@ -676,6 +678,7 @@ static void job_attempt(ik_job *j) {
             job_run(j, &j->reg, PH_REG, budget(s, j->total, s->max_iter / 2));
         } else {
             job_run(j, &j->prob, PH_PROB, budget(s, j->total, s->max_iter));
+            if (j->attempt > 0) j->run.lam *= RESTART_DAMPING; /* from a start near the target's pose */
         }
         return;
     }
