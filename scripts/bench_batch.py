@@ -5,7 +5,7 @@ In one run, side by side (medians of --repeats runs, the timed calls interleaved
 shared):
 - solve_ik_batch / solve_fk_batch (C backend) on 1 and 2 threads: targets per second and the ratio;
 - the C solver alone on the same IK targets (pcc_ik_solve_batch, no Python), on 1 thread and on 2
-  (each thread half the rows): what the API reaches of it, and what two cores give this machine;
+  (the API's slices): what the API reaches of it, and what two cores give this machine;
 - `pcckit ik --batch` / `pcckit fk --batch` (C backend, JSON out) end to end, start-up excluded:
   (N - 1) / (time of N lines - time of 1 line);
 - peak memory (max RSS) of `pcckit ik --batch` on N and 10 N lines (streaming keeps it flat);
@@ -34,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_kinematics import SUCCESS_TOL, random_configs  # noqa: E402
 
 from pcckit.runtime import solve_fk_batch, solve_ik_batch  # noqa: E402
+from pcckit.runtime.batch import _split  # noqa: E402
 from pcckit.runtime.clib import load  # noqa: E402
 from pcckit.runtime.geometry import rotations_to_quaternions  # noqa: E402
 from pcckit.symbolic import load_model, model_functions  # noqa: E402
@@ -100,9 +101,9 @@ def main():
     solve_ik_batch(model, P[:10], Q[:10])  # build and load the library outside the timings
 
     # the C solver alone on the same rows: pcc_ik_solve_batch calls, no Python around them; on two
-    # threads each takes half the rows (ctypes releases the GIL): what two cores give this machine
+    # threads, on the API's slices (ctypes releases the GIL): what two cores give this machine
     lib = load(model, "double")
-    settings, works = lib._c_settings("lm", None), [lib.new_work(), lib.new_work()]
+    settings, works = lib._c_settings("lm", None), [lib.new_work()]
     p_c, R_c = lib._arr(P), lib._arr(R.transpose(0, 2, 1))  # rotations column-major, as the API passes them
     u_c, _, _, _, infos = lib._outputs(args.n)
 
@@ -110,11 +111,13 @@ def main():
         lib.lib.pcc_ik_solve_batch(lib._model_ptr, ctypes.byref(settings), work, b - a, lib._ptr_at(p_c, 3 * a),
                                    lib._ptr_at(R_c, 9 * a), lib._ptr_at(u_c, lib.nu * a), lib._info_at(infos, a))
 
+    slices = _split(args.n, 2)  # the API's slices, taken in turn by two threads (rows differ in cost)
+
     def c_alone(threads):
         if threads == 1:
             return c_rows(works[0], 0, args.n)
         with ThreadPoolExecutor(2) as ex:
-            list(ex.map(lambda k: c_rows(works[k], k * args.n // 2, (k + 1) * args.n // 2), (0, 1)))
+            list(ex.map(lambda sl: c_rows(lib.new_work(), sl.start, sl.stop), slices))
 
     rows = {}
     ik = lambda t: solve_ik_batch(model, P, Q, threads=t)  # noqa: E731
