@@ -18,6 +18,9 @@ SINGULAR = 10.0
 #: a 6-DOF IK restart starts from the start table's row nearest the target's pose, closer than the
 #: straight start: its damping factor starts at RESTART_DAMPING x the first attempt's
 RESTART_DAMPING = 0.1
+#: a 6-DOF step that would leave a section's bending bound outwards from a point on it is solved
+#: again with HOLD_WEIGHT x (trace J^T J + lambda) added in that section's radial direction
+HOLD_WEIGHT = 100.0
 #: weight of |u - u_start| in the first, regularised phase of a position-only IK attempt
 REGULARISATION = 1e-3
 #: an IK attempt with |r|^2 / 2 above ABANDON_COST after ABANDON_ITER trial steps is given up for the
@@ -50,4 +53,5 @@ C_CONSTANTS = (
     ("PCC_LM_PINNED_SECTIONS", PINNED_SECTIONS, True),
     ("PCC_LM_CLOSE_COST", CLOSE_COST, False), ("PCC_LM_EXTEND_ITER", EXTEND_ITER, True),
     ("PCC_LM_GEODESIC_RATIO", GEODESIC_RATIO, False), ("PCC_LM_RESTART_DAMPING", RESTART_DAMPING, False),
+    ("PCC_LM_HOLD_WEIGHT", HOLD_WEIGHT, False),
 )

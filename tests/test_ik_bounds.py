@@ -196,3 +196,26 @@ def test_iteration_cap_returns_the_best_so_far(model, fns):
         if r.converged[0]:
             break
     assert r.converged[0] and r.position_error[0] <= 1e-9
+
+
+def test_a_step_out_of_an_active_bound_is_held(model):
+    from pcckit.runtime.lm import hold_bounds
+
+    rng = np.random.default_rng(4)
+    radii = np.array(model.max_bending)
+    M = rng.normal(size=(12, 6))
+    A = M.T @ M
+    u = rng.uniform(-0.5, 0.5, 6)
+    u[:2] = radii[0] * np.array([0.6, 0.8])  # section 1 on its bound
+    n = u[:2] / np.linalg.norm(u[:2])
+    g = -(A + 1e-3 * np.eye(6)) @ np.concatenate([0.3 * n, rng.normal(size=4) * 0.1])  # plain step: outwards
+    du = -np.linalg.solve(A + 1e-3 * np.eye(6), g)
+    assert du[:2] @ n > 0.1
+    held = hold_bounds(u, du, A, g, 1e-3, radii)
+    assert abs(held[:2] @ n) < 1e-2 * (du[:2] @ n)  # the radial direction held
+    assert g @ held < 0  # still a descent direction of the model
+    # inside the bound, or a step inwards: unchanged
+    inside = u.copy()
+    inside[:2] *= 0.9
+    np.testing.assert_array_equal(hold_bounds(inside, du, A, g, 1e-3, radii), du)
+    np.testing.assert_array_equal(hold_bounds(u, -du, A, -g, 1e-3, radii), -du)

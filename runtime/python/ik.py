@@ -256,7 +256,7 @@ def _solve_lm(model, target, u0, settings) -> Solution:
         if target.rotation is not None and attempt > 0:  # a restart, from a start near the target's pose
             mu = settings.lambda_init * RESTART_DAMPING
         out = levenberg_marquardt(evaluate, s, done, steps, radii, lambda_init=mu, scaled=True, abandon=True,
-                                  extend=extend)
+                                  extend=extend, hold=target.rotation is not None)
         extended = extended or out.extended
         total += out.iterations
         cost = float(out.r @ out.r)
@@ -277,7 +277,7 @@ def _solve_lm(model, target, u0, settings) -> Solution:
             total += pre.iterations
             start = pre.u
         out = levenberg_marquardt(evaluate, start, done, budget(4 * settings.max_iter), radii,
-                                  lambda_init=settings.lambda_init, scaled=True)
+                                  lambda_init=settings.lambda_init, scaled=True, hold=target.rotation is not None)
         total += out.iterations
         if out.status == "done" or float(out.r @ out.r) < best_cost:
             best_u = out.u

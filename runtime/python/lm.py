@@ -10,8 +10,8 @@ from typing import Callable
 import numpy as np
 
 from pcckit.symbolic.lm_constants import (ABANDON_COST, ABANDON_ITER, DECREASE, FK_LAMBDA, INCREASE, LAMBDA_MAX,
-                                          CLOSE_COST, GEODESIC_RATIO, LAMBDA_MIN, PINNED_COST, PINNED_ITER,
-                                          PINNED_SECTIONS, SINGULAR)
+                                          CLOSE_COST, GEODESIC_RATIO, HOLD_WEIGHT, LAMBDA_MIN, PINNED_COST,
+                                          PINNED_ITER, PINNED_SECTIONS, SINGULAR)
 
 LAMBDA_INIT = FK_LAMBDA  # the default: constant damping, as the FK
 
@@ -31,6 +31,41 @@ def sections_on_bound(u: np.ndarray, radii: np.ndarray) -> int:
     uu = u.reshape(-1, 2)
     r = np.asarray(radii, dtype=float) * (1.0 - 1e-6)
     return int(np.sum(uu[:, 0] * uu[:, 0] + uu[:, 1] * uu[:, 1] >= r * r))
+
+
+def hold_bounds(u: np.ndarray, du: np.ndarray, A: np.ndarray, g: np.ndarray, damp: float,
+                radii: np.ndarray) -> np.ndarray:
+    """The step du (u + du the trial) solved again when it would leave a section's bound outwards
+    from a point on it: HOLD_WEIGHT x (trace A + damp) added in that section's radial direction
+    (the C runtime's hold_bounds, its operations in its order)."""
+    uu, dd = u.reshape(-1, 2), du.reshape(-1, 2)
+    A2, weight = None, 0.0
+    for i, radius in enumerate(radii):
+        u0, u1 = float(uu[i, 0]), float(uu[i, 1])
+        sq, rad = u0 * u0 + u1 * u1, float(radius) * (1.0 - 1e-6)
+        if sq < rad * rad:
+            continue
+        nrm = math.sqrt(sq)
+        n0, n1 = u0 / nrm, u1 / nrm
+        if not n0 * float(dd[i, 0]) + n1 * float(dd[i, 1]) > 0.0:
+            continue
+        if A2 is None:
+            A2 = np.array(A, dtype=float)
+            for k in range(len(A2)):
+                weight += A2[k, k]
+            weight = HOLD_WEIGHT * (weight + damp)
+        a, b = 2 * i, 2 * i + 1
+        A2[a, a] += weight * n0 * n0
+        A2[b, a] += weight * n1 * n0
+        A2[a, b] += weight * n0 * n1
+        A2[b, b] += weight * n1 * n1
+    if A2 is None:
+        return du
+    try:
+        c = np.linalg.cholesky(A2 + damp * np.eye(len(A2)))
+    except np.linalg.LinAlgError:
+        return du
+    return -np.linalg.solve(c.T, np.linalg.solve(c, g))
 
 
 def normal_equations(r: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -60,6 +95,7 @@ def levenberg_marquardt(
     scaled: bool = False,
     abandon: bool = False,
     extend: tuple[int, Callable[[np.ndarray, np.ndarray], np.ndarray]] | None = None,
+    hold: bool = False,
 ) -> LMOutcome:
     """Minimise |r(u)|^2 / 2 from u0 until ``done(u, r)``, a stall, or ``max_iter`` trial steps.
 
@@ -74,7 +110,8 @@ def levenberg_marquardt(
     sections (all, with fewer) on their bounds. With ``extend = (steps, accel)``, a run at
     ``max_iter`` with a cost below CLOSE_COST takes up to ``steps`` more, and to each of them adds
     half its geodesic acceleration -(J^T J + lambda I)^-1 accel(u, du) (Transtrum and Sethna 2012)
-    when that is at most GEODESIC_RATIO / 2 of the step.
+    when that is at most GEODESIC_RATIO / 2 of the step. With ``hold``, a step that would leave a
+    bound outwards from a point on it is solved again with that direction held (`hold_bounds`).
     """
     u = project_to_bounds(np.asarray(u0, dtype=float).copy(), radii)
     r, A, g = evaluate(u)
@@ -113,6 +150,8 @@ def levenberg_marquardt(
                 x = np.linalg.solve(c.T, np.linalg.solve(c, h))
                 if 4.0 * float(x @ x) <= GEODESIC_RATIO * GEODESIC_RATIO * float(du @ du):
                     du = du - 0.5 * x
+        if hold and radii is not None:
+            du = hold_bounds(u, du, A, g, damp, radii)
         un = project_to_bounds(u + du, radii)
         rn, An, gn = evaluate(un)
         it += 1

@@ -89,6 +89,8 @@
 #define CLOSE_COST PCC_LM_CLOSE_COST
 #define EXTEND_ITER PCC_LM_EXTEND_ITER
 #define GEODESIC_RATIO PCC_LM_GEODESIC_RATIO
+/* The weight that holds a 6-DOF step on an active bending bound (hold_bounds). */
+#define HOLD_WEIGHT PCC_LM_HOLD_WEIGHT
 /* A 6-DOF restart's damping factor starts at RESTART_DAMPING x lambda_init. */
 #define RESTART_DAMPING PCC_LM_RESTART_DAMPING
 #define PINNED_ITER PCC_LM_PINNED_ITER
@@ -772,8 +774,40 @@ static void job_evaluated(ik_job *j, int ok) {
     job_step_from_iterate(j);
 }
 
+/* A 6-DOF step that would leave a section's bending bound outwards from a point on it is solved
+ * again with that section's radial direction held: HOLD_WEIGHT x (trace A + lambda) added to the
+ * system in that direction, so that the projection onto the bounds does not bend the step into
+ * one that raises the cost (an active bound, held as in an active-set method). */
+static void hold_bounds(ik_job *j) {
+    lm_run *r = &j->run;
+    pcc_real A[NU * NU], du[NU], weight = PCC_R(0.0);
+    int i, k, held = 0;
+    if (j->p->mode != MODE_POSE) return;
+    for (i = 0; i < NS; ++i) {
+        pcc_real u0 = r->u[2 * i], u1 = r->u[2 * i + 1], sq = u0 * u0 + u1 * u1, nrm, n0, n1;
+        pcc_real rad = j->m->max_bending[i] * (PCC_R(1.0) - PCC_R(1e-6));
+        if (sq < rad * rad) continue;
+        nrm = P_SQRT(sq);
+        n0 = u0 / nrm;
+        n1 = u1 / nrm;
+        if (!(n0 * r->du[2 * i] + n1 * r->du[2 * i + 1] < PCC_R(0.0))) continue; /* the trial is u - du */
+        if (!held) {
+            copy(A, r->A, NU * NU);
+            for (k = 0; k < NU; ++k) weight += A[k + k * NU];
+            weight = HOLD_WEIGHT * (weight + j->lam);
+            held = 1;
+        }
+        A[2 * i + 2 * i * NU] += weight * n0 * n0;
+        A[2 * i + 1 + 2 * i * NU] += weight * n1 * n0;
+        A[2 * i + (2 * i + 1) * NU] += weight * n0 * n1;
+        A[2 * i + 1 + (2 * i + 1) * NU] += weight * n1 * n1;
+    }
+    if (held && !ldl_solve(A, j->lam, r->g, du)) copy(r->du, du, NU);
+}
+
 /* The trial point from run.du: request its evaluation. */
 static void job_trial(ik_job *j) {
+    hold_bounds(j);
     lm_trial(j->m, j->p, &j->run);
     j->req = REQ_EVAL;
     j->x = j->run.u_trial;
