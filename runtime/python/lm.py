@@ -129,19 +129,19 @@ def levenberg_marquardt(
             max_iter += extend[0]
             extended = True
         if abandon and it == ABANDON_ITER and cost > ABANDON_COST:
-            return LMOutcome(u, r, A, g, it, "max_iter")
+            return LMOutcome(u, r, A, g, it, "max_iter", extended)
         if (abandon and radii is not None and it == PINNED_ITER and cost > PINNED_COST
                 and sections_on_bound(u, radii) >= min(PINNED_SECTIONS, len(radii))):
-            return LMOutcome(u, r, A, g, it, "max_iter")
+            return LMOutcome(u, r, A, g, it, "max_iter", extended)
         if float(np.max(np.abs(g))) < grad_tol:
-            return LMOutcome(u, r, A, g, it, "stalled")
+            return LMOutcome(u, r, A, g, it, "stalled", extended)
         damp = max(lam * math.sqrt(2.0 * cost), LAMBDA_MIN) if scaled else lam
         try:  # the C runtime's LDL^T: a matrix that is not positive definite raises the damping
             c = np.linalg.cholesky(A + damp * np.eye(n))
         except np.linalg.LinAlgError:
             lam *= SINGULAR
             if lam > LAMBDA_MAX:
-                return LMOutcome(u, r, A, g, it, "stalled")
+                return LMOutcome(u, r, A, g, it, "stalled", extended)
             continue
         du = -np.linalg.solve(c.T, np.linalg.solve(c, g))
         if extended:

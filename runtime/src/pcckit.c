@@ -84,6 +84,9 @@
 #define ABANDON_COST PCC_LM_ABANDON_COST
 /* ... and so is one with PINNED_SECTIONS (all, with fewer sections) on their bending bounds and a
  * cost above PINNED_COST after PINNED_ITER steps: run into the bounds far from the target. */
+#define PINNED_ITER PCC_LM_PINNED_ITER
+#define PINNED_COST PCC_LM_PINNED_COST
+#define PINNED_SECTIONS (PCC_LM_PINNED_SECTIONS < NS ? PCC_LM_PINNED_SECTIONS : NS)
 /* A 6-DOF IK attempt at its step limit with |r|^2 / 2 below CLOSE_COST takes up to EXTEND_ITER x
  * max_iter more steps with geodesic acceleration (job_accelerate); one attempt per solve. */
 #define CLOSE_COST PCC_LM_CLOSE_COST
@@ -93,9 +96,6 @@
 #define HOLD_WEIGHT PCC_LM_HOLD_WEIGHT
 /* A 6-DOF restart's damping factor starts at RESTART_DAMPING x lambda_init. */
 #define RESTART_DAMPING PCC_LM_RESTART_DAMPING
-#define PINNED_ITER PCC_LM_PINNED_ITER
-#define PINNED_COST PCC_LM_PINNED_COST
-#define PINNED_SECTIONS (PCC_LM_PINNED_SECTIONS < NS ? PCC_LM_PINNED_SECTIONS : NS)
 #define PAPER_MU PCC_R(0.0515)
 #define PAPER_EPS PCC_R(0.05)
 #define NU PCC_NU
@@ -534,9 +534,9 @@ static pcc_real complete_cost(const pcc_model *m, pcc_work *w, const pcc_real *t
  * that bound are completed and compared. */
 static int next_start(const pcc_model *m, pcc_work *w, int k) {
     const pcc_real *c = w->start_cost;
-    pcc_real low[4], bound, t[12];
+    pcc_real low[4], bound, bound0, t[12];
     unsigned short near[NEAR_BLOCK];
-    int i, n, best = 0;
+    int i, q, n, from, to, first, best = 0;
     if (!(k <= 2 || k % 2 == 1)) {
         for (i = 0; i < PCC_N_STARTS && w->start_state[i] == 2; ++i) continue;
         best = i < PCC_N_STARTS ? i : 0;
@@ -555,19 +555,17 @@ static int next_start(const pcc_model *m, pcc_work *w, int k) {
         low[0] = low[0] < low[2] ? low[0] : low[2];
         for (i = 0; i < PCC_N_STARTS && !(c[i] == low[0]); ++i) continue;
         if (i < PCC_N_STARTS && w->start_state[i] != 2) { /* else every row is used: row 0 */
-            best = i;
-            bound = complete_cost(m, w, t, i);
-            int from, to, first = best;
-            const pcc_real bound0 = bound;
+            best = first = i;
+            bound = bound0 = complete_cost(m, w, t, i);
             for (from = 0; from < PCC_N_STARTS; from = to) { /* in blocks: a short list on the stack */
                 to = from + NEAR_BLOCK < PCC_N_STARTS ? from + NEAR_BLOCK : PCC_N_STARTS;
                 for (i = from, n = 0; i < to; ++i) { /* the rows that could be nearer, in order, without branches */
                     near[n] = (unsigned short)i;
                     n += i != first && c[i] <= bound0;
                 }
-                for (k = 0; k < n; ++k) complete_cost(m, w, t, near[k]);
-                for (k = 0; k < n; ++k) {
-                    i = near[k];
+                for (q = 0; q < n; ++q) complete_cost(m, w, t, near[q]);
+                for (q = 0; q < n; ++q) {
+                    i = near[q];
                     if (c[i] < bound || (c[i] == bound && i < best)) {
                         best = i;
                         bound = c[i];
