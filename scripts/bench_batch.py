@@ -47,10 +47,6 @@ def poses(model, U):
     return np.asarray(p).T, np.asarray(R).reshape(3, n, 3).transpose(1, 0, 2)
 
 
-def median_time(fn, repeats):
-    return median_times([fn], repeats)[0]
-
-
 def median_times(fns, repeats):
     """Median wall times of fns, run in turn in every repeat (interleaved: the machine's swings
     weigh on all of them alike)."""

@@ -32,6 +32,9 @@ ABANDON_COST = 1e-2
 #: |r|^2 / 2 above PINNED_COST after PINNED_ITER steps: from the straight start, most attempts that
 #: end in a wrong basin have run into the bounds by then (scripts/bench_c.py, restarted targets)
 PINNED_ITER = 5
+#: a section is on its bending bound when |u_i| >= max_bending_i (1 - ON_BOUND_RTOL): where the
+#: projection onto the bounds leaves it, to rounding in either precision
+ON_BOUND_RTOL = 1e-6
 PINNED_COST = 0.3
 PINNED_SECTIONS = 2
 #: a 6-DOF IK attempt at its step limit with |r|^2 / 2 below CLOSE_COST is converging slowly along a
@@ -50,7 +53,7 @@ C_CONSTANTS = (
     ("PCC_LM_SINGULAR", SINGULAR, False), ("PCC_LM_REGULARISATION", REGULARISATION, False),
     ("PCC_LM_ABANDON_ITER", ABANDON_ITER, True), ("PCC_LM_ABANDON_COST", ABANDON_COST, False),
     ("PCC_LM_PINNED_ITER", PINNED_ITER, True), ("PCC_LM_PINNED_COST", PINNED_COST, False),
-    ("PCC_LM_PINNED_SECTIONS", PINNED_SECTIONS, True),
+    ("PCC_LM_PINNED_SECTIONS", PINNED_SECTIONS, True), ("PCC_LM_ON_BOUND_RTOL", ON_BOUND_RTOL, False),
     ("PCC_LM_CLOSE_COST", CLOSE_COST, False), ("PCC_LM_EXTEND_ITER", EXTEND_ITER, True),
     ("PCC_LM_GEODESIC_RATIO", GEODESIC_RATIO, False), ("PCC_LM_RESTART_DAMPING", RESTART_DAMPING, False),
     ("PCC_LM_HOLD_WEIGHT", HOLD_WEIGHT, False),

@@ -14,14 +14,13 @@ def quaternion_to_rotation(q) -> np.ndarray:
     return quaternions_to_rotations(q)[0]
 
 
-def quaternions_to_rotations(q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """(N, 3, 3) rotation matrices of (N, 4) quaternions (w, x, y, z), normalised; written into
-    ``out`` when given (any (N, 3, 3) view, e.g. the transpose of a column-major buffer). The C
-    runtime's pcc_quaternions_to_rotations does these operations in this order (equal bit for bit)."""
+def quaternions_to_rotations(q: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotation matrices of (N, 4) quaternions (w, x, y, z), normalised. The C runtime's
+    pcc_quaternions_to_rotations does these operations in this order (equal bit for bit)."""
     q = np.asarray(q, dtype=float)
     n = np.sqrt(((q[:, 0] * q[:, 0] + q[:, 1] * q[:, 1]) + q[:, 2] * q[:, 2]) + q[:, 3] * q[:, 3])
     w, x, y, z = (q / n[:, None]).T
-    R = np.empty((len(q), 3, 3)) if out is None else out
+    R = np.empty((len(q), 3, 3))
     R[:, 0, 0] = 1 - 2 * (y * y + z * z)
     R[:, 0, 1] = 2 * (x * y - w * z)
     R[:, 0, 2] = 2 * (x * z + w * y)

@@ -220,10 +220,6 @@ class CLibrary:
         kw = asdict(settings) if is_dataclass(settings) else dict(settings or {})
         return self._settings(1 if solver == "paper-gd" else 0, **kw)
 
-    def _infos(self, infos) -> np.ndarray:
-        """The pcc_info rows of _outputs as a numpy structured array (they are one)."""
-        return infos
-
     def _run_parts(self, n, parts, body, work=None):
         """body(work, start, count) for each slice of the rows, in parallel threads (with ``work``,
         one call on the caller's pcc_work)."""
@@ -241,7 +237,8 @@ class CLibrary:
         return ctypes.cast(a.ctypes.data + offset * a.itemsize, ctypes.POINTER(self.real))
 
     def _outputs(self, n):
-        """Output buffers of n solves in C layout: u, tip positions, tip rotations, tendon lengths, infos."""
+        """Output buffers of n solves in C layout: u, tip positions, tip rotations, tendon lengths, and
+        the pcc_info rows as a numpy structured array."""
         M = self.model.n_tendons
         return (np.zeros(n * self.nu, self.dtype), np.zeros(3 * n, self.dtype), np.zeros(9 * n, self.dtype),
                 np.zeros(M * n, self.dtype), np.zeros(n, self._info_dtype))
@@ -316,8 +313,7 @@ class CLibrary:
         else:
             tip_p, tip_R, P_f = np.empty((n, 3)), np.empty((n, 3, 3)), np.asarray(P, float)
         self._run_parts(n, parts, body, work)
-        info = self._infos(infos)
-        status = info["status"].astype(int)
+        status = infos["status"].astype(int)
         # converged only when the recomputed errors meet the tolerances (the C verdict is checked)
         slack = 1 + (1e-6 if self.precision == "double" else 1e-2)
         floor = 0.0 if self.precision == "double" else 4 * float(np.finfo(np.float32).eps) * (
@@ -331,9 +327,9 @@ class CLibrary:
             st = int(status[i])
             messages[i] = f"C status: {STATUS.get(st, st)}" if st else "the C solver's result failed the recomputed tolerance check"
         return BatchResult(kind="ik", solver=f"{solver} (C {self.precision})", converged=converged, status=status,
-                           iterations=info["iterations"].astype(int), restarts=info["restarts"].astype(int),
+                           iterations=infos["iterations"].astype(int), restarts=infos["restarts"].astype(int),
                            u=u.astype(float, copy=False).reshape(n, nu), position_error=perr, orientation_error=oerr,
-                           residual=info["residual"].astype(float),
+                           residual=infos["residual"].astype(float),
                            tendon_lengths=lengths.astype(float, copy=False).reshape(n, M),
                            tip_position=tip_p, tip_rotation=tip_R, messages=messages)
 
@@ -353,7 +349,7 @@ class CLibrary:
             self._maps_at(work, a, k, u, tp, tR, lengths)
 
         self._run_parts(n, parts, body)
-        return self._fk_result(solver, self._infos(infos), u, tp, tR, lengths, n)
+        return self._fk_result(solver, infos, u, tp, tR, lengths, n)
 
     def _fk_result(self, solver, info, u, tp, tR, lengths, n):
         from .batch import BatchResult
@@ -435,7 +431,7 @@ class CLibrary:
             self.lib.pcc_fk_solve_readings(self._model_ptr, ctypes.byref(s), work, len(r), self._ptr(imu),
                                            self._ptr(u), self._info_at(info, 0))
             self._maps_at(work, 0, 1, u, tp, tR, lengths)
-            res = self._fk_result(solver, self._infos(info), u, tp, tR, lengths, 1)
+            res = self._fk_result(solver, info, u, tp, tR, lengths, 1)
             out[i] = self._rows_of(res, errors)[0]
         return out
 

@@ -10,8 +10,8 @@ from typing import Callable
 import numpy as np
 
 from pcckit.symbolic.lm_constants import (ABANDON_COST, ABANDON_ITER, DECREASE, FK_LAMBDA, INCREASE, LAMBDA_MAX,
-                                          CLOSE_COST, GEODESIC_RATIO, HOLD_WEIGHT, LAMBDA_MIN, PINNED_COST,
-                                          PINNED_ITER, PINNED_SECTIONS, SINGULAR)
+                                          CLOSE_COST, GEODESIC_RATIO, HOLD_WEIGHT, LAMBDA_MIN, ON_BOUND_RTOL,
+                                          PINNED_COST, PINNED_ITER, PINNED_SECTIONS, SINGULAR)
 
 LAMBDA_INIT = FK_LAMBDA  # the default: constant damping, as the FK
 
@@ -26,11 +26,18 @@ def project_to_bounds(u: np.ndarray, radii: np.ndarray | None) -> np.ndarray:
     return (uu * scale[:, None]).ravel()
 
 
-def sections_on_bound(u: np.ndarray, radii: np.ndarray) -> int:
-    """Sections of u on their bending bound, as `project_to_bounds` leaves them (to rounding)."""
+def on_bounds(u: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Which sections of u are on their bending bound, as `project_to_bounds` leaves them (to
+    rounding; ON_BOUND_RTOL), and every section's |u_i|^2."""
     uu = u.reshape(-1, 2)
-    r = np.asarray(radii, dtype=float) * (1.0 - 1e-6)
-    return int(np.sum(uu[:, 0] * uu[:, 0] + uu[:, 1] * uu[:, 1] >= r * r))
+    r = np.asarray(radii, dtype=float) * (1.0 - ON_BOUND_RTOL)
+    sq = uu[:, 0] * uu[:, 0] + uu[:, 1] * uu[:, 1]
+    return sq >= r * r, sq
+
+
+def sections_on_bound(u: np.ndarray, radii: np.ndarray) -> int:
+    """How many sections of u are on their bending bound (`on_bounds`)."""
+    return int(np.sum(on_bounds(u, radii)[0]))
 
 
 def hold_bounds(u: np.ndarray, du: np.ndarray, A: np.ndarray, g: np.ndarray, damp: float,
@@ -39,14 +46,11 @@ def hold_bounds(u: np.ndarray, du: np.ndarray, A: np.ndarray, g: np.ndarray, dam
     from a point on it: HOLD_WEIGHT x (trace A + damp) added in that section's radial direction
     (the C runtime's hold_bounds, its operations in its order)."""
     uu, dd = u.reshape(-1, 2), du.reshape(-1, 2)
+    held, sqs = on_bounds(u, radii)
     A2, weight = None, 0.0
-    for i, radius in enumerate(radii):
-        u0, u1 = float(uu[i, 0]), float(uu[i, 1])
-        sq, rad = u0 * u0 + u1 * u1, float(radius) * (1.0 - 1e-6)
-        if sq < rad * rad:
-            continue
-        nrm = math.sqrt(sq)
-        n0, n1 = u0 / nrm, u1 / nrm
+    for i in np.flatnonzero(held):
+        nrm = math.sqrt(float(sqs[i]))
+        n0, n1 = float(uu[i, 0]) / nrm, float(uu[i, 1]) / nrm
         if not n0 * float(dd[i, 0]) + n1 * float(dd[i, 1]) > 0.0:
             continue
         if A2 is None:

@@ -313,13 +313,18 @@ static void lm_start(lm_run *s, pcc_work *w, const lm_problem *p, int max_iter) 
     s->status = LM_MAX_ITER;
 }
 
-/* Sections of u on their bending bound (as the projection leaves them, to rounding). */
+/* Section i of u is on its bending bound (as the projection leaves it, to rounding): then its
+ * |u_i|^2 in *sq. */
+static int on_bound(const pcc_model *m, const pcc_real *u, int i, pcc_real *sq) {
+    pcc_real r = m->max_bending[i] * (PCC_R(1.0) - PCC_LM_ON_BOUND_RTOL);
+    *sq = u[2 * i] * u[2 * i] + u[2 * i + 1] * u[2 * i + 1];
+    return *sq >= r * r;
+}
+
 static int sections_on_bound(const pcc_model *m, const pcc_real *u) {
+    pcc_real sq;
     int i, n = 0;
-    for (i = 0; i < NS; ++i) {
-        pcc_real r = m->max_bending[i] * (PCC_R(1.0) - PCC_R(1e-6));
-        n += u[2 * i] * u[2 * i] + u[2 * i + 1] * u[2 * i + 1] >= r * r;
-    }
+    for (i = 0; i < NS; ++i) n += on_bound(m, u, i, &sq);
     return n;
 }
 
@@ -782,12 +787,11 @@ static void hold_bounds(ik_job *j) {
     int i, k, held = 0;
     if (j->p->mode != MODE_POSE) return;
     for (i = 0; i < NS; ++i) {
-        pcc_real u0 = r->u[2 * i], u1 = r->u[2 * i + 1], sq = u0 * u0 + u1 * u1, nrm, n0, n1;
-        pcc_real rad = j->m->max_bending[i] * (PCC_R(1.0) - PCC_R(1e-6));
-        if (sq < rad * rad) continue;
+        pcc_real sq, nrm, n0, n1;
+        if (!on_bound(j->m, r->u, i, &sq)) continue;
         nrm = P_SQRT(sq);
-        n0 = u0 / nrm;
-        n1 = u1 / nrm;
+        n0 = r->u[2 * i] / nrm;
+        n1 = r->u[2 * i + 1] / nrm;
         if (!(n0 * r->du[2 * i] + n1 * r->du[2 * i + 1] < PCC_R(0.0))) continue; /* the trial is u - du */
         if (!held) {
             copy(A, r->A, NU * NU);
