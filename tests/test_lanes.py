@@ -235,3 +235,62 @@ def test_c_batch_equals_one_by_one_solves(tmp_path, model, precision):
     assert diffs == 0
     assert restarted > 10 and capped > 10  # restarts, polish and the cap were all exercised
     assert nan_status == -1  # PCC_ERR_INPUT
+
+
+SPECULATIVE = r"""
+#include <stdio.h>
+#include <math.h>
+#include "pcckit.h"
+static unsigned long long rs = 88172645463325252ULL;
+static double uni(void) { rs ^= rs << 13; rs ^= rs >> 7; rs ^= rs << 17; return (double)(rs >> 11) / 9007199254740992.0; }
+#define N 10000
+/* target 2588 of scripts/bench_c.py: two of its attempts could be extended, one is */
+static const double SLOWEST[12] = {0.11768017306789288, 0.20237212246756087, 0.04953269997972225,
+    0.5153721295779957, -0.8444937384973699, -0.14567736163514808, -0.822507934755229, -0.4397297549210467,
+    -0.36071933674501616, 0.2405665507067221, 0.30572547861735727, -0.9212272609976642};
+int main(void) {
+    static pcc_work w;
+    const pcc_model *m = pcc_default_model();
+    pcc_settings lanes, one_by_one;
+    int k, i, diffs = 0, restarted2 = 0, extended = 0, unreached = 0;
+    pcc_default_settings(&lanes);
+    one_by_one = lanes;
+    one_by_one.max_total_iter = 1 << 30; /* a cap never reached: the restarts one by one */
+    for (k = 0; k < N; ++k) { /* reachable targets, and every 13th out of reach */
+        pcc_real u[PCC_NU], p[3], R[9], u1[PCC_NU], u2[PCC_NU];
+        pcc_info a, b;
+        int s1, s2;
+        for (i = 0; i < PCC_N_SECTIONS; ++i) {
+            double al = (double)m->max_bending[i] * sqrt(uni()), t = 6.283185307179586 * uni();
+            u[2 * i] = (pcc_real)(al * sin(t));
+            u[2 * i + 1] = (pcc_real)(al * cos(t));
+        }
+        if (pcc_tip_pose(&w, u, p, R)) return 3;
+        if (k % 13 == 5) for (i = 0; i < 3; ++i) p[i] *= (pcc_real)1.3;
+        if (k == 0) for (i = 0; i < 12; ++i) (i < 3 ? p : R - 3)[i] = (pcc_real)SLOWEST[i];
+        s1 = pcc_ik_solve(m, &lanes, &w, p, R, NULL, u1, &a);
+        s2 = pcc_ik_solve(m, &one_by_one, &w, p, R, NULL, u2, &b);
+        for (i = 0; i < PCC_NU; ++i) diffs += u1[i] != u2[i];
+        diffs += s1 != s2 || a.status != b.status || a.iterations != b.iterations || a.restarts != b.restarts ||
+                 a.position_error != b.position_error || a.orientation_error != b.orientation_error ||
+                 a.residual != b.residual;
+        restarted2 += a.status == PCC_OK && a.restarts >= 2;
+        extended += a.status == PCC_OK && a.restarts == 0 && a.iterations > lanes.max_iter;
+        unreached += a.status == PCC_NOT_CONVERGED;
+    }
+    printf("%d %d %d %d\n", diffs, restarted2, extended, unreached);
+    return 0;
+}
+"""
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_restarts_in_lanes_equal_the_restarts_one_by_one(tmp_path, model, precision):
+    """pcc_ik_solve runs its later restarts, and those beside an extended attempt, several at a
+    time in lanes; a step cap that is never reached takes them one by one. Both give the same
+    configurations, statuses, steps, restarts and errors, bit for bit."""
+    diffs, restarted2, extended, unreached = _run_against_library(tmp_path, model, precision, SPECULATIVE)
+    assert diffs == 0
+    # converged after two or more restarts, converged in an extended first attempt, and every
+    # attempt failed (then the polish): each way out of the lanes was taken
+    assert restarted2 >= 3 and extended >= 3 and unreached >= 100

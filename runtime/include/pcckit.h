@@ -118,7 +118,11 @@ int pcc_real_size(void);             /* sizeof(pcc_real) */
 long pcc_struct_size(int index);
 
 /* IK to a tip position p_d[3] and rotation R_d[9] (column-major), or position only when R_d is
- * NULL. u0[NU] is the start (NULL = straight); u_out[NU] receives the configuration. */
+ * NULL. u0[NU] is the start (NULL = straight); u_out[NU] receives the configuration. Built with
+ * PCC_WITH_LANES=1, a 6-DOF solve that needs two restarts or more (0.3 % of random targets), or
+ * a long first attempt, runs its further restarts PCC_LANES at a time, with the results of taking
+ * them one by one; unless s->max_total_iter is set. That path keeps PCC_LANES pcc_work on the
+ * stack (about 42 KB in double). */
 int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const pcc_real *p_d,
                  const pcc_real *R_d, const pcc_real *u0, pcc_real *u_out, pcc_info *info);
 

@@ -626,10 +626,14 @@ static void ik_problems(const pcc_model *m, const pcc_settings *s, int pos_only,
 
 /* An IK solve's attempts as a job that stops at each evaluation and each damped solve it needs:
  * the first attempt from the start, restarts from the start table, then a polish of the best.
- * pcc_ik_solve serves its requests one by one; the batch's lanes serve several jobs' requests at
- * once. Both step the same job, so both give the same results, bit for bit. */
+ * pcc_ik_solve serves its requests one by one (its later restarts as lone attempts in lanes,
+ * job_restarts_in_lanes); the batch's lanes serve several jobs' requests at once. All step the same
+ * job, so all give the same results, bit for bit. */
 enum { REQ_EVAL, REQ_SOLVE, REQ_ACCEL, REQ_DONE };
 enum { PH_PROB, PH_REG, PH_POLISH_REG, PH_POLISH };
+/* The status of a lone attempt (ik_job.alone) stopped at its step limit where the solve's one
+ * extension could continue it (job_extension). */
+enum { ATTEMPT_PARKED = LM_ERROR + 1 };
 
 typedef struct {
     const pcc_model *m;
@@ -642,6 +646,9 @@ typedef struct {
     lm_run run;
     int pos_only, attempt, attempts, total, phase, polished, first;
     int extended, extended_once; /* the current run / one of the solve's runs took more steps */
+    int alone;                  /* one attempt of another job (job_restarts_in_lanes): it ends with its
+                                   run's LM status, or ATTEMPT_PARKED */
+    int speculate;              /* its 6-DOF restarts may run in lanes (job_restarts_in_lanes) */
     pcc_real best_cost, start0[NU];
     int req;                    /* REQ_EVAL: (r, A, g) of mode p->mode at x into run's er, eA, eg;
                                    REQ_SOLVE: (run.A + lam I) run.du = run.g; REQ_ACCEL: the
@@ -701,6 +708,26 @@ static void job_attempt(ik_job *j) {
     job_done(j, finish_ik(m, s, w, j->pos_only, w->best, 0, j->u_out, j->info));
 }
 
+/* pcc_ik_solve's 6-DOF restarts run PCC_LANES at a time (job_restarts_in_lanes), with the results
+ * of taking them one by one: from the LANE_RESTARTS_FROM-th on, or from the first when the first
+ * attempt took all its steps; and beside an attempt that is extended (job_extension), in case it
+ * fails. When no per-solve cap is set and the attempts to run would fill two lanes or more. The
+ * first restart alone is the common case (3 % of targets, most after an attempt given up early),
+ * which the lanes' set-up would slow. */
+#define LANE_RESTARTS_FROM 2
+#if PCC_WITH_LANES
+static void job_restarts_in_lanes(ik_job *j, int extend);
+#else
+static void job_restarts_in_lanes(ik_job *j, int extend) { (void)j; (void)extend; }
+#endif
+
+/* j's next attempt is j->attempt (extend = 0), or its current one is to be extended (extend = 1). */
+static int restarts_in_lanes(const ik_job *j, int extend) {
+    return PCC_WITH_LANES && j->speculate && !j->pos_only && j->s->max_total_iter == 0 &&
+           (extend || j->attempt >= LANE_RESTARTS_FROM || j->total >= j->s->max_iter) &&
+           j->attempts - j->attempt - extend >= 2 - extend;
+}
+
 /* The current run has ended (j->run.status): on to what follows it. */
 static void job_run_ended(ik_job *j) {
     const pcc_settings *s = j->s;
@@ -709,6 +736,10 @@ static void job_run_ended(ik_job *j) {
     pcc_real cost;
     lm_settle(&j->run, w, nr);
     j->total += j->run.it;
+    if (j->alone) {
+        job_done(j, st);
+        return;
+    }
     switch (j->phase) {
     case PH_REG:
         if (st == LM_DONE) { /* the position reached: w->r starts with its residual */
@@ -728,7 +759,8 @@ static void job_run_ended(ik_job *j) {
             job_done(j, finish_ik(j->m, s, w, j->pos_only, w->u, 1, j->u_out, j->info));
         } else {
             ++j->attempt;
-            job_attempt(j);
+            if (restarts_in_lanes(j, 0)) job_restarts_in_lanes(j, 0);
+            else job_attempt(j);
         }
         return;
     case PH_POLISH_REG:
@@ -743,22 +775,43 @@ static void job_run_ended(ik_job *j) {
     }
 }
 
-/* From the current run's iterate on: its damped system to solve, or the run's end. */
+/* An attempt at its step limit this close to a zero residual is converging slowly (along a
+ * curved valley), not stuck: it goes on, accelerated, rather than restart from the table; one
+ * attempt per solve. The steps the current run may go on for, else 0. */
+static int job_extension(const ik_job *j) {
+    const lm_run *r = &j->run;
+    int more;
+    if (j->phase != PH_PROB || j->p->mode != MODE_POSE || r->status != LM_MAX_ITER || r->it != r->max_iter ||
+        j->extended_once || !(r->cost < CLOSE_COST))
+        return 0;
+    more = budget(j->s, j->total + r->it, EXTEND_ITER * j->s->max_iter);
+    return more > 0 ? more : 0;
+}
+
+static void job_extend(ik_job *j, int more) {
+    j->run.max_iter += more;
+    j->extended = j->extended_once = 1;
+}
+
+/* From the current run's iterate on: its damped system to solve, or the run's end. A lone
+ * attempt that could be extended stops (ATTEMPT_PARKED): whether it is depends on the attempts
+ * before it. */
 static void job_step_from_iterate(ik_job *j) {
     while (!lm_goes_on(j->m, j->p, &j->run)) {
-        lm_run *r = &j->run;
-        int more;
-        /* an attempt at its step limit this close to a zero residual is converging slowly (along
-         * a curved valley), not stuck: it goes on, accelerated, rather than restart from the
-         * table; one attempt per solve */
-        if (j->phase != PH_PROB || j->p->mode != MODE_POSE || r->status != LM_MAX_ITER || r->it != r->max_iter ||
-            j->extended_once || !(r->cost < CLOSE_COST) ||
-            (more = budget(j->s, j->total + r->it, EXTEND_ITER * j->s->max_iter)) < 1) {
+        int more = job_extension(j);
+        if (more < 1) {
             job_run_ended(j);
             return;
         }
-        r->max_iter += more;
-        j->extended = j->extended_once = 1;
+        if (j->alone) {
+            job_done(j, ATTEMPT_PARKED);
+            return;
+        }
+        if (restarts_in_lanes(j, 1)) {
+            job_restarts_in_lanes(j, 1);
+            return;
+        }
+        job_extend(j, more);
     }
     j->req = REQ_SOLVE;
     j->lam = lm_lambda(j->p, &j->run);
@@ -855,6 +908,7 @@ static void job_start(ik_job *j, const pcc_model *m, const pcc_settings *s, pcc_
     j->best_cost = PCC_R(-1.0);
     j->total = 0;
     j->extended_once = 0;
+    j->alone = j->speculate = 0;
     j->attempt = 0;
     j->attempts = s->max_restarts < m->n_starts ? s->max_restarts + 1 : m->n_starts + 1;
     job_attempt(j);
@@ -876,6 +930,7 @@ int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
     {
         ik_job j;
         job_start(&j, m, s, w, R_d == NULL, u_out, info);
+        j.speculate = 1;
         while (j.req != REQ_DONE) job_serve(&j);
         return j.status;
     }
@@ -916,6 +971,79 @@ static void ldl_lanes(int avx2, const pcc_real *A, const pcc_real *lam, const pc
     pccgen_ldl_solve_lanes(A, lam, b, x, D);
 }
 
+/* The lanes' buffers: PCC_LANES evaluation points with their targets, the normal equations there
+ * and the damped systems, lane-interleaved. */
+typedef struct {
+    int avx2;
+    pcc_real in_u[NU * PCC_LANES], in_p[3 * PCC_LANES], in_R[9 * PCC_LANES];
+    pcc_real out_r[12 * PCC_LANES], out_A[NU * NU * PCC_LANES], out_g[NU * PCC_LANES];
+    pcc_real sys_lam[PCC_LANES], sys_g[NU * PCC_LANES], du[NU * PCC_LANES], D[NU * PCC_LANES];
+} lanes;
+
+static void lanes_init(lanes *b) {
+    memset(b, 0, sizeof *b); /* idle lanes evaluate stale, finite input */
+    b->avx2 = lanes_avx2();
+}
+
+static void lanes_target(lanes *b, int l, const pcc_real *p_d, const pcc_real *R_d) {
+    int i;
+    for (i = 0; i < 3; ++i) b->in_p[i * PCC_LANES + l] = p_d[i];
+    for (i = 0; i < 9; ++i) b->in_R[i * PCC_LANES + l] = R_d[i];
+}
+
+/* Serve j's requests that the lanes do not serve, until j waits for a 6-DOF evaluation or is done. */
+static void job_serve_to_lanes(ik_job *j) {
+    while (j->req == REQ_SOLVE || j->req == REQ_ACCEL || (j->req == REQ_EVAL && j->p->mode != MODE_POSE))
+        job_serve(j);
+}
+
+/* Every job[l] that is not NULL waits for a 6-DOF evaluation (REQ_EVAL, MODE_POSE) of lane l's
+ * target: the evaluations together, then the damped systems the jobs ask for together, each job
+ * stepped as job_serve would. Afterwards each is at its next request. */
+static void lanes_step(lanes *b, ik_job *const *job) {
+    enum { L = PCC_LANES };
+    int l, i, c;
+    for (l = 0; l < L; ++l) {
+        const pcc_real *restrict x;
+        if (!job[l]) continue;
+        x = job[l]->x;
+        for (i = 0; i < NU; ++i) b->in_u[i * L + l] = x[i];
+    }
+    normal_lanes(b->avx2, b->in_u, b->in_p, b->in_R, b->out_r, b->out_A, b->out_g);
+    for (l = 0; l < L; ++l) { /* each lane's evaluation; its damped system when it asks for one */
+        ik_job *j = job[l];
+        pcc_real *restrict er, *restrict eA, *restrict eg;
+        if (!j) continue;
+        er = j->er; eA = j->eA; eg = j->eg;
+        for (i = 0; i < 12; ++i) er[i] = b->out_r[i * L + l];
+        for (c = 0; c < NU; ++c) /* the lower triangle: all that ldl_solve reads */
+            for (i = c; i < NU; ++i) eA[i + c * NU] = b->out_A[(i + c * NU) * L + l];
+        for (i = 0; i < NU; ++i) eg[i] = b->out_g[i * L + l];
+        job_evaluated(j, 1);
+        if (j->req == REQ_SOLVE) { /* the system's matrix is out_A's column unless the trial was rejected */
+            const pcc_real *restrict A = j->run.A, *restrict g = j->run.g;
+            if (A != eA)
+                for (c = 0; c < NU; ++c)
+                    for (i = c; i < NU; ++i) b->out_A[(i + c * NU) * L + l] = A[i + c * NU];
+            for (i = 0; i < NU; ++i) b->sys_g[i * L + l] = g[i];
+            b->sys_lam[l] = j->lam;
+        }
+    }
+    ldl_lanes(b->avx2, b->out_A, b->sys_lam, b->sys_g, b->du, b->D);
+    for (l = 0; l < L; ++l) { /* each lane's solve */
+        ik_job *j = job[l];
+        if (j && j->req == REQ_SOLVE) {
+            pcc_real *restrict x = j->run.du;
+            int definite = 1;
+            for (i = 0; i < NU; ++i) {
+                if (!(b->D[i * L + l] > PCC_R(0.0))) definite = 0;
+                x[i] = b->du[i * L + l];
+            }
+            job_solved(j, definite);
+        }
+    }
+}
+
 /* pcc_ik_solve_batch for 6-DOF targets: the jobs of PCC_LANES rows at a time, each in its own
  * work memory, their evaluations and damped solves served together; a lane whose job is done
  * takes the next row. Every row's result is pcc_ik_solve's from the straight start, bit for bit.
@@ -924,81 +1052,166 @@ static int ik_batch_lanes(const pcc_model *m, const pcc_settings *s, int count, 
                           pcc_real *u_out, pcc_info *info) {
     enum { L = PCC_LANES };
     pcc_work work[L];
-    ik_job job[L];
+    ik_job job[L], *busy[L];
     int row[L];
-    pcc_real in_u[NU * L] = {PCC_R(0.0)}, in_p[3 * L] = {PCC_R(0.0)}, in_R[9 * L] = {PCC_R(0.0)};
-    pcc_real out_r[12 * L], out_A[NU * NU * L], out_g[NU * L];
-    pcc_real sys_lam[L] = {PCC_R(0.0)}, sys_g[NU * L] = {PCC_R(0.0)}, du[NU * L], D[NU * L];
-    int next = 0, worst = PCC_OK, l, i, c, avx2 = lanes_avx2();
+    lanes b;
+    int next = 0, worst = PCC_OK, l, n;
     memset(work, 0, sizeof work); /* the lanes copy only the lower triangles of A: the rest stays zero */
+    lanes_init(&b);
     for (l = 0; l < L; ++l) row[l] = -1;
     for (;;) {
-        int busy = 0;
-        for (l = 0; l < L; ++l) { /* idle lanes take rows; every busy lane's evaluation point */
+        for (l = 0, n = 0; l < L; ++l) { /* idle lanes take rows; every busy lane's evaluation point */
             ik_job *j = &job[l];
+            busy[l] = NULL;
             for (;;) { /* until the lane waits for a 6-DOF evaluation, or no row is left */
                 while (row[l] < 0 && next < count) {
                     int k = next++, st = ik_prepare(m, s, &work[l], p_d + 3 * k, R_d + 9 * k, NULL, u_out + NU * k, info + k);
                     if (st != PCC_OK) { worst = worse(worst, st); continue; }
                     job_start(j, m, s, &work[l], 0, u_out + NU * k, info + k);
-                    for (i = 0; i < 3; ++i) in_p[i * L + l] = p_d[3 * k + i];
-                    for (i = 0; i < 9; ++i) in_R[i * L + l] = R_d[9 * k + i];
+                    lanes_target(&b, l, p_d + 3 * k, R_d + 9 * k);
                     row[l] = k;
                 }
                 if (row[l] < 0) break;
-                while (j->req == REQ_SOLVE || j->req == REQ_ACCEL || (j->req == REQ_EVAL && j->p->mode != MODE_POSE))
-                    job_serve(j);
+                job_serve_to_lanes(j);
                 if (j->req != REQ_DONE) break;
                 worst = worse(worst, j->status); /* done without another 6-DOF evaluation: the next row */
                 row[l] = -1;
             }
             if (row[l] < 0) continue;
-            {
-                const pcc_real *restrict x = j->x;
-                for (i = 0; i < NU; ++i) in_u[i * L + l] = x[i];
-            }
-            ++busy;
+            busy[l] = j;
+            ++n;
         }
-        if (!busy) break;
-        normal_lanes(avx2, in_u, in_p, in_R, out_r, out_A, out_g); /* idle lanes evaluate stale, finite input */
-        for (l = 0; l < L; ++l) { /* each lane's evaluation; its damped system when it asks for one */
-            ik_job *j = &job[l];
-            pcc_real *restrict er = j->er, *restrict eA = j->eA, *restrict eg = j->eg;
-            if (row[l] < 0) continue;
-            for (i = 0; i < 12; ++i) er[i] = out_r[i * L + l];
-            for (c = 0; c < NU; ++c) /* the lower triangle: all that ldl_solve reads */
-                for (i = c; i < NU; ++i) eA[i + c * NU] = out_A[(i + c * NU) * L + l];
-            for (i = 0; i < NU; ++i) eg[i] = out_g[i * L + l];
-            job_evaluated(j, 1);
-            if (j->req == REQ_SOLVE) { /* the system's matrix is out_A's column unless the trial was rejected */
-                const pcc_real *restrict A = j->run.A, *restrict g = j->run.g;
-                if (A != eA)
-                    for (c = 0; c < NU; ++c)
-                        for (i = c; i < NU; ++i) out_A[(i + c * NU) * L + l] = A[i + c * NU];
-                for (i = 0; i < NU; ++i) sys_g[i * L + l] = g[i];
-                sys_lam[l] = j->lam;
-            }
-        }
-        ldl_lanes(avx2, out_A, sys_lam, sys_g, du, D);
-        for (l = 0; l < L; ++l) { /* each lane's solve; lanes whose job is done become idle */
-            ik_job *j = &job[l];
-            if (row[l] < 0) continue;
-            if (j->req == REQ_SOLVE) {
-                pcc_real *restrict x = j->run.du;
-                int definite = 1;
-                for (i = 0; i < NU; ++i) {
-                    if (!(D[i * L + l] > PCC_R(0.0))) definite = 0;
-                    x[i] = du[i * L + l];
-                }
-                job_solved(j, definite);
-            }
-            if (j->req == REQ_DONE) {
-                worst = worse(worst, j->status);
+        if (!n) break;
+        lanes_step(&b, busy);
+        for (l = 0; l < L; ++l) /* lanes whose job is done become idle */
+            if (busy[l] && busy[l]->req == REQ_DONE) {
+                worst = worse(worst, busy[l]->status);
                 row[l] = -1;
             }
-        }
     }
     return worst;
+}
+
+/* Restart k of j as a lone attempt in l, on w (whose target is j's): as job_attempt starts it. */
+static void job_start_attempt(ik_job *l, const ik_job *j, pcc_work *w, int k) {
+    const pcc_model *m = j->m;
+    l->m = m; l->s = j->s; l->w = w; l->u_out = NULL; l->info = NULL;
+    l->prob = j->prob; l->reg = j->reg;
+    l->pos_only = 0;
+    l->attempt = k; l->attempts = j->attempts;
+    l->total = 0;
+    l->best_cost = PCC_R(-1.0);
+    l->extended_once = 0;
+    l->alone = 1; l->speculate = 0;
+    if (k == 1) start_costs(m, j->w, 0);
+    copy(w->u, m->starts[next_start(m, j->w, k)], NU);
+    job_run(l, &l->prob, PH_PROB, budget(j->s, 0, j->s->max_iter));
+    l->run.lam *= RESTART_DAMPING;
+}
+
+/* The end of a lone attempt, kept until the attempts before it have ended. */
+typedef struct {
+    int status, steps;
+    pcc_real u[NU], r[12];
+} attempt_end;
+
+/* The restarts of j from j->attempt on (extend = 0), or its current attempt extended and the
+ * restarts after it (extend = 1), PCC_LANES at a time, each as a lone attempt in its own work
+ * memory (the current one in j's); their ends taken in order as job_run_ended takes them one by
+ * one, so that j goes on (to its end, or to the polish) with the same state, steps and results.
+ * A lane whose attempt has ended takes the next restart, up to LANE_WINDOW past the first that
+ * has not ended, and none past one that converged. An attempt that could be extended waits in its
+ * lane until the attempts before it have ended: it is extended when none of them was. Stack:
+ * PCC_LANES pcc_work, LANE_WINDOW attempt ends and the lane buffers, on this path only. */
+enum { LANE_WINDOW = 4 * PCC_LANES };
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline))
+#endif
+static void job_restarts_in_lanes(ik_job *j, int extend) {
+    enum { L = PCC_LANES, IDLE = -1 };
+    const pcc_model *m = j->m;
+    pcc_work *w = j->w, work[L];
+    ik_job lane[L], *busy[L];
+    attempt_end ended[LANE_WINDOW];
+    char have[LANE_WINDOW] = {0};
+    int held[L]; /* the attempt each lane runs, or IDLE */
+    lanes b;
+    int l, next = j->attempt, limit = j->attempts;
+    lanes_init(&b);
+    for (l = 0; l < L; ++l) {
+        zero(work[l].A, NU * NU); /* the lanes copy only the lower triangles of A: the rest stays zero */
+        zero(work[l].A_trial, NU * NU);
+        held[l] = IDLE;
+        copy(work[l].target, w->target, 12);
+        lanes_target(&b, l, w->target, w->target + 3);
+    }
+    if (extend) { /* the current attempt, on j's memory, as a lone attempt stopped to be extended */
+        lane[0] = *j;
+        lane[0].p = &lane[0].prob;
+        lane[0].u_out = NULL; lane[0].info = NULL;
+        lane[0].total = 0;
+        lane[0].alone = 1; lane[0].speculate = 0;
+        job_done(&lane[0], ATTEMPT_PARKED);
+        held[0] = next++;
+    }
+    for (;;) {
+        for (l = 0; l < L; ++l) { /* the lanes' ended attempts into the window; extend or end the parked one in turn */
+            ik_job *a = &lane[l];
+            if (held[l] == IDLE || a->req != REQ_DONE) continue;
+            if (a->status == ATTEMPT_PARKED) {
+                if (held[l] != j->attempt) continue;
+                if (!j->extended_once) { /* the solve's one extension */
+                    j->extended_once = 1;
+                    job_extend(a, job_extension(a));
+                    job_step_from_iterate(a);
+                    job_serve_to_lanes(a);
+                } else {
+                    job_run_ended(a);
+                }
+                if (a->req != REQ_DONE) continue;
+            }
+            {
+                attempt_end *e = &ended[held[l] % LANE_WINDOW];
+                e->status = a->status;
+                e->steps = a->total;
+                copy(e->u, a->w->u, NU);
+                copy(e->r, a->w->r, 12);
+                have[held[l] % LANE_WINDOW] = 1;
+                if (a->status == LM_DONE && held[l] + 1 < limit) limit = held[l] + 1;
+                held[l] = IDLE;
+            }
+        }
+        while (have[j->attempt % LANE_WINDOW]) { /* the ended attempts, in order */
+            attempt_end *e = &ended[j->attempt % LANE_WINDOW];
+            pcc_real cost = dot(e->r, e->r, 12);
+            have[j->attempt % LANE_WINDOW] = 0;
+            j->total += e->steps;
+            if (j->best_cost < PCC_R(0.0) || cost < j->best_cost) { j->best_cost = cost; copy(w->best, e->u, NU); }
+            if (e->status == LM_DONE) {
+                copy(w->u, e->u, NU);
+                copy(w->r, e->r, 12);
+                j->info->iterations = j->total;
+                j->info->restarts = j->attempt;
+                job_done(j, finish_ik(m, j->s, w, 0, w->u, 1, j->u_out, j->info));
+                return;
+            }
+            if (++j->attempt == j->attempts) { /* every restart failed: the polish */
+                job_attempt(j);
+                return;
+            }
+        }
+        for (l = 0; l < L; ++l) { /* idle lanes take the next restarts */
+            if (held[l] == IDLE && next < limit && next - j->attempt < LANE_WINDOW) {
+                job_start_attempt(&lane[l], j, &work[l], next);
+                job_serve_to_lanes(&lane[l]);
+                held[l] = next++;
+            }
+            busy[l] = held[l] != IDLE && lane[l].req == REQ_EVAL ? &lane[l] : NULL;
+        }
+        lanes_step(&b, busy);
+        for (l = 0; l < L; ++l)
+            if (busy[l]) job_serve_to_lanes(busy[l]);
+    }
 }
 #endif
 
