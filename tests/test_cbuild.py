@@ -53,13 +53,15 @@ def test_sanitizers_on_solvers(tmp_path, fns):
 
 @pytest.mark.skipif(shutil.which("clang") is None, reason="clang not installed")
 def test_libfuzzer_solvers_briefly(tmp_path):
-    """Arbitrary bytes into the C IK/FK entry points under ASan/UBSan: no crash, no NaN output."""
+    """Arbitrary bytes into the C IK/FK entry points under ASan/UBSan, built with the lanes (a
+    solve's later restarts run in them): no crash, no NaN output."""
     gen = ROOT / "generated" / "hku-triple"
     exe = tmp_path / "fuzz"
     build = subprocess.run(
         ["clang", "-O1", "-g", "-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=all",
-         "-I", str(ROOT / "runtime" / "include"), "-I", str(gen), str(ROOT / "runtime" / "fuzz" / "fuzz_solvers.c"),
-         str(ROOT / "runtime" / "src" / "pcckit.c"), str(gen / "pcc_functions_double.c"), "-lm", "-o", str(exe)],
+         "-DPCC_WITH_LANES=1", "-I", str(ROOT / "runtime" / "include"), "-I", str(gen),
+         str(ROOT / "runtime" / "fuzz" / "fuzz_solvers.c"), str(ROOT / "runtime" / "src" / "pcckit.c"),
+         str(gen / "pcc_functions_double.c"), str(gen / "pcc_lanes_double.c"), "-lm", "-o", str(exe)],
         capture_output=True, text=True)
     if build.returncode and "fuzzer" in build.stderr and "cannot find" in build.stderr:
         pytest.skip("clang has no libFuzzer runtime")

@@ -267,7 +267,10 @@ int main(void) {
         }
         if (pcc_tip_pose(&w, u, p, R)) return 3;
         if (k % 13 == 5) for (i = 0; i < 3; ++i) p[i] *= (pcc_real)1.3;
-        if (k == 0) for (i = 0; i < 12; ++i) (i < 3 ? p : R - 3)[i] = (pcc_real)SLOWEST[i];
+        if (k == 0) {
+            for (i = 0; i < 3; ++i) p[i] = (pcc_real)SLOWEST[i];
+            for (i = 0; i < 9; ++i) R[i] = (pcc_real)SLOWEST[3 + i];
+        }
         s1 = pcc_ik_solve(m, &lanes, &w, p, R, NULL, u1, &a);
         s2 = pcc_ik_solve(m, &one_by_one, &w, p, R, NULL, u2, &b);
         for (i = 0; i < PCC_NU; ++i) diffs += u1[i] != u2[i];
@@ -294,3 +297,23 @@ def test_restarts_in_lanes_equal_the_restarts_one_by_one(tmp_path, model, precis
     # converged after two or more restarts, converged in an extended first attempt, and every
     # attempt failed (then the polish): each way out of the lanes was taken
     assert restarted2 >= 3 and extended >= 3 and unreached >= 100
+
+
+def test_restarts_in_lanes_under_sanitizers(tmp_path, model):
+    """The same comparison built from the sources with ASan and UBSan (portable lanes): no
+    out-of-bounds access, no undefined behaviour, the same results."""
+    gen = default_output_dir(model)
+    src = tmp_path / "main.c"
+    src.write_text(SPECULATIVE)
+    exe = tmp_path / "main"
+    proc = subprocess.run([_cc(), "-std=c99", "-O1", "-g", "-ffp-contract=off", "-fsanitize=address,undefined",
+                           "-fno-sanitize-recover=all", "-DPCC_WITH_LANES=1", "-I", str(RUNTIME / "include"),
+                           "-I", str(gen), str(src), str(RUNTIME / "src" / "pcckit.c"),
+                           str(gen / "pcc_functions_double.c"), str(gen / "pcc_lanes_double.c"), "-lm", "-o", str(exe)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=600,
+                         env={"ASAN_OPTIONS": "detect_leaks=0", "UBSAN_OPTIONS": "print_stacktrace=1"})
+    assert run.returncode == 0 and "runtime error" not in run.stderr, run.stderr[-3000:]
+    diffs, restarted2, extended, unreached = (int(v) for v in run.stdout.split())
+    assert diffs == 0 and restarted2 >= 3 and extended >= 3 and unreached >= 100

@@ -98,8 +98,9 @@ def build_driver(gen: Path, folder: Path) -> Path:
         objs.append(str(obj))
     exe = folder / "parity"
     proc = subprocess.run(["gcc", "-std=c99", "-O1", "-g", "-pedantic", "-Wall", "-Wextra", "-Werror", *SAN, *inc,
-                           str(ROOT / "tests" / "c" / "parity.c"), str(rt / "src" / "pcckit.c"),
-                           str(rt / "src" / "pcc_control.c"), str(gen / "pcc_functions_double.c"), *objs,
+                           "-DPCC_WITH_LANES=1", str(ROOT / "tests" / "c" / "parity.c"), str(rt / "src" / "pcckit.c"),
+                           str(rt / "src" / "pcc_control.c"), str(gen / "pcc_functions_double.c"),
+                           str(gen / "pcc_lanes_double.c"), *objs,
                            "-o", str(exe), "-lm"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return exe

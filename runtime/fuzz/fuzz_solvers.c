@@ -1,6 +1,7 @@
 /* libFuzzer target: arbitrary bytes as IK targets, IMU readings and settings for the C solvers.
- * Build: clang -fsanitize=fuzzer,address,undefined -I runtime/include -I generated/hku-triple \
- *        runtime/fuzz/fuzz_solvers.c runtime/src/pcckit.c generated/hku-triple/pcc_functions_double.c -lm */
+ * Build: clang -fsanitize=fuzzer,address,undefined -DPCC_WITH_LANES=1 -I runtime/include -I generated/hku-triple \
+ *        runtime/fuzz/fuzz_solvers.c runtime/src/pcckit.c generated/hku-triple/pcc_functions_double.c \
+ *        generated/hku-triple/pcc_lanes_double.c -lm */
 #include <stddef.h>
 #include <stdint.h>
 #include <string.h>
