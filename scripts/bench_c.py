@@ -71,7 +71,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for precision in ("double", "float"):
             exe = build(Path(tmp), precision)
-            out = subprocess.run([str(exe)], input=near_data, capture_output=True, text=True, check=True).stdout
+            out = subprocess.run([str(exe), "repeat"], input=near_data, capture_output=True, text=True, check=True).stdout
             a = np.array([[float(x) for x in line.split()] for line in out.splitlines()])
             rows[f"{precision}, near straight"] = {
                 "targets": len(a), "ik_converged_rate": float(np.mean(a[:, 0] == 0)),

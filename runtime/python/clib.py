@@ -33,6 +33,7 @@ CONTROL_SRC = c_runtime_dir() / "src" / "pcc_control.c"
 RUNTIME_INCLUDE = c_runtime_dir() / "include"
 
 STATUS = {0: "ok", 1: "not converged", -1: "invalid input", -2: "invalid argument", -3: "evaluation failed"}
+PCC_ERR_ARGUMENT = -2
 
 
 class CError(RuntimeError):
@@ -238,18 +239,24 @@ class CLibrary:
 
     def _outputs(self, n):
         """Output buffers of n solves in C layout: u, tip positions, tip rotations, tendon lengths, and
-        the pcc_info rows as a numpy structured array."""
+        the pcc_info rows as a numpy structured array. The solvers and the maps write every row of
+        them (uninitialised until then: no pass over memory the C overwrites); a pcc_info row the
+        C did not write says "invalid argument"."""
         M = self.model.n_tendons
-        return (np.zeros(n * self.nu, self.dtype), np.zeros(3 * n, self.dtype), np.zeros(9 * n, self.dtype),
-                np.zeros(M * n, self.dtype), np.zeros(n, self._info_dtype))
+        infos = np.zeros(n, self._info_dtype)
+        infos["status"] = PCC_ERR_ARGUMENT
+        return (np.empty(n * self.nu, self.dtype), np.empty(3 * n, self.dtype), np.empty(9 * n, self.dtype),
+                np.empty(M * n, self.dtype), infos)
 
     def _info_at(self, infos, a):
         return ctypes.cast(infos.ctypes.data + a * infos.itemsize, ctypes.POINTER(self.Info))
 
     def _maps_at(self, work, a, k, u, tp, tR, lengths):
         """Tip poses and tendon lengths of rows a .. a + k of u, into the same rows of the outputs."""
-        self.lib.pcc_maps_batch(work, k, self._ptr_at(u, self.nu * a), self._ptr_at(tp, 3 * a),
-                                self._ptr_at(tR, 9 * a), self._ptr_at(lengths, self.model.n_tendons * a))
+        st = self.lib.pcc_maps_batch(work, k, self._ptr_at(u, self.nu * a), self._ptr_at(tp, 3 * a),
+                                     self._ptr_at(tR, 9 * a), self._ptr_at(lengths, self.model.n_tendons * a))
+        if st:
+            raise CError(f"C maps: status {STATUS.get(st, st)}")
 
     def solve_ik_arrays(self, P, Rd, u0, solver="lm", settings=None, parts=None, work=None, quaternions=None):
         """IK of the rows P (N, 3) and Rd (N, 3, 3), or ``quaternions`` (N, 4) (turned into
