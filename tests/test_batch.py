@@ -121,3 +121,37 @@ def test_quaternions_become_the_same_rotations_in_c_and_numpy(model):
     np.testing.assert_array_equal(R.reshape(-1, 3, 3).transpose(0, 2, 1), expected)
     np.testing.assert_allclose(expected @ expected.transpose(0, 2, 1), np.broadcast_to(np.eye(3), expected.shape),
                                atol=1e-14)
+
+
+def test_parts_run_once_each_on_every_thread_and_errors_stop_the_rest():
+    """The batch's thread split: every part once, the results in order, the caller's thread and
+    the helpers all taking parts; after an error no part starts, and the error is raised."""
+    import threading
+
+    from pcckit.runtime.batch import Split, _parallel
+
+    first = threading.Barrier(3, timeout=30)  # the first three parts wait for one another: three threads
+    idents, lock = {}, threading.Lock()
+
+    def square(i):
+        if i < 3:
+            first.wait()
+        with lock:
+            idents[i] = threading.get_ident()
+        return i * i
+
+    assert _parallel(square, Split(list(range(50)), 3)) == [i * i for i in range(50)]
+    assert sorted(idents) == list(range(50)) and len({idents[i] for i in range(3)}) == 3
+    assert threading.get_ident() in idents.values()
+
+    started = []
+
+    def fails_at_5(i):
+        started.append(i)
+        if i == 5:
+            raise ValueError("part 5 failed")
+        return i
+
+    with pytest.raises(ValueError, match="part 5 failed"):
+        _parallel(fails_at_5, Split(list(range(10000)), 2))
+    assert 5 in started and len(started) < 10000
