@@ -5,7 +5,7 @@ In one run, side by side (medians of --repeats runs, the timed calls interleaved
 shared):
 - solve_ik_batch / solve_fk_batch (C backend) on 1 and 2 threads: targets per second and the ratio;
 - the C solver alone on the same IK targets (pcc_ik_solve_batch, no Python), on 1 thread and on 2
-  (the API's slices): what the API reaches of it, and what two cores give this machine;
+  (the API's slices and threads): what the API reaches of it, and what two cores give this machine;
 - `pcckit ik --batch` / `pcckit fk --batch` (C backend, JSON out) end to end, start-up excluded:
   (N - 1) / (time of N lines - time of 1 line);
 - peak memory (max RSS) of `pcckit ik --batch` on N and 10 N lines (streaming keeps it flat);
@@ -25,7 +25,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_kinematics import SUCCESS_TOL, random_configs  # noqa: E402
 
 from pcckit.runtime import solve_fk_batch, solve_ik_batch  # noqa: E402
-from pcckit.runtime.batch import _split  # noqa: E402
+from pcckit.runtime.batch import _parallel, _split  # noqa: E402
 from pcckit.runtime.clib import load  # noqa: E402
 from pcckit.runtime.geometry import rotations_to_quaternions  # noqa: E402
 from pcckit.symbolic import load_model, model_functions  # noqa: E402
@@ -112,8 +111,7 @@ def main():
     def c_alone(threads):
         if threads == 1:
             return c_rows(works[0], 0, args.n)
-        with ThreadPoolExecutor(2) as ex:
-            list(ex.map(lambda sl: c_rows(lib.new_work(), sl.start, sl.stop), slices))
+        _parallel(lambda sl: c_rows(lib.new_work(), sl.start, sl.stop), slices)  # the API's threads
 
     rows = {}
     ik = lambda t: solve_ik_batch(model, P, Q, threads=t)  # noqa: E731
