@@ -251,12 +251,18 @@ static const double SLOWEST[12] = {0.11768017306789288, 0.20237212246756087, 0.0
 int main(void) {
     static pcc_work w;
     const pcc_model *m = pcc_default_model();
-    pcc_settings lanes, one_by_one;
-    int k, i, diffs = 0, restarted2 = 0, extended = 0, unreached = 0;
+    pcc_settings lanes, one_by_one, many, many_one_by_one;
+    int k, i, diffs = 0, restarted2 = 0, extended = 0, unreached = 0, past_window = 0;
     pcc_default_settings(&lanes);
     one_by_one = lanes;
     one_by_one.max_total_iter = 1 << 30; /* a cap never reached: the restarts one by one */
-    for (k = 0; k < N; ++k) { /* reachable targets, and every 13th out of reach */
+    many = lanes; /* more restarts than the lanes' window of ended attempts holds */
+    many.max_restarts = 40;
+    many.max_iter = 8;
+    many_one_by_one = many;
+    many_one_by_one.max_total_iter = 1 << 30;
+    for (k = 0; k < N; ++k) { /* reachable targets, and every 13th out of reach; the last 1,000 with many restarts */
+        const pcc_settings *sl = k < N - 1000 ? &lanes : &many, *so = k < N - 1000 ? &one_by_one : &many_one_by_one;
         pcc_real u[PCC_NU], p[3], R[9], u1[PCC_NU], u2[PCC_NU];
         pcc_info a, b;
         int s1, s2;
@@ -271,17 +277,18 @@ int main(void) {
             for (i = 0; i < 3; ++i) p[i] = (pcc_real)SLOWEST[i];
             for (i = 0; i < 9; ++i) R[i] = (pcc_real)SLOWEST[3 + i];
         }
-        s1 = pcc_ik_solve(m, &lanes, &w, p, R, NULL, u1, &a);
-        s2 = pcc_ik_solve(m, &one_by_one, &w, p, R, NULL, u2, &b);
+        s1 = pcc_ik_solve(m, sl, &w, p, R, NULL, u1, &a);
+        s2 = pcc_ik_solve(m, so, &w, p, R, NULL, u2, &b);
         for (i = 0; i < PCC_NU; ++i) diffs += u1[i] != u2[i];
         diffs += s1 != s2 || a.status != b.status || a.iterations != b.iterations || a.restarts != b.restarts ||
                  a.position_error != b.position_error || a.orientation_error != b.orientation_error ||
                  a.residual != b.residual;
         restarted2 += a.status == PCC_OK && a.restarts >= 2;
-        extended += a.status == PCC_OK && a.restarts == 0 && a.iterations > lanes.max_iter;
+        extended += a.status == PCC_OK && a.restarts == 0 && a.iterations > sl->max_iter;
         unreached += a.status == PCC_NOT_CONVERGED;
+        past_window += a.restarts >= 20;
     }
-    printf("%d %d %d %d\n", diffs, restarted2, extended, unreached);
+    printf("%d %d %d %d %d\n", diffs, restarted2, extended, unreached, past_window);
     return 0;
 }
 """
@@ -291,12 +298,15 @@ int main(void) {
 def test_restarts_in_lanes_equal_the_restarts_one_by_one(tmp_path, model, precision):
     """pcc_ik_solve runs its later restarts, and those beside an extended attempt, several at a
     time in lanes; a step cap that is never reached takes them one by one. Both give the same
-    configurations, statuses, steps, restarts and errors, bit for bit."""
-    diffs, restarted2, extended, unreached = _run_against_library(tmp_path, model, precision, SPECULATIVE)
+    configurations, statuses, steps, restarts and errors, bit for bit, under the defaults and with
+    more restarts than the lanes' window holds."""
+    diffs, restarted2, extended, unreached, past_window = _run_against_library(tmp_path, model, precision,
+                                                                              SPECULATIVE)
     assert diffs == 0
     # converged after two or more restarts, converged in an extended first attempt, and every
-    # attempt failed (then the polish): each way out of the lanes was taken
-    assert restarted2 >= 3 and extended >= 3 and unreached >= 100
+    # attempt failed (then the polish): each way out of the lanes was taken; and restarts past
+    # the window of ended attempts
+    assert restarted2 >= 3 and extended >= 3 and unreached >= 100 and past_window >= 50
 
 
 def test_restarts_in_lanes_under_sanitizers(tmp_path, model):
@@ -315,5 +325,5 @@ def test_restarts_in_lanes_under_sanitizers(tmp_path, model):
     run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=600,
                          env={"ASAN_OPTIONS": "detect_leaks=0", "UBSAN_OPTIONS": "print_stacktrace=1"})
     assert run.returncode == 0 and "runtime error" not in run.stderr, run.stderr[-3000:]
-    diffs, restarted2, extended, unreached = (int(v) for v in run.stdout.split())
-    assert diffs == 0 and restarted2 >= 3 and extended >= 3 and unreached >= 100
+    diffs, restarted2, extended, unreached, past_window = (int(v) for v in run.stdout.split())
+    assert diffs == 0 and restarted2 >= 3 and extended >= 3 and unreached >= 100 and past_window >= 50
