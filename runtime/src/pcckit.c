@@ -677,20 +677,30 @@ static void job_run(ik_job *j, const lm_problem *p, int phase, int max_iter) {
     j->er = j->run.r; j->eA = j->run.A; j->eg = j->run.g;
 }
 
+/* The start row of restart k >= 1, ranked for w's target (the table's costs at the first). */
+static const pcc_real *restart_start(const pcc_model *m, pcc_work *w, int pos_only, int k) {
+    if (k == 1) start_costs(m, w, pos_only);
+    return m->starts[next_start(m, w, k)];
+}
+
+/* Attempt k's 6-DOF run from j->w->u. */
+static void job_run_attempt(ik_job *j, int k) {
+    job_run(j, &j->prob, PH_PROB, budget(j->s, j->total, j->s->max_iter));
+    if (k > 0) j->run.lam *= RESTART_DAMPING; /* from a start near the target's pose */
+}
+
 /* The top of the attempt loop: the next attempt's first run, or after the last the polish. */
 static void job_attempt(ik_job *j) {
     const pcc_model *m = j->m;
     const pcc_settings *s = j->s;
     pcc_work *w = j->w;
     if (j->attempt < j->attempts && budget(s, j->total, 1) >= 1) { /* the per-solve cap: else the best so far */
-        if (j->attempt == 1) start_costs(m, w, j->pos_only);
-        copy(w->u, j->attempt == 0 ? j->start0 : m->starts[next_start(m, w, j->attempt)], NU);
+        copy(w->u, j->attempt == 0 ? j->start0 : restart_start(m, w, j->pos_only, j->attempt), NU);
         if (j->pos_only) { /* first towards this attempt's start, then the position alone */
             copy(w->anchor, w->u, NU);
             job_run(j, &j->reg, PH_REG, budget(s, j->total, s->max_iter / 2));
         } else {
-            job_run(j, &j->prob, PH_PROB, budget(s, j->total, s->max_iter));
-            if (j->attempt > 0) j->run.lam *= RESTART_DAMPING; /* from a start near the target's pose */
+            job_run_attempt(j, j->attempt);
         }
         return;
     }
@@ -1092,21 +1102,23 @@ static int ik_batch_lanes(const pcc_model *m, const pcc_settings *s, int count, 
     return worst;
 }
 
-/* Restart k of j as a lone attempt in l, on w (whose target is j's): as job_attempt starts it. */
-static void job_start_attempt(ik_job *l, const ik_job *j, pcc_work *w, int k) {
-    const pcc_model *m = j->m;
-    l->m = m; l->s = j->s; l->w = w; l->u_out = NULL; l->info = NULL;
-    l->prob = j->prob; l->reg = j->reg;
-    l->pos_only = 0;
-    l->attempt = k; l->attempts = j->attempts;
+/* l as a lone attempt of j on w (whose target is j's): j's problems and settings, its own steps. */
+static void job_lone(ik_job *l, const ik_job *j, pcc_work *w) {
+    *l = *j;
+    l->w = w;
+    l->p = &l->prob;
+    l->u_out = NULL; l->info = NULL;
     l->total = 0;
-    l->best_cost = PCC_R(-1.0);
     l->extended_once = 0;
     l->alone = 1; l->speculate = 0;
-    if (k == 1) start_costs(m, j->w, 0);
-    copy(w->u, m->starts[next_start(m, j->w, k)], NU);
-    job_run(l, &l->prob, PH_PROB, budget(j->s, 0, j->s->max_iter));
-    l->run.lam *= RESTART_DAMPING;
+}
+
+/* Restart k of j as a lone attempt in l, on w: as job_attempt starts it (ranked on j's memory). */
+static void job_start_attempt(ik_job *l, const ik_job *j, pcc_work *w, int k) {
+    job_lone(l, j, w);
+    l->attempt = k;
+    copy(w->u, restart_start(j->m, j->w, 0, k), NU);
+    job_run_attempt(l, k);
 }
 
 /* The end of a lone attempt, kept until the attempts before it have ended. */
@@ -1146,11 +1158,7 @@ static void job_restarts_in_lanes(ik_job *j, int extend) {
         lanes_target(&b, l, w->target, w->target + 3);
     }
     if (extend) { /* the current attempt, on j's memory, as a lone attempt stopped to be extended */
-        lane[0] = *j;
-        lane[0].p = &lane[0].prob;
-        lane[0].u_out = NULL; lane[0].info = NULL;
-        lane[0].total = 0;
-        lane[0].alone = 1; lane[0].speculate = 0;
+        job_lone(&lane[0], j, w);
         job_done(&lane[0], ATTEMPT_PARKED);
         held[0] = next++;
     }
