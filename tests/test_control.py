@@ -8,7 +8,8 @@ import numpy as np
 import osqp
 import pytest
 import scipy.sparse as sp
-from scipy.optimize import LinearConstraint, minimize
+from scipy.linalg import solve_triangular
+from scipy.optimize import LinearConstraint, lsq_linear, minimize
 
 from pcckit.codegen.qp import SETTINGS
 from hypothesis import given, settings
@@ -213,26 +214,25 @@ def _kkt_violation(H, q, lo, hi, x):
                np.max(g[at_hi], initial=0.0), np.max(lo - x), np.max(x - hi))
 
 
-def _enumerated_box_qp(H, q, lo, hi):
-    """The box QP's solution by trying every assignment of each variable to lo, hi or free (3^n)."""
-    n = len(q)
-    for code in range(3 ** n):
-        a = [(code // 3 ** i) % 3 - 1 for i in range(n)]
-        x = np.where(np.array(a) < 0, lo, hi).astype(float)
-        F = np.array([i for i in range(n) if a[i] == 0], int)
-        if F.size:
-            W = np.setdiff1d(np.arange(n), F)
-            x[F] = np.linalg.solve(H[np.ix_(F, F)], -(q[F] + H[np.ix_(F, W)] @ x[W]))
-        if _kkt_violation(H, q, lo, hi, x) < 1e-9:
-            return x
-    raise AssertionError("no assignment satisfies the KKT conditions")
+def _bvls_box_qp(H, q, lo, hi):
+    """The box QP's solution by a second solver: scipy's bounded-variable least squares (Stark and
+    Parker) on 0.5 |L^T x + L^-1 q|^2 with H = L L^T, the fixed variables (lo == hi) eliminated."""
+    free, x = lo < hi, lo.astype(float).copy()
+    if free.any():
+        L = np.linalg.cholesky(H[np.ix_(free, free)])
+        qf = q[free] + H[np.ix_(free, ~free)] @ lo[~free]
+        res = lsq_linear(L.T, -solve_triangular(L, qf, lower=True), bounds=(lo[free], hi[free]), method="bvls",
+                         tol=1e-15)
+        assert res.success, res.message
+        x[free] = res.x
+    return x
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=300, deadline=None)
 @given(seed=hs.integers(0, 2**32 - 1), warm=hs.booleans())
-def test_box_qp_solver_against_enumeration(model, seed, warm):
+def test_box_qp_solver_against_bvls(model, seed, warm):
     """pcc_boxqp_solve on random strictly convex box QPs (9 variables, random and warm working
-    sets) gives the unique solution, found independently by enumerating the active sets."""
+    sets) gives the unique solution, found independently by a second solver (BVLS)."""
     rng = np.random.default_rng(seed)
     n = model.n_tendons
     A = rng.normal(size=(n, n))
@@ -247,7 +247,7 @@ def test_box_qp_solver_against_enumeration(model, seed, warm):
     assert st == 0 and 1 <= it <= 100
     assert np.all(x >= lo) and np.all(x <= hi)
     assert _kkt_violation(H, q, lo, hi, x) < 1e-9
-    np.testing.assert_allclose(x, _enumerated_box_qp(H, q, lo, hi), atol=1e-8)
+    np.testing.assert_allclose(x, _bvls_box_qp(H, q, lo, hi), atol=1e-8)
     np.testing.assert_array_equal(x[act < 0], lo[act < 0])
     np.testing.assert_array_equal(x[act > 0], hi[act > 0])
 

@@ -54,6 +54,16 @@ def tip_pose_numpy(model, u):
     return p, R
 
 
+def arc_points(u2, length, hole, points):
+    """The points of a tendon hole along a section bent by u2, at fractions 0..1 (eqs. (1), (8))."""
+    s = np.linspace(0.0, 1.0, points)
+    w = np.outer(s, np.asarray(u2, float))
+    a = np.hypot(w[:, 0], w[:, 1])
+    sinc, versc = np.sinc(a / np.pi), 0.5 * np.sinc(a / (2 * np.pi)) ** 2
+    t = length * s[:, None] * np.column_stack([versc * w[:, 0], versc * w[:, 1], sinc])
+    return t + Rotation.from_rotvec(np.column_stack([-w[:, 1], w[:, 0], np.zeros(points)])).apply(hole)
+
+
 def tendon_lengths_numpy(model, u, points=400):
     """Each tendon's path length, integrated along the arcs it runs through (chords of 400 points)."""
     out = []
@@ -62,10 +72,7 @@ def tendon_lengths_numpy(model, u, points=400):
             hole = sec.pitch_radius * np.array([math.cos(theta), math.sin(theta), 0.0])
             total = 0.0
             for j in range(i + 1):
-                pts = []
-                for s in np.linspace(0, 1, points):
-                    R, t = section_map(u[2 * j: 2 * j + 2], model.sections[j].length, s)
-                    pts.append(t + R @ hole)
+                pts = arc_points(u[2 * j: 2 * j + 2], model.sections[j].length, hole, points)
                 total += float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
             out.append(total)
     return np.array(out)
@@ -96,11 +103,16 @@ def build_driver(gen: Path, folder: Path) -> Path:
         obj = folder / (src.stem + ".o")
         subprocess.run(["gcc", "-std=c99", "-O1", "-w", *inc, "-c", str(src), "-o", str(obj)], check=True)
         objs.append(str(obj))
+    strict = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", *SAN, *inc, "-DPCC_WITH_LANES=1"]
+    for src in (gen / "pcc_functions_double.c", gen / "pcc_lanes_double.c"):
+        # the generated straight-line code, sanitized at -O0: at -O1 it took 75 of the 80 s for 8 sections
+        obj = folder / (src.stem + ".o")
+        proc = subprocess.run(["gcc", "-O0", *strict, "-c", str(src), "-o", str(obj)], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        objs.append(str(obj))
     exe = folder / "parity"
-    proc = subprocess.run(["gcc", "-std=c99", "-O1", "-g", "-pedantic", "-Wall", "-Wextra", "-Werror", *SAN, *inc,
-                           "-DPCC_WITH_LANES=1", str(ROOT / "tests" / "c" / "parity.c"), str(rt / "src" / "pcckit.c"),
-                           str(rt / "src" / "pcc_control.c"), str(gen / "pcc_functions_double.c"),
-                           str(gen / "pcc_lanes_double.c"), *objs,
+    proc = subprocess.run(["gcc", "-O1", "-g", *strict, str(ROOT / "tests" / "c" / "parity.c"),
+                           str(rt / "src" / "pcckit.c"), str(rt / "src" / "pcc_control.c"), *objs,
                            "-o", str(exe), "-lm"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return exe
