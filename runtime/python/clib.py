@@ -26,7 +26,7 @@ from pcckit.symbolic import RobotModel
 from pcckit.symbolic.limits import INPUT_LIMIT
 
 from .cbuild import BuildError, build_library, c_runtime_dir, discard_entry
-from .results import Solution
+from .results import Solution, unreached_message
 
 RUNTIME_SRC = c_runtime_dir() / "src" / "pcckit.c"
 CONTROL_SRC = c_runtime_dir() / "src" / "pcc_control.c"
@@ -332,7 +332,9 @@ class CLibrary:
         messages = [""] * n  # filled for the rows that did not converge only
         for i in np.flatnonzero(~converged).tolist():
             st = int(status[i])
-            messages[i] = f"C status: {STATUS.get(st, st)}" if st else "the C solver's result failed the recomputed tolerance check"
+            messages[i] = (unreached_message(self.model.total_length, P[i]) if st == 1 else
+                           f"C status: {STATUS.get(st, st)}" if st else
+                           "the C solver's result failed the recomputed tolerance check")
         return BatchResult(kind="ik", solver=f"{solver} (C {self.precision})", converged=converged, status=status,
                            iterations=infos["iterations"].astype(int), restarts=infos["restarts"].astype(int),
                            u=u.astype(float, copy=False).reshape(n, nu), position_error=perr, orientation_error=oerr,

@@ -30,7 +30,7 @@ from pcckit.symbolic.lm_constants import EXTEND_ITER, IK_MU_INIT, REGULARISATION
 from .fk import InputError, check_finite_in_range, check_range
 from .geometry import paper_to_alpha_beta, quaternion_to_rotation, rotation_angle_between, to_bending
 from .lm import levenberg_marquardt, normal_equations
-from .results import Solution
+from .results import Solution, unreached_message
 
 IK_SOLVERS = ("lm", "paper-gd", "ipopt")
 PAPER_MU = 0.0515
@@ -283,7 +283,7 @@ def _solve_lm(model, target, u0, settings) -> Solution:
             best_u = out.u
     return _solution(
         model, fns, best_u, target, "lm", total, restarts, settings,
-        "target not reached: it may lie outside the workspace or the bending bounds",
+        unreached_message(model.total_length, target.position),
     )
 
 

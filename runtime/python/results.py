@@ -9,6 +9,15 @@ import numpy as np
 from .geometry import rotation_to_quaternion, to_alpha_beta
 
 
+def unreached_message(total_length: float, position) -> str:
+    """Why an IK target was not reached: out of reach when it lies farther from the base than the
+    robot is long (a backbone of that length cannot reach it), else the general reason."""
+    d = float(np.linalg.norm(np.asarray(position, float)))
+    if d > total_length:
+        return f"target out of reach: {d:.6g} m from the base, beyond the robot's length of {total_length:.6g} m"
+    return "target not reached: it may lie outside the workspace or the bending bounds"
+
+
 def _finite_or_none(x):
     x = float(x)
     return x if np.isfinite(x) else None
