@@ -73,6 +73,28 @@ def test_fk_batch_equals_one_by_one(model, fns):
     np.testing.assert_allclose(py.u, res.u[:20], atol=1e-10)
 
 
+def test_fk_batch_flags_readings_beyond_the_bounds_as_one_by_one(model, fns):
+    """Readings of configurations bent past max_bending (every third, in one or two sections) are
+    not converged, with the same sections named in the batch, one by one and on the Python backend."""
+    rng = np.random.default_rng(4)
+    amax = np.array(model.max_bending)
+    a = amax * rng.uniform(0.1, 0.9, (90, 3))
+    over = np.zeros((90, 3), bool)
+    over[::3, 1] = True
+    over[::6, 2] = True
+    a[over] = (amax * np.ones((90, 3)))[over] * rng.uniform(1.05, 1.3, over.sum())
+    us = [to_bending(np.column_stack([a[i], rng.uniform(-np.pi, np.pi, 3)])) for i in range(90)]
+    imu = np.array([arr(fns.imu_roll_pitch(u)).reshape(3, 2) for u in us])
+    res = solve_fk_batch(model, imu, threads=3)
+    np.testing.assert_array_equal(res.beyond_max_bending, over)
+    np.testing.assert_array_equal(res.converged, ~over.any(axis=1))
+    py = solve_fk_batch(model, imu, backend="python")
+    np.testing.assert_array_equal(py.beyond_max_bending, over)
+    for i in range(90):
+        assert res.solution(i).to_json() == solve_fk(model, imu[i], backend="c").to_json()
+        assert res.messages[i] == py.messages[i]
+
+
 def test_bad_batches_are_refused(model):
     P = np.tile([0.1, 0.05, 0.3], (5, 1))
     for bad, msg in [(np.zeros((5, 2)), "shape"), (np.where(np.eye(5, 3) > 0, np.nan, P), "row 0"),

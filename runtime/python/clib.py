@@ -351,23 +351,32 @@ class CLibrary:
         s = self._settings(1 if solver == "paper-gd" else 0, **kw)
         imu = self._arr(A)
         u, tp, tR, lengths, infos = self._outputs(n)
+        beyond = np.empty((n, self.model.n_sections), bool)
 
         def body(work, a, k):
             self.lib.pcc_fk_solve_batch(self._model_ptr, ctypes.byref(s), work, k, self._ptr_at(imu, nu * a),
                                         self._ptr_at(u, nu * a), self._info_at(infos, a))
             self._maps_at(work, a, k, u, tp, tR, lengths)
+            beyond[a:a + k] = self._beyond(u[nu * a:nu * (a + k)].astype(float, copy=False).reshape(k, nu))
 
         self._run_parts(n, parts, body)
-        return self._fk_result(solver, infos, u, tp, tR, lengths, n)
+        return self._fk_result(solver, infos, u, tp, tR, lengths, n, beyond)
 
-    def _fk_result(self, solver, info, u, tp, tR, lengths, n):
-        from .batch import BatchResult
+    def _beyond(self, u):
+        """(k, n) bool: the sections of the rows of u (k, 2n, double) that bend beyond max_bending
+        (per slice, in the slices' threads: numpy's loops release the GIL)."""
         from .fk import beyond_bounds_rows
+
+        return beyond_bounds_rows(self.model, u, 1e-6 if self.precision == "double" else 1e-4)  # BOUND_SLACK in C
+
+    def _fk_result(self, solver, info, u, tp, tR, lengths, n, beyond=None):
+        from .batch import BatchResult
 
         nu, M = self.nu, self.model.n_tendons
         status = info["status"].astype(int)
-        uu = u.astype(float).reshape(n, nu)
-        beyond = beyond_bounds_rows(self.model, uu, 1e-6 if self.precision == "double" else 1e-4)  # BOUND_SLACK in C
+        uu = u.astype(float, copy=False).reshape(n, nu)
+        if beyond is None:
+            beyond = self._beyond(uu)
         converged = (status == 0) & ~beyond.any(axis=1)
         messages = [""] * n  # filled for the rows that did not converge only
         for i in np.flatnonzero(~converged).tolist():
@@ -377,9 +386,11 @@ class CLibrary:
         return BatchResult(kind="fk", solver=f"{solver} (C {self.precision})", converged=converged, status=status,
                            iterations=info["iterations"].astype(int), restarts=info["restarts"].astype(int), u=uu,
                            position_error=np.full(n, np.nan), orientation_error=info["orientation_error"].astype(float),
-                           residual=info["residual"].astype(float), tendon_lengths=lengths.astype(float).reshape(n, M),
-                           tip_position=tp.astype(float).reshape(n, 3),
-                           tip_rotation=tR.astype(float).reshape(n, 3, 3).transpose(0, 2, 1), messages=messages,
+                           residual=info["residual"].astype(float),
+                           tendon_lengths=lengths.astype(float, copy=False).reshape(n, M),
+                           tip_position=tp.astype(float, copy=False).reshape(n, 3),
+                           tip_rotation=tR.astype(float, copy=False).reshape(n, 3, 3).transpose(0, 2, 1),
+                           messages=messages,
                            beyond_max_bending=beyond)
 
     # -- solvers on Target objects and reading lists --
