@@ -222,7 +222,7 @@ def _bvls_box_qp(H, q, lo, hi):
         L = np.linalg.cholesky(H[np.ix_(free, free)])
         qf = q[free] + H[np.ix_(free, ~free)] @ lo[~free]
         res = lsq_linear(L.T, -solve_triangular(L, qf, lower=True), bounds=(lo[free], hi[free]), method="bvls",
-                         tol=1e-15)
+                         tol=1e-15, max_iter=200)  # its default, n iterations, ran out on 2 of 5,000 QPs
         assert res.success, res.message
         x[free] = res.x
     return x
