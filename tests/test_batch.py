@@ -82,7 +82,7 @@ def test_fk_batch_flags_readings_beyond_the_bounds_as_one_by_one(model, fns):
     over = np.zeros((90, 3), bool)
     over[::3, 1] = True
     over[::6, 2] = True
-    a[over] = (amax * np.ones((90, 3)))[over] * rng.uniform(1.05, 1.3, over.sum())
+    a[over] = np.broadcast_to(amax, a.shape)[over] * rng.uniform(1.05, 1.3, over.sum())
     us = [to_bending(np.column_stack([a[i], rng.uniform(-np.pi, np.pi, 3)])) for i in range(90)]
     imu = np.array([arr(fns.imu_roll_pitch(u)).reshape(3, 2) for u in us])
     res = solve_fk_batch(model, imu, threads=3)

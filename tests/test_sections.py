@@ -38,12 +38,15 @@ def section_model(n: int):
 # ---- independent kinematics (numpy/scipy) -----------------------------------------------------
 
 def section_map(u2, length, s=1.0):
-    """Rotation and translation of the first fraction s of a section bent by u2 (eqs. (1), (8))."""
-    w = np.asarray(u2, float) * s
-    a = math.hypot(*w)
+    """Rotation and translation of the first fraction s of a section bent by u2 (eqs. (1), (8));
+    for an array of fractions, stacked: (k, 3, 3) and (k, 3)."""
+    f = np.atleast_1d(np.asarray(s, float))
+    w = np.outer(f, np.asarray(u2, float))
+    a = np.hypot(w[:, 0], w[:, 1])
     sinc, versc = np.sinc(a / np.pi), 0.5 * np.sinc(a / (2 * np.pi)) ** 2  # sin a / a, (1 - cos a) / a^2
-    t = length * s * np.array([versc * w[0], versc * w[1], sinc])
-    return Rotation.from_rotvec([-w[1], w[0], 0.0]).as_matrix(), t
+    t = length * f[:, None] * np.column_stack([versc * w[:, 0], versc * w[:, 1], sinc])
+    R = Rotation.from_rotvec(np.column_stack([-w[:, 1], w[:, 0], np.zeros(len(f))])).as_matrix()
+    return (R[0], t[0]) if np.ndim(s) == 0 else (R, t)
 
 
 def tip_pose_numpy(model, u):
@@ -54,16 +57,6 @@ def tip_pose_numpy(model, u):
     return p, R
 
 
-def arc_points(u2, length, hole, points):
-    """The points of a tendon hole along a section bent by u2, at fractions 0..1 (eqs. (1), (8))."""
-    s = np.linspace(0.0, 1.0, points)
-    w = np.outer(s, np.asarray(u2, float))
-    a = np.hypot(w[:, 0], w[:, 1])
-    sinc, versc = np.sinc(a / np.pi), 0.5 * np.sinc(a / (2 * np.pi)) ** 2
-    t = length * s[:, None] * np.column_stack([versc * w[:, 0], versc * w[:, 1], sinc])
-    return t + Rotation.from_rotvec(np.column_stack([-w[:, 1], w[:, 0], np.zeros(points)])).apply(hole)
-
-
 def tendon_lengths_numpy(model, u, points=400):
     """Each tendon's path length, integrated along the arcs it runs through (chords of 400 points)."""
     out = []
@@ -72,7 +65,8 @@ def tendon_lengths_numpy(model, u, points=400):
             hole = sec.pitch_radius * np.array([math.cos(theta), math.sin(theta), 0.0])
             total = 0.0
             for j in range(i + 1):
-                pts = arc_points(u[2 * j: 2 * j + 2], model.sections[j].length, hole, points)
+                R, t = section_map(u[2 * j: 2 * j + 2], model.sections[j].length, np.linspace(0.0, 1.0, points))
+                pts = t + R @ hole
                 total += float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
             out.append(total)
     return np.array(out)

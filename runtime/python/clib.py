@@ -33,6 +33,7 @@ CONTROL_SRC = c_runtime_dir() / "src" / "pcc_control.c"
 RUNTIME_INCLUDE = c_runtime_dir() / "include"
 
 STATUS = {0: "ok", 1: "not converged", -1: "invalid input", -2: "invalid argument", -3: "evaluation failed"}
+PCC_NOT_CONVERGED = 1
 PCC_ERR_ARGUMENT = -2
 
 
@@ -332,9 +333,12 @@ class CLibrary:
         messages = [""] * n  # filled for the rows that did not converge only
         for i in np.flatnonzero(~converged).tolist():
             st = int(status[i])
-            messages[i] = (unreached_message(self.model.total_length, P[i]) if st == 1 else
-                           f"C status: {STATUS.get(st, st)}" if st else
-                           "the C solver's result failed the recomputed tolerance check")
+            if st == PCC_NOT_CONVERGED:
+                messages[i] = unreached_message(self.model.total_length, P[i])
+            elif st:
+                messages[i] = f"C status: {STATUS.get(st, st)}"
+            else:
+                messages[i] = "the C solver's result failed the recomputed tolerance check"
         return BatchResult(kind="ik", solver=f"{solver} (C {self.precision})", converged=converged, status=status,
                            iterations=infos["iterations"].astype(int), restarts=infos["restarts"].astype(int),
                            u=u.astype(float, copy=False).reshape(n, nu), position_error=perr, orientation_error=oerr,
