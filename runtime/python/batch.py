@@ -63,7 +63,7 @@ class BatchResult:
     @property
     def sections(self) -> np.ndarray:
         """(N, n, 2): (alpha >= 0, beta) of every section."""
-        uu = self.u.reshape(len(self), -1, 2)
+        uu = self.u.reshape(len(self), self.u.shape[1] // 2, 2)
         alpha = np.hypot(uu[..., 0], uu[..., 1])
         beta = np.where(alpha > 0, np.arctan2(uu[..., 0], uu[..., 1]), 0.0)
         return np.stack([alpha, beta], axis=-1)
@@ -120,12 +120,23 @@ def _nullable(a: np.ndarray) -> list:
 
 def _rows(a, width: int, what: str) -> np.ndarray:
     try:
-        arr = np.asarray(a, dtype=float)
+        raw = np.asarray(a)
     except (TypeError, ValueError):
-        raise InputError(f"{what} must be numbers") from None
+        raise InputError(f"{what} must be real numbers") from None
+    if raw.dtype.kind not in "iuf":  # complex, bool, strings, objects: refused, never coerced
+        if raw.dtype.kind == "O":
+            try:
+                raw = np.asarray(a, dtype=float)
+            except (TypeError, ValueError):
+                raise InputError(f"{what} must be real numbers") from None
+        else:
+            kind = {"c": "complex", "b": "bool"}.get(raw.dtype.kind, str(raw.dtype))
+            raise InputError(f"{what} must be real numbers, got a {kind} array")
+    arr = raw.astype(float, copy=False)
     if arr.ndim == 1 and arr.size == width:
         arr = arr[None, :]
-    arr = arr.reshape(len(arr), -1) if arr.ndim > 2 else arr
+    if arr.ndim > 2:
+        arr = arr.reshape(arr.shape[0], int(np.prod(arr.shape[1:])))
     if arr.ndim != 2 or arr.shape[1] != width:
         raise InputError(f"{what} must have shape (N, {width}), got {np.shape(a)}")
     if arr.size and not (np.max(arr) <= INPUT_LIMIT and np.min(arr) >= -INPUT_LIMIT):  # NaN fails it too
@@ -211,13 +222,19 @@ def solve_ik_batch(model: RobotModel, positions, quaternions=None, backend: str 
         if zero.any():
             raise InputError(f"quaternions row {int(np.argmax(zero))}: quaternion has zero length")
     u0 = None
-    if start is not None:
-        u0 = _rows(start, model.n_config, "start")[0]
+    if start is not None:  # one start for every row, or one per row
+        u0 = _rows(start, model.n_config, "start")
+        if len(u0) == 1:
+            u0 = u0[0]
+        elif len(u0) != len(P):
+            raise InputError(f"start must have shape ({model.n_config},) or ({len(P)}, {model.n_config}) "
+                             f"(one per target), got {np.shape(start)}")
     if backend == "python":
         from .ik import Target, solve_ik
 
         Rd = None if Q is None else quaternions_to_rotations(Q)
-        sols = [solve_ik(model, Target(P[i], None if Rd is None else Rd[i]), solver, u0, settings) for i in range(len(P))]
+        sols = [solve_ik(model, Target(P[i], None if Rd is None else Rd[i]), solver,
+                         None if u0 is None else (u0 if u0.ndim == 1 else u0[i]), settings) for i in range(len(P))]
         return _from_solutions("ik", solver, sols, model)
     if backend != "c":
         raise InputError(f"unknown backend '{backend}' (expected python or c)")

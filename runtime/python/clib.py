@@ -17,7 +17,6 @@ import os
 import shutil
 import tempfile
 import threading
-from functools import lru_cache
 
 import numpy as np
 
@@ -281,7 +280,8 @@ class CLibrary:
             if Rd is not None and not double:
                 Rd_f = np.asarray(Rd, float)
         pose = R is not None
-        start = None if u0 is None else self._arr(u0, nu)
+        per_row = u0 is not None and np.ndim(u0) == 2  # (n, nu): one start per row
+        start = None if u0 is None else self._arr(u0, nu * n if per_row else nu)
         u, tp, tR, lengths, infos = self._outputs(n)
 
         def body(work, a, k):
@@ -298,7 +298,8 @@ class CLibrary:
             else:
                 for j in range(a, a + k):
                     self.lib.pcc_ik_solve(self._model_ptr, ctypes.byref(s), work, self._ptr_at(p, 3 * j),
-                                          None if R is None else self._ptr_at(R, 9 * j), self._ptr(start),
+                                          None if R is None else self._ptr_at(R, 9 * j),
+                                          self._ptr_at(start, nu * j) if per_row else self._ptr(start),
                                           self._ptr_at(u, nu * j), self._info_at(infos, j))
             self._maps_at(work, a, k, u, tp, tR, lengths)
             # the errors recomputed from the C maps' poses, per part: in C for double (without the
@@ -526,14 +527,18 @@ def _declare(L: ctypes.CDLL, real) -> None:
 
 
 _load_lock = threading.Lock()
-
-
-@lru_cache(maxsize=None)
-def _load(model: RobotModel, precision: str) -> CLibrary:
-    return CLibrary(model, precision)
+_loaded: dict[tuple[str, str], CLibrary] = {}
 
 
 def load(model: RobotModel, precision: str = "double") -> CLibrary:
-    """The compiled library for a model and precision, loaded once per process (thread-safe)."""
+    """The compiled library for a model and precision, loaded once per process (thread-safe).
+
+    Keyed on the model's content hash, as the build cache is: models of equal content loaded
+    from different files share one library and one pool of OSQP workspaces; models that differ
+    in anything the generated C depends on never do."""
+    key = (model.content_sha256, precision)
     with _load_lock:
-        return _load(model, precision)
+        lib = _loaded.get(key)
+        if lib is None:
+            lib = _loaded[key] = CLibrary(model, precision)
+        return lib

@@ -90,7 +90,7 @@ def beyond_bounds(model: RobotModel, u, slack: float = BOUND_SLACK) -> list[int]
 
 def beyond_bounds_rows(model: RobotModel, u: np.ndarray, slack: float = BOUND_SLACK) -> np.ndarray:
     """(N, n) bool: which sections of each row of u (N, 2n) bend beyond max_bending."""
-    uu = u.reshape(len(u), -1, 2)
+    uu = u.reshape(len(u), model.n_sections, 2)
     return np.hypot(uu[..., 0], uu[..., 1]) > np.asarray(model.max_bending) * (1 + slack)
 
 

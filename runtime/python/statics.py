@@ -12,7 +12,6 @@ from __future__ import annotations
 import ctypes
 import threading
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
@@ -297,7 +296,14 @@ class CStatics:
                        frames=self.frames(method, x, tensions), lengths=self.lengths(method, x, tensions)[0])
 
 
-@lru_cache(maxsize=None)
+_c_statics: dict[str, CStatics] = {}
+_c_statics_lock = threading.Lock()
+
+
 def c_statics(model: RobotModel) -> CStatics:
-    """The C statics of ``model`` (built on first use)."""
-    return CStatics(model)
+    """The C statics of ``model`` (built on first use), one per model content (as `clib.load`)."""
+    with _c_statics_lock:
+        out = _c_statics.get(model.content_sha256)
+        if out is None:
+            out = _c_statics[model.content_sha256] = CStatics(model)
+        return out
