@@ -177,6 +177,8 @@ def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> st
         "/* each IMU's mounting on its end disk, M = Rz(yaw) Ry(pitch) Rx(roll) row-major: g_disk = M g_imu */",
         f"#define PCC_IMU_MOUNTED {int(model.has_imu_mounting)}",
         f"#define PCC_IMU_MOUNTING {_array([x for m in model.imu_mountings for x in m])}",
+        "/* the unit vector against gravity in the base frame (RobotModel.up): what a resting accelerometer senses */",
+        f"#define PCC_UP {_array(model.up)}",
         "#define PCC_STARTS { \\",
     ]
     lines += [f"  {_array(row)}, \\" for row in starts]

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import casadi as ca
 
+from pcckit.symbolic.limits import INPUT_LIMIT
 from pcckit.symbolic import RobotModel
 from pcckit.symbolic.mechanics import METHODS, statics_model
 
@@ -56,6 +57,7 @@ def statics_header(model: RobotModel, functions: list[ca.Function]) -> str:
         f"#define PCC_ST_SZ_RES {sz['sz_res']}",
         f"#define PCC_ST_SZ_IW {max(sz['sz_iw'], 1)}",
         f"#define PCC_ST_SZ_W {max(sz['sz_w'], 1)}",
+        f"#define PCC_ST_INPUT_LIMIT {INPUT_LIMIT!r} /* pcckit.symbolic.limits.INPUT_LIMIT: larger inputs are refused */",
         "",
         "#endif /* PCC_STATICS_MODEL_H */",
         "",

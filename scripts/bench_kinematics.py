@@ -3,9 +3,13 @@
 
 Targets are tip poses of random configurations within the bending bounds (alpha uniform in the
 disk |u_i| <= max_bending, 10 % of them near-straight with alpha in [1e-8, 1e-2]), each solved
-from the straight start. Success: position error <= 1e-6 m and orientation error <= 1e-6 rad.
+from the straight start. They reach the solvers as users give them: JSON lines
+{"position", "quaternion"} whose quaternions scipy made from the rotation matrices, read back by
+the CLI's own line parser (`json_targets`). Success is the ``converged`` flag; the outcomes
+"nearest" and "failed" are counted apart. Every figure is given for the usual seed (1) and for
+a seed never used while developing (20261220).
 
-    python scripts/bench_kinematics.py [--n 10000] [--ipopt-n N] [--paper-n N] [--out docs/bench/kinematics.json]
+    python scripts/bench_kinematics.py [--n 10000] [--ipopt-n N] [--paper-n N] [--seeds 1,20261220] [--out docs/bench/kinematics.json]
 """
 
 from __future__ import annotations
@@ -24,7 +28,32 @@ from pcckit.runtime.geometry import rotation_to_quaternion, to_bending
 from pcckit.runtime.ik import IKSettings, Target, solve_ik, solve_ik_paper_batch
 from pcckit.symbolic import load_model, model_functions
 
-SUCCESS_TOL = 1e-6
+SUCCESS_TOL = 1e-6  # FK tilt only; IK success is the converged flag
+#: the usual seed, and one never used while developing the solvers
+SEEDS = (1, 20261220)
+
+
+def json_lines(fns, configs) -> list[bytes]:
+    """The tip poses of ``configs`` as IK batch lines, written as another tool would: the quaternion
+    by scipy (x, y, z, w reordered to w, x, y, z), the numbers by the json module."""
+    import json as _json
+
+    from scipy.spatial.transform import Rotation
+
+    out = []
+    for u in configs:
+        p, R = fns.tip_pose(u)
+        x, y, z, w = Rotation.from_matrix(np.asarray(R, float)).as_quat()
+        out.append(_json.dumps({"position": np.asarray(p, float).ravel().tolist(),
+                                "quaternion": [float(w), float(x), float(y), float(z)]}).encode())
+    return out
+
+
+def json_targets(lines) -> list[Target]:
+    """IK batch lines parsed as `pcckit ik --batch` parses them."""
+    from pcckit.runtime.cli import _decode_line, _target_of_line
+
+    return [_target_of_line(_decode_line(line)) for line in lines]
 
 
 def random_configs(model, n, rng, near_straight=0.1):
@@ -46,17 +75,55 @@ def near_straight_configs(model, n, rng, alpha_max=1e-3):
 
 
 def summarise(name, sols, seconds):
-    ok = np.array([s.position_error <= SUCCESS_TOL and (s.orientation_error or 0.0) <= SUCCESS_TOL for s in sols])
     it = np.array([s.iterations for s in sols])
     return {
         "solver": name,
         "targets": len(sols),
-        "success_rate": float(ok.mean()),
+        "success_rate": float(np.mean([s.converged for s in sols])),
+        "nearest_rate": float(np.mean([s.status == "nearest" for s in sols])),
+        "failed_rate": float(np.mean([s.status == "failed" for s in sols])),
         "iterations_median": float(np.median(it)),
         "iterations_p99": float(np.percentile(it, 99)),
         "time_per_solve_s": seconds / len(sols),
         "median_position_error": float(np.median([s.position_error for s in sols])),
     }
+
+
+def ik_rows(model, fns, args, seed):
+    """The IK rows of one seed: LM on random and near-straight targets, Algorithm 2 and IPOPT."""
+    rows = []
+    configs = random_configs(model, args.n, np.random.default_rng(seed))
+    targets = json_targets(json_lines(fns, configs))
+    sols, times = timed_each(lambda t: solve_ik(model, t, "lm"), targets)
+    row = summarise("lm", sols, times.sum())
+    row["time_median_s"], row["time_p99_s"] = float(np.median(times)), float(np.percentile(times, 99))
+    row["restarts_max"] = int(max(s.restarts for s in sols))
+    rows.append(row)
+    print(f"seed {seed}: lm done: {row['success_rate']:.4%}", file=sys.stderr)
+
+    near = json_targets(json_lines(fns, near_straight_configs(model, args.near_n, np.random.default_rng(seed + 1))))
+    sols, times = timed_each(lambda t: solve_ik(model, t, "lm"), near)
+    row = summarise("lm, near straight", sols, times.sum())
+    row["time_median_s"] = float(np.median(times))
+    rows.append(row)
+
+    t0 = time.perf_counter()
+    paper = solve_ik_paper_batch(model, targets[: args.paper_n or args.n], IKSettings())
+    rows.append(summarise("paper-gd", paper, time.perf_counter() - t0))
+    rows[-1]["note"] = "vectorised over all targets; time is total / targets; 5000-iteration budget, mu = 0.0515"
+    print("paper-gd done", file=sys.stderr)
+
+    n_ip = args.ipopt_n or args.n
+    sols, times = timed_each(lambda t: solve_ik(model, t, "ipopt"), targets[:n_ip])
+    row = summarise("ipopt", sols, times.sum())
+    row["time_median_s"], row["time_p99_s"] = float(np.median(times)), float(np.percentile(times, 99))
+    rows.append(row)
+    print("ipopt done", file=sys.stderr)
+    lm = rows[0]
+    for r in rows:
+        r["seed"] = seed
+        r["time_ratio_vs_lm"] = r["time_per_solve_s"] / lm["time_per_solve_s"]
+    return rows
 
 
 def timed_each(fn, items):
@@ -75,49 +142,18 @@ def main():
     ap.add_argument("--paper-n", type=int, default=None, help="paper Algorithm 2 IK on the first N targets (default: all)")
     ap.add_argument("--fk-paper-n", type=int, default=200, help="paper Algorithm 1 FK on the first N readings")
     ap.add_argument("--near-n", type=int, default=10000, help="near-straight targets (alpha_i in [0, 1e-3])")
-    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--seeds", default=",".join(map(str, SEEDS)),
+                    help="comma-separated seeds: the usual one first (FK uses it), then fresh ones")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
 
     model = load_model()
     fns = model_functions(model)
-    rng = np.random.default_rng(args.seed)
-    configs = random_configs(model, args.n, rng)
-    targets = []
-    for u in configs:
-        p, R = fns.tip_pose(u)
-        targets.append(Target(np.asarray(p, float).ravel(), np.asarray(R, float)))
-
+    seeds = [int(x) for x in args.seeds.split(",")]
     rows = []
-    sols, times = timed_each(lambda t: solve_ik(model, t, "lm"), targets)
-    row = summarise("lm", sols, times.sum())
-    row["time_median_s"], row["time_p99_s"] = float(np.median(times)), float(np.percentile(times, 99))
-    row["restarts_max"] = int(max(s.restarts for s in sols))
-    rows.append(row)
-    print(f"lm done: {row['success_rate']:.4%}", file=sys.stderr)
-
-    near = []
-    for u in near_straight_configs(model, args.near_n, np.random.default_rng(args.seed + 1)):
-        p, R = fns.tip_pose(u)
-        near.append(Target(np.asarray(p, float).ravel(), np.asarray(R, float)))
-    sols, times = timed_each(lambda t: solve_ik(model, t, "lm"), near)
-    row = summarise("lm, near straight", sols, times.sum())
-    row["converged_rate"] = float(np.mean([s.converged for s in sols]))
-    row["time_median_s"] = float(np.median(times))
-    rows.append(row)
-
-    t0 = time.perf_counter()
-    paper = solve_ik_paper_batch(model, targets[: args.paper_n or args.n], IKSettings())
-    rows.append(summarise("paper-gd", paper, time.perf_counter() - t0))
-    rows[-1]["note"] = "vectorised over all targets; time is total / targets; 5000-iteration budget, mu = 0.0515"
-    print("paper-gd done", file=sys.stderr)
-
-    n_ip = args.ipopt_n or args.n
-    sols, times = timed_each(lambda t: solve_ik(model, t, "ipopt"), targets[:n_ip])
-    row = summarise("ipopt", sols, times.sum())
-    row["time_median_s"], row["time_p99_s"] = float(np.median(times)), float(np.percentile(times, 99))
-    rows.append(row)
-    print("ipopt done", file=sys.stderr)
+    for seed in seeds:
+        rows += ik_rows(model, fns, args, seed)
+    configs = random_configs(model, args.n, np.random.default_rng(seeds[0]))
 
     # FK on simulated IMU readings of the same configurations
     readings = [np.asarray(fns.imu_roll_pitch(u), float).ravel() for u in configs]
@@ -141,18 +177,18 @@ def main():
         "machine": platform.platform(),
         "python": platform.python_version(),
         "targets": args.n,
-        "seed": args.seed,
-        "success_tolerance": SUCCESS_TOL,
+        "seeds": seeds,
+        "target_input": "JSON lines (scipy quaternions) through the CLI's line parser",
+        "success": "the converged flag",
+        "fk_success_tolerance": SUCCESS_TOL,
         "ik": rows,
         "fk": fk_rows,
     }
-    lm = rows[0]
+    print("| seed | IK solver | targets | converged | nearest | failed | iterations median | p99 | time per solve | vs lm |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        r["time_ratio_vs_lm"] = r["time_per_solve_s"] / lm["time_per_solve_s"]
-    print("| IK solver | targets | success | iterations median | p99 | time per solve | vs lm |")
-    print("|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['solver']} | {r['targets']} | {r['success_rate']:.2%} | {r['iterations_median']:.0f} | "
+        print(f"| {r['seed']} | {r['solver']} | {r['targets']} | {r['success_rate']:.2%} | {r['nearest_rate']:.2%} | "
+              f"{r['failed_rate']:.2%} | {r['iterations_median']:.0f} | "
               f"{r['iterations_p99']:.0f} | {r['time_per_solve_s'] * 1e3:.2f} ms | {r['time_ratio_vs_lm']:.1f}x |")
     print()
     print("| FK solver | readings | tilt error max | config error median | p99 | iterations median | time median |")

@@ -7,7 +7,12 @@ Conventions (the model-file keys of `pcckit.symbolic.model`):
   its reading fixes the third row of R_imu: (-sin p, cos p sin r, cos p cos r).
 - Tracker: the base frame in the frame of an external tip tracker, p_tracker = R p_base + t.
 - Encoders: every tendon's length under PCC (`kinematics.tendon_lengths`), in the model's tendon
-  order, with each section's pitch radius and a turn of all its tendon angles (an offset) free.
+  order, with each section's pitch radius and a turn of all its tendon angles (an offset) free,
+  plus a constant per tendon (``encoder_offset_j``: the encoder's zero, the slack, the
+  pretension's stretch), so that the encoders say nothing of the section lengths. An encoder reads its motor, so it sees the tendon's path minus its
+  stretch tension / stiffness: samples that log ``tensions`` are corrected by + tension /
+  ``[plant] tendon_stiffness`` (the stretch the plants and a linear tendon have); without them
+  the pose-dependent stretch is left in the residuals, which the noise check then reports.
 
 Unknowns: the chosen parameters (section lengths, every IMU's mounting, the tracker transform as a
 small rotation after its nominal one and a translation, each section's pitch radius and tendon
@@ -50,6 +55,8 @@ MAX_ITER = 200
 #: how the per-sample functions are mapped over the samples: CasADi's thread map, one per core
 MAP = ("thread", max(1, min(8, os.cpu_count() or 1)))
 IPOPT_EXTRA = {}
+#: a logged tension at or below this (N) marks its tendon slack: its encoder reading is left out
+SLACK_TENSION = 0.05
 
 
 @dataclass
@@ -60,6 +67,7 @@ class Sample:
     imu: np.ndarray
     tip_position: np.ndarray | None = None
     tendon_lengths: np.ndarray | None = None
+    tensions: np.ndarray | None = None  # N, each tendon's: the encoders read the path minus the stretch
 
 
 @dataclass
@@ -146,6 +154,9 @@ class Calibration:
             add(f"pitch_radius_{i + 1}", s.pitch_radius, s.pitch_radius, "tendons")
         for i in range(n):
             add(f"tendon_offset_{i + 1}", 0.0, 1.0, "tendons")
+        for j in range(model.n_tendons):
+            add(f"encoder_offset_{j + 1}", 0.0, 1e-3, "tendons")
+        self.compliance = 1.0 / model.plant.tendon_stiffness  # m/N: tension / stiffness is the stretch
         self.names, self.group_of = names, group_of
         self.nominal, self.scale = np.array(nominal), np.array(scale)
         self.free = np.array([g in self.groups for g in group_of])
@@ -182,18 +193,24 @@ class Calibration:
         g, tip, tendon = [], [], []
         for i, (R, _) in enumerate(poses):
             m = theta[n + 3 * i:n + 3 * i + 3]
-            g.append(ca.mtimes(R, kin.euler_zyx_rotation(m[0], m[1], m[2]))[2, :].T)
+            g.append(ca.mtimes(ca.mtimes(R, kin.euler_zyx_rotation(m[0], m[1], m[2])).T, ca.DM(self.model.up)))
         if "tip" in parts:
             w, t = theta[4 * n:4 * n + 3], theta[4 * n + 3:4 * n + 6]
             tip = [ca.mtimes(ca.mtimes(ca.DM(self.R0), _rotvec(w)), poses[-1][1]) + t]
         if "encoder" in parts:
             radii, offsets = theta[4 * n + 6:5 * n + 6], theta[5 * n + 6:6 * n + 6]
+            zero = theta[6 * n + 6:6 * n + 6 + self.m]
             us = kin.split_config(u, n)
+            j = 0
             for i, sec in enumerate(self.model.sections):
-                straight = sum(lengths[: i + 1])
+                # the straight length is the nominal one: an encoder's zero (its free offset) is
+                # unknown, so the encoders carry nothing of the section lengths, only the tracker does
+                straight = sum(s.length for s in self.model.sections[: i + 1])
                 for a in sec.tendon_angles:
                     c, s = ca.cos(a + offsets[i]), ca.sin(a + offsets[i])
-                    tendon.append(straight - radii[i] * sum(c * us[k][0] + s * us[k][1] for k in range(i + 1)))
+                    tendon.append(straight - radii[i] * sum(c * us[k][0] + s * us[k][1] for k in range(i + 1))
+                                  + zero[j])
+                    j += 1
         return ca.vertcat(*g), ca.vertcat(*tip), ca.vertcat(*tendon)
 
     def _functions(self, layout: tuple[bool, bool]):
@@ -205,14 +222,14 @@ class Calibration:
         nz = self.zidx.size
         z, u = ca.SX.sym("z", nz), ca.SX.sym("u", nu)
         gm, tm, lm = ca.SX.sym("g_meas", 3 * n), ca.SX.sym("tip_meas", 3), ca.SX.sym("lengths_meas", m)
-        ht, hl = ca.SX.sym("has_tip"), ca.SX.sym("has_lengths")
+        ht, hl = ca.SX.sym("has_tip"), ca.SX.sym("has_lengths", m)  # per tendon: a slack one reads nothing
         parts = ("imu",) + (("tip",) if layout[0] else ()) + (("encoder",) if layout[1] else ())
         g, tip, lengths = self.predict(self.parameters(z), u, parts)
         r = [(g - gm) / self.imu_noise]
         if layout[0]:
             r.append(ht * (tip - tm) / self.tracker_noise)
         if layout[1]:
-            r.append(hl * (lengths - lm) / self.encoder_noise)
+            r.append(hl * (lengths - lm) / self.encoder_noise)  # elementwise
         r = ca.vertcat(*r)
         if self.loss == "huber":
             d = HUBER_DELTA
@@ -239,9 +256,9 @@ class Calibration:
         n, nu, m, nz = self.n, self.nu, self.m, self.zidx.size
         z, U = ca.MX.sym("z", nz), ca.MX.sym("U", nu, K)
         G, T, L = ca.MX.sym("G", 3 * n, K), ca.MX.sym("T", 3, K), ca.MX.sym("L", m, K)
-        HT, HL = ca.MX.sym("HT", 1, K), ca.MX.sym("HL", 1, K)
+        HT, HL = ca.MX.sym("HT", 1, K), ca.MX.sym("HL", m, K)
         x = ca.vertcat(z, ca.vec(U))
-        p = ca.vertcat(ca.vec(G), ca.vec(T), ca.vec(L), HT.T, HL.T)
+        p = ca.vertcat(ca.vec(G), ca.vec(T), ca.vec(L), HT.T, ca.vec(HL))
         args = [ca.repmat(z, 1, K), U, G, T, L, HT, HL]
         f = ca.sum2(loss_fn.map(K, *MAP)(*args))
         Hzz, Hzu, Huu = hess_fn.map(K, *MAP)(*args)
@@ -261,12 +278,16 @@ class Calibration:
         G = gravity_rows(np.array([np.asarray(s.imu, float).reshape(n, 2) for s in samples])).T
         T = np.zeros((3, K))
         L = np.zeros((m, K))
-        HT, HL = np.zeros((1, K)), np.zeros((1, K))
+        HT, HL = np.zeros((1, K)), np.zeros((m, K))
         for k, s in enumerate(samples):
             if s.tip_position is not None:
                 T[:, k], HT[0, k] = s.tip_position, 1.0
             if s.tendon_lengths is not None:
-                L[:, k], HL[0, k] = s.tendon_lengths, 1.0
+                L[:, k], HL[:, k] = s.tendon_lengths, 1.0
+                if s.tensions is not None:  # the encoders read the path minus the stretch: add it back
+                    tau = np.asarray(s.tensions, float)
+                    L[:, k] += self.compliance * tau
+                    HL[:, k] = tau > SLACK_TENSION  # a slack tendon's encoder says nothing of its path
         return G, T, L, HT, HL
 
     def _layout(self, meas) -> tuple[bool, bool]:
@@ -286,10 +307,19 @@ class Calibration:
         out = fn(np.repeat(z[:, None], K, axis=1), U, *meas)
         return [np.asarray(o, float) for o in out] if isinstance(out, (list, tuple)) else np.asarray(out, float)
 
+    def _within_bounds(self, U: np.ndarray) -> np.ndarray:
+        """Configurations (2n x K) with each section's bending vector scaled back onto |u_i| <=
+        max_bending_i (as the FK and IK solvers keep them): the aliases beyond pi are no answers."""
+        radii = np.asarray(self.model.max_bending, float)[:, None]
+        uu = U.reshape(self.n, 2, -1)
+        norms = np.hypot(uu[:, 0], uu[:, 1])
+        scale = np.where(norms > radii, radii / np.maximum(norms, 1e-300), 1.0)
+        return (uu * scale[:, None, :]).reshape(U.shape)
+
     def fk(self, z: np.ndarray, samples: list[Sample], start: np.ndarray, iterations: int = 25) -> np.ndarray:
         """Every sample's configuration (2n x K) from its IMU readings alone, under the parameters
-        z (scaled deviations of the calibrated ones): Levenberg-Marquardt, batched over the samples
-        (each with its own damping), from ``start``."""
+        z (scaled deviations of the calibrated ones): projected Levenberg-Marquardt within the
+        bending bounds, batched over the samples (each with its own damping), from ``start``."""
         G, T, L, HT, HL = self._measurements(samples)
         meas = (G, T, L, 0 * HT, 0 * HL)
         U = np.array(start, float)
@@ -305,7 +335,7 @@ class Calibration:
             A = A + (mu[:, None, None] * np.einsum("kii->ki", A)[:, :, None] + 1e-14) * np.eye(nu)
             b = np.einsum("kri,rk->ki", J, r)
             step = np.where(active, -np.linalg.solve(A, b[..., None])[..., 0].T, 0.0)
-            trial = U + step
+            trial = self._within_bounds(U + step)
             ct = np.sum(self._evaluate(z, trial, meas, layout, which=3) ** 2, axis=0)
             better = (ct <= cost) & active
             U = np.where(better, trial, U)
@@ -328,7 +358,7 @@ class Calibration:
         n = self.n
         imu = r[:3 * n] * self.imu_noise
         tip = np.linalg.norm(r[3 * n:3 * n + 3], axis=0)[HT[0] > 0] * self.tracker_noise
-        enc = (r[3 * n + 3:] * self.encoder_noise)[:, HL[0] > 0].ravel()
+        enc = (r[3 * n + 3:] * self.encoder_noise)[HL > 0].ravel()
 
         def rms_max(v):
             return (float(np.sqrt(np.mean(v ** 2))), float(np.abs(v).max())) if v.size else (None, None)
@@ -350,7 +380,7 @@ class Calibration:
             raise ValueError(f"unknown parameters {sorted(unknown)}")
         meas = self._measurements(samples)
         layout = self._layout(meas)
-        p = np.concatenate([m.ravel(order="F") for m in meas[:3]] + [meas[3].ravel(), meas[4].ravel()])
+        p = np.concatenate([m.ravel(order="F") for m in meas[:3]] + [meas[3].ravel(), meas[4].ravel(order="F")])
         z = np.zeros(nz)
         # the identifiability check runs at the start too: from the straight pose every IMU yaw would
         # look undetermined, so the default start is FK of the nominal model
@@ -420,7 +450,7 @@ class Calibration:
         B = np.einsum("kri,krj->kij", Ju, Jz)
         info = np.einsum("kri,krj->ij", Jz, Jz) - np.einsum("kji,kjl->il", B, np.linalg.solve(A, B))
         HT, HL = meas[3], meas[4]
-        n_res = 2 * self.n * K + 3 * int(HT.sum()) + self.m * int(HL.sum()) * self._layout(meas)[1]  # a gravity row carries 2 of its 3
+        n_res = 2 * self.n * K + 3 * int(HT.sum()) + int(HL.sum()) * self._layout(meas)[1]  # a gravity row carries 2 of its 3
         dof = max(1, n_res - int(free.sum()) - nu * K)
         return 0.5 * (info + info.T), float(np.sum(rk ** 2)) / dof
 

@@ -91,10 +91,11 @@ class ModelFunctions:
 
     @cached_property
     def imu_gravity(self) -> ca.Function:
-        """u -> g[3N]: base z axis in each end-disk frame, third rows of eqs. (4)-(6) (FK compares it
-        with the IMUs' readings turned into their disks' frames, `imu_disk_gravity`)."""
+        """u -> g[3N]: the model's up direction (`RobotModel.up`; the base z axis when upright) in each
+        end-disk frame, eqs. (4)-(6) (FK compares it with the IMUs' readings turned into their disks'
+        frames, `imu_disk_gravity`)."""
         u = self._u()
-        g = ca.vertcat(*kin.disk_gravity_directions(u, self.lengths))
+        g = ca.vertcat(*kin.disk_gravity_directions(u, self.lengths, self.model.up))
         return ca.Function("imu_gravity", [u], [g], ["u"], ["g"], OPTIONS)
 
     @cached_property
@@ -103,7 +104,7 @@ class ModelFunctions:
         as the model says (`RobotModel.imu_mountings`)."""
         u = self._u()
         out = []
-        for g in kin.imu_gravity_directions(u, self.lengths, self.model.imu_mountings):
+        for g in kin.imu_gravity_directions(u, self.lengths, self.model.imu_mountings, self.model.up):
             out += list(kin.roll_pitch_of_gravity(g))
         return ca.Function("imu_roll_pitch", [u], [ca.vertcat(*out)], ["u"], ["rp"], OPTIONS)
 
@@ -120,7 +121,7 @@ class ModelFunctions:
         """(u, g_meas[3N]) -> (r = g(u) - g_meas, J = dr/du): stacked eq. (7) for all sections."""
         u = self._u()
         gm = ca.SX.sym("g", 3 * self.n)
-        r = ca.vertcat(*kin.disk_gravity_directions(u, self.lengths)) - gm
+        r = ca.vertcat(*kin.disk_gravity_directions(u, self.lengths, self.model.up)) - gm
         return _jac("fk_residual", [u, gm], ["u", "g"], r, u)
 
     @cached_property

@@ -200,16 +200,27 @@ def gravity_direction(roll, pitch):
     return ca.vertcat(-ca.sin(pitch), ca.cos(pitch) * ca.sin(roll), ca.cos(pitch) * ca.cos(roll))
 
 
-def disk_gravity_directions(u, lengths):
-    """(R_b^i)^T e_z for every end disk: what an accelerometer-only IMU observes (eqs. (4)-(6))."""
-    return [R[2, :].T for R, _ in disk_poses(u, lengths)]
+def _against(R, up):
+    """R^T up: the unit vector against gravity (base frame) in the frame R; row 3 of R when upright."""
+    up = tuple(float(x) for x in up)
+    if up == (0.0, 0.0, 1.0):
+        return R[2, :].T
+    if up == (0.0, 0.0, -1.0):
+        return -R[2, :].T
+    return R.T @ ca.DM(up)
 
 
-def imu_gravity_directions(u, lengths, mountings):
-    """R_imu^T e_z for every IMU, R_imu = R_disk M (M row-major 9-tuples, `RobotModel.imu_mountings`):
-    the gravity direction a mounted IMU observes, M^T times its disk's."""
+def disk_gravity_directions(u, lengths, up=(0.0, 0.0, 1.0)):
+    """(R_b^i)^T up for every end disk: what an accelerometer-only IMU observes (eqs. (4)-(6)), the
+    specific force's direction; ``up`` is `RobotModel.up` (the base z axis for an upright robot)."""
+    return [_against(R, up) for R, _ in disk_poses(u, lengths)]
+
+
+def imu_gravity_directions(u, lengths, mountings, up=(0.0, 0.0, 1.0)):
+    """R_imu^T up for every IMU, R_imu = R_disk M (M row-major 9-tuples, `RobotModel.imu_mountings`):
+    the direction a mounted IMU's accelerometer senses, M^T times its disk's."""
     out = []
-    for g, m in zip(disk_gravity_directions(u, lengths), mountings):
+    for g, m in zip(disk_gravity_directions(u, lengths, up), mountings):
         if tuple(m) == (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0):
             out.append(g)
         else:

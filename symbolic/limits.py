@@ -20,5 +20,18 @@ PLANT_BOUNDS = {
 }
 
 
+#: [mechanics] bounds (lowest, highest) within which the rod statics stay finite in double precision:
+#: from a soft elastomer to above any metal, a 10 um fibre to a 10 cm tube, and masses of a robot's
+#: size. Beyond them a model file is refused with the key named; within them every statics input
+#: gets an answer (solved, unstable or failed), never an error.
+MECHANICS_BOUNDS = {
+    "youngs_modulus": (1.0e3, 1.0e13),    # Pa
+    "backbone_radius": (1.0e-5, 0.1),     # m
+    "disk_mass": (0.0, 10.0),             # kg
+    "backbone_density": (0.0, 1.0e5),     # kg/m^3
+    "tip_mass": (0.0, 100.0),             # kg
+}
+
+
 def valid_model_name(name: str) -> bool:
     return isinstance(name, str) and MODEL_NAME.fullmatch(name) is not None and name not in (".", "..")

@@ -45,6 +45,14 @@ CLOSE_COST = 1e-9
 EXTEND_ITER = 1
 GEODESIC_RATIO = 0.75
 
+#: an IK solve that did not meet its tolerances ends at the nearest reachable pose found (C status
+#: PCC_NEAREST, JSON status "nearest") when its first-order stationarity within the bounds,
+#: |P J^T r| / (|J|_F |r|), is at most STATIONARY_TOL, or its projected gradient is at rounding level:
+#: |P J^T r| <= |J|_F STATIONARY_ROUNDING eps (eps of the precision; float's rounding in J^T r is
+#: about 1e-7 |J|); else it has failed
+STATIONARY_TOL = 1e-6
+STATIONARY_ROUNDING = 16
+
 #: (C name, value, is an integer) in the order pcc_model.h lists them
 C_CONSTANTS = (
     ("PCC_LM_IK_MU_INIT", IK_MU_INIT, False), ("PCC_LM_FK_LAMBDA", FK_LAMBDA, False),
@@ -56,5 +64,6 @@ C_CONSTANTS = (
     ("PCC_LM_PINNED_SECTIONS", PINNED_SECTIONS, True), ("PCC_LM_ON_BOUND_RTOL", ON_BOUND_RTOL, False),
     ("PCC_LM_CLOSE_COST", CLOSE_COST, False), ("PCC_LM_EXTEND_ITER", EXTEND_ITER, True),
     ("PCC_LM_GEODESIC_RATIO", GEODESIC_RATIO, False), ("PCC_LM_RESTART_DAMPING", RESTART_DAMPING, False),
-    ("PCC_LM_HOLD_WEIGHT", HOLD_WEIGHT, False),
+    ("PCC_LM_HOLD_WEIGHT", HOLD_WEIGHT, False), ("PCC_LM_STATIONARY_TOL", STATIONARY_TOL, False),
+    ("PCC_LM_STATIONARY_ROUNDING", STATIONARY_ROUNDING, False),
 )

@@ -14,7 +14,13 @@ A model file names the robot and lists its sections from the base outwards::
 disk: R_imu = R_disk Rz(yaw) Ry(pitch) Rx(roll); the IMU reports the roll and pitch of R_imu
 (eq. (3)). FK, the controllers, the simulated IMUs and the generated C all take it from here.
 
-Optional top-level key: ``description`` (string). Tendons of section i are anchored on
+Optional top-level keys: ``description`` (string) and ``gravity`` (3 numbers, m/s^2, in the base
+frame; default [0, 0, -9.81], an upright robot whose base z axis points up). Gravity is one vector
+for everything: FK's eq. (7) and the IMUs (which sense the specific force -g, so a robot hanging
+from its base, gravity +z, reads a roll near pi at the straight pose), the simulated IMUs, the MCAP
+``Imu`` messages, the rod statics and calibration; its magnitude is 0 or in [0.01, 1000] m/s^2
+(zero gravity, for statics benchmarks, leaves the IMUs with the upright convention). ``[mechanics] gravity`` states the same vector
+(accepted for model files that state it there; both may be given when they agree). Tendons of section i are anchored on
 section i's end disk and run through the routing holes of every proximal section at the
 same angle and pitch radius.
 
@@ -35,7 +41,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
-from .limits import PLANT_BOUNDS, valid_model_name
+from .limits import MECHANICS_BOUNDS, PLANT_BOUNDS, valid_model_name
 
 DEFAULT_MODEL = "hku-triple"
 
@@ -46,9 +52,13 @@ _SECTION_KEYS = {
     "max_bending": "a number in (0, pi] (rad)",
 }
 _OPTIONAL_SECTION_KEYS = {"imu_mounting_rpy": "3 finite numbers (rad): roll, pitch, yaw"}
-_TOP_KEYS = {"name", "description", "sections", "plant", "control", "mechanics", "tracker"}
+_TOP_KEYS = {"name", "description", "gravity", "sections", "plant", "control", "mechanics", "tracker"}
+DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
+#: |gravity| must lie in this range (m/s^2), or be exactly 0 (statics in zero g; the IMUs then keep the
+#: upright convention): FK needs a direction, and the statics a finite weight
+GRAVITY_RANGE = (0.01, 1000.0)
 #: [plant] keys that describe the simulated sensors only: they shape no generated C
-_PLANT_SENSOR_ONLY = ("tracker_noise", "encoder_noise", "tracker_position", "tracker_quaternion")
+_PLANT_SENSOR_ONLY = ("tracker_noise", "encoder_noise", "tension_noise", "tracker_position", "tracker_quaternion")
 
 
 @dataclass(frozen=True)
@@ -81,6 +91,7 @@ class PlantParams:
     filter_gain: float = 0.02               # complementary filter: accelerometer weight per sample
     tracker_noise: float = 1.0e-4           # m, standard deviation of each tracked tip coordinate
     encoder_noise: float = 1.0e-5           # m, standard deviation of each tendon length from its encoder
+    tension_noise: float = 0.01             # N, standard deviation of each tendon's tension (load cell)
     tracker_position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m: the simulated tracker's frame,
     tracker_quaternion: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # as [tracker] (w, x, y, z)
 
@@ -109,7 +120,7 @@ class MechanicsParams:
     each section (the last at its end), their masses, a payload and gravity.
 
     ``disks_per_section`` holds one count per section (a single number in the model file applies
-    to every section). Gravity is in the base frame.
+    to every section). Gravity is in the base frame: the model's one gravity (`RobotModel.gravity`).
     """
 
     youngs_modulus: float = 54.0e9          # Pa, E of the backbone
@@ -208,6 +219,21 @@ class RobotModel:
         return tuple(s.max_bending for s in self.sections)
 
     @property
+    def gravity(self) -> tuple[float, float, float]:
+        """Gravity in the base frame (m/s^2): the one vector FK, the IMUs, statics and calibration use."""
+        return self.mechanics.gravity
+
+    @property
+    def up(self) -> tuple[float, float, float]:
+        """The unit vector against gravity in the base frame: the direction an accelerometer at rest
+        senses (specific force -g). (0, 0, 1) for an upright robot, (0, 0, -1) for a hanging one."""
+        g = self.gravity
+        n = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
+        if n == 0.0:  # statics in zero g (a mechanics benchmark): IMUs keep the upright convention
+            return (0.0, 0.0, 1.0)
+        return tuple(-x / n + 0.0 for x in g)
+
+    @property
     def content_sha256(self) -> str:
         """sha256 of everything that shapes the generated C (name, sections, [plant], [control] and,
         when the model file has one, [mechanics]), in a canonical JSON form: equal for equal models
@@ -215,6 +241,8 @@ class RobotModel:
         d = self.to_dict()
         for key in ("source", "sha256", "description", "tracker") + (() if self.has_mechanics else ("mechanics",)):
             d.pop(key)
+        if self.has_mechanics or tuple(self.gravity) == DEFAULT_GRAVITY:  # else gravity shapes the FK alone
+            d.pop("gravity")
         for key in _PLANT_SENSOR_ONLY:
             d["plant"].pop(key)
         for sec in d["sections"]:  # a straight mounting is the default: the same model as without the key
@@ -231,6 +259,7 @@ class RobotModel:
             "n_sections": self.n_sections,
             "n_tendons": self.n_tendons,
             "total_length": self.total_length,
+            "gravity": list(self.gravity),
             "sections": [
                 {
                     "length": s.length,
@@ -347,9 +376,29 @@ def parse_model(data: dict, source: str = "<memory>", sha256: str = "") -> Robot
         if not lo <= v <= hi:
             raise ModelError(f"{source}: plant.{key}: expected a value in [{lo:g}, {hi:g}], got {v!r}")
     mechanics = _mechanics(data.get("mechanics", {}), sections, f"{source}: mechanics")
+    gravity = _gravity(data, mechanics, source)
+    mechanics = dataclasses.replace(mechanics, gravity=gravity)
     tracker = _tracker(data.get("tracker", {}), f"{source}: tracker")
     return RobotModel(name, tuple(sections), description, source, sha256, plant, control, mechanics, tracker,
                       "mechanics" in data)
+
+
+def _gravity(data: dict, mechanics: MechanicsParams, source: str) -> tuple[float, float, float]:
+    """The model's one gravity: the top-level ``gravity``, or ``[mechanics] gravity``, or upright."""
+    expected = (f"3 numbers (m/s^2, base frame) of magnitude 0 or in [{GRAVITY_RANGE[0]:g}, {GRAVITY_RANGE[1]:g}]")
+    top = None
+    if "gravity" in data:
+        top = _vector(f"{source}: gravity", data["gravity"], 3, expected)
+    stated = isinstance(data.get("mechanics"), dict) and "gravity" in data["mechanics"]
+    if top is not None and stated and tuple(top) != tuple(mechanics.gravity):
+        raise ModelError(f"{source}: gravity {list(top)!r} and mechanics.gravity {list(mechanics.gravity)!r} disagree "
+                         f"(state it once, as the top-level gravity)")
+    g = top if top is not None else (mechanics.gravity if stated else DEFAULT_GRAVITY)
+    where = f"{source}: gravity" if top is not None else f"{source}: mechanics.gravity"
+    n = math.sqrt(sum(x * x for x in g))
+    if n != 0.0 and not GRAVITY_RANGE[0] <= n <= GRAVITY_RANGE[1]:
+        raise ModelError(f"{where}: expected {expected}, got {list(g)!r} (magnitude {n:.6g})")
+    return tuple(float(x) for x in g)
 
 
 def _vector(where: str, value, size: int, expected: str) -> tuple[float, ...]:
@@ -414,6 +463,9 @@ def _mechanics(raw, sections, where: str) -> MechanicsParams:
     values["disks_per_section"] = tuple(counts)
     if "gravity" in raw:
         values["gravity"] = _vector(f"{where}.gravity", raw["gravity"], 3, "3 numbers (m/s^2, base frame)")
+    for key, (lo, hi) in MECHANICS_BOUNDS.items():
+        if key in values and not lo <= values[key] <= hi:
+            raise ModelError(f"{where}.{key}: expected a value in [{lo:g}, {hi:g}], got {values[key]!r}")
     out = MechanicsParams(**values)
     for i, sec in enumerate(sections):
         if out.backbone_radius >= sec.pitch_radius:
@@ -424,7 +476,7 @@ def _mechanics(raw, sections, where: str) -> MechanicsParams:
 
 # parameters that may be zero (everything else must be positive)
 _MAY_BE_ZERO = {"backbone_damping", "tendon_friction", "tendon_slack", "imu_noise", "imu_bias", "accel_noise",
-                "gyro_noise", "gyro_bias", "tracker_noise", "encoder_noise", "rate_integral_gain", "motor_gain", "motor_integral_gain",
+                "gyro_noise", "gyro_bias", "tracker_noise", "encoder_noise", "tension_noise", "rate_integral_gain", "motor_gain", "motor_integral_gain",
                 "motor_derivative_gain", "qp_pretension_gain", "qp_config_weight"}
 
 

@@ -71,8 +71,9 @@ def test_complex_bool_and_string_arrays_are_refused(model, bad):
 
 
 def test_integer_arrays_are_numbers(model):
-    res = solve_fk_batch(model, np.zeros((2, 6), int))
-    assert res.converged.all()
+    ints = solve_fk_batch(model, np.array([[3, 0, -3, 0, 3, 0], [1, 0, 0, 1, 0, 0]]))
+    floats = solve_fk_batch(model, np.array([[3.0, 0, -3, 0, 3, 0], [1, 0, 0, 1, 0, 0]]))
+    np.testing.assert_array_equal(ints.u, floats.u)
 
 
 def test_equal_content_from_two_paths_shares_one_library(model, tmp_path):

@@ -180,7 +180,8 @@ def test_simulate_log_writes_samples(tmp_path):
 
 def test_a_model_that_does_not_fit_is_reported(data, tmp_path):
     """Data the model cannot explain to the sensors' noise (a fifth of the tracked positions 5 mm
-    off) gets a warning naming the residuals' size; clean data gets none."""
+    off) is not converged: a warning naming the residuals' size, exit 1, no file; clean data gets
+    none."""
     path, _ = data
     clean = json.loads(run("calibrate", "--data", str(path), "--json").stdout)
     assert clean["warnings"] == [] and 0.8 < clean["noise_ratio"] < 1.25
@@ -188,15 +189,20 @@ def test_a_model_that_does_not_fit_is_reported(data, tmp_path):
     samples, _, _ = synthetic(model, seed=12, count=150, yaw_1=0.0, outliers=0.2)
     bad = tmp_path / "outliers.jsonl"
     write_lines(bad, samples)
-    res = run("calibrate", "--data", str(bad))
-    assert res.returncode == 0 and "warning: the residuals are" in res.stdout and "--loss huber" in res.stdout
+    out = tmp_path / "never.toml"
+    res = run("calibrate", "--data", str(bad), "--out", str(out))
+    assert res.returncode == 1 and "warning: the residuals are" in res.stdout and "--loss huber" in res.stdout
+    assert "no model file written" in res.stdout and not out.exists()
 
 
 def test_hold_keeps_named_parameters_at_nominal(data):
     path, truth = data
     res = run("calibrate", "--data", str(path), "--hold", "length_2,tracker_x", "--json")
-    assert res.returncode == 0, res.stderr
+    # the synthetic robot's length_2 and tracker_x are not the nominal ones: held there, the model
+    # cannot explain the data to the noise, so the fit is not converged (the report still shows it)
+    assert res.returncode == 1, res.stderr
     report = json.loads(res.stdout)
+    assert not report["converged"] and report["noise_ratio"] > 3 and report["out"] is None
     p = {q["name"]: q for q in report["parameters"]}
     assert p["length_2"]["held"] and p["length_2"]["estimate"] == 0.12 and p["length_2"]["std_error"] is None
     assert p["tracker_x"]["held"] and p["tracker_x"]["estimate"] == 0.0

@@ -43,9 +43,10 @@ def synthetic(model, seed, count=200, yaw_1=None, encoders=False, outliers=0.0):
         u = U[k]
         imu = []
         for i in range(n):
-            g = (R[:, k, i, :] @ mounts[i])[2]
+            g = (R[:, k, i, :] @ mounts[i]).T @ np.array(model.up)  # the specific force's direction
             imu.append([np.arctan2(g[1], g[2]), np.arctan2(-g[0], np.hypot(g[1], g[2]))])
         imu = np.array(imu) + rng.normal(0, 1e-3, (n, 2))
+        imu[:, 0] = (imu[:, 0] + np.pi) % (2 * np.pi) - np.pi  # roll in [-pi, pi), as an IMU reports it
         tracked = R_tr @ P[:, k, -1] + t + rng.normal(0, 1e-4, 3)
         if rng.uniform() < outliers:
             tracked = tracked + 5e-3 * rng.normal(size=3) / np.sqrt(3)
@@ -59,7 +60,10 @@ def synthetic(model, seed, count=200, yaw_1=None, encoders=False, outliers=0.0):
             tendon = np.array(tendon) + rng.normal(0, 1e-5, len(tendon))
         samples.append(Sample(imu, tracked, tendon))
     starts = fk_starts(model, samples)  # FK of the nominal model: the start (checked against solve_fk below)
-    truth = np.concatenate([lengths, mount.ravel(), w, t, radii, offsets])
+    # each encoder's zero: the true straight length less the nominal one the encoder model starts from
+    nominal = np.cumsum([s.length for s in model.sections])
+    zeros = [lengths[:i + 1].sum() - nominal[i] for i, sec in enumerate(model.sections) for _ in sec.tendon_angles_deg]
+    truth = np.concatenate([lengths, mount.ravel(), w, t, radii, offsets, zeros])
     return samples, starts, truth
 
 

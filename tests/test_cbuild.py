@@ -41,14 +41,14 @@ def test_sanitizers_on_solvers(tmp_path, fns):
         p, R = fns.tip_pose(u)
         rp = np.asarray(fns.imu_roll_pitch(u)).ravel()
         rows.append(np.concatenate([np.asarray(p).ravel(), np.asarray(R).ravel(order="F"), rp]))
-    rows.append(np.concatenate([[0, 0, 1.0], np.eye(3).ravel(), np.zeros(6)]))  # unreachable
+    rows.append(np.concatenate([[0, 0, 1.0], np.eye(3).ravel(), np.zeros(6)]))  # unreachable: straight is nearest
     rows.append(np.concatenate([[np.nan, 0, 0.3], np.eye(3).ravel(), [np.inf] + [0] * 5]))  # invalid
     data = f"{len(rows)}\n" + "\n".join(" ".join(repr(float(x)) for x in r) for r in rows) + "\n"
     proc = subprocess.run([str(b / "pcckit_bench")], input=data, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "runtime error" not in proc.stderr and "AddressSanitizer" not in proc.stderr
     status = [int(line.split()[0]) for line in proc.stdout.splitlines()]
-    assert status[:40] == [0] * 40 and status[40] == 1 and status[41] == -1
+    assert status[:40] == [0] * 40 and status[40] == 2 and status[41] == -1  # PCC_NEAREST, PCC_ERR_INPUT
 
 
 @pytest.mark.skipif(shutil.which("clang") is None, reason="clang not installed")

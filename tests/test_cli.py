@@ -53,19 +53,22 @@ def test_ik_text_output(capsys):
 
 @pytest.mark.parametrize("backend", ["python", "c"])
 def test_ik_unreachable_exit_1(capsys, backend):
-    """Beyond the 0.36 m robot: not converged, exit 1, the best effort (straight up) and the reason,
-    the same on both backends. A target within 0.36 m that the bounds keep out of reach (scipy's
-    bounded least squares from 400 random starts gets no closer than the solvers) gets the
-    general reason."""
+    """Beyond the 0.36 m robot, straight up: not converged, and the best effort (straight up) is the
+    nearest reachable pose, a stationary point (exit 3), with the reason, the same on both backends.
+    A target within 0.36 m that the bounds keep out of reach (scipy's bounded least squares from 400
+    random starts gets no closer than the solvers) is not reached within the budget: exit 1 and
+    the general reason."""
     code, out, _ = run(capsys, "ik", "--position", "0", "0", "0.5", "--backend", backend, "--json")
     res = json.loads(out)
-    assert code == 1 and res["converged"] is False and abs(res["position_error"] - 0.14) < 1e-9
-    assert res["message"] == "target out of reach: 0.5 m from the base, beyond the robot's length of 0.36 m"
+    assert code == 3 and res["converged"] is False and abs(res["position_error"] - 0.14) < 1e-9
+    assert res["status"] == "nearest" and res["stationarity"] <= 1e-6
+    assert res["message"].endswith("the target is 0.5 m from the base, beyond the robot's length of 0.36 m")
     code, out, _ = run(capsys, "ik", "--position", "0", "0", "0.3", "--quaternion", "1", "0", "0", "0",
                        "--backend", backend, "--json")  # needs bending past the bounds
     res = json.loads(out)
-    assert code == 1 and res["converged"] is False and res["position_error"] > 1e-3
-    assert res["message"] == "target not reached: it may lie outside the workspace or the bending bounds"
+    assert code == 1 and res["converged"] is False and res["position_error"] > 1e-3 and res["status"] == "failed"
+    assert res["message"] == ("target not reached: the iteration budget ran out before a solution or a stationary "
+                              "point; it may lie outside the workspace or the bending bounds")
 
 
 @pytest.mark.parametrize(

@@ -183,8 +183,11 @@ def test_c_rejects_nan_and_writes_no_nan(model, precision):
         assert st == -1 and np.all(u == 0) and info.status == -1
     st, u, info = lib.status_of_fk([0.1, 0.2, math.nan, 0, 0, 0])
     assert st == -1 and np.all(u == 0)
-    st, u, info = lib.status_of_ik([0, 0, 0.5])  # unreachable: best effort, finite
-    assert st == 1 and np.all(np.isfinite(u)) and abs(info.position_error - 0.14) < 1e-5
+    st, u, info = lib.status_of_ik([0, 0, 0.5])  # unreachable: the nearest reachable pose, finite
+    # (float stops in the flat valley of the straight pose's second-order height, short of
+    # stationarity to float rounding: not claimed as nearest)
+    assert st in ((2,) if precision == "double" else (1, 2))
+    assert np.all(np.isfinite(u)) and abs(info.position_error - 0.14) < 1e-5
 
 
 @pytest.mark.parametrize("n", [2, 4])

@@ -322,7 +322,8 @@ def test_pid_cascade_signs(model):
     u_d = np.zeros(model.n_config)
     u_d[1] = 0.2
     zeros = np.zeros(model.n_config)
-    cmd = pid.step(u_d, zeros, zeros, zeros, np.zeros(model.n_tendons))
+    straight = np.array([np.pi, 0.0] * model.n_sections)  # what the hanging robot's IMUs read when straight
+    cmd = pid.step(u_d, zeros, straight, zeros, np.zeros(model.n_tendons))
     J = tendon_jacobian(model)
     assert np.all(np.sign(cmd[np.abs(J[:, 1]) > 1e-3]) == np.sign(J[np.abs(J[:, 1]) > 1e-3, 1]))
 
@@ -337,15 +338,16 @@ def test_pid_integrators_saturate(model):
     u_d = np.zeros(model.n_config)
     u_d[1] = 0.2
     zeros, M = np.zeros(model.n_config), model.n_tendons
+    straight = np.array([np.pi, 0.0] * model.n_sections)  # the hanging robot's IMUs, straight
     for _ in range(20000):
-        cmd = pid.step(u_d, zeros, zeros, zeros, np.zeros(M))
+        cmd = pid.step(u_d, zeros, straight, zeros, np.zeros(M))
     vi, ri = np.ctypeslib.as_array(pid.state.velocity_integral), np.ctypeslib.as_array(pid.state.rate_integral)
     assert np.all(np.abs(vi) <= v_max / I_v * (1 + 1e-12)) and np.all(np.abs(ri) <= v_max / r_min / I_w * (1 + 1e-12))
     assert np.abs(cmd).max() > v_max  # saturated all along: unclamped integrals would have wound up
     j = int(np.argmax(np.abs(cmd)))
     sign = np.sign(cmd[j])
     for k in range(1, 2000):
-        if np.sign(pid.step(-u_d, zeros, zeros, zeros, np.zeros(M))[j]) == -sign:
+        if np.sign(pid.step(-u_d, zeros, straight, zeros, np.zeros(M))[j]) == -sign:
             break
     assert k < 50
 

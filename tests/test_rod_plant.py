@@ -25,7 +25,8 @@ def test_roll_pitch_of_rotations_is_the_imu_model(hku):
         u = rng.uniform(-1, 1, hku.n_config)
         R = np.asarray(fns.disk_poses(u)[1], float)
         Rs = np.stack([R[:, 3 * i:3 * i + 3] for i in range(hku.n_sections)])
-        np.testing.assert_allclose(roll_pitch_of_rotations(Rs), np.ravel(fns.imu_roll_pitch(u)), atol=1e-12)
+        d = roll_pitch_of_rotations(Rs, hku.up) - np.ravel(fns.imu_roll_pitch(u))
+        np.testing.assert_allclose(np.angle(np.exp(1j * d)), 0.0, atol=1e-12)
 
 
 def test_rod_plant_rests_under_pretension_and_bends_towards_a_pulled_tendon(hku):

@@ -43,8 +43,9 @@ def test_fk_round_trip(model, fns, ab):
 
 
 def test_fk_straight_and_paper_baseline(model, fns):
-    sol = solve_fk(model, np.zeros(6))
-    assert sol.converged and np.max(np.abs(sol.u)) == 0
+    # the shipped robot hangs from its base: straight, every IMU senses -g = -z, a roll of pi
+    sol = solve_fk(model, [np.pi, 0.0] * 3)
+    assert sol.converged and np.max(np.abs(sol.u)) < 1e-15
     u = to_bending([[0.4, 0.3], [0.2, -1.0], [0.6, 2.0]])
     rp = arr(fns.imu_roll_pitch(u)).ravel()
     paper = solve_fk(model, rp, solver="paper-gd", tol=1e-10)

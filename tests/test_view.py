@@ -24,8 +24,10 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def colour_centroid(png: bytes, name: str):
-    """Mean (x, y) of the pixels near one shape's colour, and their count."""
+def colour_centroid(png: bytes, names):
+    """Mean (x, y) of the pixels near the shapes' colours in the 3-D view (left of the panel, below
+    the browser's notices), and their count. The shapes overlap where they agree, and which one
+    shows there is the renderer's choice, so the robot is found by all its colours together."""
     import io
 
     from matplotlib.image import imread
@@ -33,7 +35,12 @@ def colour_centroid(png: bytes, name: str):
     from pcckit.runtime.view import COLORS
 
     img = (imread(io.BytesIO(png), format="png")[..., :3] * 255).astype(int)
-    ys, xs = np.nonzero(np.all(np.abs(img - np.array(COLORS[name])) <= 40, axis=-1))
+    h, w = img.shape[:2]
+    view = img[int(0.2 * h):, :int(0.72 * w)]
+    mask = np.zeros(view.shape[:2], bool)
+    for name in names:
+        mask |= np.all(np.abs(view - np.array(COLORS[name])) <= 40, axis=-1)
+    ys, xs = np.nonzero(mask)
     return np.array([xs.mean(), ys.mean()]) if len(xs) else None, len(xs)
 
 
@@ -98,9 +105,10 @@ def test_live_view_draws_the_robot_and_follows_the_target(browser, model, tmp_pa
         (tmp_path / "view.png").write_bytes(shot)
         after = robot_pixels(shot)
         assert sum(after.values()) > 200, after
-        # the drawing itself followed, not only the server's state: the desired shape's colour
-        # moved on the canvas (the goal bends the robot by about 30 degrees)
-        (c0, n0), (c1, n1) = colour_centroid(shot0, "desired"), colour_centroid(shot, "desired")
+        # the drawing itself followed, not only the server's state: the robot's colours moved on
+        # the canvas (the goal bends the robot by about 30 degrees)
+        names = ("desired", "true", "estimated")
+        (c0, n0), (c1, n1) = colour_centroid(shot0, names), colour_centroid(shot, names)
         assert n0 > 30 and n1 > 30, (n0, n1)
         assert np.linalg.norm(c1 - c0) > 5, (c0, c1)
         # a second tab sees the same scene

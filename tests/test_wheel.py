@@ -53,7 +53,8 @@ def test_wheel_in_a_fresh_venv(tmp_path):
     ik = json.loads(run("ik", "--position", "0.02632", "0.155354", "0.310723", "--quaternion", "0.963099",
                         "-0.102805", "0.247018", "-0.029211", "--backend", "c", "--json"))
     assert ik["converged"] and ik["solver"] == "lm (C double)" and ik["position_error"] < 1e-9
-    fk = json.loads(run("fk", "--imu", "0.1", "0.05", "-0.1", "0.2", "0.0", "0.1", "--backend", "c", "--json"))
+    # the shipped robot hangs: its IMUs read a roll near pi
+    fk = json.loads(run("fk", "--imu", "3.1", "0.05", "-3.1", "0.2", "3.0", "0.1", "--backend", "c", "--json"))
     assert fk["converged"] and fk["residual"] < 1e-12
     out = work / "gen"
     run("generate", "--out", str(out))

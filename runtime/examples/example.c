@@ -25,8 +25,15 @@ int main(void) {
         for (i = 0; i < PCC_N_TENDONS; ++i) printf(" %.5f", (double)lengths[i]);
         printf("\n");
     }
-    imu[0] = PCC_R(0.1);
-    imu[1] = PCC_R(-0.2);
+    { /* the roll and pitch the IMUs read at u (the model's gravity: a hanging robot reads a roll near pi) */
+        static pcc_real dq[4 * PCC_N_SECTIONS * PCC_N_SECTIONS];
+        const pcc_real *in[1];
+        pcc_real *out[2];
+        in[0] = u;
+        out[0] = imu;
+        out[1] = dq;
+        if (pcc_function_eval(&work, PCC_FN_IMU_ATTITUDE, in, out) != PCC_OK) return 1;
+    }
     status = pcc_fk_solve(model, &settings, &work, imu, u, &info);
     printf("FK status %d, residual %.3g\n", status, (double)info.residual);
     return status < 0;

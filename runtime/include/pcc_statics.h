@@ -22,7 +22,10 @@ enum { PCC_ST_DISKS = 0, PCC_ST_COSSERAT = 1 };
 
 /* status codes */
 #define PCC_ST_OK 0
-#define PCC_ST_NOT_CONVERGED 1
+#define PCC_ST_NOT_CONVERGED 1   /* the step budget ran out; the best iterate is returned */
+#define PCC_ST_STEP_FAILED 2     /* no step along Newton's direction (down to 1e-6 of it) lowered |F|, or F
+                                    is not finite: the iterate before it is returned */
+#define PCC_ST_SINGULAR 3        /* the Jacobian is singular (or not finite) at the iterate returned */
 #define PCC_ST_INVALID_INPUT (-1)
 #define PCC_ST_INVALID_ARGUMENT (-2)
 #define PCC_ST_EVAL_FAILED (-3)
@@ -36,7 +39,7 @@ typedef struct {
 } pcc_statics_settings;
 
 typedef struct {
-    int status;             /* PCC_ST_OK when converged */
+    int status;             /* PCC_ST_OK when converged; else why the attempt kept ended */
     int iterations;         /* Newton steps */
     int jacobians;          /* exact Jacobians evaluated and factorised */
     double residual;        /* largest imbalance at the returned x */
@@ -86,6 +89,7 @@ int pcc_statics_lengths(int method, const double *x, const double *tensions, dou
                         pcc_statics_work *work);
 
 const char *pcc_statics_model_hash(void);
+double pcc_statics_input_limit(void); /* PCC_ST_INPUT_LIMIT: larger inputs give PCC_ST_INVALID_INPUT */
 size_t pcc_statics_work_size(void);
 size_t pcc_statics_struct_size(int which); /* 0 settings, 1 info */
 

@@ -39,8 +39,13 @@ extern "C" {
 #define PCC_NT PCC_MAX2(12, 3 * PCC_N_SECTIONS)
 
 enum pcc_status {
-    PCC_OK = 0,              /* converged */
-    PCC_NOT_CONVERGED = 1,   /* best result written, tolerance not met (e.g. unreachable target) */
+    PCC_OK = 0,              /* converged: the tolerances met, checked on the returned configuration */
+    PCC_NOT_CONVERGED = 1,   /* best result written, tolerance not met and (IK) not a stationary point:
+                                the budget ran out, or FK beyond the bending bounds */
+    PCC_NEAREST = 2,         /* IK: tolerance not met, but the result is a stationary point of the pose
+                                error within the bounds (info->stationarity at most PCC_LM_STATIONARY_TOL,
+                                or the gradient at rounding level): the nearest reachable pose found,
+                                e.g. for a target just off the reachable set */
     PCC_ERR_INPUT = -1,      /* NaN, infinity or zero-length quaternion in the input */
     PCC_ERR_ARGUMENT = -2,   /* NULL pointer or invalid settings */
     PCC_ERR_EVAL = -3        /* a generated function failed */
@@ -84,6 +89,9 @@ typedef struct {
     pcc_real orientation_error; /* IK: rad (0 for position-only); FK: worst disk tilt error, rad */
     pcc_real residual;          /* IK: |r| of eq. (10) weighted; FK: |g(u) - g_k| over all readings */
     int beyond_bounds;          /* FK: sections with alpha_i > max_bending_i (then not PCC_OK) */
+    pcc_real stationarity;      /* IK, when not PCC_OK: |P(J^T r)| / (|J|_F |r|), P dropping the parts of
+                                   the gradient that an active bending bound blocks; 0 at a stationary
+                                   point, up to 1. FK: 0 */
 } pcc_info;
 
 typedef struct {

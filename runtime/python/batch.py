@@ -44,7 +44,7 @@ class BatchResult:
     kind: str
     solver: str
     converged: np.ndarray          # bool (N,)
-    status: np.ndarray             # int (N,): 0 ok, 1 not converged (C status codes)
+    status: np.ndarray             # int (N,): C status codes: 0 ok, 1 not converged, 2 nearest reachable
     iterations: np.ndarray         # int (N,)
     restarts: np.ndarray           # int (N,)
     u: np.ndarray                  # (N, 2n) bending vectors
@@ -56,6 +56,12 @@ class BatchResult:
     tip_rotation: np.ndarray       # (N, 3, 3)
     messages: list = field(default_factory=list)
     beyond_max_bending: np.ndarray | None = None  # bool (N, n), FK
+    outcome: list = field(default_factory=list)  # str (N,): "solved", "nearest" (IK), "failed"
+    stationarity: np.ndarray | None = None  # (N,) IK: NaN where converged (pcckit.runtime.lm.stationarity)
+
+    def __post_init__(self):
+        if not self.outcome:
+            self.outcome = ["solved" if c else "failed" for c in self.converged.tolist()]
 
     def __len__(self) -> int:
         return len(self.converged)
@@ -81,14 +87,17 @@ class BatchResult:
         pos, lengths = self.tip_position.tolist(), self.tendon_lengths.tolist()
         perr, oerr, res = (_nullable(x) for x in (self.position_error, self.orientation_error, self.residual))
         conv, iters, rest = self.converged.tolist(), self.iterations.tolist(), self.restarts.tolist()
+        kappa = None if self.stationarity is None else _nullable(self.stationarity)
         beyond = None if self.beyond_max_bending is None else [
             [k + 1 for k, b in enumerate(row) if b] for row in self.beyond_max_bending.tolist()]
         out = []
         for i in range(n):
-            rec = {"kind": self.kind, "solver": self.solver, "converged": conv[i], "iterations": iters[i],
-                   "restarts": rest[i], "position_error": perr[i], "orientation_error": oerr[i],
+            rec = {"kind": self.kind, "solver": self.solver, "converged": conv[i], "status": self.outcome[i],
+                   "iterations": iters[i], "restarts": rest[i], "position_error": perr[i], "orientation_error": oerr[i],
                    "sections": [{"alpha": a, "beta": b} for a, b in sections[i]], "tendon_lengths": lengths[i],
                    "tip": {"position": pos[i], "quaternion": quats[i]}, "residual": res[i]}
+            if self.kind == "ik":
+                rec["stationarity"] = None if kappa is None else kappa[i]
             if self.messages[i]:
                 rec["message"] = self.messages[i]
             if beyond is not None:
@@ -104,13 +113,15 @@ class BatchResult:
         if self.beyond_max_bending is not None:
             extra["beyond_max_bending"] = [int(k) + 1 for k in np.nonzero(self.beyond_max_bending[i])[0]]
         perr, oerr = float(self.position_error[i]), float(self.orientation_error[i])
+        kappa = None if self.stationarity is None else float(self.stationarity[i])
         return Solution(kind=self.kind, solver=self.solver, converged=bool(self.converged[i]),
                         iterations=int(self.iterations[i]), u=self.u[i].copy(),
                         position_error=None if math.isnan(perr) else perr,
                         orientation_error=None if math.isnan(oerr) else oerr,
                         tendon_lengths=self.tendon_lengths[i].copy(), tip_position=self.tip_position[i].copy(),
                         tip_rotation=self.tip_rotation[i].copy(), residual=float(self.residual[i]),
-                        restarts=int(self.restarts[i]), message=self.messages[i], extra=extra)
+                        restarts=int(self.restarts[i]), message=self.messages[i], extra=extra,
+                        status=self.outcome[i], stationarity=None if kappa is None or math.isnan(kappa) else kappa)
 
 
 def _nullable(a: np.ndarray) -> list:
@@ -268,7 +279,7 @@ def _from_solutions(kind, solver, sols, model) -> BatchResult:
     nan = float("nan")
     res = BatchResult(
         kind=kind, solver=sols[0].solver if sols else solver,
-        converged=np.array([s.converged for s in sols], bool), status=np.array([0 if s.converged else 1 for s in sols]),
+        converged=np.array([s.converged for s in sols], bool), status=np.array([{"solved": 0, "nearest": 2}.get(s.status, 1) for s in sols], int),
         iterations=np.array([s.iterations for s in sols], int), restarts=np.array([s.restarts for s in sols], int),
         u=np.array([s.u for s in sols]).reshape(n, model.n_config),
         position_error=np.array([nan if s.position_error is None else s.position_error for s in sols]),
@@ -277,7 +288,8 @@ def _from_solutions(kind, solver, sols, model) -> BatchResult:
         tendon_lengths=np.array([s.tendon_lengths for s in sols]).reshape(n, model.n_tendons),
         tip_position=np.array([s.tip_position for s in sols]).reshape(n, 3),
         tip_rotation=np.array([s.tip_rotation for s in sols]).reshape(n, 3, 3),
-        messages=[s.message for s in sols])
+        messages=[s.message for s in sols], outcome=[s.status for s in sols],
+        stationarity=np.array([nan if s.stationarity is None else s.stationarity for s in sols]) if kind == "ik" else None)
     if kind == "fk":
         res.beyond_max_bending = np.zeros((n, model.n_sections), bool)
         for i, s in enumerate(sols):

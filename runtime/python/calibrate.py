@@ -3,11 +3,13 @@ write the calibrated model file.
 
 A data file has one JSON object per line (blank lines are skipped)::
 
-    {"imu": [[roll, pitch], ...], "tip_position": [x, y, z], "tendon_lengths": [...]}
+    {"imu": [[roll, pitch], ...], "tip_position": [x, y, z], "tendon_lengths": [...], "tensions": [...]}
 
 ``imu`` (rad) holds the raw readings of every end-disk IMU, base disk first; ``tip_position`` (m)
 the tracker's reading in its own frame; ``tendon_lengths`` (m) the encoders' lengths in the
-model's tendon order. Only ``imu`` is required.
+model's tendon order; ``tensions`` (N, the same order) each tendon's tension at the sample (load
+cells or motor current), which the encoder model needs for the tendons' stretch. Only ``imu`` is
+required.
 """
 
 from __future__ import annotations
@@ -25,13 +27,13 @@ from pcckit.symbolic.calibration import PARAMETER_GROUPS, Calibration, Calibrati
 
 from .fk import closed_form_section, imu_disk_gravity
 
-DATA_KEYS = ("imu", "tip_position", "tendon_lengths")
+DATA_KEYS = ("imu", "tip_position", "tendon_lengths", "tensions")
 #: what each parameter group needs in the data
-NEEDS = {"lengths": ("tip_position", "tendon_lengths"), "tracker": ("tip_position",), "tendons": ("tendon_lengths",)}
+NEEDS = {"lengths": ("tip_position",), "tracker": ("tip_position",), "tendons": ("tendon_lengths",)}
 #: residuals beyond this multiple of the sensor noise are reported as a model that does not fit
 NOISE_RATIO_WARN = 3.0
 UNITS = {"length": "m", "imu": "rad", "tracker_rotation": "rad", "tracker": "m", "pitch_radius": "m",
-         "tendon_offset": "rad"}
+         "tendon_offset": "rad", "encoder_offset": "m"}
 
 
 class DataError(ValueError):
@@ -77,7 +79,14 @@ def parse_sample(model: RobotModel, obj) -> Sample:
         lengths = np.array(_numbers(lengths, model.n_tendons, "tendon_lengths"))
         if lengths.min() <= 0 or lengths.max() > 1e3:
             raise ValueError("'tendon_lengths' must be positive lengths in m")
-    return Sample(np.array(pairs), tip, lengths)
+    tensions = obj.get("tensions")
+    if tensions is not None:
+        if lengths is None:
+            raise ValueError("'tensions' need 'tendon_lengths' (they correct the encoders for the tendons' stretch)")
+        tensions = np.array(_numbers(tensions, model.n_tendons, "tensions"))
+        if tensions.min() < 0 or tensions.max() > 1e6:
+            raise ValueError("'tensions' must lie in [0, 1e6] N")
+    return Sample(np.array(pairs), tip, lengths, tensions)
 
 
 def read_samples(model: RobotModel, path: str | Path) -> list[Sample]:
@@ -122,10 +131,11 @@ def check_sufficient(model: RobotModel, samples: list[Sample], groups, where: st
     if equations < 2 * unknowns:
         raise DataError(f"{where}: {len(samples)} samples give {equations} tracker and encoder equations for "
                         f"{unknowns} parameters: record at least {math.ceil(2 * unknowns / 3)} tracked poses")
-    bent = [max(float(np.abs(s.imu).max()), 0.0) for s in samples]
+    straight = imu_disk_gravity(model, np.ravel(model_functions(model).imu_roll_pitch(np.zeros(model.n_config))))
+    bent = [float(np.abs(imu_disk_gravity(model, np.ravel(s.imu)) - straight).max()) for s in samples]
     if max(bent) < 1e-3 and "imu_mounting" in groups:
-        raise DataError(f"{where}: every sample is straight (all IMU angles below 1 mrad): the robot must move "
-                        "to calibrate its IMU mountings")
+        raise DataError(f"{where}: every sample is straight (every IMU within 1 mrad of its straight reading): the "
+                        "robot must move to calibrate its IMU mountings")
 
 
 def fk_starts(model: RobotModel, samples: list[Sample]) -> np.ndarray:
@@ -136,7 +146,7 @@ def fk_starts(model: RobotModel, samples: list[Sample]) -> np.ndarray:
     g = np.array([imu_disk_gravity(model, s.imu) for s in samples]).reshape(K, n, 3)
     gravity = model_functions(model).imu_gravity.map(K)
     U = np.zeros((2 * n, K))
-    a = np.tile([0.0, 0.0, 1.0], (K, 1))
+    a = np.tile(model.up, (K, 1))
     for i in range(n):
         U[2 * i:2 * i + 2] = np.array([closed_form_section(a[k], g[k, i]) for k in range(K)]).T
         a = np.asarray(gravity(U), float)[3 * i:3 * i + 3].T  # the next section's reference
@@ -156,18 +166,21 @@ class Report:
 
     @property
     def converged(self) -> bool:
-        return self.result.success
+        """IPOPT solved to its tolerance ("Solve_Succeeded", not only an acceptable level) and the
+        residuals are within NOISE_RATIO_WARN x the sensor noise: a model that explains the data."""
+        return (self.result.success and self.result.status in ("Solve_Succeeded", "no free parameters")
+                and bool(self.noise_ratio <= NOISE_RATIO_WARN))
 
     @property
     def warnings(self) -> list[str]:
-        """What the user should know before trusting the result."""
+        """What the user should know before trusting the result (why it is not converged)."""
         out = []
-        if self.noise_ratio > NOISE_RATIO_WARN:
+        if not self.noise_ratio <= NOISE_RATIO_WARN:
             out.append(f"the residuals are {self.noise_ratio:.1f} x the sensor noise: the model does not explain the "
-                       "data to the noise levels of [plant] (unmodelled mechanics, other noise levels, or outlying "
-                       "samples: try --loss huber); the standard errors are scaled by it")
-        if self.result.status != "Solve_Succeeded" and self.converged:
-            out.append(f"IPOPT stopped at {self.result.status}")
+                       "data to the noise levels of [plant] (unmodelled mechanics such as tendon stretch without "
+                       "logged tensions, other noise levels, or outlying samples: try --loss huber); not converged")
+        if self.result.status not in ("Solve_Succeeded", "no free parameters"):
+            out.append(f"IPOPT stopped at {self.result.status}: not converged")
         return out
 
     def unit(self, name: str) -> str:

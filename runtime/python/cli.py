@@ -13,6 +13,7 @@ import itertools
 import json
 import math
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -30,6 +31,8 @@ from pcckit.symbolic.calibration import PARAMETER_GROUPS as CALIBRATION_GROUPS
 from .cbuild import BuildError
 from .fk import FK_SOLVERS, InputError, check_imu_values, imu_disk_gravity, mean_direction, solve_fk
 from .ik import IK_SOLVERS, Target, check_target_values, solve_ik
+from .results import EXIT_CODES, worst_exit
+
 
 def _dumps(obj) -> str:
     """One JSON object, compact (orjson; NaN and infinities become null)."""
@@ -44,6 +47,14 @@ class UsageError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
+    # negative numbers in scientific notation ("-1.5e-08", as Python and JSON write them) are values,
+    # not options: argparse's own pattern knows only "-1" and "-1.5"
+    _NEGATIVE = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.IGNORECASE)
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = self._NEGATIVE
+
     def error(self, message):  # one line, exit 2, no usage dump
         raise UsageError(message)
 
@@ -62,7 +73,7 @@ def _print_solution(sol, out=None):
 
 def _print_record(j: dict, out) -> None:
     """The text form of one result (its JSON object)."""
-    status = "converged" if j["converged"] else "NOT converged"
+    status = {"solved": "converged", "nearest": "NOT converged (nearest reachable pose)"}.get(j.get("status"), "NOT converged")
     print(f"{j['kind'].upper()} ({j['solver']}): {status} after {j['iterations']} iterations"
           + (f", {j['restarts']} restarts" if j["restarts"] else ""), file=out)
     if j["kind"] == "ik":
@@ -202,7 +213,7 @@ def _imu_of_line(model, obj) -> np.ndarray:
 
 
 def _emit(args, no, sol) -> int:
-    """Print one result line; returns 1 when it did not converge."""
+    """Print one result line; returns its outcome's exit code."""
     rec = sol.to_json()
     rec["line"] = no
     if args.json:
@@ -210,7 +221,7 @@ def _emit(args, no, sol) -> int:
     else:
         print(f"line {no}:")
         _print_solution(sol)
-    return 0 if sol.converged else 1
+    return EXIT_CODES[sol.status]
 
 
 def _emit_error(args, no, message) -> None:
@@ -227,8 +238,9 @@ def _emit_blank(args, no) -> None:
 
 def _each_line(args, answer) -> int:
     """Answer every batch line in order, one output line each: ``answer(no, obj)`` solves a
-    decoded line and prints its result, returning whether it converged, or raises InputError."""
-    bad = failed = 0
+    decoded line and prints its result, returning its outcome's exit code, or raises InputError.
+    The batch's exit code: 2 when a line was bad, else the worst outcome's (`worst_exit`)."""
+    bad, code = 0, 0
     for no, obj in _batch_lines(args.batch):
         if obj is BLANK:
             _emit_blank(args, no)
@@ -236,11 +248,11 @@ def _each_line(args, answer) -> int:
         try:
             if isinstance(obj, str):
                 raise InputError(obj)
-            failed += not answer(no, obj)
+            code = worst_exit(code, answer(no, obj))
         except InputError as exc:
             bad += 1
             _emit_error(args, no, str(exc))
-    return 2 if bad else (1 if failed else 0)
+    return 2 if bad else code
 
 
 def _run_batch(args, model, kind) -> int:
@@ -251,7 +263,7 @@ def _run_batch(args, model, kind) -> int:
             sol = solve_ik(model, _target_of_line(obj), solver=args.solver)
         else:
             sol = solve_fk(model, _imu_of_line(model, obj), solver=args.solver)
-        return _emit(args, no, sol) == 0
+        return _emit(args, no, sol)
 
     return _each_line(args, answer)
 
@@ -283,16 +295,16 @@ def _c_batch(args, model, kind) -> int:
     gc.freeze()  # the long-lived objects (CasADi, numpy, the library) leave the collector's scans
     gc.disable()  # and the chunks' records, acyclic and freed by reference counting, never enter them
     workers = _batch_workers()
-    bad = failed = 0
+    bad = code = 0
 
     def write(answer):
-        nonlocal bad, failed
-        text, errors, b, f = answer
+        nonlocal bad, code
+        text, errors, b, c = answer
         for message in errors:
             print(message, file=sys.stderr)
         sys.stdout.write(text)
         sys.stdout.flush()
-        bad, failed = bad + b, failed + f
+        bad, code = bad + b, worst_exit(code, c)
 
     chunks = _chunks(_raw_batch_lines(args.batch), CHUNK)
     if workers > 1:
@@ -310,7 +322,7 @@ def _c_batch(args, model, kind) -> int:
                     write(pending.popleft().result())
             while pending:
                 write(pending.popleft().result())
-        return 2 if bad else (1 if failed else 0)
+        return 2 if bad else code
     from concurrent.futures import ThreadPoolExecutor
 
     # a pipeline: while one chunk's answers are encoded (Python), the next chunk is solved (C,
@@ -324,7 +336,7 @@ def _c_batch(args, model, kind) -> int:
             pending = (raw_chunk, job)
         if pending is not None:
             write(_answer_chunk(lib, model, kind, args, *pending))
-    return 2 if bad else (1 if failed else 0)
+    return 2 if bad else code
 
 
 _WORKER = None  # (library, model, kind, args) of the batch the forked workers answer
@@ -377,8 +389,8 @@ def _start_chunk(solver, lib, model, kind, args, raw_chunk, threads):
 
 
 def _answer_chunk(lib, model, kind, args, raw_chunk, job):
-    """A chunk's answers: (output text, error messages for stderr, bad lines, lines that did not
-    converge)."""
+    """A chunk's answers: (output text, error messages for stderr, bad lines, the worst outcome's
+    exit code)."""
     if job is not None:
         lines, res = job.result()
         if np.all(res.status >= 0):
@@ -388,8 +400,8 @@ def _answer_chunk(lib, model, kind, args, raw_chunk, job):
             text = orjson.dumps(records, option=orjson.OPT_SERIALIZE_NUMPY).decode()[1:-1]
             out = text.replace(',{"kind":', '\n{"kind":')
             if out.count("\n") == len(records) - 1:
-                return out + "\n", [], 0, int(np.count_nonzero(~res.converged))
-    bad = failed = 0
+                return out + "\n", [], 0, worst_exit(0, *(EXIT_CODES[o] for o in set(res.outcome)))
+    bad = code = 0
     errors = []
     chunk = [(no, _decode_line(raw)) for no, raw in raw_chunk]
     items = []
@@ -413,9 +425,9 @@ def _answer_chunk(lib, model, kind, args, raw_chunk, job):
             errors.append(f"pcckit: error: {args.batch}:{no}: {message}")
             lines_out.append(_dumps({"line": no, "error": message}))
         else:
-            failed += not answer["converged"]
+            code = worst_exit(code, EXIT_CODES[answer["status"]])
             lines_out.append(_dumps(answer) if args.json else _text_of_record(answer))
-    return "\n".join(lines_out) + ("\n" if lines_out else ""), errors, bad, failed
+    return "\n".join(lines_out) + ("\n" if lines_out else ""), errors, bad, code
 
 
 _IK_KEYS = (frozenset(("position",)), frozenset(("position", "quaternion")))
@@ -537,7 +549,7 @@ def cmd_ik(args) -> int:
         print(_dumps(sol.to_json()))
     else:
         _print_solution(sol)
-    return 0 if sol.converged else 1
+    return EXIT_CODES[sol.status]
 
 
 def cmd_fk(args) -> int:
@@ -558,7 +570,7 @@ def cmd_fk(args) -> int:
         print(_dumps(sol.to_json()))
     else:
         _print_solution(sol)
-    return 0 if sol.converged else 1
+    return EXIT_CODES[sol.status]
 
 
 def cmd_statics(args) -> int:
@@ -580,7 +592,7 @@ def cmd_statics(args) -> int:
             start = res.strains if res.converged else None  # the next case starts from this shape
             rec = {**res.to_json(), "line": no}
             print(_dumps(rec) if args.json else _statics_text(rec), flush=True)
-            return res.converged
+            return EXIT_CODES[res.status] if res.status in EXIT_CODES else 1
 
         return _each_line(args, answer)
     if args.tensions is None:
@@ -589,13 +601,19 @@ def cmd_statics(args) -> int:
                         backend=args.backend)
     rec = res.to_json()
     print(_dumps(rec) if args.json else _statics_text(rec))
-    return 0 if res.converged else 1
+    return EXIT_CODES[res.status] if res.status in EXIT_CODES else 1
+
+
+def _statics_outcome(rec) -> str:
+    if rec["status"] == "solved":
+        return "converged, stable"
+    return "converged, UNSTABLE" if rec["status"] == "unstable" else f"NOT converged ({rec['status']})"
 
 
 def _statics_text(rec) -> str:
     lines = [f"{'line ' + str(rec['line']) + ': ' if 'line' in rec else ''}statics ({rec['method']}): "
-             f"{'converged' if rec['converged'] else 'NOT converged'} in {rec['iterations']} Newton steps, "
-             f"largest imbalance {rec['residual']:.2e}",
+             f"{_statics_outcome(rec)} in {rec['iterations']} Newton steps, "
+             f"largest imbalance {_fmt(rec['residual'])}",
              "  tip position (m): " + " ".join(f"{x:.6f}" for x in rec["tip"]["position"]),
              "  tip quaternion (w x y z): " + " ".join(f"{x:.6f}" for x in rec["tip"]["quaternion"]),
              "  PCC fit: " + ", ".join(f"section {i + 1} alpha {s['alpha']:.4f} beta {s['beta']:.4f}"
@@ -770,9 +788,10 @@ def cmd_simulate(args) -> int:
         except OSError as exc:
             raise UsageError(f"--record: cannot write {args.record}: {exc.strerror or exc}") from None
         metrics["record"] = str(args.record)
+    code = 0 if metrics["status"] == "ok" else 1
     if args.json:
         print(_dumps(metrics))
-        return 0
+        return code
     plant = args.plant + (" plant with mismatch" if args.mismatch else " plant")
     print(f"{args.scenario} with the {args.controller} controller on the {plant} ({model.name}, "
           f"{metrics['duration_s']:.2f} s scored)")
@@ -790,7 +809,9 @@ def cmd_simulate(args) -> int:
         print(f"  run recorded to {args.record} (MCAP, ROS 2 messages)")
     if args.log:
         print(f"  {len(result.samples)} calibration samples written to {args.log}")
-    return 0
+    if code:
+        print(f"  NOT valid: {metrics['message']}")
+    return code
 
 
 def _write_lines(path: str, lines: list[dict]) -> None:

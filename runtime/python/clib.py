@@ -25,14 +25,15 @@ from pcckit.symbolic import RobotModel
 from pcckit.symbolic.limits import INPUT_LIMIT
 
 from .cbuild import BuildError, build_library, c_runtime_dir, discard_entry
-from .results import Solution, unreached_message
+from .results import Solution, nearest_message, unreached_message
 
 RUNTIME_SRC = c_runtime_dir() / "src" / "pcckit.c"
 CONTROL_SRC = c_runtime_dir() / "src" / "pcc_control.c"
 RUNTIME_INCLUDE = c_runtime_dir() / "include"
 
-STATUS = {0: "ok", 1: "not converged", -1: "invalid input", -2: "invalid argument", -3: "evaluation failed"}
+STATUS = {0: "ok", 1: "not converged", 2: "nearest reachable", -1: "invalid input", -2: "invalid argument", -3: "evaluation failed"}
 PCC_NOT_CONVERGED = 1
+PCC_NEAREST = 2
 PCC_ERR_ARGUMENT = -2
 
 
@@ -96,7 +97,7 @@ class CLibrary:
         class Info(ctypes.Structure):
             _fields_ = [("status", ctypes.c_int), ("iterations", ctypes.c_int), ("restarts", ctypes.c_int),
                         ("position_error", real), ("orientation_error", real), ("residual", real),
-                        ("beyond_bounds", ctypes.c_int)]
+                        ("beyond_bounds", ctypes.c_int), ("stationarity", real)]
 
         self.Settings, self.Info = Settings, Info
         ctype_format = {ctypes.c_int: np.intc, ctypes.c_double: np.float64, ctypes.c_float: np.float32}
@@ -331,21 +332,28 @@ class CLibrary:
         if pose:
             ok &= oerr <= s.orientation_tol * slack + 4 * floor
         converged = (status == 0) & ok
+        kappa = infos["stationarity"].astype(float)
+        outcome = np.where(converged, "solved", np.where(status == PCC_NEAREST, "nearest", "failed")).tolist()
         messages = [""] * n  # filled for the rows that did not converge only
         for i in np.flatnonzero(~converged).tolist():
             st = int(status[i])
-            if st == PCC_NOT_CONVERGED:
-                messages[i] = unreached_message(self.model.total_length, P[i])
+            if st == PCC_NEAREST:
+                messages[i] = nearest_message(float(perr[i]), float(oerr[i]) if pose else None, float(kappa[i]),
+                                              self.model.total_length, P[i], s.position_tol)
+            elif st == PCC_NOT_CONVERGED:
+                messages[i] = unreached_message(self.model.total_length, P[i], s.position_tol)
             elif st:
                 messages[i] = f"C status: {STATUS.get(st, st)}"
             else:
                 messages[i] = "the C solver's result failed the recomputed tolerance check"
+        kappa[converged] = np.nan
         return BatchResult(kind="ik", solver=f"{solver} (C {self.precision})", converged=converged, status=status,
                            iterations=infos["iterations"].astype(int), restarts=infos["restarts"].astype(int),
                            u=u.astype(float, copy=False).reshape(n, nu), position_error=perr, orientation_error=oerr,
                            residual=infos["residual"].astype(float),
                            tendon_lengths=lengths.astype(float, copy=False).reshape(n, M),
-                           tip_position=tip_p, tip_rotation=tip_R, messages=messages)
+                           tip_position=tip_p, tip_rotation=tip_R, messages=messages, outcome=outcome,
+                           stationarity=kappa)
 
     def solve_fk_arrays(self, A, solver="exact", tol=None, parts=None, settings=None):
         """FK of single readings A (N, 2n): a BatchResult."""

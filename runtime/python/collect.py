@@ -6,7 +6,8 @@ The sensors: the IMUs as in `simulate` (attitude output with noise and a constan
 their true mounting); the tracker, the true tip in the tracker frame of the [plant] table
 (``tracker_position``, ``tracker_quaternion``) with ``tracker_noise`` per coordinate; the encoders,
 each motor's position with ``encoder_noise``, zeroed at the straight, pretensioned start (so a
-length reads as the model's tendon length there).
+length reads as the model's tendon length there); load cells, each tendon's tension with
+``tension_noise``.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ class Sensors:
         p = model.plant
         self.R = quaternion_to_rotation(p.tracker_quaternion)
         self.t = np.array(p.tracker_position, float)
-        self.tracker_noise, self.encoder_noise = p.tracker_noise, p.encoder_noise
+        self.tracker_noise, self.encoder_noise, self.tension_noise = p.tracker_noise, p.encoder_noise, p.tension_noise
         self.zero = pretension_stretch(p)  # encoder lengths read l(0) when homed
         self.rng = np.random.default_rng(seed)
 
@@ -44,14 +45,20 @@ class Sensors:
         e = np.asarray(encoder, float)
         return e + self.zero + self.rng.normal(0.0, self.encoder_noise, e.size)
 
+    def tensions(self, tension) -> np.ndarray:
+        t = np.asarray(tension, float)
+        return np.maximum(t + self.rng.normal(0.0, self.tension_noise, t.size), 0.0)
 
-def record(imu_rp, tip=None, lengths=None) -> dict:
+
+def record(imu_rp, tip=None, lengths=None, tensions=None) -> dict:
     """One data line."""
     out = {"imu": np.asarray(imu_rp, float).reshape(-1, 2).tolist()}
     if tip is not None:
         out["tip_position"] = np.asarray(tip, float).tolist()
     if lengths is not None:
         out["tendon_lengths"] = np.asarray(lengths, float).tolist()
+        if tensions is not None:
+            out["tensions"] = np.asarray(tensions, float).tolist()
     return out
 
 
@@ -90,5 +97,6 @@ def collect(model: RobotModel, poses: int = 200, plant: str = "pcc", mismatch: M
         rods = getattr(sim, "imu_rotations", None)
         rp, _ = imus.read(rotations=rods()) if rods else imus.read(sim.state.u)
         lines.append(record(rp, sensors.tracker(sim.tip_position()) if tracker else None,
-                            sensors.encoders(sim.state.encoder) if encoders else None))
+                            sensors.encoders(sim.state.encoder) if encoders else None,
+                            sensors.tensions(sim.tensions()) if encoders else None))
     return lines, skipped

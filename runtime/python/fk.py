@@ -189,7 +189,7 @@ def solve_fk(
     n = model.n_sections
     if solver == "exact":
         u = np.zeros(2 * n)
-        g_prev = np.array([0.0, 0.0, 1.0])
+        g_prev = np.array(model.up)
         for i in range(n):
             u[2 * i : 2 * i + 2] = closed_form_section(g_prev, g_mean[3 * i : 3 * i + 3])
             g_prev = _np(fns.imu_gravity(u)).ravel()[3 * i : 3 * i + 3]
@@ -214,7 +214,7 @@ def _paper_gd(model, fns, g_meas, samples, tol, max_iter, start) -> Solution:
     f = fns.fk_section_paper
     it = 0
     for it in range(1, max_iter + 1):
-        g_prev = np.array([0.0, 0.0, 1.0])
+        g_prev = np.array(model.up)
         worst = 0.0
         for i in range(n):
             r, J = f(zeta[i], g_prev, g_meas[3 * i : 3 * i + 3])

@@ -29,8 +29,8 @@ from pcckit.symbolic.lm_constants import EXTEND_ITER, IK_MU_INIT, REGULARISATION
 
 from .fk import InputError, check_finite_in_range, check_range
 from .geometry import paper_to_alpha_beta, quaternion_to_rotation, rotation_angle_between, to_bending
-from .lm import levenberg_marquardt, normal_equations
-from .results import Solution, unreached_message
+from .lm import levenberg_marquardt, normal_equations, stationarity
+from .results import Solution, nearest_message, unreached_message
 
 IK_SOLVERS = ("lm", "paper-gd", "ipopt")
 PAPER_MU = 0.0515
@@ -94,6 +94,9 @@ def _errors(fns, u, target: Target):
 
 
 def _solution(model, fns, u, target, solver, iterations, restarts, settings, message="") -> Solution:
+    """The outcome at u: "solved" when the recomputed tip pose meets the tolerances, else "nearest"
+    when u is a stationary point of the pose error within the bounds (`lm.stationarity` at most
+    STATIONARY_TOL), else "failed" with ``message`` (or the general reason)."""
     perr, oerr, p, R = _errors(fns, u, target)
     slack = 1 + 1e-9
     converged = perr <= settings.position_tol * slack and oerr <= settings.orientation_tol * slack
@@ -101,6 +104,21 @@ def _solution(model, fns, u, target, solver, iterations, restarts, settings, mes
         residual = perr / fns.position_scale
     else:
         residual = float(np.linalg.norm(_np(fns.ik_pose_residual(u, target.position, target.rotation)[0])))
+    status, kappa = "solved", None
+    if not converged:
+        if target.rotation is None:
+            r, J = fns.ik_position_residual(u, target.position)
+            r, A, g = normal_equations(_np(r).ravel(), _np(J))
+        else:
+            r, A, g = (_np(x) for x in fns.ik_pose_normal(u, target.position, target.rotation))
+            r, g = r.ravel(), g.ravel()
+        kappa, still = stationarity(np.asarray(u, float), r, A, g, np.array(model.max_bending))
+        status = "nearest" if still else "failed"
+        if status == "nearest":
+            message = nearest_message(perr, None if target.rotation is None else oerr, kappa, model.total_length,
+                                      target.position, settings.position_tol)
+        elif not message:
+            message = unreached_message(model.total_length, target.position, settings.position_tol)
     return Solution(
         kind="ik",
         solver=solver,
@@ -115,6 +133,8 @@ def _solution(model, fns, u, target, solver, iterations, restarts, settings, mes
         residual=residual,
         restarts=restarts,
         message=message if not converged else "",
+        status=status,
+        stationarity=kappa,
     )
 
 
@@ -281,10 +301,7 @@ def _solve_lm(model, target, u0, settings) -> Solution:
         total += out.iterations
         if out.status == "done" or float(out.r @ out.r) < best_cost:
             best_u = out.u
-    return _solution(
-        model, fns, best_u, target, "lm", total, restarts, settings,
-        unreached_message(model.total_length, target.position),
-    )
+    return _solution(model, fns, best_u, target, "lm", total, restarts, settings)
 
 
 def solve_ik_paper_batch(model: RobotModel, targets, settings: IKSettings = IKSettings(), start=None):

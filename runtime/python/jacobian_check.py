@@ -12,6 +12,8 @@ from pcckit.symbolic import RobotModel, model_functions
 from .geometry import quaternion_to_rotation, to_bending
 
 FD_STEP = 1e-6
+#: functions whose first output is angles (roll, pitch: a hanging robot's roll sits at +-pi)
+ANGLE_OUTPUTS = ("imu_attitude",)
 TOLERANCE = 1e-6  # on |J - J_fd| / max(1, |J|_max); central differences are good to ~1e-9 here
 
 
@@ -90,7 +92,10 @@ def check_jacobians(model: RobotModel, count: int = 40, seed: int = 0, evaluator
             for j in range(size):
                 e = np.zeros(size)
                 e[j] = FD_STEP
-                Jfd[:, j] = (f(x + e) - f(x - e)) / (2 * FD_STEP)
+                d = f(x + e) - f(x - e)
+                if name in ANGLE_OUTPUTS:  # angles differenced on the circle: a roll near pi wraps
+                    d = np.arctan2(np.sin(d), np.cos(d))
+                Jfd[:, j] = d / (2 * FD_STEP)
             err = float(np.max(np.abs(J - Jfd))) if J.size else 0.0
             if not np.all(np.isfinite(J)):
                 err = math.inf

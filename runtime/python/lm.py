@@ -11,7 +11,10 @@ import numpy as np
 
 from pcckit.symbolic.lm_constants import (ABANDON_COST, ABANDON_ITER, DECREASE, FK_LAMBDA, INCREASE, LAMBDA_MAX,
                                           CLOSE_COST, GEODESIC_RATIO, HOLD_WEIGHT, LAMBDA_MIN, ON_BOUND_RTOL,
-                                          PINNED_COST, PINNED_ITER, PINNED_SECTIONS, SINGULAR)
+                                          PINNED_COST, PINNED_ITER, PINNED_SECTIONS, SINGULAR, STATIONARY_ROUNDING,
+                                          STATIONARY_TOL)
+
+EPS = float(np.finfo(float).eps)
 
 LAMBDA_INIT = FK_LAMBDA  # the default: constant damping, as the FK
 
@@ -70,6 +73,36 @@ def hold_bounds(u: np.ndarray, du: np.ndarray, A: np.ndarray, g: np.ndarray, dam
     except np.linalg.LinAlgError:
         return du
     return -np.linalg.solve(c.T, np.linalg.solve(c, g))
+
+
+def stationarity(u: np.ndarray, r: np.ndarray, A: np.ndarray, g: np.ndarray, radii: np.ndarray) -> tuple[float, bool]:
+    """First-order stationarity of |r|^2 / 2 at u within the bending bounds: (kappa, stationary).
+
+    kappa = |P g| / (sqrt(trace A) |r|) with g = J^T r and A = J^T J, P g being g without its
+    outward radial part on a section at its bound whose descent direction -g points outwards (the
+    bound's multiplier takes it): 0 at a stationary point of the bounded problem, at most 1; 1 when
+    r or A is zero or not finite. ``stationary``: |P g| <= sqrt(trace A) (STATIONARY_TOL |r| +
+    STATIONARY_ROUNDING eps). The C runtime's `stationary`, its operations in its order."""
+    pg = np.array(g, dtype=float).ravel()
+    uu = np.asarray(u, float).reshape(-1, 2)
+    held, sqs = on_bounds(u, radii)
+    for i in np.flatnonzero(held):
+        nrm = math.sqrt(float(sqs[i]))
+        n0, n1 = float(uu[i, 0]) / nrm, float(uu[i, 1]) / nrm
+        gn = n0 * pg[2 * i] + n1 * pg[2 * i + 1]
+        if gn < 0.0:
+            pg[2 * i] -= gn * n0
+            pg[2 * i + 1] -= gn * n1
+    tr = 0.0
+    for k in range(len(pg)):
+        tr += float(A[k, k])
+    tr = math.sqrt(tr)
+    rn = math.sqrt(float(r @ r))
+    pgn = math.sqrt(float(pg @ pg))
+    den = tr * rn
+    if not (den > 0.0) or not math.isfinite(den) or not math.isfinite(pgn):
+        return 1.0, False
+    return pgn / den, pgn <= tr * (STATIONARY_TOL * rn + STATIONARY_ROUNDING * EPS)
 
 
 def normal_equations(r: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -30,7 +30,6 @@ from pcckit.symbolic.control import tendon_jacobian
 from .evaluator import Evaluator
 from .geometry import mounting_matrices
 
-GRAVITY = 9.81
 
 
 @dataclass
@@ -216,6 +215,8 @@ class IMUs:
         self.estimate = None
         self.rate = np.zeros(2 * n)
         self.prev_R = None
+        self.up = np.array(model.up)
+        self.g_norm = float(np.linalg.norm(model.gravity))
 
     def _rotations(self, u) -> np.ndarray:
         """Each IMU's rotation in the base frame (N, 3, 3): its end disk's times its mounting."""
@@ -227,9 +228,11 @@ class IMUs:
         rotations in the base frame (N, 3, 3) when a plant gives them (the rod plant)."""
         if self.mode == "attitude":
             Rs = self._rotations(u) if rotations is None else np.asarray(rotations, float)
-            ideal = self._roll_pitch(u)[0].ravel() if rotations is None else roll_pitch_of_rotations(rotations)
+            ideal = (self._roll_pitch(u)[0].ravel() if rotations is None
+                     else roll_pitch_of_rotations(rotations, self.model.up))
             rp = ideal + self.bias
             rp = rp + self.rng.normal(0.0, self.p.imu_noise, rp.size) if self.p.imu_noise > 0 else rp
+            rp[0::2] = _wrap(rp[0::2])  # roll in [-pi, pi), as an IMU reports it (a hanging robot's is near pi)
             self.rate = self._gyro_rates(Rs, rp)
             self.estimate = rp
             return rp.copy(), self.rate.copy()
@@ -268,7 +271,7 @@ class IMUs:
             self.prev_R = Rs
         if self.estimate is None:
             self.estimate = (self._roll_pitch(u)[0].ravel() if rotations is None
-                             else roll_pitch_of_rotations(rotations))
+                             else roll_pitch_of_rotations(rotations, self.model.up))
         gyro_noise, accel_noise = np.zeros((n, 3)), np.zeros((n, 3))
         for i in range(n):  # each IMU's gyroscope, then accelerometer noise, in turn
             gyro_noise[i] = self.rng.normal(0.0, self.p.gyro_noise, 3)
@@ -277,22 +280,32 @@ class IMUs:
         # rates at the filter's attitudes
         rate = self._rates(self.prev_R.reshape(n, 9), Rs.reshape(n, 9), self.estimate,
                            self.gyro_bias + gyro_noise)[0].ravel()
-        # accelerometer: gravity in the disk frame (quasi-static: disk accelerations neglected)
-        a = GRAVITY * Rs[:, 2, :] + accel_noise  # R^T e_z, row by row
+        # accelerometer: the specific force -g in the IMU frame, R^T up |g| (quasi-static: disk
+        # accelerations neglected)
+        a = self.g_norm * np.einsum("nji,j->ni", Rs, self.up) + accel_noise
         roll_a, pitch_a = np.arctan2(a[:, 1], a[:, 2]), np.arctan2(-a[:, 0], np.hypot(a[:, 1], a[:, 2]))
         k = self.p.filter_gain
         out = np.empty(2 * n)
-        out[0::2] = (1 - k) * (self.estimate[0::2] + rate[0::2] * self.dt) + k * roll_a
+        # the gyroscope's prediction corrected towards the accelerometer's angles, the roll difference
+        # taken on the circle (a hanging robot's roll is near pi, where atan2 wraps)
+        roll_pred = self.estimate[0::2] + rate[0::2] * self.dt
+        out[0::2] = _wrap(roll_pred + k * _wrap(roll_a - roll_pred))
         out[1::2] = (1 - k) * (self.estimate[1::2] + rate[1::2] * self.dt) + k * pitch_a
         self.prev_R = Rs
         self.estimate = out
         return out.copy(), rate
 
 
-def roll_pitch_of_rotations(rotations) -> np.ndarray:
+def _wrap(a):
+    """Angles into [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def roll_pitch_of_rotations(rotations, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     """(roll_1, pitch_1, ...) an ideal IMU reads for each rotation (N, 3, 3) in the base frame: the
-    roll and pitch whose eq. (3) third row is the rotation's third row (as imu_roll_pitch)."""
-    g = np.asarray(rotations, float)[:, 2, :]
+    roll and pitch whose eq. (3) third row is R^T up, the sensed specific force's direction
+    (`RobotModel.up`; as imu_roll_pitch)."""
+    g = np.einsum("nji,j->ni", np.asarray(rotations, float), np.asarray(up, float))
     roll = np.arctan2(g[:, 1], g[:, 2])
     pitch = np.arctan2(-g[:, 0], np.hypot(g[:, 1], g[:, 2]))
     return np.stack([roll, pitch], axis=1).ravel()

@@ -35,7 +35,6 @@ from pcckit.symbolic import RobotModel, model_functions
 from .atomic import temp_beside
 
 RATES = {"pose": 1, "state": 10, "tf": 20, "shape": 100}  # record every k-th control period
-GRAVITY = 9.81
 ARC_POINTS = 8  # backbone points per section in /pcckit/shape
 
 
@@ -174,6 +173,7 @@ class McapRecorder:
         names = [f"{c}_{i}" for i in range(1, n + 1) for c in ("alpha", "beta")]
         tendon_names = [f"tendon_{j}" for j in range(1, M + 1)]
         empty = np.zeros(0)
+        g_norm = float(np.linalg.norm(model.gravity))  # the specific force's magnitude at rest
         imu_cov = np.diag([model.plant.imu_noise ** 2, model.plant.imu_noise ** 2, 1e6]).ravel()
         tf_steps = due(RATES["tf"])
         disk_p = disk_R = disk_q = None
@@ -201,7 +201,7 @@ class McapRecorder:
                 for i in range(n):
                     roll, pitch = log["imu"][j][2 * i], log["imu"][j][2 * i + 1]
                     q = imu_q[state_row, i]
-                    g = GRAVITY * np.array([-math.sin(pitch), math.cos(pitch) * math.sin(roll),
+                    g = g_norm * np.array([-math.sin(pitch), math.cos(pitch) * math.sin(roll),
                                             math.cos(pitch) * math.cos(roll)])
                     rate = log["imu_rate"][j][2 * i: 2 * i + 2]
                     emit(f"/pcckit/imu_{i + 1}", "sensor_msgs/msg/Imu",

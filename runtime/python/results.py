@@ -9,13 +9,42 @@ import numpy as np
 from .geometry import rotation_to_quaternion, to_alpha_beta
 
 
-def unreached_message(total_length: float, position) -> str:
-    """Why an IK target was not reached: out of reach when it lies farther from the base than the
-    robot is long (a backbone of that length cannot reach it), else the general reason."""
+#: every solve's outcome and the exit code of `pcckit ik` / `pcckit fk` for it (docs/json-schema.md);
+#: 2 is bad input, which has no outcome
+EXIT_CODES = {"solved": 0, "failed": 1, "nearest": 3, "unstable": 4, "undetermined": 4}
+_SEVERITY = {0: 0, 3: 1, 4: 2, 1: 3}
+
+
+def worst_exit(*codes: int) -> int:
+    """The exit code of several outcomes: any failure (1) before an unstable equilibrium (4), before
+    a nearest reachable pose (3), before all solved (0)."""
+    return max(codes, key=_SEVERITY.__getitem__)
+
+
+def unreached_message(total_length: float, position, position_tol: float = 0.0) -> str:
+    """Why an IK target was not reached and the result is no stationary point (outcome "failed"):
+    out of reach when it lies farther from the base than the robot is long (by more than the
+    position tolerance), else the general reason."""
     d = float(np.linalg.norm(np.asarray(position, float)))
-    if d > total_length:
+    if d > total_length + position_tol:
         return f"target out of reach: {d:.6g} m from the base, beyond the robot's length of {total_length:.6g} m"
-    return "target not reached: it may lie outside the workspace or the bending bounds"
+    return ("target not reached: the iteration budget ran out before a solution or a stationary point; "
+            "it may lie outside the workspace or the bending bounds")
+
+
+def nearest_message(position_error: float, orientation_error: float | None, stationarity: float,
+                    total_length: float | None = None, position=None, position_tol: float = 0.0) -> str:
+    """Outcome "nearest": the tolerances not met, at a stationary point of the pose error; with the
+    target's distance when it lies beyond the robot's length."""
+    what = f"{position_error:.3g} m" + ("" if orientation_error is None else f" and {orientation_error:.3g} rad")
+    out = (f"nearest reachable pose found, {what} from the target: the configuration is a stationary point "
+           f"of the pose error within the bending bounds (stationarity {stationarity:.1e}), so the target "
+           f"itself is not reachable within the tolerances from here")
+    if total_length is not None and position is not None:
+        d = float(np.linalg.norm(np.asarray(position, float)))
+        if d > total_length + position_tol:
+            out += f"; the target is {d:.6g} m from the base, beyond the robot's length of {total_length:.6g} m"
+    return out
 
 
 def _finite_or_none(x):
@@ -47,6 +76,18 @@ class Solution:
     restarts: int = 0
     message: str = ""
     extra: dict = field(default_factory=dict)
+    #: "solved" (converged), "nearest" (IK: not converged, at a stationary point: the nearest reachable
+    #: pose found) or "failed"; derived from ``converged`` when not given
+    status: str = ""
+    #: IK: first-order stationarity of the pose error within the bounds (`pcckit.runtime.lm.stationarity`)
+    #: when not converged, else None
+    stationarity: float | None = None
+
+    def __post_init__(self):
+        if not self.status:
+            self.status = "solved" if self.converged else "failed"
+        if self.converged != (self.status == "solved"):
+            raise ValueError(f"status {self.status!r} contradicts converged={self.converged}")
 
     @property
     def sections(self) -> np.ndarray:
@@ -57,6 +98,7 @@ class Solution:
             "kind": self.kind,
             "solver": self.solver,
             "converged": bool(self.converged),
+            "status": self.status,
             "iterations": int(self.iterations),
             "restarts": int(self.restarts),
             "position_error": None if self.position_error is None else _finite_or_none(self.position_error),
@@ -69,6 +111,8 @@ class Solution:
             },
             "residual": _finite_or_none(self.residual),
         }
+        if self.kind == "ik":
+            out["stationarity"] = None if self.stationarity is None else _finite_or_none(self.stationarity)
         if self.message:
             out["message"] = self.message
         out.update(self.extra)

@@ -128,6 +128,10 @@ class RodPlant(TendonMotors):
 
     # -- shape --
     def _solve(self, x, tau, encoder) -> tuple[np.ndarray, np.ndarray]:
+        """The equilibrium for the encoder lengths from (x, tau); when it does not converge, the
+        failure is counted (simulate reports it) and (x, tau) are kept: a failed iterate is never
+        passed off as the robot's shape."""
+        x0, tau0 = x, tau
         x, tau = x.copy(), tau.copy()
         info = self.cs.solve_stretch_raw(self.method, encoder + self.p.tendon_slack, self.p.tendon_stiffness,
                                          self.zero3, self.zero3, x, tau, tol=1e-8, reuse_jacobian=True,
@@ -137,6 +141,7 @@ class RodPlant(TendonMotors):
         self.solves["jacobians"] += info.jacobians
         if info.status != 0:
             self.solves["failures"] += 1
+            return x0.copy(), tau0.copy()
         return x, tau
 
     def reset(self, u0=None):

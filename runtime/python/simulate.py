@@ -153,7 +153,19 @@ class SimulationResult:
             "limit_violations": int(self.violations),
             "fk_rms_tip_error": float(np.sqrt(np.mean(fk_err**2))),
             **self.counters,
+            **self.outcome(),
         }
+
+    def outcome(self) -> dict:
+        """{"status": "ok"} or, when a rod plant's shape did not converge in some period (the plant
+        then kept its last converged shape), {"status": "plant_unconverged", "message": ...}."""
+        failed = self.counters.get("plant_solve_failures", 0)
+        if not failed:
+            return {"status": "ok"}
+        return {"status": "plant_unconverged",
+                "message": f"the rod plant's equilibrium did not converge in {failed} of "
+                           f"{self.counters.get('plant_solves', 0)} solves (it kept its last converged shape there): "
+                           f"the run does not show the robot's behaviour"}
 
 
 RECORD_CHUNK = 250  # periods handed to a recorder at a time (the last chunk is written after the run)
@@ -317,7 +329,8 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         if samples is not None and (k + 1) % every == 0:
             from .collect import record as sample_line
 
-            samples.append(sample_line(out["rp"], sensors.tracker(actual[k]), sensors.encoders(plant.state.encoder)))
+            samples.append(sample_line(out["rp"], sensors.tracker(actual[k]), sensors.encoders(plant.state.encoder),
+                                       sensors.tensions(plant.tensions())))
         if recorder is not None and (k + 1 == steps or (k + 1) % RECORD_CHUNK == 0):
             k0 = k - (k % RECORD_CHUNK)
             rows = slice(k0, k + 1)

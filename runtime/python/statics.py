@@ -10,6 +10,7 @@ warm-started solves when asked to (``reuse_jacobian``, as a simulation does).
 from __future__ import annotations
 
 import ctypes
+import math
 import threading
 from dataclasses import dataclass
 
@@ -19,12 +20,29 @@ from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.mechanics import METHODS as STATICS_METHODS, statics_model
 
 from .clib import thread_work
+from pcckit.symbolic.limits import INPUT_LIMIT
+
 from .fk import InputError, check_finite_in_range
 from .geometry import rotations_to_quaternions
 
 
 
+class StaticsError(RuntimeError):
+    """The statics could not be evaluated (a generated function failed)."""
+
+
 CONTINUATION_STEPS = 4  # as pcc_statics.c
+MIN_STEP = 1e-6  # backtracking stops halving here, as pcc_statics.c
+#: the C status codes (pcc_statics.h) and the outcomes they name
+RUN_STATUS = {0: "solved", 1: "max_iter", 2: "step_failed", 3: "singular"}
+STATUS_MESSAGES = {
+    "undetermined": "an equilibrium whose stability is not determined: the Jacobian is singular there",
+    "unstable": "an equilibrium, but an unstable one: the tip compliance has a negative eigenvalue (e.g. a rod "
+                "compressed beyond its buckling load), so the robot would not rest in this shape",
+    "max_iter": "not converged: the Newton step budget ran out",
+    "step_failed": "not converged: no Newton step lowered the imbalance (or it is not finite)",
+    "singular": "not converged: the Jacobian is singular at the last iterate",
+}
 
 
 @dataclass
@@ -39,6 +57,12 @@ class StaticsResult:
     tendon_lengths: np.ndarray     # m, each tendon's path from its base hole to its anchor (disks: straight
                                    # segments between holes; cosserat: along the continuous routing)
     method: str = "disks"
+    #: "solved" (a stable equilibrium), "unstable" (balanced, but the tip compliance has a negative
+    #: eigenvalue: the robot would not rest there), "undetermined" (balanced, stability not known:
+    #: a singular Jacobian there), or why it failed: "max_iter", "step_failed", "singular"
+    status: str = ""
+    stable: bool | None = None     # converged only: the equilibrium's stability (`stability`)
+    compliance_min_eig: float | None = None  # converged only: the smallest eigenvalue of the scaled tip compliance
 
     @property
     def tip_position(self) -> np.ndarray:
@@ -54,12 +78,14 @@ class StaticsResult:
         alpha = np.hypot(uu[:, 0], uu[:, 1])
         beta = np.where(alpha > 0, np.arctan2(uu[:, 0], uu[:, 1]), 0.0)
         quats = rotations_to_quaternions(self.disk_rotations)
-        return {"kind": "statics", "method": self.method, "converged": self.converged, "iterations": self.iterations,
-                "residual": self.residual,
+        return {"kind": "statics", "method": self.method, "converged": self.converged, "status": self.status,
+                "stable": self.stable, "iterations": self.iterations,
+                "residual": self.residual if np.isfinite(self.residual) else None,
                 "tip": {"position": self.tip_position.tolist(), "quaternion": quats[-1].tolist()},
                 "disks": [{"position": p.tolist(), "quaternion": q.tolist()} for p, q in zip(self.disk_positions, quats)],
                 "sections": [{"alpha": float(a), "beta": float(b)} for a, b in zip(alpha, beta)],
-                "tendon_lengths": self.tendon_lengths.tolist()}
+                "tendon_lengths": self.tendon_lengths.tolist(),
+                **({"message": STATUS_MESSAGES[self.status]} if self.status != "solved" else {})}
 
 
 def solve_statics(model: RobotModel, tensions, tip_force=(0.0, 0.0, 0.0), tip_moment=(0.0, 0.0, 0.0),
@@ -72,6 +98,9 @@ def solve_statics(model: RobotModel, tensions, tip_force=(0.0, 0.0, 0.0), tip_mo
         raise InputError(f"unknown backend {backend!r} (expected python or c)")
     if method not in STATICS_METHODS:
         raise InputError(f"unknown statics method {method!r} (expected one of: {', '.join(STATICS_METHODS)})")
+    if not model.has_mechanics:  # as the C backend, which generates statics only from a [mechanics] table
+        raise InputError(f"model '{model.name}' has no [mechanics] table: rod statics need the robot's backbone, "
+                         f"disks and masses (see MechanicsParams)")
     tensions = [float(t) for t in np.ravel(tensions)]
     if len(tensions) != model.n_tendons:
         raise InputError(f"expected {model.n_tendons} tensions (N), got {len(tensions)}")
@@ -89,25 +118,39 @@ def solve_statics(model: RobotModel, tensions, tip_force=(0.0, 0.0, 0.0), tip_mo
         raise InputError(f"start must hold {S.n_unknowns} values, got {x.size}")
     check_finite_in_range(list(x), "start", "start values")
     if backend == "c":
-        return c_statics(model).solve(method, tensions, f, l, x, tol=tol, max_iter=max_iter)
-    x, it, norm = _newton(S, x, tensions, f, l, tol, max_iter)
-    if norm > tol and start is not None:  # a warm start far from the answer: from straight
-        x2, it2, norm2 = _newton(S, S.strain_start.copy(), tensions, f, l, tol, max_iter)
+        res = c_statics(model).solve(method, tensions, f, l, x, tol=tol, max_iter=max_iter)
+    else:
+        x, it, norm, run = _solve(S, x, start is not None, tensions, f, l, tol, max_iter)
+        res = _result(model, S, method, x, tensions, f, l, norm, tol, it, run)
+    if res.converged:
+        res.stable, res.compliance_min_eig = stability(model, method, res, tensions, f, l)
+        if res.stable is not True:
+            res.status = "unstable" if res.stable is False else "undetermined"
+    return res
+
+
+def _solve(S, x, warm, tensions, f, l, tol, max_iter):
+    """pcc_statics.c's solve: Newton from x; when that fails from a warm start, from straight; when
+    that fails too, the loads in quarters from straight, each run warm; the best kept, with the
+    status of the run that gave it. (x, Newton steps, largest imbalance, run status)."""
+    x, it, norm, run = _newton(S, x, tensions, f, l, tol, max_iter)
+    if run != 0 and warm:  # a warm start far from the answer: from straight
+        x2, it2, norm2, run2 = _newton(S, S.strain_start.copy(), tensions, f, l, tol, max_iter)
         it += it2
-        if norm2 <= tol or norm2 < norm:
-            x, norm = x2, norm2
-    if norm > tol:  # last resort: the loads in quarters from straight, each solve warm (as the C)
-        xk, nk = S.strain_start.copy(), np.inf
+        if run2 == 0 or norm2 < norm:
+            x, norm, run = x2, norm2, run2
+    if run != 0:  # last resort: the loads in quarters from straight, each solve warm (as the C)
+        xk, nk, rk = S.strain_start.copy(), np.inf, 0
         for k in range(1, CONTINUATION_STEPS + 1):
             s = k / CONTINUATION_STEPS
-            xk, itk, nk = _newton(S, xk, [s * t for t in tensions], s * f, s * l, tol, max_iter)
+            xk, itk, nk, rk = _newton(S, xk, [s * t for t in tensions], s * f, s * l, tol, max_iter)
             it += itk
-        if nk <= tol or nk < norm:
-            x, norm = xk, nk
-    return _result(model, S, method, x, tensions, f, l, norm, tol, it)
+        if rk == 0 or nk < norm:
+            x, norm, run = xk, nk, rk
+    return x, it, norm, run
 
 
-def _result(model, S, method, x, tensions, f, l, norm, tol, it, frames=None, lengths=None) -> StaticsResult:
+def _result(model, S, method, x, tensions, f, l, norm, tol, it, run, frames=None, lengths=None) -> StaticsResult:
     if frames is None:
         frames = S.frames(x, tensions)
     P, R = (np.asarray(a, float) for a in frames)
@@ -116,33 +159,111 @@ def _result(model, S, method, x, tensions, f, l, norm, tol, it, frames=None, len
     ends = np.cumsum(model.mechanics.disks_per_section) - 1
     if lengths is None:
         lengths = np.asarray(S.balance(x, tensions, f, l)[1], float).ravel()
-    return StaticsResult(bool(norm <= tol), it, norm, positions, rotations, x,
-                         pcc_fit(model, positions[ends], rotations[ends]), lengths, method)
+    converged = run == 0 and bool(norm <= tol)
+    return StaticsResult(converged, it, norm, positions, rotations, x,
+                         pcc_fit(model, positions[ends], rotations[ends]), lengths, method,
+                         "solved" if converged else RUN_STATUS.get(run, "max_iter"))
 
 
-def _newton(S, x, tensions, f, l, tol, max_iter) -> tuple[np.ndarray, int, float]:
-    """(x, Newton steps, largest imbalance) from x; a diverging run ends as not converged."""
-    it, norm = 0, np.inf
+def _newton(S, x, tensions, f, l, tol, max_iter) -> tuple[np.ndarray, int, float, int]:
+    """pcc_statics.c's newton without Jacobian reuse: (x, Newton steps, largest imbalance, run
+    status: 0 converged, 1 step budget, 2 no descent step or a residual not finite, 3 singular)."""
+    it, norm, run = 0, np.inf, None
     with np.errstate(all="ignore"):
-        for it in range(max_iter + 1):
-            out = S.residual(x, tensions, f, l)
-            r, J = np.asarray(out[0], float).ravel(), np.asarray(out[1], float)
-            norm = float(np.max(np.abs(r)))
-            if norm <= tol or it == max_iter or not np.isfinite(norm):
+        r = np.asarray(S.balance(x, tensions, f, l)[0], float).ravel()
+        norm = float(np.max(np.abs(r)))
+        while norm > tol and it < max_iter and norm == norm:
+            J = np.asarray(S.residual(x, tensions, f, l)[1], float)
+            if not np.all(np.isfinite(J)):  # the C's LU meets a NaN pivot: singular
+                run = 3
                 break
             try:
                 dx = np.linalg.solve(J, -r)
-            except np.linalg.LinAlgError:
-                dx = np.linalg.lstsq(J, -r, rcond=None)[0]
-            step = 1.0  # backtracking on the residual's norm
-            while step > 1e-6:
+            except np.linalg.LinAlgError:  # an exactly singular Jacobian (the C's zero pivot)
+                run = 3
+                break
+            step, accepted = 1.0, False  # backtracking on the residual's norm
+            norm_r = float(np.linalg.norm(r))
+            while True:
                 trial = x + step * dx
                 r_trial = np.asarray(S.balance(trial, tensions, f, l)[0], float).ravel()
-                if np.linalg.norm(r_trial) < np.linalg.norm(r):
+                if float(np.linalg.norm(r_trial)) < norm_r:
+                    accepted = True
                     break
                 step /= 2
-            x = trial
-    return x, it, norm
+                if not step > MIN_STEP:
+                    break
+            if not accepted:  # no step lowered |F| (NaN never does): the run fails at the iterate before it
+                run = 2
+                break
+            x, r = trial, r_trial
+            it += 1
+            norm = float(np.max(np.abs(r)))
+    if run is None:
+        run = 0 if norm <= tol else (1 if norm == norm else 2)
+    if not norm == norm:
+        norm = math.inf
+    return x, it, norm, run
+
+
+#: the smallest eigenvalue of the scaled tip compliance, relative to its largest, that still counts
+#: as stable: the stiff axial direction's eigenvalue is about 1e-6 of the bending ones (and as noisy);
+#: a buckled rod's is of order -1e-2 to -1
+UNSTABLE_EIG = 1e-4
+FD_STEP = 1e-6  # relative step of the central differences of the tip pose along dx/dw
+
+
+def stability(model: RobotModel, method: str, res: StaticsResult, tensions, f, l) -> tuple[bool | None, float | None]:
+    """Whether a converged equilibrium x is stable, and the smallest eigenvalue of its scaled tip
+    compliance relative to the largest.
+
+    The compliance C = d(p_tip / L, theta_tip) / d(f L, l) is the tip's first-order response to
+    extra tip loads at x: dx/dw = -J^-1 dF/dw by the implicit function theorem (J the exact Jacobian
+    of the balance F at x, dF/dw by central differences, exact for F affine in the tip loads), and the
+    tip pose along dx/dw by central differences of the frames. For conservative loads (tendons at
+    constant tension, dead tip loads, gravity) C is symmetric, and at a stable equilibrium positive
+    definite: a negative eigenvalue is a load direction the tip gives way against, as a column
+    beyond its buckling load does. Stable when the symmetric part's smallest eigenvalue is above
+    -UNSTABLE_EIG of its largest; (None, None) when J is singular at x (a bifurcation itself).
+    Computed from the symbolic model, so that both backends judge alike."""
+    S = statics_model(model, method)
+    L = model.total_length
+    x = np.asarray(res.strains, float)
+    f, l = np.asarray(f, float), np.asarray(l, float)
+    with np.errstate(all="ignore"):
+        J = np.asarray(S.residual(x, tensions, f, l)[1], float)
+        p0, R0 = res.disk_positions[-1], res.disk_rotations[-1]
+
+        def tip(xx):
+            P, R = (np.asarray(a, float) for a in S.frames(xx, tensions))
+            return P[:, -1], R[:, -3:]
+
+        C = np.zeros((6, 6))
+        for k in range(6):
+            dw = np.zeros(6)
+            dw[k] = 1.0 if k < 3 else L  # one unit of (f L, l)
+            plus = np.asarray(S.balance(x, tensions, f + dw[:3], l + dw[3:])[0], float).ravel()
+            minus = np.asarray(S.balance(x, tensions, f - dw[:3], l - dw[3:])[0], float).ravel()
+            try:
+                dx = -np.linalg.solve(J, 0.5 * (plus - minus))
+            except np.linalg.LinAlgError:
+                return None, None
+            size = float(np.max(np.abs(dx)))
+            if not np.isfinite(size):
+                return None, None
+            if size == 0.0:
+                continue
+            eps = FD_STEP * max(1.0, float(np.max(np.abs(x)))) / size
+            (pa, Ra), (pb, Rb) = tip(x + eps * dx), tip(x - eps * dx)
+            dR = (Ra - Rb) @ R0.T / (2 * eps)  # [omega]x, the spatial rotation rate
+            C[:3, k] = (pa - pb) / (2 * eps) / L
+            C[3:, k] = 0.5 * np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]])
+        if not np.all(np.isfinite(C)):
+            return None, None
+        eig = np.linalg.eigvalsh(0.5 * (C + C.T))
+    top = float(np.max(np.abs(eig)))
+    lowest = float(eig[0]) / top if top > 0 else 0.0
+    return bool(lowest > -UNSTABLE_EIG), lowest
 
 
 def tendon_path_lengths(model: RobotModel, positions, rotations) -> np.ndarray:
@@ -164,10 +285,17 @@ def pcc_fit(model: RobotModel, end_positions, end_rotations, iterations: int = 3
     """The bending vectors u whose PCC end-disk poses fit the given ones (each section's end, base
     frame) in least squares: the eq. (10)-weighted pose residual of every section end, by
     Gauss-Newton from each section's own relative rotation."""
+    with np.errstate(all="ignore"):  # a failed solve's extreme frames: NaN, never a warning
+        return _pcc_fit(model, end_positions, end_rotations, iterations)
+
+
+def _pcc_fit(model, end_positions, end_rotations, iterations):
     from .geometry import rotation_to_axis_angle_bending
 
     fns = model_functions(model)
     n = model.n_sections
+    if not (np.all(np.isfinite(end_positions)) and np.all(np.isfinite(end_rotations))):
+        return np.full(2 * n, np.nan)  # no shape to fit (a failed solve's frames): null in JSON
     R_prev, u = np.eye(3), np.zeros(2 * n)
     for i in range(n):  # the start: each section's relative rotation as a PCC bend (torsion dropped)
         u[2 * i:2 * i + 2] = rotation_to_axis_angle_bending(R_prev.T @ end_rotations[i])
@@ -177,6 +305,8 @@ def pcc_fit(model: RobotModel, end_positions, end_rotations, iterations: int = 3
     for _ in range(iterations):
         r, J = (np.asarray(a, float) for a in fns.disk_pose_residual(u, target_p, target_R))
         r = r.ravel()
+        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
+            return np.full(2 * n, np.nan)
         step = np.linalg.lstsq(J, -r, rcond=None)[0]
         u = u + step
         if np.max(np.abs(step)) < 1e-13:
@@ -218,8 +348,11 @@ class CStatics:
         L.pcc_statics_struct_size.restype = ctypes.c_size_t
         L.pcc_statics_struct_size.argtypes = [ctypes.c_int]
         problems = []
+        L.pcc_statics_input_limit.restype = ctypes.c_double
         if L.pcc_statics_model_hash().decode() != model.content_sha256:
             problems.append("model hash differs")
+        if L.pcc_statics_input_limit() != INPUT_LIMIT:
+            problems.append(f"its input limit is {L.pcc_statics_input_limit():g}, not {INPUT_LIMIT:g}")
         for index, struct in ((0, Settings), (1, Info)):
             if L.pcc_statics_struct_size(index) != ctypes.sizeof(struct):
                 problems.append(f"{struct.__name__} is {L.pcc_statics_struct_size(index)} bytes in C")
@@ -289,10 +422,13 @@ class CStatics:
     def solve(self, method, tensions, f, l, x, tol=1e-9, max_iter=50) -> StaticsResult:
         x = np.array(x, float)
         info = self.solve_raw(method, tensions, f, l, x, tol, max_iter)
+        if info.status == -1:
+            raise InputError(f"the C statics refused the input (beyond +-{INPUT_LIMIT:g}, NaN, infinite or negative)")
         if info.status < 0:
-            raise InputError(f"the C statics refused the input (status {info.status})")
+            raise StaticsError(f"the C statics failed (status {info.status}: "
+                               f"{'a generated function failed' if info.status == -3 else 'invalid argument'})")
         S = statics_model(self.model, method)
-        return _result(self.model, S, method, x, tensions, f, l, info.residual, tol, info.iterations,
+        return _result(self.model, S, method, x, tensions, f, l, info.residual, tol, info.iterations, info.status,
                        frames=self.frames(method, x, tensions), lengths=self.lengths(method, x, tensions)[0])
 
 

@@ -10,7 +10,7 @@
 
 #define MIN_STEP 1e-6        /* backtracking stops halving here (as pcckit.runtime.statics._newton) */
 #define CHORD_CONTRACTION 0.5 /* a reused factorisation must at least halve the residual norm */
-#define INPUT_LIMIT 1e6
+#define INPUT_LIMIT PCC_ST_INPUT_LIMIT
 #define CONTINUATION_STEPS 4  /* last resort: the loads in quarters from straight, each solve warm */
 
 typedef int (*casadi_fn)(const double **arg, double **res, int *iw, double *w, int mem);
@@ -37,6 +37,7 @@ void pcc_statics_straight(int method, double *x) {
 }
 
 const char *pcc_statics_model_hash(void) { return PCC_ST_MODEL_SHA256; }
+double pcc_statics_input_limit(void) { return PCC_ST_INPUT_LIMIT; }
 size_t pcc_statics_work_size(void) { return sizeof(pcc_statics_work); }
 size_t pcc_statics_struct_size(int which) {
     return which == 0 ? sizeof(pcc_statics_settings) : which == 1 ? sizeof(pcc_statics_info) : 0;
@@ -133,7 +134,7 @@ static int factorise(const problem *P, const double *z, pcc_statics_work *w) {
                 big = fabs(w->J[i + k * n]);
                 p = i;
             }
-        if (!(big > 0.0)) return PCC_ST_EVAL_FAILED; /* singular or NaN */
+        if (!(big > 0.0)) return PCC_ST_SINGULAR; /* singular or NaN */
         w->piv[k] = p;
         if (p != k)
             for (j = 0; j < n; ++j) {
@@ -180,9 +181,12 @@ static double dot(const double *a, const double *b, int n) {
     return s;
 }
 
+/* One Newton run: PCC_ST_EVAL_FAILED when a generated function failed, else PCC_ST_OK with the
+ * run's end in *run_out: PCC_ST_OK (converged), PCC_ST_NOT_CONVERGED (step budget),
+ * PCC_ST_STEP_FAILED (no descent step, or a residual that is not finite), PCC_ST_SINGULAR. */
 static int newton(const problem *P, double *z, const pcc_statics_settings *s, pcc_statics_work *w,
-                  pcc_statics_info *info, double *norm_out) {
-    int n = P->n, it = 0, i, j, fresh = 0, key = P->method + 2 * P->stretch, nb = 0, have_dx = 0;
+                  pcc_statics_info *info, double *norm_out, int *run_out) {
+    int n = P->n, it = 0, i, j, fresh = 0, key = P->method + 2 * P->stretch, nb = 0, have_dx = 0, rc, run = -1;
     double norm, norm_r;
     if (!s->reuse_jacobian || w->lu_method != key) w->lu_method = -1;
     if (residual(P, z, w->r, w)) return PCC_ST_EVAL_FAILED;
@@ -191,7 +195,11 @@ static int newton(const problem *P, double *z, const pcc_statics_settings *s, pc
         double step = 1.0, n_trial;
         int accepted = 0;
         if (w->lu_method != key) {
-            if (factorise(P, z, w)) break;
+            rc = factorise(P, z, w);
+            if (rc) {
+                run = rc == PCC_ST_SINGULAR ? PCC_ST_SINGULAR : PCC_ST_EVAL_FAILED;
+                break;
+            }
             info->jacobians++;
             fresh = 1;
             nb = have_dx = 0;
@@ -213,6 +221,10 @@ static int newton(const problem *P, double *z, const pcc_statics_settings *s, pc
         if (!fresh && (!accepted || n_trial > CHORD_CONTRACTION * norm_r)) {
             w->lu_method = -1; /* a stale factorisation that does not contract: refactor here */
             continue;
+        }
+        if (!accepted) { /* no step lowered |F|: the run fails here, at the iterate before it */
+            run = PCC_ST_STEP_FAILED;
+            break;
         }
         memcpy(z, w->trial, sizeof(double) * (size_t)n);
         memcpy(w->r, w->r_trial, sizeof(double) * (size_t)n);
@@ -248,6 +260,10 @@ static int newton(const problem *P, double *z, const pcc_statics_settings *s, pc
     }
     info->iterations += it;
     *norm_out = norm;
+    if (run == PCC_ST_EVAL_FAILED) return PCC_ST_EVAL_FAILED;
+    if (run < 0) run = norm <= s->tol ? PCC_ST_OK : (norm == norm ? PCC_ST_NOT_CONVERGED : PCC_ST_STEP_FAILED);
+    if (!(norm == norm)) *norm_out = INFINITY; /* a residual that is not finite compares as the worst */
+    *run_out = run;
     return PCC_ST_OK;
 }
 
@@ -258,28 +274,31 @@ static int check_settings(const pcc_statics_settings *settings, pcc_statics_sett
     return PCC_ST_OK;
 }
 
-/* Newton from z, then (when that fails and z was not straight) from straight; the better kept */
+/* Newton from z, then (when that fails and z was not straight) from straight, then a load
+ * continuation from straight; the best kept, with the status of the run that gave it */
 static int solve(const problem *P, double *z, const double *straight_tau, const pcc_statics_settings *s,
                  pcc_statics_work *work, pcc_statics_info *info) {
-    int i, straight = 1, rc;
+    int i, straight = 1, rc, run = PCC_ST_NOT_CONVERGED, run2 = PCC_ST_NOT_CONVERGED;
     double norm = INFINITY, norm2_ = INFINITY;
     for (i = 0; i < P->nx; ++i)
         if (z[i] != ((i % 6 == 2) ? 1.0 : 0.0)) straight = 0;
-    rc = newton(P, z, s, work, info, &norm);
-    if (rc == PCC_ST_OK && !(norm <= s->tol) && !straight) { /* a warm start far from the answer */
+    rc = newton(P, z, s, work, info, &norm, &run);
+    if (rc == PCC_ST_OK && run != PCC_ST_OK && !straight) { /* a warm start far from the answer */
         memcpy(work->best, z, sizeof(double) * (size_t)P->n);
         pcc_statics_straight(P->method, z);
         if (P->stretch) memcpy(z + P->nx, straight_tau, sizeof(double) * PCC_ST_N_TENDONS);
-        rc = newton(P, z, s, work, info, &norm2_);
-        if (rc == PCC_ST_OK && !(norm2_ <= s->tol) && !(norm2_ < norm))
+        rc = newton(P, z, s, work, info, &norm2_, &run2);
+        if (rc == PCC_ST_OK && run2 != PCC_ST_OK && !(norm2_ < norm)) {
             memcpy(z, work->best, sizeof(double) * (size_t)P->n);
-        else
+        } else {
             norm = norm2_;
+            run = run2;
+        }
     }
-    if (rc == PCC_ST_OK && !(norm <= s->tol) && !P->stretch) { /* load continuation from straight */
+    if (rc == PCC_ST_OK && run != PCC_ST_OK && !P->stretch) { /* load continuation from straight */
         problem Q = *P;
         double tau[PCC_ST_N_TENDONS], ft[3], lt[3], nk = INFINITY;
-        int k, j;
+        int k, j, runk = PCC_ST_OK;
         memcpy(work->best, z, sizeof(double) * (size_t)P->n);
         pcc_statics_straight(P->method, z);
         Q.tau = tau;
@@ -292,19 +311,21 @@ static int solve(const problem *P, double *z, const double *straight_tau, const 
                 ft[j] = f * P->ft[j];
                 lt[j] = f * P->lt[j];
             }
-            rc = newton(&Q, z, s, work, info, &nk);
+            rc = newton(&Q, z, s, work, info, &nk, &runk);
         }
-        if (rc == PCC_ST_OK && (nk <= s->tol || nk < norm))
+        if (rc == PCC_ST_OK && (runk == PCC_ST_OK || nk < norm)) {
             norm = nk;
-        else
+            run = runk;
+        } else {
             memcpy(z, work->best, sizeof(double) * (size_t)P->n);
+        }
     }
     if (rc != PCC_ST_OK) {
         info->status = rc;
         return rc;
     }
     info->residual = norm;
-    info->status = norm <= s->tol ? PCC_ST_OK : PCC_ST_NOT_CONVERGED;
+    info->status = run;
     return info->status;
 }
 

@@ -2,6 +2,7 @@
  * The algorithms mirror pcckit.runtime (Python) step for step. */
 #include "pcckit.h"
 
+#include <float.h>
 #include <math.h>
 #include <stddef.h>
 #include <string.h>
@@ -17,6 +18,7 @@
 #define DEFAULT_OTOL PCC_R(1e-5)
 #define DEFAULT_FKTOL PCC_R(1e-5) /* float round-off in the 3N tilt components reaches ~1e-6 */
 #define BOUND_SLACK PCC_R(1e-4)    /* relative: alpha beyond max_bending (1 + slack) is out of bounds */
+#define EPSILON FLT_EPSILON
 #else
 #include "pcc_functions_double.h"
 #define GRAD_TOL PCC_R(1e-15)
@@ -24,7 +26,9 @@
 #define DEFAULT_OTOL PCC_R(1e-9)
 #define DEFAULT_FKTOL PCC_R(1e-12)
 #define BOUND_SLACK PCC_R(1e-6)
+#define EPSILON DBL_EPSILON
 #endif
+#define STATIONARY_TOL PCC_LM_STATIONARY_TOL
 
 /* PCC_WITH_PAPER=0 leaves out the paper's Algorithms 1 and 2 (and their generated functions,
  * with -ffunction-sections and --gc-sections): PCC_ALG_PAPER then returns PCC_ERR_ARGUMENT. */
@@ -422,6 +426,36 @@ static int lm(const pcc_model *m, pcc_work *w, const lm_problem *p, int max_iter
 /* The angle of a rotation whose |R - I|_F is 2 sqrt(2) d (accurate for small angles); NaN stays NaN. */
 static pcc_real chord_angle(pcc_real d) { return PCC_R(2.0) * P_ASIN(d > PCC_R(1.0) ? PCC_R(1.0) : d); }
 
+/* First-order stationarity of |r|^2 / 2 at u within the bending bounds, into *kappa:
+ * |P g| / (sqrt(trace A) |r|), g = J^T r, A = J^T J, P g = g without its outward radial part on a
+ * section at its bound whose descent direction -g points outwards (the bound's multiplier takes
+ * it): 0 at a stationary point of the bounded problem, at most 1; 1 when r or A is zero or not
+ * finite. Returns 1 when u is stationary to STATIONARY_TOL or to rounding:
+ * |P g| <= sqrt(trace A) (STATIONARY_TOL |r| + PCC_LM_STATIONARY_ROUNDING eps). */
+static int stationary(const pcc_model *m, const pcc_real *u, int nr, const pcc_real *r, const pcc_real *A,
+                      const pcc_real *g, pcc_real *kappa) {
+    pcc_real pg[NU], tr = PCC_R(0.0), rn = P_SQRT(dot(r, r, nr)), pgn, den;
+    int i;
+    copy(pg, g, NU);
+    for (i = 0; i < NU; ++i) tr += A[i + i * NU];
+    for (i = 0; i < NS; ++i) {
+        pcc_real sq, nrm, n0, n1, gn;
+        if (!on_bound(m, u, i, &sq)) continue;
+        nrm = P_SQRT(sq);
+        n0 = u[2 * i] / nrm;
+        n1 = u[2 * i + 1] / nrm;
+        gn = n0 * pg[2 * i] + n1 * pg[2 * i + 1];
+        if (gn < PCC_R(0.0)) { pg[2 * i] -= gn * n0; pg[2 * i + 1] -= gn * n1; }
+    }
+    tr = P_SQRT(tr);
+    pgn = P_SQRT(dot(pg, pg, NU));
+    den = tr * rn;
+    *kappa = PCC_R(1.0);
+    if (!(den > PCC_R(0.0)) || !all_finite(&den, 1) || !all_finite(&pgn, 1)) return 0;
+    *kappa = pgn / den;
+    return pgn <= tr * (STATIONARY_TOL * rn + PCC_LM_STATIONARY_ROUNDING * EPSILON);
+}
+
 /* Errors of u from its IK residual r (eq. (10) weighted, see pcckit.symbolic.functions):
  * position error = l |r_p|, orientation angle = 2 asin(|R - R_d|_F / (2 sqrt 2)), |R - R_d|_F = sqrt 2 |r_R|. */
 static int finish_ik(const pcc_model *m, const pcc_settings *s, pcc_work *w, int pos_only, const pcc_real *u,
@@ -449,6 +483,10 @@ static int finish_ik(const pcc_model *m, const pcc_settings *s, pcc_work *w, int
     copy(u_out, u, NU);
     info->status = (info->position_error <= s->position_tol && info->orientation_error <= s->orientation_tol)
                        ? PCC_OK : PCC_NOT_CONVERGED;
+    if (info->status == PCC_NOT_CONVERGED) {
+        if (evaluate(w, pos_only ? MODE_POS : MODE_POSE, u_out, w->r, w->A, w->g)) return info->status;
+        if (stationary(m, u_out, pos_only ? 3 : 12, w->r, w->A, w->g, &info->stationarity)) info->status = PCC_NEAREST;
+    }
     return info->status;
 }
 
@@ -599,7 +637,7 @@ static int ik_prepare(const pcc_model *m, const pcc_settings *s, pcc_work *w, co
         return PCC_ERR_ARGUMENT;
     info->status = PCC_ERR_INPUT;
     info->iterations = info->restarts = info->beyond_bounds = 0;
-    info->position_error = info->orientation_error = info->residual = PCC_R(0.0);
+    info->position_error = info->orientation_error = info->residual = info->stationarity = PCC_R(0.0);
     zero(u_out, NU);
     if (!in_range(p_d, 3) || (R_d && !in_range(R_d, 9)) || (u0 && !in_range(u0, NU))) return PCC_ERR_INPUT;
     copy(w->target, p_d, 3);
@@ -946,10 +984,12 @@ int pcc_ik_solve(const pcc_model *m, const pcc_settings *s, pcc_work *w, const p
     }
 }
 
-/* the batch's status: PCC_OK when every row converged, else the worst (errors before PCC_NOT_CONVERGED) */
+/* the batch's status: PCC_OK when every row converged, else the worst (errors, then
+ * PCC_NOT_CONVERGED, then PCC_NEAREST) */
 static int worse(int worst, int st) {
     if (st < 0 && (worst >= 0 || st < worst)) return st;
-    if (st > 0 && worst == PCC_OK) return st;
+    if (worst < 0 || st == PCC_OK) return worst;
+    if (st == PCC_NOT_CONVERGED || worst == PCC_OK) return st;
     return worst;
 }
 
@@ -1281,6 +1321,8 @@ static pcc_real vector_angle(const pcc_real *a, const pcc_real *b) {
 #if PCC_IMU_MOUNTED
 static const pcc_real imu_mounting[9 * NS] = PCC_IMU_MOUNTING;
 #endif
+/* the unit vector against gravity in the base frame: the recursion g_i = R_i^T g_{i-1} starts at it */
+static const pcc_real up[3] = PCC_UP;
 
 /* unit gravity direction in section i's end-disk frame from its IMU's roll and pitch: the third
  * row of eq. (3), turned by the IMU's mounting (g_disk = M g_imu) */
@@ -1310,7 +1352,7 @@ int pcc_fk_solve_readings(const pcc_model *m, const pcc_settings *s, pcc_work *w
         return PCC_ERR_ARGUMENT;
     info->status = PCC_ERR_INPUT;
     info->iterations = info->restarts = info->beyond_bounds = 0;
-    info->position_error = info->orientation_error = info->residual = PCC_R(0.0);
+    info->position_error = info->orientation_error = info->residual = info->stationarity = PCC_R(0.0);
     zero(u_out, NU);
     if (!in_range(imu, 2 * NS * n_readings)) return PCC_ERR_INPUT;
     zero(gm, 3 * NS);
@@ -1331,8 +1373,7 @@ int pcc_fk_solve_readings(const pcc_model *m, const pcc_settings *s, pcc_work *w
         zero(zeta, NU);
         for (k = 1; k <= s->paper_max_iter; ++k) {
             pcc_real worst = PCC_R(0.0);
-            gp[0] = gp[1] = PCC_R(0.0);
-            gp[2] = PCC_R(1.0);
+            copy(gp, up, 3);
             for (i = 0; i < NS; ++i) {
                 pcc_real nr, ui[2], g2[3];
                 if (call(w, F_FK_PAPER, zeta + 2 * i, gp, gm + 3 * i, r3, J3)) return PCC_ERR_EVAL;
@@ -1356,8 +1397,7 @@ int pcc_fk_solve_readings(const pcc_model *m, const pcc_settings *s, pcc_work *w
     } else {
         lm_problem prob;
         pcc_real res2 = PCC_R(0.0);
-        gp[0] = gp[1] = PCC_R(0.0);
-        gp[2] = PCC_R(1.0);
+        copy(gp, up, 3);
         for (i = 0; i < NS; ++i) { /* g_i = R_i^T g_{i-1} */
             closed_form_section(gp, gm + 3 * i, w->u + 2 * i, gfit + 3 * i);
             copy(gp, gfit + 3 * i, 3);

@@ -1,0 +1,98 @@
+"""Calibrating the tendon routing from encoders on data the project's own plants record
+(`pcckit collect`): the encoders read the path minus the tendon's stretch, so the encoder model
+has a zero per tendon and, with logged tensions, the stretch; slack tendons are left out. A fit
+that does not explain the data, or that IPOPT only reached at an acceptable level, is not
+converged: exit 1, no model file."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from pcckit.runtime.cli import main
+from pcckit.symbolic import load_model
+
+PARAMS = "lengths,imu_mounting,tracker,tendons"
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", *args], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def pcc_data(tmp_path_factory):
+    path = tmp_path_factory.mktemp("enc") / "pcc.jsonl"
+    res = run("collect", "--out", str(path), "--poses", "200", "--plant", "pcc", "--json")
+    assert res.returncode == 0, res.stderr
+    return path
+
+
+def _report(path, tmp_path, *extra):
+    out = tmp_path / "calibrated.toml"
+    res = run("calibrate", "--data", str(path), "--params", PARAMS, "--out", str(out), "--json", *extra)
+    return res, json.loads(res.stdout), out
+
+
+def test_pitch_radii_from_the_pcc_plant_within_three_standard_errors(pcc_data, tmp_path):
+    model = load_model("hku-triple")  # the plant's robot: the true radii are the model file's 12 mm
+    res, rep, out = _report(pcc_data, tmp_path)
+    assert res.returncode == 0 and rep["converged"] and rep["status"] == "Solve_Succeeded", rep["warnings"]
+    assert rep["noise_ratio"] < 1.5 and rep["residuals"]["after"]["imu_rms"] < 2e-3
+    p = {q["name"]: q for q in rep["parameters"]}
+    for i, sec in enumerate(model.sections):
+        r = p[f"pitch_radius_{i + 1}"]
+        assert abs(r["estimate"] - sec.pitch_radius) < 3 * r["std_error"], r
+        L = p[f"length_{i + 1}"]
+        assert abs(L["estimate"] - sec.length) < 3 * L["std_error"], L
+    assert out.exists() and load_model(out).sections[0].pitch_radius == pytest.approx(p["pitch_radius_1"]["estimate"])
+
+
+def test_without_logged_tensions_the_stretch_is_unmodelled_and_not_converged(pcc_data, tmp_path):
+    stripped = tmp_path / "no_tensions.jsonl"
+    with open(pcc_data) as f, open(stripped, "w") as g:
+        for line in f:
+            obj = json.loads(line)
+            obj.pop("tensions")
+            g.write(json.dumps(obj) + "\n")
+    res, rep, out = _report(stripped, tmp_path)
+    assert res.returncode == 1 and not rep["converged"] and rep["noise_ratio"] > 3 and rep["out"] is None
+    assert any("sensor noise" in w for w in rep["warnings"]) and not out.exists()
+
+
+def test_rod_plant_data_the_pcc_model_cannot_explain_is_not_converged(tmp_path):
+    """On the rod plant the hanging robot's shapes are not PCC (gravity, discrete disks): the fit is
+    far from the noise (IMU residuals of about 20 mrad), reported as such, and no file is written."""
+    path = tmp_path / "disks.jsonl"
+    assert run("collect", "--out", str(path), "--poses", "120", "--plant", "disks", "--json").returncode == 0
+    res, rep, out = _report(path, tmp_path)
+    assert res.returncode == 1 and not rep["converged"] and rep["noise_ratio"] > 3 and not out.exists()
+
+
+def test_an_acceptable_level_is_not_converged(pcc_data, tmp_path, monkeypatch, capsys):
+    from pcckit.symbolic.calibration import Calibration
+
+    real = Calibration.solve
+
+    def acceptable(self, *a, **kw):
+        out = real(self, *a, **kw)
+        out.status = "Solved_To_Acceptable_Level"
+        return out
+
+    monkeypatch.setattr(Calibration, "solve", acceptable)
+    out = tmp_path / "calibrated.toml"
+    assert main(["calibrate", "--data", str(pcc_data), "--params", PARAMS, "--out", str(out), "--json"]) == 1
+    rep = json.loads(capsys.readouterr().out)
+    assert not rep["converged"] and rep["out"] is None and not out.exists()
+    assert any("Solved_To_Acceptable_Level" in w for w in rep["warnings"])
+
+
+def test_tensions_need_encoders_and_must_be_tensions(tmp_path):
+    path = tmp_path / "bad.jsonl"
+    path.write_text(json.dumps({"imu": [[3.1, 0], [3.1, 0], [3.1, 0]], "tensions": [1] * 9}) + "\n")
+    res = run("calibrate", "--data", str(path))
+    assert res.returncode == 2 and "'tensions' need 'tendon_lengths'" in res.stderr
+    path.write_text(json.dumps({"imu": [[3.1, 0], [3.1, 0], [3.1, 0]], "tendon_lengths": [0.12] * 9,
+                                "tensions": [-1] + [1] * 8}) + "\n")
+    res = run("calibrate", "--data", str(path))
+    assert res.returncode == 2 and "'tensions' must lie in" in res.stderr
