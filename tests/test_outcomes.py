@@ -59,6 +59,7 @@ def test_a_hair_off_the_reachable_set_is_nearest_not_failed(model, fns, backend)
             assert s.stationarity <= 1e-6
             assert _fd_stationarity(fns, s.u, t) < 1e-5  # stationary by an independent measure
             assert s.to_json()["status"] == "nearest" and s.to_json()["stationarity"] == s.stationarity
+            assert s.iterations <= 40  # the stuck first attempt ends the solve: no restarts that find it again
     assert "nearest" in statuses  # the case is exercised
 
 

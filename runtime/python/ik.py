@@ -25,7 +25,7 @@ import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.functions import ik_start_features, ik_start_table, restart_rows
-from pcckit.symbolic.lm_constants import EXTEND_ITER, IK_MU_INIT, REGULARISATION, RESTART_DAMPING
+from pcckit.symbolic.lm_constants import CLOSE_COST, EXTEND_ITER, IK_MU_INIT, REGULARISATION, RESTART_DAMPING
 
 from .fk import InputError, check_finite_in_range, check_range
 from .geometry import paper_to_alpha_beta, quaternion_to_rotation, rotation_angle_between, to_bending
@@ -283,6 +283,11 @@ def _solve_lm(model, target, u0, settings) -> Solution:
         if cost < best_cost:
             best_u, best_cost = out.u, cost
         if out.status == "done":
+            return _solution(model, fns, out.u, target, "lm", total, attempt, settings)
+        if (out.status == "stalled" and attempt == 0 and 0.5 * cost < CLOSE_COST
+                and stationarity(out.u, out.r, out.A, out.g, radii)[1]):
+            # the first attempt is stuck this close to the target, at a stationary point of the pose
+            # error: the nearest reachable pose (restarts would only find it again), as the C decides
             return _solution(model, fns, out.u, target, "lm", total, attempt, settings)
     else:
         attempt = attempts

@@ -801,6 +801,12 @@ static void job_run_ended(ik_job *j) {
     case PH_PROB:
         cost = dot(w->r, w->r, nr);
         if (j->best_cost < PCC_R(0.0) || cost < j->best_cost) { j->best_cost = cost; copy(w->best, w->u, NU); }
+        /* the first attempt stuck this close to the target, at a stationary point: the nearest
+         * reachable pose (restarts would only find it again) */
+        if (st == LM_STALLED && j->attempt == 0 && PCC_R(0.5) * cost < CLOSE_COST) {
+            pcc_real k;
+            if (stationary(j->m, w->u, nr, w->r, w->A, w->g, &k)) st = LM_DONE;
+        }
         if (st == LM_DONE) {
             j->info->iterations = j->total;
             j->info->restarts = j->attempt;
