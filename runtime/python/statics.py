@@ -42,6 +42,7 @@ STATUS_MESSAGES = {
     "max_iter": "not converged: the Newton step budget ran out",
     "step_failed": "not converged: no Newton step lowered the imbalance (or it is not finite)",
     "singular": "not converged: the Jacobian is singular at the last iterate",
+    "eval_failed": "not converged: a generated function failed to evaluate",
 }
 
 
@@ -424,10 +425,13 @@ class CStatics:
         info = self.solve_raw(method, tensions, f, l, x, tol, max_iter)
         if info.status == -1:
             raise InputError(f"the C statics refused the input (beyond +-{INPUT_LIMIT:g}, NaN, infinite or negative)")
-        if info.status < 0:
-            raise StaticsError(f"the C statics failed (status {info.status}: "
-                               f"{'a generated function failed' if info.status == -3 else 'invalid argument'})")
         S = statics_model(self.model, method)
+        if info.status == -3:  # a generated function failed: an outcome, with no shape to show
+            D, n = S.n_disks, self.model.n_sections
+            return StaticsResult(False, info.iterations, math.inf, np.full((D, 3), np.nan), np.full((D, 3, 3), np.nan),
+                                 x, np.full(2 * n, np.nan), np.full(self.model.n_tendons, np.nan), method, "eval_failed")
+        if info.status < 0:
+            raise StaticsError(f"the C statics failed (status {info.status}: invalid argument)")
         return _result(self.model, S, method, x, tensions, f, l, info.residual, tol, info.iterations, info.status,
                        frames=self.frames(method, x, tensions), lengths=self.lengths(method, x, tensions)[0])
 
