@@ -48,7 +48,9 @@ def run_python(model, method, todo, mode):
     times, steps, ok, start = [], [], [], None
     for tau, force in todo:
         t1 = time.perf_counter()
-        r = solve_statics(model, tau, force, method=method, start=start if mode == "warm" else None)
+        # the solver alone, as the C rows time it (the stability check after a solve is left out)
+        r = solve_statics(model, tau, force, method=method, start=start if mode == "warm" else None,
+                          check_stability=False)
         times.append(time.perf_counter() - t1)
         steps.append(r.iterations)
         ok.append(r.converged)

@@ -35,6 +35,14 @@ def test_wheel_in_a_fresh_venv(tmp_path):
     # the dependencies come from this interpreter's site-packages; pcckit itself only from the wheel
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True)
     py, exe = venv / "bin" / "python", venv / "bin" / "pcckit"
+    if sys.prefix != sys.base_prefix:
+        # run from a virtual environment: --system-site-packages gives the new one the base
+        # interpreter's packages, not this environment's, so this environment's site folders are
+        # added as plain paths (their .pth files, an editable pcckit's among them, are not run)
+        site_dir = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                                  capture_output=True, text=True, check=True).stdout.strip()
+        ours = [p for p in sys.path if p.rstrip("/").endswith("site-packages") and Path(p).is_dir()]
+        Path(site_dir, "zz-parent-environment.pth").write_text("".join(f"{p}\n" for p in ours))
     subprocess.run([str(py), "-m", "pip", "install", "--no-deps", "--quiet", "--disable-pip-version-check",
                     str(wheel)], check=True)
     work = tmp_path / "elsewhere"

@@ -84,6 +84,10 @@ int pcc_statics_solve_stretch(int method, const double *free_lengths, double sti
 /* disk frames at x: positions 3 x N_DISKS and rotations 3 x 3 N_DISKS, column-major, base excluded */
 int pcc_statics_frames(int method, const double *x, const double *tensions, double *positions, double *rotations,
                        pcc_statics_work *work);
+/* the balance F (n_unknowns) at x for the given loads, and its Jacobian dF/dx (n x n, column-major),
+ * or NULL for F alone: what the stability check of pcckit.runtime.statics evaluates */
+int pcc_statics_residual(int method, const double *x, const double *tensions, const double *tip_force,
+                         const double *tip_moment, double *r, double *J, pcc_statics_work *work);
 /* every tendon's path length at x, and d length / dx (N_TENDONS x n_unknowns, column-major), or NULL */
 int pcc_statics_lengths(int method, const double *x, const double *tensions, double *lengths, double *dl_dx,
                         pcc_statics_work *work);

@@ -91,10 +91,12 @@ class StaticsResult:
 
 def solve_statics(model: RobotModel, tensions, tip_force=(0.0, 0.0, 0.0), tip_moment=(0.0, 0.0, 0.0),
                   method: str = "disks", start=None, tol: float = 1e-9, max_iter: int = 50,
-                  backend: str = "python") -> StaticsResult:
+                  backend: str = "python", check_stability: bool = True) -> StaticsResult:
     """The static shape for tendon ``tensions`` (N, model tendon order: section 1's first), from
     ``start`` (a previous result's ``strains``) or the straight rod. Converged when every force
-    (N) and moment (N m) balance is within ``tol``."""
+    (N) and moment (N m) balance is within ``tol``; a converged equilibrium's stability is then
+    judged (`stability`; ``check_stability=False`` leaves ``stable`` None and the status
+    "solved", for a caller that judges it otherwise)."""
     if backend not in ("python", "c"):
         raise InputError(f"unknown backend {backend!r} (expected python or c)")
     if method not in STATICS_METHODS:
@@ -123,8 +125,11 @@ def solve_statics(model: RobotModel, tensions, tip_force=(0.0, 0.0, 0.0), tip_mo
     else:
         x, it, norm, run = _solve(S, x, start is not None, tensions, f, l, tol, max_iter)
         res = _result(model, S, method, x, tensions, f, l, norm, tol, it, run)
-    if res.converged:
-        res.stable, res.compliance_min_eig = stability(model, method, res, tensions, f, l)
+    if res.converged and check_stability:
+        try:
+            res.stable, res.compliance_min_eig = stability(model, method, res, tensions, f, l, backend)
+        except StaticsError:  # an evaluation at the probes failed: not determined
+            res.stable, res.compliance_min_eig = None, None
         if res.stable is not True:
             res.status = "unstable" if res.stable is False else "undetermined"
     return res
@@ -214,7 +219,8 @@ UNSTABLE_EIG = 1e-4
 FD_STEP = 1e-6  # relative step of the central differences of the tip pose along dx/dw
 
 
-def stability(model: RobotModel, method: str, res: StaticsResult, tensions, f, l) -> tuple[bool | None, float | None]:
+def stability(model: RobotModel, method: str, res: StaticsResult, tensions, f, l,
+              backend: str = "python") -> tuple[bool | None, float | None]:
     """Whether a converged equilibrium x is stable, and the smallest eigenvalue of its scaled tip
     compliance relative to the largest.
 
@@ -226,25 +232,45 @@ def stability(model: RobotModel, method: str, res: StaticsResult, tensions, f, l
     definite: a negative eigenvalue is a load direction the tip gives way against, as a column
     beyond its buckling load does. Stable when the symmetric part's smallest eigenvalue is above
     -UNSTABLE_EIG of its largest; (None, None) when J is singular at x (a bifurcation itself).
-    Computed from the symbolic model, so that both backends judge alike."""
-    S = statics_model(model, method)
+    Each backend evaluates its own balance, Jacobian and frames (the same generated expressions),
+    and both judge by the same arithmetic here."""
     L = model.total_length
     x = np.asarray(res.strains, float)
     f, l = np.asarray(f, float), np.asarray(l, float)
-    with np.errstate(all="ignore"):
-        J = np.asarray(S.residual(x, tensions, f, l)[1], float)
-        p0, R0 = res.disk_positions[-1], res.disk_rotations[-1]
+    if backend == "c":
+        cs = c_statics(model)
+
+        def jacobian():
+            return cs.residual(method, x, tensions, f, l, jacobian=True)[1]
+
+        def balance(ff, ll):
+            return cs.residual(method, x, tensions, ff, ll)[0]
+
+        def tip(xx):
+            P, R = cs.frames(method, xx, tensions)
+            return P[:, -1], R[:, -3:]
+    else:
+        S = statics_model(model, method)
+
+        def jacobian():
+            return np.asarray(S.residual(x, tensions, f, l)[1], float)
+
+        def balance(ff, ll):
+            return np.asarray(S.balance(x, tensions, ff, ll)[0], float).ravel()
 
         def tip(xx):
             P, R = (np.asarray(a, float) for a in S.frames(xx, tensions))
             return P[:, -1], R[:, -3:]
 
+    with np.errstate(all="ignore"):
+        J = jacobian()
+        p0, R0 = res.disk_positions[-1], res.disk_rotations[-1]
+
         C = np.zeros((6, 6))
         for k in range(6):
             dw = np.zeros(6)
             dw[k] = 1.0 if k < 3 else L  # one unit of (f L, l)
-            plus = np.asarray(S.balance(x, tensions, f + dw[:3], l + dw[3:])[0], float).ravel()
-            minus = np.asarray(S.balance(x, tensions, f - dw[:3], l - dw[3:])[0], float).ravel()
+            plus, minus = balance(f + dw[:3], l + dw[3:]), balance(f - dw[:3], l - dw[3:])
             try:
                 dx = -np.linalg.solve(J, 0.5 * (plus - minus))
             except np.linalg.LinAlgError:
@@ -343,6 +369,7 @@ class CStatics:
                                                 ctypes.POINTER(Settings), vp, ctypes.POINTER(Info)]
         L.pcc_statics_frames.argtypes = [ctypes.c_int, dp, dp, dp, dp, vp]
         L.pcc_statics_lengths.argtypes = [ctypes.c_int, dp, dp, dp, dp, vp]
+        L.pcc_statics_residual.argtypes = [ctypes.c_int, dp, dp, dp, dp, dp, dp, vp]
         L.pcc_statics_init_work.argtypes = [vp]
         L.pcc_statics_model_hash.restype = ctypes.c_char_p
         L.pcc_statics_work_size.restype = ctypes.c_size_t
@@ -408,6 +435,17 @@ class CStatics:
         if rc:
             raise RuntimeError(f"pcc_statics_frames failed with status {rc}")
         return P.T, R.T
+
+    def residual(self, method: str, x, tensions, tip_force, tip_moment, jacobian: bool = False, work=None):
+        """(F, dF/dx or None) at x for the given loads (pcc_statics_residual)."""
+        n = self.n_unknowns[method]
+        r, J = np.zeros(n), (np.zeros((n, n)) if jacobian else None)  # J column-major: filled as J^T
+        args = [np.ascontiguousarray(a, float) for a in (x, tensions, tip_force, tip_moment)]
+        rc = self.lib.pcc_statics_residual(self.METHOD[method], *map(self._ptr, args), self._ptr(r),
+                                           self._ptr(J) if jacobian else None, work if work is not None else self._work)
+        if rc:
+            raise StaticsError(f"pcc_statics_residual failed with status {rc}")
+        return r, (J.T.copy() if jacobian else None)
 
     def lengths(self, method: str, x, tensions, work=None):
         """(tendon path lengths, d lengths / dx) at x."""

@@ -2,6 +2,7 @@
  * Jacobian (pcc_statics_functions.c, from pcckit.symbolic.mechanics). See pcc_statics.h. */
 #include "pcc_statics.h"
 
+#include <float.h>
 #include <math.h>
 #include <stddef.h>
 #include <string.h>
@@ -407,6 +408,27 @@ int pcc_statics_frames(int method, const double *x, const double *tensions, doub
     outs[0] = positions;
     outs[1] = rotations;
     return eval(FRAMES[method], x, tensions, zero3, zero3, outs, 2, work) ? PCC_ST_EVAL_FAILED : PCC_ST_OK;
+}
+
+int pcc_statics_residual(int method, const double *x, const double *tensions, const double *tip_force,
+                         const double *tip_moment, double *r, double *J, pcc_statics_work *work) {
+    int n = pcc_statics_n_unknowns(method);
+    double *outs[6];
+    if (!n || !x || !tensions || !tip_force || !tip_moment || !r || !work) return PCC_ST_INVALID_ARGUMENT;
+    if (!finite_all(tensions, PCC_ST_N_TENDONS, DBL_MAX) || !finite_all(tip_force, 3, DBL_MAX) ||
+        !finite_all(tip_moment, 3, DBL_MAX) || !finite_all(x, n, DBL_MAX))
+        return PCC_ST_INVALID_INPUT; /* finite only: a probe may sit just past the solvers' input limit */
+    outs[0] = r;
+    if (!J) {
+        outs[1] = work->lengths;
+        return eval(BALANCE[method], x, tensions, tip_force, tip_moment, outs, 2, work) ? PCC_ST_EVAL_FAILED : PCC_ST_OK;
+    }
+    outs[1] = J;
+    outs[2] = work->J_tau;
+    outs[3] = work->lengths;
+    outs[4] = work->dl_dx;
+    outs[5] = work->dl_dtau;
+    return eval(STATICS[method], x, tensions, tip_force, tip_moment, outs, 6, work) ? PCC_ST_EVAL_FAILED : PCC_ST_OK;
 }
 
 int pcc_statics_lengths(int method, const double *x, const double *tensions, double *lengths, double *dl_dx,
