@@ -3,6 +3,7 @@ libraries, threads, controllers that share nothing, safe model names and generat
 generate's manifest."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -169,7 +170,42 @@ def test_cache_clear_removes_only_pcckit_entries(cache):
     (cache / "notes.txt").write_text("mine")
     (cache / "my-folder").mkdir()
     removed = cbuild.clear_cache()
-    assert removed and sorted(p.name for p in cache.iterdir()) == ["my-folder", "notes.txt"]
+    left = sorted(p.name for p in cache.iterdir() if not p.name.endswith(".lock"))  # locks stay: others may hold them
+    assert removed and left == ["my-folder", "notes.txt"]
+
+
+def test_cache_clear_leaves_a_build_in_progress(cache):
+    from filelock import FileLock
+
+    model = parse_model({"name": "busy", "sections": [SECTION, SECTION]})
+    entry = cbuild.build_library(model).parent
+    other = parse_model({"name": "idle", "sections": [SECTION, {**SECTION, "length": 0.2}]})
+    idle = cbuild.build_library(other).parent
+    with FileLock(str(cache / f".{entry.name}.lock")):  # as a process building it holds it
+        removed = cbuild.clear_cache()
+    assert entry.exists() and not idle.exists() and idle in removed and entry not in removed
+    assert (cache / f".{entry.name}.lock").exists()
+
+
+def test_cache_root_is_private(tmp_path, monkeypatch):
+    import stat
+
+    root = tmp_path / "fresh" / "cache"
+    monkeypatch.setenv("PCCKIT_CACHE", str(root))
+    cbuild._prepare_root()
+    assert stat.S_IMODE(root.stat().st_mode) == 0o700
+    root.chmod(0o777)
+    with pytest.raises(cbuild.BuildError, match="writable by others"):
+        cbuild._prepare_root()
+    res = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "ik", "--position", "0", "0", "0.36",
+                          "--backend", "c"], capture_output=True, text=True, env={**os.environ, "PCCKIT_CACHE": str(root)})
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "writable by others" in res.stderr
+    root.chmod(0o700)
+    if os.getuid() == 0:  # as root (CI): a root owned by another user is refused too
+        os.chown(root, 65534, 65534)
+        with pytest.raises(cbuild.BuildError, match="another user"):
+            cbuild._prepare_root()
+        os.chown(root, 0, 0)
 
 
 def test_threads_share_no_state(model, fns):

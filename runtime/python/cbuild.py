@@ -126,12 +126,33 @@ def _generator_sources_digest() -> str:
     return h.hexdigest()
 
 
+def check_root_private(root: Path) -> None:
+    """Refuse a cache root that another user could write into: one owned by someone else, or
+    group- or world-writable (the libraries in it are loaded into this process, and their
+    checksums beside them guard against corruption, not against another user)."""
+    import stat
+
+    st = os.stat(root)
+    if hasattr(os, "getuid") and st.st_uid != os.getuid():
+        raise BuildError(f"cache folder {root} belongs to another user (uid {st.st_uid}): "
+                         f"set PCCKIT_CACHE to a folder of your own")
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        raise BuildError(f"cache folder {root} is writable by others (mode {stat.S_IMODE(st.st_mode):o}): "
+                         f"chmod 700 it, or set PCCKIT_CACHE to a private folder")
+
+
 def _prepare_root() -> Path:
     root = cache_dir()
     try:
-        root.mkdir(parents=True, exist_ok=True)
+        if not root.exists():
+            root.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                os.mkdir(root, 0o700)  # private from the start
+            except FileExistsError:  # another process made it meanwhile
+                pass
         if not root.is_dir():
             raise NotADirectoryError(f"{root} is not a folder")
+        check_root_private(root)
         probe = tempfile.NamedTemporaryFile(dir=root, prefix=".pcckit-probe-", delete=True)
         probe.close()
     except OSError as exc:
@@ -374,17 +395,28 @@ def build_statics_library(model: RobotModel) -> Path:
 
 
 def clear_cache() -> list[Path]:
-    """Remove pcckit's entries, temporary folders and locks from the cache; returns them."""
+    """Remove pcckit's entries and the temporary folders of killed builds from the cache, each
+    under its entry's lock, so that a build in progress is never deleted; returns them. Lock
+    files stay: another process may hold or wait on one (they are empty)."""
+    from filelock import FileLock, Timeout
+
     root = cache_dir()
     removed = []
     if not root.is_dir():
         return removed
+    check_root_private(root)
     for path in sorted(root.iterdir()):
         name = path.name
-        if ENTRY.fullmatch(name) or (name.startswith(".pcckit-") and not name.endswith(".lock")):
-            _remove_entry(path)
-            removed.append(path)
-        elif re.fullmatch(r"\.pcckit-(gen|lib)-[0-9a-f]{32}\.lock", name):
-            path.unlink()
-            removed.append(path)
+        entry = name if ENTRY.fullmatch(name) else None
+        tmp = re.fullmatch(r"\.pcckit-tmp-(pcckit-(?:gen|lib)-[0-9a-f]{32})-.*", name)
+        entry = entry or (tmp.group(1) if tmp else None)
+        if entry is None:
+            continue
+        try:
+            with FileLock(str(root / f".{entry}.lock"), timeout=0):  # a build holds it: leave it
+                if path.exists() or path.is_symlink():
+                    _remove_entry(path)
+                    removed.append(path)
+        except Timeout:
+            continue
     return removed

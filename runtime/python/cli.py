@@ -691,8 +691,7 @@ def cmd_calibrate(args) -> int:
                          f"(expected some of: {', '.join(names)})")
     if args.out:
         _check_output_path(args.out, "--out", (".toml",))
-        if Path(model.source).exists() and Path(args.out).resolve() == Path(model.source).resolve():
-            raise UsageError(f"--out {args.out} is the nominal model file: write the calibrated model elsewhere")
+        _refuse_clobbering([("--out", args.out)], [_model_input(model), ("the --data file", args.data)])
     try:
         samples = read_samples(model, args.data)
         check_sufficient(model, samples, groups, args.data, hold)
@@ -734,6 +733,8 @@ def cmd_simulate(args) -> int:
     from .simulate import SimulationError, plot, simulate
 
     model = _model(args)
+    _refuse_clobbering([("--plot", args.plot), ("--record", args.record), ("--log", args.log)],
+                       [_model_input(model), ("the --plant-model file", args.plant_model)])
     if args.plot:
         _check_plot_path(args.plot)
     if args.record:
@@ -830,6 +831,7 @@ def cmd_collect(args) -> int:
 
     model = _model(args)
     _check_output_path(args.out, "--out", (".jsonl",))
+    _refuse_clobbering([("--out", args.out)], [_model_input(model)])
     if not 1 <= args.poses <= 1_000_000:
         raise UsageError(f"--poses must be between 1 and 1000000, got {args.poses}")
     if args.seed < 0:
@@ -871,6 +873,35 @@ def _check_plot_path(path: str) -> None:
         raise UsageError(f"--plot: unsupported file type '{target.suffix or target.name}' "
                          f"(expected one of: {', '.join('.' + f for f in sorted(formats))})")
     _check_output_path(path, "--plot", None)
+
+
+def _same_file(a, b) -> bool:
+    """Whether two paths name one file: the same inode when both exist (hard links, symlinks,
+    bind mounts), else the same resolved path."""
+    try:
+        if os.path.exists(a) and os.path.exists(b):
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    return os.path.realpath(a) == os.path.realpath(b)
+
+
+def _refuse_clobbering(outputs, inputs) -> None:
+    """Refuse, before a run, an output that is one of the command's inputs (or another of its
+    outputs): ``outputs`` and ``inputs`` are (what, path) pairs, paths None where not given."""
+    outs = [(what, path) for what, path in outputs if path]
+    for i, (what, path) in enumerate(outs):
+        for src_what, src in inputs:
+            if src and os.path.exists(src) and _same_file(path, src):
+                raise UsageError(f"{what} {path} is {src_what}: writing it would destroy the input; "
+                                 f"write the output elsewhere")
+        for other_what, other in outs[i + 1:]:
+            if _same_file(path, other):
+                raise UsageError(f"{what} and {other_what} name the same file {path}")
+
+
+def _model_input(model):
+    return ("the model file", model.source if model.source and os.path.exists(model.source) else None)
 
 
 def _check_output_path(path: str, option: str, extensions) -> None:
