@@ -402,8 +402,12 @@ class Calibration:
                 v = evecs[:, k]
                 big = np.argsort(-np.abs(v), kind="stable")
                 directions.append(" ".join(f"{v[b]:+.2f} {names_z[fidx[b]]}" for b in big if abs(v[b]) > 0.2))
-                # the first parameter (in model order) among the direction's largest is held
-                held.append(names_z[fidx[int(np.argmax(np.abs(v) >= 0.9 * np.abs(v).max()))]])
+                # the first parameter (in model order) among the direction's largest that is not held
+                # yet is held (two weak directions may share their largest parameter)
+                order = [int(i) for i in np.nonzero(np.abs(v) >= 0.9 * np.abs(v).max())[0]] + [int(b) for b in big]
+                pick = next((names_z[fidx[i]] for i in order if names_z[fidx[i]] not in held), None)
+                if pick is not None:
+                    held.append(pick)
             if solved and not weak.any():
                 break  # info and sigma2 are the solution's, for the final free set
             free = ~np.isin(names_z, held)

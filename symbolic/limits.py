@@ -33,5 +33,18 @@ MECHANICS_BOUNDS = {
 }
 
 
+#: model size limits, enforced when a model file loads: beyond them code generation and the solvers'
+#: cost grows past what a command should take without warning (a section's tendons also set the
+#: generated tendon maps and the QP's size)
+MAX_SECTIONS = 8
+MAX_TENDONS_PER_SECTION = 8
+#: [[sections]] bounds (lowest, highest): a section from 1 mm to 10 m long, tendons from 0.1 mm to 1 m
+#: off the backbone
+SECTION_BOUNDS = {
+    "length": (1.0e-3, 10.0),        # m
+    "pitch_radius": (1.0e-4, 1.0),   # m
+}
+
+
 def valid_model_name(name: str) -> bool:
     return isinstance(name, str) and MODEL_NAME.fullmatch(name) is not None and name not in (".", "..")

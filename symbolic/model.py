@@ -41,7 +41,8 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
-from .limits import MECHANICS_BOUNDS, PLANT_BOUNDS, valid_model_name
+from .limits import (MAX_SECTIONS, MAX_TENDONS_PER_SECTION, MECHANICS_BOUNDS, PLANT_BOUNDS, SECTION_BOUNDS,
+                     valid_model_name)
 
 DEFAULT_MODEL = "hku-triple"
 
@@ -337,6 +338,8 @@ def parse_model(data: dict, source: str = "<memory>", sha256: str = "") -> Robot
         raise ModelError(f"{source}: sections: expected an array of tables ([[sections]])")
     if len(raw_sections) == 0:
         raise ModelError(f"{source}: sections: expected at least one section, got 0")
+    if len(raw_sections) > MAX_SECTIONS:
+        raise ModelError(f"{source}: sections: at most {MAX_SECTIONS} sections are supported, got {len(raw_sections)}")
     sections = []
     for i, raw in enumerate(raw_sections):
         here = f"{source}: sections[{i}]"
@@ -356,9 +359,17 @@ def parse_model(data: dict, source: str = "<memory>", sha256: str = "") -> Robot
         angles = raw["tendon_angles_deg"]
         if not isinstance(angles, list) or len(angles) < 2:
             raise ModelError(f"{here}.tendon_angles_deg: expected {_SECTION_KEYS['tendon_angles_deg']}, got {angles!r}")
+        if len(angles) > MAX_TENDONS_PER_SECTION:
+            raise ModelError(f"{here}.tendon_angles_deg: at most {MAX_TENDONS_PER_SECTION} tendons per section are "
+                             f"supported, got {len(angles)}")
         angles = tuple(
             _number(f"{here}.tendon_angles_deg[{j}]", a, "a finite number (deg)") for j, a in enumerate(angles)
         )
+        _check_tendon_angles(here, angles)
+        for key, value in (("length", length), ("pitch_radius", radius)):
+            lo, hi = SECTION_BOUNDS[key]
+            if not lo <= value <= hi:
+                raise ModelError(f"{here}.{key}: expected a value in [{lo:g}, {hi:g}] m, got {value!r}")
         max_bending = _number(f"{here}.max_bending", raw["max_bending"], _SECTION_KEYS["max_bending"])
         if not 0 < max_bending <= math.pi + 1e-12:
             raise ModelError(f"{here}.max_bending: expected a number in (0, pi] (rad), got {max_bending!r}")
@@ -375,7 +386,7 @@ def parse_model(data: dict, source: str = "<memory>", sha256: str = "") -> Robot
         v = getattr(plant, key)
         if not lo <= v <= hi:
             raise ModelError(f"{source}: plant.{key}: expected a value in [{lo:g}, {hi:g}], got {v!r}")
-    mechanics = _mechanics(data.get("mechanics", {}), sections, f"{source}: mechanics")
+    mechanics = _mechanics(data.get("mechanics", {}), sections, f"{source}: mechanics", "mechanics" in data)
     gravity = _gravity(data, mechanics, source)
     mechanics = dataclasses.replace(mechanics, gravity=gravity)
     tracker = _tracker(data.get("tracker", {}), f"{source}: tracker")
@@ -399,6 +410,21 @@ def _gravity(data: dict, mechanics: MechanicsParams, source: str) -> tuple[float
     if n != 0.0 and not GRAVITY_RANGE[0] <= n <= GRAVITY_RANGE[1]:
         raise ModelError(f"{where}: expected {expected}, got {list(g)!r} (magnitude {n:.6g})")
     return tuple(float(x) for x in g)
+
+
+def _check_tendon_angles(here: str, angles) -> None:
+    """Refuse repeated angles (mod 360), and sets that leave a gap of more than 180 degrees: tendons
+    only pull, so such a section could not bend towards the gap's side at all (an antagonistic
+    pair 180 degrees apart, a planar section, is accepted)."""
+    a = sorted(x % 360.0 for x in angles)
+    if any(abs(b - c) < 1e-9 for b, c in zip(a, a[1:])) or abs(a[0] + 360.0 - a[-1]) < 1e-9:
+        raise ModelError(f"{here}.tendon_angles_deg: two tendons at the same angle {list(angles)!r}: "
+                         f"each needs a hole of its own")
+    gaps = [b - c for b, c in zip(a[1:], a)] + [a[0] + 360.0 - a[-1]]
+    if max(gaps) > 180.0 + 1e-9:
+        raise ModelError(f"{here}.tendon_angles_deg: {list(angles)!r} leave a gap of {max(gaps):g} degrees: "
+                         f"tendons can only pull, so the section could not bend towards every direction "
+                         f"(spread them so that no gap exceeds 180 degrees)")
 
 
 def _vector(where: str, value, size: int, expected: str) -> tuple[float, ...]:
@@ -430,8 +456,9 @@ def _tracker(raw, where: str) -> TrackerParams:
     return TrackerParams(**values)
 
 
-def _mechanics(raw, sections, where: str) -> MechanicsParams:
-    """The [mechanics] table, validated: every problem names its key."""
+def _mechanics(raw, sections, where: str, stated: bool = True) -> MechanicsParams:
+    """The [mechanics] table, validated: every problem names its key. ``stated``: the model file
+    has the table (an absent one's defaults are not checked against the sections)."""
     if not isinstance(raw, dict):
         raise ModelError(f"{where}: expected a table ([mechanics])")
     fields = [f.name for f in dataclasses.fields(MechanicsParams)]
@@ -467,6 +494,8 @@ def _mechanics(raw, sections, where: str) -> MechanicsParams:
         if key in values and not lo <= values[key] <= hi:
             raise ModelError(f"{where}.{key}: expected a value in [{lo:g}, {hi:g}], got {values[key]!r}")
     out = MechanicsParams(**values)
+    if not stated:  # the defaults of an absent table never make a model invalid
+        return out
     for i, sec in enumerate(sections):
         if out.backbone_radius >= sec.pitch_radius:
             raise ModelError(f"{where}.backbone_radius: {out.backbone_radius!r} m is not inside the tendons of "
@@ -522,7 +551,7 @@ def load_model(path_or_name: str | Path | None = None) -> RobotModel:
     except OSError as exc:
         raise ModelError(f"{path}: cannot read model file: {exc.strerror or exc}") from None
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
+        data = tomllib.loads(raw.decode("utf-8-sig"))  # a byte-order mark, as some editors write, is accepted
     except UnicodeDecodeError:
         raise ModelError(f"{path}: not a UTF-8 text file") from None
     except tomllib.TOMLDecodeError as exc:

@@ -102,8 +102,8 @@ def read_samples(model: RobotModel, path: str | Path) -> list[Sample]:
                 continue
             try:
                 obj = orjson.loads(raw)
-            except orjson.JSONDecodeError as exc:
-                raise DataError(f"{path}: line {no}: invalid JSON: {exc}") from None
+            except orjson.JSONDecodeError as exc:  # the line is named here: the column is the news
+                raise DataError(f"{path}: line {no}: invalid JSON: {exc.msg} (column {exc.colno})") from None
             try:
                 samples.append(parse_sample(model, obj))
             except ValueError as exc:
@@ -129,8 +129,10 @@ def check_sufficient(model: RobotModel, samples: list[Sample], groups, where: st
     unknowns = len(set(parameter_names(model, groups)) - set(hold))
     equations = 3 * has["tip_position"] + model.n_tendons * has["tendon_lengths"]
     if equations < 2 * unknowns:
-        raise DataError(f"{where}: {len(samples)} samples give {equations} tracker and encoder equations for "
-                        f"{unknowns} parameters: record at least {math.ceil(2 * unknowns / 3)} tracked poses")
+        count = f"{len(samples)} sample{'s' if len(samples) != 1 else ''}"
+        raise DataError(f"{where}: {count} give {equations} tracker and encoder equations for {unknowns} "
+                        f"parameters, and calibration needs at least two per parameter ({2 * unknowns}): record at "
+                        f"least {math.ceil(2 * unknowns / 3)} tracked poses")
     straight = imu_disk_gravity(model, np.ravel(model_functions(model).imu_roll_pitch(np.zeros(model.n_config))))
     bent = [float(np.abs(imu_disk_gravity(model, np.ravel(s.imu)) - straight).max()) for s in samples]
     if max(bent) < 1e-3 and "imu_mounting" in groups:

@@ -30,7 +30,9 @@ import re
 import shlex
 import shutil
 import subprocess
+import sys
 import tempfile
+import time
 from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
@@ -184,8 +186,17 @@ def discard_entry(entry: Path) -> None:
             _remove_entry(entry)
 
 
-def _ensure(name: str, is_valid, build) -> Path:
-    """The valid entry ``name`` of the cache, built by ``build(folder)`` under its lock if needed."""
+def progress(message: str) -> None:
+    """A line on stderr about long work (a first build), when stderr is a terminal: never in the
+    output a program reads, and never in a test's captured stderr."""
+    stream = sys.stderr
+    if stream is not None and getattr(stream, "isatty", lambda: False)():
+        print(f"pcckit: {message}", file=stream, flush=True)
+
+
+def _ensure(name: str, is_valid, build, what: str = "C code") -> Path:
+    """The valid entry ``name`` of the cache, built by ``build(folder)`` under its lock if needed
+    (announced with `progress`: generating and compiling take seconds to minutes)."""
     from filelock import FileLock, Timeout
 
     root = _prepare_root()
@@ -201,9 +212,12 @@ def _ensure(name: str, is_valid, build) -> Path:
             if entry.exists() or entry.is_symlink():
                 _remove_entry(entry)  # incomplete or broken: rebuilt, never loaded
             tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".pcckit-tmp-{name}-"))
+            t0 = time.monotonic()
+            progress(f"building {what} (first use; kept in {root})...")
             try:
                 build(tmp)
                 os.replace(tmp, entry)
+                progress(f"built {what} in {time.monotonic() - t0:.1f} s")
             except BaseException:
                 shutil.rmtree(tmp, ignore_errors=True)
                 raise
@@ -234,7 +248,8 @@ def generated_dir(model: RobotModel) -> Path:
         except GenerateError as exc:
             raise BuildError(str(exc)) from None
 
-    return _ensure(f"pcckit-gen-{key[:32]}", lambda e: verify(e / "gen", model), build) / "gen"
+    return _ensure(f"pcckit-gen-{key[:32]}", lambda e: verify(e / "gen", model), build,
+                   f"the generated C of model '{model.name}'") / "gen"
 
 
 # ---- compiled libraries -------------------------------------------------------------------------
@@ -360,7 +375,8 @@ def build_library(model: RobotModel, precision: str = "double") -> Path:
                   manifest.get("files", {}),
                   [[p.name, _file_sha256(p)] for p in rt], _versions())
     entry = _ensure(f"pcckit-lib-{key[:32]}", lambda e: library_marker(e, model, precision) is not None,
-                    lambda folder: _build_library(model, gen, precision, cc, folder))
+                    lambda folder: _build_library(model, gen, precision, cc, folder),
+                    f"the {precision} C library of model '{model.name}'")
     return entry / LIBRARY
 
 
@@ -390,7 +406,8 @@ def build_statics_library(model: RobotModel) -> Path:
                   [[p.name, _file_sha256(p)] for p in statics_sources()], _versions())
     entry = _ensure(f"pcckit-lib-{key[:32]}",
                     lambda e: library_marker(e, model, "statics", STATICS_LIBRARY) is not None,
-                    lambda folder: _build_statics_library(model, gen, cc, folder))
+                    lambda folder: _build_statics_library(model, gen, cc, folder),
+                    f"the C statics of model '{model.name}' (compiling them takes a minute or more)")
     return entry / STATICS_LIBRARY
 
 

@@ -129,6 +129,7 @@ class SimulationResult:
     counters: dict = field(default_factory=dict)
     log: dict | None = None      # with record=True: per-period states for pcckit.runtime.record
     samples: list | None = None  # with log_every: calibration data lines (pcckit.runtime.collect)
+    period: float = 0.0          # s, the control period (each entry of t stands for one)
 
     def metrics(self) -> dict:
         err = np.linalg.norm(self.actual - self.desired, axis=1)
@@ -146,7 +147,7 @@ class SimulationResult:
             "scenario": self.scenario,
             "controller": self.controller,
             "speed_rad_s": self.speed,
-            "duration_s": float(t[-1]),
+            "duration_s": float(len(t) * self.period),  # the scored periods, each one control period long
             "rms_tip_error": float(np.sqrt(np.mean(e**2))),
             "max_tip_error": float(e.max()),
             "settling_time": settling,
@@ -347,7 +348,7 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         counters["plant_solve_failures"] = plant.solves["failures"]
     loop.close()
     return SimulationResult(scenario, controller, speed if scenario == "circle3d" else None, T, desired, actual,
-                            estimated, commands, T >= APPROACH_TIME, violations, counters, log, samples)
+                            estimated, commands, T >= APPROACH_TIME, violations, counters, log, samples, loop.dt)
 
 
 def plot(result: SimulationResult, path: str) -> None:
