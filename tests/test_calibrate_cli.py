@@ -131,7 +131,7 @@ def test_out_may_not_overwrite_the_nominal_model(data, tmp_path):
     text = shipped_model_path().read_text()
     nominal.write_text(text)
     res = run("calibrate", "--model", str(nominal), "--data", str(path), "--out", str(nominal))
-    assert res.returncode == 2 and "is the nominal model file" in res.stderr
+    assert res.returncode == 2 and "is the model file" in res.stderr and "destroy the input" in res.stderr
     assert nominal.read_text() == text
 
 

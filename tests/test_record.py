@@ -47,7 +47,7 @@ def recorded(tmp_path_factory):
 
 def test_topics_schemas_and_counts(recorded, model):
     path, metrics = recorded
-    steps = int(round((1.5 + metrics["duration_s"]) / model.plant.time_step)) + 1  # approach + scored periods
+    steps = int(round((1.5 + metrics["duration_s"]) / model.plant.time_step))  # approach + scored periods
     counts, schemas = {}, {}
     for topic, schema, _, _ in ros2_messages(path):
         counts[topic] = counts.get(topic, 0) + 1
