@@ -85,3 +85,28 @@ def test_equal_content_from_two_paths_shares_one_library(model, tmp_path):
     changed = tmp_path / "changed.toml"
     changed.write_text(copy.read_text().replace("length = 0.12", "length = 0.13", 1))
     assert load_model(changed).content_sha256 != model.content_sha256
+
+
+@pytest.mark.parametrize("backend", ["c", "python"])
+def test_bad_rows_raise_by_default_or_are_marked_invalid(model, fns, backend):
+    P, Q, _ = _targets(fns, 5)
+    P[1, 0] = np.nan
+    Q[3] = 0.0  # zero length
+    P[4, 2] = 2e6  # beyond the input limit
+    with pytest.raises(InputError):
+        solve_ik_batch(model, P, Q, backend=backend)
+    res = solve_ik_batch(model, P, Q, backend=backend, invalid="mark")
+    assert res.outcome[1] == res.outcome[3] == res.outcome[4] == "invalid"
+    assert list(res.status[[1, 3, 4]]) == [-1, -1, -1] and not res.converged[[1, 3, 4]].any()
+    assert "NaN" in res.messages[1] and "zero length" in res.messages[3] and "at most" in res.messages[4]
+    assert np.isnan(res.u[1]).all() and res.records()[1]["status"] == "invalid"
+    for i in (0, 2):  # the good rows: as solved alone
+        one = solve_ik(model, Target.from_values(P[i], Q[i]), backend=backend)
+        assert res.converged[i] and np.array_equal(res.u[i], one.u)
+    imu = np.zeros((3, 6))
+    imu[:, 0::2] = np.pi
+    imu[1, 2] = np.inf
+    fk = solve_fk_batch(model, imu, backend=backend, invalid="mark")
+    assert fk.outcome == ["solved", "invalid", "solved"]
+    with pytest.raises(InputError, match="'raise' or 'mark'"):
+        solve_fk_batch(model, imu, invalid="skip")

@@ -56,7 +56,7 @@ class BatchResult:
     tip_rotation: np.ndarray       # (N, 3, 3)
     messages: list = field(default_factory=list)
     beyond_max_bending: np.ndarray | None = None  # bool (N, n), FK
-    outcome: list = field(default_factory=list)  # str (N,): "solved", "nearest" (IK), "failed"
+    outcome: list = field(default_factory=list)  # str (N,): "solved", "nearest" (IK), "failed", "invalid"
     stationarity: np.ndarray | None = None  # (N,) IK: NaN where converged (pcckit.runtime.lm.stationarity)
 
     def __post_init__(self):
@@ -129,7 +129,58 @@ def _nullable(a: np.ndarray) -> list:
     return [x if math.isfinite(x) else None for x in a.tolist()]
 
 
-def _rows(a, width: int, what: str) -> np.ndarray:
+INVALID = ("raise", "mark")
+
+
+def _marked_rows(a, width: int, what: str, invalid: str, placeholder) -> tuple[np.ndarray, dict]:
+    """The rows of ``a`` as `_rows` checks them; with ``invalid="mark"`` the rows that hold NaN,
+    infinities or magnitudes beyond INPUT_LIMIT are replaced by ``placeholder`` and returned as
+    {row: reason} instead of raising (the CLI's way with bad lines)."""
+    if invalid not in INVALID:
+        raise InputError(f"invalid must be 'raise' or 'mark', got {invalid!r}")
+    if invalid == "raise":
+        return _rows(a, width, what), {}
+    arr = _rows(np.where(np.isfinite(np.asarray(a, dtype=float)), a, 0.0) if _real_numbers(a) else a, width, what,
+                check_range=False)
+    raw = np.asarray(a, dtype=float).reshape(arr.shape)
+    bad = {}
+    for i in np.flatnonzero(~np.all(np.isfinite(raw), axis=1)).tolist():
+        bad[i] = f"{what} row {i}: NaN or infinity"
+    for i in np.flatnonzero(np.any(np.abs(np.where(np.isfinite(raw), raw, 0.0)) > INPUT_LIMIT, axis=1)).tolist():
+        bad.setdefault(i, f"{what} row {i}: values must be at most {INPUT_LIMIT:g} in magnitude")
+    if bad:
+        arr = arr.copy()
+        arr[list(bad)] = placeholder
+    return np.ascontiguousarray(arr), bad
+
+
+def _real_numbers(a) -> bool:
+    try:
+        return np.asarray(a).dtype.kind in "iuf"
+    except (TypeError, ValueError):
+        return False
+
+
+def _mark(res: "BatchResult", bad: dict) -> "BatchResult":
+    """Rows of ``bad`` ({row: reason}) marked invalid in a result: status -1 (the C's invalid
+    input), outcome "invalid", not converged, NaN numbers, the reason as the message."""
+    if not bad:
+        return res
+    rows = sorted(bad)
+    res.converged[rows] = False
+    res.status[rows] = -1
+    res.iterations[rows] = 0
+    res.restarts[rows] = 0
+    for a in (res.u, res.position_error, res.orientation_error, res.residual, res.tendon_lengths, res.tip_position,
+              res.tip_rotation) + ((res.stationarity,) if res.stationarity is not None else ()):
+        a[rows] = np.nan
+    for i in rows:
+        res.messages[i] = bad[i]
+        res.outcome[i] = "invalid"
+    return res
+
+
+def _rows(a, width: int, what: str, check_range: bool = True) -> np.ndarray:
     try:
         raw = np.asarray(a)
     except (TypeError, ValueError):
@@ -150,7 +201,7 @@ def _rows(a, width: int, what: str) -> np.ndarray:
         arr = arr.reshape(arr.shape[0], int(np.prod(arr.shape[1:])))
     if arr.ndim != 2 or arr.shape[1] != width:
         raise InputError(f"{what} must have shape (N, {width}), got {np.shape(a)}")
-    if arr.size and not (np.max(arr) <= INPUT_LIMIT and np.min(arr) >= -INPUT_LIMIT):  # NaN fails it too
+    if check_range and arr.size and not (np.max(arr) <= INPUT_LIMIT and np.min(arr) >= -INPUT_LIMIT):  # NaN fails it too
         bad = ~np.all(np.isfinite(arr), axis=1)
         if bad.any():
             raise InputError(f"{what} row {int(np.argmax(bad))}: NaN or infinity")
@@ -217,21 +268,32 @@ def _parallel(fn, parts):
 
 
 def solve_ik_batch(model: RobotModel, positions, quaternions=None, backend: str = "c", threads: int | None = None,
-                   settings: IKSettings = IKSettings(), solver: str = "lm", start=None) -> BatchResult:
+                   settings: IKSettings = IKSettings(), solver: str = "lm", start=None,
+                   invalid: str = "raise") -> BatchResult:
     """IK for N targets: ``positions`` (N, 3) m, ``quaternions`` (N, 4) (w, x, y, z) or None for
-    position-only targets; each from ``start`` (straight when None)."""
+    position-only targets; each from ``start`` (straight when None). A row with NaN, infinities,
+    values beyond INPUT_LIMIT or a zero quaternion raises InputError (``invalid="raise"``), or with
+    ``invalid="mark"`` is answered as invalid (status -1, outcome "invalid", the reason in its
+    message) while the other rows are solved, as the CLI answers every good line of a file."""
     if solver not in IK_SOLVERS or (backend == "c" and solver == "ipopt"):
         raise InputError(f"solver {solver!r} is not available on the {backend} backend")
     _check_settings(settings)
-    P = _rows(positions, 3, "positions")
+    P, bad = _marked_rows(positions, 3, "positions", invalid, 0.0)
     Q = None
     if quaternions is not None:
-        Q = _rows(quaternions, 4, "quaternions")
+        Q, bad_q = _marked_rows(quaternions, 4, "quaternions", invalid, [1.0, 0.0, 0.0, 0.0])
         if len(Q) != len(P):
             raise InputError(f"{len(P)} positions but {len(Q)} quaternions")
         zero = np.sqrt(np.einsum("ij,ij->i", Q, Q)) < 1e-12
-        if zero.any():
+        if zero.any() and invalid == "raise":
             raise InputError(f"quaternions row {int(np.argmax(zero))}: quaternion has zero length")
+        for i in np.flatnonzero(zero).tolist():
+            bad_q.setdefault(i, f"quaternions row {i}: quaternion has zero length")
+            Q[i] = [1.0, 0.0, 0.0, 0.0]
+        for i, reason in bad_q.items():
+            bad.setdefault(i, reason)
+        if bad:
+            P[sorted(bad)] = 0.0
     u0 = None
     if start is not None:  # one start for every row, or one per row
         u0 = _rows(start, model.n_config, "start")
@@ -246,32 +308,33 @@ def solve_ik_batch(model: RobotModel, positions, quaternions=None, backend: str 
         Rd = None if Q is None else quaternions_to_rotations(Q)
         sols = [solve_ik(model, Target(P[i], None if Rd is None else Rd[i]), solver,
                          None if u0 is None else (u0 if u0.ndim == 1 else u0[i]), settings) for i in range(len(P))]
-        return _from_solutions("ik", solver, sols, model)
+        return _mark(_from_solutions("ik", solver, sols, model), bad)
     if backend != "c":
         raise InputError(f"unknown backend '{backend}' (expected python or c)")
     from .clib import load
 
     lib = load(model, "double")
-    return lib.solve_ik_arrays(P, None, u0, solver, settings, _split(len(P), threads), quaternions=Q)
+    return _mark(lib.solve_ik_arrays(P, None, u0, solver, settings, _split(len(P), threads), quaternions=Q), bad)
 
 
 def solve_fk_batch(model: RobotModel, imu, backend: str = "c", threads: int | None = None, solver: str = "exact",
-                   tol: float = 1e-12) -> BatchResult:
-    """FK for N readings: ``imu`` (N, n, 2) or (N, 2n) roll and pitch of every end disk, rad."""
+                   tol: float = 1e-12, invalid: str = "raise") -> BatchResult:
+    """FK for N readings: ``imu`` (N, n, 2) or (N, 2n) roll and pitch of every end disk, rad. Bad
+    rows raise, or with ``invalid="mark"`` are answered as invalid (as `solve_ik_batch`)."""
     if solver not in FK_SOLVERS:
         raise InputError(f"unknown FK solver '{solver}' (expected one of: {', '.join(FK_SOLVERS)})")
     if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0):
         raise InputError(f"tol must be a positive number, got {tol!r}")
-    A = _rows(imu, model.n_config, "imu")
+    A, bad = _marked_rows(imu, model.n_config, "imu", invalid, 0.0)
     if backend == "python":
         from .fk import solve_fk
 
-        return _from_solutions("fk", solver, [solve_fk(model, a, solver, tol) for a in A], model)
+        return _mark(_from_solutions("fk", solver, [solve_fk(model, a, solver, tol) for a in A], model), bad)
     if backend != "c":
         raise InputError(f"unknown backend '{backend}' (expected python or c)")
     from .clib import load
 
-    return load(model, "double").solve_fk_arrays(A, solver, tol, _split(len(A), threads))
+    return _mark(load(model, "double").solve_fk_arrays(A, solver, tol, _split(len(A), threads)), bad)
 
 
 def _from_solutions(kind, solver, sols, model) -> BatchResult:
