@@ -140,25 +140,15 @@ def _marked_rows(a, width: int, what: str, invalid: str, placeholder) -> tuple[n
         raise InputError(f"invalid must be 'raise' or 'mark', got {invalid!r}")
     if invalid == "raise":
         return _rows(a, width, what), {}
-    arr = _rows(np.where(np.isfinite(np.asarray(a, dtype=float)), a, 0.0) if _real_numbers(a) else a, width, what,
-                check_range=False)
-    raw = np.asarray(a, dtype=float).reshape(arr.shape)
-    bad = {}
-    for i in np.flatnonzero(~np.all(np.isfinite(raw), axis=1)).tolist():
-        bad[i] = f"{what} row {i}: NaN or infinity"
-    for i in np.flatnonzero(np.any(np.abs(np.where(np.isfinite(raw), raw, 0.0)) > INPUT_LIMIT, axis=1)).tolist():
+    arr = _rows(a, width, what, check_range=False)  # the type and shape checks; NaN passes for marking
+    finite = np.isfinite(arr)
+    bad = {i: f"{what} row {i}: NaN or infinity" for i in np.flatnonzero(~np.all(finite, axis=1)).tolist()}
+    for i in np.flatnonzero(np.any(np.abs(np.where(finite, arr, 0.0)) > INPUT_LIMIT, axis=1)).tolist():
         bad.setdefault(i, f"{what} row {i}: values must be at most {INPUT_LIMIT:g} in magnitude")
     if bad:
         arr = arr.copy()
         arr[list(bad)] = placeholder
     return np.ascontiguousarray(arr), bad
-
-
-def _real_numbers(a) -> bool:
-    try:
-        return np.asarray(a).dtype.kind in "iuf"
-    except (TypeError, ValueError):
-        return False
 
 
 def _mark(res: "BatchResult", bad: dict) -> "BatchResult":

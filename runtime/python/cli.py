@@ -592,7 +592,7 @@ def cmd_statics(args) -> int:
             start = res.strains if res.converged else None  # the next case starts from this shape
             rec = {**res.to_json(), "line": no}
             print(_dumps(rec) if args.json else _statics_text(rec), flush=True)
-            return EXIT_CODES[res.status] if res.status in EXIT_CODES else 1
+            return EXIT_CODES[res.status]
 
         return _each_line(args, answer)
     if args.tensions is None:
@@ -601,7 +601,7 @@ def cmd_statics(args) -> int:
                         backend=args.backend)
     rec = res.to_json()
     print(_dumps(rec) if args.json else _statics_text(rec))
-    return EXIT_CODES[res.status] if res.status in EXIT_CODES else 1
+    return EXIT_CODES[res.status]
 
 
 def _statics_outcome(rec) -> str:

@@ -38,6 +38,18 @@ def on_bounds(u: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return sq >= r * r, sq
 
 
+def bound_normals(u: np.ndarray, radii: np.ndarray) -> list[tuple[int, float, float]]:
+    """(i, n0, n1) for every section i of u on its bending bound, (n0, n1) = u_i / |u_i| its
+    outward unit normal (the C runtime's bound_normal, its operations in its order)."""
+    uu = u.reshape(-1, 2)
+    held, sqs = on_bounds(u, radii)
+    out = []
+    for i in np.flatnonzero(held):
+        nrm = math.sqrt(float(sqs[i]))
+        out.append((int(i), float(uu[i, 0]) / nrm, float(uu[i, 1]) / nrm))
+    return out
+
+
 def sections_on_bound(u: np.ndarray, radii: np.ndarray) -> int:
     """How many sections of u are on their bending bound (`on_bounds`)."""
     return int(np.sum(on_bounds(u, radii)[0]))
@@ -48,12 +60,9 @@ def hold_bounds(u: np.ndarray, du: np.ndarray, A: np.ndarray, g: np.ndarray, dam
     """The step du (u + du the trial) solved again when it would leave a section's bound outwards
     from a point on it: HOLD_WEIGHT x (trace A + damp) added in that section's radial direction
     (the C runtime's hold_bounds, its operations in its order)."""
-    uu, dd = u.reshape(-1, 2), du.reshape(-1, 2)
-    held, sqs = on_bounds(u, radii)
+    dd = du.reshape(-1, 2)
     A2, weight = None, 0.0
-    for i in np.flatnonzero(held):
-        nrm = math.sqrt(float(sqs[i]))
-        n0, n1 = float(uu[i, 0]) / nrm, float(uu[i, 1]) / nrm
+    for i, n0, n1 in bound_normals(u, radii):
         if not n0 * float(dd[i, 0]) + n1 * float(dd[i, 1]) > 0.0:
             continue
         if A2 is None:
@@ -84,11 +93,7 @@ def stationarity(u: np.ndarray, r: np.ndarray, A: np.ndarray, g: np.ndarray, rad
     r or A is zero or not finite. ``stationary``: |P g| <= sqrt(trace A) (STATIONARY_TOL |r| +
     STATIONARY_ROUNDING eps). The C runtime's `stationary`, its operations in its order."""
     pg = np.array(g, dtype=float).ravel()
-    uu = np.asarray(u, float).reshape(-1, 2)
-    held, sqs = on_bounds(u, radii)
-    for i in np.flatnonzero(held):
-        nrm = math.sqrt(float(sqs[i]))
-        n0, n1 = float(uu[i, 0]) / nrm, float(uu[i, 1]) / nrm
+    for i, n0, n1 in bound_normals(np.asarray(u, float), radii):
         gn = n0 * pg[2 * i] + n1 * pg[2 * i + 1]
         if gn < 0.0:
             pg[2 * i] -= gn * n0

@@ -11,7 +11,9 @@ from .geometry import rotation_to_quaternion, to_alpha_beta
 
 #: every solve's outcome and the exit code of `pcckit ik` / `pcckit fk` for it (docs/json-schema.md);
 #: 2 is bad input, which has no outcome
-EXIT_CODES = {"solved": 0, "failed": 1, "nearest": 3, "unstable": 4, "undetermined": 4}
+EXIT_CODES = {"solved": 0, "failed": 1, "nearest": 3, "unstable": 4, "undetermined": 4,
+              # statics' reasons for failing (pcckit.runtime.statics.RUN_STATUS, "eval_failed")
+              "max_iter": 1, "step_failed": 1, "singular": 1, "eval_failed": 1}
 _SEVERITY = {0: 0, 3: 1, 4: 2, 1: 3}
 
 
@@ -25,9 +27,9 @@ def unreached_message(total_length: float, position, position_tol: float = 0.0) 
     """Why an IK target was not reached and the result is no stationary point (outcome "failed"):
     out of reach when it lies farther from the base than the robot is long (by more than the
     position tolerance), else the general reason."""
-    d = float(np.linalg.norm(np.asarray(position, float)))
-    if d > total_length + position_tol:
-        return f"target out of reach: {d:.6g} m from the base, beyond the robot's length of {total_length:.6g} m"
+    beyond = _beyond_reach(total_length, position, position_tol)
+    if beyond:
+        return f"target out of reach: {beyond}"
     return ("target not reached: the iteration budget ran out before a solution or a stationary point; "
             "it may lie outside the workspace or the bending bounds")
 
@@ -40,11 +42,17 @@ def nearest_message(position_error: float, orientation_error: float | None, stat
     out = (f"nearest reachable pose found, {what} from the target: the configuration is a stationary point "
            f"of the pose error within the bending bounds (stationarity {stationarity:.1e}), so the target "
            f"itself is not reachable within the tolerances from here")
-    if total_length is not None and position is not None:
-        d = float(np.linalg.norm(np.asarray(position, float)))
-        if d > total_length + position_tol:
-            out += f"; the target is {d:.6g} m from the base, beyond the robot's length of {total_length:.6g} m"
-    return out
+    beyond = None if total_length is None or position is None else _beyond_reach(total_length, position, position_tol)
+    return out + (f"; the target is {beyond}" if beyond else "")
+
+
+def _beyond_reach(total_length: float, position, position_tol: float) -> str | None:
+    """"D m from the base, beyond the robot's length of L m" when the target is farther from the
+    base than the robot is long (by more than the position tolerance), else None."""
+    d = float(np.linalg.norm(np.asarray(position, float)))
+    if d > total_length + position_tol:
+        return f"{d:.6g} m from the base, beyond the robot's length of {total_length:.6g} m"
+    return None
 
 
 def _finite_or_none(x):

@@ -17,14 +17,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
+from pcckit.symbolic.limits import INPUT_LIMIT
 from pcckit.symbolic.mechanics import METHODS as STATICS_METHODS, statics_model
 
 from .clib import thread_work
-from pcckit.symbolic.limits import INPUT_LIMIT
-
 from .fk import InputError, check_finite_in_range
 from .geometry import rotations_to_quaternions
-
 
 
 class StaticsError(RuntimeError):

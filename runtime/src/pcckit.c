@@ -325,6 +325,16 @@ static int on_bound(const pcc_model *m, const pcc_real *u, int i, pcc_real *sq) 
     return *sq >= r * r;
 }
 
+/* Section i of u on its bending bound: 1 with its outward unit normal (n0, n1) = u_i / |u_i|. */
+static int bound_normal(const pcc_model *m, const pcc_real *u, int i, pcc_real *n0, pcc_real *n1) {
+    pcc_real sq, nrm;
+    if (!on_bound(m, u, i, &sq)) return 0;
+    nrm = P_SQRT(sq);
+    *n0 = u[2 * i] / nrm;
+    *n1 = u[2 * i + 1] / nrm;
+    return 1;
+}
+
 static int sections_on_bound(const pcc_model *m, const pcc_real *u) {
     pcc_real sq;
     int i, n = 0;
@@ -439,11 +449,8 @@ static int stationary(const pcc_model *m, const pcc_real *u, int nr, const pcc_r
     copy(pg, g, NU);
     for (i = 0; i < NU; ++i) tr += A[i + i * NU];
     for (i = 0; i < NS; ++i) {
-        pcc_real sq, nrm, n0, n1, gn;
-        if (!on_bound(m, u, i, &sq)) continue;
-        nrm = P_SQRT(sq);
-        n0 = u[2 * i] / nrm;
-        n1 = u[2 * i + 1] / nrm;
+        pcc_real n0, n1, gn;
+        if (!bound_normal(m, u, i, &n0, &n1)) continue;
         gn = n0 * pg[2 * i] + n1 * pg[2 * i + 1];
         if (gn < PCC_R(0.0)) { pg[2 * i] -= gn * n0; pg[2 * i + 1] -= gn * n1; }
     }
@@ -894,11 +901,8 @@ static void hold_bounds(ik_job *j) {
     int i, k, held = 0;
     if (j->p->mode != MODE_POSE) return;
     for (i = 0; i < NS; ++i) {
-        pcc_real sq, nrm, n0, n1;
-        if (!on_bound(j->m, r->u, i, &sq)) continue;
-        nrm = P_SQRT(sq);
-        n0 = r->u[2 * i] / nrm;
-        n1 = r->u[2 * i + 1] / nrm;
+        pcc_real n0, n1;
+        if (!bound_normal(j->m, r->u, i, &n0, &n1)) continue;
         if (!(n0 * r->du[2 * i] + n1 * r->du[2 * i + 1] < PCC_R(0.0))) continue; /* the trial is u - du */
         if (!held) {
             copy(A, r->A, NU * NU);
