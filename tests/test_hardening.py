@@ -158,3 +158,41 @@ def test_calibrate_messages(tmp_path):
     data.write_text('{"imu": [[3.1, 0.1], [3.0, 0.2], [2.9, NaN]]}\n')
     res = run("calibrate", "--data", str(data))
     assert res.returncode == 2 and "line 1: invalid JSON" in res.stderr and "line 1 column" not in res.stderr
+
+
+@pytest.mark.parametrize("method", ["disks", "cosserat"])
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_a_tendon_at_the_input_limit_has_bounded_cost(method, backend):
+    """1e6 N on one tendon: the Newton runs (warm, straight, the loads in quarters) stay within
+    their step budgets, and the outcome is reported as what it is, with its exit code."""
+    import json
+
+    from pcckit.runtime.statics import CONTINUATION_STEPS
+
+    proc = run("statics", "--json", "--method", method, "--backend", backend, "--tensions", "1e6", *["0"] * 8)
+    out = json.loads(proc.stdout)
+    assert out["iterations"] <= (2 + CONTINUATION_STEPS) * 50
+    if out["converged"]:
+        assert proc.returncode == 0 and out["residual"] <= 1e-9
+    else:
+        assert proc.returncode == 1 and out["status"] in ("max_iter", "step_failed", "singular")
+
+
+def test_a_plot_that_cannot_be_written_names_plot(tmp_path, monkeypatch, capsys):
+    """A full disk under --plot: one line naming --plot, exit 2, and no half-written image."""
+    import pcckit.runtime.atomic as atomic
+    from pcckit.runtime.cli import main
+
+    real = atomic.temp_beside
+
+    def onto_a_full_disk(path):  # the image's temporary file is /dev/full: every write fails, ENOSPC
+        if str(path).endswith(".png"):
+            return os.open("/dev/full", os.O_WRONLY), str(tmp_path / ".run.png.tmp")
+        return real(path)
+
+    monkeypatch.setattr(atomic, "temp_beside", onto_a_full_disk)
+    plot = tmp_path / "run.png"
+    assert main(["simulate", "--scenario", "circle", "--duration", "0.01", "--plot", str(plot)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("pcckit: error: --plot:") and "No space left" in err
+    assert not plot.exists()

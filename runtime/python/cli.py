@@ -781,7 +781,12 @@ def cmd_simulate(args) -> int:
         _write_lines(args.log, result.samples)
         metrics["log"], metrics["log_samples"] = str(args.log), len(result.samples)
     if args.plot:
-        plot(result, args.plot)
+        try:
+            plot(result, args.plot)
+        except OSError as exc:
+            if recorder is not None:
+                recorder.abort()
+            raise UsageError(f"--plot: cannot write {args.plot}: {exc.strerror or exc}") from None
         metrics["plot"] = str(args.plot)
     if args.record:
         try:
@@ -951,13 +956,17 @@ def cmd_view(args) -> int:
         raise UsageError(f"--speed must be a positive number of rad/s up to 20, got {args.speed}")
     _c_library(model)
     try:
-        viewer = Viewer(model, args.controller, args.scenario, args.speed, args.replay, args.host, args.port)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-    try:
+        viewer = Viewer(model, args.controller, args.scenario, args.speed, args.replay, args.host, args.port,
+                        allow_remote=args.allow_remote, port_retries=args.port_retries, record_dir=args.record_dir)
         url = viewer.start()
+    except ValueError as exc:  # ServeError included
+        raise UsageError(str(exc)) from None
     except OSError as exc:
         raise UsageError(f"cannot serve on {args.host}:{args.port}: {exc.strerror or exc}") from None
+    if viewer.listener.token is not None:
+        print(f"pcckit view: serving other machines on {args.host}, port {viewer.listener.port}: anyone with the "
+              "URL (token included) can drive the simulation and record into --record-dir; the traffic is "
+              "not encrypted", file=sys.stderr)
     print(f"pcckit view: {url}  (Ctrl+C stops)", flush=True)
     try:
         while True:
@@ -1120,8 +1129,14 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--scenario", choices=SCENARIOS, help="play a Fig. 8 or Fig. 9 path as the moving target")
     view.add_argument("--speed", type=float, metavar="W", help="circle3d angular speed in rad/s")
     view.add_argument("--replay", metavar="RUN.mcap", help="play a recorded run (simulate --record) with a time slider")
-    view.add_argument("--host", default="127.0.0.1")
+    view.add_argument("--host", default="127.0.0.1", help="address to serve on (default: this machine only)")
     view.add_argument("--port", type=int, default=8080)
+    view.add_argument("--port-retries", type=int, default=0, metavar="N",
+                      help="if --port is busy, try the next N ports (default 0: exit instead)")
+    view.add_argument("--allow-remote", action="store_true",
+                      help="let a --host that other machines reach be served; the URL then carries a token")
+    view.add_argument("--record-dir", metavar="DIR", default=".",
+                      help="where the record button writes its MCAP files (default: the working directory)")
     view.set_defaults(func=cmd_view)
 
     cal = sub.add_parser("calibrate", help="identify the robot's model from recorded static samples (IPOPT)")

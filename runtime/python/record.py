@@ -36,6 +36,7 @@ from .atomic import temp_beside
 
 RATES = {"pose": 1, "state": 10, "tf": 20, "shape": 100}  # record every k-th control period
 ARC_POINTS = 8  # backbone points per section in /pcckit/shape
+METADATA = "pcckit"  # the MCAP metadata record naming the model
 
 
 def _typestore():
@@ -85,8 +86,12 @@ class McapRecorder:
         # written next to the target and moved onto it when finished: a reader never sees half a file
         fd, self._tmp = temp_beside(self.path)
         self._fh = os.fdopen(fd, "wb")
-        self._writer = Writer(self._fh, compression=CompressionType.LZ4, index_types=IndexType.CHUNK)
+        self._writer = Writer(self._fh, compression=CompressionType.LZ4,
+                              index_types=IndexType.CHUNK | IndexType.METADATA)
         self._writer.start(profile="ros2", library="pcckit")
+        # which robot this is a run of (replay checks it against the model it is given)
+        self._writer.add_metadata(METADATA, {"model": model.name, "sections": str(model.n_sections),
+                                             "tendons": str(model.n_tendons)})
 
     def __enter__(self):
         return self
@@ -109,6 +114,10 @@ class McapRecorder:
                 self.abort()
                 raise
         return self.counts
+
+    def size(self) -> int:
+        """Bytes written so far (the open chunk, up to the writer's chunk size, not counted)."""
+        return self._fh.tell() if self._fh is not None else os.path.getsize(self.path)
 
     def abort(self) -> None:
         """Drop the unfinished file (``path`` is left as it was)."""
@@ -221,25 +230,37 @@ class McapRecorder:
 class RecorderProcess:
     """An McapRecorder in a process of its own, sent chunks of periods while the simulation runs,
     so that writing overlaps simulating (on a second core). ``add`` as McapRecorder's; ``close``
-    waits for the file and returns the counts; ``abort`` stops it and leaves ``path`` as it was."""
+    waits for the file and returns the counts; ``abort`` stops it and leaves ``path`` as it was.
 
-    def __init__(self, path, model: RobotModel):
-        # fork on Linux (the child starts at once, with everything imported); elsewhere the
-        # platform's default (spawn on macOS and Windows: the model pickles)
-        ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else None)
+    ``start_method``: multiprocessing's; fork (the default on Linux) starts at once with everything
+    imported, spawn is for a parent with threads of its own (the viewer's server). With
+    ``max_bytes``, the file stops growing once it is that large: later periods are dropped and
+    ``full`` turns true (the file closes as usual)."""
+
+    def __init__(self, path, model: RobotModel, *, start_method: str | None = None, max_bytes: int | None = None):
+        # elsewhere than Linux the platform's default (spawn on macOS and Windows: the model pickles)
+        method = start_method or ("fork" if sys.platform.startswith("linux") else None)
+        ctx = multiprocessing.get_context(method)
         self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_recorder_main, args=(child, str(path), model), daemon=True,
+        self._proc = ctx.Process(target=_recorder_main, args=(child, str(path), model, max_bytes), daemon=True,
                                  name="pcckit-record")
         self._proc.start()
         child.close()
+        self.full = False
 
     def add(self, k0: int, t, desired, commands, log) -> None:
         self._conn.send(("add", k0, t, desired, commands, log))
+        while self._conn.poll():  # the size cap's notice
+            if self._conn.recv()[0] == "full":
+                self.full = True
 
     def close(self) -> dict:
         try:
             self._conn.send(("close",))
             kind, value = self._conn.recv()
+            while kind == "full":
+                self.full = True
+                kind, value = self._conn.recv()
         except (EOFError, OSError):
             kind, value = "error", OSError("the recording process ended early")
         finally:
@@ -258,10 +279,11 @@ class RecorderProcess:
             self._proc.terminate()
 
 
-def _recorder_main(conn, path, model) -> None:
+def _recorder_main(conn, path, model, max_bytes=None) -> None:
     """The recording process: McapRecorder.add for every chunk, then close or abort. A failure is
-    kept and answered at close (the parent then raises it); the unfinished file is dropped."""
-    rec, error = None, None
+    kept and answered at close (the parent then raises it); the unfinished file is dropped. Past
+    ``max_bytes`` the chunks are dropped and the parent is told once ("full")."""
+    rec, error, full = None, None, False
     try:
         os.nice(5)  # the simulation beside it goes first where the two share a core
     except OSError:
@@ -276,9 +298,12 @@ def _recorder_main(conn, path, model) -> None:
         except (EOFError, OSError):  # the parent is gone
             msg = ("abort",)
         if msg[0] == "add":
-            if error is None:
+            if error is None and not full:
                 try:
                     rec.add(*msg[1:])
+                    if max_bytes is not None and rec.size() >= max_bytes:
+                        full = True
+                        conn.send(("full", rec.size()))
                 except BaseException as exc:
                     error = exc
                     rec.abort()

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -380,5 +381,11 @@ def plot(result: SimulationResult, path: str) -> None:
     ax2.set_title(f"RMS {m['rms_tip_error'] * 1e3:.2f} mm, max {m['max_tip_error'] * 1e3:.2f} mm, "
                   f"{m['limit_violations']} limit violations", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    import io
+
+    from .atomic import write_atomic
+
+    image = io.BytesIO()  # rendered whole, then written whole: a failed write leaves no half image
+    fig.savefig(image, format=Path(path).suffix[1:].lower(), dpi=120)
+    write_atomic(path, image.getvalue())
     plt.close(fig)

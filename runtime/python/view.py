@@ -11,11 +11,20 @@ FK, IK, controller, plant, as ``pcckit simulate``) per control period. Every mov
 interactor solves IK (C backend, warm-started from the last solution) in the server thread and
 redraws the desired shape at once. All browser tabs see the same scene. ``--replay run.mcap``
 plays a recorded run with a time slider instead of simulating.
+
+The server listens on loopback unless ``allow_remote`` is given, and only the viewer's own page
+may open its WebSocket (``webguard``). "record" streams the live loop to a recorder process of its
+own, into ``record_dir``, under a new name (created exclusively: never over another file), and
+stops by itself at RECORD_MAX_S of simulated time or RECORD_MAX_BYTES.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
+import io
+import os
+import queue
 import threading
 import time
 from pathlib import Path
@@ -26,6 +35,7 @@ from pcckit.symbolic import RobotModel, model_functions
 
 from .geometry import quaternion_to_rotation, rotation_to_quaternion
 from .shape import ShapeGeometry, backbone, polyline_segments, tendon_paths
+from .record import METADATA
 from .simulate import ClosedLoop, scenarios
 
 COLORS = {"desired": (255, 140, 0), "true": (30, 100, 230), "estimated": (40, 170, 80)}
@@ -39,6 +49,10 @@ MAX_STEPS_PER_TICK = 200  # periods simulated per tick at most (the sim falls be
 # converged, and the next event starts from it.
 WARM_IK_STEPS = 100
 COLD_IK_STEPS = 200
+RECORD_MAX_S = 600.0  # s of simulated time in one recording (hku-triple: about 0.2 MB a second)
+RECORD_MAX_BYTES = 256 * 2 ** 20  # bytes of one recording file
+RECORD_CHUNK = 100  # periods sent to the recorder process at a time
+RECORD_BACKLOG = 200  # chunks waiting for the recorder process at most (then the recording stops)
 
 
 class Viewer:
@@ -46,8 +60,15 @@ class Viewer:
 
     def __init__(self, model: RobotModel, controller: str = "qp", scenario: str | None = None,
                  speed: float | None = None, replay: str | Path | None = None, host: str = "127.0.0.1",
-                 port: int = 8080, seed: int = 0):
+                 port: int = 8080, seed: int = 0, *, allow_remote: bool = False, port_retries: int = 0,
+                 record_dir: str | Path = "."):
         self.model, self.controller, self.host, self.port, self.seed = model, controller, host, port, seed
+        self.allow_remote, self.port_retries = allow_remote, port_retries
+        self.record_dir = Path(record_dir)
+        if not self.record_dir.is_dir():
+            raise ValueError(f"--record-dir {record_dir}: not a directory")
+        if not os.access(self.record_dir, os.W_OK | os.X_OK):
+            raise ValueError(f"--record-dir {record_dir}: not writable")
         self.fns = model_functions(model)
         self.geometry = ShapeGeometry(model)
         self.scenario = scenarios(speed)[scenario] if scenario else None
@@ -77,16 +98,33 @@ class Viewer:
         self._panel_dirty = False  # the target and IK text wait for the next panel update
         self.thread = None
         self.server = None
+        self.listener = None
+        self.guard = None
+        self.last_recording: Path | None = None  # the newest finished recording
+        self.record_text = ""
+        self._finishing: list[_Recording] = []  # stopped recordings whose files are being finished
 
     # ---- set-up -------------------------------------------------------------------------------
     def start(self) -> str:
+        """Serve; the URL to open (with its token when remote). Raises webguard.ServeError."""
         import sys
 
         import viser
 
+        from .webguard import Guard, ServeError, bind, serving
+
+        self.listener = bind(self.host, self.port, port_retries=self.port_retries, allow_remote=self.allow_remote)
+        self.guard = Guard(self.listener)
         self._switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(5e-5)  # an interactor event gets the GIL within 0.05 ms
-        self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+        with serving(self.guard), contextlib.redirect_stdout(io.StringIO()):  # viser's banner: its URL has no token
+            self.server = viser.ViserServer(host=self.host, port=self.listener.port, verbose=False)
+        if not self.guard.installed or self.server.get_port() != self.listener.port:
+            self.stop()
+            raise ServeError(f"viser {viser.__version__}: the viewer could not guard its server; not serving")
+        # no share links: they would open the viewer to anyone through viser's public relay
+        self.server.request_share_url = lambda *args, **kwargs: None
+        self.server.gui.configure_theme(show_share_button=False)
         sc = self.server.scene
         sc.set_up_direction("+z")
         sc.add_grid("/grid", width=0.6, height=0.6, cell_size=0.05, plane="xy")
@@ -110,7 +148,7 @@ class Viewer:
         # full passes over them took tens of milliseconds in whichever thread ran them
         self.thread = threading.Thread(target=self._run, name="pcckit-sim", daemon=True)
         self.thread.start()
-        return f"http://{self.host}:{self.server.get_port()}"
+        return self.listener.url
 
     def _add_shape(self, name):
         """One shape's handles: backbone and tendons (line segments), end disks (cylinders), IMU
@@ -325,7 +363,9 @@ class Viewer:
         if self.loop.last["ik_status"] >= 0:
             self.u_desired = self.loop.u_d
         if self.recording is not None:
-            self.recording.add(self, out)
+            reason = self.recording.add(self, out)
+            if reason is not None:
+                self._stop_recording(reason)
 
     def _replay_tick(self, elapsed):
         end = float(self.replay.t[-1])
@@ -379,8 +419,11 @@ class Viewer:
         s = self.state()
         lines = [f"sim time {s['sim_time']:.2f} s, real-time factor {self.rtf:.2f}",
                  f"tip error: true {s['tip_error_true'] * 1e3:.2f} mm, FK-estimated {s['tip_error_estimated'] * 1e3:.2f} mm"]
-        if self.recording is not None:
-            lines.append(f"recording: {len(self.recording.t)} periods")
+        rec = self.recording
+        if rec is not None:
+            lines.append(f"recording: {rec.periods * self.loop.dt:.1f} s to {rec.path.name}")
+        elif self.record_text:
+            lines.append(self.record_text)
         tendons = None
         if self.loop is not None:
             with self.lock:
@@ -406,21 +449,53 @@ class Viewer:
                     "controller": self.controller, "rtf": self.rtf}
 
     # ---- recording ----------------------------------------------------------------------------
-    def _on_record(self, path: str | None = None):
+    def _on_record(self):
+        """The record button: start a recording, or stop the running one (its file is finished by
+        the recorder process; ``wait_for_recording`` waits for it)."""
         with self.lock:
             if self.loop is None:
-                return
+                return None
             if self.recording is None:
-                self.recording = _Recording(self.model)
+                try:
+                    self.recording = _Recording(self.model, self.record_dir, self.loop.dt, self._recorded)
+                except OSError as exc:
+                    self._status(f"cannot record into {self.record_dir}: {exc.strerror or exc}")
+                    return None
                 self.gui_record.label = "stop recording"
-                return
-            rec, self.recording = self.recording, None
-            self.gui_record.label = "record"
-        out = Path(path or f"pcckit-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
-        rec.write(out)
+                self._status(f"recording to {self.recording.path}")
+                return self.recording.path
+            return self._stop_recording("stopped")
+
+    def _stop_recording(self, reason: str):
+        """Under self.lock."""
+        rec, self.recording = self.recording, None
         with self.draw_lock:
-            self.gui_status.content = f"recorded {len(rec.t)} periods to {out}"
-        return out
+            self.gui_record.label = "record"
+        self._status(f"recording {reason}: writing {rec.path}")
+        rec.finish(reason)
+        self._finishing.append(rec)
+        return rec.path
+
+    def _recorded(self, rec, error):
+        """The recorder's thread: the file is finished (or failed)."""
+        if error is None:
+            self.last_recording = rec.path
+            self._status(f"recorded {rec.periods} periods to {rec.path}" + (
+                f" ({rec.reason})" if rec.reason != "stopped" else ""))
+        else:
+            self._status(f"recording failed: {error}")
+
+    def wait_for_recording(self, timeout: float = 60.0) -> bool:
+        """Wait until every stopped recording's file is finished; False on the timeout."""
+        deadline = time.monotonic() + timeout
+        for rec in list(self._finishing):
+            rec.thread.join(max(deadline - time.monotonic(), 0.0))
+        self._finishing = [rec for rec in self._finishing if rec.thread.is_alive()]
+        return not self._finishing
+
+    def _status(self, text: str):
+        """The recording's news, shown in the panel from its next update on."""
+        self.record_text = text
 
     def stop(self):
         import sys
@@ -430,68 +505,178 @@ class Viewer:
             sys.setswitchinterval(self._switch_interval)
         if self.thread is not None:
             self.thread.join(timeout=10)
+        with self.lock:
+            if self.recording is not None:  # a recording still running is finished, not lost
+                self._stop_recording("stopped with the viewer")
+        self.wait_for_recording()
         if self.loop is not None:
             self.loop.close()
         if self.server is not None:
             self.server.stop()
+        if self.listener is not None:
+            self.listener.close()
 
 
 class _Recording:
-    """Periods of the live loop, written as the same MCAP as ``simulate --record``."""
+    """Periods of the live loop, streamed in chunks to a RecorderProcess (the MCAP of ``simulate
+    --record``) by a thread of its own, so that neither the simulation nor the server ever waits
+    for the file. The file's name is new in ``directory`` and created exclusively."""
 
-    def __init__(self, model):
-        self.model = model
-        self.t, self.desired, self.commands = [], [], []
-        self.log = {k: [] for k in ("u_true", "u_estimated", "u_desired", "imu", "imu_rate", "encoder", "tension")}
+    def __init__(self, model, directory: Path, dt: float, done):
+        from .record import RecorderProcess
 
-    def add(self, viewer, out):
-        loop = viewer.loop
-        self.t.append(viewer.sim_time)
-        self.desired.append(np.array(viewer.target_p, float))
-        self.commands.append(out["cmd"])
+        self.model, self.dt, self.done = model, dt, done
+        self.path, self._created = _new_file(directory)
+        try:
+            # spawn: this process has threads of its own (the server's), which a fork would copy mid-step
+            self.proc = RecorderProcess(self.path, model, start_method="spawn", max_bytes=RECORD_MAX_BYTES)
+        except BaseException:
+            _remove_if_ours(self.path, self._created)
+            raise
+        self.periods, self.sent, self.reason = 0, 0, None
+        self._chunk = self._empty()
+        self._queue: queue.Queue = queue.Queue()  # RECORD_BACKLOG chunks of data at most
+        self.thread = threading.Thread(target=self._send, name="pcckit-record-send", daemon=True)
+        self.thread.start()
+
+    @staticmethod
+    def _empty():
+        return {"t": [], "desired": [], "commands": [],
+                **{k: [] for k in ("u_true", "u_estimated", "u_desired", "imu", "imu_rate", "encoder", "tension")}}
+
+    def add(self, viewer, out) -> str | None:
+        """One period; the reason to stop now (a cap reached), or None."""
+        loop, c = viewer.loop, self._chunk
+        c["t"].append(viewer.sim_time)
+        c["desired"].append(np.array(viewer.target_p, float))
+        c["commands"].append(np.array(out["cmd"], float))
         for key, value in (("u_true", loop.plant.state.u), ("u_estimated", loop.u_c), ("u_desired", loop.u_d),
                            ("imu", out["rp"]), ("imu_rate", out["rate"]), ("encoder", loop.plant.state.encoder),
                            ("tension", out["info"].tension)):
-            self.log[key].append(np.array(value, float))
+            c[key].append(np.array(value, float))
+        self.periods += 1
+        if len(c["t"]) >= RECORD_CHUNK and not self._flush():
+            return "stopped: the file could not be written as fast as the robot ran"
+        if self.periods * self.dt >= RECORD_MAX_S - 0.5 * self.dt:
+            return f"stopped at the {RECORD_MAX_S:g} s limit"
+        if self.proc.full:
+            return f"stopped at the {RECORD_MAX_BYTES / 2 ** 20:g} MiB limit"
+        return None
 
-    def write(self, path):
-        from types import SimpleNamespace
+    def _flush(self) -> bool:
+        c, self._chunk = self._chunk, self._empty()
+        if not c["t"]:
+            return True
+        arrays = {k: np.array(v) for k, v in c.items()}
+        chunk = (self.sent, arrays.pop("t"), arrays.pop("desired"), arrays.pop("commands"), arrays)
+        if self._queue.qsize() >= RECORD_BACKLOG:
+            return False
+        self.sent += len(chunk[1])
+        self._queue.put(chunk)
+        return True
 
-        from .record import write_mcap
+    def finish(self, reason: str) -> None:
+        """No more periods: the thread finishes the file and calls ``done(self, error)``."""
+        self.reason = reason
+        self._flush()
+        self._queue.put(None)
 
-        result = SimpleNamespace(t=np.array(self.t), desired=np.array(self.desired), commands=np.array(self.commands),
-                                 log={k: np.array(v) for k, v in self.log.items()})
-        return write_mcap(path, self.model, result)
+    def _send(self):
+        error = None
+        while True:
+            chunk = self._queue.get()
+            if chunk is None:
+                break
+            if error is None:
+                try:
+                    self.proc.add(*chunk)
+                except OSError as exc:
+                    error = exc
+        try:
+            if error is not None:
+                raise error
+            self.proc.close()
+        except Exception as exc:  # the recorder's own failure, reported in the panel
+            error = exc
+            self.proc.abort()
+            _remove_if_ours(self.path, self._created)
+        self.done(self, None if error is None else (getattr(error, "strerror", None) or str(error)))
+
+
+def _new_file(directory: Path):
+    """A new, empty file in ``directory``, named by the time to the millisecond (and a counter on a
+    clash), created with O_EXCL: never another file. (path, its (device, inode))."""
+    stamp = time.time()
+    base = time.strftime("pcckit-%Y%m%d-%H%M%S", time.localtime(stamp)) + f"-{int(stamp * 1000) % 1000:03d}"
+    for n in range(1000):
+        path = directory / (base + (f"-{n}" if n else "") + ".mcap")
+        try:
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        except FileExistsError:
+            continue
+        st = os.fstat(fd)
+        os.close(fd)
+        return path, (st.st_dev, st.st_ino)
+    raise OSError(errno.EEXIST, f"no free name for {base}.mcap")
+
+
+def _remove_if_ours(path: Path, created) -> None:
+    """Remove the placeholder of a recording that failed, if it is still the empty file made for it."""
+    with contextlib.suppress(OSError):
+        st = os.stat(path)
+        if (st.st_dev, st.st_ino) == created and st.st_size == 0:
+            os.unlink(path)
 
 
 class _Replay:
     """A recorded run (MCAP of ``simulate --record``): configurations at 100 Hz, the target at 1 kHz."""
 
     def __init__(self, path, model):
-        from mcap.exceptions import McapError
-        from mcap.reader import make_reader
         from rosbags.typesys import Stores, get_typestore
 
         store = get_typestore(Stores.ROS2_HUMBLE)
         n = model.n_config
         series = {"desired": [], "true": [], "estimated": []}
         target = []
+        _check_container(path)
         try:
             with open(path, "rb") as fh:
-                for schema, channel, message in make_reader(fh).iter_messages(
+                from mcap.reader import make_reader
+
+                reader = make_reader(fh)
+                recorded = next((m.metadata for m in reader.iter_metadata() if m.name == METADATA), None)
+                if recorded is not None and (recorded.get("model") != model.name
+                                             or recorded.get("sections") != str(model.n_sections)):
+                    raise ValueError(f"{path}: a recording of model '{recorded.get('model')}' "
+                                     f"({recorded.get('sections')} sections), not of '{model.name}' "
+                                     f"({model.n_sections} sections): give --model the file it was recorded with")
+                for schema, channel, message in reader.iter_messages(
                         topics=["/pcckit/target"] + [f"/pcckit/configuration/{k}" for k in series]):
                     msg = store.deserialize_cdr(message.data, schema.name.replace("/", "/msg/"))
                     if channel.topic == "/pcckit/target":
                         p = msg.pose.position
                         target.append((message.log_time, (p.x, p.y, p.z)))
                     else:
-                        ab = np.asarray(msg.position, float).reshape(-1, 2)
+                        values = np.asarray(msg.position, float)
+                        if values.size != n:
+                            raise ValueError(f"{path}: its configurations have {values.size // 2} sections, model "
+                                             f"'{model.name}' has {model.n_sections}: a recording of another model")
+                        ab = values.reshape(-1, 2)
                         u = np.column_stack([ab[:, 0] * np.sin(ab[:, 1]), ab[:, 0] * np.cos(ab[:, 1])]).ravel()
                         series[channel.topic.rsplit("/", 1)[1]].append((message.log_time, u))
-        except (OSError, ValueError, KeyError, McapError) as exc:
-            raise ValueError(f"{path}: not a pcckit recording ({exc})") from None
-        if not all(series.values()) or not target or any(len(v[0][1]) != n for v in series.values()):
-            raise ValueError(f"{path}: not a pcckit recording of this model (configurations of {n} values missing)")
+        except ValueError as exc:
+            if str(exc).startswith(f"{path}: "):
+                raise
+            raise ValueError(f"{path}: a damaged recording: {_reason(exc)}") from None
+        except OSError as exc:
+            raise ValueError(f"{path}: cannot be read: {exc.strerror or exc}") from None
+        except Exception as exc:  # noqa: BLE001 -- whatever the MCAP, LZ4 or CDR readers raise on damaged bytes
+            raise ValueError(f"{path}: a damaged recording: {_reason(exc)}") from None
+        missing = [f"/pcckit/configuration/{k}" for k, v in series.items() if not v] + (
+            [] if target else ["/pcckit/target"])
+        if missing:
+            raise ValueError(f"{path}: not a pcckit recording: no {', '.join(missing)} messages "
+                             "(record one with simulate --record or the viewer's record button)")
         self.t = np.array([ns for ns, _ in series["true"]]) * 1e-9
         self.u = {k: np.array([u for _, u in v]) for k, v in series.items()}
         t_target = np.array([ns for ns, _ in target]) * 1e-9
@@ -500,6 +685,32 @@ class _Replay:
 
     def index(self, t: float) -> int:
         return int(np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 1))
+
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _check_container(path) -> None:
+    """An empty, foreign or cut-short file, named as such before any reading."""
+    try:
+        size = os.path.getsize(path)
+        with open(path, "rb") as fh:
+            head = fh.read(len(MCAP_MAGIC))
+            fh.seek(max(size - len(MCAP_MAGIC), 0))
+            tail = fh.read(len(MCAP_MAGIC))
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot be read: {exc.strerror or exc}") from None
+    if size == 0:
+        raise ValueError(f"{path}: an empty file, not a recording")
+    if head != MCAP_MAGIC:
+        raise ValueError(f"{path}: not a pcckit recording (not an MCAP file)")
+    if tail != MCAP_MAGIC or size < 2 * len(MCAP_MAGIC):
+        raise ValueError(f"{path}: the recording ends early (cut short, or still being written)")
+
+
+def _reason(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())[:160]
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def _target(p, R):
