@@ -217,7 +217,7 @@ def test_recordings_go_to_record_dir_under_new_names(viewer, tmp_path):
         counts = mcap_topics(path)
         assert counts["/pcckit/target"] == counts["/pcckit/tip/true"] > 0
     assert mcap_topics(first)["/pcckit/target"] >= 300
-    assert v.last_recording == second and "recorded" in v.record_text
+    assert v.last_recording in (first, second) and "recorded" in v.record_text  # the one finished last
 
 
 def test_a_recording_never_overwrites_a_file(viewer, tmp_path, monkeypatch):

@@ -102,6 +102,7 @@ class Viewer:
         self.guard = None
         self.last_recording: Path | None = None  # the newest finished recording
         self.record_text = ""
+        self.draw_clashes = 0  # scene updates interrupted by viser's cross-thread wake-up (see _run)
         self._finishing: list[_Recording] = []  # stopped recordings whose files are being finished
 
     # ---- set-up -------------------------------------------------------------------------------
@@ -349,7 +350,15 @@ class Viewer:
             if now - last_draw >= 1.0 / SCENE_RATE:
                 elapsed = now - wall0
                 self.rtf = (self.sim_time - sim0) / elapsed if elapsed > 0.5 else self.rtf
-                self._draw_all()
+                try:
+                    self._draw_all()
+                except RuntimeError as exc:
+                    # viser wakes its event loop from this thread through an asyncio.Event, which is
+                    # not thread-safe: a clash with the loop's own waiters raises here. The update is
+                    # in viser's buffer already; the next frame sends what changed since.
+                    if "mutated during iteration" not in str(exc):
+                        raise
+                    self.draw_clashes += 1
                 last_draw = now
             previous = now
             time.sleep(0.002)
@@ -468,12 +477,13 @@ class Viewer:
 
     def _stop_recording(self, reason: str):
         """Under self.lock."""
-        rec, self.recording = self.recording, None
+        rec = self.recording
+        rec.finish(reason)
+        self._finishing.append(rec)  # before the recording is seen as stopped: wait_for_recording waits for it
+        self.recording = None
         with self.draw_lock:
             self.gui_record.label = "record"
         self._status(f"recording {reason}: writing {rec.path}")
-        rec.finish(reason)
-        self._finishing.append(rec)
         return rec.path
 
     def _recorded(self, rec, error):
