@@ -35,6 +35,7 @@ from pcckit.symbolic.functions import (ORIENTATION_WEIGHT, OPTIONS, RANK_LEAD, R
                                        ik_start_table)
 from pcckit.symbolic.limits import INPUT_LIMIT
 from pcckit.symbolic.lm_constants import C_CONSTANTS as LM_C_CONSTANTS
+from pcckit.symbolic.paper_constants import C_CONSTANTS as PAPER_C_CONSTANTS
 
 from .cstrings import c_string
 from .lanes import lane_sources
@@ -168,6 +169,8 @@ def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> st
         "/* Levenberg-Marquardt constants (pcckit.symbolic.lm_constants) */",
         *[f"#define {name} {int(v)}" if is_int else f"#define {name} PCC_R({_fmt(v, 'double')})"
           for name, v, is_int in LM_C_CONSTANTS],
+        "/* the paper's Algorithm 2 as its authors ran it (pcckit.symbolic.paper_constants) */",
+        *[f"#define {name} PCC_R({_fmt(v, 'double')})" for name, v, _ in PAPER_C_CONSTANTS],
         f"#define PCC_TOTAL_LENGTH PCC_R({_fmt(model.total_length, 'double')})",
         f"#define PCC_SECTION_LENGTHS {_array([s.length for s in model.sections])}",
         f"#define PCC_MAX_BENDING {_array(model.max_bending)}",

@@ -35,9 +35,14 @@ from pcckit.runtime.ik import IKSettings, Target  # noqa: E402
 from pcckit.runtime.lm import levenberg_marquardt  # noqa: E402
 from pcckit.runtime.simulate import scenarios, simulate  # noqa: E402
 from pcckit.symbolic import load_model, model_functions  # noqa: E402
+from pcckit.symbolic.paper_constants import MU, STEP_SIZES  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-STEP_SIZES = (0.0015, 0.0115, 0.0515, 0.1015)
+#: Algorithm 2 on the paper's step-size sweep, with its translation in the paper's decimetres
+#: (pcckit.symbolic.paper_constants: the unit its step size was tuned in)
+PAPER_TIME_RATE = 1000.0  # Hz: the paper gives no IK loop rate; its only rate is the 1 kHz control loop
+FIG7C_RATE_GOAL = 0.15    # the paper's Fig. 7(c): "all error rates drop to <= 0.15 at 0.25 s"
+FIG7C_TIME = 0.25         # s
 CIRCLE_AMPLITUDES = (0.698, 1.047, 1.396)
 FK_RATE = 1000.0          # Hz: FK runs once per control period
 FK_PAPER_ITERATIONS = 50  # Algorithm 1 iterations per period, warm-started
@@ -168,6 +173,24 @@ def _lm_history(model, fns, p_d, R_d):
     return np.array(hist)
 
 
+def _paper_iteration_time(model, iterations: int = 2000, repeats: int = 5) -> float:
+    """s per Algorithm 2 iteration in the C runtime (median of repeats on one target)."""
+    from pcckit.runtime.ik import IKSettings
+
+    lib = load(model, "double")
+    fns = model_functions(model)
+    u_t = to_bending(np.column_stack([[0.5, 0.4, 0.3], [0.0] * 3]))
+    p, R = (np.asarray(x, float) for x in fns.tip_pose(u_t))
+    target = Target(p.ravel(), R)
+    settings = IKSettings(position_tol=1e-300, orientation_tol=1e-300, paper_max_iter=iterations)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sol = lib.ik(target, "paper-gd", None, **vars(settings))
+        times.append((time.perf_counter() - t0) / max(sol.iterations, 1))
+    return float(np.median(times))
+
+
 def fig7(model, out: Path, quick: bool) -> dict:
     fns = model_functions(model)
     n = 100 if quick else 400
@@ -197,30 +220,42 @@ def fig7(model, out: Path, quick: bool) -> dict:
         row["ours_final_position_error_m"] = float(lm[-1, 0])
         results[name] = row
         axes[0, col].set_title(f"({'ab'[col]}) {name.upper()} pose change")
-    # (c) four poses from the vertical, mu = 0.0515
+    # (c) four poses from the vertical, mu = 0.0515. The paper reads this panel in seconds without
+    # giving the IK loop's rate: the iterations each pose needs to bring both error rates to 0.15
+    # are given, with the time they take at one iteration per 1 kHz period and in our C.
     row = {}
+    per_iteration_s = _paper_iteration_time(model)
     for k, beta in enumerate((0.0, math.pi / 2, math.pi, -math.pi / 2)):
         u_t = to_bending(np.column_stack([[0.5, 0.4, 0.3], [beta] * 3]))
         p, R = (np.asarray(x, float) for x in fns.tip_pose(u_t))
         p = p.ravel()
         p0 = np.asarray(fns.tip_pose(np.zeros(model.n_config))[0], float).ravel()
         e0 = (np.linalg.norm(p0 - p), rotation_angle_between(np.eye(3), R))
-        h = _gd_history(fns, xi0, p, R, 0.0515, n)
-        axes[0, 2].plot(h[:, 0] / e0[0], label=f"pose {k + 1}")
-        axes[1, 2].plot(h[:, 1] / e0[1], label=f"pose {k + 1}")
+        h = _gd_history(fns, xi0, p, R, MU, n)
+        rates = np.maximum(h[:, 0] / e0[0], h[:, 1] / e0[1])
+        axes[0, 2].plot(np.arange(1, n + 1) / PAPER_TIME_RATE, h[:, 0] / e0[0], label=f"pose {k + 1}")
+        axes[1, 2].plot(np.arange(1, n + 1) / PAPER_TIME_RATE, h[:, 1] / e0[1], label=f"pose {k + 1}")
+        below = np.nonzero(rates <= FIG7C_RATE_GOAL)[0]
+        at = min(int(FIG7C_TIME * PAPER_TIME_RATE), n) - 1
         lm = _lm_history(model, fns, p, R)
-        row[f"pose_{k + 1}"] = {"paper_gd_position_error_rate_at_250": float(h[min(249, n - 1), 0] / e0[0]),
-                                "paper_gd_orientation_error_rate_at_250": float(h[min(249, n - 1), 1] / e0[1]),
-                                "ours_lm_iterations": len(lm) - 1}
+        row[f"pose_{k + 1}"] = {
+            "paper_gd_position_error_rate_at_0.25s_1kHz": float(h[at, 0] / e0[0]),
+            "paper_gd_orientation_error_rate_at_0.25s_1kHz": float(h[at, 1] / e0[1]),
+            "paper_gd_iterations_to_0.15": int(below[0] + 1) if len(below) else None,
+            "paper_gd_time_to_0.15_s_1kHz": float((below[0] + 1) / PAPER_TIME_RATE) if len(below) else None,
+            "paper_gd_time_to_0.15_s_c": float((below[0] + 1) * per_iteration_s) if len(below) else None,
+            "ours_lm_iterations": len(lm) - 1}
+    row["paper_gd_c_time_per_iteration_s"] = per_iteration_s
     results["four_poses"] = row
-    axes[0, 2].set_title("(c) four poses from the vertical, step 0.0515")
+    axes[0, 2].set_title(f"(c) four poses from the vertical, step {MU} (s at 1 kHz)")
     axes[0, 0].set_ylabel("position error / initial")
     axes[1, 0].set_ylabel("orientation error / initial")
     for ax in axes.ravel():
         ax.set_yscale("log")
         ax.legend(fontsize=7)
-    for ax in axes[1]:
+    for ax in axes[1, :2]:
         ax.set_xlabel("iteration")
+    axes[1, 2].set_xlabel("time (s), one iteration per 1 kHz period")
     fig.tight_layout()
     fig.savefig(out / "fig7_ik.png", dpi=110)
     plt.close(fig)
@@ -389,19 +424,40 @@ def write_table(all_results: dict, path: Path) -> None:
         lines += [
             "## Fig. 7: inverse kinematics (error rate = error / initial error)",
             "",
-            "| experiment | paper (step 0.0515) | Algorithm 2, step 0.0515, after 400 it. (position / orientation) | our LM |",
+            f"Algorithm 2 runs as the paper's authors ran it: step {MU}, translation in decimetres (the unit its",
+            "step size was tuned in: a gradient step scales with the square of the length unit), from the",
+            "generic start (every section bent by 0.01 rad towards a random direction). Our LM runs in metres",
+            "from the straight start. The paper gives no rate for its IK loop: panel (c) is read at one",
+            "Algorithm 2 iteration per 1 kHz control period (its only rate), and the C time is beside it.",
+            "",
+            f"| experiment | paper (step {MU}) | Algorithm 2, step {MU}, after 400 it. (position / orientation) | our LM |",
             "|---|---|---|---|",
         ]
         for name, paper in (("2d", "~0 at iteration ~100"), ("3d", "~0 at iteration ~200")):
-            r = f7[name]["paper_gd_step_0.0515"]
+            r = f7[name][f"paper_gd_step_{MU}"]
             lines.append(f"| ({'a' if name == '2d' else 'b'}) {name.upper()} pose change | {paper} | "
                          f"{r['final_position_error_rate']:.2e} / {r['final_orientation_error_rate']:.2e} | "
                          f"{f7[name]['ours_lm_iterations']} iterations to 1e-9 |")
-        fp = f7["four_poses"]
-        worst = max(max(v["paper_gd_position_error_rate_at_250"], v["paper_gd_orientation_error_rate_at_250"])
+        fp = {k: v for k, v in f7["four_poses"].items() if k.startswith("pose_")}
+        worst = max(max(v["paper_gd_position_error_rate_at_0.25s_1kHz"], v["paper_gd_orientation_error_rate_at_0.25s_1kHz"])
                     for v in fp.values())
-        lines += [f"| (c) four poses from the vertical | <= 0.15 at 0.25 s | worst {worst:.3f} after 250 it. | "
-                  f"{max(v['ours_lm_iterations'] for v in fp.values())} iterations at most |", ""]
+        need = [v["paper_gd_iterations_to_0.15"] for v in fp.values()]
+        reach = (f"{max(need)} iterations at most to 0.15 ({max(need) / PAPER_TIME_RATE:.3f} s at 1 kHz, "
+                 f"{max(v['paper_gd_time_to_0.15_s_c'] for v in fp.values()) * 1e3:.2f} ms in C)"
+                 if all(x is not None for x in need) else "not every pose reaches 0.15 within the run")
+        lines += [f"| (c) four poses from the vertical | <= 0.15 at 0.25 s | worst {worst:.3f} at 0.25 s "
+                  f"(250 it. at 1 kHz); {reach} | {max(v['ours_lm_iterations'] for v in fp.values())} iterations at most |",
+                  "",
+                  "Step-size sweep (the paper's four steps), error rates after the run's last iteration "
+                  "(position / orientation):",
+                  "",
+                  "| step | (a) 2D | (b) 3D |",
+                  "|---|---|---|"]
+        for mu in STEP_SIZES:
+            a, b = f7["2d"][f"paper_gd_step_{mu}"], f7["3d"][f"paper_gd_step_{mu}"]
+            lines.append(f"| {mu} | {a['final_position_error_rate']:.2e} / {a['final_orientation_error_rate']:.2e} | "
+                         f"{b['final_position_error_rate']:.2e} / {b['final_orientation_error_rate']:.2e} |")
+        lines.append("")
     def tracking(title, first_col, rows):
         out = [title, "", f"| {first_col} | paper (hardware) | our PID cascade | our QP controller |", "|---|---|---|---|"]
         for label, paper, m in rows:

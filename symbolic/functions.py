@@ -23,6 +23,7 @@ import numpy as np
 
 from . import kinematics as kin
 from .model import RobotModel
+from .paper_constants import LENGTH_UNIT as PAPER_LENGTH_UNIT
 
 ORIENTATION_WEIGHT = 1 / math.sqrt(2)
 
@@ -218,16 +219,18 @@ class ModelFunctions:
 
     @cached_property
     def ik_paper(self) -> ca.Function:
-        """(xi, p_d, R_d) -> (e = vec(T_d - T_ee) over its 12 non-constant entries, J = de/dxi).
+        """(xi, p_d, R_d) -> (e = vec(T_d - T) over its 12 non-constant entries, J = de/dxi).
 
         Algorithm 2 steps xi -= mu J^T e, i.e. xi += mu (dT/dxi)^T (T_d - T) (eq. (10) unweighted).
+        As the paper ran it, the translation rows are in its length unit (decimetres,
+        paper_constants.LENGTH_UNIT), in which its step size mu was tuned; p_d is in metres.
         """
         xi = ca.SX.sym("xi", self.model.n_config)
         pd = ca.SX.sym("p_d", 3)
         Rd = ca.SX.sym("R_d", 3, 3)
         R, p = kin.tip_pose(paper_to_bending(xi, self.n), self.lengths)
-        T = ca.vertcat(ca.vec(R), p)
-        e = ca.vertcat(ca.vec(Rd), pd) - T
+        T = ca.vertcat(ca.vec(R), p * (1.0 / PAPER_LENGTH_UNIT))
+        e = ca.vertcat(ca.vec(Rd), pd * (1.0 / PAPER_LENGTH_UNIT)) - T
         return _jac("ik_paper", [xi, pd, Rd], ["xi", "p_d", "R_d"], e, xi, ("e", "J"))
 
     @cached_property

@@ -40,6 +40,10 @@
 #define PCC_LM_HOLD_WEIGHT PCC_R(100.0)
 #define PCC_LM_STATIONARY_TOL PCC_R(1e-06)
 #define PCC_LM_STATIONARY_ROUNDING PCC_R(16.0)
+/* the paper's Algorithm 2 as its authors ran it (pcckit.symbolic.paper_constants) */
+#define PCC_PAPER_MU PCC_R(0.0515)
+#define PCC_PAPER_LENGTH_UNIT PCC_R(0.1)
+#define PCC_PAPER_EPS PCC_R(0.05)
 #define PCC_TOTAL_LENGTH PCC_R(0.36)
 #define PCC_SECTION_LENGTHS {PCC_R(0.12), PCC_R(0.12), PCC_R(0.12)}
 #define PCC_MAX_BENDING {PCC_R(1.5707963267948966), PCC_R(1.5707963267948966), PCC_R(1.5707963267948966)}

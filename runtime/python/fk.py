@@ -22,13 +22,13 @@ import numpy as np
 
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.limits import INPUT_LIMIT
+from pcckit.symbolic.paper_constants import EPS as PAPER_EPS
 
 from .geometry import gravity_from_roll_pitch, mounting_matrices, paper_to_alpha_beta, to_alpha_beta, to_bending, vector_angle
 from .lm import levenberg_marquardt, normal_equations
 from .results import Solution
 
 FK_SOLVERS = ("exact", "paper-gd")
-PAPER_EPS = 0.05
 BOUND_SLACK = 1e-6  # relative: alpha_i beyond max_bending_i (1 + BOUND_SLACK) is out of bounds
 
 

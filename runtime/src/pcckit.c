@@ -100,8 +100,8 @@
 #define HOLD_WEIGHT PCC_LM_HOLD_WEIGHT
 /* A 6-DOF restart's damping factor starts at RESTART_DAMPING x lambda_init. */
 #define RESTART_DAMPING PCC_LM_RESTART_DAMPING
-#define PAPER_MU PCC_R(0.0515)
-#define PAPER_EPS PCC_R(0.05)
+#define PAPER_MU PCC_PAPER_MU
+#define PAPER_EPS PCC_PAPER_EPS
 #define NU PCC_NU
 #define NS PCC_N_SECTIONS
 
@@ -499,14 +499,15 @@ static int finish_ik(const pcc_model *m, const pcc_settings *s, pcc_work *w, int
 
 static int ik_paper(const pcc_model *m, const pcc_settings *s, pcc_work *w, int pos_only,
                     pcc_real *u_out, pcc_info *info) {
-    /* Algorithm 2 in (alpha, beta): xi -= mu J^T e, J = de/dxi; e = vec(T_d - T) */
+    /* Algorithm 2 in (alpha, beta): xi -= mu J^T e, J = de/dxi; e = vec(T_d - T), its translation
+     * rows in the paper's unit (PCC_PAPER_LENGTH_UNIT m), the tolerance in metres */
     pcc_real *xi = w->u_trial, *e = w->r, *J = w->J;
     int k, i, j, st;
     pcc_to_alpha_beta(w->u, xi);
     for (k = 1; k <= s->paper_max_iter; ++k) {
         if (call(w, F_IK_PAPER, xi, w->target, w->target + 3, e, J)) return PCC_ERR_EVAL;
         if (pos_only) zero(e, 9);
-        if (P_SQRT(dot(e + 9, e + 9, 3)) <= s->position_tol &&
+        if (P_SQRT(dot(e + 9, e + 9, 3)) * PCC_PAPER_LENGTH_UNIT <= s->position_tol &&
             P_SQRT(dot(e, e, 9)) / (PCC_R(2.0) * P_SQRT(PCC_R(2.0))) <= s->orientation_tol / PCC_R(2.0))
             break;
         for (j = 0; j < NU; ++j) xi[j] -= PAPER_MU * dot(J + j * 12, e, 12);
