@@ -2,8 +2,9 @@
 """Benchmark: the generated C solvers (double and float) on the core benchmark's targets.
 
 Builds runtime/ with CMake (Release) for both precisions, times every IK and FK solve in C
-(best of 5 repeats per target, the machine is shared), and in the same run times IPOPT and the
-paper's Algorithm 2 (C, PCC_ALG_PAPER) on a subset, reported as ratios to the C LM median.
+(best of 5 repeats per target, the machine is shared), and in the same run times IPOPT on a
+subset against pcckit's LM, both through Python, and the paper's Algorithm 2 (C, PCC_ALG_PAPER,
+translation in decimetres) against the C LM, one solve at a time.
 Targets are JSON lines with scipy's quaternions, read by the CLI's line parser
 (bench_kinematics.json_targets); success is the C status PCC_OK (the converged flag), and
 PCC_NEAREST is counted apart. Every row is given for the usual seed and a fresh one.
@@ -28,7 +29,7 @@ from bench_kinematics import (SEEDS, json_lines, json_targets, near_straight_con
                               random_configs)
 
 from pcckit.runtime.clib import load  # noqa: E402
-from pcckit.runtime.ik import Target, solve_ik  # noqa: E402
+from pcckit.runtime.ik import IPOPT_ACCEPTABLE_TOL, IPOPT_TOL, Target, solve_ik  # noqa: E402
 from pcckit.symbolic import load_model, model_functions  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -56,21 +57,21 @@ def main():
     model = load_model()
     fns = model_functions(model)
     seeds = [int(x) for x in args.seeds.split(",")]
-    targets = []
+    targets_of = {}  # seed -> its random targets, as the C benchmark reads them
 
-    def bench_input(configs, keep):
+    def bench_input(configs, seed=None):
         lines = [str(len(configs))]
         for u, t in zip(configs, json_targets(json_lines(fns, configs))):
             rp = np.asarray(fns.imu_roll_pitch(u), float).ravel()
-            if keep:
-                targets.append(t)
+            if seed is not None:
+                targets_of.setdefault(seed, []).append(t)
             lines.append(" ".join(repr(float(x)) for x in np.concatenate([t.position, t.rotation.ravel(order="F"), rp])))
         return "\n".join(lines) + "\n"
 
     inputs = []
-    for k, seed in enumerate(seeds):
-        inputs.append((seed, bench_input(random_configs(model, args.n, np.random.default_rng(seed)), k == 0),
-                       bench_input(near_straight_configs(model, args.near_n, np.random.default_rng(seed + 1)), False)))
+    for seed in seeds:
+        inputs.append((seed, bench_input(random_configs(model, args.n, np.random.default_rng(seed)), seed),
+                       bench_input(near_straight_configs(model, args.near_n, np.random.default_rng(seed + 1)))))
 
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -107,28 +108,43 @@ def main():
                 }
                 print(tag, rows[tag], file=sys.stderr)
 
-    # the same run: IPOPT (Python/CasADi) and Algorithm 2 (C) on subsets
-    sub = targets[: args.ipopt_n]
-    times = []
-    ok = 0
-    for t in sub:
-        t0 = time.perf_counter()
-        s = solve_ik(model, t, "ipopt")
-        times.append(time.perf_counter() - t0)
-        ok += s.converged
-    ipopt = {"targets": len(sub), "success_rate": ok / len(sub), "time_median_us": float(np.median(times) * 1e6)}
+    # the same run, like with like: IPOPT (through CasADi's Python interface) against pcckit's LM
+    # through Python on the same targets, and Algorithm 2 in C against the C LM, one solve at a time
+    ipopt, paper_rows = {}, {}
     lib = load(model, "double")
-    sub = targets[: args.paper_n]
-    t0 = time.perf_counter()
-    paper = lib.ik_batch(sub, "paper-gd")
-    dt = (time.perf_counter() - t0) / len(sub)
-    paper_row = {"targets": len(sub), "success_rate": float(np.mean([s.converged for s in paper])),
-                 "time_mean_us": dt * 1e6, "iterations_median": float(np.median([s.iterations for s in paper]))}
-    base = rows[f"double, seed {seeds[0]}"]["ik_time_median_us"]
-    ipopt["ratio_vs_c_lm_median"] = ipopt["time_median_us"] / base
-    paper_row["ratio_vs_c_lm_median"] = paper_row["time_mean_us"] / base
+    for seed in seeds:
+        sub = targets_of[seed][: args.ipopt_n]
+        t_ip, t_lm, ok, ok_lm = [], [], 0, 0
+        for t in sub:
+            t0 = time.perf_counter()
+            ok += solve_ik(model, t, "ipopt").converged
+            t_ip.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            ok_lm += solve_ik(model, t, "lm").converged
+            t_lm.append(time.perf_counter() - t0)
+        ipopt[f"seed {seed}"] = {"targets": len(sub), "success_rate": ok / len(sub),
+                                 "time_median_us": float(np.median(t_ip) * 1e6),
+                                 "python_lm_success_rate": ok_lm / len(sub),
+                                 "python_lm_time_median_us": float(np.median(t_lm) * 1e6),
+                                 "ratio_vs_python_lm_median": float(np.median(t_ip) / np.median(t_lm)),
+                                 "settings": f"tol {IPOPT_TOL:g}, acceptable_tol {IPOPT_ACCEPTABLE_TOL:g}, LM's "
+                                             "start and restart rows"}
+        sub = targets_of[seed][: args.paper_n]
+        times, sols = [], []
+        for t in sub:
+            t0 = time.perf_counter()
+            sols.append(lib.ik(t, "paper-gd"))
+            times.append(time.perf_counter() - t0)
+        base = rows[f"double, seed {seed}"]["ik_time_median_us"]
+        paper_rows[f"seed {seed}"] = {
+            "targets": len(sub), "success_rate": float(np.mean([s.converged for s in sols])),
+            "time_median_us": float(np.median(times) * 1e6),
+            "iterations_median": float(np.median([s.iterations for s in sols])),
+            "ratio_vs_c_lm_median": float(np.median(times) * 1e6 / base),
+            "note": "one solve at a time through the ctypes binding (the C LM's times are in C): the ratio "
+                    "favours the C LM by the call's overhead, about 1 us"}
     result = {"seeds": seeds, "target_input": "JSON lines (scipy quaternions) through the CLI's line parser",
-              "success": "C status PCC_OK (the converged flag)", "c": rows, "ipopt": ipopt, "paper_gd_c": paper_row}
+              "success": "C status PCC_OK (the converged flag)", "c": rows, "ipopt": ipopt, "paper_gd_c": paper_rows}
 
     print("| solver | targets | IK converged (nearest) | iterations median / p99 / max | IK time median / p99 / max | FK time median / p99 |")
     print("|---|---|---|---|---|---|")
@@ -141,10 +157,12 @@ def main():
               f"{r['ik_iterations_p99']:.0f} / {r['ik_iterations_max']:.0f} | {r['ik_time_median_us']:.2f} / "
               f"{r['ik_time_p99_us']:.1f} / {r['ik_time_max_us']:.0f} us | "
               f"{r['fk_time_median_us']:.3f} / {r['fk_time_p99_us']:.3f} us |")
-    print(f"| IPOPT (CasADi) | {ipopt['targets']} | {ipopt['success_rate']:.2%} | | {ipopt['time_median_us']:.0f} us "
-          f"({ipopt['ratio_vs_c_lm_median']:.0f}x) | |")
-    print(f"| Algorithm 2 (C) | {paper_row['targets']} | {paper_row['success_rate']:.2%} | {paper_row['iterations_median']:.0f} | "
-          f"{paper_row['time_mean_us']:.0f} us mean ({paper_row['ratio_vs_c_lm_median']:.0f}x) | |")
+    for tag, r in ipopt.items():
+        print(f"| IPOPT (CasADi, Python), {tag} | {r['targets']} | {r['success_rate']:.2%} | | {r['time_median_us']:.0f} us "
+              f"({r['ratio_vs_python_lm_median']:.1f}x the Python LM's {r['python_lm_time_median_us']:.0f} us) | |")
+    for tag, r in paper_rows.items():
+        print(f"| Algorithm 2 (C), {tag} | {r['targets']} | {r['success_rate']:.2%} | {r['iterations_median']:.0f} | "
+              f"{r['time_median_us']:.0f} us ({r['ratio_vs_c_lm_median']:.0f}x the C LM median) | |")
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=1))
 

@@ -25,7 +25,8 @@ import numpy as np
 
 from pcckit.runtime.fk import solve_fk
 from pcckit.runtime.geometry import rotation_to_quaternion, to_bending
-from pcckit.runtime.ik import IKSettings, Target, solve_ik, solve_ik_paper_batch
+from pcckit.runtime.ik import IPOPT_ACCEPTABLE_TOL, IPOPT_TOL, IKSettings, Target, solve_ik, solve_ik_paper_batch
+from pcckit.symbolic.paper_constants import MU as PAPER_MU
 from pcckit.symbolic import load_model, model_functions
 
 SUCCESS_TOL = 1e-6  # FK tilt only; IK success is the converged flag
@@ -107,16 +108,25 @@ def ik_rows(model, fns, args, seed):
     row["time_median_s"] = float(np.median(times))
     rows.append(row)
 
-    t0 = time.perf_counter()
+    # Algorithm 2: outcomes over the subset in one vectorised run; its time per solve from solving
+    # the first targets one at a time, as LM's is (one solve against one solve)
     paper = solve_ik_paper_batch(model, targets[: args.paper_n or args.n], IKSettings())
-    rows.append(summarise("paper-gd", paper, time.perf_counter() - t0))
-    rows[-1]["note"] = "vectorised over all targets; time is total / targets; 5000-iteration budget, mu = 0.0515"
+    one_by_one, times = timed_each(lambda t: solve_ik(model, t, "paper-gd"), targets[: args.paper_time_n])
+    rows.append(summarise("paper-gd", paper, float(np.mean(times)) * len(paper)))
+    rows[-1]["time_median_s"] = float(np.median(times))
+    rows[-1]["timed_targets"] = len(times)
+    rows[-1]["note"] = (f"outcomes of {len(paper)} targets (vectorised run); time per solve from {len(times)} of them "
+                        f"solved one at a time; {IKSettings().paper_max_iter}-iteration budget, mu = {PAPER_MU}, "
+                        "translation in decimetres (the paper's unit)")
     print("paper-gd done", file=sys.stderr)
 
     n_ip = args.ipopt_n or args.n
     sols, times = timed_each(lambda t: solve_ik(model, t, "ipopt"), targets[:n_ip])
     row = summarise("ipopt", sols, times.sum())
     row["time_median_s"], row["time_p99_s"] = float(np.median(times)), float(np.percentile(times, 99))
+    row["restarts_max"] = int(max(s.restarts for s in sols))
+    row["note"] = (f"tol {IPOPT_TOL:g}, acceptable_tol {IPOPT_ACCEPTABLE_TOL:g}; the straight start, then LM's restart "
+                   f"rows (up to {IKSettings().max_restarts}) until converged")
     rows.append(row)
     print("ipopt done", file=sys.stderr)
     lm = rows[0]
@@ -140,6 +150,8 @@ def main():
     ap.add_argument("--n", type=int, default=10000)
     ap.add_argument("--ipopt-n", type=int, default=None, help="IPOPT on the first N targets (default: all)")
     ap.add_argument("--paper-n", type=int, default=None, help="paper Algorithm 2 IK on the first N targets (default: all)")
+    ap.add_argument("--paper-time-n", type=int, default=20,
+                    help="Algorithm 2 IK solved one at a time on the first N targets, for its time per solve")
     ap.add_argument("--fk-paper-n", type=int, default=200, help="paper Algorithm 1 FK on the first N readings")
     ap.add_argument("--near-n", type=int, default=10000, help="near-straight targets (alpha_i in [0, 1e-3])")
     ap.add_argument("--seeds", default=",".join(map(str, SEEDS)),
@@ -153,25 +165,26 @@ def main():
     rows = []
     for seed in seeds:
         rows += ik_rows(model, fns, args, seed)
-    configs = random_configs(model, args.n, np.random.default_rng(seeds[0]))
-
-    # FK on simulated IMU readings of the same configurations
-    readings = [np.asarray(fns.imu_roll_pitch(u), float).ravel() for u in configs]
+    # FK on simulated IMU readings of the same configurations, every seed
     fk_rows = []
-    for name, items in (("exact", readings), ("paper-gd", readings[: args.fk_paper_n])):
-        sols, times = timed_each(lambda r: solve_fk(model, r, solver=name), items)
-        tilt = np.array([s.orientation_error for s in sols])
-        cfg_err = np.array([np.max(np.abs(s.u - u)) for s, u in zip(sols, configs)])
-        fk_rows.append({
-            "solver": name,
-            "readings": len(items),
-            "tilt_error_max_rad": float(tilt.max()),
-            "tilt_success_rate": float(np.mean(tilt <= SUCCESS_TOL)),
-            "config_error_median": float(np.median(cfg_err)),
-            "config_error_p99": float(np.percentile(cfg_err, 99)),
-            "iterations_median": float(np.median([s.iterations for s in sols])),
-            "time_median_s": float(np.median(times)),
-        })
+    for seed in seeds:
+        configs = random_configs(model, args.n, np.random.default_rng(seed))
+        readings = [np.asarray(fns.imu_roll_pitch(u), float).ravel() for u in configs]
+        for name, items in (("exact", readings), ("paper-gd", readings[: args.fk_paper_n])):
+            sols, times = timed_each(lambda r: solve_fk(model, r, solver=name), items)
+            tilt = np.array([s.orientation_error for s in sols])
+            cfg_err = np.array([np.max(np.abs(s.u - u)) for s, u in zip(sols, configs)])
+            fk_rows.append({
+                "seed": seed,
+                "solver": name,
+                "readings": len(items),
+                "tilt_error_max_rad": float(tilt.max()),
+                "tilt_success_rate": float(np.mean(tilt <= SUCCESS_TOL)),
+                "config_error_median": float(np.median(cfg_err)),
+                "config_error_p99": float(np.percentile(cfg_err, 99)),
+                "iterations_median": float(np.median([s.iterations for s in sols])),
+                "time_median_s": float(np.median(times)),
+            })
 
     result = {
         "machine": platform.platform(),
@@ -191,10 +204,10 @@ def main():
               f"{r['failed_rate']:.2%} | {r['iterations_median']:.0f} | "
               f"{r['iterations_p99']:.0f} | {r['time_per_solve_s'] * 1e3:.2f} ms | {r['time_ratio_vs_lm']:.1f}x |")
     print()
-    print("| FK solver | readings | tilt error max | config error median | p99 | iterations median | time median |")
-    print("|---|---|---|---|---|---|---|")
+    print("| seed | FK solver | readings | tilt error max | config error median | p99 | iterations median | time median |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in fk_rows:
-        print(f"| {r['solver']} | {r['readings']} | {r['tilt_error_max_rad']:.1e} | {r['config_error_median']:.1e} | "
+        print(f"| {r['seed']} | {r['solver']} | {r['readings']} | {r['tilt_error_max_rad']:.1e} | {r['config_error_median']:.1e} | "
               f"{r['config_error_p99']:.1e} | {r['iterations_median']:.0f} | {r['time_median_s'] * 1e6:.0f} us |")
     if args.out:
         with open(args.out, "w") as f:

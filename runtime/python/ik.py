@@ -8,7 +8,8 @@ Solvers:
   the trial steps of one solve. Position-only targets first solve a problem regularised towards the start
   configuration until the position is reached, then polish the position alone, so redundancy resolves
   towards the start.
-- ``paper-gd``: the paper's Algorithm 2, xi += mu J^T (T_d - T), mu = 0.0515, in (alpha, beta).
+- ``paper-gd``: the paper's Algorithm 2, xi += mu J^T (T_d - T), mu = 0.0515, in (alpha, beta), with
+  the translation in the paper's decimetres (``pcckit.symbolic.paper_constants``).
 - ``ipopt``: IPOPT through ``casadi.nlpsol`` with the same bounds, as a reference.
 
 An unreachable target returns the best configuration found with ``converged = False``.
@@ -26,6 +27,8 @@ import numpy as np
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.functions import ik_start_features, ik_start_table, restart_rows
 from pcckit.symbolic.lm_constants import CLOSE_COST, EXTEND_ITER, IK_MU_INIT, REGULARISATION, RESTART_DAMPING
+from pcckit.symbolic.paper_constants import LENGTH_UNIT as PAPER_LENGTH_UNIT
+from pcckit.symbolic.paper_constants import MU as PAPER_MU
 
 from .fk import InputError, check_finite_in_range, check_range
 from .geometry import paper_to_alpha_beta, quaternion_to_rotation, rotation_angle_between, to_bending
@@ -33,7 +36,10 @@ from .lm import levenberg_marquardt, normal_equations, stationarity
 from .results import Solution, nearest_message, unreached_message
 
 IK_SOLVERS = ("lm", "paper-gd", "ipopt")
-PAPER_MU = 0.0515
+#: IPOPT's optimality tolerance and its acceptable level (it ends at the acceptable level after
+#: 15 iterations there, its default acceptable_iter)
+IPOPT_TOL = 1e-12
+IPOPT_ACCEPTABLE_TOL = 1e-10
 
 
 @dataclass(frozen=True)
@@ -332,7 +338,7 @@ def solve_ik_paper_batch(model: RobotModel, targets, settings: IKSettings = IKSe
         e, J = F(xi, P, Rs)
         e = _np(e) * mask  # 12 x m
         Jb = _np(J).reshape(12, m, n)  # block j of the 12 x (n m) map output is target j's Jacobian
-        perr = np.linalg.norm(e[9:], axis=0)
+        perr = np.linalg.norm(e[9:], axis=0) * PAPER_LENGTH_UNIT  # the rows are in the paper's unit (dm)
         oerr = np.linalg.norm(e[:9], axis=0) / (2 * math.sqrt(2))
         now_done = (perr <= settings.position_tol) & (oerr <= settings.orientation_tol / 2)
         active &= ~now_done
@@ -368,26 +374,47 @@ def _ipopt_solver(model: RobotModel, position_only: bool):
         Rd = ca.SX.sym("R_d", 3, 3)
         r = fns.ik_pose_residual(u, pd, Rd)[0]
         nlp = {"x": u, "p": ca.vertcat(pd, ca.vec(Rd)), "f": 0.5 * ca.sumsqr(r), "g": g}
-        opts["ipopt.tol"] = 1e-20
-        opts["ipopt.acceptable_iter"] = 0
+        # as IPOPT's users would set it for a zero-residual least-squares fit: a tight tolerance on
+        # the (scaled) optimality error, and IPOPT's acceptable termination (IPOPT_TOL, IPOPT_ACCEPTABLE_TOL)
+        opts["ipopt.tol"] = IPOPT_TOL
+        opts["ipopt.acceptable_tol"] = IPOPT_ACCEPTABLE_TOL
     return ca.nlpsol("pcckit_ik_ipopt", "ipopt", nlp, opts)
 
 
 def _solve_ipopt(model, target, u0, settings) -> Solution:
+    """IPOPT from u0, then, as LM restarts, from the start table's rows in LM's order (up to
+    ``max_restarts`` of them) until a solve converges; the best kept."""
     fns = model_functions(model)
     radii_sq = np.array(model.max_bending) ** 2
     solver = _ipopt_solver(model, target.rotation is None)
     if target.rotation is None:
-        p = np.concatenate([target.position, u0])
         lbg = np.concatenate([np.zeros(3), np.zeros(model.n_sections)])
         ubg = np.concatenate([np.zeros(3), radii_sq])
     else:
         p = np.concatenate([target.position, target.rotation.ravel(order="F")])
         lbg, ubg = np.zeros(model.n_sections), radii_sq
-    sol = solver(x0=u0, p=p, lbg=lbg, ubg=ubg)
-    stats = solver.stats()
-    u = _np(sol["x"]).ravel()
-    if not np.all(np.isfinite(u)):
-        u = u0
-    return _solution(model, fns, u, target, "ipopt", stats.get("iter_count", 0), 0, settings,
-                     f"IPOPT: {stats.get('return_status', 'unknown')}")
+    starts, features = _start_table(model)
+    attempts = min(settings.max_restarts + 1, len(starts) + 1)
+    best, best_error, iterations, order = None, math.inf, 0, None
+    for attempt in range(attempts):
+        if attempt == 1:
+            order = restart_rows(model, features, target.position, target.rotation)
+        s = u0 if attempt == 0 else starts[order[attempt - 1]]
+        if target.rotation is None:
+            p = np.concatenate([target.position, s])
+        sol = solver(x0=s, p=p, lbg=lbg, ubg=ubg)
+        stats = solver.stats()
+        iterations += int(stats.get("iter_count", 0))
+        u = _np(sol["x"]).ravel()
+        if not np.all(np.isfinite(u)):
+            u = s
+        out = _solution(model, fns, u, target, "ipopt", iterations, attempt, settings,
+                        f"IPOPT: {stats.get('return_status', 'unknown')}")
+        error = out.position_error / settings.position_tol + out.orientation_error / settings.orientation_tol
+        if out.converged:
+            return out
+        if error < best_error:
+            best, best_error = out, error
+    best.iterations = iterations
+    best.restarts = attempts - 1
+    return best
