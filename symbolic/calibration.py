@@ -17,8 +17,8 @@ Conventions (the model-file keys of `pcckit.symbolic.model`):
 Unknowns: the chosen parameters (section lengths, every IMU's mounting, the tracker transform as a
 small rotation after its nominal one and a translation, each section's pitch radius and tendon
 angle offset) and every sample's configuration u_k. Residuals, each divided by its sensor's noise:
-each IMU's measured against predicted gravity row, each tracked tip position and each encoder
-length; the loss is their squares or Huber's function of them. The gradient and the Hessian are
+each IMU's predicted gravity direction against the measured one, whitened into its roll and pitch
+errors (imu_rows), each tracked tip position and each encoder length; the loss is their squares or Huber's function of them. The gradient and the Hessian are
 exact: CasADi differentiates one sample's loss (SX) in its parameters and configuration, and the
 NLP's Hessian is assembled from those blocks (the configurations couple only through the
 parameters).
@@ -98,6 +98,30 @@ def gravity_rows(imu: np.ndarray) -> np.ndarray:
     r, p = imu[..., 0], imu[..., 1]
     g = np.stack([-np.sin(p), np.cos(p) * np.sin(r), np.cos(p) * np.cos(r)], axis=-1)
     return g.reshape(*g.shape[:-2], -1)
+
+
+#: cos(pitch) below which an IMU's roll row keeps this weight (at +-90 deg pitch roll is undefined)
+ROLL_ROW_MIN_COS = 1e-3
+
+
+def imu_rows(g, g_meas, n: int):
+    """Each IMU's gravity error g - g_meas whitened by its noise model: the noise is on roll and
+    pitch (sigma each), which move the measured direction along dg/droll (length cos pitch) and
+    dg/dpitch (length 1), orthogonal to each other. The first two rows of each IMU are the error's
+    components along them, divided by their lengths: to first order, the roll and pitch errors in
+    rad. The third, along g_meas, is of second order near the reading (it carries no information
+    there: the rank stays 2 per IMU) but keeps the opposite direction, where the other two vanish
+    too, from passing for a match."""
+    rows = []
+    for i in range(n):
+        d = g[3 * i:3 * i + 3] - g_meas[3 * i:3 * i + 3]
+        gx, gy, gz = g_meas[3 * i], g_meas[3 * i + 1], g_meas[3 * i + 2]
+        c2 = ca.fmax(gy * gy + gz * gz, ROLL_ROW_MIN_COS ** 2)  # cos^2 pitch
+        c = ca.sqrt(c2)
+        rows.append((gz * d[1] - gy * d[2]) / c2)                  # along dg/droll = (0, g_z, -g_y)
+        rows.append(-c * d[0] + gx * (gy * d[1] + gz * d[2]) / c)  # along dg/dpitch (unit)
+        rows.append(gx * d[0] + gy * d[1] + gz * d[2])              # along g_meas: -(1 - cos angle)
+    return ca.vertcat(*rows)
 
 
 def _rotvec(w):
@@ -225,7 +249,7 @@ class Calibration:
         ht, hl = ca.SX.sym("has_tip"), ca.SX.sym("has_lengths", m)  # per tendon: a slack one reads nothing
         parts = ("imu",) + (("tip",) if layout[0] else ()) + (("encoder",) if layout[1] else ())
         g, tip, lengths = self.predict(self.parameters(z), u, parts)
-        r = [(g - gm) / self.imu_noise]
+        r = [imu_rows(g, gm, n) / self.imu_noise]
         if layout[0]:
             r.append(ht * (tip - tm) / self.tracker_noise)
         if layout[1]:
@@ -349,7 +373,7 @@ class Calibration:
         return U
 
     def residual_stats(self, z: np.ndarray, U: np.ndarray, samples: list[Sample]) -> dict:
-        """RMS and max (unweighted) of the IMU gravity rows (rad), the tracked tip (m) and the encoder
+        """RMS and max (unweighted) of the IMU rows (roll and pitch, rad), the tracked tip (m) and the encoder
         lengths (m) at parameters z and configurations U."""
         meas = self._measurements(samples)
         HT, HL = meas[3], meas[4]
@@ -364,7 +388,7 @@ class Calibration:
             return (float(np.sqrt(np.mean(v ** 2))), float(np.abs(v).max())) if v.size else (None, None)
 
         out = {}
-        for key, v in (("imu", np.linalg.norm(imu.reshape(n, 3, -1), axis=1).ravel()), ("tip", tip),
+        for key, v in (("imu", np.linalg.norm(imu.reshape(n, 3, -1)[:, :2], axis=1).ravel()), ("tip", tip),
                        ("encoder", enc)):
             out[f"{key}_rms"], out[f"{key}_max"] = rms_max(v)
         return out
