@@ -3,6 +3,8 @@ constant curvature under one tendon, an independent shooting solution, exact Jac
 must agree, and bad input."""
 
 import dataclasses
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,12 +20,40 @@ def rao():
     return load_model("rao2021-two-section")
 
 
+TDCR_REFERENCE = Path(__file__).resolve().parents[1] / "docs" / "references" / "tdcr-modeling.json"
+
+
+def tdcr_cases():
+    """tdcr-modeling's own tips (docs/references/tdcr-modeling.json, from scripts/reference_tdcr.py)."""
+    return json.loads(TDCR_REFERENCE.read_text())["cases"]
+
+
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_tdcr_modeling_references(rao, backend):
+    """Every case where tdcr-modeling's model says it converged: its subsegment model's tip within
+    5 um of `disks`, its Cosserat rod's within 1 um of `cosserat`. Its Cosserat rod on the example
+    (no tip force) stops short of equilibrium by its own residual, and is recorded as no reference."""
+    cases = tdcr_cases()
+    used = 0
+    for c in cases:
+        if not c["reference"]:
+            assert not c["success"] and c["residual"] > 1e-6
+            continue
+        method, tol = {"subsegment": ("disks", 5e-6), "cosserat": ("cosserat", 1e-6)}[c["model"]]
+        r = solve_statics(rao, c["tensions"], tip_force=c["tip_force"], method=method, backend=backend)
+        assert r.converged, c
+        assert np.linalg.norm(r.tip_position - c["tip"]) < tol, (c, r.tip_position)
+        used += 1
+    assert used == 5 and [c["model"] for c in cases if not c["reference"]] == ["cosserat"]
+
+
 def test_rao_example_matches_tdcr_modeling(rao):
     """tdcr-modeling's example: tensions (4, 0, 0, 0, 2, 0) N, no load; its subsegment Cosserat
-    model puts the tip at (0.129371, 0.145941, 0.334201) m."""
+    model's tip (the reference file's) within 5 um."""
+    example = next(c for c in tdcr_cases() if c["case"] == "example" and c["model"] == "subsegment")
     r = solve_statics(rao, [4, 0, 0, 0, 2, 0])
     assert r.converged and r.residual < 1e-9 and r.iterations < 20
-    assert np.linalg.norm(r.tip_position - [0.129371, 0.145941, 0.334201]) < 5e-4
+    assert np.linalg.norm(r.tip_position - example["tip"]) < 5e-6
     # a warm start from it solves a nearby case in a few steps
     near = solve_statics(rao, [4, 0, 0, 0, 2.05, 0], start=r.strains)
     assert near.converged and near.iterations <= 4
@@ -212,7 +242,8 @@ def test_statics_cli(tmp_path, capsys):
     rec = json.loads(capsys.readouterr().out)
     assert rec["converged"] and set(rec) >= {"iterations", "tip", "disks", "sections", "tendon_lengths"}
     assert len(rec["disks"]) == 20 and len(rec["sections"]) == 2 and len(rec["tendon_lengths"]) == 6
-    np.testing.assert_allclose(rec["tip"]["position"], [0.129371, 0.145941, 0.334201], atol=5e-4)
+    example = next(c for c in tdcr_cases() if c["case"] == "example" and c["model"] == "subsegment")
+    assert np.linalg.norm(np.array(rec["tip"]["position"]) - example["tip"]) < 5e-6
     assert rec["disks"][-1] == rec["tip"]
     # tendon path lengths: section 1's tendons are shorter than section 2's, the pulled one shortest
     lengths = rec["tendon_lengths"]
