@@ -113,7 +113,7 @@ def main():
     ipopt, paper_rows = {}, {}
     lib = load(model, "double")
     for seed in seeds:
-        sub = targets_of[seed][: args.ipopt_n]
+        sub = targets_of[seed][:: max(args.n // args.ipopt_n, 1)][: args.ipopt_n]  # the whole set's share of near-straight ones
         t_ip, t_lm, ok, ok_lm = [], [], 0, 0
         for t in sub:
             t0 = time.perf_counter()
@@ -129,7 +129,7 @@ def main():
                                  "ratio_vs_python_lm_median": float(np.median(t_ip) / np.median(t_lm)),
                                  "settings": f"tol {IPOPT_TOL:g}, acceptable_tol {IPOPT_ACCEPTABLE_TOL:g}, LM's "
                                              "start and restart rows"}
-        sub = targets_of[seed][: args.paper_n]
+        sub = targets_of[seed][:: max(args.n // args.paper_n, 1)][: args.paper_n]
         times, sols = [], []
         for t in sub:
             t0 = time.perf_counter()

@@ -110,8 +110,9 @@ def ik_rows(model, fns, args, seed):
 
     # Algorithm 2: outcomes over the subset in one vectorised run; its time per solve from solving
     # the first targets one at a time, as LM's is (one solve against one solve)
-    paper = solve_ik_paper_batch(model, targets[: args.paper_n or args.n], IKSettings())
-    one_by_one, times = timed_each(lambda t: solve_ik(model, t, "paper-gd"), targets[: args.paper_time_n])
+    psub = targets[:: max(len(targets) // (args.paper_n or args.n), 1)][: args.paper_n or args.n]  # evenly spaced
+    paper = solve_ik_paper_batch(model, psub, IKSettings())
+    _, times = timed_each(lambda t: solve_ik(model, t, "paper-gd"), psub[: args.paper_time_n])
     rows.append(summarise("paper-gd", paper, float(np.mean(times)) * len(paper)))
     rows[-1]["time_median_s"] = float(np.median(times))
     rows[-1]["timed_targets"] = len(times)
@@ -120,14 +121,25 @@ def ik_rows(model, fns, args, seed):
                         "translation in decimetres (the paper's unit)")
     print("paper-gd done", file=sys.stderr)
 
+    # IPOPT on an evenly spaced subset (the same share of near-straight targets as the whole set),
+    # as its users would set it, and at its most accurate (tol 1e-20, no acceptable termination)
     n_ip = args.ipopt_n or args.n
-    sols, times = timed_each(lambda t: solve_ik(model, t, "ipopt"), targets[:n_ip])
-    row = summarise("ipopt", sols, times.sum())
-    row["time_median_s"], row["time_p99_s"] = float(np.median(times)), float(np.percentile(times, 99))
-    row["restarts_max"] = int(max(s.restarts for s in sols))
-    row["note"] = (f"tol {IPOPT_TOL:g}, acceptable_tol {IPOPT_ACCEPTABLE_TOL:g}; the straight start, then LM's restart "
-                   f"rows (up to {IKSettings().max_restarts}) until converged")
-    rows.append(row)
+    subset = targets[:: max(len(targets) // n_ip, 1)][:n_ip]
+    import pcckit.runtime.ik as ik
+
+    for name, tol, acceptable in (("ipopt", IPOPT_TOL, IPOPT_ACCEPTABLE_TOL), ("ipopt, tol 1e-20", 1e-20, None)):
+        ik.IPOPT_TOL, ik.IPOPT_ACCEPTABLE_TOL = tol, acceptable
+        ik._ipopt_solver.cache_clear()
+        sols, times = timed_each(lambda t: solve_ik(model, t, "ipopt"), subset)
+        row = summarise(name, sols, times.sum())
+        row["time_median_s"], row["time_p99_s"] = float(np.median(times)), float(np.percentile(times, 99))
+        row["restarts_max"] = int(max(s.restarts for s in sols))
+        row["note"] = (f"tol {tol:g}, " + (f"acceptable_tol {acceptable:g}" if acceptable else "acceptable termination off")
+                       + f"; the straight start, then LM's restart rows (up to {IKSettings().max_restarts}) until converged;"
+                       " every k-th target")
+        rows.append(row)
+    ik.IPOPT_TOL, ik.IPOPT_ACCEPTABLE_TOL = IPOPT_TOL, IPOPT_ACCEPTABLE_TOL
+    ik._ipopt_solver.cache_clear()
     print("ipopt done", file=sys.stderr)
     lm = rows[0]
     for r in rows:
