@@ -377,7 +377,10 @@ def _ipopt_solver(model: RobotModel, position_only: bool):
         # as IPOPT's users would set it for a zero-residual least-squares fit: a tight tolerance on
         # the (scaled) optimality error, and IPOPT's acceptable termination (IPOPT_TOL, IPOPT_ACCEPTABLE_TOL)
         opts["ipopt.tol"] = IPOPT_TOL
-        opts["ipopt.acceptable_tol"] = IPOPT_ACCEPTABLE_TOL
+        if IPOPT_ACCEPTABLE_TOL is None:
+            opts["ipopt.acceptable_iter"] = 0
+        else:
+            opts["ipopt.acceptable_tol"] = IPOPT_ACCEPTABLE_TOL
     return ca.nlpsol("pcckit_ik_ipopt", "ipopt", nlp, opts)
 
 
