@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from pcckit.runtime.fk import InputError, solve_fk
 from pcckit.runtime.geometry import gravity_from_roll_pitch, quaternion_to_rotation, rotation_to_quaternion, to_alpha_beta, to_bending
-from pcckit.runtime.ik import Target, solve_ik
+from pcckit.runtime.ik import IKSettings, Target, solve_ik
 from pcckit.symbolic import load_model, model_functions
 
 from conftest import arr
@@ -133,9 +133,12 @@ def test_ik_ipopt_reference_agrees(model, fns):
     p, R = fns.tip_pose(u)
     t = Target.from_values(arr(p).ravel(), rotation_to_quaternion(arr(R)))
     sol = solve_ik(model, t, solver="ipopt")
-    assert sol.position_error < 1e-6 and sol.orientation_error < 1e-6
+    assert sol.converged and sol.position_error <= 1e-9 and sol.orientation_error <= 1e-9
     pos = solve_ik(model, Target.from_values(arr(p).ravel()), solver="ipopt")
-    assert pos.position_error < 1e-6
+    assert pos.converged and pos.position_error <= 1e-9
+    # an unreachable target: every start tried, the best kept, and said to be no solution
+    far = solve_ik(model, Target.from_values([0.0, 0.0, 0.5]), solver="ipopt")
+    assert not far.converged and far.restarts == IKSettings().max_restarts and far.position_error > 0.1
 
 
 def test_ik_paper_baseline_moves_towards_target(model, fns):

@@ -413,7 +413,7 @@ def _solve_ipopt(model, target, u0, settings) -> Solution:
             u = s
         out = _solution(model, fns, u, target, "ipopt", iterations, attempt, settings,
                         f"IPOPT: {stats.get('return_status', 'unknown')}")
-        error = out.position_error / settings.position_tol + out.orientation_error / settings.orientation_tol
+        error = out.position_error / settings.position_tol + (out.orientation_error or 0.0) / settings.orientation_tol
         if out.converged:
             return out
         if error < best_error:
