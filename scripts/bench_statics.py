@@ -9,7 +9,9 @@ the Jacobian's factorisation kept between solves (``reuse_jacobian``, what the s
 does). Medians and maxima of the wall time per solve, Newton steps and Jacobians, and the share
 that converged, side by side in one run.
 
-    python scripts/bench_statics.py [--cases 200] [--python-cases 20] [--out docs/bench/statics.json]
+Every row for the usual seed of the path (5) and one never used while developing (20261220).
+
+    python scripts/bench_statics.py [--cases 200] [--python-cases 20] [--seeds 5,20261220] [--out docs/bench/statics.json]
 """
 
 from __future__ import annotations
@@ -83,10 +85,11 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, default=200)
     ap.add_argument("--python-cases", type=int, default=20, help="the Python backend is slow: fewer cases")
+    ap.add_argument("--seeds", default="5,20261220", help="the usual seed first, then fresh ones")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     model = load_model("rao2021-two-section")
-    todo = cases(model, args.cases)
+    seeds = [int(x) for x in args.seeds.split(",")]
     build = {}
     for method in METHODS:
         t0 = time.perf_counter()
@@ -96,23 +99,26 @@ def main():
     c_statics(model)
     build["c_library"] = time.perf_counter() - t0
     rows = []
-    for method in METHODS:
-        for mode in ("cold", "warm"):
-            rows.append({"method": method, "backend": "python", "start": mode,
-                         **run_python(model, method, todo[:args.python_cases], mode)})
-        for mode in ("cold", "warm", "warm, Jacobian kept"):
-            rows.append({"method": method, "backend": "c", "start": mode, **run_c(model, method, todo, mode)})
-    print("| method | backend | start | cases | converged | Newton steps median / max | Jacobians median "
+    for seed in seeds:
+        todo = cases(model, args.cases, seed)
+        for method in METHODS:
+            for mode in ("cold", "warm"):
+                rows.append({"seed": seed, "method": method, "backend": "python", "start": mode,
+                             **run_python(model, method, todo[:args.python_cases], mode)})
+            for mode in ("cold", "warm", "warm, Jacobian kept"):
+                rows.append({"seed": seed, "method": method, "backend": "c", "start": mode,
+                             **run_c(model, method, todo, mode)})
+    print("| seed | method | backend | start | cases | converged | Newton steps median / max | Jacobians median "
           "| time per solve median / max |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         jac = "" if r["jacobians_median"] is None else f"{r['jacobians_median']:.0f}"
-        print(f"| {r['method']} | {r['backend']} | {r['start']} | {r['cases']} | {100 * r['converged_rate']:.1f} % "
+        print(f"| {r['seed']} | {r['method']} | {r['backend']} | {r['start']} | {r['cases']} | {100 * r['converged_rate']:.1f} % "
               f"| {r['newton_steps_median']:.0f} / {r['newton_steps_max']} | {jac} "
               f"| {r['time_ms_median']:.2f} / {r['time_ms_max']:.2f} ms |")
     print("(build: " + ", ".join(f"{k} {v:.2f} s" for k, v in build.items()) + "; the C library once per model)")
     if args.out:
-        args.out.write_text(json.dumps({"model": model.name, "build_s": build, "rows": rows}, indent=1) + "\n")
+        args.out.write_text(json.dumps({"model": model.name, "seeds": seeds, "build_s": build, "rows": rows}, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -50,6 +50,9 @@ FK_PAPER_ITERATIONS = 50  # Algorithm 1 iterations per period, warm-started
 #: every section bent by START_BEND rad towards a random direction, as noise leaves real hardware
 START_BEND = 0.01
 CONTROLLERS = ("pid", "qp")
+#: the simulations' noise seed (IMU noise and bias, gyroscopes, encoders) and one never used while
+#: developing, run beside it for Figs. 8 and 9
+SEED, FRESH_SEED = 0, 20261220
 
 
 def generic_start(model, seed: int):
@@ -295,23 +298,29 @@ def fig8(model, out: Path, quick: bool) -> dict:
     results = {}
     sc = scenarios()
     for name in ("triangle", "rectangle", "hku", "irregular-block", "double-triangle", "circle"):
-        runs = [simulate(model, name, c, duration=2.0 if quick else None) for c in CONTROLLERS]
+        runs = [simulate(model, name, c, duration=2.0 if quick else None, seed=SEED) for c in CONTROLLERS]
         results[name] = {r.controller: r.metrics() for r in runs}
+        results[name]["fresh_seed"] = {c: simulate(model, name, c, duration=2.0 if quick else None,
+                                                   seed=FRESH_SEED).metrics() for c in CONTROLLERS}
         _tracking_plot(runs, out / f"fig8_{name}.png", sc[name].description)
         print(f"  fig 8 {name}: " + ", ".join(f"{c} RMS {m['rms_tip_error'] * 1e3:.2f} mm"
-                                              for c, m in results[name].items()), flush=True)
+                                              for c, m in results[name].items() if c in CONTROLLERS), flush=True)
     return results
 
 
 def fig9(model, out: Path, quick: bool) -> dict:
     results = {}
     for w in (0.52, 1.30, 2.61):
-        runs = [simulate(model, "circle3d", c, speed=w, duration=2.0 if quick else None) for c in CONTROLLERS]
+        runs = [simulate(model, "circle3d", c, speed=w, duration=2.0 if quick else None, seed=SEED)
+                for c in CONTROLLERS]
         results[f"{w:.2f}"] = {r.controller: r.metrics() for r in runs}
+        results[f"{w:.2f}"]["fresh_seed"] = {c: simulate(model, "circle3d", c, speed=w, duration=2.0 if quick else None,
+                                                         seed=FRESH_SEED).metrics() for c in CONTROLLERS}
         _tracking_plot(runs, out / f"fig9_circle3d_{w:.2f}.png", scenarios(w)["circle3d"].description)
         print(f"  fig 9 {w} rad/s: " + ", ".join(f"{c} RMS {m['rms_tip_error'] * 1e3:.2f} mm, "
                                                  f"{m['limit_violations']} violations"
-                                                 for c, m in results[f'{w:.2f}'].items()), flush=True)
+                                                 for c, m in results[f'{w:.2f}'].items() if c in CONTROLLERS),
+              flush=True)
     return results
 
 
@@ -464,6 +473,13 @@ def write_table(all_results: dict, path: Path) -> None:
             cells = [f"{_mm(m[c]['rms_tip_error'])} / {_mm(m[c]['max_tip_error'])}, {m[c]['limit_violations']}, "
                      f"{m[c]['slack_tendon_steps']}" for c in CONTROLLERS]
             out.append(f"| {label} | {paper} | {cells[0]} | {cells[1]} |")
+        fresh = [(label, m["fresh_seed"]) for label, _, m in rows if "fresh_seed" in m]
+        if fresh:
+            out += ["", f"The same runs with the noise seed {FRESH_SEED} (never used while developing; the table's is "
+                    f"{SEED}), RMS / max tip error:", "", f"| {first_col} | our PID cascade | our QP controller |",
+                    "|---|---|---|"]
+            out += [f"| {label} | " + " | ".join(f"{_mm(m[c]['rms_tip_error'])} / {_mm(m[c]['max_tip_error'])}"
+                                                 for c in CONTROLLERS) + " |" for label, m in fresh]
         return out + [""]
 
     if f8:
@@ -513,8 +529,9 @@ def write_table(all_results: dict, path: Path) -> None:
         "- Fig. 7: in metres the position rows of eq. (10) weigh 100 times less in each gradient step",
         "  than in decimetres, so a step size tuned in decimetres corrects the position far more slowly;",
         "  the table runs Algorithm 2 in the paper's unit. Error rate = error / initial error.",
-        "- Seeds: every simulation here uses the noise seed 0 and Algorithms 1 and 2 the start seed 7;",
-        "  the IK benchmarks (README) report a second, fresh seed beside the usual one.",
+        f"- Seeds: the simulations use the noise seed {SEED}, and Figs. 8 and 9 are run again with {FRESH_SEED},",
+        "  a seed never used while developing (the plants table and Figs. 6, 7 use only the usual ones;",
+        "  Algorithms 1 and 2 start from the start seed 7).",
         "- Fig. 9: the trajectory [0.27 sin wt, 0.27 cos wt, 3.3 + 0.02 sin wt] only fits the robot in",
         "  decimetres, so the paper's errors (0.025, 0.276, 0.34, printed as metres) are read in the same",
         "  unit: 2.5, 27.6 and 34 mm.",
