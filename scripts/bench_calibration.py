@@ -4,7 +4,9 @@ shipped robot (collected on the PCC plant with a tracker 0.4 m away), median of 
 
 Rows: the whole calibration as the CLI runs it (a fresh `Calibration`: its CasADi functions, the
 IPOPT solver, the FK starts, the solves, the covariance and the report's FK errors), and a second
-solve on the same object (solver reused). Writes docs/bench/calibration.json.
+solve on the same object (solver reused), and whether the calibration converged (IPOPT solved it
+and the residuals are at the sensors' noise). Every count is collected with its usual seed (the
+count) and a fresh one (the count + 20261220). Writes docs/bench/calibration.json.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from pcckit.symbolic import load_model
 from pcckit.symbolic.model import shipped_model_path
 
 ROOT = Path(__file__).resolve().parents[1]
+FRESH = 20261220  # added to each count: a seed never used while developing
 
 
 def main() -> int:
@@ -44,8 +47,8 @@ def main() -> int:
     path.write_text(tomlkit.dumps(doc))
     model = load_model(path)
     rows = []
-    for count in args.counts:
-        lines, _ = collect(model, count, "pcc", seed=count)
+    for count, seed in [(c, s) for c in args.counts for s in (c, c + FRESH)]:
+        lines, _ = collect(model, count, "pcc", seed=seed)
         samples = [parse_sample(model, x) for x in lines]
         whole, again, iterations = [], [], []
         for _ in range(args.repeat):
@@ -57,10 +60,10 @@ def main() -> int:
             t0 = time.perf_counter()
             report.calibration.solve(samples, start_u=starts)
             again.append(time.perf_counter() - t0)
-        rows.append({"samples": count, "whole_median_s": statistics.median(whole), "whole_max_s": max(whole),
+        rows.append({"samples": count, "seed": seed, "noise_ratio": report.result.noise_ratio, "whole_median_s": statistics.median(whole), "whole_max_s": max(whole),
                      "solve_again_median_s": statistics.median(again), "ipopt_iterations": iterations[0],
                      "converged": report.converged})
-        print(f"{count:6d} samples: whole {rows[-1]['whole_median_s']:.2f} s (max {max(whole):.2f}), "
+        print(f"{count:6d} samples, seed {seed}: converged {report.converged}, whole {rows[-1]['whole_median_s']:.2f} s (max {max(whole):.2f}), "
               f"second solve {rows[-1]['solve_again_median_s']:.2f} s, {iterations[0]} IPOPT iterations")
     out = {"machine": {"python": sys.version.split()[0], "casadi": ca.__version__, "cpu": platform.processor() or
                        platform.machine()}, "repeat": args.repeat, "rows": rows, "goal_1000_samples_s": 5.0}

@@ -478,7 +478,7 @@ class Calibration:
         B = np.einsum("kri,krj->kij", Ju, Jz)
         info = np.einsum("kri,krj->ij", Jz, Jz) - np.einsum("kji,kjl->il", B, np.linalg.solve(A, B))
         HT, HL = meas[3], meas[4]
-        n_res = 2 * self.n * K + 3 * int(HT.sum()) + int(HL.sum()) * self._layout(meas)[1]  # a gravity row carries 2 of its 3
+        n_res = 2 * self.n * K + 3 * int(HT.sum()) + int(HL.sum()) * self._layout(meas)[1]  # an IMU carries 2 (roll, pitch) of its 3 rows
         dof = max(1, n_res - int(free.sum()) - nu * K)
         return 0.5 * (info + info.T), float(np.sum(rk ** 2)) / dof
 

@@ -61,7 +61,7 @@ def test_a_hanging_robot_reads_a_roll_near_pi_when_straight(models):
     assert models["hanging"].up == (0.0, 0.0, -1.0) and models["upright"].up == (0.0, 0.0, 1.0)
     # the model's own IMU model agrees with the independent one
     for name, m in models.items():
-        d = np.ravel(model_functions(m).imu_roll_pitch(np.zeros(6))) - scipy_readings(m, np.zeros(6))
+        d = np.asarray(model_functions(m).imu_roll_pitch(np.zeros(6)), float).ravel() - scipy_readings(m, np.zeros(6))
         np.testing.assert_allclose(np.angle(np.exp(1j * d)), 0.0, atol=1e-12)  # on the circle: +-pi alike
 
 

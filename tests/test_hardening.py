@@ -196,3 +196,10 @@ def test_a_plot_that_cannot_be_written_names_plot(tmp_path, monkeypatch, capsys)
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("pcckit: error: --plot:") and "No space left" in err
     assert not plot.exists()
+
+
+def test_calibrate_prints_no_library_warnings(samples):
+    """A good calibration prints its report and nothing of the libraries' (CasADi's FutureWarning
+    on numpy functions of its values came from a check before the solve)."""
+    res = run("calibrate", "--data", str(samples))
+    assert res.returncode in (0, 1) and "Warning" not in res.stderr, res.stderr

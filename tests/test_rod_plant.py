@@ -25,7 +25,7 @@ def test_roll_pitch_of_rotations_is_the_imu_model(hku):
         u = rng.uniform(-1, 1, hku.n_config)
         R = np.asarray(fns.disk_poses(u)[1], float)
         Rs = np.stack([R[:, 3 * i:3 * i + 3] for i in range(hku.n_sections)])
-        d = roll_pitch_of_rotations(Rs, hku.up) - np.ravel(fns.imu_roll_pitch(u))
+        d = roll_pitch_of_rotations(Rs, hku.up) - np.asarray(fns.imu_roll_pitch(u), float).ravel()
         np.testing.assert_allclose(np.angle(np.exp(1j * d)), 0.0, atol=1e-12)
 
 

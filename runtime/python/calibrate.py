@@ -133,7 +133,7 @@ def check_sufficient(model: RobotModel, samples: list[Sample], groups, where: st
         raise DataError(f"{where}: {count} give {equations} tracker and encoder equations for {unknowns} "
                         f"parameters, and calibration needs at least two per parameter ({2 * unknowns}): record at "
                         f"least {math.ceil(2 * unknowns / 3)} tracked poses")
-    straight = imu_disk_gravity(model, np.ravel(model_functions(model).imu_roll_pitch(np.zeros(model.n_config))))
+    straight = imu_disk_gravity(model, np.asarray(model_functions(model).imu_roll_pitch(np.zeros(model.n_config)), float).ravel())
     bent = [float(np.abs(imu_disk_gravity(model, np.ravel(s.imu)) - straight).max()) for s in samples]
     if max(bent) < 1e-3 and "imu_mounting" in groups:
         raise DataError(f"{where}: every sample is straight (every IMU within 1 mrad of its straight reading): the "
@@ -233,8 +233,8 @@ class Report:
 
         row("tip vs tracker, RMS [mm]", "tip_rms", 1e3)
         row("tip vs tracker, max [mm]", "tip_max", 1e3)
-        row("IMU gravity row, RMS [mrad]", "imu_rms", 1e3)
-        row("IMU gravity row, max [mrad]", "imu_max", 1e3)
+        row("IMU roll and pitch, RMS [mrad]", "imu_rms", 1e3)
+        row("IMU roll and pitch, max [mrad]", "imu_max", 1e3)
         row("encoder lengths, RMS [mm]", "encoder_rms", 1e3)
         row("encoder lengths, max [mm]", "encoder_max", 1e3)
         row("FK (IMUs alone) tip, RMS [mm]", "tip_rms", 1e3, (self.fk_before, self.fk_after))
