@@ -546,12 +546,23 @@ def write_table(all_results: dict, path: Path) -> None:
         "  attitudes puts the estimated tip about that far from the true one (`fk_rms_tip_error`). On the",
         "  rod plants the error is what PCC cannot describe (gravity sag, non-constant curvature, the",
         "  mismatch): the controllers track the FK estimate, which is that far from the true tip.",
-        "- Plants table: on the rod plants the QP's lead over the PID cascade mostly goes (1.6-5.2 mm",
-        "  against 2.1-4.9 mm RMS; with mismatch the cascade is ahead on four of seven paths), because",
-        "  both follow the same PCC estimate; the QP still commands within the motor limits. The mismatch",
-        "  moves the error by up to 3 mm either way: its longer or shorter sections shift where the FK",
-        "  puts the tip. Where the paper's hardware reports more (Fig. 9 at 1.30 and 2.61 rad/s), its",
-        "  error includes dynamics this quasi-static plant does not have.",
+    ]
+    if f10:
+        def rms(label, c):
+            return [m[f"{label} / {c}"]["rms_tip_error"] for m in f10.values()]
+
+        rod_qp, rod_pid = rms("disks", "qp") + rms("disks + mismatch", "qp"), rms("disks", "pid") + rms("disks + mismatch", "pid")
+        mm_qp, mm_pid = rms("disks + mismatch", "qp"), rms("disks + mismatch", "pid")
+        ahead = sum(round(b, 5) < round(a, 5) for a, b in zip(mm_qp, mm_pid))
+        lines += [
+            "- Plants table: on the rod plants the QP's lead over the PID cascade mostly goes",
+            f"  ({min(rod_qp) * 1e3:.1f}-{max(rod_qp) * 1e3:.1f} mm against {min(rod_pid) * 1e3:.1f}-{max(rod_pid) * 1e3:.1f} mm RMS; "
+            f"with mismatch the cascade is ahead on {ahead} of {len(mm_qp)}",
+            "  paths), because both follow the same PCC estimate; the QP still commands within the motor limits. The mismatch moves the error either way: its longer",
+            "  or shorter sections shift where the FK puts the tip. Where the paper's hardware reports more",
+            "  (Fig. 9 at 1.30 and 2.61 rad/s), its error includes dynamics this quasi-static plant does not have.",
+        ]
+    lines += [
         "",
     ]
     path.write_text("\n".join(lines))
