@@ -11,6 +11,10 @@ shared):
 - peak memory (max RSS) of `pcckit ik --batch` on N and 10 N lines (streaming keeps it flat);
 - near-straight targets (every alpha_i uniform in [0, 1e-3]): success, trial steps, both backends.
 
+Quaternions are scipy's (another tool's), reordered to (w, x, y, z). Throughput and memory are
+measured on the usual seed's targets (2026); the outcomes (converged, trial steps) are given for it
+and for a seed never used while developing (20261220).
+
     python scripts/bench_batch.py [--n 100000] [--repeats 3] [--out docs/bench/batch.json]
 """
 
@@ -30,12 +34,11 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_kinematics import SUCCESS_TOL, random_configs  # noqa: E402
+from bench_kinematics import random_configs  # noqa: E402
 
 from pcckit.runtime import solve_fk_batch, solve_ik_batch  # noqa: E402
 from pcckit.runtime.batch import _parallel, _split  # noqa: E402
 from pcckit.runtime.clib import load  # noqa: E402
-from pcckit.runtime.geometry import rotations_to_quaternions  # noqa: E402
 from pcckit.symbolic import load_model, model_functions  # noqa: E402
 
 
@@ -79,6 +82,17 @@ def child_peak_rss(args) -> int:
     return int(out.stderr.strip().splitlines()[-1])
 
 
+SEEDS = (2026, 20261220)  # the usual seed, and one never used while developing
+
+
+def scipy_quaternions(R):
+    """(w, x, y, z) of the rotations as scipy makes them: what another tool's file would hold."""
+    from scipy.spatial.transform import Rotation
+
+    xyzw = Rotation.from_matrix(R).as_quat()
+    return np.column_stack([xyzw[:, 3], xyzw[:, :3]])
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, default=100000)
@@ -88,10 +102,10 @@ def main():
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     model = load_model()
-    rng = np.random.default_rng(2026)
+    rng = np.random.default_rng(SEEDS[0])
     U = random_configs(model, args.n, rng)
     P, R = poses(model, U)
-    Q = rotations_to_quaternions(R)
+    Q = scipy_quaternions(R)
     imu = np.asarray(model_functions(model).imu_roll_pitch.map(args.n)(U.T)).T.reshape(args.n, -1)
     solve_ik_batch(model, P[:10], Q[:10])  # build and load the library outside the timings
 
@@ -125,8 +139,7 @@ def main():
     rows["fk_batch_api"] = {"targets": args.n, "per_s_1_thread": args.n / t1, "per_s_2_threads": args.n / t2,
                             "speedup_2_threads": t1 / t2}
     res = solve_ik_batch(model, P, Q)
-    ok = (res.position_error <= SUCCESS_TOL) & (res.orientation_error <= SUCCESS_TOL)
-    rows["ik_batch_api"].update(success_rate=float(ok.mean()), converged_rate=float(res.converged.mean()),
+    rows["ik_batch_api"].update(converged_rate=float(res.converged.mean()),
                                 iterations_median=float(np.median(res.iterations)),
                                 iterations_p99=float(np.percentile(res.iterations, 99)))
 
@@ -151,19 +164,28 @@ def main():
         rows["ik_cli_memory"] = {"lines": [args.n, 10 * args.n], "peak_rss_kb": [rss_n, rss_10n],
                                  "extra_kb_per_line_beyond_n": (rss_10n - rss_n) / (9 * args.n)}
 
+    # the outcomes on a fresh seed's targets too
+    rng_fresh = np.random.default_rng(SEEDS[1])
+    Pf, Rf = poses(model, random_configs(model, args.n, rng_fresh))
+    res = solve_ik_batch(model, Pf, scipy_quaternions(Rf))
+    rows["ik_batch_api_fresh_seed"] = {"seed": SEEDS[1], "targets": args.n, "converged_rate": float(res.converged.mean()),
+                                       "iterations_median": float(np.median(res.iterations)),
+                                       "iterations_p99": float(np.percentile(res.iterations, 99))}
     # near-straight targets: every alpha_i uniform in [0, 1e-3]
     k = model.n_sections
-    alpha = rng.uniform(0, 1e-3, (args.near_n, k))
-    beta = rng.uniform(-math.pi, math.pi, (args.near_n, k))
-    Un = np.stack([alpha * np.sin(beta), alpha * np.cos(beta)], axis=2).reshape(args.near_n, -1)
-    Pn, Rn = poses(model, Un)
-    Qn = rotations_to_quaternions(Rn)
-    for backend, n in (("c", args.near_n), ("python", args.near_python_n)):
-        r = solve_ik_batch(model, Pn[:n], Qn[:n], backend=backend)
-        rows[f"near_straight_{backend}"] = {"targets": n, "converged_rate": float(r.converged.mean()),
-                                            "iterations_median": float(np.median(r.iterations)),
-                                            "iterations_p99": float(np.percentile(r.iterations, 99)),
-                                            "iterations_max": int(r.iterations.max())}
+    for seed, gen in ((SEEDS[0], rng), (SEEDS[1], rng_fresh)):
+        alpha = gen.uniform(0, 1e-3, (args.near_n, k))
+        beta = gen.uniform(-math.pi, math.pi, (args.near_n, k))
+        Un = np.stack([alpha * np.sin(beta), alpha * np.cos(beta)], axis=2).reshape(args.near_n, -1)
+        Pn, Rn = poses(model, Un)
+        Qn = scipy_quaternions(Rn)
+        for backend, n in (("c", args.near_n), ("python", args.near_python_n)):
+            r = solve_ik_batch(model, Pn[:n], Qn[:n], backend=backend)
+            rows[f"near_straight_{backend}_seed_{seed}"] = {
+                "seed": seed, "targets": n, "converged_rate": float(r.converged.mean()),
+                "nearest_rate": float(np.mean(r.status == 2)),
+                "iterations_median": float(np.median(r.iterations)),
+                "iterations_p99": float(np.percentile(r.iterations, 99)), "iterations_max": int(r.iterations.max())}
 
     print("| measurement | result |\n|---|---|")
     for kind in ("ik", "fk"):
@@ -181,9 +203,13 @@ def main():
     mem = rows["ik_cli_memory"]
     print(f"| peak RSS of `pcckit ik --batch` on {mem['lines'][0]:,} / {mem['lines'][1]:,} lines | "
           f"{mem['peak_rss_kb'][0] / 1024:.0f} / {mem['peak_rss_kb'][1] / 1024:.0f} MB |")
-    for backend in ("c", "python"):
-        r = rows[f"near_straight_{backend}"]
-        print(f"| near straight (alpha_i in [0, 1e-3]), {backend}, {r['targets']} targets | converged "
+    b = rows["ik_batch_api_fresh_seed"]
+    print(f"| IK batch API, fresh seed {b['seed']}, {b['targets']} targets | converged {100 * b['converged_rate']:.3f} %, "
+          f"trial steps median {b['iterations_median']:.0f}, p99 {b['iterations_p99']:.0f} |")
+    for key in (k for k in rows if k.startswith("near_straight_")):
+        r = rows[key]
+        backend = key.split("_")[2]
+        print(f"| near straight (alpha_i in [0, 1e-3]), {backend}, seed {r['seed']}, {r['targets']} targets | converged "
               f"{100 * r['converged_rate']:.2f} %, trial steps median {r['iterations_median']:.0f}, "
               f"p99 {r['iterations_p99']:.0f}, max {r['iterations_max']} |")
     if args.out:
