@@ -6,7 +6,10 @@
   events per second (a browser sends one per animation frame) while the simulation runs;
 - the live simulation's real-time factor over --seconds of wall time.
 
-    python scripts/bench_view.py [--events 500] [--seconds 10] [--out docs/bench/view.json]
+The simulation's noise seed: the usual one (0) and one never used while developing (20261220), a
+run each.
+
+    python scripts/bench_view.py [--events 500] [--seconds 10] [--seeds 0,20261220] [--out docs/bench/view.json]
 """
 
 from __future__ import annotations
@@ -48,8 +51,15 @@ def main():
     ap.add_argument("--pin", action=argparse.BooleanOptionalAction, default=True,
                     help="the browser on the last core, the server on the others (software WebGL needs a core)")
     ap.add_argument("--rate", type=float, default=60.0, help="drag events per second (a browser sends one per frame)")
+    ap.add_argument("--seeds", default="0,20261220", help="the usual seed first, then fresh ones")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
+    rows = [one_run(args, int(seed)) for seed in args.seeds.split(",")]
+    if args.out:
+        args.out.write_text(json.dumps(rows, indent=1) + "\n")
+
+
+def one_run(args, seed: int) -> dict:
     import os
     import subprocess
     import sys
@@ -64,7 +74,7 @@ def main():
     pin = args.pin and len(cpus) > 1
     if pin:
         os.sched_setaffinity(0, cpus[:-1])  # before the server's threads start: they inherit it
-    viewer = Viewer(load_model(), "qp", port=port)
+    viewer = Viewer(load_model(), "qp", port=port, seed=seed)
     url = viewer.start()
     browser = subprocess.Popen([sys.executable, "-c", BROWSER, url, str(args.width), str(args.height)],
                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
@@ -92,13 +102,14 @@ def main():
         browser.wait(timeout=60)
         viewer.stop()
     lat = np.array(latency) * 1e3
-    row = {"events": args.events, "event_rate_hz": args.rate, "browser_pinned": pin, "latency_ms_median": float(np.median(lat)), "latency_ms_p99": float(np.percentile(lat, 99)),
+    if pin:
+        os.sched_setaffinity(0, cpus)
+    row = {"seed": seed, "events": args.events, "event_rate_hz": args.rate, "browser_pinned": pin, "latency_ms_median": float(np.median(lat)), "latency_ms_p99": float(np.percentile(lat, 99)),
            "latency_ms_max": float(lat.max()), "real_time_factor": rtf, "seconds": args.seconds}
     print(f"| interactor event to scene update (server side), {args.events} events | median {row['latency_ms_median']:.2f} ms, "
           f"p99 {row['latency_ms_p99']:.2f} ms, max {row['latency_ms_max']:.2f} ms |")
-    print(f"| live simulation with one browser connected, {args.seconds:.0f} s | real-time factor {rtf:.3f} |")
-    if args.out:
-        args.out.write_text(json.dumps(row, indent=1) + "\n")
+    print(f"| live simulation with one browser connected, {args.seconds:.0f} s, seed {seed} | real-time factor {rtf:.3f} |")
+    return row
 
 
 if __name__ == "__main__":
