@@ -73,7 +73,16 @@ def attitude_error(fns, u, target):
 
 # ---- Fig. 6: FK ---------------------------------------------------------------------------------
 
+def upright(model):
+    """The model standing on its base (gravity along -z): the paper's attitudes read (0, 0) when
+    the robot is straight, while the shipped robot hangs (its straight reading is a roll of pi)."""
+    import dataclasses
+
+    return dataclasses.replace(model, mechanics=dataclasses.replace(model.mechanics, gravity=(0.0, 0.0, -9.81)))
+
+
 def fig6(model, out: Path, quick: bool) -> dict:
+    model = upright(model)
     fns = model_functions(model)
     lib = load(model, "double")
     rng = np.random.default_rng(6)
@@ -91,7 +100,14 @@ def fig6(model, out: Path, quick: bool) -> dict:
     errs = np.array(errs)
     below = np.nonzero(errs < 0.01)[0]
     ours = lib.fk(target)
+    u_fresh, fresh_below = to_bending(generic_start(model, FRESH_SEED).reshape(-1, 2)), None
+    for k in range(n_iter):  # the same from a start seed never used while developing
+        u_fresh = solve_fk(model, target.reshape(-1, 2), "paper-gd", tol=1e-300, max_iter=1, start=u_fresh).u
+        if attitude_error(fns, u_fresh, target) < 0.01:
+            fresh_below = k + 1
+            break
     results["arbitrary"] = {
+        "paper_gd_iterations_to_0.01_rad_fresh_start": fresh_below,
         "paper_gd_iterations_to_0.01_rad": int(below[0] + 1) if len(below) else None,
         "paper_gd_time_to_0.01_rad_s": float((below[0] + 1) / (FK_RATE * FK_PAPER_ITERATIONS)) if len(below) else None,
         "paper_gd_final_error_rad": float(errs[-1]),
@@ -216,6 +232,9 @@ def fig7(model, out: Path, quick: bool) -> dict:
             axes[1, col].plot(h[:, 1] / e0[1], label=f"step {mu}")
             row[f"paper_gd_step_{mu}"] = {"final_position_error_rate": float(h[-1, 0] / e0[0]),
                                          "final_orientation_error_rate": float(h[-1, 1] / e0[1])}
+        h = _gd_history(fns, generic_start(model, FRESH_SEED), p, R, MU, n)
+        row[f"paper_gd_step_{MU}_fresh_start"] = {"final_position_error_rate": float(h[-1, 0] / e0[0]),
+                                                 "final_orientation_error_rate": float(h[-1, 1] / e0[1])}
         lm = _lm_history(model, fns, p, R)
         axes[0, col].plot(lm[:, 0] / e0[0], "k", lw=2, label="ours (LM)")
         axes[1, col].plot(lm[:, 1] / e0[1], "k", lw=2, label="ours (LM)")
@@ -240,11 +259,14 @@ def fig7(model, out: Path, quick: bool) -> dict:
         axes[1, 2].plot(np.arange(1, n + 1) / PAPER_TIME_RATE, h[:, 1] / e0[1], label=f"pose {k + 1}")
         below = np.nonzero(rates <= FIG7C_RATE_GOAL)[0]
         at = min(int(FIG7C_TIME * PAPER_TIME_RATE), n) - 1
+        hf = _gd_history(fns, generic_start(model, FRESH_SEED), p, R, MU, n)
+        fresh_rate = float(max(hf[at, 0] / e0[0], hf[at, 1] / e0[1]))
         lm = _lm_history(model, fns, p, R)
         row[f"pose_{k + 1}"] = {
             "paper_gd_position_error_rate_at_0.25s_1kHz": float(h[at, 0] / e0[0]),
             "paper_gd_orientation_error_rate_at_0.25s_1kHz": float(h[at, 1] / e0[1]),
             "paper_gd_iterations_to_0.15": int(below[0] + 1) if len(below) else None,
+            "paper_gd_worst_rate_at_0.25s_1kHz_fresh_start": fresh_rate,
             "paper_gd_time_to_0.15_s_1kHz": float((below[0] + 1) / PAPER_TIME_RATE) if len(below) else None,
             "paper_gd_time_to_0.15_s_c": float((below[0] + 1) * per_iteration_s) if len(below) else None,
             "ours_lm_iterations": len(lm) - 1}
@@ -339,8 +361,11 @@ def fig10(model, out: Path, quick: bool) -> dict:
         for label, plant, mm in PLANTS:
             for c in CONTROLLERS:
                 r = simulate(model, name, c, duration=2.0 if quick else None, plant=plant,
-                             mismatch=Mismatch() if mm else None)
+                             mismatch=Mismatch() if mm else None, seed=SEED)
                 results[name][f"{label} / {c}"] = r.metrics()
+                fresh = simulate(model, name, c, duration=2.0 if quick else None, plant=plant,
+                                 mismatch=Mismatch() if mm else None, seed=FRESH_SEED)
+                results[name].setdefault("fresh_seed", {})[f"{label} / {c}"] = fresh.metrics()
             print(f"  plants {name} {label}: " + ", ".join(
                 f"{c} RMS {results[name][f'{label} / {c}']['rms_tip_error'] * 1e3:.2f} mm" for c in CONTROLLERS),
                 flush=True)
@@ -421,7 +446,8 @@ def write_table(all_results: dict, path: Path) -> None:
             "| experiment | paper | Algorithm 1 (ours, eps = 0.05) | our closed-form FK |",
             "|---|---|---|---|",
             f"| (a) arbitrary attitudes | < 0.01 rad within 0.04 s | {a['paper_gd_iterations_to_0.01_rad']} iterations "
-            f"to 0.01 rad | {a['ours_error_rad']:.1e} rad, {a['ours_iterations']} refinement iterations |",
+            f"to 0.01 rad ({a.get('paper_gd_iterations_to_0.01_rad_fresh_start')} from the fresh start seed) | "
+            f"{a['ours_error_rad']:.1e} rad, {a['ours_iterations']} refinement iterations |",
             f"| (b) vertical swing | < 0.002 rad | max {f6['swing']['paper_gd_max_error_after_0.5s_rad']:.4f} rad "
             f"({FK_PAPER_ITERATIONS} it./period) | max {f6['swing']['ours_max_error_rad']:.1e} rad |",
             f"| (c) circular attitudes | ~0.002 rad, peak 0.03 rad | median "
@@ -444,8 +470,10 @@ def write_table(all_results: dict, path: Path) -> None:
         ]
         for name, paper in (("2d", "~0 at iteration ~100"), ("3d", "~0 at iteration ~200")):
             r = f7[name][f"paper_gd_step_{MU}"]
+            fr = f7[name].get(f"paper_gd_step_{MU}_fresh_start")
+            fresh = f" (fresh start seed: {fr['final_position_error_rate']:.2e} / {fr['final_orientation_error_rate']:.2e})" if fr else ""
             lines.append(f"| ({'a' if name == '2d' else 'b'}) {name.upper()} pose change | {paper} | "
-                         f"{r['final_position_error_rate']:.2e} / {r['final_orientation_error_rate']:.2e} | "
+                         f"{r['final_position_error_rate']:.2e} / {r['final_orientation_error_rate']:.2e}{fresh} | "
                          f"{f7[name]['ours_lm_iterations']} iterations to 1e-9 |")
         fp = {k: v for k, v in f7["four_poses"].items() if k.startswith("pose_")}
         worst = max(max(v["paper_gd_position_error_rate_at_0.25s_1kHz"], v["paper_gd_orientation_error_rate_at_0.25s_1kHz"])
@@ -454,8 +482,9 @@ def write_table(all_results: dict, path: Path) -> None:
         reach = (f"{max(need)} iterations at most to 0.15 ({max(need) / PAPER_TIME_RATE:.3f} s at 1 kHz, "
                  f"{max(v['paper_gd_time_to_0.15_s_c'] for v in fp.values()) * 1e3:.2f} ms in C)"
                  if all(x is not None for x in need) else "not every pose reaches 0.15 within the run")
+        worst_fresh = max(v.get("paper_gd_worst_rate_at_0.25s_1kHz_fresh_start", float("nan")) for v in fp.values())
         lines += [f"| (c) four poses from the vertical | <= 0.15 at 0.25 s | worst {worst:.3f} at 0.25 s "
-                  f"(250 it. at 1 kHz); {reach} | {max(v['ours_lm_iterations'] for v in fp.values())} iterations at most |",
+                  f"(250 it. at 1 kHz; {worst_fresh:.3f} from the fresh start seed); {reach} | {max(v['ours_lm_iterations'] for v in fp.values())} iterations at most |",
                   "",
                   "Step-size sweep (the paper's four steps), error rates after the run's last iteration "
                   "(position / orientation):",
@@ -511,6 +540,13 @@ def write_table(all_results: dict, path: Path) -> None:
                     cells.append(f"{_mm(m['rms_tip_error'])} / {_mm(m['max_tip_error'])}, {m['limit_violations']}, "
                                  f"{m['slack_tendon_steps']}")
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        if all("fresh_seed" in runs for runs in f10.values()):
+            lines += ["", f"The same runs with the noise seed {FRESH_SEED} (never used while developing), RMS tip error:", "",
+                      "| scenario | " + " | ".join(f"{lab} / {c}" for lab, _, _ in PLANTS for c in CONTROLLERS) + " |",
+                      "|---|" + "---|" * (len(PLANTS) * len(CONTROLLERS))]
+            for name, runs in f10.items():
+                lines.append(f"| {name} | " + " | ".join(_mm(runs["fresh_seed"][f"{lab} / {c}"]["rms_tip_error"])
+                                                         for lab, _, _ in PLANTS for c in CONTROLLERS) + " |")
         lines += ["", "![true shape against the PCC estimate](experiments/fig10_shapes.png)", ""]
     lines += [
         "## Notes",
@@ -519,6 +555,8 @@ def write_table(all_results: dict, path: Path) -> None:
         "  direction (seeded), as IMU noise leaves real hardware, not from alpha = 0: there a pitch-only",
         "  reading gives J^T r = 0 in the paper's (alpha, beta), a stationary point it never leaves. The",
         "  closed-form FK needs no start and is exact to rounding every period, whatever the attitudes.",
+        "- Fig. 6 runs on the shipped robot standing upright: the paper's attitudes read (0, 0) when the",
+        "  robot is straight, while the shipped robot hangs from its base (straight, it reads a roll of pi).",
         "- How each side ran. Fig. 6: Algorithm 1 with the paper's step eps = 0.05 (orientations only: no",
         f"  length unit), {FK_PAPER_ITERATIONS} iterations per 1 kHz period, warm-started (the paper gives no count per",
         "  period); our FK is closed-form. Fig. 7: Algorithm 2 with the paper's steps, its translation",
@@ -529,9 +567,9 @@ def write_table(all_results: dict, path: Path) -> None:
         "- Fig. 7: in metres the position rows of eq. (10) weigh 100 times less in each gradient step",
         "  than in decimetres, so a step size tuned in decimetres corrects the position far more slowly;",
         "  the table runs Algorithm 2 in the paper's unit. Error rate = error / initial error.",
-        f"- Seeds: the simulations use the noise seed {SEED}, and Figs. 8 and 9 are run again with {FRESH_SEED},",
-        "  a seed never used while developing (the plants table and Figs. 6, 7 use only the usual ones;",
-        "  Algorithms 1 and 2 start from the start seed 7).",
+        f"- Seeds: the simulations use the noise seed {SEED}, and Figs. 8-10 are run again with {FRESH_SEED}, a",
+        "  seed never used while developing; Algorithms 1 and 2 start from the start seeds 6 and 7, and again",
+        f"  from {FRESH_SEED}.",
         "- Fig. 9: the trajectory [0.27 sin wt, 0.27 cos wt, 3.3 + 0.02 sin wt] only fits the robot in",
         "  decimetres, so the paper's errors (0.025, 0.276, 0.34, printed as metres) are read in the same",
         "  unit: 2.5, 27.6 and 34 mm.",
@@ -558,8 +596,9 @@ def write_table(all_results: dict, path: Path) -> None:
             "- Plants table: on the rod plants the QP's lead over the PID cascade mostly goes",
             f"  ({min(rod_qp) * 1e3:.1f}-{max(rod_qp) * 1e3:.1f} mm against {min(rod_pid) * 1e3:.1f}-{max(rod_pid) * 1e3:.1f} mm RMS; "
             f"with mismatch the cascade is ahead on {ahead} of {len(mm_qp)}",
-            "  paths), because both follow the same PCC estimate; the QP still commands within the motor limits. The mismatch moves the error either way: its longer",
-            "  or shorter sections shift where the FK puts the tip. Where the paper's hardware reports more",
+            "  paths), because both follow the same PCC estimate; the QP still commands within the motor limits.",
+            "  The mismatch moves the error either way: its longer or shorter sections shift where the FK puts",
+            "  the tip. Where the paper's hardware reports more",
             "  (Fig. 9 at 1.30 and 2.61 rad/s), its error includes dynamics this quasi-static plant does not have.",
         ]
     lines += [
