@@ -194,8 +194,6 @@ def _lm_history(model, fns, p_d, R_d):
 
 def _paper_iteration_time(model, iterations: int = 2000, repeats: int = 5) -> float:
     """s per Algorithm 2 iteration in the C runtime (median of repeats on one target)."""
-    from pcckit.runtime.ik import IKSettings
-
     lib = load(model, "double")
     fns = model_functions(model)
     u_t = to_bending(np.column_stack([[0.5, 0.4, 0.3], [0.0] * 3]))

@@ -12,23 +12,9 @@ import urllib.error
 import urllib.request
 
 import pytest
+from test_view import free_port, wait_until  # noqa: E402  (the view tests' helpers, as test_calibrate_cli imports)
 
 CLI = [sys.executable, "-m", "pcckit.runtime.cli"]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_until(predicate, timeout):
-    t0 = time.time()
-    while time.time() - t0 < timeout:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 def handshake(uri, origin=None, cookie=None):
