@@ -88,6 +88,7 @@ class CalibrationResult:
     success: bool = False
     status: str = ""
     noise_ratio: float = math.nan        # RMS noise-weighted residual per degree of freedom at the solution
+    notes: list[str] = field(default_factory=list)  # what else the solver has to say (why it stopped)
 
     def value(self, name: str) -> float:
         return float(self.estimate[self.names.index(name)])
@@ -141,6 +142,9 @@ def rotvec_matrix(w) -> np.ndarray:
 class Calibration:
     """The NLP for one model and one choice of parameter groups and loss; solvers are built once per
     sample count and reused."""
+
+    solver_name = "IPOPT"
+    shape = "pcc"  # every sample's shape: a PCC configuration
 
     def __init__(self, model: RobotModel, groups=PARAMETER_GROUPS[:3], loss: str = "l2", imu_noise: float | None = None,
                  tracker_noise: float | None = None, encoder_noise: float | None = None):
@@ -449,18 +453,25 @@ class Calibration:
         else:
             free = ~np.isin(names_z, held)
             info, sigma2 = self._information(z, U, meas, free)
-        fidx = self.zidx[free]
-        se = np.full(P, np.nan)
-        sv = np.zeros(0)
-        if fidx.size:
-            cov = sigma2 * np.linalg.inv(info)
-            se[fidx] = self.scale[fidx] * np.sqrt(np.maximum(np.diag(cov), 0))
-            sv = np.sqrt(np.maximum(np.linalg.eigvalsh(info)[::-1], 0))
+        fidx, se, sv = self._standard_errors(info, sigma2, free)
         return CalibrationResult(
             list(self.names), list(self.group_of), self.nominal.copy(), self.parameters(z), se,
             [self.names[i] for i in fidx], list(fixed) + [h for h in held if h not in fixed], directions, sv,
             U.T.copy(), before, self.residual_stats(z, U, samples), iterations, bool(stats["success"]),
             str(stats["return_status"]), math.sqrt(sigma2))
+
+    def _standard_errors(self, info, sigma2: float, free):
+        """(indices of the free parameters, standard errors of every parameter (NaN where not free),
+        singular values of the reduced Jacobian) from the information matrix of the free scaled
+        parameters and the residual variance."""
+        fidx = self.zidx[free]
+        se = np.full(self.P, np.nan)
+        sv = np.zeros(0)
+        if fidx.size:
+            cov = sigma2 * np.linalg.inv(info)
+            se[fidx] = self.scale[fidx] * np.sqrt(np.maximum(np.diag(cov), 0))
+            sv = np.sqrt(np.maximum(np.linalg.eigvalsh(info)[::-1], 0))
+        return fidx, se, sv
 
     def _information(self, z, U, meas, free):
         """(information matrix of the free scaled parameters with the configurations eliminated,

@@ -214,16 +214,54 @@ def _with_jacobians(name, inputs, outputs, wrt):
 @lru_cache(maxsize=None)
 def disks_statics(model: RobotModel) -> Statics:
     """The ``disks`` model (tdcr-modeling's subsegment Cosserat rod)."""
+    x, tau, f_tip, l_tip = _symbols(model, 6 * sum(model.mechanics.disks_per_section))
+    outputs, frames = _disks_graph(model, [ca.DM(h) for h in tendon_holes(model)], x, tau, f_tip, l_tip)
+    return _finish("disks", x, tau, f_tip, l_tip, outputs, [f[0] for f in frames[1:]])
+
+
+def routing_holes(model: RobotModel, routing):
+    """Each tendon's hole (3-vectors, the model's tendon order) for the routing parameters
+    (2n: every section's pitch radius, then a turn of all its tendon angles, rad)."""
+    n = model.n_sections
+    return [ca.vertcat(routing[i] * ca.cos(t + routing[n + i]), routing[i] * ca.sin(t + routing[n + i]), 0)
+            for i, s in enumerate(model.sections) for t in s.tendon_angles]
+
+
+@lru_cache(maxsize=None)
+def disks_routing_statics(model: RobotModel) -> ca.Function:
+    """The ``disks`` model with the tendon routing free (for calibration): (x, tensions, routing)
+    -> (r, dr/dx, dr/dtensions, dr/drouting, lengths, dl/dx, dl/drouting, the section-end disk
+    frames (12 x n: p, vec R) and their Jacobian w.r.t. x (12n x NX)), no tip load; ``routing`` as
+    `routing_holes` takes it, and at the model's own routing it is `disks_statics`."""
+    n = model.n_sections
+    x, tau, f_tip, l_tip = _symbols(model, 6 * sum(model.mechanics.disks_per_section))
+    routing = ca.MX.sym("routing", 2 * n)
+    (r, J, Jt, lengths, dl, _), frames = _disks_graph(model, routing_holes(model, routing), x, tau, f_tip, l_tip)
+    ends = np.cumsum(model.mechanics.disks_per_section)
+    E = ca.horzcat(*[frames[e][0] for e in ends])
+    dE = ca.vertcat(*[frames[e][1] for e in ends])
+    zero = ca.DM.zeros(3)
+    fn = ca.Function("disks_routing", [x, tau, routing, f_tip, l_tip],
+                     [r, ca.densify(J), ca.densify(Jt), ca.densify(ca.jacobian(r, routing)), lengths, ca.densify(dl),
+                      ca.densify(ca.jacobian(lengths, routing)), E, ca.densify(dE)])
+    xs, ts, rs = ca.MX.sym("x", x.numel()), ca.MX.sym("tensions", tau.numel()), ca.MX.sym("routing", 2 * n)
+    return ca.Function("disks_routing_statics", [xs, ts, rs], fn(xs, ts, rs, zero, zero),
+                       ["x", "tensions", "routing"],
+                       ["r", "J", "J_tau", "J_routing", "lengths", "dl_dx", "dl_drouting", "ends", "dends_dx"])
+
+
+def _disks_graph(model: RobotModel, holes, x, tau, f_tip, l_tip):
+    """((r, J, J_tau, lengths, dl/dx, dl/dtau), [(frame, dframe/dx) of the base and every disk])
+    of the disks model with its tendons' holes at ``holes`` (DM, or symbols)."""
     mech = model.mechanics
     Kse, Kbt = stiffness(model)
     g = np.asarray(mech.gravity, float)
     counts, seg_len, seg_sec = _layout(model)
     last_disk = np.cumsum(counts)  # disk index (1-based) that ends each section
-    holes, anchor = tendon_holes(model), tendon_anchor(model)
+    anchor = tendon_anchor(model)
     D, T = len(seg_len), len(holes)
     NX = 6 * D
     step = _bare_rod_step(model)
-    x, tau, f_tip, l_tip = _symbols(model, NX)
 
     # the rod through every subsegment: frames (p, vec R) and end strains, with their sensitivities to x
     y = ca.vertcat(ca.DM.zeros(3), ca.vec(ca.DM.eye(3)), x[0:6])
@@ -273,7 +311,7 @@ def disks_statics(model: RobotModel) -> Statics:
             for use, j in ((anchor[k] >= seg_sec[i - 1], i - 1),  # the tendon runs along the subsegment before
                            (i < D and anchor[k] >= seg_sec[i], i + 1)):  # ... and along the one after
                 if use:
-                    wk, Wf, Wo, Wt = pull[anchored](frames[i][0], frames[j][0], ca.DM(holes[k]), tau[k])
+                    wk, Wf, Wo, Wt = pull[anchored](frames[i][0], frames[j][0], holes[k], tau[k])
                     b, Jf = b - wk, Jf - Wf
                     if j < i:
                         Jp = Jp - Wo
@@ -293,12 +331,11 @@ def disks_statics(model: RobotModel) -> Statics:
     for i in range(D):
         for k in range(T):
             if anchor[k] >= seg_sec[i]:
-                c, Ja, Jb = chord(frames[i][0], frames[i + 1][0], ca.DM(holes[k]))
+                c, Ja, Jb = chord(frames[i][0], frames[i + 1][0], holes[k])
                 e_k = _selection(1, T, k).T
                 lengths = lengths + ca.mtimes(e_k, c)
                 dl = dl + ca.mtimes(e_k, ca.mtimes(Ja, frames[i][1]) + ca.mtimes(Jb, frames[i + 1][1]))
-    outputs = (ca.vertcat(*res), ca.vertcat(*J), ca.vertcat(*Jt), lengths, dl, ca.MX(T, T))
-    return _finish("disks", x, tau, f_tip, l_tip, outputs, [f[0] for f in frames[1:]])
+    return (ca.vertcat(*res), ca.vertcat(*J), ca.vertcat(*Jt), lengths, dl, ca.MX(T, T)), frames
 
 
 @lru_cache(maxsize=None)

@@ -60,13 +60,84 @@ def test_without_logged_tensions_the_stretch_is_unmodelled_and_not_converged(pcc
     assert any("sensor noise" in w for w in rep["warnings"]) and not out.exists()
 
 
-def test_rod_plant_data_the_pcc_model_cannot_explain_is_not_converged(tmp_path):
+@pytest.fixture(scope="module")
+def disks_data(tmp_path_factory):
+    path = tmp_path_factory.mktemp("enc") / "disks.jsonl"
+    res = run("collect", "--out", str(path), "--poses", "100", "--plant", "disks", "--json")
+    assert res.returncode == 0, res.stderr
+    return path
+
+
+def test_rod_plant_data_the_pcc_model_cannot_explain_is_not_converged(disks_data, tmp_path):
     """On the rod plant the hanging robot's shapes are not PCC (gravity, discrete disks): the fit is
     far from the noise (IMU residuals of about 20 mrad), reported as such, and no file is written."""
-    path = tmp_path / "disks.jsonl"
-    assert run("collect", "--out", str(path), "--poses", "120", "--plant", "disks", "--json").returncode == 0
-    res, rep, out = _report(path, tmp_path)
+    res, rep, out = _report(disks_data, tmp_path)
     assert res.returncode == 1 and not rep["converged"] and rep["noise_ratio"] > 3 and not out.exists()
+
+
+#: a nominal model whose pitch radii are off the rod plant's (the shipped robot's 12 mm)
+WRONG_RADII = (0.0124, 0.0117, 0.01225)
+
+
+def _nominal_with_wrong_radii(tmp_path):
+    import tomlkit
+
+    from pcckit.symbolic.model import shipped_model_path
+
+    doc = tomlkit.parse(shipped_model_path("hku-triple").read_text())
+    for sec, r in zip(doc["sections"], WRONG_RADII):
+        sec["pitch_radius"] = r
+    path = tmp_path / "nominal.toml"
+    path.write_text(tomlkit.dumps(doc))
+    return path
+
+
+def test_pitch_radii_from_the_rod_plant_within_three_standard_errors(disks_data, tmp_path):
+    """--shape disks: every sample's shape is the rod's equilibrium under its logged tensions, so the
+    encoders, IMUs and tracker are explained to their noise and the routing comes out at the rod
+    plant's, from a nominal model 0.3 to 0.4 mm off it."""
+    true = load_model("hku-triple")
+    nominal = _nominal_with_wrong_radii(tmp_path)
+    out = tmp_path / "calibrated.toml"
+    res = run("calibrate", "--model", str(nominal), "--data", str(disks_data), "--shape", "disks", "--params",
+              "imu_mounting,tracker,tendons", "--out", str(out), "--json")
+    rep = json.loads(res.stdout)
+    assert res.returncode == 0 and rep["converged"] and rep["shape"] == "disks", (rep["warnings"], res.stderr)
+    assert rep["noise_ratio"] < 1.5 and rep["residuals"]["after"]["imu_rms"] < 2e-3
+    assert rep["residuals"]["after"]["encoder_rms"] < 2 * true.plant.encoder_noise
+    p = {q["name"]: q for q in rep["parameters"]}
+    for i, sec in enumerate(true.sections):
+        r = p[f"pitch_radius_{i + 1}"]
+        assert abs(r["estimate"] - sec.pitch_radius) < 3 * r["std_error"], r
+        assert abs(r["nominal"] - sec.pitch_radius) > 100 * r["std_error"], r  # it had to move
+        assert abs(p[f"tendon_offset_{i + 1}"]["estimate"]) < 3 * p[f"tendon_offset_{i + 1}"]["std_error"]
+    assert out.exists() and load_model(out).sections[1].pitch_radius == pytest.approx(p["pitch_radius_2"]["estimate"])
+
+
+def test_the_rod_shape_needs_tensions_mechanics_and_no_lengths(disks_data, tmp_path):
+    stripped = tmp_path / "no_tensions.jsonl"
+    lines = disks_data.read_text().splitlines()
+    obj = json.loads(lines[3])
+    obj.pop("tensions")
+    stripped.write_text("\n".join(lines[:3] + [json.dumps(obj)] + lines[4:]) + "\n")
+    import tomlkit
+
+    from pcckit.symbolic.model import shipped_model_path
+
+    doc = tomlkit.parse(shipped_model_path("hku-triple").read_text())
+    del doc["mechanics"]
+    bare = tmp_path / "no_mechanics.toml"
+    bare.write_text(tomlkit.dumps(doc))
+    cases = [
+        (("--data", str(stripped), "--params", "tendons"), "sample 4 has no tensions"),
+        (("--data", str(disks_data), "--params", "lengths,tendons"), "section lengths set the rod's disk spacing"),
+        (("--data", str(disks_data), "--params", "tendons", "--loss", "huber"), "--loss l2 only"),
+        (("--data", str(disks_data), "--params", "tendons", "--model", str(bare)), "has no [mechanics] table"),
+        (("--data", str(disks_data), "--params", "tendons", "--shape", "rod"), "unknown shape 'rod'"),
+    ]
+    for args, message in cases:
+        res = run("calibrate", "--shape", "disks", *args)
+        assert res.returncode == 2 and message in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
 
 
 def test_an_acceptable_level_is_not_converged(pcc_data, tmp_path, monkeypatch, capsys):
@@ -96,3 +167,18 @@ def test_tensions_need_encoders_and_must_be_tensions(tmp_path):
                                 "tensions": [-1] + [1] * 8}) + "\n")
     res = run("calibrate", "--data", str(path))
     assert res.returncode == 2 and "'tensions' must lie in" in res.stderr
+
+
+def test_no_equilibrium_under_the_logged_tensions_is_not_converged(disks_data, tmp_path):
+    """Tensions no rod of the model's mechanics can hold in equilibrium from its start: the samples
+    are named, exit 1, no file."""
+    path = tmp_path / "absurd.jsonl"
+    lines = [json.loads(line) for line in disks_data.read_text().splitlines()[:6]]
+    for obj in lines[:2]:
+        obj["tensions"] = [t * 2e4 for t in obj["tensions"]]
+    path.write_text("".join(json.dumps(obj) + "\n" for obj in lines))
+    out = tmp_path / "calibrated.toml"
+    res = run("calibrate", "--data", str(path), "--shape", "disks", "--params", "tendons", "--out", str(out), "--json")
+    rep = json.loads(res.stdout)
+    assert res.returncode == 1 and not rep["converged"] and rep["status"] == "Statics_Failed" and not out.exists()
+    assert any("no equilibrium" in w and "2 of 6 samples" in w for w in rep["warnings"]), rep["warnings"][1:]

@@ -97,9 +97,13 @@ def test_live_view_draws_the_robot_and_follows_the_target(browser, model, tmp_pa
         assert wait_until(lambda: np.allclose(viewer.state()["target"], goal), 20)
         state = viewer.state()
         assert state["ik"]["converged"] and np.linalg.norm(state["tips"]["desired"] - goal) < 1e-6
-        assert wait_until(lambda: viewer.state()["tip_error_true"] < 2e-3, 20), viewer.state()
-        state = viewer.state()
-        assert np.linalg.norm(state["tips"]["estimated"] - goal) < 5e-3 and state["sim_time"] > 1.0
+
+        def settled():  # the true tip at the goal and the estimate with it, in one state (not in passing)
+            s = viewer.state()
+            return s["tip_error_true"] < 2e-3 and np.linalg.norm(s["tips"]["estimated"] - goal) < 5e-3
+
+        assert wait_until(settled, 20), viewer.state()
+        assert viewer.state()["sim_time"] > 1.0
         time.sleep(1)
         shot = page.screenshot()
         (tmp_path / "view.png").write_bytes(shot)

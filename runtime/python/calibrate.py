@@ -24,6 +24,7 @@ import orjson
 
 from pcckit.symbolic import RobotModel, model_functions
 from pcckit.symbolic.calibration import PARAMETER_GROUPS, Calibration, CalibrationResult, Sample
+from pcckit.symbolic.rod_calibration import SHAPES
 
 from .fk import closed_form_section, imu_disk_gravity
 
@@ -119,8 +120,29 @@ def parameter_names(model: RobotModel, groups) -> list[str]:
     return [cal.names[i] for i in cal.zidx]
 
 
-def check_sufficient(model: RobotModel, samples: list[Sample], groups, where: str, hold=()) -> None:
+def check_shape(model: RobotModel, shape: str, groups, loss: str) -> None:
+    """Refuse a --shape that cannot calibrate these groups with this loss (ValueError)."""
+    if shape not in SHAPES:
+        raise ValueError(f"--shape: unknown shape '{shape}' (expected one of: {', '.join(SHAPES)})")
+    if shape == "pcc":
+        return
+    if not model.has_mechanics:
+        raise ValueError(f"--shape {shape}: model {model.name!r} has no [mechanics] table (the rod's mechanics)")
+    if "lengths" in groups:
+        raise ValueError(f"--shape {shape}: section lengths set the rod's disk spacing and are not calibrated on it; "
+                         "drop lengths from --params or calibrate them with --shape pcc")
+    if loss != "l2":
+        raise ValueError(f"--shape {shape} takes --loss l2 only")
+
+
+def check_sufficient(model: RobotModel, samples: list[Sample], groups, where: str, hold=(), shape: str = "pcc") -> None:
     """Refuse, before the solve, data that cannot determine the chosen parameters."""
+    if shape != "pcc":
+        for no, s in enumerate(samples, 1):
+            if s.tendon_lengths is None or s.tensions is None:
+                raise DataError(f"{where}: sample {no} has no {'tendon_lengths' if s.tendon_lengths is None else 'tensions'}"
+                                f": --shape {shape} takes every sample's shape from its tendon tensions, so every "
+                                "sample needs its encoders and tensions")
     has = {"tip_position": sum(s.tip_position is not None for s in samples),
            "tendon_lengths": sum(s.tendon_lengths is not None for s in samples)}
     for g in groups:
@@ -177,12 +199,17 @@ class Report:
     def warnings(self) -> list[str]:
         """What the user should know before trusting the result (why it is not converged)."""
         out = []
-        if not self.noise_ratio <= NOISE_RATIO_WARN:
+        if self.noise_ratio > NOISE_RATIO_WARN:  # NaN (nothing fitted): the solver's notes say why
+            why = ("unmodelled mechanics such as tendon stretch without logged tensions, a robot that is not PCC "
+                   "(try --shape disks), other noise levels, or outlying samples: try --loss huber") \
+                if self.calibration.shape == "pcc" else \
+                ("[mechanics], a payload or a tendon stiffness that are not the robot's, other noise levels, or "
+                 "outlying samples")
             out.append(f"the residuals are {self.noise_ratio:.1f} x the sensor noise: the model does not explain the "
-                       "data to the noise levels of [plant] (unmodelled mechanics such as tendon stretch without "
-                       "logged tensions, other noise levels, or outlying samples: try --loss huber); not converged")
+                       f"data to the noise levels of [plant] ({why}); not converged")
+        out.extend(self.result.notes)
         if self.result.status not in ("Solve_Succeeded", "no free parameters"):
-            out.append(f"IPOPT stopped at {self.result.status}: not converged")
+            out.append(f"{self.calibration.solver_name} stopped at {self.result.status}: not converged")
         return out
 
     def unit(self, name: str) -> str:
@@ -203,7 +230,8 @@ class Report:
             "model": self.model.name, "samples": len(self.samples),
             "tracked": sum(s.tip_position is not None for s in self.samples),
             "with_encoders": sum(s.tendon_lengths is not None for s in self.samples),
-            "loss": cal.loss, "params": list(cal.groups), "converged": self.converged, "status": r.status,
+            "loss": cal.loss, "shape": cal.shape, "params": list(cal.groups), "converged": self.converged,
+            "status": r.status,
             "iterations": r.iterations, "seconds": self.seconds,
             "noise_ratio": self.noise_ratio,
             "residuals": {"before": r.residuals_before, "after": r.residuals_after},
@@ -220,7 +248,7 @@ class Report:
         r, cal, j = self.result, self.calibration, self.to_json()
         lines = [f"pcckit calibrate: model {self.model.name}, {j['samples']} samples ({j['tracked']} tracked, "
                  f"{j['with_encoders']} with encoders), loss {cal.loss}, parameters {', '.join(cal.groups)}",
-                 f"IPOPT: {r.status}, {r.iterations} iterations, {self.seconds:.2f} s; residuals "
+                 f"{cal.solver_name}: {r.status}, {r.iterations} iterations, {self.seconds:.2f} s; residuals "
                  f"{self.noise_ratio:.2f} x the sensor noise", "",
                  f"{'residual':40s} {'before':>12s} {'after':>12s}"]
 
@@ -237,6 +265,8 @@ class Report:
         row("IMU roll and pitch, max [mrad]", "imu_max", 1e3)
         row("encoder lengths, RMS [mm]", "encoder_rms", 1e3)
         row("encoder lengths, max [mm]", "encoder_max", 1e3)
+        row("tensions, RMS [N]", "tension_rms", 1.0)
+        row("tensions, max [N]", "tension_max", 1.0)
         row("FK (IMUs alone) tip, RMS [mm]", "tip_rms", 1e3, (self.fk_before, self.fk_after))
         row("FK (IMUs alone) tip, max [mm]", "tip_max", 1e3, (self.fk_before, self.fk_after))
         lines += ["", f"{'parameter':28s} {'nominal':>12s} {'estimate':>12s} {'std error':>11s} {'change':>11s}"]
@@ -266,21 +296,31 @@ class Report:
 
 
 def calibrate(model: RobotModel, samples: list[Sample], groups=PARAMETER_GROUPS[:3], loss: str = "l2",
-              hold=()) -> Report:
+              hold=(), shape: str = "pcc") -> Report:
     """Calibrate ``model`` from ``samples``, the parameters named in ``hold`` kept at their nominal
-    values; the report holds the result and the FK tip errors of the nominal and the calibrated
-    model."""
+    values, every sample's shape a PCC configuration (``shape="pcc"``) or the rod's equilibrium
+    under its logged tensions (``"disks"``: `pcckit.symbolic.rod_calibration`); the report holds
+    the result and the FK tip errors of the nominal and the calibrated model."""
     import time
 
     t0 = time.perf_counter()
-    cal = Calibration(model, groups, loss)
+    check_shape(model, shape, groups, loss)
+    if shape == "pcc":
+        cal = Calibration(model, groups, loss)
+    else:
+        from pcckit.symbolic.rod_calibration import RodCalibration
+
+        cal = RodCalibration(model, groups, loss)
     starts = fk_starts(model, samples)
     result = cal.solve(samples, fixed=tuple(hold), start_u=starts)
     seconds = time.perf_counter() - t0
     zs = (result.estimate[cal.zidx] - cal.nominal[cal.zidx]) / cal.scale[cal.zidx]
-    # before: the nominal model at the FK starts, which is FK of the nominal model
     fk_after = cal.residual_stats(zs, cal.fk(zs, samples, result.configurations.T), samples)
-    return Report(model, cal, result, samples, result.residuals_before, fk_after, result.noise_ratio, seconds)
+    # before: the nominal model at the FK starts, which is FK of the nominal model (the PCC
+    # calibration's own first residuals)
+    fk_before = result.residuals_before if shape == "pcc" else \
+        cal.residual_stats(np.zeros(cal.zidx.size), starts, samples)
+    return Report(model, cal, result, samples, fk_before, fk_after, result.noise_ratio, seconds)
 
 
 def calibrated_model_text(nominal_text: str, report: Report, data_name: str) -> str:

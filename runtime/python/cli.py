@@ -675,7 +675,8 @@ def cmd_generate(args) -> int:
 
 def cmd_calibrate(args) -> int:
     from .atomic import write_atomic
-    from .calibrate import DataError, calibrate, calibrated_model_text, check_sufficient, parameter_names, read_samples
+    from .calibrate import (DataError, calibrate, calibrated_model_text, check_shape, check_sufficient, parameter_names,
+                            read_samples)
 
     model = _model(args)
     groups = [g.strip() for g in args.params.split(",") if g.strip()]
@@ -693,11 +694,15 @@ def cmd_calibrate(args) -> int:
         _check_output_path(args.out, "--out", (".toml",))
         _refuse_clobbering([("--out", args.out)], [_model_input(model), ("the --data file", args.data)])
     try:
+        check_shape(model, args.shape, groups, args.loss)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    try:
         samples = read_samples(model, args.data)
-        check_sufficient(model, samples, groups, args.data, hold)
+        check_sufficient(model, samples, groups, args.data, hold, args.shape)
     except DataError as exc:
         raise UsageError(str(exc)) from None
-    report = calibrate(model, samples, groups, args.loss, hold)
+    report = calibrate(model, samples, groups, args.loss, hold, args.shape)
     if args.out and report.converged:
         try:
             nominal_text = Path(model.source).read_text(encoding="utf-8")
@@ -1154,6 +1159,10 @@ def build_parser() -> argparse.ArgumentParser:
                           "tracker_z,length_1)")
     cal.add_argument("--loss", choices=CALIBRATION_LOSSES, default="l2",
                      help="l2: least squares; huber: robust to outlying samples")
+    cal.add_argument("--shape", default="pcc", metavar="pcc|disks",
+                     help="each sample's shape: pcc (a PCC configuration, fitted) or disks (the rod's equilibrium "
+                          "under the sample's logged tensions, with the model's [mechanics]; every sample needs "
+                          "tendon_lengths and tensions)")
     cal.set_defaults(func=cmd_calibrate)
 
     mdl = sub.add_parser("model", help="robot model files")

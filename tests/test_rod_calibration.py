@@ -1,0 +1,77 @@
+"""The rod-model calibration's derivatives against central differences: the statics with the tendon
+routing free, and the calibration's residual Jacobians through re-solved equilibria (the strains
+eliminated by the implicit function theorem)."""
+
+import numpy as np
+import pytest
+
+from pcckit.symbolic import load_model
+from pcckit.symbolic.calibration import Sample
+from pcckit.symbolic.mechanics import disks_routing_statics, disks_statics
+from pcckit.symbolic.rod_calibration import RodCalibration
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model("hku-triple")
+
+
+def test_routing_jacobians_are_central_differences(model):
+    F = disks_routing_statics(model)
+    S = disks_statics(model)
+    rng = np.random.default_rng(3)
+    x = S.strain_start.reshape(-1, 6).copy()
+    x[:, 3:5] += rng.uniform(-4, 4, (len(x), 2))  # bent (curvatures in rad/m), unsheared
+    x = x.ravel()
+    tau = rng.uniform(1, 8, model.n_tendons)
+    rho = np.r_[[s.pitch_radius for s in model.sections], 0.1, -0.2, 0.05]
+    out = [np.asarray(a, float) for a in F(x, tau, rho)]
+    for k, h in enumerate([1e-7] * 3 + [1e-6] * 3):
+        d = np.zeros(rho.size)
+        d[k] = h
+        plus, minus = F(x, tau, rho + d), F(x, tau, rho - d)
+        for value, jac in ((0, 3), (4, 6)):  # the balance and the tendon lengths
+            fd = (np.asarray(plus[value]) - np.asarray(minus[value])).ravel() / (2 * h)
+            assert np.abs(fd - out[jac][:, k]).max() <= 1e-6 * max(1.0, np.abs(fd).max()), (k, value)
+
+
+def _samples(model, K=3, seed=5):
+    rng = np.random.default_rng(seed)
+    n = model.n_sections
+    return [Sample(imu=rng.uniform(-0.3, 0.3, (n, 2)) + np.array([np.pi, 0.0]) * (k % 2),
+                   tip_position=rng.uniform(-0.1, 0.1, 3), tendon_lengths=rng.uniform(0.1, 0.4, model.n_tendons),
+                   tensions=rng.uniform(1.0, 9.0, model.n_tendons)) for k in range(K)]
+
+
+def test_residual_jacobians_through_the_equilibria_are_central_differences(model):
+    cal = RodCalibration(model, ("imu_mounting", "tracker", "tendons"))
+    samples = _samples(model)
+    meas = cal._rod_measurements(samples)
+    K = len(samples)
+    rng = np.random.default_rng(11)
+    z = 0.05 * rng.standard_normal(cal.zidx.size)
+    Tau = meas[3] + rng.uniform(-0.5, 0.5, meas[3].shape)
+    X, ok = cal._equilibria(np.tile(cal.x0[:, None], (1, K)), Tau, cal._routing(z), continuation=True)
+    assert ok.all()
+    free = np.ones(cal.zidx.size, bool)
+    r, Jt, Jz = cal._linearise(z, X, Tau, meas, free)
+
+    def residual(zz, TT):
+        XX, good = cal._equilibria(X, TT, cal._routing(zz))
+        assert good.all()
+        return cal._linearise(zz, XX, TT, meas, free)[0]
+
+    names = [cal.names[i] for i in cal.zidx]
+    for j in range(cal.zidx.size):
+        h = 1e-6
+        d = np.zeros_like(z)
+        d[j] = h
+        fd = (residual(z + d, Tau) - residual(z - d, Tau)) / (2 * h)
+        an = Jz[:, :, j].T
+        assert np.abs(fd - an).max() <= 1e-5 * max(1.0, np.abs(fd).max()), names[j]
+    for q in range(model.n_tendons):
+        h = 1e-6
+        d = np.zeros_like(Tau)
+        d[q, 1] = h
+        fd = (residual(z, Tau + d) - residual(z, Tau - d))[:, 1] / (2 * h)
+        assert np.abs(fd - Jt[1, :, q]).max() <= 1e-5 * max(1.0, np.abs(fd).max()), q
