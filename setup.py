@@ -1,8 +1,8 @@
 """Build step of the pcckit wheel: the C runtime and the committed generated C go in as package data.
 
 In the source tree they live in runtime/src, runtime/include and generated/ (outside the Python
-packages); the wheel carries them as pcckit/runtime/c/{src,include} and pcckit/generated, where
-pcckit.runtime.cbuild.c_runtime_dir and pcckit.codegen.generate.default_output_dir find them.
+package); the wheel carries them as pcckit/native/c/{src,include} and pcckit/generated, where
+pcckit.native.cbuild.c_runtime_dir and pcckit.codegen.generate.default_output_dir find them.
 Everything else is in pyproject.toml.
 """
 
@@ -13,8 +13,8 @@ from setuptools.command.build_py import build_py
 
 ROOT = Path(__file__).resolve().parent
 DATA = {  # source folder -> folder in the wheel, with the file patterns taken
-    "runtime/src": ("pcckit/runtime/c/src", ("*.c", "*.h")),
-    "runtime/include": ("pcckit/runtime/c/include", ("*.h",)),
+    "runtime/src": ("pcckit/native/c/src", ("*.c", "*.h")),
+    "runtime/include": ("pcckit/native/c/include", ("*.h",)),
     "generated": ("pcckit/generated", ("**/*.c", "**/*.h", "**/pcckit-manifest.json")),
 }
 

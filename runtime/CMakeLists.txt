@@ -99,7 +99,7 @@ target_compile_options(pcckit_bench PRIVATE ${PCC_WARNINGS})
 target_link_libraries(pcckit_bench PRIVATE pcckit_static)
 
 # Rod statics (double only), for models whose file has a [mechanics] table: -DPCC_STATICS=ON.
-# Its generated functions are long straight-line code, built at -O1 (pcckit.runtime.cbuild does the same).
+# Its generated functions are long straight-line code, built at -O1 (pcckit.native.cbuild does the same).
 option(PCC_STATICS "build the rod statics library (pcc_statics.h)" OFF)
 if(PCC_STATICS)
   if(NOT EXISTS ${PCC_MODEL_DIR}/pcc_statics_functions.c)

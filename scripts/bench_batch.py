@@ -36,10 +36,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_kinematics import random_configs  # noqa: E402
 
-from pcckit.runtime import solve_fk_batch, solve_ik_batch  # noqa: E402
-from pcckit.runtime.batch import _parallel, _split  # noqa: E402
-from pcckit.runtime.clib import load  # noqa: E402
-from pcckit.symbolic import load_model, model_functions  # noqa: E402
+from pcckit.solvers import solve_fk_batch, solve_ik_batch  # noqa: E402
+from pcckit.native.parallel import parallel as _parallel
+from pcckit.solvers.batch import _split
+from pcckit.native.clib import load  # noqa: E402
+from pcckit.model import load_model
+from pcckit.symbolic import model_functions  # noqa: E402
 
 
 def poses(model, U):
@@ -66,7 +68,7 @@ def cli_time(args, repeats):
     times, rss = [], 0
     for _ in range(repeats):
         t = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", *args], stdout=subprocess.DEVNULL,
+        proc = subprocess.run([sys.executable, "-m", "pcckit.cli", *args], stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
         times.append(time.perf_counter() - t)
         if proc.returncode not in (0, 1):
@@ -77,7 +79,7 @@ def cli_time(args, repeats):
 
 def child_peak_rss(args) -> int:
     """Peak RSS (KB) of one run, measured by GNU time (getrusage of children is a running maximum)."""
-    out = subprocess.run(["/usr/bin/time", "-f", "%M", sys.executable, "-m", "pcckit.runtime.cli", *args],
+    out = subprocess.run(["/usr/bin/time", "-f", "%M", sys.executable, "-m", "pcckit.cli", *args],
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     return int(out.stderr.strip().splitlines()[-1])
 

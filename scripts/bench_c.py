@@ -28,9 +28,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_kinematics import (SEEDS, json_lines, json_targets, near_straight_configs,  # noqa: E402
                               random_configs)
 
-from pcckit.runtime.clib import load  # noqa: E402
-from pcckit.runtime.ik import IPOPT_ACCEPTABLE_TOL, IPOPT_TOL, Target, solve_ik  # noqa: E402
-from pcckit.symbolic import load_model, model_functions  # noqa: E402
+from pcckit.native.clib import load  # noqa: E402
+from pcckit.solvers.ik import IPOPT_ACCEPTABLE_TOL, IPOPT_TOL, Target, solve_ik  # noqa: E402
+from pcckit.model import load_model
+from pcckit.symbolic import model_functions  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -22,10 +22,10 @@ from pathlib import Path
 import casadi as ca
 import tomlkit
 
-from pcckit.runtime.calibrate import calibrate, fk_starts, parse_sample
-from pcckit.runtime.collect import collect
-from pcckit.symbolic import load_model
-from pcckit.symbolic.model import shipped_model_path
+from pcckit.calibration.calibrate import calibrate, fk_starts, parse_sample
+from pcckit.sim.collect import collect
+from pcckit.model import load_model
+from pcckit.model.robot import shipped_model_path
 
 ROOT = Path(__file__).resolve().parents[1]
 FRESH = 20261220  # added to each count: a seed never used while developing

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark: IK and FK solvers of pcckit.runtime on the same random reachable targets, one run.
+"""Benchmark: IK and FK solvers of pcckit.solvers on the same random reachable targets, one run.
 
 Targets are tip poses of random configurations within the bending bounds (alpha uniform in the
 disk |u_i| <= max_bending, 10 % of them near-straight with alpha in [1e-8, 1e-2]), each solved
@@ -23,11 +23,12 @@ import time
 
 import numpy as np
 
-from pcckit.runtime.fk import solve_fk
-from pcckit.runtime.geometry import rotation_to_quaternion, to_bending
-from pcckit.runtime.ik import IPOPT_ACCEPTABLE_TOL, IPOPT_TOL, IKSettings, Target, solve_ik, solve_ik_paper_batch
+from pcckit.solvers.fk import solve_fk
+from pcckit.geometry import rotation_to_quaternion, to_bending
+from pcckit.solvers.ik import IPOPT_ACCEPTABLE_TOL, IPOPT_TOL, IKSettings, Target, solve_ik, solve_ik_paper_batch
 from pcckit.symbolic.paper_constants import MU as PAPER_MU
-from pcckit.symbolic import load_model, model_functions
+from pcckit.model import load_model
+from pcckit.symbolic import model_functions
 
 SUCCESS_TOL = 1e-6  # FK tilt only; IK success is the converged flag
 #: the usual seed, and one never used while developing the solvers
@@ -52,7 +53,7 @@ def json_lines(fns, configs) -> list[bytes]:
 
 def json_targets(lines) -> list[Target]:
     """IK batch lines parsed as `pcckit ik --batch` parses them."""
-    from pcckit.runtime.cli import _decode_line, _target_of_line
+    from pcckit.cli import _decode_line, _target_of_line
 
     return [_target_of_line(_decode_line(line)) for line in lines]
 
@@ -125,7 +126,7 @@ def ik_rows(model, fns, args, seed):
     # as its users would set it, and at its most accurate (tol 1e-20, no acceptable termination)
     n_ip = args.ipopt_n or args.n
     subset = targets[:: max(len(targets) // n_ip, 1)][:n_ip]
-    import pcckit.runtime.ik as ik
+    import pcckit.solvers.ik as ik
 
     for name, tol, acceptable in (("ipopt", IPOPT_TOL, IPOPT_ACCEPTABLE_TOL), ("ipopt, tol 1e-20", 1e-20, None)):
         ik.IPOPT_TOL, ik.IPOPT_ACCEPTABLE_TOL = tol, acceptable

@@ -25,7 +25,8 @@ from scipy.spatial.transform import Rotation
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_kinematics import SEEDS, near_straight_configs, random_configs  # noqa: E402
 
-from pcckit.symbolic import load_model, model_functions  # noqa: E402
+from pcckit.model import load_model
+from pcckit.symbolic import model_functions  # noqa: E402
 
 
 def lines(fns, configs, digits):
@@ -43,7 +44,7 @@ def lines(fns, configs, digits):
 def answer(text: str):
     with tempfile.NamedTemporaryFile("w", suffix=".jsonl", delete=False) as f:
         f.write(text)
-    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "ik", "--batch", f.name, "--backend", "c",
+    proc = subprocess.run([sys.executable, "-m", "pcckit.cli", "ik", "--batch", f.name, "--backend", "c",
                            "--json"], capture_output=True, text=True)
     Path(f.name).unlink()
     return proc.returncode, [json.loads(x) for x in proc.stdout.splitlines()]

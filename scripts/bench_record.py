@@ -22,7 +22,7 @@ import numpy as np
 
 def run(args) -> float:
     t = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", *args, "--json"], check=True,
+    subprocess.run([sys.executable, "-m", "pcckit.cli", "simulate", *args, "--json"], check=True,
                    stdout=subprocess.DEVNULL)
     return time.perf_counter() - t
 

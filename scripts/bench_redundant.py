@@ -30,9 +30,10 @@ def main():
     from bench_kinematics import json_lines, json_targets
     tmp = Path(tempfile.mkdtemp(prefix="pcckit-redundant-"))
     os.environ.setdefault("PCCKIT_CACHE", str(tmp / "cache"))
-    from pcckit.runtime.clib import CLibrary
-    from pcckit.runtime.geometry import to_bending
-    from pcckit.symbolic import load_model, model_functions
+    from pcckit.native.clib import CLibrary
+    from pcckit.geometry import to_bending
+    from pcckit.model import load_model
+    from pcckit.symbolic import model_functions
 
     n = 4
     path = tmp / "robot4.toml"

@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pcckit.runtime.statics import c_statics, solve_statics
-from pcckit.symbolic import load_model
+from pcckit.solvers.statics import c_statics, solve_statics
+from pcckit.model import load_model
 from pcckit.symbolic.mechanics import METHODS, statics_model
 
 

@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pcckit.runtime.geometry import quaternion_to_rotation, rotation_to_quaternion
-from pcckit.runtime.view import Viewer
-from pcckit.symbolic import load_model
+from pcckit.geometry import quaternion_to_rotation, rotation_to_quaternion
+from pcckit.viz.view import Viewer
+from pcckit.model import load_model
 
 
 BROWSER = """

@@ -29,15 +29,16 @@ from pathlib import Path
 import numpy as np
 import tomlkit
 
-from pcckit.runtime.calibrate import calibrate, calibrated_model_text, read_samples
-from pcckit.runtime.collect import collect
-from pcckit.runtime.fk import solve_fk
-from pcckit.runtime.rod_plant import Mismatch
-from pcckit.runtime.simulate import simulate
-from pcckit.symbolic import load_model, model_functions
-from pcckit.runtime.geometry import rotation_to_quaternion
-from pcckit.symbolic.model import rpy_matrix, shipped_model_path
-from pcckit.symbolic.rotations import quaternion_to_rotation
+from pcckit.calibration.calibrate import calibrate, calibrated_model_text, read_samples
+from pcckit.sim.collect import collect
+from pcckit.solvers.fk import solve_fk
+from pcckit.sim.rod_plant import Mismatch
+from pcckit.sim.simulate import simulate
+from pcckit.model import load_model
+from pcckit.symbolic import model_functions
+from pcckit.geometry import rotation_to_quaternion
+from pcckit.model.robot import rpy_matrix, shipped_model_path
+from pcckit.geometry.rotations import quaternion_to_rotation
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the experiment's tracker: 0.4 m from the base, turned 20 deg about z and 5 deg about x
@@ -125,7 +126,7 @@ def main() -> int:
     t_collect = time.perf_counter() - t0
     data = work / "train.jsonl"
     data.write_text("".join(json.dumps(x) + "\n" for x in train))
-    from pcckit.runtime.rod_plant import mismatched
+    from pcckit.sim.rod_plant import mismatched
 
     true_model, _ = mismatched(plant_model, mismatch)
     out = {"poses": len(train), "held_out": len(held), "skipped": skipped + skipped_held, "max_bend": args.max_bend,

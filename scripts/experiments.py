@@ -28,13 +28,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pcckit.runtime.clib import load  # noqa: E402
-from pcckit.runtime.fk import solve_fk  # noqa: E402
-from pcckit.runtime.geometry import rotation_angle_between, to_bending  # noqa: E402
-from pcckit.runtime.ik import IKSettings, Target  # noqa: E402
-from pcckit.runtime.lm import levenberg_marquardt  # noqa: E402
-from pcckit.runtime.simulate import scenarios, simulate  # noqa: E402
-from pcckit.symbolic import load_model, model_functions  # noqa: E402
+from pcckit.native.clib import load  # noqa: E402
+from pcckit.solvers.fk import solve_fk  # noqa: E402
+from pcckit.geometry import rotation_angle_between, to_bending  # noqa: E402
+from pcckit.solvers.ik import IKSettings, Target  # noqa: E402
+from pcckit.solvers.lm import levenberg_marquardt  # noqa: E402
+from pcckit.sim.simulate import scenarios, simulate  # noqa: E402
+from pcckit.model import load_model
+from pcckit.symbolic import model_functions  # noqa: E402
 from pcckit.symbolic.paper_constants import MU, STEP_SIZES  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -350,7 +351,7 @@ PLANTS = (("pcc", "pcc", None), ("disks", "disks", None), ("disks + mismatch", "
 
 
 def fig10(model, out: Path, quick: bool) -> dict:
-    from pcckit.runtime.rod_plant import Mismatch
+    from pcckit.sim.rod_plant import Mismatch
 
     results = {}
     names = ("triangle", "rectangle", "hku", "irregular-block", "double-triangle", "circle", "circle3d")
@@ -374,9 +375,9 @@ def fig10(model, out: Path, quick: bool) -> dict:
 def shape_plot(model, path: Path, quick: bool) -> None:
     """The true shape of the disks plant with mismatch and payload against the PCC shape the
     controllers estimate from its IMUs (closed-form FK), at instants of the circle3d run."""
-    from pcckit.runtime.rod_plant import Mismatch
-    from pcckit.runtime.shape import ShapeGeometry
-    from pcckit.runtime.simulate import APPROACH_TIME, ClosedLoop
+    from pcckit.sim.rod_plant import Mismatch
+    from pcckit.symbolic.shape import ShapeGeometry
+    from pcckit.sim.simulate import APPROACH_TIME, ClosedLoop
 
     loop = ClosedLoop(model, "qp", plant="disks", mismatch=Mismatch())
     geom = ShapeGeometry(model)

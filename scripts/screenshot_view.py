@@ -17,9 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pcckit.runtime.geometry import to_bending
-from pcckit.runtime.view import Viewer
-from pcckit.symbolic import load_model, model_functions
+from pcckit.geometry import to_bending
+from pcckit.viz.view import Viewer
+from pcckit.model import load_model
+from pcckit.symbolic import model_functions
 
 # a bend of every section, as (alpha, beta) per section: its tip pose is the target
 SECTIONS = [[0.45, 0.6], [0.55, 2.2], [0.35, -1.2]]

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from pcckit.symbolic import load_model, model_functions
+from pcckit.model import load_model
+from pcckit.symbolic import model_functions
 
 
 @pytest.fixture(scope="session")

@@ -19,12 +19,13 @@ from hypothesis import strategies as st
 
 from pcckit.codegen.cstrings import c_string
 from pcckit.codegen.generate import MANIFEST, GenerateError, generate, inside
-from pcckit.runtime import cbuild
-from pcckit.runtime.clib import CLibrary, load
-from pcckit.runtime.control import QPController
-from pcckit.runtime.geometry import to_bending
-from pcckit.runtime.ik import Target, solve_ik
-from pcckit.symbolic import ModelError, load_model, model_functions, parse_model
+from pcckit.native import cbuild
+from pcckit.native.clib import CLibrary, load
+from pcckit.sim.control import QPController
+from pcckit.geometry import to_bending
+from pcckit.solvers.ik import Target, solve_ik
+from pcckit.model import ModelError, load_model, parse_model
+from pcckit.symbolic import model_functions
 
 from conftest import arr
 
@@ -81,8 +82,9 @@ def test_cache_key_covers_versions_and_runtime_sources(cache, monkeypatch):
 def _solve_script(model_path, out_path):
     return textwrap.dedent(f"""
         import json, numpy as np
-        from pcckit.symbolic import load_model, model_functions
-        from pcckit.runtime.ik import Target, solve_ik
+        from pcckit.model import load_model
+        from pcckit.symbolic import model_functions
+        from pcckit.solvers.ik import Target, solve_ik
         m = load_model({str(model_path)!r})
         fns = model_functions(m)
         p, R = fns.tip_pose(np.array([0.3, 0.1, -0.2, 0.5]))
@@ -154,7 +156,7 @@ def test_broken_library_is_rebuilt_never_loaded(tmp_path, cache, damage):
 
 def test_library_checks_its_model_hash_at_load(cache, monkeypatch):
     """A library of another model (here: handed over on purpose) is refused when it loads."""
-    import pcckit.runtime.clib as clib
+    import pcckit.native.clib as clib
 
     a = parse_model({"name": "hashy", "sections": [SECTION, SECTION]})
     b = parse_model({"name": "hashy", "sections": [SECTION, {**SECTION, "length": 0.2}]})
@@ -197,7 +199,7 @@ def test_cache_root_is_private(tmp_path, monkeypatch):
     root.chmod(0o777)
     with pytest.raises(cbuild.BuildError, match="writable by others"):
         cbuild._prepare_root()
-    res = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "ik", "--position", "0", "0", "0.36",
+    res = subprocess.run([sys.executable, "-m", "pcckit.cli", "ik", "--position", "0", "0", "0.36",
                           "--backend", "c"], capture_output=True, text=True, env={**os.environ, "PCCKIT_CACHE": str(root)})
     assert res.returncode == 2 and res.stderr.count("\n") == 1 and "writable by others" in res.stderr
     root.chmod(0o700)
@@ -284,7 +286,7 @@ def test_unsafe_model_names_are_refused(tmp_path, name):
                     "tendon_angles_deg = [0, 120, 240]\nmax_bending = 1.5\n")
     with pytest.raises(ModelError, match=r"robot\.toml: name: "):
         load_model(path)
-    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "ik", "--position", "0", "0", "0.1",
+    proc = subprocess.run([sys.executable, "-m", "pcckit.cli", "ik", "--position", "0", "0", "0.1",
                            "--backend", "c", "--model", str(path)], capture_output=True, text=True)
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.count("\n") == 1 and "robot.toml: name:" in proc.stderr
@@ -319,7 +321,7 @@ def test_paths_stay_inside(tmp_path):
 # ---- generate --out: a manifest, and nothing of the user's deleted ------------------------------
 
 def _generate(*argv):
-    return subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "generate", *argv],
+    return subprocess.run([sys.executable, "-m", "pcckit.cli", "generate", *argv],
                           capture_output=True, text=True)
 
 
@@ -366,7 +368,7 @@ def test_generate_into_an_empty_folder(tmp_path, model):
 def test_refused_solves_report_no_errors(model):
     """An input the C refuses never becomes a result with position_error 0.0: it raises, or (batch
     with errors="return") is returned as the error of its item alone."""
-    from pcckit.runtime.clib import CError
+    from pcckit.native.clib import CError
 
     lib = load(model)
     bad = Target(np.array([np.nan, 0.0, 0.3]), None)  # built around Target.from_values' checks

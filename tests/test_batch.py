@@ -7,8 +7,9 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
-from pcckit.runtime import IKSettings, InputError, Target, solve_fk, solve_fk_batch, solve_ik, solve_ik_batch
-from pcckit.runtime.geometry import rotation_to_quaternion, to_bending
+from pcckit.solvers import IKSettings, Target, solve_fk, solve_fk_batch, solve_ik, solve_ik_batch
+from pcckit.results import InputError
+from pcckit.geometry import rotation_to_quaternion, to_bending
 
 from conftest import arr
 
@@ -131,8 +132,8 @@ def test_model_settings_and_results_pickle_for_process_pools(model, fns):
 def test_quaternions_become_the_same_rotations_in_c_and_numpy(model):
     """The batch turns quaternions into rotations in C (without the GIL): bit for bit the numpy
     reference that one-by-one solves use, for unnormalised quaternions of any scale."""
-    from pcckit.runtime.clib import load
-    from pcckit.symbolic.rotations import quaternions_to_rotations
+    from pcckit.native.clib import load
+    from pcckit.geometry.rotations import quaternions_to_rotations
 
     lib = load(model, "double")
     rng = np.random.default_rng(11)
@@ -150,7 +151,8 @@ def test_parts_run_once_each_on_every_thread_and_errors_stop_the_rest():
     the helpers all taking parts; after an error no part starts, and the error is raised."""
     import threading
 
-    from pcckit.runtime.batch import Split, _parallel
+    from pcckit.solvers.batch import Split
+    from pcckit.native.parallel import parallel as _parallel
 
     first = threading.Barrier(3, timeout=30)  # the first three parts wait for one another: three threads
     idents, lock = {}, threading.Lock()

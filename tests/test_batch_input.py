@@ -6,11 +6,12 @@ import shutil
 import numpy as np
 import pytest
 
-from pcckit.runtime import InputError, Target, solve_fk_batch, solve_ik, solve_ik_batch
-from pcckit.runtime.clib import load
-from pcckit.runtime.geometry import rotation_to_quaternion, to_bending
-from pcckit.symbolic import load_model
-from pcckit.symbolic.model import shipped_model_path
+from pcckit.results import InputError
+from pcckit.solvers import Target, solve_fk_batch, solve_ik, solve_ik_batch
+from pcckit.native.clib import load
+from pcckit.geometry import rotation_to_quaternion, to_bending
+from pcckit.model import load_model
+from pcckit.model.robot import shipped_model_path
 
 from conftest import arr
 

@@ -10,17 +10,17 @@ import numpy as np
 import pytest
 import tomllib
 
-from pcckit.runtime.calibrate import read_samples
-from pcckit.runtime.simulate import APPROACH_TIME
-from pcckit.symbolic import load_model
-from pcckit.symbolic.rotations import quaternion_to_rotation
-from pcckit.symbolic.model import shipped_model_path
+from pcckit.calibration.calibrate import read_samples
+from pcckit.sim.simulate import APPROACH_TIME
+from pcckit.model import load_model
+from pcckit.geometry.rotations import quaternion_to_rotation
+from pcckit.model.robot import shipped_model_path
 
 from test_calibration import synthetic
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", *args], capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "pcckit.cli", *args], capture_output=True, text=True)
 
 
 def write_lines(path, samples, keys=("imu", "tip_position")):

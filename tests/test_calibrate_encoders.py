@@ -10,14 +10,14 @@ import sys
 
 import pytest
 
-from pcckit.runtime.cli import main
-from pcckit.symbolic import load_model
+from pcckit.cli import main
+from pcckit.model import load_model
 
 PARAMS = "lengths,imu_mounting,tracker,tendons"
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", *args], capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "pcckit.cli", *args], capture_output=True, text=True)
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +82,7 @@ WRONG_RADII = (0.0124, 0.0117, 0.01225)
 def _nominal_with_wrong_radii(tmp_path):
     import tomlkit
 
-    from pcckit.symbolic.model import shipped_model_path
+    from pcckit.model.robot import shipped_model_path
 
     doc = tomlkit.parse(shipped_model_path("hku-triple").read_text())
     for sec, r in zip(doc["sections"], WRONG_RADII):
@@ -95,7 +95,7 @@ def _nominal_with_wrong_radii(tmp_path):
 def test_pitch_radii_from_the_rod_plant_within_three_standard_errors(disks_data, tmp_path):
     """--shape disks: every sample's shape is the rod's equilibrium under its logged tensions, so the
     encoders, IMUs and tracker are explained to their noise and the routing comes out at the rod
-    plant's, from a nominal model 0.3 to 0.4 mm off it."""
+    plant's, from a nominal model 0.25 to 0.4 mm off it."""
     true = load_model("hku-triple")
     nominal = _nominal_with_wrong_radii(tmp_path)
     out = tmp_path / "calibrated.toml"
@@ -122,7 +122,7 @@ def test_the_rod_shape_needs_tensions_mechanics_and_no_lengths(disks_data, tmp_p
     stripped.write_text("\n".join(lines[:3] + [json.dumps(obj)] + lines[4:]) + "\n")
     import tomlkit
 
-    from pcckit.symbolic.model import shipped_model_path
+    from pcckit.model.robot import shipped_model_path
 
     doc = tomlkit.parse(shipped_model_path("hku-triple").read_text())
     del doc["mechanics"]
@@ -141,7 +141,7 @@ def test_the_rod_shape_needs_tensions_mechanics_and_no_lengths(disks_data, tmp_p
 
 
 def test_an_acceptable_level_is_not_converged(pcc_data, tmp_path, monkeypatch, capsys):
-    from pcckit.symbolic.calibration import Calibration
+    from pcckit.calibration.pcc import Calibration
 
     real = Calibration.solve
 

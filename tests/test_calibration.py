@@ -1,15 +1,16 @@
-"""Calibration (pcckit.symbolic.calibration): synthetic recovery of section lengths, IMU
+"""Calibration (pcckit.calibration.pcc): synthetic recovery of section lengths, IMU
 mountings and the tracker frame, honest standard errors, and the unidentifiable direction named."""
 
 import numpy as np
 import pytest
 
-from pcckit.runtime.calibrate import fk_starts
-from pcckit.runtime.fk import solve_fk
-from pcckit.symbolic import load_model, model_functions
+from pcckit.calibration.calibrate import fk_starts
+from pcckit.solvers.fk import solve_fk
+from pcckit.model import load_model
+from pcckit.symbolic import model_functions
 from scipy.spatial.transform import Rotation
 
-from pcckit.symbolic.calibration import Calibration, Sample
+from pcckit.calibration.pcc import Calibration, Sample
 
 
 def section_rotations(u, fractions=(1.0,)):
@@ -216,7 +217,7 @@ def test_imu_rows_are_the_roll_and_pitch_errors():
     (finite differences of the gravity direction in roll and pitch)."""
     import casadi as ca
 
-    from pcckit.symbolic.calibration import gravity_rows, imu_rows
+    from pcckit.calibration.pcc import gravity_rows, imu_rows
 
     g, gm = ca.SX.sym("g", 3), ca.SX.sym("gm", 3)
     f = ca.Function("rows", [g, gm], [imu_rows(g, gm, 1)])

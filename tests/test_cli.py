@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from pcckit.runtime.cli import main
-from pcckit.runtime.geometry import rotation_to_quaternion, to_bending
+from pcckit.cli import main
+from pcckit.geometry import rotation_to_quaternion, to_bending
 
 from conftest import arr
 
@@ -158,7 +158,7 @@ def test_check_jacobians_passes(capsys):
 
 def test_check_jacobians_catches_a_wrong_jacobian(model):
     """The checker is not vacuous: a Jacobian off by 1e-4 in one entry is reported."""
-    from pcckit.runtime.jacobian_check import check_jacobians
+    from pcckit.solvers.jacobian_check import check_jacobians
     from pcckit.symbolic import model_functions
 
     f = model_functions(model).tendon_lengths
@@ -184,7 +184,7 @@ def test_model_show(capsys, tmp_path):
 
 
 def test_console_script_no_traceback():
-    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "fk", "--imu", "nan"], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "pcckit.cli", "fk", "--imu", "nan"], capture_output=True, text=True)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and proc.stderr.startswith("pcckit: error:")
 
 
@@ -223,7 +223,7 @@ def test_batch_chunks_at_once_equal_line_by_line(capsys, tmp_path, fns, monkeypa
     """Chunks of valid lines are parsed, checked and encoded at once (cli._fast_parse); the output
     is byte for byte that of the line-by-line path, on chunks that take either path (a chunk with
     a bad, a blank or an integer-valued line goes line by line) and across chunk boundaries."""
-    from pcckit.runtime import cli
+    from pcckit.cli import commands as cli
 
     monkeypatch.setattr(cli, "CHUNK", 7)
     monkeypatch.setenv("PCCKIT_BATCH_WORKERS", "0")  # in this process: the parse calls are counted here
@@ -242,7 +242,7 @@ def test_batch_chunks_at_once_equal_line_by_line(capsys, tmp_path, fns, monkeypa
 def test_batch_worker_processes_answer_as_this_process(capsys, tmp_path, fns, monkeypatch, kind):
     """Chunks answered by forked worker processes: stdout, stderr and exit status byte for byte
     those of the in-process pipeline, with chunks of both paths, in order."""
-    from pcckit.runtime import cli
+    from pcckit.cli import commands as cli
 
     monkeypatch.setattr(cli, "CHUNK", 5)
     f = _mixed_batch(tmp_path, fns, kind)

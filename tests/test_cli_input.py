@@ -11,9 +11,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pcckit.runtime.cli import main
-from pcckit.runtime.fk import solve_fk
-from pcckit.runtime.geometry import rotation_to_quaternion, to_bending
+from pcckit.cli import main
+from pcckit.solvers.fk import solve_fk
+from pcckit.geometry import rotation_to_quaternion, to_bending
 
 from conftest import arr
 
@@ -27,7 +27,7 @@ def run(capsys, *argv):
 
 
 def cli(*argv, stdout=subprocess.PIPE, env=None):
-    return subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", *argv], stdout=stdout, stderr=subprocess.PIPE,
+    return subprocess.run([sys.executable, "-m", "pcckit.cli", *argv], stdout=stdout, stderr=subprocess.PIPE,
                           text=True, env={**os.environ, **(env or {})}, timeout=600)
 
 
@@ -133,7 +133,7 @@ def test_joint_fk_is_the_least_squares_fit_of_all_readings(fns):
     u = to_bending([[0.6, 0.3], [0.4, -1.0], [0.9, 2.0]])
     rp = arr(fns.imu_roll_pitch(u)).ravel()
     readings = np.array([rp + rng.normal(0, 5e-3, 6) for _ in range(6)])
-    from pcckit.runtime.geometry import gravity_from_roll_pitch
+    from pcckit.geometry import gravity_from_roll_pitch
 
     samples = np.array([gravity_from_roll_pitch(r.reshape(-1, 2)) for r in readings])
 

@@ -8,12 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pcckit.codegen.generate import C_FUNCTIONS, c_functions, check, default_output_dir, generate, to_single_precision
-from pcckit.runtime.clib import RUNTIME_INCLUDE, RUNTIME_SRC, CLibrary, load
-from pcckit.runtime.fk import solve_fk
-from pcckit.runtime.geometry import rotation_to_quaternion, to_bending
-from pcckit.runtime.ik import Target, solve_ik
-from pcckit.symbolic import load_model, model_functions
+from pcckit.codegen.casadi_c import to_single_precision
+from pcckit.codegen.generate import C_FUNCTIONS, c_functions, check, default_output_dir, generate
+from pcckit.native.clib import RUNTIME_INCLUDE, RUNTIME_SRC, CLibrary, load
+from pcckit.solvers.fk import solve_fk
+from pcckit.geometry import rotation_to_quaternion, to_bending
+from pcckit.solvers.ik import Target, solve_ik
+from pcckit.model import load_model
+from pcckit.symbolic import model_functions
 from pcckit.symbolic.functions import START_COUNT
 
 from conftest import arr
@@ -103,7 +105,7 @@ def test_parity_with_casadi(model, fns, precision, rtol):
                 elif f.name_in(i) == "xi":
                     args.append(np.column_stack([np.hypot(u[0::2], u[1::2]), rng.uniform(-3, 3, 3)]).ravel())
                 elif (r, c) == (3, 3):
-                    args.append(arr(__import__("pcckit.runtime.geometry", fromlist=["x"]).quaternion_to_rotation(rng.normal(size=4))))
+                    args.append(arr(__import__("pcckit.geometry", fromlist=["x"]).quaternion_to_rotation(rng.normal(size=4))))
                 else:
                     args.append(rng.normal(size=r * c))
             expect = [arr(x) for x in f(*args)] if f.n_out() > 1 else [arr(f(*args))]
@@ -166,7 +168,7 @@ def test_c_fk_matches_python(model, fns):
 
 
 def test_c_paper_ik_matches_python(model, fns):
-    from pcckit.runtime.ik import IKSettings, solve_ik_paper_batch
+    from pcckit.solvers.ik import IKSettings, solve_ik_paper_batch
 
     lib = load(model, "double")
     t = pose_targets(fns, np.random.default_rng(10), 1)[0]

@@ -15,11 +15,12 @@ from pcckit.codegen.qp import SETTINGS
 from hypothesis import given, settings
 from hypothesis import strategies as hs
 
-from pcckit.runtime.clib import load
-from pcckit.runtime.control import PIDCascade, QPController, solve_box_qp
-from pcckit.runtime.plant import IMUs, Plant
-from pcckit.runtime.simulate import Scenario, simulate
-from pcckit.symbolic import ModelError, load_model, model_functions, parse_model
+from pcckit.native.clib import load
+from pcckit.sim.control import PIDCascade, QPController, solve_box_qp
+from pcckit.sim.plant import IMUs, Plant
+from pcckit.sim.simulate import Scenario, simulate
+from pcckit.model import ModelError, load_model, parse_model
+from pcckit.symbolic import model_functions
 from pcckit.symbolic.control import QP_PARAMS, qp_functions, qp_parameters, tendon_jacobian
 
 from conftest import arr
@@ -97,7 +98,7 @@ def test_gyro_rates_equal_the_euler_rate_formula(model):
     difference of the roll and pitch themselves."""
     import dataclasses
 
-    from pcckit.runtime.geometry import to_bending
+    from pcckit.geometry import to_bending
 
     p = dataclasses.replace(model.plant, imu_noise=0.0, imu_bias=0.0, gyro_noise=0.0, gyro_bias=0.0)
     imus = IMUs(dataclasses.replace(model, plant=p), p.time_step)
@@ -110,7 +111,7 @@ def test_gyro_rates_equal_the_euler_rate_formula(model):
 
 def test_evaluator_gives_the_functions_own_numbers(model):
     """Evaluator(fn)(x) is fn(x) bit for bit, for one- and two-output functions, and copies."""
-    from pcckit.runtime.evaluator import Evaluator
+    from pcckit.symbolic.evaluator import Evaluator
 
     fns = model_functions(model)
     rng = np.random.default_rng(2)
@@ -369,7 +370,7 @@ def test_bad_gains_in_model_file(tmp_path):
     path.write_text('name = "bad"\n[control]\nattitude_gain = -1.0\n' + SECTION)
     with pytest.raises(ModelError, match=r"control\.attitude_gain: expected a positive number"):
         load_model(path)
-    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--scenario", "triangle",
+    proc = subprocess.run([sys.executable, "-m", "pcckit.cli", "simulate", "--scenario", "triangle",
                            "--model", str(path)], capture_output=True, text=True)
     assert proc.returncode == 2 and "attitude_gain" in proc.stderr and "Traceback" not in proc.stderr
     path.write_text('name = "bad"\n[plant]\nmotor_max_velocity = "fast"\n' + SECTION)
@@ -379,17 +380,17 @@ def test_bad_gains_in_model_file(tmp_path):
 
 def test_simulate_cli_plot(tmp_path):
     png = tmp_path / "run.png"
-    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--scenario", "hku", "--duration", "0.5",
+    proc = subprocess.run([sys.executable, "-m", "pcckit.cli", "simulate", "--scenario", "hku", "--duration", "0.5",
                            "--plot", str(png)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and "rms_tip_error" in proc.stdout
-    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--scenario", "hku",
+    proc = subprocess.run([sys.executable, "-m", "pcckit.cli", "simulate", "--scenario", "hku",
                            "--plot", str(tmp_path / "missing" / "run.png")], capture_output=True, text=True)
     assert proc.returncode == 2 and "does not exist" in proc.stderr
 
 
 def test_simulate_cli_json_and_bad_input():
-    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--scenario", "circle3d",
+    proc = subprocess.run([sys.executable, "-m", "pcckit.cli", "simulate", "--scenario", "circle3d",
                            "--speed", "1.3", "--duration", "0.5", "--json"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     m = json.loads(proc.stdout)
@@ -397,7 +398,7 @@ def test_simulate_cli_json_and_bad_input():
         assert key in m
     assert m["speed_rad_s"] == 1.3
     for bad in (["--speed", "nan"], ["--speed", "-1"], ["--duration", "0"]):
-        proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--scenario", "circle3d", *bad],
+        proc = subprocess.run([sys.executable, "-m", "pcckit.cli", "simulate", "--scenario", "circle3d", *bad],
                               capture_output=True, text=True)
         assert proc.returncode == 2 and "Traceback" not in proc.stderr, bad
     assert len(QP_PARAMS) == len(qp_parameters(load_model()))

@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from pcckit.runtime import solve_fk
-from pcckit.runtime.clib import load
-from pcckit.runtime.geometry import to_bending
-from pcckit.runtime.plant import IMUs
-from pcckit.symbolic import ModelError, load_model, model_functions
-from pcckit.symbolic.model import shipped_model_path
+from pcckit.solvers import solve_fk
+from pcckit.native.clib import load
+from pcckit.geometry import to_bending
+from pcckit.sim.plant import IMUs
+from pcckit.model import ModelError, load_model
+from pcckit.symbolic import model_functions
+from pcckit.model.robot import shipped_model_path
 
 SHIPPED = shipped_model_path("hku-triple").read_text()
 
@@ -144,7 +145,7 @@ def test_mcap_imu_messages_carry_the_specific_force(tmp_path):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    from pcckit.runtime.cli import main
+    from pcckit.cli import main
 
     out = tmp_path / "run.mcap"
     assert main(["simulate", "--scenario", "circle", "--duration", "0.05", "--record", str(out), "--json"]) == 0
@@ -162,7 +163,7 @@ def test_mcap_imu_messages_carry_the_specific_force(tmp_path):
 def test_closed_loop_on_the_rod_plant_tracks_hanging_as_upright(tmp_path, capsys):
     """The rod plant's IMUs sense the rod's own gravity: the hanging robot (as shipped) and the same
     robot upright track the same circle about as well, each with FK on its own IMUs."""
-    from pcckit.runtime.cli import main
+    from pcckit.cli import main
 
     upright = tmp_path / "upright.toml"
     upright.write_text(SHIPPED.replace("gravity = [0.0, 0.0, 9.81]", "gravity = [0.0, 0.0, -9.81]"))

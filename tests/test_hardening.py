@@ -7,11 +7,11 @@ import sys
 
 import pytest
 
-from pcckit.symbolic.model import shipped_model_path
+from pcckit.model.robot import shipped_model_path
 
 
 def run(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", *args], capture_output=True, text=True, cwd=cwd)
+    return subprocess.run([sys.executable, "-m", "pcckit.cli", *args], capture_output=True, text=True, cwd=cwd)
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +118,7 @@ def test_first_c_use_shows_progress_on_a_terminal_only(tmp_path):
     model = tmp_path / "m.toml"
     model.write_text(_model_text(length="0.113"))
     env = {**os.environ, "PCCKIT_CACHE": str(tmp_path / "cache")}
-    argv = [sys.executable, "-m", "pcckit.runtime.cli", "ik", "--model", str(model), "--position", "0", "0", "0.113",
+    argv = [sys.executable, "-m", "pcckit.cli", "ik", "--model", str(model), "--position", "0", "0", "0.113",
             "--backend", "c", "--json"]
     master, slave = pty.openpty()
     proc = subprocess.run(argv, stdout=subprocess.PIPE, stderr=slave, env=env)
@@ -139,7 +139,7 @@ def test_model_files_with_a_byte_order_mark_load(tmp_path):
 def test_simulate_reports_the_scored_duration(capsys):
     import json
 
-    from pcckit.runtime.cli import main
+    from pcckit.cli import main
 
     for duration in (0.001, 0.1):
         assert main(["simulate", "--scenario", "circle", "--duration", str(duration), "--json"]) == 0
@@ -167,7 +167,7 @@ def test_a_tendon_at_the_input_limit_has_bounded_cost(method, backend):
     their step budgets, and the outcome is reported as what it is, with its exit code."""
     import json
 
-    from pcckit.runtime.statics import CONTINUATION_STEPS
+    from pcckit.solvers.statics import CONTINUATION_STEPS
 
     proc = run("statics", "--json", "--method", method, "--backend", backend, "--tensions", "1e6", *["0"] * 8)
     out = json.loads(proc.stdout)
@@ -180,8 +180,8 @@ def test_a_tendon_at_the_input_limit_has_bounded_cost(method, backend):
 
 def test_a_plot_that_cannot_be_written_names_plot(tmp_path, monkeypatch, capsys):
     """A full disk under --plot: one line naming --plot, exit 2, and no half-written image."""
-    import pcckit.runtime.atomic as atomic
-    from pcckit.runtime.cli import main
+    import pcckit.io.atomic as atomic
+    from pcckit.cli import main
 
     real = atomic.temp_beside
 

@@ -5,12 +5,11 @@ and the max_total_iter cap returns the best configuration so far, never a false 
 
 import numpy as np
 
-from pcckit.runtime import IKSettings, solve_ik_batch
-from pcckit.runtime.geometry import rotation_angles, rotation_to_quaternion, to_bending
-from pcckit.runtime.lm import levenberg_marquardt, sections_on_bound
+from pcckit.solvers import IKSettings, solve_ik_batch
+from pcckit.geometry import rotation_angles, rotation_to_quaternion, to_bending
+from pcckit.solvers.lm import levenberg_marquardt, sections_on_bound
 from pcckit.symbolic.functions import ORIENTATION_WEIGHT, ik_start_features, ik_start_table, restart_rows
-from pcckit.symbolic.lm_constants import (CLOSE_COST, EXTEND_ITER, IK_MU_INIT, PINNED_COST, PINNED_ITER,
-                                          PINNED_SECTIONS)
+from pcckit.symbolic.lm_constants import CLOSE_COST, EXTEND_ITER, IK_MU_INIT, PINNED_COST, PINNED_ITER, PINNED_SECTIONS
 
 from conftest import arr
 
@@ -199,7 +198,7 @@ def test_iteration_cap_returns_the_best_so_far(model, fns):
 
 
 def test_a_step_out_of_an_active_bound_is_held(model):
-    from pcckit.runtime.lm import hold_bounds
+    from pcckit.solvers.lm import hold_bounds
 
     rng = np.random.default_rng(4)
     radii = np.array(model.max_bending)

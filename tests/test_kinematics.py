@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pcckit.runtime.geometry import to_bending
+from pcckit.geometry import to_bending
 from pcckit.symbolic import kinematics as kin
 
 from conftest import arr
@@ -188,7 +188,7 @@ def test_geometric_tip_jacobian_equals_automatic_differentiation(model):
 
 
 def test_normal_equations_equal_those_of_the_residual(fns):
-    from pcckit.runtime.geometry import quaternion_to_rotation
+    from pcckit.geometry import quaternion_to_rotation
 
     rng = np.random.default_rng(4)
     for x in _configs(rng, 60):

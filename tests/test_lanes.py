@@ -130,9 +130,9 @@ def _cc():
 
 
 def _run_against_library(tmp_path, model, precision, code, objects=(), defs=()):
-    """Compile ``code`` against the library pcckit.runtime builds for ``model`` (its AVX2 lanes
+    """Compile ``code`` against the library pcckit.solvers builds for ``model`` (its AVX2 lanes
     included where the build has them) and run it; its output's integers."""
-    from pcckit.runtime.clib import load
+    from pcckit.native.clib import load
 
     lib = load(model, precision).path
     gen = default_output_dir(model)
@@ -149,7 +149,7 @@ def _run_against_library(tmp_path, model, precision, code, objects=(), defs=()):
 
 
 def _library_has_avx2(model, precision) -> bool:
-    from pcckit.runtime.clib import load
+    from pcckit.native.clib import load
 
     return hasattr(load(model, precision).lib, "pccgen_ik_pose_normal_lanes_avx2")
 

@@ -3,7 +3,7 @@ import re
 
 import pytest
 
-from pcckit.symbolic import ModelError, load_model, shipped_models
+from pcckit.model import ModelError, load_model, shipped_models
 
 GOOD = """name = "two"
 [[sections]]

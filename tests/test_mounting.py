@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from pcckit.runtime.clib import load
-from pcckit.runtime.fk import solve_fk
-from pcckit.runtime.geometry import to_bending
-from pcckit.symbolic import ModelError, load_model, model_functions, parse_model
+from pcckit.native.clib import load
+from pcckit.solvers.fk import solve_fk
+from pcckit.geometry import to_bending
+from pcckit.model import ModelError, load_model, parse_model
+from pcckit.symbolic import model_functions
 
 from conftest import arr
 
@@ -131,7 +132,7 @@ def test_simulated_pid_tracking_with_mounted_imus(tmp_path):
     path = tmp_path / "mounted.toml"
     path.write_text('name = "mounted"\n' + text)
     assert load_model(path).content_sha256 == mounted_model().content_sha256
-    out = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--model", str(path),
+    out = subprocess.run([sys.executable, "-m", "pcckit.cli", "simulate", "--model", str(path),
                           "--scenario", "circle3d", "--controller", "pid", "--duration", "3", "--json"],
                          capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
@@ -145,12 +146,12 @@ def test_model_show_prints_mounting_and_tracker(tmp_path):
     path = tmp_path / "m.toml"
     path.write_text('name = "shown"\n' + text + "[tracker]\nposition = [0.1, 0.0, 0.4]\nquaternion = [1, 0, 0, 0]\n"
                     "[plant]\ntracker_position = [0.1, 0.0, 0.4]\n")
-    out = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "model", "show", "--model", str(path)],
+    out = subprocess.run([sys.executable, "-m", "pcckit.cli", "model", "show", "--model", str(path)],
                          capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert "IMU mounting" in out.stdout and "22.9183" in out.stdout  # 0.4 rad
     assert "[tracker] position 0.1, 0, 0.4" in out.stdout and "tracker_position = [0.1, 0, 0.4]" in out.stdout
-    js = json.loads(subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "model", "show", "--model", str(path),
+    js = json.loads(subprocess.run([sys.executable, "-m", "pcckit.cli", "model", "show", "--model", str(path),
                                     "--json"], capture_output=True, text=True).stdout)
     assert js["sections"][0]["imu_mounting_rpy"] == MOUNTS[0] and js["tracker"]["position"] == [0.1, 0.0, 0.4]
 
@@ -161,7 +162,7 @@ def test_mounted_model_builds_for_the_firmware_in_single_precision(tmp_path):
     """The firmware's flags on the mounted model's generated C: Cortex-M4F, float, -Wdouble-promotion
     -Werror, and no software double-precision helper in the object (the mounting path included)."""
     from pcckit.codegen.generate import generate
-    from pcckit.runtime.clib import RUNTIME_INCLUDE, RUNTIME_SRC
+    from pcckit.native.clib import RUNTIME_INCLUDE, RUNTIME_SRC
 
     gen = tmp_path / "gen"
     generate(mounted_model(), gen, ("float",))

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from pcckit.runtime import IKSettings, Target, solve_ik, solve_ik_batch
-from pcckit.runtime.geometry import to_bending
+from pcckit.solvers import IKSettings, Target, solve_ik, solve_ik_batch
+from pcckit.geometry import to_bending
 
 from conftest import arr
 
@@ -92,7 +92,7 @@ def test_far_target_is_failed_and_out_of_reach(model, backend):
 
 
 def run(*args, stdin=None):
-    return subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "pcckit.cli", *args], capture_output=True, text=True,
                           input=stdin)
 
 

@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from pcckit.runtime.record import RATES
+from pcckit.io.record import RATES
 
 TOPICS = {
     "/pcckit/target": ("geometry_msgs/PoseStamped", RATES["pose"]),
@@ -39,7 +39,7 @@ def ros2_messages(path):
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     path = tmp_path_factory.mktemp("rec") / "run.mcap"
-    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--scenario", "circle",
+    proc = subprocess.run([sys.executable, "-m", "pcckit.cli", "simulate", "--scenario", "circle",
                            "--duration", "0.5", "--record", str(path), "--json"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     return path, json.loads(proc.stdout)
@@ -115,8 +115,8 @@ def test_two_decoders_agree_and_rms_matches_simulate(recorded, model):
 def test_streamed_recording_equals_writing_the_run_whole(recorded, model, tmp_path):
     """The CLI's file (chunks streamed to a recording process during the run) is byte for byte the
     file write_mcap writes from the whole run afterwards; odd chunk sizes give it too."""
-    from pcckit.runtime.record import McapRecorder, write_mcap
-    from pcckit.runtime.simulate import simulate
+    from pcckit.io.record import McapRecorder, write_mcap
+    from pcckit.sim.simulate import simulate
 
     path, _ = recorded
     result = simulate(model, "circle", "qp", duration=0.5, record=True)
@@ -140,7 +140,7 @@ def test_failed_run_leaves_the_record_path_as_it_was(tmp_path):
     a file already at the path keeps its content; no temporary file stays behind."""
     path = tmp_path / "run.mcap"
     path.write_bytes(b"an older recording")
-    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--scenario", "circle3d",
+    proc = subprocess.run([sys.executable, "-m", "pcckit.cli", "simulate", "--scenario", "circle3d",
                            "--speed", "50", "--record", str(path)], capture_output=True, text=True)
     assert proc.returncode == 2, proc.stderr
     assert "speed" in proc.stderr and "Traceback" not in proc.stderr

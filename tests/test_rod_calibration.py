@@ -5,10 +5,10 @@ eliminated by the implicit function theorem)."""
 import numpy as np
 import pytest
 
-from pcckit.symbolic import load_model
-from pcckit.symbolic.calibration import Sample
+from pcckit.model import load_model
+from pcckit.calibration.pcc import Sample
 from pcckit.symbolic.mechanics import disks_routing_statics, disks_statics
-from pcckit.symbolic.rod_calibration import RodCalibration
+from pcckit.calibration.rod import RodCalibration
 
 
 @pytest.fixture(scope="module")

@@ -1,14 +1,15 @@
-"""The rod plant (pcckit.runtime.rod_plant): tendons as springs on the Cosserat-rod statics, the
+"""The rod plant (pcckit.sim.rod_plant): tendons as springs on the Cosserat-rod statics, the
 motors as in the PCC plant, IMUs on the true disk frames, and a mismatch the controllers never see."""
 
 import numpy as np
 import pytest
 
-from pcckit.runtime.cli import main
-from pcckit.runtime.plant import roll_pitch_of_rotations
-from pcckit.runtime.rod_plant import Mismatch, RodPlant, mismatched
-from pcckit.runtime.simulate import ClosedLoop, SimulationError
-from pcckit.symbolic import load_model, model_functions
+from pcckit.cli import main
+from pcckit.sim.plant import roll_pitch_of_rotations
+from pcckit.sim.rod_plant import Mismatch, RodPlant, mismatched
+from pcckit.sim.simulate import ClosedLoop, SimulationError
+from pcckit.model import load_model
+from pcckit.symbolic import model_functions
 from pcckit.symbolic.control import qp_parameters
 
 

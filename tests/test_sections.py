@@ -12,13 +12,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from pcckit.runtime.cbuild import c_runtime_dir, generated_dir
-from pcckit.runtime.clib import CLibrary
-from pcckit.runtime.control import PIDCascade, QPController
-from pcckit.runtime.fk import solve_fk
-from pcckit.runtime.geometry import to_bending
-from pcckit.runtime.ik import Target, solve_ik
-from pcckit.symbolic import model_functions, parse_model
+from pcckit.native.cbuild import c_runtime_dir, generated_dir
+from pcckit.native.clib import CLibrary
+from pcckit.sim.control import PIDCascade, QPController
+from pcckit.solvers.fk import solve_fk
+from pcckit.geometry import to_bending
+from pcckit.solvers.ik import Target, solve_ik
+from pcckit.symbolic import model_functions
+from pcckit.model import parse_model
 
 from conftest import arr
 

@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from pcckit.runtime.geometry import rotations_to_quaternions
-from pcckit.runtime.shape import ShapeGeometry, backbone, polyline_segments, tendon_paths
+from pcckit.geometry import rotations_to_quaternions
+from pcckit.symbolic.shape import ShapeGeometry, backbone, polyline_segments, tendon_paths
 from pcckit.symbolic import model_functions
 
 

@@ -7,10 +7,13 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from pcckit.runtime.fk import InputError, solve_fk
-from pcckit.runtime.geometry import gravity_from_roll_pitch, quaternion_to_rotation, rotation_to_quaternion, to_alpha_beta, to_bending
-from pcckit.runtime.ik import IKSettings, Target, solve_ik
-from pcckit.symbolic import load_model, model_functions
+from pcckit.results import InputError
+from pcckit.solvers.fk import solve_fk
+from pcckit.geometry import (gravity_from_roll_pitch, quaternion_to_rotation, rotation_to_quaternion, to_alpha_beta,
+                             to_bending)
+from pcckit.solvers.ik import IKSettings, Target, solve_ik
+from pcckit.model import load_model
+from pcckit.symbolic import model_functions
 
 from conftest import arr
 

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pcckit.runtime.fk import InputError
-from pcckit.runtime.statics import solve_statics
-from pcckit.symbolic import load_model
+from pcckit.results import InputError
+from pcckit.solvers.statics import solve_statics
+from pcckit.model import load_model
 from pcckit.symbolic.mechanics import METHODS, statics_model
 
 
@@ -129,7 +129,7 @@ def test_cosserat_one_tendon_gives_constant_curvature(rao):
 
 
 def test_disks_tendon_lengths_are_the_hole_to_hole_paths(rao):
-    from pcckit.runtime.statics import tendon_path_lengths
+    from pcckit.solvers.statics import tendon_path_lengths
 
     res = solve_statics(rao, [2, 0, 1, 0, 3, 0], tip_force=[0.02, 0, 0])
     np.testing.assert_allclose(res.tendon_lengths, tendon_path_lengths(rao, res.disk_positions, res.disk_rotations),
@@ -236,7 +236,7 @@ def test_bad_statics_input(rao, tensions, kw, message):
 def test_statics_cli(tmp_path, capsys):
     import json
 
-    from pcckit.runtime.cli import main
+    from pcckit.cli import main
 
     assert main(["statics", "--model", "rao2021-two-section", "--tensions", "4", "0", "0", "0", "2", "0", "--json"]) == 0
     rec = json.loads(capsys.readouterr().out)
@@ -279,7 +279,7 @@ def test_c_statics_kept_jacobian_reaches_the_same_shapes(rao, method):
     end where fresh solves do; two works in two threads do not disturb each other."""
     import threading
 
-    from pcckit.runtime.statics import c_statics
+    from pcckit.solvers.statics import c_statics
 
     cs = c_statics(rao)
     todo = [(np.array([4, 0, 0, 0, 2, 0]) + 0.05 * k * np.array([-1, 1, 0, 0, 0, 1]), np.array([0.01 * k, 0, 0]))
@@ -306,7 +306,7 @@ def test_c_statics_kept_jacobian_reaches_the_same_shapes(rao, method):
 
 
 def test_c_statics_refuse_bad_input(rao):
-    from pcckit.runtime.statics import c_statics
+    from pcckit.solvers.statics import c_statics
 
     cs = c_statics(rao)
     x = statics_model(rao, "disks").strain_start.copy()
@@ -322,7 +322,7 @@ def test_c_statics_with_tendon_springs(rao, method):
     """Tendons as springs (tension = k max(0, path - free length)), solved with the shape: the
     tensions match the stretch of the solved paths, and the plain solve with those tensions gives
     the same shape; a tendon paid out beyond its path goes slack."""
-    from pcckit.runtime.statics import c_statics
+    from pcckit.solvers.statics import c_statics
 
     cs = c_statics(rao)
     S = statics_model(rao, method)

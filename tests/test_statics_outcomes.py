@@ -11,19 +11,19 @@ import sys
 import numpy as np
 import pytest
 
-from pcckit.runtime.cli import main
-from pcckit.runtime.fk import InputError
-from pcckit.runtime.statics import solve_statics
-from pcckit.symbolic import ModelError, load_model
-from pcckit.symbolic.limits import INPUT_LIMIT, MECHANICS_BOUNDS
+from pcckit.cli import main
+from pcckit.results import InputError
+from pcckit.solvers.statics import solve_statics
+from pcckit.model import ModelError, load_model
+from pcckit.model.limits import INPUT_LIMIT, MECHANICS_BOUNDS
 from pcckit.symbolic.mechanics import statics_model
-from pcckit.symbolic.model import shipped_model_path
+from pcckit.model.robot import shipped_model_path
 
 BACKENDS = ["python", "c"]
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", *args], capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "pcckit.cli", *args], capture_output=True, text=True)
 
 
 @pytest.fixture(scope="module")
@@ -163,7 +163,7 @@ def test_the_backends_agree_on_a_model_without_mechanics(tmp_path):
 def test_input_limit_is_generated_and_checked(rao):
     from pathlib import Path
 
-    from pcckit.runtime.statics import c_statics
+    from pcckit.solvers.statics import c_statics
 
     header = (Path(__file__).resolve().parents[1] / "generated" / "hku-triple" / "pcc_statics_model.h").read_text()
     assert f"#define PCC_ST_INPUT_LIMIT {INPUT_LIMIT!r}" in header
@@ -173,7 +173,7 @@ def test_input_limit_is_generated_and_checked(rao):
 
 
 def test_the_rod_plant_marks_a_run_whose_shapes_did_not_converge(monkeypatch, capsys):
-    from pcckit.runtime.statics import CStatics
+    from pcckit.solvers.statics import CStatics
 
     real = CStatics.solve_stretch_raw
     calls = {"n": 0}

@@ -32,7 +32,7 @@ def colour_centroid(png: bytes, names):
 
     from matplotlib.image import imread
 
-    from pcckit.runtime.view import COLORS
+    from pcckit.viz.view import COLORS
 
     img = (imread(io.BytesIO(png), format="png")[..., :3] * 255).astype(int)
     h, w = img.shape[:2]
@@ -50,7 +50,7 @@ def robot_pixels(png: bytes) -> dict:
 
     from matplotlib.image import imread
 
-    from pcckit.runtime.view import COLORS
+    from pcckit.viz.view import COLORS
 
     img = (imread(io.BytesIO(png), format="png")[..., :3] * 255).astype(int)
     return {name: int(np.sum(np.all(np.abs(img - np.array(c)) <= 40, axis=-1))) for name, c in COLORS.items()}
@@ -76,7 +76,7 @@ def browser():
 
 
 def test_live_view_draws_the_robot_and_follows_the_target(browser, model, tmp_path):
-    from pcckit.runtime.view import Viewer
+    from pcckit.viz.view import Viewer
 
     viewer = Viewer(model, "osqp", port=free_port())
     url = viewer.start()
@@ -130,7 +130,7 @@ def test_unreachable_target_is_shown_as_such(model):
     """An unreachable target is reported with its errors, within the event's IK budget (warm then
     cold: WARM_IK_STEPS + COLD_IK_STEPS trial steps), and the best configuration so far is drawn:
     it is nearer the target than straight."""
-    from pcckit.runtime.view import COLD_IK_STEPS, WARM_IK_STEPS, Viewer
+    from pcckit.viz.view import COLD_IK_STEPS, WARM_IK_STEPS, Viewer
 
     viewer = Viewer(model, "none", port=free_port())
     viewer.start()
@@ -152,10 +152,10 @@ def test_unreachable_target_is_shown_as_such(model):
 
 
 def test_replay_of_a_recording(model, tmp_path):
-    from pcckit.runtime.view import Viewer
+    from pcckit.viz.view import Viewer
 
     run = tmp_path / "run.mcap"
-    subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "simulate", "--scenario", "circle", "--duration", "0.5",
+    subprocess.run([sys.executable, "-m", "pcckit.cli", "simulate", "--scenario", "circle", "--duration", "0.5",
                     "--record", str(run), "--json"], check=True, capture_output=True)
     viewer = Viewer(model, replay=run, port=free_port())
     viewer.start()
@@ -172,14 +172,14 @@ def test_replay_of_a_recording(model, tmp_path):
         viewer.stop()
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"not an mcap")
-    proc = subprocess.run([sys.executable, "-m", "pcckit.runtime.cli", "view", "--replay", str(bad), "--port",
+    proc = subprocess.run([sys.executable, "-m", "pcckit.cli", "view", "--replay", str(bad), "--port",
                            str(free_port())], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "not a pcckit recording" in proc.stderr
 
 
 def test_ctrl_c_stops_cleanly():
     # a shell's background job ignores SIGINT, and children inherit that: give the server the default
-    proc = subprocess.Popen([sys.executable, "-m", "pcckit.runtime.cli", "view", "--port", str(free_port())],
+    proc = subprocess.Popen([sys.executable, "-m", "pcckit.cli", "view", "--port", str(free_port())],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:

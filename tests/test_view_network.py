@@ -14,7 +14,7 @@ import urllib.request
 import pytest
 from test_view import free_port, wait_until  # noqa: E402  (the view tests' helpers, as test_calibrate_cli imports)
 
-CLI = [sys.executable, "-m", "pcckit.runtime.cli"]
+CLI = [sys.executable, "-m", "pcckit.cli"]
 
 
 def handshake(uri, origin=None, cookie=None):
@@ -48,7 +48,7 @@ def http_get(url, host=None):
 
 @pytest.fixture
 def viewer(model, tmp_path):
-    from pcckit.runtime.view import Viewer
+    from pcckit.viz.view import Viewer
 
     made = []
 
@@ -87,8 +87,8 @@ def test_websocket_only_from_the_viewers_own_origin(viewer):
 
 
 def test_a_remote_address_needs_the_opt_in_and_the_token(viewer, model):
-    from pcckit.runtime.view import Viewer
-    from pcckit.runtime.webguard import ServeError
+    from pcckit.viz.view import Viewer
+    from pcckit.viz.webguard import ServeError
 
     with pytest.raises(ServeError, match="--allow-remote"):
         Viewer(model, "none", host="0.0.0.0", port=free_port()).start()
@@ -148,8 +148,8 @@ def test_lan_serving_needs_the_opt_in():
 
 
 def test_a_busy_port_exits_unless_retries_are_asked_for(model, tmp_path):
-    from pcckit.runtime.view import Viewer
-    from pcckit.runtime.webguard import ServeError
+    from pcckit.viz.view import Viewer
+    from pcckit.viz.webguard import ServeError
 
     with socket.socket() as busy:
         busy.bind(("127.0.0.1", 0))
@@ -207,7 +207,7 @@ def test_recordings_go_to_record_dir_under_new_names(viewer, tmp_path):
 
 
 def test_a_recording_never_overwrites_a_file(viewer, tmp_path, monkeypatch):
-    import pcckit.runtime.view as view
+    import pcckit.viz.view as view
 
     monkeypatch.setattr(view.time, "time", lambda: 1.8e9)  # every recording gets the same stamp
     stamp = time.strftime("pcckit-%Y%m%d-%H%M%S", time.localtime(1.8e9)) + "-000"
@@ -223,7 +223,7 @@ def test_a_recording_never_overwrites_a_file(viewer, tmp_path, monkeypatch):
 
 
 def test_recordings_stop_at_their_caps(viewer, monkeypatch):
-    import pcckit.runtime.view as view
+    import pcckit.viz.view as view
 
     monkeypatch.setattr(view, "RECORD_MAX_S", 0.25)
     v = viewer()

@@ -25,10 +25,10 @@ def test_wheel_in_a_fresh_venv(tmp_path):
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     [wheel] = dist.glob("pcckit-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
-    for needed in ("pcckit/runtime/c/src/pcckit.c", "pcckit/runtime/c/src/pcc_linalg.h",
-                   "pcckit/runtime/c/include/pcckit.h", "pcckit/generated/hku-triple/pcc_model.h",
+    for needed in ("pcckit/native/c/src/pcckit.c", "pcckit/native/c/src/pcc_linalg.h",
+                   "pcckit/native/c/include/pcckit.h", "pcckit/generated/hku-triple/pcc_model.h",
                    "pcckit/generated/hku-triple/pcckit-manifest.json", "pcckit/generated/hku-triple/qp/src/osqp_api.c",
-                   "pcckit/symbolic/models/hku-triple.toml"):
+                   "pcckit/model/models/hku-triple.toml"):
         assert needed in names, needed
 
     venv = tmp_path / "venv"
@@ -55,7 +55,7 @@ def test_wheel_in_a_fresh_venv(tmp_path):
         assert p.returncode == 0, (argv, p.stderr[-2000:])
         return p.stdout
 
-    where = subprocess.run([str(py), "-c", "import pcckit.runtime.cbuild as c; print(c.c_runtime_dir())"],
+    where = subprocess.run([str(py), "-c", "import pcckit.native.cbuild as c; print(c.c_runtime_dir())"],
                            cwd=work, capture_output=True, text=True, env=env, check=True).stdout.strip()
     assert where.startswith(str(venv)), where
     ik = json.loads(run("ik", "--position", "0.02632", "0.155354", "0.310723", "--quaternion", "0.963099",

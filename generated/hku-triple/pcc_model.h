@@ -17,7 +17,7 @@
 
 /* PCC_R(x) is defined by pcckit.h as x (double) or x##f (float) */
 #define PCC_ORIENTATION_WEIGHT PCC_R(0.7071067811865475) /* of R in the IK residual */
-#define PCC_INPUT_LIMIT PCC_R(1000000.0) /* pcckit.symbolic.limits.INPUT_LIMIT */
+#define PCC_INPUT_LIMIT PCC_R(1000000.0) /* pcckit.model.limits.INPUT_LIMIT */
 /* Levenberg-Marquardt constants (pcckit.symbolic.lm_constants) */
 #define PCC_LM_IK_MU_INIT PCC_R(0.5)
 #define PCC_LM_FK_LAMBDA PCC_R(0.001)

@@ -13,6 +13,6 @@
 #define PCC_ST_SZ_RES 10
 #define PCC_ST_SZ_IW 109
 #define PCC_ST_SZ_W 209635
-#define PCC_ST_INPUT_LIMIT 1000000.0 /* pcckit.symbolic.limits.INPUT_LIMIT: larger inputs are refused */
+#define PCC_ST_INPUT_LIMIT 1000000.0 /* pcckit.model.limits.INPUT_LIMIT: larger inputs are refused */
 
 #endif /* PCC_STATICS_MODEL_H */

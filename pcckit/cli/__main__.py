@@ -1,0 +1,5 @@
+import sys
+
+from pcckit.cli.commands import main
+
+sys.exit(main())
