@@ -43,6 +43,7 @@ def baseline_tree(rev: str, where: Path) -> tuple[Path, str]:
     if (src / "pcckit" / "__init__.py").exists():  # already the one-folder layout
         return src, "pcckit.cli"
     (shim / "pcckit").mkdir(parents=True)
+    (shim / "pcckit" / "__init__.py").write_text("")  # a regular package: found before an installed pcckit
     for name, folder in (("symbolic", "symbolic"), ("codegen", "codegen"), ("runtime", "runtime/python")):
         (shim / "pcckit" / name).symlink_to(src / folder, target_is_directory=True)
     return shim, "pcckit.runtime.cli"
@@ -50,7 +51,8 @@ def baseline_tree(rev: str, where: Path) -> tuple[Path, str]:
 
 def timed(cmd, env) -> float:
     t0 = time.perf_counter()
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    # from a neutral folder: python -m puts the working directory first on sys.path
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=env["PCCKIT_CACHE"] + "-cwd")
     dt = time.perf_counter() - t0
     if res.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)}: exit {res.returncode}: {res.stderr.strip()[-400:]}")
@@ -59,7 +61,7 @@ def timed(cmd, env) -> float:
 
 def import_breakdown(env, module: str, top: int = 12) -> list[dict]:
     res = subprocess.run([sys.executable, "-X", "importtime", "-c", f"import {module}"], env=env,
-                         capture_output=True, text=True, check=True)
+                         capture_output=True, text=True, check=True, cwd=env["PCCKIT_CACHE"] + "-cwd")
     rows = []
     for line in res.stderr.splitlines():
         parts = line[len("import time:"):].split("|") if line.startswith("import time:") else []
@@ -82,6 +84,7 @@ def main() -> int:
         envs = {}
         for label, path, module in (("baseline", base_path, base_module), ("current", ROOT, "pcckit.cli")):
             env = dict(os.environ, PYTHONPATH=str(path), PCCKIT_CACHE=str(tmp / f"cache-{label}"))
+            (tmp / f"cache-{label}-cwd").mkdir()
             env.pop("PCCKIT_BATCH_WORKERS", None)
             envs[label] = (env, module)
         times = {(label, backend): [] for label in envs for backend in ("python", "c")}

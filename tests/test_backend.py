@@ -18,7 +18,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pcckit.codegen.cstrings import c_string
-from pcckit.codegen.generate import MANIFEST, GenerateError, generate, inside
+from pcckit.codegen.generate import generate
+from pcckit.codegen.manifest import MANIFEST, GenerateError, inside
 from pcckit.native import cbuild
 from pcckit.native.clib import CLibrary, load
 from pcckit.sim.control import QPController

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from pcckit.codegen.casadi_c import to_single_precision
-from pcckit.codegen.generate import C_FUNCTIONS, c_functions, check, default_output_dir, generate
+from pcckit.codegen.generate import c_functions, check, generate
+from pcckit.codegen.manifest import C_FUNCTIONS, default_output_dir
 from pcckit.native.clib import RUNTIME_INCLUDE, RUNTIME_SRC, CLibrary, load
 from pcckit.solvers.fk import solve_fk
 from pcckit.geometry import rotation_to_quaternion, to_bending

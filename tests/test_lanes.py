@@ -11,7 +11,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from pcckit.codegen.generate import default_output_dir
+from pcckit.codegen.manifest import default_output_dir
 from pcckit.codegen.lanes import LaneError, lane_body
 from pcckit.symbolic import kinematics as kin
 

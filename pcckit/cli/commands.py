@@ -650,7 +650,8 @@ def cmd_check_jacobians(args) -> int:
 
 
 def cmd_generate(args) -> int:
-    from pcckit.codegen.generate import PRECISIONS, GenerateError, check, default_output_dir, generate
+    from pcckit.codegen.generate import check, generate
+    from pcckit.codegen.manifest import PRECISIONS, GenerateError, default_output_dir
 
     model = _model(args)
     out = Path(args.out) if args.out else default_output_dir(model)

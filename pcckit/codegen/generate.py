@@ -20,7 +20,6 @@ the files of the earlier manifest and removes those no longer generated, never a
 from __future__ import annotations
 
 import filecmp
-import hashlib
 import json
 import os
 import tempfile
@@ -38,37 +37,14 @@ from pcckit.symbolic.lm_constants import C_CONSTANTS as LM_C_CONSTANTS
 from pcckit.symbolic.paper_constants import C_CONSTANTS as PAPER_C_CONSTANTS
 
 from pcckit.codegen.casadi_c import write_casadi_sources
+from pcckit.codegen.manifest import (C_FUNCTIONS, CASADI_VERSION, MANIFEST, PREFIX, PRECISIONS, GenerateError, _sha256,
+                                     inside, read_manifest)
 from pcckit.codegen.cstrings import c_string
 from pcckit.codegen.lanes import lane_sources
 from pcckit.codegen.qp import OSQP_VERSION, generate_qp
 from pcckit.codegen.statics import generate_statics
 
-MANIFEST = "pcckit-manifest.json"
 
-CASADI_VERSION = "3.8.2"  # the version generated/ was made with; generate refuses any other
-PREFIX = "pccgen_"
-PRECISIONS = ("double", "float")
-
-# functions the C runtime calls, in this order
-C_FUNCTIONS = (
-    "fk_residual",
-    "fk_section_paper",
-    "ik_pose_residual",
-    "ik_position_residual",
-    "ik_paper",
-    "tip_pose",
-    "imu_gravity",
-    "tendon_lengths",
-    "section_rotation",
-    "ik_pose_normal",
-    "imu_attitude",
-    "qp_data",
-    "qp_dense",
-    "ik_pose_accel",
-)
-
-class GenerateError(RuntimeError):
-    """Generation cannot proceed (for example a different CasADi version)."""
 
 
 def _section_rotation() -> ca.Function:
@@ -187,8 +163,7 @@ def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> st
     return "\n".join(lines)
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+
 
 
 def _write_sources(model: RobotModel, out: Path, precisions) -> list[Path]:
@@ -221,38 +196,6 @@ def manifest_of(model: RobotModel, root: Path, files) -> dict:
         "osqp": OSQP_VERSION,
         "files": {f.relative_to(root).as_posix(): _sha256(f) for f in sorted(files)},
     }
-
-
-def read_manifest(folder: Path) -> dict | None:
-    """A generated folder's manifest, or None when it has none or it is not one of ours."""
-    try:
-        data = json.loads((Path(folder) / MANIFEST).read_text())
-    except (OSError, ValueError):
-        return None
-    if not isinstance(data, dict) or data.get("generator") != "pcckit.codegen" or not isinstance(data.get("files"), dict):
-        return None
-    return data
-
-
-def verify(folder: Path, model: RobotModel | None = None) -> bool:
-    """True when ``folder`` holds a complete generated output (of ``model``, when given) whose
-    files all match their manifest checksums."""
-    data = read_manifest(folder)
-    if data is None or (model is not None and data.get("model_sha256") != model.content_sha256):
-        return False
-    try:
-        return all(_sha256(inside(folder, rel)) == digest for rel, digest in data["files"].items())
-    except (OSError, GenerateError):
-        return False
-
-
-def inside(root: Path, rel: str) -> Path:
-    """``root / rel``, refusing any path that would leave ``root``."""
-    root = Path(root).resolve()
-    path = (root / rel).resolve()
-    if path == root or root not in path.parents:
-        raise GenerateError(f"refusing path {rel!r}: it leaves {root}")
-    return path
 
 
 def generate(model: RobotModel, out: Path, precisions=PRECISIONS, force: bool = False) -> list[Path]:
@@ -322,12 +265,3 @@ def check(model: RobotModel, committed: Path) -> list[str]:
             if not other.exists() or not filecmp.cmp(f, other, shallow=False):
                 differ.append(str(other))
         return differ
-
-
-def default_output_dir(model: RobotModel) -> Path:
-    """generated/<model name>: beside the pcckit package in a source tree, inside it
-    (pcckit/generated) in an installed wheel."""
-    package = Path(__file__).resolve().parent.parent
-    installed = package / "generated"
-    return (installed if installed.is_dir() else package.parent / "generated") / model.name
-

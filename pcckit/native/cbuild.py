@@ -37,7 +37,7 @@ from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
 
-from pcckit.codegen.generate import GenerateError, default_output_dir, generate, read_manifest, verify
+from pcckit.codegen.manifest import GenerateError, default_output_dir, read_manifest, verify
 from pcckit.model import RobotModel
 
 ENTRY = re.compile(r"pcckit-(gen|lib)-[0-9a-f]{32}")
@@ -104,14 +104,14 @@ def _file_sha256(path: Path) -> str:
 
 @lru_cache(maxsize=None)
 def _versions() -> dict:
-    import casadi
-    import osqp
-
-    try:
-        pcckit_version = metadata.version("pcckit")
-    except metadata.PackageNotFoundError:
-        pcckit_version = "unknown"
-    return {"pcckit": pcckit_version, "casadi": casadi.__version__, "osqp": osqp.__version__}
+    """The installed versions of pcckit, CasADi and OSQP (from their metadata: nothing imported)."""
+    out = {}
+    for name in ("pcckit", "casadi", "osqp"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "unknown"
+    return out
 
 
 @lru_cache(maxsize=None)
@@ -246,6 +246,8 @@ def generated_dir(model: RobotModel) -> Path:
     key = _digest(model.content_sha256, _versions(), _generator_sources_digest())
 
     def build(folder: Path):
+        from pcckit.codegen.generate import generate  # CasADi and OSQP: only when C must be generated
+
         try:
             generate(model, folder / "gen")
         except GenerateError as exc:

@@ -20,7 +20,7 @@ import threading
 
 import numpy as np
 
-from pcckit.codegen.generate import C_FUNCTIONS, c_functions
+from pcckit.codegen.manifest import C_FUNCTIONS, PREFIX
 from pcckit.model import RobotModel
 from pcckit.model.limits import INPUT_LIMIT
 
@@ -113,9 +113,7 @@ class CLibrary:
         self.settings = Settings()
         self.lib.pcc_default_settings(ctypes.byref(self.settings))
         self.nu = model.n_config
-        self._shapes = {f.name()[len("pccgen_"):]: ([f.size_in(i) for i in range(f.n_in())],
-                                                     [f.size_out(i) for i in range(f.n_out())])
-                        for f in c_functions(model)}
+        self._shape_cache: dict = {}
         self._qp_lock = threading.Lock()
         self._qp_free: list[ctypes.CDLL] = [self.lib]
 
@@ -508,10 +506,24 @@ class CLibrary:
                                    self._ptr(u), ctypes.byref(info))
         return st, u, info
 
+    def shapes(self, name: str) -> tuple[list, list]:
+        """(input shapes, output shapes) of a generated function, read from the library's own
+        CasADi sparsity tables (casadi_int is int in pcckit's generated C)."""
+        if name not in self._shape_cache:
+            def table(kind):
+                count = getattr(self.lib, f"{PREFIX}{name}_n_{kind}")
+                count.restype = ctypes.c_int
+                sparsity = getattr(self.lib, f"{PREFIX}{name}_sparsity_{kind}")
+                sparsity.restype, sparsity.argtypes = ctypes.POINTER(ctypes.c_int), [ctypes.c_int]
+                return [(sparsity(i)[0], sparsity(i)[1]) for i in range(count())]
+
+            self._shape_cache[name] = (table("in"), table("out"))
+        return self._shape_cache[name]
+
     def evaluate(self, name: str, *inputs):
         """Evaluate a generated function by name; dense outputs shaped as in CasADi."""
         index = C_FUNCTIONS.index(name)
-        ins, outs = self._shapes[name]
+        ins, outs = self.shapes(name)
         arrays = [self._arr(np.asarray(x, dtype=float).ravel(order="F"), a * b) for x, (a, b) in zip(inputs, ins)]
         results = [np.zeros(a * b, dtype=self.dtype) for a, b in outs]
         InArr = ctypes.POINTER(self.real) * len(arrays)

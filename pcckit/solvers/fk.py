@@ -21,7 +21,6 @@ import math
 import numpy as np
 
 from pcckit.model import RobotModel
-from pcckit.symbolic import model_functions
 from pcckit.model.limits import INPUT_LIMIT
 from pcckit.symbolic.paper_constants import EPS as PAPER_EPS
 
@@ -182,6 +181,8 @@ def solve_fk(
         return load(model, "double").fk(rp.reshape(len(rp), -1), solver, fk_tol=tol, **settings)
     if backend != "python":
         raise InputError(f"unknown backend '{backend}' (expected python or c)")
+    from pcckit.symbolic import model_functions  # CasADi: the Python backend's alone
+
     fns = model_functions(model)
     n = model.n_sections
     if solver == "exact":

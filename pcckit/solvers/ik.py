@@ -21,12 +21,9 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 
-import casadi as ca
 import numpy as np
 
 from pcckit.model import RobotModel
-from pcckit.symbolic import model_functions
-from pcckit.symbolic.functions import ik_start_features, ik_start_table, restart_rows
 from pcckit.symbolic.lm_constants import CLOSE_COST, EXTEND_ITER, IK_MU_INIT, REGULARISATION, RESTART_DAMPING
 from pcckit.symbolic.paper_constants import LENGTH_UNIT as PAPER_LENGTH_UNIT
 from pcckit.symbolic.paper_constants import MU as PAPER_MU
@@ -36,6 +33,13 @@ from pcckit.solvers.fk import check_finite_in_range, check_range
 from pcckit.geometry import paper_to_alpha_beta, quaternion_to_rotation, rotation_angle_between, to_bending
 from pcckit.solvers.lm import levenberg_marquardt, normal_equations, stationarity
 from pcckit.results import Solution, nearest_message, unreached_message
+
+
+def _symbolic():
+    """pcckit.symbolic.functions (CasADi), imported on first use: the C backend needs none of it."""
+    from pcckit.symbolic import functions
+
+    return functions
 
 IK_SOLVERS = ("lm", "paper-gd", "ipopt")
 #: IPOPT's optimality tolerance and its acceptable level (it ends at the acceptable level after
@@ -200,12 +204,12 @@ def _check_settings(settings: IKSettings) -> None:
 
 @lru_cache(maxsize=16)
 def _start_table(model: RobotModel):
-    table = ik_start_table(model)
-    return table, ik_start_features(model, table)
+    table = _symbolic().ik_start_table(model)
+    return table, _symbolic().ik_start_features(model, table)
 
 
 def _solve_lm(model, target, u0, settings) -> Solution:
-    fns = model_functions(model)
+    fns = _symbolic().model_functions(model)
     radii = np.array(model.max_bending)
     scale = fns.position_scale
     ptol = settings.position_tol / scale
@@ -265,7 +269,7 @@ def _solve_lm(model, target, u0, settings) -> Solution:
         if budget(1) < 1:
             break
         if attempt == 1:
-            order = restart_rows(model, features, pd, target.rotation)
+            order = _symbolic().restart_rows(model, features, pd, target.rotation)
         s = u0 if attempt == 0 else starts[order[attempt - 1]]
         if target.rotation is None:
             anchor = s
@@ -322,7 +326,7 @@ def solve_ik_paper_batch(model: RobotModel, targets, settings: IKSettings = IKSe
 
     Position-only targets use the position rows of eq. (10) alone.
     """
-    fns = model_functions(model)
+    fns = _symbolic().model_functions(model)
     m = len(targets)
     n = model.n_config
     xi = np.zeros((n, m))
@@ -359,7 +363,9 @@ def solve_ik_paper_batch(model: RobotModel, targets, settings: IKSettings = IKSe
 
 @lru_cache(maxsize=None)
 def _ipopt_solver(model: RobotModel, position_only: bool):
-    fns = model_functions(model)
+    import casadi as ca
+
+    fns = _symbolic().model_functions(model)
     n = model.n_config
     u = ca.SX.sym("u", n)
     pd = ca.SX.sym("p_d", 3)
@@ -389,7 +395,7 @@ def _ipopt_solver(model: RobotModel, position_only: bool):
 def _solve_ipopt(model, target, u0, settings) -> Solution:
     """IPOPT from u0, then, as LM restarts, from the start table's rows in LM's order (up to
     ``max_restarts`` of them) until a solve converges; the best kept."""
-    fns = model_functions(model)
+    fns = _symbolic().model_functions(model)
     radii_sq = np.array(model.max_bending) ** 2
     solver = _ipopt_solver(model, target.rotation is None)
     if target.rotation is None:
@@ -403,7 +409,7 @@ def _solve_ipopt(model, target, u0, settings) -> Solution:
     best, best_error, iterations, order = None, math.inf, 0, None
     for attempt in range(attempts):
         if attempt == 1:
-            order = restart_rows(model, features, target.position, target.rotation)
+            order = _symbolic().restart_rows(model, features, target.position, target.rotation)
         s = u0 if attempt == 0 else starts[order[attempt - 1]]
         if target.rotation is None:
             p = np.concatenate([target.position, s])
