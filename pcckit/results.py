@@ -10,8 +10,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pcckit.geometry import rotation_to_quaternion, rotations_to_quaternions, to_alpha_beta
+from pcckit.symbolic.lm_constants import BOUND_SLACK as BOUNDS_SLACK_BY_PRECISION
 
-BOUND_SLACK = 1e-6  # relative: alpha_i beyond max_bending_i (1 + BOUND_SLACK) is out of bounds
+BOUND_SLACK = BOUNDS_SLACK_BY_PRECISION["double"]  # relative: alpha_i beyond max_bending_i (1 + slack) is out of bounds
 
 
 class InputError(ValueError):
@@ -183,10 +184,7 @@ class BatchResult:
     @property
     def sections(self) -> np.ndarray:
         """(N, n, 2): (alpha >= 0, beta) of every section."""
-        uu = self.u.reshape(len(self), self.u.shape[1] // 2, 2)
-        alpha = np.hypot(uu[..., 0], uu[..., 1])
-        beta = np.where(alpha > 0, np.arctan2(uu[..., 0], uu[..., 1]), 0.0)
-        return np.stack([alpha, beta], axis=-1)
+        return to_alpha_beta(self.u).reshape(len(self), self.u.shape[1] // 2, 2)
 
     @property
     def tip_quaternion(self) -> np.ndarray:

@@ -37,7 +37,8 @@ from pcckit.sim.simulate import simulate
 from pcckit.model import load_model
 from pcckit.symbolic import model_functions
 from pcckit.geometry import rotation_to_quaternion
-from pcckit.model.robot import rpy_matrix, shipped_model_path
+from pcckit.geometry import euler_zyx
+from pcckit.model.robot import shipped_model_path
 from pcckit.geometry.rotations import quaternion_to_rotation
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,7 +49,7 @@ TRACKER_RPY_DEG = (5.0, 0.0, 20.0)
 
 def rpy_quaternion(roll_deg: float, pitch_deg: float, yaw_deg: float) -> list[float]:
     """(w, x, y, z) of Rz(yaw) Ry(pitch) Rx(roll)."""
-    R = np.array(rpy_matrix(*(math.radians(a) for a in (roll_deg, pitch_deg, yaw_deg)))).reshape(3, 3)
+    R = euler_zyx(*(math.radians(a) for a in (roll_deg, pitch_deg, yaw_deg)))
     return rotation_to_quaternion(R).tolist()
 
 

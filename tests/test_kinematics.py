@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pcckit.geometry import to_bending
+from pcckit.geometry import euler_zyx, skew, to_bending
 from pcckit.symbolic import kinematics as kin
 
 from conftest import arr
@@ -128,7 +128,7 @@ def test_tip_pose_is_chain_of_eq1_eq8(fns, alphas, betas):
 
 def test_euler_zyx_eq3():
     r, p, y = ca.SX.sym("r"), ca.SX.sym("p"), ca.SX.sym("y")
-    f = ca.Function("E", [r, p, y], [kin.euler_zyx_rotation(r, p, y)])
+    f = ca.Function("E", [r, p, y], [euler_zyx(r, p, y)])
     Rx = rodrigues([1, 0, 0], 0.3)
     Ry = rodrigues([0, 1, 0], -0.4)
     Rz = rodrigues([0, 0, 1], 1.1)
@@ -184,7 +184,7 @@ def test_geometric_tip_jacobian_equals_automatic_differentiation(model):
         np.testing.assert_allclose(Jp, Jp_ad, atol=1e-14)
         np.testing.assert_allclose(JR, JR_ad, atol=1e-14)
         for j in range(6):  # dR = [w]x R
-            np.testing.assert_allclose(arr(kin.skew(W[:, j])) @ Rx, JR[:, j].reshape(3, 3, order="F"), atol=1e-14)
+            np.testing.assert_allclose(arr(skew(W[:, j])) @ Rx, JR[:, j].reshape(3, 3, order="F"), atol=1e-14)
 
 
 def test_normal_equations_equal_those_of_the_residual(fns):

@@ -40,6 +40,12 @@
 #define PCC_LM_HOLD_WEIGHT PCC_R(100.0)
 #define PCC_LM_STATIONARY_TOL PCC_R(1e-06)
 #define PCC_LM_STATIONARY_ROUNDING PCC_R(16.0)
+/* FK's bending bound slack, relative (pcckit.symbolic.lm_constants.BOUND_SLACK) */
+#ifdef PCC_FLOAT
+#define PCC_BOUND_SLACK PCC_R(0.0001)
+#else
+#define PCC_BOUND_SLACK PCC_R(1e-06)
+#endif
 /* the paper's Algorithm 2 as its authors ran it (pcckit.symbolic.paper_constants) */
 #define PCC_PAPER_MU PCC_R(0.0515)
 #define PCC_PAPER_LENGTH_UNIT PCC_R(0.1)

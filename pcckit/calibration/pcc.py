@@ -41,7 +41,8 @@ import numpy as np
 
 from pcckit.symbolic import kinematics as kin
 from pcckit.model.robot import RobotModel
-from pcckit.geometry import gravity_rows, quaternion_to_rotation, rotation_to_quaternion
+from pcckit.geometry import (euler_zyx, gravity_rows, quaternion_to_rotation, rotation_to_quaternion,
+                             rotation_vector_matrix)
 
 PARAMETER_GROUPS = ("lengths", "imu_mounting", "tracker", "tendons")
 LOSSES = ("l2", "huber")
@@ -116,20 +117,6 @@ def imu_rows(g, g_meas, n: int):
         rows.append(-c * d[0] + gx * (gy * d[1] + gz * d[2]) / c)  # along dg/dpitch (unit)
         rows.append(gx * d[0] + gy * d[1] + gz * d[2])              # along g_meas: -(1 - cos angle)
     return ca.vertcat(*rows)
-
-
-def _rotvec(w):
-    """Rotation matrix of the rotation vector w (Rodrigues), smooth at 0."""
-    th2 = ca.dot(w, w)
-    th = ca.sqrt(ca.fmax(th2, 1e-300))
-    K = ca.vertcat(ca.horzcat(0, -w[2], w[1]), ca.horzcat(w[2], 0, -w[0]), ca.horzcat(-w[1], w[0], 0))
-    a = ca.if_else(th2 > 1e-12, ca.sin(th) / th, 1 - th2 / 6)
-    b = ca.if_else(th2 > 1e-12, (1 - ca.cos(th)) / th2, 0.5 - th2 / 24)
-    return ca.DM.eye(3) + a * K + b * ca.mtimes(K, K)
-
-
-def rotvec_matrix(w) -> np.ndarray:
-    return np.asarray(ca.Function("R", [s := ca.SX.sym("w", 3)], [_rotvec(s)])(np.asarray(w, float)), float)
 
 
 class Calibration:
@@ -214,10 +201,10 @@ class Calibration:
         g, tip, tendon = [], [], []
         for i, (R, _) in enumerate(poses):
             m = theta[n + 3 * i:n + 3 * i + 3]
-            g.append(ca.mtimes(ca.mtimes(R, kin.euler_zyx_rotation(m[0], m[1], m[2])).T, ca.DM(self.model.up)))
+            g.append(ca.mtimes(ca.mtimes(R, euler_zyx(m[0], m[1], m[2])).T, ca.DM(self.model.up)))
         if "tip" in parts:
             w, t = theta[4 * n:4 * n + 3], theta[4 * n + 3:4 * n + 6]
-            tip = [ca.mtimes(ca.mtimes(ca.DM(self.R0), _rotvec(w)), poses[-1][1]) + t]
+            tip = [ca.mtimes(ca.mtimes(ca.DM(self.R0), rotation_vector_matrix(w)), poses[-1][1]) + t]
         if "encoder" in parts:
             radii, offsets = theta[4 * n + 6:5 * n + 6], theta[5 * n + 6:6 * n + 6]
             zero = theta[6 * n + 6:6 * n + 6 + self.m]
@@ -489,4 +476,4 @@ class Calibration:
     def tracker_quaternion(self, result: CalibrationResult) -> np.ndarray:
         """The calibrated tracker rotation as a unit quaternion (w, x, y, z)."""
         k = self.names.index("tracker_rotation_x")
-        return rotation_to_quaternion(self.R0 @ rotvec_matrix(result.estimate[k:k + 3]))
+        return rotation_to_quaternion(self.R0 @ rotation_vector_matrix(result.estimate[k:k + 3]))

@@ -33,9 +33,9 @@ import math
 import casadi as ca
 import numpy as np
 
-from pcckit.symbolic import kinematics as kin
 from pcckit.calibration.pcc import (IDENTIFIABILITY_RTOL, MAP, SLACK_TENSION, Calibration, CalibrationResult, Sample,
-                                    _rotvec, gravity_rows, imu_rows)
+                                     gravity_rows, imu_rows)
+from pcckit.geometry import euler_zyx, rotation_vector_matrix
 from pcckit.symbolic.mechanics import disks_routing_statics, disks_statics
 from pcckit.model.robot import RobotModel
 
@@ -101,9 +101,9 @@ class RodCalibration(Calibration):
         for i in range(n):
             R = ca.reshape(E[12 * i + 3:12 * i + 12], 3, 3)
             mnt = theta[n + 3 * i:n + 3 * i + 3]
-            g.append(ca.mtimes(ca.mtimes(R, kin.euler_zyx_rotation(mnt[0], mnt[1], mnt[2])).T, ca.DM(self.model.up)))
+            g.append(ca.mtimes(ca.mtimes(R, euler_zyx(mnt[0], mnt[1], mnt[2])).T, ca.DM(self.model.up)))
         w, t = theta[4 * n:4 * n + 3], theta[4 * n + 3:4 * n + 6]
-        tip = ca.mtimes(ca.mtimes(ca.DM(self.R0), _rotvec(w)), E[12 * (n - 1):12 * (n - 1) + 3]) + t
+        tip = ca.mtimes(ca.mtimes(ca.DM(self.R0), rotation_vector_matrix(w)), E[12 * (n - 1):12 * (n - 1) + 3]) + t
         zero = theta[6 * n + 6:6 * n + 6 + m]
         enc = L - self.compliance * tau + zero  # an encoder reads the path minus the stretch, from its zero
         r = ca.vertcat(imu_rows(ca.vertcat(*g), gm, n) / self.imu_noise, ht * (tip - tm) / self.tracker_noise,

@@ -33,6 +33,7 @@ from pcckit.symbolic.control import QP_PARAMS, qp_functions, qp_parameters
 from pcckit.symbolic.functions import (ORIENTATION_WEIGHT, OPTIONS, RANK_LEAD, RANK_ORDER, ik_start_features,
                                        ik_start_table)
 from pcckit.model.limits import INPUT_LIMIT
+from pcckit.symbolic.lm_constants import BOUND_SLACK
 from pcckit.symbolic.lm_constants import C_CONSTANTS as LM_C_CONSTANTS
 from pcckit.symbolic.paper_constants import C_CONSTANTS as PAPER_C_CONSTANTS
 
@@ -115,6 +116,12 @@ def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> st
         "/* Levenberg-Marquardt constants (pcckit.symbolic.lm_constants) */",
         *[f"#define {name} {int(v)}" if is_int else f"#define {name} PCC_R({_fmt(v, 'double')})"
           for name, v, is_int in LM_C_CONSTANTS],
+        "/* FK's bending bound slack, relative (pcckit.symbolic.lm_constants.BOUND_SLACK) */",
+        "#ifdef PCC_FLOAT",
+        f"#define PCC_BOUND_SLACK PCC_R({_fmt(BOUND_SLACK['float'], 'double')})",
+        "#else",
+        f"#define PCC_BOUND_SLACK PCC_R({_fmt(BOUND_SLACK['double'], 'double')})",
+        "#endif",
         "/* the paper's Algorithm 2 as its authors ran it (pcckit.symbolic.paper_constants) */",
         *[f"#define {name} PCC_R({_fmt(v, 'double')})" for name, v, _ in PAPER_C_CONSTANTS],
         f"#define PCC_TOTAL_LENGTH PCC_R({_fmt(model.total_length, 'double')})",

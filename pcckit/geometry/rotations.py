@@ -84,3 +84,81 @@ def vector_angle(a, b) -> float:
 def mounting_matrices(model) -> np.ndarray:
     """A model's IMU mounting rotations (N, 3, 3) (`RobotModel.imu_mountings`)."""
     return np.array(model.imu_mountings, float).reshape(-1, 3, 3)
+
+
+# ---- builders shared by the numeric and the symbolic code -----------------------------------------
+# Each takes numbers (floats or numpy arrays, any leading shape: results (..., 3, 3)) or CasADi
+# symbols (results 3 x 3 CasADi matrices), and writes the same entries in the same order for both,
+# so that a numeric model constant and a generated expression cannot disagree.
+
+
+def _symbolic(*xs) -> bool:
+    return any(type(x).__module__.split(".")[0] == "casadi" for x in xs)
+
+
+def _ops(*xs):
+    """(cos, sin, sqrt) for these inputs: CasADi's for symbols, math's for plain numbers (as the
+    model file's constants always were), numpy's for arrays."""
+    if _symbolic(*xs):
+        import casadi as ca
+
+        return ca.cos, ca.sin, ca.sqrt
+    if all(np.ndim(x) == 0 for x in xs):
+        return math.cos, math.sin, math.sqrt
+    return np.cos, np.sin, np.sqrt
+
+
+def _matrix(rows, symbolic: bool):
+    if symbolic:
+        import casadi as ca
+
+        return ca.vertcat(*[ca.horzcat(*row) for row in rows])
+    entries = np.broadcast_arrays(*[np.asarray(x, float) for row in rows for x in row])
+    m = np.stack(entries, axis=-1)
+    return m.reshape(*m.shape[:-1], 3, 3) + 0.0  # + 0.0: no negative zeros
+
+
+def euler_zyx(roll, pitch, yaw):
+    """R = Rz(yaw) Ry(pitch) Rx(roll), the eq. (3) convention of the IMUs' attitude and of the
+    model file's ``imu_mounting_rpy``."""
+    cos, sin, _ = _ops(roll, pitch, yaw)
+    cr, sr, cp, sp, cy, sy = cos(roll), sin(roll), cos(pitch), sin(pitch), cos(yaw), sin(yaw)
+    return _matrix(((cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+                    (sy * cp, cy * cr + sy * sp * sr, sy * sp * cr - cy * sr),
+                    (-sp, cp * sr, cp * cr)), _symbolic(roll, pitch, yaw))
+
+
+def skew(w):
+    """The cross-product matrix [w]x: skew(w) v = w x v."""
+    if _symbolic(w):
+        return _matrix(((0, -w[2], w[1]), (w[2], 0, -w[0]), (-w[1], w[0], 0)), True)
+    x, y, z = np.moveaxis(np.asarray(w, float), -1, 0)
+    zero = np.zeros_like(x)
+    return _matrix(((zero, -z, y), (z, zero, -x), (-y, x, zero)), False)
+
+
+#: below this squared angle (rad^2) the rotation vector's coefficients are their Taylor series
+ROTVEC_SERIES_BELOW = 1e-12
+
+
+def rotation_vector_matrix(w):
+    """The rotation of the rotation vector w (Rodrigues' formula, axis w / |w|, angle |w|), smooth
+    at w = 0 (the coefficients' series below ROTVEC_SERIES_BELOW)."""
+    if _symbolic(w):
+        import casadi as ca
+
+        th2 = ca.dot(w, w)
+        th = ca.sqrt(ca.fmax(th2, 1e-300))
+        K = skew(w)
+        a = ca.if_else(th2 > ROTVEC_SERIES_BELOW, ca.sin(th) / th, 1 - th2 / 6)
+        b = ca.if_else(th2 > ROTVEC_SERIES_BELOW, (1 - ca.cos(th)) / th2, 0.5 - th2 / 24)
+        return ca.DM.eye(3) + a * K + b * ca.mtimes(K, K)
+    w = np.asarray(w, float)
+    th2 = np.sum(w * w, axis=-1)[..., None, None]
+    th = np.sqrt(np.maximum(th2, 1e-300))
+    big = th2 > ROTVEC_SERIES_BELOW
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a = np.where(big, np.sin(th) / th, 1 - th2 / 6)
+        b = np.where(big, (1 - np.cos(th)) / th2, 0.5 - th2 / 24)
+    K = skew(w)
+    return np.eye(3) + a * K + b * (K @ K)

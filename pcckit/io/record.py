@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pcckit.geometry import euler_zyx, to_alpha_beta
 from pcckit.model import RobotModel
 from pcckit.symbolic import model_functions
 
@@ -179,7 +180,7 @@ class McapRecorder:
 
         rec = due(RATES["state"])
         imu = np.asarray(log["imu"])[rec].reshape(len(rec), n, 2)
-        imu_q = _quaternions(_rpy_batch(imu[..., 0].ravel(), imu[..., 1].ravel())).reshape(len(rec), n, 4)
+        imu_q = _quaternions(euler_zyx(imu[..., 0].ravel(), imu[..., 1].ravel(), 0.0)).reshape(len(rec), n, 4)
         names = [f"{c}_{i}" for i in range(1, n + 1) for c in ("alpha", "beta")]
         tendon_names = [f"tendon_{j}" for j in range(1, M + 1)]
         empty = np.zeros(0)
@@ -202,7 +203,7 @@ class McapRecorder:
             if k % RATES["state"] == 0:
                 emit("/pcckit/tip/estimated", "geometry_msgs/msg/PoseStamped", pose_msg(stamp, p_est[j], q_est[j]), tk)
                 for topic, key in (("desired", "u_desired"), ("estimated", "u_estimated"), ("true", "u_true")):
-                    ab = _alpha_beta(log[key][j])
+                    ab = to_alpha_beta(log[key][j]).ravel()
                     emit(f"/pcckit/configuration/{topic}", "sensor_msgs/msg/JointState",
                          JointState(Header(stamp, "base"), names, ab, empty, empty), tk)
                 emit("/pcckit/tendons", "sensor_msgs/msg/JointState",
@@ -320,21 +321,6 @@ def _recorder_main(conn, path, model, max_bytes=None) -> None:
         elif rec is not None:
             rec.abort()
         return
-
-
-def _alpha_beta(u) -> np.ndarray:
-    uu = np.asarray(u, float).reshape(-1, 2)
-    alpha = np.hypot(uu[:, 0], uu[:, 1])
-    beta = np.where(alpha > 0, np.arctan2(uu[:, 0], uu[:, 1]), 0.0)
-    return np.column_stack([alpha, beta]).ravel()
-
-
-def _rpy_batch(roll: np.ndarray, pitch: np.ndarray) -> np.ndarray:
-    """(K, 3, 3) rotations of IMUs with these rolls and pitches and zero yaw: Ry(pitch) Rx(roll)."""
-    cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
-    zero = np.zeros_like(roll)
-    return np.stack([np.stack([cp, sp * sr, sp * cr], -1), np.stack([zero, cr, -sr], -1),
-                     np.stack([-sp, cp * sr, cp * cr], -1)], axis=1)
 
 
 def _tf_message(T, P, Q, stamp):

@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
+from pcckit.geometry.rotations import euler_zyx
 from pcckit.model.limits import (MAX_SECTIONS, MAX_TENDONS_PER_SECTION, MECHANICS_BOUNDS, PLANT_BOUNDS, SECTION_BOUNDS,
                                  valid_model_name)
 
@@ -282,21 +283,11 @@ class RobotModel:
     @property
     def imu_mountings(self) -> tuple[tuple[float, ...], ...]:
         """Every section's IMU mounting rotation Rz(yaw) Ry(pitch) Rx(roll), row-major (9 numbers)."""
-        return tuple(rpy_matrix(*s.imu_mounting_rpy) for s in self.sections)
+        return tuple(tuple(float(x) for x in euler_zyx(*s.imu_mounting_rpy).ravel()) for s in self.sections)
 
     @property
     def has_imu_mounting(self) -> bool:
         return any(any(s.imu_mounting_rpy) for s in self.sections)
-
-
-def rpy_matrix(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
-    """Rz(yaw) Ry(pitch) Rx(roll) row-major (the eq. (3) convention), exact for zero angles."""
-    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw),
-                              math.sin(yaw))
-    m = (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
-         sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
-         -sp, cp * sr, cp * cr)
-    return tuple(x + 0.0 for x in m)  # no negative zeros
 
 
 def shipped_models() -> list[str]:

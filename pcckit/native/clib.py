@@ -21,6 +21,7 @@ import threading
 import numpy as np
 
 from pcckit.codegen.manifest import C_FUNCTIONS, PREFIX
+from pcckit.symbolic.lm_constants import BOUND_SLACK
 from pcckit.model import RobotModel
 from pcckit.model.limits import INPUT_LIMIT
 
@@ -378,7 +379,7 @@ class CLibrary:
         (per slice, in the slices' threads: numpy's loops release the GIL)."""
         from pcckit.results import beyond_bounds_rows
 
-        return beyond_bounds_rows(self.model, u, 1e-6 if self.precision == "double" else 1e-4)  # BOUND_SLACK in C
+        return beyond_bounds_rows(self.model, u, BOUND_SLACK[self.precision])  # PCC_BOUND_SLACK in C
 
     def _fk_result(self, solver, info, u, tp, tR, lengths, n, beyond=None):
         from pcckit.results import BatchResult

@@ -23,7 +23,6 @@ file's, never the plant's. `mismatched` perturbs the plant's own model.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,7 +30,7 @@ import numpy as np
 from pcckit.model import RobotModel
 from pcckit.symbolic.mechanics import METHODS, statics_model
 
-from pcckit.geometry import mounting_matrices
+from pcckit.geometry import euler_zyx, mounting_matrices
 from pcckit.sim.plant import PlantState, StepInfo, TendonMotors
 from pcckit.solvers.statics import c_statics, pcc_fit
 
@@ -71,23 +70,8 @@ def mismatched(model: RobotModel, mismatch: Mismatch) -> tuple[RobotModel, np.nd
     mounts = []
     for M in mounting_matrices(model):
         r, p, y = np.radians(rng.uniform(-1, 1, 3) * mismatch.imu_mounting_deg)
-        mounts.append(M @ _rz(y) @ _ry(p) @ _rx(r))
+        mounts.append(M @ euler_zyx(r, p, y))
     return true, np.array(mounts)
-
-
-def _rx(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def _ry(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-
-
-def _rz(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
 class RodState(PlantState):

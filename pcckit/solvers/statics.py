@@ -24,7 +24,7 @@ from pcckit.symbolic.mechanics import METHODS as STATICS_METHODS, statics_model
 from pcckit.native.clib import thread_work
 from pcckit.results import InputError
 from pcckit.solvers.fk import check_finite_in_range
-from pcckit.geometry import rotations_to_quaternions
+from pcckit.geometry import rotations_to_quaternions, to_alpha_beta
 
 
 class StaticsError(RuntimeError):
@@ -75,9 +75,7 @@ class StaticsResult:
 
     def to_json(self) -> dict:
         """The JSON object `pcckit statics --json` prints (docs/json-schema.md)."""
-        uu = self.u_fit.reshape(-1, 2)
-        alpha = np.hypot(uu[:, 0], uu[:, 1])
-        beta = np.where(alpha > 0, np.arctan2(uu[:, 0], uu[:, 1]), 0.0)
+        alpha, beta = to_alpha_beta(self.u_fit).T
         quats = rotations_to_quaternions(self.disk_rotations)
         return {"kind": "statics", "method": self.method, "converged": self.converged, "status": self.status,
                 "stable": self.stable, "iterations": self.iterations,

@@ -19,6 +19,8 @@ import math
 
 import casadi as ca
 
+from pcckit.geometry.rotations import skew
+
 # Below alpha**2 = _THETA_SWITCH the Taylor series are used. At the switch the series
 # truncation errors are < 1e-20 and the closed forms' derivative cancellation errors < 3e-14.
 _THETA_SWITCH = 0.04
@@ -81,15 +83,6 @@ def left_jacobian_coefficient_of_sq(theta, bounded=False):
     safe = ca.if_else(small, 1.0, theta)
     series = _series(_LEFT_JACOBIAN_TAYLOR, theta)
     return ca.if_else(small, series, (1 - sinc_of_sq(theta)) / safe)
-
-
-def skew(w):
-    """Cross-product matrix [w]x."""
-    return ca.vertcat(
-        ca.horzcat(0, -w[2], w[1]),
-        ca.horzcat(w[2], 0, -w[0]),
-        ca.horzcat(-w[1], w[0], 0),
-    )
 
 
 def bending_vector(alpha, beta):
@@ -181,18 +174,6 @@ def tip_pose_jacobian(u, lengths, position_scale=1.0, rotation_scale=1.0, angula
             dp.append(DT[:, j] + ca.cross(w, lever))
         prev_R = poses[i][0]
     return (R, p, dR, dp, ws) if angular else (R, p, dR, dp)
-
-
-def euler_zyx_rotation(roll, pitch, yaw):
-    """R = Rz(yaw) Ry(pitch) Rx(roll) (eq. (3))."""
-    cr, sr = ca.cos(roll), ca.sin(roll)
-    cp, sp = ca.cos(pitch), ca.sin(pitch)
-    cy, sy = ca.cos(yaw), ca.sin(yaw)
-    return ca.vertcat(
-        ca.horzcat(cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
-        ca.horzcat(sy * cp, cy * cr + sy * sp * sr, sy * sp * cr - cy * sr),
-        ca.horzcat(-sp, cp * sr, cp * cr),
-    )
 
 
 def gravity_direction(roll, pitch):

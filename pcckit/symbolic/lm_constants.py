@@ -53,6 +53,10 @@ GEODESIC_RATIO = 0.75
 STATIONARY_TOL = 1e-6
 STATIONARY_ROUNDING = 16
 
+#: relative, per precision: FK flags a section whose alpha_i exceeds max_bending_i (1 + slack) as
+#: beyond its bound (pcc_model.h: PCC_BOUND_SLACK, by PCC_FLOAT)
+BOUND_SLACK = {"double": 1e-6, "float": 1e-4}
+
 #: (C name, value, is an integer) in the order pcc_model.h lists them
 C_CONSTANTS = (
     ("PCC_LM_IK_MU_INIT", IK_MU_INIT, False), ("PCC_LM_FK_LAMBDA", FK_LAMBDA, False),

@@ -39,6 +39,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from pcckit.geometry.rotations import skew
 from pcckit.model.robot import RobotModel
 
 #: RK4 steps per subsegment (the rod between two neighbouring disks) of the disks model
@@ -62,10 +63,6 @@ class Statics:
     n_unknowns: int
     n_disks: int
     strain_start: np.ndarray  # x of the straight, unloaded rod
-
-
-def _skew(w):
-    return ca.vertcat(ca.horzcat(0, -w[2], w[1]), ca.horzcat(w[2], 0, -w[0]), ca.horzcat(-w[1], w[0], 0))
 
 
 def stiffness(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
@@ -97,7 +94,7 @@ def _bare_rod_step(model: RobotModel) -> ca.Function:
         n_b = ca.mtimes(Kse, v - _E3)
         dv = ca.mtimes(Kse_inv, -ca.cross(u, n_b) - ca.mtimes(R.T, f_rod))
         du = ca.mtimes(Kbt_inv, -ca.cross(u, ca.mtimes(Kbt, u)) - ca.cross(v, n_b))
-        return ca.vertcat(ca.mtimes(R, v), ca.vec(ca.mtimes(R, _skew(u))), dv, du)
+        return ca.vertcat(ca.mtimes(R, v), ca.vec(ca.mtimes(R, skew(u))), dv, du)
 
     y, h = ca.SX.sym("y", 18), ca.SX.sym("h")
     k1 = rod(y)
@@ -135,9 +132,9 @@ def _tendon_rod_parts(model: RobotModel, holes: tuple) -> tuple[ca.Function, ca.
     a, b, B = ca.SX.zeros(3), ca.SX.zeros(3), ca.SX.zeros(3, 3)
     for k, r in enumerate(holes):
         r = ca.DM(r)
-        rh = _skew(r)
+        rh = skew(r)
         pd = ca.cross(u, r) + v
-        pdh = _skew(pd)
+        pdh = skew(pd)
         Ak = -tau[k] / ca.norm_2(pd) ** 3 * ca.mtimes(pdh, pdh)
         Bk = ca.mtimes(rh, Ak)
         ak = ca.mtimes(Ak, ca.cross(u, pd))
@@ -146,7 +143,7 @@ def _tendon_rod_parts(model: RobotModel, holes: tuple) -> tuple[ca.Function, ca.
         a, b = a + ak, b + ca.mtimes(rh, ak)
     M = ca.vertcat(ca.horzcat(Kse + A, G), ca.horzcat(B, Kbt + H))
     rhs = ca.vertcat(d - a, c - b)
-    pose = ca.vertcat(ca.mtimes(R, v), ca.vec(ca.mtimes(R, _skew(u))))
+    pose = ca.vertcat(ca.mtimes(R, v), ca.vec(ca.mtimes(R, skew(u))))
     tag = len(holes)
     parts = ca.Function(f"tendon_rod_{tag}", [y, tau], [M, rhs, pose, ca.jacobian(pose, y)])
     g = ca.mtimes(M, w) - rhs

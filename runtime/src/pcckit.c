@@ -17,7 +17,6 @@
 #define DEFAULT_PTOL PCC_R(1e-6)
 #define DEFAULT_OTOL PCC_R(1e-5)
 #define DEFAULT_FKTOL PCC_R(1e-5) /* float round-off in the 3N tilt components reaches ~1e-6 */
-#define BOUND_SLACK PCC_R(1e-4)    /* relative: alpha beyond max_bending (1 + slack) is out of bounds */
 #define EPSILON FLT_EPSILON
 #else
 #include "pcc_functions_double.h"
@@ -25,7 +24,6 @@
 #define DEFAULT_PTOL PCC_R(1e-9)
 #define DEFAULT_OTOL PCC_R(1e-9)
 #define DEFAULT_FKTOL PCC_R(1e-12)
-#define BOUND_SLACK PCC_R(1e-6)
 #define EPSILON DBL_EPSILON
 #endif
 #define STATIONARY_TOL PCC_LM_STATIONARY_TOL
@@ -1432,7 +1430,7 @@ int pcc_fk_solve_readings(const pcc_model *m, const pcc_settings *s, pcc_work *w
         pcc_real a = vector_angle(gfit + 3 * i, gm + 3 * i), alpha;
         if (a > info->orientation_error) info->orientation_error = a;
         alpha = P_SQRT(w->u[2 * i] * w->u[2 * i] + w->u[2 * i + 1] * w->u[2 * i + 1]);
-        if (alpha > m->max_bending[i] * (PCC_R(1.0) + BOUND_SLACK)) ++info->beyond_bounds;
+        if (alpha > m->max_bending[i] * (PCC_R(1.0) + PCC_BOUND_SLACK)) ++info->beyond_bounds;
     }
     for (i = 0; i < 3 * NS; ++i) gm[i] -= gfit[i]; /* fit error of the mean direction */
     info->residual = P_SQRT(dot(gm, gm, 3 * NS));

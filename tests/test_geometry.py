@@ -1,0 +1,72 @@
+"""pcckit.geometry, the one home of the conventions, against scipy's Rotation: the Euler ZYX,
+cross-product and rotation-vector builders on numbers, arrays and CasADi symbols alike, the
+bending vector's (alpha, beta), and the model file's IMU mountings."""
+
+import dataclasses
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from pcckit.geometry import (euler_zyx, rotation_to_axis_angle_bending, rotation_vector_matrix, skew, to_alpha_beta,
+                             to_bending)
+from pcckit.model import load_model
+
+RNG = np.random.default_rng(20261220)
+
+
+def test_euler_zyx_is_scipys_intrinsic_zyx_on_numbers_arrays_and_symbols():
+    rpy = RNG.uniform(-np.pi, np.pi, (50, 3))
+    expected = Rotation.from_euler("ZYX", rpy[:, ::-1]).as_matrix()  # yaw, pitch, roll
+    np.testing.assert_allclose(euler_zyx(rpy[:, 0], rpy[:, 1], rpy[:, 2]), expected, atol=1e-15)
+    for k in range(5):
+        np.testing.assert_allclose(euler_zyx(*rpy[k]), expected[k], atol=1e-15)
+    s = ca.SX.sym("s", 3)
+    f = ca.Function("f", [s], [euler_zyx(s[0], s[1], s[2])])
+    for k in range(5):
+        np.testing.assert_allclose(np.asarray(f(rpy[k])), expected[k], atol=1e-15)
+    assert not np.signbit(euler_zyx(0.0, 0.0, 0.0)).any()  # exact identity, no negative zeros
+
+
+def test_skew_is_the_cross_product():
+    w, v = RNG.standard_normal((20, 3)), RNG.standard_normal((20, 3))
+    np.testing.assert_allclose(np.einsum("kij,kj->ki", skew(w), v), np.cross(w, v), atol=1e-15)
+    s = ca.SX.sym("s", 3)
+    f = ca.Function("f", [s], [skew(s)])
+    np.testing.assert_allclose(np.asarray(f(w[0])) @ v[0], np.cross(w[0], v[0]), atol=1e-15)
+
+
+@pytest.mark.parametrize("scale", [0.0, 1e-9, 1e-6, 1e-3, 1.0, 3.0])
+def test_rotation_vector_matrix_is_scipys_from_rotvec(scale):
+    w = scale * RNG.standard_normal((10, 3))
+    expected = Rotation.from_rotvec(w).as_matrix()
+    np.testing.assert_allclose(rotation_vector_matrix(w), expected, atol=2e-15)
+    s = ca.SX.sym("s", 3)
+    f = ca.Function("f", [s], [rotation_vector_matrix(s)])
+    for k in range(3):
+        np.testing.assert_allclose(np.asarray(f(w[k])), expected[k], atol=2e-15)
+
+
+def test_alpha_beta_of_a_bending_vector_is_its_rotation():
+    """u = alpha (sin beta, cos beta) bends the disk normal to (sin a sin b, sin a cos b, cos a): the
+    rotation by alpha about (-u_y, u_x, 0) / |u| (scipy), whose normal gives alpha and beta back."""
+    u = RNG.uniform(-2, 2, (200, 2))
+    ab = to_alpha_beta(u)
+    R = Rotation.from_rotvec(np.column_stack([-u[:, 1], u[:, 0], np.zeros(len(u))])).as_matrix()
+    normal = R[:, :, 2]
+    np.testing.assert_allclose(ab[:, 0], np.arccos(normal[:, 2]), atol=1e-12)
+    np.testing.assert_allclose(ab[:, 1], np.arctan2(normal[:, 0], normal[:, 1]), atol=1e-12)
+    np.testing.assert_allclose(to_bending(ab), u.ravel(), atol=1e-14)
+    for k in range(5):
+        np.testing.assert_allclose(rotation_to_axis_angle_bending(R[k]), u[k], atol=1e-12)
+    np.testing.assert_array_equal(to_alpha_beta(np.zeros(4)), np.zeros((2, 2)))  # straight: beta = 0
+
+
+def test_imu_mountings_are_the_model_files_euler_angles():
+    model = load_model("hku-triple")
+    rpy = [(0.01, -0.02, 0.3), (0.0, 0.0, 0.0), (-0.2, 0.1, -1.0)]
+    sections = tuple(dataclasses.replace(s, imu_mounting_rpy=m) for s, m in zip(model.sections, rpy))
+    mounted = dataclasses.replace(model, sections=sections)
+    for M, m in zip(mounted.imu_mountings, rpy):
+        np.testing.assert_allclose(np.reshape(M, (3, 3)), Rotation.from_euler("ZYX", m[::-1]).as_matrix(), atol=1e-15)
