@@ -70,3 +70,20 @@ def test_imu_mountings_are_the_model_files_euler_angles():
     mounted = dataclasses.replace(model, sections=sections)
     for M, m in zip(mounted.imu_mountings, rpy):
         np.testing.assert_allclose(np.reshape(M, (3, 3)), Rotation.from_euler("ZYX", m[::-1]).as_matrix(), atol=1e-15)
+
+
+def test_gravity_direction_is_the_third_row_of_scipys_rotation_and_inverts():
+    """eq. (3): R = Rz(yaw) Ry(pitch) Rx(roll); the IMU sees the base up axis as R's third row,
+    whatever the yaw; roll_pitch_of_gravity gives roll and pitch back (|pitch| < pi / 2)."""
+    from pcckit.geometry import gravity_direction, gravity_rows, roll_pitch_of_gravity
+
+    rpy = RNG.uniform([-np.pi, -1.5, -np.pi], [np.pi, 1.5, np.pi], (100, 3))
+    R = Rotation.from_euler("ZYX", rpy[:, ::-1]).as_matrix()
+    np.testing.assert_allclose(gravity_direction(rpy[:, 0], rpy[:, 1]), R[:, 2, :], atol=1e-15)
+    np.testing.assert_allclose(roll_pitch_of_gravity(R[:, 2, :]), rpy[:, :2], atol=1e-12)
+    np.testing.assert_allclose(gravity_rows(rpy[:4, :2].reshape(2, 2, 2)), R[:4, 2, :].reshape(2, 6), atol=1e-15)
+    s = ca.SX.sym("s", 3)
+    f = ca.Function("f", [s], [gravity_direction(s[0], s[1]), ca.vertcat(*roll_pitch_of_gravity(s))])
+    g, rp = f(np.r_[rpy[0, :2], 0.0])
+    np.testing.assert_allclose(np.asarray(g).ravel(), R[0, 2, :], atol=1e-15)
+    np.testing.assert_allclose(np.asarray(f(R[0, 2, :])[1]).ravel(), rpy[0, :2], atol=1e-12)

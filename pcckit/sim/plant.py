@@ -29,7 +29,7 @@ from pcckit.symbolic import model_functions
 from pcckit.symbolic.control import tendon_jacobian
 
 from pcckit.symbolic.evaluator import Evaluator
-from pcckit.geometry import mounting_matrices
+from pcckit.geometry import mounting_matrices, roll_pitch_of_gravity
 
 
 
@@ -307,6 +307,4 @@ def roll_pitch_of_rotations(rotations, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     roll and pitch whose eq. (3) third row is R^T up, the sensed specific force's direction
     (`RobotModel.up`; as imu_roll_pitch)."""
     g = np.einsum("nji,j->ni", np.asarray(rotations, float), np.asarray(up, float))
-    roll = np.arctan2(g[:, 1], g[:, 2])
-    pitch = np.arctan2(-g[:, 0], np.hypot(g[:, 1], g[:, 2]))
-    return np.stack([roll, pitch], axis=1).ravel()
+    return roll_pitch_of_gravity(g).ravel()

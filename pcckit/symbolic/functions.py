@@ -21,6 +21,7 @@ from functools import cached_property, lru_cache
 import casadi as ca
 import numpy as np
 
+from pcckit.geometry import roll_pitch_of_gravity
 from pcckit.symbolic import kinematics as kin
 from pcckit.model.robot import RobotModel
 from pcckit.symbolic.paper_constants import LENGTH_UNIT as PAPER_LENGTH_UNIT
@@ -106,7 +107,7 @@ class ModelFunctions:
         u = self._u()
         out = []
         for g in kin.imu_gravity_directions(u, self.lengths, self.model.imu_mountings, self.model.up):
-            out += list(kin.roll_pitch_of_gravity(g))
+            out += list(roll_pitch_of_gravity(g))
         return ca.Function("imu_roll_pitch", [u], [ca.vertcat(*out)], ["u"], ["rp"], OPTIONS)
 
     @cached_property

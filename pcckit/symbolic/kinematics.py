@@ -176,11 +176,6 @@ def tip_pose_jacobian(u, lengths, position_scale=1.0, rotation_scale=1.0, angula
     return (R, p, dR, dp, ws) if angular else (R, p, dR, dp)
 
 
-def gravity_direction(roll, pitch):
-    """Third row of eq. (3) as a column: the base z axis in the disk frame (yaw-free)."""
-    return ca.vertcat(-ca.sin(pitch), ca.cos(pitch) * ca.sin(roll), ca.cos(pitch) * ca.cos(roll))
-
-
 def _against(R, up):
     """R^T up: the unit vector against gravity (base frame) in the frame R; row 3 of R when upright."""
     up = tuple(float(x) for x in up)
@@ -207,11 +202,6 @@ def imu_gravity_directions(u, lengths, mountings, up=(0.0, 0.0, 1.0)):
         else:
             out.append(ca.DM(ca.reshape(ca.DM(m), 3, 3)) @ g)  # reshape is column-major: M^T
     return out
-
-
-def roll_pitch_of_gravity(g):
-    """(roll, pitch) whose eq. (3) third row equals the unit vector g."""
-    return ca.atan2(g[1], g[2]), ca.atan2(-g[0], ca.sqrt(g[1] * g[1] + g[2] * g[2]))
 
 
 def tendon_length_changes(u, sections):
