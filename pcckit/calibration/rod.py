@@ -39,7 +39,7 @@ from pcckit.geometry import euler_zyx, rotation_vector_matrix
 from pcckit.symbolic.mechanics import disks_routing_statics, disks_statics
 from pcckit.model.robot import RobotModel
 
-#: the rod shapes available to the calibration (the ``disks`` statics)
+#: every sample's shape: a fitted PCC configuration (pcckit.calibration.pcc) or the ``disks`` statics' equilibrium
 SHAPES = ("pcc", "disks")
 MAX_ITER = 60
 #: Newton's method on every sample's balance: at most this many steps, to |F| <= NEWTON_TOL (N, N m)
@@ -113,7 +113,7 @@ class RodCalibration(Calibration):
 
     # -- data ----------------------------------------------------------------------------------
     def _rod_measurements(self, samples: list[Sample]):
-        K, n, m = len(samples), self.n, self.m
+        K, n = len(samples), self.n
         missing = [k for k, s in enumerate(samples) if s.tensions is None or s.tendon_lengths is None]
         if missing:
             raise ValueError(f"the rod calibration needs 'tendon_lengths' and 'tensions' in every sample "
