@@ -87,3 +87,27 @@ def test_gravity_direction_is_the_third_row_of_scipys_rotation_and_inverts():
     g, rp = f(np.r_[rpy[0, :2], 0.0])
     np.testing.assert_allclose(np.asarray(g).ravel(), R[0, 2, :], atol=1e-15)
     np.testing.assert_allclose(np.asarray(f(R[0, 2, :])[1]).ravel(), rpy[0, :2], atol=1e-12)
+
+
+def test_tendon_holes_are_the_model_files_radii_and_angles():
+    """The one home of the tendon holes against the model file read as plain TOML: each hole at its
+    section's pitch radius and its angle in degrees, and on the straight robot each tendon's path
+    through the end disks is as long as the sections up to its anchor."""
+    import tomllib
+
+    from pcckit.model import shipped_model_path
+    from pcckit.symbolic.shape import tendon_paths
+
+    raw = tomllib.loads(shipped_model_path("hku-triple").read_text())
+    model = load_model("hku-triple")
+    expected = [(s["pitch_radius"], a) for s in raw["sections"] for a in s["tendon_angles_deg"]]
+    holes = np.array(model.tendon_holes)
+    np.testing.assert_allclose(np.hypot(holes[:, 0], holes[:, 1]), [r for r, _ in expected], rtol=1e-15)
+    np.testing.assert_allclose(np.degrees(np.arctan2(holes[:, 1], holes[:, 0])) % 360, [a % 360 for _, a in expected],
+                               atol=1e-12)
+    ends = np.cumsum([s["length"] for s in raw["sections"]])
+    P = np.column_stack([np.zeros((3, 2)), ends])
+    paths = tendon_paths(model, P, np.repeat(np.eye(3)[None], 3, axis=0))
+    anchors = [i for i, s in enumerate(raw["sections"]) for _ in s["tendon_angles_deg"]]
+    lengths = [np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)) for p in paths]
+    np.testing.assert_allclose(lengths, [ends[i] for i in anchors], rtol=1e-15)

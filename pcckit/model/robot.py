@@ -281,6 +281,14 @@ class RobotModel:
         }
 
     @property
+    def tendon_holes(self) -> tuple[tuple[float, float, float], ...]:
+        """Every tendon's hole in its disk frames, r (cos theta, sin theta, 0) at its section's pitch
+        radius r and its angle theta, in the model's tendon order (section 1's first); the holes
+        the statics, the drawn shapes and the tendon paths all use."""
+        return tuple((s.pitch_radius * math.cos(t), s.pitch_radius * math.sin(t), 0.0)
+                     for s in self.sections for t in s.tendon_angles)
+
+    @property
     def imu_mountings(self) -> tuple[tuple[float, ...], ...]:
         """Every section's IMU mounting rotation Rz(yaw) Ry(pitch) Rx(roll), row-major (9 numbers)."""
         return tuple(tuple(float(x) for x in euler_zyx(*s.imu_mounting_rpy).ravel()) for s in self.sections)

@@ -19,6 +19,7 @@ import numpy as np
 from pcckit.model import RobotModel
 from pcckit.symbolic import model_functions
 from pcckit.model.limits import INPUT_LIMIT
+from pcckit.symbolic.shape import tendon_paths
 from pcckit.symbolic.mechanics import METHODS as STATICS_METHODS, statics_model
 
 from pcckit.native.clib import thread_work
@@ -294,16 +295,8 @@ def stability(model: RobotModel, method: str, res: StaticsResult, tensions, f, l
 def tendon_path_lengths(model: RobotModel, positions, rotations) -> np.ndarray:
     """Each tendon's length along straight segments between consecutive disk holes (base hole
     first) up to its anchor disk, for disk frames (D, 3) and (D, 3, 3)."""
-    counts = np.cumsum(model.mechanics.disks_per_section)
-    P = np.vstack([np.zeros((1, 3)), positions])
-    R = np.concatenate([np.eye(3)[None], rotations])
-    out = []
-    for i, sec in enumerate(model.sections):
-        for theta in sec.tendon_angles:
-            hole = sec.pitch_radius * np.array([np.cos(theta), np.sin(theta), 0.0])
-            pts = P[: counts[i] + 1] + R[: counts[i] + 1] @ hole
-            out.append(float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1))))
-    return np.array(out)
+    paths = tendon_paths(model, positions, rotations, model.mechanics.disks_per_section)
+    return np.array([float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1))) for pts in paths])
 
 
 def pcc_fit(model: RobotModel, end_positions, end_rotations, iterations: int = 30) -> np.ndarray:

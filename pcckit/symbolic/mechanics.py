@@ -32,7 +32,6 @@ end), so the generated C stays compact and needs no automatic differentiation of
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -70,12 +69,6 @@ def stiffness(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
     mech = model.mechanics
     E, G, A, I = mech.youngs_modulus, mech.shear_modulus, mech.area, mech.second_moment
     return np.diag([G * A, G * A, E * A]), np.diag([E * I, E * I, 2 * G * I])
-
-
-def tendon_holes(model: RobotModel) -> list[np.ndarray]:
-    """Each tendon's hole in its disk frames (m), in the model's tendon order."""
-    return [np.array([s.pitch_radius * math.cos(t), s.pitch_radius * math.sin(t), 0.0])
-            for s in model.sections for t in s.tendon_angles]
 
 
 def tendon_anchor(model: RobotModel) -> list[int]:
@@ -212,7 +205,7 @@ def _with_jacobians(name, inputs, outputs, wrt):
 def disks_statics(model: RobotModel) -> Statics:
     """The ``disks`` model (tdcr-modeling's subsegment Cosserat rod)."""
     x, tau, f_tip, l_tip = _symbols(model, 6 * sum(model.mechanics.disks_per_section))
-    outputs, frames = _disks_graph(model, [ca.DM(h) for h in tendon_holes(model)], x, tau, f_tip, l_tip)
+    outputs, frames = _disks_graph(model, [ca.DM(h) for h in model.tendon_holes], x, tau, f_tip, l_tip)
     return _finish("disks", x, tau, f_tip, l_tip, outputs, [f[0] for f in frames[1:]])
 
 
@@ -354,7 +347,7 @@ def _cosserat_graph(model: RobotModel, x, tau, f_tip, l_tip, sensitivities: bool
     Kse_inv = np.linalg.inv(Kse)
     weight = mech.disk_mass * np.asarray(mech.gravity, float)
     counts, seg_len, seg_sec = _layout(model)
-    holes, anchor = tendon_holes(model), tendon_anchor(model)
+    holes, anchor = [np.array(h) for h in model.tendon_holes], tendon_anchor(model)
     n, T = model.n_sections, len(holes)
     NX = 6 * n
 

@@ -3,7 +3,6 @@ for the live viewer and the recorded shape markers."""
 
 from __future__ import annotations
 
-import math
 import threading
 
 import casadi as ca
@@ -37,16 +36,16 @@ def backbone(model: RobotModel, u, disk_p: np.ndarray, disk_R: np.ndarray, point
     return np.vstack(out)
 
 
-def tendon_paths(model: RobotModel, disk_p: np.ndarray, disk_R: np.ndarray) -> list[np.ndarray]:
-    """Each tendon's path (k + 1 points, 3): its hole in the base, then in every end disk up to its
-    anchor disk (section k), at its angle and pitch radius."""
-    paths = []
-    for i, sec in enumerate(model.sections):
-        for theta in sec.tendon_angles:
-            hole = sec.pitch_radius * np.array([math.cos(theta), math.sin(theta), 0.0])
-            pts = [hole] + [disk_p[j] + disk_R[j] @ hole for j in range(i + 1)]
-            paths.append(np.array(pts))
-    return paths
+def tendon_paths(model: RobotModel, disk_p: np.ndarray, disk_R: np.ndarray, disks_per_section=None) -> list[np.ndarray]:
+    """Each tendon's path (points, 3): its hole in the base, then in every disk up to its anchor
+    disk (its section's end), in the model's tendon order. The frames disk_p (D, 3), disk_R (D, 3, 3)
+    are of ``disks_per_section`` disks per section, the last at each section's end (default one:
+    the end disks alone)."""
+    counts = np.cumsum([1] * model.n_sections if disks_per_section is None else disks_per_section)
+    P = np.vstack([np.zeros((1, 3)), np.asarray(disk_p, float)])
+    R = np.concatenate([np.eye(3)[None], np.asarray(disk_R, float)])
+    anchor = [i for i, sec in enumerate(model.sections) for _ in sec.tendon_angles]
+    return [P[: counts[i] + 1] + R[: counts[i] + 1] @ np.array(hole) for i, hole in zip(anchor, model.tendon_holes)]
 
 
 def polyline_segments(points: np.ndarray) -> np.ndarray:
@@ -63,13 +62,9 @@ class ShapeGeometry:
 
     def __init__(self, model: RobotModel, points: int = ARC_POINTS):
         self.model, self.n = model, model.n_sections
-        holes, anchor = [], []
-        for i, sec in enumerate(model.sections):
-            for theta in sec.tendon_angles:
-                holes.append(sec.pitch_radius * np.array([math.cos(theta), math.sin(theta), 0.0]))
-                anchor.append(i)
-        self.holes = np.array(holes)
-        T = len(holes)
+        anchor = [i for i, sec in enumerate(model.sections) for _ in sec.tendon_angles]
+        self.holes = np.array(model.tendon_holes)
+        T = len(self.holes)
         # tendon points: the base holes (0 .. T-1), then disk j's hole of tendon t at T + j T + t
         pairs = []
         for t, k in enumerate(anchor):
