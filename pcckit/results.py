@@ -10,9 +10,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pcckit.geometry import rotation_to_quaternion, rotations_to_quaternions, to_alpha_beta
-from pcckit.symbolic.lm_constants import BOUND_SLACK as BOUNDS_SLACK_BY_PRECISION
+from pcckit.symbolic import lm_constants
 
-BOUND_SLACK = BOUNDS_SLACK_BY_PRECISION["double"]  # relative: alpha_i beyond max_bending_i (1 + slack) is out of bounds
+BOUND_SLACK = lm_constants.BOUND_SLACK["double"]  # relative: alpha_i beyond max_bending_i (1 + slack) is out of bounds
 
 
 class InputError(ValueError):

@@ -20,12 +20,17 @@ def run(*args):
     return subprocess.run([sys.executable, "-m", "pcckit.cli", *args], capture_output=True, text=True)
 
 
-@pytest.fixture(scope="module")
-def pcc_data(tmp_path_factory):
-    path = tmp_path_factory.mktemp("enc") / "pcc.jsonl"
-    res = run("collect", "--out", str(path), "--poses", "200", "--plant", "pcc", "--json")
+def _collect(tmp_path_factory, plant: str, poses: int):
+    """`pcckit collect` poses from the plant, as a user records them."""
+    path = tmp_path_factory.mktemp("enc") / f"{plant}.jsonl"
+    res = run("collect", "--out", str(path), "--poses", str(poses), "--plant", plant, "--json")
     assert res.returncode == 0, res.stderr
     return path
+
+
+@pytest.fixture(scope="module")
+def pcc_data(tmp_path_factory):
+    return _collect(tmp_path_factory, "pcc", 200)
 
 
 def _report(path, tmp_path, *extra):
@@ -62,10 +67,7 @@ def test_without_logged_tensions_the_stretch_is_unmodelled_and_not_converged(pcc
 
 @pytest.fixture(scope="module")
 def disks_data(tmp_path_factory):
-    path = tmp_path_factory.mktemp("enc") / "disks.jsonl"
-    res = run("collect", "--out", str(path), "--poses", "100", "--plant", "disks", "--json")
-    assert res.returncode == 0, res.stderr
-    return path
+    return _collect(tmp_path_factory, "disks", 100)
 
 
 def test_rod_plant_data_the_pcc_model_cannot_explain_is_not_converged(disks_data, tmp_path):

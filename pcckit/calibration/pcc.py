@@ -119,6 +119,32 @@ def imu_rows(g, g_meas, n: int):
     return ca.vertcat(*rows)
 
 
+def hold_weak_directions(info: np.ndarray, free: np.ndarray, names_z: list[str], held: list[str],
+                         directions: list[str]) -> bool:
+    """Name every direction the data cannot determine (an eigenvalue of ``info``, the information
+    of the free parameters, below IDENTIFIABILITY_RTOL of the largest) in ``directions`` and hold
+    one parameter of each (appended to ``held``): the first, in model order, among the direction's
+    largest that is not held yet (two weak directions may share their largest parameter). Returns
+    whether there was any."""
+    evals, evecs = np.linalg.eigh(info) if free.any() else (np.zeros(0), np.zeros((0, 0)))
+    weak = evals < IDENTIFIABILITY_RTOL * max(evals.max(initial=0.0), 1e-300)
+    fidx = np.nonzero(free)[0]
+    for k in np.nonzero(weak)[0]:
+        v = evecs[:, k]
+        big = np.argsort(-np.abs(v), kind="stable")
+        directions.append(" ".join(f"{v[b]:+.2f} {names_z[fidx[b]]}" for b in big if abs(v[b]) > 0.2))
+        order = [int(i) for i in np.nonzero(np.abs(v) >= 0.9 * np.abs(v).max())[0]] + [int(b) for b in big]
+        pick = next((names_z[fidx[i]] for i in order if names_z[fidx[i]] not in held), None)
+        if pick is not None:
+            held.append(pick)
+    return bool(weak.any())
+
+
+def rms_max(v: np.ndarray) -> tuple:
+    """(RMS, largest magnitude) of the values v, (None, None) when there are none."""
+    return (float(np.sqrt(np.mean(v ** 2))), float(np.abs(v).max())) if v.size else (None, None)
+
+
 class Calibration:
     """The NLP for one model and one choice of parameter groups and loss; solvers are built once per
     sample count and reused."""
@@ -368,9 +394,6 @@ class Calibration:
         tip = np.linalg.norm(r[3 * n:3 * n + 3], axis=0)[HT[0] > 0] * self.tracker_noise
         enc = (r[3 * n + 3:] * self.encoder_noise)[HL > 0].ravel()
 
-        def rms_max(v):
-            return (float(np.sqrt(np.mean(v ** 2))), float(np.abs(v).max())) if v.size else (None, None)
-
         out = {}
         for key, v in (("imu", np.linalg.norm(imu.reshape(n, 3, -1)[:, :2], axis=1).ravel()), ("tip", tip),
                        ("encoder", enc)):
@@ -403,20 +426,8 @@ class Calibration:
         for _ in range(nz + 2):
             free = ~np.isin(names_z, held)
             info, sigma2 = self._information(z, U, meas, free)
-            evals, evecs = np.linalg.eigh(info) if free.any() else (np.zeros(0), np.zeros((0, 0)))
-            weak = evals < IDENTIFIABILITY_RTOL * max(evals.max(initial=0.0), 1e-300)
-            fidx = np.nonzero(free)[0]
-            for k in np.nonzero(weak)[0]:  # hold them at nominal and (re)solve
-                v = evecs[:, k]
-                big = np.argsort(-np.abs(v), kind="stable")
-                directions.append(" ".join(f"{v[b]:+.2f} {names_z[fidx[b]]}" for b in big if abs(v[b]) > 0.2))
-                # the first parameter (in model order) among the direction's largest that is not held
-                # yet is held (two weak directions may share their largest parameter)
-                order = [int(i) for i in np.nonzero(np.abs(v) >= 0.9 * np.abs(v).max())[0]] + [int(b) for b in big]
-                pick = next((names_z[fidx[i]] for i in order if names_z[fidx[i]] not in held), None)
-                if pick is not None:
-                    held.append(pick)
-            if solved and not weak.any():
+            weak = hold_weak_directions(info, free, names_z, held, directions)  # held at nominal, (re)solved
+            if solved and not weak:
                 break  # info and sigma2 are the solution's, for the final free set
             free = ~np.isin(names_z, held)
             z[~free] = 0.0

@@ -33,8 +33,8 @@ import math
 import casadi as ca
 import numpy as np
 
-from pcckit.calibration.pcc import (IDENTIFIABILITY_RTOL, MAP, SLACK_TENSION, Calibration, CalibrationResult, Sample,
-                                     gravity_rows, imu_rows)
+from pcckit.calibration.pcc import (MAP, SLACK_TENSION, Calibration, CalibrationResult, Sample, gravity_rows,
+                                     hold_weak_directions, imu_rows, rms_max)
 from pcckit.geometry import euler_zyx, rotation_vector_matrix
 from pcckit.symbolic.mechanics import disks_routing_statics, disks_statics
 from pcckit.model.robot import RobotModel
@@ -76,6 +76,11 @@ class RodCalibration(Calibration):
         self.x0 = disks_statics(model).strain_start
         n = self.n
         self.routing_idx = np.arange(4 * n + 6, 6 * n + 6)  # pitch radii, then tendon angle offsets
+        # d routing / d z: routing = nominal + scale * z on its calibrated entries
+        self.routing_of_z = np.zeros((2 * n, self.zidx.size))
+        for a, idx in enumerate(self.routing_idx):
+            if idx in self.zset:
+                self.routing_of_z[a, list(self.zidx).index(idx)] = self.scale[idx]
         x, t, r = (ca.MX.sym(s, k) for s, k in (("x", self.NX), ("tensions", self.m), ("routing", 2 * n)))
         res, J = self.statics(x, t, r)[:2]
         self.newton_fn = ca.Function("rod_newton", [x, t, r], [res, J]).expand()
@@ -261,11 +266,7 @@ class RodCalibration(Calibration):
         hL, hE, ht, hz = blocks(hL, m), blocks(hE, 12 * n), blocks(ht, m), blocks(hz, self.zidx.size)
         hx = hL @ dl + hE @ dE                                              # K x rows x NX
         Jt = ht + hx @ sens[:, :, :m]
-        # routing = nominal + scale * z on its calibrated entries
-        dr_dz = np.zeros((2 * n, self.zidx.size))
-        for a, idx in enumerate(self.routing_idx):
-            if idx in self.zset:
-                dr_dz[a, list(self.zidx).index(idx)] = self.scale[idx]
+        dr_dz = self.routing_of_z
         Jz = hz + (hx @ sens[:, :, m:] + hL @ dlr) @ dr_dz
         self._last_sens = (sens[:, :, :m], sens[:, :, m:] @ dr_dz, Fx_inv)  # the LM's predictor and chord
         return r, Jt, Jz[:, :, free]
@@ -328,18 +329,8 @@ class RodCalibration(Calibration):
             if status not in ("Solve_Succeeded", "Statics_Failed"):
                 break
             r, Jt, Jz = self._linearise(z, X, Tau, meas, free)
-            info = self._reduced(r, Jt, Jz)[0]
-            evals, evecs = np.linalg.eigh(info) if free.any() else (np.zeros(0), np.zeros((0, 0)))
-            weak = evals < IDENTIFIABILITY_RTOL * max(evals.max(initial=0.0), 1e-300)
-            fidx = np.nonzero(free)[0]
-            for k in np.nonzero(weak)[0]:
-                v = evecs[:, k]
-                big = np.argsort(-np.abs(v), kind="stable")
-                directions.append(" ".join(f"{v[b]:+.2f} {names_z[fidx[b]]}" for b in big if abs(v[b]) > 0.2))
-                pick = next((names_z[fidx[b]] for b in big if names_z[fidx[b]] not in held), None)
-                if pick is not None:
-                    held.append(pick)
-            if iterations and not weak.any():
+            weak = hold_weak_directions(self._reduced(r, Jt, Jz)[0], free, names_z, held, directions)
+            if iterations and not weak:
                 break
             free = ~np.isin(names_z, held)
             z[~free] = 0.0
@@ -407,9 +398,6 @@ class RodCalibration(Calibration):
         tip = np.linalg.norm(r[3 * n:3 * n + 3], axis=0)[HT[0] > 0] * self.tracker_noise
         enc = (r[3 * n + 3:3 * n + 3 + m] * self.encoder_noise)[HL > 0].ravel()
         ten = (r[3 * n + 3 + m:] * self.tension_noise).ravel()
-
-        def rms_max(v):
-            return (float(np.sqrt(np.mean(v ** 2))), float(np.abs(v).max())) if v.size else (None, None)
 
         out = {}
         for key, v in (("imu", imu), ("tip", tip), ("encoder", enc), ("tension", ten)):

@@ -96,16 +96,16 @@ def _symbolic(*xs) -> bool:
     return any(type(x).__module__.split(".")[0] == "casadi" for x in xs)
 
 
-def _ops(*xs):
-    """(cos, sin, sqrt) for these inputs: CasADi's for symbols, math's for plain numbers (as the
-    model file's constants always were), numpy's for arrays."""
+def _trig(*xs):
+    """(cos, sin) for these inputs: CasADi's for symbols, math's for plain numbers (as the model
+    file's constants always were), numpy's for arrays."""
     if _symbolic(*xs):
         import casadi as ca
 
-        return ca.cos, ca.sin, ca.sqrt
+        return ca.cos, ca.sin
     if all(np.ndim(x) == 0 for x in xs):
-        return math.cos, math.sin, math.sqrt
-    return np.cos, np.sin, np.sqrt
+        return math.cos, math.sin
+    return np.cos, np.sin
 
 
 def _matrix(rows, symbolic: bool):
@@ -121,7 +121,7 @@ def _matrix(rows, symbolic: bool):
 def euler_zyx(roll, pitch, yaw):
     """R = Rz(yaw) Ry(pitch) Rx(roll), the eq. (3) convention of the IMUs' attitude and of the
     model file's ``imu_mounting_rpy``."""
-    cos, sin, _ = _ops(roll, pitch, yaw)
+    cos, sin = _trig(roll, pitch, yaw)
     cr, sr, cp, sp, cy, sy = cos(roll), sin(roll), cos(pitch), sin(pitch), cos(yaw), sin(yaw)
     return _matrix(((cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
                     (sy * cp, cy * cr + sy * sp * sr, sy * sp * cr - cy * sr),

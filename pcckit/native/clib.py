@@ -516,7 +516,7 @@ class CLibrary:
                 count.restype = ctypes.c_int
                 sparsity = getattr(self.lib, f"{PREFIX}{name}_sparsity_{kind}")
                 sparsity.restype, sparsity.argtypes = ctypes.POINTER(ctypes.c_int), [ctypes.c_int]
-                return [(sparsity(i)[0], sparsity(i)[1]) for i in range(count())]
+                return [tuple(sparsity(i)[:2]) for i in range(count())]  # (rows, columns) lead the table
 
             self._shape_cache[name] = (table("in"), table("out"))
         return self._shape_cache[name]
