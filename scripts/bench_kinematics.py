@@ -53,7 +53,7 @@ def json_lines(fns, configs) -> list[bytes]:
 
 def json_targets(lines) -> list[Target]:
     """IK batch lines parsed as `pcckit ik --batch` parses them."""
-    from pcckit.cli import _decode_line, _target_of_line
+    from pcckit.cli.batch import _decode_line, _target_of_line
 
     return [_target_of_line(_decode_line(line)) for line in lines]
 

@@ -107,7 +107,7 @@ def test_concurrent_first_uses_wait_for_one_build(tmp_path, cache):
         results.append(json.loads((tmp_path / f"out{k}.json").read_text()))
     assert all(r["converged"] for r in results) and all(r["u"] == results[0]["u"] for r in results)
     entries = sorted(p.name for p in cache.iterdir() if not p.name.startswith("."))
-    assert [e.split("-")[1] for e in entries] == ["gen", "lib"]  # one of each, no half-built folder
+    assert [e.split("-")[1] for e in entries] == ["fns", "gen", "lib"]  # one of each, no half-built folder
     assert not [p for p in cache.iterdir() if p.name.startswith(".pcckit-tmp-")]
 
 

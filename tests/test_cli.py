@@ -223,7 +223,7 @@ def test_batch_chunks_at_once_equal_line_by_line(capsys, tmp_path, fns, monkeypa
     """Chunks of valid lines are parsed, checked and encoded at once (cli._fast_parse); the output
     is byte for byte that of the line-by-line path, on chunks that take either path (a chunk with
     a bad, a blank or an integer-valued line goes line by line) and across chunk boundaries."""
-    from pcckit.cli import commands as cli
+    from pcckit.cli import batch as cli
 
     monkeypatch.setattr(cli, "CHUNK", 7)
     monkeypatch.setenv("PCCKIT_BATCH_WORKERS", "0")  # in this process: the parse calls are counted here
@@ -242,7 +242,7 @@ def test_batch_chunks_at_once_equal_line_by_line(capsys, tmp_path, fns, monkeypa
 def test_batch_worker_processes_answer_as_this_process(capsys, tmp_path, fns, monkeypatch, kind):
     """Chunks answered by forked worker processes: stdout, stderr and exit status byte for byte
     those of the in-process pipeline, with chunks of both paths, in order."""
-    from pcckit.cli import commands as cli
+    from pcckit.cli import batch as cli
 
     monkeypatch.setattr(cli, "CHUNK", 5)
     f = _mixed_batch(tmp_path, fns, kind)

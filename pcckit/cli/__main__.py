@@ -1,5 +1,3 @@
-import sys
+from pcckit.cli import run
 
-from pcckit.cli.commands import main
-
-sys.exit(main())
+run()

@@ -54,14 +54,40 @@ def read_manifest(folder: Path) -> dict | None:
     return data
 
 
-def verify(folder: Path, model: RobotModel | None = None) -> bool:
+#: the parts of a generated folder one build needs: a library of one precision, or the statics
+PARTS = ("double", "float", "statics")
+
+
+def part_of(rel: str) -> str:
+    """The part a generated file belongs to ("shared" for the model header and OSQP's sources)."""
+    name = rel.split("/")[0]
+    if name.startswith("pcc_statics"):
+        return "statics"
+    for precision in PRECISIONS:
+        if name.endswith(f"_{precision}") or name.endswith(f"_{precision}.c") or name.endswith(f"_{precision}.h"):
+            return precision
+    return "shared"
+
+
+def part_files(data: dict, part: str | None = None) -> dict:
+    """{relative path: sha256} of a manifest's files that ``part`` needs (all of them when None)."""
+    files = data["files"]
+    if part is None:
+        return dict(files)
+    if part not in PARTS:
+        raise ValueError(f"part must be one of {PARTS}, got {part!r}")
+    return {rel: digest for rel, digest in files.items() if part_of(rel) in (part, "shared")}
+
+
+def verify(folder: Path, model: RobotModel | None = None, part: str | None = None) -> bool:
     """True when ``folder`` holds a complete generated output (of ``model``, when given) whose
-    files all match their manifest checksums."""
+    files (those ``part`` needs, when given: a build reads no others) all match their manifest
+    checksums."""
     data = read_manifest(folder)
     if data is None or (model is not None and data.get("model_sha256") != model.content_sha256):
         return False
     try:
-        return all(_sha256(inside(folder, rel)) == digest for rel, digest in data["files"].items())
+        return all(_sha256(inside(folder, rel)) == digest for rel, digest in part_files(data, part).items())
     except (OSError, GenerateError):
         return False
 

@@ -38,7 +38,6 @@ import json
 import math
 import tomllib
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 
 from pcckit.geometry.rotations import euler_zyx
@@ -298,15 +297,18 @@ class RobotModel:
         return any(any(s.imu_mounting_rpy) for s in self.sections)
 
 
+#: the shipped model files (a folder of the package, in a source tree and an installed wheel alike)
+MODELS_DIR = Path(__file__).resolve().parent / "models"
+
+
 def shipped_models() -> list[str]:
     """Names of the model files shipped with pcckit."""
-    root = resources.files("pcckit.model") / "models"
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+    return sorted(p.stem for p in MODELS_DIR.glob("*.toml"))
 
 
 def shipped_model_path(name: str = DEFAULT_MODEL) -> Path:
     """Path of a shipped model file by name."""
-    return Path(str(resources.files("pcckit.model") / "models" / f"{name}.toml"))
+    return MODELS_DIR / f"{name}.toml"
 
 
 def _number(where: str, value, expected: str) -> float:

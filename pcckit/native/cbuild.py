@@ -1,10 +1,10 @@
 """The build cache of the C runtime: generated C and compiled libraries, content-addressed.
 
-Where it lives: ``$PCCKIT_CACHE`` if set, else ``$XDG_CACHE_HOME/pcckit``, else
-``~/.cache/pcckit``. ``pcckit cache path`` prints it; ``pcckit cache clear`` removes pcckit's
-entries from it (and nothing else).
+The folder and its entry names are `pcckit.cache`'s. ``pcckit cache path`` prints it;
+``pcckit cache clear`` removes pcckit's entries from it (and nothing else), the Python backend's
+CasADi functions (``pcckit-fns-<key>``) included.
 
-Entries:
+Entries of the C backend:
 
     pcckit-gen-<key>/   generated C of one model (when the committed generated/<name> does not
                         match the model), with its manifest
@@ -26,7 +26,6 @@ import hashlib
 import json
 import os
 import platform
-import re
 import shlex
 import shutil
 import subprocess
@@ -34,13 +33,14 @@ import sys
 import tempfile
 import time
 from functools import lru_cache
-from importlib import metadata
 from pathlib import Path
 
-from pcckit.codegen.manifest import GenerateError, default_output_dir, read_manifest, verify
+from pcckit.cache import ENTRY, TEMPORARY, CacheError, cache_dir, entry_name, prepare_root, sources_digest
+from pcckit.cache import check_root_private as check_private
+from pcckit.cache import digest as _digest
+from pcckit.codegen.manifest import GenerateError, default_output_dir, part_files, read_manifest, verify
 from pcckit.model import RobotModel
 
-ENTRY = re.compile(r"pcckit-(gen|lib)-[0-9a-f]{32}")
 MARKER = "entry.json"
 LIBRARY = "libpcckit.so"
 STATICS_LIBRARY = "libpcckit_statics.so"
@@ -77,25 +77,18 @@ def c_runtime_dir() -> Path:
     raise BuildError(f"the C runtime sources are missing (looked in {here / 'c'} and {here.parent.parent / 'runtime'}): reinstall pcckit")
 
 
+#: the solver's units, in the order pcckit.c includes them (runtime/src/pcc_<unit>.c)
+SOLVER_UNITS = ("core", "lm", "ik", "ik_lanes", "fk", "maps")
+
+
 def runtime_sources() -> list[Path]:
-    """The runtime's C sources and headers, in a fixed order."""
+    """The runtime's C sources and headers, in a fixed order: the two translation units compiled
+    (pcckit.c, which includes the solver's units, and pcc_control.c) first, then every file they
+    include."""
     root = c_runtime_dir()
-    return [root / "src" / "pcckit.c", root / "src" / "pcc_control.c", root / "src" / "pcc_linalg.h",
-            root / "include" / "pcckit.h", root / "include" / "pcc_control.h"]
-
-
-def cache_dir() -> Path:
-    base = os.environ.get("PCCKIT_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache"), "pcckit")
-    return Path(base)
-
-
-def _digest(*parts) -> str:
-    h = hashlib.sha256()
-    for part in parts:
-        h.update(part if isinstance(part, bytes) else json.dumps(part, sort_keys=True).encode())
-        h.update(b"\0")
-    return h.hexdigest()
+    src = root / "src"
+    return [src / "pcckit.c", src / "pcc_control.c", *(src / f"pcc_{unit}.c" for unit in SOLVER_UNITS),
+            src / "pcc_internal.h", src / "pcc_linalg.h", root / "include" / "pcckit.h", root / "include" / "pcc_control.h"]
 
 
 def _file_sha256(path: Path) -> str:
@@ -104,66 +97,46 @@ def _file_sha256(path: Path) -> str:
 
 @lru_cache(maxsize=None)
 def _versions() -> dict:
-    """The installed versions of pcckit, CasADi and OSQP (from their metadata: nothing imported)."""
-    out = {}
-    for name in ("pcckit", "casadi", "osqp"):
+    """The installed versions of pcckit, CasADi and OSQP, from their ``<name>-<version>.dist-info``
+    folders on sys.path, the first found as import finds packages (nothing imported: importlib.metadata
+    alone takes longer to import than a cached library takes to load)."""
+    wanted = {"pcckit": None, "casadi": None, "osqp": None}
+    for folder in sys.path:
         try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = "unknown"
-    return out
+            names = os.listdir(folder or ".")
+        except OSError:
+            continue
+        for entry in names:
+            stem, dot, ext = entry.rpartition(".")
+            name, dash, version = stem.partition("-")
+            if ext == "dist-info" and dash and name.lower() in wanted and wanted[name.lower()] is None:
+                wanted[name.lower()] = version
+        if all(wanted.values()):
+            break
+    return {name: version or "unknown" for name, version in wanted.items()}
 
 
 @lru_cache(maxsize=None)
 def _generator_sources_digest() -> str:
     """sha256 over the Python sources that generate C (pcckit.geometry, pcckit.model,
     pcckit.symbolic, pcckit.codegen)."""
-    import pcckit.codegen
-    import pcckit.geometry
-    import pcckit.model
-    import pcckit.symbolic
-
-    h = hashlib.sha256()
-    for pkg in (pcckit.geometry, pcckit.model, pcckit.symbolic, pcckit.codegen):
-        root = Path(pkg.__file__).resolve().parent
-        for f in sorted(root.glob("*.py")):
-            h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
-    return h.hexdigest()
+    package = Path(__file__).resolve().parent.parent
+    return sources_digest(*(package / name for name in ("geometry", "model", "symbolic", "codegen")))
 
 
 def check_root_private(root: Path) -> None:
-    """Refuse a cache root that another user could write into: one owned by someone else, or
-    group- or world-writable (the libraries in it are loaded into this process, and their
-    checksums beside them guard against corruption, not against another user)."""
-    import stat
-
-    st = os.stat(root)
-    if hasattr(os, "getuid") and st.st_uid != os.getuid():
-        raise BuildError(f"cache folder {root} belongs to another user (uid {st.st_uid}): "
-                         f"set PCCKIT_CACHE to a folder of your own")
-    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
-        raise BuildError(f"cache folder {root} is writable by others (mode {stat.S_IMODE(st.st_mode):o}): "
-                         f"chmod 700 it, or set PCCKIT_CACHE to a private folder")
+    """`pcckit.cache.check_root_private`, its refusal a BuildError."""
+    try:
+        check_private(root)
+    except CacheError as exc:
+        raise BuildError(str(exc)) from None
 
 
 def _prepare_root() -> Path:
-    root = cache_dir()
     try:
-        if not root.exists():
-            root.parent.mkdir(parents=True, exist_ok=True)
-            try:
-                os.mkdir(root, 0o700)  # private from the start
-            except FileExistsError:  # another process made it meanwhile
-                pass
-        if not root.is_dir():
-            raise NotADirectoryError(f"{root} is not a folder")
-        check_root_private(root)
-        probe = tempfile.NamedTemporaryFile(dir=root, prefix=".pcckit-probe-", delete=True)
-        probe.close()
-    except OSError as exc:
-        raise BuildError(f"cache folder {root} cannot be used: {exc.strerror or exc} "
-                         f"(set PCCKIT_CACHE to a writable folder)") from None
-    return root
+        return prepare_root()
+    except CacheError as exc:
+        raise BuildError(str(exc)) from None
 
 
 def _remove_entry(path: Path) -> None:
@@ -200,12 +173,12 @@ def progress(message: str) -> None:
 def _ensure(name: str, is_valid, build, what: str = "C code") -> Path:
     """The valid entry ``name`` of the cache, built by ``build(folder)`` under its lock if needed
     (announced with `progress`: generating and compiling take seconds to minutes)."""
-    from filelock import FileLock, Timeout
-
     root = _prepare_root()
     entry = root / name
     if is_valid(entry):
         return entry
+    from filelock import FileLock, Timeout  # only when the entry must be built (or waited for)
+
     try:
         with FileLock(str(root / f".{name}.lock"), timeout=LOCK_TIMEOUT):
             if is_valid(entry):  # another process built it while we waited
@@ -237,11 +210,12 @@ def _ensure(name: str, is_valid, build, what: str = "C code") -> Path:
 # ---- generated C ------------------------------------------------------------------------------
 
 
-def generated_dir(model: RobotModel) -> Path:
+def generated_dir(model: RobotModel, part: str | None = None) -> Path:
     """Generated C for ``model``: the committed generated/<name> when it is complete and made from
-    this model's content, else an entry of the cache (generated on first use)."""
+    this model's content, else an entry of the cache (generated on first use). ``part`` (a
+    precision, or "statics") checks only the files that build reads (`manifest.part_files`)."""
     committed = default_output_dir(model)
-    if verify(committed, model):
+    if verify(committed, model, part):
         return committed
     key = _digest(model.content_sha256, _versions(), _generator_sources_digest())
 
@@ -253,7 +227,7 @@ def generated_dir(model: RobotModel) -> Path:
         except GenerateError as exc:
             raise BuildError(str(exc)) from None
 
-    return _ensure(f"pcckit-gen-{key[:32]}", lambda e: verify(e / "gen", model), build,
+    return _ensure(entry_name("gen", key), lambda e: verify(e / "gen", model, part), build,
                    f"the generated C of model '{model.name}'") / "gen"
 
 
@@ -371,15 +345,15 @@ def build_library(model: RobotModel, precision: str = "double") -> Path:
     """The shared library for ``model`` and ``precision`` (built once per content key), checked."""
     if precision not in ("double", "float"):
         raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
-    gen = generated_dir(model)
+    gen = generated_dir(model, precision)
     cc, identity = compiler()
     rt, qp, _ = library_sources(gen, precision)
-    manifest = read_manifest(gen) or {}
+    # the key holds every input of the build: the generated files it reads and the runtime's
+    # sources by content, the flags, the compiler and the versions
     key = _digest(precision, CFLAGS, SOLVER_CFLAGS, GENERATED_CFLAGS, LANES_DEFINES, AVX2_CFLAGS, _x86(), QP_CFLAGS,
-                  list(cc), identity,
-                  manifest.get("files", {}),
+                  list(cc), identity, part_files(read_manifest(gen) or {"files": {}}, precision),
                   [[p.name, _file_sha256(p)] for p in rt], _versions())
-    entry = _ensure(f"pcckit-lib-{key[:32]}", lambda e: library_marker(e, model, precision) is not None,
+    entry = _ensure(entry_name("lib", key), lambda e: library_marker(e, model, precision) is not None,
                     lambda folder: _build_library(model, gen, precision, cc, folder),
                     f"the {precision} C library of model '{model.name}'")
     return entry / LIBRARY
@@ -404,12 +378,11 @@ def build_statics_library(model: RobotModel) -> Path:
     if not model.has_mechanics:
         raise BuildError(f"model {model.name!r} has no [mechanics] table, so no statics C is generated for it "
                          f"(add the table to {model.source}, or use the Python backend)")
-    gen = generated_dir(model)
+    gen = generated_dir(model, "statics")
     cc, identity = compiler()
-    manifest = read_manifest(gen) or {}
-    key = _digest("statics", STATICS_CFLAGS, list(cc), identity, manifest.get("files", {}),
+    key = _digest("statics", STATICS_CFLAGS, list(cc), identity, part_files(read_manifest(gen) or {"files": {}}, "statics"),
                   [[p.name, _file_sha256(p)] for p in statics_sources()], _versions())
-    entry = _ensure(f"pcckit-lib-{key[:32]}",
+    entry = _ensure(entry_name("lib", key),
                     lambda e: library_marker(e, model, "statics", STATICS_LIBRARY) is not None,
                     lambda folder: _build_statics_library(model, gen, cc, folder),
                     f"the C statics of model '{model.name}' (compiling them takes a minute or more)")
@@ -430,7 +403,7 @@ def clear_cache() -> list[Path]:
     for path in sorted(root.iterdir()):
         name = path.name
         entry = name if ENTRY.fullmatch(name) else None
-        tmp = re.fullmatch(r"\.pcckit-tmp-(pcckit-(?:gen|lib)-[0-9a-f]{32})-.*", name)
+        tmp = TEMPORARY.fullmatch(name)
         entry = entry or (tmp.group(1) if tmp else None)
         if entry is None:
             continue

@@ -4,7 +4,6 @@ CasADi calls do too)."""
 from __future__ import annotations
 
 import threading
-from concurrent.futures import ThreadPoolExecutor, wait
 
 
 def parallel(fn, parts):
@@ -15,6 +14,8 @@ def parallel(fn, parts):
     workers = getattr(parts, "workers", len(parts))
     if len(parts) == 1 or workers == 1:
         return [fn(part) for part in parts]
+    from concurrent.futures import ThreadPoolExecutor, wait  # its import costs more than a one-row solve
+
     results = [None] * len(parts)
     order = iter(range(len(parts)))
     lock = threading.Lock()

@@ -202,10 +202,8 @@ def _check_settings(settings: IKSettings) -> None:
             raise InputError(f"IK setting {key} must be an integer of at least {low}, got {v!r}")
 
 
-@lru_cache(maxsize=16)
 def _start_table(model: RobotModel):
-    table = _symbolic().ik_start_table(model)
-    return table, _symbolic().ik_start_features(model, table)
+    return _symbolic().model_functions(model).start_table()
 
 
 def _solve_lm(model, target, u0, settings) -> Solution:

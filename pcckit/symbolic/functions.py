@@ -15,8 +15,8 @@ IK weighting (eq. (10) made dimensionless): the 6-DOF residual is
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from functools import cached_property, lru_cache
+from dataclasses import dataclass, field
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -25,6 +25,7 @@ from pcckit.geometry import roll_pitch_of_gravity
 from pcckit.symbolic import kinematics as kin
 from pcckit.model.robot import RobotModel
 from pcckit.symbolic.paper_constants import LENGTH_UNIT as PAPER_LENGTH_UNIT
+from pcckit.symbolic.store import FunctionStore, stored
 
 ORIENTATION_WEIGHT = 1 / math.sqrt(2)
 
@@ -43,9 +44,11 @@ def paper_to_bending(xi, n):
 
 @dataclass(frozen=True)
 class ModelFunctions:
-    """The CasADi functions of one robot model, built on first use."""
+    """The CasADi functions of one robot model, built on first use, or loaded from ``store``
+    (`pcckit.symbolic.store`) when it holds them."""
 
     model: RobotModel
+    store: FunctionStore | None = field(default=None, compare=False, repr=False)
 
     @property
     def n(self) -> int:
@@ -63,14 +66,29 @@ class ModelFunctions:
     def _u(self):
         return ca.SX.sym("u", self.model.n_config)
 
-    @cached_property
+    def start_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """(`ik_start_table`, `ik_start_features`) of the model, kept in the store beside the functions."""
+        cached = self.__dict__.get("_start_table")
+        if cached is None:
+            stored_arrays = self.store.load_arrays("start_table") if self.store is not None else None
+            if stored_arrays is not None and set(stored_arrays) == {"table", "features"}:
+                cached = stored_arrays["table"], stored_arrays["features"]
+            else:
+                table = ik_start_table(self.model)
+                cached = table, ik_start_features(self.model, table)
+                if self.store is not None:
+                    self.store.save_arrays("start_table", {"table": table, "features": cached[1]})
+            self.__dict__["_start_table"] = cached
+        return cached
+
+    @stored
     def tip_pose(self) -> ca.Function:
         """u -> (p[3], R[3x3]) (eq. (9))."""
         u = self._u()
         R, p = kin.tip_pose(u, self.lengths)
         return ca.Function("tip_pose", [u], [p, R], ["u"], ["p", "R"], OPTIONS)
 
-    @cached_property
+    @stored
     def disk_poses(self) -> ca.Function:
         """u -> (P[3xN] disk positions, R[3x3N] disk rotations side by side)."""
         u = self._u()
@@ -79,7 +97,7 @@ class ModelFunctions:
         R = ca.horzcat(*[r for r, _ in poses])
         return ca.Function("disk_poses", [u], [P, R], ["u"], ["P", "R"], OPTIONS)
 
-    @cached_property
+    @stored
     def disk_pose_residual(self) -> ca.Function:
         """(u, P_d[3xN], R_d[3x3N]) -> (r, J = dr/du): the eq. (10)-weighted pose residual of every
         end disk at once (a PCC fit of a measured or simulated shape)."""
@@ -91,7 +109,7 @@ class ModelFunctions:
             r += [(p - Pd[:, i]) * (1.0 / self.position_scale), ORIENTATION_WEIGHT * ca.vec(R - Rd[:, 3 * i:3 * i + 3])]
         return _jac("disk_pose_residual", [u, Pd, Rd], ["u", "P_d", "R_d"], ca.vertcat(*r), u)
 
-    @cached_property
+    @stored
     def imu_gravity(self) -> ca.Function:
         """u -> g[3N]: the model's up direction (`RobotModel.up`; the base z axis when upright) in each
         end-disk frame, eqs. (4)-(6) (FK compares it with the IMUs' readings turned into their disks'
@@ -100,7 +118,7 @@ class ModelFunctions:
         g = ca.vertcat(*kin.disk_gravity_directions(u, self.lengths, self.model.up))
         return ca.Function("imu_gravity", [u], [g], ["u"], ["g"], OPTIONS)
 
-    @cached_property
+    @stored
     def imu_roll_pitch(self) -> ca.Function:
         """u -> (roll_1, pitch_1, ..., roll_N, pitch_N) an ideal IMU on each end disk reads, mounted
         as the model says (`RobotModel.imu_mountings`)."""
@@ -110,7 +128,7 @@ class ModelFunctions:
             out += list(roll_pitch_of_gravity(g))
         return ca.Function("imu_roll_pitch", [u], [ca.vertcat(*out)], ["u"], ["rp"], OPTIONS)
 
-    @cached_property
+    @stored
     def imu_attitude(self) -> ca.Function:
         """u -> (q = roll/pitch of every end disk [2N], dq/du [2N x 2N]): the attitude space of
         eqs. (18)-(19) and its Jacobian."""
@@ -118,7 +136,7 @@ class ModelFunctions:
         q = self.imu_roll_pitch(u)
         return ca.Function("imu_attitude", [u], [q, ca.jacobian(q, u)], ["u"], ["q", "J"], OPTIONS)
 
-    @cached_property
+    @stored
     def fk_residual(self) -> ca.Function:
         """(u, g_meas[3N]) -> (r = g(u) - g_meas, J = dr/du): stacked eq. (7) for all sections."""
         u = self._u()
@@ -126,7 +144,7 @@ class ModelFunctions:
         r = ca.vertcat(*kin.disk_gravity_directions(u, self.lengths, self.model.up)) - gm
         return _jac("fk_residual", [u, gm], ["u", "g"], r, u)
 
-    @cached_property
+    @stored
     def fk_section_paper(self) -> ca.Function:
         """(zeta=(alpha, beta), g_prev[3], g_meas[3]) -> (r, J = dr/dzeta) of eq. (7), one section.
 
@@ -139,7 +157,7 @@ class ModelFunctions:
         r = gm - R.T @ gp
         return _jac("fk_section_paper", [z, gp, gm], ["zeta", "g_prev", "g_meas"], r, z)
 
-    @cached_property
+    @stored
     def ik_pose_residual(self) -> ca.Function:
         """(u, p_d[3], R_d[3x3]) -> (r[12], J[12x2N]): weighted eq. (10) residual.
 
@@ -154,7 +172,7 @@ class ModelFunctions:
         J = ca.horzcat(*[ca.vertcat(dpj, ca.vec(dRj)) for dpj, dRj in zip(dp, dR)])
         return ca.Function("ik_pose_residual", [u, pd, Rd], [r, J], ["u", "p_d", "R_d"], ["r", "J"], OPTIONS)
 
-    @cached_property
+    @stored
     def ik_pose_normal(self) -> ca.Function:
         """(u, p_d, R_d) -> (r[12], A = J^T J [2Nx2N], g = J^T r [2N]) of `ik_pose_residual`.
 
@@ -184,7 +202,7 @@ class ModelFunctions:
                 A[a, b] = A[b, a] = ca.dot(dp[a], dp[b]) + 2 * ca.dot(w[a], w[b])
         return ca.Function("ik_pose_normal", [u, pd, Rd], [r, A, g], ["u", "p_d", "R_d"], ["r", "A", "g"], OPTIONS)
 
-    @cached_property
+    @stored
     def ik_pose_accel(self) -> ca.Function:
         """(u, v) -> h = J^T r_vv: the Jacobian of `ik_pose_residual` at u, transposed, times the
         residual's second directional derivative along v (which the target does not change).
@@ -198,7 +216,7 @@ class ModelFunctions:
         rvv = ca.jtimes(ca.jtimes(r, u, v), u, v)
         return ca.Function("ik_pose_accel", [u, v], [ca.mtimes(J.T, rvv)], ["u", "v"], ["h"], OPTIONS)
 
-    @cached_property
+    @stored
     def ik_position_residual(self) -> ca.Function:
         """(u, p_d[3]) -> (r[3], J[3x2N]): position-only target residual, scaled as above."""
         u = self._u()
@@ -208,7 +226,7 @@ class ModelFunctions:
         return ca.Function("ik_position_residual", [u, pd], [(p - pd) * (1.0 / self.position_scale), J], ["u", "p_d"],
                            ["r", "J"], OPTIONS)
 
-    @cached_property
+    @stored
     def ik_cost(self) -> ca.Function:
         """(u, p_d, R_d) -> (cost = |r|^2 / 2, gradient): the weighted eq. (10) cost."""
         u = self._u()
@@ -218,7 +236,7 @@ class ModelFunctions:
         c = 0.5 * ca.dot(r, r)
         return ca.Function("ik_cost", [u, pd, Rd], [c, ca.gradient(c, u)], ["u", "p_d", "R_d"], ["cost", "grad"], OPTIONS)
 
-    @cached_property
+    @stored
     def ik_paper(self) -> ca.Function:
         """(xi, p_d, R_d) -> (e = vec(T_d - T) over its 12 non-constant entries, J = de/dxi).
 
@@ -234,7 +252,7 @@ class ModelFunctions:
         e = ca.vertcat(ca.vec(Rd), pd * (1.0 / PAPER_LENGTH_UNIT)) - T
         return _jac("ik_paper", [xi, pd, Rd], ["xi", "p_d", "R_d"], e, xi, ("e", "J"))
 
-    @cached_property
+    @stored
     def tendon_lengths(self) -> ca.Function:
         """u -> (l[M], dl/du[M x 2N]): every tendon's length, section 1's tendons first."""
         u = self._u()
@@ -283,13 +301,11 @@ def ik_start_table(model: RobotModel, count: int = START_COUNT) -> np.ndarray:
 def ik_start_features(model: RobotModel, table: np.ndarray) -> np.ndarray:
     """The start table's tip poses as rows of 12 features, p / L (3) then vec(R) / sqrt(2) (9,
     column-major): the weighted eq. (10) residual at a row is its features minus the target's."""
-    fns = model_functions(model)
-    rows = []
-    for u in table:
-        p, R = fns.tip_pose(u)
-        rows.append(np.concatenate([np.asarray(p, float).ravel() / model.total_length,
-                                    ORIENTATION_WEIGHT * np.asarray(R, float).ravel(order="F")]))
-    return np.array(rows)
+    table = np.asarray(table, dtype=float)
+    p, R = model_functions(model).tip_pose.map(len(table))(table.T)  # (3, K) and (3, 3K), one call
+    R = np.asarray(R, float).reshape(3, len(table), 3).transpose(1, 2, 0)  # R[k] transposed: rows of vec(R_k)
+    return np.hstack([np.asarray(p, float).T / model.total_length,
+                      ORIENTATION_WEIGHT * R.reshape(len(table), 9)])
 
 
 def restart_rows(model: RobotModel, features: np.ndarray, p_d: np.ndarray, R_d: np.ndarray | None) -> list[int]:
@@ -328,7 +344,7 @@ _CACHE: dict[RobotModel, ModelFunctions] = {}
 
 
 def model_functions(model: RobotModel) -> ModelFunctions:
-    """The (cached) function set of a model."""
+    """The function set of a model, one per model and process, kept in the model's store on disk."""
     if model not in _CACHE:
-        _CACHE[model] = ModelFunctions(model)
+        _CACHE[model] = ModelFunctions(model, FunctionStore.for_model(model))
     return _CACHE[model]

@@ -23,6 +23,14 @@
 #define P_FABS fabs
 #endif
 
+/* the two larger helpers are plain static (the compiler decides on inlining, as for the solvers'
+ * own functions); a unit that uses neither compiles without a warning */
+#if defined(__GNUC__) || defined(__clang__)
+#define PCC_MAYBE_UNUSED __attribute__((unused))
+#else
+#define PCC_MAYBE_UNUSED
+#endif
+
 static inline int all_finite(const pcc_real *x, int n) {
     int i;
     for (i = 0; i < n; ++i)
@@ -62,7 +70,7 @@ static inline void zero(pcc_real *dst, int n) {
 
 /* Solve (A + lam I) x = b for symmetric positive definite A (PCC_NU x PCC_NU, column-major) by an
  * LDL^T factorisation in locals (no square roots). Returns 0 on success, 1 when not positive definite. */
-static int ldl_solve(const pcc_real *restrict A, pcc_real lam, const pcc_real *restrict b, pcc_real *restrict x) {
+PCC_MAYBE_UNUSED static int ldl_solve(const pcc_real *restrict A, pcc_real lam, const pcc_real *restrict b, pcc_real *restrict x) {
     pcc_real L[PCC_NU * PCC_NU], D[PCC_NU], inv[PCC_NU], t[PCC_NU] = {PCC_R(0.0)}; /* t_k = L_jk D_k of the current row */
     int i, j, k;
     for (j = 0; j < PCC_NU; ++j) {
@@ -95,7 +103,7 @@ static int ldl_solve(const pcc_real *restrict A, pcc_real lam, const pcc_real *r
 
 /* A = J^T J (PCC_NU x PCC_NU) for J column-major with nr rows: one contiguous two-accumulator dot per
  * pair of columns, lower triangle mirrored. */
-static void gram(const pcc_real *J, int nr, pcc_real *A) {
+PCC_MAYBE_UNUSED static void gram(const pcc_real *J, int nr, pcc_real *A) {
     int i, j, k;
     for (j = 0; j < PCC_NU; ++j)
         for (i = j; i < PCC_NU; ++i) {

@@ -1,0 +1,38 @@
+"""pcckit fk: forward kinematics from the end disks' roll and pitch (eqs. (4)-(7), Algorithm 1), one reading or a batch."""
+
+from __future__ import annotations
+
+from pcckit.cli.batch import c_batch, print_solution, run_batch
+from pcckit.cli.common import UsageError, add_common, c_library, dumps, model_of
+from pcckit.results import EXIT_CODES
+from pcckit.solvers.fk import FK_SOLVERS, solve_fk
+
+
+def add_arguments(p) -> None:
+    add_common(p)
+    p.add_argument("--imu", nargs="+", type=float, metavar="ANGLE", help="roll pitch of each end disk in rad, base first")
+    p.add_argument("--solver", choices=FK_SOLVERS, default="exact")
+    p.add_argument("--batch", metavar="FILE.jsonl", help='one reading a line: {"imu": [[roll, pitch], ...]}')
+    p.add_argument("--backend", choices=("python", "c"), default="python")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    model = model_of(args)
+    if args.batch:
+        if args.imu:
+            raise UsageError("--batch cannot be combined with --imu")
+
+        if args.backend == "c":
+            return c_batch(args, model, "fk")
+        return run_batch(args, model, "fk")
+    if not args.imu:
+        raise UsageError(f"fk needs --imu with {2 * model.n_sections} values (roll pitch per disk), or --batch FILE")
+    if args.backend == "c":
+        c_library(model)
+    sol = solve_fk(model, args.imu, solver=args.solver, backend=args.backend)
+    if args.json:
+        print(dumps(sol.to_json()))
+    else:
+        print_solution(sol)
+    return EXIT_CODES[sol.status]

@@ -1,0 +1,140 @@
+"""pcckit simulate: closed-loop tracking of a Fig. 8 or Fig. 9 path on the simulated robot (PCC or rod plant), with a plot, an MCAP recording and calibration samples on request."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from pcckit.cli.common import (UsageError, add_common, c_library, check_output_path, check_plot_path, dumps, model_input,
+                               model_of, refuse_clobbering, write_lines)
+from pcckit.model import load_model
+from pcckit.native.cbuild import BuildError
+from pcckit.sim.control import CONTROLLERS
+from pcckit.sim.simulate import SCENARIOS
+from pcckit.symbolic.mechanics import METHODS as STATICS_METHODS
+
+
+def add_arguments(p) -> None:
+    add_common(p)
+    p.add_argument("--scenario", choices=SCENARIOS, required=True,
+                   help="Fig. 8 shapes (triangle ... circle) or Fig. 9's 3D circle (circle3d)")
+    p.add_argument("--controller", choices=CONTROLLERS, default="qp",
+                   help="pid: the paper's cascade, eqs. (12)-(20); qp: the velocity-level QP, solved exactly "
+                        "(active set); osqp: the same QP solved by OSQP")
+    p.add_argument("--speed", type=float, metavar="W", help="circle3d angular speed in rad/s (default 0.52)")
+    p.add_argument("--imu", choices=("attitude", "raw"), default="attitude",
+                   help="IMU attitude output, or raw accelerometer + gyroscope through a complementary filter")
+    p.add_argument("--duration", type=float, metavar="S", help="score only the first S seconds of the path")
+    p.add_argument("--seed", type=int, default=0, help="noise seed")
+    p.add_argument("--plant", choices=("pcc", *STATICS_METHODS), default="pcc",
+                   help="the simulated robot: pcc (the controllers' own model), or a Cosserat rod: disks "
+                        "(tdcr-modeling's subsegment model) or cosserat (continuous routing); rod plants need a "
+                        "[mechanics] table")
+    p.add_argument("--plant-rate", type=float, default=100.0, metavar="HZ",
+                   help="rod plants: statics solves per second, the shape interpolated between them (default 100)")
+    p.add_argument("--mismatch", action="store_true",
+                   help="rod plants: perturb the plant's section lengths (2 %%), pitch radii (5 %%), tendon angles "
+                        "(2 deg), IMU mounting (1 deg), tendon stiffness (10 %%) and slack (25 %%), and add a 20 g "
+                        "payload; the controllers keep the model file")
+    p.add_argument("--plot", metavar="FILE.png", help="write the desired and actual paths and the error")
+    p.add_argument("--record", metavar="RUN.mcap",
+                   help="record the run as MCAP with ROS 2 messages (Foxglove, ros2 bag play)")
+    p.add_argument("--plant-model", metavar="FILE",
+                   help="the robot the plant simulates (default: --model, the controllers' own), before "
+                        "--mismatch: run a calibrated --model against the robot it was calibrated on")
+    p.add_argument("--log", metavar="SAMPLES.jsonl",
+                   help="write calibration samples from the plant's sensors (the pcckit calibrate format)")
+    p.add_argument("--log-every", type=float, default=0.1, metavar="S",
+                   help="--log: one sample every S seconds (default 0.1)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from pcckit.sim.simulate import SimulationError, plot, simulate
+
+    model = model_of(args)
+    refuse_clobbering([("--plot", args.plot), ("--record", args.record), ("--log", args.log)],
+                       [model_input(model), ("the --plant-model file", args.plant_model)])
+    if args.plot:
+        check_plot_path(args.plot)
+    if args.record:
+        check_output_path(args.record, "--record", (".mcap",))
+    if args.log:
+        check_output_path(args.log, "--log", (".jsonl",))
+    dt = model.plant.time_step
+    if not (math.isfinite(args.log_every) and dt <= args.log_every <= 3600):
+        raise UsageError(f"--log-every must be between one control period ({dt:g} s) and 3600 s, got {args.log_every}")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= dt):
+        raise UsageError(f"--duration must be at least one control period ({dt:g} s), got {args.duration}")
+    if args.seed < 0:
+        raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
+    rate = args.plant_rate
+    divider = round(1.0 / (rate * dt)) if math.isfinite(rate) and rate > 0 else 0
+    if args.plant != "pcc" and not (1 <= divider <= 1000 and math.isclose(divider * rate * dt, 1.0, rel_tol=1e-6)):
+        raise UsageError(f"--plant-rate must divide the control rate ({1 / dt:g} Hz) by a whole number up to 1000, "
+                         f"got {rate:g}")
+    c_library(model)
+    from pcckit.sim.rod_plant import Mismatch
+
+    recorder = None
+    if args.record:  # written by a process of its own while the run goes
+        from pcckit.io.record import RecorderProcess
+
+        recorder = RecorderProcess(args.record, model)
+    try:
+        result = simulate(model, args.scenario, args.controller, args.speed, imu_mode=args.imu, seed=args.seed,
+                          progress=not args.json and sys.stderr.isatty(), duration=args.duration,
+                          record=bool(args.record), plant=args.plant,
+                          mismatch=Mismatch() if args.mismatch else None, plant_divider=max(divider, 1),
+                          log_every=args.log_every if args.log else None,
+                          plant_model=load_model(args.plant_model) if args.plant_model else None, recorder=recorder)
+    except BaseException as exc:
+        if recorder is not None:
+            recorder.abort()
+        if isinstance(exc, SimulationError):
+            raise UsageError(str(exc)) from None
+        if isinstance(exc, BuildError):
+            raise UsageError(f"the C statics could not be built: {exc}") from None
+        raise
+    metrics = result.metrics()
+    if args.log:
+        write_lines(args.log, result.samples)
+        metrics["log"], metrics["log_samples"] = str(args.log), len(result.samples)
+    if args.plot:
+        try:
+            plot(result, args.plot)
+        except OSError as exc:
+            if recorder is not None:
+                recorder.abort()
+            raise UsageError(f"--plot: cannot write {args.plot}: {exc.strerror or exc}") from None
+        metrics["plot"] = str(args.plot)
+    if args.record:
+        try:
+            recorder.close()
+        except OSError as exc:
+            raise UsageError(f"--record: cannot write {args.record}: {exc.strerror or exc}") from None
+        metrics["record"] = str(args.record)
+    code = 0 if metrics["status"] == "ok" else 1
+    if args.json:
+        print(dumps(metrics))
+        return code
+    plant = args.plant + (" plant with mismatch" if args.mismatch else " plant")
+    print(f"{args.scenario} with the {args.controller} controller on the {plant} ({model.name}, "
+          f"{metrics['duration_s']:.2f} s scored)")
+    for key in ("rms_tip_error", "max_tip_error", "fk_rms_tip_error"):
+        print(f"  {key:22s} {metrics[key] * 1e3:10.3f} mm")
+    settle = metrics["settling_time"]
+    print(f"  {'settling_time':22s} {'never' if settle is None else f'{settle:.3f} s':>13s}")
+    for key in ("limit_violations", "ik_failures", "fk_failures", "slack_tendon_steps", "qp_fallbacks", "plant_solves",
+                "plant_solve_failures"):
+        if key in metrics:
+            print(f"  {key:22s} {metrics[key]:10d}")
+    if args.plot:
+        print(f"  plot written to {args.plot}")
+    if args.record:
+        print(f"  run recorded to {args.record} (MCAP, ROS 2 messages)")
+    if args.log:
+        print(f"  {len(result.samples)} calibration samples written to {args.log}")
+    if code:
+        print(f"  NOT valid: {metrics['message']}")
+    return code
