@@ -1,0 +1,342 @@
+"""The tables of the docs, made from the benchmark and experiment results (docs/bench/*.json,
+docs/experiments/*.json) and never typed by hand.
+
+A table's place in a page is a block between two comments that name it:
+
+    <!-- table: kinematics-ik -->
+    ... (written by this script)
+    <!-- end table -->
+
+`python scripts/docs_tables.py` rewrites every block in README.md and docs/*.md, and
+docs/experiments.md whole (scripts/experiments.py's table writer, from the JSON alone);
+``--check`` writes nothing and fails, naming them, when a committed table differs from its JSON
+(as ``pcckit generate --check`` does for C). After re-running a benchmark, run this script.
+
+    python scripts/docs_tables.py [--check]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+BENCH = ROOT / "docs" / "bench"
+EXPERIMENTS = ROOT / "docs" / "experiments"
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+BLOCK = re.compile(r"(<!-- table: ([\w-]+) -->\n)(.*?)(<!-- end table -->)", re.S)
+
+
+def _load(name: str):
+    return json.loads((BENCH / f"{name}.json").read_text())
+
+
+def _table(header: list[str], rows: list[list]) -> str:
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join("" if c is None else str(c) for c in row) + " |" for row in rows]
+    return "\n".join(out) + "\n"
+
+
+def _pct(x) -> str:
+    return f"{100 * x:.2f} %"
+
+
+def _g(x, digits=3) -> str:
+    return f"{x:.{digits}g}"
+
+
+def _time(seconds: float) -> str:
+    if seconds >= 1:
+        return f"{seconds:.2f} s"
+    if seconds >= 1e-3:
+        return f"{seconds * 1e3:.2f} ms"
+    return f"{seconds * 1e6:.2f} us"
+
+
+def kinematics_ik():
+    d = _load("kinematics")
+    return _table(["seed", "IK solver", "targets", "converged", "nearest", "failed", "iterations median / p99",
+                   "time per solve", "vs lm"],
+                  [[r["seed"], r["solver"], r["targets"], _pct(r["success_rate"]), _pct(r["nearest_rate"]),
+                    _pct(r["failed_rate"]), f"{r['iterations_median']:.0f} / {r['iterations_p99']:.0f}",
+                    _time(r["time_per_solve_s"]), f"{r['time_ratio_vs_lm']:.1f}x"] for r in d["ik"]])
+
+
+def kinematics_fk():
+    d = _load("kinematics")
+    return _table(["seed", "FK solver", "readings", "tilt error max (rad)", "configuration error median / p99",
+                   "iterations median", "time median"],
+                  [[r["seed"], r["solver"], r["readings"], f"{r['tilt_error_max_rad']:.1e}",
+                    f"{r['config_error_median']:.1e} / {r['config_error_p99']:.1e}", f"{r['iterations_median']:.0f}",
+                    _time(r["time_median_s"])] for r in d["fk"]])
+
+
+def outcomes():
+    rows = []
+    for r in _load("outcomes")["runs"]:
+        nearest = (f"{r['nearest_position_error_max']:.1e} m, {r['nearest_orientation_error_max']:.1e} rad, "
+                   f"{r['nearest_stationarity_max']:.1e}") if r["nearest"] else ""
+        rows.append([r["seed"], r["targets_kind"], r["digits"], r["solved"], r["nearest"], r["failed"],
+                     f"{r['iterations_median']:.0f} / {r['iterations_p99']:.0f} / {r['iterations_max']}", nearest,
+                     r["exit_code"]])
+    return _table(["seed", "targets", "digits", "solved", "nearest", "failed", "trial steps median / p99 / max",
+                   "nearest: max errors, stationarity", "exit"], rows)
+
+
+def c_runtime():
+    d = _load("c")
+    rows = []
+    for name, r in d["c"].items():
+        iters = f"{r['ik_iterations_median']:.0f} / {r['ik_iterations_p99']:.0f}" + (
+            f" / {r['ik_iterations_max']:.0f}" if "ik_iterations_max" in r else "")
+        t = f"{r['ik_time_median_us']:.2f}" + (
+            f" / {r['ik_time_p99_us']:.1f} / {r['ik_time_max_us']:.0f}" if "ik_time_p99_us" in r else "") + " us"
+        fk = f"{r['fk_time_median_us']:.3f} / {r['fk_time_p99_us']:.3f} us" if "fk_time_median_us" in r else ""
+        rows.append([f"C LM ({name})", r["targets"], f"{_pct(r['ik_converged_rate'])} ({_pct(r['ik_nearest_rate'])})",
+                     iters, t, fk])
+    for name, r in d["ipopt"].items():
+        rows.append([f"IPOPT (CasADi, Python), {name}", r["targets"], _pct(r["success_rate"]), "",
+                     f"{r['time_median_us']:.0f} us ({r['ratio_vs_python_lm_median']:.1f}x the Python LM's "
+                     f"{r['python_lm_time_median_us']:.0f} us)", ""])
+    for name, r in d["paper_gd_c"].items():
+        rows.append([f"Algorithm 2 (C), {name}", r["targets"], _pct(r["success_rate"]), f"{r['iterations_median']:.0f}",
+                     f"{r['time_median_us']:.0f} us ({r['ratio_vs_c_lm_median']:.0f}x the C LM median)", ""])
+    return _table(["solver", "targets", "IK converged (nearest)", "iterations median / p99 / max",
+                   "IK time median / p99 / max", "FK time median / p99"], rows)
+
+
+def redundant():
+    return _table(["settings", "seed", "targets", "converged", "trial steps median / p99"],
+                  [[r["settings"], r["seed"], r["targets"], _pct(r["converged_rate"]),
+                    f"{r['iterations_median']:.0f} / {r['iterations_p99']:.0f}"] for r in _load("redundant")["rows"].values()])
+
+
+def batch():
+    d = _load("batch")
+    ik, fk, mem = d["ik_batch_api"], d["fk_batch_api"], d["ik_cli_memory"]
+    fresh = d["ik_batch_api_fresh_seed"]
+    near = [d[k] for k in ("near_straight_c_seed_2026", "near_straight_c_seed_20261220",
+                           "near_straight_python_seed_2026", "near_straight_python_seed_20261220")]
+    rows = [
+        [f"`solve_ik_batch`, {ik['targets']:,} 6-DOF targets, 1 thread", f"{ik['per_s_1_thread']:,.0f} targets/s",
+         "300,000/s: " + ("met" if ik["per_s_1_thread"] >= 3e5 else "not met")],
+        ["the same on 2 threads", f"{ik['per_s_2_threads']:,.0f}/s ({ik['speedup_2_threads']:.2f}x)",
+         "1.8x: " + ("met" if ik["speedup_2_threads"] >= 1.8 else "not met")],
+        ["the C solver alone (`pcc_ik_solve_batch`), 1 thread; 2 threads",
+         f"{ik['c_solver_alone_per_s']:,.0f}/s; {ik['c_solver_alone_per_s_2_threads']:,.0f}/s "
+         f"({ik['c_solver_alone_speedup_2_threads']:.2f}x)", ""],
+        [f"`solve_fk_batch`, {fk['targets']:,} readings, 1 thread; 2 threads",
+         f"{fk['per_s_1_thread']:,.0f}/s; {fk['per_s_2_threads']:,.0f}/s ({fk['speedup_2_threads']:.2f}x)", ""],
+    ]
+    for kind in ("ik", "fk"):
+        c = d[f"{kind}_cli"]
+        rows.append([f"`pcckit {kind} --batch --backend c --json`, {c['lines']:,} lines, start-up excluded",
+                     f"{c['lines_per_s']:,.0f} lines/s", "50,000/s: " + ("met" if c["lines_per_s"] >= 5e4 else "not met")])
+    rows.append([f"peak memory of `pcckit ik --batch`, {' / '.join(f'{n:,}' for n in mem['lines'])} lines",
+                 " / ".join(f"{kb / 1024:.0f} MB" for kb in mem["peak_rss_kb"]), "flat"])
+    rows.append([f"outcomes of the {ik['targets']:,} targets, seed 2026 / {fresh['seed']}",
+                 f"converged {_pct(ik['converged_rate'])} / {_pct(fresh['converged_rate'])}, trial steps median "
+                 f"{ik['iterations_median']:.0f}, p99 {ik['iterations_p99']:.0f}", "99.99 %"])
+    rows.append(["near-straight targets (every alpha_i in [0, 1e-3]), C and Python, both seeds",
+                 f"{min(r['converged_rate'] for r in near) * 100:.2f}-{max(r['converged_rate'] for r in near) * 100:.2f} "
+                 f"% converged (the rest `nearest`), trial steps median {max(r['iterations_median'] for r in near):.0f}, "
+                 f"p99 {max(r['iterations_p99'] for r in near):.0f}, max {max(r['iterations_max'] for r in near)}",
+                 "99.99 %, median <= 15"])
+    return _table(["measurement", "measured", "goal"], rows)
+
+
+def firmware():
+    d = _load("firmware")
+    budget = 180_000
+    share = lambda n: f"{100 * n / budget:.1f} %"  # noqa: E731
+    rows = [
+        [f"FK solve, median (max) over {d['vectors']} readings",
+         f"{d['fk_instructions']:,.0f} ({d['fk_instructions_max']:,.0f}) instructions", "<= 5,000"],
+        [f"IK solve from the straight pose, median (max) over {d['vectors']} targets",
+         f"{d['ik_instructions']:,.0f} ({d['ik_instructions_max']:,.0f}) instructions", "<= 30,000 (<= 200,000)"],
+        ["1 kHz step with the tendon-length P controller: FK + warm IK (capped at "
+         f"{d['step_ik_cap']} trial steps) + controller, median (max)",
+         f"{d['step_instructions']:,.0f} ({d['step_instructions_max']:,.0f}) = {share(d['step_instructions'])} "
+         f"({share(d['step_instructions_max'])}) of 1 ms at 180 MHz", "< 20 %"],
+    ]
+    if "qp_step_instructions" in d:
+        rows += [
+            ["**1 kHz step with the exact QP controller** (`pcc_qp_step`): FK + warm IK + QP, median (max)",
+             f"{d['qp_step_instructions']:,.0f} ({d['qp_step_instructions_max']:,.0f}) = "
+             f"{share(d['qp_step_instructions'])} ({share(d['qp_step_instructions_max'])})", "<= 20 % (36,000)"],
+            ["exact QP controller alone per period, median (max)",
+             f"{d['qp_instructions']:,.0f} ({d['qp_instructions_max']:,.0f}); {d['qp_iterations_median']:.0f} "
+             f"(max {d['qp_iterations_max']}) active-set steps; within {d['qp_max_error_vs_pc_vmax']:.1e} v_max "
+             "of the PC's double controller", "<= 12 %; 1e-5 v_max"],
+            ["the same QP by OSQP (`pcc_osqp_step`), for comparison",
+             f"{d['osqp_instructions']:,.0f} ({d['osqp_instructions_max']:,.0f}); {d['osqp_iterations_median']:.0f} "
+             f"OSQP iterations; within {d['osqp_max_error_vs_pc_vmax']:.1e} v_max of the PC's OSQP", ""],
+            ["flash, STM32F427 firmware (its solvers)", f"{d['flash_bytes']:,} B ({d['solver_flash_bytes']:,} B)", ""],
+            ["flash / static RAM with the exact QP (with OSQP as well)",
+             f"{d['qp_firmware_flash_bytes']:,} / {d['qp_firmware_ram_bytes']:,} B "
+             f"({d['osqp_firmware_flash_bytes']:,} / {d['osqp_firmware_ram_bytes']:,} B)", ""],
+            ["RAM, static (.data + .bss); stack high-water mark (largest frame)",
+             f"{d['ram_bytes']:,} B; {d['stack_bytes']:,} B ({d['stack_frame_max_bytes']:,} B)", ""],
+            ["worst FK tilt error / configuration difference to the PC double solvers",
+             f"{d['fk_max_tilt_error_rad']:.1e} rad / {d['ik_max_config_error_vs_pc_rad']:.1e} rad", "float32"],
+            ["software double-precision calls in the solver and controller objects", d["double_helper_calls"], "0"],
+        ]
+    else:
+        rows.append(["flash, whole STM32F427 firmware", f"{d['flash_bytes']:,} B", ""])
+    return _table(["quantity", "measured", "goal"], rows)
+
+
+def statics():
+    d = _load("statics")
+    rows = [[r["seed"], r["method"], r["backend"], r["start"], r["cases"], _pct(r["converged_rate"]),
+             f"{r['newton_steps_median']:.0f} / {r['newton_steps_max']}",
+             "" if r["jacobians_median"] is None else f"{r['jacobians_median']:.0f}",
+             f"{r['time_ms_median']:.2f} / {r['time_ms_max']:.2f} ms"] for r in d["rows"]]
+    return _table(["seed", "method", "backend", "start", "cases", "converged", "Newton steps median / max",
+                   "Jacobians median", "time per solve median / max"], rows)
+
+
+def calibration():
+    d = _load("calibration")
+    return _table(["samples", "seed", "converged", "noise ratio", "IPOPT iterations", "whole median (max)",
+                   "solve again, median"],
+                  [[r["samples"], r["seed"], "yes" if r["converged"] else "no", f"{r['noise_ratio']:.3f}",
+                    r["ipopt_iterations"], f"{r['whole_median_s']:.2f} s ({r['whole_max_s']:.2f} s)",
+                    f"{r['solve_again_median_s']:.2f} s"] for r in d["rows"]])
+
+
+def rod_calibration():
+    d = _load("rod_calibration")
+    rows = []
+    for r in d["runs"]:
+        radii = ", ".join(f"{p['estimate_m'] * 1e3:.4f}" for p in r["pitch_radii"])
+        off = ", ".join(f"{p['off_in_se']:.2f}" for p in r["pitch_radii"])
+        rows.append([r["seed"], "yes" if r["converged"] else "no", f"{r['noise_ratio']:.3f}", radii, off,
+                     f"{r['encoder_rms_m'] * 1e6:.1f} um", f"{r['imu_rms_rad'] * 1e3:.2f} mrad",
+                     f"{r['tip_rms_m'] * 1e3:.2f} mm", f"{r['seconds']:.1f} s"])
+    return _table(["collect seed", "converged", "noise ratio", "pitch radii (mm)", "off by (SE)", "encoder RMS",
+                   "IMU RMS", "tip RMS", "time"], rows)
+
+
+def calibration_experiment():
+    d = json.loads((EXPERIMENTS / "calibration.json").read_text())
+    true = ", ".join(f"{x * 1e3:.1f}" for x in d["true_lengths"])
+    rows = []
+    for case, c in d["cases"].items():
+        figures = [("held-out FK tip vs tracker, rms (mm)", c["fk_tracker_error"], "rms"),
+                   ("held-out FK tip vs tracker, max (mm)", c["fk_tracker_error"], "max"),
+                   ("held-out FK tip vs true tip, base frame, rms (mm)", c["fk_base_error"], "rms"),
+                   ("Fig. 9 circle (QP), RMS tip error (mm)", c["circle3d_qp"], "rms_tip_error")]
+        for label, fig, key in figures:
+            a, b = fig["nominal"][key], fig["calibrated"][key]
+            rows.append([case, label, f"{a * 1e3:.2f}", f"{b * 1e3:.2f}", f"{b / a:.2f}"])
+        lengths = {p["name"]: p for p in c["calibration"]["parameters"] if p["group"] == "lengths"}
+        if lengths:
+            rows.append([case, f"section lengths (mm; true {true})",
+                         ", ".join(f"{p['nominal'] * 1e3:.0f}" for p in lengths.values()),
+                         ", ".join(f"{p['estimate'] * 1e3:.1f}" for p in lengths.values()), ""])
+    return _table(["case", "figure", "nominal model", "calibrated model", "ratio"], rows)
+
+
+def record():
+    return _table(["scenario", "seed", "simulate", "with --record", "added", "file"],
+                  [[r["scenario"], r["seed"], f"{r['simulate_s']:.2f} s", f"{r['simulate_record_s']:.2f} s",
+                    f"{100 * r['added_fraction']:+.0f} %", f"{r['mcap_bytes'] / 1e6:.1f} MB"] for r in _load("record")])
+
+
+def view():
+    return _table(["seed", "events", "rate", "latency median / p99 / max", "real-time factor"],
+                  [[r["seed"], r["events"], f"{r['event_rate_hz']:.0f} Hz",
+                    f"{r['latency_ms_median']:.2f} / {r['latency_ms_p99']:.2f} / {r['latency_ms_max']:.2f} ms",
+                    f"{r['real_time_factor']:.4f}"] for r in _load("view")])
+
+
+def startup():
+    d = _load("startup")
+    return _table(["backend", f"revision {d['baseline']}", "current", "ratio", "floor (the imports alone)", "goal"],
+                  [[r["backend"], f"{r['baseline_median_s']:.3f} s", f"{r['current_median_s']:.3f} s",
+                    f"{r['ratio']:.2f}", f"{r['floor_median_s']:.3f} s (`{r['floor']}`)",
+                    f"<= {r['goal_s']} s: " + ("met" if r["met"] else "not met")] for r in d["startup"]])
+
+
+def headline():
+    """The README's summary: one row per area, each figure from its results file."""
+    k, c, b, f = _load("kinematics"), _load("c"), _load("batch"), _load("firmware")
+    lm = next(r for r in k["ik"] if r["solver"] == "lm" and r["seed"] == 1)
+    gd = next(r for r in k["ik"] if r["solver"] == "paper-gd" and r["seed"] == 1)
+    cd = c["c"]["double, seed 1"]
+    rows = [
+        ["IK, Python (CasADi), 6-DOF, seed 1", f"{_pct(lm['success_rate'])} converged, {_time(lm['time_per_solve_s'])} "
+         f"per solve; the paper's Algorithm 2: {_pct(gd['success_rate'])}", "docs/bench/kinematics.json"],
+        ["IK / FK, C double, seed 1", f"{_pct(cd['ik_converged_rate'])} converged, median {cd['ik_time_median_us']:.2f} us "
+         f"(p99 {cd['ik_time_p99_us']:.1f} us); FK {cd['fk_time_median_us']:.2f} us", "docs/bench/c.json"],
+        ["batch IK, C, 1 thread", f"{b['ik_batch_api']['per_s_1_thread']:,.0f} targets/s", "docs/bench/batch.json"],
+        ["firmware, Cortex-M4F float32", f"FK {f['fk_instructions']:,.0f}, IK {f['ik_instructions']:,.0f} instructions (medians)"
+         + (f"; 1 kHz step with the QP {f['qp_step_instructions_max']:,.0f} worst case" if "qp_step_instructions_max" in f else ""),
+         "docs/bench/firmware.json"],
+    ]
+    fig9 = json.loads((EXPERIMENTS / "fig9.json").read_text())
+    if "1.30" in fig9 and isinstance(fig9["1.30"], dict):
+        r = fig9["1.30"]
+        qp = r.get("qp", {}).get("rms_tip_error") if isinstance(r.get("qp"), dict) else None
+        if qp is not None:
+            rows.append(["Fig. 9 circle at 1.3 rad/s, QP controller, PCC plant", f"{qp * 1e3:.2f} mm RMS tip error",
+                         "docs/experiments/fig9.json"])
+    return _table(["what", "measured", "from"], rows)
+
+
+TABLES = {
+    "kinematics-ik": kinematics_ik, "kinematics-fk": kinematics_fk, "outcomes": outcomes, "c-runtime": c_runtime,
+    "redundant": redundant, "batch": batch, "firmware": firmware, "statics": statics, "calibration": calibration,
+    "rod-calibration": rod_calibration, "calibration-experiment": calibration_experiment, "record": record, "view": view, "startup": startup, "headline": headline,
+}
+
+
+def render_page(text: str, where: str) -> str:
+    def fill(m):
+        name = m.group(2)
+        if name not in TABLES:
+            raise SystemExit(f"{where}: unknown table '{name}' (known: {', '.join(sorted(TABLES))})")
+        return m.group(1) + TABLES[name]() + m.group(4)
+
+    return BLOCK.sub(fill, text)
+
+
+def experiments_page() -> str:
+    """docs/experiments.md as scripts/experiments.py writes it from the committed JSON."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from experiments import write_table
+
+    results = {f.stem: json.loads(f.read_text()) for f in sorted(EXPERIMENTS.glob("fig*.json"))}
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "experiments.md"
+        write_table(results, out)
+        return out.read_text()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="fail on any table that differs from its JSON")
+    args = ap.parse_args()
+    pages = {p: render_page(p.read_text(), str(p.relative_to(ROOT))) for p in PAGES}
+    pages[ROOT / "docs" / "experiments.md"] = experiments_page()
+    stale = [p for p, text in pages.items() if p.read_text() != text]
+    if args.check:
+        if stale:
+            print("docs tables differ from their JSON (run python scripts/docs_tables.py): "
+                  + ", ".join(str(p.relative_to(ROOT)) for p in stale), file=sys.stderr)
+            return 1
+        print(f"{len(pages)} pages: every table matches its JSON")
+        return 0
+    for p in stale:
+        p.write_text(pages[p])
+        print(f"wrote {p.relative_to(ROOT)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
