@@ -224,6 +224,21 @@ def run_batch(args, model, kind) -> int:
     return each_line(args, answer)
 
 
+def answer_kinematics(args, model, kind: str, one) -> int:
+    """ik and fk: the batch (``--batch``) on the chosen backend, or the one solve ``one()``,
+    printed as JSON or text; the exit code of its outcome."""
+    if args.batch:
+        return c_batch(args, model, kind) if args.backend == "c" else run_batch(args, model, kind)
+    if args.backend == "c":
+        c_library(model)  # a build or cache failure is one line before any solve
+    sol = one()
+    if args.json:
+        print(dumps(sol.to_json()))
+    else:
+        print_solution(sol)
+    return EXIT_CODES[sol.status]
+
+
 def _chunks(iterable, size):
     chunk = []
     for item in iterable:

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from pcckit.cli.batch import c_batch, print_solution, run_batch
-from pcckit.cli.common import UsageError, add_common, c_library, dumps, model_of
-from pcckit.results import EXIT_CODES
+from pcckit.cli.batch import answer_kinematics
+from pcckit.cli.common import UsageError, add_common, model_of
 from pcckit.solvers.fk import FK_SOLVERS, solve_fk
 
 
@@ -19,20 +18,9 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     model = model_of(args)
-    if args.batch:
-        if args.imu:
-            raise UsageError("--batch cannot be combined with --imu")
-
-        if args.backend == "c":
-            return c_batch(args, model, "fk")
-        return run_batch(args, model, "fk")
-    if not args.imu:
+    if args.batch and args.imu:
+        raise UsageError("--batch cannot be combined with --imu")
+    if not args.batch and not args.imu:
         raise UsageError(f"fk needs --imu with {2 * model.n_sections} values (roll pitch per disk), or --batch FILE")
-    if args.backend == "c":
-        c_library(model)
-    sol = solve_fk(model, args.imu, solver=args.solver, backend=args.backend)
-    if args.json:
-        print(dumps(sol.to_json()))
-    else:
-        print_solution(sol)
-    return EXIT_CODES[sol.status]
+    return answer_kinematics(args, model, "fk", lambda: solve_fk(model, args.imu, solver=args.solver,
+                                                                  backend=args.backend))

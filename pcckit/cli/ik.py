@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from pcckit.cli.batch import c_batch, print_solution, run_batch
-from pcckit.cli.common import UsageError, add_common, c_library, dumps, model_of
-from pcckit.results import EXIT_CODES
+from pcckit.cli.batch import answer_kinematics
+from pcckit.cli.common import UsageError, add_common, model_of
 from pcckit.solvers.ik import IK_SOLVERS, Target, solve_ik
 
 
@@ -22,21 +21,10 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     model = model_of(args)
-    if args.batch:
-        if args.position or args.quaternion:
-            raise UsageError("--batch cannot be combined with --position/--quaternion")
-
-        if args.backend == "c":
-            return c_batch(args, model, "ik")
-        return run_batch(args, model, "ik")
-    if args.position is None:
+    if args.batch and (args.position or args.quaternion):
+        raise UsageError("--batch cannot be combined with --position/--quaternion")
+    if not args.batch and args.position is None:
         raise UsageError("ik needs --position X Y Z (or --batch FILE)")
-    target = Target.from_values(args.position, args.quaternion)
-    if args.backend == "c":
-        c_library(model)
-    sol = solve_ik(model, target, solver=args.solver, backend=args.backend)
-    if args.json:
-        print(dumps(sol.to_json()))
-    else:
-        print_solution(sol)
-    return EXIT_CODES[sol.status]
+    target = None if args.batch else Target.from_values(args.position, args.quaternion)  # checked before any build
+    return answer_kinematics(args, model, "ik", lambda: solve_ik(model, target, solver=args.solver,
+                                                                  backend=args.backend))

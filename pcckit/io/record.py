@@ -26,6 +26,7 @@ import math
 import multiprocessing
 import os
 import sys
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -334,6 +335,13 @@ def _tf_message(T, P, Q, stamp):
         for i, (p, q) in enumerate(zip(P.tolist(), Q.tolist()))])
 
 
+@lru_cache(maxsize=8)
+def _geometry(model):
+    from pcckit.symbolic.shape import ShapeGeometry
+
+    return ShapeGeometry(model, ARC_POINTS)
+
+
 def _shape_message(T, model, u, P, R, Q, stamp):
     """/pcckit/shape: the backbone as a line strip (ARC_POINTS per section) and the end disks."""
     Header, Vector3, Quat = (T[k] for k in ("std_msgs/msg/Header", "geometry_msgs/msg/Vector3",
@@ -349,10 +357,9 @@ def _shape_message(T, model, u, P, R, Q, stamp):
                       points, [], "", Image(Header(stamp, ""), "", np.zeros(0, np.uint8)), [], "", "",
                       MeshFile("", np.zeros(0, np.uint8)), False)
 
-    from pcckit.symbolic.shape import backbone as backbone_points
-
+    spine = _geometry(model)(u)[3]  # the drawn shape's backbone segments, as the viewer draws them
     identity = Pose(Point(x=0.0, y=0.0, z=0.0), Quat(x=0.0, y=0.0, z=0.0, w=1.0))
-    backbone = [Point(x=q[0], y=q[1], z=q[2]) for q in backbone_points(model, u, P, R, ARC_POINTS).tolist()]
+    backbone = [Point(x=q[0], y=q[1], z=q[2]) for q in np.vstack([spine[:, 0], spine[-1:, 1]]).tolist()]
     markers = [marker(0, Marker.LINE_STRIP, identity, (0.002, 0.0, 0.0), (0.2, 0.4, 0.9), backbone)]
     for i, (sec, p, q) in enumerate(zip(model.sections, P.tolist(), Q.tolist())):
         d = 2 * sec.pitch_radius * 1.3

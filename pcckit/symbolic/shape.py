@@ -16,26 +16,6 @@ from pcckit.symbolic.evaluator import Evaluator
 ARC_POINTS = 12  # backbone points per section
 
 
-def section_arc(u2, length: float, points: int = ARC_POINTS) -> np.ndarray:
-    """Points (points, 3) along one section bent by u2, in its base frame (eq. (8) for s in (0, 1])."""
-    s = np.linspace(0, 1, points + 1)[1:]
-    w = np.outer(s, np.asarray(u2, float))
-    a = np.hypot(w[:, 0], w[:, 1])
-    sinc, versc = np.sinc(a / np.pi), 0.5 * np.sinc(a / (2 * np.pi)) ** 2  # sin a / a, (1 - cos a) / a^2
-    return length * s[:, None] * np.column_stack([versc * w[:, 0], versc * w[:, 1], sinc])
-
-
-def backbone(model: RobotModel, u, disk_p: np.ndarray, disk_R: np.ndarray, points: int = ARC_POINTS) -> np.ndarray:
-    """The backbone (1 + n points, 3) from the base through every section's arc; disk_p (n, 3) and
-    disk_R (n, 3, 3) are the end-disk poses of u."""
-    out = [np.zeros((1, 3))]
-    p, R = np.zeros(3), np.eye(3)
-    for i, sec in enumerate(model.sections):
-        out.append(p + section_arc(u[2 * i: 2 * i + 2], sec.length, points) @ R.T)
-        p, R = disk_p[i], disk_R[i]
-    return np.vstack(out)
-
-
 def tendon_paths(model: RobotModel, disk_p: np.ndarray, disk_R: np.ndarray, disks_per_section=None) -> list[np.ndarray]:
     """Each tendon's path (points, 3): its hole in the base, then in every disk up to its anchor
     disk (its section's end), in the model's tendon order. The frames disk_p (D, 3), disk_R (D, 3, 3)
@@ -48,17 +28,12 @@ def tendon_paths(model: RobotModel, disk_p: np.ndarray, disk_R: np.ndarray, disk
     return [P[: counts[i] + 1] + R[: counts[i] + 1] @ np.array(hole) for i, hole in zip(anchor, model.tendon_holes)]
 
 
-def polyline_segments(points: np.ndarray) -> np.ndarray:
-    """(N - 1, 2, 3) segments joining consecutive points."""
-    return np.stack([points[:-1], points[1:]], axis=1)
-
-
 class ShapeGeometry:
     """Everything the live view draws of a configuration, from one CasADi function of the
     symbolic kinematics (evaluated through preallocated buffers): end-disk poses (eqs. (1), (8),
     (9)), their quaternions (each section a rotation by alpha about (-cos beta, sin beta, 0),
-    composed), backbone and tendon segments. Equal to `backbone`, `tendon_paths` and the
-    symbolic disk poses (tests/test_shape.py)."""
+    composed), backbone and tendon segments (tests/test_shape.py checks them against
+    constant-curvature arcs and frames built with scipy)."""
 
     def __init__(self, model: RobotModel, points: int = ARC_POINTS):
         self.model, self.n = model, model.n_sections

@@ -35,7 +35,7 @@ from pcckit.model import RobotModel
 from pcckit.symbolic import model_functions
 
 from pcckit.geometry import quaternion_to_rotation, rotation_to_quaternion
-from pcckit.symbolic.shape import ShapeGeometry, backbone, polyline_segments, tendon_paths
+from pcckit.symbolic.shape import ShapeGeometry
 from pcckit.io.record import METADATA
 from pcckit.sim.simulate import ClosedLoop, scenarios
 
@@ -156,11 +156,8 @@ class Viewer:
         """One shape's handles: backbone and tendons (line segments), end disks (cylinders), IMU
         frames and the tip frame."""
         sc, color, n = self.server.scene, COLORS[name], self.model.n_sections
-        straight_p = np.array([[0.0, 0.0, sum(s.length for s in self.model.sections[: i + 1])] for i in range(n)])
-        straight_R = np.tile(np.eye(3), (n, 1, 1))
-        # created with the segment counts they keep: a line's colours are sized at creation
-        spine = polyline_segments(backbone(self.model, np.zeros(self.model.n_config), straight_p, straight_R))
-        strings = np.concatenate([polyline_segments(t) for t in tendon_paths(self.model, straight_p, straight_R)])
+        # created straight, with the segment counts they keep: a line's colours are sized at creation
+        straight_p, _, _, spine, strings = self.geometry(np.zeros(self.model.n_config))
         width = {"true": 0.006, "desired": 0.0042, "estimated": 0.0025}[name]  # all three stay visible
         radii = np.array([1.4 * s.pitch_radius for s in self.model.sections])
         disk_mesh = _disk_mesh(0.003 / radii.mean())  # unit radius; each disk scaled by its radius
