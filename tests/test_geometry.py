@@ -111,3 +111,43 @@ def test_tendon_holes_are_the_model_files_radii_and_angles():
     anchors = [i for i, s in enumerate(raw["sections"]) for _ in s["tendon_angles_deg"]]
     lengths = [np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)) for p in paths]
     np.testing.assert_allclose(lengths, [ends[i] for i in anchors], rtol=1e-15)
+
+
+def test_rotation_to_quaternion_is_scipys_and_the_vectorised_forms_bit_for_bit():
+    """The scalar form (one matrix) and the vectorised one agree bit for bit, and both are scipy's
+    quaternion up to sign, with w >= 0, on random rotations and the half turns where w = 0."""
+    from pcckit.geometry import rotation_to_quaternion, rotations_to_quaternions
+
+    rots = Rotation.concatenate([Rotation.random(2000, random_state=11), Rotation.from_rotvec(np.pi * np.eye(3)),
+                                 Rotation.from_rotvec([[np.pi - 1e-9, 0, 0], [0, 1e-12, 0]]), Rotation.identity()])
+    R = rots.as_matrix()
+    batch = rotations_to_quaternions(R)
+    one = np.array([rotation_to_quaternion(r) for r in R])
+    assert np.array_equal(one, batch)
+    ref = np.roll(rots.as_quat(), 1, axis=1)
+    ref *= np.where(ref[:, :1] < 0, -1.0, 1.0)
+    assert np.all(np.minimum(np.abs(one - ref).max(axis=1), np.abs(one + ref).max(axis=1)) < 1e-12)
+    assert np.all(one[:, 0] >= 0)
+
+
+def test_quaternion_to_rotation_is_scipys_and_the_vectorised_forms_bit_for_bit():
+    from pcckit.geometry import quaternion_to_rotation, quaternions_to_rotations
+
+    q = np.random.default_rng(12).normal(size=(2000, 4))
+    one = np.array([quaternion_to_rotation(x) for x in q])
+    assert np.array_equal(one, quaternions_to_rotations(q))
+    np.testing.assert_allclose(one, Rotation.from_quat(np.roll(q, -1, axis=1)).as_matrix(), atol=1e-14)
+    with pytest.raises(ValueError):
+        quaternion_to_rotation([0.0, 0.0, 0.0, 0.0])
+
+
+def test_roll_pitch_of_one_gravity_vector_is_the_arrays():
+    from pcckit.geometry import gravity_direction, roll_pitch_of_gravity
+
+    rng = np.random.default_rng(13)
+    rp = np.column_stack([rng.uniform(-np.pi, np.pi, 500), rng.uniform(-1.5, 1.5, 500)])
+    g = gravity_direction(rp[:, 0], rp[:, 1])
+    many = roll_pitch_of_gravity(g)
+    one = np.array([roll_pitch_of_gravity(x) for x in g])
+    np.testing.assert_allclose(one, many, rtol=0, atol=4e-16)
+    np.testing.assert_allclose(one, rp, atol=1e-12)

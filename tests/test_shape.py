@@ -1,33 +1,18 @@
 """The drawn shape (`ShapeGeometry`, one CasADi function) against constant-curvature arcs and
-frames built here with scipy's rotations from the paper's (alpha, beta) convention."""
+frames built with scipy's rotations (tests/pcc_reference.py)."""
 
 import math
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from pcckit.geometry import to_alpha_beta
 from pcckit.symbolic.shape import ARC_POINTS, ShapeGeometry
+from pcc_reference import arcs
 
 
 def _reference(model, u, points=ARC_POINTS):
-    """(disk positions, rotations, quaternions w >= 0, backbone points, tendon points per tendon):
-    section i bends by alpha towards beta, its arc of radius L / alpha in the plane of its base z
-    axis and (sin beta, cos beta, 0), its end frame the base frame turned by alpha about
-    (-cos beta, sin beta, 0)."""
-    p, R = np.zeros(3), Rotation.identity()
-    disk_p, disk_R, spine = [], [], [np.zeros(3)]
-    for (alpha, beta), sec in zip(np.asarray(to_alpha_beta(u)).reshape(-1, 2), model.sections):
-        d, z = np.array([math.sin(beta), math.cos(beta), 0.0]), np.array([0.0, 0.0, 1.0])
-        for s in np.linspace(0, 1, points + 1)[1:]:
-            a = s * alpha
-            # (1 - cos a) as 2 sin^2(a / 2): no cancellation for the smallest bends
-            local = sec.length * (s * z if alpha == 0 else (2 * math.sin(a / 2) ** 2 * d + math.sin(a) * z) / alpha)
-            spine.append(p + R.apply(local))
-        p = spine[-1]
-        R = R * Rotation.from_rotvec(alpha * np.array([-math.cos(beta), math.sin(beta), 0.0]))
-        disk_p.append(p)
-        disk_R.append(R)
+    """(disk positions, rotations, quaternions w >= 0, backbone points, tendon points per tendon)."""
+    disk_p, disk_R, spine = arcs(model, to_alpha_beta(u), points)
     quats = np.array([np.roll(r.as_quat(), 1) for r in disk_R])
     quats *= np.where(quats[:, :1] < 0, -1.0, 1.0)
     tendons = []
@@ -35,7 +20,7 @@ def _reference(model, u, points=ARC_POINTS):
         for deg in sec.tendon_angles_deg:
             hole = sec.pitch_radius * np.array([math.cos(math.radians(deg)), math.sin(math.radians(deg)), 0.0])
             tendons.append(np.array([hole] + [disk_p[j] + disk_R[j].apply(hole) for j in range(i + 1)]))
-    return (np.array(disk_p), np.array([r.as_matrix() for r in disk_R]), quats, np.array(spine), tendons)
+    return disk_p, np.array([r.as_matrix() for r in disk_R]), quats, spine, tendons
 
 
 def test_shape_geometry_equals_constant_curvature_arcs(model):

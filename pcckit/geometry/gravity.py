@@ -3,6 +3,8 @@ the third row of eq. (3), for numbers, numpy arrays (any leading shape) and CasA
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from pcckit.geometry.rotations import _symbolic
@@ -27,6 +29,9 @@ def roll_pitch_of_gravity(g):
 
         return ca.atan2(g[1], g[2]), ca.atan2(-g[0], ca.sqrt(g[1] * g[1] + g[2] * g[2]))
     g = np.asarray(g, float)
+    if g.shape == (3,):  # one vector: scalar arithmetic, a tenth of the time
+        x, y, z = g.tolist()
+        return np.array([math.atan2(y, z), math.atan2(-x, math.sqrt(y * y + z * z))])
     x, y, z = g[..., 0], g[..., 1], g[..., 2]
     return np.stack([np.arctan2(y, z), np.arctan2(-x, np.sqrt(y * y + z * z))], axis=-1)
 

@@ -9,12 +9,17 @@ import numpy as np
 
 
 def quaternion_to_rotation(q) -> np.ndarray:
-    """Rotation matrix of a quaternion (w, x, y, z); non-unit quaternions are normalised."""
-    q = np.asarray(q, dtype=float).reshape(1, 4)
-    n = float(np.sqrt(np.sum(q * q)))
-    if not np.isfinite(n) or n < 1e-12:
+    """Rotation matrix of a quaternion (w, x, y, z); non-unit quaternions are normalised. The
+    operations of `quaternions_to_rotations`, in their order, in scalar arithmetic (equal bit for
+    bit, a tenth of the time for one quaternion)."""
+    w, x, y, z = np.asarray(q, dtype=float).reshape(4).tolist()
+    n = math.sqrt(((w * w + x * x) + y * y) + z * z)
+    if not math.isfinite(n) or n < 1e-12:
         raise ValueError("quaternion has zero length")
-    return quaternions_to_rotations(q)[0]
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 def quaternions_to_rotations(q: np.ndarray) -> np.ndarray:
@@ -37,8 +42,27 @@ def quaternions_to_rotations(q: np.ndarray) -> np.ndarray:
 
 
 def rotation_to_quaternion(R) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) with w >= 0 of a rotation matrix (Shepperd's method)."""
-    return rotations_to_quaternions(np.asarray(R, dtype=float).reshape(1, 3, 3))[0]
+    """Unit quaternion (w, x, y, z) with w >= 0 of a rotation matrix (Shepperd's method, as
+    `rotations_to_quaternions` takes it, in scalar arithmetic: a tenth of the vectorised form's
+    time for one matrix)."""
+    (a, b, c), (d, e, f), (g, h, i) = np.asarray(R, dtype=float).reshape(3, 3).tolist()
+    tr = a + e + i
+    k = max(range(4), key=(tr, a, e, i).__getitem__)  # the first of the largest, as argmax
+    if k == 0:
+        s = 2 * math.sqrt(max(1 + tr, 0.0))
+        q = (s / 4, (h - f) / s, (c - g) / s, (d - b) / s)
+    elif k == 1:
+        s = 2 * math.sqrt(max(1 + a - e - i, 0.0))
+        q = ((h - f) / s, s / 4, (b + d) / s, (c + g) / s)
+    elif k == 2:
+        s = 2 * math.sqrt(max(1 - a + e - i, 0.0))
+        q = ((c - g) / s, (b + d) / s, s / 4, (f + h) / s)
+    else:
+        s = 2 * math.sqrt(max(1 - a - e + i, 0.0))
+        q = ((d - b) / s, (c + g) / s, (f + h) / s, s / 4)
+    norm = math.sqrt(sum(x * x for x in q))
+    sign = 1.0 if q[0] / norm >= 0 else -1.0
+    return np.array([sign * x / norm for x in q])
 
 
 def rotations_to_quaternions(R: np.ndarray) -> np.ndarray:

@@ -225,8 +225,7 @@ class McapRecorder:
                 emit("/tf", "tf2_msgs/msg/TFMessage", _tf_message(T, disk_p[tf_row], disk_q[tf_row], stamp), tk)
                 if k % RATES["shape"] == 0:
                     emit("/pcckit/shape", "visualization_msgs/msg/MarkerArray",
-                         _shape_message(T, model, log["u_true"][j], disk_p[tf_row], disk_R[tf_row], disk_q[tf_row],
-                                        stamp), tk)
+                         _shape_message(T, model, log["u_true"][j], stamp), tk)
                 tf_row += 1
 
 
@@ -336,34 +335,44 @@ def _tf_message(T, P, Q, stamp):
 
 
 @lru_cache(maxsize=8)
-def _geometry(model):
+def _geometry(model, points: int = ARC_POINTS):
     from pcckit.symbolic.shape import ShapeGeometry
 
-    return ShapeGeometry(model, ARC_POINTS)
+    return ShapeGeometry(model, points)
 
 
-def _shape_message(T, model, u, P, R, Q, stamp):
-    """/pcckit/shape: the backbone as a line strip (ARC_POINTS per section) and the end disks."""
+def shape_markers(model, u, points: int = ARC_POINTS) -> list[dict]:
+    """The /pcckit/shape markers of configuration u as plain numbers (metres, base frame): the
+    backbone as a line strip (``points`` per section, the drawn shape's) and every end disk as a
+    cylinder. The MCAP recording and the ROS 2 node make their own message classes of them."""
+    P, _, Q, spine, _ = _geometry(model, points)(u)
+    backbone = np.vstack([spine[:, 0], spine[-1:, 1]])
+    out = [{"id": 0, "type": "LINE_STRIP", "position": (0.0, 0.0, 0.0), "quaternion": (1.0, 0.0, 0.0, 0.0),
+            "scale": (0.002, 0.0, 0.0), "color": (0.2, 0.4, 0.9), "points": backbone.tolist()}]
+    for i, sec in enumerate(model.sections):
+        d = 2 * sec.pitch_radius * 1.3
+        out.append({"id": 1 + i, "type": "CYLINDER", "position": tuple(P[i].tolist()),
+                    "quaternion": tuple(Q[i].tolist()), "scale": (d, d, 0.003), "color": (0.6, 0.6, 0.6),
+                    "points": []})
+    return out
+
+
+def _shape_message(T, model, u, stamp):
+    """/pcckit/shape (`shape_markers`) as a rosbags MarkerArray."""
     Header, Vector3, Quat = (T[k] for k in ("std_msgs/msg/Header", "geometry_msgs/msg/Vector3",
                                             "geometry_msgs/msg/Quaternion"))
     Marker, Point, Pose, ColorRGBA, Duration = (T[k] for k in (
         "visualization_msgs/msg/Marker", "geometry_msgs/msg/Point", "geometry_msgs/msg/Pose",
         "std_msgs/msg/ColorRGBA", "builtin_interfaces/msg/Duration"))
     Image, MeshFile = T["sensor_msgs/msg/CompressedImage"], T["visualization_msgs/msg/MeshFile"]
-
-    def marker(mid, kind, pose, scale, color, points):
-        return Marker(Header(stamp, "base"), "pcckit", mid, kind, 0, pose, Vector3(x=scale[0], y=scale[1], z=scale[2]),
-                      ColorRGBA(r=color[0], g=color[1], b=color[2], a=1.0), Duration(sec=0, nanosec=0), False,
-                      points, [], "", Image(Header(stamp, ""), "", np.zeros(0, np.uint8)), [], "", "",
-                      MeshFile("", np.zeros(0, np.uint8)), False)
-
-    spine = _geometry(model)(u)[3]  # the drawn shape's backbone segments, as the viewer draws them
-    identity = Pose(Point(x=0.0, y=0.0, z=0.0), Quat(x=0.0, y=0.0, z=0.0, w=1.0))
-    backbone = [Point(x=q[0], y=q[1], z=q[2]) for q in np.vstack([spine[:, 0], spine[-1:, 1]]).tolist()]
-    markers = [marker(0, Marker.LINE_STRIP, identity, (0.002, 0.0, 0.0), (0.2, 0.4, 0.9), backbone)]
-    for i, (sec, p, q) in enumerate(zip(model.sections, P.tolist(), Q.tolist())):
-        d = 2 * sec.pitch_radius * 1.3
-        markers.append(marker(1 + i, Marker.CYLINDER, Pose(Point(x=p[0], y=p[1], z=p[2]),
-                                                            Quat(x=q[1], y=q[2], z=q[3], w=q[0])),
-                              (d, d, 0.003), (0.6, 0.6, 0.6), []))
+    markers = []
+    for mk in shape_markers(model, u):
+        (px, py, pz), (qw, qx, qy, qz), scale, color = mk["position"], mk["quaternion"], mk["scale"], mk["color"]
+        pose = Pose(Point(x=px, y=py, z=pz), Quat(x=qx, y=qy, z=qz, w=qw))
+        markers.append(Marker(Header(stamp, "base"), "pcckit", mk["id"], getattr(Marker, mk["type"]), 0, pose,
+                              Vector3(x=scale[0], y=scale[1], z=scale[2]),
+                              ColorRGBA(r=color[0], g=color[1], b=color[2], a=1.0), Duration(sec=0, nanosec=0), False,
+                              [Point(x=x, y=y, z=z) for x, y, z in mk["points"]], [], "",
+                              Image(Header(stamp, ""), "", np.zeros(0, np.uint8)), [], "", "",
+                              MeshFile("", np.zeros(0, np.uint8)), False))
     return T["visualization_msgs/msg/MarkerArray"](markers)

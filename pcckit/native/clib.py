@@ -75,6 +75,9 @@ class Scratch:
             lib._ptr(a) for a in (self.p, self.R, self.u0, self.u, self.imu))
         self.info = lib.Info()
         self.info_ref = ctypes.byref(self.info)
+        M = lib.model.n_tendons
+        self.mu, self.tp, self.tR, self.lengths = (np.zeros(n, lib.dtype) for n in (nu, 3, 9, M))
+        self.maps_ptrs = tuple(lib._ptr(a) for a in (self.mu, self.tp, self.tR, self.lengths))
 
 
 class CLibrary:
@@ -197,9 +200,17 @@ class CLibrary:
         return s
 
     def maps(self, u, work=None):
-        """Tip position, tip rotation and tendon lengths of u, from the C maps."""
-        p, R, lengths = self.maps_batch(self._arr(u, self.nu), work)
-        return p[0], R[0], lengths[0]
+        """Tip position, tip rotation and tendon lengths of u, from the C maps (on the calling
+        thread's buffers unless ``work`` is given)."""
+        if work is not None:
+            p, R, lengths = self.maps_batch(self._arr(u, self.nu), work)
+            return p[0], R[0], lengths[0]
+        sc = self._scratch()
+        fill(sc.mu, u)
+        st = self.lib.pcc_maps_batch(sc.work, 1, *sc.maps_ptrs)
+        if st:
+            raise CError(f"C maps: status {STATUS.get(st, st)}")
+        return sc.tp.astype(float), sc.tR.astype(float).reshape(3, 3).T, sc.lengths.astype(float)
 
     def maps_batch(self, U, work=None):
         """Tip positions (N, 3), rotations (N, 3, 3) and tendon lengths (N, M) of configurations U (N, 2n)."""
