@@ -18,6 +18,7 @@ nav:
   - Rod statics: statics.md
   - Calibration: calibration.md
   - Viewer and recording: viewer.md
+  - ROS 2: ros2.md
   - Benchmarks: benchmarks.md
   - Experiments: experiments.md
   - Conventions: conventions.md

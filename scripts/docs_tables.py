@@ -263,6 +263,28 @@ def startup():
                     f"<= {r['goal_s']} s: " + ("met" if r["met"] else "not met")] for r in d["startup"]])
 
 
+def ros2():
+    d = _load("ros2")
+    met = lambda ok: "met" if ok else "not met"  # noqa: E731
+    i, g, m = d["imu_to_estimate"], d["target_to_desired"], d["memory"]
+    rows = [[f"IMU set in to configuration/estimated out, {i['samples']} sets", f"{i['median_ms']:.2f}",
+             f"{i['p99_ms']:.2f}", f"{i['max_ms']:.2f}", f"p99 <= {i['goal_p99_ms']} ms: {met(i['p99_ms'] <= i['goal_p99_ms'])}"],
+            [f"target in to configuration/desired out, {g['samples']} targets", f"{g['median_ms']:.2f}",
+             f"{g['p99_ms']:.2f}", f"{g['max_ms']:.2f}", f"p99 <= {g['goal_p99_ms']} ms: {met(g['p99_ms'] <= g['goal_p99_ms'])}"]]
+    out = _table(["round trip", "median (ms)", "p99 (ms)", "max (ms)", "goal"], rows)
+    out += "\n" + _table(["node memory", "after 10 %", "after all", "growth"],
+                         [[f"{m['messages']:,} IMU messages at {m['rate_hz']:.0f} Hz",
+                           f"{m['after_10_percent_kb'] / 1024:.1f} MB", f"{m['after_all_kb'] / 1024:.1f} MB",
+                           f"{m['growth_kb']} KB"]])
+    out += "\n" + _table(["`" + d["sim"]["command"] + "`, seed", "real-time factor (median of 1 s windows)",
+                          "overall", "tip RMS error", "goal"],
+                         [[r["seed"], f"{r['real_time_factor_median']:.3f}", f"{r['real_time_factor_overall']:.3f}",
+                           f"{r['tip_rms_error_mm']:.2f} mm",
+                           f">= {r['goal_real_time_factor']}: {met(r['real_time_factor_median'] >= r['goal_real_time_factor'])}"]
+                          for r in d["sim"]["runs"]])
+    return out
+
+
 def headline():
     """The README's summary: one row per area, each figure from its results file."""
     k, c, b, f = _load("kinematics"), _load("c"), _load("batch"), _load("firmware")
@@ -292,7 +314,7 @@ def headline():
 TABLES = {
     "kinematics-ik": kinematics_ik, "kinematics-fk": kinematics_fk, "outcomes": outcomes, "c-runtime": c_runtime,
     "redundant": redundant, "batch": batch, "firmware": firmware, "statics": statics, "calibration": calibration,
-    "rod-calibration": rod_calibration, "calibration-experiment": calibration_experiment, "record": record, "view": view, "startup": startup, "headline": headline,
+    "rod-calibration": rod_calibration, "calibration-experiment": calibration_experiment, "record": record, "view": view, "startup": startup, "headline": headline, "ros2": ros2,
 }
 
 

@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_the_layers_contract_holds():
-    """pyproject.toml's [tool.importlinter] layers: cli > viz > sim | calibration > io > solvers >
+    """pyproject.toml's [tool.importlinter] layers: cli > viz | ros2 > sim | calibration > io > solvers >
     native > results > codegen > symbolic > model > geometry > cache; an upward import anywhere fails it."""
     exe = Path(sys.executable).with_name("lint-imports")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "importlinter.cli"]

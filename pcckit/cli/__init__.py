@@ -29,6 +29,7 @@ COMMANDS = {
     "view": ("view", "live 3D view in the browser with a 6-DOF target interactor"),
     "calibrate": ("calibrate", "identify the robot's model from recorded static samples (IPOPT)"),
     "model": ("model", "robot model files"),
+    "ros2": ("ros2", "the kinematics node on a ROS 2 graph, and a simulated robot for it (Python 3.12, pcckit[ros2])"),
 }
 
 #: subcommands whose work is over when `main` returns (no recorder process, server or pool left):

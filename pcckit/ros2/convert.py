@@ -1,0 +1,76 @@
+"""ROS 2 message numbers to pcckit's and back, without rclpy: what an IMU message says about its
+disk's tilt, the checks every incoming message passes, and the names of the joints pcckit
+publishes (the MCAP recording's). Python 3.11 and 3.12 alike; the nodes are `pcckit.ros2.node`."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pcckit.geometry import quaternion_to_rotation, roll_pitch_of_gravity
+
+#: a quaternion whose norm is further than this from 1 is refused, not normalised (a sender's bug)
+QUATERNION_NORM_TOL = 1e-3
+#: accelerations below this (m/s^2) carry no direction: a free-falling or broken sensor
+MIN_ACCELERATION = 0.5
+
+
+class BadMessage(ValueError):
+    """A message pcckit will not use (the message says why); reported on /diagnostics."""
+
+
+def finite(values, what: str) -> np.ndarray:
+    """The numbers as an array, refused unless every one is finite."""
+    if not all(math.isfinite(v) for v in values):
+        raise BadMessage(f"{what} is not finite")
+    return np.array(values, dtype=float)
+
+
+def unit_quaternion(w: float, x: float, y: float, z: float, what: str = "quaternion") -> np.ndarray:
+    """(w, x, y, z) checked finite and of unit norm (within QUATERNION_NORM_TOL), then normalised."""
+    q = finite((w, x, y, z), what)
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > QUATERNION_NORM_TOL:
+        raise BadMessage(f"{what} has norm {norm:.6g}, not 1")
+    return q / norm
+
+
+def imu_roll_pitch(orientation, orientation_covariance, linear_acceleration) -> tuple[float, float]:
+    """The roll and pitch of an IMU (sensor_msgs/Imu numbers: orientation (x, y, z, w), its
+    covariance's first element, linear acceleration (x, y, z)): from the orientation, or from the
+    specific force when the covariance says there is no orientation (-1, REP 145). Both give the
+    direction opposite gravity in the IMU's frame: the third row of its rotation, or the
+    accelerometer's reading."""
+    if orientation_covariance == -1:
+        a = finite(linear_acceleration, "linear_acceleration")
+        norm = float(np.linalg.norm(a))
+        if not norm >= MIN_ACCELERATION:
+            raise BadMessage(f"linear_acceleration of {norm:.3g} m/s^2 gives no direction")
+        up = a / norm
+    else:
+        x, y, z, w = orientation
+        up = quaternion_to_rotation(unit_quaternion(w, x, y, z, "orientation"))[2]
+    roll, pitch = roll_pitch_of_gravity(up)
+    return float(roll), float(pitch)
+
+
+def imu_orientation(roll: float, pitch: float) -> tuple[float, float, float, float]:
+    """The (x, y, z, w) orientation an IMU reading roll and pitch (yaw 0) reports, as the MCAP
+    recording writes it: Rz(0) Ry(pitch) Rx(roll)."""
+    cr, sr, cp, sp = math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2), math.sin(pitch / 2)
+    return (sr * cp, cr * sp, -sr * sp, cr * cp)
+
+
+def imu_specific_force(roll: float, pitch: float, g: float) -> tuple[float, float, float]:
+    """What an accelerometer at rest with that roll and pitch reads (m/s^2), as the recording writes it."""
+    return (-g * math.sin(pitch), g * math.cos(pitch) * math.sin(roll), g * math.cos(pitch) * math.cos(roll))
+
+
+def configuration_names(n_sections: int) -> list[str]:
+    """alpha_1, beta_1, alpha_2, ... (the recording's /pcckit/configuration/* joint names)."""
+    return [f"{c}_{i}" for i in range(1, n_sections + 1) for c in ("alpha", "beta")]
+
+
+def tendon_names(n_tendons: int) -> list[str]:
+    return [f"tendon_{j}" for j in range(1, n_tendons + 1)]

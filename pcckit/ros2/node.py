@@ -1,0 +1,528 @@
+"""pcckit on a ROS 2 graph (rclpy): the kinematics node, and a simulated robot for it.
+
+`KinematicsNode` (node ``pcckit``, namespace ``/pcckit``) takes the end disks' IMUs, a tip target
+and, optionally, the tendon motors' joint states, and publishes what the MCAP recording holds
+under the same names and types (`pcckit.io.record`), so that a recorded run and a live graph look
+alike in Foxglove:
+
+    in   imu_<i>                  sensor_msgs/Imu (sensor-data QoS): its orientation, or its linear
+                                  acceleration when orientation_covariance[0] is -1
+         target                   geometry_msgs/PoseStamped: a 6-DOF tip target
+         target/position          geometry_msgs/PointStamped: a position-only tip target
+         joint_states             sensor_msgs/JointState of tendon_<j>: position = encoder length,
+                                  velocity = motor velocity (optional; the controllers need it)
+    out  configuration/estimated  sensor_msgs/JointState alpha_i, beta_i: FK of the IMUs
+         configuration/desired    sensor_msgs/JointState alpha_i, beta_i: IK of the target
+         tip/estimated, tip/desired  geometry_msgs/PoseStamped
+         tendons/desired          sensor_msgs/JointState tendon_<j>: position = the desired
+                                  configuration's tendon lengths, velocity = the controller's command
+         shape                    visualization_msgs/MarkerArray of the estimated shape, 10 Hz
+         /diagnostics             diagnostic_msgs/DiagnosticArray: bad and stale messages, IK and
+                                  FK failures, solve times; 1 Hz, and at once on a new problem
+
+A bad message (NaN, a non-unit quaternion, an unknown frame, an unreachable target) is reported on
+/diagnostics and dropped; the last good outputs stay. No message stops the node.
+
+`RobotSimNode` (node ``pcckit_sim``) is the robot of `pcckit simulate` on the graph: a PCC or
+Cosserat-rod plant stepped at the model's control rate, publishing ``imu_<i>``, ``tip/true`` and
+``joint_states`` and moving its motors as ``tendons/desired`` commands.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, PointStamped, Pose, PoseStamped, Quaternion, Vector3
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from pcckit.geometry import quaternion_to_rotation, rotation_to_quaternion, to_alpha_beta
+from pcckit.model import RobotModel
+from pcckit.native.clib import load
+from pcckit.ros2.convert import (BadMessage, configuration_names, finite, imu_orientation, imu_roll_pitch,
+                                 imu_specific_force, tendon_names, unit_quaternion)
+from pcckit.sim.control import CONTROLLERS
+
+NAMESPACE = "/pcckit"
+BACKENDS = ("c", "python")
+#: an IMU whose last reading is older than this (s) is stale: FK waits for it, and /diagnostics says so
+STALE_AFTER = 0.1
+SHAPE_PERIOD = 0.1  # s
+DIAGNOSTICS_PERIOD = 1.0  # s
+ARC_POINTS = 8
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The node's parameters, checked (`check`): the model, the controller (none, qp, pid), the
+    control rate (Hz), the frame of every output, the solvers' backend."""
+
+    model: RobotModel
+    controller: str = "qp"
+    rate: float = 0.0  # 0: the model's control rate
+    frame_id: str = "base"
+    backend: str = "c"
+
+    def check(self) -> Settings:
+        if self.controller not in ("none",) + CONTROLLERS:
+            raise ValueError(f"parameter controller: {self.controller!r} is not one of none, {', '.join(CONTROLLERS)}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"parameter backend: {self.backend!r} is not one of {', '.join(BACKENDS)}")
+        rate = self.rate or 1.0 / self.model.plant.time_step
+        if not (isinstance(rate, (int, float)) and math.isfinite(rate) and 1.0 <= rate <= 10000.0):
+            raise ValueError(f"parameter rate: {self.rate!r} Hz is not between 1 and 10000")
+        if not self.frame_id or not all(c.isalnum() or c in "_/" for c in self.frame_id):
+            raise ValueError(f"parameter frame_id: {self.frame_id!r} is not a frame name (letters, digits, _ and /)")
+        return Settings(self.model, self.controller, float(rate), self.frame_id, self.backend)
+
+
+def _stamp(node: Node) -> Time:
+    """Now, on the system clock (the nodes' clock: they take no simulated time)."""
+    ns = time.time_ns()
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _pose(frame_id, stamp, p, R) -> PoseStamped:
+    msg = PoseStamped()
+    msg.header.frame_id, msg.header.stamp = frame_id, stamp
+    msg.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+    q = rotation_to_quaternion(np.asarray(R, float))
+    msg.pose.orientation = Quaternion(w=float(q[0]), x=float(q[1]), y=float(q[2]), z=float(q[3]))
+    return msg
+
+
+def _joints(frame_id, stamp, names, position, velocity=()) -> JointState:
+    msg = JointState()
+    msg.header.frame_id, msg.header.stamp = frame_id, stamp
+    msg.name = list(names)
+    msg.position = [float(x) for x in position]
+    msg.velocity = [float(x) for x in velocity]
+    return msg
+
+
+class KinematicsNode(Node):
+    """FK of the IMUs, IK of the target, the controller at the control rate (module docstring)."""
+
+    def __init__(self, settings: Settings):
+        super().__init__("pcckit", namespace=NAMESPACE)
+        self.settings = s = settings
+        m = self.model = s.model
+        self.n, self.M = m.n_sections, m.n_tendons
+        self.lib = load(m, "double")
+        self.ik_settings = self.lib._settings(0, max_restarts=12)
+        self.lock = threading.Lock()
+        self.names, self.tendons = configuration_names(self.n), tendon_names(self.M)
+        self.imu = np.full(2 * self.n, np.nan)  # the last good roll, pitch of every IMU
+        self.imu_rate = np.zeros(2 * self.n)
+        self.imu_time = np.full(self.n, -math.inf)  # when each arrived (monotonic s)
+        self.fresh = np.zeros(self.n, bool)  # arrived since the last FK
+        self.u_c = None  # the last good estimate
+        self.u_d = np.zeros(m.n_config)  # the last good desired configuration (straight until a target)
+        self.du_d = np.zeros(m.n_config)
+        self.p_d, self.R_d, self.p_prev = None, None, None
+        self.encoder, self.motor_velocity = None, np.zeros(self.M)
+        self.encoder_offset = None
+        self.command = np.zeros(self.M)
+        self.problems: dict[str, str] = {}  # what -> the last problem, until the next diagnostics
+        self.counts = {"bad_messages": 0, "fk_failures": 0, "ik_failures": 0, "ik_nearest": 0, "fk_solves": 0,
+                       "ik_solves": 0}
+        self.times = {"fk": 0.0, "ik": 0.0}  # the last solve's wall time, s
+        self._last_urgent = -math.inf
+        self.ctl = None
+        if s.controller == "pid":
+            from pcckit.sim.control import PIDCascade
+
+            self.ctl = PIDCascade(m, self.lib)
+        elif s.controller in ("qp", "osqp"):
+            from pcckit.sim.control import QPController
+
+            self.ctl = QPController(m, self.lib, "osqp" if s.controller == "osqp" else "active-set")
+        from pcckit.symbolic.control import pretension_stretch
+
+        self.stretch_ref = pretension_stretch(m.plant)
+        from pcckit.io.record import shape_markers
+
+        self.shape_markers = shape_markers
+
+        self.pub = {
+            "estimated": self.create_publisher(JointState, "configuration/estimated", 10),
+            "desired": self.create_publisher(JointState, "configuration/desired", 10),
+            "tip_estimated": self.create_publisher(PoseStamped, "tip/estimated", 10),
+            "tip_desired": self.create_publisher(PoseStamped, "tip/desired", 10),
+            "tendons": self.create_publisher(JointState, "tendons/desired", 10),
+            "shape": self.create_publisher(MarkerArray, "shape", 10),
+            "diagnostics": self.create_publisher(DiagnosticArray, "/diagnostics", 10),
+        }
+        for i in range(self.n):
+            self.create_subscription(Imu, f"imu_{i + 1}", lambda msg, i=i: self._guarded(self._on_imu, msg, i),
+                                     qos_profile_sensor_data)
+        self.create_subscription(PoseStamped, "target", lambda msg: self._guarded(self._on_pose_target, msg), 10)
+        self.create_subscription(PointStamped, "target/position",
+                                 lambda msg: self._guarded(self._on_position_target, msg), 10)
+        self.create_subscription(JointState, "joint_states", lambda msg: self._guarded(self._on_joints, msg), 10)
+        # the controller steps once per joint_states message of the motors (their encoders and
+        # velocities are its input), at most at `rate`; without them, tendons/desired carries the
+        # desired lengths at `rate`
+        self._last_control = -math.inf
+        self.create_timer(1.0 / s.rate, lambda: self._guarded(self._idle_tick))
+        self.create_timer(SHAPE_PERIOD, lambda: self._guarded(self._shape))
+        self.create_timer(DIAGNOSTICS_PERIOD, lambda: self._guarded(self._diagnostics))
+
+    # ---- input ------------------------------------------------------------------------------
+
+    def _guarded(self, fn, *args):
+        """Run a callback; any failure is a problem on /diagnostics, never the node's end."""
+        try:
+            with self.lock:
+                fn(*args)
+        except BadMessage as exc:
+            self._problem(getattr(exc, "source", "input"), str(exc))
+        except Exception as exc:  # noqa: BLE001 - the node never dies on a message
+            self._problem("internal", f"{type(exc).__name__}: {exc}")
+
+    def _problem(self, what: str, message: str) -> None:
+        self.counts["bad_messages"] += what not in ("fk", "ik", "internal")
+        new = what not in self.problems
+        self.problems[what] = message
+        if new and time.monotonic() - self._last_urgent > 0.1:  # a new kind of problem: said at once
+            self._last_urgent = time.monotonic()
+            self._diagnostics(clear=False)
+
+    def _frame(self, msg, expected: tuple[str, ...], source: str) -> None:
+        if msg.header.frame_id not in expected:
+            err = BadMessage(f"frame_id {msg.header.frame_id!r} is not {' or '.join(map(repr, expected))}")
+            err.source = source
+            raise err
+
+    def _on_imu(self, msg: Imu, i: int) -> None:
+        source = f"imu_{i + 1}"
+        self._frame(msg, (f"imu_{i + 1}", f"disk_{i + 1}"), source)
+        o, a = msg.orientation, msg.linear_acceleration
+        try:
+            roll, pitch = imu_roll_pitch((o.x, o.y, o.z, o.w), msg.orientation_covariance[0], (a.x, a.y, a.z))
+            rate = finite((msg.angular_velocity.x, msg.angular_velocity.y), "angular_velocity")
+        except BadMessage as exc:
+            exc.source = source
+            raise
+        self.imu[2 * i: 2 * i + 2] = roll, pitch
+        self.imu_rate[2 * i: 2 * i + 2] = rate
+        self.imu_time[i] = time.monotonic()
+        self.fresh[i] = True
+        if self.fresh.all():
+            self.fresh[:] = False
+            self._estimate()
+
+    def _estimate(self) -> None:
+        t0 = time.perf_counter()
+        if self.settings.backend == "c":
+            st, u = self.lib.fk_raw(self.imu)
+        else:
+            from pcckit.solvers.fk import solve_fk
+
+            sol = solve_fk(self.model, self.imu)
+            st, u = (0 if sol.converged else 1), sol.u
+        self.times["fk"] = time.perf_counter() - t0
+        self.counts["fk_solves"] += 1
+        if st != 0:
+            self.counts["fk_failures"] += 1
+            self._problem("fk", f"FK did not converge on the readings (status {st}); the last estimate stays")
+            return
+        self.u_c = u
+        stamp = _stamp(self)
+        self.pub["estimated"].publish(_joints(self.settings.frame_id, stamp, self.names, self._alpha_beta(u)))
+        p, R, _ = self.lib.maps(u)
+        self.pub["tip_estimated"].publish(_pose(self.settings.frame_id, stamp, p, R))
+
+    def _on_pose_target(self, msg: PoseStamped) -> None:
+        self._frame(msg, (self.settings.frame_id,), "target")
+        p, o = msg.pose.position, msg.pose.orientation
+        try:
+            pos = finite((p.x, p.y, p.z), "target position")
+            R = quaternion_to_rotation(unit_quaternion(o.w, o.x, o.y, o.z, "target orientation"))
+        except BadMessage as exc:
+            exc.source = "target"
+            raise
+        self._solve_target(pos, R)
+
+    def _on_position_target(self, msg: PointStamped) -> None:
+        self._frame(msg, (self.settings.frame_id,), "target")
+        try:
+            pos = finite((msg.point.x, msg.point.y, msg.point.z), "target position")
+        except BadMessage as exc:
+            exc.source = "target"
+            raise
+        self._solve_target(pos, None)
+
+    def _solve_target(self, p, R) -> None:
+        t0 = time.perf_counter()
+        if self.settings.backend == "c":
+            st, u, _ = self.lib.ik_raw(p, R, self.u_d, self.ik_settings)
+        else:
+            from pcckit.solvers.ik import Target, solve_ik
+
+            sol = solve_ik(self.model, Target(p, R), start=self.u_d)
+            st, u = {"solved": 0, "nearest": 2}.get(sol.status, 1), sol.u
+        self.times["ik"] = time.perf_counter() - t0
+        self.counts["ik_solves"] += 1
+        if st not in (0, 2):  # failed, or an error: the last desired configuration stays
+            self.counts["ik_failures"] += 1
+            self._problem("ik", f"IK found no configuration for the target at {np.round(p, 6).tolist()} "
+                                f"(status {st}); the last desired configuration stays")
+            return
+        if st == 2:
+            self.counts["ik_nearest"] += 1
+            self._problem("ik", f"the target at {np.round(p, 6).tolist()} is out of reach: the nearest reachable "
+                                "pose is desired")
+        self.u_d, self.p_d, self.R_d = u, np.asarray(p, float), R
+        stamp = _stamp(self)
+        fid = self.settings.frame_id
+        self.pub["desired"].publish(_joints(fid, stamp, self.names, self._alpha_beta(u)))
+        tip_p, tip_R, _ = self.lib.maps(u)
+        self.pub["tip_desired"].publish(_pose(fid, stamp, tip_p, tip_R))
+
+    def _on_joints(self, msg: JointState) -> None:
+        index = {name: k for k, name in enumerate(msg.name)}
+        if not all(t in index for t in self.tendons):
+            err = BadMessage(f"joint_states names {list(msg.name)[:4]}... lack {self.tendons[0]}..{self.tendons[-1]}")
+            err.source = "joint_states"
+            raise err
+        k = [index[t] for t in self.tendons]
+        try:
+            enc = finite([msg.position[j] for j in k], "joint_states position")
+            vel = finite([msg.velocity[j] for j in k], "joint_states velocity") if len(msg.velocity) else None
+        except (BadMessage, IndexError) as exc:
+            err = BadMessage(str(exc) if isinstance(exc, BadMessage) else "joint_states has too few positions")
+            err.source = "joint_states"
+            raise err from None
+        self.encoder = enc
+        if vel is not None:
+            self.motor_velocity = vel
+        now = time.monotonic()
+        if now - self._last_control >= 0.999 / self.settings.rate:
+            self._last_control = now
+            self._control()
+
+    def _idle_tick(self) -> None:
+        if time.monotonic() - self._last_control > 0.1:  # no motor states: the desired lengths alone
+            self._control()
+
+    # ---- output ------------------------------------------------------------------------------
+
+    def _alpha_beta(self, u) -> np.ndarray:
+        return np.asarray(to_alpha_beta(np.asarray(u, float).reshape(-1, 2)), float).ravel()
+
+    def _control(self) -> None:
+        dt = self.model.plant.time_step
+        u_c = self.u_c
+        cmd = np.zeros(self.M)
+        if self.p_d is not None:
+            dp = (self.p_d - self.p_prev) / dt if self.p_prev is not None else np.zeros(3)
+            self.p_prev = self.p_d
+            if self.ctl is not None and u_c is not None and not self._stale():
+                if self.settings.controller == "pid":
+                    cmd = self.ctl.step(self.u_d, u_c, self.imu, self.imu_rate, self.motor_velocity)
+                elif self.encoder is not None:
+                    if self.encoder_offset is None:  # homing, as simulate's loop does
+                        l_c = self.lib.maps(u_c)[2]
+                        self.encoder_offset = l_c - self.stretch_ref - self.encoder
+                    cmd = self.ctl.step(self.p_d, dp, self.u_d, self.du_d, u_c, self.encoder + self.encoder_offset)
+        self.command = cmd
+        lengths = self.lib.maps(self.u_d)[2]
+        self.pub["tendons"].publish(_joints(self.settings.frame_id, _stamp(self), self.tendons, lengths, cmd))
+
+    def _stale(self) -> bool:
+        return bool(np.any(time.monotonic() - self.imu_time > STALE_AFTER))
+
+    def _shape(self) -> None:
+        if self.u_c is None:
+            return
+        arr = MarkerArray()
+        stamp = _stamp(self)
+        for mk in self.shape_markers(self.model, self.u_c, ARC_POINTS):
+            m = Marker()
+            m.header.frame_id, m.header.stamp = self.settings.frame_id, stamp
+            m.ns, m.id, m.type, m.action = "pcckit", mk["id"], getattr(Marker, mk["type"]), Marker.ADD
+            p, q = mk["position"], mk["quaternion"]
+            m.pose = Pose(position=Point(x=p[0], y=p[1], z=p[2]), orientation=Quaternion(w=q[0], x=q[1], y=q[2], z=q[3]))
+            m.scale = Vector3(x=mk["scale"][0], y=mk["scale"][1], z=mk["scale"][2])
+            m.color = ColorRGBA(r=mk["color"][0], g=mk["color"][1], b=mk["color"][2], a=1.0)
+            m.points = [Point(x=x, y=y, z=z) for x, y, z in mk["points"]]
+            arr.markers.append(m)
+        self.pub["shape"].publish(arr)
+
+    def _diagnostics(self, clear: bool = True) -> None:
+        now = time.monotonic()
+        statuses = []
+        for i in range(self.n):
+            age = now - self.imu_time[i]
+            problem = self.problems.get(f"imu_{i + 1}")
+            level = DiagnosticStatus.ERROR if problem else (DiagnosticStatus.WARN if age > STALE_AFTER else
+                                                            DiagnosticStatus.OK)
+            text = problem or ("no reading yet" if age == math.inf else
+                               f"stale: last reading {age:.3f} s ago" if age > STALE_AFTER else "ok")
+            statuses.append(self._status(f"pcckit: imu_{i + 1}", level, text, {"age_s": age}))
+        for what in ("fk", "ik", "target", "joint_states", "internal"):
+            problem = self.problems.get(what)
+            key = what if what in ("fk", "ik") else None
+            values = {f"{key}_solves": self.counts[f"{key}_solves"], f"{key}_failures": self.counts[f"{key}_failures"],
+                      f"{key}_time_s": self.times[key]} if key else {}
+            statuses.append(self._status(f"pcckit: {what}", DiagnosticStatus.WARN if problem else DiagnosticStatus.OK,
+                                         problem or "ok", values))
+        msg = DiagnosticArray()
+        msg.header.stamp = _stamp(self)
+        msg.status = statuses
+        self.pub["diagnostics"].publish(msg)
+        if clear:
+            self.problems.clear()
+
+    def _status(self, name, level, message, values) -> DiagnosticStatus:
+        st = DiagnosticStatus()
+        st.level, st.name, st.message, st.hardware_id = level, name, message, self.model.name
+        st.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v)) for k, v in values.items()]
+        return st
+
+    def close(self) -> None:
+        if self.ctl is not None and hasattr(self.ctl, "close"):
+            self.ctl.close()
+
+
+class RobotSimNode(Node):
+    """The simulated robot (module docstring): the plant at the model's control rate, paced by the
+    wall clock in a thread of its own; IMUs and joint states every period, the tip every period."""
+
+    def __init__(self, model: RobotModel, plant: str = "pcc", seed: int = 0, frame_id: str = "base",
+                 scenario: str | None = None, speed: float | None = None):
+        super().__init__("pcckit_sim", namespace=NAMESPACE)
+        from pcckit.sim.plant import IMUs, Plant
+        from pcckit.sim.rod_plant import RodPlant
+
+        self.model, self.frame_id = model, frame_id
+        self.plant = Plant(model, seed) if plant == "pcc" else RodPlant(model, plant, seed, 10, None)
+        self.imus = IMUs(model, self.plant.dt, "attitude", seed + 1)
+        self.lib = load(model, "double")
+        self.dt = self.plant.dt
+        self.g = float(np.linalg.norm(model.gravity)) or 9.81
+        self.command = np.zeros(model.n_tendons)
+        self.tendons = tendon_names(model.n_tendons)
+        self.steps, self.late = 0, 0
+        self.pub_imu = [self.create_publisher(Imu, f"imu_{i + 1}", qos_profile_sensor_data)
+                        for i in range(model.n_sections)]
+        self.pub_tip = self.create_publisher(PoseStamped, "tip/true", 10)
+        self.pub_joints = self.create_publisher(JointState, "joint_states", 10)
+        self.pub_target = self.create_publisher(PointStamped, "target/position", 10) if scenario else None
+        self.create_subscription(JointState, "tendons/desired", self._on_command, 10)
+        self.imu_msgs = []
+        for i in range(model.n_sections):
+            msg = Imu()
+            msg.header.frame_id = f"imu_{i + 1}"
+            msg.orientation_covariance = [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e6]  # yaw: not measured
+            self.imu_msgs.append(msg)
+        self.scenario_start = None  # the period of the first command (the scenario waits for it)
+        self.target_msg = PointStamped()
+        self.target_msg.header.frame_id = frame_id
+        self.path = None
+        if scenario:
+            from pcckit.sim.simulate import scenarios
+
+            self.path = scenarios(speed)[scenario]
+        self.home = self.plant.tip_position()
+        self.pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._rtf_mark = (time.monotonic(), 0)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._diagnostics)
+        self._stop = threading.Event()
+        self.started = time.monotonic()
+        self.thread = threading.Thread(target=self._run, name="pcckit-sim-plant", daemon=True)
+        self.thread.start()
+
+    def _on_command(self, msg: JointState) -> None:
+        if list(msg.name) == self.tendons and len(msg.velocity) == len(self.tendons):
+            v = np.asarray(msg.velocity, float)
+            if np.all(np.isfinite(v)):
+                self.command = v
+                if self.scenario_start is None:  # the controller is live: the scenario's clock starts
+                    self.scenario_start = self.steps
+
+    def target(self, t: float):
+        """The scenario's tip target at t (s), from the plant's home, as `simulate` moves it."""
+        from pcckit.sim.simulate import APPROACH_TIME
+
+        start = self.path.path(0.0)
+        if t < APPROACH_TIME:
+            s = min(t / (APPROACH_TIME - 0.5), 1.0)
+            s = s * s * (3 - 2 * s)
+            return self.home + s * (start - self.home)
+        return self.path.path(t - APPROACH_TIME)
+
+    def _run(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now < next_t:
+                time.sleep(min(next_t - now, 0.001))
+                continue
+            if now - next_t > 0.05:  # fell far behind (a paused process): do not race to catch up
+                self.late += 1
+                next_t = now
+            self._period()
+            next_t += self.dt
+
+    def _period(self) -> None:
+        plant = self.plant
+        rods = getattr(plant, "imu_rotations", None)
+        rp, rate = self.imus.read(rotations=rods()) if rods else self.imus.read(plant.state.u)
+        stamp = _stamp(self)
+        for i, (pub, msg) in enumerate(zip(self.pub_imu, self.imu_msgs)):  # messages made once, refilled
+            roll, pitch = float(rp[2 * i]), float(rp[2 * i + 1])
+            msg.header.stamp = stamp
+            o, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
+            o.x, o.y, o.z, o.w = imu_orientation(roll, pitch)
+            w.x, w.y = float(rate[2 * i]), float(rate[2 * i + 1])
+            a.x, a.y, a.z = imu_specific_force(roll, pitch, self.g)
+            pub.publish(msg)
+        if self.pub_target is not None:
+            start = self.scenario_start
+            p = self.target(0.0 if start is None else (self.steps - start) * self.dt)
+            msg = self.target_msg
+            msg.header.stamp = stamp
+            msg.point.x, msg.point.y, msg.point.z = float(p[0]), float(p[1]), float(p[2])
+            self.pub_target.publish(msg)
+        plant.step(self.command)
+        self.steps += 1
+        _, R, _ = self.lib.maps(plant.state.u)
+        self.pub_tip.publish(_pose(self.frame_id, stamp, plant.tip_position(), R))
+        self.pub_joints.publish(_joints(self.frame_id, stamp, self.tendons, plant.state.encoder,
+                                        plant.state.motor_velocity))
+
+    def real_time_factor(self) -> float:
+        return self.steps * self.dt / max(time.monotonic() - self.started, 1e-9)
+
+    def _diagnostics(self) -> None:
+        """The simulated robot's pace: the real-time factor over the last period, and in all."""
+        now, steps = time.monotonic(), self.steps
+        t0, s0 = self._rtf_mark
+        self._rtf_mark = (now, steps)
+        recent = (steps - s0) * self.dt / max(now - t0, 1e-9)
+        st = DiagnosticStatus()
+        st.name, st.hardware_id = "pcckit: simulated robot", self.model.name
+        st.level = DiagnosticStatus.OK if recent >= 0.99 else DiagnosticStatus.WARN
+        st.message = f"real-time factor {recent:.3f}"
+        st.values = [KeyValue(key="real_time_factor", value=f"{recent:.6g}"),
+                     KeyValue(key="real_time_factor_overall", value=f"{self.real_time_factor():.6g}"),
+                     KeyValue(key="steps", value=str(steps)), KeyValue(key="fell_behind", value=str(self.late))]
+        msg = DiagnosticArray()
+        msg.header.stamp = _stamp(self)
+        msg.status = [st]
+        self.pub_diagnostics.publish(msg)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=5)

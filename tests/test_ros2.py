@@ -1,0 +1,291 @@
+"""`pcckit ros2` on a live ROS 2 graph (rclpy, Python 3.12; skipped where rclpy is missing): the node
+runs as a subprocess, and a test node here publishes IMU readings and targets built independently
+(scipy rotations of known configurations, tests/pcc_reference.py) and checks what comes back."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import Point, PointStamped, PoseStamped, Quaternion  # noqa: E402
+from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+from sensor_msgs.msg import Imu, JointState  # noqa: E402
+
+from pcc_reference import arcs, imu_orientations  # noqa: E402
+from pcckit.model import load_model  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = load_model(None)
+N = MODEL.n_sections
+CONFIG = np.array([[0.3, 0.5], [0.4, -1.0], [0.2, 2.0]])  # (alpha, beta) per section
+TRACKING_BOUND = 3e-3  # m, RMS: the --sim loop at 0.52 rad/s (simulate: docs/experiments/fig9.json)
+
+
+def _domain():
+    """A DDS domain of this test process's own, so that parallel runs never hear each other."""
+    return str(1 + (os.getpid() % 200))
+
+
+@pytest.fixture(scope="module")
+def ros():
+    os.environ["ROS_DOMAIN_ID"] = _domain()
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    rclpy.init()
+    node = rclpy.create_node("pcckit_test", namespace="/pcckit")
+    yield node
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+def _start(*args, wait_for="configuration/estimated"):
+    env = {**os.environ, "ROS_DOMAIN_ID": _domain(), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([sys.executable, "-m", "pcckit.cli", "ros2", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+
+
+class Inbox:
+    """The messages of some topics, as they arrive."""
+
+    def __init__(self, node, topics):
+        self.node, self.got = node, {t: [] for t in topics}
+        for topic, kind in topics.items():
+            qos = qos_profile_sensor_data if kind is Imu else 10
+            node.create_subscription(kind, topic, lambda m, t=topic: self.got[t].append(m), qos)
+
+    def spin_until(self, done, timeout=20.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            rclpy.spin_once(self.node, timeout_sec=0.02)
+            if done():
+                return True
+        return False
+
+
+def _imu_messages(config, frame=lambda i: f"imu_{i + 1}"):
+    _, disk_R, _ = arcs(MODEL, config)
+    msgs = []
+    for i, R in enumerate(imu_orientations(MODEL, disk_R)):
+        x, y, z, w = R.as_quat()
+        m = Imu()
+        m.header.frame_id = frame(i)
+        m.orientation = Quaternion(x=x, y=y, z=z, w=w)
+        m.orientation_covariance[0] = 1e-6
+        msgs.append(m)
+    return msgs
+
+
+@pytest.fixture(scope="module")
+def node_process(ros):
+    proc = _start("--controller", "none")
+    pubs = {i: ros.create_publisher(Imu, f"imu_{i + 1}", qos_profile_sensor_data) for i in range(N)}
+    inbox = Inbox(ros, {"configuration/estimated": JointState, "tip/estimated": PoseStamped,
+                        "configuration/desired": JointState, "tip/desired": PoseStamped, "/diagnostics": DiagnosticArray})
+    # wait until the node hears us: publish readings until an estimate comes back
+    ok = inbox.spin_until(lambda: (_publish(pubs, _imu_messages(CONFIG)) or inbox.got["configuration/estimated"]),
+                          timeout=60)
+    assert ok, proc.stderr.read() if proc.poll() is not None else "no estimate within 60 s"
+    yield proc, pubs, inbox
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=20)
+
+
+def _publish(pubs, msgs):
+    for i, m in enumerate(msgs):
+        pubs[i].publish(m)
+    time.sleep(0.01)
+    return False
+
+
+def _alpha_beta(msg):
+    return np.array(msg.position).reshape(-1, 2)
+
+
+def _close_configs(a, b, tol):
+    """(alpha, beta) pairs equal up to beta's wrap (and beta's meaninglessness at alpha = 0)."""
+    a, b = np.asarray(a), np.asarray(b)
+    dbeta = np.abs((a[:, 1] - b[:, 1] + math.pi) % (2 * math.pi) - math.pi)
+    return np.all(np.abs(a[:, 0] - b[:, 0]) < tol) and np.all(dbeta * b[:, 0] < tol)
+
+
+def test_imu_readings_give_the_configuration_and_tip(node_process):
+    proc, pubs, inbox = node_process
+    for config in (CONFIG, np.array([[0.1, -2.5], [0.6, 0.3], [0.35, 1.2]])):
+        disk_p, _, _ = arcs(MODEL, config)
+
+        def answered():  # the estimate of these readings (earlier ones may still be in flight)
+            est, tips = inbox.got["configuration/estimated"], inbox.got["tip/estimated"]
+            if not (est and tips):
+                return False
+            p = tips[-1].pose.position
+            return (_close_configs(_alpha_beta(est[-1]), config, 1e-9)
+                    and np.allclose([p.x, p.y, p.z], disk_p[-1], atol=1e-9, rtol=0))
+
+        _publish(pubs, _imu_messages(config))
+        assert inbox.spin_until(answered, timeout=10), (inbox.got["configuration/estimated"][-1:], config)
+        est = inbox.got["configuration/estimated"][-1]
+        assert list(est.name) == [f"{c}_{i}" for i in range(1, N + 1) for c in ("alpha", "beta")]
+
+
+def test_accelerometer_only_readings_work_too(node_process):
+    proc, pubs, inbox = node_process
+    _, disk_R, _ = arcs(MODEL, CONFIG)
+    msgs = []
+    for i, R in enumerate(imu_orientations(MODEL, disk_R)):
+        up = R.inv().apply([0.0, 0.0, 1.0])  # the specific force of a sensor at rest points away from gravity
+        m = Imu()
+        m.header.frame_id = f"imu_{i + 1}"
+        m.orientation_covariance[0] = -1.0
+        m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z = (9.81 * up).tolist()
+        msgs.append(m)
+    inbox.got["configuration/estimated"].clear()
+    _publish(pubs, msgs)
+    assert inbox.spin_until(lambda: inbox.got["configuration/estimated"])
+    assert _close_configs(_alpha_beta(inbox.got["configuration/estimated"][-1]), CONFIG, 1e-9)
+
+
+def test_a_target_gives_a_desired_configuration_that_reaches_it(ros, node_process):
+    proc, pubs, inbox = node_process
+    pub = ros.create_publisher(PoseStamped, "target", 10)
+    config = np.array([[0.5, 0.7], [0.3, -2.0], [0.45, 1.0]])
+    disk_p, disk_R, _ = arcs(MODEL, config)
+    target = PoseStamped()
+    target.header.frame_id = "base"
+    target.pose.position = Point(x=disk_p[-1][0], y=disk_p[-1][1], z=disk_p[-1][2])
+    x, y, z, w = disk_R[-1].as_quat()
+    target.pose.orientation = Quaternion(x=x, y=y, z=z, w=w)
+    inbox.got["configuration/desired"].clear()
+    pub.publish(target)
+    assert inbox.spin_until(lambda: inbox.got["configuration/desired"] and inbox.got["tip/desired"])
+    got_p, got_R, _ = arcs(MODEL, _alpha_beta(inbox.got["configuration/desired"][-1]))
+    np.testing.assert_allclose(got_p[-1], disk_p[-1], atol=1e-8)
+    assert (got_R[-1].inv() * disk_R[-1]).magnitude() < 1e-8
+
+
+def _level(status) -> int:
+    """A DiagnosticStatus level (a byte in rclpy's message class) as a number."""
+    return status.level[0] if isinstance(status.level, bytes) else int(status.level)
+
+
+def _diagnostic(inbox, name, words):
+    def seen():
+        return any(st.name == name and all(w in st.message for w in words) and _level(st) > 0
+                   for arr in inbox.got["/diagnostics"] for st in arr.status)
+    return seen
+
+
+@pytest.mark.parametrize("bad", ["nan", "non-unit", "unknown frame"])
+def test_a_bad_imu_message_is_reported_and_the_last_estimate_stays(node_process, bad):
+    proc, pubs, inbox = node_process
+    msgs = _imu_messages(CONFIG)
+    if bad == "nan":
+        msgs[1].orientation.x = float("nan")
+        words = ["not finite"]
+    elif bad == "non-unit":
+        msgs[1].orientation.w *= 1.5
+        words = ["norm"]
+    else:
+        msgs = _imu_messages(CONFIG, frame=lambda i: "elsewhere" if i == 1 else f"imu_{i + 1}")
+        words = ["frame_id", "elsewhere"]
+    inbox.got["/diagnostics"].clear()
+    inbox.got["configuration/estimated"].clear()
+    _publish(pubs, msgs)
+    assert inbox.spin_until(_diagnostic(inbox, "pcckit: imu_2", words), timeout=5)
+    assert not inbox.got["configuration/estimated"]  # no estimate from a bad set of readings
+    assert proc.poll() is None
+
+
+def test_a_missing_imu_is_stale_on_the_diagnostics(node_process):
+    proc, pubs, inbox = node_process
+    inbox.got["/diagnostics"].clear()
+    end = time.monotonic() + 2.5
+    while time.monotonic() < end:  # imu_3 silent
+        _publish({0: pubs[0], 1: pubs[1]}, _imu_messages(CONFIG)[:2])
+        rclpy.spin_once(inbox.node, timeout_sec=0.02)
+    assert _diagnostic(inbox, "pcckit: imu_3", ["stale"])()
+    assert proc.poll() is None
+
+
+def test_an_unreachable_target_is_reported_and_the_desired_configuration_stays(ros, node_process):
+    proc, pubs, inbox = node_process
+    pub = ros.create_publisher(PointStamped, "target/position", 10)
+    inbox.got["/diagnostics"].clear()
+    inbox.got["configuration/desired"].clear()
+    far = PointStamped()
+    far.header.frame_id = "base"
+    far.point = Point(x=0.0, y=0.0, z=-5.0)
+    pub.publish(far)
+    assert inbox.spin_until(_diagnostic(inbox, "pcckit: ik", ["out of reach"]) , timeout=5) or \
+        inbox.spin_until(_diagnostic(inbox, "pcckit: ik", ["no configuration"]), timeout=5)
+    bad = PointStamped()
+    bad.header.frame_id = "base"
+    bad.point = Point(x=float("nan"), y=0.0, z=0.3)
+    pub.publish(bad)
+    assert inbox.spin_until(_diagnostic(inbox, "pcckit: target", ["not finite"]), timeout=5)
+    assert proc.poll() is None
+
+
+def test_sigint_stops_the_node_cleanly(ros):
+    proc = _start("--controller", "none")
+    time.sleep(3)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0 and "Traceback" not in err, err[-2000:]
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--ros-args", "-p", "rate:=-5"], "rate"),
+    (["--ros-args", "-p", "backend:=fortran"], "backend"),
+    (["--controller", "fuzzy"], "controller"),
+    (["--model", "no-such-robot"], "no-such-robot"),
+])
+def test_a_bad_parameter_stops_the_node_with_one_line(args, words):
+    proc = _start(*args)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2 and words in err and "Traceback" not in err, err[-2000:]
+    assert len([line for line in err.splitlines() if line.strip()]) == 1, err
+
+
+def test_the_simulated_robot_tracks_the_circle(ros):
+    """pcckit ros2 --sim --scenario circle3d: the whole loop over DDS, scored as simulate scores it
+    (after the 1.5 s approach) against pcckit simulate's own figure for the same scenario."""
+    proc = _start("--sim", "--scenario", "circle3d", "--speed", "0.52", "--controller", "qp")
+    inbox = Inbox(ros, {"tip/true": PoseStamped, "target/position": PointStamped})
+    try:
+        t0 = None
+        pairs = []
+
+        def enough():
+            nonlocal t0
+            if inbox.got["target/position"] and t0 is None:
+                t0 = time.monotonic()
+            return t0 is not None and time.monotonic() - t0 > 10.0
+
+        assert inbox.spin_until(enough, timeout=90)
+        assert proc.poll() is None
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=20)
+    stamp = lambda m: m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec  # noqa: E731
+    targets = {round(stamp(m), 4): m.point for m in inbox.got["target/position"]}
+    t_last = max(targets)
+    for m in inbox.got["tip/true"]:  # the last 4 s: on the circle, the approach (from the first command) long over
+        t = round(stamp(m), 4)
+        if t in targets and t > t_last - 4.0:
+            p, q = m.pose.position, targets[t]
+            pairs.append(math.dist((p.x, p.y, p.z), (q.x, q.y, q.z)))
+    assert len(pairs) > 1000
+    rms = math.sqrt(np.mean(np.square(pairs)))
+    reference = json.loads((ROOT / "docs" / "experiments" / "fig9.json").read_text())["0.52"]["qp"]["rms_tip_error"]
+    # over DDS, with the robot in a process of its own slower than real time on two cores, the loop
+    # tracks within a few times simulate's figure (0.4 mm): it closes, and does not drift
+    assert rms < TRACKING_BOUND, (rms, reference)
