@@ -52,6 +52,32 @@ def _stop(proc):
         proc.kill()
 
 
+ECHO = """
+import os, rclpy
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Imu, JointState
+rclpy.init()
+node = rclpy.create_node("echo", namespace="/pcckit_echo")
+out = node.create_publisher(JointState, "echo", 10)
+def answer(msg):
+    reply = JointState()
+    reply.header = msg.header
+    out.publish(reply)
+node.create_subscription(Imu, "ping", answer, qos_profile_sensor_data)
+try:
+    from rclpy.experimental import EventsExecutor as Executor
+except ImportError:
+    from rclpy.executors import SingleThreadedExecutor as Executor
+ex = Executor()
+ex.add_node(node)
+try:
+    while rclpy.ok():
+        ex.spin_once(timeout_sec=0.1)  # as pcckit ros2 spins
+except BaseException:
+    pass
+"""
+
+
 def _rss_kb(pid: int) -> int:
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
@@ -116,6 +142,15 @@ def main() -> int:
         return msgs
 
     result = {"model": model.name, "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
+    # the floor: one Imu to a bare rclpy node and one JointState back, the same executor, nothing computed
+    got["echo"] = []
+    bench.create_subscription(JointState, "/pcckit_echo/echo", lambda m: got["echo"].append(time.perf_counter()), 10)
+    ping = bench.create_publisher(Imu, "/pcckit_echo/ping", qos_profile_sensor_data)
+    echo = subprocess.Popen([sys.executable, "-c", ECHO], env={**os.environ}, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    while not got["echo"]:  # until the echo hears us
+        ping.publish(Imu())
+        rclpy.spin_once(bench, timeout_sec=0.05)
     node = _start("--controller", "none")
     try:
         warm = imu_set(random_config())
@@ -139,8 +174,9 @@ def main() -> int:
                 else:
                     lost += 1
             ms = np.array(lat) * 1e3
-            return {"samples": len(lat), "lost": lost, "median_ms": float(np.median(ms)),
-                    "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()), "goal_p99_ms": goal}
+            out = {"samples": len(lat), "lost": lost, "median_ms": float(np.median(ms)),
+                   "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max())}
+            return out if goal is None else {**out, "goal_p99_ms": goal}
 
         def pose_target(u):
             p, R, _ = lib.maps(u)
@@ -151,6 +187,9 @@ def main() -> int:
             msg.pose.orientation = Quaternion(w=float(q[0]), x=float(q[1]), y=float(q[2]), z=float(q[3]))
             return [(target_pub, msg)]
 
+        result["echo_floor"] = round_trips([[(ping, Imu())] for _ in range(args.samples)], "echo", None)
+        echo.kill()
+        echo.wait(timeout=10)
         result["imu_to_estimate"] = round_trips(
             [list(zip(imu_pubs, imu_set(random_config()))) for _ in range(args.samples)], "estimated", GOALS["imu_p99_ms"])
         result["target_to_desired"] = round_trips(

@@ -267,7 +267,12 @@ def ros2():
     d = _load("ros2")
     met = lambda ok: "met" if ok else "not met"  # noqa: E731
     i, g, m = d["imu_to_estimate"], d["target_to_desired"], d["memory"]
-    rows = [[f"IMU set in to configuration/estimated out, {i['samples']} sets", f"{i['median_ms']:.2f}",
+    rows = []
+    if "echo_floor" in d:
+        e = d["echo_floor"]
+        rows.append([f"the floor: an Imu to a bare rclpy node and a JointState back, {e['samples']} times",
+                     f"{e['median_ms']:.2f}", f"{e['p99_ms']:.2f}", f"{e['max_ms']:.2f}", ""])
+    rows += [[f"IMU set in to configuration/estimated out, {i['samples']} sets", f"{i['median_ms']:.2f}",
              f"{i['p99_ms']:.2f}", f"{i['max_ms']:.2f}", f"p99 <= {i['goal_p99_ms']} ms: {met(i['p99_ms'] <= i['goal_p99_ms'])}"],
             [f"target in to configuration/desired out, {g['samples']} targets", f"{g['median_ms']:.2f}",
              f"{g['p99_ms']:.2f}", f"{g['max_ms']:.2f}", f"p99 <= {g['goal_p99_ms']} ms: {met(g['p99_ms'] <= g['goal_p99_ms'])}"]]

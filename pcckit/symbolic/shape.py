@@ -32,21 +32,12 @@ class ShapeGeometry:
     """Everything the live view draws of a configuration, from one CasADi function of the
     symbolic kinematics (evaluated through preallocated buffers): end-disk poses (eqs. (1), (8),
     (9)), their quaternions (each section a rotation by alpha about (-cos beta, sin beta, 0),
-    composed), backbone and tendon segments (tests/test_shape.py checks them against
+    composed), backbone segments; the tendon segments from `tendon_paths` (tests/test_shape.py checks them against
     constant-curvature arcs and frames built with scipy)."""
 
     def __init__(self, model: RobotModel, points: int = ARC_POINTS):
         self.model, self.n = model, model.n_sections
-        anchor = [i for i, sec in enumerate(model.sections) for _ in sec.tendon_angles]
-        self.holes = np.array(model.tendon_holes)
-        T = len(self.holes)
-        # tendon points: the base holes (0 .. T-1), then disk j's hole of tendon t at T + j T + t
-        pairs = []
-        for t, k in enumerate(anchor):
-            chain = [t] + [T + j * T + t for j in range(k + 1)]
-            pairs += list(zip(chain[:-1], chain[1:]))
-        self.tendon_pairs = np.array(pairs)
-        self._eval = Evaluator(shape_function(model, points, self.holes))
+        self._eval = Evaluator(shape_function(model, points))
         self._lock = threading.Lock()  # the evaluator's buffers
         self._last = (None, None)  # the last configuration and its geometry (one reference: thread-safe)
 
@@ -61,23 +52,23 @@ class ShapeGeometry:
             return last
         n = self.n
         with self._lock:
-            P, R, Q, spine, strings = self._eval(uu)
-        pts = spine.T
-        out = (P.T, R.reshape(3, n, 3).transpose(1, 0, 2), Q.T, np.stack([pts[:-1], pts[1:]], axis=1),
-               strings.T[self.tendon_pairs])
+            P, R, Q, spine = self._eval(uu)
+        pts, disk_p, disk_R = spine.T, P.T, R.reshape(3, n, 3).transpose(1, 0, 2)
+        strings = np.concatenate([np.stack([t[:-1], t[1:]], axis=1) for t in tendon_paths(self.model, disk_p, disk_R)])
+        out = (disk_p, disk_R, Q.T, np.stack([pts[:-1], pts[1:]], axis=1), strings)
         for a in out:
             a.flags.writeable = False
         self._last = (key, out)
         return out
 
 
-def shape_function(model: RobotModel, points: int, holes: np.ndarray) -> ca.Function:
+def shape_function(model: RobotModel, points: int) -> ca.Function:
     """u -> (disk positions 3 x n, rotations 3 x 3n, quaternions 4 x n with w >= 0, backbone points
-    3 x (1 + n points), tendon points 3 x (T + n T): the base holes, then every disk's holes)."""
+    3 x (1 + n points)); the tendons run through the disks' frames (`tendon_paths`)."""
     n = model.n_sections
     u = ca.SX.sym("u", 2 * n)
     p, R, q = ca.SX.zeros(3, 1), ca.SX.eye(3), ca.vertcat(1, 0, 0, 0)
-    P, Rs, Q, spine, strings = [], [], [], [ca.SX.zeros(3, 1)], [ca.DM(holes.T)]
+    P, Rs, Q, spine = [], [], [], [ca.SX.zeros(3, 1)]
     for i, (ui, sec) in enumerate(zip(kin.split_config(u, n), model.sections)):
         for s in np.linspace(0, 1, points + 1)[1:]:  # eq. (8) at arc length s L
             spine.append(p + R @ kin.section_translation(s * ui, s * sec.length))
@@ -86,11 +77,9 @@ def shape_function(model: RobotModel, points: int, holes: np.ndarray) -> ca.Func
         p, R, q = p + R @ kin.section_translation(ui, sec.length), R @ kin.section_rotation(ui), _quat_mul(q, qi)
         P.append(p)
         Rs.append(R)
-        strings.append(ca.repmat(p, 1, len(holes)) + R @ ca.DM(holes.T))
         qn = q / ca.norm_2(q)
         Q.append(ca.if_else(qn[0] >= 0, 1, -1) * qn)
-    return ca.Function("shape", [u], [ca.horzcat(*P), ca.horzcat(*Rs), ca.horzcat(*Q), ca.horzcat(*spine),
-                                      ca.horzcat(*strings)])
+    return ca.Function("shape", [u], [ca.horzcat(*P), ca.horzcat(*Rs), ca.horzcat(*Q), ca.horzcat(*spine)])
 
 
 def _quat_mul(a, b):
