@@ -8,9 +8,10 @@ extra: pip install -e ".[ros2]").
 - **Target in to configuration/desired out**: the same for random reachable tip poses
   (PoseStamped), each IK warm-started from the last answer, as the node runs.
 - **--sim**: `pcckit ros2 --sim --scenario circle3d --controller qp` (the robot in a process of
-  its own), its real-time factor as the simulated robot reports it on /diagnostics, and the tip's
-  RMS error against the target after the 1.5 s approach; the usual noise seed (0) and a fresh
-  one (20261220).
+  its own), its real-time factor as the simulated robot reports it on /diagnostics, with only
+  /diagnostics taken here; then again with tip/true and target/position taken here too, and the
+  tip's RMS error against the target over the last 8 s; the usual noise seed (0) and a fresh one
+  (20261220).
 - **Memory**: the node's resident memory after the first 10 % and after all of N IMU messages
   (default 100,000) sent at 1 kHz.
 
@@ -214,35 +215,46 @@ def main() -> int:
         _stop(node)
 
     # the simulated loop
-    bench.create_subscription(DiagnosticArray, "/diagnostics", lambda m: got["diagnostics"].append(m), 10)
-    bench.create_subscription(PoseStamped, "tip/true", lambda m: got["tip"].append(m), 10)
-    bench.create_subscription(PointStamped, "target/position", lambda m: got["target"].append(m), 10)
-    runs = []
-    for seed in (0, 20261220):
+    def sim_run(seed, watch_tip: bool):
+        """One --sim run: the robot's real-time factor from /diagnostics, and with ``watch_tip`` the
+        tip's RMS error (this process then takes tip/true and target/position at 1 kHz, a load of
+        its own on the two cores)."""
         for key in ("diagnostics", "tip", "target"):
             got[key].clear()
+        subs = []
+        if watch_tip:
+            subs = [bench.create_subscription(PoseStamped, "tip/true", lambda m: got["tip"].append(m), 10),
+                    bench.create_subscription(PointStamped, "target/position", lambda m: got["target"].append(m), 10)]
         sim = _start("--sim", "--scenario", "circle3d", "--speed", "1.3", "--controller", "qp", "--seed", str(seed))
         try:
             end, t_first = time.monotonic() + args.sim_seconds + 30, None
             while time.monotonic() < end and (t_first is None or time.monotonic() - t_first < args.sim_seconds):
                 rclpy.spin_once(bench, timeout_sec=0.01)
-                if got["target"] and t_first is None:
+                if got["diagnostics"] and t_first is None:
                     t_first = time.monotonic()
         finally:
             _stop(sim)
-        rtf = [float(v.value) for arr in got["diagnostics"] for st in arr.status if st.name == "pcckit: simulated robot"
-               for v in st.values if v.key == "real_time_factor"]
-        overall = [float(v.value) for arr in got["diagnostics"] for st in arr.status if st.name == "pcckit: simulated robot"
-                   for v in st.values if v.key == "real_time_factor_overall"]
-        stamp = lambda m: round(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, 4)  # noqa: E731
-        targets = {stamp(m): m.point for m in got["target"]}
-        t0 = min(targets) if targets else 0.0
-        err = [math.dist((m.pose.position.x, m.pose.position.y, m.pose.position.z), (q.x, q.y, q.z))
-               for m in got["tip"] if (q := targets.get(stamp(m))) is not None and stamp(m) - t0 > 1.5]
-        runs.append({"seed": seed, "real_time_factor_median": float(np.median(rtf[2:])) if len(rtf) > 2 else None,
-                     "real_time_factor_overall": overall[-1] if overall else None,
-                     "tip_rms_error_mm": float(np.sqrt(np.mean(np.square(err)))) * 1e3 if err else None,
-                     "scored_pairs": len(err), "goal_real_time_factor": GOALS["real_time_factor"]})
+            for s in subs:
+                bench.destroy_subscription(s)
+        values = lambda key: [float(v.value) for arr in got["diagnostics"] for st in arr.status  # noqa: E731
+                              if st.name == "pcckit: simulated robot" for v in st.values if v.key == key]
+        rtf, overall = values("real_time_factor"), values("real_time_factor_overall")
+        out = {"seed": seed, "watching_the_tip": watch_tip,
+               "real_time_factor_median": float(np.median(rtf[2:])) if len(rtf) > 2 else None,
+               "real_time_factor_overall": overall[-1] if overall else None,
+               "goal_real_time_factor": GOALS["real_time_factor"]}
+        if watch_tip:
+            stamp = lambda m: round(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, 4)  # noqa: E731
+            targets = {stamp(m): m.point for m in got["target"]}
+            t_last = max(targets) if targets else 0.0
+            err = [math.dist((m.pose.position.x, m.pose.position.y, m.pose.position.z), (q.x, q.y, q.z))
+                   for m in got["tip"] if (q := targets.get(stamp(m))) is not None and stamp(m) > t_last - 8.0]
+            out.update({"tip_rms_error_mm": float(np.sqrt(np.mean(np.square(err)))) * 1e3 if err else None,
+                        "scored_pairs": len(err)})
+        return out
+
+    bench.create_subscription(DiagnosticArray, "/diagnostics", lambda m: got["diagnostics"].append(m), 10)
+    runs = [sim_run(seed, watch) for seed in (0, 20261220) for watch in (False, True)]
     result["sim"] = {"command": "pcckit ros2 --sim --scenario circle3d --speed 1.3 --controller qp", "runs": runs}
     bench.destroy_node()
     rclpy.shutdown()

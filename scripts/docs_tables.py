@@ -281,10 +281,11 @@ def ros2():
                          [[f"{m['messages']:,} IMU messages at {m['rate_hz']:.0f} Hz",
                            f"{m['after_10_percent_kb'] / 1024:.1f} MB", f"{m['after_all_kb'] / 1024:.1f} MB",
                            f"{m['growth_kb']} KB"]])
-    out += "\n" + _table(["`" + d["sim"]["command"] + "`, seed", "real-time factor (median of 1 s windows)",
+    out += "\n" + _table(["`" + d["sim"]["command"] + "`, seed", "this process takes", "real-time factor (median of 1 s windows)",
                           "overall", "tip RMS error", "goal"],
-                         [[r["seed"], f"{r['real_time_factor_median']:.3f}", f"{r['real_time_factor_overall']:.3f}",
-                           f"{r['tip_rms_error_mm']:.2f} mm",
+                         [[r["seed"], "tip/true, target/position, /diagnostics" if r.get("watching_the_tip", True)
+                           else "/diagnostics", f"{r['real_time_factor_median']:.3f}", f"{r['real_time_factor_overall']:.3f}",
+                           f"{r['tip_rms_error_mm']:.2f} mm" if r.get("tip_rms_error_mm") is not None else "",
                            f">= {r['goal_real_time_factor']}: {met(r['real_time_factor_median'] >= r['goal_real_time_factor'])}"]
                           for r in d["sim"]["runs"]])
     return out
