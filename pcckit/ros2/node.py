@@ -45,6 +45,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
+from pcckit.io.record import shape_markers
 from pcckit.geometry import quaternion_to_rotation, rotation_to_quaternion, to_alpha_beta
 from pcckit.model import RobotModel
 from pcckit.native.clib import load
@@ -128,10 +129,9 @@ class KinematicsNode(Node):
         self.u_c = None  # the last good estimate
         self.u_d = np.zeros(m.n_config)  # the last good desired configuration (straight until a target)
         self.du_d = np.zeros(m.n_config)
-        self.p_d, self.R_d, self.p_prev = None, None, None
+        self.p_d, self.p_prev = None, None
         self.encoder, self.motor_velocity = None, np.zeros(self.M)
         self.encoder_offset = None
-        self.command = np.zeros(self.M)
         self.problems: dict[str, str] = {}  # what -> the last problem, until the next diagnostics
         self.counts = {"bad_messages": 0, "fk_failures": 0, "ik_failures": 0, "ik_nearest": 0, "fk_solves": 0,
                        "ik_solves": 0}
@@ -149,10 +149,6 @@ class KinematicsNode(Node):
         from pcckit.symbolic.control import pretension_stretch
 
         self.stretch_ref = pretension_stretch(m.plant)
-        from pcckit.io.record import shape_markers
-
-        self.shape_markers = shape_markers
-
         self.pub = {
             "estimated": self.create_publisher(JointState, "configuration/estimated", 10),
             "desired": self.create_publisher(JointState, "configuration/desired", 10),
@@ -282,7 +278,7 @@ class KinematicsNode(Node):
             self.counts["ik_nearest"] += 1
             self._problem("ik", f"the target at {np.round(p, 6).tolist()} is out of reach: the nearest reachable "
                                 "pose is desired")
-        self.u_d, self.p_d, self.R_d = u, np.asarray(p, float), R
+        self.u_d, self.p_d = u, np.asarray(p, float)
         stamp = _stamp(self)
         fid = self.settings.frame_id
         self.pub["desired"].publish(_joints(fid, stamp, self.names, self._alpha_beta(u)))
@@ -335,7 +331,6 @@ class KinematicsNode(Node):
                         l_c = self.lib.maps(u_c)[2]
                         self.encoder_offset = l_c - self.stretch_ref - self.encoder
                     cmd = self.ctl.step(self.p_d, dp, self.u_d, self.du_d, u_c, self.encoder + self.encoder_offset)
-        self.command = cmd
         lengths = self.lib.maps(self.u_d)[2]
         self.pub["tendons"].publish(_joints(self.settings.frame_id, _stamp(self), self.tendons, lengths, cmd))
 
@@ -347,7 +342,7 @@ class KinematicsNode(Node):
             return
         arr = MarkerArray()
         stamp = _stamp(self)
-        for mk in self.shape_markers(self.model, self.u_c, ARC_POINTS):
+        for mk in shape_markers(self.model, self.u_c, ARC_POINTS):
             m = Marker()
             m.header.frame_id, m.header.stamp = self.settings.frame_id, stamp
             m.ns, m.id, m.type, m.action = "pcckit", mk["id"], getattr(Marker, mk["type"]), Marker.ADD
