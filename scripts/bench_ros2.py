@@ -3,20 +3,30 @@ and the node's memory under a long stream of messages (run with a Python 3.12 th
 extra: pip install -e ".[ros2]").
 
 - **IMU in to configuration/estimated out**: a set of IMU readings (one message per end disk) is
-  published, and the time until the node's estimate arrives here is taken, one set at a time;
-  readings of random configurations within the bending bounds.
+  published, one set at a time; readings of random configurations within the bending bounds.
 - **Target in to configuration/desired out**: the same for random reachable tip poses
   (PoseStamped), each IK warm-started from the last answer, as the node runs.
+
+  Two times for each answer, on the one system clock:
+  - *in to out*: from just before this process publishes the last message of the set to the
+    node's publication of its answer (the answer's DDS source timestamp, which DDS takes inside
+    the node's publish): the node's whole path, the DDS hop in included;
+  - *round trip*: until the answer has reached this process's own subscriber (rclpy's Python
+    executor here: its own wake-up is in this figure).
+
+  Meanwhile this process takes every output of the node (configuration, tips, tendons, shape,
+  diagnostics), so the node computes and publishes all of them, as it does for a viewer.
+- **The floor**: the same two times for a bare rclpy node (the same executor as pcckit's) that
+  answers each Imu with a JointState and computes nothing.
 - **--sim**: `pcckit ros2 --sim --scenario circle3d --controller qp` (the robot in a process of
-  its own), its real-time factor as the simulated robot reports it on /diagnostics, with only
-  /diagnostics taken here; then again with tip/true and target/position taken here too, and the
-  tip's RMS error against the target over the last 8 s; the usual noise seed (0) and a fresh one
-  (20261220).
+  its own), its real-time factor as the simulated robot reports it on /diagnostics, with three
+  loads taken here (TAKEN): /diagnostics alone (the node then publishes no output nobody takes);
+  tip/true and target/position too, and the tip's RMS error against the target over the last
+  8 s; and every output of the node as well. The usual noise seed (0) and a fresh one (20261220).
 - **Memory**: the node's resident memory after the first 10 % and after all of N IMU messages
   (default 100,000) sent at 1 kHz.
 
-Both processes run on this machine's two cores with this process's own subscriber; the times
-are wall times of the whole round trip through DDS.
+Both processes, and this one, run on this machine's two cores.
 
     python scripts/bench_ros2.py [--samples 2000] [--messages 100000] [--sim-seconds 20] [--out docs/bench/ros2.json]
 """
@@ -36,7 +46,11 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-GOALS = {"imu_p99_ms": 1.0, "target_p99_ms": 2.0, "real_time_factor": 1.0}
+GOALS = {"imu_p99_ms": 1.0, "target_p99_ms": 2.0}
+#: what the benchmark takes from the --sim loop: the robot's pace alone; the tip and its target,
+#: to score the tracking; and every output of the node as well, as a viewer of it all would
+TAKEN = ("/diagnostics", "tip/true, target/position", "everything")
+KEEPS_PACE = 0.995  # the median real-time factor of 1 s windows, 1.00 to three figures
 
 
 def _start(*args):
@@ -54,14 +68,14 @@ def _stop(proc):
 
 
 ECHO = """
-import os, rclpy
+import rclpy
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu, JointState
 rclpy.init()
 node = rclpy.create_node("echo", namespace="/pcckit_echo")
 out = node.create_publisher(JointState, "echo", 10)
+reply = JointState()
 def answer(msg):
-    reply = JointState()
     reply.header = msg.header
     out.publish(reply)
 node.create_subscription(Imu, "ping", answer, qos_profile_sensor_data)
@@ -101,6 +115,7 @@ def main() -> int:
     from geometry_msgs.msg import PointStamped, PoseStamped, Quaternion
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import Imu, JointState
+    from visualization_msgs.msg import MarkerArray
 
     from pcckit.geometry import rotation_to_quaternion, to_bending
     from pcckit.model import load_model
@@ -119,11 +134,22 @@ def main() -> int:
 
     rclpy.init()
     bench = rclpy.create_node("pcckit_bench", namespace="/pcckit")
-    got = {"estimated": [], "desired": [], "diagnostics": [], "tip": [], "target": []}
-    bench.create_subscription(JointState, "configuration/estimated", lambda m: got["estimated"].append(time.perf_counter()), 10)
-    bench.create_subscription(JointState, "configuration/desired", lambda m: got["desired"].append(time.perf_counter()), 10)
+    got = {"estimated": [], "desired": []}
+
+    def arrival(key):  # (when it arrived here, when the sender published it), ns on the system clock
+        return lambda m, info: got[key].append((time.time_ns(), info["source_timestamp"]))
+
+    bench.create_subscription(JointState, "configuration/estimated", arrival("estimated"), 10)
+    bench.create_subscription(JointState, "configuration/desired", arrival("desired"), 10)
     imu_pubs = [bench.create_publisher(Imu, f"imu_{i + 1}", qos_profile_sensor_data) for i in range(n)]
     target_pub = bench.create_publisher(PoseStamped, "target", 10)
+
+    def watch_outputs():
+        """Subscriptions to every output of the node, as a viewer takes them (what arrives is dropped)."""
+        drop = lambda m: None  # noqa: E731
+        return [bench.create_subscription(t, name, drop, 10) for t, name in (
+            (PoseStamped, "tip/estimated"), (PoseStamped, "tip/desired"), (JointState, "tendons/desired"),
+            (MarkerArray, "shape"), (DiagnosticArray, "/diagnostics"))]
 
     def wait(key, count, timeout=2.0):
         end = time.perf_counter() + timeout
@@ -145,7 +171,7 @@ def main() -> int:
     result = {"model": model.name, "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
     # the floor: one Imu to a bare rclpy node and one JointState back, the same executor, nothing computed
     got["echo"] = []
-    bench.create_subscription(JointState, "/pcckit_echo/echo", lambda m: got["echo"].append(time.perf_counter()), 10)
+    bench.create_subscription(JointState, "/pcckit_echo/echo", arrival("echo"), 10)
     ping = bench.create_publisher(Imu, "/pcckit_echo/ping", qos_profile_sensor_data)
     echo = subprocess.Popen([sys.executable, "-c", ECHO], env={**os.environ}, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
@@ -153,6 +179,7 @@ def main() -> int:
         ping.publish(Imu())
         rclpy.spin_once(bench, timeout_sec=0.05)
     node = _start("--controller", "none")
+    watching = watch_outputs()
     try:
         warm = imu_set(random_config())
         while not got["estimated"]:  # until the node hears us
@@ -162,22 +189,25 @@ def main() -> int:
         time.sleep(0.5)
         rclpy.spin_once(bench, timeout_sec=0.05)
         def round_trips(messages, answer: str, goal: float) -> dict:
-            """Each item of ``messages`` ((publisher, message) pairs) sent, then the time until the
-            node's next ``answer`` arrives, one item at a time."""
-            lat, lost = [], 0
+            """Each item of ``messages`` ((publisher, message) pairs) sent, then the node's next
+            ``answer`` awaited, one item at a time: in to out, and the round trip (ms)."""
+            in_out, trip, lost = [], [], 0
             for item in messages:
                 before = len(got[answer])
-                for pub, msg in item:
+                for pub, msg in item[:-1]:
                     pub.publish(msg)
-                sent = time.perf_counter()
+                sent = time.time_ns()
+                item[-1][0].publish(item[-1][1])
                 if wait(answer, before + 1):
-                    lat.append(got[answer][before] - sent)
+                    arrived, published = got[answer][before]
+                    in_out.append((published - sent) * 1e-6)
+                    trip.append((arrived - sent) * 1e-6)
                 else:
                     lost += 1
-            ms = np.array(lat) * 1e3
-            out = {"samples": len(lat), "lost": lost, "median_ms": float(np.median(ms)),
-                   "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max())}
-            return out if goal is None else {**out, "goal_p99_ms": goal}
+            stats = lambda ms: {"median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99)),  # noqa: E731
+                                "max_ms": float(np.max(ms))}
+            out = {"samples": len(in_out), "lost": lost, "in_to_out": stats(in_out), "round_trip": stats(trip)}
+            return out if goal is None else {**out, "goal_in_to_out_p99_ms": goal}
 
         def pose_target(u):
             p, R, _ = lib.maps(u)
@@ -213,50 +243,74 @@ def main() -> int:
                             "growth_kb": rss["after_all_kb"] - rss["after_10_percent_kb"], "alive": node.poll() is None}
     finally:
         _stop(node)
+        for sub in watching:
+            bench.destroy_subscription(sub)
 
-    # the simulated loop
-    def sim_run(seed, watch_tip: bool):
-        """One --sim run: the robot's real-time factor from /diagnostics, and with ``watch_tip`` the
-        tip's RMS error (this process then takes tip/true and target/position at 1 kHz, a load of
-        its own on the two cores)."""
-        for key in ("diagnostics", "tip", "target"):
-            got[key].clear()
-        subs = []
-        if watch_tip:
-            subs = [bench.create_subscription(PoseStamped, "tip/true", lambda m: got["tip"].append(m), 10),
-                    bench.create_subscription(PointStamped, "target/position", lambda m: got["target"].append(m), 10)]
+    # the simulated loop, watched by a node of its own on the events executor (pcckit's): the
+    # 1 kHz streams are taken raw and decoded after the run, so this process loads the two cores
+    # about as a recorder does
+    bench.destroy_node()
+    from rclpy.serialization import deserialize_message
+
+    try:
+        from rclpy.experimental import EventsExecutor as Executor
+    except ImportError:  # pragma: no cover - older rclpy
+        from rclpy.executors import SingleThreadedExecutor as Executor
+
+    def sim_run(seed, taken: str):
+        """One --sim run: the robot's real-time factor from /diagnostics; unless ``taken`` is
+        "/diagnostics", the tip's RMS error from tip/true and target/position, taken here at 1 kHz
+        (with "everything", all the node's outputs too)."""
+        watcher = rclpy.create_node("pcckit_bench_sim", namespace="/pcckit")
+        diagnostics, raw = [], {"tip/true": [], "target/position": []}
+        watcher.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
+        if taken != "/diagnostics":
+            for name, t in (("tip/true", PoseStamped), ("target/position", PointStamped)):
+                watcher.create_subscription(t, name, raw[name].append, 10, raw=True)
+        if taken == "everything":
+            for t, name in ((JointState, "configuration/estimated"), (JointState, "configuration/desired"),
+                            (PoseStamped, "tip/estimated"), (PoseStamped, "tip/desired"),
+                            (JointState, "tendons/desired"), (MarkerArray, "shape")):
+                watcher.create_subscription(t, name, lambda m: None, 10, raw=True)
+        executor = Executor()
+        executor.add_node(watcher)
         sim = _start("--sim", "--scenario", "circle3d", "--speed", "1.3", "--controller", "qp", "--seed", str(seed))
         try:
             end, t_first = time.monotonic() + args.sim_seconds + 30, None
             while time.monotonic() < end and (t_first is None or time.monotonic() - t_first < args.sim_seconds):
-                rclpy.spin_once(bench, timeout_sec=0.01)
-                if got["diagnostics"] and t_first is None:
+                executor.spin_once(timeout_sec=0.01)
+                if diagnostics and t_first is None:
                     t_first = time.monotonic()
         finally:
             _stop(sim)
-            for s in subs:
-                bench.destroy_subscription(s)
-        values = lambda key: [float(v.value) for arr in got["diagnostics"] for st in arr.status  # noqa: E731
+            executor.shutdown()
+            watcher.destroy_node()
+        values = lambda key: [float(v.value) for arr in diagnostics for st in arr.status  # noqa: E731
                               if st.name == "pcckit: simulated robot" for v in st.values if v.key == key]
-        rtf, overall = values("real_time_factor"), values("real_time_factor_overall")
-        out = {"seed": seed, "watching_the_tip": watch_tip,
-               "real_time_factor_median": float(np.median(rtf[2:])) if len(rtf) > 2 else None,
+        rtf, overall, stalls = values("real_time_factor"), values("real_time_factor_overall"), values("fell_behind")
+        windows = rtf[2:-1]  # the windows wholly inside the run (the robot starts and stops in the others)
+        out = {"seed": seed, "taken_here": taken,
+               "real_time_factor_median": float(np.median(windows)) if windows else None,
+               "real_time_factor_worst": float(np.min(windows)) if windows else None,
                "real_time_factor_overall": overall[-1] if overall else None,
-               "goal_real_time_factor": GOALS["real_time_factor"]}
-        if watch_tip:
+               "windows": len(windows), "stalls": int(stalls[-1]) if stalls else None,
+               "longest_stall_s": values("longest_stall_s")[-1] if stalls else None}
+        if taken != "/diagnostics":
+            tips = [deserialize_message(b, PoseStamped) for b in raw["tip/true"]]
             stamp = lambda m: round(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, 4)  # noqa: E731
-            targets = {stamp(m): m.point for m in got["target"]}
+            targets = {stamp(m): m.point for m in (deserialize_message(b, PointStamped) for b in raw["target/position"])}
             t_last = max(targets) if targets else 0.0
             err = [math.dist((m.pose.position.x, m.pose.position.y, m.pose.position.z), (q.x, q.y, q.z))
-                   for m in got["tip"] if (q := targets.get(stamp(m))) is not None and stamp(m) > t_last - 8.0]
+                   for m in tips if (q := targets.get(stamp(m))) is not None and stamp(m) > t_last - 8.0]
             out.update({"tip_rms_error_mm": float(np.sqrt(np.mean(np.square(err)))) * 1e3 if err else None,
                         "scored_pairs": len(err)})
         return out
 
-    bench.create_subscription(DiagnosticArray, "/diagnostics", lambda m: got["diagnostics"].append(m), 10)
-    runs = [sim_run(seed, watch) for seed in (0, 20261220) for watch in (False, True)]
-    result["sim"] = {"command": "pcckit ros2 --sim --scenario circle3d --speed 1.3 --controller qp", "runs": runs}
-    bench.destroy_node()
+    runs = [sim_run(seed, taken) for seed in (0, 20261220) for taken in TAKEN]
+    # a robot paced by the wall clock cannot run faster than it: "a real-time factor >= 1" is read
+    # as keeping pace, the median 1 s window at 1.00 to three figures
+    result["sim"] = {"command": "pcckit ros2 --sim --scenario circle3d --speed 1.3 --controller qp",
+                     "keeps_pace_at": KEEPS_PACE, "runs": runs}
     rclpy.shutdown()
     Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
     print(json.dumps(result, indent=1))

@@ -266,28 +266,29 @@ def startup():
 def ros2():
     d = _load("ros2")
     met = lambda ok: "met" if ok else "not met"  # noqa: E731
-    i, g, m = d["imu_to_estimate"], d["target_to_desired"], d["memory"]
-    rows = []
-    if "echo_floor" in d:
-        e = d["echo_floor"]
-        rows.append([f"the floor: an Imu to a bare rclpy node and a JointState back, {e['samples']} times",
-                     f"{e['median_ms']:.2f}", f"{e['p99_ms']:.2f}", f"{e['max_ms']:.2f}", ""])
-    rows += [[f"IMU set in to configuration/estimated out, {i['samples']} sets", f"{i['median_ms']:.2f}",
-             f"{i['p99_ms']:.2f}", f"{i['max_ms']:.2f}", f"p99 <= {i['goal_p99_ms']} ms: {met(i['p99_ms'] <= i['goal_p99_ms'])}"],
-            [f"target in to configuration/desired out, {g['samples']} targets", f"{g['median_ms']:.2f}",
-             f"{g['p99_ms']:.2f}", f"{g['max_ms']:.2f}", f"p99 <= {g['goal_p99_ms']} ms: {met(g['p99_ms'] <= g['goal_p99_ms'])}"]]
-    out = _table(["round trip", "median (ms)", "p99 (ms)", "max (ms)", "goal"], rows)
+    e, i, g, m = d["echo_floor"], d["imu_to_estimate"], d["target_to_desired"], d["memory"]
+
+    def row(what, r, goal=None):
+        a, b = r["in_to_out"], r["round_trip"]
+        return [what, f"{a['median_ms']:.2f}", f"{a['p99_ms']:.2f}", f"{a['max_ms']:.2f}", f"{b['median_ms']:.2f}",
+                f"{b['p99_ms']:.2f}", "" if goal is None else f"in to out p99 <= {goal} ms: {met(a['p99_ms'] <= goal)}"]
+
+    out = _table(["message in, answer out (ms)", "in to out: median", "p99", "max", "round trip: median", "p99", "goal"],
+                 [row(f"the floor: an Imu to a bare rclpy node, a JointState out ({e['samples']} times)", e),
+                  row(f"IMU set in, configuration/estimated out ({i['samples']} sets)", i, i["goal_in_to_out_p99_ms"]),
+                  row(f"target in, configuration/desired out ({g['samples']} targets)", g, g["goal_in_to_out_p99_ms"])])
     out += "\n" + _table(["node memory", "after 10 %", "after all", "growth"],
                          [[f"{m['messages']:,} IMU messages at {m['rate_hz']:.0f} Hz",
                            f"{m['after_10_percent_kb'] / 1024:.1f} MB", f"{m['after_all_kb'] / 1024:.1f} MB",
                            f"{m['growth_kb']} KB"]])
-    out += "\n" + _table(["`" + d["sim"]["command"] + "`, seed", "this process takes", "real-time factor (median of 1 s windows)",
-                          "overall", "tip RMS error", "goal"],
-                         [[r["seed"], "tip/true, target/position, /diagnostics" if r.get("watching_the_tip", True)
-                           else "/diagnostics", f"{r['real_time_factor_median']:.3f}", f"{r['real_time_factor_overall']:.3f}",
+    keep = d["sim"]["keeps_pace_at"]
+    out += "\n" + _table(["`" + d["sim"]["command"] + "`, seed", "this process takes",
+                          "real-time factor: median of 1 s windows", "worst window", "stalls > 50 ms", "tip RMS error",
+                          f"goal: keeps pace (median >= {keep})"],
+                         [[r["seed"], "every output of both" if r["taken_here"] == "everything" else r["taken_here"],
+                           f"{r['real_time_factor_median']:.3f}", f"{r['real_time_factor_worst']:.3f}", r["stalls"],
                            f"{r['tip_rms_error_mm']:.2f} mm" if r.get("tip_rms_error_mm") is not None else "",
-                           f">= {r['goal_real_time_factor']}: {met(r['real_time_factor_median'] >= r['goal_real_time_factor'])}"]
-                          for r in d["sim"]["runs"]])
+                           met(r["real_time_factor_median"] >= keep)] for r in d["sim"]["runs"]])
     return out
 
 

@@ -70,7 +70,7 @@ def test_mismatch_is_the_plants_alone():
     assert 0 < max(angles) < np.sqrt(3) * 1.0 + 1e-9
     loop = ClosedLoop(hku, "qp", plant="disks", mismatch=Mismatch())
     assert loop.plant.true == true
-    np.testing.assert_array_equal(np.ctypeslib.as_array(loop.ctl.settings.params), qp_parameters(hku))
+    np.testing.assert_array_equal(np.ctypeslib.as_array(loop.control.ctl.settings.params), qp_parameters(hku))
     assert loop.lib.model == hku
     loop.close()
     with pytest.raises(SimulationError, match="needs a rod plant"):

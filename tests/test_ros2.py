@@ -28,7 +28,10 @@ ROOT = Path(__file__).resolve().parents[1]
 MODEL = load_model(None)
 N = MODEL.n_sections
 CONFIG = np.array([[0.3, 0.5], [0.4, -1.0], [0.2, 2.0]])  # (alpha, beta) per section
-TRACKING_BOUND = 3e-3  # m, RMS: the --sim loop at 0.52 rad/s (simulate: docs/experiments/fig9.json)
+#: the --sim loop's RMS tip error may be this many times simulate's for the same circle
+#: (docs/experiments/fig9.json): the same plant and controller, one period more of delay (the DDS
+#: hop between the robot's process and the node's)
+TRACKING_FACTOR = 2.0
 
 
 def _domain():
@@ -286,6 +289,32 @@ def test_the_simulated_robot_tracks_the_circle(ros):
     assert len(pairs) > 300  # the last 4 s, as many as this process took in (it drops some at 1 kHz)
     rms = math.sqrt(np.mean(np.square(pairs)))
     reference = json.loads((ROOT / "docs" / "experiments" / "fig9.json").read_text())["0.52"]["qp"]["rms_tip_error"]
-    # over DDS, with the robot in a process of its own slower than real time on two cores, the loop
-    # tracks within a few times simulate's figure (0.4 mm): it closes, and does not drift
-    assert rms < TRACKING_BOUND, (rms, reference)
+    assert rms < TRACKING_FACTOR * reference, (rms, reference)
+
+
+def test_a_published_target_moves_the_simulated_robot_to_it(ros):
+    """pcckit ros2 --sim with no scenario: one PointStamped from this node (a pose built from a
+    known configuration with scipy), and the simulated robot's true tip settles on it."""
+    proc = _start("--sim", "--controller", "qp")
+    inbox = Inbox(ros, {"tip/true": PoseStamped})
+    pub = ros.create_publisher(PointStamped, "target/position", 10)
+    disk_p, _, _ = arcs(MODEL, np.array([[0.25, 0.4], [0.2, -1.5], [0.15, 2.5]]))
+    goal = disk_p[-1]
+    target = PointStamped()
+    target.header.frame_id = "base"
+    target.point = Point(x=goal[0], y=goal[1], z=goal[2])
+    try:
+        assert inbox.spin_until(lambda: inbox.got["tip/true"], timeout=60), "the simulated robot never started"
+        start = inbox.got["tip/true"][-1].pose.position
+        assert math.dist((start.x, start.y, start.z), goal) > 0.02  # a move of centimetres
+
+        def settled():
+            pub.publish(target)  # until the node has heard it (and again: the same target)
+            p = inbox.got["tip/true"][-1].pose.position
+            return math.dist((p.x, p.y, p.z), goal) < 1e-3
+
+        assert inbox.spin_until(settled, timeout=30)
+        assert proc.poll() is None
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=20)

@@ -22,18 +22,19 @@ class BadMessage(ValueError):
 
 def finite(values, what: str) -> np.ndarray:
     """The numbers as an array, refused unless every one is finite."""
-    if not all(math.isfinite(v) for v in values):
+    if not all(map(math.isfinite, values)):
         raise BadMessage(f"{what} is not finite")
     return np.array(values, dtype=float)
 
 
 def unit_quaternion(w: float, x: float, y: float, z: float, what: str = "quaternion") -> np.ndarray:
     """(w, x, y, z) checked finite and of unit norm (within QUATERNION_NORM_TOL), then normalised."""
-    q = finite((w, x, y, z), what)
-    norm = float(np.linalg.norm(q))
+    if not all(map(math.isfinite, (w, x, y, z))):
+        raise BadMessage(f"{what} is not finite")
+    norm = math.hypot(w, x, y, z)
     if abs(norm - 1.0) > QUATERNION_NORM_TOL:
         raise BadMessage(f"{what} has norm {norm:.6g}, not 1")
-    return q / norm
+    return np.array((w / norm, x / norm, y / norm, z / norm))
 
 
 def imu_roll_pitch(orientation, orientation_covariance, linear_acceleration) -> tuple[float, float]:

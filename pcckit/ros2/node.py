@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from array import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,7 +52,7 @@ from pcckit.model import RobotModel
 from pcckit.native.clib import load
 from pcckit.ros2.convert import (BadMessage, configuration_names, finite, imu_orientation, imu_roll_pitch,
                                  imu_specific_force, tendon_names, unit_quaternion)
-from pcckit.sim.control import CONTROLLERS
+from pcckit.sim.control import CONTROLLERS, LoopController
 
 NAMESPACE = "/pcckit"
 BACKENDS = ("c", "python")
@@ -60,6 +61,12 @@ STALE_AFTER = 0.1
 SHAPE_PERIOD = 0.1  # s
 DIAGNOSTICS_PERIOD = 1.0  # s
 ARC_POINTS = 8
+#: the simulated robot runs at most this many late periods in a row before it takes its commands
+CATCH_UP = 5
+#: further behind the wall clock than this (s), the simulated robot counts a stall and starts afresh
+FALL_BEHIND = 0.05
+#: a target not followed by another for this long (s) is held still: its rates run down
+HOLD_AFTER = 0.005
 
 
 @dataclass(frozen=True)
@@ -92,22 +99,47 @@ def _stamp(node: Node) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def _pose(frame_id, stamp, p, R) -> PoseStamped:
-    msg = PoseStamped()
-    msg.header.frame_id, msg.header.stamp = frame_id, stamp
-    msg.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
-    q = rotation_to_quaternion(np.asarray(R, float))
-    msg.pose.orientation = Quaternion(w=float(q[0]), x=float(q[1]), y=float(q[2]), z=float(q[3]))
-    return msg
+class _Out:
+    """A publisher with its one message, refilled for each publish (a message made per publish
+    costs more than the publish); ``wanted`` when someone subscribes (outputs nobody takes are
+    neither computed nor published: at 1 kHz, each costs tens of microseconds)."""
+
+    @property
+    def wanted(self) -> bool:
+        return self.publisher.get_subscription_count() > 0
 
 
-def _joints(frame_id, stamp, names, position, velocity=()) -> JointState:
-    msg = JointState()
-    msg.header.frame_id, msg.header.stamp = frame_id, stamp
-    msg.name = list(names)
-    msg.position = [float(x) for x in position]
-    msg.velocity = [float(x) for x in velocity]
-    return msg
+class PoseOut(_Out):
+    """A PoseStamped output."""
+
+    def __init__(self, publisher, frame_id: str):
+        self.publisher, self.msg = publisher, PoseStamped()
+        self.msg.header.frame_id = frame_id
+
+    def publish(self, stamp: Time, p, R) -> None:
+        msg = self.msg
+        msg.header.stamp = stamp
+        pos, o = msg.pose.position, msg.pose.orientation
+        pos.x, pos.y, pos.z = float(p[0]), float(p[1]), float(p[2])
+        o.w, o.x, o.y, o.z = rotation_to_quaternion(R).tolist()
+        self.publisher.publish(msg)
+
+
+class JointsOut(_Out):
+    """A JointState output (names set once)."""
+
+    def __init__(self, publisher, frame_id: str, names):
+        self.publisher, self.msg = publisher, JointState()
+        self.msg.header.frame_id = frame_id
+        self.msg.name = list(names)
+
+    def publish(self, stamp: Time, position, velocity=None) -> None:
+        msg = self.msg
+        msg.header.stamp = stamp
+        msg.position = array("d", np.ascontiguousarray(position, float).tobytes())
+        if velocity is not None:
+            msg.velocity = array("d", np.ascontiguousarray(velocity, float).tobytes())
+        self.publisher.publish(msg)
 
 
 class KinematicsNode(Node):
@@ -128,33 +160,25 @@ class KinematicsNode(Node):
         self.fresh = np.zeros(self.n, bool)  # arrived since the last FK
         self.u_c = None  # the last good estimate
         self.u_d = np.zeros(m.n_config)  # the last good desired configuration (straight until a target)
-        self.du_d = np.zeros(m.n_config)
-        self.p_d, self.p_prev = None, None
+        self.p_d = None
+        self._target_time, self._target_arrival = None, -math.inf  # the last target's stamp (s), arrival
         self.encoder, self.motor_velocity = None, np.zeros(self.M)
-        self.encoder_offset = None
         self.problems: dict[str, str] = {}  # what -> the last problem, until the next diagnostics
         self.counts = {"bad_messages": 0, "fk_failures": 0, "ik_failures": 0, "ik_nearest": 0, "fk_solves": 0,
                        "ik_solves": 0}
         self.times = {"fk": 0.0, "ik": 0.0}  # the last solve's wall time, s
         self._last_urgent = -math.inf
-        self.ctl = None
-        if s.controller == "pid":
-            from pcckit.sim.control import PIDCascade
-
-            self.ctl = PIDCascade(m, self.lib)
-        elif s.controller in ("qp", "osqp"):
-            from pcckit.sim.control import QPController
-
-            self.ctl = QPController(m, self.lib, "osqp" if s.controller == "osqp" else "active-set")
-        from pcckit.symbolic.control import pretension_stretch
-
-        self.stretch_ref = pretension_stretch(m.plant)
+        # the controller's side of a period, as simulate's loop has it (the feedforward, the homing)
+        self.control = LoopController(m, self.lib, s.controller)
+        fid = s.frame_id
+        self.out = {
+            "estimated": JointsOut(self.create_publisher(JointState, "configuration/estimated", 10), fid, self.names),
+            "desired": JointsOut(self.create_publisher(JointState, "configuration/desired", 10), fid, self.names),
+            "tip_estimated": PoseOut(self.create_publisher(PoseStamped, "tip/estimated", 10), fid),
+            "tip_desired": PoseOut(self.create_publisher(PoseStamped, "tip/desired", 10), fid),
+            "tendons": JointsOut(self.create_publisher(JointState, "tendons/desired", 10), fid, self.tendons),
+        }
         self.pub = {
-            "estimated": self.create_publisher(JointState, "configuration/estimated", 10),
-            "desired": self.create_publisher(JointState, "configuration/desired", 10),
-            "tip_estimated": self.create_publisher(PoseStamped, "tip/estimated", 10),
-            "tip_desired": self.create_publisher(PoseStamped, "tip/desired", 10),
-            "tendons": self.create_publisher(JointState, "tendons/desired", 10),
             "shape": self.create_publisher(MarkerArray, "shape", 10),
             "diagnostics": self.create_publisher(DiagnosticArray, "/diagnostics", 10),
         }
@@ -205,12 +229,14 @@ class KinematicsNode(Node):
         o, a = msg.orientation, msg.linear_acceleration
         try:
             roll, pitch = imu_roll_pitch((o.x, o.y, o.z, o.w), msg.orientation_covariance[0], (a.x, a.y, a.z))
-            rate = finite((msg.angular_velocity.x, msg.angular_velocity.y), "angular_velocity")
+            w = msg.angular_velocity
+            if not (math.isfinite(w.x) and math.isfinite(w.y)):
+                raise BadMessage("angular_velocity is not finite")
         except BadMessage as exc:
             exc.source = source
             raise
-        self.imu[2 * i: 2 * i + 2] = roll, pitch
-        self.imu_rate[2 * i: 2 * i + 2] = rate
+        self.imu[2 * i], self.imu[2 * i + 1] = roll, pitch
+        self.imu_rate[2 * i], self.imu_rate[2 * i + 1] = w.x, w.y
         self.imu_time[i] = time.monotonic()
         self.fresh[i] = True
         if self.fresh.all():
@@ -233,10 +259,7 @@ class KinematicsNode(Node):
             self._problem("fk", f"FK did not converge on the readings (status {st}); the last estimate stays")
             return
         self.u_c = u
-        stamp = _stamp(self)
-        self.pub["estimated"].publish(_joints(self.settings.frame_id, stamp, self.names, self._alpha_beta(u)))
-        p, R, _ = self.lib.maps(u)
-        self.pub["tip_estimated"].publish(_pose(self.settings.frame_id, stamp, p, R))
+        self._publish_configuration("estimated", "tip_estimated", u)
 
     def _on_pose_target(self, msg: PoseStamped) -> None:
         self._frame(msg, (self.settings.frame_id,), "target")
@@ -247,7 +270,7 @@ class KinematicsNode(Node):
         except BadMessage as exc:
             exc.source = "target"
             raise
-        self._solve_target(pos, R)
+        self._solve_target(pos, R, msg.header.stamp)
 
     def _on_position_target(self, msg: PointStamped) -> None:
         self._frame(msg, (self.settings.frame_id,), "target")
@@ -256,9 +279,9 @@ class KinematicsNode(Node):
         except BadMessage as exc:
             exc.source = "target"
             raise
-        self._solve_target(pos, None)
+        self._solve_target(pos, None, msg.header.stamp)
 
-    def _solve_target(self, p, R) -> None:
+    def _solve_target(self, p, R, stamp: Time) -> None:
         t0 = time.perf_counter()
         if self.settings.backend == "c":
             st, u, _ = self.lib.ik_raw(p, R, self.u_d, self.ik_settings)
@@ -279,11 +302,8 @@ class KinematicsNode(Node):
             self._problem("ik", f"the target at {np.round(p, 6).tolist()} is out of reach: the nearest reachable "
                                 "pose is desired")
         self.u_d, self.p_d = u, np.asarray(p, float)
-        stamp = _stamp(self)
-        fid = self.settings.frame_id
-        self.pub["desired"].publish(_joints(fid, stamp, self.names, self._alpha_beta(u)))
-        tip_p, tip_R, _ = self.lib.maps(u)
-        self.pub["tip_desired"].publish(_pose(fid, stamp, tip_p, tip_R))
+        self._desire(stamp)
+        self._publish_configuration("desired", "tip_desired", u)
 
     def _on_joints(self, msg: JointState) -> None:
         index = {name: k for k, name in enumerate(msg.name)}
@@ -313,32 +333,46 @@ class KinematicsNode(Node):
 
     # ---- output ------------------------------------------------------------------------------
 
-    def _alpha_beta(self, u) -> np.ndarray:
-        return np.asarray(to_alpha_beta(np.asarray(u, float).reshape(-1, 2)), float).ravel()
+    def _publish_configuration(self, configuration: str, tip: str, u) -> None:
+        """A configuration (as alpha, beta per section) and its tip pose, to whoever takes them."""
+        stamp = _stamp(self)
+        if self.out[configuration].wanted:
+            self.out[configuration].publish(stamp, to_alpha_beta(u).ravel())
+        if self.out[tip].wanted:
+            p, R, _ = self.lib.maps(u)
+            self.out[tip].publish(stamp, p, R)
+
+    def _desire(self, stamp: Time) -> None:
+        """The new target to the controller, its rates taken over the time since the last one: by
+        the targets' own stamps (the spacing they were sent with, whatever the transport did to
+        it), or by their arrival when they carry none; never over less than a control period."""
+        now = time.monotonic()
+        t = stamp.sec + 1e-9 * stamp.nanosec if (stamp.sec or stamp.nanosec) else now
+        last, self._target_time, self._target_arrival = self._target_time, t, now
+        if last is not None and t <= last:  # a repeated or older stamp: no time has passed
+            return
+        dt = math.inf if last is None else max(t - last, 1.0 / self.settings.rate)
+        self.control.desire(self.p_d, self.u_d, dt)
 
     def _control(self) -> None:
-        dt = self.model.plant.time_step
-        u_c = self.u_c
-        cmd = np.zeros(self.M)
+        """One control period: its command from the estimate, the IMUs and the motors towards the
+        last target (rates and the feedforward from `_desire`); zeros until there is a target, an
+        estimate with fresh IMUs and (QP) the encoders. A target held still (none new for
+        HOLD_AFTER) has its rates run down, period by period, as simulate's loop does."""
+        control, cmd = self.control, np.zeros(self.M)
         if self.p_d is not None:
-            dp = (self.p_d - self.p_prev) / dt if self.p_prev is not None else np.zeros(3)
-            self.p_prev = self.p_d
-            if self.ctl is not None and u_c is not None and not self._stale():
-                if self.settings.controller == "pid":
-                    cmd = self.ctl.step(self.u_d, u_c, self.imu, self.imu_rate, self.motor_velocity)
-                elif self.encoder is not None:
-                    if self.encoder_offset is None:  # homing, as simulate's loop does
-                        l_c = self.lib.maps(u_c)[2]
-                        self.encoder_offset = l_c - self.stretch_ref - self.encoder
-                    cmd = self.ctl.step(self.p_d, dp, self.u_d, self.du_d, u_c, self.encoder + self.encoder_offset)
-        lengths = self.lib.maps(self.u_d)[2]
-        self.pub["tendons"].publish(_joints(self.settings.frame_id, _stamp(self), self.tendons, lengths, cmd))
+            if time.monotonic() - self._target_arrival > HOLD_AFTER:
+                control.desire(self.p_d, self.u_d, 1.0 / self.settings.rate)
+            measured = self.u_c is not None and not self._stale()
+            if measured and (self.encoder is not None or self.settings.controller in ("none", "pid")):
+                cmd = control.command(self.u_c, self.imu, self.imu_rate, self.encoder, self.motor_velocity)
+        self.out["tendons"].publish(_stamp(self), self.lib.maps(control.u_d)[2], cmd)
 
     def _stale(self) -> bool:
         return bool(np.any(time.monotonic() - self.imu_time > STALE_AFTER))
 
     def _shape(self) -> None:
-        if self.u_c is None:
+        if self.u_c is None or self.pub["shape"].get_subscription_count() == 0:
             return
         arr = MarkerArray()
         stamp = _stamp(self)
@@ -386,13 +420,13 @@ class KinematicsNode(Node):
         return st
 
     def close(self) -> None:
-        if self.ctl is not None and hasattr(self.ctl, "close"):
-            self.ctl.close()
+        self.control.close()
 
 
 class RobotSimNode(Node):
     """The simulated robot (module docstring): the plant at the model's control rate, paced by the
-    wall clock in a thread of its own; IMUs and joint states every period, the tip every period."""
+    wall clock (`advance`, between the executor's callbacks); IMUs, joint states and the tip every
+    period."""
 
     def __init__(self, model: RobotModel, plant: str = "pcc", seed: int = 0, frame_id: str = "base",
                  scenario: str | None = None, speed: float | None = None):
@@ -408,11 +442,12 @@ class RobotSimNode(Node):
         self.g = float(np.linalg.norm(model.gravity)) or 9.81
         self.command = np.zeros(model.n_tendons)
         self.tendons = tendon_names(model.n_tendons)
-        self.steps, self.late = 0, 0
+        self.steps, self.late, self.longest_stall = 0, 0, 0.0
         self.pub_imu = [self.create_publisher(Imu, f"imu_{i + 1}", qos_profile_sensor_data)
                         for i in range(model.n_sections)]
-        self.pub_tip = self.create_publisher(PoseStamped, "tip/true", 10)
-        self.pub_joints = self.create_publisher(JointState, "joint_states", 10)
+        self.out_tip = PoseOut(self.create_publisher(PoseStamped, "tip/true", 10), frame_id)
+        self.out_joints = JointsOut(self.create_publisher(JointState, "joint_states", 10), frame_id, self.tendons)
+        self.pcc = plant == "pcc"
         self.pub_target = self.create_publisher(PointStamped, "target/position", 10) if scenario else None
         self.create_subscription(JointState, "tendons/desired", self._on_command, 10)
         self.imu_msgs = []
@@ -433,10 +468,7 @@ class RobotSimNode(Node):
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._rtf_mark = (time.monotonic(), 0)
         self.create_timer(DIAGNOSTICS_PERIOD, self._diagnostics)
-        self._stop = threading.Event()
-        self.started = time.monotonic()
-        self.thread = threading.Thread(target=self._run, name="pcckit-sim-plant", daemon=True)
-        self.thread.start()
+        self.started = self.next_t = time.monotonic()
 
     def _on_command(self, msg: JointState) -> None:
         if list(msg.name) == self.tendons and len(msg.velocity) == len(self.tendons):
@@ -457,18 +489,23 @@ class RobotSimNode(Node):
             return self.home + s * (start - self.home)
         return self.path.path(t - APPROACH_TIME)
 
-    def _run(self) -> None:
-        next_t = time.monotonic()
-        while not self._stop.is_set():
-            now = time.monotonic()
-            if now < next_t:
-                time.sleep(min(next_t - now, 0.001))
-                continue
-            if now - next_t > 0.05:  # fell far behind (a paused process): do not race to catch up
-                self.late += 1
-                next_t = now
+    def advance(self) -> float:
+        """Run the periods that are due by the wall clock (at most CATCH_UP in a row, then the
+        commands that arrived meanwhile are taken first); the seconds until the next one is due.
+        Called between the executor's callbacks, on its thread: the plant and the callbacks share
+        one thread, and never wait for each other's turn at the interpreter."""
+        now = time.monotonic()
+        if now - self.next_t > FALL_BEHIND:  # a stall (a paused process): do not race to catch up
+            self.late += 1
+            self.longest_stall = max(self.longest_stall, now - self.next_t)
+            self.next_t = now
+        for _ in range(CATCH_UP):
+            if now < self.next_t:
+                break
             self._period()
-            next_t += self.dt
+            self.next_t += self.dt
+            now = time.monotonic()
+        return max(self.next_t - now, 0.0)
 
     def _period(self) -> None:
         plant = self.plant
@@ -492,10 +529,10 @@ class RobotSimNode(Node):
             self.pub_target.publish(msg)
         plant.step(self.command)
         self.steps += 1
-        _, R, _ = self.lib.maps(plant.state.u)
-        self.pub_tip.publish(_pose(self.frame_id, stamp, plant.tip_position(), R))
-        self.pub_joints.publish(_joints(self.frame_id, stamp, self.tendons, plant.state.encoder,
-                                        plant.state.motor_velocity))
+        if self.out_tip.wanted:  # the truth, for whoever scores the loop
+            p, R, _ = self.lib.maps(plant.state.u)  # the PCC plant's tip; a rod's is its own
+            self.out_tip.publish(stamp, p if self.pcc else plant.tip_position(), R)
+        self.out_joints.publish(stamp, plant.state.encoder, plant.state.motor_velocity)
 
     def real_time_factor(self) -> float:
         return self.steps * self.dt / max(time.monotonic() - self.started, 1e-9)
@@ -512,12 +549,12 @@ class RobotSimNode(Node):
         st.message = f"real-time factor {recent:.3f}"
         st.values = [KeyValue(key="real_time_factor", value=f"{recent:.6g}"),
                      KeyValue(key="real_time_factor_overall", value=f"{self.real_time_factor():.6g}"),
-                     KeyValue(key="steps", value=str(steps)), KeyValue(key="fell_behind", value=str(self.late))]
+                     KeyValue(key="steps", value=str(steps)), KeyValue(key="fell_behind", value=str(self.late)),
+                     KeyValue(key="longest_stall_s", value=f"{self.longest_stall:.6g}")]
         msg = DiagnosticArray()
         msg.header.stamp = _stamp(self)
         msg.status = [st]
         self.pub_diagnostics.publish(msg)
 
     def stop(self) -> None:
-        self._stop.set()
-        self.thread.join(timeout=5)
+        """Nothing runs between calls of `advance`: nothing to stop."""

@@ -46,6 +46,7 @@ def run(model, controller: str, rate: float, frame_id: str, backend: str, sim: b
         executor = Executor()
         for n in nodes:
             executor.add_node(n)
+        _freeze_heap()
         node.get_logger().info(f"pcckit ros2: model {model.name}, controller {settings.controller}, "
                                f"{settings.rate:g} Hz, backend {settings.backend}" + (f", simulated {plant} robot" if sim else ""))
         stop = []
@@ -68,6 +69,16 @@ def run(model, controller: str, rate: float, frame_id: str, backend: str, sim: b
             n.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+
+
+def _freeze_heap() -> None:
+    """Everything made at start-up (the model, CasADi's and the library's objects) moved out of the
+    garbage collector's sight: a full collection then walks only what the loop makes, a fraction
+    of a millisecond, instead of stalling the 1 kHz loop for tens of milliseconds."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
 
 
 class _Robot:
@@ -111,9 +122,10 @@ def _robot_main(model, plant, seed, frame_id, scenario, speed, ros_args, stop_ev
     node = RobotSimNode(model, plant, seed, frame_id, scenario, speed)
     executor = Executor()
     executor.add_node(node)
+    _freeze_heap()
     try:
-        while not stop_event.is_set():
-            executor.spin_once(timeout_sec=0.1)
+        while not stop_event.is_set():  # the plant's due periods, then the commands until the next
+            executor.spin_once(timeout_sec=min(node.advance(), 0.1))
     finally:
         node.stop()
         node.destroy_node()

@@ -139,6 +139,64 @@ class QPController:
         return cmd
 
 
+#: the desired configuration's rate, fed forward to the QP, is filtered over this time constant (s)
+FEEDFORWARD_TIME_CONSTANT = 0.01
+
+
+class LoopController:
+    """The controller's side of one control period, shared by `pcckit.sim.simulate.ClosedLoop` and
+    the ROS 2 node: the tip target's rate, the desired configuration's rate filtered over
+    FEEDFORWARD_TIME_CONSTANT (the QP's feedforward), the QP's encoder zero (homing at the first
+    command: the model's tendon lengths at the estimate, less the pretension's stretch, less the
+    encoders), and the chosen controller's (none, pid, qp, osqp) motor velocity command.
+
+    ``desire(p_d, u_d)`` once per period with that period's target and desired configuration,
+    then ``command(...)`` with what the robot measures."""
+
+    def __init__(self, model: RobotModel, lib: CLibrary, controller: str):
+        if controller not in CONTROLLERS + ("none",):
+            raise ValueError(f"unknown controller {controller!r} (expected one of: {', '.join(CONTROLLERS)}, none)")
+        from pcckit.symbolic.control import pretension_stretch
+
+        self.model, self.lib, self.controller = model, lib, controller
+        self.dt = model.plant.time_step
+        self.ctl = None
+        if controller == "pid":
+            self.ctl = PIDCascade(model, lib)
+        elif controller in ("qp", "osqp"):
+            self.ctl = QPController(model, lib, "osqp" if controller == "osqp" else "active-set")
+        self.stretch_ref = pretension_stretch(model.plant)
+        self.encoder_offset = None
+        self.p_d, self.p_prev, self.dp_d = None, None, np.zeros(3)
+        self.u_d, self.du_d = np.zeros(model.n_config), np.zeros(model.n_config)
+
+    def desire(self, p_d, u_d, dt: float | None = None) -> None:
+        """The tip target and desired configuration, ``dt`` (s; one control period by default)
+        after the last: their rates are updated."""
+        dt = self.dt if dt is None else dt
+        p_d = np.asarray(p_d, float)
+        self.dp_d = (p_d - self.p_prev) / dt if self.p_prev is not None else np.zeros(3)
+        self.p_d = self.p_prev = p_d
+        self.du_d += min(1.0, dt / FEEDFORWARD_TIME_CONSTANT) * ((u_d - self.u_d) / dt - self.du_d)
+        self.u_d = np.asarray(u_d, float)
+
+    def command(self, u_c, attitude, attitude_rate, encoder, motor_velocity) -> np.ndarray:
+        """The motor velocity command (zeros for ``none``) towards the last desired configuration,
+        from the estimate u_c, the IMUs' attitudes and rates (the PID's input) and the motors'
+        encoder lengths and velocities."""
+        if self.controller == "pid":
+            return self.ctl.step(self.u_d, u_c, attitude, attitude_rate, motor_velocity)
+        if self.ctl is None:
+            return np.zeros(self.model.n_tendons)
+        if self.encoder_offset is None:  # homing: encoders are relative, the model's lengths nominal
+            self.encoder_offset = self.lib.maps(u_c)[2] - self.stretch_ref - np.asarray(encoder, float)
+        return self.ctl.step(self.p_d, self.dp_d, self.u_d, self.du_d, u_c, encoder + self.encoder_offset)
+
+    def close(self) -> None:
+        if isinstance(self.ctl, QPController):
+            self.ctl.close()
+
+
 def solve_box_qp(H, q, lo, hi, x0=None, active=None, max_iter: int = 100, lib: CLibrary | None = None,
                  model: RobotModel | None = None):
     """pcc_boxqp_solve on one box QP in ``model.n_tendons`` variables (double library):

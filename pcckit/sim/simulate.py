@@ -17,10 +17,9 @@ import numpy as np
 
 from pcckit.model import RobotModel
 from pcckit.symbolic import model_functions
-from pcckit.symbolic.control import pretension_stretch
 
 from pcckit.native.clib import load
-from pcckit.sim.control import CONTROLLERS, PIDCascade, QPController
+from pcckit.sim.control import CONTROLLERS, LoopController
 from pcckit.symbolic.evaluator import Evaluator
 from pcckit.sim.plant import IMUs, Plant
 from pcckit.sim.rod_plant import PLANT_METHODS, Mismatch, RodPlant
@@ -196,53 +195,31 @@ class ClosedLoop:
             raise SimulationError(f"--plant {plant} needs a [mechanics] table in the model file ({truth.source})")
         self.plant = Plant(truth, seed) if plant == "pcc" else RodPlant(truth, plant, seed, plant_divider, mismatch)
         self.imus = IMUs(model, self.plant.dt, imu_mode, seed + 1)
-        self.ctl = None
-        if controller == "pid":
-            self.ctl = PIDCascade(model, self.lib)
-        elif controller in ("qp", "osqp"):
-            self.ctl = QPController(model, self.lib, "osqp" if controller == "osqp" else "active-set")
+        self.control = LoopController(model, self.lib, controller)
         self.ik_settings = self.lib._settings(0, position_tol=1e-6, lambda_init=1e-3, max_restarts=4)
         self.dt = self.plant.dt
-        self.u_d = np.zeros(model.n_config)
-        self.du_d = np.zeros(model.n_config)
         self.u_c = np.zeros(model.n_config)
-        self.p_prev = None
         self.counters = {"ik_failures": 0, "fk_failures": 0, "slack_tendon_steps": 0}
-        # the QP's encoder zero, set when homing at the first period (straight and pretensioned): the
-        # model's tendon lengths there minus the stretch the pretension gives, less the encoders
-        self.encoder_offset = None
-        self.stretch_ref = pretension_stretch(model.plant)
         self.violations = 0
         self.last = {}
 
     def step(self, p_d, R_d=None) -> dict:
         """One period towards the tip target p_d (and rotation R_d, or position only)."""
-        lib, plant, dt = self.lib, self.plant, self.dt
+        lib, plant, control = self.lib, self.plant, self.control
         rods = getattr(plant, "imu_rotations", None)
         rp, rate = self.imus.read(rotations=rods()) if rods else self.imus.read(plant.state.u)
         st, u_c = lib.fk_raw(rp)
         if st < 0:
             self.counters["fk_failures"] += 1
             u_c = self.u_d
-        dp_d = (p_d - self.p_prev) / dt if self.p_prev is not None else np.zeros(3)
-        self.p_prev = p_d
-        st, u_new, ik_iterations = lib.ik_raw(p_d, R_d, self.u_d, self.ik_settings)
+        st, u_new, ik_iterations = lib.ik_raw(p_d, R_d, control.u_d, self.ik_settings)
         if st < 0:
             self.counters["ik_failures"] += 1
-            u_new = self.u_d
+            u_new = control.u_d
         elif st > 0:
             self.counters["ik_failures"] += 1
-        self.du_d += min(1.0, dt / 0.01) * ((u_new - self.u_d) / dt - self.du_d)  # 10 ms filtered feedforward
-        self.u_d = u_new
-        if self.controller == "pid":
-            cmd = self.ctl.step(self.u_d, u_c, rp, rate, plant.state.motor_velocity)
-        elif self.controller in ("qp", "osqp"):
-            if self.encoder_offset is None:  # homing: encoders are relative, the model's lengths nominal
-                l_c = np.asarray(model_functions(self.model).tendon_lengths(u_c)[0], float).ravel()
-                self.encoder_offset = l_c - self.stretch_ref - plant.state.encoder
-            cmd = self.ctl.step(p_d, dp_d, self.u_d, self.du_d, u_c, plant.state.encoder + self.encoder_offset)
-        else:
-            cmd = np.zeros(self.model.n_tendons)
+        control.desire(p_d, u_new)
+        cmd = control.command(u_c, rp, rate, plant.state.encoder, plant.state.motor_velocity)
         info = plant.step(cmd)
         self.violations += info.violations
         self.counters["slack_tendon_steps"] += info.slack
@@ -250,9 +227,13 @@ class ClosedLoop:
         self.last = {"rp": rp, "rate": rate, "cmd": cmd, "info": info, "ik_status": st, "ik_iterations": ik_iterations}
         return self.last
 
+    @property
+    def u_d(self) -> np.ndarray:
+        """The desired configuration of the last period."""
+        return self.control.u_d
+
     def close(self) -> None:
-        if isinstance(self.ctl, QPController):
-            self.ctl.close()
+        self.control.close()
 
 
 def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid", speed: float | None = None,
@@ -344,7 +325,7 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         bar.close()
     counters, violations = loop.counters, loop.violations
     if controller in ("qp", "osqp"):
-        counters["qp_fallbacks"] = int(loop.ctl.state.fallbacks)
+        counters["qp_fallbacks"] = int(loop.control.ctl.state.fallbacks)
     if isinstance(plant, RodPlant):
         counters["plant_solves"] = plant.solves["count"]
         counters["plant_solve_failures"] = plant.solves["failures"]
