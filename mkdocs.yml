@@ -15,6 +15,7 @@ nav:
   - Python API: python-api.md
   - C API and firmware: c-api.md
   - Control and simulation: control.md
+  - Estimation: estimation.md
   - Rod statics: statics.md
   - Calibration: calibration.md
   - Viewer and recording: viewer.md

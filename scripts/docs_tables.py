@@ -292,6 +292,21 @@ def ros2():
     return out
 
 
+def estimation():
+    d = _load("estimation")
+    goal = d["goals"]["tip_ratio"]
+    band = d["goals"]["nees_in_band"]
+    rows = []
+    for r in d["runs"]:
+        f, e = r["fk"], r["ekf"]
+        rows.append([r["plant"], r["seed"], f"{f['estimate_rms_tip_error_mm']:.3f} mm", f"{e['estimate_rms_tip_error_mm']:.3f} mm",
+                     f"{r['tip_ratio']:.2f} (<= {goal}: {'met' if r['tip_ratio'] <= goal else 'not met'})",
+                     f"{e['nees_in_band']:.1%} (>= {band:.0%}: {'met' if e['nees_in_band'] >= band else 'not met'})",
+                     f"{f['rms_tip_error_mm']:.3f} / {e['rms_tip_error_mm']:.3f} mm", f"{e['period_median_ms']:.2f} ms"])
+    return _table(["plant", "seed", "estimated tip, FK", "EKF", "EKF / FK", "tip NEES in its 95 % band",
+                   "loop's tip error on FK / on the EKF", "EKF loop period (Python, median)"], rows)
+
+
 def headline():
     """The README's summary: one row per area, each figure from its results file."""
     k, c, b, f = _load("kinematics"), _load("c"), _load("batch"), _load("firmware")
@@ -322,6 +337,7 @@ TABLES = {
     "kinematics-ik": kinematics_ik, "kinematics-fk": kinematics_fk, "outcomes": outcomes, "c-runtime": c_runtime,
     "redundant": redundant, "batch": batch, "firmware": firmware, "statics": statics, "calibration": calibration,
     "rod-calibration": rod_calibration, "calibration-experiment": calibration_experiment, "record": record, "view": view, "startup": startup, "headline": headline, "ros2": ros2,
+    "estimation": estimation,
 }
 
 

@@ -24,6 +24,11 @@ def add_arguments(p) -> None:
     p.add_argument("--speed", type=float, metavar="W", help="circle3d angular speed in rad/s (default 0.52)")
     p.add_argument("--imu", choices=("attitude", "raw"), default="attitude",
                    help="IMU attitude output, or raw accelerometer + gyroscope through a complementary filter")
+    p.add_argument("--estimator", choices=("fk", "ekf"), default="fk",
+                   help="how the controllers see the robot: fk, the IMUs' attitudes through eqs. (4)-(7) (--imu "
+                        "says which); ekf, an iterated EKF of the raw accelerometers, gyroscopes and encoders "
+                        "(the configuration, its rate, the gyroscope biases and the tendon tensions, with their "
+                        "covariance)")
     p.add_argument("--duration", type=float, metavar="S", help="score only the first S seconds of the path")
     p.add_argument("--seed", type=int, default=0, help="noise seed")
     p.add_argument("--plant", choices=("pcc", *STATICS_METHODS), default="pcc",
@@ -87,7 +92,8 @@ def run(args) -> int:
                           record=bool(args.record), plant=args.plant,
                           mismatch=Mismatch() if args.mismatch else None, plant_divider=max(divider, 1),
                           log_every=args.log_every if args.log else None,
-                          plant_model=load_model(args.plant_model) if args.plant_model else None, recorder=recorder)
+                          plant_model=load_model(args.plant_model) if args.plant_model else None, recorder=recorder,
+                          estimator=args.estimator)
     except BaseException as exc:
         if recorder is not None:
             recorder.abort()
@@ -121,12 +127,12 @@ def run(args) -> int:
     plant = args.plant + (" plant with mismatch" if args.mismatch else " plant")
     print(f"{args.scenario} with the {args.controller} controller on the {plant} ({model.name}, "
           f"{metrics['duration_s']:.2f} s scored)")
-    for key in ("rms_tip_error", "max_tip_error", "fk_rms_tip_error"):
-        print(f"  {key:22s} {metrics[key] * 1e3:10.3f} mm")
+    for key in ("rms_tip_error", "max_tip_error", "estimate_rms_tip_error"):
+        print(f"  {key:22s} {metrics[key] * 1e3:10.3f} mm" + (f"  ({args.estimator})" if key.startswith("estimate") else ""))
     settle = metrics["settling_time"]
     print(f"  {'settling_time':22s} {'never' if settle is None else f'{settle:.3f} s':>13s}")
-    for key in ("limit_violations", "ik_failures", "fk_failures", "slack_tendon_steps", "qp_fallbacks", "plant_solves",
-                "plant_solve_failures"):
+    for key in ("limit_violations", "ik_failures", "fk_failures", "estimator_unconverged", "slack_tendon_steps",
+                "qp_fallbacks", "plant_solves", "plant_solve_failures"):
         if key in metrics:
             print(f"  {key:22s} {metrics[key]:10d}")
     if args.plot:

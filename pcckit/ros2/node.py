@@ -461,10 +461,10 @@ class RobotSimNode(Node):
         self.target_msg.header.frame_id = frame_id
         self.path = None
         if scenario:
-            from pcckit.sim.simulate import scenarios
+            from pcckit.sim.simulate import scenarios, tip_target
 
             self.path = scenarios(speed)[scenario]
-        self.home = self.plant.tip_position()
+            self._target = tip_target(self.path, self.plant.tip_position())
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._rtf_mark = (time.monotonic(), 0)
         self.create_timer(DIAGNOSTICS_PERIOD, self._diagnostics)
@@ -480,14 +480,7 @@ class RobotSimNode(Node):
 
     def target(self, t: float):
         """The scenario's tip target at t (s), from the plant's home, as `simulate` moves it."""
-        from pcckit.sim.simulate import APPROACH_TIME
-
-        start = self.path.path(0.0)
-        if t < APPROACH_TIME:
-            s = min(t / (APPROACH_TIME - 0.5), 1.0)
-            s = s * s * (3 - 2 * s)
-            return self.home + s * (start - self.home)
-        return self.path.path(t - APPROACH_TIME)
+        return self._target(t)
 
     def advance(self) -> float:
         """Run the periods that are due by the wall clock (at most CATCH_UP in a row, then the

@@ -265,6 +265,27 @@ class IMUs:
                     ca.cos(roll) * w[1] - ca.sin(roll) * w[2]]
         return ca.Function("gyro_rates", [Rp, R, rp, off], [ca.vertcat(*out)])
 
+    def raw(self, u=None, rotations=None) -> tuple[np.ndarray, np.ndarray]:
+        """The raw samples of every IMU, in its own frame, for the PCC configuration u or the IMUs'
+        rotations (N, 3, 3): accelerometers (N, 3; m/s^2, the specific force of a disk at rest,
+        |g| R^T up, with noise) and gyroscopes (N, 3; rad/s, the body angular velocity over the
+        last period, with the constant bias and noise; zero motion at the first sample). The
+        noise is drawn as `read` draws it in raw mode."""
+        Rs = self._rotations(u) if rotations is None else np.asarray(rotations, float)
+        n = self.model.n_sections
+        if self.prev_R is None:
+            self.prev_R = Rs
+        gyro_noise, accel_noise = np.zeros((n, 3)), np.zeros((n, 3))
+        for i in range(n):
+            gyro_noise[i] = self.rng.normal(0.0, self.p.gyro_noise, 3)
+            accel_noise[i] = self.rng.normal(0.0, self.p.accel_noise, 3)
+        dR = np.einsum("nji,njk->nik", self.prev_R, Rs)  # R_prev^T R
+        w = np.stack([dR[:, 2, 1] - dR[:, 1, 2], dR[:, 0, 2] - dR[:, 2, 0], dR[:, 1, 0] - dR[:, 0, 1]], axis=1)
+        gyro = w / (2 * self.dt) + self.gyro_bias + gyro_noise
+        accel = self.g_norm * np.einsum("nji,j->ni", Rs, self.up) + accel_noise
+        self.prev_R = Rs
+        return accel, gyro
+
     def _read_raw(self, u, rotations=None):
         Rs = self._rotations(u) if rotations is None else np.asarray(rotations, float)
         n = self.model.n_sections

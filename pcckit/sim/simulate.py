@@ -20,6 +20,10 @@ from pcckit.symbolic import model_functions
 
 from pcckit.native.clib import load
 from pcckit.sim.control import CONTROLLERS, LoopController
+
+#: how the loop estimates the configuration: FK of the IMUs' attitudes (eqs. (4)-(7)), or the
+#: iterated EKF of the raw IMUs and the encoders (pcckit.solvers.estimate)
+ESTIMATORS = ("fk", "ekf")
 from pcckit.symbolic.evaluator import Evaluator
 from pcckit.sim.plant import IMUs, Plant
 from pcckit.sim.rod_plant import PLANT_METHODS, Mismatch, RodPlant
@@ -123,7 +127,7 @@ class SimulationResult:
     t: np.ndarray
     desired: np.ndarray          # tip targets, (steps, 3)
     actual: np.ndarray           # true tip positions
-    estimated: np.ndarray        # FK tip positions from the IMUs
+    estimated: np.ndarray        # tip positions of the estimated configuration
     commands: np.ndarray         # motor commands
     scored: np.ndarray           # bool: after the approach
     violations: int
@@ -131,6 +135,7 @@ class SimulationResult:
     log: dict | None = None      # with record=True: per-period states for pcckit.io.record
     samples: list | None = None  # with log_every: calibration data lines (pcckit.sim.collect)
     period: float = 0.0          # s, the control period (each entry of t stands for one)
+    estimator: str = "fk"        # how the loop estimated the configuration (ESTIMATORS)
 
     def metrics(self) -> dict:
         err = np.linalg.norm(self.actual - self.desired, axis=1)
@@ -153,7 +158,9 @@ class SimulationResult:
             "max_tip_error": float(e.max()),
             "settling_time": settling,
             "limit_violations": int(self.violations),
-            "fk_rms_tip_error": float(np.sqrt(np.mean(fk_err**2))),
+            "estimator": self.estimator,
+            "estimate_rms_tip_error": float(np.sqrt(np.mean(fk_err**2))),
+            **({"fk_rms_tip_error": float(np.sqrt(np.mean(fk_err**2)))} if self.estimator == "fk" else {}),
             **self.counters,
             **self.outcome(),
         }
@@ -179,7 +186,10 @@ class ClosedLoop:
     runs one period; ``simulate`` and the live viewer drive it."""
 
     def __init__(self, model: RobotModel, controller: str = "qp", imu_mode: str = "attitude", seed: int = 0,
-                 plant: str = "pcc", mismatch=None, plant_divider: int = 10, plant_model: RobotModel | None = None):
+                 plant: str = "pcc", mismatch=None, plant_divider: int = 10, plant_model: RobotModel | None = None,
+                 estimator: str = "fk", estimator_settings: dict | None = None):
+        if estimator not in ESTIMATORS:
+            raise SimulationError(f"unknown estimator '{estimator}' (expected one of: {', '.join(ESTIMATORS)})")
         if controller not in CONTROLLERS + ("none",):
             raise SimulationError(f"unknown controller '{controller}' (expected one of: {', '.join(CONTROLLERS)}, none)")
         if plant not in PLANT_METHODS:
@@ -202,16 +212,32 @@ class ClosedLoop:
         self.counters = {"ik_failures": 0, "fk_failures": 0, "slack_tendon_steps": 0}
         self.violations = 0
         self.last = {}
+        self.estimator, self.ekf, self.estimate = estimator, None, None
+        if estimator == "ekf":  # the raw IMUs and the encoders, homed at the straight start
+            from pcckit.solvers.estimate import Estimator, EstimatorSettings
+
+            self.ekf = Estimator(model, EstimatorSettings.for_model(model, **(estimator_settings or {})))
+            self.ekf.home(np.zeros(model.n_config), self.plant.state.encoder)
+            self._attitude = Evaluator(model_functions(model).imu_attitude)
 
     def step(self, p_d, R_d=None) -> dict:
         """One period towards the tip target p_d (and rotation R_d, or position only)."""
         lib, plant, control = self.lib, self.plant, self.control
         rods = getattr(plant, "imu_rotations", None)
-        rp, rate = self.imus.read(rotations=rods()) if rods else self.imus.read(plant.state.u)
-        st, u_c = lib.fk_raw(rp)
-        if st < 0:
-            self.counters["fk_failures"] += 1
-            u_c = self.u_d
+        if self.ekf is None:
+            rp, rate = self.imus.read(rotations=rods()) if rods else self.imus.read(plant.state.u)
+            st, u_c = lib.fk_raw(rp)
+            if st < 0:
+                self.counters["fk_failures"] += 1
+                u_c = self.u_d
+        else:
+            accel, gyro = self.imus.raw(rotations=rods()) if rods else self.imus.raw(plant.state.u)
+            self.estimate = est = self.ekf.step(accel, gyro, plant.state.encoder)
+            if not est.converged:
+                self.counters["estimator_unconverged"] = self.counters.get("estimator_unconverged", 0) + 1
+            u_c = est.u
+            rp, J = self._attitude(u_c)  # what the PID takes: the estimate's attitudes and their rates
+            rp, rate = rp.ravel(), J @ est.du
         st, u_new, ik_iterations = lib.ik_raw(p_d, R_d, control.u_d, self.ik_settings)
         if st < 0:
             self.counters["ik_failures"] += 1
@@ -236,12 +262,27 @@ class ClosedLoop:
         self.control.close()
 
 
+def tip_target(scenario: Scenario, p_home) -> Callable[[float], np.ndarray]:
+    """The tip target at t (s) of a run from the tip's home p_home: APPROACH_TIME to the path's
+    start (a smoothstep, then a hold of 0.5 s), then the scenario's path."""
+    p_home, p_start = np.asarray(p_home, float), scenario.path(0.0)
+
+    def target(t: float) -> np.ndarray:
+        if t < APPROACH_TIME:
+            s = min(t / (APPROACH_TIME - 0.5), 1.0)
+            s = s * s * (3 - 2 * s)
+            return p_home + s * (p_start - p_home)
+        return scenario.path(t - APPROACH_TIME)
+
+    return target
+
+
 def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid", speed: float | None = None,
              imu_mode: str = "attitude", seed: int = 0, progress: bool = False,
              duration: float | None = None, record: bool = False, plant: str = "pcc",
              mismatch: Mismatch | None = None, plant_divider: int = 10,
              log_every: float | None = None, plant_model: RobotModel | None = None,
-             recorder=None) -> SimulationResult:
+             recorder=None, estimator: str = "fk") -> SimulationResult:
     """Run one scenario in closed loop; ``duration`` shortens the scored phase. ``record`` keeps
     every period's configurations, IMU readings, encoder lengths and tensions in ``result.log``
     (for pcckit.io.record.write_mcap). ``log_every`` (s) records a calibration sample from
@@ -265,20 +306,14 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         sc = all_sc[scenario]
     scenario = sc.name
     tip_of = Evaluator(model_functions(model).tip_pose)
-    loop = ClosedLoop(model, controller, imu_mode, seed, plant, mismatch, plant_divider, plant_model)
+    loop = ClosedLoop(model, controller, imu_mode, seed, plant, mismatch, plant_divider, plant_model, estimator)
     plant = loop.plant
     dt = loop.dt
     scored_time = sc.duration if duration is None else min(duration, sc.duration)
     steps = int(round((APPROACH_TIME + scored_time) / dt))
     p_home = plant.tip_position()
-    p_start = sc.path(0.0)
 
-    def target(t):
-        if t < APPROACH_TIME:
-            s = min(t / (APPROACH_TIME - 0.5), 1.0)
-            s = s * s * (3 - 2 * s)  # smoothstep, then hold for 0.5 s
-            return p_home + s * (p_start - p_home)
-        return sc.path(t - APPROACH_TIME)
+    target = tip_target(sc, p_home)
 
     nu, M = model.n_config, model.n_tendons
     T = np.arange(steps) * dt
@@ -331,7 +366,8 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         counters["plant_solve_failures"] = plant.solves["failures"]
     loop.close()
     return SimulationResult(scenario, controller, speed if scenario == "circle3d" else None, T, desired, actual,
-                            estimated, commands, T >= APPROACH_TIME, violations, counters, log, samples, loop.dt)
+                            estimated, commands, T >= APPROACH_TIME, violations, counters, log, samples, loop.dt,
+                            estimator)
 
 
 def plot(result: SimulationResult, path: str) -> None:
@@ -348,7 +384,7 @@ def plot(result: SimulationResult, path: str) -> None:
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
     ax1.plot(d[s, i], d[s, j], "k--", label="desired")
     ax1.plot(a[s, i], a[s, j], "C0", label="actual tip")
-    ax1.plot(e[s, i], e[s, j], "C1", alpha=0.6, lw=0.8, label="FK estimate")
+    ax1.plot(e[s, i], e[s, j], "C1", alpha=0.6, lw=0.8, label=f"{result.estimator.upper()} estimate")
     ax1.set_xlabel(labels[0])
     ax1.set_ylabel(labels[1])
     ax1.set_aspect("equal", adjustable="datalim")

@@ -1,0 +1,229 @@
+"""The iterated EKF (pcckit.solvers.estimate) and its models (pcckit.symbolic.estimation): the
+measurement model against scipy-built arcs and finite differences, the update against the Kalman
+filter's formulas and a batch least-squares posterior on a linear-Gaussian problem, the covariance's
+consistency on data drawn from the filter's own model, bad input, and the estimator in simulate's
+loop against FK on the same run."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from pcc_reference import arcs
+from pcckit.model import load_model
+from pcckit.results import InputError
+from pcckit.solvers.estimate import Estimator, EstimatorSettings, nees
+from pcckit.symbolic.estimation import layout_of, measurement_function, measurement_groups
+
+MODEL = load_model(None)
+LAY = layout_of(MODEL)
+N, M = MODEL.n_sections, MODEL.n_tendons
+CHI2_95 = {3: (0.2158, 9.348)}
+
+
+def _u(alpha_beta):
+    ab = np.asarray(alpha_beta, float).reshape(-1, 2)
+    return np.column_stack([ab[:, 0] * np.sin(ab[:, 1]), ab[:, 0] * np.cos(ab[:, 1])]).ravel()
+
+
+def _alpha_beta(u):
+    uu = np.asarray(u, float).reshape(-1, 2)
+    return np.column_stack([np.hypot(uu[:, 0], uu[:, 1]), np.arctan2(uu[:, 0], uu[:, 1])])
+
+
+def _imu_rotations(u):
+    """The IMUs' rotations in the base frame: scipy arcs, then the model file's mountings."""
+    _, disk_R, _ = arcs(MODEL, _alpha_beta(u))
+    out = []
+    for R, sec in zip(disk_R, MODEL.sections):
+        roll, pitch, yaw = sec.imu_mounting_rpy
+        out.append(R * Rotation.from_euler("ZYX", [yaw, pitch, roll]))
+    return out
+
+
+def _state(rng):
+    x = np.zeros(LAY.nx)
+    x[LAY.u] = _u(np.column_stack([rng.uniform(0.1, 0.6, N), rng.uniform(-3, 3, N)]))
+    x[LAY.du] = rng.normal(0, 0.5, LAY.nu)
+    x[LAY.bias] = rng.normal(0, 0.01, 3 * N)
+    x[LAY.tension] = rng.uniform(2, 10, M)
+    return x
+
+
+def test_the_imus_read_gravity_and_the_body_rate_of_scipy_arcs():
+    rng = np.random.default_rng(1)
+    x = _state(rng)
+    z = np.asarray(measurement_function(MODEL)(x, np.zeros(M))[0], float).ravel()
+    g = np.linalg.norm(MODEL.gravity)
+    up = -np.asarray(MODEL.gravity) / g
+    u, du, h = x[LAY.u], x[LAY.du], 1e-6
+    R0, Rp, Rm = _imu_rotations(u), _imu_rotations(u + h * du), _imu_rotations(u - h * du)
+    groups = measurement_groups(MODEL)
+    for i in range(N):
+        acc = z[groups["accelerometers"][3 * i:3 * i + 3]]
+        np.testing.assert_allclose(acc, g * R0[i].inv().apply(up), atol=1e-12)
+        # the body angular velocity: R^T dR/dt by central differences of the scipy rotations
+        W = R0[i].as_matrix().T @ (Rp[i].as_matrix() - Rm[i].as_matrix()) / (2 * h)
+        w = 0.5 * np.array([W[2, 1] - W[1, 2], W[0, 2] - W[2, 0], W[1, 0] - W[0, 1]])
+        gyro = z[groups["gyroscopes"][3 * i:3 * i + 3]]
+        np.testing.assert_allclose(gyro, w + x[LAY.bias][3 * i:3 * i + 3], atol=1e-7)
+
+
+def test_the_encoders_and_the_statics_rows():
+    """Encoders: the C library's tendon lengths less the zero and the stretch T / k. Statics: the
+    PCC plant's own forces (pcckit.sim.plant: stiffness, damping, friction, tendon Jacobian)."""
+    from pcckit.native.clib import load
+    from pcckit.sim.plant import Plant
+
+    rng = np.random.default_rng(2)
+    x, c = _state(rng), rng.normal(0, 1e-3, M)
+    z = np.asarray(measurement_function(MODEL)(x, c)[0], float).ravel()
+    groups = measurement_groups(MODEL)
+    u, du, T = x[LAY.u], x[LAY.du], x[LAY.tension]
+    lengths = load(MODEL, "double").maps(u)[2]
+    np.testing.assert_allclose(z[groups["encoders"]], lengths - c - T / MODEL.plant.tendon_stiffness, atol=1e-14)
+    plant = Plant(MODEL)
+    force = -plant.J.T @ T - plant.stiffness * u - MODEL.plant.backbone_damping * du - plant.friction @ du
+    np.testing.assert_allclose(z[groups["statics"]], -force, rtol=1e-12, atol=1e-12)
+
+
+def test_the_measurement_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(3)
+    f = measurement_function(MODEL)
+    for _ in range(3):
+        x, c = _state(rng), rng.normal(0, 1e-3, M)
+        H = np.asarray(f(x, c)[1], float)
+        h = 1e-6
+        fd = np.column_stack([(np.asarray(f(x + h * e, c)[0], float) - np.asarray(f(x - h * e, c)[0], float)).ravel()
+                              / (2 * h) for e in np.eye(LAY.nx)])
+        np.testing.assert_allclose(H, fd, atol=1e-6 * max(1.0, np.abs(H).max()))
+
+
+class LinearEstimator(Estimator):
+    """The estimator with a linear measurement model z = A x + b (a linear-Gaussian problem)."""
+
+    def __init__(self, A, b, **kw):
+        super().__init__(MODEL, **kw)
+        self.A, self.b = A, b
+        self.R = np.diag(np.random.default_rng(5).uniform(0.5, 2.0, len(A)) ** 2)
+
+    def measure(self, x=None):
+        return self.A @ (self.x if x is None else x) + self.b, self.A
+
+
+def _linear_problem(seed=4, rows=12):
+    rng = np.random.default_rng(seed)
+    return rng.normal(0, 1, (rows, LAY.nx)), rng.normal(0, 1, rows), rng
+
+
+def test_the_update_of_a_linear_model_is_the_kalman_filters():
+    A, b, rng = _linear_problem()
+    est = LinearEstimator(A, b)
+    x0, P0 = rng.normal(0, 1, LAY.nx), est.P.copy()
+    est.x = x0.copy()
+    z = rng.normal(0, 1, len(A))
+    iterations, converged = est.update(z)
+    S = A @ P0 @ A.T + est.R
+    K = P0 @ A.T @ np.linalg.inv(S)
+    np.testing.assert_allclose(est.x, x0 + K @ (z - A @ x0 - b), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(est.P, (np.eye(LAY.nx) - K @ A) @ P0, rtol=1e-8, atol=1e-12)
+    assert converged and iterations == 2  # the second iterate repeats the first
+
+
+def test_a_linear_gaussian_run_ends_at_the_batch_posterior():
+    """Five periods of predict and update against the batch maximum a posteriori of all states at
+    once (weighted least squares over the prior, the process and the measurements): the filter's
+    last mean and covariance are the batch's last state's marginal."""
+    A, b, rng = _linear_problem(rows=10)
+    est = LinearEstimator(A, b)
+    F, Q, R = est.F, est.Q, est.R
+    m0, P0 = rng.normal(0, 1, LAY.nx), est.P.copy()
+    est.x = m0.copy()
+    K, nx = 5, LAY.nx
+    zs = [rng.normal(0, 1, len(A)) for _ in range(K)]
+    for z in zs:
+        est.predict()
+        est.update(z)
+    # the batch: unknowns x_0..x_K; rows whitened by each block's Cholesky factor
+    rows, rhs = [], []
+
+    def block(W, cols, target):
+        L = np.linalg.cholesky(np.linalg.inv(W))
+        row = np.zeros((len(W), nx * (K + 1)))
+        for k, Mk in cols:
+            row[:, k * nx:(k + 1) * nx] = Mk
+        rows.append(L.T @ row)
+        rhs.append(L.T @ target)
+
+    block(P0, [(0, np.eye(nx))], m0)
+    for k in range(1, K + 1):
+        block(Q, [(k, np.eye(nx)), (k - 1, -F)], np.zeros(nx))
+        block(R, [(k, A)], zs[k - 1] - b)
+    G, y = np.vstack(rows), np.concatenate(rhs)
+    mean = np.linalg.lstsq(G, y, rcond=None)[0]
+    cov = np.linalg.inv(G.T @ G)
+    np.testing.assert_allclose(est.x, mean[K * nx:], rtol=1e-7, atol=1e-7)
+    np.testing.assert_allclose(est.P, cov[K * nx:, K * nx:], rtol=1e-6, atol=1e-9)
+
+
+def test_the_covariance_is_consistent_on_data_from_its_own_model():
+    """States drawn from the filter's process model and readings from its measurement model with
+    its noise: the tip's NEES lies in its 95 % chi-square band on about 95 % of the steps (at
+    least 90 %), and the full state's mean NEES is near its dimension."""
+    f = measurement_function(MODEL)
+    inside, total, full = 0, 0, []
+    for seed in range(4):
+        rng = np.random.default_rng(100 + seed)
+        est = Estimator(MODEL)
+        lo = np.linalg.cholesky(est.P)
+        x = est.x + lo @ rng.normal(size=LAY.nx)
+        LQ, LR = np.linalg.cholesky(est.Q), np.linalg.cholesky(est.R)
+        for k in range(150):
+            x = est.F @ x + LQ @ rng.normal(size=LAY.nx)
+            z = np.asarray(f(x, est.encoder_zero)[0], float).ravel()[est.rows] + LR @ rng.normal(size=len(est.rows))
+            est.predict()
+            est.update(z)
+            e = est.estimate()
+            tip = np.asarray(est._tip(x[LAY.u])[0], float).ravel()
+            q = nees(e.tip_position - tip, e.tip_covariance)
+            inside += CHI2_95[3][0] < q < CHI2_95[3][1]
+            total += 1
+            full.append(nees(est.x - x, est.P))
+    assert inside / total >= 0.90, inside / total
+    assert 0.8 * LAY.nx < np.mean(full) < 1.2 * LAY.nx, np.mean(full)
+
+
+@pytest.mark.parametrize("accel, gyro, encoders, words", [
+    (np.full((N, 3), np.nan), np.zeros((N, 3)), np.zeros(M), "not finite"),
+    (np.zeros((N - 1, 3)), np.zeros((N, 3)), np.zeros(M), "accelerometer"),
+    (np.zeros((N, 3)), np.zeros((N, 3)), np.zeros(M - 1), "encoder"),
+    (np.zeros((N, 3)), np.zeros((N, 3)), np.array([math.inf] * M), "not finite"),
+])
+def test_a_bad_reading_is_one_line_and_leaves_the_state(accel, gyro, encoders, words):
+    est = Estimator(MODEL)
+    x, P = est.x.copy(), est.P.copy()
+    with pytest.raises(InputError) as err:
+        est.step(accel, gyro, encoders)
+    assert words in str(err.value) and "\n" not in str(err.value)
+    np.testing.assert_array_equal(est.x, x)
+    np.testing.assert_array_equal(est.P, P)
+
+
+@pytest.mark.parametrize("name, value", [("accel_noise", 0.0), ("gyro_noise", math.nan), ("max_iterations", 0),
+                                         ("statics_noise", -1.0)])
+def test_bad_settings_are_refused(name, value):
+    with pytest.raises(InputError, match=name):
+        Estimator(MODEL, EstimatorSettings.for_model(MODEL, **{name: value}))
+
+
+def test_in_simulates_loop_the_ekf_estimates_the_tip_better_than_fk():
+    """The same circle, plant and seed: the tip of the EKF's estimate (raw IMUs and encoders) is
+    nearer the true tip than FK's (the IMUs' attitude output, with its bias), and the loop tracks."""
+    from pcckit.sim.simulate import simulate
+
+    fk = simulate(MODEL, "circle3d", "qp", speed=1.3, seed=3, duration=1.0).metrics()
+    ekf = simulate(MODEL, "circle3d", "qp", speed=1.3, seed=3, duration=1.0, estimator="ekf").metrics()
+    assert ekf["estimator"] == "ekf" and "fk_rms_tip_error" not in ekf
+    assert ekf["estimate_rms_tip_error"] < 0.5 * fk["estimate_rms_tip_error"], (ekf, fk)
+    assert ekf["rms_tip_error"] < 1e-3 and ekf.get("estimator_unconverged", 0) == 0
