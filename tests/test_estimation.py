@@ -227,3 +227,45 @@ def test_in_simulates_loop_the_ekf_estimates_the_tip_better_than_fk():
     assert ekf["estimator"] == "ekf" and "fk_rms_tip_error" not in ekf
     assert ekf["estimate_rms_tip_error"] < 0.5 * fk["estimate_rms_tip_error"], (ekf, fk)
     assert ekf["rms_tip_error"] < 1e-3 and ekf.get("estimator_unconverged", 0) == 0
+
+
+def test_the_tip_orientation_jacobian_matches_scipy_rotation_differences():
+    """dtheta/du of the tip: the rotation vector of R(u + h e_k) R(u)^T over h (scipy arcs)."""
+    from pcckit.symbolic.estimation import tip_function
+
+    u = _u([[0.4, 0.3], [0.2, -2.0], [0.5, 1.2]])
+    _, _, Jtheta = (np.asarray(a, float) for a in tip_function(MODEL)(u))
+    h = 1e-6
+    for k in range(LAY.nu):
+        e = np.zeros(LAY.nu)
+        e[k] = h
+        Rp = arcs(MODEL, _alpha_beta(u + e))[1][-1]
+        Rm = arcs(MODEL, _alpha_beta(u - e))[1][-1]
+        np.testing.assert_allclose(Jtheta[:, k], (Rp * Rm.inv()).as_rotvec() / (2 * h), atol=1e-7)
+
+
+def test_the_recording_carries_the_tip_pose_with_its_covariance(tmp_path):
+    """simulate --record with the EKF: /pcckit/tip/estimated/covariance, read back by mcap's ROS 2
+    decoder, holds the estimated tip and the estimator's covariance (symmetric, positive definite)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from pcckit.io.record import write_mcap
+    from pcckit.sim.simulate import simulate
+
+    result = simulate(MODEL, "circle3d", "qp", speed=1.3, duration=0.2, estimator="ekf", record=True)
+    path = tmp_path / "run.mcap"
+    write_mcap(path, MODEL, result)
+    got = []
+    with open(path, "rb") as fh:
+        for _, channel, message, msg in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            if channel.topic == "/pcckit/tip/estimated/covariance":
+                got.append((message.log_time, msg))
+    assert len(got) == len(result.t[::10])
+    for log_time, msg in got:
+        k = int(round(log_time * 1e-9 / result.period))
+        C = np.asarray(msg.pose.covariance, float).reshape(6, 6)
+        np.testing.assert_allclose(C, result.log["tip_covariance"][k].reshape(6, 6), rtol=0, atol=0)
+        assert np.allclose(C, C.T) and np.linalg.eigvalsh(C).min() > 0
+        p = msg.pose.pose.position
+        np.testing.assert_allclose((p.x, p.y, p.z), result.estimated[k], atol=1e-12)

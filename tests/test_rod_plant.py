@@ -89,3 +89,31 @@ def test_simulate_on_rod_plants(capsys):
     for bad in (["--mismatch"], ["--plant", "disks", "--plant-rate", "300"], ["--plant", "disks", "--plant-rate", "0"]):
         assert main(["simulate", "--scenario", "circle", "--duration", "0.2", *bad]) == 2
         assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_a_tip_load_moves_the_rod_plant_as_the_python_statics_says(hku):
+    """A constant tip force on the disks plant, motors still: its shape is the Python statics'
+    equilibrium for the plant's own tensions and that force (a second solver), and the load moves
+    the tip by millimetres."""
+    from pcckit.sim.rod_plant import RodPlant, tip_load
+    from pcckit.solvers.statics import solve_statics
+
+    plant = RodPlant(hku, "disks", divider=1)
+    before = plant.tip_position()
+    plant.tip_force = np.array([0.3, 0.0, 0.0])
+    for _ in range(3):
+        plant.step(np.zeros(hku.n_tendons))
+    ref = solve_statics(hku, plant.tensions(), tip_force=plant.tip_force, method="disks", backend="python")
+    assert ref.converged
+    np.testing.assert_allclose(plant.tip_position(), ref.tip_position, atol=1e-7)
+    assert np.linalg.norm(plant.tip_position() - before) > 1e-3
+    load = tip_load("steps+sine")
+    forces = np.array([load(t) for t in np.arange(0.0, 8.0, 0.01)])
+    assert np.abs(forces).max() <= 0.3 + 1e-12 and np.ptp(forces[:, 0]) > 0.3
+
+
+def test_a_load_needs_a_rod_plant(hku):
+    from pcckit.sim.simulate import SimulationError, simulate
+
+    with pytest.raises(SimulationError, match="rod plant"):
+        simulate(hku, "circle", "qp", duration=0.01, load="steps")

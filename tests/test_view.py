@@ -2,6 +2,7 @@
 Playwright): the robot is drawn, a target set through the page's own controls is reached by the
 drawn tip; replay of a recording; a clean Ctrl+C."""
 
+import math
 import os
 import shutil
 import signal
@@ -195,3 +196,33 @@ def test_ctrl_c_stops_cleanly():
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_the_ekf_view_draws_the_tip_covariance_ellipsoid(model):
+    """--estimator ekf: the ellipsoid at the estimated tip has the covariance's eigenvectors as axes
+    and, as semi-axes, the square roots of its eigenvalues times the 95 % chi-square (3 dof) radius."""
+    from scipy.stats import chi2
+
+    from pcckit.viz.view import Viewer
+
+    viewer = Viewer(model, "qp", port=free_port(), estimator="ekf")
+    viewer.start()
+    try:
+        deadline = time.monotonic() + 30
+        while viewer.state()["tip_ellipsoid"] is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        with viewer.lock:
+            viewer.paused = True
+        time.sleep(0.3)  # the last frame drawn with the loop at rest
+        with viewer.lock:
+            est = viewer.loop.estimate
+            viewer._draw_all()
+        e = viewer.state()["tip_ellipsoid"]
+        w, V = np.linalg.eigh(est.tip_covariance)
+        np.testing.assert_allclose(e["semi_axes"], math.sqrt(chi2.ppf(0.95, 3)) * np.sqrt(w), rtol=1e-6)
+        np.testing.assert_allclose(np.abs(e["axes"].T @ V), np.eye(3), atol=1e-9)
+        np.testing.assert_allclose(e["centre"], est.tip_position)
+        viewer._panel()
+        assert "EKF-estimated" in viewer.gui_status.content and "95 % ellipsoid" in viewer.gui_status.content
+    finally:
+        viewer.stop()

@@ -41,6 +41,9 @@ def add_arguments(p) -> None:
                    help="rod plants: perturb the plant's section lengths (2 %%), pitch radii (5 %%), tendon angles "
                         "(2 deg), IMU mounting (1 deg), tendon stiffness (10 %%) and slack (25 %%), and add a 20 g "
                         "payload; the controllers keep the model file")
+    p.add_argument("--load", choices=("steps", "sine", "steps+sine"),
+                   help="rod plants: an external tip force from the start of the path: steps of 0.3 N (x, y, "
+                        "both; 1 s each), a 0.25 Hz sine of 0.3 N along x, or both (the controllers are not told)")
     p.add_argument("--plot", metavar="FILE.png", help="write the desired and actual paths and the error")
     p.add_argument("--record", metavar="RUN.mcap",
                    help="record the run as MCAP with ROS 2 messages (Foxglove, ros2 bag play)")
@@ -93,7 +96,7 @@ def run(args) -> int:
                           mismatch=Mismatch() if args.mismatch else None, plant_divider=max(divider, 1),
                           log_every=args.log_every if args.log else None,
                           plant_model=load_model(args.plant_model) if args.plant_model else None, recorder=recorder,
-                          estimator=args.estimator)
+                          estimator=args.estimator, load=args.load)
     except BaseException as exc:
         if recorder is not None:
             recorder.abort()

@@ -7,9 +7,12 @@ Topics (frame ``base``: the robot's base frame, metres):
 
     /pcckit/target                  geometry_msgs/PoseStamped   1 kHz  tip target (orientation: the IK solution's)
     /pcckit/tip/true                geometry_msgs/PoseStamped   1 kHz  the simulated robot's tip
-    /pcckit/tip/estimated           geometry_msgs/PoseStamped   100 Hz the tip of the FK configuration
+    /pcckit/tip/estimated           geometry_msgs/PoseStamped   100 Hz the tip of the estimated configuration
+    /pcckit/tip/estimated/covariance  geometry_msgs/PoseWithCovarianceStamped  100 Hz  with the EKF
+                                    (simulate --estimator ekf): the same pose, with the estimator's
+                                    covariance (position, then rotation about the base axes)
     /pcckit/configuration/desired   sensor_msgs/JointState      100 Hz alpha_i, beta_i from IK
-    /pcckit/configuration/estimated sensor_msgs/JointState      100 Hz alpha_i, beta_i from FK
+    /pcckit/configuration/estimated sensor_msgs/JointState      100 Hz alpha_i, beta_i from FK (or the EKF)
     /pcckit/configuration/true      sensor_msgs/JointState      100 Hz the simulated robot's (for replay)
     /pcckit/tendons                 sensor_msgs/JointState      100 Hz position: encoder length (m),
                                                                        velocity: motor command (m/s),
@@ -172,6 +175,9 @@ class McapRecorder:
                                                                 "sensor_msgs/msg/JointState", "sensor_msgs/msg/Imu",
                                                                 "geometry_msgs/msg/Vector3"))
 
+        PoseWithCov, PoseCov = (T[k] for k in ("geometry_msgs/msg/PoseWithCovarianceStamped",
+                                               "geometry_msgs/msg/PoseWithCovariance"))
+
         def pose_msg(stamp, p, q):
             return PoseStamped(Header(stamp, "base"), Pose(Point(x=p[0], y=p[1], z=p[2]),
                                                            Quat(x=q[1], y=q[2], z=q[3], w=q[0])))
@@ -203,6 +209,11 @@ class McapRecorder:
             emit("/pcckit/tip/true", "geometry_msgs/msg/PoseStamped", pose_msg(stamp, p_true[j], q_true[j]), tk)
             if k % RATES["state"] == 0:
                 emit("/pcckit/tip/estimated", "geometry_msgs/msg/PoseStamped", pose_msg(stamp, p_est[j], q_est[j]), tk)
+                if "tip_covariance" in log:  # the estimator's covariance of that pose
+                    pose = pose_msg(stamp, p_est[j], q_est[j]).pose
+                    emit("/pcckit/tip/estimated/covariance", "geometry_msgs/msg/PoseWithCovarianceStamped",
+                         PoseWithCov(Header(stamp, "base"), PoseCov(pose, np.asarray(log["tip_covariance"][j], float))),
+                         tk)
                 for topic, key in (("desired", "u_desired"), ("estimated", "u_estimated"), ("true", "u_true")):
                     ab = to_alpha_beta(log[key][j]).ravel()
                     emit(f"/pcckit/configuration/{topic}", "sensor_msgs/msg/JointState",

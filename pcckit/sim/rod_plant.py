@@ -22,6 +22,8 @@ file's, never the plant's. `mismatched` perturbs the plant's own model.
 
 from __future__ import annotations
 
+import math
+
 import dataclasses
 from dataclasses import dataclass
 
@@ -106,6 +108,7 @@ class RodPlant(TendonMotors):
         self.S = statics_model(self.true, method)
         self.ends = np.cumsum(self.true.mechanics.disks_per_section) - 1
         self.zero3 = np.zeros(3)
+        self.tip_force = np.zeros(3)  # N, base frame: an external load on the tip (`tip_load`), now
         self.rng = np.random.default_rng(seed)
         self.solves = {"count": 0, "iterations": 0, "jacobians": 0, "failures": 0}
         self.reset()
@@ -118,7 +121,7 @@ class RodPlant(TendonMotors):
         x0, tau0 = x, tau
         x, tau = x.copy(), tau.copy()
         info = self.cs.solve_stretch_raw(self.method, encoder + self.p.tendon_slack, self.p.tendon_stiffness,
-                                         self.zero3, self.zero3, x, tau, tol=1e-8, reuse_jacobian=True,
+                                         self.tip_force, self.zero3, x, tau, tol=1e-8, reuse_jacobian=True,
                                          work=self.work)
         self.solves["count"] += 1
         self.solves["iterations"] += info.iterations
@@ -211,3 +214,29 @@ class RodPlant(TendonMotors):
         info.tension = self.tensions()
         info.slack = int(np.count_nonzero(info.tension <= 0.0))
         return info
+
+
+#: the tip loads of ``simulate --load``: steps of 0.3 N along x, then y, then both, each held 1 s;
+#: a slow sine of 0.3 N along x (0.25 Hz); and the two added (at most 0.3 N in each axis)
+LOADS = ("steps", "sine", "steps+sine")
+LOAD_AMPLITUDE = 0.3  # N
+
+
+def tip_load(name: str):
+    """t (s) -> the external tip force (N, base frame) of the load scenario ``name`` (LOADS)."""
+    if name not in LOADS:
+        raise ValueError(f"unknown load {name!r} (expected one of: {', '.join(LOADS)})")
+    a = LOAD_AMPLITUDE
+
+    def steps(t):
+        phase = int(t) % 4  # 0: none, 1: +x, 2: +y, 3: -x -y (half each)
+        return a * np.array([(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (-0.5, -0.5)][phase] + (0.0,))
+
+    def sine(t):
+        return np.array([a * math.sin(2 * math.pi * 0.25 * t), 0.0, 0.0])
+
+    if name == "steps":
+        return steps
+    if name == "sine":
+        return sine
+    return lambda t: np.clip(steps(t) + sine(t), -a, a)

@@ -26,7 +26,7 @@ from pcckit.sim.control import CONTROLLERS, LoopController
 ESTIMATORS = ("fk", "ekf")
 from pcckit.symbolic.evaluator import Evaluator
 from pcckit.sim.plant import IMUs, Plant
-from pcckit.sim.rod_plant import PLANT_METHODS, Mismatch, RodPlant
+from pcckit.sim.rod_plant import PLANT_METHODS, Mismatch, RodPlant, tip_load
 
 SETTLE_TOLERANCE = 2e-3  # m: settled once the tip error stays below this
 APPROACH_TIME = 1.5      # s: from the straight pose to the start of the path, not scored
@@ -282,7 +282,7 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
              duration: float | None = None, record: bool = False, plant: str = "pcc",
              mismatch: Mismatch | None = None, plant_divider: int = 10,
              log_every: float | None = None, plant_model: RobotModel | None = None,
-             recorder=None, estimator: str = "fk") -> SimulationResult:
+             recorder=None, estimator: str = "fk", load: str | None = None) -> SimulationResult:
     """Run one scenario in closed loop; ``duration`` shortens the scored phase. ``record`` keeps
     every period's configurations, IMU readings, encoder lengths and tensions in ``result.log``
     (for pcckit.io.record.write_mcap). ``log_every`` (s) records a calibration sample from
@@ -308,6 +308,14 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
     tip_of = Evaluator(model_functions(model).tip_pose)
     loop = ClosedLoop(model, controller, imu_mode, seed, plant, mismatch, plant_divider, plant_model, estimator)
     plant = loop.plant
+    force = None
+    if load is not None:
+        if not isinstance(plant, RodPlant):
+            raise SimulationError("--load needs a rod plant (--plant disks or cosserat)")
+        try:
+            force = tip_load(load)
+        except ValueError as exc:
+            raise SimulationError(str(exc)) from None
     dt = loop.dt
     scored_time = sc.duration if duration is None else min(duration, sc.duration)
     steps = int(round((APPROACH_TIME + scored_time) / dt))
@@ -324,6 +332,8 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         log = {"u_true": np.zeros((steps, nu)), "u_estimated": np.zeros((steps, nu)), "u_desired": np.zeros((steps, nu)),
                "imu": np.zeros((steps, 2 * model.n_sections)), "imu_rate": np.zeros((steps, 2 * model.n_sections)),
                "encoder": np.zeros((steps, M)), "tension": np.zeros((steps, M))}
+        if estimator == "ekf":  # the tip pose's covariance (6 x 6, row-major), for the recording
+            log["tip_covariance"] = np.zeros((steps, 36))
     samples, sensors, every = None, None, 0
     if log_every is not None:
         from pcckit.sim.collect import Sensors
@@ -337,6 +347,8 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         bar = tqdm(total=steps, desc=f"{scenario} ({controller})", unit="step", leave=False)
     for k in range(steps):
         p_d = target(T[k])
+        if force is not None:  # the load starts with the scored path
+            plant.tip_force = force(T[k] - APPROACH_TIME) if T[k] >= APPROACH_TIME else np.zeros(3)
         out = loop.step(p_d)
         desired[k], commands[k] = p_d, out["cmd"]
         actual[k] = plant.tip_position()
@@ -344,6 +356,8 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
             log["u_true"][k], log["u_estimated"][k], log["u_desired"][k] = plant.state.u, loop.u_c, loop.u_d
             log["imu"][k], log["imu_rate"][k] = out["rp"], out["rate"]
             log["encoder"][k], log["tension"][k] = plant.state.encoder, out["info"].tension
+            if "tip_covariance" in log:
+                log["tip_covariance"][k] = loop.estimate.tip_pose_covariance.ravel()
         estimated[k] = tip_of(loop.u_c)[0].ravel()
         if samples is not None and (k + 1) % every == 0:
             from pcckit.sim.collect import record as sample_line
@@ -359,6 +373,8 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
     if bar is not None:
         bar.close()
     counters, violations = loop.counters, loop.violations
+    if load is not None:
+        counters["load"] = load
     if controller in ("qp", "osqp"):
         counters["qp_fallbacks"] = int(loop.control.ctl.state.fallbacks)
     if isinstance(plant, RodPlant):

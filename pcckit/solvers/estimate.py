@@ -79,7 +79,8 @@ class Estimate:
     tensions: np.ndarray
     covariance: np.ndarray
     tip_position: np.ndarray
-    tip_covariance: np.ndarray
+    tip_covariance: np.ndarray  # 3 x 3, m^2
+    tip_pose_covariance: np.ndarray  # 6 x 6: position (m), then rotation about the base axes (rad), as ROS's
     iterations: int
     converged: bool
     status: str = field(default="solved")  # solved | not converged
@@ -199,10 +200,12 @@ class Estimator:
     def estimate(self, iterations: int = 0, converged: bool = True) -> Estimate:
         lay = self.layout
         u = self.x[lay.u].copy()
-        p, J = self._tip(u)
-        Puu = self.P[lay.u, lay.u]
+        p, J, Jtheta = self._tip(u)
+        G = np.vstack([J, Jtheta])
+        pose_cov = G @ self.P[lay.u, lay.u] @ G.T
         return Estimate(u, self.x[lay.du].copy(), self.x[lay.bias].copy(), self.x[lay.tension].copy(), self.P.copy(),
-                        p.ravel(), J @ Puu @ J.T, iterations, converged, "solved" if converged else "not converged")
+                        p.ravel(), pose_cov[:3, :3].copy(), pose_cov, iterations, converged,
+                        "solved" if converged else "not converged")
 
 
 def nees(error, covariance) -> float:

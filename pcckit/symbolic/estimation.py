@@ -125,10 +125,14 @@ def measurement_groups(model: RobotModel) -> dict[str, np.ndarray]:
 
 @lru_cache(maxsize=16)
 def tip_function(model: RobotModel) -> ca.Function:
-    """u -> (tip position p, dp/du): the tip and the map of the configuration's covariance to its."""
+    """u -> (tip position p, dp/du, dtheta/du): the tip, and the maps of the configuration's
+    covariance to its position's and to its orientation's (theta: a small rotation about the base
+    frame's axes, dR R^T = theta^, as ROS's pose covariance takes it)."""
     u = ca.SX.sym("u", 2 * model.n_sections)
-    _, p = kin.tip_pose(u, [s.length for s in model.sections])
-    return ca.Function("estimator_tip", [u], [p, ca.densify(ca.jacobian(p, u))], ["u"], ["p", "J"], OPTIONS)
+    R, p = kin.tip_pose(u, [s.length for s in model.sections])
+    Jtheta = ca.horzcat(*[_vee(ca.jacobian(ca.vec(R), u)[:, k].reshape((3, 3)) @ R.T) for k in range(u.numel())])
+    return ca.Function("estimator_tip", [u], [p, ca.densify(ca.jacobian(p, u)), ca.densify(Jtheta)], ["u"],
+                       ["p", "J", "J_theta"], OPTIONS)
 
 
 def process_matrices(layout: StateLayout, dt: float, q: float, q_bias: float, q_tension: float

@@ -4,7 +4,8 @@ Three shapes are drawn, each as backbone arcs, end disks, tendons and IMU frames
 
 - **desired** (orange): the IK solution for the interactor's target;
 - **true** (blue): the simulated robot, which the chosen controller drives towards it;
-- **estimated** (green): FK on the simulated IMUs.
+- **estimated** (green): FK on the simulated IMUs, or with ``estimator="ekf"`` the iterated EKF of
+  the raw IMUs and the encoders, with the tip's 95 % covariance ellipsoid.
 
 The plant simulator runs in real time in a background thread, one ``ClosedLoop`` period (IMUs,
 FK, IK, controller, plant, as ``pcckit simulate``) per control period. Every move of the
@@ -40,6 +41,9 @@ from pcckit.io.record import METADATA
 from pcckit.sim.simulate import ClosedLoop, scenarios
 
 COLORS = {"desired": (255, 140, 0), "true": (30, 100, 230), "estimated": (40, 170, 80)}
+#: the tip ellipsoid's semi-axes in standard deviations: the 95 % quantile of chi-square with 3
+#: degrees of freedom, square-rooted
+ELLIPSOID_SIGMAS = 2.7954834
 SCENE_RATE = 30.0  # Hz: scene updates sent to the browsers
 PANEL_RATE = 4.0  # Hz: panel text updates
 MAX_STEPS_PER_TICK = 200  # periods simulated per tick at most (the sim falls behind rather than freezing)
@@ -62,8 +66,9 @@ class Viewer:
     def __init__(self, model: RobotModel, controller: str = "qp", scenario: str | None = None,
                  speed: float | None = None, replay: str | Path | None = None, host: str = "127.0.0.1",
                  port: int = 8080, seed: int = 0, *, allow_remote: bool = False, port_retries: int = 0,
-                 record_dir: str | Path = "."):
+                 record_dir: str | Path = ".", estimator: str = "fk"):
         self.model, self.controller, self.host, self.port, self.seed = model, controller, host, port, seed
+        self.estimator = estimator
         self.allow_remote, self.port_retries = allow_remote, port_retries
         self.record_dir = Path(record_dir)
         if not self.record_dir.is_dir():
@@ -83,7 +88,8 @@ class Viewer:
         self.stop_event = threading.Event()
         self.paused = False
         self.position_only = False
-        self.loop = None if self.replay else ClosedLoop(model, controller, seed=seed)
+        self.loop = None if self.replay else ClosedLoop(model, controller, seed=seed, estimator=estimator)
+        self.ellipsoid = None  # the tip's covariance ellipsoid as drawn: centre, semi-axes (m), axes
         self.lib = self.loop.lib if self.loop else _load(model)
         p, R, _ = self.lib.maps(np.zeros(model.n_config))
         self.straight = (p, R)
@@ -274,7 +280,7 @@ class Viewer:
             if self.loop is not None:
                 self.loop.close()
                 self.controller = self.gui_controller.value
-                self.loop = ClosedLoop(self.model, self.controller, seed=self.seed)
+                self.loop = ClosedLoop(self.model, self.controller, seed=self.seed, estimator=self.estimator)
                 self.sim_time = 0.0
 
     def _solve_target(self, text: bool = True):
@@ -394,10 +400,13 @@ class Viewer:
             else:
                 us = {"desired": self.u_desired, "true": self.loop.plant.state.u, "estimated": self.loop.u_c}
             us = {k: np.array(v, float) for k, v in us.items()}
+            est = self.loop.estimate if self.loop is not None else None
         for name, u in us.items():
             if threading.current_thread() is self.thread:
                 self._yield_to_events()
             self._draw(name, u)
+        if est is not None:
+            self._draw_ellipsoid(est.tip_position, est.tip_covariance)
         now = time.perf_counter()
         if now - getattr(self, "_panel_at", 0.0) >= 1.0 / PANEL_RATE:
             self._panel()
@@ -419,13 +428,28 @@ class Viewer:
             h["u"] = np.array(u, float)  # reference assignments: state() sees the old or the new shape
             h["tip"] = disk_p[-1].copy()
 
+    def _draw_ellipsoid(self, centre, covariance):
+        """The tip's 95 % covariance ellipsoid: the unit sphere stretched along the covariance's
+        eigenvectors by ELLIPSOID_SIGMAS square roots of its eigenvalues."""
+        w, V = np.linalg.eigh(np.asarray(covariance, float))
+        axes = ELLIPSOID_SIGMAS * np.sqrt(np.maximum(w, 0.0))
+        vertices, faces = _SPHERE
+        points = np.asarray(centre, float) + (vertices * axes) @ V.T
+        with self.draw_lock:
+            self.server.scene.add_mesh_simple("/estimated/tip_covariance", points.astype(np.float32), faces,
+                                              color=COLORS["estimated"], opacity=0.35)
+            self.ellipsoid = {"centre": np.array(centre, float), "semi_axes": axes, "axes": V}
+
     def _panel(self):
         if self._panel_dirty:
             with self.lock:
                 self._panel_text()
         s = self.state()
         lines = [f"sim time {s['sim_time']:.2f} s, real-time factor {self.rtf:.2f}",
-                 f"tip error: true {s['tip_error_true'] * 1e3:.2f} mm, FK-estimated {s['tip_error_estimated'] * 1e3:.2f} mm"]
+                 f"tip error: true {s['tip_error_true'] * 1e3:.2f} mm, {self.estimator.upper()}-estimated "
+                 f"{s['tip_error_estimated'] * 1e3:.2f} mm"]
+        if s["tip_ellipsoid"] is not None:
+            lines.append(f"tip 95 % ellipsoid: largest semi-axis {s['tip_ellipsoid']['semi_axes'].max() * 1e3:.3f} mm")
         rec = self.recording
         if rec is not None:
             lines.append(f"recording: {rec.periods * self.loop.dt:.1f} s to {rec.path.name}")
@@ -453,7 +477,8 @@ class Viewer:
             return {"target": self.target_p.copy(), "tips": tips, "ik": dict(self.ik), "sim_time": self.sim_time,
                     "tip_error_true": float(np.linalg.norm(tips["true"] - self.target_p)),
                     "tip_error_estimated": float(np.linalg.norm(tips["estimated"] - self.target_p)),
-                    "controller": self.controller, "rtf": self.rtf}
+                    "controller": self.controller, "rtf": self.rtf, "estimator": self.estimator,
+                    "tip_ellipsoid": None if self.ellipsoid is None else dict(self.ellipsoid)}
 
     # ---- recording ----------------------------------------------------------------------------
     def _on_record(self):
@@ -746,3 +771,23 @@ def _load(model):
     from pcckit.native.clib import load
 
     return load(model, "double")
+
+
+def _unit_sphere(rings: int = 10, segments: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """A UV sphere of radius 1: (vertices (V, 3), triangles (F, 3))."""
+    theta = np.linspace(0.0, np.pi, rings + 1)[1:-1]
+    phi = np.linspace(0.0, 2 * np.pi, segments, endpoint=False)
+    ring = np.stack([np.outer(np.sin(theta), np.cos(phi)), np.outer(np.sin(theta), np.sin(phi)),
+                     np.outer(np.cos(theta), np.ones_like(phi))], axis=-1).reshape(-1, 3)
+    vertices = np.vstack([[0.0, 0.0, 1.0], ring, [0.0, 0.0, -1.0]])
+    faces = []
+    idx = lambda r, k: 1 + r * segments + k % segments  # noqa: E731
+    for k in range(segments):
+        faces.append((0, idx(0, k), idx(0, k + 1)))
+        faces.append((len(vertices) - 1, idx(rings - 2, k + 1), idx(rings - 2, k)))
+        for r in range(rings - 2):
+            faces += [(idx(r, k), idx(r + 1, k), idx(r + 1, k + 1)), (idx(r, k), idx(r + 1, k + 1), idx(r, k + 1))]
+    return vertices, np.array(faces, dtype=np.uint32)
+
+
+_SPHERE = _unit_sphere()
