@@ -269,3 +269,55 @@ def test_the_recording_carries_the_tip_pose_with_its_covariance(tmp_path):
         assert np.allclose(C, C.T) and np.linalg.eigvalsh(C).min() > 0
         p = msg.pose.pose.position
         np.testing.assert_allclose((p.x, p.y, p.z), result.estimated[k], atol=1e-12)
+
+
+def _run_cli(args, capsys):
+    from pcckit.cli import main
+
+    code = main(args)
+    out = capsys.readouterr().out
+    import json
+
+    return code, [json.loads(line) for line in out.splitlines()]
+
+
+def test_pcckit_estimate_offline_repeats_the_loops_estimates(tmp_path, capsys):
+    """simulate --estimator ekf --raw-log, then pcckit estimate on that file: the same inputs give
+    the same estimates, bit for bit, as the filter in the loop gave."""
+    from pcckit.cli import main
+    from pcckit.sim.simulate import simulate
+
+    raw = tmp_path / "raw.jsonl"
+    assert main(["simulate", "--scenario", "circle3d", "--speed", "1.3", "--duration", "0.1", "--estimator", "ekf",
+                 "--raw-log", str(raw), "--record", str(tmp_path / "run.mcap"), "--json"]) == 0
+    capsys.readouterr()
+    code, lines = _run_cli(["estimate", "--data", str(raw)], capsys)
+    assert code == 0
+    result = simulate(MODEL, "circle3d", "qp", speed=1.3, duration=0.1, estimator="ekf", record=True)
+    assert len(lines) == len(result.t)
+    np.testing.assert_array_equal(np.array([line["u"] for line in lines]), result.log["u_estimated"])
+    cov = np.array([line["tip_covariance"] for line in lines]).reshape(len(lines), 9)
+    positions = [0, 1, 2, 6, 7, 8, 12, 13, 14]  # the position block of the 6 x 6 pose covariance
+    np.testing.assert_array_equal(cov, result.log["tip_covariance"][:, positions])
+
+
+def test_pcckit_estimate_answers_each_bad_line_and_goes_on(tmp_path, capsys):
+    good = {"accel": [[0.0, 0.0, -9.81]] * N, "gyro": [[0.0, 0.0, 0.0]] * N, "encoders": None}
+    from pcckit.native.clib import load
+
+    lengths = load(MODEL, "double").maps(np.zeros(LAY.nu))[2]
+    good["encoders"] = (lengths - MODEL.plant.pretension / MODEL.plant.tendon_stiffness).tolist()
+    import json
+
+    rows = [json.dumps(good), "{not json", "", json.dumps({**good, "accel": [[0.0, 0.0]] * N}),
+            json.dumps({**good, "gyro": [[float("nan")] * 3] * N}),
+            json.dumps({**good, "encoders": good["encoders"][:-1]}), json.dumps({**good, "extra": 1}),
+            json.dumps({**good, "t": 1.0}), json.dumps({**good, "t": 0.5}), json.dumps(good)]
+    data = tmp_path / "raw.jsonl"
+    data.write_text("\n".join(rows) + "\n")
+    code, lines = _run_cli(["estimate", "--data", str(data)], capsys)
+    assert code == 2 and [line["line"] for line in lines] == list(range(1, len(rows) + 1))
+    kinds = ["status" if "status" in line else "error" if "error" in line else "skipped" for line in lines]
+    assert kinds == ["status", "error", "skipped", "error", "error", "error", "error", "status", "error", "status"]
+    assert "JSON" in lines[1]["error"] and "accel" in lines[3]["error"] and "JSON" in lines[4]["error"]  # NaN: not JSON
+    assert "encoders" in lines[5]["error"] and "extra" in lines[6]["error"] and "after" in lines[8]["error"]

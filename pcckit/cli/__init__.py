@@ -28,6 +28,7 @@ COMMANDS = {
     "collect": ("collect", "hold static poses on the simulated robot and record calibration samples"),
     "view": ("view", "live 3D view in the browser with a 6-DOF target interactor"),
     "calibrate": ("calibrate", "identify the robot's model from recorded static samples (IPOPT)"),
+    "estimate": ("estimate", "the shape's iterated EKF over recorded raw IMU samples and encoder lengths"),
     "model": ("model", "robot model files"),
     "ros2": ("ros2", "the kinematics node on a ROS 2 graph, and a simulated robot for it (Python 3.12, pcckit[ros2])"),
 }

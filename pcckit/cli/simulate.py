@@ -52,6 +52,9 @@ def add_arguments(p) -> None:
                         "--mismatch: run a calibrated --model against the robot it was calibrated on")
     p.add_argument("--log", metavar="SAMPLES.jsonl",
                    help="write calibration samples from the plant's sensors (the pcckit calibrate format)")
+    p.add_argument("--raw-log", metavar="RAW.jsonl",
+                   help="with --estimator ekf: every period's raw IMU samples and encoder lengths, as the estimator "
+                        "got them (the lines pcckit estimate reads)")
     p.add_argument("--log-every", type=float, default=0.1, metavar="S",
                    help="--log: one sample every S seconds (default 0.1)")
     p.set_defaults(func=run)
@@ -61,7 +64,7 @@ def run(args) -> int:
     from pcckit.sim.simulate import SimulationError, plot, simulate
 
     model = model_of(args)
-    refuse_clobbering([("--plot", args.plot), ("--record", args.record), ("--log", args.log)],
+    refuse_clobbering([("--plot", args.plot), ("--record", args.record), ("--log", args.log), ("--raw-log", args.raw_log)],
                        [model_input(model), ("the --plant-model file", args.plant_model)])
     if args.plot:
         check_plot_path(args.plot)
@@ -69,6 +72,10 @@ def run(args) -> int:
         check_output_path(args.record, "--record", (".mcap",))
     if args.log:
         check_output_path(args.log, "--log", (".jsonl",))
+    if args.raw_log:
+        check_output_path(args.raw_log, "--raw-log", (".jsonl",))
+        if args.estimator != "ekf":
+            raise UsageError("--raw-log logs what the EKF is given: it needs --estimator ekf")
     dt = model.plant.time_step
     if not (math.isfinite(args.log_every) and dt <= args.log_every <= 3600):
         raise UsageError(f"--log-every must be between one control period ({dt:g} s) and 3600 s, got {args.log_every}")
@@ -96,7 +103,7 @@ def run(args) -> int:
                           mismatch=Mismatch() if args.mismatch else None, plant_divider=max(divider, 1),
                           log_every=args.log_every if args.log else None,
                           plant_model=load_model(args.plant_model) if args.plant_model else None, recorder=recorder,
-                          estimator=args.estimator, load=args.load)
+                          estimator=args.estimator, load=args.load, raw_log=bool(args.raw_log))
     except BaseException as exc:
         if recorder is not None:
             recorder.abort()
@@ -106,6 +113,9 @@ def run(args) -> int:
             raise UsageError(f"the C statics could not be built: {exc}") from None
         raise
     metrics = result.metrics()
+    if args.raw_log:
+        write_lines(args.raw_log, result.raw_samples)
+        metrics["raw_log"] = str(args.raw_log)
     if args.log:
         write_lines(args.log, result.samples)
         metrics["log"], metrics["log_samples"] = str(args.log), len(result.samples)

@@ -136,6 +136,7 @@ class SimulationResult:
     samples: list | None = None  # with log_every: calibration data lines (pcckit.sim.collect)
     period: float = 0.0          # s, the control period (each entry of t stands for one)
     estimator: str = "fk"        # how the loop estimated the configuration (ESTIMATORS)
+    raw_samples: list | None = None  # with raw_log: the EKF's inputs, one line per period
 
     def metrics(self) -> dict:
         err = np.linalg.norm(self.actual - self.desired, axis=1)
@@ -212,7 +213,7 @@ class ClosedLoop:
         self.counters = {"ik_failures": 0, "fk_failures": 0, "slack_tendon_steps": 0}
         self.violations = 0
         self.last = {}
-        self.estimator, self.ekf, self.estimate = estimator, None, None
+        self.estimator, self.ekf, self.estimate, self.raw = estimator, None, None, None
         if estimator == "ekf":  # the raw IMUs and the encoders, homed at the straight start
             from pcckit.solvers.estimate import Estimator, EstimatorSettings
 
@@ -232,6 +233,7 @@ class ClosedLoop:
                 u_c = self.u_d
         else:
             accel, gyro = self.imus.raw(rotations=rods()) if rods else self.imus.raw(plant.state.u)
+            self.raw = (accel, gyro, plant.state.encoder.copy())  # what the estimator was given
             self.estimate = est = self.ekf.step(accel, gyro, plant.state.encoder)
             if not est.converged:
                 self.counters["estimator_unconverged"] = self.counters.get("estimator_unconverged", 0) + 1
@@ -282,7 +284,8 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
              duration: float | None = None, record: bool = False, plant: str = "pcc",
              mismatch: Mismatch | None = None, plant_divider: int = 10,
              log_every: float | None = None, plant_model: RobotModel | None = None,
-             recorder=None, estimator: str = "fk", load: str | None = None) -> SimulationResult:
+             recorder=None, estimator: str = "fk", load: str | None = None,
+             raw_log: bool = False) -> SimulationResult:
     """Run one scenario in closed loop; ``duration`` shortens the scored phase. ``record`` keeps
     every period's configurations, IMU readings, encoder lengths and tensions in ``result.log``
     (for pcckit.io.record.write_mcap). ``log_every`` (s) records a calibration sample from
@@ -290,7 +293,11 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
     often, in ``result.samples``. ``plant_model``: the robot the plant simulates (default
     ``model``, the controllers' own), before ``mismatch``. ``recorder`` (with ``record``): an
     McapRecorder or RecorderProcess given the recorded periods in chunks of RECORD_CHUNK as the
-    run goes (the caller closes it)."""
+    run goes (the caller closes it). ``raw_log`` (with the EKF): every period's raw IMU samples and
+    encoder lengths, as the estimator got them, in ``result.raw_samples`` (the lines
+    ``pcckit estimate`` reads)."""
+    if raw_log and estimator != "ekf":
+        raise SimulationError("the raw samples are logged with --estimator ekf only")
     if controller not in CONTROLLERS:
         raise SimulationError(f"unknown controller '{controller}' (expected one of: {', '.join(CONTROLLERS)})")
     if speed is not None and not (math.isfinite(speed) and 0 < speed <= 20):
@@ -335,6 +342,7 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         if estimator == "ekf":  # the tip pose's covariance (6 x 6, row-major), for the recording
             log["tip_covariance"] = np.zeros((steps, 36))
     samples, sensors, every = None, None, 0
+    raw_samples = [] if raw_log else None
     if log_every is not None:
         from pcckit.sim.collect import Sensors
 
@@ -359,6 +367,9 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
             if "tip_covariance" in log:
                 log["tip_covariance"][k] = loop.estimate.tip_pose_covariance.ravel()
         estimated[k] = tip_of(loop.u_c)[0].ravel()
+        if raw_samples is not None:
+            accel, gyro, enc = loop.raw
+            raw_samples.append({"t": float(T[k]), "accel": accel.tolist(), "gyro": gyro.tolist(), "encoders": enc.tolist()})
         if samples is not None and (k + 1) % every == 0:
             from pcckit.sim.collect import record as sample_line
 
@@ -381,9 +392,11 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         counters["plant_solves"] = plant.solves["count"]
         counters["plant_solve_failures"] = plant.solves["failures"]
     loop.close()
-    return SimulationResult(scenario, controller, speed if scenario == "circle3d" else None, T, desired, actual,
-                            estimated, commands, T >= APPROACH_TIME, violations, counters, log, samples, loop.dt,
-                            estimator)
+    result = SimulationResult(scenario, controller, speed if scenario == "circle3d" else None, T, desired, actual,
+                              estimated, commands, T >= APPROACH_TIME, violations, counters, log, samples, loop.dt,
+                              estimator)
+    result.raw_samples = raw_samples
+    return result
 
 
 def plot(result: SimulationResult, path: str) -> None:

@@ -28,6 +28,10 @@ from pcckit.symbolic.estimation import (layout_of, measurement_function, measure
                                         tip_function)
 from pcckit.symbolic.evaluator import Evaluator
 
+#: the longest gap between two readings the process model is asked to bridge (s)
+MAX_DT = 1.0
+
+
 @dataclass(frozen=True)
 class EstimatorSettings:
     """The filter's noise model and its iteration limits. ``for_model`` takes the sensor noise from
@@ -156,9 +160,15 @@ class Estimator:
             raise InputError("estimator: a reading is not finite")
         return z
 
-    def predict(self) -> None:
-        self.x = self.F @ self.x
-        self.P = self.F @ self.P @ self.F.T + self.Q
+    def predict(self, dt: float | None = None) -> None:
+        """The process model over dt (s; the model's control period by default)."""
+        if dt is None or dt == self.dt:
+            F, Q = self.F, self.Q
+        else:
+            s = self.settings
+            F, Q = process_matrices(self.layout, dt, s.acceleration_density, s.bias_walk, s.tension_walk)
+        self.x = F @ self.x
+        self.P = F @ self.P @ F.T + Q
 
     def update(self, z) -> tuple[int, bool]:
         """The iterated update with measurement z (the used rows); (iterations, converged)."""
@@ -183,13 +193,15 @@ class Estimator:
         self.x = x
         return it, converged
 
-    def step(self, accel, gyro, encoders=None) -> Estimate:
-        """One period: predict, then update with the readings (accelerometers and gyroscopes
-        (N, 3) in their IMUs' frames, encoder lengths (M)). A bad reading raises InputError and
-        leaves the state unchanged."""
+    def step(self, accel, gyro, encoders=None, dt: float | None = None) -> Estimate:
+        """One period: predict over dt (the control period by default), then update with the
+        readings (accelerometers and gyroscopes (N, 3) in their IMUs' frames, encoder lengths (M)).
+        A bad reading raises InputError and leaves the state unchanged."""
+        if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0 < dt <= MAX_DT):
+            raise InputError(f"estimator: the time since the last reading must be in (0, {MAX_DT:g}] s, not {dt!r}")
         z = self._measurement(accel, gyro, encoders)
         x, P = self.x.copy(), self.P.copy()
-        self.predict()
+        self.predict(dt)
         try:
             it, ok = self.update(z)
         except np.linalg.LinAlgError:

@@ -1,0 +1,99 @@
+"""pcckit estimate: the iterated EKF (pcckit.solvers.estimate) run offline over recorded raw samples.
+
+Input: JSONL, one period a line, as ``pcckit simulate --estimator ekf --raw-log`` writes it:
+``{"t": s, "accel": [[ax, ay, az], ...], "gyro": [[wx, wy, wz], ...], "encoders": [e_1, ...]}``
+(N accelerometers and gyroscopes in their IMUs' frames, base disk first; M encoder lengths in the
+model's tendon order; ``t`` optional: without it the periods are the model's control period).
+The encoders' zero is set at the first line, the robot straight, at rest and pretensioned there,
+as ``simulate`` starts it.
+
+Output: one JSON line per input line, in order: the estimate (``sections`` as (alpha, beta) per
+section, ``u``, ``rate``, ``tip_position`` and its 3 x 3 ``tip_covariance``, ``tensions``,
+``gyro_bias``, ``iterations``, ``status``: solved or not converged), or ``{"line": N, "error": ...}``
+for a line the filter cannot use (the filter's state then stays as it was), or
+``{"line": N, "skipped": "blank line"}``. Exit code 0, 1 when an update did not converge, 2 when a
+line was refused.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pcckit.cli.batch import BLANK, _batch_lines, only_keys
+from pcckit.cli.common import UsageError, add_common, dumps, model_of
+from pcckit.results import InputError
+
+KEYS = {"t", "accel", "gyro", "encoders"}
+
+
+def add_arguments(p) -> None:
+    add_common(p)
+    p.add_argument("--data", metavar="RAW.jsonl", required=True,
+                   help="raw IMU samples and encoder lengths, one period a line (simulate --raw-log), - for stdin")
+    p.add_argument("--imus-only", action="store_true", help="leave out the encoders and the statics")
+    p.set_defaults(func=run)
+
+
+def _matrix(obj, key: str, rows: int, cols: int | None) -> np.ndarray:
+    if key not in obj:
+        raise InputError(f"missing key '{key}'")
+    v = obj[key]
+    flat = v if cols is None else [x for row in v for x in row] if (
+        type(v) is list and all(type(row) is list and len(row) == cols for row in v)) else None
+    if type(v) is not list or flat is None or len(v) != rows:
+        shape = f"{rows} lists of {cols} numbers" if cols else f"{rows} numbers"
+        raise InputError(f"'{key}' must be {shape}")
+    if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in flat):
+        raise InputError(f"'{key}' must hold numbers only")
+    a = np.array(flat, float)
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"'{key}' is not finite")
+    return a.reshape(rows, cols) if cols else a
+
+
+def run(args) -> int:
+    from pcckit.geometry import to_alpha_beta
+    from pcckit.solvers.estimate import Estimator, EstimatorSettings
+
+    model = model_of(args)
+    n, M = model.n_sections, model.n_tendons
+    try:
+        ekf = Estimator(model, EstimatorSettings.for_model(model, use_tendons=not args.imus_only))
+    except InputError as exc:
+        raise UsageError(str(exc)) from None
+    code, homed, t_prev = 0, False, None
+    for no, obj in _batch_lines(args.data):
+        if obj is BLANK:
+            print(dumps({"line": no, "skipped": "blank line"}), flush=True)
+            continue
+        try:
+            if isinstance(obj, str):
+                raise InputError(obj)
+            only_keys(obj, KEYS)
+            accel, gyro = _matrix(obj, "accel", n, 3), _matrix(obj, "gyro", n, 3)
+            enc = _matrix(obj, "encoders", M, None) if not args.imus_only or "encoders" in obj else None
+            t = obj.get("t")
+            if t is not None and not (isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t)):
+                raise InputError("'t' must be a finite number of seconds")
+            dt = None if t is None or t_prev is None else t - t_prev
+            if dt is not None and not dt > 0:
+                raise InputError(f"'t' ({t:g} s) is not after the last line's ({t_prev:g} s)")
+            if dt is not None and math.isclose(dt, model.plant.time_step, rel_tol=1e-6):
+                dt = None  # one control period (the times' rounding aside)
+            if not homed and not args.imus_only:
+                ekf.home(np.zeros(model.n_config), enc)
+            est = ekf.step(accel, gyro, enc, dt=dt)
+        except InputError as exc:
+            print(dumps({"line": no, "error": str(exc)}), flush=True)
+            code = 2
+            continue
+        homed, t_prev = True, (t if t is not None else t_prev)
+        print(dumps({"line": no, "sections": to_alpha_beta(est.u), "u": est.u, "rate": est.du,
+                     "tip_position": est.tip_position, "tip_covariance": est.tip_covariance, "tensions": est.tensions,
+                     "gyro_bias": est.gyro_bias.reshape(n, 3), "iterations": est.iterations, "status": est.status}),
+              flush=True)
+        if not est.converged and code == 0:
+            code = 1
+    return code
