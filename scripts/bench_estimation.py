@@ -5,7 +5,10 @@ Per run:
 - the RMS distance from the estimated configuration's tip to the true tip, after the approach;
 - the loop's own tip error against the target;
 - for the EKF, how often the tip's NEES lies in its 95 % chi-square band (3 degrees of freedom),
-  its mean, and the update's wall time (Python, median).
+  its mean, and the loop period's wall time (median).
+
+And one update's time: the Python filter against the C runtime's (double and float) on the same
+raw samples.
 
 Runs: the PCC plant (the estimator's own model), and the disks rod plant with --mismatch and the
 model's gravity. Each runs with the usual seed (0) and a fresh one never tuned on (20261221).
@@ -69,6 +72,33 @@ def run(model, plant: str, estimator: str, seed: int, seconds: float, speed: flo
     return out
 
 
+def update_times(model, speed: float, seconds: float = 1.0, rounds: int = 5) -> dict:
+    """One update's wall time (the call from Python included) of the Python filter and of the C
+    runtime's (pcc_est_step, double and float) over the same raw samples of the PCC plant: the
+    median of each round, alternated, then the median over the rounds."""
+    from pcckit.sim.simulate import simulate
+    from pcckit.solvers.estimate import CEstimator, Estimator
+
+    lines = simulate(model, "circle3d", "qp", speed=speed, duration=seconds, estimator="ekf", raw_log=True).raw_samples
+    makers = {"python": lambda: Estimator(model), "c double": lambda: CEstimator(model),
+              "c float": lambda: CEstimator(model, precision="float")}
+    medians = {k: [] for k in makers}
+    for _ in range(rounds):
+        for name, make in makers.items():
+            est = make()
+            est.home(np.zeros(model.n_config), lines[0]["encoders"])
+            t = []
+            for line in lines:
+                t0 = time.perf_counter()
+                est.step(line["accel"], line["gyro"], line["encoders"])
+                t.append(time.perf_counter() - t0)
+            medians[name].append(float(np.median(t)))
+    out = {name: {"median_ms": float(np.median(m)) * 1e3} for name, m in medians.items()}
+    for name in ("c double", "c float"):
+        out[name]["python_over_this"] = out["python"]["median_ms"] / out[name]["median_ms"]
+    return {"updates_per_round": len(lines), "rounds": rounds, **out}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=3.0, help="scored seconds of each run")
@@ -87,7 +117,8 @@ def main() -> int:
                          "tip_ratio": ratio})
             print(json.dumps(runs[-1]), file=sys.stderr)
     result = {"model": model.name, "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]},
-              "scenario": f"circle3d at {args.speed} rad/s, qp controller", "goals": GOALS, "runs": runs}
+              "scenario": f"circle3d at {args.speed} rad/s, qp controller", "goals": GOALS, "runs": runs,
+              "update_time": update_times(model, args.speed)}
     Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
     return 0
 

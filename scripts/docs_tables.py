@@ -303,8 +303,15 @@ def estimation():
                      f"{r['tip_ratio']:.2f} (<= {goal}: {'met' if r['tip_ratio'] <= goal else 'not met'})",
                      f"{e['nees_in_band']:.1%} (>= {band:.0%}: {'met' if e['nees_in_band'] >= band else 'not met'})",
                      f"{f['rms_tip_error_mm']:.3f} / {e['rms_tip_error_mm']:.3f} mm", f"{e['period_median_ms']:.2f} ms"])
-    return _table(["plant", "seed", "estimated tip, FK", "EKF", "EKF / FK", "tip NEES in its 95 % band",
-                   "loop's tip error on FK / on the EKF", "EKF loop period (Python, median)"], rows)
+    out = _table(["plant", "seed", "estimated tip, FK", "EKF", "EKF / FK", "tip NEES in its 95 % band",
+                  "loop's tip error on FK / on the EKF", "EKF loop period (Python, median)"], rows)
+    u = d.get("update_time")
+    if u:
+        out += "\n" + _table(["one update (median, the call from Python included)", "time", "Python / this"],
+                             [[name, f"{u[name]['median_ms']:.3f} ms",
+                               f"{u[name]['python_over_this']:.2f}" if "python_over_this" in u[name] else ""]
+                              for name in ("python", "c double", "c float")])
+    return out
 
 
 def headline():

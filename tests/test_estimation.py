@@ -321,3 +321,52 @@ def test_pcckit_estimate_answers_each_bad_line_and_goes_on(tmp_path, capsys):
     assert kinds == ["status", "error", "skipped", "error", "error", "error", "error", "status", "error", "status"]
     assert "JSON" in lines[1]["error"] and "accel" in lines[3]["error"] and "JSON" in lines[4]["error"]  # NaN: not JSON
     assert "encoders" in lines[5]["error"] and "extra" in lines[6]["error"] and "after" in lines[8]["error"]
+
+
+@pytest.fixture(scope="module")
+def raw_run():
+    from pcckit.sim.simulate import simulate
+
+    return simulate(MODEL, "circle3d", "qp", speed=1.3, duration=0.2, estimator="ekf", raw_log=True).raw_samples
+
+
+def test_the_c_estimator_is_the_python_one(raw_run):
+    """pcc_est_step (C, double) against Estimator (Python) on the same raw samples: the same
+    estimates to rounding, the same iteration counts; the float build within its precision, every
+    update converged."""
+    from pcckit.solvers.estimate import CEstimator
+
+    py, c, f = Estimator(MODEL), CEstimator(MODEL), CEstimator(MODEL, precision="float")
+    for est in (py, c, f):
+        est.home(np.zeros(LAY.nu), raw_run[0]["encoders"])
+    for line in raw_run:
+        a = py.step(line["accel"], line["gyro"], line["encoders"])
+        b = c.step(line["accel"], line["gyro"], line["encoders"])
+        s = f.step(line["accel"], line["gyro"], line["encoders"])
+        np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(b.tensions, a.tensions, rtol=1e-12, atol=1e-10)
+        np.testing.assert_allclose(b.tip_position, a.tip_position, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(b.tip_covariance, a.tip_covariance, rtol=0, atol=1e-9 * np.abs(a.tip_covariance).max())
+        for i in range(LAY.nx):  # each row on the scale of its variance
+            np.testing.assert_allclose(b.covariance[i], a.covariance[i], rtol=0, atol=1e-9 * a.covariance[i, i])
+        assert b.iterations == a.iterations and b.converged == a.converged
+        np.testing.assert_allclose(s.u, a.u, rtol=0, atol=1e-4)
+        assert s.converged
+    assert a.converged
+
+
+def test_the_c_estimator_refuses_a_bad_reading_and_keeps_its_state(raw_run):
+    from pcckit.solvers.estimate import CEstimator
+
+    c = CEstimator(MODEL)
+    c.home(np.zeros(LAY.nu), raw_run[0]["encoders"])
+    c.step(raw_run[0]["accel"], raw_run[0]["gyro"], raw_run[0]["encoders"])
+    x, P = c.x, c.P
+    bad = np.array(raw_run[1]["gyro"])
+    bad[1, 2] = np.nan
+    with pytest.raises(InputError, match="not finite"):
+        c.step(raw_run[1]["accel"], bad, raw_run[1]["encoders"])
+    with pytest.raises(InputError, match="encoder"):
+        c.step(raw_run[1]["accel"], raw_run[1]["gyro"], raw_run[1]["encoders"][:-1])
+    np.testing.assert_array_equal(c.x, x)
+    np.testing.assert_array_equal(c.P, P)

@@ -2,12 +2,8 @@
 runs as a subprocess, and a test node here publishes IMU readings and targets built independently
 (scipy rotations of known configurations, tests/pcc_reference.py) and checks what comes back."""
 
-import json
 import math
-import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -22,56 +18,13 @@ from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
 
 from pcc_reference import arcs, imu_orientations  # noqa: E402
+from ros2_graph import Inbox, _start, ros  # noqa: E402,F401  (ros: the module's fixture)
 from pcckit.model import load_model  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = load_model(None)
 N = MODEL.n_sections
 CONFIG = np.array([[0.3, 0.5], [0.4, -1.0], [0.2, 2.0]])  # (alpha, beta) per section
-#: the --sim loop's RMS tip error may be this many times simulate's for the same circle
-#: (docs/experiments/fig9.json): the same plant and controller, one period more of delay (the DDS
-#: hop between the robot's process and the node's)
-TRACKING_FACTOR = 2.0
-
-
-def _domain():
-    """A DDS domain of this test process's own, so that parallel runs never hear each other."""
-    return str(1 + (os.getpid() % 200))
-
-
-@pytest.fixture(scope="module")
-def ros():
-    os.environ["ROS_DOMAIN_ID"] = _domain()
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    rclpy.init()
-    node = rclpy.create_node("pcckit_test", namespace="/pcckit")
-    yield node
-    node.destroy_node()
-    rclpy.shutdown()
-
-
-def _start(*args, wait_for="configuration/estimated"):
-    env = {**os.environ, "ROS_DOMAIN_ID": _domain(), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([sys.executable, "-m", "pcckit.cli", "ros2", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)
-
-
-class Inbox:
-    """The messages of some topics, as they arrive."""
-
-    def __init__(self, node, topics):
-        self.node, self.got = node, {t: [] for t in topics}
-        for topic, kind in topics.items():
-            qos = qos_profile_sensor_data if kind is Imu else 10
-            node.create_subscription(kind, topic, lambda m, t=topic: self.got[t].append(m), qos)
-
-    def spin_until(self, done, timeout=20.0):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            rclpy.spin_once(self.node, timeout_sec=0.02)
-            if done():
-                return True
-        return False
 
 
 def _imu_messages(config, frame=lambda i: f"imu_{i + 1}"):
@@ -256,65 +209,3 @@ def test_a_bad_parameter_stops_the_node_with_one_line(args, words):
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 2 and words in err and "Traceback" not in err, err[-2000:]
     assert len([line for line in err.splitlines() if line.strip()]) == 1, err
-
-
-def test_the_simulated_robot_tracks_the_circle(ros):
-    """pcckit ros2 --sim --scenario circle3d: the whole loop over DDS, scored as simulate scores it
-    (after the 1.5 s approach) against pcckit simulate's own figure for the same scenario."""
-    proc = _start("--sim", "--scenario", "circle3d", "--speed", "0.52", "--controller", "qp")
-    inbox = Inbox(ros, {"tip/true": PoseStamped, "target/position": PointStamped})
-    try:
-        t0 = None
-        pairs = []
-
-        def enough():
-            nonlocal t0
-            if inbox.got["target/position"] and t0 is None:
-                t0 = time.monotonic()
-            return t0 is not None and time.monotonic() - t0 > 10.0
-
-        assert inbox.spin_until(enough, timeout=90)
-        assert proc.poll() is None
-    finally:
-        proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=20)
-    stamp = lambda m: m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec  # noqa: E731
-    targets = {round(stamp(m), 4): m.point for m in inbox.got["target/position"]}
-    t_last = max(targets)
-    for m in inbox.got["tip/true"]:  # the last 4 s: on the circle, the approach (from the first command) long over
-        t = round(stamp(m), 4)
-        if t in targets and t > t_last - 4.0:
-            p, q = m.pose.position, targets[t]
-            pairs.append(math.dist((p.x, p.y, p.z), (q.x, q.y, q.z)))
-    assert len(pairs) > 300  # the last 4 s, as many as this process took in (it drops some at 1 kHz)
-    rms = math.sqrt(np.mean(np.square(pairs)))
-    reference = json.loads((ROOT / "docs" / "experiments" / "fig9.json").read_text())["0.52"]["qp"]["rms_tip_error"]
-    assert rms < TRACKING_FACTOR * reference, (rms, reference)
-
-
-def test_a_published_target_moves_the_simulated_robot_to_it(ros):
-    """pcckit ros2 --sim with no scenario: one PointStamped from this node (a pose built from a
-    known configuration with scipy), and the simulated robot's true tip settles on it."""
-    proc = _start("--sim", "--controller", "qp")
-    inbox = Inbox(ros, {"tip/true": PoseStamped})
-    pub = ros.create_publisher(PointStamped, "target/position", 10)
-    disk_p, _, _ = arcs(MODEL, np.array([[0.25, 0.4], [0.2, -1.5], [0.15, 2.5]]))
-    goal = disk_p[-1]
-    target = PointStamped()
-    target.header.frame_id = "base"
-    target.point = Point(x=goal[0], y=goal[1], z=goal[2])
-    try:
-        assert inbox.spin_until(lambda: inbox.got["tip/true"], timeout=60), "the simulated robot never started"
-        start = inbox.got["tip/true"][-1].pose.position
-        assert math.dist((start.x, start.y, start.z), goal) > 0.02  # a move of centimetres
-
-        def settled():
-            pub.publish(target)  # until the node has heard it (and again: the same target)
-            p = inbox.got["tip/true"][-1].pose.position
-            return math.dist((p.x, p.y, p.z), goal) < 1e-3
-
-        assert inbox.spin_until(settled, timeout=30)
-        assert proc.poll() is None
-    finally:
-        proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=20)

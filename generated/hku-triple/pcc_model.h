@@ -13,7 +13,7 @@
 #define PCC_SZ_ARG 8
 #define PCC_SZ_RES 5
 #define PCC_SZ_IW 1
-#define PCC_SZ_W 244
+#define PCC_SZ_W 340
 
 /* PCC_R(x) is defined by pcckit.h as x (double) or x##f (float) */
 #define PCC_ORIENTATION_WEIGHT PCC_R(0.7071067811865475) /* of R in the IK residual */
@@ -1112,6 +1112,32 @@
 #define PCC_CONTROL_MOTOR_INTEGRAL_GAIN PCC_R(5.0)
 #define PCC_CONTROL_MOTOR_DERIVATIVE_GAIN PCC_R(0.0)
 #define PCC_CONTROL_DT PCC_R(0.001)
+/* the shape's iterated EKF (pcckit.symbolic.estimation; pcc_est_* in pcckit.h): state and
+ * measurement sizes, the state's parts, and the default settings for this model */
+#define PCC_EST_NX 30
+#define PCC_EST_NZ 33
+#define PCC_EST_DU 6
+#define PCC_EST_BIAS 12
+#define PCC_EST_TENSION 21
+#define PCC_EST_PRETENSION PCC_R(5.0)
+#define PCC_EST_ACCEL_NOISE PCC_R(0.02)
+#define PCC_EST_GYRO_NOISE PCC_R(0.005)
+#define PCC_EST_ENCODER_NOISE PCC_R(1e-05)
+#define PCC_EST_STATICS_NOISE PCC_R(0.01)
+#define PCC_EST_ACCELERATION_DENSITY PCC_R(20.0)
+#define PCC_EST_BIAS_WALK PCC_R(1e-06)
+#define PCC_EST_TENSION_WALK PCC_R(10000.0)
+#define PCC_EST_INITIAL_BIAS PCC_R(0.01)
+#define PCC_EST_INITIAL_RATE PCC_R(0.1)
+#define PCC_EST_INITIAL_CONFIG PCC_R(0.05)
+#define PCC_EST_INITIAL_TENSION PCC_R(1.0)
+#define PCC_EST_USE_TENDONS 1
+#define PCC_EST_MAX_ITERATIONS 8
+#ifdef PCC_FLOAT
+#define PCC_EST_STEP_TOL PCC_R(0.01)
+#else
+#define PCC_EST_STEP_TOL PCC_R(1e-08)
+#endif
 #define PCC_CONTROL_MOTOR_MAX_VELOCITY PCC_R(0.02)
 /* the velocity-level QP (pcckit.symbolic.control; OSQP workspace in qp_<precision>/) */
 #define PCC_QP_N 9

@@ -48,6 +48,9 @@ from pcckit.codegen.statics import generate_statics
 
 
 
+from pcckit.symbolic.estimation import layout_of, measurement_function, tip_function  # noqa: E402
+
+
 def _section_rotation() -> ca.Function:
     from pcckit.symbolic import kinematics as kin
 
@@ -64,6 +67,10 @@ def c_functions(model: RobotModel) -> list[ca.Function]:
             f = _section_rotation()
         elif name in ("qp_data", "qp_dense"):
             f = getattr(qp_functions(model), name)
+        elif name == "estimator_measurement":
+            f = measurement_function(model)
+        elif name == "estimator_tip":
+            f = tip_function(model)
         else:
             f = getattr(fns, name)
         args = f.sx_in()
@@ -154,6 +161,7 @@ def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> st
                 "motor_derivative_gain"):
         lines.append(f"#define PCC_CONTROL_{key.upper()} PCC_R({_fmt(getattr(c, key), 'double')})")
     lines.append(f"#define PCC_CONTROL_DT PCC_R({_fmt(model.plant.time_step, 'double')})")
+    lines += _estimator_lines(model)
     lines.append(f"#define PCC_CONTROL_MOTOR_MAX_VELOCITY PCC_R({_fmt(model.plant.motor_max_velocity, 'double')})")
     if qp is not None:
         lines += [
@@ -171,6 +179,33 @@ def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> st
 
 
 
+
+
+def _estimator_lines(model: RobotModel) -> list[str]:
+    """The estimator's sizes and default settings (pcckit.solvers.estimate.EstimatorSettings.for_model)."""
+    from dataclasses import fields
+
+    from pcckit.symbolic.estimation import STEP_TOL, EstimatorSettings
+
+    lay = layout_of(model)
+    s = EstimatorSettings.for_model(model)
+    lines = ["/* the shape's iterated EKF (pcckit.symbolic.estimation; pcc_est_* in pcckit.h): state and",
+             " * measurement sizes, the state's parts, and the default settings for this model */",
+             f"#define PCC_EST_NX {lay.nx}",
+             f"#define PCC_EST_NZ {8 * model.n_sections + model.n_tendons}",
+             f"#define PCC_EST_DU {lay.du.start}",
+             f"#define PCC_EST_BIAS {lay.bias.start}",
+             f"#define PCC_EST_TENSION {lay.tension.start}",
+             f"#define PCC_EST_PRETENSION PCC_R({_fmt(model.plant.pretension, 'double')})"]
+    for f in fields(s):
+        v = getattr(s, f.name)
+        if f.name == "step_tol":
+            lines += ["#ifdef PCC_FLOAT", f"#define PCC_EST_STEP_TOL PCC_R({_fmt(STEP_TOL['float'], 'double')})", "#else",
+                      f"#define PCC_EST_STEP_TOL PCC_R({_fmt(STEP_TOL['double'], 'double')})", "#endif"]
+            continue
+        lines.append(f"#define PCC_EST_{f.name.upper()} " + (str(int(v)) if isinstance(v, (bool, int)) else
+                                                              f"PCC_R({_fmt(v, 'double')})"))
+    return lines
 
 
 def _write_sources(model: RobotModel, out: Path, precisions) -> list[Path]:

@@ -32,6 +32,8 @@ C_FUNCTIONS = (
     "qp_data",
     "qp_dense",
     "ik_pose_accel",
+    "estimator_measurement",
+    "estimator_tip",
 )
 
 

@@ -4,9 +4,10 @@ the gyroscope biases), with their exact CasADi Jacobians.
 
 Each period: the constant-rate prediction, then an iterated update. The update is Gauss-Newton on
 the maximum a posteriori state (Bell and Cathey's iterated EKF): it relinearises the measurement
-model at each iterate, and stops once a step is below ``step_tol`` (``converged``) or after
-``max_iterations`` (not converged: the estimate is the last iterate, and says so). For a linear
-measurement model its first iterate is the Kalman filter's update, exactly.
+model at each iterate, and stops once a step is below ``step_tol`` standard deviations of the
+prediction (``converged``) or after ``max_iterations`` (not converged: the estimate is the last
+iterate, and says so). For a linear measurement model its first iterate is the Kalman filter's
+update, exactly. `CEstimator` runs the same steps in the C runtime (pcc_est_step).
 
 The covariance is updated in Joseph form at the last iterate. The tip's covariance is the
 configuration block mapped through the tip's Jacobian (first order).
@@ -18,58 +19,18 @@ Bad input (a NaN, wrong counts) raises `InputError` with one line, and leaves th
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from pcckit.model import RobotModel
 from pcckit.results import InputError
-from pcckit.symbolic.estimation import (layout_of, measurement_function, measurement_groups, process_matrices,
-                                        tip_function)
+from pcckit.symbolic.estimation import (STEP_TOL, EstimatorSettings, layout_of, measurement_function, measurement_groups,
+                                        process_matrices, tip_function)
 from pcckit.symbolic.evaluator import Evaluator
 
 #: the longest gap between two readings the process model is asked to bridge (s)
 MAX_DT = 1.0
-
-
-@dataclass(frozen=True)
-class EstimatorSettings:
-    """The filter's noise model and its iteration limits. ``for_model`` takes the sensor noise from
-    the model's [plant] table."""
-
-    accel_noise: float = 0.02  # m/s^2, per axis
-    gyro_noise: float = 5.0e-3  # rad/s, per axis
-    encoder_noise: float = 1.0e-5  # m
-    statics_noise: float = 1.0e-2  # N m: the disks' inertia times their angular acceleration, and the model's error
-    acceleration_density: float = 20.0  # (rad/s^2)^2/Hz: white configuration acceleration
-    bias_walk: float = 1.0e-6  # (rad/s)^2/s: the gyroscope biases' random walk
-    tension_walk: float = 1.0e4  # N^2/s: the tensions' random walk
-    initial_bias: float = 0.01  # rad/s: the biases' prior standard deviation
-    initial_rate: float = 0.1  # rad/s: the rate's prior standard deviation
-    initial_config: float = 0.05  # rad: the configuration's prior standard deviation
-    initial_tension: float = 1.0  # N: the tensions' prior standard deviation, about the pretension
-    use_tendons: bool = True  # the encoders and the statics (else the IMUs alone)
-    max_iterations: int = 8
-    step_tol: float = 1e-10
-
-    @classmethod
-    def for_model(cls, model: RobotModel, **overrides) -> EstimatorSettings:
-        p = model.plant
-        base = cls(accel_noise=p.accel_noise, gyro_noise=p.gyro_noise, encoder_noise=p.encoder_noise,
-                   initial_bias=p.gyro_bias)
-        return replace(base, **overrides)
-
-    def check(self) -> EstimatorSettings:
-        for name in ("accel_noise", "gyro_noise", "encoder_noise", "statics_noise", "acceleration_density",
-                     "tension_walk", "initial_bias", "initial_rate", "initial_config", "initial_tension"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise InputError(f"estimator setting {name} must be a positive finite number, not {v!r}")
-        if not (math.isfinite(self.bias_walk) and self.bias_walk >= 0):
-            raise InputError(f"estimator setting bias_walk must be finite and >= 0, not {self.bias_walk!r}")
-        if not (isinstance(self.max_iterations, int) and 1 <= self.max_iterations <= 100):
-            raise InputError(f"estimator setting max_iterations must be an integer in 1..100, not {self.max_iterations!r}")
-        return self
 
 
 @dataclass
@@ -97,7 +58,10 @@ class Estimator:
     def __init__(self, model: RobotModel, settings: EstimatorSettings | None = None, u0=None,
                  encoder_zero=None):
         self.model = model
-        self.settings = s = (settings or EstimatorSettings.for_model(model)).check()
+        try:
+            self.settings = s = (settings or EstimatorSettings.for_model(model)).check()
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
         if not float(np.linalg.norm(model.gravity)) > 0:
             raise InputError(f"estimator: model {model.name!r} has zero gravity: its accelerometers give no attitude")
         self.layout = lay = layout_of(model)
@@ -174,13 +138,14 @@ class Estimator:
         """The iterated update with measurement z (the used rows); (iterations, converged)."""
         x_prior, P = self.x, self.P
         x = x_prior.copy()
+        scale = 1.0 / np.sqrt(np.diag(P))  # steps are judged in the prediction's standard deviations
         converged, it = False, 0
         for it in range(1, self.settings.max_iterations + 1):
             h, H = self.measure(x)
             S = H @ P @ H.T + self.R
             K = np.linalg.solve(S, H @ P).T  # P H^T S^-1 (S and P symmetric)
             x_new = x_prior + K @ (z - h - H @ (x_prior - x))
-            step = float(np.max(np.abs(x_new - x)))
+            step = float(np.max(np.abs(x_new - x) * scale))
             x = x_new
             if step <= self.settings.step_tol:
                 converged = True
@@ -224,3 +189,96 @@ def nees(error, covariance) -> float:
     """The normalised estimation error squared e^T P^-1 e."""
     e = np.asarray(error, float)
     return float(e @ np.linalg.solve(np.asarray(covariance, float), e))
+
+
+class CEstimator:
+    """The same filter in the C runtime (pcc_est_step, pcckit.h): ``step`` as `Estimator.step`,
+    on the generated measurement model of the model's C library (``precision`` double or float)."""
+
+    SETTINGS = ("accel_noise", "gyro_noise", "encoder_noise", "statics_noise", "acceleration_density", "bias_walk",
+                "tension_walk", "initial_bias", "initial_rate", "initial_config", "initial_tension")
+
+    def __init__(self, model: RobotModel, settings: EstimatorSettings | None = None, u0=None,
+                 precision: str = "double"):
+        import ctypes
+
+        from pcckit.native.clib import load
+
+        self.model = model
+        try:
+            self.settings = s = (settings or EstimatorSettings.for_model(model)).check()
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+        self.lib = L = load(model, precision)
+        real, lay = L.real, layout_of(model)
+        NX, NZ, M = lay.nx, 8 * model.n_sections + model.n_tendons, model.n_tendons
+
+        class Settings(ctypes.Structure):
+            _fields_ = [(name, real) for name in CEstimator.SETTINGS] + [
+                ("use_tendons", ctypes.c_int), ("max_iterations", ctypes.c_int), ("step_tol", real)]
+
+        class State(ctypes.Structure):
+            _fields_ = [("x", real * NX), ("P", real * (NX * NX)), ("encoder_zero", real * M),
+                        ("iterations", ctypes.c_int), ("status", ctypes.c_int),
+                        ("scratch", real * (2 * NX + NX * NX + 2 * NZ + 2 * NZ * NX + NZ * NZ + 2 * NX * NZ
+                                             + 2 * NX * NX + 2 * NZ)),
+                        ("rows", ctypes.c_int * NZ)]
+
+        L.check_struct(7, Settings)
+        L.check_struct(8, State)
+        self.c_settings, self.state = Settings(), State()
+        for name in CEstimator.SETTINGS + ("use_tendons", "max_iterations", "step_tol"):
+            setattr(self.c_settings, name, getattr(s, name))
+        # a float build cannot resolve the double tolerance: its own, unless the settings ask for more
+        self.c_settings.step_tol = max(s.step_tol, STEP_TOL[precision])
+        self.work = L.new_work()
+        self.layout, self.n, self.M = lay, model.n_sections, M
+        self._tip, self._tip_cov = np.zeros(3, L.dtype), np.zeros(9, L.dtype)
+        u = None if u0 is None else L._arr(u0, lay.nu)
+        st = L.lib.pcc_est_init(ctypes.byref(self.c_settings), ctypes.byref(self.state), L._ptr(u))
+        if st:
+            raise InputError(f"estimator: pcc_est_init: status {st}")
+
+    def home(self, u, encoders) -> None:
+        import ctypes
+
+        L = self.lib
+        st = L.lib.pcc_est_home(self.work, ctypes.byref(self.state), L._ptr(L._arr(u, self.layout.nu)),
+                                L._ptr(L._arr(encoders, self.M)))
+        if st:
+            raise InputError(f"estimator: pcc_est_home: status {st}")
+
+    @property
+    def x(self) -> np.ndarray:
+        return np.ctypeslib.as_array(self.state.x).astype(float)
+
+    @property
+    def P(self) -> np.ndarray:
+        nx = self.layout.nx
+        return np.ctypeslib.as_array(self.state.P).astype(float).reshape(nx, nx).T
+
+    def step(self, accel, gyro, encoders=None, dt: float | None = None) -> Estimate:
+        import ctypes
+
+        L, n = self.lib, self.n
+        a, w = np.asarray(accel, float), np.asarray(gyro, float)
+        if a.size != 3 * n or w.size != 3 * n:
+            raise InputError(f"estimator: expected {n} accelerometer and {n} gyroscope readings of 3 values each, "
+                             f"got {a.size} and {w.size} values")
+        e = None
+        if self.settings.use_tendons:
+            e = np.asarray(encoders if encoders is not None else [], float)
+            if e.size != self.M:
+                raise InputError(f"estimator: expected {self.M} encoder lengths, got {e.size}")
+            e = L._arr(e)
+        st = L.lib.pcc_est_step(ctypes.byref(self.c_settings), ctypes.byref(self.state), self.work,
+                                L._ptr(L._arr(a)), L._ptr(L._arr(w)), L._ptr(e), L.real(0.0 if dt is None else dt),
+                                L._ptr(self._tip), L._ptr(self._tip_cov))
+        if st == -1:
+            raise InputError("estimator: a reading is not finite (or dt is outside (0, 1] s)")
+        if st < 0:
+            raise InputError(f"estimator: pcc_est_step: status {st}")
+        lay, x, P = self.layout, self.x, self.P
+        return Estimate(x[lay.u], x[lay.du], x[lay.bias], x[lay.tension], P, self._tip.astype(float),
+                        self._tip_cov.astype(float).reshape(3, 3).T, np.full((6, 6), np.nan), self.state.iterations,
+                        st == 0, "solved" if st == 0 else "not converged")

@@ -28,7 +28,8 @@ Measurements ``z = [a_1, w_1, ..., a_N, w_N, e_1, ..., e_M, s_1, ..., s_2N]``:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import casadi as ca
@@ -38,6 +39,52 @@ from pcckit.model.robot import RobotModel
 from pcckit.symbolic import kinematics as kin
 
 OPTIONS = {"cse": True}
+
+
+#: an update step below this, in standard deviations of the prediction (each state entry its
+#: own), ends the iterations as converged; float resolves a tension of some newtons to about
+#: 1e-3 of its deviation, double to about 1e-11
+STEP_TOL = {"double": 1e-8, "float": 1e-2}
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """The filter's noise model and its iteration limits. ``for_model`` takes the sensor noise from
+    the model's [plant] table."""
+
+    accel_noise: float = 0.02  # m/s^2, per axis
+    gyro_noise: float = 5.0e-3  # rad/s, per axis
+    encoder_noise: float = 1.0e-5  # m
+    statics_noise: float = 1.0e-2  # N m: the disks' inertia times their angular acceleration, and the model's error
+    acceleration_density: float = 20.0  # (rad/s^2)^2/Hz: white configuration acceleration
+    bias_walk: float = 1.0e-6  # (rad/s)^2/s: the gyroscope biases' random walk
+    tension_walk: float = 1.0e4  # N^2/s: the tensions' random walk
+    initial_bias: float = 0.01  # rad/s: the biases' prior standard deviation
+    initial_rate: float = 0.1  # rad/s: the rate's prior standard deviation
+    initial_config: float = 0.05  # rad: the configuration's prior standard deviation
+    initial_tension: float = 1.0  # N: the tensions' prior standard deviation, about the pretension
+    use_tendons: bool = True  # the encoders and the statics (else the IMUs alone)
+    max_iterations: int = 8
+    step_tol: float = STEP_TOL["double"]
+
+    @classmethod
+    def for_model(cls, model: RobotModel, **overrides) -> EstimatorSettings:
+        p = model.plant
+        base = cls(accel_noise=p.accel_noise, gyro_noise=p.gyro_noise, encoder_noise=p.encoder_noise,
+                   initial_bias=p.gyro_bias)
+        return replace(base, **overrides)
+
+    def check(self) -> EstimatorSettings:
+        for name in ("accel_noise", "gyro_noise", "encoder_noise", "statics_noise", "acceleration_density",
+                     "tension_walk", "initial_bias", "initial_rate", "initial_config", "initial_tension"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"estimator setting {name} must be a positive finite number, not {v!r}")
+        if not (math.isfinite(self.bias_walk) and self.bias_walk >= 0):
+            raise ValueError(f"estimator setting bias_walk must be finite and >= 0, not {self.bias_walk!r}")
+        if not (isinstance(self.max_iterations, int) and 1 <= self.max_iterations <= 100):
+            raise ValueError(f"estimator setting max_iterations must be an integer in 1..100, not {self.max_iterations!r}")
+        return self
 
 
 @dataclass(frozen=True)

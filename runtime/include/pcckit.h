@@ -122,7 +122,7 @@ pcc_real pcc_input_limit(void);      /* PCC_INPUT_LIMIT */
 int pcc_real_size(void);             /* sizeof(pcc_real) */
 /* sizeof of the public structs, for bindings that check their layout at load: index 0
  * pcc_settings, 1 pcc_info, 2 pcc_work, 3 pcc_pid_gains, 4 pcc_pid_state, 5 pcc_qp_settings,
- * 6 pcc_qp_state (0 when built without them); -1 past the end. */
+ * 6 pcc_qp_state (0 when built without them), 7 pcc_est_settings, 8 pcc_est_state; -1 past the end. */
 long pcc_struct_size(int index);
 
 /* IK to a tip position p_d[3] and rotation R_d[9] (column-major), or position only when R_d is
@@ -177,8 +177,53 @@ void pcc_quaternions_to_rotations(int count, const pcc_real *q, pcc_real *R);
 enum pcc_function {
     PCC_FN_FK_RESIDUAL, PCC_FN_FK_SECTION_PAPER, PCC_FN_IK_POSE_RESIDUAL, PCC_FN_IK_POSITION_RESIDUAL,
     PCC_FN_IK_PAPER, PCC_FN_TIP_POSE, PCC_FN_IMU_GRAVITY, PCC_FN_TENDON_LENGTHS, PCC_FN_SECTION_ROTATION,
-    PCC_FN_IK_POSE_NORMAL, PCC_FN_IMU_ATTITUDE, PCC_FN_QP_DATA, PCC_FN_QP_DENSE, PCC_FN_IK_POSE_ACCEL, PCC_FN_COUNT
+    PCC_FN_IK_POSE_NORMAL, PCC_FN_IMU_ATTITUDE, PCC_FN_QP_DATA, PCC_FN_QP_DENSE, PCC_FN_IK_POSE_ACCEL,
+    PCC_FN_ESTIMATOR_MEASUREMENT, PCC_FN_ESTIMATOR_TIP, PCC_FN_COUNT
 };
+
+/* ---- the shape's iterated EKF (pcc_est.c; pcckit.solvers.estimate in Python, step for step) ----
+ * State x = [u (2N), du (2N), gyroscope biases (3N), tendon tensions (M)] with its covariance P;
+ * readings per period: N accelerometers and N gyroscopes (3 each, in the IMUs' frames) and M
+ * encoder lengths. The update is Gauss-Newton on the maximum a posteriori state, at most
+ * max_iterations relinearisations: PCC_OK once a step is below step_tol (in standard deviations of
+ * the prediction, entry by entry), PCC_NOT_CONVERGED at
+ * the limit (the last iterate kept). PCC_ERR_INPUT for a non-finite reading or dt outside
+ * (0, 1] s, and the state is left as it was; PCC_ERR_EVAL when the innovation covariance is not
+ * positive definite (the state too is left). Settings default to the model file's (pcc_model.h
+ * PCC_EST_*). The state struct holds the filter's scratch too: one struct per filter, and calls
+ * on distinct structs and pcc_work may run in parallel. */
+typedef struct {
+    pcc_real accel_noise, gyro_noise, encoder_noise, statics_noise; /* m/s^2, rad/s, m, N m */
+    pcc_real acceleration_density, bias_walk, tension_walk;        /* process noise densities */
+    pcc_real initial_bias, initial_rate, initial_config, initial_tension; /* prior standard deviations */
+    int use_tendons;                                                /* the encoders and the statics */
+    int max_iterations;
+    pcc_real step_tol;
+} pcc_est_settings;
+
+typedef struct {
+    pcc_real x[PCC_EST_NX];
+    pcc_real P[PCC_EST_NX * PCC_EST_NX];          /* column-major (symmetric) */
+    pcc_real encoder_zero[PCC_N_TENDONS];         /* model tendon length = encoder reading + zero */
+    int iterations, status;                       /* the last step's */
+    /* scratch */
+    pcc_real x_prior[PCC_EST_NX], x_new[PCC_EST_NX], P_prior[PCC_EST_NX * PCC_EST_NX];
+    pcc_real z[PCC_EST_NZ], h[PCC_EST_NZ], H_all[PCC_EST_NZ * PCC_EST_NX], H[PCC_EST_NZ * PCC_EST_NX];
+    pcc_real S[PCC_EST_NZ * PCC_EST_NZ], K[PCC_EST_NX * PCC_EST_NZ], PHt[PCC_EST_NX * PCC_EST_NZ];
+    pcc_real A[PCC_EST_NX * PCC_EST_NX], B[PCC_EST_NX * PCC_EST_NX], r[PCC_EST_NZ], var[PCC_EST_NZ];
+    int rows[PCC_EST_NZ];
+} pcc_est_state;
+
+void pcc_est_default_settings(pcc_est_settings *s);
+/* the prior: u = u0 (NULL: straight), zero rate and biases, the tensions at the pretension */
+int pcc_est_init(const pcc_est_settings *s, pcc_est_state *st, const pcc_real *u0);
+/* the encoders' zero from readings at rest at u (every tendon at the pretension) */
+int pcc_est_home(pcc_work *w, pcc_est_state *st, const pcc_real *u, const pcc_real *encoders);
+/* one period of dt seconds (dt <= 0: the control period PCC_CONTROL_DT); encoders may be NULL
+ * when s->use_tendons is 0. tip_position[3] and tip_covariance[9] (column-major) may be NULL. */
+int pcc_est_step(const pcc_est_settings *s, pcc_est_state *st, pcc_work *w, const pcc_real *accel,
+                 const pcc_real *gyro, const pcc_real *encoders, pcc_real dt, pcc_real *tip_position,
+                 pcc_real *tip_covariance);
 
 /* Direct evaluation of a generated function by index (enum pcc_function), as the controllers,
  * the bindings' parity tests and Jacobian checks use it; inputs and outputs dense, column-major. */

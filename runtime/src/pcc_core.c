@@ -27,6 +27,8 @@ long pcc_struct_size(int index) {
 #else
     case 5: case 6: return 0;
 #endif
+    case 7: return (long)sizeof(pcc_est_settings);
+    case 8: return (long)sizeof(pcc_est_state);
     default: return -1;
     }
 }
@@ -66,6 +68,8 @@ static const struct {
     {"qp_data", OSQP_FN(pccgen_qp_data), 8, 5},
     {"qp_dense", CONTROL_FN(pccgen_qp_dense), 8, 4},
     {"ik_pose_accel", pccgen_ik_pose_accel, 2, 1},
+    {"estimator_measurement", EST_FN(pccgen_estimator_measurement), 2, 2},
+    {"estimator_tip", EST_FN(pccgen_estimator_tip), 1, 3},
 };
 
 /* the table above lists every generated function, in the order of enum pcc_function */

@@ -79,6 +79,15 @@
 #else
 #define OSQP_FN(f) NULL
 #endif
+/* PCC_WITH_ESTIMATOR=0 leaves out the shape's EKF (pcc_est.c) and its generated functions. */
+#ifndef PCC_WITH_ESTIMATOR
+#define PCC_WITH_ESTIMATOR 1
+#endif
+#if PCC_WITH_ESTIMATOR
+#define EST_FN(f) f
+#else
+#define EST_FN(f) NULL
+#endif
 
 /* the Levenberg-Marquardt constants, pcckit.symbolic.lm_constants through pcc_model.h (the Python
  * solvers use the same) */
@@ -120,7 +129,8 @@ enum {
     F_FK = PCC_FN_FK_RESIDUAL, F_FK_PAPER = PCC_FN_FK_SECTION_PAPER, F_IK_POSE = PCC_FN_IK_POSE_RESIDUAL,
     F_IK_POS = PCC_FN_IK_POSITION_RESIDUAL, F_IK_PAPER = PCC_FN_IK_PAPER, F_TIP = PCC_FN_TIP_POSE,
     F_IMU = PCC_FN_IMU_GRAVITY, F_TENDON = PCC_FN_TENDON_LENGTHS, F_ROT = PCC_FN_SECTION_ROTATION,
-    F_IK_NORMAL = PCC_FN_IK_POSE_NORMAL, F_IK_ACCEL = PCC_FN_IK_POSE_ACCEL, F_COUNT = PCC_FN_COUNT
+    F_IK_NORMAL = PCC_FN_IK_POSE_NORMAL, F_IK_ACCEL = PCC_FN_IK_POSE_ACCEL, F_EST = PCC_FN_ESTIMATOR_MEASUREMENT,
+    F_EST_TIP = PCC_FN_ESTIMATOR_TIP, F_COUNT = PCC_FN_COUNT
 };
 
 enum { MODE_FK, MODE_POSE, MODE_POS, MODE_POS_REG };

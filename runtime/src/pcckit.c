@@ -11,3 +11,4 @@
 #include "pcc_ik_lanes.c" /* IK in lanes: batches and restarts several at once */
 #include "pcc_fk.c"       /* FK */
 #include "pcc_maps.c"     /* tip pose, tendon lengths, pose errors, quaternions */
+#include "pcc_est.c"      /* the shape's iterated EKF */
