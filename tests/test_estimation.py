@@ -370,3 +370,25 @@ def test_the_c_estimator_refuses_a_bad_reading_and_keeps_its_state(raw_run):
         c.step(raw_run[1]["accel"], raw_run[1]["gyro"], raw_run[1]["encoders"][:-1])
     np.testing.assert_array_equal(c.x, x)
     np.testing.assert_array_equal(c.P, P)
+
+
+def test_the_simulated_gyroscopes_read_the_body_angular_velocity():
+    """IMUs.gyro less its bias against scipy's body rate between the true rotations of consecutive
+    periods (rotvec(R_prev^T R) / dt): equal within the gyroscope's noise."""
+    from pcckit.sim.simulate import ClosedLoop, scenarios, tip_target
+
+    loop = ClosedLoop(MODEL, "qp", seed=4)
+    target = tip_target(scenarios(1.3)["circle3d"], loop.plant.tip_position())
+    err, prev = [], None
+    for k in range(1500):
+        R_now = loop.imus._rotations(loop.plant.state.u)  # what this period's reading sees
+        loop.step(target(k * loop.dt))
+        if prev is not None:
+            true = np.array([(Rotation.from_matrix(a).inv() * Rotation.from_matrix(b)).as_rotvec()
+                             for a, b in zip(prev, R_now)]) / loop.dt
+            err.append(loop.imus.gyro - loop.imus.gyro_bias - true)
+        prev = R_now
+    err = np.array(err)
+    sigma = MODEL.plant.gyro_noise
+    assert np.abs(err.mean(axis=0)).max() < 4 * sigma / math.sqrt(len(err)) + 1e-6
+    np.testing.assert_allclose(err.std(axis=0), sigma, rtol=0.1)

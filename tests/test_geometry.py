@@ -151,3 +151,24 @@ def test_roll_pitch_of_one_gravity_vector_is_the_arrays():
     one = np.array([roll_pitch_of_gravity(x) for x in g])
     np.testing.assert_allclose(one, many, rtol=0, atol=4e-16)
     np.testing.assert_allclose(one, rp, atol=1e-12)
+
+
+def test_roll_pitch_rates_are_the_rates_of_scipys_euler_angles():
+    """A body angular velocity w held for a short time h turns R into R exp(h w); scipy's ZYX Euler
+    angles of the two give the roll and pitch rates by central differences."""
+    import math
+
+    from scipy.spatial.transform import Rotation
+
+    from pcckit.geometry import roll_pitch_rates
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        yaw, pitch, roll = rng.uniform(-3, 3), rng.uniform(-1.3, 1.3), rng.uniform(-3, 3)
+        R = Rotation.from_euler("ZYX", [yaw, pitch, roll])
+        w = rng.normal(0, 1, 3)
+        h = 1e-6
+        _, p1, r1 = (R * Rotation.from_rotvec(h * w)).as_euler("ZYX")
+        _, p0, r0 = (R * Rotation.from_rotvec(-h * w)).as_euler("ZYX")
+        dr = (r1 - r0 + math.pi) % (2 * math.pi) - math.pi
+        np.testing.assert_allclose(roll_pitch_rates(roll, pitch, w), (dr / (2 * h), (p1 - p0) / (2 * h)), atol=1e-6)

@@ -88,3 +88,43 @@ def test_a_published_target_moves_the_simulated_robot_to_it(ros):
     finally:
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=20)
+
+
+def test_the_ekf_node_closes_the_loop_and_publishes_its_covariance(ros):
+    """--estimator ekf: the node runs the C filter on the simulated IMUs' accelerometers and
+    gyroscopes and the encoders; the loop tracks the circle as FK's does, and
+    tip/estimated/covariance carries a symmetric, positive definite covariance."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+
+    proc = _start("--sim", "--scenario", "circle3d", "--speed", "0.52", "--controller", "qp", "--estimator", "ekf")
+    inbox = Inbox(ros, {"tip/true": PoseStamped, "target/position": PointStamped,
+                        "tip/estimated/covariance": PoseWithCovarianceStamped})
+    try:
+        t0 = None
+
+        def enough():
+            nonlocal t0
+            if inbox.got["target/position"] and t0 is None:
+                t0 = time.monotonic()
+            return t0 is not None and time.monotonic() - t0 > 10.0
+
+        assert inbox.spin_until(enough, timeout=90)
+        assert proc.poll() is None
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=20)
+    stamp = lambda m: m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec  # noqa: E731
+    targets = {round(stamp(m), 4): m.point for m in inbox.got["target/position"]}
+    t_last = max(targets)
+    pairs = [math.dist((m.pose.position.x, m.pose.position.y, m.pose.position.z), (q.x, q.y, q.z))
+             for m in inbox.got["tip/true"] if (q := targets.get(round(stamp(m), 4))) is not None
+             and round(stamp(m), 4) > t_last - 4.0]
+    assert len(pairs) > 300
+    rms = math.sqrt(np.mean(np.square(pairs)))
+    reference = json.loads((ROOT / "docs" / "experiments" / "fig9.json").read_text())["0.52"]["qp"]["rms_tip_error"]
+    assert rms < TRACKING_FACTOR * reference, (rms, reference)
+    covs = inbox.got["tip/estimated/covariance"]
+    assert len(covs) > 100
+    for m in covs[-50:]:
+        C = np.asarray(m.pose.covariance, float).reshape(6, 6)
+        assert np.allclose(C, C.T) and np.linalg.eigvalsh(C).min() > 0

@@ -21,6 +21,9 @@ def add_arguments(p) -> None:
                    help="control rate (default: the model's, 1 / [plant] time_step)")
     p.add_argument("--frame-id", default="base", help="the frame of every output and of the targets (default base)")
     p.add_argument("--backend", default="c", metavar="c|python", help="the solvers' backend (default c)")
+    p.add_argument("--estimator", default="fk", metavar="fk|ekf",
+                   help="the estimate: FK of the IMUs' orientations, or the iterated EKF of their accelerometers and "
+                        "gyroscopes and the motors' encoders (publishes tip/estimated/covariance too)")
     p.add_argument("--sim", action="store_true",
                    help="also run the simulated robot (the plant of pcckit simulate) on the graph")
     p.add_argument("--plant", choices=PLANTS, default="pcc", help="--sim: the simulated robot (default pcc)")
@@ -30,7 +33,7 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=int, default=0, help="--sim: the simulated sensors' noise seed")
     p.add_argument("--ros-args", nargs=argparse.REMAINDER, default=[], dest="ros_args", metavar="ARG",
                    help="the rest of the command line goes to ROS, e.g. --ros-args -p rate:=500 -r __ns:=/robot2 (parameters: controller, "
-                        "rate, frame_id, backend)")
+                        "rate, frame_id, backend, estimator)")
     p.set_defaults(func=run)
 
 
@@ -57,4 +60,4 @@ def run(args) -> int:
     from pcckit.ros2.run import run as spin
 
     return spin(model, args.controller, args.rate, args.frame_id, args.backend, args.sim, args.plant, args.scenario,
-                args.speed, args.seed, args.ros_args)
+                args.speed, args.seed, args.ros_args, args.estimator)

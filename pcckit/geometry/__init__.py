@@ -5,7 +5,8 @@ the Euler ZYX, cross-product and rotation-vector builders numeric and symbolic c
 direction an IMU reads from its roll and pitch (`gravity`)."""
 
 from pcckit.geometry.bending import paper_to_alpha_beta, rotation_to_axis_angle_bending, to_alpha_beta, to_bending
-from pcckit.geometry.gravity import gravity_direction, gravity_from_roll_pitch, gravity_rows, roll_pitch_of_gravity
+from pcckit.geometry.gravity import (gravity_direction, gravity_from_roll_pitch, gravity_rows, roll_pitch_of_gravity,
+                                     roll_pitch_rates)
 from pcckit.geometry.rotations import (euler_zyx, mounting_matrices, quaternion_to_rotation, quaternions_to_rotations,
                                        rotation_angle_between, rotation_angles, rotation_to_quaternion,
                                        rotation_vector_matrix, rotations_to_quaternions, skew, vector_angle)

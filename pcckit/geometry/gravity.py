@@ -46,3 +46,18 @@ def gravity_rows(imu: np.ndarray) -> np.ndarray:
 def gravity_from_roll_pitch(rp) -> np.ndarray:
     """Stacked base-z directions in the disk frames, third rows of eq. (3), from (roll, pitch) pairs."""
     return gravity_rows(np.asarray(rp, dtype=float).reshape(-1, 2))
+
+
+def roll_pitch_rates(roll, pitch, w):
+    """(roll rate, pitch rate) of an IMU at roll, pitch whose gyroscope reads the body angular
+    velocity w (x, y, z in its own frame): the ZYX Euler-angle kinematics,
+    roll' = w_x + tan(pitch) (sin(roll) w_y + cos(roll) w_z), pitch' = cos(roll) w_y - sin(roll) w_z.
+    CasADi expressions for symbols, else floats."""
+    if _symbolic(roll) or _symbolic(w):
+        import casadi as ca
+
+        sin, cos, tan = ca.sin, ca.cos, ca.tan
+    else:
+        sin, cos, tan = math.sin, math.cos, math.tan
+        roll, pitch, w = float(roll), float(pitch), [float(x) for x in w]
+    return (w[0] + tan(pitch) * (sin(roll) * w[1] + cos(roll) * w[2]), cos(roll) * w[1] - sin(roll) * w[2])

@@ -18,7 +18,8 @@ Topics (frame ``base``: the robot's base frame, metres):
                                                                        velocity: motor command (m/s),
                                                                        effort: tension (N)
     /pcckit/imu_<i>                 sensor_msgs/Imu             100 Hz roll and pitch (yaw unobservable:
-                                                                       its variance is 1e6), rates, gravity
+                                                                       its variance is 1e6), the gyroscope's
+                                                                       body angular velocity, gravity
     /tf                             tf2_msgs/TFMessage          50 Hz  base -> disk_<i> (true shape)
     /pcckit/shape                   visualization_msgs/MarkerArray 10 Hz backbone arcs and end disks
 """
@@ -226,10 +227,10 @@ class McapRecorder:
                     q = imu_q[state_row, i]
                     g = g_norm * np.array([-math.sin(pitch), math.cos(pitch) * math.sin(roll),
                                             math.cos(pitch) * math.cos(roll)])
-                    rate = log["imu_rate"][j][2 * i: 2 * i + 2]
+                    w = log["imu_gyro"][j][3 * i: 3 * i + 3]  # the gyroscope: body angular velocity
                     emit(f"/pcckit/imu_{i + 1}", "sensor_msgs/msg/Imu",
                          Imu(Header(stamp, f"imu_{i + 1}"), Quat(x=q[1], y=q[2], z=q[3], w=q[0]), imu_cov,
-                             Vector3(x=float(rate[0]), y=float(rate[1]), z=0.0), np.zeros(9),
+                             Vector3(x=float(w[0]), y=float(w[1]), z=float(w[2])), np.zeros(9),
                              Vector3(x=g[0], y=g[1], z=g[2]), np.zeros(9)), tk)
                 state_row += 1
             if k % RATES["tf"] == 0:

@@ -6,7 +6,8 @@ under the same names and types (`pcckit.io.record`), so that a recorded run and 
 alike in Foxglove:
 
     in   imu_<i>                  sensor_msgs/Imu (sensor-data QoS): its orientation, or its linear
-                                  acceleration when orientation_covariance[0] is -1
+                                  acceleration when orientation_covariance[0] is -1; its angular
+                                  velocity (the body rate, in the IMU's frame) for the PID
          target                   geometry_msgs/PoseStamped: a 6-DOF tip target
          target/position          geometry_msgs/PointStamped: a position-only tip target
          joint_states             sensor_msgs/JointState of tendon_<j>: position = encoder length,
@@ -39,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, PointStamped, Pose, PoseStamped, Quaternion, Vector3
+from geometry_msgs.msg import Point, PointStamped, Pose, PoseStamped, PoseWithCovarianceStamped, Quaternion, Vector3
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu, JointState
@@ -47,15 +48,16 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from pcckit.io.record import shape_markers
-from pcckit.geometry import quaternion_to_rotation, rotation_to_quaternion, to_alpha_beta
+from pcckit.geometry import quaternion_to_rotation, roll_pitch_rates, rotation_to_quaternion, to_alpha_beta
 from pcckit.model import RobotModel
 from pcckit.native.clib import load
 from pcckit.ros2.convert import (BadMessage, configuration_names, finite, imu_orientation, imu_roll_pitch,
-                                 imu_specific_force, tendon_names, unit_quaternion)
+                                 tendon_names, unit_quaternion)
 from pcckit.sim.control import CONTROLLERS, LoopController
 
 NAMESPACE = "/pcckit"
 BACKENDS = ("c", "python")
+ESTIMATORS = ("fk", "ekf")
 #: an IMU whose last reading is older than this (s) is stale: FK waits for it, and /diagnostics says so
 STALE_AFTER = 0.1
 SHAPE_PERIOD = 0.1  # s
@@ -79,18 +81,21 @@ class Settings:
     rate: float = 0.0  # 0: the model's control rate
     frame_id: str = "base"
     backend: str = "c"
+    estimator: str = "fk"
 
     def check(self) -> Settings:
         if self.controller not in ("none",) + CONTROLLERS:
             raise ValueError(f"parameter controller: {self.controller!r} is not one of none, {', '.join(CONTROLLERS)}")
         if self.backend not in BACKENDS:
             raise ValueError(f"parameter backend: {self.backend!r} is not one of {', '.join(BACKENDS)}")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"parameter estimator: {self.estimator!r} is not one of {', '.join(ESTIMATORS)}")
         rate = self.rate or 1.0 / self.model.plant.time_step
         if not (isinstance(rate, (int, float)) and math.isfinite(rate) and 1.0 <= rate <= 10000.0):
             raise ValueError(f"parameter rate: {self.rate!r} Hz is not between 1 and 10000")
         if not self.frame_id or not all(c.isalnum() or c in "_/" for c in self.frame_id):
             raise ValueError(f"parameter frame_id: {self.frame_id!r} is not a frame name (letters, digits, _ and /)")
-        return Settings(self.model, self.controller, float(rate), self.frame_id, self.backend)
+        return Settings(self.model, self.controller, float(rate), self.frame_id, self.backend, self.estimator)
 
 
 def _stamp(node: Node) -> Time:
@@ -125,6 +130,24 @@ class PoseOut(_Out):
         self.publisher.publish(msg)
 
 
+class PoseCovarianceOut(_Out):
+    """A PoseWithCovarianceStamped output (the covariance 6 x 6: position, then rotation about the
+    frame's axes)."""
+
+    def __init__(self, publisher, frame_id: str):
+        self.publisher, self.msg = publisher, PoseWithCovarianceStamped()
+        self.msg.header.frame_id = frame_id
+
+    def publish(self, stamp: Time, p, R, covariance) -> None:
+        msg = self.msg
+        msg.header.stamp = stamp
+        pos, o = msg.pose.pose.position, msg.pose.pose.orientation
+        pos.x, pos.y, pos.z = float(p[0]), float(p[1]), float(p[2])
+        o.w, o.x, o.y, o.z = rotation_to_quaternion(R).tolist()
+        msg.pose.covariance = np.ascontiguousarray(covariance, float).ravel()
+        self.publisher.publish(msg)
+
+
 class JointsOut(_Out):
     """A JointState output (names set once)."""
 
@@ -155,6 +178,13 @@ class KinematicsNode(Node):
         self.lock = threading.Lock()
         self.names, self.tendons = configuration_names(self.n), tendon_names(self.M)
         self.imu = np.full(2 * self.n, np.nan)  # the last good roll, pitch of every IMU
+        self.accel, self.gyro = np.zeros((self.n, 3)), np.zeros((self.n, 3))  # and its raw samples
+        self.ekf = None
+        if s.estimator == "ekf":  # the C runtime's filter (or the Python one with the python backend)
+            from pcckit.solvers.estimate import CEstimator, Estimator
+
+            self.ekf = CEstimator(m) if s.backend == "c" else Estimator(m)
+            self.ekf_homed = False
         self.imu_rate = np.zeros(2 * self.n)
         self.imu_time = np.full(self.n, -math.inf)  # when each arrived (monotonic s)
         self.fresh = np.zeros(self.n, bool)  # arrived since the last FK
@@ -178,6 +208,9 @@ class KinematicsNode(Node):
             "tip_desired": PoseOut(self.create_publisher(PoseStamped, "tip/desired", 10), fid),
             "tendons": JointsOut(self.create_publisher(JointState, "tendons/desired", 10), fid, self.tendons),
         }
+        if self.ekf is not None:
+            self.out["tip_covariance"] = PoseCovarianceOut(
+                self.create_publisher(PoseWithCovarianceStamped, "tip/estimated/covariance", 10), fid)
         self.pub = {
             "shape": self.create_publisher(MarkerArray, "shape", 10),
             "diagnostics": self.create_publisher(DiagnosticArray, "/diagnostics", 10),
@@ -230,13 +263,18 @@ class KinematicsNode(Node):
         try:
             roll, pitch = imu_roll_pitch((o.x, o.y, o.z, o.w), msg.orientation_covariance[0], (a.x, a.y, a.z))
             w = msg.angular_velocity
-            if not (math.isfinite(w.x) and math.isfinite(w.y)):
+            if not (math.isfinite(w.x) and math.isfinite(w.y) and math.isfinite(w.z)):
                 raise BadMessage("angular_velocity is not finite")
+            if self.ekf is not None:  # the EKF reads the accelerometer itself
+                finite((a.x, a.y, a.z), "linear_acceleration")
         except BadMessage as exc:
             exc.source = source
             raise
         self.imu[2 * i], self.imu[2 * i + 1] = roll, pitch
-        self.imu_rate[2 * i], self.imu_rate[2 * i + 1] = w.x, w.y
+        self.accel[i] = a.x, a.y, a.z
+        self.gyro[i] = w.x, w.y, w.z
+        # the gyroscope's body angular velocity as roll and pitch rates (what the PID takes)
+        self.imu_rate[2 * i], self.imu_rate[2 * i + 1] = roll_pitch_rates(roll, pitch, (w.x, w.y, w.z))
         self.imu_time[i] = time.monotonic()
         self.fresh[i] = True
         if self.fresh.all():
@@ -244,6 +282,9 @@ class KinematicsNode(Node):
             self._estimate()
 
     def _estimate(self) -> None:
+        if self.ekf is not None:
+            self._filter()
+            return
         t0 = time.perf_counter()
         if self.settings.backend == "c":
             st, u = self.lib.fk_raw(self.imu)
@@ -260,6 +301,29 @@ class KinematicsNode(Node):
             return
         self.u_c = u
         self._publish_configuration("estimated", "tip_estimated", u)
+
+    def _filter(self) -> None:
+        """One EKF period on the IMU set and the last motor state (homed at the first: the robot
+        straight, at rest and pretensioned)."""
+        if self.encoder is None:
+            self._problem("fk", "the EKF waits for the motors' joint_states (its encoders' zero is set at the first)")
+            return
+        if not self.ekf_homed:
+            self.ekf.home(np.zeros(self.model.n_config), self.encoder)
+            self.ekf_homed = True
+        t0 = time.perf_counter()
+        est = self.ekf.step(self.accel, self.gyro, self.encoder)
+        self.times["fk"] = time.perf_counter() - t0
+        self.counts["fk_solves"] += 1
+        if not est.converged:
+            self.counts["fk_failures"] += 1
+            self._problem("fk", f"the EKF's update stopped at its iteration limit ({est.iterations}); its estimate is "
+                                "the last iterate")
+        self.u_c = est.u
+        self._publish_configuration("estimated", "tip_estimated", est.u)
+        if self.out["tip_covariance"].wanted:
+            self.out["tip_covariance"].publish(_stamp(self), est.tip_position, self.lib.maps(est.u)[1],
+                                               est.tip_pose_covariance)
 
     def _on_pose_target(self, msg: PoseStamped) -> None:
         self._frame(msg, (self.settings.frame_id,), "target")
@@ -503,15 +567,16 @@ class RobotSimNode(Node):
     def _period(self) -> None:
         plant = self.plant
         rods = getattr(plant, "imu_rotations", None)
-        rp, rate = self.imus.read(rotations=rods()) if rods else self.imus.read(plant.state.u)
+        rp, _ = self.imus.read(rotations=rods()) if rods else self.imus.read(plant.state.u)
+        gyro = self.imus.gyro
         stamp = _stamp(self)
         for i, (pub, msg) in enumerate(zip(self.pub_imu, self.imu_msgs)):  # messages made once, refilled
             roll, pitch = float(rp[2 * i]), float(rp[2 * i + 1])
             msg.header.stamp = stamp
             o, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
             o.x, o.y, o.z, o.w = imu_orientation(roll, pitch)
-            w.x, w.y = float(rate[2 * i]), float(rate[2 * i + 1])
-            a.x, a.y, a.z = imu_specific_force(roll, pitch, self.g)
+            w.x, w.y, w.z = (float(v) for v in gyro[i])  # the gyroscope: body angular velocity
+            a.x, a.y, a.z = (float(v) for v in self.imus.accel[i])  # the accelerometer, with its noise
             pub.publish(msg)
         if self.pub_target is not None:
             start = self.scenario_start

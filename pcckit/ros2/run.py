@@ -8,7 +8,7 @@ import sys
 
 
 def run(model, controller: str, rate: float, frame_id: str, backend: str, sim: bool, plant: str,
-        scenario: str | None, speed: float | None, seed: int, ros_args: list[str]) -> int:
+        scenario: str | None, speed: float | None, seed: int, ros_args: list[str], estimator: str = "fk") -> int:
     """Spin the nodes; 0 on SIGINT/SIGTERM, 2 (one line on stderr) on a bad parameter."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -29,11 +29,12 @@ def run(model, controller: str, rate: float, frame_id: str, backend: str, sim: b
     try:
         params = rclpy.create_node("pcckit_parameters", namespace="/pcckit",
                                    automatically_declare_parameters_from_overrides=True)
-        values = {k: params.get_parameter(k).value for k in ("controller", "rate", "frame_id", "backend")
+        values = {k: params.get_parameter(k).value for k in ("controller", "rate", "frame_id", "backend", "estimator")
                   if params.has_parameter(k)}
         params.destroy_node()
         settings = Settings(model, values.get("controller", controller), values.get("rate", rate),
-                            values.get("frame_id", frame_id), values.get("backend", backend))
+                            values.get("frame_id", frame_id), values.get("backend", backend),
+                            values.get("estimator", estimator))
         try:
             settings = settings.check()
         except ValueError as exc:
@@ -48,7 +49,7 @@ def run(model, controller: str, rate: float, frame_id: str, backend: str, sim: b
             executor.add_node(n)
         _freeze_heap()
         node.get_logger().info(f"pcckit ros2: model {model.name}, controller {settings.controller}, "
-                               f"{settings.rate:g} Hz, backend {settings.backend}" + (f", simulated {plant} robot" if sim else ""))
+                               f"{settings.rate:g} Hz, backend {settings.backend}, estimator {settings.estimator}" + (f", simulated {plant} robot" if sim else ""))
         stop = []
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, lambda signum, frame: stop.append(signum))

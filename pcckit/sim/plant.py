@@ -29,7 +29,7 @@ from pcckit.symbolic import model_functions
 from pcckit.symbolic.control import tendon_jacobian
 
 from pcckit.symbolic.evaluator import Evaluator
-from pcckit.geometry import mounting_matrices, roll_pitch_of_gravity
+from pcckit.geometry import mounting_matrices, roll_pitch_of_gravity, roll_pitch_rates
 
 
 
@@ -210,11 +210,15 @@ class IMUs:
         self.mountings = mounting_matrices(model)
         self._rates = Evaluator(self._rates_function())
         self.rng = np.random.default_rng(seed)
+        # the accelerometers' noise in attitude mode, a stream of its own (the attitudes' stay as they were)
+        self.accel_rng = np.random.default_rng((seed, 1))
         n = model.n_sections
         self.bias = self.rng.uniform(-self.p.imu_bias, self.p.imu_bias, 2 * n)
         self.gyro_bias = self.rng.uniform(-self.p.gyro_bias, self.p.gyro_bias, (n, 3))
         self.estimate = None
         self.rate = np.zeros(2 * n)
+        self.gyro = np.zeros((n, 3))  # the gyroscopes' last readings (body angular velocity, rad/s)
+        self.accel = np.zeros((n, 3))  # the accelerometers' (specific force, m/s^2)
         self.prev_R = None
         self.up = np.array(model.up)
         self.g_norm = float(np.linalg.norm(model.gravity))
@@ -235,6 +239,8 @@ class IMUs:
             rp = rp + self.rng.normal(0.0, self.p.imu_noise, rp.size) if self.p.imu_noise > 0 else rp
             rp[0::2] = _wrap(rp[0::2])  # roll in [-pi, pi), as an IMU reports it (a hanging robot's is near pi)
             self.rate = self._gyro_rates(Rs, rp)
+            self.accel = self.g_norm * np.einsum("nji,j->ni", Rs, self.up) + self.accel_rng.normal(
+                0.0, self.p.accel_noise, (len(Rs), 3))
             self.estimate = rp
             return rp.copy(), self.rate.copy()
         return self._read_raw(u, rotations)
@@ -242,28 +248,29 @@ class IMUs:
     def _gyro_rates(self, Rs, rp) -> np.ndarray:
         """Roll and pitch rates from the gyroscopes (body angular velocity over the last period, with
         bias and noise), at the attitudes rp; zero at the first reading."""
-        rate = np.zeros(2 * self.model.n_sections)
+        n = self.model.n_sections
+        rate, self.gyro = np.zeros(2 * n), np.zeros((n, 3))
         if self.prev_R is not None:
-            n = self.model.n_sections
             noise = self.rng.normal(0.0, self.p.gyro_noise, (n, 3))
-            rate = self._rates(self.prev_R.reshape(n, 9), Rs.reshape(n, 9), rp, self.gyro_bias + noise)[0].ravel()
+            rate, gyro = self._rates(self.prev_R.reshape(n, 9), Rs.reshape(n, 9), rp, self.gyro_bias + noise)
+            rate, self.gyro = rate.ravel(), gyro.reshape(n, 3)
         self.prev_R = Rs
         return rate
 
     def _rates_function(self) -> ca.Function:
         """(previous rotations, rotations (N x 9 each, row-major), attitudes rp, gyroscope offsets
-        (N x 3)) -> roll and pitch rates: the body angular velocity over the period, from the
-        rotation between the readings, plus the offsets, turned into Euler-angle rates at rp."""
+        (N x 3)) -> (roll and pitch rates, the gyroscopes' readings (3N)): the body angular
+        velocity over the period, from the rotation between the readings, plus the offsets, and
+        that turned into Euler-angle rates at rp (`roll_pitch_rates`)."""
         n = self.model.n_sections
         Rp, R, rp, off = ca.SX.sym("R_prev", n, 9), ca.SX.sym("R", n, 9), ca.SX.sym("rp", 2 * n), ca.SX.sym("off", n, 3)
-        out = []
+        out, gyro = [], []
         for i in range(n):
             dR = ca.reshape(Rp[i, :], 3, 3) @ ca.reshape(R[i, :], 3, 3).T  # row-major rows: Rp^T R
             w = ca.vertcat(dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]) / (2 * self.dt) + off[i, :].T
-            roll, pitch = rp[2 * i], rp[2 * i + 1]
-            out += [w[0] + ca.tan(pitch) * (ca.sin(roll) * w[1] + ca.cos(roll) * w[2]),
-                    ca.cos(roll) * w[1] - ca.sin(roll) * w[2]]
-        return ca.Function("gyro_rates", [Rp, R, rp, off], [ca.vertcat(*out)])
+            out += list(roll_pitch_rates(rp[2 * i], rp[2 * i + 1], w))
+            gyro.append(w)
+        return ca.Function("gyro_rates", [Rp, R, rp, off], [ca.vertcat(*out), ca.vertcat(*gyro)])
 
     def raw(self, u=None, rotations=None) -> tuple[np.ndarray, np.ndarray]:
         """The raw samples of every IMU, in its own frame, for the PCC configuration u or the IMUs'
@@ -279,10 +286,9 @@ class IMUs:
         for i in range(n):
             gyro_noise[i] = self.rng.normal(0.0, self.p.gyro_noise, 3)
             accel_noise[i] = self.rng.normal(0.0, self.p.accel_noise, 3)
-        dR = np.einsum("nji,njk->nik", self.prev_R, Rs)  # R_prev^T R
-        w = np.stack([dR[:, 2, 1] - dR[:, 1, 2], dR[:, 0, 2] - dR[:, 2, 0], dR[:, 1, 0] - dR[:, 0, 1]], axis=1)
-        gyro = w / (2 * self.dt) + self.gyro_bias + gyro_noise
-        accel = self.g_norm * np.einsum("nji,j->ni", Rs, self.up) + accel_noise
+        _, gyro = self._rates(self.prev_R.reshape(n, 9), Rs.reshape(n, 9), np.zeros(2 * n), self.gyro_bias + gyro_noise)
+        self.gyro = gyro = gyro.reshape(n, 3)
+        self.accel = accel = self.g_norm * np.einsum("nji,j->ni", Rs, self.up) + accel_noise
         self.prev_R = Rs
         return accel, gyro
 
@@ -300,11 +306,11 @@ class IMUs:
             accel_noise[i] = self.rng.normal(0.0, self.p.accel_noise, 3)
         # gyroscope: body angular velocity from the rotation over the last period, as Euler-angle
         # rates at the filter's attitudes
-        rate = self._rates(self.prev_R.reshape(n, 9), Rs.reshape(n, 9), self.estimate,
-                           self.gyro_bias + gyro_noise)[0].ravel()
+        rate, gyro = self._rates(self.prev_R.reshape(n, 9), Rs.reshape(n, 9), self.estimate, self.gyro_bias + gyro_noise)
+        rate, self.gyro = rate.ravel(), gyro.reshape(n, 3)
         # accelerometer: the specific force -g in the IMU frame, R^T up |g| (quasi-static: disk
         # accelerations neglected)
-        a = self.g_norm * np.einsum("nji,j->ni", Rs, self.up) + accel_noise
+        self.accel = a = self.g_norm * np.einsum("nji,j->ni", Rs, self.up) + accel_noise
         roll_a, pitch_a = np.arctan2(a[:, 1], a[:, 2]), np.arctan2(-a[:, 0], np.hypot(a[:, 1], a[:, 2]))
         k = self.p.filter_gain
         out = np.empty(2 * n)

@@ -252,7 +252,8 @@ class ClosedLoop:
         self.violations += info.violations
         self.counters["slack_tendon_steps"] += info.slack
         self.u_c = u_c
-        self.last = {"rp": rp, "rate": rate, "cmd": cmd, "info": info, "ik_status": st, "ik_iterations": ik_iterations}
+        self.last = {"rp": rp, "rate": rate, "gyro": self.imus.gyro.ravel().copy(), "cmd": cmd, "info": info,
+                     "ik_status": st, "ik_iterations": ik_iterations}
         return self.last
 
     @property
@@ -338,7 +339,8 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
     if record:
         log = {"u_true": np.zeros((steps, nu)), "u_estimated": np.zeros((steps, nu)), "u_desired": np.zeros((steps, nu)),
                "imu": np.zeros((steps, 2 * model.n_sections)), "imu_rate": np.zeros((steps, 2 * model.n_sections)),
-               "encoder": np.zeros((steps, M)), "tension": np.zeros((steps, M))}
+               "imu_gyro": np.zeros((steps, 3 * model.n_sections)), "encoder": np.zeros((steps, M)),
+               "tension": np.zeros((steps, M))}
         if estimator == "ekf":  # the tip pose's covariance (6 x 6, row-major), for the recording
             log["tip_covariance"] = np.zeros((steps, 36))
     samples, sensors, every = None, None, 0
@@ -362,7 +364,7 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         actual[k] = plant.tip_position()
         if log is not None:
             log["u_true"][k], log["u_estimated"][k], log["u_desired"][k] = plant.state.u, loop.u_c, loop.u_d
-            log["imu"][k], log["imu_rate"][k] = out["rp"], out["rate"]
+            log["imu"][k], log["imu_rate"][k], log["imu_gyro"][k] = out["rp"], out["rate"], out["gyro"]
             log["encoder"][k], log["tension"][k] = plant.state.encoder, out["info"].tension
             if "tip_covariance" in log:
                 log["tip_covariance"][k] = loop.estimate.tip_pose_covariance.ravel()

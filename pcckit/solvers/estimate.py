@@ -9,7 +9,8 @@ prediction (``converged``) or after ``max_iterations`` (not converged: the estim
 iterate, and says so). For a linear measurement model its first iterate is the Kalman filter's
 update, exactly. `CEstimator` runs the same steps in the C runtime (pcc_est_step).
 
-The covariance is updated in Joseph form at the last iterate. The tip's covariance is the
+The covariance is updated in Joseph form with the last linearisation (after a converged step,
+the one the step was taken with: the iterate moved by less than ``step_tol`` deviations). The tip's covariance is the
 configuration block mapped through the tip's Jacobian (first order).
 
 ``Estimator.step(accel, gyro, encoders)`` runs one period; `estimate_samples` a whole recording.
@@ -150,9 +151,10 @@ class Estimator:
             if step <= self.settings.step_tol:
                 converged = True
                 break
-        h, H = self.measure(x)
-        S = H @ P @ H.T + self.R
-        K = np.linalg.solve(S, H @ P).T
+        if not converged:  # the gain at the last iterate (a converged step changed x by < step_tol)
+            h, H = self.measure(x)
+            S = H @ P @ H.T + self.R
+            K = np.linalg.solve(S, H @ P).T
         IKH = np.eye(len(x)) - K @ H
         self.P = IKH @ P @ IKH.T + K @ self.R @ K.T
         self.x = x
@@ -233,6 +235,7 @@ class CEstimator:
         self.c_settings.step_tol = max(s.step_tol, STEP_TOL[precision])
         self.work = L.new_work()
         self.layout, self.n, self.M = lay, model.n_sections, M
+        self._pose_jacobians = Evaluator(tip_function(model))  # for the 6 x 6 pose covariance
         self._tip, self._tip_cov = np.zeros(3, L.dtype), np.zeros(9, L.dtype)
         u = None if u0 is None else L._arr(u0, lay.nu)
         st = L.lib.pcc_est_init(ctypes.byref(self.c_settings), ctypes.byref(self.state), L._ptr(u))
@@ -279,6 +282,8 @@ class CEstimator:
         if st < 0:
             raise InputError(f"estimator: pcc_est_step: status {st}")
         lay, x, P = self.layout, self.x, self.P
+        _, J, Jtheta = self._pose_jacobians(x[lay.u])
+        G = np.vstack([J, Jtheta])
         return Estimate(x[lay.u], x[lay.du], x[lay.bias], x[lay.tension], P, self._tip.astype(float),
-                        self._tip_cov.astype(float).reshape(3, 3).T, np.full((6, 6), np.nan), self.state.iterations,
+                        self._tip_cov.astype(float).reshape(3, 3).T, G @ P[lay.u, lay.u] @ G.T, self.state.iterations,
                         st == 0, "solved" if st == 0 else "not converged")

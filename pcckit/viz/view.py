@@ -575,7 +575,8 @@ class _Recording:
     @staticmethod
     def _empty():
         return {"t": [], "desired": [], "commands": [],
-                **{k: [] for k in ("u_true", "u_estimated", "u_desired", "imu", "imu_rate", "encoder", "tension")}}
+                **{k: [] for k in ("u_true", "u_estimated", "u_desired", "imu", "imu_rate", "imu_gyro", "encoder",
+                                   "tension")}}
 
     def add(self, viewer, out) -> str | None:
         """One period; the reason to stop now (a cap reached), or None."""
@@ -584,7 +585,8 @@ class _Recording:
         c["desired"].append(np.array(viewer.target_p, float))
         c["commands"].append(np.array(out["cmd"], float))
         for key, value in (("u_true", loop.plant.state.u), ("u_estimated", loop.u_c), ("u_desired", loop.u_d),
-                           ("imu", out["rp"]), ("imu_rate", out["rate"]), ("encoder", loop.plant.state.encoder),
+                           ("imu", out["rp"]), ("imu_rate", out["rate"]), ("imu_gyro", out["gyro"]),
+                           ("encoder", loop.plant.state.encoder),
                            ("tension", out["info"].tension)):
             c[key].append(np.array(value, float))
         self.periods += 1

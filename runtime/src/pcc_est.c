@@ -178,7 +178,8 @@ static int est_update(const pcc_est_settings *s, pcc_est_state *st, pcc_work *w,
         }
     }
     st->iterations = it > s->max_iterations ? s->max_iterations : it;
-    if ((rc = est_measure(st, w, x, nz)) || (rc = est_gain(st, st->P_prior, nz))) return rc;
+    /* the gain at the last iterate; after a converged step, the one it was taken with */
+    if (!converged && ((rc = est_measure(st, w, x, nz)) || (rc = est_gain(st, st->P_prior, nz)))) return rc;
     for (j = 0; j < EX; ++j) /* A = I - K H */
         for (i = 0; i < EX; ++i) {
             pcc_real v = i == j ? PCC_R(1.0) : PCC_R(0.0);
