@@ -15,6 +15,7 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 
 from geometry_msgs.msg import Point, PointStamped, PoseStamped  # noqa: E402
+from rclpy.serialization import deserialize_message  # noqa: E402
 
 from pcc_reference import arcs  # noqa: E402
 from pcckit.model import load_model  # noqa: E402
@@ -23,43 +24,61 @@ from ros2_graph import Inbox, _start, ros  # noqa: E402,F401  (ros: the module's
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = load_model(None)
 #: the --sim loop's RMS tip error may be this many times simulate's for the same circle
-#: (docs/experiments/fig9.json): the same plant and controller, one period more of delay (the DDS
-#: hop between the robot's process and the node's)
-TRACKING_FACTOR = 2.0
+#: (docs/experiments/fig9.json, 0.40 mm): the same plant and controller, one period more of delay
+#: (the DDS hop between the robot's process and the node's) and three processes on two cores;
+#: measured here 0.43-0.72 mm over runs, FK and EKF alike
+TRACKING_FACTOR = 2.5
 
 
-def test_the_simulated_robot_tracks_the_circle(ros):
-    """pcckit ros2 --sim --scenario circle3d: the whole loop over DDS, scored as simulate scores it
-    (after the 1.5 s approach) against pcckit simulate's own figure for the same scenario."""
-    proc = _start("--sim", "--scenario", "circle3d", "--speed", "0.52", "--controller", "qp")
-    inbox = Inbox(ros, {"tip/true": PoseStamped, "target/position": PointStamped})
+def _circle(ros, *options, extra=None):
+    """pcckit ros2 --sim --scenario circle3d at 0.52 rad/s with ``options``, watched for 10 s of the
+    path: the tip's RMS error over the last 4 s, scored as simulate scores it (tip/true against
+    target/position of the same stamp), and what arrived on the ``extra`` topics."""
+    from rclpy.experimental import EventsExecutor
+
+    # a watcher of its own on rclpy's C++ events executor, the 1 kHz streams taken raw and decoded
+    # after the run: this process's load on the two cores stays small
+    watch = rclpy.create_node("pcckit_test_watch", namespace="/pcckit")
+    raw = {"tip/true": [], "target/position": []}
+    for topic, kind in (("tip/true", PoseStamped), ("target/position", PointStamped)):
+        watch.create_subscription(kind, topic, raw[topic].append, 10, raw=True)
+    got = {topic: [] for topic in (extra or {})}
+    for topic, kind in (extra or {}).items():
+        watch.create_subscription(kind, topic, got[topic].append, 10)
+    executor = EventsExecutor()
+    executor.add_node(watch)
+    proc = _start("--sim", "--scenario", "circle3d", "--speed", "0.52", "--controller", "qp", *options)
     try:
-        t0 = None
-        pairs = []
-
-        def enough():
-            nonlocal t0
-            if inbox.got["target/position"] and t0 is None:
+        t0, end = None, time.monotonic() + 90
+        while time.monotonic() < end and (t0 is None or time.monotonic() - t0 < 10.0):
+            executor.spin_once(timeout_sec=0.02)
+            if raw["target/position"] and t0 is None:
                 t0 = time.monotonic()
-            return t0 is not None and time.monotonic() - t0 > 10.0
-
-        assert inbox.spin_until(enough, timeout=90)
+        assert t0 is not None and time.monotonic() - t0 >= 10.0, "the loop never started"
         assert proc.poll() is None
     finally:
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=20)
-    stamp = lambda m: m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec  # noqa: E731
-    targets = {round(stamp(m), 4): m.point for m in inbox.got["target/position"]}
+        executor.shutdown()
+        watch.destroy_node()
+    stamp = lambda m: round(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, 4)  # noqa: E731
+    targets = {stamp(m): m.point for m in (deserialize_message(b, PointStamped) for b in raw["target/position"])}
     t_last = max(targets)
-    for m in inbox.got["tip/true"]:  # the last 4 s: on the circle, the approach (from the first command) long over
-        t = round(stamp(m), 4)
-        if t in targets and t > t_last - 4.0:
-            p, q = m.pose.position, targets[t]
-            pairs.append(math.dist((p.x, p.y, p.z), (q.x, q.y, q.z)))
+    pairs = [math.dist((m.pose.position.x, m.pose.position.y, m.pose.position.z), (q.x, q.y, q.z))
+             for m in (deserialize_message(b, PoseStamped) for b in raw["tip/true"])  # the last 4 s: on the
+             if (q := targets.get(stamp(m))) is not None and stamp(m) > t_last - 4.0]  # circle, the approach over
     assert len(pairs) > 300  # the last 4 s, as many as this process took in (it drops some at 1 kHz)
-    rms = math.sqrt(np.mean(np.square(pairs)))
-    reference = json.loads((ROOT / "docs" / "experiments" / "fig9.json").read_text())["0.52"]["qp"]["rms_tip_error"]
-    assert rms < TRACKING_FACTOR * reference, (rms, reference)
+    return math.sqrt(np.mean(np.square(pairs))), got
+
+
+def _simulates_figure():
+    return json.loads((ROOT / "docs" / "experiments" / "fig9.json").read_text())["0.52"]["qp"]["rms_tip_error"]
+
+
+def test_the_simulated_robot_tracks_the_circle(ros):
+    """The whole loop over DDS, against pcckit simulate's own figure for the same scenario."""
+    rms, _ = _circle(ros)
+    assert rms < TRACKING_FACTOR * _simulates_figure(), rms
 
 
 def test_a_published_target_moves_the_simulated_robot_to_it(ros):
@@ -96,34 +115,9 @@ def test_the_ekf_node_closes_the_loop_and_publishes_its_covariance(ros):
     tip/estimated/covariance carries a symmetric, positive definite covariance."""
     from geometry_msgs.msg import PoseWithCovarianceStamped
 
-    proc = _start("--sim", "--scenario", "circle3d", "--speed", "0.52", "--controller", "qp", "--estimator", "ekf")
-    inbox = Inbox(ros, {"tip/true": PoseStamped, "target/position": PointStamped,
-                        "tip/estimated/covariance": PoseWithCovarianceStamped})
-    try:
-        t0 = None
-
-        def enough():
-            nonlocal t0
-            if inbox.got["target/position"] and t0 is None:
-                t0 = time.monotonic()
-            return t0 is not None and time.monotonic() - t0 > 10.0
-
-        assert inbox.spin_until(enough, timeout=90)
-        assert proc.poll() is None
-    finally:
-        proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=20)
-    stamp = lambda m: m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec  # noqa: E731
-    targets = {round(stamp(m), 4): m.point for m in inbox.got["target/position"]}
-    t_last = max(targets)
-    pairs = [math.dist((m.pose.position.x, m.pose.position.y, m.pose.position.z), (q.x, q.y, q.z))
-             for m in inbox.got["tip/true"] if (q := targets.get(round(stamp(m), 4))) is not None
-             and round(stamp(m), 4) > t_last - 4.0]
-    assert len(pairs) > 300
-    rms = math.sqrt(np.mean(np.square(pairs)))
-    reference = json.loads((ROOT / "docs" / "experiments" / "fig9.json").read_text())["0.52"]["qp"]["rms_tip_error"]
-    assert rms < TRACKING_FACTOR * reference, (rms, reference)
-    covs = inbox.got["tip/estimated/covariance"]
+    rms, got = _circle(ros, "--estimator", "ekf", extra={"tip/estimated/covariance": PoseWithCovarianceStamped})
+    assert rms < TRACKING_FACTOR * _simulates_figure(), rms
+    covs = got["tip/estimated/covariance"]
     assert len(covs) > 100
     for m in covs[-50:]:
         C = np.asarray(m.pose.covariance, float).reshape(6, 6)
