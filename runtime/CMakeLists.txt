@@ -22,12 +22,12 @@ else()
 endif()
 
 set(PCC_SOURCES src/pcckit.c src/pcc_control.c ${PCC_MODEL_DIR}/pcc_functions_${PCC_PRECISION}.c
-                ${PCC_MODEL_DIR}/pcc_lanes_${PCC_PRECISION}.c)
+                ${PCC_MODEL_DIR}/pcc_lanes_${PCC_PRECISION}.c ${PCC_MODEL_DIR}/pcc_estimator_${PCC_PRECISION}.c)
 # The batch IK evaluates several targets at once (pcc_lanes_<precision>.c). On x86 the same file is
 # compiled a second time for AVX2 with the suffix _avx2, and the CPU chooses at run time; no fused
 # multiply-adds anywhere, so both give the scalar code's results bit for bit.
 check_c_compiler_flag(-ffp-contract=off PCC_HAVE_FP_CONTRACT)
-set(PCC_LANE_DEFINES PCC_WITH_LANES=1)
+set(PCC_LANE_DEFINES PCC_WITH_LANES=1 PCC_WITH_ESTIMATOR=1)
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64|i.86)$")
   check_c_compiler_flag(-mavx2 PCC_HAVE_AVX2)
 endif()

@@ -270,42 +270,6 @@ int pccgen_ik_pose_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
 #define pccgen_ik_pose_accel_SZ_RES 1
 #define pccgen_ik_pose_accel_SZ_IW 0
 #define pccgen_ik_pose_accel_SZ_W 0
-int pccgen_estimator_measurement(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int pccgen_estimator_measurement_checkout(void);
-void pccgen_estimator_measurement_release(int mem);
-void pccgen_estimator_measurement_incref(void);
-void pccgen_estimator_measurement_decref(void);
-casadi_int pccgen_estimator_measurement_n_in(void);
-casadi_int pccgen_estimator_measurement_n_out(void);
-casadi_real pccgen_estimator_measurement_default_in(casadi_int i);
-const char* pccgen_estimator_measurement_name_in(casadi_int i);
-const char* pccgen_estimator_measurement_name_out(casadi_int i);
-const casadi_int* pccgen_estimator_measurement_sparsity_in(casadi_int i);
-const casadi_int* pccgen_estimator_measurement_sparsity_out(casadi_int i);
-int pccgen_estimator_measurement_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int pccgen_estimator_measurement_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define pccgen_estimator_measurement_SZ_ARG 2
-#define pccgen_estimator_measurement_SZ_RES 2
-#define pccgen_estimator_measurement_SZ_IW 0
-#define pccgen_estimator_measurement_SZ_W 0
-int pccgen_estimator_tip(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int pccgen_estimator_tip_checkout(void);
-void pccgen_estimator_tip_release(int mem);
-void pccgen_estimator_tip_incref(void);
-void pccgen_estimator_tip_decref(void);
-casadi_int pccgen_estimator_tip_n_in(void);
-casadi_int pccgen_estimator_tip_n_out(void);
-casadi_real pccgen_estimator_tip_default_in(casadi_int i);
-const char* pccgen_estimator_tip_name_in(casadi_int i);
-const char* pccgen_estimator_tip_name_out(casadi_int i);
-const casadi_int* pccgen_estimator_tip_sparsity_in(casadi_int i);
-const casadi_int* pccgen_estimator_tip_sparsity_out(casadi_int i);
-int pccgen_estimator_tip_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int pccgen_estimator_tip_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define pccgen_estimator_tip_SZ_ARG 1
-#define pccgen_estimator_tip_SZ_RES 3
-#define pccgen_estimator_tip_SZ_IW 0
-#define pccgen_estimator_tip_SZ_W 0
 void pcc_functions_float_casadi_version(int* major, int* minor, int* patch);
 int pcc_functions_float_casadi_int_size(void);
 int pcc_functions_float_casadi_real_size(void);

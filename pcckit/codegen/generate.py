@@ -38,7 +38,7 @@ from pcckit.symbolic.lm_constants import C_CONSTANTS as LM_C_CONSTANTS
 from pcckit.symbolic.paper_constants import C_CONSTANTS as PAPER_C_CONSTANTS
 
 from pcckit.codegen.casadi_c import write_casadi_sources
-from pcckit.codegen.manifest import (C_FUNCTIONS, CASADI_VERSION, MANIFEST, PREFIX, PRECISIONS, GenerateError, _sha256,
+from pcckit.codegen.manifest import (C_FUNCTIONS, ESTIMATOR_FUNCTIONS, CASADI_VERSION, MANIFEST, PREFIX, PRECISIONS, GenerateError, _sha256,
                                      inside, read_manifest)
 from pcckit.codegen.cstrings import c_string
 from pcckit.codegen.lanes import lane_sources
@@ -58,11 +58,12 @@ def _section_rotation() -> ca.Function:
     return ca.Function("section_rotation", [u], [kin.section_rotation(u)], ["u"], ["R"], OPTIONS)
 
 
-def c_functions(model: RobotModel) -> list[ca.Function]:
-    """The functions to export, renamed with the C prefix and with dense outputs."""
+def c_functions(model: RobotModel, names=C_FUNCTIONS) -> list[ca.Function]:
+    """The functions to export (``names``: C_FUNCTIONS, or ESTIMATOR_FUNCTIONS), renamed with the C
+    prefix and with dense outputs."""
     fns = model_functions(model)
     out = []
-    for name in C_FUNCTIONS:
+    for name in names:
         if name == "section_rotation":
             f = _section_rotation()
         elif name in ("qp_data", "qp_dense"):
@@ -210,17 +211,18 @@ def _estimator_lines(model: RobotModel) -> list[str]:
 
 def _write_sources(model: RobotModel, out: Path, precisions) -> list[Path]:
     """Write every generated file into the fresh folder ``out``; returns them."""
-    functions = c_functions(model)
+    functions, estimator = c_functions(model), c_functions(model, ESTIMATOR_FUNCTIONS)
     written = []
     for precision in precisions:
         written += write_casadi_sources(model, functions, f"pcc_functions_{precision}", precision, out)
+        written += write_casadi_sources(model, estimator, f"pcc_estimator_{precision}", precision, out)
         code, header = lane_sources(model, dict(zip(C_FUNCTIONS, functions)), precision)
         for text, ext in ((code, ".c"), (header, ".h")):
             target = out / f"pcc_lanes_{precision}{ext}"
             target.write_text(text)
             written.append(target)
     target = out / "pcc_model.h"
-    target.write_text(model_header(model, functions, qp_functions(model)))
+    target.write_text(model_header(model, functions + estimator, qp_functions(model)))  # work sizes for both
     written.append(target)
     written += generate_qp(model, out, precisions)
     if model.has_mechanics:

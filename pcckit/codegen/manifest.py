@@ -32,9 +32,10 @@ C_FUNCTIONS = (
     "qp_data",
     "qp_dense",
     "ik_pose_accel",
-    "estimator_measurement",
-    "estimator_tip",
 )
+#: the shape's EKF (pcc_est.c), in a file of its own (pcc_estimator_<precision>.c): builds that do
+#: not ask for it (PCC_WITH_ESTIMATOR=1) never compile it; its enum pcc_function entries follow
+ESTIMATOR_FUNCTIONS = ("estimator_measurement", "estimator_tip")
 
 
 class GenerateError(RuntimeError):

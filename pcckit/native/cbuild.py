@@ -281,7 +281,7 @@ def _x86() -> bool:
 
 def _build_library(model: RobotModel, gen: Path, precision: str, cc: tuple, folder: Path) -> None:
     rt, qp, includes = library_sources(gen, precision)
-    defs = ["-DPCC_FLOAT"] if precision == "float" else []
+    defs = (["-DPCC_FLOAT"] if precision == "float" else []) + ["-DPCC_WITH_ESTIMATOR=1"]
     objs = []
     lanes = gen / f"pcc_lanes_{precision}.c"
     lane_defs = list(LANES_DEFINES)
@@ -302,8 +302,9 @@ def _build_library(model: RobotModel, gen: Path, precision: str, cc: tuple, fold
         obj = folder / (src.stem + ".o")
         _compile([*cc, *QP_CFLAGS, *defs, *includes, "-c", str(src), "-o", str(obj)], f"OSQP source {src.name}")
         objs.append(str(obj))
-    generated = gen / f"pcc_functions_{precision}.c"
-    for src, flags in ((rt[0], SOLVER_CFLAGS + lane_defs), (rt[1], CFLAGS), (generated, GENERATED_CFLAGS)):
+    generated, estimator = gen / f"pcc_functions_{precision}.c", gen / f"pcc_estimator_{precision}.c"
+    for src, flags in ((rt[0], SOLVER_CFLAGS + lane_defs), (rt[1], CFLAGS), (generated, GENERATED_CFLAGS),
+                       (estimator, GENERATED_CFLAGS)):
         obj = folder / (src.stem + ".o")
         _compile([*cc, *flags, *defs, *includes, "-c", str(src), "-o", str(obj)], f"the C runtime ({src.name})")
         objs.append(str(obj))

@@ -20,7 +20,7 @@ import threading
 
 import numpy as np
 
-from pcckit.codegen.manifest import C_FUNCTIONS, PREFIX
+from pcckit.codegen.manifest import C_FUNCTIONS, ESTIMATOR_FUNCTIONS, PREFIX
 from pcckit.symbolic.lm_constants import BOUND_SLACK
 from pcckit.model import RobotModel
 from pcckit.model.limits import INPUT_LIMIT
@@ -534,7 +534,7 @@ class CLibrary:
 
     def evaluate(self, name: str, *inputs):
         """Evaluate a generated function by name; dense outputs shaped as in CasADi."""
-        index = C_FUNCTIONS.index(name)
+        index = (C_FUNCTIONS + ESTIMATOR_FUNCTIONS).index(name)  # enum pcc_function's order
         ins, outs = self.shapes(name)
         arrays = [self._arr(np.asarray(x, dtype=float).ravel(order="F"), a * b) for x, (a, b) in zip(inputs, ins)]
         results = [np.zeros(a * b, dtype=self.dtype) for a, b in outs]

@@ -270,4 +270,23 @@ int pcc_est_step(const pcc_est_settings *s, pcc_est_state *st, pcc_work *w, cons
 #undef EU
 #undef EM
 
+#else /* built without the estimator: its entry points say so */
+
+void pcc_est_default_settings(pcc_est_settings *s) { (void)s; }
+int pcc_est_init(const pcc_est_settings *s, pcc_est_state *st, const pcc_real *u0) {
+    (void)s; (void)st; (void)u0;
+    return PCC_ERR_ARGUMENT;
+}
+int pcc_est_home(pcc_work *w, pcc_est_state *st, const pcc_real *u, const pcc_real *encoders) {
+    (void)w; (void)st; (void)u; (void)encoders;
+    return PCC_ERR_ARGUMENT;
+}
+int pcc_est_step(const pcc_est_settings *s, pcc_est_state *st, pcc_work *w, const pcc_real *accel,
+                 const pcc_real *gyro, const pcc_real *encoders, pcc_real dt, pcc_real *tip_position,
+                 pcc_real *tip_covariance) {
+    (void)s; (void)st; (void)w; (void)accel; (void)gyro; (void)encoders; (void)dt; (void)tip_position;
+    (void)tip_covariance;
+    return PCC_ERR_ARGUMENT;
+}
+
 #endif /* PCC_WITH_ESTIMATOR */

@@ -79,11 +79,17 @@
 #else
 #define OSQP_FN(f) NULL
 #endif
-/* PCC_WITH_ESTIMATOR=0 leaves out the shape's EKF (pcc_est.c) and its generated functions. */
+/* PCC_WITH_ESTIMATOR=1 (with pcc_estimator_<precision>.c compiled in; the CMake and Python builds
+ * set it) builds the shape's EKF (pcc_est.c); without it, pcc_est_* return PCC_ERR_ARGUMENT. */
 #ifndef PCC_WITH_ESTIMATOR
-#define PCC_WITH_ESTIMATOR 1
+#define PCC_WITH_ESTIMATOR 0
 #endif
 #if PCC_WITH_ESTIMATOR
+#ifdef PCC_FLOAT
+#include "pcc_estimator_float.h"
+#else
+#include "pcc_estimator_double.h"
+#endif
 #define EST_FN(f) f
 #else
 #define EST_FN(f) NULL
