@@ -108,17 +108,11 @@ class Estimator:
 
     def _measurement(self, accel, gyro, encoders) -> np.ndarray:
         n, M = self.model.n_sections, self.model.n_tendons
-        a, w = np.asarray(accel, float), np.asarray(gyro, float)
-        if a.size != 3 * n or w.size != 3 * n:
-            raise InputError(f"estimator: expected {n} accelerometer and {n} gyroscope readings of 3 values each, "
-                             f"got {a.size} and {w.size} values")
+        a, w, e = _readings(self.model, self.settings, accel, gyro, encoders)
         z = np.zeros(8 * n + M)  # the statics read 0
         z[self.groups["accelerometers"]] = a.ravel()
         z[self.groups["gyroscopes"]] = w.ravel()
-        if self.settings.use_tendons:
-            e = np.asarray(encoders if encoders is not None else [], float)
-            if e.size != M:
-                raise InputError(f"estimator: expected {M} encoder lengths, got {e.size}")
+        if e is not None:
             z[self.groups["encoders"]] = e.ravel()
         z = z[self.rows]
         if not np.all(np.isfinite(z)):
@@ -185,6 +179,22 @@ class Estimator:
         return Estimate(u, self.x[lay.du].copy(), self.x[lay.bias].copy(), self.x[lay.tension].copy(), self.P.copy(),
                         p.ravel(), pose_cov[:3, :3].copy(), pose_cov, iterations, converged,
                         "solved" if converged else "not converged")
+
+
+def _readings(model: RobotModel, settings: EstimatorSettings, accel, gyro, encoders):
+    """One period's readings as arrays, their counts checked (the encoders only when the filter
+    uses them, else None): both filters' one check."""
+    n, M = model.n_sections, model.n_tendons
+    a, w = np.asarray(accel, float), np.asarray(gyro, float)
+    if a.size != 3 * n or w.size != 3 * n:
+        raise InputError(f"estimator: expected {n} accelerometer and {n} gyroscope readings of 3 values each, "
+                         f"got {a.size} and {w.size} values")
+    if not settings.use_tendons:
+        return a, w, None
+    e = np.asarray(encoders if encoders is not None else [], float)
+    if e.size != M:
+        raise InputError(f"estimator: expected {M} encoder lengths, got {e.size}")
+    return a, w, e
 
 
 def nees(error, covariance) -> float:
@@ -263,17 +273,9 @@ class CEstimator:
     def step(self, accel, gyro, encoders=None, dt: float | None = None) -> Estimate:
         import ctypes
 
-        L, n = self.lib, self.n
-        a, w = np.asarray(accel, float), np.asarray(gyro, float)
-        if a.size != 3 * n or w.size != 3 * n:
-            raise InputError(f"estimator: expected {n} accelerometer and {n} gyroscope readings of 3 values each, "
-                             f"got {a.size} and {w.size} values")
-        e = None
-        if self.settings.use_tendons:
-            e = np.asarray(encoders if encoders is not None else [], float)
-            if e.size != self.M:
-                raise InputError(f"estimator: expected {self.M} encoder lengths, got {e.size}")
-            e = L._arr(e)
+        L = self.lib
+        a, w, e = _readings(self.model, self.settings, accel, gyro, encoders)
+        e = None if e is None else L._arr(e)
         st = L.lib.pcc_est_step(ctypes.byref(self.c_settings), ctypes.byref(self.state), self.work,
                                 L._ptr(L._arr(a)), L._ptr(L._arr(w)), L._ptr(e), L.real(0.0 if dt is None else dt),
                                 L._ptr(self._tip), L._ptr(self._tip_cov))
