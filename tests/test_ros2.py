@@ -62,6 +62,19 @@ def _publish(pubs, msgs):
     return False
 
 
+def _publish_until(inbox, pubs, msgs, answered, timeout=10.0):
+    """Publish one set of readings until the node answers it. The IMU topics are best effort (sensor-data
+    QoS): a reading may be dropped, and a set is complete when each IMU has a reading newer than the last
+    FK, so a dropped reading lets one set's FK take an earlier set's reading of that IMU; the next set
+    whole mends it."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        _publish(pubs, msgs)
+        if inbox.spin_until(answered, timeout=0.2):
+            return True
+    return False
+
+
 def _alpha_beta(msg):
     return np.array(msg.position).reshape(-1, 2)
 
@@ -86,8 +99,8 @@ def test_imu_readings_give_the_configuration_and_tip(node_process):
             return (_close_configs(_alpha_beta(est[-1]), config, 1e-9)
                     and np.allclose([p.x, p.y, p.z], disk_p[-1], atol=1e-9, rtol=0))
 
-        _publish(pubs, _imu_messages(config))
-        assert inbox.spin_until(answered, timeout=10), (inbox.got["configuration/estimated"][-1:], config)
+        msgs = _imu_messages(config)
+        assert _publish_until(inbox, pubs, msgs, answered), (inbox.got["configuration/estimated"][-1:], config)
         est = inbox.got["configuration/estimated"][-1]
         assert list(est.name) == [f"{c}_{i}" for i in range(1, N + 1) for c in ("alpha", "beta")]
 
@@ -104,9 +117,12 @@ def test_accelerometer_only_readings_work_too(node_process):
         m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z = (9.81 * up).tolist()
         msgs.append(m)
     inbox.got["configuration/estimated"].clear()
-    _publish(pubs, msgs)
-    assert inbox.spin_until(lambda: inbox.got["configuration/estimated"])
-    assert _close_configs(_alpha_beta(inbox.got["configuration/estimated"][-1]), CONFIG, 1e-9)
+
+    def answered():
+        est = inbox.got["configuration/estimated"]
+        return bool(est) and _close_configs(_alpha_beta(est[-1]), CONFIG, 1e-9)
+
+    assert _publish_until(inbox, pubs, msgs, answered), inbox.got["configuration/estimated"][-1:]
 
 
 def test_a_target_gives_a_desired_configuration_that_reaches_it(ros, node_process):
@@ -152,6 +168,7 @@ def test_a_bad_imu_message_is_reported_and_the_last_estimate_stays(node_process,
     else:
         msgs = _imu_messages(CONFIG, frame=lambda i: "elsewhere" if i == 1 else f"imu_{i + 1}")
         words = ["frame_id", "elsewhere"]
+    inbox.spin_until(lambda: False, timeout=0.3)  # the answers to earlier tests' readings land first
     inbox.got["/diagnostics"].clear()
     inbox.got["configuration/estimated"].clear()
     _publish(pubs, msgs)

@@ -258,6 +258,8 @@ class KinematicsNode(Node):
 
     def _on_imu(self, msg: Imu, i: int) -> None:
         source = f"imu_{i + 1}"
+        # a bad reading withdraws this IMU's earlier one from the set: FK waits for a good reading
+        self.fresh[i] = False
         self._frame(msg, (f"imu_{i + 1}", f"disk_{i + 1}"), source)
         o, a = msg.orientation, msg.linear_acceleration
         try:
