@@ -25,7 +25,8 @@ import numpy as np
 
 from pcckit.solvers.statics import c_statics, solve_statics
 from pcckit.model import load_model
-from pcckit.symbolic.mechanics import METHODS, statics_model
+from pcckit.symbolic.mechanics import METHODS
+from pcckit.symbolic.statics import statics_model
 
 
 def cases(model, n: int, seed: int = 5):

@@ -7,7 +7,8 @@ import pytest
 
 from pcckit.model import load_model
 from pcckit.calibration.pcc import Sample
-from pcckit.symbolic.mechanics import disks_routing_statics, disks_statics
+from pcckit.symbolic.mechanics import disks_routing_statics
+from pcckit.symbolic.statics import disks_statics
 from pcckit.calibration.rod import RodCalibration
 
 

@@ -12,7 +12,8 @@ import pytest
 from pcckit.results import InputError
 from pcckit.solvers.statics import solve_statics
 from pcckit.model import load_model
-from pcckit.symbolic.mechanics import METHODS, statics_model
+from pcckit.symbolic.mechanics import METHODS
+from pcckit.symbolic.statics import statics_model
 
 
 @pytest.fixture(scope="module")

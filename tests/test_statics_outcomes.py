@@ -16,7 +16,7 @@ from pcckit.results import InputError
 from pcckit.solvers.statics import solve_statics
 from pcckit.model import ModelError, load_model
 from pcckit.model.limits import INPUT_LIMIT, MECHANICS_BOUNDS
-from pcckit.symbolic.mechanics import statics_model
+from pcckit.symbolic.statics import statics_model
 from pcckit.model.robot import shipped_model_path
 
 BACKENDS = ["python", "c"]

@@ -9,10 +9,10 @@
 #define PCC_ST_NX_DISKS 108       /* unknowns: (v, u) at every subsegment's start */
 #define PCC_ST_NX_COSSERAT 18    /* unknowns: (v, u) at every section's start */
 #define PCC_ST_NX_MAX 108
-#define PCC_ST_SZ_ARG 22
-#define PCC_ST_SZ_RES 10
-#define PCC_ST_SZ_IW 109
-#define PCC_ST_SZ_W 209635
+#define PCC_ST_SZ_ARG 53
+#define PCC_ST_SZ_RES 30
+#define PCC_ST_SZ_IW 1
+#define PCC_ST_SZ_W 238739
 #define PCC_ST_INPUT_LIMIT 1000000.0 /* pcckit.model.limits.INPUT_LIMIT: larger inputs are refused */
 
 #endif /* PCC_STATICS_MODEL_H */

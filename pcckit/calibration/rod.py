@@ -36,7 +36,8 @@ import numpy as np
 from pcckit.calibration.pcc import (MAP, SLACK_TENSION, Calibration, CalibrationResult, Sample, gravity_rows,
                                      hold_weak_directions, imu_rows, rms_max)
 from pcckit.geometry import euler_zyx, rotation_vector_matrix
-from pcckit.symbolic.mechanics import disks_routing_statics, disks_statics
+from pcckit.symbolic.mechanics import disks_routing_statics
+from pcckit.symbolic.statics import disks_statics
 from pcckit.model.robot import RobotModel
 
 #: every sample's shape: a fitted PCC configuration (pcckit.calibration.pcc) or the ``disks`` statics' equilibrium

@@ -17,7 +17,8 @@ import casadi as ca
 
 from pcckit.model.limits import INPUT_LIMIT
 from pcckit.model import RobotModel
-from pcckit.symbolic.mechanics import METHODS, statics_model
+from pcckit.symbolic.mechanics import METHODS
+from pcckit.symbolic.statics import statics_model
 
 from pcckit.codegen.casadi_c import write_casadi_sources
 from pcckit.codegen.cstrings import c_string

@@ -44,9 +44,9 @@ from pcckit.model import RobotModel
 MARKER = "entry.json"
 LIBRARY = "libpcckit.so"
 STATICS_LIBRARY = "libpcckit_statics.so"
-# the statics' generated functions are long straight-line code: -O1 builds them 3x faster than -O2
-# for about 30 % more run time (scripts/bench_statics.py)
-STATICS_CFLAGS = ["-std=c99", "-O1", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+# the statics' generated functions are loops over one subsegment, disk and section
+# (pcckit.symbolic.statics): -O2 compiles them in seconds (scripts/bench_build.py)
+STATICS_CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 # -ffp-contract=off: no fused multiply-adds, so the lanes' vector code and the scalar code round alike
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off"]
 # as runtime/CMakeLists.txt's Release build: the solvers' small dense loops (6x6 LDL^T, LM
@@ -386,7 +386,7 @@ def build_statics_library(model: RobotModel) -> Path:
     entry = _ensure(entry_name("lib", key),
                     lambda e: library_marker(e, model, "statics", STATICS_LIBRARY) is not None,
                     lambda folder: _build_statics_library(model, gen, cc, folder),
-                    f"the C statics of model '{model.name}' (compiling them takes a minute or more)")
+                    f"the C statics of model '{model.name}'")
     return entry / STATICS_LIBRARY
 
 

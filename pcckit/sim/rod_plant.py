@@ -30,7 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pcckit.model import RobotModel
-from pcckit.symbolic.mechanics import METHODS, statics_model
+from pcckit.symbolic.mechanics import METHODS
+from pcckit.symbolic.statics import statics_model
 
 from pcckit.geometry import euler_zyx, mounting_matrices
 from pcckit.sim.plant import PlantState, StepInfo, TendonMotors

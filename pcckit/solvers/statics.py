@@ -20,7 +20,8 @@ from pcckit.model import RobotModel
 from pcckit.symbolic import model_functions
 from pcckit.model.limits import INPUT_LIMIT
 from pcckit.symbolic.shape import tendon_paths
-from pcckit.symbolic.mechanics import METHODS as STATICS_METHODS, statics_model
+from pcckit.symbolic.mechanics import METHODS as STATICS_METHODS
+from pcckit.symbolic.statics import statics_model
 
 from pcckit.native.clib import thread_work
 from pcckit.results import InputError

@@ -27,7 +27,11 @@ MX function that returns the residual, its exact Jacobians with respect to the u
 tensions, and every tendon's path length with its Jacobians. The Jacobians are propagated
 explicitly (forward sensitivities through every RK4 step, chained into the balances), from small
 SX functions that carry their own exact derivatives (one RK4 step, one disk balance, one section
-end), so the generated C stays compact and needs no automatic differentiation of the whole graph.
+end), so that no automatic differentiation of the whole graph is needed.
+
+The graphs here are unrolled: every RK4 step of every subsegment is a node of its own. They are
+the reference for pcckit.symbolic.statics, which builds the same equations as loops (what the
+solvers evaluate and the C is generated from), and the calibration's routing model.
 """
 
 from __future__ import annotations
@@ -76,8 +80,8 @@ def tendon_anchor(model: RobotModel) -> list[int]:
     return [i for i, s in enumerate(model.sections) for _ in s.tendon_angles]
 
 
-def _bare_rod_step(model: RobotModel) -> ca.Function:
-    """One RK4 step of a rod without tendons: (y, h) -> (y_next, dy_next/dy)."""
+def _bare_rod_rate(model: RobotModel):
+    """y -> y' of a rod without tendons (SX), the function of y that both RK4 forms integrate."""
     Kse, Kbt = stiffness(model)
     Kse_inv, Kbt_inv = np.linalg.inv(Kse), np.linalg.inv(Kbt)
     f_rod = ca.DM(_rod_weight(model))
@@ -88,7 +92,12 @@ def _bare_rod_step(model: RobotModel) -> ca.Function:
         dv = ca.mtimes(Kse_inv, -ca.cross(u, n_b) - ca.mtimes(R.T, f_rod))
         du = ca.mtimes(Kbt_inv, -ca.cross(u, ca.mtimes(Kbt, u)) - ca.cross(v, n_b))
         return ca.vertcat(ca.mtimes(R, v), ca.vec(ca.mtimes(R, skew(u))), dv, du)
+    return rod
 
+
+def _bare_rod_step(model: RobotModel) -> ca.Function:
+    """One RK4 step of a rod without tendons: (y, h) -> (y_next, dy_next/dy)."""
+    rod = _bare_rod_rate(model)
     y, h = ca.SX.sym("y", 18), ca.SX.sym("h")
     k1 = rod(y)
     k2 = rod(y + h / 2 * k1)
@@ -188,11 +197,11 @@ def _finish(method, x, tau, f_tip, l_tip, outputs, frames, values=None):
                            [r, ca.densify(J), ca.densify(Jt), lengths, ca.densify(dl), ca.densify(dlt)],
                            ["x", "tensions", "tip_force", "tip_moment"],
                            ["r", "J", "J_tau", "lengths", "dl_dx", "dl_dtau"])
-    P = ca.horzcat(*[f[0:3] for f in frames])
-    Rs = ca.horzcat(*[ca.reshape(f[3:12], 3, 3) for f in frames])
+    F = frames if isinstance(frames, ca.MX) else ca.horzcat(*frames)  # 12 x D: (p, vec R) of every disk
+    P, Rs = F[0:3, :], ca.reshape(F[3:12, :], 3, 3 * F.shape[1])
     frames_fn = ca.Function(f"{method}_frames", [x, tau], [P, Rs], ["x", "tensions"], ["positions", "rotations"])
     n = x.numel()
-    return Statics(method, residual, balance, frames_fn, n, len(frames), np.tile([0.0, 0.0, 1.0, 0.0, 0.0, 0.0], n // 6))
+    return Statics(method, residual, balance, frames_fn, n, F.shape[1], np.tile([0.0, 0.0, 1.0, 0.0, 0.0, 0.0], n // 6))
 
 
 def _with_jacobians(name, inputs, outputs, wrt):
@@ -202,8 +211,9 @@ def _with_jacobians(name, inputs, outputs, wrt):
 
 
 @lru_cache(maxsize=None)
-def disks_statics(model: RobotModel) -> Statics:
-    """The ``disks`` model (tdcr-modeling's subsegment Cosserat rod)."""
+def disks_statics_unrolled(model: RobotModel) -> Statics:
+    """The ``disks`` model (tdcr-modeling's subsegment Cosserat rod), unrolled: the reference for
+    pcckit.symbolic.statics.disks_statics."""
     x, tau, f_tip, l_tip = _symbols(model, 6 * sum(model.mechanics.disks_per_section))
     outputs, frames = _disks_graph(model, [ca.DM(h) for h in model.tendon_holes], x, tau, f_tip, l_tip)
     return _finish("disks", x, tau, f_tip, l_tip, outputs, [f[0] for f in frames[1:]])
@@ -329,8 +339,9 @@ def _disks_graph(model: RobotModel, holes, x, tau, f_tip, l_tip):
 
 
 @lru_cache(maxsize=None)
-def cosserat_statics(model: RobotModel) -> Statics:
-    """The ``cosserat`` model: continuous tendon routing (Rucker & Webster 2011). Its balance alone
+def cosserat_statics_unrolled(model: RobotModel) -> Statics:
+    """The ``cosserat`` model: continuous tendon routing (Rucker & Webster 2011), unrolled: the
+    reference for pcckit.symbolic.statics.cosserat_statics. Its balance alone
     comes from a second graph without sensitivities, whose 6 x 6 systems are solved symbolically
     (cheaper than a numeric factorisation when nothing else needs it)."""
     x, tau, f_tip, l_tip = _symbols(model, 6 * model.n_sections)
@@ -446,12 +457,3 @@ def _cosserat_graph(model: RobotModel, x, tau, f_tip, l_tip, sensitivities: bool
     if not sensitivities:
         return (ca.vertcat(*res), None, None, lengths, None, None), frames
     return (ca.vertcat(*res), ca.vertcat(*J), ca.vertcat(*Jt), lengths, dl, dlt), frames
-
-
-def statics_model(model: RobotModel, method: str) -> Statics:
-    """The statics functions of ``method`` (one of METHODS) for ``model``."""
-    if method == "disks":
-        return disks_statics(model)
-    if method == "cosserat":
-        return cosserat_statics(model)
-    raise ValueError(f"unknown statics method {method!r} (expected one of: {', '.join(METHODS)})")
