@@ -279,46 +279,62 @@ def _x86() -> bool:
     return platform.machine().lower() in ("x86_64", "amd64", "i386", "i686")
 
 
-def _build_library(model: RobotModel, gen: Path, precision: str, cc: tuple, folder: Path) -> None:
+def _build_library(model: RobotModel, gen: Path, precision: str, cc: tuple, folder: Path, estimator: bool) -> None:
     rt, qp, includes = library_sources(gen, precision)
-    defs = (["-DPCC_FLOAT"] if precision == "float" else []) + ["-DPCC_WITH_ESTIMATOR=1"]
-    objs = []
+    defs = (["-DPCC_FLOAT"] if precision == "float" else []) + (["-DPCC_WITH_ESTIMATOR=1"] if estimator else [])
     lanes = gen / f"pcc_lanes_{precision}.c"
     lane_defs = list(LANES_DEFINES)
-    obj = folder / "pcc_lanes.o"
-    _compile([*cc, *GENERATED_CFLAGS, *defs, *includes, "-c", str(lanes), "-o", str(obj)], f"the C runtime ({lanes.name})")
-    objs.append(str(obj))
-    if _x86():
-        obj = folder / "pcc_lanes_avx2.o"
-        try:
-            _compile([*cc, *GENERATED_CFLAGS, *AVX2_CFLAGS, *defs, *includes, "-c", str(lanes), "-o", str(obj)],
-                     f"the C runtime ({lanes.name}, AVX2)")
-        except BuildError:  # a compiler without -mavx2: the portable lanes alone
-            pass
-        else:
-            objs.append(str(obj))
+    if _x86():  # a compiler without -mavx2 gets the portable lanes alone
+        probe = subprocess.run([*cc, *AVX2_CFLAGS, "-x", "c", "-c", "-", "-o", os.devnull], input="int x;\n",
+                               capture_output=True, text=True)
+        if probe.returncode == 0:
             lane_defs.append("-DPCC_LANES_AVX2=1")
+    jobs = [([*cc, *GENERATED_CFLAGS, *defs, *includes, "-c", str(lanes)], "pcc_lanes.o", f"the C runtime ({lanes.name})")]
+    if "-DPCC_LANES_AVX2=1" in lane_defs:
+        jobs.append(([*cc, *GENERATED_CFLAGS, *AVX2_CFLAGS, *defs, *includes, "-c", str(lanes)], "pcc_lanes_avx2.o",
+                     f"the C runtime ({lanes.name}, AVX2)"))
     for src in qp:  # OSQP's embedded sources: third-party code, without the runtime's -Werror
-        obj = folder / (src.stem + ".o")
-        _compile([*cc, *QP_CFLAGS, *defs, *includes, "-c", str(src), "-o", str(obj)], f"OSQP source {src.name}")
-        objs.append(str(obj))
-    generated, estimator = gen / f"pcc_functions_{precision}.c", gen / f"pcc_estimator_{precision}.c"
-    for src, flags in ((rt[0], SOLVER_CFLAGS + lane_defs), (rt[1], CFLAGS), (generated, GENERATED_CFLAGS),
-                       (estimator, GENERATED_CFLAGS)):
-        obj = folder / (src.stem + ".o")
-        _compile([*cc, *flags, *defs, *includes, "-c", str(src), "-o", str(obj)], f"the C runtime ({src.name})")
-        objs.append(str(obj))
+        jobs.append(([*cc, *QP_CFLAGS, *defs, *includes, "-c", str(src)], src.stem + ".o", f"OSQP source {src.name}"))
+    units = [(rt[0], SOLVER_CFLAGS + lane_defs), (rt[1], CFLAGS), (gen / f"pcc_functions_{precision}.c", GENERATED_CFLAGS)]
+    if estimator:
+        units.append((gen / f"pcc_estimator_{precision}.c", GENERATED_CFLAGS))
+    for src, flags in units:
+        jobs.append(([*cc, *flags, *defs, *includes, "-c", str(src)], src.stem + ".o", f"the C runtime ({src.name})"))
+    objs = compile_all([(cmd + ["-o", str(folder / obj)], what) for cmd, obj, what in jobs])
     lib = folder / LIBRARY
     _compile([*cc, "-shared", *objs, "-o", str(lib), "-lm"], "the C runtime")
     for obj in objs:
         os.unlink(obj)
-    _write_marker(folder, lib, model, precision, cc)
+    _write_marker(folder, lib, model, precision, cc, estimator)
 
 
-def _write_marker(folder: Path, lib: Path, model: RobotModel, precision: str, cc: tuple) -> None:
+def compile_all(jobs) -> list[str]:
+    """Run the compile commands ``jobs`` ((cmd, what), each ending in -o OBJ) on as many processes as
+    the machine has cores, the largest source first; returns the objects in the jobs' order. A
+    failure is raised once every compile has ended."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def size(cmd):
+        try:
+            return os.path.getsize(cmd[cmd.index("-c") + 1])
+        except (ValueError, OSError):
+            return 0
+
+    order = sorted(jobs, key=lambda job: -size(job[0]))
+    with ThreadPoolExecutor(max(1, min(len(jobs), os.cpu_count() or 1))) as pool:
+        done = [pool.submit(_compile, cmd, what) for cmd, what in order]
+    for future in done:
+        future.result()  # the first failure, in the order they were started
+    return [cmd[-1] for cmd, _ in jobs]
+
+
+def _write_marker(folder: Path, lib: Path, model: RobotModel, precision: str, cc: tuple,
+                  estimator: bool = False) -> None:
     """The entry's completion marker, written last: the library's checksum, model and build."""
     marker = {"sha256": _file_sha256(lib), "model": model.name, "model_sha256": model.content_sha256,
               "precision": precision, "compiler": " ".join(cc), **_versions()}
+    if estimator:
+        marker["estimator"] = True
     (folder / MARKER).write_text(json.dumps(marker, indent=1, sort_keys=True) + "\n")
 
 
@@ -342,21 +358,24 @@ def library_marker(entry: Path, model: RobotModel, precision: str, library: str 
     return marker if ok else None
 
 
-def build_library(model: RobotModel, precision: str = "double") -> Path:
-    """The shared library for ``model`` and ``precision`` (built once per content key), checked."""
+def build_library(model: RobotModel, precision: str = "double", estimator: bool = False) -> Path:
+    """The shared library for ``model`` and ``precision`` (built once per content key), checked;
+    with ``estimator`` it holds the EKF too (pcc_est_*: PCC_WITH_ESTIMATOR=1 and the generated
+    pcc_estimator_<precision>.c, a library of its own so that IK, FK and control never wait for it)."""
     if precision not in ("double", "float"):
         raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
     gen = generated_dir(model, precision)
     cc, identity = compiler()
     rt, qp, _ = library_sources(gen, precision)
+    files = {rel: digest for rel, digest in part_files(read_manifest(gen) or {"files": {}}, precision).items()
+             if estimator or not rel.startswith("pcc_estimator_")}
     # the key holds every input of the build: the generated files it reads and the runtime's
     # sources by content, the flags, the compiler and the versions
-    key = _digest(precision, CFLAGS, SOLVER_CFLAGS, GENERATED_CFLAGS, LANES_DEFINES, AVX2_CFLAGS, _x86(), QP_CFLAGS,
-                  list(cc), identity, part_files(read_manifest(gen) or {"files": {}}, precision),
-                  [[p.name, _file_sha256(p)] for p in rt], _versions())
+    key = _digest(precision, bool(estimator), CFLAGS, SOLVER_CFLAGS, GENERATED_CFLAGS, LANES_DEFINES, AVX2_CFLAGS,
+                  _x86(), QP_CFLAGS, list(cc), identity, files, [[p.name, _file_sha256(p)] for p in rt], _versions())
+    what = f"the {precision} C library of model '{model.name}'" + (" with its estimator" if estimator else "")
     entry = _ensure(entry_name("lib", key), lambda e: library_marker(e, model, precision) is not None,
-                    lambda folder: _build_library(model, gen, precision, cc, folder),
-                    f"the {precision} C library of model '{model.name}'")
+                    lambda folder: _build_library(model, gen, precision, cc, folder, estimator), what)
     return entry / LIBRARY
 
 

@@ -83,12 +83,13 @@ class Scratch:
 class CLibrary:
     """The compiled C FK/IK for one model and precision."""
 
-    def __init__(self, model: RobotModel, precision: str = "double"):
+    def __init__(self, model: RobotModel, precision: str = "double", estimator: bool = False):
         self.model = model
         self.precision = precision
+        self.estimator = estimator
         self.real = _real(precision)
         self.dtype = np.float32 if precision == "float" else np.float64
-        self.path = build_library(model, precision)
+        self.path = build_library(model, precision, estimator)
         self.lib = ctypes.CDLL(str(self.path))
         real = self.real
 
@@ -562,15 +563,15 @@ _load_lock = threading.Lock()
 _loaded: dict[tuple[str, str], CLibrary] = {}
 
 
-def load(model: RobotModel, precision: str = "double") -> CLibrary:
+def load(model: RobotModel, precision: str = "double", estimator: bool = False) -> CLibrary:
     """The compiled library for a model and precision, loaded once per process (thread-safe).
 
     Keyed on the model's content hash, as the build cache is: models of equal content loaded
     from different files share one library and one pool of OSQP workspaces; models that differ
     in anything the generated C depends on never do."""
-    key = (model.content_sha256, precision)
+    key = (model.content_sha256, precision, bool(estimator))
     with _load_lock:
         lib = _loaded.get(key)
         if lib is None:
-            lib = _loaded[key] = CLibrary(model, precision)
+            lib = _loaded[key] = CLibrary(model, precision, estimator)
         return lib

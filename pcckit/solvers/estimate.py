@@ -221,7 +221,7 @@ class CEstimator:
             self.settings = s = (settings or EstimatorSettings.for_model(model)).check()
         except ValueError as exc:
             raise InputError(str(exc)) from None
-        self.lib = L = load(model, precision)
+        self.lib = L = load(model, precision, estimator=True)
         real, lay = L.real, layout_of(model)
         NX, NZ, M = lay.nx, 8 * model.n_sections + model.n_tendons, model.n_tendons
 
