@@ -81,10 +81,36 @@ def test_compiles_warnings_clean(tmp_path, model, cc, precision):
     flags = STRICT + (["-DPCC_FLOAT", "-Wdouble-promotion"] if precision == "float" else [])
     lanes = gen / f"pcc_lanes_{precision}.c"
     for src, extra in ((RUNTIME_SRC, []), (RUNTIME_SRC, ["-DPCC_WITH_LANES=1", "-DPCC_LANES_AVX2=1"]),
-                       (gen / f"pcc_functions_{precision}.c", []), (lanes, []), (lanes, ["-DPCC_LANES_PORTABLE"])):
+                       (RUNTIME_SRC, ["-DPCC_WITH_ESTIMATOR=1"]), (lanes, []), (lanes, ["-DPCC_LANES_PORTABLE"])):
         proc = subprocess.run([cc, *flags, *extra, "-O1", "-c", "-I", str(RUNTIME_INCLUDE), "-I", str(gen), str(src), "-o",
                                str(tmp_path / (src.stem + ".o"))], capture_output=True, text=True)
         assert proc.returncode == 0, proc.stderr[-3000:]
+
+
+@pytest.mark.parametrize("cc", COMPILERS)
+def test_every_generated_file_compiles_at_the_runtimes_flags(tmp_path, model, cc):
+    """Each C file of the committed output, with the flags the C build gives it (pcckit.native.cbuild):
+    the generated functions, estimator and lanes at GENERATED_CFLAGS, the statics at STATICS_CFLAGS,
+    all under -Werror (float: -Wdouble-promotion too); OSQP's third-party sources at QP_CFLAGS."""
+    from pcckit.codegen.manifest import read_manifest
+    from pcckit.native.cbuild import GENERATED_CFLAGS, QP_CFLAGS, STATICS_CFLAGS
+
+    gen = default_output_dir(model)
+    sources = sorted(rel for rel in read_manifest(gen)["files"] if rel.endswith(".c"))
+    assert any(rel.startswith("pcc_statics_") for rel in sources) and any("estimator" in rel for rel in sources)
+    for rel in sources:
+        precision = "float" if rel.endswith("_float.c") or rel.startswith("qp_float/") else "double"
+        if rel.startswith("qp"):
+            flags = QP_CFLAGS
+        elif rel.startswith("pcc_statics_"):
+            flags = STATICS_CFLAGS
+        else:
+            flags = GENERATED_CFLAGS + (["-DPCC_FLOAT", "-Wdouble-promotion"] if precision == "float" else [])
+        includes = ["-I", str(RUNTIME_INCLUDE), "-I", str(gen), "-I", str(gen / f"qp_{precision}"),
+                    "-I", str(gen / "qp" / "inc" / "public"), "-I", str(gen / "qp" / "inc" / "private")]
+        proc = subprocess.run([cc, *flags, *includes, "-c", str(gen / rel), "-o", str(tmp_path / "x.o")],
+                              capture_output=True, text=True)
+        assert proc.returncode == 0, (rel, proc.stderr[-3000:])
 
 
 @pytest.mark.parametrize("precision, rtol", [("double", 1e-12), ("float", 1e-4)])
