@@ -53,12 +53,9 @@ def test_the_loops_equal_the_unrolled_graph(method, n_sections, disks):
     rng = np.random.default_rng(7)
     for _ in range(3):
         args = _inputs(unrolled, model, rng)
-        ref = unrolled.residual(*args)
-        for name, a, b in zip(unrolled.residual.name_out(), ref, loops.residual(*args)):
-            _same(a, b, f"{method} residual {name}")
-        # the balance alone: the residual's values (the unrolled cosserat balance solves its 6 x 6
-        # systems symbolically instead, which differs from the factorisation in the last digits)
-        for name, a, b in zip(("r", "lengths"), (ref[0], ref[3]), loops.balance(*args)):
-            _same(a, b, f"{method} balance {name}")
+        for fn in ("residual", "balance"):
+            for name, a, b in zip(getattr(unrolled, fn).name_out(), getattr(unrolled, fn)(*args),
+                                  getattr(loops, fn)(*args)):
+                _same(a, b, f"{method} {fn} {name}")
         for name, a, b in zip(("positions", "rotations"), unrolled.frames(*args[:2]), loops.frames(*args[:2])):
             _same(a, b, f"{method} frames {name}")

@@ -33,9 +33,9 @@ const casadi_int* pccst_disks_statics_sparsity_out(casadi_int i);
 int pccst_disks_statics_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int pccst_disks_statics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define pccst_disks_statics_SZ_ARG 53
-#define pccst_disks_statics_SZ_RES 25
+#define pccst_disks_statics_SZ_RES 24
 #define pccst_disks_statics_SZ_IW 0
-#define pccst_disks_statics_SZ_W 238277
+#define pccst_disks_statics_SZ_W 172526
 int pccst_disks_balance(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int pccst_disks_balance_checkout(void);
 void pccst_disks_balance_release(int mem);
@@ -50,10 +50,10 @@ const casadi_int* pccst_disks_balance_sparsity_in(casadi_int i);
 const casadi_int* pccst_disks_balance_sparsity_out(casadi_int i);
 int pccst_disks_balance_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int pccst_disks_balance_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define pccst_disks_balance_SZ_ARG 53
-#define pccst_disks_balance_SZ_RES 21
+#define pccst_disks_balance_SZ_ARG 38
+#define pccst_disks_balance_SZ_RES 9
 #define pccst_disks_balance_SZ_IW 0
-#define pccst_disks_balance_SZ_W 208064
+#define pccst_disks_balance_SZ_W 2679
 int pccst_disks_frames(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int pccst_disks_frames_checkout(void);
 void pccst_disks_frames_release(int mem);
@@ -68,10 +68,10 @@ const casadi_int* pccst_disks_frames_sparsity_in(casadi_int i);
 const casadi_int* pccst_disks_frames_sparsity_out(casadi_int i);
 int pccst_disks_frames_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int pccst_disks_frames_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define pccst_disks_frames_SZ_ARG 22
-#define pccst_disks_frames_SZ_RES 21
+#define pccst_disks_frames_SZ_ARG 13
+#define pccst_disks_frames_SZ_RES 9
 #define pccst_disks_frames_SZ_IW 0
-#define pccst_disks_frames_SZ_W 90350
+#define pccst_disks_frames_SZ_W 997
 int pccst_cosserat_statics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int pccst_cosserat_statics_checkout(void);
 void pccst_cosserat_statics_release(int mem);
@@ -107,7 +107,7 @@ int pccst_cosserat_balance_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
 #define pccst_cosserat_balance_SZ_ARG 26
 #define pccst_cosserat_balance_SZ_RES 17
 #define pccst_cosserat_balance_SZ_IW 0
-#define pccst_cosserat_balance_SZ_W 1638
+#define pccst_cosserat_balance_SZ_W 1691
 int pccst_cosserat_frames(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int pccst_cosserat_frames_checkout(void);
 void pccst_cosserat_frames_release(int mem);
@@ -125,7 +125,7 @@ int pccst_cosserat_frames_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
 #define pccst_cosserat_frames_SZ_ARG 24
 #define pccst_cosserat_frames_SZ_RES 17
 #define pccst_cosserat_frames_SZ_IW 0
-#define pccst_cosserat_frames_SZ_W 2292
+#define pccst_cosserat_frames_SZ_W 2345
 void pcc_statics_functions_casadi_version(int* major, int* minor, int* patch);
 int pcc_statics_functions_casadi_int_size(void);
 int pcc_statics_functions_casadi_real_size(void);

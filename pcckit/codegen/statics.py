@@ -17,7 +17,7 @@ import casadi as ca
 
 from pcckit.model.limits import INPUT_LIMIT
 from pcckit.model import RobotModel
-from pcckit.symbolic.mechanics import METHODS
+from pcckit.symbolic.mechanics import METHODS, cosserat_statics_unrolled, disks_statics_unrolled
 from pcckit.symbolic.statics import statics_model
 
 from pcckit.codegen.casadi_c import write_casadi_sources
@@ -29,11 +29,14 @@ NAME = "pcc_statics_functions"
 KINDS = ("statics", "balance", "frames")
 
 
-def statics_functions(model: RobotModel) -> list[ca.Function]:
-    """The exported functions, renamed with the C prefix: pccst_<method>_<kind>."""
+def statics_functions(model: RobotModel, unrolled: bool = False) -> list[ca.Function]:
+    """The exported functions, renamed with the C prefix: pccst_<method>_<kind>; from the loops
+    (pcckit.symbolic.statics), or with ``unrolled`` from the unrolled reference graphs (for
+    scripts/bench_build.py's comparison)."""
     out = []
     for method in METHODS:
-        S = statics_model(model, method)
+        S = ({"disks": disks_statics_unrolled, "cosserat": cosserat_statics_unrolled}[method](model) if unrolled
+             else statics_model(model, method))
         for kind, f in zip(KINDS, (S.residual, S.balance, S.frames)):
             args = f.mx_in()
             out.append(ca.Function(f"{PREFIX}{method}_{kind}", args, f.call(args), f.name_in(), f.name_out()))
@@ -67,10 +70,10 @@ def statics_header(model: RobotModel, functions: list[ca.Function]) -> str:
     return "\n".join(lines)
 
 
-def generate_statics(model: RobotModel, out: Path) -> list[Path]:
+def generate_statics(model: RobotModel, out: Path, unrolled: bool = False) -> list[Path]:
     """Write the statics C of ``model`` into the folder ``out``; returns the files."""
 
-    functions = statics_functions(model)
+    functions = statics_functions(model, unrolled)
     written = write_casadi_sources(model, functions, NAME, "double", out)
     target = out / "pcc_statics_model.h"
     target.write_text(statics_header(model, functions))

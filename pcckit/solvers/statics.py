@@ -13,6 +13,7 @@ import ctypes
 import math
 import threading
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -340,11 +341,13 @@ class CStatics:
 
     METHOD = {"disks": 0, "cosserat": 1}
 
-    def __init__(self, model: RobotModel):
+    def __init__(self, model: RobotModel, library: Path | None = None):
+        """``library``: a statics library built elsewhere (scripts/bench_build.py's reference build),
+        checked as the cache's; by default the model's, built on first use."""
         from pcckit.native.cbuild import BuildError, build_statics_library, discard_entry
 
         self.model = model
-        self.path = build_statics_library(model)
+        self.path = Path(library) if library is not None else build_statics_library(model)
         L = self.lib = ctypes.CDLL(str(self.path))
 
         class Settings(ctypes.Structure):
@@ -377,6 +380,8 @@ class CStatics:
             if L.pcc_statics_struct_size(index) != ctypes.sizeof(struct):
                 problems.append(f"{struct.__name__} is {L.pcc_statics_struct_size(index)} bytes in C")
         if problems:
+            if library is not None:
+                raise BuildError(f"{self.path}: " + "; ".join(problems))
             discard_entry(self.path.parent)
             raise BuildError(f"{self.path}: " + "; ".join(problems) + " (removed; the next use rebuilds it)")
         self.work_size = int(L.pcc_statics_work_size())

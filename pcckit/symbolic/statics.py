@@ -71,31 +71,25 @@ def _rod_step(model: RobotModel) -> ca.Function:
     return ca.Function("rod_step", [y, h], [yn, I + h / 6 * (K1 + 2 * K2 + 2 * K3 + K4)])
 
 
-def _disks_functions(model: RobotModel, holes: np.ndarray):
-    """The disks model's loop bodies: (subsegment chain link, disk balance, segment chords)."""
+#: the disks model's chain and balances run in this many chunks of subsegments, each with the
+#: sensitivity width it needs (the unknowns reached so far): dense sensitivities in one chunk
+#: would do twice the work of the triangular ones, four chunks about 1.2 times
+CHUNKS = 4
+
+
+@lru_cache(maxsize=None)
+def _disks_pieces(model: RobotModel):
+    """The disks model's SX pieces with their Jacobians, and its loop bodies for values alone."""
     mech = model.mechanics
     Kse, Kbt = stiffness(model)
     g = np.asarray(mech.gravity, float)
-    D, T = sum(mech.disks_per_section), holes.shape[1]
-    NX = 6 * D
-    step = _rod_step(model)
-
-    # one subsegment: its RK4 steps and its transition matrix; one link of the chain: the frame's
-    # and the end strain's sensitivities to x. E places the subsegment's strain among the unknowns
-    # (6 x NX, the identity in its column block); shifted by one block, it places the next one's.
-    frame, Sf, E = ca.MX.sym("frame", 12), ca.MX.sym("S_frame", 12, NX), ca.MX.sym("E", 6, NX)
-    strain, h = ca.MX.sym("strain", 6), ca.MX.sym("h")  # h: one RK4 step's length
-    y, Phi = ca.vertcat(frame, strain), None
-    for _ in range(RK4_STEPS):
-        y, Phi_k = step(y, h)
-        Phi = Phi_k if Phi is None else ca.mtimes(Phi_k, Phi)
-    S = ca.mtimes(Phi, ca.vertcat(Sf, E))
-    link = ca.Function("disks_link", [frame, Sf, E, strain, h],
-                       [y[0:12], S[0:12, :], ca.horzcat(ca.MX.zeros(6, 6), E[:, :NX - 6]), y[12:18], S[12:18, :]])
+    holes = np.array(model.tendon_holes, float).T
+    T = holes.shape[1]
+    P = {"step": _rod_step(model)}
 
     # one tendon's pull on a disk from a neighbouring disk; ``anchored`` 1 at the disk it ends at,
-    # else 0: it slides through the hole, its component along the disk normal dropped
-    # the pull depends on the other disk through its hole's position q = p_o + R_o hole alone:
+    # else 0: it slides through the hole, its component along the disk normal dropped. The pull
+    # depends on the other disk through its hole's position q = p_o + R_o hole alone:
     # d w/d frame_other = d w/dq (I, hole_1 I, hole_2 I, hole_3 I)
     f, fo = ca.SX.sym("frame", 12), ca.SX.sym("frame_other", 12)
     hole, t_k, a, q = ca.SX.sym("hole", 3), ca.SX.sym("tau"), ca.SX.sym("anchored"), ca.SX.sym("q", 3)
@@ -111,30 +105,89 @@ def _disks_functions(model: RobotModel, holes: np.ndarray):
         ca.MX.sym("tau"), ca.MX.sym("anchored")
     q_, dq_ = q_of(fo_, h_)
     w_, Wf_, Wq_, Wt_ = pull_q(fi_, q_, h_, t_, a_)
-    pull = ca.Function("tendon_pull_frames", [fi_, fo_, h_, t_, a_], [w_, Wf_, ca.mtimes(Wq_, dq_), Wt_])
-    dc = q - f[0:3] - ca.mtimes(R, hole)
-    chord_q = _with_jacobians("tendon_chord", [f, q, hole], [ca.norm_2(dc)], [f, q])
+    P["pull"] = ca.Function("tendon_pull_frames", [fi_, fo_, h_, t_, a_], [w_, Wf_, ca.mtimes(Wq_, dq_), Wt_])
+    chord_q = _with_jacobians("tendon_chord", [f, q, hole], [ca.norm_2(d)], [f, q])
     c_, Ca_, Cq_ = chord_q(fi_, q_, h_)
-    chord = ca.Function("tendon_chord_frames", [fi_, fo_, h_], [c_, Ca_, ca.mtimes(Cq_, dq_)])
+    P["chord"] = ca.Function("tendon_chord_frames", [fi_, fo_, h_], [c_, Ca_, ca.mtimes(Cq_, dq_)])
     sc, sn = ca.SX.sym("strain_before", 6), ca.SX.sym("strain_after", 6)
-    jump = _with_jacobians("rod_jump", [f, sc, sn], [ca.vertcat(
-        ca.mtimes(R, ca.mtimes(Kse, sc[0:3] - sn[0:3])) - mech.disk_mass * g,
-        ca.mtimes(R, ca.mtimes(Kbt, sc[3:6] - sn[3:6])))], [f, sc, sn])
+    jump = ca.vertcat(ca.mtimes(R, ca.mtimes(Kse, sc[0:3] - sn[0:3])) - mech.disk_mass * g,
+                      ca.mtimes(R, ca.mtimes(Kbt, sc[3:6] - sn[3:6])))
+    P["jump"] = _with_jacobians("rod_jump", [f, sc, sn], [jump], [f, sc, sn])
 
-    # one disk's balance: the rod's force jump = the loads on it, with its row block of J and J_tau
-    fi, Si = ca.MX.sym("frame", 12), ca.MX.sym("S", 12, NX)
-    fp, Sp = ca.MX.sym("frame_before", 12), ca.MX.sym("S_before", 12, NX)
-    fn, Sn = ca.MX.sym("frame_after", 12), ca.MX.sym("S_after", 12, NX)
-    se, Sse = ca.MX.sym("strain_end", 6), ca.MX.sym("S_strain_end", 6, NX)
-    s_next, E_next = ca.MX.sym("strain_next", 6), ca.MX.sym("E_next", 6, NX)
+    # the loop bodies for values alone (the balance and the frames: no sensitivities)
+    rod = _bare_rod_rate(model)
+    ys = ca.SX.sym("y", 18)
+    rate_v = ca.Function("rod_rate_value", [ys], [rod(ys)])
+    frame, strain, h = ca.MX.sym("frame", 12), ca.MX.sym("strain", 6), ca.MX.sym("h")
+    y = ca.vertcat(frame, strain)
+    for _ in range(RK4_STEPS):
+        k1 = rate_v(y)
+        k2 = rate_v(y + h / 2 * k1)
+        k3 = rate_v(y + h / 2 * k2)
+        k4 = rate_v(y + h * k3)
+        y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    P["link_value"] = ca.Function("disks_link_value", [frame, strain, h], [y[0:12], y[12:18]])
+    qv = fo[0:3] + ca.mtimes(Ro, hole)
+    dv = qv - f[0:3] - ca.mtimes(R, hole)
+    fv = t_k * dv / ca.norm_2(dv)
+    fv = fv - (1 - a) * ca.dot(R[:, 2], fv) * R[:, 2]
+    pull_v = ca.Function("tendon_pull_value", [f, fo, hole, t_k, a], [ca.vertcat(fv, ca.cross(ca.mtimes(R, hole), fv))])
+    chord_v = ca.Function("tendon_chord_value", [f, fo, hole], [ca.norm_2(dv)])
+    jump_v = ca.Function("rod_jump_value", [f, sc, sn], [jump])
+    fi, fp, fn = ca.MX.sym("frame", 12), ca.MX.sym("frame_before", 12), ca.MX.sym("frame_after", 12)
+    se, s_next = ca.MX.sym("strain_end", 6), ca.MX.sym("strain_next", 6)
     use_p, use_n, anch = ca.MX.sym("use_before", T), ca.MX.sym("use_after", T), ca.MX.sym("anchored", T)
     last, tau = ca.MX.sym("last"), ca.MX.sym("tensions", T)
     f_tip, l_tip = ca.MX.sym("tip_force", 3), ca.MX.sym("tip_moment", 3)
-    b, Jf, Jsc, Jsn = jump(fi, se, s_next)
     use = ca.vertcat(use_p, use_n).T
-    wk, Wf, Wo, Wt = pull.map(2 * T)(fi, ca.horzcat(ca.repmat(fp, 1, T), ca.repmat(fn, 1, T)),
-                                     ca.DM(np.hstack([holes, holes])), ca.horzcat(tau.T, tau.T) * use,
-                                     ca.vertcat(anch, anch).T)
+    wk = pull_v.map(2 * T)(fi, ca.horzcat(ca.repmat(fp, 1, T), ca.repmat(fn, 1, T)), ca.DM(np.hstack([holes, holes])),
+                           ca.horzcat(tau.T, tau.T) * use, ca.vertcat(anch, anch).T)
+    bv = jump_v(fi, se, s_next) - ca.mtimes(wk, ca.DM.ones(2 * T)) - last * ca.vertcat(mech.tip_mass * g + f_tip, l_tip)
+    P["disk_value"] = ca.Function("disks_disk_value", [fi, fp, fn, se, s_next, use_p, use_n, anch, last, tau, f_tip,
+                                                       l_tip], [bv])
+    use_k, L = ca.MX.sym("use", T), ca.MX.sym("lengths", T)
+    P["chords_value"] = ca.Function("disks_chords_value", [L, fp, fi, use_k],
+                                    [L + use_k * chord_v.map(T)(fp, fi, ca.DM(holes)).T])
+    return P
+
+
+@lru_cache(maxsize=None)
+def _disks_bodies(model: RobotModel, W: int):
+    """The disks model's loop bodies with sensitivities W wide (the unknowns a chunk reaches):
+    (subsegment chain link, disk balance, segment chords)."""
+    mech = model.mechanics
+    g = np.asarray(mech.gravity, float)
+    T = model.n_tendons
+    P = _disks_pieces(model)
+    holes = np.array(model.tendon_holes, float).T
+
+    # one subsegment: its RK4 steps and its transition matrix; one link of the chain: the frame's
+    # and the end strain's sensitivities. E places the subsegment's strain among the unknowns
+    # (6 x W, the identity in its column block); shifted by one block, it places the next one's.
+    frame, Sf, E = ca.MX.sym("frame", 12), ca.MX.sym("S_frame", 12, W), ca.MX.sym("E", 6, W)
+    strain, h = ca.MX.sym("strain", 6), ca.MX.sym("h")  # h: one RK4 step's length
+    y, Phi = ca.vertcat(frame, strain), None
+    for _ in range(RK4_STEPS):
+        y, Phi_k = P["step"](y, h)
+        Phi = Phi_k if Phi is None else ca.mtimes(Phi_k, Phi)
+    S = ca.mtimes(Phi, ca.vertcat(Sf, E))
+    link = ca.Function(f"disks_link_{W}", [frame, Sf, E, strain, h],
+                       [y[0:12], S[0:12, :], ca.horzcat(ca.MX.zeros(6, 6), E[:, :W - 6]), y[12:18], S[12:18, :]])
+
+    # one disk's balance: the rod's force jump = the loads on it, with its row block of J and J_tau
+    fi, Si = ca.MX.sym("frame", 12), ca.MX.sym("S", 12, W)
+    fp, Sp = ca.MX.sym("frame_before", 12), ca.MX.sym("S_before", 12, W)
+    fn, Sn = ca.MX.sym("frame_after", 12), ca.MX.sym("S_after", 12, W)
+    se, Sse = ca.MX.sym("strain_end", 6), ca.MX.sym("S_strain_end", 6, W)
+    s_next, E_next = ca.MX.sym("strain_next", 6), ca.MX.sym("E_next", 6, W)
+    use_p, use_n, anch = ca.MX.sym("use_before", T), ca.MX.sym("use_after", T), ca.MX.sym("anchored", T)
+    last, tau = ca.MX.sym("last"), ca.MX.sym("tensions", T)
+    f_tip, l_tip = ca.MX.sym("tip_force", 3), ca.MX.sym("tip_moment", 3)
+    b, Jf, Jsc, Jsn = P["jump"](fi, se, s_next)
+    use = ca.vertcat(use_p, use_n).T
+    wk, Wf, Wo, Wt = P["pull"].map(2 * T)(fi, ca.horzcat(ca.repmat(fp, 1, T), ca.repmat(fn, 1, T)),
+                                          ca.DM(np.hstack([holes, holes])), ca.horzcat(tau.T, tau.T) * use,
+                                          ca.vertcat(anch, anch).T)
     b = b - ca.mtimes(wk, ca.DM.ones(2 * T)) - last * ca.vertcat(mech.tip_mass * g + f_tip, l_tip)
     Jf = Jf - ca.mtimes(Wf, _block_sum(2 * T, 12))
     Jp = -ca.mtimes(Wo[:, :12 * T], _block_sum(T, 12))
@@ -143,53 +196,98 @@ def _disks_functions(model: RobotModel, holes: np.ndarray):
     Jtau = -(Wt[:, :T] + Wt[:, T:])
     J = (ca.mtimes(Jf, Si) + ca.mtimes(Jp, Sp) + ca.mtimes(Jn, Sn) + ca.mtimes(Jsc, Sse)
          + ca.mtimes(Jsn, E_next))
-    disk = ca.Function("disks_disk", [fi, Si, fp, Sp, fn, Sn, se, Sse, s_next, E_next, use_p, use_n, anch, last,
-                                      tau, f_tip, l_tip], [b, J.T, Jtau.T])
+    disk = ca.Function(f"disks_disk_{W}", [fi, Si, fp, Sp, fn, Sn, se, Sse, s_next, E_next, use_p, use_n, anch, last,
+                                           tau, f_tip, l_tip], [b, J.T, Jtau.T])
 
     # one segment's tendon chords (straight between the holes of its two disks), with d/dx, added
     # to the lengths so far
-    use_k, L, dL = ca.MX.sym("use", T), ca.MX.sym("lengths", T), ca.MX.sym("dl", T, NX)
-    c, Ja, Jb = chord.map(T)(fp, fi, ca.DM(holes))
+    use_k, L, dL = ca.MX.sym("use", T), ca.MX.sym("lengths", T), ca.MX.sym("dl", T, W)
+    c, Ja, Jb = P["chord"].map(T)(fp, fi, ca.DM(holes))
     Ja, Jb = ca.reshape(Ja, 12, T).T, ca.reshape(Jb, 12, T).T
     mask = ca.diag(use_k)
-    chords = ca.Function("disks_chords", [L, dL, fp, Sp, fi, Si, use_k],
+    chords = ca.Function(f"disks_chords_{W}", [L, dL, fp, Sp, fi, Si, use_k],
                          [L + use_k * c.T, dL + ca.mtimes(mask, ca.mtimes(Ja, Sp) + ca.mtimes(Jb, Si))])
     return link, disk, chords
 
 
+def _widen(M, W: int):
+    """M (rows x w) with zero columns up to W, or cut to W (its columns past W are zero)."""
+    w = M.shape[1]
+    return M if w == W else (ca.horzcat(M, ca.MX.zeros(M.shape[0], W - w)) if w < W else M[:, :W])
+
+
 def disks_graph(model: RobotModel, x, tau, f_tip, l_tip):
-    """((r, J, J_tau, lengths, dl/dx, dl/dtau), the disk frames 12 x D (p, vec R)) of the disks model: the
-    values of pcckit.symbolic.mechanics._disks_graph, from loops."""
-    holes = np.array(model.tendon_holes, float).T  # 3 x T
+    """((r, J, J_tau, lengths, dl/dx, dl/dtau), (r, lengths) without sensitivities, the disk frames
+    12 x D (p, vec R)) of the disks model: the values of pcckit.symbolic.mechanics._disks_graph,
+    from loops. The subsegments run in CHUNKS chunks; the sensitivities of chunk c are as wide as
+    the unknowns up to its end (and one subsegment more for its disks' balances)."""
     counts, seg_len, seg_sec = _layout(model)
     last_disk = np.cumsum(counts)
     anchor = tendon_anchor(model)
-    D, T = len(seg_len), holes.shape[1]
+    D, T = len(seg_len), model.n_tendons
     NX = 6 * D
-    link, disk, chords = _disks_functions(model, holes)
+    size = -(-D // min(CHUNKS, D))
+    bounds = [(a, min(a + size, D)) for a in range(0, D, size)]  # subsegments [a, b) of each chunk
+    h = ca.DM([ell / RK4_STEPS for ell in seg_len]).T
+    xs = ca.reshape(x, 6, D)
 
-    base = ca.vertcat(ca.DM.zeros(3), ca.vec(ca.DM.eye(3)))
-    E0 = _placed(0, NX, 0)
-    F, SF, E_next, ends, S_ends = link.mapaccum("disks_chain", D, 3)(base, ca.DM(12, NX), E0, ca.reshape(x, 6, D),
-                                                      ca.DM([ell / RK4_STEPS for ell in seg_len]).T)
-    # disk i (1-based) sits between frames i - 1 and i + 1 (the base is frame 0); the last disk has
-    # no frame after it, and takes the one before as a stand-in that no tendon uses
-    F_before = ca.horzcat(base, F[:, :D - 1])
-    S_before = ca.horzcat(ca.MX.zeros(12, NX), SF[:, :NX * (D - 1)])
-    F_after = ca.horzcat(F[:, 1:], F_before[:, D - 1])
-    S_after = ca.horzcat(SF[:, NX:], S_before[:, NX * (D - 1):])
     use_p = [[1.0 if anchor[k] >= seg_sec[i - 1] else 0.0 for k in range(T)] for i in range(1, D + 1)]
     use_n = [[1.0 if i < D and anchor[k] >= seg_sec[i] else 0.0 for k in range(T)] for i in range(1, D + 1)]
     anch = [[1.0 if anchor[k] == seg_sec[i - 1] and i == last_disk[seg_sec[i - 1]] else 0.0 for k in range(T)]
             for i in range(1, D + 1)]
-    s_next = ca.horzcat(ca.reshape(x[6:], 6, D - 1), _UNLOADED) if D > 1 else _UNLOADED
-    r, Jt_, Jtau_t = disk.map(D)(F, SF, F_before, S_before, F_after, S_after, ends, S_ends, s_next, E_next,
-                                 ca.DM(use_p).T, ca.DM(use_n).T, ca.DM(anch).T, ca.DM([[0.0] * (D - 1) + [1.0]]),
-                                 tau, f_tip, l_tip)
     use_l = [[1.0 if anchor[k] >= seg_sec[i] else 0.0 for k in range(T)] for i in range(D)]
-    lengths, dl = _last(chords.mapaccum("disks_lengths", D, 2)(ca.MX.zeros(T), ca.MX.zeros(T, NX), F_before,
-                                                                S_before, F, SF, ca.DM(use_l).T), D)
-    return (ca.vec(r), Jt_.T, Jtau_t.T, lengths, dl, ca.DM(T, T)), F
+    s_next = ca.horzcat(xs[:, 1:], _UNLOADED) if D > 1 else _UNLOADED
+
+    # the chain of frames, chunk by chunk: frame i ends subsegment i - 1 (the base is frame 0). A
+    # chunk's sensitivities are as wide as the strains its disks' balances reach: up to the
+    # subsegment after its last
+    base = ca.vertcat(ca.DM.zeros(3), ca.vec(ca.DM.eye(3)))
+    chunks = []
+    frame, Sf = base, ca.MX.zeros(12, 6)
+    for a, b in bounds:
+        W = min(6 * b + 6, NX)
+        link = _disks_bodies(model, W)[0]
+        E0 = ca.horzcat(ca.MX.zeros(6, 6 * a), ca.densify(ca.DM.eye(6)), ca.MX.zeros(6, W - 6 * a - 6))
+        Fc, SFc, Ec, ends, S_ends = link.mapaccum(f"disks_chain_{W}", b - a, 3)(frame, _widen(Sf, W), E0,
+                                                                                xs[:, a:b], h[:, a:b])
+        chunks.append((a, b, W, frame, _widen(Sf, W), Fc, SFc, Ec, ends, S_ends))
+        frame, Sf = Fc[:, -1], SFc[:, -W:]
+    F = ca.horzcat(*[c[5] for c in chunks])
+
+    res, Js, Jts = [], [], []
+    lengths, dl = ca.MX.zeros(T), ca.MX.zeros(T, 6)
+    for c, (a, b, W, f_first, S_first, Fc, SFc, Ec, ends, S_ends) in enumerate(chunks):
+        _, disk, chords = _disks_bodies(model, W)
+        n = b - a
+        # disks a+1 .. b: the frames before them start with the chunk's first, those after end
+        # with the next chunk's first frame (or, at the tip, the frame before as a stand-in)
+        F_before, S_before = ca.horzcat(f_first, Fc[:, :n - 1]), ca.horzcat(S_first, SFc[:, :W * (n - 1)])
+        if c + 1 < len(chunks):
+            f_next, S_next = chunks[c + 1][5][:, 0], _widen(chunks[c + 1][6][:, :chunks[c + 1][2]], W)
+        else:
+            f_next, S_next = F_before[:, n - 1], S_before[:, W * (n - 1):]
+        F_after, S_after = ca.horzcat(Fc[:, 1:], f_next), ca.horzcat(SFc[:, W:], S_next)
+        E_next = Ec if b < D else ca.horzcat(Ec[:, :W * (n - 1)], ca.MX.zeros(6, W))
+        r, Jt_, Jtau_t = disk.map(n)(Fc, SFc, F_before, S_before, F_after, S_after, ends, S_ends, s_next[:, a:b],
+                                     E_next, ca.DM(use_p[a:b]).T, ca.DM(use_n[a:b]).T, ca.DM(anch[a:b]).T,
+                                     ca.DM([[1.0 if i == D else 0.0 for i in range(a + 1, b + 1)]]), tau, f_tip, l_tip)
+        res.append(ca.vec(r))
+        Js.append(_widen(Jt_.T, NX))
+        Jts.append(Jtau_t.T)
+        lengths, dl = _last(chords.mapaccum(f"disks_lengths_{W}", n, 2)(
+            lengths, _widen(dl, W), F_before, S_before, Fc, SFc, ca.DM(use_l[a:b]).T), n)
+
+    # values alone
+    P = _disks_pieces(model)
+    Fv, ends_v = P["link_value"].mapaccum("disks_chain_value", D, 1)(base, xs, h)
+    Fv_before = ca.horzcat(base, Fv[:, :D - 1])
+    Fv_after = ca.horzcat(Fv[:, 1:], Fv_before[:, D - 1])
+    rv = P["disk_value"].map(D)(Fv, Fv_before, Fv_after, ends_v, s_next, ca.DM(use_p).T, ca.DM(use_n).T, ca.DM(anch).T,
+                                ca.DM([[0.0] * (D - 1) + [1.0]]), tau, f_tip, l_tip)
+    lengths_v = _last([P["chords_value"].mapaccum("disks_lengths_value", D, 1)(ca.MX.zeros(T), Fv_before, Fv,
+                                                                                 ca.DM(use_l).T)], D)[0]
+    return ((ca.vertcat(*res), ca.vertcat(*Js), ca.vertcat(*Jts), lengths, _widen(dl, NX), ca.DM(T, T)),
+            (ca.vec(rv), lengths_v), Fv)
 
 
 @lru_cache(maxsize=None)
@@ -223,7 +321,7 @@ def _tendon_system(model: RobotModel) -> tuple[ca.Function, ca.Function]:
 @lru_cache(maxsize=None)
 def _rod_system(model: RobotModel) -> tuple[ca.Function, ca.Function, ca.DM]:
     """The cosserat rod's linear system without tendons: (pose: y -> (the pose rate, its Jacobian,
-    rhs_0); system_jac: y -> d(M_0 w - rhs_0)/dy; M_0)."""
+    rhs_0); system_jac: y -> d(M_0 w - rhs_0)/dy; M_0; pose_value: y -> (the pose rate, rhs_0))."""
     Kse, Kbt = stiffness(model)
     f_rod = ca.DM(_rod_weight(model))
     ys = ca.SX.sym("y", 18)
@@ -233,7 +331,16 @@ def _rod_system(model: RobotModel) -> tuple[ca.Function, ca.Function, ca.DM]:
     pose = ca.vertcat(ca.mtimes(R, v), ca.vec(ca.mtimes(R, skew(u))))
     return (ca.Function("rod_pose_rate", [ys], [pose, ca.jacobian(pose, ys), rhs0]),
             ca.Function("rod_system_jac", [ys], [-ca.jacobian(rhs0, ys)]),
-            ca.DM(np.block([[Kse, np.zeros((3, 3))], [np.zeros((3, 3)), Kbt]])))
+            ca.DM(np.block([[Kse, np.zeros((3, 3))], [np.zeros((3, 3)), Kbt]])),
+            ca.Function("rod_pose_rate_value", [ys], [pose, rhs0]))
+
+
+@lru_cache(maxsize=None)
+def _solve6() -> ca.Function:
+    """(M, rhs) -> M^-1 rhs for a 6 x 6 system, solved symbolically (cheaper than a numeric
+    factorisation where no inverse is needed, as mechanics._tendon_rod_rate does)."""
+    M, b = ca.SX.sym("M", 6, 6), ca.SX.sym("rhs", 6)
+    return ca.Function("solve6", [M, b], [ca.solve(M, b)])
 
 
 def _cosserat_rate(model: RobotModel, holes: np.ndarray, routed: list[int], T: int, NX: int):
@@ -241,7 +348,7 @@ def _cosserat_rate(model: RobotModel, holes: np.ndarray, routed: list[int], T: i
     (rate: (y, S, tau) -> (y', S') with S = dy/d(x, tensions), 18 x (NX + T);
      value: (y, tau) -> y')."""
     system, system_jac = _tendon_system(model)
-    bare, bare_jac, M0 = _rod_system(model)
+    bare, bare_jac, M0, bare_v = _rod_system(model)
 
     n = len(routed)
     H = ca.DM(holes[:, routed])
@@ -259,7 +366,10 @@ def _cosserat_rate(model: RobotModel, holes: np.ndarray, routed: list[int], T: i
     Gy = ca.mtimes(Gy, _block_sum(n, 18)) + bare_jac(y)
     dvu = -ca.mtimes(M_inv, ca.mtimes(Gy, S) + ca.mtimes(Gt, inject))
     rate = ca.Function("cosserat_rate", [y, S, tau], [ca.vertcat(p, vu), ca.vertcat(ca.mtimes(dp, S), dvu)])
-    value = ca.Function("cosserat_rate_value", [y, tau], [ca.vertcat(p, ca.solve(M, rhs, "qr"))])
+    pv, rhs_v = bare_v(y)
+    Mv, rv = system.map(n)(y, H, tau_j)
+    value = ca.Function("cosserat_rate_value", [y, tau], [ca.vertcat(pv, _solve6()(
+        ca.mtimes(Mv, _block_sum(n, 6)) + M0, rhs_v + ca.mtimes(rv, ca.DM.ones(n))))])
     return rate, value
 
 
@@ -413,8 +523,8 @@ def cosserat_graph(model: RobotModel, x, tau, f_tip, l_tip):
 def disks_statics(model: RobotModel) -> Statics:
     """The ``disks`` model (tdcr-modeling's subsegment Cosserat rod), from loops."""
     x, tau, f_tip, l_tip = _symbols(model, 6 * sum(model.mechanics.disks_per_section))
-    outputs, frames = disks_graph(model, x, tau, f_tip, l_tip)
-    return _finish("disks", x, tau, f_tip, l_tip, outputs, frames)
+    outputs, values, frames = disks_graph(model, x, tau, f_tip, l_tip)
+    return _finish("disks", x, tau, f_tip, l_tip, outputs, frames, values)
 
 
 @lru_cache(maxsize=None)
