@@ -200,6 +200,40 @@ def statics():
                    "Jacobians median", "time per solve median / max"], rows)
 
 
+def build_compile():
+    d = _load("build")["compile"]
+
+    def secs(r, key):
+        if key not in r:
+            return "not installed"
+        return f"> {d['timeout_s']:.0f} s (stopped)" if r[key] is None else f"{r[key]:.1f} s"
+
+    rows = [[r["form"], f"{r['bytes'] / 1e3:.0f} KB", secs(r, "gcc_O2_s"), secs(r, "clang_O2_s"), secs(r, "gcc_O1_s")]
+            for r in d["rows"]]
+    return _table([f"{d['model']} {d['file']}", "size", "gcc -O2", "clang -O2", "gcc -O1"], rows)
+
+
+def build_solve():
+    d = _load("build")["solve"]
+    rows = [[r["seed"], r["method"], r["backend"], r["start"], r["loops"]["cases"],
+             f"{_pct(r['loops']['converged_rate'])} / {_pct(r['unrolled']['converged_rate'])}",
+             f"{r['loops']['time_ms_median']:.2f} ms", f"{r['unrolled']['time_ms_median']:.2f} ms", f"{r['ratio']:.2f}"]
+            for r in d["rows"]]
+    return _table(["seed", "method", "backend", "start", "cases", "converged: loops / unrolled",
+                   "loops, median", "unrolled, median", "ratio"], rows)
+
+
+def build_first_use():
+    d = _load("build")["first_use"]
+    goals = {"ik": 5.0, "statics": 30.0}
+    rows = []
+    for r in d:
+        goal = goals[r["command"].split()[1]]
+        rows.append([f"`{r['command']} --model edited.toml`", r["runs"], f"{r['time_s_median']:.1f} s",
+                     f"{r['time_s_max']:.1f} s", f"<= {goal:.0f} s: " + ("met" if r["time_s_max"] <= goal else "not met")])
+    return _table(["first command on an edited model, fresh cache", "runs", "median", "max", "goal"], rows)
+
+
 def calibration():
     d = _load("calibration")
     return _table(["samples", "seed", "converged", "noise ratio", "IPOPT iterations", "whole median (max)",
@@ -342,7 +376,8 @@ def headline():
 
 TABLES = {
     "kinematics-ik": kinematics_ik, "kinematics-fk": kinematics_fk, "outcomes": outcomes, "c-runtime": c_runtime,
-    "redundant": redundant, "batch": batch, "firmware": firmware, "statics": statics, "calibration": calibration,
+    "redundant": redundant, "batch": batch, "firmware": firmware, "statics": statics, "build-compile": build_compile,
+    "build-solve": build_solve, "build-first-use": build_first_use, "calibration": calibration,
     "rod-calibration": rod_calibration, "calibration-experiment": calibration_experiment, "record": record, "view": view, "startup": startup, "headline": headline, "ros2": ros2,
     "estimation": estimation,
 }
