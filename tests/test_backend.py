@@ -162,7 +162,7 @@ def test_library_checks_its_model_hash_at_load(cache, monkeypatch):
     a = parse_model({"name": "hashy", "sections": [SECTION, SECTION]})
     b = parse_model({"name": "hashy", "sections": [SECTION, {**SECTION, "length": 0.2}]})
     path_a = cbuild.build_library(a)
-    monkeypatch.setattr(clib, "build_library", lambda model, precision="double": path_a)
+    monkeypatch.setattr(clib, "build_library", lambda model, precision="double", estimator=False: path_a)
     with pytest.raises(cbuild.BuildError, match="model hash"):
         CLibrary(b)
 
