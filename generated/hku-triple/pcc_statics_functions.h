@@ -104,10 +104,10 @@ const casadi_int* pccst_cosserat_balance_sparsity_in(casadi_int i);
 const casadi_int* pccst_cosserat_balance_sparsity_out(casadi_int i);
 int pccst_cosserat_balance_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int pccst_cosserat_balance_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define pccst_cosserat_balance_SZ_ARG 26
-#define pccst_cosserat_balance_SZ_RES 17
+#define pccst_cosserat_balance_SZ_ARG 23
+#define pccst_cosserat_balance_SZ_RES 14
 #define pccst_cosserat_balance_SZ_IW 0
-#define pccst_cosserat_balance_SZ_W 1691
+#define pccst_cosserat_balance_SZ_W 1140
 int pccst_cosserat_frames(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int pccst_cosserat_frames_checkout(void);
 void pccst_cosserat_frames_release(int mem);
@@ -122,10 +122,10 @@ const casadi_int* pccst_cosserat_frames_sparsity_in(casadi_int i);
 const casadi_int* pccst_cosserat_frames_sparsity_out(casadi_int i);
 int pccst_cosserat_frames_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int pccst_cosserat_frames_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define pccst_cosserat_frames_SZ_ARG 24
-#define pccst_cosserat_frames_SZ_RES 17
+#define pccst_cosserat_frames_SZ_ARG 21
+#define pccst_cosserat_frames_SZ_RES 14
 #define pccst_cosserat_frames_SZ_IW 0
-#define pccst_cosserat_frames_SZ_W 2345
+#define pccst_cosserat_frames_SZ_W 1794
 void pcc_statics_functions_casadi_version(int* major, int* minor, int* patch);
 int pcc_statics_functions_casadi_int_size(void);
 int pcc_statics_functions_casadi_real_size(void);

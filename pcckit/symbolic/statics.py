@@ -26,7 +26,7 @@ from functools import lru_cache
 from pcckit.geometry.rotations import skew
 from pcckit.model.robot import RobotModel
 from pcckit.symbolic.mechanics import (_E3, COSSERAT_MIN_STEPS, METHODS, RK4_STEPS, Statics, _bare_rod_rate, _finish,
-                                       _layout, _rod_weight, _symbols, _with_jacobians, stiffness, tendon_anchor)
+                                       _layout, _rod_weight, _symbols, _tendon_rod_rate, _with_jacobians, stiffness, tendon_anchor)
 
 _UNLOADED = ca.DM([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
 
@@ -252,7 +252,6 @@ def disks_graph(model: RobotModel, x, tau, f_tip, l_tip):
                                                                                 xs[:, a:b], h[:, a:b])
         chunks.append((a, b, W, frame, _widen(Sf, W), Fc, SFc, Ec, ends, S_ends))
         frame, Sf = Fc[:, -1], SFc[:, -W:]
-    F = ca.horzcat(*[c[5] for c in chunks])
 
     res, Js, Jts = [], [], []
     lengths, dl = ca.MX.zeros(T), ca.MX.zeros(T, 6)
@@ -321,7 +320,7 @@ def _tendon_system(model: RobotModel) -> tuple[ca.Function, ca.Function]:
 @lru_cache(maxsize=None)
 def _rod_system(model: RobotModel) -> tuple[ca.Function, ca.Function, ca.DM]:
     """The cosserat rod's linear system without tendons: (pose: y -> (the pose rate, its Jacobian,
-    rhs_0); system_jac: y -> d(M_0 w - rhs_0)/dy; M_0; pose_value: y -> (the pose rate, rhs_0))."""
+    rhs_0); system_jac: y -> d(M_0 w - rhs_0)/dy; M_0)."""
     Kse, Kbt = stiffness(model)
     f_rod = ca.DM(_rod_weight(model))
     ys = ca.SX.sym("y", 18)
@@ -331,16 +330,7 @@ def _rod_system(model: RobotModel) -> tuple[ca.Function, ca.Function, ca.DM]:
     pose = ca.vertcat(ca.mtimes(R, v), ca.vec(ca.mtimes(R, skew(u))))
     return (ca.Function("rod_pose_rate", [ys], [pose, ca.jacobian(pose, ys), rhs0]),
             ca.Function("rod_system_jac", [ys], [-ca.jacobian(rhs0, ys)]),
-            ca.DM(np.block([[Kse, np.zeros((3, 3))], [np.zeros((3, 3)), Kbt]])),
-            ca.Function("rod_pose_rate_value", [ys], [pose, rhs0]))
-
-
-@lru_cache(maxsize=None)
-def _solve6() -> ca.Function:
-    """(M, rhs) -> M^-1 rhs for a 6 x 6 system, solved symbolically (cheaper than a numeric
-    factorisation where no inverse is needed, as mechanics._tendon_rod_rate does)."""
-    M, b = ca.SX.sym("M", 6, 6), ca.SX.sym("rhs", 6)
-    return ca.Function("solve6", [M, b], [ca.solve(M, b)])
+            ca.DM(np.block([[Kse, np.zeros((3, 3))], [np.zeros((3, 3)), Kbt]])))
 
 
 def _cosserat_rate(model: RobotModel, holes: np.ndarray, routed: list[int], T: int, NX: int):
@@ -348,7 +338,7 @@ def _cosserat_rate(model: RobotModel, holes: np.ndarray, routed: list[int], T: i
     (rate: (y, S, tau) -> (y', S') with S = dy/d(x, tensions), 18 x (NX + T);
      value: (y, tau) -> y')."""
     system, system_jac = _tendon_system(model)
-    bare, bare_jac, M0, bare_v = _rod_system(model)
+    bare, bare_jac, M0 = _rod_system(model)
 
     n = len(routed)
     H = ca.DM(holes[:, routed])
@@ -366,10 +356,10 @@ def _cosserat_rate(model: RobotModel, holes: np.ndarray, routed: list[int], T: i
     Gy = ca.mtimes(Gy, _block_sum(n, 18)) + bare_jac(y)
     dvu = -ca.mtimes(M_inv, ca.mtimes(Gy, S) + ca.mtimes(Gt, inject))
     rate = ca.Function("cosserat_rate", [y, S, tau], [ca.vertcat(p, vu), ca.vertcat(ca.mtimes(dp, S), dvu)])
-    pv, rhs_v = bare_v(y)
-    Mv, rv = system.map(n)(y, H, tau_j)
-    value = ca.Function("cosserat_rate_value", [y, tau], [ca.vertcat(pv, _solve6()(
-        ca.mtimes(Mv, _block_sum(n, 6)) + M0, rhs_v + ca.mtimes(rv, ca.DM.ones(n))))])
+    # the values alone: the section's whole rate as one expression, its 6 x 6 system solved
+    # symbolically (mechanics._tendon_rod_rate, the unrolled graph's own)
+    rate_sx = _tendon_rod_rate(model, tuple(tuple(holes[:, k]) for k in routed))
+    value = ca.Function("cosserat_rate_value", [y, tau], [rate_sx(y, tau_j.T)])
     return rate, value
 
 
