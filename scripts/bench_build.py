@@ -12,7 +12,7 @@ In one run, on this machine:
 - **Solve times**: scripts/bench_statics.py's cases (tdcr-modeling's example robot, seed 5 and one
   never tuned on), every case in C cold, warm and warm with the Jacobian kept, and the first
   --python-cases in Python, for the loops (C at -O2) and the unrolled reference (C at -O1, as
-  built before) side by side; the ratio is loops / unrolled.
+  built before), each case by both in turn; the ratio is loops / unrolled.
 - **First use**: a copy of hku-triple with one section 5 mm longer, in a fresh cache folder
   (PCCKIT_CACHE), run as a user runs it: `pcckit ik --backend c` (generation and the C library;
   no statics) and `pcckit statics --backend c` (generation and the statics library), wall time of
@@ -70,37 +70,46 @@ def statics_library(gen: Path, flags, out: Path) -> Path:
     return lib
 
 
-def run_c(cs: CStatics, model, method, todo, mode):
-    work = cs.new_work()
+def run_c(libs: dict, model, method, todo, mode) -> dict:
+    """Every case solved by each library in turn (the order alternating from case to case), so that
+    the machine's noise falls on both alike; a summary per library."""
     straight = statics_model(model, method).strain_start
-    x, zero = straight.copy(), np.zeros(3)
-    times, steps, jacs, ok = [], [], [], []
-    for tau, force in todo:
-        if mode == "cold":
-            x = straight.copy()
-        t1 = time.perf_counter()
-        info = cs.solve_raw(method, tau, force, zero, x, reuse_jacobian=(mode == "warm, Jacobian kept"), work=work)
-        times.append(time.perf_counter() - t1)
-        steps.append(info.iterations)
-        jacs.append(info.jacobians)
-        ok.append(info.status == 0)
-        if info.status != 0:
-            x = straight.copy()
-    return summarise(times, steps, jacs, ok)
-
-
-def run_python(S, todo, mode):
-    times, steps, ok, start = [], [], [], None
     zero = np.zeros(3)
-    for tau, force in todo:
-        x = np.array(S.strain_start if start is None or mode == "cold" else start, float)
-        t1 = time.perf_counter()
-        x, it, norm, run = _solve(S, x, start is not None and mode == "warm", list(tau), force, zero, 1e-9, 50)
-        times.append(time.perf_counter() - t1)
-        steps.append(it)
-        ok.append(run == 0)
-        start = x if run == 0 else None
-    return summarise(times, steps, [], ok)
+    state = {f: {"work": cs.new_work(), "x": straight.copy(), "times": [], "steps": [], "jacs": [], "ok": []}
+             for f, cs in libs.items()}
+    for k, (tau, force) in enumerate(todo):
+        for f in (list(libs) if k % 2 == 0 else list(libs)[::-1]):
+            st = state[f]
+            if mode == "cold":
+                st["x"] = straight.copy()
+            t1 = time.perf_counter()
+            info = libs[f].solve_raw(method, tau, force, zero, st["x"], reuse_jacobian=(mode == "warm, Jacobian kept"),
+                                     work=st["work"])
+            st["times"].append(time.perf_counter() - t1)
+            st["steps"].append(info.iterations)
+            st["jacs"].append(info.jacobians)
+            st["ok"].append(info.status == 0)
+            if info.status != 0:
+                st["x"] = straight.copy()
+    return {f: summarise(st["times"], st["steps"], st["jacs"], st["ok"]) for f, st in state.items()}
+
+
+def run_python(forms: dict, todo, mode) -> dict:
+    """As run_c, for the Python solver on each form's CasADi functions."""
+    zero = np.zeros(3)
+    state = {f: {"start": None, "times": [], "steps": [], "ok": []} for f in forms}
+    for k, (tau, force) in enumerate(todo):
+        for f in (list(forms) if k % 2 == 0 else list(forms)[::-1]):
+            S, st = forms[f], state[f]
+            warm = st["start"] is not None and mode == "warm"
+            x = np.array(st["start"] if warm else S.strain_start, float)
+            t1 = time.perf_counter()
+            x, it, norm, run = _solve(S, x, warm, list(tau), force, zero, 1e-9, 50)
+            st["times"].append(time.perf_counter() - t1)
+            st["steps"].append(it)
+            st["ok"].append(run == 0)
+            st["start"] = x if run == 0 else None
+    return {f: summarise(st["times"], st["steps"], [], st["ok"]) for f, st in state.items()}
 
 
 def first_use(command, model_file: Path, runs: int) -> dict:
@@ -184,11 +193,11 @@ def solve_part(report, args):
             for method in METHODS:
                 S = {"loops": statics_model(model, method), "unrolled": UNROLLED[method](model)}
                 for mode in ("cold", "warm"):
-                    r = {f: run_python(S[f], todo[:args.python_cases], mode) for f in S}
+                    r = run_python(S, todo[:args.python_cases], mode)
                     solves.append({"seed": seed, "method": method, "backend": "python", "start": mode, **r,
                                    "ratio": r["loops"]["time_ms_median"] / r["unrolled"]["time_ms_median"]})
                 for mode in ("cold", "warm", "warm, Jacobian kept"):
-                    r = {f: run_c(libs[f], model, method, todo, mode) for f in libs}
+                    r = run_c(libs, model, method, todo, mode)
                     solves.append({"seed": seed, "method": method, "backend": "c", "start": mode, **r,
                                    "ratio": r["loops"]["time_ms_median"] / r["unrolled"]["time_ms_median"]})
                 for row in solves[-5:]:
