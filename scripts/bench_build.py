@@ -7,7 +7,8 @@ In one run, on this machine:
 - **Size and compile time** of hku-triple's pcc_statics_functions.c as committed (the loops of
   pcckit.symbolic.statics) and as the unrolled graphs generate it (pcckit.symbolic.mechanics,
   generated here into a temporary folder): gcc and clang at -O2 (the statics library's flags,
-  pcckit.native.cbuild.STATICS_CFLAGS), the unrolled file at -O1 as it was built before. A compile
+  pcckit.native.cbuild.STATICS_CFLAGS), the unrolled file at -O1 as it was built before; the
+  median of --compile-runs compiles of the loops file, the unrolled one compiled once. A compile
   that runs past --compile-timeout is stopped and reported as such.
 - **Solve times**: scripts/bench_statics.py's cases (tdcr-modeling's example robot, seed 5 and one
   never tuned on), every case in C cold, warm and warm with the Jacobian kept, and the first
@@ -134,6 +135,8 @@ def main():
     ap.add_argument("--seeds", default="5,20261220", help="the usual seed first, then fresh ones")
     ap.add_argument("--first-use-runs", type=int, default=3)
     ap.add_argument("--compile-timeout", type=float, default=120.0)
+    ap.add_argument("--compile-runs", type=int, default=3, help="compiles of the loops file, the median kept "
+                    "(the unrolled file: once)")
     ap.add_argument("--parts", default="compile,solve,first-use", help="a subset, for a quick look (no --out)")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
@@ -163,12 +166,17 @@ def compile_part(report, hku, args):
         unrolled_src = unrolled_dir / "pcc_statics_functions.c"
         flags = STATICS_CFLAGS
         rows = []
-        for form, src in (("loops", loops_src), ("unrolled", unrolled_src)):
-            row = {"form": form, "bytes": src.stat().st_size}
+        for form, src, runs in (("loops", loops_src, args.compile_runs), ("unrolled", unrolled_src, 1)):
+            row = {"form": form, "bytes": src.stat().st_size, "runs": runs}
+
+            def median(cc, fl):
+                times = [compile_time(cc, fl, src, args.compile_timeout) for _ in range(runs)]
+                return None if None in times else float(np.median(times))
+
             for cc in ("gcc", "clang"):
                 if shutil.which(cc):
-                    row[f"{cc}_O2_s"] = compile_time(cc, flags, src, args.compile_timeout)
-            row["gcc_O1_s"] = compile_time("gcc", OLD_CFLAGS, src, args.compile_timeout)
+                    row[f"{cc}_O2_s"] = median(cc, flags)
+            row["gcc_O1_s"] = median("gcc", OLD_CFLAGS)
             rows.append(row)
             print(f"{form}: {row}", flush=True)
         report["compile"] = {"model": hku.name, "file": "pcc_statics_functions.c", "flags_O2": flags,

@@ -208,9 +208,10 @@ def build_compile():
             return "not installed"
         return f"> {d['timeout_s']:.0f} s (stopped)" if r[key] is None else f"{r[key]:.1f} s"
 
-    rows = [[r["form"], f"{r['bytes'] / 1e3:.0f} KB", secs(r, "gcc_O2_s"), secs(r, "clang_O2_s"), secs(r, "gcc_O1_s")]
-            for r in d["rows"]]
-    return _table([f"{d['model']} {d['file']}", "size", "gcc -O2", "clang -O2", "gcc -O1"], rows)
+    rows = [[r["form"], f"{r['bytes'] / 1e3:.0f} KB", r.get("runs", 1), secs(r, "gcc_O2_s"), secs(r, "clang_O2_s"),
+             secs(r, "gcc_O1_s")] for r in d["rows"]]
+    return _table([f"{d['model']} {d['file']}", "size", "compiles (median of)", "gcc -O2", "clang -O2", "gcc -O1"],
+                  rows)
 
 
 def build_solve():
