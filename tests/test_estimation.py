@@ -392,3 +392,36 @@ def test_the_simulated_gyroscopes_read_the_body_angular_velocity():
     sigma = MODEL.plant.gyro_noise
     assert np.abs(err.mean(axis=0)).max() < 4 * sigma / math.sqrt(len(err)) + 1e-6
     np.testing.assert_allclose(err.std(axis=0), sigma, rtol=0.1)
+
+
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_one_estimator_stepped_from_several_threads_steps_one_period_at_a_time(raw_run, backend):
+    """Four threads stepping one filter with the same readings end where as many steps in one thread
+    end (a period is the filter's alone while it runs: without that, the C filter's state and work
+    memory, which ctypes lets threads share outside the GIL, would be written by two at once)."""
+    import threading
+
+    from pcckit.solvers.estimate import CEstimator
+
+    make = Estimator if backend == "python" else CEstimator
+    shared, serial = make(MODEL), make(MODEL)
+    line = raw_run[5]
+    for est in (shared, serial):
+        est.home(np.zeros(LAY.nu), raw_run[0]["encoders"])
+    steps, threads = 25, 4
+    for _ in range(steps * threads):
+        serial.step(line["accel"], line["gyro"], line["encoders"])
+    barrier = threading.Barrier(threads)
+
+    def run():
+        barrier.wait()
+        for _ in range(steps):
+            shared.step(line["accel"], line["gyro"], line["encoders"])
+
+    workers = [threading.Thread(target=run) for _ in range(threads)]
+    for t in workers:
+        t.start()
+    for t in workers:
+        t.join()
+    np.testing.assert_array_equal(shared.x, serial.x)
+    np.testing.assert_array_equal(shared.P, serial.P)

@@ -20,6 +20,7 @@ Bad input (a NaN, wrong counts) raises `InputError` with one line, and leaves th
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -90,6 +91,7 @@ class Estimator:
         self.P = np.diag(np.concatenate([np.full(lay.nu, s.initial_config**2), np.full(lay.nu, s.initial_rate**2),
                                          np.full(3 * model.n_sections, s.initial_bias**2),
                                          np.full(model.n_tendons, s.initial_tension**2)]))
+        self._lock = threading.RLock()  # one period at a time, whichever threads call
 
     def home(self, u, encoders) -> None:
         """The encoders' zero from readings taken at rest at the known configuration u with every
@@ -99,7 +101,8 @@ class Estimator:
         x[self.layout.u] = np.asarray(u, float)
         x[self.layout.tension] = self.pretension
         z, _ = self._h(x, np.zeros(self.model.n_tendons))
-        self.encoder_zero = z.ravel()[self.groups["encoders"]] - np.asarray(encoders, float)
+        with self._lock:
+            self.encoder_zero = z.ravel()[self.groups["encoders"]] - np.asarray(encoders, float)
 
     def measure(self, x=None) -> tuple[np.ndarray, np.ndarray]:
         """(z, H) of the used sensors at x (the current state by default)."""
@@ -161,14 +164,15 @@ class Estimator:
         if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0 < dt <= MAX_DT):
             raise InputError(f"estimator: the time since the last reading must be in (0, {MAX_DT:g}] s, not {dt!r}")
         z = self._measurement(accel, gyro, encoders)
-        x, P = self.x.copy(), self.P.copy()
-        self.predict(dt)
-        try:
-            it, ok = self.update(z)
-        except np.linalg.LinAlgError:
-            self.x, self.P = x, P
-            raise InputError("estimator: the update's innovation covariance is singular") from None
-        return self.estimate(it, ok)
+        with self._lock:
+            x, P = self.x.copy(), self.P.copy()
+            self.predict(dt)
+            try:
+                it, ok = self.update(z)
+            except np.linalg.LinAlgError:
+                self.x, self.P = x, P
+                raise InputError("estimator: the update's innovation covariance is singular") from None
+            return self.estimate(it, ok)
 
     def estimate(self, iterations: int = 0, converged: bool = True) -> Estimate:
         lay = self.layout
@@ -251,13 +255,15 @@ class CEstimator:
         st = L.lib.pcc_est_init(ctypes.byref(self.c_settings), ctypes.byref(self.state), L._ptr(u))
         if st:
             raise InputError(f"estimator: pcc_est_init: status {st}")
+        self._lock = threading.Lock()  # the state, the work memory and the tip buffers: one period at a time
 
     def home(self, u, encoders) -> None:
         import ctypes
 
         L = self.lib
-        st = L.lib.pcc_est_home(self.work, ctypes.byref(self.state), L._ptr(L._arr(u, self.layout.nu)),
-                                L._ptr(L._arr(encoders, self.M)))
+        u, e = L._arr(u, self.layout.nu), L._arr(encoders, self.M)
+        with self._lock:
+            st = L.lib.pcc_est_home(self.work, ctypes.byref(self.state), L._ptr(u), L._ptr(e))
         if st:
             raise InputError(f"estimator: pcc_est_home: status {st}")
 
@@ -275,17 +281,19 @@ class CEstimator:
 
         L = self.lib
         a, w, e = _readings(self.model, self.settings, accel, gyro, encoders)
-        e = None if e is None else L._arr(e)
-        st = L.lib.pcc_est_step(ctypes.byref(self.c_settings), ctypes.byref(self.state), self.work,
-                                L._ptr(L._arr(a)), L._ptr(L._arr(w)), L._ptr(e), L.real(0.0 if dt is None else dt),
-                                L._ptr(self._tip), L._ptr(self._tip_cov))
-        if st == -1:
-            raise InputError("estimator: a reading is not finite (or dt is outside (0, 1] s)")
-        if st < 0:
-            raise InputError(f"estimator: pcc_est_step: status {st}")
-        lay, x, P = self.layout, self.x, self.P
+        a, w, e = L._arr(a), L._arr(w), (None if e is None else L._arr(e))
+        with self._lock:
+            st = L.lib.pcc_est_step(ctypes.byref(self.c_settings), ctypes.byref(self.state), self.work,
+                                    L._ptr(a), L._ptr(w), L._ptr(e), L.real(0.0 if dt is None else dt),
+                                    L._ptr(self._tip), L._ptr(self._tip_cov))
+            if st == -1:
+                raise InputError("estimator: a reading is not finite (or dt is outside (0, 1] s)")
+            if st < 0:
+                raise InputError(f"estimator: pcc_est_step: status {st}")
+            x, P, iterations = self.x, self.P, self.state.iterations
+            tip, tip_cov = self._tip.astype(float), self._tip_cov.astype(float).reshape(3, 3).T
+        lay = self.layout
         _, J, Jtheta = self._pose_jacobians(x[lay.u])
         G = np.vstack([J, Jtheta])
-        return Estimate(x[lay.u], x[lay.du], x[lay.bias], x[lay.tension], P, self._tip.astype(float),
-                        self._tip_cov.astype(float).reshape(3, 3).T, G @ P[lay.u, lay.u] @ G.T, self.state.iterations,
-                        st == 0, "solved" if st == 0 else "not converged")
+        return Estimate(x[lay.u], x[lay.du], x[lay.bias], x[lay.tension], P, tip, tip_cov, G @ P[lay.u, lay.u] @ G.T,
+                        iterations, st == 0, "solved" if st == 0 else "not converged")
