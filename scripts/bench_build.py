@@ -42,7 +42,7 @@ from bench_statics import cases, summarise  # noqa: E402
 from pcckit.codegen.manifest import default_output_dir  # noqa: E402
 from pcckit.codegen.statics import generate_statics  # noqa: E402
 from pcckit.model import load_model  # noqa: E402
-from pcckit.native.cbuild import STATICS_CFLAGS, c_runtime_dir, statics_sources  # noqa: E402
+from pcckit.native.cbuild import STATICS_CFLAGS, c_runtime_dir, compiler, statics_sources  # noqa: E402
 from pcckit.solvers.statics import CStatics, _solve  # noqa: E402
 from pcckit.symbolic.mechanics import METHODS, cosserat_statics_unrolled, disks_statics_unrolled  # noqa: E402
 from pcckit.symbolic.statics import statics_model  # noqa: E402
@@ -65,8 +65,9 @@ def compile_time(cc: str, flags, src: Path, timeout: float) -> float | None:
 
 
 def statics_library(gen: Path, flags, out: Path) -> Path:
+    """The statics library of the generated folder ``gen``, built with the C build's compiler."""
     lib = out / "libpcckit_statics.so"
-    subprocess.run(["cc", *flags, "-shared", "-I", str(c_runtime_dir() / "include"), "-I", str(gen),
+    subprocess.run([*compiler()[0], *flags, "-shared", "-I", str(c_runtime_dir() / "include"), "-I", str(gen),
                     str(statics_sources()[0]), str(gen / "pcc_statics_functions.c"), "-o", str(lib), "-lm"], check=True)
     return lib
 

@@ -10334,11 +10334,11 @@ static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* cosserat_inner_disk:(i0[18],i1[18x27],i2[9],i3[9x27],i4[9])->(o0[18],o1[18x27],o2[9],o3[9x27],o4[18]) */
+/* cosserat_inner_disk:(i0[18],i1[18x27],i2[9],i3[9x27],i4[9])->(o0[18],o1[18x27],o2[9],o3[9x27]) */
 static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_int i;
-  casadi_real **res1=res+5, *rr, *w00=w+8261, *w01=w+8279, *w02=w+8765, *w03=w+8774, *w05=w+9017, *w06=w+9035, *w07=w+9037, *w08=w+9073, *w09=w+10045, *w10=w+10063;
+  casadi_real **res1=res+4, *rr, *w00=w+8261, *w01=w+8279, *w02=w+8765, *w03=w+8774, *w05=w+9017, *w06=w+9035, *w07=w+9037, *w08=w+9073, *w09=w+10045, *w10=w+10063;
   casadi_real *w11=w+10549, *w12=w+10570;
   const casadi_real **arg1=arg+5, *cs, *wr00, *wr01, *wr02, *wr03, *wr04;
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -10375,15 +10375,14 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
   casadi_copy(w02, 9, res[2]);
   for (rr=w03, cs=w10+243; cs!=w10+486; cs+=1) *rr++ = *cs;
   casadi_copy(w03, 243, res[3]);
-  casadi_copy(w00, 18, res[4]);
   return 0;
 }
 
-/* cosserat_section_0:(i0[18],i1[18x27],i2[9],i3[9x27],i4[9x5])->(o0[18x5],o1[18x135],o2[9x5],o3[9x135],o4[18x5]) */
+/* cosserat_section_0:(i0[18],i1[18x27],i2[9],i3[9x27],i4[9x5])->(o0[18x5],o1[18x135],o2[9x5],o3[9x135]) */
 static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+5, *w00=w+11065, *w01=w+11083, *w03=w+11569, *w04=w+11812, *w05=w+11821, *w06=w+11839, *w07=w+12325, *w08=w+12334, *w09=w+12577, *w10=w+12595, *w11=w+12613;
-  casadi_real *w12=w+13099, *w13=w+13108, *w14=w+13351, *w15=w+13369, *w16=w+13855, *w17=w+13864, *w18=w+14107, *w19=w+14125, *w20=w+14611, *w21=w+14620, *w22=w+14863;
+  casadi_real **res1=res+4, *w00=w+11065, *w01=w+11083, *w03=w+11569, *w04=w+11812, *w05=w+11821, *w06=w+11839, *w07=w+12325, *w08=w+12334, *w09=w+12577, *w10=w+13063, *w11=w+13072;
+  casadi_real *w12=w+13315, *w13=w+13801, *w14=w+13810, *w15=w+14053, *w16=w+14539, *w17=w+14548;
   const casadi_real **arg1=arg+5, *wr00, *wr01, *wr02, *wr03, *wr04;
   wr00 = arg[0] ? arg[0] : casadi_zeros;
   wr01 = arg[1] ? arg[1] : casadi_zeros;
@@ -10399,7 +10398,6 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[1]=w06;
   res1[2]=w07;
   res1[3]=w08;
-  res1[4]=w09;
   if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w05, 18, res[0]);
   wr02 = arg[4] ? arg[4]+9 : casadi_zeros;
@@ -10412,7 +10410,6 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[1]=w01;
   res1[2]=w04;
   res1[3]=w03;
-  res1[4]=w10;
   if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w00, 18, res[0]+18);
   wr02 = arg[4] ? arg[4]+18 : casadi_zeros;
@@ -10422,58 +10419,50 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[3]=w03;
   arg1[4]=wr02;
   res1[0]=w05;
-  res1[1]=w11;
-  res1[2]=w12;
-  res1[3]=w13;
-  res1[4]=w14;
+  res1[1]=w09;
+  res1[2]=w10;
+  res1[3]=w11;
   if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w05, 18, res[0]+36);
   wr02 = arg[4] ? arg[4]+27 : casadi_zeros;
   arg1[0]=w05;
-  arg1[1]=w11;
-  arg1[2]=w12;
-  arg1[3]=w13;
+  arg1[1]=w09;
+  arg1[2]=w10;
+  arg1[3]=w11;
   arg1[4]=wr02;
   res1[0]=w00;
-  res1[1]=w15;
-  res1[2]=w16;
-  res1[3]=w17;
-  res1[4]=w18;
+  res1[1]=w12;
+  res1[2]=w13;
+  res1[3]=w14;
   if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w00, 18, res[0]+54);
   wr02 = arg[4] ? arg[4]+36 : casadi_zeros;
   arg1[0]=w00;
-  arg1[1]=w15;
-  arg1[2]=w16;
-  arg1[3]=w17;
+  arg1[1]=w12;
+  arg1[2]=w13;
+  arg1[3]=w14;
   arg1[4]=wr02;
   res1[0]=w05;
-  res1[1]=w19;
-  res1[2]=w20;
-  res1[3]=w21;
-  res1[4]=w22;
+  res1[1]=w15;
+  res1[2]=w16;
+  res1[3]=w17;
   if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w05, 18, res[0]+72);
   casadi_copy(w06, 486, res[1]);
   if (res[1]) casadi_copy(w01, 486, res[1]+486);
-  if (res[1]) casadi_copy(w11, 486, res[1]+972);
-  if (res[1]) casadi_copy(w15, 486, res[1]+1458);
-  if (res[1]) casadi_copy(w19, 486, res[1]+1944);
+  if (res[1]) casadi_copy(w09, 486, res[1]+972);
+  if (res[1]) casadi_copy(w12, 486, res[1]+1458);
+  if (res[1]) casadi_copy(w15, 486, res[1]+1944);
   casadi_copy(w07, 9, res[2]);
   if (res[2]) casadi_copy(w04, 9, res[2]+9);
-  if (res[2]) casadi_copy(w12, 9, res[2]+18);
-  if (res[2]) casadi_copy(w16, 9, res[2]+27);
-  if (res[2]) casadi_copy(w20, 9, res[2]+36);
+  if (res[2]) casadi_copy(w10, 9, res[2]+18);
+  if (res[2]) casadi_copy(w13, 9, res[2]+27);
+  if (res[2]) casadi_copy(w16, 9, res[2]+36);
   casadi_copy(w08, 243, res[3]);
   if (res[3]) casadi_copy(w03, 243, res[3]+243);
-  if (res[3]) casadi_copy(w13, 243, res[3]+486);
-  if (res[3]) casadi_copy(w17, 243, res[3]+729);
-  if (res[3]) casadi_copy(w21, 243, res[3]+972);
-  casadi_copy(w09, 18, res[4]);
-  if (res[4]) casadi_copy(w10, 18, res[4]+18);
-  if (res[4]) casadi_copy(w14, 18, res[4]+36);
-  if (res[4]) casadi_copy(w18, 18, res[4]+54);
-  if (res[4]) casadi_copy(w22, 18, res[4]+72);
+  if (res[3]) casadi_copy(w11, 243, res[3]+486);
+  if (res[3]) casadi_copy(w14, 243, res[3]+729);
+  if (res[3]) casadi_copy(w17, 243, res[3]+972);
   return 0;
 }
 
@@ -11522,11 +11511,11 @@ static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* cosserat_inner_disk:(i0[18],i1[18x27],i2[9],i3[9x27],i4[9])->(o0[18],o1[18x27],o2[9],o3[9x27],o4[18]) */
+/* cosserat_inner_disk:(i0[18],i1[18x27],i2[9],i3[9x27],i4[9])->(o0[18],o1[18x27],o2[9],o3[9x27]) */
 static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_int i;
-  casadi_real **res1=res+5, *rr, *w00=w+8624, *w01=w+8642, *w02=w+9128, *w03=w+9137, *w05=w+9380, *w06=w+9398, *w07=w+9400, *w08=w+9436, *w09=w+10408, *w10=w+10426;
+  casadi_real **res1=res+4, *rr, *w00=w+8624, *w01=w+8642, *w02=w+9128, *w03=w+9137, *w05=w+9380, *w06=w+9398, *w07=w+9400, *w08=w+9436, *w09=w+10408, *w10=w+10426;
   casadi_real *w11=w+10912, *w12=w+10933;
   const casadi_real **arg1=arg+5, *cs, *wr00, *wr01, *wr02, *wr03, *wr04;
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -11563,15 +11552,14 @@ static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw
   casadi_copy(w02, 9, res[2]);
   for (rr=w03, cs=w10+243; cs!=w10+486; cs+=1) *rr++ = *cs;
   casadi_copy(w03, 243, res[3]);
-  casadi_copy(w00, 18, res[4]);
   return 0;
 }
 
-/* cosserat_section_1:(i0[18],i1[18x27],i2[9],i3[9x27],i4[9x5])->(o0[18x5],o1[18x135],o2[9x5],o3[9x135],o4[18x5]) */
+/* cosserat_section_1:(i0[18],i1[18x27],i2[9],i3[9x27],i4[9x5])->(o0[18x5],o1[18x135],o2[9x5],o3[9x135]) */
 static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+5, *w00=w+11428, *w01=w+11446, *w03=w+11932, *w04=w+12175, *w05=w+12184, *w06=w+12202, *w07=w+12688, *w08=w+12697, *w09=w+12940, *w10=w+12958, *w11=w+12976;
-  casadi_real *w12=w+13462, *w13=w+13471, *w14=w+13714, *w15=w+13732, *w16=w+14218, *w17=w+14227, *w18=w+14470, *w19=w+14488, *w20=w+14974, *w21=w+14983, *w22=w+15226;
+  casadi_real **res1=res+4, *w00=w+11428, *w01=w+11446, *w03=w+11932, *w04=w+12175, *w05=w+12184, *w06=w+12202, *w07=w+12688, *w08=w+12697, *w09=w+12940, *w10=w+13426, *w11=w+13435;
+  casadi_real *w12=w+13678, *w13=w+14164, *w14=w+14173, *w15=w+14416, *w16=w+14902, *w17=w+14911;
   const casadi_real **arg1=arg+5, *wr00, *wr01, *wr02, *wr03, *wr04;
   wr00 = arg[0] ? arg[0] : casadi_zeros;
   wr01 = arg[1] ? arg[1] : casadi_zeros;
@@ -11587,7 +11575,6 @@ static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[1]=w06;
   res1[2]=w07;
   res1[3]=w08;
-  res1[4]=w09;
   if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w05, 18, res[0]);
   wr02 = arg[4] ? arg[4]+9 : casadi_zeros;
@@ -11600,7 +11587,6 @@ static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[1]=w01;
   res1[2]=w04;
   res1[3]=w03;
-  res1[4]=w10;
   if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w00, 18, res[0]+18);
   wr02 = arg[4] ? arg[4]+18 : casadi_zeros;
@@ -11610,58 +11596,50 @@ static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[3]=w03;
   arg1[4]=wr02;
   res1[0]=w05;
-  res1[1]=w11;
-  res1[2]=w12;
-  res1[3]=w13;
-  res1[4]=w14;
+  res1[1]=w09;
+  res1[2]=w10;
+  res1[3]=w11;
   if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w05, 18, res[0]+36);
   wr02 = arg[4] ? arg[4]+27 : casadi_zeros;
   arg1[0]=w05;
-  arg1[1]=w11;
-  arg1[2]=w12;
-  arg1[3]=w13;
+  arg1[1]=w09;
+  arg1[2]=w10;
+  arg1[3]=w11;
   arg1[4]=wr02;
   res1[0]=w00;
-  res1[1]=w15;
-  res1[2]=w16;
-  res1[3]=w17;
-  res1[4]=w18;
+  res1[1]=w12;
+  res1[2]=w13;
+  res1[3]=w14;
   if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w00, 18, res[0]+54);
   wr02 = arg[4] ? arg[4]+36 : casadi_zeros;
   arg1[0]=w00;
-  arg1[1]=w15;
-  arg1[2]=w16;
-  arg1[3]=w17;
+  arg1[1]=w12;
+  arg1[2]=w13;
+  arg1[3]=w14;
   arg1[4]=wr02;
   res1[0]=w05;
-  res1[1]=w19;
-  res1[2]=w20;
-  res1[3]=w21;
-  res1[4]=w22;
+  res1[1]=w15;
+  res1[2]=w16;
+  res1[3]=w17;
   if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w05, 18, res[0]+72);
   casadi_copy(w06, 486, res[1]);
   if (res[1]) casadi_copy(w01, 486, res[1]+486);
-  if (res[1]) casadi_copy(w11, 486, res[1]+972);
-  if (res[1]) casadi_copy(w15, 486, res[1]+1458);
-  if (res[1]) casadi_copy(w19, 486, res[1]+1944);
+  if (res[1]) casadi_copy(w09, 486, res[1]+972);
+  if (res[1]) casadi_copy(w12, 486, res[1]+1458);
+  if (res[1]) casadi_copy(w15, 486, res[1]+1944);
   casadi_copy(w07, 9, res[2]);
   if (res[2]) casadi_copy(w04, 9, res[2]+9);
-  if (res[2]) casadi_copy(w12, 9, res[2]+18);
-  if (res[2]) casadi_copy(w16, 9, res[2]+27);
-  if (res[2]) casadi_copy(w20, 9, res[2]+36);
+  if (res[2]) casadi_copy(w10, 9, res[2]+18);
+  if (res[2]) casadi_copy(w13, 9, res[2]+27);
+  if (res[2]) casadi_copy(w16, 9, res[2]+36);
   casadi_copy(w08, 243, res[3]);
   if (res[3]) casadi_copy(w03, 243, res[3]+243);
-  if (res[3]) casadi_copy(w13, 243, res[3]+486);
-  if (res[3]) casadi_copy(w17, 243, res[3]+729);
-  if (res[3]) casadi_copy(w21, 243, res[3]+972);
-  casadi_copy(w09, 18, res[4]);
-  if (res[4]) casadi_copy(w10, 18, res[4]+18);
-  if (res[4]) casadi_copy(w14, 18, res[4]+36);
-  if (res[4]) casadi_copy(w18, 18, res[4]+54);
-  if (res[4]) casadi_copy(w22, 18, res[4]+72);
+  if (res[3]) casadi_copy(w11, 243, res[3]+486);
+  if (res[3]) casadi_copy(w14, 243, res[3]+729);
+  if (res[3]) casadi_copy(w17, 243, res[3]+972);
   return 0;
 }
 
@@ -12001,11 +11979,11 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* cosserat_inner_disk:(i0[18],i1[18x27],i2[9],i3[9x27],i4[9])->(o0[18],o1[18x27],o2[9],o3[9x27],o4[18]) */
+/* cosserat_inner_disk:(i0[18],i1[18x27],i2[9],i3[9x27],i4[9])->(o0[18],o1[18x27],o2[9],o3[9x27]) */
 static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_int i;
-  casadi_real **res1=res+5, *rr, *w00=w+8411, *w01=w+8429, *w02=w+8915, *w03=w+8924, *w05=w+9167, *w06=w+9185, *w07=w+9187, *w08=w+9223, *w09=w+10195, *w10=w+10213;
+  casadi_real **res1=res+4, *rr, *w00=w+8411, *w01=w+8429, *w02=w+8915, *w03=w+8924, *w05=w+9167, *w06=w+9185, *w07=w+9187, *w08=w+9223, *w09=w+10195, *w10=w+10213;
   casadi_real *w11=w+10699, *w12=w+10720;
   const casadi_real **arg1=arg+5, *cs, *wr00, *wr01, *wr02, *wr03, *wr04;
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -12042,15 +12020,14 @@ static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw
   casadi_copy(w02, 9, res[2]);
   for (rr=w03, cs=w10+243; cs!=w10+486; cs+=1) *rr++ = *cs;
   casadi_copy(w03, 243, res[3]);
-  casadi_copy(w00, 18, res[4]);
   return 0;
 }
 
-/* cosserat_section_2:(i0[18],i1[18x27],i2[9],i3[9x27],i4[9x5])->(o0[18x5],o1[18x135],o2[9x5],o3[9x135],o4[18x5]) */
+/* cosserat_section_2:(i0[18],i1[18x27],i2[9],i3[9x27],i4[9x5])->(o0[18x5],o1[18x135],o2[9x5],o3[9x135]) */
 static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+5, *w00=w+11215, *w01=w+11233, *w03=w+11719, *w04=w+11962, *w05=w+11971, *w06=w+11989, *w07=w+12475, *w08=w+12484, *w09=w+12727, *w10=w+12745, *w11=w+12763;
-  casadi_real *w12=w+13249, *w13=w+13258, *w14=w+13501, *w15=w+13519, *w16=w+14005, *w17=w+14014, *w18=w+14257, *w19=w+14275, *w20=w+14761, *w21=w+14770, *w22=w+15013;
+  casadi_real **res1=res+4, *w00=w+11215, *w01=w+11233, *w03=w+11719, *w04=w+11962, *w05=w+11971, *w06=w+11989, *w07=w+12475, *w08=w+12484, *w09=w+12727, *w10=w+13213, *w11=w+13222;
+  casadi_real *w12=w+13465, *w13=w+13951, *w14=w+13960, *w15=w+14203, *w16=w+14689, *w17=w+14698;
   const casadi_real **arg1=arg+5, *wr00, *wr01, *wr02, *wr03, *wr04;
   wr00 = arg[0] ? arg[0] : casadi_zeros;
   wr01 = arg[1] ? arg[1] : casadi_zeros;
@@ -12066,7 +12043,6 @@ static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[1]=w06;
   res1[2]=w07;
   res1[3]=w08;
-  res1[4]=w09;
   if (casadi_f78(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w05, 18, res[0]);
   wr02 = arg[4] ? arg[4]+9 : casadi_zeros;
@@ -12079,7 +12055,6 @@ static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[1]=w01;
   res1[2]=w04;
   res1[3]=w03;
-  res1[4]=w10;
   if (casadi_f78(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w00, 18, res[0]+18);
   wr02 = arg[4] ? arg[4]+18 : casadi_zeros;
@@ -12089,58 +12064,50 @@ static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[3]=w03;
   arg1[4]=wr02;
   res1[0]=w05;
-  res1[1]=w11;
-  res1[2]=w12;
-  res1[3]=w13;
-  res1[4]=w14;
+  res1[1]=w09;
+  res1[2]=w10;
+  res1[3]=w11;
   if (casadi_f78(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w05, 18, res[0]+36);
   wr02 = arg[4] ? arg[4]+27 : casadi_zeros;
   arg1[0]=w05;
-  arg1[1]=w11;
-  arg1[2]=w12;
-  arg1[3]=w13;
+  arg1[1]=w09;
+  arg1[2]=w10;
+  arg1[3]=w11;
   arg1[4]=wr02;
   res1[0]=w00;
-  res1[1]=w15;
-  res1[2]=w16;
-  res1[3]=w17;
-  res1[4]=w18;
+  res1[1]=w12;
+  res1[2]=w13;
+  res1[3]=w14;
   if (casadi_f78(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w00, 18, res[0]+54);
   wr02 = arg[4] ? arg[4]+36 : casadi_zeros;
   arg1[0]=w00;
-  arg1[1]=w15;
-  arg1[2]=w16;
-  arg1[3]=w17;
+  arg1[1]=w12;
+  arg1[2]=w13;
+  arg1[3]=w14;
   arg1[4]=wr02;
   res1[0]=w05;
-  res1[1]=w19;
-  res1[2]=w20;
-  res1[3]=w21;
-  res1[4]=w22;
+  res1[1]=w15;
+  res1[2]=w16;
+  res1[3]=w17;
   if (casadi_f78(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w05, 18, res[0]+72);
   casadi_copy(w06, 486, res[1]);
   if (res[1]) casadi_copy(w01, 486, res[1]+486);
-  if (res[1]) casadi_copy(w11, 486, res[1]+972);
-  if (res[1]) casadi_copy(w15, 486, res[1]+1458);
-  if (res[1]) casadi_copy(w19, 486, res[1]+1944);
+  if (res[1]) casadi_copy(w09, 486, res[1]+972);
+  if (res[1]) casadi_copy(w12, 486, res[1]+1458);
+  if (res[1]) casadi_copy(w15, 486, res[1]+1944);
   casadi_copy(w07, 9, res[2]);
   if (res[2]) casadi_copy(w04, 9, res[2]+9);
-  if (res[2]) casadi_copy(w12, 9, res[2]+18);
-  if (res[2]) casadi_copy(w16, 9, res[2]+27);
-  if (res[2]) casadi_copy(w20, 9, res[2]+36);
+  if (res[2]) casadi_copy(w10, 9, res[2]+18);
+  if (res[2]) casadi_copy(w13, 9, res[2]+27);
+  if (res[2]) casadi_copy(w16, 9, res[2]+36);
   casadi_copy(w08, 243, res[3]);
   if (res[3]) casadi_copy(w03, 243, res[3]+243);
-  if (res[3]) casadi_copy(w13, 243, res[3]+486);
-  if (res[3]) casadi_copy(w17, 243, res[3]+729);
-  if (res[3]) casadi_copy(w21, 243, res[3]+972);
-  casadi_copy(w09, 18, res[4]);
-  if (res[4]) casadi_copy(w10, 18, res[4]+18);
-  if (res[4]) casadi_copy(w14, 18, res[4]+36);
-  if (res[4]) casadi_copy(w18, 18, res[4]+54);
-  if (res[4]) casadi_copy(w22, 18, res[4]+72);
+  if (res[3]) casadi_copy(w11, 243, res[3]+486);
+  if (res[3]) casadi_copy(w14, 243, res[3]+729);
+  if (res[3]) casadi_copy(w17, 243, res[3]+972);
   return 0;
 }
 
@@ -12185,11 +12152,11 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
 static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_int i, j;
-  casadi_real **res1=res+6, *rr, *w00=w+15253, *w01=w+15256, *w02=w+15259, *w03=w+15277, *w04=w+15283, *w05=w+15295, *w06=w+15313, *w07=w+15637, *w08=w+15673, *w09=w+15799;
-  casadi_real *w10=w+15961, *w11=w+16123, *w12=w+16609, *w13=w+17095, *w14=w+17104, *w16=w+17347, *w17=w+17392, *w18=w+17482, *w19=w+19912, *w20=w+19957, *w21=w+21172, *w22=w+21190;
-  casadi_real *w23=w+21199, *w24=w+21442, *w25=w+21448, *w26=w+21454, *w27=w+21508, *w28=w+21526, *w29=w+21796, *w30=w+21814, *w31=w+22138, *w32=w+22174, *w33=w+22210, *w34=w+22696;
-  casadi_real *w35=w+22966, *w36=w+22984, *w37=w+23056, *w38=w+23542, *w39=w+23812, *w40=w+23920, *w41=w+24010, *w42=w+24118, *w43=w+24208, *w44=w+24316, *w45=w+24406, *w46=w+24514;
-  casadi_real *w47=w+24568, *w48=w+24622, *w49=w+24676;
+  casadi_real **res1=res+6, *rr, *w00=w+15163, *w01=w+15166, *w02=w+15169, *w03=w+15187, *w04=w+15193, *w05=w+15205, *w06=w+15223, *w07=w+15547, *w08=w+15583, *w09=w+15709;
+  casadi_real *w10=w+15871, *w11=w+16033, *w12=w+16519, *w13=w+17005, *w14=w+17014, *w16=w+17257, *w17=w+17302, *w18=w+17392, *w19=w+19822, *w20=w+19867, *w21=w+21082, *w22=w+21100;
+  casadi_real *w23=w+21109, *w24=w+21352, *w25=w+21358, *w26=w+21364, *w27=w+21418, *w28=w+21436, *w29=w+21706, *w30=w+21724, *w31=w+22048, *w32=w+22084, *w33=w+22120, *w34=w+22606;
+  casadi_real *w35=w+22876, *w36=w+22894, *w37=w+22966, *w38=w+23452, *w39=w+23722, *w40=w+23830, *w41=w+23920, *w42=w+24028, *w43=w+24118, *w44=w+24226, *w45=w+24316, *w46=w+24424;
+  casadi_real *w47=w+24478, *w48=w+24532, *w49=w+24586;
   const casadi_real **arg1=arg+4, *cs, *ct, *wr02, *wr03, *wr07, *wr13, *wr15, *wr22, *wr32;
   casadi_clear(w00, 3);
   casadi_fill(w01, 3, 1.);
@@ -12226,7 +12193,6 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[1]=w18;
   res1[2]=w19;
   res1[3]=w20;
-  res1[4]=0;
   if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
   for (rr=w05, cs=w17+72; cs!=w17+90; cs+=1) *rr++ = *cs;
   for (rr=w12, cs=w18+1944; cs!=w18+2430; cs+=1) *rr++ = *cs;
@@ -12298,7 +12264,6 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[1]=w18;
   res1[2]=w16;
   res1[3]=w20;
-  res1[4]=0;
   if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
   for (rr=w21, cs=w17+72; cs!=w17+90; cs+=1) *rr++ = *cs;
   for (rr=w33, cs=w18+1944; cs!=w18+2430; cs+=1) *rr++ = *cs;
@@ -12370,7 +12335,6 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[1]=w18;
   res1[2]=w19;
   res1[3]=w20;
-  res1[4]=0;
   if (casadi_f77(arg1, res1, iw, w, 0)) return 1;
   for (rr=w27, cs=w17+72; cs!=w17+90; cs+=1) *rr++ = *cs;
   for (rr=w37, cs=w18+1944; cs!=w18+2430; cs+=1) *rr++ = *cs;
@@ -12585,18 +12549,18 @@ CASADI_SYMBOL_EXPORT const casadi_int* pccst_cosserat_statics_sparsity_out(casad
 CASADI_SYMBOL_EXPORT int pccst_cosserat_statics_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 37;
-  if (sz_res) *sz_res = 30;
+  if (sz_res) *sz_res = 28;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 24757;
+  if (sz_w) *sz_w = 24667;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int pccst_cosserat_statics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 37*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 30*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 28*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 24757*sizeof(casadi_real);
+  if (sz_w) *sz_w = 24667*sizeof(casadi_real);
   return 0;
 }
 

@@ -87,9 +87,9 @@ const casadi_int* pccst_cosserat_statics_sparsity_out(casadi_int i);
 int pccst_cosserat_statics_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int pccst_cosserat_statics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define pccst_cosserat_statics_SZ_ARG 37
-#define pccst_cosserat_statics_SZ_RES 30
+#define pccst_cosserat_statics_SZ_RES 28
 #define pccst_cosserat_statics_SZ_IW 0
-#define pccst_cosserat_statics_SZ_W 24757
+#define pccst_cosserat_statics_SZ_W 24667
 int pccst_cosserat_balance(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int pccst_cosserat_balance_checkout(void);
 void pccst_cosserat_balance_release(int mem);

@@ -10,7 +10,7 @@
 #define PCC_ST_NX_COSSERAT 18    /* unknowns: (v, u) at every section's start */
 #define PCC_ST_NX_MAX 108
 #define PCC_ST_SZ_ARG 53
-#define PCC_ST_SZ_RES 30
+#define PCC_ST_SZ_RES 28
 #define PCC_ST_SZ_IW 1
 #define PCC_ST_SZ_W 172682
 #define PCC_ST_INPUT_LIMIT 1000000.0 /* pcckit.model.limits.INPUT_LIMIT: larger inputs are refused */

@@ -350,24 +350,33 @@ def cosserat_statics_unrolled(model: RobotModel) -> Statics:
     return _finish("cosserat", x, tau, f_tip, l_tip, outputs, frames, (values[0], values[3]))
 
 
+@lru_cache(maxsize=None)
+def cosserat_disk_pieces(model: RobotModel) -> tuple[ca.Function, ca.Function]:
+    """The cosserat model's SX pieces along a section, with their Jacobians w.r.t. y: (an inner
+    disk's weight, by which n jumps; |d(tendon path)/ds| of every tendon)."""
+    Kse_inv = np.linalg.inv(stiffness(model)[0])
+    weight = model.mechanics.disk_mass * np.asarray(model.mechanics.gravity, float)
+    ys = ca.SX.sym("y", 18)
+    Rs = ca.reshape(ys[3:12], 3, 3)
+    jump = _with_jacobians("disk_weight", [ys], [ca.vertcat(
+        ys[0:12], ys[12:15] - ca.mtimes(Kse_inv, ca.mtimes(Rs.T, weight)), ys[15:18])], [ys])
+    speed = _with_jacobians("tendon_speeds", [ys], [ca.vertcat(*[
+        ca.norm_2(ca.cross(ys[15:18], ca.DM(hk)) + ys[12:15]) for hk in model.tendon_holes])], [ys])
+    return jump, speed
+
+
 def _cosserat_graph(model: RobotModel, x, tau, f_tip, l_tip, sensitivities: bool):
     """(r, J, J_tau, lengths, dl/dx, dl/dtau) and the disk frames of the cosserat model as MX; without
     ``sensitivities`` the Jacobians are left out (None)."""
     mech = model.mechanics
     Kse, Kbt = stiffness(model)
-    Kse_inv = np.linalg.inv(Kse)
     weight = mech.disk_mass * np.asarray(mech.gravity, float)
     counts, seg_len, seg_sec = _layout(model)
     holes, anchor = [np.array(h) for h in model.tendon_holes], tendon_anchor(model)
     n, T = model.n_sections, len(holes)
     NX = 6 * n
 
-    ys = ca.SX.sym("y", 18)
-    Rs = ca.reshape(ys[3:12], 3, 3)
-    jump = _with_jacobians("disk_weight", [ys], [ca.vertcat(  # an inner disk's weight: n jumps by it
-        ys[0:12], ys[12:15] - ca.mtimes(Kse_inv, ca.mtimes(Rs.T, weight)), ys[15:18])], [ys])
-    speed = _with_jacobians("tendon_speeds", [ys], [ca.vertcat(*[  # |d(tendon path)/ds| of every tendon
-        ca.norm_2(ca.cross(ys[15:18], ca.DM(hk)) + ys[12:15]) for hk in holes])], [ys])
+    jump, speed = cosserat_disk_pieces(model)
 
     y = ca.vertcat(ca.DM.zeros(3), ca.vec(ca.DM.eye(3)), x[0:6])
     Sx = ca.vertcat(ca.MX(12, NX), _selection(6, NX, 0))

@@ -11,9 +11,11 @@ loops (CasADi's ``map`` and ``mapaccum``, generated as C ``for`` loops):
 - one segment's tendon chords;
 - per section of the cosserat model: one RK4 step with its sensitivities, a loop over its disks.
 
-The sensitivities are carried dense (the unrolled graph skips the columns of unknowns not yet
-reached). The values and the Jacobians are the unrolled graph's, up to the order of a few sums:
-tests/test_statics_loops.py checks them against each other on random inputs.
+The disks model's sensitivities are carried dense within each of CHUNKS chunks of subsegments,
+as wide as the unknowns the chunk reaches (the unrolled graph skips every column not yet
+reached). The balance alone and the frames come from value-only bodies. The values and the
+Jacobians are the unrolled graph's, up to the order of a few sums: tests/test_statics_loops.py
+checks them against each other on random inputs.
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ from functools import lru_cache
 from pcckit.geometry.rotations import skew
 from pcckit.model.robot import RobotModel
 from pcckit.symbolic.mechanics import (_E3, COSSERAT_MIN_STEPS, METHODS, RK4_STEPS, Statics, _bare_rod_rate, _finish,
-                                       _layout, _rod_weight, _symbols, _tendon_rod_rate, _with_jacobians, stiffness, tendon_anchor)
+                                       _layout, _rod_weight, _symbols, _tendon_rod_rate, _with_jacobians, cosserat_disk_pieces,
+                                       stiffness, tendon_anchor)
 
 _UNLOADED = ca.DM([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
 
@@ -127,12 +130,9 @@ def _disks_pieces(model: RobotModel):
         k4 = rate_v(y + h * k3)
         y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     P["link_value"] = ca.Function("disks_link_value", [frame, strain, h], [y[0:12], y[12:18]])
-    qv = fo[0:3] + ca.mtimes(Ro, hole)
-    dv = qv - f[0:3] - ca.mtimes(R, hole)
-    fv = t_k * dv / ca.norm_2(dv)
-    fv = fv - (1 - a) * ca.dot(R[:, 2], fv) * R[:, 2]
-    pull_v = ca.Function("tendon_pull_value", [f, fo, hole, t_k, a], [ca.vertcat(fv, ca.cross(ca.mtimes(R, hole), fv))])
-    chord_v = ca.Function("tendon_chord_value", [f, fo, hole], [ca.norm_2(dv)])
+    qv = fo[0:3] + ca.mtimes(Ro, hole)  # the pull and the chord above, of the other disk's frame
+    pull_v = ca.Function("tendon_pull_value", [f, fo, hole, t_k, a], [ca.substitute(w, q, qv)])
+    chord_v = ca.Function("tendon_chord_value", [f, fo, hole], [ca.substitute(ca.norm_2(d), q, qv)])
     jump_v = ca.Function("rod_jump_value", [f, sc, sn], [jump])
     fi, fp, fn = ca.MX.sym("frame", 12), ca.MX.sym("frame_before", 12), ca.MX.sym("frame_after", 12)
     se, s_next = ca.MX.sym("strain_end", 6), ca.MX.sym("strain_next", 6)
@@ -427,27 +427,18 @@ def cosserat_graph(model: RobotModel, x, tau, f_tip, l_tip):
     """((r, J, J_tau, lengths, dl/dx, dl/dtau), (r, lengths) without sensitivities, the disk frames
     12 x D) of the cosserat model: the values of mechanics._cosserat_graph, from loops."""
     mech = model.mechanics
-    Kse, Kbt = stiffness(model)
-    Kse_inv = np.linalg.inv(Kse)
-    weight = mech.disk_mass * np.asarray(mech.gravity, float)
     counts, seg_len, seg_sec = _layout(model)
     holes, anchor = np.array(model.tendon_holes, float).T, tendon_anchor(model)
     n, T = model.n_sections, holes.shape[1]
     NX = 6 * n
-
-    ys = ca.SX.sym("y", 18)
-    Rs = ca.reshape(ys[3:12], 3, 3)
     end, loads = _section_end_parts(model)
-    jump = _with_jacobians("disk_weight", [ys], [ca.vertcat(  # an inner disk's weight: n jumps by it
-        ys[0:12], ys[12:15] - ca.mtimes(Kse_inv, ca.mtimes(Rs.T, weight)), ys[15:18])], [ys])
-    speed = _with_jacobians("tendon_speeds", [ys], [ca.vertcat(*[  # |d(tendon path)/ds| of every tendon
-        ca.norm_2(ca.cross(ys[15:18], ca.DM(holes[:, k])) + ys[12:15]) for k in range(T)])], [ys])
+    jump, speed = cosserat_disk_pieces(model)
 
     y = ca.vertcat(ca.DM.zeros(3), ca.vec(ca.DM.eye(3)), x[0:6])
     S = ca.vertcat(ca.MX.zeros(12, NX + T), _placed(0, NX, T))
     lengths, dl = ca.MX.zeros(T), ca.MX.zeros(T, NX + T)
     yv, lv = y, ca.MX.zeros(T)
-    frames, frames_v, res, res_v, J, Jt = [], [], [], [], [], []
+    frames, res, res_v, J, Jt = [], [], [], [], []
     disk = 0
     for j in range(n):
         routed = [k for k in range(T) if anchor[k] >= j]
@@ -468,23 +459,19 @@ def cosserat_graph(model: RobotModel, x, tau, f_tip, l_tip):
         spacing_v = ca.Function("cosserat_spacing_value", [ya, La, ta], [yc, Lc])
         if mech.disk_mass:
             yw, Jw = jump(yb)
-            inner = ca.Function("cosserat_inner_disk", [ya, Sa, La, dLa, ta],
-                                [yw, ca.mtimes(Jw, Sb), Lb, dLb, yb])
+            inner = ca.Function("cosserat_inner_disk", [ya, Sa, La, dLa, ta], [yw, ca.mtimes(Jw, Sb), Lb, dLb])
             inner_v = ca.Function("cosserat_inner_disk_value", [ya, La, ta], [jump(yc)[0], Lc, yc])
         else:
-            inner = ca.Function("cosserat_inner_disk", [ya, Sa, La, dLa, ta], [yb, Sb, Lb, dLb, yb])
-            inner_v = ca.Function("cosserat_inner_disk_value", [ya, La, ta], [yc, Lc, yc])
-        if counts[j] > 1:
-            ys_, Ss_, Ls_, dLs_, fr = inner.mapaccum(f"cosserat_section_{j}", counts[j] - 1, 4)(y, S, lengths, dl, tau)
-            y, S, lengths, dl = _last((ys_, Ss_, Ls_, dLs_), counts[j] - 1)
+            inner, inner_v = spacing, ca.Function("cosserat_inner_disk_value", [ya, La, ta], [yc, Lc, yc])
+        if counts[j] > 1:  # the frames come from the values alone (the same numbers)
+            y, S, lengths, dl = _last(inner.mapaccum(f"cosserat_section_{j}", counts[j] - 1, 4)(y, S, lengths, dl, tau),
+                                      counts[j] - 1)
             yvs, lvs, frv = inner_v.mapaccum(f"cosserat_section_value_{j}", counts[j] - 1, 2)(yv, lv, tau)
             yv, lv = _last((yvs, lvs), counts[j] - 1)
-            frames.append(fr[0:12, :])
-            frames_v.append(frv[0:12, :])
+            frames.append(frv[0:12, :])
         y, S, lengths, dl = spacing(y, S, lengths, dl, tau)
         yv, lv = spacing_v(yv, lv, tau)
-        frames.append(y[0:12])
-        frames_v.append(yv[0:12])
+        frames.append(yv[0:12])
         disk += counts[j]
 
         # the section's end: n(s-) = n(s+) + F, m(s-) = m(s+) + L (tendon point loads, disk weight)
@@ -506,7 +493,7 @@ def cosserat_graph(model: RobotModel, x, tau, f_tip, l_tip):
             yv = ca.vertcat(yv[0:12], s_next)
             S = ca.vertcat(S[0:12, :], _placed(j + 1, NX, T))
     return ((ca.vertcat(*res), ca.vertcat(*J), ca.vertcat(*Jt), lengths, dl[:, :NX], dl[:, NX:]),
-            (ca.vertcat(*res_v), lv), ca.horzcat(*frames_v))
+            (ca.vertcat(*res_v), lv), ca.horzcat(*frames))
 
 
 @lru_cache(maxsize=None)
