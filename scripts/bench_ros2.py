@@ -26,6 +26,9 @@ extra: pip install -e ".[ros2]").
 - **Memory**: the node's resident memory after the first 10 % and after all of N IMU messages
   (default 100,000) sent at 1 kHz.
 
+The floor, the IMU sets and the targets run in ROUNDS rounds, in turn (the machine's slow spells
+fall on all three alike); the figures pool the rounds, each round's p99 beside them.
+
 Both processes, and this one, run on this machine's two cores.
 
     python scripts/bench_ros2.py [--samples 2000] [--messages 100000] [--sim-seconds 20] [--out docs/bench/ros2.json]
@@ -51,6 +54,7 @@ GOALS = {"imu_p99_ms": 1.0, "target_p99_ms": 2.0}
 #: to score the tracking; and every output of the node as well, as a viewer of it all would
 TAKEN = ("/diagnostics", "tip/true, target/position", "everything")
 KEEPS_PACE = 0.995  # the median real-time factor of 1 s windows, 1.00 to three figures
+ROUNDS = 5  # the latency cases run in this many rounds, in turn
 
 
 def _start(*args):
@@ -188,9 +192,9 @@ def main() -> int:
             rclpy.spin_once(bench, timeout_sec=0.05)
         time.sleep(0.5)
         rclpy.spin_once(bench, timeout_sec=0.05)
-        def round_trips(messages, answer: str, goal: float) -> dict:
+        def round_trips(messages, answer: str):
             """Each item of ``messages`` ((publisher, message) pairs) sent, then the node's next
-            ``answer`` awaited, one item at a time: in to out, and the round trip (ms)."""
+            ``answer`` awaited, one item at a time: (in to out, round trip (ms), answers lost)."""
             in_out, trip, lost = [], [], 0
             for item in messages:
                 before = len(got[answer])
@@ -204,10 +208,10 @@ def main() -> int:
                     trip.append((arrived - sent) * 1e-6)
                 else:
                     lost += 1
-            stats = lambda ms: {"median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99)),  # noqa: E731
-                                "max_ms": float(np.max(ms))}
-            out = {"samples": len(in_out), "lost": lost, "in_to_out": stats(in_out), "round_trip": stats(trip)}
-            return out if goal is None else {**out, "goal_in_to_out_p99_ms": goal}
+            return in_out, trip, lost
+
+        def stats(ms) -> dict:
+            return {"median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(np.max(ms))}
 
         def pose_target(u):
             p, R, _ = lib.maps(u)
@@ -218,13 +222,28 @@ def main() -> int:
             msg.pose.orientation = Quaternion(w=float(q[0]), x=float(q[1]), y=float(q[2]), z=float(q[3]))
             return [(target_pub, msg)]
 
-        result["echo_floor"] = round_trips([[(ping, Imu())] for _ in range(args.samples)], "echo", None)
+        # the three in ROUNDS rounds, taken in turn, so that the machine's slow spells fall on all
+        # three alike; the figures pool the rounds, and each round's p99 is given beside them
+        per_round = args.samples // ROUNDS
+        cases = {"echo_floor": (lambda: [(ping, Imu())], "echo", None),
+                 "imu_to_estimate": (lambda: list(zip(imu_pubs, imu_set(random_config()))), "estimated",
+                                     GOALS["imu_p99_ms"]),
+                 "target_to_desired": (lambda: pose_target(random_config()), "desired", GOALS["target_p99_ms"])}
+        pooled = {name: ([], [], 0, []) for name in cases}
+        for _ in range(ROUNDS):
+            for name, (make, answer, _goal) in cases.items():
+                in_out, trip, lost = round_trips([make() for _ in range(per_round)], answer)
+                pooled[name][0].extend(in_out)
+                pooled[name][1].extend(trip)
+                pooled[name][3].append(float(np.percentile(in_out, 99)))
+                pooled[name] = (*pooled[name][:2], pooled[name][2] + lost, pooled[name][3])
         echo.kill()
         echo.wait(timeout=10)
-        result["imu_to_estimate"] = round_trips(
-            [list(zip(imu_pubs, imu_set(random_config()))) for _ in range(args.samples)], "estimated", GOALS["imu_p99_ms"])
-        result["target_to_desired"] = round_trips(
-            [pose_target(random_config()) for _ in range(args.samples)], "desired", GOALS["target_p99_ms"])
+        for name, (_make, _answer, goal) in cases.items():
+            in_out, trip, lost, p99s = pooled[name]
+            result[name] = {"samples": len(in_out), "lost": lost, "rounds": ROUNDS, "in_to_out": stats(in_out),
+                            "in_to_out_p99_ms_per_round": p99s, "round_trip": stats(trip),
+                            **({"goal_in_to_out_p99_ms": goal} if goal is not None else {})}
         # memory under a long stream at 1 kHz
         stream = [imu_set(random_config()) for _ in range(50)]
         rss, t0, k = {}, time.perf_counter(), 0

@@ -305,10 +305,12 @@ def ros2():
 
     def row(what, r, goal=None):
         a, b = r["in_to_out"], r["round_trip"]
-        return [what, f"{a['median_ms']:.2f}", f"{a['p99_ms']:.2f}", f"{a['max_ms']:.2f}", f"{b['median_ms']:.2f}",
+        rounds = ", ".join(f"{x:.2f}" for x in r.get("in_to_out_p99_ms_per_round", []))
+        return [what, f"{a['median_ms']:.2f}", f"{a['p99_ms']:.2f}", rounds, f"{a['max_ms']:.2f}", f"{b['median_ms']:.2f}",
                 f"{b['p99_ms']:.2f}", "" if goal is None else f"in to out p99 <= {goal} ms: {met(a['p99_ms'] <= goal)}"]
 
-    out = _table(["message in, answer out (ms)", "in to out: median", "p99", "max", "round trip: median", "p99", "goal"],
+    out = _table(["message in, answer out (ms)", "in to out: median", "p99", "p99 of each round", "max",
+                  "round trip: median", "p99", "goal"],
                  [row(f"the floor: an Imu to a bare rclpy node, a JointState out ({e['samples']} times)", e),
                   row(f"IMU set in, configuration/estimated out ({i['samples']} sets)", i, i["goal_in_to_out_p99_ms"]),
                   row(f"target in, configuration/desired out ({g['samples']} targets)", g, g["goal_in_to_out_p99_ms"])])
@@ -321,9 +323,10 @@ def ros2():
                           "real-time factor: median of 1 s windows", "worst window", "stalls > 50 ms", "tip RMS error",
                           f"goal: keeps pace (median >= {keep})"],
                          [[r["seed"], "every output of both" if r["taken_here"] == "everything" else r["taken_here"],
-                           f"{r['real_time_factor_median']:.3f}", f"{r['real_time_factor_worst']:.3f}", r["stalls"],
+                           *(f"{v:.3f}" if v is not None else "no whole window"
+                             for v in (r["real_time_factor_median"], r["real_time_factor_worst"])), r["stalls"],
                            f"{r['tip_rms_error_mm']:.2f} mm" if r.get("tip_rms_error_mm") is not None else "",
-                           met(r["real_time_factor_median"] >= keep)] for r in d["sim"]["runs"]])
+                           met((r["real_time_factor_median"] or 0.0) >= keep)] for r in d["sim"]["runs"]])
     return out
 
 

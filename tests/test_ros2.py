@@ -19,7 +19,9 @@ from sensor_msgs.msg import Imu, JointState  # noqa: E402
 
 from pcc_reference import arcs, imu_orientations  # noqa: E402
 from ros2_graph import Inbox, _start, ros  # noqa: E402,F401  (ros: the module's fixture)
+from pcckit.geometry import to_bending  # noqa: E402
 from pcckit.model import load_model  # noqa: E402
+from pcckit.symbolic import model_functions  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = load_model(None)
@@ -45,7 +47,8 @@ def node_process(ros):
     proc = _start("--controller", "none")
     pubs = {i: ros.create_publisher(Imu, f"imu_{i + 1}", qos_profile_sensor_data) for i in range(N)}
     inbox = Inbox(ros, {"configuration/estimated": JointState, "tip/estimated": PoseStamped,
-                        "configuration/desired": JointState, "tip/desired": PoseStamped, "/diagnostics": DiagnosticArray})
+                        "configuration/desired": JointState, "tip/desired": PoseStamped, "/diagnostics": DiagnosticArray,
+                        "tendons/desired": JointState})
     # wait until the node hears us: publish readings until an estimate comes back
     ok = inbox.spin_until(lambda: (_publish(pubs, _imu_messages(CONFIG)) or inbox.got["configuration/estimated"]),
                           timeout=60)
@@ -141,6 +144,19 @@ def test_a_target_gives_a_desired_configuration_that_reaches_it(ros, node_proces
     got_p, got_R, _ = arcs(MODEL, _alpha_beta(inbox.got["configuration/desired"][-1]))
     np.testing.assert_allclose(got_p[-1], disk_p[-1], atol=1e-8)
     assert (got_R[-1].inv() * disk_R[-1]).magnitude() < 1e-8
+    # with controller none and no motor states, tendons/desired follows the desired configuration: the
+    # new lengths at once, then at 10 Hz, not the control rate's 1 kHz of constant lengths
+    u_d = to_bending(_alpha_beta(inbox.got["configuration/desired"][-1]))
+    lengths = np.asarray(model_functions(MODEL).tendon_lengths(u_d)[0], float).ravel()
+
+    def new_lengths():
+        return any(np.allclose(m.position, lengths, atol=1e-12, rtol=0) for m in inbox.got["tendons/desired"])
+
+    assert inbox.spin_until(new_lengths, timeout=5), inbox.got["tendons/desired"][-1:]
+    inbox.got["tendons/desired"].clear()
+    t0 = time.monotonic()
+    inbox.spin_until(lambda: time.monotonic() - t0 > 1.0, timeout=2)
+    assert 5 <= len(inbox.got["tendons/desired"]) <= 15, len(inbox.got["tendons/desired"])
 
 
 def _level(status) -> int:
@@ -226,3 +242,39 @@ def test_a_bad_parameter_stops_the_node_with_one_line(args, words):
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 2 and words in err and "Traceback" not in err, err[-2000:]
     assert len([line for line in err.splitlines() if line.strip()]) == 1, err
+
+
+def test_the_raw_imu_reader_reads_what_rclpy_serializes():
+    """read_imu's numbers from the CDR bytes equal the message rclpy serialized, for frame_ids of every
+    length mod 8 (the doubles' alignment), non-finite values included; a cut buffer is a BadMessage."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from pcckit.ros2.convert import BadMessage, read_imu
+
+    rng = np.random.default_rng(3)
+    for n in range(0, 17):
+        m = Imu()
+        m.header.frame_id = "f" * n
+        m.header.stamp.sec, m.header.stamp.nanosec = int(rng.integers(0, 2**31)), int(rng.integers(0, 10**9))
+        v = rng.normal(size=13)
+        v[int(rng.integers(0, 13))] = [math.nan, math.inf, -math.inf][n % 3]
+        m.orientation = Quaternion(x=v[0], y=v[1], z=v[2], w=v[3])
+        m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z = v[4:7]
+        m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z = v[7:10]
+        m.orientation_covariance = rng.normal(size=9)
+        m.angular_velocity_covariance = rng.normal(size=9)
+        m.linear_acceleration_covariance = rng.normal(size=9)
+        buf = serialize_message(m)
+        frame, o, cov0, w, a = read_imu(buf)
+        assert frame == m.header.frame_id
+        np.testing.assert_array_equal(o, [m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w])
+        assert cov0 == m.orientation_covariance[0]
+        np.testing.assert_array_equal(w, [m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z])
+        np.testing.assert_array_equal(a, [m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z])
+        with pytest.raises(BadMessage, match="too short"):
+            read_imu(buf[:-8])
+        # another encapsulation goes to the fallback, rclpy's own deserialization
+        other = b"\x00\x00" + buf[2:]
+        assert read_imu(other, lambda b: deserialize_message(buf, Imu))[0] == m.header.frame_id
+        with pytest.raises(BadMessage, match="encapsulation"):
+            read_imu(other)

@@ -5,6 +5,7 @@ publishes (the MCAP recording's). Python 3.11 and 3.12 alike; the nodes are `pcc
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 
@@ -35,6 +36,46 @@ def unit_quaternion(w: float, x: float, y: float, z: float, what: str = "quatern
     if abs(norm - 1.0) > QUATERNION_NORM_TOL:
         raise BadMessage(f"{what} has norm {norm:.6g}, not 1")
     return np.array((w / norm, x / norm, y / norm, z / norm))
+
+
+#: the fields of sensor_msgs/Imu after its header, as CDR lays them out (doubles, 8-byte aligned):
+#: orientation (x, y, z, w), its covariance, angular velocity, its covariance, linear
+#: acceleration, its covariance
+_IMU_BODY = struct.Struct("<4d9d3d9d3d9d")
+_CDR_LE = b"\x00\x01"  # the encapsulation of little-endian plain CDR (XCDR1), what rmw_fastrtps writes
+
+
+class ImuReading(tuple):
+    """What pcckit reads of a sensor_msgs/Imu: (frame_id, orientation (x, y, z, w), the
+    orientation covariance's first element, angular velocity (x, y, z), linear acceleration
+    (x, y, z))."""
+
+    __slots__ = ()
+
+
+def read_imu(buffer: bytes, fallback=None) -> ImuReading:
+    """An Imu message's numbers straight from its serialized CDR bytes (a subscription's raw
+    message): about 2 us, where rclpy's deserialization into a message object takes about 60.
+    A buffer in another encapsulation is handed to ``fallback`` (bytes -> Imu message), and a
+    buffer too short for its own frame_id and fields is a BadMessage."""
+    if buffer[:2] != _CDR_LE or len(buffer) < 16:
+        if fallback is None:
+            raise BadMessage(f"an Imu of {len(buffer)} bytes in an encapsulation pcckit does not read")
+        m = fallback(buffer)
+        o, w, a = m.orientation, m.angular_velocity, m.linear_acceleration
+        return ImuReading((m.header.frame_id, (o.x, o.y, o.z, o.w), float(m.orientation_covariance[0]),
+                           (w.x, w.y, w.z), (a.x, a.y, a.z)))
+    n = struct.unpack_from("<I", buffer, 12)[0]  # frame_id's length, its terminating NUL included
+    start = 16 + n
+    start += -(start - 4) % 8  # the doubles align to 8 within the payload (after the 4-byte encapsulation)
+    if n < 1 or len(buffer) < start + _IMU_BODY.size:
+        raise BadMessage(f"an Imu of {len(buffer)} bytes is too short for its fields")
+    try:
+        frame_id = buffer[16:16 + n - 1].decode()
+    except UnicodeDecodeError:
+        raise BadMessage("an Imu whose frame_id is not UTF-8") from None
+    v = _IMU_BODY.unpack_from(buffer, start)
+    return ImuReading((frame_id, v[0:4], v[4], v[13:16], v[25:28]))
 
 
 def imu_roll_pitch(orientation, orientation_covariance, linear_acceleration) -> tuple[float, float]:

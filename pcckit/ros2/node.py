@@ -43,6 +43,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped, Pose, PoseStamped, PoseWithCovarianceStamped, Quaternion, Vector3
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
@@ -51,7 +52,7 @@ from pcckit.io.record import shape_markers
 from pcckit.geometry import quaternion_to_rotation, roll_pitch_rates, rotation_to_quaternion, to_alpha_beta
 from pcckit.model import RobotModel
 from pcckit.native.clib import load
-from pcckit.ros2.convert import (BadMessage, configuration_names, finite, imu_orientation, imu_roll_pitch,
+from pcckit.ros2.convert import (BadMessage, configuration_names, finite, imu_orientation, imu_roll_pitch, read_imu,
                                  tendon_names, unit_quaternion)
 from pcckit.sim.control import CONTROLLERS, LoopController
 
@@ -216,8 +217,10 @@ class KinematicsNode(Node):
             "diagnostics": self.create_publisher(DiagnosticArray, "/diagnostics", 10),
         }
         for i in range(self.n):
-            self.create_subscription(Imu, f"imu_{i + 1}", lambda msg, i=i: self._guarded(self._on_imu, msg, i),
-                                     qos_profile_sensor_data)
+            # taken raw: the few numbers FK needs are read from the CDR bytes (rclpy's own
+            # deserialization of an Imu costs about 60 us, three times a set)
+            self.create_subscription(Imu, f"imu_{i + 1}", lambda buf, i=i: self._guarded(self._on_imu, buf, i),
+                                     qos_profile_sensor_data, raw=True)
         self.create_subscription(PoseStamped, "target", lambda msg: self._guarded(self._on_pose_target, msg), 10)
         self.create_subscription(PointStamped, "target/position",
                                  lambda msg: self._guarded(self._on_position_target, msg), 10)
@@ -225,8 +228,12 @@ class KinematicsNode(Node):
         # the controller steps once per joint_states message of the motors (their encoders and
         # velocities are its input), at most at `rate`; without them, tendons/desired carries the
         # desired lengths at `rate`
+        # with controller none the desired lengths change only with the target: without motor
+        # states they are published with each desired configuration and at the shape's rate (a
+        # 1 kHz timer of constant lengths would load the node for nothing)
         self._last_control = -math.inf
-        self.create_timer(1.0 / s.rate, lambda: self._guarded(self._idle_tick))
+        idle_period = SHAPE_PERIOD if s.controller == "none" else 1.0 / s.rate
+        self.create_timer(idle_period, lambda: self._guarded(self._idle_tick))
         self.create_timer(SHAPE_PERIOD, lambda: self._guarded(self._shape))
         self.create_timer(DIAGNOSTICS_PERIOD, lambda: self._guarded(self._diagnostics))
 
@@ -256,27 +263,27 @@ class KinematicsNode(Node):
             err.source = source
             raise err
 
-    def _on_imu(self, msg: Imu, i: int) -> None:
+    def _on_imu(self, buffer: bytes, i: int) -> None:
         source = f"imu_{i + 1}"
         # a bad reading withdraws this IMU's earlier one from the set: FK waits for a good reading
         self.fresh[i] = False
-        self._frame(msg, (f"imu_{i + 1}", f"disk_{i + 1}"), source)
-        o, a = msg.orientation, msg.linear_acceleration
         try:
-            roll, pitch = imu_roll_pitch((o.x, o.y, o.z, o.w), msg.orientation_covariance[0], (a.x, a.y, a.z))
-            w = msg.angular_velocity
-            if not (math.isfinite(w.x) and math.isfinite(w.y) and math.isfinite(w.z)):
+            frame_id, o, cov0, w, a = read_imu(buffer, lambda b: deserialize_message(b, Imu))
+            if frame_id not in (f"imu_{i + 1}", f"disk_{i + 1}"):
+                raise BadMessage(f"frame_id {frame_id!r} is not 'imu_{i + 1}' or 'disk_{i + 1}'")
+            roll, pitch = imu_roll_pitch(o, cov0, a)
+            if not (math.isfinite(w[0]) and math.isfinite(w[1]) and math.isfinite(w[2])):
                 raise BadMessage("angular_velocity is not finite")
             if self.ekf is not None:  # the EKF reads the accelerometer itself
-                finite((a.x, a.y, a.z), "linear_acceleration")
+                finite(a, "linear_acceleration")
         except BadMessage as exc:
             exc.source = source
             raise
         self.imu[2 * i], self.imu[2 * i + 1] = roll, pitch
-        self.accel[i] = a.x, a.y, a.z
-        self.gyro[i] = w.x, w.y, w.z
+        self.accel[i] = a
+        self.gyro[i] = w
         # the gyroscope's body angular velocity as roll and pitch rates (what the PID takes)
-        self.imu_rate[2 * i], self.imu_rate[2 * i + 1] = roll_pitch_rates(roll, pitch, (w.x, w.y, w.z))
+        self.imu_rate[2 * i], self.imu_rate[2 * i + 1] = roll_pitch_rates(roll, pitch, w)
         self.imu_time[i] = time.monotonic()
         self.fresh[i] = True
         if self.fresh.all():
@@ -370,6 +377,8 @@ class KinematicsNode(Node):
         self.u_d, self.p_d = u, np.asarray(p, float)
         self._desire(stamp)
         self._publish_configuration("desired", "tip_desired", u)
+        if self.settings.controller == "none":
+            self._idle_tick()
 
     def _on_joints(self, msg: JointState) -> None:
         index = {name: k for k, name in enumerate(msg.name)}
