@@ -175,6 +175,14 @@ def firmware():
             ["the same QP by OSQP (`pcc_osqp_step`), for comparison",
              f"{d['osqp_instructions']:,.0f} ({d['osqp_instructions_max']:,.0f}); {d['osqp_iterations_median']:.0f} "
              f"OSQP iterations; within {d['osqp_max_error_vs_pc_vmax']:.1e} v_max of the PC's OSQP", ""],
+            *([["FK filter (`pcc_fkf_step`) per tick, median (max); its worst difference to the PC's double filter",
+                f"{d['fk_filter_instructions']:,.0f} ({d['fk_filter_instructions_max']:,.0f}); "
+                f"{d['fk_filter_max_error_vs_pc']['u']:.1e} rad, {d['fk_filter_max_error_vs_pc']['du']:.1e} rad/s, "
+                f"covariance diagonal {d['fk_filter_max_error_vs_pc']['P']:.1e} relative", "<= 25,000"],
+               ["**1 kHz step with the QP and the FK filter**: FK + filter + warm IK + QP, median (max)",
+                f"{d['qp_filter_step_instructions']:,.0f} ({d['qp_filter_step_instructions_max']:,.0f}) = "
+                f"{share(d['qp_filter_step_instructions'])} ({share(d['qp_filter_step_instructions_max'])})",
+                "<= 36,000"]] if "fk_filter_instructions" in d else []),
             ["flash, STM32F427 firmware (its solvers)", f"{d['flash_bytes']:,} B ({d['solver_flash_bytes']:,} B)", ""],
             ["flash / static RAM with the exact QP (with OSQP as well)",
              f"{d['qp_firmware_flash_bytes']:,} / {d['qp_firmware_ram_bytes']:,} B "

@@ -1138,6 +1138,11 @@
 #else
 #define PCC_EST_STEP_TOL PCC_R(1e-08)
 #endif
+/* the FK filter's default settings for this model (pcc_fkf_* in pcckit.h) */
+#define PCC_FKF_ATTITUDE_NOISE PCC_R(0.001)
+#define PCC_FKF_ACCELERATION_DENSITY PCC_R(20.0)
+#define PCC_FKF_INITIAL_CONFIG PCC_R(0.05)
+#define PCC_FKF_INITIAL_RATE PCC_R(0.1)
 #define PCC_CONTROL_MOTOR_MAX_VELOCITY PCC_R(0.02)
 /* the velocity-level QP (pcckit.symbolic.control; OSQP workspace in qp_<precision>/) */
 #define PCC_QP_N 9

@@ -163,6 +163,7 @@ def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> st
         lines.append(f"#define PCC_CONTROL_{key.upper()} PCC_R({_fmt(getattr(c, key), 'double')})")
     lines.append(f"#define PCC_CONTROL_DT PCC_R({_fmt(model.plant.time_step, 'double')})")
     lines += _estimator_lines(model)
+    lines += _fk_filter_lines(model)
     lines.append(f"#define PCC_CONTROL_MOTOR_MAX_VELOCITY PCC_R({_fmt(model.plant.motor_max_velocity, 'double')})")
     if qp is not None:
         lines += [
@@ -180,6 +181,17 @@ def model_header(model: RobotModel, functions: list[ca.Function], qp=None) -> st
 
 
 
+
+
+def _fk_filter_lines(model: RobotModel) -> list[str]:
+    """The FK filter's default settings (pcckit.symbolic.estimation.FKFilterSettings.for_model)."""
+    from dataclasses import fields
+
+    from pcckit.symbolic.estimation import FKFilterSettings
+
+    s = FKFilterSettings.for_model(model)
+    return ["/* the FK filter's default settings for this model (pcc_fkf_* in pcckit.h) */"] + [
+        f"#define PCC_FKF_{f.name.upper()} PCC_R({_fmt(getattr(s, f.name), 'double')})" for f in fields(s)]
 
 
 def _estimator_lines(model: RobotModel) -> list[str]:

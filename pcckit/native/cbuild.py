@@ -78,7 +78,7 @@ def c_runtime_dir() -> Path:
 
 
 #: the solver's units, in the order pcckit.c includes them (runtime/src/pcc_<unit>.c)
-SOLVER_UNITS = ("core", "lm", "ik", "ik_lanes", "fk", "maps", "est")
+SOLVER_UNITS = ("core", "lm", "ik", "ik_lanes", "fk", "maps", "est", "fkf")
 
 
 def runtime_sources() -> list[Path]:

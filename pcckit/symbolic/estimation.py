@@ -88,6 +88,30 @@ class EstimatorSettings:
 
 
 @dataclass(frozen=True)
+class FKFilterSettings:
+    """The FK filter's noise model (pcckit.solvers.fk_filter; pcc_fkf_* in C). ``for_model`` takes
+    the attitude noise from the model's [plant] table (``imu_noise``; its constant biases,
+    ``imu_bias``, are not modelled)."""
+
+    attitude_noise: float = 1.0e-3  # rad: each roll and pitch reading's standard deviation
+    acceleration_density: float = 20.0  # (rad/s^2)^2/Hz: white configuration acceleration
+    initial_config: float = 0.05  # rad: the configuration's prior standard deviation
+    initial_rate: float = 0.1  # rad/s: the rate's prior standard deviation
+
+    @classmethod
+    def for_model(cls, model: RobotModel, **overrides) -> FKFilterSettings:
+        base = cls(attitude_noise=model.plant.imu_noise) if model.plant.imu_noise > 0 else cls()
+        return replace(base, **overrides)
+
+    def check(self) -> FKFilterSettings:
+        for name in ("attitude_noise", "acceleration_density", "initial_config", "initial_rate"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"FK filter setting {name} must be a positive finite number, not {v!r}")
+        return self
+
+
+@dataclass(frozen=True)
 class StateLayout:
     """Where each part of the estimator's state sits (slices of x)."""
 

@@ -5,7 +5,8 @@
 #                                         (DIR holds pcc_test_vectors.h; scripts/firmware-test writes it)
 # Options: MODEL_DIR (generated model folder), BUILD (output folder), OPT (optimisation flag),
 #          CONTROL=1 (link the C controllers: the PID cascade and the exact active-set QP controller),
-#          OSQP=1 (with CONTROL=1: also the same QP solved by OSQP, float32 workspace, for comparison).
+#          OSQP=1 (with CONTROL=1: also the same QP solved by OSQP, float32 workspace, for comparison),
+#          FILTER=1 (the FK filter in the runtime and in the loop: pcc_loop_use_filter).
 
 TARGET    ?= mps2-an386
 MODEL_DIR ?= ../../generated/hku-triple
@@ -14,13 +15,15 @@ VECTORS   ?= $(BUILD)
 OPT       ?= -O3
 CONTROL   ?= 0
 OSQP      ?= 0
+FILTER    ?= 0
 CC        := arm-none-eabi-gcc
 SIZE      := arm-none-eabi-size
 
 CPU      := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
 WARN     := -std=c99 -pedantic -Wall -Wextra -Werror -Wdouble-promotion
 CFLAGS   := $(CPU) $(OPT) $(WARN) -ffunction-sections -fdata-sections -fno-math-errno -fstack-usage -MMD -MP \
-            -DPCC_FLOAT -DPCC_WITH_PAPER=0 -DPCC_WITH_CONTROL=$(CONTROL) -I../include -I$(MODEL_DIR) -Icommon \
+            -DPCC_FLOAT -DPCC_WITH_PAPER=0 -DPCC_WITH_CONTROL=$(CONTROL) -DPCC_WITH_FKF=$(FILTER) \
+            -DPCC_LOOP_FILTER=$(FILTER) -I../include -I$(MODEL_DIR) -Icommon \
             -I$(TARGET) -I$(VECTORS)
 LDFLAGS  := $(CPU) -nostartfiles --specs=nano.specs -Lcommon -T $(TARGET)/$(TARGET).ld \
             -Wl,--gc-sections -Wl,-Map=$(BUILD)/firmware.map

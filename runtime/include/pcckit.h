@@ -122,7 +122,8 @@ pcc_real pcc_input_limit(void);      /* PCC_INPUT_LIMIT */
 int pcc_real_size(void);             /* sizeof(pcc_real) */
 /* sizeof of the public structs, for bindings that check their layout at load: index 0
  * pcc_settings, 1 pcc_info, 2 pcc_work, 3 pcc_pid_gains, 4 pcc_pid_state, 5 pcc_qp_settings,
- * 6 pcc_qp_state (0 when built without them), 7 pcc_est_settings, 8 pcc_est_state; -1 past the end. */
+ * 6 pcc_qp_state (0 when built without them), 7 pcc_est_settings, 8 pcc_est_state, 9 pcc_fkf_settings,
+ * 10 pcc_fkf_state; -1 past the end. */
 long pcc_struct_size(int index);
 
 /* IK to a tip position p_d[3] and rotation R_d[9] (column-major), or position only when R_d is
@@ -224,6 +225,38 @@ int pcc_est_home(pcc_work *w, pcc_est_state *st, const pcc_real *u, const pcc_re
 int pcc_est_step(const pcc_est_settings *s, pcc_est_state *st, pcc_work *w, const pcc_real *accel,
                  const pcc_real *gyro, const pcc_real *encoders, pcc_real dt, pcc_real *tip_position,
                  pcc_real *tip_covariance);
+
+/* ---- the FK filter (pcc_fkf.c; pcckit.solvers.fk_filter in Python): a Kalman filter of the
+ * configuration and its rate on FK's solutions, small enough for the firmware's 1 kHz tick ----
+ * State x = [u (2N), du (2N)] with its covariance P; process: constant rate driven by white
+ * configuration acceleration (acceleration_density). Each tick's measurement is FK's solution
+ * u_fk of the IMUs' roll and pitch, with the covariance those readings give it to first order:
+ * attitude_noise^2 (A^T A)^-1, A the Jacobian of the roll and pitch at u_fk (imu_attitude). The
+ * update is the Kalman filter's for this linear measurement; the covariance P - K S K^T, kept
+ * symmetric. u_fk = NULL predicts only (a tick whose FK failed). PCC_ERR_INPUT for a non-finite
+ * u_fk or dt outside (0, 1] s and PCC_ERR_EVAL when a covariance is not positive definite; the
+ * state is then left as it was. Built without imu_attitude (PCC_WITH_FKF=0 and
+ * PCC_WITH_CONTROL=0), a step with u_fk is PCC_ERR_ARGUMENT. */
+typedef struct {
+    pcc_real attitude_noise;       /* rad: each roll and pitch reading's standard deviation */
+    pcc_real acceleration_density; /* (rad/s^2)^2/Hz */
+    pcc_real initial_config, initial_rate; /* prior standard deviations, rad and rad/s */
+} pcc_fkf_settings;
+
+typedef struct {
+    pcc_real x[2 * PCC_NU];
+    pcc_real P[4 * PCC_NU * PCC_NU]; /* column-major (symmetric) */
+    int status;                      /* the last step's */
+    /* scratch */
+    pcc_real q[PCC_NU], A[PCC_NU * PCC_NU], G[PCC_NU * PCC_NU], S[PCC_NU * PCC_NU], K[2 * PCC_NU * PCC_NU];
+    pcc_real x_keep[2 * PCC_NU], P_keep[4 * PCC_NU * PCC_NU];
+} pcc_fkf_state;
+
+void pcc_fkf_default_settings(pcc_fkf_settings *s);
+/* the prior: u = u0 (NULL: straight), zero rate */
+int pcc_fkf_init(const pcc_fkf_settings *s, pcc_fkf_state *st, const pcc_real *u0);
+/* one tick of dt seconds (dt <= 0: the control period PCC_CONTROL_DT) */
+int pcc_fkf_step(const pcc_fkf_settings *s, pcc_fkf_state *st, pcc_work *w, const pcc_real *u_fk, pcc_real dt);
 
 /* Direct evaluation of a generated function by index (enum pcc_function), as the controllers,
  * the bindings' parity tests and Jacobian checks use it; inputs and outputs dense, column-major. */

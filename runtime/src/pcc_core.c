@@ -29,6 +29,8 @@ long pcc_struct_size(int index) {
 #endif
     case 7: return (long)sizeof(pcc_est_settings);
     case 8: return (long)sizeof(pcc_est_state);
+    case 9: return (long)sizeof(pcc_fkf_settings);
+    case 10: return (long)sizeof(pcc_fkf_state);
     default: return -1;
     }
 }
@@ -64,7 +66,7 @@ static const struct {
     {"tendon_lengths", pccgen_tendon_lengths, 1, 2},
     {"section_rotation", pccgen_section_rotation, 1, 1},
     {"ik_pose_normal", pccgen_ik_pose_normal, 3, 3},
-    {"imu_attitude", CONTROL_FN(pccgen_imu_attitude), 1, 2},
+    {"imu_attitude", ATTITUDE_FN(pccgen_imu_attitude), 1, 2},
     {"qp_data", OSQP_FN(pccgen_qp_data), 8, 5},
     {"qp_dense", CONTROL_FN(pccgen_qp_dense), 8, 4},
     {"ik_pose_accel", pccgen_ik_pose_accel, 2, 1},

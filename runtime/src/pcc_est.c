@@ -124,18 +124,7 @@ static int est_gain(pcc_est_state *st, const pcc_real *P, int nz) {
             for (k = 0; k < EX; ++k) sum += st->H[i + EZ * k] * PHt[k + EX * j];
             S[i + EZ * j] = sum + (i == j ? st->var[i] : PCC_R(0.0));
         }
-    for (j = 0; j < nz; ++j) { /* S = L L^T in place */
-        pcc_real d = S[j + EZ * j];
-        for (k = 0; k < j; ++k) d -= S[j + EZ * k] * S[j + EZ * k];
-        if (!(d > PCC_R(0.0))) return PCC_ERR_EVAL;
-        d = P_SQRT(d);
-        S[j + EZ * j] = d;
-        for (i = j + 1; i < nz; ++i) {
-            pcc_real v = S[i + EZ * j];
-            for (k = 0; k < j; ++k) v -= S[i + EZ * k] * S[j + EZ * k];
-            S[i + EZ * j] = v / d;
-        }
-    }
+    if (cholesky(S, nz, EZ)) return PCC_ERR_EVAL; /* S = L L^T in place */
     for (i = 0; i < EX; ++i) { /* row i of K: S k = PHt[i, :]^T */
         for (j = 0; j < nz; ++j) {
             pcc_real v = PHt[i + EX * j];

@@ -70,6 +70,16 @@
 #include "pcc_lanes_double.h"
 #endif
 #endif
+/* PCC_WITH_FKF=0 leaves out the FK filter (pcc_fkf.c); imu_attitude, which it and the controllers
+ * use, is then left out too unless PCC_WITH_CONTROL=1. */
+#ifndef PCC_WITH_FKF
+#define PCC_WITH_FKF 1
+#endif
+#if PCC_WITH_CONTROL || PCC_WITH_FKF
+#define ATTITUDE_FN(f) f
+#else
+#define ATTITUDE_FN(f) NULL
+#endif
 /* PCC_WITH_OSQP=0 also leaves out the QP data in OSQP's sparse form (only pcc_osqp_step uses it). */
 #ifndef PCC_WITH_OSQP
 #define PCC_WITH_OSQP PCC_WITH_CONTROL
@@ -136,7 +146,7 @@ enum {
     F_IK_POS = PCC_FN_IK_POSITION_RESIDUAL, F_IK_PAPER = PCC_FN_IK_PAPER, F_TIP = PCC_FN_TIP_POSE,
     F_IMU = PCC_FN_IMU_GRAVITY, F_TENDON = PCC_FN_TENDON_LENGTHS, F_ROT = PCC_FN_SECTION_ROTATION,
     F_IK_NORMAL = PCC_FN_IK_POSE_NORMAL, F_IK_ACCEL = PCC_FN_IK_POSE_ACCEL, F_EST = PCC_FN_ESTIMATOR_MEASUREMENT,
-    F_EST_TIP = PCC_FN_ESTIMATOR_TIP, F_COUNT = PCC_FN_COUNT
+    F_EST_TIP = PCC_FN_ESTIMATOR_TIP, F_ATT = PCC_FN_IMU_ATTITUDE, F_COUNT = PCC_FN_COUNT
 };
 
 enum { MODE_FK, MODE_POSE, MODE_POS, MODE_POS_REG };

@@ -65,6 +65,25 @@ static inline void zero(pcc_real *dst, int n) {
     for (i = 0; i < n; ++i) dst[i] = PCC_R(0.0);
 }
 
+/* M = L L^T in place: n x n with leading dimension ld (column-major), the lower triangle read and
+ * overwritten by L. Returns 0, or 1 when M is not positive definite. Both filters use it. */
+PCC_MAYBE_UNUSED static int cholesky(pcc_real *M, int n, int ld) {
+    int i, j, k;
+    for (j = 0; j < n; ++j) {
+        pcc_real d = M[j + ld * j];
+        for (k = 0; k < j; ++k) d -= M[j + ld * k] * M[j + ld * k];
+        if (!(d > PCC_R(0.0))) return 1;
+        d = P_SQRT(d);
+        M[j + ld * j] = d;
+        for (i = j + 1; i < n; ++i) {
+            pcc_real v = M[i + ld * j];
+            for (k = 0; k < j; ++k) v -= M[i + ld * k] * M[j + ld * k];
+            M[i + ld * j] = v / d;
+        }
+    }
+    return 0;
+}
+
 /* ldl_solve and gram are plain static, not inline: inlining them into the LM loop made the IK
  * about 10 % slower (scripts/bench_c.py); both translation units call both. */
 

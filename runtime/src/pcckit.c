@@ -12,3 +12,4 @@
 #include "pcc_fk.c"       /* FK */
 #include "pcc_maps.c"     /* tip pose, tendon lengths, pose errors, quaternions */
 #include "pcc_est.c"      /* the shape's iterated EKF */
+#include "pcc_fkf.c"      /* the FK filter */

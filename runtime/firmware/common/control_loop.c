@@ -38,7 +38,21 @@ void pcc_loop_init(pcc_loop *loop, pcc_controller_fn controller, void *controlle
     zero(loop->motor_velocity, PCC_N_TENDONS);
     loop->have_target = 0;
     loop->steps = loop->fk_failures = loop->ik_failures = 0;
+#if PCC_LOOP_FILTER
+    loop->use_filter = 0;
+    loop->filter_failures = 0;
+#endif
 }
+
+#if PCC_LOOP_FILTER
+int pcc_loop_use_filter(pcc_loop *loop) {
+    int st;
+    pcc_fkf_default_settings(&loop->filter_settings);
+    st = pcc_fkf_init(&loop->filter_settings, &loop->filter, loop->u_current);
+    loop->use_filter = st == PCC_OK;
+    return st;
+}
+#endif
 
 int pcc_loop_set_target(pcc_loop *loop, const pcc_real *p, const pcc_real *R) {
     pcc_real u[PCC_NU];
@@ -64,6 +78,14 @@ int pcc_loop_step(pcc_loop *loop, const pcc_real *roll_pitch, const pcc_real *p_
     int st = pcc_fk_solve(loop->model, &loop->settings, &loop->work, roll_pitch, u, &loop->fk);
     int i;
     ++loop->steps;
+#if PCC_LOOP_FILTER
+    if (loop->use_filter) { /* the filter's tick: FK's solution, or a prediction when FK failed */
+        if (pcc_fkf_step(&loop->filter_settings, &loop->filter, &loop->work, st < 0 ? 0 : u, PCC_R(0.0)) < 0)
+            ++loop->filter_failures; /* its state kept; u_current then is FK's */
+        else if (st >= 0)
+            for (i = 0; i < PCC_NU; ++i) u[i] = loop->filter.x[i];
+    }
+#endif
     if (st < 0) {
         ++loop->fk_failures;
         zero(loop->motor_velocity, PCC_N_TENDONS);

@@ -35,7 +35,21 @@ typedef struct {
     pcc_info fk, ik;          /* last FK and IK outcome */
     int have_target;
     unsigned long steps, fk_failures, ik_failures;
+#if PCC_LOOP_FILTER
+    /* the FK filter (pcc_fkf_step), when pcc_loop_use_filter turned it on: u_current is then its
+     * estimate, and filter.x holds the configuration's rate and filter.P their covariance */
+    int use_filter;
+    pcc_fkf_settings filter_settings;
+    pcc_fkf_state filter;
+    unsigned long filter_failures;
+#endif
 } pcc_loop;
+
+/* PCC_LOOP_FILTER=1 (make FILTER=1, which also builds the runtime with PCC_WITH_FKF=1) gives the
+ * loop the FK filter: pcc_loop_use_filter turns it on. */
+#ifndef PCC_LOOP_FILTER
+#define PCC_LOOP_FILTER 0
+#endif
 
 /* The per-tick cap on IK: at most PCC_LOOP_IK_MAX_ITER LM trial steps per target (settings
  * max_total_iter). A target not reached within them keeps the best configuration so far as the
@@ -56,6 +70,13 @@ void pcc_loop_init(pcc_loop *loop, pcc_controller_fn controller, void *controlle
  * from the previous desired configuration (the current one for the first target). An unreachable target keeps the best reachable configuration
  * (status PCC_NOT_CONVERGED); bad input keeps the previous target. Returns the IK status. */
 int pcc_loop_set_target(pcc_loop *loop, const pcc_real *p, const pcc_real *R);
+
+#if PCC_LOOP_FILTER
+/* From the next step on, u_current is the FK filter's estimate (default settings, started at the
+ * current configuration): every step runs pcc_fkf_step on FK's solution, or predicts only when FK
+ * failed. Returns pcc_fkf_init's status. */
+int pcc_loop_use_filter(pcc_loop *loop);
+#endif
 
 /* One control step: FK from the end-disk attitudes roll_pitch[2N], then IK when a new target
  * p_target (NULL: keep the current one) / R_target arrived, then the controller; writes

@@ -59,6 +59,45 @@ static void report(const char *tag, int k, const long *ints, int n_ints, const p
     line_end();
 }
 
+#if PCC_WITH_CONTROL && defined(PCC_QP_TEST_N)
+/* The whole 1 kHz step with the QP controller over the recorded sequence: FK from the recorded IMU
+ * readings (then the FK filter, when filtered), warm IK to the recorded target, the QP on the
+ * loop's configurations and the recorded encoder lengths. One line a step: "TAG k ik_status ticks
+ * ik_iterations qp_status qp_iterations u_current". Returns whether a step failed. */
+static int whole_qp_steps(const pcc_qp_settings *qs, pcc_qp_state *qst, const char *tag, int filtered) {
+    pcc_real u_prev[PCC_NU], du_d[PCC_NU];
+    uint32_t t0, dt;
+    int i, k, st, failed = 0;
+    pcc_qp_reset(qst);
+    pcc_loop_init(&loop, 0, 0);
+#if PCC_LOOP_FILTER
+    if (filtered) failed |= pcc_loop_use_filter(&loop) != PCC_OK;
+#else
+    failed |= filtered;
+#endif
+    for (k = 0; k < PCC_QP_TEST_N; ++k) {
+        t0 = now();
+        st = pcc_loop_step(&loop, QP_IMU[k], QP_P[k], 0);
+        for (i = 0; i < PCC_NU; ++i) {
+            du_d[i] = k ? (loop.u_desired[i] - u_prev[i]) / PCC_CONTROL_DT : PCC_R(0.0);
+            u_prev[i] = loop.u_desired[i];
+        }
+        st |= pcc_qp_step(qs, qst, &loop.work, QP_P[k], QP_DP[k], loop.u_desired, du_d, loop.u_current, QP_LC[k],
+                          loop.motor_velocity);
+        dt = elapsed(t0, now());
+        failed |= st < 0;
+#if PCC_LOOP_FILTER
+        failed |= loop.filter_failures > 0;
+#endif
+        {
+            long v[5] = {loop.ik.status, (long)dt, loop.ik.iterations, qst->status, qst->iterations};
+            report(tag, k, v, 5, loop.u_current, PCC_NU);
+        }
+    }
+    return failed;
+}
+#endif
+
 int main(void) {
     static pcc_work work;
     const pcc_model *model = pcc_default_model();
@@ -143,29 +182,32 @@ int main(void) {
                 }
             }
         }
-        /* the whole 1 kHz step with the QP controller, as runtime/firmware/stm32f427/main.c runs it:
-         * FK from the recorded IMU readings, warm IK to the recorded target, the QP on the loop's
-         * configurations and the recorded encoder lengths */
-        pcc_qp_reset(&qst);
-        pcc_loop_init(&loop, 0, 0);
-        {
-            pcc_real u_prev[PCC_NU], du_d[PCC_NU];
-            int i;
-            for (k = 0; k < PCC_QP_TEST_N; ++k) {
-                t0 = now();
-                st = pcc_loop_step(&loop, QP_IMU[k], QP_P[k], 0);
-                for (i = 0; i < PCC_NU; ++i) {
-                    du_d[i] = k ? (loop.u_desired[i] - u_prev[i]) / PCC_CONTROL_DT : PCC_R(0.0);
-                    u_prev[i] = loop.u_desired[i];
-                }
-                st |= pcc_qp_step(&qs, &qst, &loop.work, QP_P[k], QP_DP[k], loop.u_desired, du_d, loop.u_current,
-                                  QP_LC[k], loop.motor_velocity);
-                dt = elapsed(t0, now());
-                failed |= st < 0;
-                {
-                    long v[5] = {loop.ik.status, (long)dt, loop.ik.iterations, qst.status, qst.iterations};
-                    report("QPSTEP", k, v, 5, loop.motor_velocity, PCC_N_TENDONS);
-                }
+        /* the whole 1 kHz step with the QP controller, as runtime/firmware/stm32f427/main.c runs it;
+         * then with the FK filter in the loop (its estimate the QP's u_current) */
+        failed |= whole_qp_steps(&qs, &qst, "QPSTEP", 0);
+#if PCC_LOOP_FILTER
+        failed |= whole_qp_steps(&qs, &qst, "QPFSTEP", 1);
+#endif
+    }
+#endif
+#if PCC_LOOP_FILTER && defined(PCC_FKF_TEST_N)
+    { /* the FK filter alone on a recorded sequence of FK solutions */
+        static pcc_fkf_state fst;
+        pcc_fkf_settings fs;
+        pcc_real diag[2 * PCC_NU];
+        int i;
+        pcc_fkf_default_settings(&fs);
+        failed |= pcc_fkf_init(&fs, &fst, 0) != PCC_OK;
+        for (k = 0; k < PCC_FKF_TEST_N; ++k) {
+            t0 = now();
+            st = pcc_fkf_step(&fs, &fst, &work, FKF_U[k], PCC_R(0.0));
+            dt = elapsed(t0, now());
+            failed |= st != PCC_OK;
+            for (i = 0; i < 2 * PCC_NU; ++i) diag[i] = fst.P[i + 2 * PCC_NU * i];
+            {
+                long v[2] = {st, (long)dt};
+                report("FKF", k, v, 2, fst.x, 2 * PCC_NU);
+                report("FKFP", k, v, 0, diag, 2 * PCC_NU);
             }
         }
     }
