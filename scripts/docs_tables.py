@@ -360,6 +360,33 @@ def estimation():
     return out
 
 
+def estimation_goals():
+    d = _load("estimation_goals")
+    g, summ = d["goals"], d["summary"]
+    met = lambda ok: "met" if ok else "not met"  # noqa: E731
+    names = {"fk": "FK", "fkf": "FK filter", "ekf": "EKF (PCC)"}
+    rows = []
+    for e in ("fk", "fkf", "ekf"):
+        s = summ[e]
+        ratio = "" if e == "fk" else (f"{s['tip_ratio_median']:.2f} (max {s['tip_ratio_max']:.2f}; <= {g['tip_ratio']}: "
+                                      f"{met(s['tip_ratio_max'] <= g['tip_ratio'])})")
+        band = (f"{s['nees_in_band_pooled']:.1%} (>= {g['nees_in_band']:.0%}: "
+                f"{met(s['nees_in_band_pooled'] >= g['nees_in_band'])})") if "nees_in_band_pooled" in s else "no tip covariance"
+        rows.append([names[e], f"{s['estimate_rms_tip_error_mm_median']:.2f} mm (max {s['estimate_rms_tip_error_mm_max']:.2f})",
+                     ratio, band, f"{s['loop_rms_tip_error_mm_median']:.2f} mm (max {s['loop_rms_tip_error_mm_max']:.2f}; "
+                     f"<= {g['loop_rms_mm']} mm: {met(s['loop_rms_tip_error_mm_max'] <= g['loop_rms_mm'])})"])
+    out = _table([f"over {len(d['seeds'])} seeds", "estimated tip to true tip, RMS: median", "/ FK's, same run",
+                  "tip NEES in its 95 % band, pooled", "loop's tip error, RMS: median"], rows)
+    f = summ["fk"]
+    if "pcc_fit_own_geometry_rms_mm_median" in f:
+        out += "\n" + _table(["what limits a PCC estimate (median over the seeds)", "true tip to the fitted arcs' tip, RMS"],
+                             [["the arcs that fit the true shape's section ends best, in the plant's own geometry",
+                               f"{f['pcc_fit_own_geometry_rms_mm_median']:.2f} mm"],
+                              ["the same arcs in the model file's geometry (what a model-based estimator can reach)",
+                               f"{f['pcc_fit_model_geometry_rms_mm_median']:.2f} mm"]])
+    return out
+
+
 def headline():
     """The README's summary: one row per area, each figure from its results file."""
     k, c, b, f = _load("kinematics"), _load("c"), _load("batch"), _load("firmware")
@@ -391,7 +418,7 @@ TABLES = {
     "redundant": redundant, "batch": batch, "firmware": firmware, "statics": statics, "build-compile": build_compile,
     "build-solve": build_solve, "build-first-use": build_first_use, "calibration": calibration,
     "rod-calibration": rod_calibration, "calibration-experiment": calibration_experiment, "record": record, "view": view, "startup": startup, "headline": headline, "ros2": ros2,
-    "estimation": estimation,
+    "estimation": estimation, "estimation-goals": estimation_goals,
 }
 
 

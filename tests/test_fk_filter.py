@@ -143,3 +143,33 @@ def test_a_tick_without_fk_predicts_and_bad_input_keeps_the_state():
         FKFilter(MODEL, FKFilterSettings(attitude_noise=-1.0))
     with pytest.raises(InputError, match="acceleration_density"):
         CFKFilter(MODEL, FKFilterSettings(acceleration_density=float("inf")))
+
+
+def test_in_simulates_loop_the_filter_estimates_what_it_is_given_and_closes_the_loop():
+    """simulate --estimator fkf: the loop's configuration each period is the filter's estimate on that
+    period's FK solution (a second filter fed the same solutions gives the same estimates), and the
+    loop tracks the circle as FK's does."""
+    from pcckit.sim.simulate import ClosedLoop, scenarios, tip_target
+
+    loop = ClosedLoop(MODEL, "qp", seed=2, estimator="fkf")
+    twin = FKFilter(MODEL)
+    lib = load(MODEL, "double")
+    target = tip_target(scenarios(1.3)["circle3d"], loop.plant.tip_position())
+    orig = loop.imus.read
+    seen = []
+    loop.imus.read = lambda *a, **k: seen.append(orig(*a, **k)) or seen[-1]
+    for k in range(300):
+        loop.step(target(k * loop.dt))
+        st, u_fk = lib.fk_raw(seen[-1][0])
+        np.testing.assert_allclose(loop.u_c, twin.update_fk(u_fk if st >= 0 else None).u, rtol=0, atol=1e-12)
+    loop.close()
+
+
+def test_simulate_on_the_command_line_takes_the_filter():
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-m", "pcckit.cli", "simulate", "--scenario", "circle3d", "--controller", "qp",
+                          "--duration", "0.3", "--estimator", "fkf"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert "(fkf)" in res.stdout

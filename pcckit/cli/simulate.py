@@ -24,9 +24,10 @@ def add_arguments(p) -> None:
     p.add_argument("--speed", type=float, metavar="W", help="circle3d angular speed in rad/s (default 0.52)")
     p.add_argument("--imu", choices=("attitude", "raw"), default="attitude",
                    help="IMU attitude output, or raw accelerometer + gyroscope through a complementary filter")
-    p.add_argument("--estimator", choices=("fk", "ekf"), default="fk",
+    p.add_argument("--estimator", choices=("fk", "fkf", "ekf"), default="fk",
                    help="how the controllers see the robot: fk, the IMUs' attitudes through eqs. (4)-(7) (--imu "
-                        "says which); ekf, an iterated EKF of the raw accelerometers, gyroscopes and encoders "
+                        "says which); fkf, the FK filter on those solutions (the configuration and its rate, "
+                        "the firmware's); ekf, an iterated EKF of the raw accelerometers, gyroscopes and encoders "
                         "(the configuration, its rate, the gyroscope biases and the tendon tensions, with their "
                         "covariance)")
     p.add_argument("--duration", type=float, metavar="S", help="score only the first S seconds of the path")

@@ -21,9 +21,10 @@ from pcckit.symbolic import model_functions
 from pcckit.native.clib import load
 from pcckit.sim.control import CONTROLLERS, LoopController
 
-#: how the loop estimates the configuration: FK of the IMUs' attitudes (eqs. (4)-(7)), or the
-#: iterated EKF of the raw IMUs and the encoders (pcckit.solvers.estimate)
-ESTIMATORS = ("fk", "ekf")
+#: how the loop estimates the configuration: FK of the IMUs' attitudes (eqs. (4)-(7)), the FK
+#: filter on FK's solutions (pcckit.solvers.fk_filter, the firmware's), or the iterated EKF of the
+#: raw IMUs and the encoders (pcckit.solvers.estimate)
+ESTIMATORS = ("fk", "fkf", "ekf")
 from pcckit.symbolic.evaluator import Evaluator
 from pcckit.sim.plant import IMUs, Plant
 from pcckit.sim.rod_plant import PLANT_METHODS, Mismatch, RodPlant, tip_load
@@ -220,16 +221,25 @@ class ClosedLoop:
             self.ekf = Estimator(model, EstimatorSettings.for_model(model, **(estimator_settings or {})))
             self.ekf.home(np.zeros(model.n_config), self.plant.state.encoder)
             self._attitude = Evaluator(model_functions(model).imu_attitude)
+        elif estimator == "fkf":  # the firmware's filter on FK's solutions (pcckit.solvers.fk_filter)
+            from pcckit.solvers.fk_filter import FKFilter
+            from pcckit.symbolic.estimation import FKFilterSettings
+
+            self.ekf = FKFilter(model, FKFilterSettings.for_model(model, **(estimator_settings or {})))
 
     def step(self, p_d, R_d=None) -> dict:
         """One period towards the tip target p_d (and rotation R_d, or position only)."""
         lib, plant, control = self.lib, self.plant, self.control
         rods = getattr(plant, "imu_rotations", None)
-        if self.ekf is None:
+        if self.estimator != "ekf":
             rp, rate = self.imus.read(rotations=rods()) if rods else self.imus.read(plant.state.u)
             st, u_c = lib.fk_raw(rp)
             if st < 0:
                 self.counters["fk_failures"] += 1
+            if self.ekf is not None:  # the FK filter: FK's solution, or a prediction when FK failed
+                self.estimate = est = self.ekf.update_fk(u_c if st >= 0 else None)
+                u_c = est.u
+            elif st < 0:
                 u_c = self.u_d
         else:
             accel, gyro = self.imus.raw(rotations=rods()) if rods else self.imus.raw(plant.state.u)
