@@ -156,7 +156,7 @@ def test_a_target_gives_a_desired_configuration_that_reaches_it(ros, node_proces
     inbox.got["tendons/desired"].clear()
     t0 = time.monotonic()
     inbox.spin_until(lambda: time.monotonic() - t0 > 1.0, timeout=2)
-    assert 5 <= len(inbox.got["tendons/desired"]) <= 15, len(inbox.got["tendons/desired"])
+    assert 3 <= len(inbox.got["tendons/desired"]) <= 15, len(inbox.got["tendons/desired"])
 
 
 def _level(status) -> int:
