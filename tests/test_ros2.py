@@ -278,3 +278,28 @@ def test_the_raw_imu_reader_reads_what_rclpy_serializes():
         assert read_imu(other, lambda b: deserialize_message(buf, Imu))[0] == m.header.frame_id
         with pytest.raises(BadMessage, match="encapsulation"):
             read_imu(other)
+
+
+def test_the_fk_filter_node_estimates_the_configuration_of_steady_readings(ros):
+    """--estimator fkf: the estimate is the FK filter's on each set's FK solution; readings of one
+    configuration, repeated, draw it to that configuration (a filter fed the same solution converges
+    to it), and it is not FK's own answer at the first set. The node runs in a namespace of its own,
+    apart from the module's FK node."""
+    ns = "/pcckit_fkf"
+    proc = _start("--controller", "none", "--estimator", "fkf", "--ros-args", "-r", f"__ns:={ns}")
+    try:
+        pubs = {i: ros.create_publisher(Imu, f"{ns}/imu_{i + 1}", qos_profile_sensor_data) for i in range(N)}
+        inbox = Inbox(ros, {f"{ns}/configuration/estimated": JointState})
+        got = inbox.got[f"{ns}/configuration/estimated"]
+        msgs = _imu_messages(CONFIG)
+        first = inbox.spin_until(lambda: _publish(pubs, msgs) or got, timeout=60)
+        assert first, proc.stderr.read() if proc.poll() is not None else "no estimate within 60 s"
+        assert not _close_configs(_alpha_beta(got[0]), CONFIG, 1e-6)
+
+        def converged():
+            return bool(got) and _close_configs(_alpha_beta(got[-1]), CONFIG, 1e-6)
+
+        assert _publish_until(inbox, pubs, msgs, converged, timeout=30), got[-1:]
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=20)

@@ -21,9 +21,10 @@ def add_arguments(p) -> None:
                    help="control rate (default: the model's, 1 / [plant] time_step)")
     p.add_argument("--frame-id", default="base", help="the frame of every output and of the targets (default base)")
     p.add_argument("--backend", default="c", metavar="c|python", help="the solvers' backend (default c)")
-    p.add_argument("--estimator", default="fk", metavar="fk|ekf",
-                   help="the estimate: FK of the IMUs' orientations, or the iterated EKF of their accelerometers and "
-                        "gyroscopes and the motors' encoders (publishes tip/estimated/covariance too)")
+    p.add_argument("--estimator", default="fk", metavar="fk|fkf|ekf",
+                   help="the estimate: FK of the IMUs' orientations; the FK filter on FK's solutions (the firmware's); "
+                        "or the iterated EKF of their accelerometers and gyroscopes and the motors' encoders "
+                        "(publishes tip/estimated/covariance too)")
     p.add_argument("--sim", action="store_true",
                    help="also run the simulated robot (the plant of pcckit simulate) on the graph")
     p.add_argument("--plant", choices=PLANTS, default="pcc", help="--sim: the simulated robot (default pcc)")

@@ -58,7 +58,7 @@ from pcckit.sim.control import CONTROLLERS, LoopController
 
 NAMESPACE = "/pcckit"
 BACKENDS = ("c", "python")
-ESTIMATORS = ("fk", "ekf")
+ESTIMATORS = ("fk", "fkf", "ekf")  # FK alone, the FK filter on it, the shape's EKF
 #: an IMU whose last reading is older than this (s) is stale: FK waits for it, and /diagnostics says so
 STALE_AFTER = 0.1
 SHAPE_PERIOD = 0.1  # s
@@ -180,7 +180,11 @@ class KinematicsNode(Node):
         self.names, self.tendons = configuration_names(self.n), tendon_names(self.M)
         self.imu = np.full(2 * self.n, np.nan)  # the last good roll, pitch of every IMU
         self.accel, self.gyro = np.zeros((self.n, 3)), np.zeros((self.n, 3))  # and its raw samples
-        self.ekf = None
+        self.ekf = self.fkf = None
+        if s.estimator == "fkf":  # the firmware's filter on FK's solutions (the C runtime's, or Python's)
+            from pcckit.solvers.fk_filter import CFKFilter, FKFilter
+
+            self.fkf = CFKFilter(m) if s.backend == "c" else FKFilter(m)
         if s.estimator == "ekf":  # the C runtime's filter (or the Python one with the python backend)
             from pcckit.solvers.estimate import CEstimator, Estimator
 
@@ -302,6 +306,8 @@ class KinematicsNode(Node):
 
             sol = solve_fk(self.model, self.imu)
             st, u = (0 if sol.converged else 1), sol.u
+        if self.fkf is not None:  # its tick: FK's solution, or a prediction when FK did not converge
+            u = self.fkf.update_fk(u if st == 0 else None).u
         self.times["fk"] = time.perf_counter() - t0
         self.counts["fk_solves"] += 1
         if st != 0:
