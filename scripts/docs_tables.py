@@ -387,6 +387,28 @@ def estimation_goals():
     return out
 
 
+def rod_estimation():
+    d = _load("rod_estimation")
+    g, summ = d["goals"], d["summary"]
+    met = lambda ok: "met" if ok else "not met"  # noqa: E731
+    rows = []
+    for name, s in summ.items():
+        goal_f = g["force_rmse_of_range_tensions"] if name == "tensions" else g["force_rmse_of_range_imu"]
+        fx, fy = s["force_rmse_of_range_xy_median"]
+        fn = s["force_rmse_n_median"]
+        rows.append([name, f"{s['estimate_rms_tip_error_mm_median']:.2f} mm (FK {s['fk_rms_tip_error_mm_median']:.2f})",
+                     f"{s['tip_ratio_median']:.2f} (max {s['tip_ratio_max']:.2f}; seed 20261221: {s['tip_ratio_untuned_seed']:.2f}; "
+                     f"<= {g['tip_ratio']} on {s['seeds_tip_ratio_met']} of {len(d['seeds'])} seeds)",
+                     f"x {fx:.1%}, y {fy:.1%} of 0.6 N (<= {goal_f:.0%}: {met(max(fx, fy) <= goal_f)}); z {fn[2]:.3f} N",
+                     f"tip {s['tip_nees_in_band_pooled']:.1%}, force {s['force_nees_in_band_pooled']:.1%} (>= "
+                     f"{g['nees_in_band']:.0%}: {met(min(s['tip_nees_in_band_pooled'], s['force_nees_in_band_pooled']) >= g['nees_in_band'])})",
+                     f"{s['update_ms_median']:.1f} ms (Python and C; <= {g['update_ms_c']:g} ms in C: not built)",
+                     f"{s['not_converged_updates']} / {s['failed_updates']} of {s['updates']}"])
+    return _table([f"rod estimator, {len(d['seeds'])} seeds", "estimated tip to true tip, RMS: median",
+                   "/ FK's, same periods: median", "tip force RMSE, median", "NEES in the 95 % band, pooled",
+                   "one update (median)", "updates not converged / failed"], rows)
+
+
 def headline():
     """The README's summary: one row per area, each figure from its results file."""
     k, c, b, f = _load("kinematics"), _load("c"), _load("batch"), _load("firmware")
@@ -418,7 +440,7 @@ TABLES = {
     "redundant": redundant, "batch": batch, "firmware": firmware, "statics": statics, "build-compile": build_compile,
     "build-solve": build_solve, "build-first-use": build_first_use, "calibration": calibration,
     "rod-calibration": rod_calibration, "calibration-experiment": calibration_experiment, "record": record, "view": view, "startup": startup, "headline": headline, "ros2": ros2,
-    "estimation": estimation, "estimation-goals": estimation_goals,
+    "estimation": estimation, "estimation-goals": estimation_goals, "rod-estimation": rod_estimation,
 }
 
 

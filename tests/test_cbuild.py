@@ -72,6 +72,7 @@ def test_libfuzzer_solvers_briefly(tmp_path):
     assert "Done" in proc.stderr
 
 
+@pytest.mark.skipif(shutil.which("clang") is None, reason="clang not installed")
 def test_libfuzzer_controllers_briefly(tmp_path):
     """Arbitrary bytes into the PID cascade and the OSQP QP under ASan/UBSan: no crash, no NaN,
     QP commands within the velocity limit."""

@@ -1,4 +1,5 @@
-"""pcckit estimate: the iterated EKF (pcckit.solvers.estimate) run offline over recorded raw samples.
+"""pcckit estimate: the iterated EKF (pcckit.solvers.estimate), or with ``--rod`` the rod-model
+estimator (pcckit.solvers.rod_estimate), run offline over recorded raw samples.
 
 Input: JSONL, one period a line, as ``pcckit simulate --estimator ekf --raw-log`` writes it:
 ``{"t": s, "accel": [[ax, ay, az], ...], "gyro": [[wx, wy, wz], ...], "encoders": [e_1, ...]}``
@@ -13,6 +14,12 @@ section, ``u``, ``rate``, ``tip_position`` and its 3 x 3 ``tip_covariance``, ``t
 for a line the filter cannot use (the filter's state then stays as it was), or
 ``{"line": N, "skipped": "blank line"}``. Exit code 0, 1 when an update did not converge, 2 when a
 line was refused.
+
+With ``--rod`` (a model with a [mechanics] table) the lines need ``accel`` and ``encoders``, and
+with ``--tensions`` also ``tensions`` (M, N: load cells or motor current); ``gyro`` is not used.
+Each output line gives ``tip_force`` and its ``force_covariance``, ``tip_position`` and its
+``tip_covariance``, ``tensions``, the tendons' free-length ``offsets``, ``iterations`` and
+``status`` (solved, not converged, or failed: no equilibrium, the prediction kept).
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ from pcckit.cli.common import UsageError, add_common, dumps, model_of
 from pcckit.results import InputError
 
 KEYS = {"t", "accel", "gyro", "encoders"}
+ROD_KEYS = KEYS | {"tensions"}
 
 
 def add_arguments(p) -> None:
@@ -33,6 +41,9 @@ def add_arguments(p) -> None:
     p.add_argument("--data", metavar="RAW.jsonl", required=True,
                    help="raw IMU samples and encoder lengths, one period a line (simulate --raw-log), - for stdin")
     p.add_argument("--imus-only", action="store_true", help="leave out the encoders and the statics")
+    p.add_argument("--rod", action="store_true",
+                   help="the rod-model estimator: the tip force on the disks statics (accelerometers and encoders)")
+    p.add_argument("--tensions", action="store_true", help="--rod: every line also has the measured 'tensions'")
     p.set_defaults(func=run)
 
 
@@ -58,12 +69,34 @@ def run(args) -> int:
     from pcckit.solvers.estimate import Estimator, EstimatorSettings
 
     model = model_of(args)
+    if args.rod or args.tensions:
+        return _run_rod(args, model)
     n, M = model.n_sections, model.n_tendons
     try:
         ekf = Estimator(model, EstimatorSettings.for_model(model, use_tendons=not args.imus_only))
     except InputError as exc:
         raise UsageError(str(exc)) from None
-    code, homed, t_prev = 0, False, None
+
+    def update(obj, dt, first):
+        accel, gyro = _matrix(obj, "accel", n, 3), _matrix(obj, "gyro", n, 3)
+        enc = _matrix(obj, "encoders", M, None) if not args.imus_only or "encoders" in obj else None
+        if first and not args.imus_only:
+            ekf.home(np.zeros(model.n_config), enc)
+        return ekf.step(accel, gyro, enc, dt=dt)
+
+    def to_json(est):
+        return {"sections": to_alpha_beta(est.u), "u": est.u, "rate": est.du, "tip_position": est.tip_position,
+                "tip_covariance": est.tip_covariance, "tensions": est.tensions, "gyro_bias": est.gyro_bias.reshape(n, 3),
+                "iterations": est.iterations, "status": est.status}
+
+    return _each_line(args, model, KEYS, update, to_json)
+
+
+def _each_line(args, model, keys, update, to_json) -> int:
+    """Every line of --data through ``update(obj, dt, first)`` (dt None for one control period),
+    one output line each; the exit code (0, 1 when an update did not converge, 2 when a line was
+    refused). A refused line leaves the estimator as it was."""
+    code, first, t_prev = 0, True, None
     for no, obj in _batch_lines(args.data):
         if obj is BLANK:
             print(dumps({"line": no, "skipped": "blank line"}), flush=True)
@@ -71,29 +104,58 @@ def run(args) -> int:
         try:
             if isinstance(obj, str):
                 raise InputError(obj)
-            only_keys(obj, KEYS)
-            accel, gyro = _matrix(obj, "accel", n, 3), _matrix(obj, "gyro", n, 3)
-            enc = _matrix(obj, "encoders", M, None) if not args.imus_only or "encoders" in obj else None
-            t = obj.get("t")
-            if t is not None and not (isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t)):
-                raise InputError("'t' must be a finite number of seconds")
-            dt = None if t is None or t_prev is None else t - t_prev
-            if dt is not None and not dt > 0:
-                raise InputError(f"'t' ({t:g} s) is not after the last line's ({t_prev:g} s)")
-            if dt is not None and math.isclose(dt, model.plant.time_step, rel_tol=1e-6):
-                dt = None  # one control period (the times' rounding aside)
-            if not homed and not args.imus_only:
-                ekf.home(np.zeros(model.n_config), enc)
-            est = ekf.step(accel, gyro, enc, dt=dt)
+            only_keys(obj, keys)
+            t, dt = _time_step(obj, t_prev, model)
+            est = update(obj, dt, first)
         except InputError as exc:
             print(dumps({"line": no, "error": str(exc)}), flush=True)
             code = 2
             continue
-        homed, t_prev = True, (t if t is not None else t_prev)
-        print(dumps({"line": no, "sections": to_alpha_beta(est.u), "u": est.u, "rate": est.du,
-                     "tip_position": est.tip_position, "tip_covariance": est.tip_covariance, "tensions": est.tensions,
-                     "gyro_bias": est.gyro_bias.reshape(n, 3), "iterations": est.iterations, "status": est.status}),
-              flush=True)
+        first, t_prev = False, (t if t is not None else t_prev)
+        print(dumps({"line": no, **to_json(est)}), flush=True)
         if not est.converged and code == 0:
             code = 1
     return code
+
+
+def _time_step(obj, t_prev, model):
+    """(t, dt) of a line: dt None for one control period (the times' rounding aside) or the first line."""
+    t = obj.get("t")
+    if t is not None and not (isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t)):
+        raise InputError("'t' must be a finite number of seconds")
+    dt = None if t is None or t_prev is None else t - t_prev
+    if dt is not None and not dt > 0:
+        raise InputError(f"'t' ({t:g} s) is not after the last line's ({t_prev:g} s)")
+    if dt is not None and math.isclose(dt, model.plant.time_step, rel_tol=1e-6):
+        dt = None
+    return t, dt
+
+
+def _run_rod(args, model) -> int:
+    from pcckit.solvers.rod_estimate import RodEstimator
+
+    if not args.rod:
+        raise UsageError("--tensions goes with --rod")
+    if args.imus_only:
+        raise UsageError("--imus-only is the EKF's: the rod estimator needs the encoders")
+    n, M = model.n_sections, model.n_tendons
+    try:
+        est = RodEstimator(model, measure_tensions=args.tensions)
+    except InputError as exc:
+        raise UsageError(str(exc)) from None
+
+    def update(obj, dt, first):
+        accel, enc = _matrix(obj, "accel", n, 3), _matrix(obj, "encoders", M, None)
+        if not args.tensions and "tensions" in obj:
+            raise InputError("the line has 'tensions': give --tensions to use them")
+        tensions = _matrix(obj, "tensions", M, None) if args.tensions else None
+        if first:
+            est.home(enc)
+        return est.step(accel, enc, tensions, dt=dt)
+
+    def to_json(e):
+        return {"tip_force": e.tip_force, "force_covariance": e.force_covariance, "tip_position": e.tip_position,
+                "tip_covariance": e.tip_covariance, "tensions": e.tensions, "offsets": e.offsets,
+                "iterations": e.iterations, "status": e.status}
+
+    return _each_line(args, model, ROD_KEYS, update, to_json)

@@ -350,7 +350,8 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         log = {"u_true": np.zeros((steps, nu)), "u_estimated": np.zeros((steps, nu)), "u_desired": np.zeros((steps, nu)),
                "imu": np.zeros((steps, 2 * model.n_sections)), "imu_rate": np.zeros((steps, 2 * model.n_sections)),
                "imu_gyro": np.zeros((steps, 3 * model.n_sections)), "encoder": np.zeros((steps, M)),
-               "tension": np.zeros((steps, M))}
+               "tension": np.zeros((steps, M)), "imu_accel": np.zeros((steps, 3 * model.n_sections)),
+               "tip_force": np.zeros((steps, 3))}
         if estimator == "ekf":  # the tip pose's covariance (6 x 6, row-major), for the recording
             log["tip_covariance"] = np.zeros((steps, 36))
     samples, sensors, every = None, None, 0
@@ -376,6 +377,8 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
             log["u_true"][k], log["u_estimated"][k], log["u_desired"][k] = plant.state.u, loop.u_c, loop.u_d
             log["imu"][k], log["imu_rate"][k], log["imu_gyro"][k] = out["rp"], out["rate"], out["gyro"]
             log["encoder"][k], log["tension"][k] = plant.state.encoder, out["info"].tension
+            log["imu_accel"][k] = loop.imus.accel.ravel()  # the accelerometers (their own noise stream)
+            log["tip_force"][k] = getattr(plant, "tip_force", 0.0)  # the external load the plant applied
             if "tip_covariance" in log:
                 log["tip_covariance"][k] = loop.estimate.tip_pose_covariance.ravel()
         estimated[k] = tip_of(loop.u_c)[0].ravel()

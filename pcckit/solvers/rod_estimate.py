@@ -1,0 +1,264 @@
+"""The rod-model estimator (PC, double): an iterated EKF of the external tip force, whose shape and
+tendon tensions are the ``disks`` statics' equilibrium under it.
+
+A PCC estimator reads the IMUs through arcs; under a tip load the rod's sections are not arcs,
+and no arcs reproduce both the IMUs' attitudes and the tip (docs/estimation.md). Here the shape
+is the rod model's, with the tendons as springs on the motors' encoders, as the robot is built:
+
+- the state theta is the tip force f (N, base frame) and, when the tensions are measured, every
+  tendon's free-length offset d (m; what the nominal model gets wrong about its routing, slack
+  and stretch);
+- tendon j's free length is its encoder's reading plus its zero (set when homing) plus d_j, and
+  the strains x and tensions T solve the stretch balance G(x, T; f, d) = 0: the disks model's
+  F(x, T, f) = 0 with T_j = k max(0, l_j(x) - free length_j) (pcc_statics_solve_stretch, the
+  generated C, warm-started from the last period's shape and keeping its Jacobian);
+- the readings are the accelerometers on the rod's end disks (pcckit.symbolic.rod_estimation)
+  and, with ``measure_tensions``, the tensions T.
+
+Jacobians: the readings' with respect to x are CasADi's (rod_measurement_function); (x, T)'s with
+respect to theta follow from the implicit function theorem on G, d(x, T)/dtheta =
+-G_(x,T)^-1 G_theta, with F_x the C statics' exact Jacobian, dl/dx CasADi's, and dF/dT, dF/df the
+balance's change under a unit step of each (exact up to rounding: the balance is affine in the
+tensions and the tip force).
+
+Process: random walks (``force_walk``, ``offset_walk``). The update is Gauss-Newton on the maximum
+a posteriori theta (the iterated EKF), each iterate at its own equilibrium; it stops when a step is
+below ``step_tol`` prior standard deviations (converged) or after ``max_iterations`` (not converged,
+and the estimate says so). A period whose equilibrium cannot be found keeps the prediction and
+says "failed".
+
+Observability: from the IMUs and the encoders alone the offsets are not estimated (they would
+trade against the force); the force along the robot's own axis moves the attitudes little and is
+the least determined (its covariance says so). Not modelled: the gyroscopes (the model is
+quasi-static) and the disks' dynamics.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from pcckit.model import RobotModel
+from pcckit.results import InputError
+from pcckit.solvers.statics import c_statics
+from pcckit.symbolic.evaluator import Evaluator
+from pcckit.symbolic.rod_estimation import RodEstimatorSettings, end_disks, rod_measurement_function
+from pcckit.symbolic.statics import disks_statics
+
+#: every equilibrium is solved to this balance (N, N m)
+NEWTON_TOL = 1e-9
+NEWTON_MAX_ITER = 50
+MAX_DT = 1.0
+
+
+@dataclass
+class RodEstimate:
+    """One period's estimate: the tip force, the tendons' offsets and tensions, the shape's tip,
+    their covariances, and how the update went."""
+
+    tip_force: np.ndarray          # N, base frame
+    offsets: np.ndarray            # m: the tendons' free-length offsets (zeros unless estimated)
+    covariance: np.ndarray         # of theta: the tip force, then the offsets when estimated
+    tensions: np.ndarray           # N
+    tension_covariance: np.ndarray
+    tip_position: np.ndarray       # m, base frame
+    tip_covariance: np.ndarray     # 3 x 3, m^2
+    strains: np.ndarray            # the disks model's x at the estimate
+    iterations: int
+    converged: bool
+    status: str                    # solved | not converged | failed
+
+    @property
+    def force_covariance(self) -> np.ndarray:
+        return self.covariance[:3, :3].copy()
+
+
+class RodEstimator:
+    """The rod-model iterated EKF of one model with a [mechanics] table (module docstring).
+    ``measure_tensions``: the robot reports every tendon's tension (load cells or motor current).
+    ``estimate_offsets``: the tendons' free-length offsets are states (by default when the
+    tensions are measured; without them the offsets trade against the force, held by their prior)."""
+
+    def __init__(self, model: RobotModel, settings: RodEstimatorSettings | None = None,
+                 measure_tensions: bool = False, estimate_offsets: bool | None = None):
+        if not model.has_mechanics:
+            raise InputError(f"rod estimator: model {model.name!r} has no [mechanics] table")
+        if not float(np.linalg.norm(model.gravity)) > 0:
+            raise InputError(f"rod estimator: model {model.name!r} has zero gravity: its accelerometers give no attitude")
+        try:
+            self.settings = s = (settings or RodEstimatorSettings.for_model(model)).check()
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+        self.model, self.measure_tensions = model, bool(measure_tensions)
+        self.n, self.M = model.n_sections, model.n_tendons
+        self.offsets = self.measure_tensions if estimate_offsets is None else bool(estimate_offsets)
+        self.nt = 3 + (self.M if self.offsets else 0)
+        self.dt = model.plant.time_step
+        self.k = model.plant.tendon_stiffness
+        self.pretension = model.plant.pretension
+        self.cs = c_statics(model)
+        self.work = self.cs.new_work()  # this estimator's own: its Jacobian factorisation is kept
+        self._h = Evaluator(rod_measurement_function(model))
+        self.NX = disks_statics(model).n_unknowns
+        g = float(np.linalg.norm(model.gravity))
+        sigma = [np.full(3 * self.n, math.hypot(s.accel_noise, g * s.attitude_error))]
+        if self.measure_tensions:
+            sigma.append(np.full(self.M, s.tension_noise))
+        self.R = np.diag(np.concatenate(sigma) ** 2)
+        self.Qrate = np.concatenate([np.full(3, s.force_walk), np.full(self.nt - 3, s.offset_walk)])
+        self._lock = threading.RLock()
+        self.encoder_zero = None
+        self.home(None)
+
+    # -- the model -----------------------------------------------------------------------------
+    def _rest(self):
+        """(x, T, path lengths) of the straight rod at the pretension, unloaded (the model's)."""
+        x = disks_statics(self.model).strain_start.copy()
+        T = np.full(self.M, self.pretension)
+        info = self.cs.solve_raw("disks", T, np.zeros(3), np.zeros(3), x, tol=NEWTON_TOL, work=self.work)
+        if info.status != 0:
+            raise InputError("rod estimator: the pretensioned rod has no equilibrium in the model's statics")
+        return x, T, self.cs.lengths("disks", x, T, work=self.work)[0]
+
+    def home(self, encoders) -> None:
+        """The encoders' zero from readings taken at rest, straight and pretensioned, with no tip
+        load (as `simulate` starts the robot): each tendon's free length there (its path less the
+        stretch) less its reading. ``None``: the model's free lengths, encoders read from zero."""
+        x, T, lengths = self._rest()
+        free = lengths - T / self.k
+        if encoders is None:
+            e = free
+        else:
+            e = np.asarray(encoders, float).ravel()
+            if e.size != self.M or not np.all(np.isfinite(e)):
+                raise InputError(f"rod estimator: expected {self.M} finite encoder lengths to home, got {e.size} values")
+        s = self.settings
+        with self._lock:
+            self.encoder_zero = free - e
+            self.theta = np.zeros(self.nt)
+            self.P = np.diag(np.concatenate([np.full(3, s.initial_force ** 2),
+                                             np.full(self.nt - 3, s.initial_offset ** 2)]))
+            self.x, self.T, self.e = x, T, e
+
+    def _free_lengths(self, theta, e) -> np.ndarray:
+        free = e + self.encoder_zero
+        return free + theta[3:] if self.offsets else free
+
+    def _equilibrium(self, theta, e, x, T):
+        """(x, T) of the equilibrium under theta with encoder readings e, from (x, T), or None."""
+        x, T = np.array(x, float), np.array(T, float)
+        free, f = self._free_lengths(theta, e), np.ascontiguousarray(theta[:3])
+        info = self.cs.solve_stretch_raw("disks", free, self.k, f, np.zeros(3), x, T, tol=NEWTON_TOL,
+                                         max_iter=NEWTON_MAX_ITER, reuse_jacobian=True, work=self.work)
+        ok = info.status == 0 and np.all(np.isfinite(x)) and np.all(np.isfinite(T))
+        return (x, T) if ok else None
+
+    def sensitivity(self, x, T, theta, dl_dx) -> np.ndarray:
+        """d(x, T)/dtheta ((NX + M) x nt) at the equilibrium (x, T): -G_(x,T)^-1 G_theta."""
+        NX, M = self.NX, self.M
+        f, zero = np.ascontiguousarray(theta[:3]), np.zeros(3)
+        r0, Fx = self.cs.residual("disks", x, T, f, zero, jacobian=True, work=self.work)
+        Fl = np.empty((NX, M + 3))  # dF/dT, dF/df: affine in both, so a unit step gives each column exactly
+        for j in range(M + 3):
+            t, ff = T.copy(), f.copy()
+            if j < M:
+                t[j] += 1.0
+            else:
+                ff[j - M] += 1.0
+            Fl[:, j] = self.cs.residual("disks", x, t, ff, zero, work=self.work)[0] - r0
+        taut = (T > 0.0).astype(float)
+        A = np.block([[Fx, Fl[:, :M]], [-self.k * taut[:, None] * dl_dx, np.eye(M)]])
+        B = np.zeros((NX + M, self.nt))
+        B[:NX, :3] = Fl[:, M:]
+        if self.offsets:
+            B[NX:, 3:] = np.diag(self.k * taut)
+        return -np.linalg.solve(A, B)
+
+    def measure(self, x, T, theta):
+        """(h, H = dh/dtheta, tip, dtip/dtheta, dT/dtheta) of the used sensors at the equilibrium (x, T)."""
+        n3 = 3 * self.n
+        h, Hx, _, tip, Tx = self._h(x, T, np.zeros(self.M))
+        Y = self.sensitivity(x, T, theta, Hx[n3:])  # the encoder rows' dx part is dl/dx
+        dx, dT = Y[:self.NX], Y[self.NX:]
+        hv, H = h.ravel()[:n3], Hx[:n3] @ dx
+        if self.measure_tensions:
+            hv, H = np.concatenate([hv, T]), np.vstack([H, dT])
+        return hv, H, tip.ravel(), Tx @ dx, dT
+
+    # -- one period ----------------------------------------------------------------------------
+    def _readings(self, accel, encoders, tensions):
+        a, e = np.asarray(accel, float).ravel(), np.asarray(encoders, float).ravel()
+        if a.size != 3 * self.n:
+            raise InputError(f"rod estimator: expected {self.n} accelerometer readings of 3 values, got {a.size} values")
+        if e.size != self.M:
+            raise InputError(f"rod estimator: expected {self.M} encoder lengths, got {e.size}")
+        z = [a]
+        if self.measure_tensions:
+            t = np.asarray(tensions if tensions is not None else [], float).ravel()
+            if t.size != self.M:
+                raise InputError(f"rod estimator: expected {self.M} tensions, got {t.size}")
+            z.append(t)
+        elif tensions is not None:
+            raise InputError("rod estimator: tensions given, but it was made without measure_tensions")
+        z = np.concatenate(z)
+        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(e))):
+            raise InputError("rod estimator: a reading is not finite")
+        return z, e
+
+    def step(self, accel, encoders, tensions=None, dt: float | None = None) -> RodEstimate:
+        """One period: the random walks over dt (the control period by default), then the iterated
+        update with the accelerometers (N, 3; their IMUs' frames), the encoders (M) and, with
+        ``measure_tensions``, the tensions (M). Bad input raises InputError and leaves the state."""
+        if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0 < dt <= MAX_DT):
+            raise InputError(f"rod estimator: the time since the last reading must be in (0, {MAX_DT:g}] s, not {dt!r}")
+        z, e = self._readings(accel, encoders, tensions)
+        s = self.settings
+        dt = self.dt if dt is None else dt
+        with self._lock:
+            prior, P = self.theta.copy(), self.P + np.diag(self.Qrate * dt)
+            scale = 1.0 / np.sqrt(np.diag(P))
+            theta, x, T = prior.copy(), self.x, self.T
+            converged, it, lin = False, 0, None
+            for it in range(1, s.max_iterations + 1):
+                eq = self._equilibrium(theta, e, x, T)
+                if eq is None:
+                    break
+                x, T = eq
+                lin = self.measure(x, T, theta)
+                h, H = lin[0], lin[1]
+                K = np.linalg.solve(H @ P @ H.T + self.R, H @ P).T
+                new = prior + K @ (z - h - H @ (prior - theta))
+                step = float(np.max(np.abs(new - theta) * scale))
+                theta = new
+                if step <= s.step_tol:
+                    converged = True
+                    break
+            eq = None if lin is None else self._equilibrium(theta, e, x, T)
+            if eq is None:  # no equilibrium: the prediction stands, and the estimate says so
+                self.P = P
+                lin = self.measure(self.x, self.T, self.theta)
+                return self._estimate(self.x, self.T, self.theta, lin, it, False, "failed")
+            x, T = eq
+            if not converged:  # the gain at the last iterate (a converged step moved theta by < step_tol)
+                lin = self.measure(x, T, theta)
+            H = lin[1]
+            K = np.linalg.solve(H @ P @ H.T + self.R, H @ P).T
+            IKH = np.eye(self.nt) - K @ H
+            self.P = IKH @ P @ IKH.T + K @ self.R @ K.T
+            self.theta, self.x, self.T, self.e = theta, x, T, e
+            return self._estimate(x, T, theta, lin, it, converged, "solved" if converged else "not converged")
+
+    def _estimate(self, x, T, theta, lin, iterations, converged, status) -> RodEstimate:
+        _, _, tip, G, dT = lin
+        offsets = theta[3:].copy() if self.offsets else np.zeros(self.M)
+        tip_cov = G @ self.P @ G.T
+        if self.settings.length_error > 0:  # each section's length error moves the tip along its end disk's axis
+            R = self.cs.frames("disks", x, T, work=self.work)[1].reshape(3, -1, 3).transpose(1, 0, 2)
+            for sec, i in zip(self.model.sections, end_disks(self.model)):
+                axis = R[i][:, 2] * (self.settings.length_error * sec.length)
+                tip_cov = tip_cov + np.outer(axis, axis)
+        return RodEstimate(theta[:3].copy(), offsets, self.P.copy(), T.copy(), dT @ self.P @ dT.T, np.asarray(tip).copy(),
+                           tip_cov, x.copy(), iterations, converged, status)

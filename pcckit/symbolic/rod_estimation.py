@@ -1,0 +1,103 @@
+"""The rod-model estimator's measurement model in CasADi (the estimator itself is
+`pcckit.solvers.rod_estimate`).
+
+The shape is the ``disks`` statics' equilibrium (x, T) (pcckit.symbolic.statics) with its
+tendons as springs, under an external tip force f: what the estimator estimates is f (and, with
+measured tensions, each tendon's free-length offset), and the strains x and tensions T follow.
+What each sensor reads, as a function of x and T:
+
+- ``a_i`` (m/s^2): IMU i's accelerometer, the specific force of a disk at rest, |g| R_i^T up, with
+  R_i = R_end_i M_i (the rod's disk that ends section i, times the IMU's mounting of
+  `RobotModel.imu_mountings`): the same reading the EKF of `pcckit.symbolic.estimation` models on
+  the PCC arcs, here on the rod's own frames;
+- ``e_j`` (m): tendon j's encoder, its path through the disks' holes l_j(x) less the tendon's
+  stretch T_j / k (k: the [plant] table's tendon stiffness) less the encoder's zero ``c_j`` (set
+  when homing);
+- the tip (m): the last disk's position, for the tip's covariance.
+
+`rod_measurement_function` gives them with their exact Jacobians with respect to x and T.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from pcckit.geometry import mounting_matrices
+from pcckit.model.robot import RobotModel
+from pcckit.symbolic.statics import disks_statics
+
+
+@dataclass(frozen=True)
+class RodEstimatorSettings:
+    """The rod estimator's noise model and limits. ``for_model`` takes the sensors' noise from the
+    model's [plant] table. ``attitude_error`` is the part of an IMU's attitude that the nominal rod
+    model cannot explain (its geometry and the IMUs' mountings are the model file's, not the
+    robot's); it is added to the accelerometers' own noise so that the covariance covers it.
+    ``length_error`` is the sections' length tolerance: no reading reveals it, so it enters the
+    tip's covariance directly, each section's error moving the tip along its end disk's axis."""
+
+    accel_noise: float = 0.02  # m/s^2, per axis: the accelerometers' own noise
+    attitude_error: float = 0.0  # rad: the model's error in each IMU's attitude (mounting, geometry)
+    length_error: float = 0.0  # relative: each section's length error (standard deviation), in the tip's covariance
+    tension_noise: float = 0.05  # N: a measured tension's noise (load cells or motor current), and the model's error
+    force_walk: float = 0.5  # N^2/s: the tip force's random walk
+    offset_walk: float = 1.0e-8  # m^2/s: the tendons' free-length offsets' random walk (with tensions)
+    initial_force: float = 0.1  # N: the tip force's prior standard deviation, about zero
+    initial_offset: float = 1.0e-4  # m: the free-length offsets' prior standard deviation, about zero
+    max_iterations: int = 8
+    step_tol: float = 1.0e-4  # an update step below this many prior standard deviations has converged
+
+    @classmethod
+    def for_model(cls, model: RobotModel, **overrides) -> "RodEstimatorSettings":
+        p = model.plant
+        base = cls(accel_noise=p.accel_noise if p.accel_noise > 0 else cls.accel_noise,
+                   tension_noise=p.tension_noise if p.tension_noise > 0 else cls.tension_noise)
+        return replace(base, **overrides)
+
+    def check(self) -> "RodEstimatorSettings":
+        for name in ("accel_noise", "tension_noise", "force_walk", "offset_walk", "initial_force", "initial_offset",
+                     "step_tol"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"rod estimator setting {name} must be a positive finite number, not {v!r}")
+        for name in ("attitude_error", "length_error"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"rod estimator setting {name} must be a finite number >= 0, not {v!r}")
+        if not (isinstance(self.max_iterations, int) and 1 <= self.max_iterations <= 50):
+            raise ValueError(f"rod estimator setting max_iterations must be an integer in 1..50, "
+                             f"not {self.max_iterations!r}")
+        return self
+
+
+def end_disks(model: RobotModel) -> np.ndarray:
+    """The indices (into the statics' disk frames, base excluded) of the disks that end the sections."""
+    return np.cumsum(model.mechanics.disks_per_section) - 1
+
+
+@lru_cache(maxsize=None)
+def rod_measurement_function(model: RobotModel) -> ca.Function:
+    """(x, T, c) -> (h = [a_1 .. a_N, e_1 .. e_M], dh/dx, dh/dT, tip position, d tip / dx): the
+    readings of the module docstring at the ``disks`` strains x, tensions T and encoder zeros c,
+    with their exact Jacobians, expanded to SX."""
+    S = disks_statics(model)
+    NX, M = S.n_unknowns, model.n_tendons
+    x, tau, c = ca.MX.sym("x", NX), ca.MX.sym("tensions", M), ca.MX.sym("encoder_zero", M)
+    P, R = S.frames(x, tau)
+    lengths = S.balance(x, tau, ca.DM.zeros(3), ca.DM.zeros(3))[1]
+    g, up = float(np.linalg.norm(model.gravity)), ca.DM(model.up)
+    accel = [g * ca.mtimes(ca.mtimes(R[:, 3 * int(i):3 * int(i) + 3], ca.DM(Mi)).T, up)
+             for i, Mi in zip(end_disks(model), mounting_matrices(model))]
+    enc = lengths - tau / model.plant.tendon_stiffness - c
+    h = ca.vertcat(*accel, enc)
+    tip = P[:, -1]
+    fn = ca.Function("rod_measurement", [x, tau, c],
+                     [h, ca.densify(ca.jacobian(h, x)), ca.densify(ca.jacobian(h, tau)), tip,
+                      ca.densify(ca.jacobian(tip, x))],
+                     ["x", "tensions", "encoder_zero"], ["h", "dh_dx", "dh_dtensions", "tip", "dtip_dx"])
+    return fn.expand()

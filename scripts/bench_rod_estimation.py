@@ -1,0 +1,166 @@
+"""The rod-model estimator's goal runs (issue 29): the tip and the tip force estimated on the
+rod's own statics (pcckit.solvers.rod_estimate), beside FK on the same runs.
+
+Each seed runs `simulate` as bench_estimation_goals.py runs it: circle3d at 1.3 rad/s, the QP
+controller closing the loop on FK, the disks rod plant with --mismatch (its draw changing with the
+seed), the model's gravity and the steps+sine tip load (up to 0.3 N). The run's accelerometers,
+encoders and tensions (with the model's tension noise added, as load cells would read them) are
+then given to the rod estimator, every EVERY-th period (its update takes tens of milliseconds in
+Python, so it runs offline, at 1000 / EVERY Hz), in two set-ups:
+
+- ``tensions``: accelerometers, encoders and measured tensions; the tendons' free-length offsets
+  are states;
+- ``imu+encoders``: accelerometers and encoders alone; the offsets are states held by their prior.
+
+The estimator's model is the model file's (the nominal geometry); ``attitude_error`` and
+``length_error`` are the mismatch's own tolerances (its uniform draws' standard deviations: the
+IMUs turned by up to 1 degree about each axis plus the geometry's share, the lengths by up to 2 %).
+The true tip force is the load plus the mismatch's payload weight (20 g at the tip, which the model
+file does not have: to any estimator it is a tip load).
+
+Per run: the RMS tip error of the estimate and of FK (at the same periods), their ratio (goal
+<= 0.4); each axis's tip-force RMSE (goal: <= 10 % of the load's range with tensions, <= 20 %
+without; the range is 0.6 N along x and y; along z, the robot's own axis, the load is zero and
+the axis is the least observable); the NEES of the tip and of the force in their 95 % chi-square
+bands (goal >= 90 %, pooled); the update's wall time (median; goal <= 1 ms in C).
+
+    python scripts/bench_rod_estimation.py [--seeds 20] [--every 20] [--out docs/bench/rod_estimation.json]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one process per core: no BLAS threads on top
+
+import argparse
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+CHI2_3_95 = (0.2158, 9.348)
+GOALS = {"tip_ratio": 0.4, "force_rmse_of_range_tensions": 0.10, "force_rmse_of_range_imu": 0.20,
+         "nees_in_band": 0.9, "update_ms_c": 1.0}
+LOAD = "steps+sine"
+#: the mismatch's tolerances, as standard deviations of its uniform draws (Mismatch's defaults)
+ATTITUDE_ERROR = 0.02  # rad: mountings within 1 degree per axis (0.010 rad) and the geometry's share
+LENGTH_ERROR = 0.02 / 3 ** 0.5
+SETUPS = {
+    "tensions": {"measure_tensions": True, "settings": {"attitude_error": ATTITUDE_ERROR, "length_error": LENGTH_ERROR,
+                                                        "tension_noise": 0.5}},
+    "imu+encoders": {"measure_tensions": False, "estimate_offsets": True,
+                     "settings": {"attitude_error": ATTITUDE_ERROR, "length_error": LENGTH_ERROR,
+                                  "initial_offset": 5e-4, "offset_walk": 1e-8, "force_walk": 0.1}},
+}
+
+
+def _in_band(q) -> float:
+    q = np.asarray(q)
+    return float(np.mean((q > CHI2_3_95[0]) & (q < CHI2_3_95[1])))
+
+
+def run(args) -> dict:
+    seed, seconds, every = args
+    from pcckit.model import load_model
+    from pcckit.sim.rod_plant import LOAD_AMPLITUDE, Mismatch
+    from pcckit.sim.simulate import simulate
+    from pcckit.solvers.rod_estimate import RodEstimator
+    from pcckit.symbolic.rod_estimation import RodEstimatorSettings
+
+    model = load_model(None)
+    mis = Mismatch(seed=seed)
+    res = simulate(model, "circle3d", "qp", speed=1.3, seed=seed, duration=seconds, plant="disks", mismatch=mis,
+                   estimator="fk", load=LOAD, record=True)
+    log = res.log
+    payload = mis.payload * np.asarray(model.gravity, float)
+    out = {"seed": seed}
+    for name, setup in SETUPS.items():
+        est = RodEstimator(model, RodEstimatorSettings.for_model(model, **setup["settings"]),
+                           measure_tensions=setup["measure_tensions"], estimate_offsets=setup.get("estimate_offsets"))
+        est.home(log["encoder"][0])
+        rng = np.random.default_rng((seed, 29))  # the load cells' noise
+        tip_err, fk_err, f_err, q_tip, q_force, walls, status = [], [], [], [], [], [], {}
+        for k in range(0, len(res.actual), every):
+            tensions = log["tension"][k] + rng.normal(0.0, model.plant.tension_noise, model.n_tendons) \
+                if setup["measure_tensions"] else None
+            t0 = time.perf_counter()
+            e = est.step(log["imu_accel"][k].reshape(-1, 3), log["encoder"][k], tensions, dt=every * model.plant.time_step)
+            walls.append(time.perf_counter() - t0)
+            status[e.status] = status.get(e.status, 0) + 1
+            if not res.scored[k]:
+                continue
+            a = e.tip_position - res.actual[k]
+            f = e.tip_force - log["tip_force"][k] - payload
+            tip_err.append(a)
+            fk_err.append(res.estimated[k] - res.actual[k])
+            f_err.append(f)
+            q_tip.append(float(a @ np.linalg.solve(e.tip_covariance, a)))
+            q_force.append(float(f @ np.linalg.solve(e.force_covariance, f)))
+        rms = lambda v: float(np.sqrt(np.mean(np.sum(np.square(v), axis=1))))  # noqa: E731
+        f_axis = np.sqrt(np.mean(np.square(f_err), axis=0))
+        out[name] = {"estimate_rms_tip_error_mm": rms(tip_err) * 1e3, "fk_rms_tip_error_mm": rms(fk_err) * 1e3,
+                     "tip_ratio": rms(tip_err) / rms(fk_err), "force_rmse_n": f_axis.tolist(),
+                     "force_rmse_of_range_xy": (f_axis[:2] / (2 * LOAD_AMPLITUDE)).tolist(),
+                     "tip_nees_in_band": _in_band(q_tip), "force_nees_in_band": _in_band(q_force), "steps": len(q_tip),
+                     "q_tip": q_tip, "q_force": q_force, "update_ms_median": float(np.median(walls)) * 1e3,
+                     "updates": len(walls), "status": status}
+    out["loop_rms_tip_error_mm"] = res.metrics()["rms_tip_error"] * 1e3
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--seconds", type=float, default=3.0, help="scored seconds of each run")
+    ap.add_argument("--every", type=int, default=20, help="the estimator runs every this many control periods")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--out", default=str(ROOT / "docs" / "bench" / "rod_estimation.json"))
+    args = ap.parse_args()
+    from pcckit.model import load_model
+
+    model = load_model(None)
+    seeds = list(range(args.seeds - 1)) + [20261221]  # 0 .. seeds-2 and one never tuned on
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(args.jobs) as ex:
+        runs = list(ex.map(run, [(s, args.seconds, args.every) for s in seeds]))
+    summary = {}
+    for name in SETUPS:
+        rows = [r[name] for r in runs]
+        ratio = np.array([r["tip_ratio"] for r in rows])
+        f = np.array([r["force_rmse_n"] for r in rows])
+        fr = np.array([r["force_rmse_of_range_xy"] for r in rows])
+        summary[name] = {
+            "estimate_rms_tip_error_mm_median": float(np.median([r["estimate_rms_tip_error_mm"] for r in rows])),
+            "fk_rms_tip_error_mm_median": float(np.median([r["fk_rms_tip_error_mm"] for r in rows])),
+            "tip_ratio_median": float(np.median(ratio)), "tip_ratio_max": float(ratio.max()),
+            "tip_ratio_untuned_seed": float(rows[-1]["tip_ratio"]),
+            "seeds_tip_ratio_met": int(np.sum(ratio <= GOALS["tip_ratio"])),
+            "force_rmse_n_median": np.median(f, axis=0).tolist(), "force_rmse_n_max": f.max(axis=0).tolist(),
+            "force_rmse_of_range_xy_median": np.median(fr, axis=0).tolist(),
+            "tip_nees_in_band_pooled": _in_band(sum((r["q_tip"] for r in rows), [])),
+            "force_nees_in_band_pooled": _in_band(sum((r["q_force"] for r in rows), [])),
+            "update_ms_median": float(np.median([r["update_ms_median"] for r in rows])),
+            "not_converged_updates": int(sum(r["status"].get("not converged", 0) for r in rows)),
+            "failed_updates": int(sum(r["status"].get("failed", 0) for r in rows)),
+            "updates": int(sum(r["updates"] for r in rows))}
+    for r in runs:  # the per-step NEES values are pooled above; the file keeps the runs' figures
+        for name in SETUPS:
+            r[name].pop("q_tip")
+            r[name].pop("q_force")
+    result = {"model": model.name, "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]},
+              "scenario": f"circle3d at 1.3 rad/s, qp controller on FK, disks plant with --mismatch (seeded), gravity, "
+                          f"--load {LOAD}; the rod estimator offline every {args.every} periods",
+              "seeds": seeds, "goals": GOALS, "setups": {k: {kk: vv for kk, vv in v.items()} for k, v in SETUPS.items()},
+              "wall_s": time.perf_counter() - t0, "summary": summary, "runs": runs}
+    Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

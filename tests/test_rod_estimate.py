@@ -1,0 +1,197 @@
+"""The rod-model estimator (pcckit.solvers.rod_estimate): its readings against the C statics'
+frames and lengths, its Jacobians against finite differences, a known tip force recovered from
+the rod plant's readings (a round trip through the plant's own solve), and bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from pcckit.model import load_model
+from pcckit.native.clib import load
+from pcckit.results import InputError
+from pcckit.sim.plant import roll_pitch_of_rotations
+from pcckit.sim.rod_plant import RodPlant
+from pcckit.solvers.rod_estimate import RodEstimator
+from pcckit.solvers.statics import c_statics
+from pcckit.symbolic import model_functions
+from pcckit.symbolic.evaluator import Evaluator
+from pcckit.symbolic.rod_estimation import RodEstimatorSettings, end_disks, rod_measurement_function
+from pcckit.symbolic.statics import disks_statics
+
+#: the chi-square bound that a 3-dof NEES exceeds once in a thousand
+CHI2_3_999 = stats.chi2.ppf(0.999, 3)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model(None)
+
+
+def _bent(model, force=(0.0, 0.0, 0.0)):
+    """A rod plant of the nominal model, bent by pulling tendons 1 and 5 and held there under the tip
+    force: (plant, encoders)."""
+    plant = RodPlant(model, "disks", seed=3)
+    e = plant.state.encoder.copy()
+    e[0] -= 1.5e-3
+    e[4] -= 0.8e-3
+    plant.tip_force = np.asarray(force, float)
+    assert plant.hold(e)
+    return plant, e
+
+
+def _accel(model, plant, rng, noise):
+    """The accelerometers of the plant's IMUs at rest, |g| R^T up, with noise (the plant's frames and
+    mountings, apart from the estimator's measurement function)."""
+    R = plant.imu_rotations()
+    a = np.linalg.norm(model.gravity) * np.einsum("nji,j->ni", R, np.asarray(model.up, float))
+    return a + rng.normal(0.0, noise, a.shape)
+
+
+def test_the_readings_are_the_c_statics_frames_and_lengths(model):
+    plant, e = _bent(model, (0.05, -0.02, 0.0))
+    x, T = plant.x_next, plant.tau_next
+    zero = np.linspace(-1e-3, 1e-3, model.n_tendons)
+    h, Hx, Ht, tip, Tx = (np.asarray(v) for v in rod_measurement_function(model)(x, T, zero))
+    cs = c_statics(model)
+    P, R = cs.frames("disks", x, T)
+    D = disks_statics(model).n_disks
+    Rd = R.reshape(3, D, 3).transpose(1, 0, 2)[end_disks(model)] @ np.array(model.imu_mountings).reshape(-1, 3, 3)
+    accel = np.linalg.norm(model.gravity) * np.einsum("nji,j->ni", Rd, np.asarray(model.up, float))
+    n = model.n_sections
+    np.testing.assert_allclose(h.ravel()[:3 * n], accel.ravel(), atol=1e-12)
+    lengths = cs.lengths("disks", x, T)[0]
+    np.testing.assert_allclose(h.ravel()[3 * n:], lengths - T / model.plant.tendon_stiffness - zero, atol=1e-12)
+    np.testing.assert_allclose(tip.ravel(), plant.tip_position(), atol=1e-12)
+    # the Jacobians against central differences of the same readings
+    fn = rod_measurement_function(model)
+    eps = 1e-7
+    for j in (0, 17, 50, len(x) - 1):
+        d = np.zeros(len(x))
+        d[j] = eps
+        fd = (np.asarray(fn(x + d, T, zero)[0]) - np.asarray(fn(x - d, T, zero)[0])).ravel() / (2 * eps)
+        np.testing.assert_allclose(Hx[:, j], fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
+    np.testing.assert_allclose(Ht[3 * n:], -np.eye(model.n_tendons) / model.plant.tendon_stiffness, atol=1e-15)
+
+
+@pytest.mark.parametrize("measure_tensions", [False, True])
+def test_the_sensitivities_match_finite_differences_of_the_equilibrium(model, measure_tensions):
+    """H = dh/dtheta and dtip/dtheta by the implicit function theorem, against central differences
+    of the readings at the equilibria of theta +- a step (each solved by the C statics)."""
+    est = RodEstimator(model, measure_tensions=measure_tensions)
+    plant, e = _bent(model)
+    est.home(RodPlant(model, "disks").state.encoder)
+    theta = np.zeros(est.nt)
+    theta[:3] = (0.04, -0.03, 0.02)
+    if measure_tensions:
+        theta[3:] = np.linspace(-5e-5, 5e-5, model.n_tendons)
+    x, T = est._equilibrium(theta, e, est.x, est.T)
+    h, H, tip, G, dT = est.measure(x, T, theta)
+    steps = np.r_[np.full(3, 1e-5), np.full(est.nt - 3, 1e-8)]
+    for j in range(est.nt):
+        d = np.zeros(est.nt)
+        d[j] = steps[j]
+        (xp, Tp), (xm, Tm) = est._equilibrium(theta + d, e, x, T), est._equilibrium(theta - d, e, x, T)
+        hp, _, tp, _, _ = est.measure(xp, Tp, theta + d)
+        hm, _, tm, _, _ = est.measure(xm, Tm, theta - d)
+        np.testing.assert_allclose(H[:, j], (hp - hm) / (2 * steps[j]), rtol=1e-4, atol=1e-4 * np.abs(H).max())
+        np.testing.assert_allclose(G[:, j], (tp - tm) / (2 * steps[j]), rtol=1e-4, atol=1e-4 * np.abs(G).max())
+
+
+@pytest.mark.parametrize("measure_tensions", [False, True])
+def test_a_known_tip_force_is_recovered_from_the_rod_plants_readings(model, measure_tensions):
+    """The nominal rod plant under a tip force the test sets: its readings (accelerometers of its
+    own frames, with noise; its encoders; its tensions with noise) give the force back within its
+    covariance, and a tip nearer the true tip than FK's."""
+    force = np.array([0.12, -0.06, 0.0])
+    plant, e = _bent(model, force)
+    home = RodPlant(model, "disks").state.encoder
+    # a constant force: a slow walk, so that the periods' readings average
+    est = RodEstimator(model, RodEstimatorSettings.for_model(model, force_walk=1e-4), measure_tensions=measure_tensions)
+    est.home(home)
+    rng = np.random.default_rng(11)
+    noise = model.plant.accel_noise
+    for _ in range(25):
+        tensions = plant.tensions() + rng.normal(0, model.plant.tension_noise, model.n_tendons) if measure_tensions else None
+        out = est.step(_accel(model, plant, rng, noise), e, tensions, dt=0.02)
+        assert out.converged, out.status
+    err = out.tip_force - force
+    assert np.abs(err[:2]).max() < 0.02, out.tip_force
+    assert err @ np.linalg.solve(out.force_covariance, err) < CHI2_3_999
+    tip_err = out.tip_position - plant.tip_position()
+    assert np.linalg.norm(tip_err) < 1e-3
+    assert tip_err @ np.linalg.solve(out.tip_covariance, tip_err) < CHI2_3_999
+    # FK of the same IMUs' attitudes (the PCC arcs) is further off under this load
+    rp = roll_pitch_of_rotations(plant.imu_rotations(), model.up)
+    st, u = load(model, "double").fk_raw(rp)
+    fk_tip = Evaluator(model_functions(model).tip_pose)(u)[0].ravel()
+    assert np.linalg.norm(tip_err) < 0.5 * np.linalg.norm(fk_tip - plant.tip_position())
+    np.testing.assert_allclose(out.tensions, plant.tensions(), atol=0.3)
+
+
+def test_bad_input_raises_one_line_and_leaves_the_state(model):
+    est = RodEstimator(model, measure_tensions=True)
+    rng = np.random.default_rng(2)
+    plant, e = _bent(model)
+    a = _accel(model, plant, rng, 0.02)
+    t = plant.tensions()
+    est.step(a, e, t)
+    theta, P = est.theta.copy(), est.P.copy()
+    bad_a = a.copy()
+    bad_a[1, 2] = np.nan
+    cases = [((bad_a, e, t), {}, "not finite"), ((a[:2], e, t), {}, "accelerometer"), ((a, e[:-1], t), {}, "encoder"),
+             ((a, e, None), {}, "tensions"), ((a, e, t), {"dt": 0.0}, "time since"),
+             ((a, e, t), {"dt": np.inf}, "time since")]
+    for args, kw, match in cases:
+        with pytest.raises(InputError, match=match) as info:
+            est.step(*args, **kw)
+        assert "\n" not in str(info.value)
+        np.testing.assert_array_equal(est.theta, theta)
+        np.testing.assert_array_equal(est.P, P)
+    with pytest.raises(InputError, match="without measure_tensions"):
+        RodEstimator(model).step(a, e, t)
+    with pytest.raises(InputError, match="attitude_error"):
+        RodEstimator(model, RodEstimatorSettings(attitude_error=-1.0))
+    with pytest.raises(InputError, match="force_walk"):
+        RodEstimator(model, RodEstimatorSettings(force_walk=float("nan")))
+    with pytest.raises(InputError, match="home"):
+        est.home([0.1] * 3)
+
+
+def test_a_model_without_mechanics_is_refused(model):
+    with pytest.raises(InputError, match="mechanics"):
+        RodEstimator(dataclasses.replace(model, has_mechanics=False))
+
+
+def test_pcckit_estimate_rod_reads_jsonl_and_refuses_a_bad_line(model, tmp_path, capsys):
+    """pcckit estimate --rod --tensions on lines of the rod plant's readings under a known tip force:
+    the last estimate is the force within 0.02 N; a line with an accelerometer short gets its
+    one-line error (exit 2)."""
+    import json
+
+    from pcckit.cli import main
+
+    force = np.array([0.1, 0.05, 0.0])
+    plant, e = _bent(model, force)
+    rng = np.random.default_rng(4)
+    home = RodPlant(model, "disks")
+    lines = [{"t": 0.0, "accel": _accel(model, home, rng, 0.02).tolist(), "encoders": home.state.encoder.tolist(),
+              "tensions": home.tensions().tolist()}]
+    for k in range(1, 20):
+        lines.append({"t": 0.02 * k, "accel": _accel(model, plant, rng, 0.02).tolist(), "encoders": e.tolist(),
+                      "tensions": (plant.tensions() + rng.normal(0, 0.01, model.n_tendons)).tolist()})
+    bad = dict(lines[-1], t=0.02 * 20)
+    bad["accel"] = bad["accel"][1:]
+    data = tmp_path / "rod.jsonl"
+    data.write_text("\n".join(json.dumps(x) for x in lines + [bad]) + "\n")
+    code = main(["estimate", "--rod", "--tensions", "--data", str(data)])
+    out = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert code == 2
+    assert len(out) == len(lines) + 1 and out[-1]["line"] == len(lines) + 1 and "'accel' must be 3 lists" in out[-1]["error"]
+    assert all(o["status"] == "solved" for o in out[:-1])
+    assert np.abs(np.array(out[-2]["tip_force"])[:2] - force[:2]).max() < 0.02
+    np.testing.assert_allclose(out[-2]["tip_position"], plant.tip_position(), atol=1e-3)
+    assert main(["estimate", "--tensions", "--data", str(data)]) == 2  # --tensions without --rod: a usage error
