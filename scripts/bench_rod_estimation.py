@@ -12,9 +12,12 @@ Python, so it runs offline, at 1000 / EVERY Hz), in two set-ups:
   are states;
 - ``imu+encoders``: accelerometers and encoders alone; the offsets are states held by their prior.
 
-The estimator's model is the model file's (the nominal geometry); ``attitude_error`` and
-``length_error`` are the mismatch's own tolerances (its uniform draws' standard deviations: the
-IMUs turned by up to 1 degree about each axis plus the geometry's share, the lengths by up to 2 %).
+The estimator's model is the model file's (the nominal geometry); its model errors are the
+mismatch's own tolerances (`rod_tolerances`: its uniform draws' standard deviations, the IMUs
+turned by up to 1 degree about each axis, twice that for the geometry's share, the lengths by up
+to 2 %, and 0.5 N in the measured tensions). Each seed is also run closing the loop on the rod
+estimator (`simulate --estimator rod`: FK every period, the IK's target moved by the rod
+estimate's tip less the PCC model's, at 50 Hz); its loop error has the goal <= 1.0 mm.
 The true tip force is the load plus the mismatch's payload weight (20 g at the tip, which the model
 file does not have: to any estimator it is a tip load).
 
@@ -45,17 +48,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 CHI2_3_95 = (0.2158, 9.348)
 GOALS = {"tip_ratio": 0.4, "force_rmse_of_range_tensions": 0.10, "force_rmse_of_range_imu": 0.20,
-         "nees_in_band": 0.9, "update_ms_c": 1.0}
+         "nees_in_band": 0.9, "update_ms_c": 1.0, "loop_rms_mm": 1.0}
 LOAD = "steps+sine"
-#: the mismatch's tolerances, as standard deviations of its uniform draws (Mismatch's defaults)
-ATTITUDE_ERROR = 0.02  # rad: mountings within 1 degree per axis (0.010 rad) and the geometry's share
-LENGTH_ERROR = 0.02 / 3 ** 0.5
-SETUPS = {
-    "tensions": {"measure_tensions": True, "settings": {"attitude_error": ATTITUDE_ERROR, "length_error": LENGTH_ERROR,
-                                                        "tension_noise": 0.5}},
+SETUPS = {  # the model errors: the mismatch's tolerances (rod_tolerances), added in run()
+    "tensions": {"measure_tensions": True, "settings": {}},
     "imu+encoders": {"measure_tensions": False, "estimate_offsets": True,
-                     "settings": {"attitude_error": ATTITUDE_ERROR, "length_error": LENGTH_ERROR,
-                                  "initial_offset": 5e-4, "offset_walk": 1e-8, "force_walk": 0.1}},
+                     "settings": {"initial_offset": 5e-4, "offset_walk": 1e-8, "force_walk": 0.1}},
 }
 
 
@@ -65,11 +63,11 @@ def _in_band(q) -> float:
 
 
 def run(args) -> dict:
-    seed, seconds, every = args
+    seed, seconds, every, closed_loop = args
     from pcckit.model import load_model
     from pcckit.sim.rod_plant import LOAD_AMPLITUDE, Mismatch
     from pcckit.sim.simulate import simulate
-    from pcckit.solvers.rod_estimate import RodEstimator
+    from pcckit.solvers.rod_estimate import RodEstimator, rod_tolerances
     from pcckit.symbolic.rod_estimation import RodEstimatorSettings
 
     model = load_model(None)
@@ -80,7 +78,7 @@ def run(args) -> dict:
     payload = mis.payload * np.asarray(model.gravity, float)
     out = {"seed": seed}
     for name, setup in SETUPS.items():
-        est = RodEstimator(model, RodEstimatorSettings.for_model(model, **setup["settings"]),
+        est = RodEstimator(model, RodEstimatorSettings.for_model(model, **rod_tolerances(mis), **setup["settings"]),
                            measure_tensions=setup["measure_tensions"], estimate_offsets=setup.get("estimate_offsets"))
         est.home(log["encoder"][0])
         rng = np.random.default_rng((seed, 29))  # the load cells' noise
@@ -110,6 +108,14 @@ def run(args) -> dict:
                      "q_tip": q_tip, "q_force": q_force, "update_ms_median": float(np.median(walls)) * 1e3,
                      "updates": len(walls), "status": status}
     out["loop_rms_tip_error_mm"] = res.metrics()["rms_tip_error"] * 1e3
+    if closed_loop:  # the same run, the IK's target corrected by the rod estimator's tip (simulate --estimator rod)
+        rod = simulate(model, "circle3d", "qp", speed=1.3, seed=seed, duration=seconds, plant="disks", mismatch=mis,
+                       estimator="rod", load=LOAD)
+        m = rod.metrics()
+        out["rod_loop"] = {"loop_rms_tip_error_mm": m["rms_tip_error"] * 1e3,
+                           "estimate_rms_tip_error_mm": m["estimate_rms_tip_error"] * 1e3,
+                           "ik_failures": int(m["ik_failures"]), "estimator_unconverged": int(m.get("estimator_unconverged", 0)),
+                           "estimator_failed": int(m.get("estimator_failed", 0))}
     return out
 
 
@@ -119,6 +125,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=3.0, help="scored seconds of each run")
     ap.add_argument("--every", type=int, default=20, help="the estimator runs every this many control periods")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--no-loop", action="store_true", help="leave out the runs closing the loop on the rod estimator")
     ap.add_argument("--out", default=str(ROOT / "docs" / "bench" / "rod_estimation.json"))
     args = ap.parse_args()
     from pcckit.model import load_model
@@ -127,7 +134,7 @@ def main() -> int:
     seeds = list(range(args.seeds - 1)) + [20261221]  # 0 .. seeds-2 and one never tuned on
     t0 = time.perf_counter()
     with ProcessPoolExecutor(args.jobs) as ex:
-        runs = list(ex.map(run, [(s, args.seconds, args.every) for s in seeds]))
+        runs = list(ex.map(run, [(s, args.seconds, args.every, not args.no_loop) for s in seeds]))
     summary = {}
     for name in SETUPS:
         rows = [r[name] for r in runs]
@@ -148,6 +155,16 @@ def main() -> int:
             "not_converged_updates": int(sum(r["status"].get("not converged", 0) for r in rows)),
             "failed_updates": int(sum(r["status"].get("failed", 0) for r in rows)),
             "updates": int(sum(r["updates"] for r in rows))}
+    if not args.no_loop:
+        loop = np.array([r["rod_loop"]["loop_rms_tip_error_mm"] for r in runs])
+        fk_loop = np.array([r["loop_rms_tip_error_mm"] for r in runs])
+        summary["rod_loop"] = {"loop_rms_tip_error_mm_median": float(np.median(loop)),
+                               "loop_rms_tip_error_mm_max": float(loop.max()),
+                               "loop_rms_tip_error_mm_untuned_seed": float(loop[-1]),
+                               "fk_loop_rms_tip_error_mm_median": float(np.median(fk_loop)),
+                               "estimate_rms_tip_error_mm_median": float(np.median(
+                                   [r["rod_loop"]["estimate_rms_tip_error_mm"] for r in runs])),
+                               "seeds_met": int(np.sum(loop <= GOALS["loop_rms_mm"]))}
     for r in runs:  # the per-step NEES values are pooled above; the file keeps the runs' figures
         for name in SETUPS:
             r[name].pop("q_tip")

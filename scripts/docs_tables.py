@@ -393,6 +393,8 @@ def rod_estimation():
     met = lambda ok: "met" if ok else "not met"  # noqa: E731
     rows = []
     for name, s in summ.items():
+        if name == "rod_loop":
+            continue
         goal_f = g["force_rmse_of_range_tensions"] if name == "tensions" else g["force_rmse_of_range_imu"]
         fx, fy = s["force_rmse_of_range_xy_median"]
         fn = s["force_rmse_n_median"]
@@ -404,9 +406,18 @@ def rod_estimation():
                      f"{g['nees_in_band']:.0%}: {met(min(s['tip_nees_in_band_pooled'], s['force_nees_in_band_pooled']) >= g['nees_in_band'])})",
                      f"{s['update_ms_median']:.1f} ms (Python and C; <= {g['update_ms_c']:g} ms in C: not built)",
                      f"{s['not_converged_updates']} / {s['failed_updates']} of {s['updates']}"])
-    return _table([f"rod estimator, {len(d['seeds'])} seeds", "estimated tip to true tip, RMS: median",
-                   "/ FK's, same periods: median", "tip force RMSE, median", "NEES in the 95 % band, pooled",
-                   "one update (median)", "updates not converged / failed"], rows)
+    out = _table([f"rod estimator, {len(d['seeds'])} seeds", "estimated tip to true tip, RMS: median",
+                  "/ FK's, same periods: median", "tip force RMSE, median", "NEES in the 95 % band, pooled",
+                  "one update (median)", "updates not converged / failed"], rows)
+    if "rod_loop" in summ:
+        r = summ["rod_loop"]
+        out += "\n" + _table(["the QP's loop, RMS tip error against the target (median over the seeds)", "FK", "rod estimator"],
+                              [["loop", f"{r['fk_loop_rms_tip_error_mm_median']:.2f} mm",
+                                f"{r['loop_rms_tip_error_mm_median']:.2f} mm (max {r['loop_rms_tip_error_mm_max']:.2f}; "
+                                f"seed 20261221: {r['loop_rms_tip_error_mm_untuned_seed']:.2f}; <= {g['loop_rms_mm']} mm on "
+                                f"{r['seeds_met']} of {len(d['seeds'])} seeds)"],
+                               ["its estimate of the tip, RMS error", "", f"{r['estimate_rms_tip_error_mm_median']:.2f} mm"]])
+    return out
 
 
 def headline():

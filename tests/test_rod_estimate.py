@@ -195,3 +195,64 @@ def test_pcckit_estimate_rod_reads_jsonl_and_refuses_a_bad_line(model, tmp_path,
     assert np.abs(np.array(out[-2]["tip_force"])[:2] - force[:2]).max() < 0.02
     np.testing.assert_allclose(out[-2]["tip_position"], plant.tip_position(), atol=1e-3)
     assert main(["estimate", "--tensions", "--data", str(data)]) == 2  # --tensions without --rod: a usage error
+
+
+def test_simulate_closes_the_loop_on_the_rod_estimate_and_records_its_force(model, tmp_path):
+    """simulate --estimator rod on the mismatched rod plant under the sine load: its tip estimate and
+    its loop beat FK's on the same seed, and the recording's WrenchStamped topics hold the estimated
+    force and the load the plant applied (the load function's own values, read back through
+    mcap_ros2's decoder)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from pcckit.io.record import McapRecorder
+    from pcckit.sim.rod_plant import Mismatch, tip_load
+    from pcckit.sim.simulate import APPROACH_TIME, simulate
+
+    common = dict(speed=1.3, seed=0, duration=0.6, plant="disks", mismatch=Mismatch(seed=0), load="sine")
+    fk = simulate(model, "circle3d", "qp", estimator="fk", **common).metrics()
+    path = tmp_path / "rod.mcap"
+    with McapRecorder(path, model) as rec:
+        res = simulate(model, "circle3d", "qp", estimator="rod", record=True, recorder=rec, **common)
+    m = res.metrics()
+    assert m["estimate_rms_tip_error"] < 0.6 * fk["estimate_rms_tip_error"], (m, fk)
+    assert m["rms_tip_error"] < fk["rms_tip_error"], (m, fk)
+    assert m.get("estimator_failed", 0) == 0
+    load = tip_load("sine")
+    got = {"estimated": [], "true": []}
+    with open(path, "rb") as fh:
+        for _, channel, message, msg in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            if channel.topic.startswith("/pcckit/tip/force/"):
+                f = msg.wrench.force
+                got[channel.topic.rsplit("/", 1)[1]].append((message.log_time * 1e-9, np.array([f.x, f.y, f.z])))
+    assert len(got["estimated"]) == len(got["true"]) > 100
+    for t, f in got["true"]:
+        np.testing.assert_allclose(f, load(t - APPROACH_TIME) if t >= APPROACH_TIME else np.zeros(3), atol=1e-12)
+    k = np.rint(np.array([t for t, _ in got["estimated"]]) / res.period).astype(int)
+    np.testing.assert_allclose(np.array([f for _, f in got["estimated"]]), res.log["force_estimated"][k], atol=1e-12)
+    # the estimated force follows the load across the robot (x), within a few hundredths of a newton
+    scored = k[res.t[k] >= APPROACH_TIME + 0.2]
+    err = res.log["force_estimated"][scored, 0] - res.log["tip_force"][scored, 0]
+    assert np.sqrt(np.mean(err ** 2)) < 0.06
+
+
+def test_an_update_whose_balance_is_singular_says_failed_and_keeps_the_state(model, monkeypatch):
+    """A singular balance Jacobian (or a failed generated function) mid-update: the estimate says
+    "failed", the state stays the prediction's, and the next update goes on."""
+    est = RodEstimator(model)
+    plant, e = _bent(model)
+    rng = np.random.default_rng(6)
+    est.step(_accel(model, plant, rng, 0.02), e)
+    theta, P = est.theta.copy(), est.P.copy()
+    real = est.sensitivity
+
+    def singular(*args):
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr(est, "sensitivity", singular)
+    out = est.step(_accel(model, plant, rng, 0.02), e)
+    assert out.status == "failed" and not out.converged
+    np.testing.assert_array_equal(est.theta, theta)
+    assert np.all(np.diag(est.P) > np.diag(P))  # the prediction's covariance
+    monkeypatch.setattr(est, "sensitivity", real)
+    assert est.step(_accel(model, plant, rng, 0.02), e).status == "solved"

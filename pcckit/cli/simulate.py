@@ -10,7 +10,7 @@ from pcckit.cli.common import (UsageError, add_common, c_library, check_output_p
 from pcckit.model import load_model
 from pcckit.native.cbuild import BuildError
 from pcckit.sim.control import CONTROLLERS
-from pcckit.sim.simulate import SCENARIOS
+from pcckit.sim.simulate import ESTIMATORS, SCENARIOS
 from pcckit.symbolic.mechanics import METHODS as STATICS_METHODS
 
 
@@ -24,12 +24,14 @@ def add_arguments(p) -> None:
     p.add_argument("--speed", type=float, metavar="W", help="circle3d angular speed in rad/s (default 0.52)")
     p.add_argument("--imu", choices=("attitude", "raw"), default="attitude",
                    help="IMU attitude output, or raw accelerometer + gyroscope through a complementary filter")
-    p.add_argument("--estimator", choices=("fk", "fkf", "ekf"), default="fk",
+    p.add_argument("--estimator", choices=ESTIMATORS, default="fk",
                    help="how the controllers see the robot: fk, the IMUs' attitudes through eqs. (4)-(7) (--imu "
                         "says which); fkf, the FK filter on those solutions (the configuration and its rate, "
                         "the firmware's); ekf, an iterated EKF of the raw accelerometers, gyroscopes and encoders "
                         "(the configuration, its rate, the gyroscope biases and the tendon tensions, with their "
-                        "covariance)")
+                        "covariance); rod, FK with the IK's target corrected by the rod-model estimator's tip "
+                        "(accelerometers, encoders and measured tensions on the disks statics, at 50 Hz; it "
+                        "estimates the tip force too)")
     p.add_argument("--duration", type=float, metavar="S", help="score only the first S seconds of the path")
     p.add_argument("--seed", type=int, default=0, help="noise seed")
     p.add_argument("--plant", choices=("pcc", *STATICS_METHODS), default="pcc",

@@ -10,7 +10,12 @@ Topics (frame ``base``: the robot's base frame, metres):
     /pcckit/tip/estimated           geometry_msgs/PoseStamped   100 Hz the tip of the estimated configuration
     /pcckit/tip/estimated/covariance  geometry_msgs/PoseWithCovarianceStamped  100 Hz  with the EKF
                                     (simulate --estimator ekf): the same pose, with the estimator's
-                                    covariance (position, then rotation about the base axes)
+                                    covariance (position, then rotation about the base axes); with
+                                    the rod estimator (--estimator rod) its tip, the position's
+                                    covariance, the rotation's 1e6 (not estimated)
+    /pcckit/tip/force/estimated     geometry_msgs/WrenchStamped 100 Hz  --estimator rod: the estimated
+                                                                       external tip force (N, base frame)
+    /pcckit/tip/force/true          geometry_msgs/WrenchStamped 100 Hz  --load: the force the plant applied
     /pcckit/configuration/desired   sensor_msgs/JointState      100 Hz alpha_i, beta_i from IK
     /pcckit/configuration/estimated sensor_msgs/JointState      100 Hz alpha_i, beta_i from FK (or the EKF)
     /pcckit/configuration/true      sensor_msgs/JointState      100 Hz the simulated robot's (for replay)
@@ -168,6 +173,8 @@ class McapRecorder:
         p_est, R_est = poses_of(log["u_estimated"])
         _, R_des = poses_of(log["u_desired"])
         q_true, q_est, q_des = (_quaternions(R).tolist() for R in (R_true, R_est, R_des))
+        if "tip_estimated" in log:  # the estimator's own tip (the rod estimator's), not its configuration's
+            p_est = np.asarray(log["tip_estimated"], float)
         p_true, p_est, p_target = p_true.tolist(), p_est.tolist(), np.asarray(desired).tolist()
 
         Header, Pose, Point, Quat = (T[k] for k in ("std_msgs/msg/Header", "geometry_msgs/msg/Pose",
@@ -178,6 +185,13 @@ class McapRecorder:
 
         PoseWithCov, PoseCov = (T[k] for k in ("geometry_msgs/msg/PoseWithCovarianceStamped",
                                                "geometry_msgs/msg/PoseWithCovariance"))
+
+        Wrench, WrenchStamped = T["geometry_msgs/msg/Wrench"], T["geometry_msgs/msg/WrenchStamped"]
+        zero3 = Vector3(x=0.0, y=0.0, z=0.0)
+
+        def wrench_msg(stamp, f):
+            return WrenchStamped(Header(stamp, "base"), Wrench(Vector3(x=float(f[0]), y=float(f[1]), z=float(f[2])),
+                                                               zero3))
 
         def pose_msg(stamp, p, q):
             return PoseStamped(Header(stamp, "base"), Pose(Point(x=p[0], y=p[1], z=p[2]),
@@ -215,6 +229,10 @@ class McapRecorder:
                     emit("/pcckit/tip/estimated/covariance", "geometry_msgs/msg/PoseWithCovarianceStamped",
                          PoseWithCov(Header(stamp, "base"), PoseCov(pose, np.asarray(log["tip_covariance"][j], float))),
                          tk)
+                for topic, key in (("estimated", "force_estimated"), ("true", "tip_force")):
+                    if key in log:
+                        emit(f"/pcckit/tip/force/{topic}", "geometry_msgs/msg/WrenchStamped",
+                             wrench_msg(stamp, log[key][j]), tk)
                 for topic, key in (("desired", "u_desired"), ("estimated", "u_estimated"), ("true", "u_true")):
                     ab = to_alpha_beta(log[key][j]).ravel()
                     emit(f"/pcckit/configuration/{topic}", "sensor_msgs/msg/JointState",

@@ -22,9 +22,12 @@ from pcckit.native.clib import load
 from pcckit.sim.control import CONTROLLERS, LoopController
 
 #: how the loop estimates the configuration: FK of the IMUs' attitudes (eqs. (4)-(7)), the FK
-#: filter on FK's solutions (pcckit.solvers.fk_filter, the firmware's), or the iterated EKF of the
-#: raw IMUs and the encoders (pcckit.solvers.estimate)
-ESTIMATORS = ("fk", "fkf", "ekf")
+#: filter on FK's solutions (pcckit.solvers.fk_filter, the firmware's), the iterated EKF of the
+#: raw IMUs and the encoders (pcckit.solvers.estimate), or FK corrected by the rod-model estimator
+#: (pcckit.solvers.rod_estimate) of the tip and its force
+ESTIMATORS = ("fk", "fkf", "ekf", "rod")
+#: the rod-model estimator's rate in the loop (Hz): its update takes tens of milliseconds in Python
+ROD_RATE = 50.0
 from pcckit.symbolic.evaluator import Evaluator
 from pcckit.sim.plant import IMUs, Plant
 from pcckit.sim.rod_plant import PLANT_METHODS, Mismatch, RodPlant, tip_load
@@ -226,6 +229,22 @@ class ClosedLoop:
             from pcckit.symbolic.estimation import FKFilterSettings
 
             self.ekf = FKFilter(model, FKFilterSettings.for_model(model, **(estimator_settings or {})))
+        self.rod, self.tip_offset = None, np.zeros(3)
+        if estimator == "rod":  # FK every period; the rod model's tip and force at ROD_RATE, on measured tensions
+            from pcckit.solvers.rod_estimate import RodEstimator, rod_tolerances
+            from pcckit.symbolic.rod_estimation import RodEstimatorSettings
+
+            if not model.has_mechanics:
+                raise SimulationError(f"--estimator rod needs a [mechanics] table in the model file ({model.source})")
+            tolerances = rod_tolerances(mismatch) if mismatch is not None else {}
+            self.rod = RodEstimator(model, RodEstimatorSettings.for_model(model, **{**tolerances,
+                                                                                    **(estimator_settings or {})}),
+                                    measure_tensions=True)
+            self.rod.home(self.plant.state.encoder)
+            self.rod_every = max(1, int(round(1.0 / (ROD_RATE * self.plant.dt))))
+            self.tension_rng = np.random.default_rng((seed, 29))  # the load cells' noise
+            self._tip = Evaluator(model_functions(model).tip_pose)
+            self.k = 0
 
     def step(self, p_d, R_d=None) -> dict:
         """One period towards the tip target p_d (and rotation R_d, or position only)."""
@@ -250,6 +269,9 @@ class ClosedLoop:
             u_c = est.u
             rp, J = self._attitude(u_c)  # what the PID takes: the estimate's attitudes and their rates
             rp, rate = rp.ravel(), J @ est.du
+        if self.rod is not None:
+            self._rod_update(u_c)
+            p_d = np.asarray(p_d, float) - self.tip_offset  # where the PCC model must put its tip
         st, u_new, ik_iterations = lib.ik_raw(p_d, R_d, control.u_d, self.ik_settings)
         if st < 0:
             self.counters["ik_failures"] += 1
@@ -265,6 +287,29 @@ class ClosedLoop:
         self.last = {"rp": rp, "rate": rate, "gyro": self.imus.gyro.ravel().copy(), "cmd": cmd, "info": info,
                      "ik_status": st, "ik_iterations": ik_iterations}
         return self.last
+
+    def _rod_update(self, u_c) -> None:
+        """Every rod_every periods: the rod estimator's update on the accelerometers, the encoders and
+        the tensions (with the load cells' noise), and the tip offset, its tip less the PCC model's
+        tip of FK's configuration (held between updates: it changes with the load and the shape)."""
+        if self.k % self.rod_every == 0:
+            plant = self.plant
+            tensions = plant.tensions() + self.tension_rng.normal(0.0, self.model.plant.tension_noise,
+                                                                  self.model.n_tendons)
+            self.estimate = est = self.rod.step(self.imus.accel, plant.state.encoder, tensions,
+                                                dt=self.rod_every * self.dt)
+            if est.status == "failed":
+                self.counters["estimator_failed"] = self.counters.get("estimator_failed", 0) + 1
+            else:
+                if not est.converged:
+                    self.counters["estimator_unconverged"] = self.counters.get("estimator_unconverged", 0) + 1
+                self.tip_offset = est.tip_position - self._tip(u_c)[0].ravel()
+        self.k += 1
+
+    def estimated_tip(self, tip_of) -> np.ndarray:
+        """The loop's estimate of the tip: the PCC model's tip of its configuration, corrected by the
+        rod estimator's offset when it runs."""
+        return tip_of(self.u_c)[0].ravel() + self.tip_offset
 
     @property
     def u_d(self) -> np.ndarray:
@@ -350,10 +395,14 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         log = {"u_true": np.zeros((steps, nu)), "u_estimated": np.zeros((steps, nu)), "u_desired": np.zeros((steps, nu)),
                "imu": np.zeros((steps, 2 * model.n_sections)), "imu_rate": np.zeros((steps, 2 * model.n_sections)),
                "imu_gyro": np.zeros((steps, 3 * model.n_sections)), "encoder": np.zeros((steps, M)),
-               "tension": np.zeros((steps, M)), "imu_accel": np.zeros((steps, 3 * model.n_sections)),
-               "tip_force": np.zeros((steps, 3))}
-        if estimator == "ekf":  # the tip pose's covariance (6 x 6, row-major), for the recording
+               "tension": np.zeros((steps, M)), "imu_accel": np.zeros((steps, 3 * model.n_sections))}
+        if load is not None:  # the external tip force the plant applied
+            log["tip_force"] = np.zeros((steps, 3))
+        if estimator in ("ekf", "rod"):  # the tip pose's covariance (6 x 6, row-major), for the recording
             log["tip_covariance"] = np.zeros((steps, 36))
+        if estimator == "rod":  # its tip, and its tip force with the force's covariance (3 x 3)
+            log["tip_estimated"], log["force_estimated"] = np.zeros((steps, 3)), np.zeros((steps, 3))
+            log["force_covariance"] = np.zeros((steps, 9))
     samples, sensors, every = None, None, 0
     raw_samples = [] if raw_log else None
     if log_every is not None:
@@ -378,10 +427,18 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
             log["imu"][k], log["imu_rate"][k], log["imu_gyro"][k] = out["rp"], out["rate"], out["gyro"]
             log["encoder"][k], log["tension"][k] = plant.state.encoder, out["info"].tension
             log["imu_accel"][k] = loop.imus.accel.ravel()  # the accelerometers (their own noise stream)
-            log["tip_force"][k] = getattr(plant, "tip_force", 0.0)  # the external load the plant applied
-            if "tip_covariance" in log:
+            if "tip_force" in log:
+                log["tip_force"][k] = plant.tip_force
+            if estimator == "ekf":
                 log["tip_covariance"][k] = loop.estimate.tip_pose_covariance.ravel()
-        estimated[k] = tip_of(loop.u_c)[0].ravel()
+            elif estimator == "rod":  # the position's; the orientation is not estimated (1e6, as the IMUs' yaw)
+                cov = np.diag(np.r_[np.zeros(3), np.full(3, 1e6)])
+                cov[:3, :3] = loop.estimate.tip_covariance
+                log["tip_covariance"][k] = cov.ravel()
+                log["tip_estimated"][k] = loop.estimated_tip(tip_of)
+                log["force_estimated"][k] = loop.estimate.tip_force
+                log["force_covariance"][k] = loop.estimate.force_covariance.ravel()
+        estimated[k] = loop.estimated_tip(tip_of)
         if raw_samples is not None:
             accel, gyro, enc = loop.raw
             raw_samples.append({"t": float(T[k]), "accel": accel.tolist(), "gyro": gyro.tolist(), "encoders": enc.tolist()})

@@ -54,6 +54,21 @@ NEWTON_MAX_ITER = 50
 MAX_DT = 1.0
 
 
+def rod_tolerances(mismatch) -> dict:
+    """The rod estimator's model errors for a robot built within ``mismatch``'s tolerances
+    (pcckit.sim.rod_plant.Mismatch: uniform draws within its bounds), as standard deviations:
+    ``attitude_error`` twice the mountings' (for the geometry's share of the attitudes), and
+    ``length_error`` the sections' lengths'."""
+    mounting = math.radians(mismatch.imu_mounting_deg) / math.sqrt(3.0)
+    return {"attitude_error": 2.0 * mounting, "length_error": mismatch.length / math.sqrt(3.0),
+            "tension_noise": ROD_TENSION_ERROR}
+
+
+#: the measured tensions' model error (N): the nominal rod's stiffness and routing make its
+#: tensions this far off a mismatched robot's (the load cells' own noise is far below it)
+ROD_TENSION_ERROR = 0.5
+
+
 @dataclass
 class RodEstimate:
     """One period's estimate: the tip force, the tendons' offsets and tensions, the shape's tip,
@@ -215,43 +230,54 @@ class RodEstimator:
         if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0 < dt <= MAX_DT):
             raise InputError(f"rod estimator: the time since the last reading must be in (0, {MAX_DT:g}] s, not {dt!r}")
         z, e = self._readings(accel, encoders, tensions)
-        s = self.settings
-        dt = self.dt if dt is None else dt
         with self._lock:
-            prior, P = self.theta.copy(), self.P + np.diag(self.Qrate * dt)
-            scale = 1.0 / np.sqrt(np.diag(P))
-            theta, x, T = prior.copy(), self.x, self.T
-            converged, it, lin = False, 0, None
-            for it in range(1, s.max_iterations + 1):
-                eq = self._equilibrium(theta, e, x, T)
-                if eq is None:
-                    break
-                x, T = eq
-                lin = self.measure(x, T, theta)
-                h, H = lin[0], lin[1]
-                K = np.linalg.solve(H @ P @ H.T + self.R, H @ P).T
-                new = prior + K @ (z - h - H @ (prior - theta))
-                step = float(np.max(np.abs(new - theta) * scale))
-                theta = new
-                if step <= s.step_tol:
-                    converged = True
-                    break
-            eq = None if lin is None else self._equilibrium(theta, e, x, T)
-            if eq is None:  # no equilibrium: the prediction stands, and the estimate says so
-                self.P = P
-                lin = self.measure(self.x, self.T, self.theta)
-                return self._estimate(self.x, self.T, self.theta, lin, it, False, "failed")
+            try:
+                return self._update(z, e, self.dt if dt is None else dt)
+            except (np.linalg.LinAlgError, RuntimeError):  # a singular balance, or a generated function failed
+                self.P = self.P + np.diag(self.Qrate * (self.dt if dt is None else dt))
+                return self._estimate(self.x, self.T, self.theta, None, 0, False, "failed")
+
+    def _update(self, z, e, dt) -> RodEstimate:
+        s = self.settings
+        prior, P = self.theta.copy(), self.P + np.diag(self.Qrate * dt)
+        scale = 1.0 / np.sqrt(np.diag(P))
+        theta, x, T = prior.copy(), self.x, self.T
+        converged, it, lin = False, 0, None
+        for it in range(1, s.max_iterations + 1):
+            eq = self._equilibrium(theta, e, x, T)
+            if eq is None:
+                break
             x, T = eq
-            if not converged:  # the gain at the last iterate (a converged step moved theta by < step_tol)
-                lin = self.measure(x, T, theta)
-            H = lin[1]
+            lin = self.measure(x, T, theta)
+            h, H = lin[0], lin[1]
             K = np.linalg.solve(H @ P @ H.T + self.R, H @ P).T
-            IKH = np.eye(self.nt) - K @ H
-            self.P = IKH @ P @ IKH.T + K @ self.R @ K.T
-            self.theta, self.x, self.T, self.e = theta, x, T, e
-            return self._estimate(x, T, theta, lin, it, converged, "solved" if converged else "not converged")
+            new = prior + K @ (z - h - H @ (prior - theta))
+            step = float(np.max(np.abs(new - theta) * scale))
+            theta = new
+            if step <= s.step_tol:
+                converged = True
+                break
+        eq = None if lin is None else self._equilibrium(theta, e, x, T)
+        if eq is None:  # no equilibrium: the prediction stands, and the estimate says so
+            self.P = P
+            lin = self.measure(self.x, self.T, self.theta)
+            return self._estimate(self.x, self.T, self.theta, lin, it, False, "failed")
+        x, T = eq
+        if not converged:  # the gain at the last iterate (a converged step moved theta by < step_tol)
+            lin = self.measure(x, T, theta)
+        H = lin[1]
+        K = np.linalg.solve(H @ P @ H.T + self.R, H @ P).T
+        IKH = np.eye(self.nt) - K @ H
+        self.P = IKH @ P @ IKH.T + K @ self.R @ K.T
+        self.theta, self.x, self.T, self.e = theta, x, T, e
+        return self._estimate(x, T, theta, lin, it, converged, "solved" if converged else "not converged")
 
     def _estimate(self, x, T, theta, lin, iterations, converged, status) -> RodEstimate:
+        if lin is None:  # no linearisation to be had: the tip and the tensions without their covariances
+            positions = self.cs.frames("disks", x, T, work=self.work)[0]
+            return RodEstimate(theta[:3].copy(), theta[3:].copy() if self.offsets else np.zeros(self.M), self.P.copy(),
+                               T.copy(), np.full((self.M, self.M), np.nan), np.asarray(positions[:, -1]).copy(),
+                               np.full((3, 3), np.nan), x.copy(), iterations, converged, status)
         _, _, tip, G, dT = lin
         offsets = theta[3:].copy() if self.offsets else np.zeros(self.M)
         tip_cov = G @ self.P @ G.T
