@@ -21,6 +21,10 @@ estimate's tip less the PCC model's, at 50 Hz); its loop error has the goal <= 1
 The true tip force is the load plus the mismatch's payload weight (20 g at the tip, which the model
 file does not have: to any estimator it is a tip load).
 
+What limits the IMUs and encoders alone is measured by two more set-ups without offsets: the
+estimator given the plant's own IMU mountings and tendon routing (what the rod calibration
+calibrates), and given the plant's whole robot.
+
 Per run: the RMS tip error of the estimate and of FK (at the same periods), their ratio (goal
 <= 0.4); each axis's tip-force RMSE (goal: <= 10 % of the load's range with tensions, <= 20 %
 without; the range is 0.6 N along x and y; along z, the robot's own axis, the load is zero and
@@ -54,7 +58,37 @@ SETUPS = {  # the model errors: the mismatch's tolerances (rod_tolerances), adde
     "tensions": {"measure_tensions": True, "settings": {}},
     "imu+encoders": {"measure_tensions": False, "estimate_offsets": True,
                      "settings": {"initial_offset": 5e-4, "offset_walk": 1e-8, "force_walk": 0.1}},
+    # what limits the IMUs and encoders: the estimator given parts of the plant's own robot, no offsets
+    "imu+encoders, the plant's mountings and routing": {"measure_tensions": False, "estimate_offsets": False,
+                                                        "known": "mountings+routing", "settings": {"force_walk": 0.1}},
+    "imu+encoders, the plant's whole robot": {"measure_tensions": False, "estimate_offsets": False,
+                                              "known": "robot", "settings": {"force_walk": 0.1}},
 }
+
+
+def known_model(model, mismatch, known: str | None):
+    """The estimator's model: the model file's, or with the plant's IMU mountings and tendon routing
+    (what the rod calibration, pcckit calibrate --shape disks, calibrates), or the plant's whole robot
+    (its lengths, stiffness, slack and payload too)."""
+    import dataclasses
+
+    from scipy.spatial.transform import Rotation
+
+    from pcckit.sim.rod_plant import mismatched
+
+    if known is None:
+        return model
+    true, mounts = mismatched(model, mismatch)
+
+    def rpy(M):  # the model's mounting is Rz(yaw) Ry(pitch) Rx(roll)
+        yaw, pitch, roll = Rotation.from_matrix(M).as_euler("ZYX")
+        return (float(roll), float(pitch), float(yaw))
+
+    base = true if known == "robot" else model
+    sections = tuple(dataclasses.replace(s, imu_mounting_rpy=rpy(M), pitch_radius=t.pitch_radius,
+                                         tendon_angles_deg=t.tendon_angles_deg)
+                     for s, t, M in zip(base.sections, true.sections, mounts))
+    return dataclasses.replace(base, name=f"{model.name}-{known}-{mismatch.seed}", sections=sections)
 
 
 def _in_band(q) -> float:
@@ -63,7 +97,7 @@ def _in_band(q) -> float:
 
 
 def run(args) -> dict:
-    seed, seconds, every, closed_loop = args
+    seed, seconds, every, closed_loop, limits = args
     from pcckit.model import load_model
     from pcckit.sim.rod_plant import LOAD_AMPLITUDE, Mismatch
     from pcckit.sim.simulate import simulate
@@ -78,7 +112,10 @@ def run(args) -> dict:
     payload = mis.payload * np.asarray(model.gravity, float)
     out = {"seed": seed}
     for name, setup in SETUPS.items():
-        est = RodEstimator(model, RodEstimatorSettings.for_model(model, **rod_tolerances(mis), **setup["settings"]),
+        if setup.get("known") and not limits:
+            continue
+        m_est = known_model(model, mis, setup.get("known"))
+        est = RodEstimator(m_est, RodEstimatorSettings.for_model(m_est, **rod_tolerances(mis), **setup["settings"]),
                            measure_tensions=setup["measure_tensions"], estimate_offsets=setup.get("estimate_offsets"))
         est.home(log["encoder"][0])
         rng = np.random.default_rng((seed, 29))  # the load cells' noise
@@ -126,6 +163,8 @@ def main() -> int:
     ap.add_argument("--every", type=int, default=20, help="the estimator runs every this many control periods")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--no-loop", action="store_true", help="leave out the runs closing the loop on the rod estimator")
+    ap.add_argument("--no-limits", action="store_true",
+                    help="leave out the runs given parts of the plant's own robot (each builds its own C statics)")
     ap.add_argument("--out", default=str(ROOT / "docs" / "bench" / "rod_estimation.json"))
     args = ap.parse_args()
     from pcckit.model import load_model
@@ -134,9 +173,11 @@ def main() -> int:
     seeds = list(range(args.seeds - 1)) + [20261221]  # 0 .. seeds-2 and one never tuned on
     t0 = time.perf_counter()
     with ProcessPoolExecutor(args.jobs) as ex:
-        runs = list(ex.map(run, [(s, args.seconds, args.every, not args.no_loop) for s in seeds]))
+        runs = list(ex.map(run, [(s, args.seconds, args.every, not args.no_loop, not args.no_limits) for s in seeds]))
     summary = {}
     for name in SETUPS:
+        if name not in runs[0]:
+            continue
         rows = [r[name] for r in runs]
         ratio = np.array([r["tip_ratio"] for r in rows])
         f = np.array([r["force_rmse_n"] for r in rows])
@@ -167,6 +208,8 @@ def main() -> int:
                                "seeds_met": int(np.sum(loop <= GOALS["loop_rms_mm"]))}
     for r in runs:  # the per-step NEES values are pooled above; the file keeps the runs' figures
         for name in SETUPS:
+            if name not in r:
+                continue
             r[name].pop("q_tip")
             r[name].pop("q_force")
     result = {"model": model.name, "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]},

@@ -391,9 +391,14 @@ def rod_estimation():
     d = _load("rod_estimation")
     g, summ = d["goals"], d["summary"]
     met = lambda ok: "met" if ok else "not met"  # noqa: E731
-    rows = []
+    rows, limits = [], []
     for name, s in summ.items():
         if name == "rod_loop":
+            continue
+        if name.startswith("imu+encoders, "):
+            fx, fy = s["force_rmse_of_range_xy_median"]
+            limits.append([name.split(", ", 1)[1], f"{s['tip_ratio_median']:.2f} (max {s['tip_ratio_max']:.2f})",
+                           f"x {fx:.1%}, y {fy:.1%}"])
             continue
         goal_f = g["force_rmse_of_range_tensions"] if name == "tensions" else g["force_rmse_of_range_imu"]
         fx, fy = s["force_rmse_of_range_xy_median"]
@@ -417,6 +422,9 @@ def rod_estimation():
                                 f"seed 20261221: {r['loop_rms_tip_error_mm_untuned_seed']:.2f}; <= {g['loop_rms_mm']} mm on "
                                 f"{r['seeds_met']} of {len(d['seeds'])} seeds)"],
                                ["its estimate of the tip, RMS error", "", f"{r['estimate_rms_tip_error_mm_median']:.2f} mm"]])
+    if limits:
+        out += "\n" + _table(["IMUs and encoders alone, no offsets, the estimator given", "/ FK's tip error: median",
+                               "tip force RMSE of the range, median"], limits)
     return out
 
 
