@@ -19,7 +19,8 @@ from pcckit.solvers.rod_estimate import RodEstimator
 from pcckit.solvers.statics import c_statics
 from pcckit.symbolic import model_functions
 from pcckit.symbolic.evaluator import Evaluator
-from pcckit.symbolic.rod_estimation import RodEstimatorSettings, end_disks, rod_measurement_function
+from pcckit.symbolic.mechanics import end_disks
+from pcckit.symbolic.rod_estimation import RodEstimatorSettings, rod_measurement_function
 from pcckit.symbolic.statics import disks_statics
 
 #: the chi-square bound that a 3-dof NEES exceeds once in a thousand

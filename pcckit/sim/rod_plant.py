@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pcckit.model import RobotModel
-from pcckit.symbolic.mechanics import METHODS
+from pcckit.symbolic.mechanics import METHODS, end_disks
 from pcckit.symbolic.statics import statics_model
 
 from pcckit.geometry import euler_zyx, mounting_matrices
@@ -107,7 +107,7 @@ class RodPlant(TendonMotors):
         self.cs = c_statics(self.true)
         self.work = self.cs.new_work()
         self.S = statics_model(self.true, method)
-        self.ends = np.cumsum(self.true.mechanics.disks_per_section) - 1
+        self.ends = end_disks(self.true)
         self.zero3 = np.zeros(3)
         self.tip_force = np.zeros(3)  # N, base frame: an external load on the tip (`tip_load`), now
         self.rng = np.random.default_rng(seed)

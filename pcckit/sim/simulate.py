@@ -422,6 +422,7 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         out = loop.step(p_d)
         desired[k], commands[k] = p_d, out["cmd"]
         actual[k] = plant.tip_position()
+        estimated[k] = loop.estimated_tip(tip_of)
         if log is not None:
             log["u_true"][k], log["u_estimated"][k], log["u_desired"][k] = plant.state.u, loop.u_c, loop.u_d
             log["imu"][k], log["imu_rate"][k], log["imu_gyro"][k] = out["rp"], out["rate"], out["gyro"]
@@ -435,10 +436,9 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
                 cov = np.diag(np.r_[np.zeros(3), np.full(3, 1e6)])
                 cov[:3, :3] = loop.estimate.tip_covariance
                 log["tip_covariance"][k] = cov.ravel()
-                log["tip_estimated"][k] = loop.estimated_tip(tip_of)
+                log["tip_estimated"][k] = estimated[k]
                 log["force_estimated"][k] = loop.estimate.tip_force
                 log["force_covariance"][k] = loop.estimate.force_covariance.ravel()
-        estimated[k] = loop.estimated_tip(tip_of)
         if raw_samples is not None:
             accel, gyro, enc = loop.raw
             raw_samples.append({"t": float(T[k]), "accel": accel.tolist(), "gyro": gyro.tolist(), "encoders": enc.tolist()})

@@ -45,13 +45,19 @@ from pcckit.model import RobotModel
 from pcckit.results import InputError
 from pcckit.solvers.statics import c_statics
 from pcckit.symbolic.evaluator import Evaluator
-from pcckit.symbolic.rod_estimation import RodEstimatorSettings, end_disks, rod_measurement_function
+from pcckit.symbolic.mechanics import end_disks
+from pcckit.symbolic.rod_estimation import RodEstimatorSettings, rod_measurement_function
 from pcckit.symbolic.statics import disks_statics
 
 #: every equilibrium is solved to this balance (N, N m)
 NEWTON_TOL = 1e-9
 NEWTON_MAX_ITER = 50
 MAX_DT = 1.0
+
+
+#: the measured tensions' model error (N): the nominal rod's stiffness and routing make its
+#: tensions this far off a mismatched robot's (the load cells' own noise is far below it)
+ROD_TENSION_ERROR = 0.5
 
 
 def rod_tolerances(mismatch) -> dict:
@@ -62,11 +68,6 @@ def rod_tolerances(mismatch) -> dict:
     mounting = math.radians(mismatch.imu_mounting_deg) / math.sqrt(3.0)
     return {"attitude_error": 2.0 * mounting, "length_error": mismatch.length / math.sqrt(3.0),
             "tension_noise": ROD_TENSION_ERROR}
-
-
-#: the measured tensions' model error (N): the nominal rod's stiffness and routing make its
-#: tensions this far off a mismatched robot's (the load cells' own noise is far below it)
-ROD_TENSION_ERROR = 0.5
 
 
 @dataclass
@@ -156,7 +157,7 @@ class RodEstimator:
             self.theta = np.zeros(self.nt)
             self.P = np.diag(np.concatenate([np.full(3, s.initial_force ** 2),
                                              np.full(self.nt - 3, s.initial_offset ** 2)]))
-            self.x, self.T, self.e = x, T, e
+            self.x, self.T = x, T
 
     def _free_lengths(self, theta, e) -> np.ndarray:
         free = e + self.encoder_zero
@@ -269,7 +270,7 @@ class RodEstimator:
         K = np.linalg.solve(H @ P @ H.T + self.R, H @ P).T
         IKH = np.eye(self.nt) - K @ H
         self.P = IKH @ P @ IKH.T + K @ self.R @ K.T
-        self.theta, self.x, self.T, self.e = theta, x, T, e
+        self.theta, self.x, self.T = theta, x, T
         return self._estimate(x, T, theta, lin, it, converged, "solved" if converged else "not converged")
 
     def _estimate(self, x, T, theta, lin, iterations, converged, status) -> RodEstimate:

@@ -21,7 +21,7 @@ from pcckit.model import RobotModel
 from pcckit.symbolic import model_functions
 from pcckit.model.limits import INPUT_LIMIT
 from pcckit.symbolic.shape import tendon_paths
-from pcckit.symbolic.mechanics import METHODS as STATICS_METHODS
+from pcckit.symbolic.mechanics import METHODS as STATICS_METHODS, end_disks
 from pcckit.symbolic.statics import statics_model
 
 from pcckit.native.clib import thread_work
@@ -163,7 +163,7 @@ def _result(model, S, method, x, tensions, f, l, norm, tol, it, run, frames=None
     P, R = (np.asarray(a, float) for a in frames)
     D = S.n_disks
     positions, rotations = P.T.copy(), R.reshape(3, D, 3).transpose(1, 0, 2)
-    ends = np.cumsum(model.mechanics.disks_per_section) - 1
+    ends = end_disks(model)
     if lengths is None:
         lengths = np.asarray(S.balance(x, tensions, f, l)[1], float).ravel()
     converged = run == 0 and bool(norm <= tol)

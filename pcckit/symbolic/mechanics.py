@@ -75,6 +75,11 @@ def stiffness(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
     return np.diag([G * A, G * A, E * A]), np.diag([E * I, E * I, 2 * G * I])
 
 
+def end_disks(model: RobotModel) -> np.ndarray:
+    """The indices (into the statics' disk frames, base excluded) of the disks that end the sections."""
+    return np.cumsum(model.mechanics.disks_per_section) - 1
+
+
 def tendon_anchor(model: RobotModel) -> list[int]:
     """The section each tendon ends at (0-based), in the model's tendon order."""
     return [i for i, s in enumerate(model.sections) for _ in s.tendon_angles]

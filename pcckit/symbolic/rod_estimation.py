@@ -29,6 +29,7 @@ import numpy as np
 
 from pcckit.geometry import mounting_matrices
 from pcckit.model.robot import RobotModel
+from pcckit.symbolic.mechanics import end_disks
 from pcckit.symbolic.statics import disks_statics
 
 
@@ -73,11 +74,6 @@ class RodEstimatorSettings:
             raise ValueError(f"rod estimator setting max_iterations must be an integer in 1..50, "
                              f"not {self.max_iterations!r}")
         return self
-
-
-def end_disks(model: RobotModel) -> np.ndarray:
-    """The indices (into the statics' disk frames, base excluded) of the disks that end the sections."""
-    return np.cumsum(model.mechanics.disks_per_section) - 1
 
 
 @lru_cache(maxsize=None)
