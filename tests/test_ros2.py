@@ -16,6 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import Point, PointStamped, PoseStamped, Quaternion  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
+from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from pcc_reference import arcs, imu_orientations  # noqa: E402
 from ros2_graph import Inbox, _start, ros  # noqa: E402,F401  (ros: the module's fixture)
@@ -48,7 +49,7 @@ def node_process(ros):
     pubs = {i: ros.create_publisher(Imu, f"imu_{i + 1}", qos_profile_sensor_data) for i in range(N)}
     inbox = Inbox(ros, {"configuration/estimated": JointState, "tip/estimated": PoseStamped,
                         "configuration/desired": JointState, "tip/desired": PoseStamped, "/diagnostics": DiagnosticArray,
-                        "tendons/desired": JointState})
+                        "tendons/desired": JointState, "shape": MarkerArray})
     # wait until the node hears us: publish readings until an estimate comes back
     ok = inbox.spin_until(lambda: (_publish(pubs, _imu_messages(CONFIG)) or inbox.got["configuration/estimated"]),
                           timeout=60)
@@ -106,6 +107,22 @@ def test_imu_readings_give_the_configuration_and_tip(node_process):
         assert _publish_until(inbox, pubs, msgs, answered), (inbox.got["configuration/estimated"][-1:], config)
         est = inbox.got["configuration/estimated"][-1]
         assert list(est.name) == [f"{c}_{i}" for i in range(1, N + 1) for c in ("alpha", "beta")]
+        # the shape (10 Hz) of these readings: the backbone through the arcs, a cylinder at each end disk
+        _, disk_R, spine = arcs(MODEL, config, points=8)
+
+        def drawn():
+            if not inbox.got["shape"]:
+                return False
+            line = [m for m in inbox.got["shape"][-1].markers if m.type == Marker.LINE_STRIP][0]
+            return np.allclose([(q.x, q.y, q.z) for q in line.points], spine, atol=1e-9, rtol=0)
+
+        assert inbox.spin_until(drawn, timeout=5), inbox.got["shape"][-1:]
+        disks = [m for m in inbox.got["shape"][-1].markers if m.type == Marker.CYLINDER]
+        assert len(disks) == N and all(m.header.frame_id == "base" and m.ns == "pcckit" for m in disks)
+        for m, p, R in zip(disks, disk_p, disk_R):
+            o = m.pose.orientation
+            np.testing.assert_allclose([m.pose.position.x, m.pose.position.y, m.pose.position.z], p, atol=1e-9)
+            assert abs(abs(np.dot([o.x, o.y, o.z, o.w], R.as_quat())) - 1) < 1e-9
 
 
 def test_accelerometer_only_readings_work_too(node_process):
@@ -303,3 +320,127 @@ def test_the_fk_filter_node_estimates_the_configuration_of_steady_readings(ros):
     finally:
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=20)
+
+
+class _Captured:
+    """A publisher stand-in: what the node's outputs hand it."""
+
+    def __init__(self):
+        self.sent = []
+
+    def publish(self, data):
+        self.sent.append(data)
+
+    def get_subscription_count(self):
+        return 1
+
+
+def test_refilled_messages_are_the_serialization_of_their_numbers():
+    """CdrTemplate: refilled bytes deserialize (rclpy) to the message of those numbers, for frame_ids
+    of every length mod 8 (the fields' alignment), non-finite values and stamps included; a wrong
+    count is refused, and a value placed in no field or in two is refused at the template."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from pcckit.ros2.cdr import CdrTemplate
+
+    rng = np.random.default_rng(5)
+    for n in range(0, 17):
+        def make(v, stamp, frame="f" * n):
+            m = PoseStamped()
+            m.header.frame_id = frame
+            m.header.stamp.sec, m.header.stamp.nanosec = stamp
+            m.pose.position = Point(x=v[0], y=v[1], z=v[2])
+            m.pose.orientation = Quaternion(x=v[3], y=v[4], z=v[5], w=v[6])
+            return m
+
+        t = CdrTemplate(make, 7, serialize_message)
+        for _ in range(3):
+            v = rng.normal(size=7)
+            v[int(rng.integers(0, 7))] = [math.nan, math.inf, -math.inf, 0.0][int(rng.integers(0, 4))]
+            stamp = (int(rng.integers(0, 2**31)), int(rng.integers(0, 10**9)))
+            m = deserialize_message(t.fill(v, stamp), PoseStamped)
+            got = [m.pose.position.x, m.pose.position.y, m.pose.position.z,
+                   m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w]
+            np.testing.assert_array_equal(got, v)
+            assert (m.header.stamp.sec, m.header.stamp.nanosec) == stamp and m.header.frame_id == "f" * n
+        with pytest.raises(ValueError, match="6 values"):
+            t.fill(np.zeros(6))
+    with pytest.raises(ValueError, match="value 1"):  # value 1 written nowhere
+        CdrTemplate(lambda v, s: make(np.r_[v[0], 0.0, v[2:]], s), 7, serialize_message)
+    with pytest.raises(ValueError, match="value 0"):  # value 0 written twice
+        CdrTemplate(lambda v, s: make(np.r_[v[0], v[0], v[1:6]], s), 7, serialize_message)
+
+
+def test_the_node_outputs_carry_their_numbers():
+    """Each output of the node, refilled from its template, deserializes to what it was given: a pose
+    with the rotation's quaternion (scipy's, up to sign), a joint state with and without velocities,
+    a covariance, an IMU, a point, and the shape's markers (`shape_markers`' numbers, frame and ids)."""
+    from rclpy.serialization import deserialize_message
+    from scipy.spatial.transform import Rotation
+
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from pcckit.io.record import shape_markers
+    from pcckit.ros2.node import ImuOut, JointsOut, PointOut, PoseCovarianceOut, PoseOut, ShapeOut
+
+    rng = np.random.default_rng(8)
+    stamp = (1766320000, 123456789)
+
+    def stamped(m, frame="base_link"):
+        return (m.header.stamp.sec, m.header.stamp.nanosec) == stamp and m.header.frame_id == frame
+
+    for _ in range(3):
+        p, R = rng.normal(size=3), Rotation.random(random_state=rng)
+        out = PoseOut(_Captured(), "base_link")
+        out.publish(stamp, p, R.as_matrix())
+        m = deserialize_message(out.publisher.sent[-1], PoseStamped)
+        o = m.pose.orientation
+        assert stamped(m) and np.allclose([m.pose.position.x, m.pose.position.y, m.pose.position.z], p, 0, 0)
+        assert abs(abs(np.dot([o.x, o.y, o.z, o.w], R.as_quat())) - 1) < 1e-12
+
+        cov = rng.normal(size=(6, 6))
+        out = PoseCovarianceOut(_Captured(), "base_link")
+        out.publish(stamp, p, R.as_matrix(), cov)
+        m = deserialize_message(out.publisher.sent[-1], PoseWithCovarianceStamped)
+        assert stamped(m) and np.array_equal(np.reshape(m.pose.covariance, (6, 6)), cov)
+        assert np.array_equal([m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z], p)
+
+        names = [f"tendon_{j}" for j in range(1, 10)]
+        out = JointsOut(_Captured(), "base_link", names)
+        pos, vel = rng.normal(size=9), rng.normal(size=9)
+        out.publish(stamp, pos)
+        out.publish(stamp, pos, vel)
+        a, b = (deserialize_message(x, JointState) for x in out.publisher.sent)
+        assert stamped(a) and stamped(b) and list(a.name) == names == list(b.name)
+        assert np.array_equal(a.position, pos) and len(a.velocity) == 0 and len(a.effort) == 0
+        assert np.array_equal(b.position, pos) and np.array_equal(b.velocity, vel)
+        with pytest.raises(ValueError):
+            out.publish(stamp, pos[:8])
+
+        out = ImuOut(_Captured(), "imu_2", [0.5] * 9)
+        q, w, acc = R.as_quat(), rng.normal(size=3), rng.normal(size=3)
+        out.publish(stamp, q, w, acc)
+        m = deserialize_message(out.publisher.sent[-1], Imu)
+        assert stamped(m, "imu_2") and list(m.orientation_covariance) == [0.5] * 9
+        assert np.array_equal([m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w], q)
+        assert np.array_equal([m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z], w)
+        assert np.array_equal([m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z], acc)
+
+        out = PointOut(_Captured(), "base_link")
+        out.publish(stamp, p)
+        m = deserialize_message(out.publisher.sent[-1], PointStamped)
+        assert stamped(m) and np.array_equal([m.point.x, m.point.y, m.point.z], p)
+
+        markers = shape_markers(MODEL, rng.uniform(-0.4, 0.4, MODEL.n_config))
+        out = ShapeOut(_Captured(), "base_link")
+        out.publish(stamp, markers)
+        arr = deserialize_message(out.publisher.sent[-1], MarkerArray)
+        assert len(arr.markers) == len(markers)
+        for m, mk in zip(arr.markers, markers):
+            assert stamped(m) and m.id == mk["id"] and m.type == getattr(Marker, mk["type"]) and m.ns == "pcckit"
+            assert np.array_equal([m.pose.position.x, m.pose.position.y, m.pose.position.z], mk["position"])
+            o = m.pose.orientation
+            assert np.array_equal([o.w, o.x, o.y, o.z], mk["quaternion"])
+            assert np.array_equal(np.reshape([(q.x, q.y, q.z) for q in m.points], (-1, 3)),
+                                  np.reshape(mk["points"], (-1, 3)))
+            assert np.allclose([m.scale.x, m.scale.y, m.scale.z], mk["scale"])
+            assert np.allclose([m.color.r, m.color.g, m.color.b, m.color.a], (*mk["color"], 1.0), atol=1e-7)

@@ -76,9 +76,19 @@ def _simulates_figure():
 
 
 def test_the_simulated_robot_tracks_the_circle(ros):
-    """The whole loop over DDS, against pcckit simulate's own figure for the same scenario."""
-    rms, _ = _circle(ros)
+    """The whole loop over DDS, against pcckit simulate's own figure for the same scenario; the
+    node's periodic outputs (the shape at 10 Hz, its diagnostics at 1 Hz) keep coming while the
+    IMUs stream at 1 kHz (they wait for the slack after a set's answer)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from visualization_msgs.msg import MarkerArray
+
+    rms, got = _circle(ros, extra={"shape": MarkerArray, "/diagnostics": DiagnosticArray})
     assert rms < TRACKING_FACTOR * _simulates_figure(), rms
+    # at least 4 Hz and 0.6 Hz over the 10 s: measured 61-77 shapes and 8-10 diagnostics here, the
+    # two timers held back by the three loaded processes on two cores, with or without the slack
+    assert len(got["shape"]) >= 40, len(got["shape"])
+    fk = [st for m in got["/diagnostics"] for st in m.status if st.name == "pcckit: fk"]
+    assert len(fk) >= 6 and fk[-1].message == "ok", fk[-1:]
 
 
 def test_a_published_target_moves_the_simulated_robot_to_it(ros):

@@ -375,8 +375,7 @@ def shape_markers(model, u, points: int = ARC_POINTS) -> list[dict]:
     """The /pcckit/shape markers of configuration u as plain numbers (metres, base frame): the
     backbone as a line strip (``points`` per section, the drawn shape's) and every end disk as a
     cylinder. The MCAP recording and the ROS 2 node make their own message classes of them."""
-    P, _, Q, spine, _ = _geometry(model, points)(u)
-    backbone = np.vstack([spine[:, 0], spine[-1:, 1]])
+    P, _, Q, backbone = _geometry(model, points).frames(u)
     out = [{"id": 0, "type": "LINE_STRIP", "position": (0.0, 0.0, 0.0), "quaternion": (1.0, 0.0, 0.0, 0.0),
             "scale": (0.002, 0.0, 0.0), "color": (0.2, 0.4, 0.9), "points": backbone.tolist()}]
     for i, sec in enumerate(model.sections):

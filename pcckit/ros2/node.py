@@ -43,7 +43,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped, Pose, PoseStamped, PoseWithCovarianceStamped, Quaternion, Vector3
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
@@ -52,6 +52,7 @@ from pcckit.io.record import shape_markers
 from pcckit.geometry import quaternion_to_rotation, roll_pitch_rates, rotation_to_quaternion, to_alpha_beta
 from pcckit.model import RobotModel
 from pcckit.native.clib import load
+from pcckit.ros2.cdr import CdrTemplate
 from pcckit.ros2.convert import (BadMessage, configuration_names, finite, imu_orientation, imu_roll_pitch, read_imu,
                                  tendon_names, unit_quaternion)
 from pcckit.sim.control import CONTROLLERS, LoopController
@@ -62,6 +63,9 @@ ESTIMATORS = ("fk", "fkf", "ekf")  # FK alone, the FK filter on it, the shape's 
 #: an IMU whose last reading is older than this (s) is stale: FK waits for it, and /diagnostics says so
 STALE_AFTER = 0.1
 SHAPE_PERIOD = 0.1  # s
+#: IMU sets closer together than this (s) are a stream: the periodic outputs wait for the slack
+#: after a set's answer (at most this long)
+STREAMING = 0.02
 DIAGNOSTICS_PERIOD = 1.0  # s
 ARC_POINTS = 8
 #: the simulated robot runs at most this many late periods in a row before it takes its commands
@@ -99,71 +103,164 @@ class Settings:
         return Settings(self.model, self.controller, float(rate), self.frame_id, self.backend, self.estimator)
 
 
-def _stamp(node: Node) -> Time:
-    """Now, on the system clock (the nodes' clock: they take no simulated time)."""
+def _now() -> tuple[int, int]:
+    """Now as a header stamp's (sec, nanosec), on the system clock (the nodes' clock: they take no
+    simulated time)."""
     ns = time.time_ns()
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+def _stamp(node: Node) -> Time:
+    """Now as a builtin_interfaces/Time (`_now`)."""
+    sec, nanosec = _now()
+    return Time(sec=sec, nanosec=nanosec)
 
 
 class _Out:
-    """A publisher with its one message, refilled for each publish (a message made per publish
-    costs more than the publish); ``wanted`` when someone subscribes (outputs nobody takes are
-    neither computed nor published: at 1 kHz, each costs tens of microseconds)."""
+    """A publisher of messages of one layout: each publish refills the message's serialized bytes
+    (`pcckit.ros2.cdr`; a message object built and converted per publish costs 0.1 to 2 ms);
+    ``wanted`` when someone subscribes (outputs nobody takes are neither computed nor published:
+    at 1 kHz, each costs tens of microseconds)."""
+
+    def __init__(self, publisher, frame_id: str):
+        self.publisher, self.frame_id = publisher, frame_id
+        self._templates: dict = {}
 
     @property
     def wanted(self) -> bool:
         return self.publisher.get_subscription_count() > 0
 
+    def _send(self, layout, values: np.ndarray, stamp: tuple[int, int]) -> None:
+        """Publish ``self.message(layout, values, stamp)``, as bytes refilled from its template."""
+        template = self._templates.get(layout)
+        if template is None:
+            template = self._templates[layout] = CdrTemplate(
+                lambda v, s: self.message(layout, v, s), values.size, serialize_message)
+        self.publisher.publish(template.fill(values, stamp))
+
+    def message(self, layout, values, stamp):  # pragma: no cover - each output has its own
+        raise NotImplementedError
+
+    def _header(self, msg, stamp) -> None:
+        msg.header.frame_id = self.frame_id
+        msg.header.stamp = Time(sec=stamp[0], nanosec=stamp[1])
+
 
 class PoseOut(_Out):
     """A PoseStamped output."""
 
-    def __init__(self, publisher, frame_id: str):
-        self.publisher, self.msg = publisher, PoseStamped()
-        self.msg.header.frame_id = frame_id
+    def message(self, layout, v, stamp) -> PoseStamped:
+        msg = PoseStamped()
+        self._header(msg, stamp)
+        msg.pose = Pose(position=Point(x=v[0], y=v[1], z=v[2]), orientation=Quaternion(w=v[3], x=v[4], y=v[5], z=v[6]))
+        return msg
 
-    def publish(self, stamp: Time, p, R) -> None:
-        msg = self.msg
-        msg.header.stamp = stamp
-        pos, o = msg.pose.position, msg.pose.orientation
-        pos.x, pos.y, pos.z = float(p[0]), float(p[1]), float(p[2])
-        o.w, o.x, o.y, o.z = rotation_to_quaternion(R).tolist()
-        self.publisher.publish(msg)
+    def publish(self, stamp: tuple[int, int], p, R) -> None:
+        self._send(None, np.concatenate([np.asarray(p, float).ravel(), rotation_to_quaternion(R)]), stamp)
+
+
+class PointOut(_Out):
+    """A PointStamped output."""
+
+    def message(self, layout, v, stamp) -> PointStamped:
+        msg = PointStamped()
+        self._header(msg, stamp)
+        msg.point = Point(x=v[0], y=v[1], z=v[2])
+        return msg
+
+    def publish(self, stamp: tuple[int, int], p) -> None:
+        self._send(None, np.asarray(p, float).ravel(), stamp)
 
 
 class PoseCovarianceOut(_Out):
     """A PoseWithCovarianceStamped output (the covariance 6 x 6: position, then rotation about the
     frame's axes)."""
 
-    def __init__(self, publisher, frame_id: str):
-        self.publisher, self.msg = publisher, PoseWithCovarianceStamped()
-        self.msg.header.frame_id = frame_id
+    def message(self, layout, v, stamp) -> PoseWithCovarianceStamped:
+        msg = PoseWithCovarianceStamped()
+        self._header(msg, stamp)
+        msg.pose.pose = Pose(position=Point(x=v[0], y=v[1], z=v[2]),
+                             orientation=Quaternion(w=v[3], x=v[4], y=v[5], z=v[6]))
+        msg.pose.covariance = [float(x) for x in v[7:43]]
+        return msg
 
-    def publish(self, stamp: Time, p, R, covariance) -> None:
-        msg = self.msg
-        msg.header.stamp = stamp
-        pos, o = msg.pose.pose.position, msg.pose.pose.orientation
-        pos.x, pos.y, pos.z = float(p[0]), float(p[1]), float(p[2])
-        o.w, o.x, o.y, o.z = rotation_to_quaternion(R).tolist()
-        msg.pose.covariance = np.ascontiguousarray(covariance, float).ravel()
-        self.publisher.publish(msg)
+    def publish(self, stamp: tuple[int, int], p, R, covariance) -> None:
+        self._send(None, np.concatenate([np.asarray(p, float).ravel(), rotation_to_quaternion(R),
+                                         np.asarray(covariance, float).ravel()]), stamp)
 
 
 class JointsOut(_Out):
-    """A JointState output (names set once)."""
+    """A JointState output (its names fixed): positions, and velocities when given."""
 
     def __init__(self, publisher, frame_id: str, names):
-        self.publisher, self.msg = publisher, JointState()
-        self.msg.header.frame_id = frame_id
-        self.msg.name = list(names)
+        super().__init__(publisher, frame_id)
+        self.names = list(names)
 
-    def publish(self, stamp: Time, position, velocity=None) -> None:
-        msg = self.msg
-        msg.header.stamp = stamp
-        msg.position = array("d", np.ascontiguousarray(position, float).tobytes())
+    def message(self, layout, v, stamp) -> JointState:
+        msg = JointState()
+        self._header(msg, stamp)
+        msg.name = self.names
+        n = len(self.names)
+        msg.position = array("d", v[:n])
+        if layout:
+            msg.velocity = array("d", v[n:2 * n])
+        return msg
+
+    def publish(self, stamp: tuple[int, int], position, velocity=None) -> None:
+        n = len(self.names)
+        values = np.empty(2 * n if velocity is not None else n)
+        values[:n] = np.asarray(position, float).ravel()  # a wrong count fails here
         if velocity is not None:
-            msg.velocity = array("d", np.ascontiguousarray(velocity, float).tobytes())
-        self.publisher.publish(msg)
+            values[n:] = np.asarray(velocity, float).ravel()
+        self._send(velocity is not None, values, stamp)
+
+
+class ImuOut(_Out):
+    """A sensor_msgs/Imu output: orientation (x, y, z, w), angular velocity, linear acceleration;
+    the covariances fixed."""
+
+    def __init__(self, publisher, frame_id: str, orientation_covariance):
+        super().__init__(publisher, frame_id)
+        self.orientation_covariance = [float(c) for c in orientation_covariance]
+
+    def message(self, layout, v, stamp) -> Imu:
+        msg = Imu()
+        self._header(msg, stamp)
+        msg.orientation = Quaternion(x=v[0], y=v[1], z=v[2], w=v[3])
+        msg.orientation_covariance = self.orientation_covariance
+        msg.angular_velocity = Vector3(x=v[4], y=v[5], z=v[6])
+        msg.linear_acceleration = Vector3(x=v[7], y=v[8], z=v[9])
+        return msg
+
+    def publish(self, stamp: tuple[int, int], orientation, angular_velocity, linear_acceleration) -> None:
+        self._send(None, np.concatenate([orientation, angular_velocity, linear_acceleration]).astype(float), stamp)
+
+
+class ShapeOut(_Out):
+    """The shape's MarkerArray (`pcckit.io.record.shape_markers`): each marker's pose, and the
+    backbone's points; ids, types, scales and colours are its layout."""
+
+    def message(self, layout, v, stamp) -> MarkerArray:
+        arr, k = MarkerArray(), 0
+        for mid, mtype, scale, color, n_points in layout:
+            m = Marker()
+            self._header(m, stamp)
+            m.ns, m.id, m.type, m.action = "pcckit", mid, getattr(Marker, mtype), Marker.ADD
+            m.pose = Pose(position=Point(x=v[k], y=v[k + 1], z=v[k + 2]),
+                          orientation=Quaternion(w=v[k + 3], x=v[k + 4], y=v[k + 5], z=v[k + 6]))
+            m.scale = Vector3(x=scale[0], y=scale[1], z=scale[2])
+            m.color = ColorRGBA(r=color[0], g=color[1], b=color[2], a=1.0)
+            k += 7
+            m.points = [Point(x=v[k + 3 * j], y=v[k + 3 * j + 1], z=v[k + 3 * j + 2]) for j in range(n_points)]
+            k += 3 * n_points
+            arr.markers.append(m)
+        return arr
+
+    def publish(self, stamp: tuple[int, int], markers) -> None:
+        layout = tuple((mk["id"], mk["type"], tuple(mk["scale"]), tuple(mk["color"]), len(mk["points"]))
+                       for mk in markers)
+        values = np.concatenate([np.r_[mk["position"], mk["quaternion"], np.ravel(mk["points"])] for mk in markers])
+        self._send(layout, values, stamp)
 
 
 class KinematicsNode(Node):
@@ -212,12 +309,12 @@ class KinematicsNode(Node):
             "tip_estimated": PoseOut(self.create_publisher(PoseStamped, "tip/estimated", 10), fid),
             "tip_desired": PoseOut(self.create_publisher(PoseStamped, "tip/desired", 10), fid),
             "tendons": JointsOut(self.create_publisher(JointState, "tendons/desired", 10), fid, self.tendons),
+            "shape": ShapeOut(self.create_publisher(MarkerArray, "shape", 10), fid),
         }
         if self.ekf is not None:
             self.out["tip_covariance"] = PoseCovarianceOut(
                 self.create_publisher(PoseWithCovarianceStamped, "tip/estimated/covariance", 10), fid)
         self.pub = {
-            "shape": self.create_publisher(MarkerArray, "shape", 10),
             "diagnostics": self.create_publisher(DiagnosticArray, "/diagnostics", 10),
         }
         for i in range(self.n):
@@ -237,9 +334,20 @@ class KinematicsNode(Node):
         # 1 kHz timer of constant lengths would load the node for nothing)
         self._last_control = -math.inf
         idle_period = SHAPE_PERIOD if s.controller == "none" else 1.0 / s.rate
-        self.create_timer(idle_period, lambda: self._guarded(self._idle_tick))
-        self.create_timer(SHAPE_PERIOD, lambda: self._guarded(self._shape))
-        self.create_timer(DIAGNOSTICS_PERIOD, lambda: self._guarded(self._diagnostics))
+        # the periodic outputs that no control period waits for (the shape, the diagnostics, and
+        # with controller none the lengths' republication) run in the slack after an IMU set's
+        # estimate, one a set, while the IMUs stream: never between a set's arrival and its answer
+        self._due: dict[str, float] = {}  # output -> when it fell due (monotonic s)
+        self._last_set = -math.inf  # when the last IMU set was answered (monotonic s)
+        if s.controller == "none":
+            self.create_timer(idle_period, lambda: self._guarded(self._background, "idle", self._idle_tick))
+        else:
+            self.create_timer(idle_period, lambda: self._guarded(self._idle_tick))
+        self.create_timer(SHAPE_PERIOD, lambda: self._guarded(self._background, "shape", self._shape))
+        self.create_timer(DIAGNOSTICS_PERIOD, lambda: self._guarded(self._background, "diagnostics",
+                                                                    self._diagnostics))
+        self._background_work = {"idle": self._idle_tick, "shape": self._shape, "diagnostics": self._diagnostics}
+        shape_markers(m, np.zeros(m.n_config), ARC_POINTS)  # its CasADi function built now, not at the first set
 
     # ---- input ------------------------------------------------------------------------------
 
@@ -293,6 +401,23 @@ class KinematicsNode(Node):
         if self.fresh.all():
             self.fresh[:] = False
             self._estimate()
+            self._last_set = time.monotonic()
+            if self._due:  # the oldest output waiting for this slack
+                name = min(self._due, key=self._due.get)
+                del self._due[name]
+                self._background_work[name]()
+
+    def _background(self, name: str, work) -> None:
+        """A periodic output at its timer: kept for the slack after the next IMU set's answer
+        while the sets stream (one came within STREAMING), done now otherwise or when it has
+        waited a whole STREAMING already."""
+        now = time.monotonic()
+        since = self._due.get(name)
+        if now - self._last_set < STREAMING and (since is None or now - since < STREAMING):
+            self._due.setdefault(name, now)
+            return
+        self._due.pop(name, None)
+        work()
 
     def _estimate(self) -> None:
         if self.ekf is not None:
@@ -337,7 +462,7 @@ class KinematicsNode(Node):
         self.u_c = est.u
         self._publish_configuration("estimated", "tip_estimated", est.u)
         if self.out["tip_covariance"].wanted:
-            self.out["tip_covariance"].publish(_stamp(self), est.tip_position, self.lib.maps(est.u)[1],
+            self.out["tip_covariance"].publish(_now(), est.tip_position, self.lib.maps(est.u)[1],
                                                est.tip_pose_covariance)
 
     def _on_pose_target(self, msg: PoseStamped) -> None:
@@ -416,7 +541,7 @@ class KinematicsNode(Node):
 
     def _publish_configuration(self, configuration: str, tip: str, u) -> None:
         """A configuration (as alpha, beta per section) and its tip pose, to whoever takes them."""
-        stamp = _stamp(self)
+        stamp = _now()
         if self.out[configuration].wanted:
             self.out[configuration].publish(stamp, to_alpha_beta(u).ravel())
         if self.out[tip].wanted:
@@ -447,27 +572,14 @@ class KinematicsNode(Node):
             measured = self.u_c is not None and not self._stale()
             if measured and (self.encoder is not None or self.settings.controller in ("none", "pid")):
                 cmd = control.command(self.u_c, self.imu, self.imu_rate, self.encoder, self.motor_velocity)
-        self.out["tendons"].publish(_stamp(self), self.lib.maps(control.u_d)[2], cmd)
+        self.out["tendons"].publish(_now(), self.lib.maps(control.u_d)[2], cmd)
 
     def _stale(self) -> bool:
         return bool(np.any(time.monotonic() - self.imu_time > STALE_AFTER))
 
     def _shape(self) -> None:
-        if self.u_c is None or self.pub["shape"].get_subscription_count() == 0:
-            return
-        arr = MarkerArray()
-        stamp = _stamp(self)
-        for mk in shape_markers(self.model, self.u_c, ARC_POINTS):
-            m = Marker()
-            m.header.frame_id, m.header.stamp = self.settings.frame_id, stamp
-            m.ns, m.id, m.type, m.action = "pcckit", mk["id"], getattr(Marker, mk["type"]), Marker.ADD
-            p, q = mk["position"], mk["quaternion"]
-            m.pose = Pose(position=Point(x=p[0], y=p[1], z=p[2]), orientation=Quaternion(w=q[0], x=q[1], y=q[2], z=q[3]))
-            m.scale = Vector3(x=mk["scale"][0], y=mk["scale"][1], z=mk["scale"][2])
-            m.color = ColorRGBA(r=mk["color"][0], g=mk["color"][1], b=mk["color"][2], a=1.0)
-            m.points = [Point(x=x, y=y, z=z) for x, y, z in mk["points"]]
-            arr.markers.append(m)
-        self.pub["shape"].publish(arr)
+        if self.u_c is not None and self.out["shape"].wanted:
+            self.out["shape"].publish(_now(), shape_markers(self.model, self.u_c, ARC_POINTS))
 
     def _diagnostics(self, clear: bool = True) -> None:
         now = time.monotonic()
@@ -524,22 +636,16 @@ class RobotSimNode(Node):
         self.command = np.zeros(model.n_tendons)
         self.tendons = tendon_names(model.n_tendons)
         self.steps, self.late, self.longest_stall = 0, 0, 0.0
-        self.pub_imu = [self.create_publisher(Imu, f"imu_{i + 1}", qos_profile_sensor_data)
-                        for i in range(model.n_sections)]
+        yaw_unmeasured = [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e6]  # the orientation covariance
+        self.out_imu = [ImuOut(self.create_publisher(Imu, f"imu_{i + 1}", qos_profile_sensor_data), f"imu_{i + 1}",
+                               yaw_unmeasured) for i in range(model.n_sections)]
         self.out_tip = PoseOut(self.create_publisher(PoseStamped, "tip/true", 10), frame_id)
         self.out_joints = JointsOut(self.create_publisher(JointState, "joint_states", 10), frame_id, self.tendons)
         self.pcc = plant == "pcc"
-        self.pub_target = self.create_publisher(PointStamped, "target/position", 10) if scenario else None
+        self.out_target = PointOut(self.create_publisher(PointStamped, "target/position", 10), frame_id) \
+            if scenario else None
         self.create_subscription(JointState, "tendons/desired", self._on_command, 10)
-        self.imu_msgs = []
-        for i in range(model.n_sections):
-            msg = Imu()
-            msg.header.frame_id = f"imu_{i + 1}"
-            msg.orientation_covariance = [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e6]  # yaw: not measured
-            self.imu_msgs.append(msg)
         self.scenario_start = None  # the period of the first command (the scenario waits for it)
-        self.target_msg = PointStamped()
-        self.target_msg.header.frame_id = frame_id
         self.path = None
         if scenario:
             from pcckit.sim.simulate import scenarios, tip_target
@@ -586,22 +692,13 @@ class RobotSimNode(Node):
         rods = getattr(plant, "imu_rotations", None)
         rp, _ = self.imus.read(rotations=rods()) if rods else self.imus.read(plant.state.u)
         gyro = self.imus.gyro
-        stamp = _stamp(self)
-        for i, (pub, msg) in enumerate(zip(self.pub_imu, self.imu_msgs)):  # messages made once, refilled
-            roll, pitch = float(rp[2 * i]), float(rp[2 * i + 1])
-            msg.header.stamp = stamp
-            o, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
-            o.x, o.y, o.z, o.w = imu_orientation(roll, pitch)
-            w.x, w.y, w.z = (float(v) for v in gyro[i])  # the gyroscope: body angular velocity
-            a.x, a.y, a.z = (float(v) for v in self.imus.accel[i])  # the accelerometer, with its noise
-            pub.publish(msg)
-        if self.pub_target is not None:
+        stamp = _now()
+        for i, out in enumerate(self.out_imu):
+            out.publish(stamp, imu_orientation(float(rp[2 * i]), float(rp[2 * i + 1])), gyro[i],  # body rates
+                        self.imus.accel[i])  # the accelerometer, with its noise
+        if self.out_target is not None:
             start = self.scenario_start
-            p = self.target(0.0 if start is None else (self.steps - start) * self.dt)
-            msg = self.target_msg
-            msg.header.stamp = stamp
-            msg.point.x, msg.point.y, msg.point.z = float(p[0]), float(p[1]), float(p[2])
-            self.pub_target.publish(msg)
+            self.out_target.publish(stamp, self.target(0.0 if start is None else (self.steps - start) * self.dt))
         plant.step(self.command)
         self.steps += 1
         if self.out_tip.wanted:  # the truth, for whoever scores the loop

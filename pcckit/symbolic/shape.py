@@ -50,16 +50,22 @@ class ShapeGeometry:
         last_key, last = self._last
         if key == last_key:
             return last
-        n = self.n
-        with self._lock:
-            P, R, Q, spine = self._eval(uu)
-        pts, disk_p, disk_R = spine.T, P.T, R.reshape(3, n, 3).transpose(1, 0, 2)
+        disk_p, disk_R, Q, pts = self.frames(uu)
         strings = np.concatenate([np.stack([t[:-1], t[1:]], axis=1) for t in tendon_paths(self.model, disk_p, disk_R)])
-        out = (disk_p, disk_R, Q.T, np.stack([pts[:-1], pts[1:]], axis=1), strings)
+        out = (disk_p, disk_R, Q, np.stack([pts[:-1], pts[1:]], axis=1), strings)
         for a in out:
             a.flags.writeable = False
         self._last = (key, out)
         return out
+
+    def frames(self, u):
+        """The end disks' positions (n, 3), rotations (n, 3, 3) and quaternions (n, 4), and the
+        backbone's points (1 + n points, 3): the CasADi function alone, without the tendons and
+        segments the view draws (what the shape markers take: a tenth of the time)."""
+        uu = np.asarray(u, float).reshape(2 * self.n)
+        with self._lock:
+            P, R, Q, spine = self._eval(uu)
+        return P.T, R.reshape(3, self.n, 3).transpose(1, 0, 2), Q.T, spine.T
 
 
 def shape_function(model: RobotModel, points: int) -> ca.Function:
