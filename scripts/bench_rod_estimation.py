@@ -5,8 +5,8 @@ Each seed runs `simulate` as bench_estimation_goals.py runs it: circle3d at 1.3 
 controller closing the loop on FK, the disks rod plant with --mismatch (its draw changing with the
 seed), the model's gravity and the steps+sine tip load (up to 0.3 N). The run's accelerometers,
 encoders and tensions (with the model's tension noise added, as load cells would read them) are
-then given to the rod estimator, every EVERY-th period (its update takes tens of milliseconds in
-Python, so it runs offline, at 1000 / EVERY Hz), in two set-ups:
+then given to the rod estimator (the C update, pcc_rod_est.h), every EVERY-th period (offline, at
+1000 / EVERY Hz), in two set-ups:
 
 - ``tensions``: accelerometers, encoders and measured tensions; the tendons' free-length offsets
   are states;
@@ -29,7 +29,11 @@ Per run: the RMS tip error of the estimate and of FK (at the same periods), thei
 <= 0.4); each axis's tip-force RMSE (goal: <= 10 % of the load's range with tensions, <= 20 %
 without; the range is 0.6 N along x and y; along z, the robot's own axis, the load is zero and
 the axis is the least observable); the NEES of the tip and of the force in their 95 % chi-square
-bands (goal >= 90 %, pooled); the update's wall time (median; goal <= 1 ms in C).
+bands (goal >= 90 %, pooled); the update's wall time (median; goal <= 1 ms in C), measured by
+runtime/examples/rod_est_replay.c (a C program running the estimator on the same readings, one
+process per seed, the two cores shared), with the time of the same update called from Python
+beside it. The Python reference (pcckit.solvers.rod_estimate.RodEstimator, exact Jacobians at
+every iterate) runs on the same readings in the first two set-ups, its figures beside the C's.
 
     python scripts/bench_rod_estimation.py [--seeds 20] [--every 20] [--out docs/bench/rod_estimation.json]
 """
@@ -55,8 +59,8 @@ GOALS = {"tip_ratio": 0.4, "force_rmse_of_range_tensions": 0.10, "force_rmse_of_
          "nees_in_band": 0.9, "update_ms_c": 1.0, "loop_rms_mm": 1.0}
 LOAD = "steps+sine"
 SETUPS = {  # the model errors: the mismatch's tolerances (rod_tolerances), added in run()
-    "tensions": {"measure_tensions": True, "settings": {}},
-    "imu+encoders": {"measure_tensions": False, "estimate_offsets": True,
+    "tensions": {"measure_tensions": True, "settings": {}, "reference": True},
+    "imu+encoders": {"measure_tensions": False, "estimate_offsets": True, "reference": True,
                      "settings": {"initial_offset": 5e-4, "offset_walk": 1e-8, "force_walk": 0.1}},
     # what limits the IMUs and encoders: the estimator given parts of the plant's own robot, no offsets
     "imu+encoders, the plant's mountings and routing": {"measure_tensions": False, "estimate_offsets": False,
@@ -91,17 +95,59 @@ def known_model(model, mismatch, known: str | None):
     return dataclasses.replace(base, name=f"{model.name}-{known}-{mismatch.seed}", sections=sections)
 
 
+def _times(seconds) -> dict:
+    """Median, 90th percentile, mean and maximum of update times (s), in ms."""
+    t = np.asarray(seconds) * 1e3
+    return {"median": float(np.median(t)), "p90": float(np.percentile(t, 90)), "mean": float(np.mean(t)),
+            "max": float(np.max(t)), "updates": int(t.size)}
+
+
 def _in_band(q) -> float:
     q = np.asarray(q)
     return float(np.mean((q > CHI2_3_95[0]) & (q < CHI2_3_95[1])))
 
 
+def replay_binary(folder: Path) -> Path:
+    """runtime/examples/rod_est_replay.c built against the model's generated statics, with the C
+    statics' compiler and flags (pcckit.native.cbuild)."""
+    import subprocess
+
+    from pcckit.model import load_model
+    from pcckit.native.cbuild import STATICS_CFLAGS, c_runtime_dir, compiler, generated_dir, statics_sources
+
+    model = load_model(None)
+    gen, out = generated_dir(model, "statics"), folder / "rod_est_replay"
+    subprocess.run([*compiler()[0], *[f for f in STATICS_CFLAGS if f != "-fPIC"], "-I", str(c_runtime_dir() / "include"),
+                    "-I", str(gen), str(c_runtime_dir() / "examples" / "rod_est_replay.c"),
+                    *(str(p) for p in statics_sources() if p.suffix == ".c"), str(gen / "pcc_statics_functions.c"),
+                    "-o", str(out), "-lm"], check=True)
+    return out
+
+
+def c_update_times(binary, readings, dt, setup, settings) -> tuple[list[float], list[list[float]]]:
+    """The replay's update times (s) on these readings (rows of accelerometers, encoders and, with
+    tensions, tensions), and its (fx, fy, fz, tip) per row."""
+    import subprocess
+    import tempfile
+
+    with tempfile.NamedTemporaryFile(suffix=".bin") as f:
+        np.ascontiguousarray(readings, "<f8").tofile(f.name)
+        flags = (["tensions"] if setup["measure_tensions"] else []) + \
+            (["offsets"] if setup.get("estimate_offsets", setup["measure_tensions"]) else [])
+        names = ("accel_noise", "attitude_error", "length_error", "tension_noise", "force_walk", "offset_walk",
+                 "initial_force", "initial_offset", "step_tol", "max_iterations", "refactor_every")
+        out = subprocess.run([str(binary), f.name, repr(dt), *flags, *(f"{k}={getattr(settings, k)!r}" for k in names)],
+                             check=True, capture_output=True, text=True).stdout.split("\n")
+    rows = [line.split() for line in out if line.strip()]
+    return [int(r[3]) * 1e-9 for r in rows], [[float(v) for v in r[4:10]] for r in rows]
+
+
 def run(args) -> dict:
-    seed, seconds, every, closed_loop, limits = args
+    seed, seconds, every, closed_loop, limits, binary = args
     from pcckit.model import load_model
     from pcckit.sim.rod_plant import LOAD_AMPLITUDE, Mismatch
     from pcckit.sim.simulate import simulate
-    from pcckit.solvers.rod_estimate import RodEstimator, rod_tolerances
+    from pcckit.solvers.rod_estimate import CRodEstimator, RodEstimator, rod_tolerances
     from pcckit.symbolic.rod_estimation import RodEstimatorSettings
 
     model = load_model(None)
@@ -115,18 +161,29 @@ def run(args) -> dict:
         if setup.get("known") and not limits:
             continue
         m_est = known_model(model, mis, setup.get("known"))
-        est = RodEstimator(m_est, RodEstimatorSettings.for_model(m_est, **rod_tolerances(mis), **setup["settings"]),
-                           measure_tensions=setup["measure_tensions"], estimate_offsets=setup.get("estimate_offsets"))
-        est.home(log["encoder"][0])
+        settings = RodEstimatorSettings.for_model(m_est, **rod_tolerances(mis), **setup["settings"])
+        kw = {"measure_tensions": setup["measure_tensions"], "estimate_offsets": setup.get("estimate_offsets")}
+        est = CRodEstimator(m_est, settings, **kw)  # the figures are the C update's
+        reference = RodEstimator(m_est, settings, **kw) if setup.get("reference") else None  # Python's, beside them
+        for e in (est, reference):
+            if e is not None:
+                e.home(log["encoder"][0])
         rng = np.random.default_rng((seed, 29))  # the load cells' noise
-        tip_err, fk_err, f_err, q_tip, q_force, walls, status = [], [], [], [], [], [], {}
+        tip_err, fk_err, f_err, q_tip, q_force, walls, status, ref_err, rows, forces = [], [], [], [], [], [], {}, [], [], []
+        dt = every * model.plant.time_step
         for k in range(0, len(res.actual), every):
             tensions = log["tension"][k] + rng.normal(0.0, model.plant.tension_noise, model.n_tendons) \
                 if setup["measure_tensions"] else None
-            t0 = time.perf_counter()
-            e = est.step(log["imu_accel"][k].reshape(-1, 3), log["encoder"][k], tensions, dt=every * model.plant.time_step)
-            walls.append(time.perf_counter() - t0)
+            reading = (log["imu_accel"][k].reshape(-1, 3), log["encoder"][k], tensions)
+            rows.append(np.concatenate([np.ravel(v) for v in reading if v is not None]))
+            e = est.step(*reading, dt=dt)
+            walls.append(est.update_seconds)
+            forces.append(e.tip_force)
             status[e.status] = status.get(e.status, 0) + 1
+            if reference is not None:
+                ref = reference.step(*reading, dt=dt)
+                if res.scored[k]:
+                    ref_err.append((ref.tip_position - res.actual[k], ref.tip_force - log["tip_force"][k] - payload))
             if not res.scored[k]:
                 continue
             a = e.tip_position - res.actual[k]
@@ -142,8 +199,19 @@ def run(args) -> dict:
                      "tip_ratio": rms(tip_err) / rms(fk_err), "force_rmse_n": f_axis.tolist(),
                      "force_rmse_of_range_xy": (f_axis[:2] / (2 * LOAD_AMPLITUDE)).tolist(),
                      "tip_nees_in_band": _in_band(q_tip), "force_nees_in_band": _in_band(q_force), "steps": len(q_tip),
-                     "q_tip": q_tip, "q_force": q_force, "update_ms_median": float(np.median(walls)) * 1e3,
+                     "q_tip": q_tip, "q_force": q_force, "update_ms_median_in_python": float(np.median(walls)) * 1e3,
                      "updates": len(walls), "status": status}
+        if m_est is model:  # the C program's own times, on the same readings (the model's generated statics)
+            times, c_out = c_update_times(binary, rows, dt, setup, settings)
+            out[name]["c_update_s"] = times
+            # the program's forces are the library's of this run (the same C on the same readings)
+            out[name]["c_program_force_difference_n"] = float(np.max(np.abs(np.array(c_out)[:, :3] - np.array(forces))))
+        if ref_err:
+            ra = np.array([a for a, _ in ref_err])
+            rf = np.array([f for _, f in ref_err])
+            out[name]["python_reference"] = {
+                "estimate_rms_tip_error_mm": rms(ra) * 1e3, "tip_ratio": rms(ra) / rms(fk_err),
+                "force_rmse_of_range_xy": (np.sqrt(np.mean(np.square(rf), axis=0))[:2] / (2 * LOAD_AMPLITUDE)).tolist()}
     out["loop_rms_tip_error_mm"] = res.metrics()["rms_tip_error"] * 1e3
     if closed_loop:  # the same run, the IK's target corrected by the rod estimator's tip (simulate --estimator rod)
         rod = simulate(model, "circle3d", "qp", speed=1.3, seed=seed, duration=seconds, plant="disks", mismatch=mis,
@@ -172,8 +240,12 @@ def main() -> int:
     model = load_model(None)
     seeds = list(range(args.seeds - 1)) + [20261221]  # 0 .. seeds-2 and one never tuned on
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(args.jobs) as ex:
-        runs = list(ex.map(run, [(s, args.seconds, args.every, not args.no_loop, not args.no_limits) for s in seeds]))
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(args.jobs) as ex:
+        binary = replay_binary(Path(tmp))
+        runs = list(ex.map(run, [(s, args.seconds, args.every, not args.no_loop, not args.no_limits, binary)
+                                 for s in seeds]))
     summary = {}
     for name in SETUPS:
         if name not in runs[0]:
@@ -192,7 +264,17 @@ def main() -> int:
             "force_rmse_of_range_xy_median": np.median(fr, axis=0).tolist(),
             "tip_nees_in_band_pooled": _in_band(sum((r["q_tip"] for r in rows), [])),
             "force_nees_in_band_pooled": _in_band(sum((r["q_force"] for r in rows), [])),
-            "update_ms_median": float(np.median([r["update_ms_median"] for r in rows])),
+            "update_ms_median_in_python": float(np.median([r["update_ms_median_in_python"] for r in rows])),
+            **({"c_update_ms": _times([t for r in rows for t in r["c_update_s"]]),
+                "c_program_force_difference_n_max": float(max(r["c_program_force_difference_n"] for r in rows))}
+               if "c_update_s" in rows[0] else {}),
+            **({"python_reference": {
+                "tip_ratio_median": float(np.median([r["python_reference"]["tip_ratio"] for r in rows])),
+                "estimate_rms_tip_error_mm_median": float(np.median(
+                    [r["python_reference"]["estimate_rms_tip_error_mm"] for r in rows])),
+                "force_rmse_of_range_xy_median": np.median(
+                    [r["python_reference"]["force_rmse_of_range_xy"] for r in rows], axis=0).tolist()}}
+               if "python_reference" in rows[0] else {}),
             "not_converged_updates": int(sum(r["status"].get("not converged", 0) for r in rows)),
             "failed_updates": int(sum(r["status"].get("failed", 0) for r in rows)),
             "updates": int(sum(r["updates"] for r in rows))}
@@ -212,6 +294,7 @@ def main() -> int:
                 continue
             r[name].pop("q_tip")
             r[name].pop("q_force")
+            r[name].pop("c_update_s", None)
     result = {"model": model.name, "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]},
               "scenario": f"circle3d at 1.3 rad/s, qp controller on FK, disks plant with --mismatch (seeded), gravity, "
                           f"--load {LOAD}; the rod estimator offline every {args.every} periods",

@@ -391,7 +391,7 @@ def rod_estimation():
     d = _load("rod_estimation")
     g, summ = d["goals"], d["summary"]
     met = lambda ok: "met" if ok else "not met"  # noqa: E731
-    rows, limits = [], []
+    rows, limits, reference = [], [], []
     for name, s in summ.items():
         if name == "rod_loop":
             continue
@@ -409,11 +409,20 @@ def rod_estimation():
                      f"x {fx:.1%}, y {fy:.1%} of 0.6 N (<= {goal_f:.0%}: {met(max(fx, fy) <= goal_f)}); z {fn[2]:.3f} N",
                      f"tip {s['tip_nees_in_band_pooled']:.1%}, force {s['force_nees_in_band_pooled']:.1%} (>= "
                      f"{g['nees_in_band']:.0%}: {met(min(s['tip_nees_in_band_pooled'], s['force_nees_in_band_pooled']) >= g['nees_in_band'])})",
-                     f"{s['update_ms_median']:.1f} ms (Python and C; <= {g['update_ms_c']:g} ms in C: not built)",
+                     f"{s['c_update_ms']['median']:.2f} ms (<= {g['update_ms_c']:g} ms: "
+                     f"{met(s['c_update_ms']['median'] <= g['update_ms_c'])}); p90 {s['c_update_ms']['p90']:.2f}, "
+                     f"mean {s['c_update_ms']['mean']:.2f}, max {s['c_update_ms']['max']:.1f} ms; called from Python "
+                     f"{s['update_ms_median_in_python']:.2f} ms",
                      f"{s['not_converged_updates']} / {s['failed_updates']} of {s['updates']}"])
-    out = _table([f"rod estimator, {len(d['seeds'])} seeds", "estimated tip to true tip, RMS: median",
+        ref = s["python_reference"]
+        rx, ry = ref["force_rmse_of_range_xy_median"]
+        reference.append([name, f"{ref['estimate_rms_tip_error_mm_median']:.2f} mm", f"{ref['tip_ratio_median']:.2f}",
+                          f"x {rx:.1%}, y {ry:.1%}"])
+    out = _table([f"rod estimator (C), {len(d['seeds'])} seeds", "estimated tip to true tip, RMS: median",
                   "/ FK's, same periods: median", "tip force RMSE, median", "NEES in the 95 % band, pooled",
-                  "one update (median)", "updates not converged / failed"], rows)
+                  "one update, C program (median)", "updates not converged / failed"], rows)
+    out += "\n" + _table(["the Python reference (exact Jacobians), same readings", "tip RMS: median", "/ FK's: median",
+                           "tip force RMSE of the range, median"], reference)
     if "rod_loop" in summ:
         r = summ["rod_loop"]
         out += "\n" + _table(["the QP's loop, RMS tip error against the target (median over the seeds)", "FK", "rod estimator"],

@@ -113,6 +113,20 @@ def test_every_generated_file_compiles_at_the_runtimes_flags(tmp_path, model, cc
         assert proc.returncode == 0, (rel, proc.stderr[-3000:])
 
 
+@pytest.mark.parametrize("cc", COMPILERS)
+def test_the_statics_runtime_and_its_example_compile_warnings_clean(tmp_path, model, cc):
+    """The rod statics' and the rod estimator's runtime sources, and the estimator's replay example,
+    at the statics' flags under -Werror -pedantic, against the committed statics."""
+    from pcckit.native.cbuild import STATICS_CFLAGS, statics_sources
+
+    gen = default_output_dir(model)
+    runtime = RUNTIME_INCLUDE.parent
+    for src in [p for p in statics_sources() if p.suffix == ".c"] + [runtime / "examples" / "rod_est_replay.c"]:
+        proc = subprocess.run([cc, *STATICS_CFLAGS, "-I", str(RUNTIME_INCLUDE), "-I", str(gen), "-c", str(src), "-o",
+                               str(tmp_path / "x.o")], capture_output=True, text=True)
+        assert proc.returncode == 0, (src.name, proc.stderr[-3000:])
+
+
 @pytest.mark.parametrize("precision, rtol", [("double", 1e-12), ("float", 1e-4)])
 def test_parity_with_casadi(model, fns, precision, rtol):
     lib = load(model, precision)

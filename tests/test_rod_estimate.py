@@ -15,7 +15,7 @@ from pcckit.native.clib import load
 from pcckit.results import InputError
 from pcckit.sim.plant import roll_pitch_of_rotations
 from pcckit.sim.rod_plant import RodPlant
-from pcckit.solvers.rod_estimate import RodEstimator
+from pcckit.solvers.rod_estimate import RodEstimator, rod_estimator
 from pcckit.solvers.statics import c_statics
 from pcckit.symbolic import model_functions
 from pcckit.symbolic.evaluator import Evaluator
@@ -103,7 +103,8 @@ def test_the_sensitivities_match_finite_differences_of_the_equilibrium(model, me
 
 
 @pytest.mark.parametrize("measure_tensions", [False, True])
-def test_a_known_tip_force_is_recovered_from_the_rod_plants_readings(model, measure_tensions):
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_a_known_tip_force_is_recovered_from_the_rod_plants_readings(model, measure_tensions, backend):
     """The nominal rod plant under a tip force the test sets: its readings (accelerometers of its
     own frames, with noise; its encoders; its tensions with noise) give the force back within its
     covariance, and a tip nearer the true tip than FK's."""
@@ -111,7 +112,8 @@ def test_a_known_tip_force_is_recovered_from_the_rod_plants_readings(model, meas
     plant, e = _bent(model, force)
     home = RodPlant(model, "disks").state.encoder
     # a constant force: a slow walk, so that the periods' readings average
-    est = RodEstimator(model, RodEstimatorSettings.for_model(model, force_walk=1e-4), measure_tensions=measure_tensions)
+    est = rod_estimator(model, RodEstimatorSettings.for_model(model, force_walk=1e-4), measure_tensions=measure_tensions,
+                        backend=backend)
     est.home(home)
     rng = np.random.default_rng(11)
     noise = model.plant.accel_noise
@@ -133,8 +135,9 @@ def test_a_known_tip_force_is_recovered_from_the_rod_plants_readings(model, meas
     np.testing.assert_allclose(out.tensions, plant.tensions(), atol=0.3)
 
 
-def test_bad_input_raises_one_line_and_leaves_the_state(model):
-    est = RodEstimator(model, measure_tensions=True)
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_bad_input_raises_one_line_and_leaves_the_state(model, backend):
+    est = rod_estimator(model, measure_tensions=True, backend=backend)
     rng = np.random.default_rng(2)
     plant, e = _bent(model)
     a = _accel(model, plant, rng, 0.02)
@@ -153,13 +156,16 @@ def test_bad_input_raises_one_line_and_leaves_the_state(model):
         np.testing.assert_array_equal(est.theta, theta)
         np.testing.assert_array_equal(est.P, P)
     with pytest.raises(InputError, match="without measure_tensions"):
-        RodEstimator(model).step(a, e, t)
-    with pytest.raises(InputError, match="attitude_error"):
-        RodEstimator(model, RodEstimatorSettings(attitude_error=-1.0))
-    with pytest.raises(InputError, match="force_walk"):
-        RodEstimator(model, RodEstimatorSettings(force_walk=float("nan")))
+        rod_estimator(model, backend=backend).step(a, e, t)
+    for bad, match in ((RodEstimatorSettings(attitude_error=-1.0), "attitude_error"),
+                       (RodEstimatorSettings(force_walk=float("nan")), "force_walk"),
+                       (RodEstimatorSettings(refactor_every=-1), "refactor_every")):
+        with pytest.raises(InputError, match=match):
+            rod_estimator(model, bad, backend=backend)
     with pytest.raises(InputError, match="home"):
         est.home([0.1] * 3)
+    with pytest.raises(InputError, match="backend"):
+        rod_estimator(model, backend="fortran")
 
 
 def test_a_model_without_mechanics_is_refused(model):
@@ -196,6 +202,13 @@ def test_pcckit_estimate_rod_reads_jsonl_and_refuses_a_bad_line(model, tmp_path,
     assert np.abs(np.array(out[-2]["tip_force"])[:2] - force[:2]).max() < 0.02
     np.testing.assert_allclose(out[-2]["tip_position"], plant.tip_position(), atol=1e-3)
     assert main(["estimate", "--tensions", "--data", str(data)]) == 2  # --tensions without --rod: a usage error
+    capsys.readouterr()
+    # the Python reference on the same lines: the same force, within a tenth of its standard deviation
+    main(["estimate", "--rod", "--tensions", "--backend", "python", "--data", str(data)])
+    ref = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    sd = np.sqrt(np.diag(ref[-2]["force_covariance"]))
+    assert np.all(np.abs(np.array(ref[-2]["tip_force"]) - out[-2]["tip_force"]) < 0.1 * sd)
+    assert main(["estimate", "--backend", "c", "--data", str(data)]) == 2  # --backend without --rod: a usage error
 
 
 def test_simulate_closes_the_loop_on_the_rod_estimate_and_records_its_force(model, tmp_path):
@@ -257,3 +270,71 @@ def test_an_update_whose_balance_is_singular_says_failed_and_keeps_the_state(mod
     assert np.all(np.diag(est.P) > np.diag(P))  # the prediction's covariance
     monkeypatch.setattr(est, "sensitivity", real)
     assert est.step(_accel(model, plant, rng, 0.02), e).status == "solved"
+
+
+def _readings(model, plant, e, rng, measure_tensions):
+    tensions = plant.tensions() + rng.normal(0, model.plant.tension_noise, model.n_tendons) if measure_tensions else None
+    return _accel(model, plant, rng, model.plant.accel_noise), e, tensions
+
+
+@pytest.mark.parametrize("measure_tensions", [False, True])
+def test_the_c_estimator_follows_the_python_reference_on_the_same_readings(model, measure_tensions):
+    """A second solver: the C update (kept factorisation and linearisation, first-order posterior)
+    and the Python reference (exact Jacobians at every iterate) on the same readings of the rod
+    plant, its tip force stepping from one value to another. After the transient of the first
+    updates (large steps from the prior, where the C linearises afresh only every prior standard
+    deviation; they stay within one): forces within a fifth of the reference's standard deviation,
+    tips within 0.1 mm, standard deviations within 10 %."""
+    from pcckit.solvers.rod_estimate import CRodEstimator
+
+    home = RodPlant(model, "disks").state.encoder
+    settings = RodEstimatorSettings.for_model(model)
+    py = RodEstimator(model, settings, measure_tensions=measure_tensions)
+    c = CRodEstimator(model, settings, measure_tensions=measure_tensions)
+    py.home(home)
+    c.home(home)
+    rng = np.random.default_rng(21)
+    df, dtip, dsd = [], [], []
+    for k in range(30):
+        plant, e = _bent(model, (0.1, -0.05, 0.0) if k < 15 else (-0.05, 0.1, 0.0))
+        readings = _readings(model, plant, e, rng, measure_tensions)
+        a, b = py.step(*readings, dt=0.02), c.step(*readings, dt=0.02)
+        assert a.status == "solved" and b.status == "solved", (k, a.status, b.status)
+        sd = np.sqrt(np.diag(a.force_covariance))
+        df.append(np.max(np.abs(b.tip_force - a.tip_force) / sd))
+        dtip.append(np.max(np.abs(b.tip_position - a.tip_position)))
+        dsd.append(np.max(np.abs(np.sqrt(np.diag(b.covariance) / np.diag(a.covariance)) - 1)))
+    # the transient from the prior: measured up to 0.62 sd and 0.47 in the sd over the first updates
+    assert max(df[:5]) < 1.0 and max(dsd[:5]) < 0.6, (df[:5], dsd[:5])
+    # then: measured up to 0.14 sd in the force, 5 % in the sds, 47 um at the tip
+    assert max(df[5:]) < 0.2 and max(dtip[5:]) < 1e-4 and max(dsd[5:]) < 0.1, (max(df[5:]), max(dtip[5:]), max(dsd[5:]))
+    np.testing.assert_allclose(c.theta, np.r_[b.tip_force, b.offsets] if c.offsets else b.tip_force)
+    np.testing.assert_allclose(c.P, b.covariance)
+
+
+def test_the_c_estimator_refuses_input_beyond_its_limit_and_says_failed_without_equilibrium(model):
+    """Encoders beyond the C statics' input limit: one line, the state kept. A tendon pulled in
+    0.2 m (no equilibrium): "failed", the prediction stands, and the next update goes on."""
+    from pcckit.solvers.rod_estimate import CRodEstimator
+
+    est = CRodEstimator(model, measure_tensions=True)
+    rng = np.random.default_rng(4)
+    plant, e = _bent(model)
+    a, _, t = _readings(model, plant, e, rng, True)
+    est.step(a, e, t)
+    theta, P = est.theta.copy(), est.P.copy()
+    big = e.copy()
+    big[2] = 2e6
+    with pytest.raises(InputError, match="refused its input") as info:
+        est.step(a, big, t)
+    assert "\n" not in str(info.value)
+    np.testing.assert_array_equal(est.theta, theta)
+    np.testing.assert_array_equal(est.P, P)
+    # no equilibrium (a tendon pulled 0.2 m in): "failed", the prediction stands, the next update goes on
+    pulled = e.copy()
+    pulled[0] -= 0.2
+    out = est.step(a, pulled, t)
+    assert out.status == "failed" and not out.converged
+    np.testing.assert_array_equal(est.theta, theta)
+    assert np.all(np.diag(est.P) > np.diag(P))
+    assert est.step(a, e, t).status == "solved"

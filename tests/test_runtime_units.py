@@ -20,7 +20,7 @@ COMPILERS = [cc for cc in ("gcc", "clang") if shutil.which(cc)]
 def test_pcckit_c_includes_every_unit_once_in_order():
     included = re.findall(r'^#include "pcc_(\w+)\.c"', (SRC / "pcckit.c").read_text(), re.M)
     assert tuple(included) == SOLVER_UNITS
-    on_disk = {p.stem[len("pcc_"):] for p in SRC.glob("pcc_*.c")} - {"control", "statics"}
+    on_disk = {p.stem[len("pcc_"):] for p in SRC.glob("pcc_*.c")} - {"control", "statics", "rod_est"}  # the statics library's
     assert on_disk == set(SOLVER_UNITS)
 
 

@@ -50,6 +50,8 @@ extern "C" {
 #define casadi_c24 CASADI_PREFIX(c24)
 #define casadi_c25 CASADI_PREFIX(c25)
 #define casadi_c26 CASADI_PREFIX(c26)
+#define casadi_c27 CASADI_PREFIX(c27)
+#define casadi_c28 CASADI_PREFIX(c28)
 #define casadi_c3 CASADI_PREFIX(c3)
 #define casadi_c4 CASADI_PREFIX(c4)
 #define casadi_c5 CASADI_PREFIX(c5)
@@ -72,9 +74,33 @@ extern "C" {
 #define casadi_f105 CASADI_PREFIX(f105)
 #define casadi_f106 CASADI_PREFIX(f106)
 #define casadi_f107 CASADI_PREFIX(f107)
+#define casadi_f108 CASADI_PREFIX(f108)
+#define casadi_f109 CASADI_PREFIX(f109)
 #define casadi_f11 CASADI_PREFIX(f11)
+#define casadi_f110 CASADI_PREFIX(f110)
+#define casadi_f111 CASADI_PREFIX(f111)
+#define casadi_f112 CASADI_PREFIX(f112)
+#define casadi_f113 CASADI_PREFIX(f113)
+#define casadi_f114 CASADI_PREFIX(f114)
+#define casadi_f115 CASADI_PREFIX(f115)
+#define casadi_f116 CASADI_PREFIX(f116)
+#define casadi_f117 CASADI_PREFIX(f117)
+#define casadi_f118 CASADI_PREFIX(f118)
+#define casadi_f119 CASADI_PREFIX(f119)
 #define casadi_f12 CASADI_PREFIX(f12)
+#define casadi_f120 CASADI_PREFIX(f120)
+#define casadi_f121 CASADI_PREFIX(f121)
+#define casadi_f122 CASADI_PREFIX(f122)
+#define casadi_f123 CASADI_PREFIX(f123)
+#define casadi_f124 CASADI_PREFIX(f124)
+#define casadi_f125 CASADI_PREFIX(f125)
+#define casadi_f126 CASADI_PREFIX(f126)
+#define casadi_f127 CASADI_PREFIX(f127)
+#define casadi_f128 CASADI_PREFIX(f128)
+#define casadi_f129 CASADI_PREFIX(f129)
 #define casadi_f13 CASADI_PREFIX(f13)
+#define casadi_f130 CASADI_PREFIX(f130)
+#define casadi_f131 CASADI_PREFIX(f131)
 #define casadi_f14 CASADI_PREFIX(f14)
 #define casadi_f15 CASADI_PREFIX(f15)
 #define casadi_f16 CASADI_PREFIX(f16)
@@ -276,8 +302,15 @@ extern "C" {
 #define casadi_s91 CASADI_PREFIX(s91)
 #define casadi_s92 CASADI_PREFIX(s92)
 #define casadi_s93 CASADI_PREFIX(s93)
+#define casadi_s94 CASADI_PREFIX(s94)
+#define casadi_s95 CASADI_PREFIX(s95)
+#define casadi_s96 CASADI_PREFIX(s96)
+#define casadi_s97 CASADI_PREFIX(s97)
+#define casadi_s98 CASADI_PREFIX(s98)
+#define casadi_s99 CASADI_PREFIX(s99)
 #define casadi_scal CASADI_PREFIX(scal)
 #define casadi_sq CASADI_PREFIX(sq)
+#define casadi_trans CASADI_PREFIX(trans)
 #define casadi_zeros CASADI_PREFIX(zeros)
 
 /* Symbol visibility in DLLs */
@@ -638,6 +671,22 @@ void casadi_qr_colcomb(casadi_real* v, const casadi_real* nz_r, const casadi_int
     }
   }
   casadi_scal(ncol, 1./sqrt(casadi_dot(ncol, v, v)), v);
+}
+
+void casadi_trans(const casadi_real* x, const casadi_int* sp_x, casadi_real* y,
+    const casadi_int* sp_y, casadi_int* tmp) {
+  (void)x; (void)sp_x; (void)y; (void)sp_y; (void)tmp;
+  casadi_int ncol_x, nnz_x, ncol_y, k;
+  const casadi_int* row_x, *colind_y;
+  ncol_x = sp_x[1];
+  nnz_x = sp_x[2 + ncol_x];
+  row_x = sp_x + 2 + ncol_x+1;
+  ncol_y = sp_y[1];
+  colind_y = sp_y+2;
+  for (k=0; k<ncol_y; ++k) tmp[k] = colind_y[k];
+  for (k=0; k<nnz_x; ++k) {
+    y[tmp[row_x[k]]++] = x[k];
+  }
 }
 
 /* Configuration this file was compiled with */
@@ -3035,6 +3084,86 @@ static const casadi_int casadi_s90[3] = {18, 1, 1};
 static const casadi_int casadi_s91[3] = {18, 18, 1};
 static const casadi_int casadi_s92[3] = {18, 9, 1};
 static const casadi_int casadi_s93[3] = {9, 18, 1};
+static const casadi_int casadi_s94[3] = {3, 3, 1};
+static const casadi_int casadi_s95[225] = 
+  {12, 18, 0, 0, 12, 24, 36, 48,
+  60, 72, 84, 96, 108, 120, 132, 144,
+  156, 168, 180, 192, 204, 0, 1, 2,
+  3, 4, 5, 6, 7, 8, 9, 10,
+  11, 0, 1, 2, 3, 4, 5, 6,
+  7, 8, 9, 10, 11, 0, 1, 2,
+  3, 4, 5, 6, 7, 8, 9, 10,
+  11, 0, 1, 2, 3, 4, 5, 6,
+  7, 8, 9, 10, 11, 0, 1, 2,
+  3, 4, 5, 6, 7, 8, 9, 10,
+  11, 0, 1, 2, 3, 4, 5, 6,
+  7, 8, 9, 10, 11, 0, 1, 2,
+  3, 4, 5, 6, 7, 8, 9, 10,
+  11, 0, 1, 2, 3, 4, 5, 6,
+  7, 8, 9, 10, 11, 0, 1, 2,
+  3, 4, 5, 6, 7, 8, 9, 10,
+  11, 0, 1, 2, 3, 4, 5, 6,
+  7, 8, 9, 10, 11, 0, 1, 2,
+  3, 4, 5, 6, 7, 8, 9, 10,
+  11, 0, 1, 2, 3, 4, 5, 6,
+  7, 8, 9, 10, 11, 0, 1, 2,
+  3, 4, 5, 6, 7, 8, 9, 10,
+  11, 0, 1, 2, 3, 4, 5, 6,
+  7, 8, 9, 10, 11, 0, 1, 2,
+  3, 4, 5, 6, 7, 8, 9, 10,
+  11, 0, 1, 2, 3, 4, 5, 6,
+  7, 8, 9, 10, 11, 0, 1, 2,
+  3, 4, 5, 6, 7, 8, 9, 10,
+  11};
+static const casadi_int casadi_s96[123] = 
+  {6, 18, 0, 6, 12, 18, 24, 30,
+  36, 42, 48, 54, 60, 66, 72, 78,
+  84, 90, 96, 102, 102, 0, 1, 2,
+  3, 4, 5, 0, 1, 2, 3, 4,
+  5, 0, 1, 2, 3, 4, 5, 0,
+  1, 2, 3, 4, 5, 0, 1, 2,
+  3, 4, 5, 0, 1, 2, 3, 4,
+  5, 0, 1, 2, 3, 4, 5, 0,
+  1, 2, 3, 4, 5, 0, 1, 2,
+  3, 4, 5, 0, 1, 2, 3, 4,
+  5, 0, 1, 2, 3, 4, 5, 0,
+  1, 2, 3, 4, 5, 0, 1, 2,
+  3, 4, 5, 0, 1, 2, 3, 4,
+  5, 0, 1, 2, 3, 4, 5, 0,
+  1, 2, 3, 4, 5, 0, 1, 2,
+  3, 4, 5};
+static const casadi_int casadi_s97[60] = 
+  {108, 3, 0, 18, 36, 54, 0, 6,
+  12, 18, 24, 30, 36, 42, 48, 54,
+  60, 66, 72, 78, 84, 90, 96, 102,
+  1, 7, 13, 19, 25, 31, 37, 43,
+  49, 55, 61, 67, 73, 79, 85, 91,
+  97, 103, 2, 8, 14, 20, 26, 32,
+  38, 44, 50, 56, 62, 68, 74, 80,
+  86, 92, 98, 104};
+static const casadi_int casadi_s98[165] = 
+  {3, 108, 0, 1, 2, 3, 3, 3,
+  3, 4, 5, 6, 6, 6, 6, 7,
+  8, 9, 9, 9, 9, 10, 11, 12,
+  12, 12, 12, 13, 14, 15, 15, 15,
+  15, 16, 17, 18, 18, 18, 18, 19,
+  20, 21, 21, 21, 21, 22, 23, 24,
+  24, 24, 24, 25, 26, 27, 27, 27,
+  27, 28, 29, 30, 30, 30, 30, 31,
+  32, 33, 33, 33, 33, 34, 35, 36,
+  36, 36, 36, 37, 38, 39, 39, 39,
+  39, 40, 41, 42, 42, 42, 42, 43,
+  44, 45, 45, 45, 45, 46, 47, 48,
+  48, 48, 48, 49, 50, 51, 51, 51,
+  51, 52, 53, 54, 54, 54, 54, 0,
+  1, 2, 0, 1, 2, 0, 1, 2,
+  0, 1, 2, 0, 1, 2, 0, 1,
+  2, 0, 1, 2, 0, 1, 2, 0,
+  1, 2, 0, 1, 2, 0, 1, 2,
+  0, 1, 2, 0, 1, 2, 0, 1,
+  2, 0, 1, 2, 0, 1, 2, 0,
+  1, 2, 0, 1, 2};
+static const casadi_int casadi_s99[3] = {108, 3, 1};
 
 static const casadi_real casadi_c0[54] = 
   {1.2000000000000000e-02, 0., 0., -5.9999999999999975e-03, 1.0392304845413265e-02, 0., -6.0000000000000053e-03, -1.0392304845413260e-02,
@@ -3240,6 +3369,10 @@ static const casadi_real casadi_c25[9] =
 static const casadi_real casadi_c26[9] = 
   {9.1925333174277361e-03, 7.7134513162384708e-03, 0., -1.1276311449430899e-02, 4.1042417199080262e-03, 0., 2.0837781320031598e-03, -1.1817693036146498e-02,
   0.};
+static const casadi_real casadi_c27[9] = 
+  {1., 0., 0., 0., 1., 0., 0., 0.,
+  1.};
+static const casadi_real casadi_c28[3] = {0., 0., -1.};
 
 static const casadi_real casadi_zeros[1296] = 
   {0.};
@@ -18680,6 +18813,3214 @@ CASADI_SYMBOL_EXPORT int pccst_cosserat_frames_work_bytes(casadi_int *sz_arg, ca
   if (sz_res) *sz_res = 14*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 1794*sizeof(casadi_real);
+  return 0;
+}
+
+/* disks_frames:(x[108],tensions[9])->(positions[3x18],rotations[3x54]) */
+static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+2, *rr, *w0=w+529, *w1=w+535, *w3=w+547, *w4=w+565, *w5=w+781, *w6=w+835;
+  const casadi_real **arg1=arg+2, *cs, *ct, *wr2;
+  casadi_copy(casadi_c2, 6, w0);
+  casadi_densify(w0, casadi_s25, w1, 0);
+  wr2 = arg[0] ? arg[0] : casadi_zeros;
+  casadi_fill(w3, 18, 5.0000000000000001e-03);
+  arg1[0]=w1;
+  arg1[1]=wr2;
+  arg1[2]=w3;
+  res1[0]=w4;
+  res1[1]=0;
+  if (casadi_f36(arg1, res1, iw, w, 0)) return 1;
+  for (rr=w5, cs=w4+0; cs!=w4+216; cs+=12) for (ct=cs+0; ct!=cs+3; ct+=1) *rr++ = *ct;
+  casadi_copy(w5, 54, res[0]);
+  for (rr=w6, cs=w4+0; cs!=w4+216; cs+=12) for (ct=cs+3; ct!=cs+12; ct+=1) *rr++ = *ct;
+  casadi_copy(w6, 162, res[1]);
+  return 0;
+}
+
+/* pccst_rod_readings:(x[108],tensions[9])->(accel[9],tip[3],axes[3x3]) */
+static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_int i, j;
+  casadi_real **res1=res+3, *rr, w0, *w1=w+1105, *w2=w+1108, *w4=w+1117, *w5=w+1126, *w6=w+1180, *w8=w+1342;
+  const casadi_real **arg1=arg+2, *cs, *wr3, *wr4, *wr7;
+  w0 = 9.8100000000000005e+00;
+  casadi_clear(w1, 3);
+  casadi_clear(w2, 9);
+  wr3 = arg[0] ? arg[0] : casadi_zeros;
+  wr4 = arg[1] ? arg[1] : casadi_zeros;
+  arg1[0]=wr3;
+  arg1[1]=wr4;
+  res1[0]=w5;
+  res1[1]=w6;
+  if (casadi_f109(arg1, res1, iw, w, 0)) return 1;
+  for (rr=w4, cs=w6+45; cs!=w6+54; cs+=1) *rr++ = *cs;
+  wr7 = casadi_c27;
+  casadi_mtimes_dense(w4, 3, 3, wr7, 3, w2, 0);
+  for (i=0, rr=w4, cs=w2; i<3; ++i) for (j=0; j<3; ++j) rr[i+j*3] = *cs++;
+  casadi_copy(casadi_c28, 3, w8);
+  casadi_mtimes_dense(w4, 3, 3, w8, 1, w1, 0);
+  for (i=0, rr=w1, cs=w1; i<3; ++i) (*rr++)  = (w0*(*cs++));
+  casadi_copy(w1, 3, res[0]);
+  w0 = 9.8100000000000005e+00;
+  casadi_clear(w1, 3);
+  casadi_clear(w4, 9);
+  for (rr=w2, cs=w6+99; cs!=w6+108; cs+=1) *rr++ = *cs;
+  wr7 = casadi_c27;
+  casadi_mtimes_dense(w2, 3, 3, wr7, 3, w4, 0);
+  for (i=0, rr=w2, cs=w4; i<3; ++i) for (j=0; j<3; ++j) rr[i+j*3] = *cs++;
+  casadi_copy(casadi_c28, 3, w8);
+  casadi_mtimes_dense(w2, 3, 3, w8, 1, w1, 0);
+  for (i=0, rr=w1, cs=w1; i<3; ++i) (*rr++)  = (w0*(*cs++));
+  if (res[0]) casadi_copy(w1, 3, res[0]+3);
+  w0 = 9.8100000000000005e+00;
+  casadi_clear(w1, 3);
+  casadi_clear(w2, 9);
+  for (rr=w4, cs=w6+153; cs!=w6+162; cs+=1) *rr++ = *cs;
+  wr7 = casadi_c27;
+  casadi_mtimes_dense(w4, 3, 3, wr7, 3, w2, 0);
+  for (i=0, rr=w4, cs=w2; i<3; ++i) for (j=0; j<3; ++j) rr[i+j*3] = *cs++;
+  casadi_copy(casadi_c28, 3, w8);
+  casadi_mtimes_dense(w4, 3, 3, w8, 1, w1, 0);
+  for (i=0, rr=w1, cs=w1; i<3; ++i) (*rr++)  = (w0*(*cs++));
+  if (res[0]) casadi_copy(w1, 3, res[0]+6);
+  for (rr=w1, cs=w5+51; cs!=w5+54; cs+=1) *rr++ = *cs;
+  casadi_copy(w1, 3, res[1]);
+  w0 = 1.2000000000000000e-01;
+  for (rr=w1, cs=w6+51; cs!=w6+54; cs+=1) *rr++ = *cs;
+  for (i=0, rr=w1, cs=w1; i<3; ++i) (*rr++)  = (w0*(*cs++));
+  casadi_copy(w1, 3, res[2]);
+  w0 = 1.2000000000000000e-01;
+  for (rr=w1, cs=w6+105; cs!=w6+108; cs+=1) *rr++ = *cs;
+  for (i=0, rr=w1, cs=w1; i<3; ++i) (*rr++)  = (w0*(*cs++));
+  if (res[2]) casadi_copy(w1, 3, res[2]+3);
+  w0 = 1.2000000000000000e-01;
+  for (rr=w1, cs=w6+159; cs!=w6+162; cs+=1) *rr++ = *cs;
+  for (i=0, rr=w1, cs=w1; i<3; ++i) (*rr++)  = (w0*(*cs++));
+  if (res[2]) casadi_copy(w1, 3, res[2]+6);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int pccst_rod_readings(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f108(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int pccst_rod_readings_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void pccst_rod_readings_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void pccst_rod_readings_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void pccst_rod_readings_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int pccst_rod_readings_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int pccst_rod_readings_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real pccst_rod_readings_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* pccst_rod_readings_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x";
+    case 1: return "tensions";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* pccst_rod_readings_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "accel";
+    case 1: return "tip";
+    case 2: return "axes";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* pccst_rod_readings_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s27;
+    case 1: return casadi_s28;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* pccst_rod_readings_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s28;
+    case 1: return casadi_s29;
+    case 2: return casadi_s94;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int pccst_rod_readings_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 15;
+  if (sz_res) *sz_res = 12;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 1345;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int pccst_rod_readings_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 15*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 1345*sizeof(casadi_real);
+  return 0;
+}
+
+/* fwd1_rod_rate_value:(i0[18],out_o0[18x1,0nz],fwd_i0[18])->(fwd_o0[18]) */
+static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30;
+  a00=arg[0]? arg[0][12] : 0;
+  a01=arg[2]? arg[2][3] : 0;
+  a02=(a00*a01);
+  a03=arg[0]? arg[0][3] : 0;
+  a04=arg[2]? arg[2][12] : 0;
+  a05=(a03*a04);
+  a02=(a02+a05);
+  a05=arg[0]? arg[0][13] : 0;
+  a06=arg[2]? arg[2][6] : 0;
+  a07=(a05*a06);
+  a08=arg[0]? arg[0][6] : 0;
+  a09=arg[2]? arg[2][13] : 0;
+  a10=(a08*a09);
+  a07=(a07+a10);
+  a02=(a02+a07);
+  a07=arg[0]? arg[0][14] : 0;
+  a10=arg[2]? arg[2][9] : 0;
+  a11=(a07*a10);
+  a12=arg[0]? arg[0][9] : 0;
+  a13=arg[2]? arg[2][14] : 0;
+  a14=(a12*a13);
+  a11=(a11+a14);
+  a02=(a02+a11);
+  if (res[0]!=0) res[0][0]=a02;
+  a02=arg[2]? arg[2][4] : 0;
+  a11=(a00*a02);
+  a14=arg[0]? arg[0][4] : 0;
+  a15=(a14*a04);
+  a11=(a11+a15);
+  a15=arg[2]? arg[2][7] : 0;
+  a16=(a05*a15);
+  a17=arg[0]? arg[0][7] : 0;
+  a18=(a17*a09);
+  a16=(a16+a18);
+  a11=(a11+a16);
+  a16=arg[2]? arg[2][10] : 0;
+  a18=(a07*a16);
+  a19=arg[0]? arg[0][10] : 0;
+  a20=(a19*a13);
+  a18=(a18+a20);
+  a11=(a11+a18);
+  if (res[0]!=0) res[0][1]=a11;
+  a11=arg[2]? arg[2][5] : 0;
+  a18=(a00*a11);
+  a20=arg[0]? arg[0][5] : 0;
+  a21=(a20*a04);
+  a18=(a18+a21);
+  a21=arg[2]? arg[2][8] : 0;
+  a22=(a05*a21);
+  a23=arg[0]? arg[0][8] : 0;
+  a24=(a23*a09);
+  a22=(a22+a24);
+  a18=(a18+a22);
+  a22=arg[2]? arg[2][11] : 0;
+  a24=(a07*a22);
+  a25=arg[0]? arg[0][11] : 0;
+  a26=(a25*a13);
+  a24=(a24+a26);
+  a18=(a18+a24);
+  if (res[0]!=0) res[0][2]=a18;
+  a18=arg[0]? arg[0][17] : 0;
+  a24=(a18*a06);
+  a26=arg[2]? arg[2][17] : 0;
+  a27=(a08*a26);
+  a24=(a24+a27);
+  a27=arg[0]? arg[0][16] : 0;
+  a28=(a27*a10);
+  a29=arg[2]? arg[2][16] : 0;
+  a30=(a12*a29);
+  a28=(a28+a30);
+  a24=(a24-a28);
+  if (res[0]!=0) res[0][3]=a24;
+  a24=(a18*a15);
+  a28=(a17*a26);
+  a24=(a24+a28);
+  a28=(a27*a16);
+  a30=(a19*a29);
+  a28=(a28+a30);
+  a24=(a24-a28);
+  if (res[0]!=0) res[0][4]=a24;
+  a24=(a18*a21);
+  a28=(a23*a26);
+  a24=(a24+a28);
+  a28=(a27*a22);
+  a30=(a25*a29);
+  a28=(a28+a30);
+  a24=(a24-a28);
+  if (res[0]!=0) res[0][5]=a24;
+  a24=arg[0]? arg[0][15] : 0;
+  a10=(a24*a10);
+  a28=arg[2]? arg[2][15] : 0;
+  a12=(a12*a28);
+  a10=(a10+a12);
+  a12=(a18*a01);
+  a30=(a03*a26);
+  a12=(a12+a30);
+  a10=(a10-a12);
+  if (res[0]!=0) res[0][6]=a10;
+  a16=(a24*a16);
+  a19=(a19*a28);
+  a16=(a16+a19);
+  a19=(a18*a02);
+  a10=(a14*a26);
+  a19=(a19+a10);
+  a16=(a16-a19);
+  if (res[0]!=0) res[0][7]=a16;
+  a16=(a24*a22);
+  a25=(a25*a28);
+  a16=(a16+a25);
+  a25=(a18*a11);
+  a19=(a20*a26);
+  a25=(a25+a19);
+  a16=(a16-a25);
+  if (res[0]!=0) res[0][8]=a16;
+  a01=(a27*a01);
+  a03=(a03*a29);
+  a01=(a01+a03);
+  a06=(a24*a06);
+  a08=(a08*a28);
+  a06=(a06+a08);
+  a01=(a01-a06);
+  if (res[0]!=0) res[0][9]=a01;
+  a02=(a27*a02);
+  a14=(a14*a29);
+  a02=(a02+a14);
+  a15=(a24*a15);
+  a17=(a17*a28);
+  a15=(a15+a17);
+  a02=(a02-a15);
+  if (res[0]!=0) res[0][10]=a02;
+  a02=(a27*a11);
+  a20=(a20*a29);
+  a02=(a02+a20);
+  a20=(a24*a21);
+  a23=(a23*a28);
+  a20=(a20+a23);
+  a02=(a02-a20);
+  if (res[0]!=0) res[0][11]=a02;
+  a02=1.8815651049975184e-05;
+  a20=1.4137166941154070e+05;
+  a23=1.;
+  a23=(a07-a23);
+  a23=(a20*a23);
+  a15=(a23*a29);
+  a20=(a20*a13);
+  a17=(a27*a20);
+  a15=(a15+a17);
+  a17=5.3147244139676950e+04;
+  a14=(a17*a05);
+  a01=(a14*a26);
+  a06=(a17*a09);
+  a08=(a18*a06);
+  a01=(a01+a08);
+  a15=(a15-a01);
+  a01=1.1181527120225665e-01;
+  a11=(a01*a11);
+  a15=(a15+a11);
+  a15=(a02*a15);
+  a15=(-a15);
+  if (res[0]!=0) res[0][12]=a15;
+  a15=(a17*a00);
+  a11=(a15*a26);
+  a17=(a17*a04);
+  a08=(a18*a17);
+  a11=(a11+a08);
+  a08=(a23*a28);
+  a03=(a24*a20);
+  a08=(a08+a03);
+  a11=(a11-a08);
+  a21=(a01*a21);
+  a11=(a11+a21);
+  a02=(a02*a11);
+  a02=(-a02);
+  if (res[0]!=0) res[0][13]=a02;
+  a02=7.0735530263064590e-06;
+  a11=(a14*a28);
+  a21=(a24*a06);
+  a11=(a11+a21);
+  a21=(a15*a29);
+  a08=(a27*a17);
+  a21=(a21+a08);
+  a11=(a11-a21);
+  a01=(a01*a22);
+  a11=(a11+a01);
+  a02=(a02*a11);
+  a02=(-a02);
+  if (res[0]!=0) res[0][14]=a02;
+  a02=5.0300821520401485e+01;
+  a11=1.4947662414284144e-02;
+  a01=(a11*a18);
+  a22=(a01*a29);
+  a11=(a11*a26);
+  a21=(a27*a11);
+  a22=(a22+a21);
+  a21=1.9880391010997912e-02;
+  a08=(a21*a27);
+  a03=(a08*a26);
+  a16=(a21*a29);
+  a25=(a18*a16);
+  a03=(a03+a25);
+  a22=(a22-a03);
+  a03=(a23*a09);
+  a25=(a05*a20);
+  a03=(a03+a25);
+  a25=(a14*a13);
+  a19=(a07*a06);
+  a25=(a25+a19);
+  a03=(a03-a25);
+  a22=(a22+a03);
+  a22=(a02*a22);
+  a22=(-a22);
+  if (res[0]!=0) res[0][15]=a22;
+  a22=(a21*a24);
+  a26=(a22*a26);
+  a21=(a21*a28);
+  a18=(a18*a21);
+  a26=(a26+a18);
+  a01=(a01*a28);
+  a11=(a24*a11);
+  a01=(a01+a11);
+  a26=(a26-a01);
+  a13=(a15*a13);
+  a07=(a07*a17);
+  a13=(a13+a07);
+  a23=(a23*a04);
+  a20=(a00*a20);
+  a23=(a23+a20);
+  a13=(a13-a23);
+  a26=(a26+a13);
+  a02=(a02*a26);
+  a02=(-a02);
+  if (res[0]!=0) res[0][16]=a02;
+  a02=6.6900092622133982e+01;
+  a08=(a08*a28);
+  a24=(a24*a16);
+  a08=(a08+a24);
+  a22=(a22*a29);
+  a27=(a27*a21);
+  a22=(a22+a27);
+  a08=(a08-a22);
+  a14=(a14*a04);
+  a00=(a00*a06);
+  a14=(a14+a00);
+  a15=(a15*a09);
+  a05=(a05*a17);
+  a15=(a15+a05);
+  a14=(a14-a15);
+  a08=(a08+a14);
+  a02=(a02*a08);
+  a02=(-a02);
+  if (res[0]!=0) res[0][17]=a02;
+  return 0;
+}
+
+/* fwd1_disks_link_value:(i0[12],i1[6],i2,out_o0[12x1,0nz],out_o1[6x1,0nz],fwd_i0[12],fwd_i1[6],fwd_i2)->(fwd_o0[12],fwd_o1[6]) */
+static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real **res1=res+2, *rr, *w00=w+31, *w01=w+43, *w02=w+49, *w03=w+67, *w04=w+85, w05, w06, *w07=w+103, *w08=w+121, *w09=w+139;
+  casadi_real w10, *w11=w+157, *w12=w+175, *w13=w+193, *w14=w+211, w15, w16, *w18=w+229, w19, *w20=w+247;
+  const casadi_real **arg1=arg+8, *cr, *cs, *wr00;
+  wr00 = arg[5] ? arg[5] : casadi_zeros;
+  casadi_copy(arg[6], 6, w01);
+  rr=w02;
+  for (i=0, cs=wr00; i<12; ++i) *rr++ = *cs++;
+  for (i=0, cs=w01; i<6; ++i) *rr++ = *cs++;
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  casadi_copy(arg[1], 6, w01);
+  rr=w03;
+  for (i=0, cs=wr00; i<12; ++i) *rr++ = *cs++;
+  for (i=0, cs=w01; i<6; ++i) *rr++ = *cs++;
+  arg1[0]=w03;
+  res1[0]=w04;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  w05 = arg[2] ? arg[2][0] : 0;
+  w06 = 2.;
+  w06  = (w05/w06);
+  for (i=0, rr=w07, cs=w04; i<18; ++i) (*rr++)  = (w06*(*cs++));
+  for (i=0, rr=w07, cr=w03, cs=w07; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w07;
+  res1[0]=w08;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w09, cs=w08; i<18; ++i) *rr++ = (2.* *cs++ );
+  for (i=0, rr=w09, cr=w04, cs=w09; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  w10 = 2.;
+  w10  = (w05/w10);
+  for (i=0, rr=w11, cs=w08; i<18; ++i) (*rr++)  = (w10*(*cs++));
+  for (i=0, rr=w11, cr=w03, cs=w11; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w11;
+  res1[0]=w12;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w13, cs=w12; i<18; ++i) *rr++ = (2.* *cs++ );
+  for (i=0, rr=w09, cs=w13; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w13, cs=w12; i<18; ++i) (*rr++)  = (w05*(*cs++));
+  for (i=0, rr=w13, cr=w03, cs=w13; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w13;
+  res1[0]=w14;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w09, cs=w14; i<18; ++i) (*rr++) += (*cs++);
+  w15 = 1.6666666666666666e-01;
+  w16 = arg[7] ? arg[7][0] : 0;
+  w15 *= w16;
+  for (i=0, rr=w14, cr=w09; i<18; ++i) (*rr++)  = ((*cr++)*w15);
+  w15 = 6.;
+  w15  = (w05/w15);
+  arg1[0]=w03;
+  arg1[1]=0;
+  arg1[2]=w02;
+  res1[0]=w18;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  w19 = 5.0000000000000000e-01;
+  w19 *= w16;
+  for (i=0, rr=w04; i<18; ++i) (*rr++) *= w19;
+  for (i=0, rr=w20, cs=w18; i<18; ++i) (*rr++)  = (w06*(*cs++));
+  for (i=0, rr=w04, cs=w20; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w04, cr=w02, cs=w04; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w07;
+  arg1[1]=0;
+  arg1[2]=w04;
+  res1[0]=w20;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w07, cs=w20; i<18; ++i) *rr++ = (2.* *cs++ );
+  for (i=0, rr=w18, cs=w07; i<18; ++i) (*rr++) += (*cs++);
+  w06 = 5.0000000000000000e-01;
+  w06 *= w16;
+  for (i=0, rr=w08; i<18; ++i) (*rr++) *= w06;
+  for (i=0, rr=w20, cs=w20; i<18; ++i) (*rr++)  = (w10*(*cs++));
+  for (i=0, rr=w08, cs=w20; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w08, cr=w02, cs=w08; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w11;
+  arg1[1]=0;
+  arg1[2]=w08;
+  res1[0]=w20;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w11, cs=w20; i<18; ++i) *rr++ = (2.* *cs++ );
+  for (i=0, rr=w18, cs=w11; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w12; i<18; ++i) (*rr++) *= w16;
+  for (i=0, rr=w20, cs=w20; i<18; ++i) (*rr++)  = (w05*(*cs++));
+  for (i=0, rr=w12, cs=w20; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w12, cr=w02, cs=w12; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w13;
+  arg1[1]=0;
+  arg1[2]=w12;
+  res1[0]=w20;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w18, cs=w20; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w18, cs=w18; i<18; ++i) (*rr++)  = (w15*(*cs++));
+  for (i=0, rr=w14, cs=w18; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w02, cs=w14; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w09, cs=w09; i<18; ++i) (*rr++)  = (w15*(*cs++));
+  for (i=0, rr=w03, cs=w09; i<18; ++i) (*rr++) += (*cs++);
+  arg1[0]=w03;
+  res1[0]=w09;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  w15 = 2.;
+  w15  = (w05/w15);
+  for (i=0, rr=w14, cs=w09; i<18; ++i) (*rr++)  = (w15*(*cs++));
+  for (i=0, rr=w14, cr=w03, cs=w14; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w14;
+  res1[0]=w18;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w20, cs=w18; i<18; ++i) *rr++ = (2.* *cs++ );
+  for (i=0, rr=w20, cr=w09, cs=w20; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  w10 = 2.;
+  w10  = (w05/w10);
+  for (i=0, rr=w13, cs=w18; i<18; ++i) (*rr++)  = (w10*(*cs++));
+  for (i=0, rr=w13, cr=w03, cs=w13; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w13;
+  res1[0]=w12;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w11, cs=w12; i<18; ++i) *rr++ = (2.* *cs++ );
+  for (i=0, rr=w20, cs=w11; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w11, cs=w12; i<18; ++i) (*rr++)  = (w05*(*cs++));
+  for (i=0, rr=w11, cr=w03, cs=w11; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w11;
+  res1[0]=w08;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w20, cs=w08; i<18; ++i) (*rr++) += (*cs++);
+  w06 = 1.6666666666666666e-01;
+  w06 *= w16;
+  for (i=0, rr=w08, cr=w20; i<18; ++i) (*rr++)  = ((*cr++)*w06);
+  w06 = 6.;
+  w06  = (w05/w06);
+  arg1[0]=w03;
+  arg1[1]=0;
+  arg1[2]=w02;
+  res1[0]=w07;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  w19 = 5.0000000000000000e-01;
+  w19 *= w16;
+  for (i=0, rr=w09; i<18; ++i) (*rr++) *= w19;
+  for (i=0, rr=w04, cs=w07; i<18; ++i) (*rr++)  = (w15*(*cs++));
+  for (i=0, rr=w09, cs=w04; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w09, cr=w02, cs=w09; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w14;
+  arg1[1]=0;
+  arg1[2]=w09;
+  res1[0]=w04;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w14, cs=w04; i<18; ++i) *rr++ = (2.* *cs++ );
+  for (i=0, rr=w07, cs=w14; i<18; ++i) (*rr++) += (*cs++);
+  w15 = 5.0000000000000000e-01;
+  w15 *= w16;
+  for (i=0, rr=w18; i<18; ++i) (*rr++) *= w15;
+  for (i=0, rr=w04, cs=w04; i<18; ++i) (*rr++)  = (w10*(*cs++));
+  for (i=0, rr=w18, cs=w04; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w18, cr=w02, cs=w18; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w13;
+  arg1[1]=0;
+  arg1[2]=w18;
+  res1[0]=w04;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w13, cs=w04; i<18; ++i) *rr++ = (2.* *cs++ );
+  for (i=0, rr=w07, cs=w13; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w12; i<18; ++i) (*rr++) *= w16;
+  for (i=0, rr=w04, cs=w04; i<18; ++i) (*rr++)  = (w05*(*cs++));
+  for (i=0, rr=w12, cs=w04; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w12, cr=w02, cs=w12; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w11;
+  arg1[1]=0;
+  arg1[2]=w12;
+  res1[0]=w04;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w07, cs=w04; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w07, cs=w07; i<18; ++i) (*rr++)  = (w06*(*cs++));
+  for (i=0, rr=w08, cs=w07; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w02, cs=w08; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w20, cs=w20; i<18; ++i) (*rr++)  = (w06*(*cs++));
+  for (i=0, rr=w03, cs=w20; i<18; ++i) (*rr++) += (*cs++);
+  arg1[0]=w03;
+  res1[0]=w20;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  w06 = 2.;
+  w06  = (w05/w06);
+  for (i=0, rr=w08, cs=w20; i<18; ++i) (*rr++)  = (w06*(*cs++));
+  for (i=0, rr=w08, cr=w03, cs=w08; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w08;
+  res1[0]=w07;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w04, cs=w07; i<18; ++i) *rr++ = (2.* *cs++ );
+  for (i=0, rr=w04, cr=w20, cs=w04; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  w10 = 2.;
+  w10  = (w05/w10);
+  for (i=0, rr=w11, cs=w07; i<18; ++i) (*rr++)  = (w10*(*cs++));
+  for (i=0, rr=w11, cr=w03, cs=w11; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w11;
+  res1[0]=w12;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w13, cs=w12; i<18; ++i) *rr++ = (2.* *cs++ );
+  for (i=0, rr=w04, cs=w13; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w13, cs=w12; i<18; ++i) (*rr++)  = (w05*(*cs++));
+  for (i=0, rr=w13, cr=w03, cs=w13; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w13;
+  res1[0]=w18;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w04, cs=w18; i<18; ++i) (*rr++) += (*cs++);
+  w15 = 1.6666666666666666e-01;
+  w15 *= w16;
+  for (i=0, rr=w18, cr=w04; i<18; ++i) (*rr++)  = ((*cr++)*w15);
+  w15 = 6.;
+  w15  = (w05/w15);
+  arg1[0]=w03;
+  arg1[1]=0;
+  arg1[2]=w02;
+  res1[0]=w14;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  w19 = 5.0000000000000000e-01;
+  w19 *= w16;
+  for (i=0, rr=w20; i<18; ++i) (*rr++) *= w19;
+  for (i=0, rr=w09, cs=w14; i<18; ++i) (*rr++)  = (w06*(*cs++));
+  for (i=0, rr=w20, cs=w09; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w20, cr=w02, cs=w20; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w08;
+  arg1[1]=0;
+  arg1[2]=w20;
+  res1[0]=w09;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w08, cs=w09; i<18; ++i) *rr++ = (2.* *cs++ );
+  for (i=0, rr=w14, cs=w08; i<18; ++i) (*rr++) += (*cs++);
+  w06 = 5.0000000000000000e-01;
+  w06 *= w16;
+  for (i=0, rr=w07; i<18; ++i) (*rr++) *= w06;
+  for (i=0, rr=w09, cs=w09; i<18; ++i) (*rr++)  = (w10*(*cs++));
+  for (i=0, rr=w07, cs=w09; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w07, cr=w02, cs=w07; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w11;
+  arg1[1]=0;
+  arg1[2]=w07;
+  res1[0]=w09;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w11, cs=w09; i<18; ++i) *rr++ = (2.* *cs++ );
+  for (i=0, rr=w14, cs=w11; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w12; i<18; ++i) (*rr++) *= w16;
+  for (i=0, rr=w09, cs=w09; i<18; ++i) (*rr++)  = (w05*(*cs++));
+  for (i=0, rr=w12, cs=w09; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w12, cr=w02, cs=w12; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w13;
+  arg1[1]=0;
+  arg1[2]=w12;
+  res1[0]=w09;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w14, cs=w09; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w14, cs=w14; i<18; ++i) (*rr++)  = (w15*(*cs++));
+  for (i=0, rr=w18, cs=w14; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w02, cs=w18; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w04, cs=w04; i<18; ++i) (*rr++)  = (w15*(*cs++));
+  for (i=0, rr=w03, cs=w04; i<18; ++i) (*rr++) += (*cs++);
+  arg1[0]=w03;
+  res1[0]=w04;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  w15 = 2.;
+  w15  = (w05/w15);
+  for (i=0, rr=w18, cs=w04; i<18; ++i) (*rr++)  = (w15*(*cs++));
+  for (i=0, rr=w18, cr=w03, cs=w18; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w18;
+  res1[0]=w14;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w09, cs=w14; i<18; ++i) *rr++ = (2.* *cs++ );
+  for (i=0, rr=w09, cr=w04, cs=w09; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  w10 = 2.;
+  w10  = (w05/w10);
+  for (i=0, rr=w13, cs=w14; i<18; ++i) (*rr++)  = (w10*(*cs++));
+  for (i=0, rr=w13, cr=w03, cs=w13; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w13;
+  res1[0]=w12;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w11, cs=w12; i<18; ++i) *rr++ = (2.* *cs++ );
+  for (i=0, rr=w09, cs=w11; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w11, cs=w12; i<18; ++i) (*rr++)  = (w05*(*cs++));
+  for (i=0, rr=w11, cr=w03, cs=w11; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w11;
+  res1[0]=w07;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w09, cs=w07; i<18; ++i) (*rr++) += (*cs++);
+  w06 = 1.6666666666666666e-01;
+  w06 *= w16;
+  for (i=0, rr=w09; i<18; ++i) (*rr++) *= w06;
+  w06 = 6.;
+  w06  = (w05/w06);
+  arg1[0]=w03;
+  arg1[1]=0;
+  arg1[2]=w02;
+  res1[0]=w07;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  w19 = 5.0000000000000000e-01;
+  w19 *= w16;
+  for (i=0, rr=w04; i<18; ++i) (*rr++) *= w19;
+  for (i=0, rr=w03, cs=w07; i<18; ++i) (*rr++)  = (w15*(*cs++));
+  for (i=0, rr=w04, cs=w03; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w04, cr=w02, cs=w04; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w18;
+  arg1[1]=0;
+  arg1[2]=w04;
+  res1[0]=w03;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w18, cs=w03; i<18; ++i) *rr++ = (2.* *cs++ );
+  for (i=0, rr=w07, cs=w18; i<18; ++i) (*rr++) += (*cs++);
+  w15 = 5.0000000000000000e-01;
+  w15 *= w16;
+  for (i=0, rr=w14; i<18; ++i) (*rr++) *= w15;
+  for (i=0, rr=w03, cs=w03; i<18; ++i) (*rr++)  = (w10*(*cs++));
+  for (i=0, rr=w14, cs=w03; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w14, cr=w02, cs=w14; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w13;
+  arg1[1]=0;
+  arg1[2]=w14;
+  res1[0]=w03;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w13, cs=w03; i<18; ++i) *rr++ = (2.* *cs++ );
+  for (i=0, rr=w07, cs=w13; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w12; i<18; ++i) (*rr++) *= w16;
+  for (i=0, rr=w03, cs=w03; i<18; ++i) (*rr++)  = (w05*(*cs++));
+  for (i=0, rr=w12, cs=w03; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w12, cr=w02, cs=w12; i<18; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  arg1[0]=w11;
+  arg1[1]=0;
+  arg1[2]=w12;
+  res1[0]=w03;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w07, cs=w03; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w07, cs=w07; i<18; ++i) (*rr++)  = (w06*(*cs++));
+  for (i=0, rr=w09, cs=w07; i<18; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w02, cs=w09; i<18; ++i) (*rr++) += (*cs++);
+  for (rr=w00, cs=w02+0; cs!=w02+12; cs+=1) *rr++ = *cs;
+  casadi_copy(w00, 12, res[0]);
+  for (rr=w01, cs=w02+12; cs!=w02+18; cs+=1) *rr++ = *cs;
+  casadi_copy(w01, 6, res[1]);
+  return 0;
+}
+
+/* fwd1_disks_link_value_acc10:(i0[12],i1[6x10],i2[1x10],out_o0[12x10,0nz],out_o1[6x10,0nz],fwd_i0[12],fwd_i1[6x10],fwd_i2[1x10])->(fwd_o0[12x10],fwd_o1[6x10]) */
+static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+2, *w00=w+271, *w01=w+283, w02, *w05=w+289, *w07=w+301, *w08=w+307, *w09=w+313, *w10=w+319, *w11=w+325, *w12=w+331, *w13=w+337;
+  casadi_real *w14=w+343, *w15=w+349, w18, w19, w20, w21, w22, w23, w24, w25, w26, w27;
+  casadi_real *w28=w+355, *w29=w+367;
+  const casadi_real **arg1=arg+8, *wr00, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10, *wr11, *wr12, *wr13, *wr14;
+  const casadi_real *wr15, *wr16, *wr17;
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  casadi_copy(arg[1], 6, w01);
+  w02 = arg[2] ? arg[2][0] : 0;
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  wr07 = wr06;
+  wr08 = wr06+6;
+  wr09 = wr06+12;
+  wr10 = wr06+18;
+  wr11 = wr06+24;
+  wr12 = wr06+30;
+  wr13 = wr06+36;
+  wr14 = wr06+42;
+  wr15 = wr06+48;
+  wr16 = wr06+54;
+  wr17 = arg[7] ? arg[7] : casadi_zeros;
+  w18 = wr17[0];
+  w19 = wr17[1];
+  w20 = wr17[2];
+  w21 = wr17[3];
+  w22 = wr17[4];
+  w23 = wr17[5];
+  w24 = wr17[6];
+  w25 = wr17[7];
+  w26 = wr17[8];
+  w27 = wr17[9];
+  arg1[0]=wr00;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=wr05;
+  arg1[6]=wr07;
+  arg1[7]=(&w18);
+  res1[0]=w28;
+  res1[1]=w29;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w28, 12, res[0]);
+  arg1[0]=wr00;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w05;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(arg[1] ? arg[1]+6 : 0, 6, w01);
+  w02 = arg[2] ? arg[2][1] : 0;
+  arg1[0]=w05;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w28;
+  arg1[6]=wr08;
+  arg1[7]=(&w19);
+  res1[0]=w00;
+  res1[1]=w07;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w00, 12, res[0]+12);
+  arg1[0]=w05;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w28;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(arg[1] ? arg[1]+12 : 0, 6, w01);
+  w02 = arg[2] ? arg[2][2] : 0;
+  arg1[0]=w28;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w00;
+  arg1[6]=wr09;
+  arg1[7]=(&w20);
+  res1[0]=w05;
+  res1[1]=w08;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w05, 12, res[0]+24);
+  arg1[0]=w28;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w00;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(arg[1] ? arg[1]+18 : 0, 6, w01);
+  w02 = arg[2] ? arg[2][3] : 0;
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w05;
+  arg1[6]=wr10;
+  arg1[7]=(&w21);
+  res1[0]=w28;
+  res1[1]=w09;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w28, 12, res[0]+36);
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w05;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(arg[1] ? arg[1]+24 : 0, 6, w01);
+  w02 = arg[2] ? arg[2][4] : 0;
+  arg1[0]=w05;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w28;
+  arg1[6]=wr11;
+  arg1[7]=(&w22);
+  res1[0]=w00;
+  res1[1]=w10;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w00, 12, res[0]+48);
+  arg1[0]=w05;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w28;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(arg[1] ? arg[1]+30 : 0, 6, w01);
+  w02 = arg[2] ? arg[2][5] : 0;
+  arg1[0]=w28;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w00;
+  arg1[6]=wr12;
+  arg1[7]=(&w23);
+  res1[0]=w05;
+  res1[1]=w11;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w05, 12, res[0]+60);
+  arg1[0]=w28;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w00;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(arg[1] ? arg[1]+36 : 0, 6, w01);
+  w02 = arg[2] ? arg[2][6] : 0;
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w05;
+  arg1[6]=wr13;
+  arg1[7]=(&w24);
+  res1[0]=w28;
+  res1[1]=w12;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w28, 12, res[0]+72);
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w05;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(arg[1] ? arg[1]+42 : 0, 6, w01);
+  w02 = arg[2] ? arg[2][7] : 0;
+  arg1[0]=w05;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w28;
+  arg1[6]=wr14;
+  arg1[7]=(&w25);
+  res1[0]=w00;
+  res1[1]=w13;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w00, 12, res[0]+84);
+  arg1[0]=w05;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w28;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(arg[1] ? arg[1]+48 : 0, 6, w01);
+  w02 = arg[2] ? arg[2][8] : 0;
+  arg1[0]=w28;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w00;
+  arg1[6]=wr15;
+  arg1[7]=(&w26);
+  res1[0]=w05;
+  res1[1]=w14;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w05, 12, res[0]+96);
+  arg1[0]=w28;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w00;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(arg[1] ? arg[1]+54 : 0, 6, w01);
+  w02 = arg[2] ? arg[2][9] : 0;
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w05;
+  arg1[6]=wr16;
+  arg1[7]=(&w27);
+  res1[0]=w28;
+  res1[1]=w15;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w28, 12, res[0]+108);
+  casadi_copy(w29, 6, res[1]);
+  if (res[1]) casadi_copy(w07, 6, res[1]+6);
+  if (res[1]) casadi_copy(w08, 6, res[1]+12);
+  if (res[1]) casadi_copy(w09, 6, res[1]+18);
+  if (res[1]) casadi_copy(w10, 6, res[1]+24);
+  if (res[1]) casadi_copy(w11, 6, res[1]+30);
+  if (res[1]) casadi_copy(w12, 6, res[1]+36);
+  if (res[1]) casadi_copy(w13, 6, res[1]+42);
+  if (res[1]) casadi_copy(w14, 6, res[1]+48);
+  if (res[1]) casadi_copy(w15, 6, res[1]+54);
+  return 0;
+}
+
+/* fwd1_disks_chain_value:(i0[12],i1[6x18],i2[1x18],out_o0[12x18,0nz],out_o1[6x18,0nz],fwd_i0[12],fwd_i1[6x18],fwd_i2[1x18])->(fwd_o0[12x18],fwd_o1[6x18]) */
+static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+2, *w00=w+460, *w01=w+472, w02, *w05=w+478, *w07=w+490, *w08=w+496, *w09=w+502, *w10=w+508, *w11=w+514, *w12=w+520, *w13=w+526;
+  casadi_real w17, w18, w19, w20, w21, w22, w23, w24, *w26=w+532, *w27=w+544, *w30=w+550, *w31=w+670;
+  const casadi_real **arg1=arg+8, *wr00, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10, *wr11, *wr12, *wr13, *wr14;
+  const casadi_real *wr15, *wr16, *wr25, *wr28, *wr29;
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  casadi_copy(arg[1], 6, w01);
+  w02 = arg[2] ? arg[2][0] : 0;
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  wr07 = wr06;
+  wr08 = wr06+6;
+  wr09 = wr06+12;
+  wr10 = wr06+18;
+  wr11 = wr06+24;
+  wr12 = wr06+30;
+  wr13 = wr06+36;
+  wr14 = wr06+42;
+  wr15 = wr06+48;
+  wr16 = arg[7] ? arg[7] : casadi_zeros;
+  w17 = wr16[0];
+  w18 = wr16[1];
+  w19 = wr16[2];
+  w20 = wr16[3];
+  w21 = wr16[4];
+  w22 = wr16[5];
+  w23 = wr16[6];
+  w24 = wr16[7];
+  wr25 = wr16+8;
+  arg1[0]=wr00;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=wr05;
+  arg1[6]=wr07;
+  arg1[7]=(&w17);
+  res1[0]=w26;
+  res1[1]=w27;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w26, 12, res[0]);
+  arg1[0]=wr00;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w05;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(arg[1] ? arg[1]+6 : 0, 6, w01);
+  w02 = arg[2] ? arg[2][1] : 0;
+  arg1[0]=w05;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w26;
+  arg1[6]=wr08;
+  arg1[7]=(&w18);
+  res1[0]=w00;
+  res1[1]=w07;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w00, 12, res[0]+12);
+  arg1[0]=w05;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w26;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(arg[1] ? arg[1]+12 : 0, 6, w01);
+  w02 = arg[2] ? arg[2][2] : 0;
+  arg1[0]=w26;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w00;
+  arg1[6]=wr09;
+  arg1[7]=(&w19);
+  res1[0]=w05;
+  res1[1]=w08;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w05, 12, res[0]+24);
+  arg1[0]=w26;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w00;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(arg[1] ? arg[1]+18 : 0, 6, w01);
+  w02 = arg[2] ? arg[2][3] : 0;
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w05;
+  arg1[6]=wr10;
+  arg1[7]=(&w20);
+  res1[0]=w26;
+  res1[1]=w09;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w26, 12, res[0]+36);
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w05;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(arg[1] ? arg[1]+24 : 0, 6, w01);
+  w02 = arg[2] ? arg[2][4] : 0;
+  arg1[0]=w05;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w26;
+  arg1[6]=wr11;
+  arg1[7]=(&w21);
+  res1[0]=w00;
+  res1[1]=w10;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w00, 12, res[0]+48);
+  arg1[0]=w05;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w26;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(arg[1] ? arg[1]+30 : 0, 6, w01);
+  w02 = arg[2] ? arg[2][5] : 0;
+  arg1[0]=w26;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w00;
+  arg1[6]=wr12;
+  arg1[7]=(&w22);
+  res1[0]=w05;
+  res1[1]=w11;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w05, 12, res[0]+60);
+  arg1[0]=w26;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w00;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(arg[1] ? arg[1]+36 : 0, 6, w01);
+  w02 = arg[2] ? arg[2][6] : 0;
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w05;
+  arg1[6]=wr13;
+  arg1[7]=(&w23);
+  res1[0]=w26;
+  res1[1]=w12;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w26, 12, res[0]+72);
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w05;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(arg[1] ? arg[1]+42 : 0, 6, w01);
+  w02 = arg[2] ? arg[2][7] : 0;
+  arg1[0]=w05;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w26;
+  arg1[6]=wr14;
+  arg1[7]=(&w24);
+  res1[0]=w00;
+  res1[1]=w13;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w00, 12, res[0]+84);
+  arg1[0]=w05;
+  arg1[1]=w01;
+  arg1[2]=(&w02);
+  res1[0]=w26;
+  res1[1]=0;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  wr28 = arg[1] ? arg[1]+48 : casadi_zeros;
+  wr29 = arg[2] ? arg[2]+8 : casadi_zeros;
+  arg1[0]=w26;
+  arg1[1]=wr28;
+  arg1[2]=wr29;
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w00;
+  arg1[6]=wr15;
+  arg1[7]=wr25;
+  res1[0]=w30;
+  res1[1]=w31;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w30, 120, res[0]+96);
+  casadi_copy(w27, 6, res[1]);
+  if (res[1]) casadi_copy(w07, 6, res[1]+6);
+  if (res[1]) casadi_copy(w08, 6, res[1]+12);
+  if (res[1]) casadi_copy(w09, 6, res[1]+18);
+  if (res[1]) casadi_copy(w10, 6, res[1]+24);
+  if (res[1]) casadi_copy(w11, 6, res[1]+30);
+  if (res[1]) casadi_copy(w12, 6, res[1]+36);
+  if (res[1]) casadi_copy(w13, 6, res[1]+42);
+  if (res[1]) casadi_copy(w31, 60, res[1]+48);
+  return 0;
+}
+
+/* fwd1_disks_frames:(x[108],tensions[9],out_positions[3x18,0nz],out_rotations[3x54,0nz],fwd_x[108],fwd_tensions[9])->(fwd_positions[3x18],fwd_rotations[3x54]) */
+static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+2, *rr, *w00=w+1011, *w01=w+1017, *w03=w+1029, *w06=w+1047, *w08=w+1059, *w09=w+1077, *w10=w+1293, *w11=w+1347;
+  const casadi_real **arg1=arg+6, *cs, *ct, *wr02, *wr07;
+  casadi_copy(casadi_c2, 6, w00);
+  casadi_densify(w00, casadi_s25, w01, 0);
+  wr02 = arg[0] ? arg[0] : casadi_zeros;
+  casadi_fill(w03, 18, 5.0000000000000001e-03);
+  casadi_clear(w06, 12);
+  wr07 = arg[4] ? arg[4] : casadi_zeros;
+  casadi_clear(w08, 18);
+  arg1[0]=w01;
+  arg1[1]=wr02;
+  arg1[2]=w03;
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w06;
+  arg1[6]=wr07;
+  arg1[7]=w08;
+  res1[0]=w09;
+  res1[1]=0;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  for (rr=w10, cs=w09+0; cs!=w09+216; cs+=12) for (ct=cs+0; ct!=cs+3; ct+=1) *rr++ = *ct;
+  casadi_copy(w10, 54, res[0]);
+  for (rr=w11, cs=w09+0; cs!=w09+216; cs+=12) for (ct=cs+3; ct!=cs+12; ct+=1) *rr++ = *ct;
+  casadi_copy(w11, 162, res[1]);
+  return 0;
+}
+
+/* pccst_rod_readings_forward:(x[108],tensions[9],dx[108],dtensions[9])->(daccel[9],dtip[3]) */
+static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_int i, j;
+  casadi_real **res1=res+2, *rr, w00, *w01=w+1725, *w02=w+1728, *w04=w+1737, *w09=w+1746, *w10=w+1800, *w11=w+1962;
+  const casadi_real **arg1=arg+4, *cs, *wr03, *wr04, *wr07, *wr08;
+  w00 = 9.8100000000000005e+00;
+  casadi_clear(w01, 3);
+  casadi_clear(w02, 9);
+  wr03 = arg[0] ? arg[0] : casadi_zeros;
+  wr04 = arg[1] ? arg[1] : casadi_zeros;
+  wr07 = arg[2] ? arg[2] : casadi_zeros;
+  wr08 = arg[3] ? arg[3] : casadi_zeros;
+  arg1[0]=wr03;
+  arg1[1]=wr04;
+  arg1[2]=0;
+  arg1[3]=0;
+  arg1[4]=wr07;
+  arg1[5]=wr08;
+  res1[0]=w09;
+  res1[1]=w10;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  for (rr=w04, cs=w10+45; cs!=w10+54; cs+=1) *rr++ = *cs;
+  wr08 = casadi_c27;
+  casadi_mtimes_dense(w04, 3, 3, wr08, 3, w02, 0);
+  for (i=0, rr=w04, cs=w02; i<3; ++i) for (j=0; j<3; ++j) rr[i+j*3] = *cs++;
+  casadi_copy(casadi_c28, 3, w11);
+  casadi_mtimes_dense(w04, 3, 3, w11, 1, w01, 0);
+  for (i=0, rr=w01, cs=w01; i<3; ++i) (*rr++)  = (w00*(*cs++));
+  casadi_copy(w01, 3, res[0]);
+  w00 = 9.8100000000000005e+00;
+  casadi_clear(w01, 3);
+  casadi_clear(w04, 9);
+  for (rr=w02, cs=w10+99; cs!=w10+108; cs+=1) *rr++ = *cs;
+  wr08 = casadi_c27;
+  casadi_mtimes_dense(w02, 3, 3, wr08, 3, w04, 0);
+  for (i=0, rr=w02, cs=w04; i<3; ++i) for (j=0; j<3; ++j) rr[i+j*3] = *cs++;
+  casadi_copy(casadi_c28, 3, w11);
+  casadi_mtimes_dense(w02, 3, 3, w11, 1, w01, 0);
+  for (i=0, rr=w01, cs=w01; i<3; ++i) (*rr++)  = (w00*(*cs++));
+  if (res[0]) casadi_copy(w01, 3, res[0]+3);
+  w00 = 9.8100000000000005e+00;
+  casadi_clear(w01, 3);
+  casadi_clear(w02, 9);
+  for (rr=w04, cs=w10+153; cs!=w10+162; cs+=1) *rr++ = *cs;
+  wr08 = casadi_c27;
+  casadi_mtimes_dense(w04, 3, 3, wr08, 3, w02, 0);
+  for (i=0, rr=w04, cs=w02; i<3; ++i) for (j=0; j<3; ++j) rr[i+j*3] = *cs++;
+  casadi_copy(casadi_c28, 3, w11);
+  casadi_mtimes_dense(w04, 3, 3, w11, 1, w01, 0);
+  for (i=0, rr=w01, cs=w01; i<3; ++i) (*rr++)  = (w00*(*cs++));
+  if (res[0]) casadi_copy(w01, 3, res[0]+6);
+  for (rr=w01, cs=w09+51; cs!=w09+54; cs+=1) *rr++ = *cs;
+  casadi_copy(w01, 3, res[1]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int pccst_rod_readings_forward(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f110(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int pccst_rod_readings_forward_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void pccst_rod_readings_forward_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void pccst_rod_readings_forward_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void pccst_rod_readings_forward_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int pccst_rod_readings_forward_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int pccst_rod_readings_forward_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real pccst_rod_readings_forward_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* pccst_rod_readings_forward_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x";
+    case 1: return "tensions";
+    case 2: return "dx";
+    case 3: return "dtensions";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* pccst_rod_readings_forward_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "daccel";
+    case 1: return "dtip";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* pccst_rod_readings_forward_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s27;
+    case 1: return casadi_s28;
+    case 2: return casadi_s27;
+    case 3: return casadi_s28;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* pccst_rod_readings_forward_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s28;
+    case 1: return casadi_s29;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int pccst_rod_readings_forward_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 37;
+  if (sz_res) *sz_res = 18;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 1965;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int pccst_rod_readings_forward_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 37*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 18*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 1965*sizeof(casadi_real);
+  return 0;
+}
+
+/* fwd1_rod_jump_value:(i0[12],i1[6],i2[6],out_o0[6x1,0nz],fwd_i0[12],fwd_i1[6],fwd_i2[6])->(fwd_o0[6]) */
+static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22;
+  a00=5.3147244139676950e+04;
+  a01=arg[1]? arg[1][0] : 0;
+  a02=arg[2]? arg[2][0] : 0;
+  a01=(a01-a02);
+  a01=(a00*a01);
+  a02=arg[4]? arg[4][3] : 0;
+  a03=(a01*a02);
+  a04=arg[0]? arg[0][3] : 0;
+  a05=arg[5]? arg[5][0] : 0;
+  a06=arg[6]? arg[6][0] : 0;
+  a05=(a05-a06);
+  a05=(a00*a05);
+  a06=(a04*a05);
+  a03=(a03+a06);
+  a06=arg[1]? arg[1][1] : 0;
+  a07=arg[2]? arg[2][1] : 0;
+  a06=(a06-a07);
+  a06=(a00*a06);
+  a07=arg[4]? arg[4][6] : 0;
+  a08=(a06*a07);
+  a09=arg[0]? arg[0][6] : 0;
+  a10=arg[5]? arg[5][1] : 0;
+  a11=arg[6]? arg[6][1] : 0;
+  a10=(a10-a11);
+  a00=(a00*a10);
+  a10=(a09*a00);
+  a08=(a08+a10);
+  a03=(a03+a08);
+  a08=1.4137166941154070e+05;
+  a10=arg[1]? arg[1][2] : 0;
+  a11=arg[2]? arg[2][2] : 0;
+  a10=(a10-a11);
+  a10=(a08*a10);
+  a11=arg[4]? arg[4][9] : 0;
+  a12=(a10*a11);
+  a13=arg[0]? arg[0][9] : 0;
+  a14=arg[5]? arg[5][2] : 0;
+  a15=arg[6]? arg[6][2] : 0;
+  a14=(a14-a15);
+  a08=(a08*a14);
+  a14=(a13*a08);
+  a12=(a12+a14);
+  a03=(a03+a12);
+  if (res[0]!=0) res[0][0]=a03;
+  a03=arg[4]? arg[4][4] : 0;
+  a12=(a01*a03);
+  a14=arg[0]? arg[0][4] : 0;
+  a15=(a14*a05);
+  a12=(a12+a15);
+  a15=arg[4]? arg[4][7] : 0;
+  a16=(a06*a15);
+  a17=arg[0]? arg[0][7] : 0;
+  a18=(a17*a00);
+  a16=(a16+a18);
+  a12=(a12+a16);
+  a16=arg[4]? arg[4][10] : 0;
+  a18=(a10*a16);
+  a19=arg[0]? arg[0][10] : 0;
+  a20=(a19*a08);
+  a18=(a18+a20);
+  a12=(a12+a18);
+  if (res[0]!=0) res[0][1]=a12;
+  a12=arg[4]? arg[4][5] : 0;
+  a01=(a01*a12);
+  a18=arg[0]? arg[0][5] : 0;
+  a05=(a18*a05);
+  a01=(a01+a05);
+  a05=arg[4]? arg[4][8] : 0;
+  a06=(a06*a05);
+  a20=arg[0]? arg[0][8] : 0;
+  a00=(a20*a00);
+  a06=(a06+a00);
+  a01=(a01+a06);
+  a06=arg[4]? arg[4][11] : 0;
+  a10=(a10*a06);
+  a00=arg[0]? arg[0][11] : 0;
+  a08=(a00*a08);
+  a10=(a10+a08);
+  a01=(a01+a10);
+  if (res[0]!=0) res[0][2]=a01;
+  a01=1.9880391010997912e-02;
+  a10=arg[1]? arg[1][3] : 0;
+  a08=arg[2]? arg[2][3] : 0;
+  a10=(a10-a08);
+  a10=(a01*a10);
+  a02=(a10*a02);
+  a08=arg[5]? arg[5][3] : 0;
+  a21=arg[6]? arg[6][3] : 0;
+  a08=(a08-a21);
+  a08=(a01*a08);
+  a04=(a04*a08);
+  a02=(a02+a04);
+  a04=arg[1]? arg[1][4] : 0;
+  a21=arg[2]? arg[2][4] : 0;
+  a04=(a04-a21);
+  a04=(a01*a04);
+  a07=(a04*a07);
+  a21=arg[5]? arg[5][4] : 0;
+  a22=arg[6]? arg[6][4] : 0;
+  a21=(a21-a22);
+  a01=(a01*a21);
+  a09=(a09*a01);
+  a07=(a07+a09);
+  a02=(a02+a07);
+  a07=1.4947662414284144e-02;
+  a09=arg[1]? arg[1][5] : 0;
+  a21=arg[2]? arg[2][5] : 0;
+  a09=(a09-a21);
+  a09=(a07*a09);
+  a11=(a09*a11);
+  a21=arg[5]? arg[5][5] : 0;
+  a22=arg[6]? arg[6][5] : 0;
+  a21=(a21-a22);
+  a07=(a07*a21);
+  a13=(a13*a07);
+  a11=(a11+a13);
+  a02=(a02+a11);
+  if (res[0]!=0) res[0][3]=a02;
+  a03=(a10*a03);
+  a14=(a14*a08);
+  a03=(a03+a14);
+  a15=(a04*a15);
+  a17=(a17*a01);
+  a15=(a15+a17);
+  a03=(a03+a15);
+  a16=(a09*a16);
+  a19=(a19*a07);
+  a16=(a16+a19);
+  a03=(a03+a16);
+  if (res[0]!=0) res[0][4]=a03;
+  a10=(a10*a12);
+  a18=(a18*a08);
+  a10=(a10+a18);
+  a04=(a04*a05);
+  a20=(a20*a01);
+  a04=(a04+a20);
+  a10=(a10+a04);
+  a09=(a09*a06);
+  a00=(a00*a07);
+  a09=(a09+a00);
+  a10=(a10+a09);
+  if (res[0]!=0) res[0][5]=a10;
+  return 0;
+}
+
+/* fwd1_tendon_pull_value:(i0[12],i1[12],i2[3],i3,i4,out_o0[6x1,0nz],fwd_i0[12],fwd_i1[12],fwd_i2[3],fwd_i3,fwd_i4)->(fwd_o0[6]) */
+static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38;
+  a00=arg[1]? arg[1][0] : 0;
+  a01=arg[1]? arg[1][3] : 0;
+  a02=arg[2]? arg[2][0] : 0;
+  a03=(a01*a02);
+  a04=arg[1]? arg[1][6] : 0;
+  a05=arg[2]? arg[2][1] : 0;
+  a06=(a04*a05);
+  a03=(a03+a06);
+  a06=arg[1]? arg[1][9] : 0;
+  a07=arg[2]? arg[2][2] : 0;
+  a08=(a06*a07);
+  a03=(a03+a08);
+  a00=(a00+a03);
+  a03=arg[0]? arg[0][0] : 0;
+  a00=(a00-a03);
+  a03=arg[0]? arg[0][3] : 0;
+  a08=(a03*a02);
+  a09=arg[0]? arg[0][6] : 0;
+  a10=(a09*a05);
+  a08=(a08+a10);
+  a10=arg[0]? arg[0][9] : 0;
+  a11=(a10*a07);
+  a08=(a08+a11);
+  a00=(a00-a08);
+  a08=arg[9]? arg[9][0] : 0;
+  a11=(a00*a08);
+  a12=arg[3]? arg[3][0] : 0;
+  a13=arg[7]? arg[7][0] : 0;
+  a14=arg[7]? arg[7][3] : 0;
+  a14=(a02*a14);
+  a15=arg[8]? arg[8][0] : 0;
+  a01=(a01*a15);
+  a14=(a14+a01);
+  a01=arg[7]? arg[7][6] : 0;
+  a01=(a05*a01);
+  a16=arg[8]? arg[8][1] : 0;
+  a04=(a04*a16);
+  a01=(a01+a04);
+  a14=(a14+a01);
+  a01=arg[7]? arg[7][9] : 0;
+  a01=(a07*a01);
+  a04=arg[8]? arg[8][2] : 0;
+  a06=(a06*a04);
+  a01=(a01+a06);
+  a14=(a14+a01);
+  a13=(a13+a14);
+  a14=arg[6]? arg[6][0] : 0;
+  a13=(a13-a14);
+  a14=arg[6]? arg[6][3] : 0;
+  a01=(a02*a14);
+  a06=(a03*a15);
+  a01=(a01+a06);
+  a06=arg[6]? arg[6][6] : 0;
+  a17=(a05*a06);
+  a18=(a09*a16);
+  a17=(a17+a18);
+  a01=(a01+a17);
+  a17=arg[6]? arg[6][9] : 0;
+  a18=(a07*a17);
+  a19=(a10*a04);
+  a18=(a18+a19);
+  a01=(a01+a18);
+  a13=(a13-a01);
+  a01=(a12*a13);
+  a11=(a11+a01);
+  a01=casadi_sq(a00);
+  a18=arg[1]? arg[1][1] : 0;
+  a19=arg[1]? arg[1][4] : 0;
+  a20=(a19*a02);
+  a21=arg[1]? arg[1][7] : 0;
+  a22=(a21*a05);
+  a20=(a20+a22);
+  a22=arg[1]? arg[1][10] : 0;
+  a23=(a22*a07);
+  a20=(a20+a23);
+  a18=(a18+a20);
+  a20=arg[0]? arg[0][1] : 0;
+  a18=(a18-a20);
+  a20=arg[0]? arg[0][4] : 0;
+  a23=(a20*a02);
+  a24=arg[0]? arg[0][7] : 0;
+  a25=(a24*a05);
+  a23=(a23+a25);
+  a25=arg[0]? arg[0][10] : 0;
+  a26=(a25*a07);
+  a23=(a23+a26);
+  a18=(a18-a23);
+  a23=casadi_sq(a18);
+  a01=(a01+a23);
+  a23=arg[1]? arg[1][2] : 0;
+  a26=arg[1]? arg[1][5] : 0;
+  a27=(a26*a02);
+  a28=arg[1]? arg[1][8] : 0;
+  a29=(a28*a05);
+  a27=(a27+a29);
+  a29=arg[1]? arg[1][11] : 0;
+  a30=(a29*a07);
+  a27=(a27+a30);
+  a23=(a23+a27);
+  a27=arg[0]? arg[0][2] : 0;
+  a23=(a23-a27);
+  a27=arg[0]? arg[0][5] : 0;
+  a30=(a27*a02);
+  a31=arg[0]? arg[0][8] : 0;
+  a32=(a31*a05);
+  a30=(a30+a32);
+  a32=arg[0]? arg[0][11] : 0;
+  a33=(a32*a07);
+  a30=(a30+a33);
+  a23=(a23-a30);
+  a30=casadi_sq(a23);
+  a01=(a01+a30);
+  a01=sqrt(a01);
+  a11=(a11/a01);
+  a30=(a12*a00);
+  a30=(a30/a01);
+  a33=(a30/a01);
+  a00=(2.*a00);
+  a00=(a00*a13);
+  a13=(2.*a18);
+  a34=arg[7]? arg[7][1] : 0;
+  a35=arg[7]? arg[7][4] : 0;
+  a35=(a02*a35);
+  a19=(a19*a15);
+  a35=(a35+a19);
+  a19=arg[7]? arg[7][7] : 0;
+  a19=(a05*a19);
+  a21=(a21*a16);
+  a19=(a19+a21);
+  a35=(a35+a19);
+  a19=arg[7]? arg[7][10] : 0;
+  a19=(a07*a19);
+  a22=(a22*a04);
+  a19=(a19+a22);
+  a35=(a35+a19);
+  a34=(a34+a35);
+  a35=arg[6]? arg[6][1] : 0;
+  a34=(a34-a35);
+  a35=arg[6]? arg[6][4] : 0;
+  a19=(a02*a35);
+  a22=(a20*a15);
+  a19=(a19+a22);
+  a22=arg[6]? arg[6][7] : 0;
+  a21=(a05*a22);
+  a36=(a24*a16);
+  a21=(a21+a36);
+  a19=(a19+a21);
+  a21=arg[6]? arg[6][10] : 0;
+  a36=(a07*a21);
+  a37=(a25*a04);
+  a36=(a36+a37);
+  a19=(a19+a36);
+  a34=(a34-a19);
+  a13=(a13*a34);
+  a00=(a00+a13);
+  a13=(2.*a23);
+  a19=arg[7]? arg[7][2] : 0;
+  a36=arg[7]? arg[7][5] : 0;
+  a36=(a02*a36);
+  a26=(a26*a15);
+  a36=(a36+a26);
+  a26=arg[7]? arg[7][8] : 0;
+  a26=(a05*a26);
+  a28=(a28*a16);
+  a26=(a26+a28);
+  a36=(a36+a26);
+  a26=arg[7]? arg[7][11] : 0;
+  a26=(a07*a26);
+  a29=(a29*a04);
+  a26=(a26+a29);
+  a36=(a36+a26);
+  a19=(a19+a36);
+  a36=arg[6]? arg[6][2] : 0;
+  a19=(a19-a36);
+  a36=arg[6]? arg[6][5] : 0;
+  a26=(a02*a36);
+  a29=(a27*a15);
+  a26=(a26+a29);
+  a29=arg[6]? arg[6][8] : 0;
+  a28=(a05*a29);
+  a37=(a31*a16);
+  a28=(a28+a37);
+  a26=(a26+a28);
+  a28=arg[6]? arg[6][11] : 0;
+  a37=(a07*a28);
+  a38=(a32*a04);
+  a37=(a37+a38);
+  a26=(a26+a37);
+  a19=(a19-a26);
+  a13=(a13*a19);
+  a00=(a00+a13);
+  a13=(2.*a01);
+  a00=(a00/a13);
+  a33=(a33*a00);
+  a11=(a11-a33);
+  a33=1.;
+  a13=arg[4]? arg[4][0] : 0;
+  a33=(a33-a13);
+  a13=(a30*a17);
+  a26=(a10*a11);
+  a13=(a13+a26);
+  a26=(a12*a18);
+  a26=(a26/a01);
+  a37=(a26*a21);
+  a18=(a18*a08);
+  a34=(a12*a34);
+  a18=(a18+a34);
+  a18=(a18/a01);
+  a34=(a26/a01);
+  a34=(a34*a00);
+  a18=(a18-a34);
+  a34=(a25*a18);
+  a37=(a37+a34);
+  a13=(a13+a37);
+  a37=(a12*a23);
+  a37=(a37/a01);
+  a34=(a37*a28);
+  a23=(a23*a08);
+  a12=(a12*a19);
+  a23=(a23+a12);
+  a23=(a23/a01);
+  a01=(a37/a01);
+  a01=(a01*a00);
+  a23=(a23-a01);
+  a01=(a32*a23);
+  a34=(a34+a01);
+  a13=(a13+a34);
+  a13=(a33*a13);
+  a34=(a10*a30);
+  a01=(a25*a26);
+  a34=(a34+a01);
+  a01=(a32*a37);
+  a34=(a34+a01);
+  a01=arg[10]? arg[10][0] : 0;
+  a01=(a34*a01);
+  a13=(a13-a01);
+  a01=(a10*a13);
+  a33=(a33*a34);
+  a34=(a33*a17);
+  a01=(a01+a34);
+  a11=(a11-a01);
+  if (res[0]!=0) res[0][0]=a11;
+  a01=(a25*a13);
+  a34=(a33*a21);
+  a01=(a01+a34);
+  a18=(a18-a01);
+  if (res[0]!=0) res[0][1]=a18;
+  a13=(a32*a13);
+  a01=(a33*a28);
+  a13=(a13+a01);
+  a23=(a23-a13);
+  if (res[0]!=0) res[0][2]=a23;
+  a13=(a33*a32);
+  a37=(a37-a13);
+  a35=(a02*a35);
+  a13=(a20*a15);
+  a35=(a35+a13);
+  a22=(a05*a22);
+  a13=(a24*a16);
+  a22=(a22+a13);
+  a35=(a35+a22);
+  a21=(a07*a21);
+  a22=(a25*a04);
+  a21=(a21+a22);
+  a35=(a35+a21);
+  a21=(a37*a35);
+  a20=(a20*a02);
+  a24=(a24*a05);
+  a20=(a20+a24);
+  a24=(a25*a07);
+  a20=(a20+a24);
+  a24=(a20*a23);
+  a21=(a21+a24);
+  a25=(a33*a25);
+  a26=(a26-a25);
+  a36=(a02*a36);
+  a25=(a27*a15);
+  a36=(a36+a25);
+  a29=(a05*a29);
+  a25=(a31*a16);
+  a29=(a29+a25);
+  a36=(a36+a29);
+  a28=(a07*a28);
+  a29=(a32*a04);
+  a28=(a28+a29);
+  a36=(a36+a28);
+  a28=(a26*a36);
+  a27=(a27*a02);
+  a31=(a31*a05);
+  a27=(a27+a31);
+  a32=(a32*a07);
+  a27=(a27+a32);
+  a32=(a27*a18);
+  a28=(a28+a32);
+  a21=(a21-a28);
+  if (res[0]!=0) res[0][3]=a21;
+  a33=(a33*a10);
+  a30=(a30-a33);
+  a36=(a30*a36);
+  a27=(a27*a11);
+  a36=(a36+a27);
+  a14=(a02*a14);
+  a15=(a03*a15);
+  a14=(a14+a15);
+  a06=(a05*a06);
+  a16=(a09*a16);
+  a06=(a06+a16);
+  a14=(a14+a06);
+  a17=(a07*a17);
+  a04=(a10*a04);
+  a17=(a17+a04);
+  a14=(a14+a17);
+  a37=(a37*a14);
+  a03=(a03*a02);
+  a09=(a09*a05);
+  a03=(a03+a09);
+  a10=(a10*a07);
+  a03=(a03+a10);
+  a23=(a03*a23);
+  a37=(a37+a23);
+  a36=(a36-a37);
+  if (res[0]!=0) res[0][4]=a36;
+  a26=(a26*a14);
+  a03=(a03*a18);
+  a26=(a26+a03);
+  a30=(a30*a35);
+  a20=(a20*a11);
+  a30=(a30+a20);
+  a26=(a26-a30);
+  if (res[0]!=0) res[0][5]=a26;
+  return 0;
+}
+
+/* map18_fwd1_tendon_pull_value:(i0[12x18],i1[12x18],i2[3x18],i3[1x18],i4[1x18],out_o0[6x18,0nz],fwd_i0[12x18],fwd_i1[12x18],fwd_i2[3x18],fwd_i3[1x18],fwd_i4[1x18])->(fwd_o0[6x18]) */
+static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+11;
+  for (i=0; i<11; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<18; ++i) {
+    if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=12;
+    if (arg1[1]) arg1[1]+=12;
+    if (arg1[2]) arg1[2]+=3;
+    if (arg1[3]) arg1[3]+=1;
+    if (arg1[4]) arg1[4]+=1;
+    if (arg1[6]) arg1[6]+=12;
+    if (arg1[7]) arg1[7]+=12;
+    if (arg1[8]) arg1[8]+=3;
+    if (arg1[9]) arg1[9]+=1;
+    if (arg1[10]) arg1[10]+=1;
+    if (res1[0]) res1[0]+=6;
+  }
+  return 0;
+}
+
+/* fwd1_map18_tendon_pull_value:(i0[12x18],i1[12x18],i2[3x18],i3[1x18],i4[1x18],out_o0[6x18,0nz],fwd_i0[12x18],fwd_i1[12x18],fwd_i2[3x18],fwd_i3[1x18],fwd_i4[1x18])->(fwd_o0[6x18]) */
+static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+1, *w11=w+39;
+  const casadi_real **arg1=arg+11, *wr00, *wr01, *wr02, *wr03, *wr04, *wr06, *wr07, *wr08, *wr09, *wr10;
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=0;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w11, 108, res[0]);
+  return 0;
+}
+
+/* fwd1_disks_disk_value:(i0[12],i1[12],i2[12],i3[6],i4[6],i5[9],i6[9],i7[9],i8,i9[9],i10[3],i11[3],out_o0[6x1,0nz],fwd_i0[12],fwd_i1[12],fwd_i2[12],fwd_i3[6],fwd_i4[6],fwd_i5[9],fwd_i6[9],fwd_i7[9],fwd_i8,fwd_i9[9],fwd_i10[3],fwd_i11[3])->(fwd_o0[6]) */
+static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real **res1=res+1, *rr, *w01=w+1191, *w02=w+1197, *w05=w+1203, *w06=w+1209, *w07=w+1215, *w08=w+1221, *w09=w+1437, *w10=w+1545, *w11=w+1653, *w15=w+1869;
+  casadi_real *w16=w+1887, *w17=w+1905, *w18=w+1923, *w19=w+1941, *w20=w+2157, *w21=w+2373, *w22=w+2427, *w23=w+2445, *w24=w+2448, w25;
+  const casadi_real **arg1=arg+25, *cr, *cs, *wr00, *wr04, *wr12, *wr13, *wr14;
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  casadi_copy(arg[3], 6, w01);
+  casadi_copy(arg[4], 6, w02);
+  wr04 = arg[13] ? arg[13] : casadi_zeros;
+  casadi_copy(arg[16], 6, w05);
+  casadi_copy(arg[17], 6, w06);
+  arg1[0]=wr00;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=0;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=w06;
+  res1[0]=w07;
+  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
+  casadi_clear(w01, 6);
+  for (i=0;i<18;++i) {
+    casadi_copy(wr00, 12, w08+ i*12);
+  }
+  wr00 = arg[1] ? arg[1] : casadi_zeros;
+  for (i=0;i<9;++i) {
+    casadi_copy(wr00, 12, w09+ i*12);
+  }
+  wr00 = arg[2] ? arg[2] : casadi_zeros;
+  for (i=0;i<9;++i) {
+    casadi_copy(wr00, 12, w10+ i*12);
+  }
+  rr=w11;
+  for (i=0, cs=w09; i<108; ++i) *rr++ = *cs++;
+  for (i=0, cs=w10; i<108; ++i) *rr++ = *cs++;
+  wr12 = casadi_c0;
+  wr13 = arg[9] ? arg[9] : casadi_zeros;
+  wr14 = wr13;
+  rr=w15;
+  for (i=0, cs=wr14; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=wr13; i<9; ++i) *rr++ = *cs++;
+  wr14 = arg[5] ? arg[5] : casadi_zeros;
+  wr13 = arg[6] ? arg[6] : casadi_zeros;
+  rr=w16;
+  for (i=0, cs=wr14; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=wr13; i<9; ++i) *rr++ = *cs++;
+  for (i=0, rr=w17, cr=w15, cs=w16; i<18; ++i) (*rr++)  = ((*cr++)*(*cs++));
+  wr14 = arg[7] ? arg[7] : casadi_zeros;
+  rr=w18;
+  for (i=0, cs=wr14; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=wr14; i<9; ++i) *rr++ = *cs++;
+  for (i=0;i<18;++i) {
+    casadi_copy(wr04, 12, w19+ i*12);
+  }
+  wr04 = arg[14] ? arg[14] : casadi_zeros;
+  for (i=0;i<9;++i) {
+    casadi_copy(wr04, 12, w09+ i*12);
+  }
+  wr04 = arg[15] ? arg[15] : casadi_zeros;
+  for (i=0;i<9;++i) {
+    casadi_copy(wr04, 12, w10+ i*12);
+  }
+  rr=w20;
+  for (i=0, cs=w09; i<108; ++i) *rr++ = *cs++;
+  for (i=0, cs=w10; i<108; ++i) *rr++ = *cs++;
+  casadi_clear(w21, 54);
+  wr14 = arg[22] ? arg[22] : casadi_zeros;
+  wr13 = wr14;
+  rr=w22;
+  for (i=0, cs=wr13; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=wr14; i<9; ++i) *rr++ = *cs++;
+  for (i=0, rr=w16, cs=w22; i<18; ++i) (*rr++) *= (*cs++);
+  wr13 = arg[18] ? arg[18] : casadi_zeros;
+  wr14 = arg[19] ? arg[19] : casadi_zeros;
+  rr=w22;
+  for (i=0, cs=wr13; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=wr14; i<9; ++i) *rr++ = *cs++;
+  for (i=0, rr=w15, cs=w22; i<18; ++i) (*rr++) *= (*cs++);
+  for (i=0, rr=w16, cs=w15; i<18; ++i) (*rr++) += (*cs++);
+  wr13 = arg[20] ? arg[20] : casadi_zeros;
+  rr=w15;
+  for (i=0, cs=wr13; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=wr13; i<9; ++i) *rr++ = *cs++;
+  arg1[0]=w08;
+  arg1[1]=w11;
+  arg1[2]=wr12;
+  arg1[3]=w17;
+  arg1[4]=w18;
+  arg1[5]=0;
+  arg1[6]=w19;
+  arg1[7]=w20;
+  arg1[8]=w21;
+  arg1[9]=w16;
+  arg1[10]=w15;
+  res1[0]=w09;
+  if (casadi_f123(arg1, res1, iw, w, 0)) return 1;
+  casadi_fill(w17, 18, 1.);
+  casadi_mtimes_dense(w09, 6, 18, w17, 1, w01, 0);
+  for (i=0, rr=w07, cs=w01; i<6; ++i) (*rr++) -= (*cs++);
+  casadi_copy(arg[10], 3, w23);
+  casadi_copy(arg[11], 3, w24);
+  rr=w01;
+  for (i=0, cs=w23; i<3; ++i) *rr++ = *cs++;
+  for (i=0, cs=w24; i<3; ++i) *rr++ = *cs++;
+  w25 = arg[21] ? arg[21][0] : 0;
+  for (i=0, rr=w01; i<6; ++i) (*rr++) *= w25;
+  w25 = arg[8] ? arg[8][0] : 0;
+  casadi_copy(arg[23], 3, w23);
+  casadi_copy(arg[24], 3, w24);
+  rr=w02;
+  for (i=0, cs=w23; i<3; ++i) *rr++ = *cs++;
+  for (i=0, cs=w24; i<3; ++i) *rr++ = *cs++;
+  for (i=0, rr=w02, cs=w02; i<6; ++i) (*rr++)  = (w25*(*cs++));
+  for (i=0, rr=w01, cs=w02; i<6; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w07, cs=w01; i<6; ++i) (*rr++) -= (*cs++);
+  casadi_copy(w07, 6, res[0]);
+  return 0;
+}
+
+/* map18_fwd1_disks_disk_value:(i0[12x18],i1[12x18],i2[12x18],i3[6x18],i4[6x18],i5[9x18],i6[9x18],i7[9x18],i8[1x18],i9[9x18],i10[3x18],i11[3x18],out_o0[6x18,0nz],fwd_i0[12x18],fwd_i1[12x18],fwd_i2[12x18],fwd_i3[6x18],fwd_i4[6x18],fwd_i5[9x18],fwd_i6[9x18],fwd_i7[9x18],fwd_i8[1x18],fwd_i9[9x18],fwd_i10[3x18],fwd_i11[3x18])->(fwd_o0[6x18]) */
+static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+25;
+  for (i=0; i<25; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<18; ++i) {
+    if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=12;
+    if (arg1[1]) arg1[1]+=12;
+    if (arg1[2]) arg1[2]+=12;
+    if (arg1[3]) arg1[3]+=6;
+    if (arg1[4]) arg1[4]+=6;
+    if (arg1[5]) arg1[5]+=9;
+    if (arg1[6]) arg1[6]+=9;
+    if (arg1[7]) arg1[7]+=9;
+    if (arg1[8]) arg1[8]+=1;
+    if (arg1[9]) arg1[9]+=9;
+    if (arg1[10]) arg1[10]+=3;
+    if (arg1[11]) arg1[11]+=3;
+    if (arg1[13]) arg1[13]+=12;
+    if (arg1[14]) arg1[14]+=12;
+    if (arg1[15]) arg1[15]+=12;
+    if (arg1[16]) arg1[16]+=6;
+    if (arg1[17]) arg1[17]+=6;
+    if (arg1[18]) arg1[18]+=9;
+    if (arg1[19]) arg1[19]+=9;
+    if (arg1[20]) arg1[20]+=9;
+    if (arg1[21]) arg1[21]+=1;
+    if (arg1[22]) arg1[22]+=9;
+    if (arg1[23]) arg1[23]+=3;
+    if (arg1[24]) arg1[24]+=3;
+    if (res1[0]) res1[0]+=6;
+  }
+  return 0;
+}
+
+/* fwd1_map18_disks_disk_value:(i0[12x18],i1[12x18],i2[12x18],i3[6x18],i4[6x18],i5[9x18],i6[9x18],i7[9x18],i8[1x18],i9[9x18],i10[3x18],i11[3x18],out_o0[6x18,0nz],fwd_i0[12x18],fwd_i1[12x18],fwd_i2[12x18],fwd_i3[6x18],fwd_i4[6x18],fwd_i5[9x18],fwd_i6[9x18],fwd_i7[9x18],fwd_i8[1x18],fwd_i9[9x18],fwd_i10[3x18],fwd_i11[3x18])->(fwd_o0[6x18]) */
+static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+1, *w25=w+2548;
+  const casadi_real **arg1=arg+25, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  const casadi_real *wr11, *wr13, *wr14, *wr15, *wr16, *wr17, *wr18, *wr19, *wr20, *wr21, *wr22, *wr23;
+  const casadi_real *wr24;
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  wr11 = arg[11] ? arg[11] : casadi_zeros;
+  wr13 = arg[13] ? arg[13] : casadi_zeros;
+  wr14 = arg[14] ? arg[14] : casadi_zeros;
+  wr15 = arg[15] ? arg[15] : casadi_zeros;
+  wr16 = arg[16] ? arg[16] : casadi_zeros;
+  wr17 = arg[17] ? arg[17] : casadi_zeros;
+  wr18 = arg[18] ? arg[18] : casadi_zeros;
+  wr19 = arg[19] ? arg[19] : casadi_zeros;
+  wr20 = arg[20] ? arg[20] : casadi_zeros;
+  wr21 = arg[21] ? arg[21] : casadi_zeros;
+  wr22 = arg[22] ? arg[22] : casadi_zeros;
+  wr23 = arg[23] ? arg[23] : casadi_zeros;
+  wr24 = arg[24] ? arg[24] : casadi_zeros;
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  arg1[11]=wr11;
+  arg1[12]=0;
+  arg1[13]=wr13;
+  arg1[14]=wr14;
+  arg1[15]=wr15;
+  arg1[16]=wr16;
+  arg1[17]=wr17;
+  arg1[18]=wr18;
+  arg1[19]=wr19;
+  arg1[20]=wr20;
+  arg1[21]=wr21;
+  arg1[22]=wr22;
+  arg1[23]=wr23;
+  arg1[24]=wr24;
+  res1[0]=w25;
+  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w25, 108, res[0]);
+  return 0;
+}
+
+/* fwd1_tendon_chord_value:(i0[12],i1[12],i2[3],out_o0[1x1,0nz],fwd_i0[12],fwd_i1[12],fwd_i2[3])->(fwd_o0) */
+static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18;
+  a00=arg[1]? arg[1][0] : 0;
+  a01=arg[1]? arg[1][3] : 0;
+  a02=arg[2]? arg[2][0] : 0;
+  a03=(a01*a02);
+  a04=arg[1]? arg[1][6] : 0;
+  a05=arg[2]? arg[2][1] : 0;
+  a06=(a04*a05);
+  a03=(a03+a06);
+  a06=arg[1]? arg[1][9] : 0;
+  a07=arg[2]? arg[2][2] : 0;
+  a08=(a06*a07);
+  a03=(a03+a08);
+  a00=(a00+a03);
+  a03=arg[0]? arg[0][0] : 0;
+  a00=(a00-a03);
+  a03=arg[0]? arg[0][3] : 0;
+  a08=(a03*a02);
+  a09=arg[0]? arg[0][6] : 0;
+  a10=(a09*a05);
+  a08=(a08+a10);
+  a10=arg[0]? arg[0][9] : 0;
+  a11=(a10*a07);
+  a08=(a08+a11);
+  a00=(a00-a08);
+  a08=(2.*a00);
+  a11=arg[5]? arg[5][0] : 0;
+  a12=arg[5]? arg[5][3] : 0;
+  a12=(a02*a12);
+  a13=arg[6]? arg[6][0] : 0;
+  a01=(a01*a13);
+  a12=(a12+a01);
+  a01=arg[5]? arg[5][6] : 0;
+  a01=(a05*a01);
+  a14=arg[6]? arg[6][1] : 0;
+  a04=(a04*a14);
+  a01=(a01+a04);
+  a12=(a12+a01);
+  a01=arg[5]? arg[5][9] : 0;
+  a01=(a07*a01);
+  a04=arg[6]? arg[6][2] : 0;
+  a06=(a06*a04);
+  a01=(a01+a06);
+  a12=(a12+a01);
+  a11=(a11+a12);
+  a12=arg[4]? arg[4][0] : 0;
+  a11=(a11-a12);
+  a12=arg[4]? arg[4][3] : 0;
+  a12=(a02*a12);
+  a03=(a03*a13);
+  a12=(a12+a03);
+  a03=arg[4]? arg[4][6] : 0;
+  a03=(a05*a03);
+  a09=(a09*a14);
+  a03=(a03+a09);
+  a12=(a12+a03);
+  a03=arg[4]? arg[4][9] : 0;
+  a03=(a07*a03);
+  a10=(a10*a04);
+  a03=(a03+a10);
+  a12=(a12+a03);
+  a11=(a11-a12);
+  a08=(a08*a11);
+  a11=arg[1]? arg[1][1] : 0;
+  a12=arg[1]? arg[1][4] : 0;
+  a03=(a12*a02);
+  a10=arg[1]? arg[1][7] : 0;
+  a09=(a10*a05);
+  a03=(a03+a09);
+  a09=arg[1]? arg[1][10] : 0;
+  a01=(a09*a07);
+  a03=(a03+a01);
+  a11=(a11+a03);
+  a03=arg[0]? arg[0][1] : 0;
+  a11=(a11-a03);
+  a03=arg[0]? arg[0][4] : 0;
+  a01=(a03*a02);
+  a06=arg[0]? arg[0][7] : 0;
+  a15=(a06*a05);
+  a01=(a01+a15);
+  a15=arg[0]? arg[0][10] : 0;
+  a16=(a15*a07);
+  a01=(a01+a16);
+  a11=(a11-a01);
+  a01=(2.*a11);
+  a16=arg[5]? arg[5][1] : 0;
+  a17=arg[5]? arg[5][4] : 0;
+  a17=(a02*a17);
+  a12=(a12*a13);
+  a17=(a17+a12);
+  a12=arg[5]? arg[5][7] : 0;
+  a12=(a05*a12);
+  a10=(a10*a14);
+  a12=(a12+a10);
+  a17=(a17+a12);
+  a12=arg[5]? arg[5][10] : 0;
+  a12=(a07*a12);
+  a09=(a09*a04);
+  a12=(a12+a09);
+  a17=(a17+a12);
+  a16=(a16+a17);
+  a17=arg[4]? arg[4][1] : 0;
+  a16=(a16-a17);
+  a17=arg[4]? arg[4][4] : 0;
+  a17=(a02*a17);
+  a03=(a03*a13);
+  a17=(a17+a03);
+  a03=arg[4]? arg[4][7] : 0;
+  a03=(a05*a03);
+  a06=(a06*a14);
+  a03=(a03+a06);
+  a17=(a17+a03);
+  a03=arg[4]? arg[4][10] : 0;
+  a03=(a07*a03);
+  a15=(a15*a04);
+  a03=(a03+a15);
+  a17=(a17+a03);
+  a16=(a16-a17);
+  a01=(a01*a16);
+  a08=(a08+a01);
+  a01=arg[1]? arg[1][2] : 0;
+  a16=arg[1]? arg[1][5] : 0;
+  a17=(a16*a02);
+  a03=arg[1]? arg[1][8] : 0;
+  a15=(a03*a05);
+  a17=(a17+a15);
+  a15=arg[1]? arg[1][11] : 0;
+  a06=(a15*a07);
+  a17=(a17+a06);
+  a01=(a01+a17);
+  a17=arg[0]? arg[0][2] : 0;
+  a01=(a01-a17);
+  a17=arg[0]? arg[0][5] : 0;
+  a06=(a17*a02);
+  a12=arg[0]? arg[0][8] : 0;
+  a09=(a12*a05);
+  a06=(a06+a09);
+  a09=arg[0]? arg[0][11] : 0;
+  a10=(a09*a07);
+  a06=(a06+a10);
+  a01=(a01-a06);
+  a06=(2.*a01);
+  a10=arg[5]? arg[5][2] : 0;
+  a18=arg[5]? arg[5][5] : 0;
+  a18=(a02*a18);
+  a16=(a16*a13);
+  a18=(a18+a16);
+  a16=arg[5]? arg[5][8] : 0;
+  a16=(a05*a16);
+  a03=(a03*a14);
+  a16=(a16+a03);
+  a18=(a18+a16);
+  a16=arg[5]? arg[5][11] : 0;
+  a16=(a07*a16);
+  a15=(a15*a04);
+  a16=(a16+a15);
+  a18=(a18+a16);
+  a10=(a10+a18);
+  a18=arg[4]? arg[4][2] : 0;
+  a10=(a10-a18);
+  a18=arg[4]? arg[4][5] : 0;
+  a02=(a02*a18);
+  a17=(a17*a13);
+  a02=(a02+a17);
+  a17=arg[4]? arg[4][8] : 0;
+  a05=(a05*a17);
+  a12=(a12*a14);
+  a05=(a05+a12);
+  a02=(a02+a05);
+  a05=arg[4]? arg[4][11] : 0;
+  a07=(a07*a05);
+  a09=(a09*a04);
+  a07=(a07+a09);
+  a02=(a02+a07);
+  a10=(a10-a02);
+  a06=(a06*a10);
+  a08=(a08+a06);
+  a00=casadi_sq(a00);
+  a11=casadi_sq(a11);
+  a00=(a00+a11);
+  a01=casadi_sq(a01);
+  a00=(a00+a01);
+  a00=sqrt(a00);
+  a00=(2.*a00);
+  a08=(a08/a00);
+  if (res[0]!=0) res[0][0]=a08;
+  return 0;
+}
+
+/* map9_fwd1_tendon_chord_value:(i0[12x9],i1[12x9],i2[3x9],out_o0[1x9,0nz],fwd_i0[12x9],fwd_i1[12x9],fwd_i2[3x9])->(fwd_o0[1x9]) */
+static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+7;
+  for (i=0; i<7; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<9; ++i) {
+    if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=12;
+    if (arg1[1]) arg1[1]+=12;
+    if (arg1[2]) arg1[2]+=3;
+    if (arg1[4]) arg1[4]+=12;
+    if (arg1[5]) arg1[5]+=12;
+    if (arg1[6]) arg1[6]+=3;
+    if (res1[0]) res1[0]+=1;
+  }
+  return 0;
+}
+
+/* fwd1_map9_tendon_chord_value:(i0[12x9],i1[12x9],i2[3x9],out_o0[1x9,0nz],fwd_i0[12x9],fwd_i1[12x9],fwd_i2[3x9])->(fwd_o0[1x9]) */
+static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+1, *w7=w+19;
+  const casadi_real **arg1=arg+7, *wr0, *wr1, *wr2, *wr4, *wr5, *wr6;
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  wr4 = arg[4] ? arg[4] : casadi_zeros;
+  wr5 = arg[5] ? arg[5] : casadi_zeros;
+  wr6 = arg[6] ? arg[6] : casadi_zeros;
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=0;
+  arg1[4]=wr4;
+  arg1[5]=wr5;
+  arg1[6]=wr6;
+  res1[0]=w7;
+  if (casadi_f129(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w7, 9, res[0]);
+  return 0;
+}
+
+/* fwd1_disks_chords_value:(i0[9],i1[12],i2[12],i3[9],out_o0[9x1,0nz],fwd_i0[9],fwd_i1[12],fwd_i2[12],fwd_i3[9])->(fwd_o0[9]) */
+static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real **res1=res+1, *rr, *w00=w+514, *w02=w+523, *w03=w+631, *w05=w+739, *w06=w+748, *w08=w+757, *w09=w+865, *w10=w+973, *w11=w+1000;
+  const casadi_real **arg1=arg+9, *cr, *cs, *wr00, *wr01, *wr04, *wr06;
+  wr00 = arg[5] ? arg[5] : casadi_zeros;
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  for (i=0;i<9;++i) {
+    casadi_copy(wr01, 12, w02+ i*12);
+  }
+  wr01 = arg[2] ? arg[2] : casadi_zeros;
+  for (i=0;i<9;++i) {
+    casadi_copy(wr01, 12, w03+ i*12);
+  }
+  wr04 = casadi_c1;
+  arg1[0]=w02;
+  arg1[1]=w03;
+  arg1[2]=wr04;
+  res1[0]=w05;
+  if (casadi_f47(arg1, res1, iw, w, 0)) return 1;
+  wr06 = arg[8] ? arg[8] : casadi_zeros;
+  for (i=0, rr=w05, cs=wr06; i<9; ++i) (*rr++) *= (*cs++);
+  wr06 = arg[3] ? arg[3] : casadi_zeros;
+  wr01 = arg[6] ? arg[6] : casadi_zeros;
+  for (i=0;i<9;++i) {
+    casadi_copy(wr01, 12, w08+ i*12);
+  }
+  wr01 = arg[7] ? arg[7] : casadi_zeros;
+  for (i=0;i<9;++i) {
+    casadi_copy(wr01, 12, w09+ i*12);
+  }
+  casadi_clear(w10, 27);
+  arg1[0]=w02;
+  arg1[1]=w03;
+  arg1[2]=wr04;
+  arg1[3]=0;
+  arg1[4]=w08;
+  arg1[5]=w09;
+  arg1[6]=w10;
+  res1[0]=w11;
+  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  for (i=0, rr=w06, cr=wr06, cs=w11; i<9; ++i) (*rr++)  = ((*cr++)*(*cs++));
+  for (i=0, rr=w05, cs=w06; i<9; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w00, cr=wr00, cs=w05; i<9; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  casadi_copy(w00, 9, res[0]);
+  return 0;
+}
+
+/* fwd1_disks_chords_value_acc10:(i0[9],i1[12x10],i2[12x10],i3[9x10],out_o0[9x10,0nz],fwd_i0[9],fwd_i1[12x10],fwd_i2[12x10],fwd_i3[9x10])->(fwd_o0[9x10]) */
+static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+1, *w00=w+1048, *w03=w+1057, *w05=w+1066, *w38=w+1075;
+  const casadi_real **arg1=arg+9, *wr00, *wr01, *wr02, *wr03, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10, *wr11;
+  const casadi_real *wr12, *wr13, *wr14, *wr15, *wr16, *wr17, *wr18, *wr19, *wr20, *wr21, *wr22, *wr23;
+  const casadi_real *wr24, *wr25, *wr26, *wr27, *wr28, *wr29, *wr30, *wr31, *wr32, *wr33, *wr34, *wr35;
+  const casadi_real *wr36, *wr37, *wr38;
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  wr07 = wr06;
+  wr08 = wr06+12;
+  wr09 = wr06+24;
+  wr10 = wr06+36;
+  wr11 = wr06+48;
+  wr12 = wr06+60;
+  wr13 = wr06+72;
+  wr14 = wr06+84;
+  wr15 = wr06+96;
+  wr16 = wr06+108;
+  wr06 = arg[7] ? arg[7] : casadi_zeros;
+  wr17 = wr06;
+  wr18 = wr06+12;
+  wr19 = wr06+24;
+  wr20 = wr06+36;
+  wr21 = wr06+48;
+  wr22 = wr06+60;
+  wr23 = wr06+72;
+  wr24 = wr06+84;
+  wr25 = wr06+96;
+  wr26 = wr06+108;
+  wr27 = arg[8] ? arg[8] : casadi_zeros;
+  wr28 = wr27;
+  wr29 = wr27+9;
+  wr30 = wr27+18;
+  wr31 = wr27+27;
+  wr32 = wr27+36;
+  wr33 = wr27+45;
+  wr34 = wr27+54;
+  wr35 = wr27+63;
+  wr36 = wr27+72;
+  wr37 = wr27+81;
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=0;
+  arg1[5]=wr05;
+  arg1[6]=wr07;
+  arg1[7]=wr17;
+  arg1[8]=wr28;
+  res1[0]=w38;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w38, 9, res[0]);
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  res1[0]=w05;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr01 = arg[1] ? arg[1]+12 : casadi_zeros;
+  wr02 = arg[2] ? arg[2]+12 : casadi_zeros;
+  wr00 = arg[3] ? arg[3]+9 : casadi_zeros;
+  arg1[0]=w05;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr00;
+  arg1[4]=0;
+  arg1[5]=w38;
+  arg1[6]=wr08;
+  arg1[7]=wr18;
+  arg1[8]=wr29;
+  res1[0]=w03;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w03, 9, res[0]+9);
+  arg1[0]=w05;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr00;
+  res1[0]=w38;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr01 = arg[1] ? arg[1]+24 : casadi_zeros;
+  wr02 = arg[2] ? arg[2]+24 : casadi_zeros;
+  wr05 = arg[3] ? arg[3]+18 : casadi_zeros;
+  arg1[0]=w38;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr05;
+  arg1[4]=0;
+  arg1[5]=w03;
+  arg1[6]=wr09;
+  arg1[7]=wr19;
+  arg1[8]=wr30;
+  res1[0]=w00;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w00, 9, res[0]+18);
+  arg1[0]=w38;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr05;
+  res1[0]=w03;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr01 = arg[1] ? arg[1]+36 : casadi_zeros;
+  wr02 = arg[2] ? arg[2]+36 : casadi_zeros;
+  wr38 = arg[3] ? arg[3]+27 : casadi_zeros;
+  arg1[0]=w03;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr38;
+  arg1[4]=0;
+  arg1[5]=w00;
+  arg1[6]=wr10;
+  arg1[7]=wr20;
+  arg1[8]=wr31;
+  res1[0]=w05;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w05, 9, res[0]+27);
+  arg1[0]=w03;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr38;
+  res1[0]=w00;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr01 = arg[1] ? arg[1]+48 : casadi_zeros;
+  wr02 = arg[2] ? arg[2]+48 : casadi_zeros;
+  wr03 = arg[3] ? arg[3]+36 : casadi_zeros;
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=0;
+  arg1[5]=w05;
+  arg1[6]=wr11;
+  arg1[7]=wr21;
+  arg1[8]=wr32;
+  res1[0]=w38;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w38, 9, res[0]+36);
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  res1[0]=w05;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr01 = arg[1] ? arg[1]+60 : casadi_zeros;
+  wr02 = arg[2] ? arg[2]+60 : casadi_zeros;
+  wr00 = arg[3] ? arg[3]+45 : casadi_zeros;
+  arg1[0]=w05;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr00;
+  arg1[4]=0;
+  arg1[5]=w38;
+  arg1[6]=wr12;
+  arg1[7]=wr22;
+  arg1[8]=wr33;
+  res1[0]=w03;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w03, 9, res[0]+45);
+  arg1[0]=w05;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr00;
+  res1[0]=w38;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr01 = arg[1] ? arg[1]+72 : casadi_zeros;
+  wr02 = arg[2] ? arg[2]+72 : casadi_zeros;
+  wr05 = arg[3] ? arg[3]+54 : casadi_zeros;
+  arg1[0]=w38;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr05;
+  arg1[4]=0;
+  arg1[5]=w03;
+  arg1[6]=wr13;
+  arg1[7]=wr23;
+  arg1[8]=wr34;
+  res1[0]=w00;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w00, 9, res[0]+54);
+  arg1[0]=w38;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr05;
+  res1[0]=w03;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr01 = arg[1] ? arg[1]+84 : casadi_zeros;
+  wr02 = arg[2] ? arg[2]+84 : casadi_zeros;
+  wr38 = arg[3] ? arg[3]+63 : casadi_zeros;
+  arg1[0]=w03;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr38;
+  arg1[4]=0;
+  arg1[5]=w00;
+  arg1[6]=wr14;
+  arg1[7]=wr24;
+  arg1[8]=wr35;
+  res1[0]=w05;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w05, 9, res[0]+63);
+  arg1[0]=w03;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr38;
+  res1[0]=w00;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr01 = arg[1] ? arg[1]+96 : casadi_zeros;
+  wr02 = arg[2] ? arg[2]+96 : casadi_zeros;
+  wr03 = arg[3] ? arg[3]+72 : casadi_zeros;
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=0;
+  arg1[5]=w05;
+  arg1[6]=wr15;
+  arg1[7]=wr25;
+  arg1[8]=wr36;
+  res1[0]=w38;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w38, 9, res[0]+72);
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  res1[0]=w05;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr01 = arg[1] ? arg[1]+108 : casadi_zeros;
+  wr02 = arg[2] ? arg[2]+108 : casadi_zeros;
+  wr00 = arg[3] ? arg[3]+81 : casadi_zeros;
+  arg1[0]=w05;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr00;
+  arg1[4]=0;
+  arg1[5]=w38;
+  arg1[6]=wr16;
+  arg1[7]=wr26;
+  arg1[8]=wr37;
+  res1[0]=w03;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w03, 9, res[0]+81);
+  return 0;
+}
+
+/* fwd1_disks_lengths_value:(i0[9],i1[12x18],i2[12x18],i3[9x18],out_o0[9x18,0nz],fwd_i0[9],fwd_i1[12x18],fwd_i2[12x18],fwd_i3[9x18])->(fwd_o0[9x18]) */
+static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+1, *w00=w+1648, *w03=w+1657, *w05=w+1666, *w35=w+1675, *w39=w+1684;
+  const casadi_real **arg1=arg+9, *wr00, *wr01, *wr02, *wr03, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10, *wr11;
+  const casadi_real *wr12, *wr13, *wr14, *wr15, *wr16, *wr17, *wr18, *wr19, *wr20, *wr21, *wr22, *wr23;
+  const casadi_real *wr24, *wr25, *wr26, *wr27, *wr28, *wr29, *wr30, *wr31, *wr32, *wr33, *wr34, *wr35;
+  const casadi_real *wr36, *wr37, *wr38;
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  wr07 = wr06;
+  wr08 = wr06+12;
+  wr09 = wr06+24;
+  wr10 = wr06+36;
+  wr11 = wr06+48;
+  wr12 = wr06+60;
+  wr13 = wr06+72;
+  wr14 = wr06+84;
+  wr15 = wr06+96;
+  wr06 = arg[7] ? arg[7] : casadi_zeros;
+  wr16 = wr06;
+  wr17 = wr06+12;
+  wr18 = wr06+24;
+  wr19 = wr06+36;
+  wr20 = wr06+48;
+  wr21 = wr06+60;
+  wr22 = wr06+72;
+  wr23 = wr06+84;
+  wr24 = wr06+96;
+  wr25 = arg[8] ? arg[8] : casadi_zeros;
+  wr26 = wr25;
+  wr27 = wr25+9;
+  wr28 = wr25+18;
+  wr29 = wr25+27;
+  wr30 = wr25+36;
+  wr31 = wr25+45;
+  wr32 = wr25+54;
+  wr33 = wr25+63;
+  wr34 = wr25+72;
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=0;
+  arg1[5]=wr05;
+  arg1[6]=wr07;
+  arg1[7]=wr16;
+  arg1[8]=wr26;
+  res1[0]=w35;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w35, 9, res[0]);
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  res1[0]=w05;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr01 = arg[1] ? arg[1]+12 : casadi_zeros;
+  wr02 = arg[2] ? arg[2]+12 : casadi_zeros;
+  wr00 = arg[3] ? arg[3]+9 : casadi_zeros;
+  arg1[0]=w05;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr00;
+  arg1[4]=0;
+  arg1[5]=w35;
+  arg1[6]=wr08;
+  arg1[7]=wr17;
+  arg1[8]=wr27;
+  res1[0]=w03;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w03, 9, res[0]+9);
+  arg1[0]=w05;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr00;
+  res1[0]=w35;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr01 = arg[1] ? arg[1]+24 : casadi_zeros;
+  wr02 = arg[2] ? arg[2]+24 : casadi_zeros;
+  wr05 = arg[3] ? arg[3]+18 : casadi_zeros;
+  arg1[0]=w35;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr05;
+  arg1[4]=0;
+  arg1[5]=w03;
+  arg1[6]=wr09;
+  arg1[7]=wr18;
+  arg1[8]=wr28;
+  res1[0]=w00;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w00, 9, res[0]+18);
+  arg1[0]=w35;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr05;
+  res1[0]=w03;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr01 = arg[1] ? arg[1]+36 : casadi_zeros;
+  wr02 = arg[2] ? arg[2]+36 : casadi_zeros;
+  wr35 = arg[3] ? arg[3]+27 : casadi_zeros;
+  arg1[0]=w03;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr35;
+  arg1[4]=0;
+  arg1[5]=w00;
+  arg1[6]=wr10;
+  arg1[7]=wr19;
+  arg1[8]=wr29;
+  res1[0]=w05;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w05, 9, res[0]+27);
+  arg1[0]=w03;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr35;
+  res1[0]=w00;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr01 = arg[1] ? arg[1]+48 : casadi_zeros;
+  wr02 = arg[2] ? arg[2]+48 : casadi_zeros;
+  wr03 = arg[3] ? arg[3]+36 : casadi_zeros;
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=0;
+  arg1[5]=w05;
+  arg1[6]=wr11;
+  arg1[7]=wr20;
+  arg1[8]=wr30;
+  res1[0]=w35;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w35, 9, res[0]+36);
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  res1[0]=w05;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr01 = arg[1] ? arg[1]+60 : casadi_zeros;
+  wr02 = arg[2] ? arg[2]+60 : casadi_zeros;
+  wr00 = arg[3] ? arg[3]+45 : casadi_zeros;
+  arg1[0]=w05;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr00;
+  arg1[4]=0;
+  arg1[5]=w35;
+  arg1[6]=wr12;
+  arg1[7]=wr21;
+  arg1[8]=wr31;
+  res1[0]=w03;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w03, 9, res[0]+45);
+  arg1[0]=w05;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr00;
+  res1[0]=w35;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr01 = arg[1] ? arg[1]+72 : casadi_zeros;
+  wr02 = arg[2] ? arg[2]+72 : casadi_zeros;
+  wr05 = arg[3] ? arg[3]+54 : casadi_zeros;
+  arg1[0]=w35;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr05;
+  arg1[4]=0;
+  arg1[5]=w03;
+  arg1[6]=wr13;
+  arg1[7]=wr22;
+  arg1[8]=wr32;
+  res1[0]=w00;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w00, 9, res[0]+54);
+  arg1[0]=w35;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr05;
+  res1[0]=w03;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr01 = arg[1] ? arg[1]+84 : casadi_zeros;
+  wr02 = arg[2] ? arg[2]+84 : casadi_zeros;
+  wr35 = arg[3] ? arg[3]+63 : casadi_zeros;
+  arg1[0]=w03;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr35;
+  arg1[4]=0;
+  arg1[5]=w00;
+  arg1[6]=wr14;
+  arg1[7]=wr23;
+  arg1[8]=wr33;
+  res1[0]=w05;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w05, 9, res[0]+63);
+  arg1[0]=w03;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr35;
+  res1[0]=w00;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  wr36 = arg[1] ? arg[1]+96 : casadi_zeros;
+  wr37 = arg[2] ? arg[2]+96 : casadi_zeros;
+  wr38 = arg[3] ? arg[3]+72 : casadi_zeros;
+  arg1[0]=w00;
+  arg1[1]=wr36;
+  arg1[2]=wr37;
+  arg1[3]=wr38;
+  arg1[4]=0;
+  arg1[5]=w05;
+  arg1[6]=wr15;
+  arg1[7]=wr24;
+  arg1[8]=wr34;
+  res1[0]=w39;
+  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w39, 90, res[0]+72);
+  return 0;
+}
+
+/* fwd1_disks_balance:(x[108],tensions[9],tip_force[3],tip_moment[3],out_r[108x1,0nz],out_lengths[9x1,0nz],fwd_x[108],fwd_tensions[9],fwd_tip_force[3],fwd_tip_moment[3])->(fwd_r[108],fwd_lengths[9]) */
+static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real **res1=res+2, *rr, *w00=w+5932, *w01=w+5938, *w02=w+5950, *w03=w+6058, *w04=w+6076, *w05=w+6292, *w06=w+6400, *w07=w+6604, *w08=w+6814, *w09=w+7030;
+  casadi_real *w10=w+7042, *w12=w+7258, *w14=w+7366, *w15=w+7528, *w17=w+7690, *w18=w+7699, *w19=w+7861, *w20=w+7864, *w21=w+7918, *w25=w+7972, *w26=w+8080, *w27=w+8098;
+  casadi_real *w28=w+8314, *w29=w+8422, *w30=w+8626, *w31=w+8842, *w32=w+9058, *w33=w+9160, *w34=w+9322, *w35=w+9484, *w36=w+9646, *w37=w+9808, *w38=w+9862, *w39=w+9916;
+  const casadi_real **arg1=arg+10, *cs, *wr02, *wr11, *wr13, *wr14, *wr15, *wr16, *wr17, *wr25;
+  casadi_copy(casadi_c2, 6, w00);
+  casadi_densify(w00, casadi_s25, w01, 0);
+  wr02 = arg[0] ? arg[0] : casadi_zeros;
+  casadi_fill(w03, 18, 5.0000000000000001e-03);
+  arg1[0]=w01;
+  arg1[1]=wr02;
+  arg1[2]=w03;
+  res1[0]=w04;
+  res1[1]=w05;
+  if (casadi_f36(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(casadi_c2, 6, w00);
+  for (rr=w06, cs=w04+0; cs!=w04+204; cs+=1) *rr++ = *cs;
+  rr=w07;
+  for (i=0, cs=w00; i<6; ++i) *rr++ = *cs++;
+  for (i=0, cs=w06; i<204; ++i) *rr++ = *cs++;
+  casadi_densify(w07, casadi_s34, w08, 0);
+  for (rr=w06, cs=w04+12; cs!=w04+216; cs+=1) *rr++ = *cs;
+  for (rr=w09, cs=w04+192; cs!=w04+204; cs+=1) *rr++ = *cs;
+  rr=w10;
+  for (i=0, cs=w06; i<204; ++i) *rr++ = *cs++;
+  for (i=0, cs=w09; i<12; ++i) *rr++ = *cs++;
+  wr11 = wr02+6;
+  casadi_copy(casadi_c10, 6, w00);
+  rr=w12;
+  for (i=0, cs=wr11; i<102; ++i) *rr++ = *cs++;
+  for (i=0, cs=w00; i<6; ++i) *rr++ = *cs++;
+  wr13 = casadi_c15;
+  wr14 = casadi_c16;
+  wr15 = casadi_c17;
+  wr16 = casadi_c18;
+  wr17 = arg[1] ? arg[1] : casadi_zeros;
+  for (i=0;i<18;++i) {
+    casadi_copy(wr17, 9, w18+ i*9);
+  }
+  casadi_copy(arg[2], 3, w19);
+  for (i=0;i<18;++i) {
+    casadi_copy(w19, 3, w20+ i*3);
+  }
+  casadi_copy(arg[3], 3, w19);
+  for (i=0;i<18;++i) {
+    casadi_copy(w19, 3, w21+ i*3);
+  }
+  casadi_clear(w09, 12);
+  wr25 = arg[6] ? arg[6] : casadi_zeros;
+  casadi_clear(w26, 18);
+  arg1[0]=w01;
+  arg1[1]=wr02;
+  arg1[2]=w03;
+  arg1[3]=0;
+  arg1[4]=0;
+  arg1[5]=w09;
+  arg1[6]=wr25;
+  arg1[7]=w26;
+  res1[0]=w27;
+  res1[1]=w28;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  for (rr=w06, cs=w27+0; cs!=w27+204; cs+=1) *rr++ = *cs;
+  rr=w29;
+  for (i=0, cs=w06; i<204; ++i) *rr++ = *cs++;
+  casadi_densify(w29, casadi_s95, w30, 0);
+  for (rr=w06, cs=w27+12; cs!=w27+216; cs+=1) *rr++ = *cs;
+  for (rr=w01, cs=w27+192; cs!=w27+204; cs+=1) *rr++ = *cs;
+  rr=w31;
+  for (i=0, cs=w06; i<204; ++i) *rr++ = *cs++;
+  for (i=0, cs=w01; i<12; ++i) *rr++ = *cs++;
+  wr11 = wr25+6;
+  rr=w32;
+  for (i=0, cs=wr11; i<102; ++i) *rr++ = *cs++;
+  casadi_densify(w32, casadi_s96, w25, 0);
+  casadi_clear(w33, 162);
+  casadi_clear(w34, 162);
+  casadi_clear(w35, 162);
+  casadi_clear(w03, 18);
+  wr17 = arg[7] ? arg[7] : casadi_zeros;
+  for (i=0;i<18;++i) {
+    casadi_copy(wr17, 9, w36+ i*9);
+  }
+  casadi_copy(arg[8], 3, w19);
+  for (i=0;i<18;++i) {
+    casadi_copy(w19, 3, w37+ i*3);
+  }
+  casadi_copy(arg[9], 3, w19);
+  for (i=0;i<18;++i) {
+    casadi_copy(w19, 3, w38+ i*3);
+  }
+  arg1[0]=w04;
+  arg1[1]=w08;
+  arg1[2]=w10;
+  arg1[3]=w05;
+  arg1[4]=w12;
+  arg1[5]=wr13;
+  arg1[6]=wr14;
+  arg1[7]=wr15;
+  arg1[8]=wr16;
+  arg1[9]=w18;
+  arg1[10]=w20;
+  arg1[11]=w21;
+  arg1[12]=0;
+  arg1[13]=w27;
+  arg1[14]=w30;
+  arg1[15]=w31;
+  arg1[16]=w28;
+  arg1[17]=w25;
+  arg1[18]=w33;
+  arg1[19]=w34;
+  arg1[20]=w35;
+  arg1[21]=w03;
+  arg1[22]=w36;
+  arg1[23]=w37;
+  arg1[24]=w38;
+  res1[0]=w02;
+  if (casadi_f119(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w02, 108, res[0]);
+  casadi_clear(w17, 9);
+  casadi_densify(w07, casadi_s34, w08, 0);
+  wr13 = casadi_c15;
+  casadi_clear(w39, 9);
+  casadi_densify(w29, casadi_s95, w10, 0);
+  casadi_clear(w14, 162);
+  arg1[0]=w17;
+  arg1[1]=w08;
+  arg1[2]=w04;
+  arg1[3]=wr13;
+  arg1[4]=0;
+  arg1[5]=w39;
+  arg1[6]=w10;
+  arg1[7]=w27;
+  arg1[8]=w14;
+  res1[0]=w15;
+  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
+  for (rr=w17, cs=w15+153; cs!=w15+162; cs+=1) *rr++ = *cs;
+  casadi_copy(w17, 9, res[1]);
+  return 0;
+}
+
+/* J:(i0[108],i1[9],i2[3])->(o0[108x3]) */
+static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+1, *rr, *w00=w+10207, *w03=w+10261, *w04=w+10264, *w07=w+10267, *w08=w+10375, *w09=w+10384, *w10=w+10387, *w11=w+10390, *w12=w+10498, *w13=w+10552;
+  const casadi_real **arg1=arg+3, *cs, *ct, *wr01, *wr02;
+  casadi_clear(w00, 54);
+  wr01 = arg[0] ? arg[0] : casadi_zeros;
+  wr02 = arg[1] ? arg[1] : casadi_zeros;
+  casadi_copy(arg[2], 3, w03);
+  casadi_clear(w04, 3);
+  casadi_clear(w07, 108);
+  casadi_clear(w08, 9);
+  casadi_fill(w09, 3, 1.);
+  casadi_clear(w10, 3);
+  arg1[0]=wr01;
+  arg1[1]=wr02;
+  arg1[2]=w03;
+  arg1[3]=w04;
+  arg1[4]=0;
+  arg1[5]=0;
+  arg1[6]=w07;
+  arg1[7]=w08;
+  arg1[8]=w09;
+  arg1[9]=w10;
+  res1[0]=w11;
+  res1[1]=0;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  for (rr=w12, cs=w11+0; cs!=w11+108; cs+=6) for (ct=cs+0; ct!=cs+3; ct+=1) *rr++ = *ct;
+  for (rr=w00+0, cs=w12; rr!=w00+54; rr+=1) *rr = *cs++;
+  casadi_trans(w00,casadi_s98, w12, casadi_s97, iw);
+  casadi_densify(w12, casadi_s97, w13, 0);
+  casadi_copy(w13, 324, res[0]);
+  return 0;
+}
+
+/* pccst_rod_force_jacobian:(x[108],tensions[9])->(dF_df[108x3]) */
+static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+1, *w2=w+10993, *w3=w+10996;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  casadi_clear(w2, 3);
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=w2;
+  res1[0]=w3;
+  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w3, 324, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int pccst_rod_force_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f116(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int pccst_rod_force_jacobian_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void pccst_rod_force_jacobian_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void pccst_rod_force_jacobian_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void pccst_rod_force_jacobian_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int pccst_rod_force_jacobian_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int pccst_rod_force_jacobian_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real pccst_rod_force_jacobian_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* pccst_rod_force_jacobian_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x";
+    case 1: return "tensions";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* pccst_rod_force_jacobian_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "dF_df";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* pccst_rod_force_jacobian_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s27;
+    case 1: return casadi_s28;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* pccst_rod_force_jacobian_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s99;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int pccst_rod_force_jacobian_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 123;
+  if (sz_res) *sz_res = 18;
+  if (sz_iw) *sz_iw = 4;
+  if (sz_w) *sz_w = 11320;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int pccst_rod_force_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 123*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 18*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 4*sizeof(casadi_int);
+  if (sz_w) *sz_w = 11320*sizeof(casadi_real);
   return 0;
 }
 

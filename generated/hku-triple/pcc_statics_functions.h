@@ -126,6 +126,60 @@ int pccst_cosserat_frames_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
 #define pccst_cosserat_frames_SZ_RES 14
 #define pccst_cosserat_frames_SZ_IW 0
 #define pccst_cosserat_frames_SZ_W 1794
+int pccst_rod_readings(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int pccst_rod_readings_checkout(void);
+void pccst_rod_readings_release(int mem);
+void pccst_rod_readings_incref(void);
+void pccst_rod_readings_decref(void);
+casadi_int pccst_rod_readings_n_in(void);
+casadi_int pccst_rod_readings_n_out(void);
+casadi_real pccst_rod_readings_default_in(casadi_int i);
+const char* pccst_rod_readings_name_in(casadi_int i);
+const char* pccst_rod_readings_name_out(casadi_int i);
+const casadi_int* pccst_rod_readings_sparsity_in(casadi_int i);
+const casadi_int* pccst_rod_readings_sparsity_out(casadi_int i);
+int pccst_rod_readings_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int pccst_rod_readings_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define pccst_rod_readings_SZ_ARG 15
+#define pccst_rod_readings_SZ_RES 12
+#define pccst_rod_readings_SZ_IW 0
+#define pccst_rod_readings_SZ_W 1345
+int pccst_rod_readings_forward(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int pccst_rod_readings_forward_checkout(void);
+void pccst_rod_readings_forward_release(int mem);
+void pccst_rod_readings_forward_incref(void);
+void pccst_rod_readings_forward_decref(void);
+casadi_int pccst_rod_readings_forward_n_in(void);
+casadi_int pccst_rod_readings_forward_n_out(void);
+casadi_real pccst_rod_readings_forward_default_in(casadi_int i);
+const char* pccst_rod_readings_forward_name_in(casadi_int i);
+const char* pccst_rod_readings_forward_name_out(casadi_int i);
+const casadi_int* pccst_rod_readings_forward_sparsity_in(casadi_int i);
+const casadi_int* pccst_rod_readings_forward_sparsity_out(casadi_int i);
+int pccst_rod_readings_forward_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int pccst_rod_readings_forward_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define pccst_rod_readings_forward_SZ_ARG 37
+#define pccst_rod_readings_forward_SZ_RES 18
+#define pccst_rod_readings_forward_SZ_IW 0
+#define pccst_rod_readings_forward_SZ_W 1965
+int pccst_rod_force_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int pccst_rod_force_jacobian_checkout(void);
+void pccst_rod_force_jacobian_release(int mem);
+void pccst_rod_force_jacobian_incref(void);
+void pccst_rod_force_jacobian_decref(void);
+casadi_int pccst_rod_force_jacobian_n_in(void);
+casadi_int pccst_rod_force_jacobian_n_out(void);
+casadi_real pccst_rod_force_jacobian_default_in(casadi_int i);
+const char* pccst_rod_force_jacobian_name_in(casadi_int i);
+const char* pccst_rod_force_jacobian_name_out(casadi_int i);
+const casadi_int* pccst_rod_force_jacobian_sparsity_in(casadi_int i);
+const casadi_int* pccst_rod_force_jacobian_sparsity_out(casadi_int i);
+int pccst_rod_force_jacobian_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int pccst_rod_force_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define pccst_rod_force_jacobian_SZ_ARG 123
+#define pccst_rod_force_jacobian_SZ_RES 18
+#define pccst_rod_force_jacobian_SZ_IW 4
+#define pccst_rod_force_jacobian_SZ_W 11320
 void pcc_statics_functions_casadi_version(int* major, int* minor, int* patch);
 int pcc_statics_functions_casadi_int_size(void);
 int pcc_statics_functions_casadi_real_size(void);

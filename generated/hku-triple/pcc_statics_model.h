@@ -9,10 +9,30 @@
 #define PCC_ST_NX_DISKS 108       /* unknowns: (v, u) at every subsegment's start */
 #define PCC_ST_NX_COSSERAT 18    /* unknowns: (v, u) at every section's start */
 #define PCC_ST_NX_MAX 108
-#define PCC_ST_SZ_ARG 53
+#define PCC_ST_SZ_ARG 123
 #define PCC_ST_SZ_RES 28
-#define PCC_ST_SZ_IW 1
+#define PCC_ST_SZ_IW 4
 #define PCC_ST_SZ_W 172682
 #define PCC_ST_INPUT_LIMIT 1000000.0 /* pcckit.model.limits.INPUT_LIMIT: larger inputs are refused */
+
+/* the rod estimator's model (pcckit.solvers.rod_estimate; its [plant] table's numbers) */
+#define PCC_ST_ROD_ESTIMATOR 1 /* 0: no gravity, no accelerometer readings */
+#define PCC_ST_N_SECTIONS 3
+#define PCC_ST_ROD_NT 12 /* its largest state: the tip force, an offset per tendon */
+#define PCC_ST_GRAVITY 9.81 /* m/s^2 */
+#define PCC_ST_TENDON_STIFFNESS 20000.0 /* N/m */
+#define PCC_ST_PRETENSION 5.0 /* N */
+/* pcc_rod_est_default_settings: RodEstimatorSettings.for_model */
+#define PCC_RE_DEFAULT_ACCEL_NOISE 0.02
+#define PCC_RE_DEFAULT_ATTITUDE_ERROR 0.0
+#define PCC_RE_DEFAULT_LENGTH_ERROR 0.0
+#define PCC_RE_DEFAULT_TENSION_NOISE 0.01
+#define PCC_RE_DEFAULT_FORCE_WALK 0.5
+#define PCC_RE_DEFAULT_OFFSET_WALK 1e-08
+#define PCC_RE_DEFAULT_INITIAL_FORCE 0.1
+#define PCC_RE_DEFAULT_INITIAL_OFFSET 0.0001
+#define PCC_RE_DEFAULT_MAX_ITERATIONS 8
+#define PCC_RE_DEFAULT_STEP_TOL 0.01
+#define PCC_RE_DEFAULT_REFACTOR_EVERY 5
 
 #endif /* PCC_STATICS_MODEL_H */

@@ -44,6 +44,8 @@ def add_arguments(p) -> None:
     p.add_argument("--rod", action="store_true",
                    help="the rod-model estimator: the tip force on the disks statics (accelerometers and encoders)")
     p.add_argument("--tensions", action="store_true", help="--rod: every line also has the measured 'tensions'")
+    p.add_argument("--backend", choices=("c", "python"), default=None,
+                   help="--rod: the C update (default) or the Python reference")
     p.set_defaults(func=run)
 
 
@@ -71,6 +73,8 @@ def run(args) -> int:
     model = model_of(args)
     if args.rod or args.tensions:
         return _run_rod(args, model)
+    if args.backend is not None:
+        raise UsageError("--backend goes with --rod")
     n, M = model.n_sections, model.n_tendons
     try:
         ekf = Estimator(model, EstimatorSettings.for_model(model, use_tendons=not args.imus_only))
@@ -132,7 +136,7 @@ def _time_step(obj, t_prev, model):
 
 
 def _run_rod(args, model) -> int:
-    from pcckit.solvers.rod_estimate import RodEstimator
+    from pcckit.solvers.rod_estimate import rod_estimator
 
     if not args.rod:
         raise UsageError("--tensions goes with --rod")
@@ -140,7 +144,7 @@ def _run_rod(args, model) -> int:
         raise UsageError("--imus-only is the EKF's: the rod estimator needs the encoders")
     n, M = model.n_sections, model.n_tendons
     try:
-        est = RodEstimator(model, measure_tensions=args.tensions)
+        est = rod_estimator(model, measure_tensions=args.tensions, backend=args.backend or "c")
     except InputError as exc:
         raise UsageError(str(exc)) from None
 

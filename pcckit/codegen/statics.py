@@ -3,7 +3,9 @@
 Written for models whose file has a ``[mechanics]`` table::
 
     DIR/pcc_statics_functions.c/.h  CasADi functions: per method (disks, cosserat) the statics with exact
-                               Jacobians, the balance alone, and the disk frames
+                               Jacobians, the balance alone, and the disk frames; for the rod
+                               estimator (runtime/src/pcc_rod_est.c) its readings with their
+                               forward derivatives and the balance's tip-force Jacobian
     DIR/pcc_statics_model.h    sizes and work-array sizes for runtime/src/pcc_statics.c
 
 Statics are for the PC runtime and the simulated plant, not the firmware, so only double is made.
@@ -11,13 +13,17 @@ Statics are for the PC runtime and the simulated plant, not the firmware, so onl
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 from pcckit.model.limits import INPUT_LIMIT
 from pcckit.model import RobotModel
 from pcckit.symbolic.mechanics import METHODS, cosserat_statics_unrolled, disks_statics_unrolled
+from pcckit.symbolic.rod_estimation import (RodEstimatorSettings, rod_force_jacobian_function, rod_readings_forward_function,
+                                             rod_readings_function, rod_state_size)
 from pcckit.symbolic.statics import statics_model
 
 from pcckit.codegen.casadi_c import write_casadi_sources
@@ -27,6 +33,10 @@ PREFIX = "pccst_"
 NAME = "pcc_statics_functions"
 #: per method, the functions the C runtime calls, in this order
 KINDS = ("statics", "balance", "frames")
+
+
+def _gravity(model: RobotModel) -> float:
+    return float(np.linalg.norm(model.gravity))
 
 
 def statics_functions(model: RobotModel, unrolled: bool = False) -> list[ca.Function]:
@@ -40,6 +50,11 @@ def statics_functions(model: RobotModel, unrolled: bool = False) -> list[ca.Func
         for kind, f in zip(KINDS, (S.residual, S.balance, S.frames)):
             args = f.mx_in()
             out.append(ca.Function(f"{PREFIX}{method}_{kind}", args, f.call(args), f.name_in(), f.name_out()))
+    if _gravity(model) > 0:  # the rod estimator reads accelerometers: none without gravity
+        for f in (rod_readings_function(model), rod_readings_forward_function(model),
+                  rod_force_jacobian_function(model)):
+            args = f.mx_in()
+            out.append(ca.Function(f"{PREFIX}{f.name()}", args, f.call(args), f.name_in(), f.name_out()))
     return out
 
 
@@ -63,6 +78,17 @@ def statics_header(model: RobotModel, functions: list[ca.Function]) -> str:
         f"#define PCC_ST_SZ_IW {max(sz['sz_iw'], 1)}",
         f"#define PCC_ST_SZ_W {max(sz['sz_w'], 1)}",
         f"#define PCC_ST_INPUT_LIMIT {INPUT_LIMIT!r} /* pcckit.model.limits.INPUT_LIMIT: larger inputs are refused */",
+        "",
+        "/* the rod estimator's model (pcckit.solvers.rod_estimate; its [plant] table's numbers) */",
+        f"#define PCC_ST_ROD_ESTIMATOR {int(_gravity(model) > 0)} /* 0: no gravity, no accelerometer readings */",
+        f"#define PCC_ST_N_SECTIONS {model.n_sections}",
+        f"#define PCC_ST_ROD_NT {rod_state_size(model)} /* its largest state: the tip force, an offset per tendon */",
+        f"#define PCC_ST_GRAVITY {_gravity(model)!r} /* m/s^2 */",
+        f"#define PCC_ST_TENDON_STIFFNESS {float(model.plant.tendon_stiffness)!r} /* N/m */",
+        f"#define PCC_ST_PRETENSION {float(model.plant.pretension)!r} /* N */",
+        "/* pcc_rod_est_default_settings: RodEstimatorSettings.for_model */",
+        *[f"#define PCC_RE_DEFAULT_{name.upper()} {value!r}" for name, value in
+          dataclasses.asdict(RodEstimatorSettings.for_model(model)).items()],
         "",
         "#endif /* PCC_STATICS_MODEL_H */",
         "",

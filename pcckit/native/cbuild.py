@@ -381,13 +381,15 @@ def build_library(model: RobotModel, precision: str = "double", estimator: bool 
 
 def statics_sources() -> list[Path]:
     root = c_runtime_dir()
-    return [root / "src" / "pcc_statics.c", root / "include" / "pcc_statics.h"]
+    return [root / "src" / "pcc_statics.c", root / "src" / "pcc_rod_est.c", root / "include" / "pcc_statics.h",
+            root / "include" / "pcc_rod_est.h"]
 
 
 def _build_statics_library(model: RobotModel, gen: Path, cc: tuple, folder: Path) -> None:
     lib = folder / STATICS_LIBRARY
     _compile([*cc, *STATICS_CFLAGS, "-shared", "-I", str(c_runtime_dir() / "include"), "-I", str(gen),
-              str(statics_sources()[0]), str(gen / "pcc_statics_functions.c"), "-o", str(lib), "-lm"],
+              *(str(p) for p in statics_sources() if p.suffix == ".c"), str(gen / "pcc_statics_functions.c"), "-o",
+              str(lib), "-lm"],
              "the C statics")
     _write_marker(folder, lib, model, "statics", cc)
 

@@ -231,15 +231,15 @@ class ClosedLoop:
             self.ekf = FKFilter(model, FKFilterSettings.for_model(model, **(estimator_settings or {})))
         self.rod, self.tip_offset = None, np.zeros(3)
         if estimator == "rod":  # FK every period; the rod model's tip and force at ROD_RATE, on measured tensions
-            from pcckit.solvers.rod_estimate import RodEstimator, rod_tolerances
+            from pcckit.solvers.rod_estimate import rod_estimator, rod_tolerances
             from pcckit.symbolic.rod_estimation import RodEstimatorSettings
 
             if not model.has_mechanics:
                 raise SimulationError(f"--estimator rod needs a [mechanics] table in the model file ({model.source})")
             tolerances = rod_tolerances(mismatch) if mismatch is not None else {}
-            self.rod = RodEstimator(model, RodEstimatorSettings.for_model(model, **{**tolerances,
-                                                                                    **(estimator_settings or {})}),
-                                    measure_tensions=True)
+            self.rod = rod_estimator(model, RodEstimatorSettings.for_model(model, **{**tolerances,
+                                                                                     **(estimator_settings or {})}),
+                                     measure_tensions=True)  # the C update
             self.rod.home(self.plant.state.encoder)
             self.rod_every = max(1, int(round(1.0 / (ROD_RATE * self.plant.dt))))
             self.tension_rng = np.random.default_rng((seed, 29))  # the load cells' noise

@@ -27,6 +27,11 @@ below ``step_tol`` prior standard deviations (converged) or after ``max_iteratio
 and the estimate says so). A period whose equilibrium cannot be found keeps the prediction and
 says "failed".
 
+Two implementations: `RodEstimator` (Python on the C statics, exact Jacobians at every iterate:
+the reference) and `CRodEstimator` (the whole update in C, runtime/src/pcc_rod_est.c: the
+factorisation and the readings' Jacobian kept between refreshes, pcc_rod_est.h), which `simulate`
+and `pcckit estimate --rod` use; `rod_estimator` makes either.
+
 Observability: from the IMUs and the encoders alone the offsets are not estimated (they would
 trade against the force); the force along the robot's own axis moves the attitudes little and is
 the least determined (its covariance says so). Not modelled: the gyroscopes (the model is
@@ -35,13 +40,16 @@ quasi-static) and the disks' dynamics.
 
 from __future__ import annotations
 
+import ctypes
 import math
 import threading
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from pcckit.model import RobotModel
+from pcckit.model.limits import INPUT_LIMIT
 from pcckit.results import InputError
 from pcckit.solvers.statics import c_statics
 from pcckit.symbolic.evaluator import Evaluator
@@ -92,14 +100,10 @@ class RodEstimate:
         return self.covariance[:3, :3].copy()
 
 
-class RodEstimator:
-    """The rod-model iterated EKF of one model with a [mechanics] table (module docstring).
-    ``measure_tensions``: the robot reports every tendon's tension (load cells or motor current).
-    ``estimate_offsets``: the tendons' free-length offsets are states (by default when the
-    tensions are measured; without them the offsets trade against the force, held by their prior)."""
+class _RodEstimatorBase:
+    """What both implementations check and hold: the model, the settings, the state's layout."""
 
-    def __init__(self, model: RobotModel, settings: RodEstimatorSettings | None = None,
-                 measure_tensions: bool = False, estimate_offsets: bool | None = None):
+    def _setup(self, model, settings, measure_tensions, estimate_offsets) -> RodEstimatorSettings:
         if not model.has_mechanics:
             raise InputError(f"rod estimator: model {model.name!r} has no [mechanics] table")
         if not float(np.linalg.norm(model.gravity)) > 0:
@@ -113,6 +117,46 @@ class RodEstimator:
         self.offsets = self.measure_tensions if estimate_offsets is None else bool(estimate_offsets)
         self.nt = 3 + (self.M if self.offsets else 0)
         self.dt = model.plant.time_step
+        return s
+
+    def _checked(self, accel, encoders, tensions, dt):
+        """(accelerometers (3N), encoders (M), tensions (M) or None), checked; InputError otherwise."""
+        if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0 < dt <= MAX_DT):
+            raise InputError(f"rod estimator: the time since the last reading must be in (0, {MAX_DT:g}] s, not {dt!r}")
+        a, e = np.ascontiguousarray(accel, float).ravel(), np.ascontiguousarray(encoders, float).ravel()
+        if a.size != 3 * self.n:
+            raise InputError(f"rod estimator: expected {self.n} accelerometer readings of 3 values, got {a.size} values")
+        if e.size != self.M:
+            raise InputError(f"rod estimator: expected {self.M} encoder lengths, got {e.size}")
+        t = None
+        if self.measure_tensions:
+            t = np.ascontiguousarray(tensions if tensions is not None else [], float).ravel()
+            if t.size != self.M:
+                raise InputError(f"rod estimator: expected {self.M} tensions, got {t.size}")
+        elif tensions is not None:
+            raise InputError("rod estimator: tensions given, but it was made without measure_tensions")
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(e)) and (t is None or np.all(np.isfinite(t)))):
+            raise InputError("rod estimator: a reading is not finite")
+        return a, e, t
+
+    def _home_encoders(self, encoders):
+        if encoders is None:
+            return None
+        e = np.ascontiguousarray(encoders, float).ravel()
+        if e.size != self.M or not np.all(np.isfinite(e)):
+            raise InputError(f"rod estimator: expected {self.M} finite encoder lengths to home, got {e.size} values")
+        return e
+
+
+class RodEstimator(_RodEstimatorBase):
+    """The rod-model iterated EKF of one model with a [mechanics] table (module docstring).
+    ``measure_tensions``: the robot reports every tendon's tension (load cells or motor current).
+    ``estimate_offsets``: the tendons' free-length offsets are states (by default when the
+    tensions are measured; without them the offsets trade against the force, held by their prior)."""
+
+    def __init__(self, model: RobotModel, settings: RodEstimatorSettings | None = None,
+                 measure_tensions: bool = False, estimate_offsets: bool | None = None):
+        s = self._setup(model, settings, measure_tensions, estimate_offsets)
         self.k = model.plant.tendon_stiffness
         self.pretension = model.plant.pretension
         self.cs = c_statics(model)
@@ -145,12 +189,8 @@ class RodEstimator:
         stretch) less its reading. ``None``: the model's free lengths, encoders read from zero."""
         x, T, lengths = self._rest()
         free = lengths - T / self.k
-        if encoders is None:
-            e = free
-        else:
-            e = np.asarray(encoders, float).ravel()
-            if e.size != self.M or not np.all(np.isfinite(e)):
-                raise InputError(f"rod estimator: expected {self.M} finite encoder lengths to home, got {e.size} values")
+        e = self._home_encoders(encoders)
+        e = free if e is None else e
         s = self.settings
         with self._lock:
             self.encoder_zero = free - e
@@ -205,32 +245,12 @@ class RodEstimator:
         return hv, H, tip.ravel(), Tx @ dx, dT
 
     # -- one period ----------------------------------------------------------------------------
-    def _readings(self, accel, encoders, tensions):
-        a, e = np.asarray(accel, float).ravel(), np.asarray(encoders, float).ravel()
-        if a.size != 3 * self.n:
-            raise InputError(f"rod estimator: expected {self.n} accelerometer readings of 3 values, got {a.size} values")
-        if e.size != self.M:
-            raise InputError(f"rod estimator: expected {self.M} encoder lengths, got {e.size}")
-        z = [a]
-        if self.measure_tensions:
-            t = np.asarray(tensions if tensions is not None else [], float).ravel()
-            if t.size != self.M:
-                raise InputError(f"rod estimator: expected {self.M} tensions, got {t.size}")
-            z.append(t)
-        elif tensions is not None:
-            raise InputError("rod estimator: tensions given, but it was made without measure_tensions")
-        z = np.concatenate(z)
-        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(e))):
-            raise InputError("rod estimator: a reading is not finite")
-        return z, e
-
     def step(self, accel, encoders, tensions=None, dt: float | None = None) -> RodEstimate:
         """One period: the random walks over dt (the control period by default), then the iterated
         update with the accelerometers (N, 3; their IMUs' frames), the encoders (M) and, with
         ``measure_tensions``, the tensions (M). Bad input raises InputError and leaves the state."""
-        if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0 < dt <= MAX_DT):
-            raise InputError(f"rod estimator: the time since the last reading must be in (0, {MAX_DT:g}] s, not {dt!r}")
-        z, e = self._readings(accel, encoders, tensions)
+        a, e, t = self._checked(accel, encoders, tensions, dt)
+        z = a if t is None else np.concatenate([a, t])
         with self._lock:
             try:
                 return self._update(z, e, self.dt if dt is None else dt)
@@ -289,3 +309,117 @@ class RodEstimator:
                 tip_cov = tip_cov + np.outer(axis, axis)
         return RodEstimate(theta[:3].copy(), offsets, self.P.copy(), T.copy(), dT @ self.P @ dT.T, np.asarray(tip).copy(),
                            tip_cov, x.copy(), iterations, converged, status)
+
+
+class _RodSettings(ctypes.Structure):  # pcc_rod_est_settings
+    _fields_ = [(f, ctypes.c_double) for f in ("accel_noise", "attitude_error", "length_error", "tension_noise",
+                                               "force_walk", "offset_walk", "initial_force", "initial_offset",
+                                               "step_tol")] + \
+               [(f, ctypes.c_int) for f in ("max_iterations", "measure_tensions", "estimate_offsets", "refactor_every")]
+
+
+class _RodInfo(ctypes.Structure):  # pcc_rod_est_info
+    _fields_ = [("status", ctypes.c_int), ("iterations", ctypes.c_int), ("jacobians", ctypes.c_int)]
+
+
+class CRodEstimator(_RodEstimatorBase):
+    """The rod-model estimator in C (runtime/src/pcc_rod_est.c, in the model's statics library):
+    `RodEstimator`'s filter, with the equilibrium's sensitivity solved on the factorisation the
+    warm-started statics solve keeps (refreshed every ``settings.refactor_every`` updates) and the
+    posterior's shape to first order from the last linearisation (pcc_rod_est.h). Same interface:
+    ``home`` and ``step``; tests/test_rod_estimate.py checks it against `RodEstimator`."""
+
+    STATUS = {0: "solved", 1: "not converged", 2: "failed"}
+
+    def __init__(self, model: RobotModel, settings: RodEstimatorSettings | None = None,
+                 measure_tensions: bool = False, estimate_offsets: bool | None = None):
+        s = self._setup(model, settings, measure_tensions, estimate_offsets)
+        self.NX = disks_statics(model).n_unknowns
+        L = self.lib = c_statics(model).lib
+
+        Settings, Info = _RodSettings, _RodInfo
+        L.pcc_rod_est_size.restype = L.pcc_rod_est_struct_size.restype = ctypes.c_size_t
+        L.pcc_rod_est_struct_size.argtypes = [ctypes.c_int]
+        for index, struct in ((0, Settings), (1, Info)):
+            if L.pcc_rod_est_struct_size(index) != ctypes.sizeof(struct):
+                raise RuntimeError(f"pcc_rod_est: {struct.__name__} is {L.pcc_rod_est_struct_size(index)} bytes in C, "
+                                   f"{ctypes.sizeof(struct)} here")
+        dp, vp = ctypes.POINTER(ctypes.c_double), ctypes.c_void_p
+        L.pcc_rod_est_init.argtypes = [vp, ctypes.POINTER(Settings)]
+        L.pcc_rod_est_home.argtypes = [vp, dp]
+        L.pcc_rod_est_step.argtypes = [vp, dp, dp, dp, ctypes.c_double, ctypes.POINTER(Info)]
+        L.pcc_rod_est_estimate.argtypes = [vp, ctypes.POINTER(ctypes.c_int), dp, dp, dp, dp, dp, dp, dp]
+        self.Info, self._c = Info, ctypes
+        self.c_settings = Settings(*(float(getattr(s, f)) for f, _ in Settings._fields_[:9]),
+                                   int(s.max_iterations), int(self.measure_tensions), int(self.offsets),
+                                   int(s.refactor_every))
+        self.state = ctypes.create_string_buffer(int(L.pcc_rod_est_size()))
+        self._lock = threading.Lock()
+        rc = L.pcc_rod_est_init(self.state, ctypes.byref(self.c_settings))
+        if rc != 0:
+            raise InputError(f"rod estimator: pcc_rod_est_init refused the settings or found no rest equilibrium "
+                             f"(status {rc})")
+
+    @staticmethod
+    def _ptr(a):
+        return None if a is None else a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+    def home(self, encoders) -> None:
+        """As `RodEstimator.home`."""
+        e = self._home_encoders(encoders)
+        with self._lock:
+            rc = self.lib.pcc_rod_est_home(self.state, self._ptr(e))
+        if rc != 0:
+            raise InputError(f"rod estimator: homing failed (status {rc})")
+
+    def step(self, accel, encoders, tensions=None, dt: float | None = None) -> RodEstimate:
+        """As `RodEstimator.step`."""
+        a, e, t = self._checked(accel, encoders, tensions, dt)
+        info = self.Info()
+        with self._lock:
+            t0 = time.perf_counter()
+            rc = self.lib.pcc_rod_est_step(self.state, self._ptr(a), self._ptr(e), self._ptr(t),
+                                           float(self.dt if dt is None else dt), self._c.byref(info))
+            self.update_seconds = time.perf_counter() - t0  # the C update's wall time (and one ctypes call)
+            self.update_jacobians = int(info.jacobians)  # exact statics Jacobians it evaluated
+            if rc < 0:
+                raise InputError(f"rod estimator: the C update refused its input (status {rc}: beyond "
+                                 f"+-{INPUT_LIMIT:g} or not finite)")
+            return self._estimate(info)
+
+    @property
+    def theta(self) -> np.ndarray:
+        """The state: the tip force, then the offsets when estimated."""
+        out = np.zeros(self.nt)
+        self.lib.pcc_rod_est_estimate(self.state, None, self._ptr(out), *([None] * 6))
+        return out
+
+    @property
+    def P(self) -> np.ndarray:
+        """The state's covariance."""
+        out = np.zeros((self.nt, self.nt))
+        self.lib.pcc_rod_est_estimate(self.state, None, None, self._ptr(out), *([None] * 5))
+        return out.T.copy()
+
+    def _estimate(self, info) -> RodEstimate:
+        nt, M = self.nt, self.M
+        theta, P = np.zeros(nt), np.zeros((nt, nt))
+        tip, tip_cov, T, T_cov, x = np.zeros(3), np.zeros((3, 3)), np.zeros(M), np.zeros((M, M)), np.zeros(self.NX)
+        n = self._c.c_int()
+        self.lib.pcc_rod_est_estimate(self.state, self._c.byref(n), *map(self._ptr, (theta, P, tip, tip_cov, T, T_cov, x)))
+        status = self.STATUS[info.status]  # column-major matrices, symmetric
+        return RodEstimate(theta[:3].copy(), theta[3:].copy() if self.offsets else np.zeros(M), P.T.copy(), T,
+                           T_cov.T.copy(), tip, tip_cov.T.copy(), x, int(info.iterations), status == "solved", status)
+
+
+#: the rod estimator's implementations: the C update (the default) and the Python reference
+ROD_BACKENDS = ("c", "python")
+
+
+def rod_estimator(model: RobotModel, settings: RodEstimatorSettings | None = None, measure_tensions: bool = False,
+                  estimate_offsets: bool | None = None, backend: str = "c"):
+    """The rod-model estimator of ``backend``: `CRodEstimator` ("c") or `RodEstimator` ("python")."""
+    if backend not in ROD_BACKENDS:
+        raise InputError(f"rod estimator: backend {backend!r} is not one of {', '.join(ROD_BACKENDS)}")
+    cls = CRodEstimator if backend == "c" else RodEstimator
+    return cls(model, settings, measure_tensions=measure_tensions, estimate_offsets=estimate_offsets)

@@ -51,7 +51,10 @@ class RodEstimatorSettings:
     initial_force: float = 0.1  # N: the tip force's prior standard deviation, about zero
     initial_offset: float = 1.0e-4  # m: the free-length offsets' prior standard deviation, about zero
     max_iterations: int = 8
-    step_tol: float = 1.0e-4  # an update step below this many prior standard deviations has converged
+    step_tol: float = 1.0e-2  # an update step below this many prior standard deviations has converged
+    #: the C estimator's (pcc_rod_est.h): its kept factorisation of the balance is refreshed at the
+    #: equilibrium after this many updates (0: only when its solve refactors); Python's is exact
+    refactor_every: int = 5
 
     @classmethod
     def for_model(cls, model: RobotModel, **overrides) -> "RodEstimatorSettings":
@@ -70,6 +73,9 @@ class RodEstimatorSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"rod estimator setting {name} must be a finite number >= 0, not {v!r}")
+        if not (isinstance(self.refactor_every, int) and 0 <= self.refactor_every <= 1_000_000):
+            raise ValueError(f"rod estimator setting refactor_every must be an integer in 0..1000000, "
+                             f"not {self.refactor_every!r}")
         if not (isinstance(self.max_iterations, int) and 1 <= self.max_iterations <= 50):
             raise ValueError(f"rod estimator setting max_iterations must be an integer in 1..50, "
                              f"not {self.max_iterations!r}")
@@ -97,3 +103,59 @@ def rod_measurement_function(model: RobotModel) -> ca.Function:
                       ca.densify(ca.jacobian(tip, x))],
                      ["x", "tensions", "encoder_zero"], ["h", "dh_dx", "dh_dtensions", "tip", "dtip_dx"])
     return fn.expand()
+
+
+def rod_state_size(model: RobotModel) -> int:
+    """The rod estimator's largest state: the tip force and one free-length offset per tendon."""
+    return 3 + model.n_tendons
+
+
+@lru_cache(maxsize=None)
+def rod_readings_function(model: RobotModel) -> ca.Function:
+    """What the C rod estimator (runtime/src/pcc_rod_est.c) reads of an equilibrium, in the loop
+    forms that generate compact C: (x, T) -> (a, tip, axes), with a (3N) the accelerometers of the
+    module docstring, tip (3) the last disk's position and axes (3 x N) each section's end-disk
+    axis times the section's length (the tip's move per unit relative length error)."""
+    S = disks_statics(model)
+    x, tau = ca.MX.sym("x", S.n_unknowns), ca.MX.sym("tensions", model.n_tendons)
+    P, R = S.frames(x, tau)
+    accel, axes = _accelerometers(model, R)
+    return ca.Function("rod_readings", [x, tau], [accel, P[:, -1], axes], ["x", "tensions"], ["accel", "tip", "axes"])
+
+
+@lru_cache(maxsize=None)
+def rod_readings_forward_function(model: RobotModel) -> ca.Function:
+    """(x, T, dx, dT) -> (da, dtip): the change of `rod_readings_function`'s accelerometers and tip
+    along one direction (dx, dT), the frames' forward derivative (CasADi's). The C estimator calls
+    it once per state column of the equilibrium's sensitivity: one direction generates C that
+    compiles in seconds, where twelve at once took clang minutes."""
+    S = disks_statics(model)
+    x, tau = ca.MX.sym("x", S.n_unknowns), ca.MX.sym("tensions", model.n_tendons)
+    dx, dtau = ca.MX.sym("dx", S.n_unknowns), ca.MX.sym("dtensions", model.n_tendons)
+    P, R = S.frames(x, tau)
+    dP, dR = S.frames.forward(1)(x, tau, P, R, dx, dtau)
+    return ca.Function("rod_readings_forward", [x, tau, dx, dtau], [_accelerometers(model, dR)[0], dP[:, -1]],
+                       ["x", "tensions", "dx", "dtensions"], ["daccel", "dtip"])
+
+
+def _accelerometers(model: RobotModel, R):
+    """(g (R_i M_i)^T up stacked over the end disks, [R_i's axis times section i's length]): linear
+    in the disks' rotations R (3 x 3D), so their change is this of the rotations' change."""
+    g, up = float(np.linalg.norm(model.gravity)), ca.DM(model.up)
+    accel, axes = [], []
+    for i, Mi, sec in zip(end_disks(model), mounting_matrices(model), model.sections):
+        i = int(i)
+        accel.append(g * ca.mtimes(ca.mtimes(R[:, 3 * i:3 * i + 3], ca.DM(Mi)).T, up))
+        axes.append(R[:, 3 * i + 2] * sec.length)
+    return ca.vertcat(*accel), ca.horzcat(*axes)
+
+
+@lru_cache(maxsize=None)
+def rod_force_jacobian_function(model: RobotModel) -> ca.Function:
+    """(x, T) -> dF/df (NX x 3): the ``disks`` balance's change with the tip force (the balance is
+    affine in it, so this holds for any force), for the equilibrium's sensitivity to it."""
+    S = disks_statics(model)
+    x, tau, f = ca.MX.sym("x", S.n_unknowns), ca.MX.sym("tensions", model.n_tendons), ca.MX.sym("f", 3)
+    F = S.balance(x, tau, f, ca.DM.zeros(3))[0]
+    J = ca.Function("J", [x, tau, f], [ca.densify(ca.jacobian(F, f))])
+    return ca.Function("rod_force_jacobian", [x, tau], [J(x, tau, ca.DM.zeros(3))], ["x", "tensions"], ["dF_df"])

@@ -91,6 +91,17 @@ int pcc_statics_residual(int method, const double *x, const double *tensions, co
 /* every tendon's path length at x, and d length / dx (N_TENDONS x n_unknowns, column-major), or NULL */
 int pcc_statics_lengths(int method, const double *x, const double *tensions, double *lengths, double *dl_dx,
                         pcc_statics_work *work);
+/* The stretch problem's Jacobian at (x, tensions) (as pcc_statics_solve_stretch builds it:
+ * [[dF/dx, dF/dT], [-k a dl/dx, I - k a dl/dT]], a: the taut tendons), factorised and kept in the
+ * work, where a warm-started solve_stretch with reuse_jacobian starts from it; PCC_ST_SINGULAR
+ * when it is singular (the work then keeps none) */
+int pcc_statics_factorise_stretch(int method, const double *free_lengths, double stiffness, const double *tip_force,
+                                  const double *tip_moment, const double *x, const double *tensions,
+                                  pcc_statics_work *work);
+/* B := J^-1 B (n x ncols, column-major; n: the unknowns, plus the tendons with stretch) with the
+ * factorisation the work keeps, of the last Jacobian factorised for that problem (its Broyden
+ * corrections not applied); PCC_ST_INVALID_ARGUMENT when it keeps none of that problem */
+int pcc_statics_kept_solve(int method, int stretch, double *B, int ncols, pcc_statics_work *work);
 
 const char *pcc_statics_model_hash(void);
 double pcc_statics_input_limit(void); /* PCC_ST_INPUT_LIMIT: larger inputs give PCC_ST_INVALID_INPUT */

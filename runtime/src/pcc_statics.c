@@ -445,3 +445,45 @@ int pcc_statics_lengths(int method, const double *x, const double *tensions, dou
     outs[5] = work->dl_dtau;
     return eval(STATICS[method], x, tensions, zero3, zero3, outs, 6, work) ? PCC_ST_EVAL_FAILED : PCC_ST_OK;
 }
+
+static void stretch_problem(problem *P, int method, const double *free_lengths, double stiffness,
+                            const double *tip_force, const double *tip_moment) {
+    P->method = method;
+    P->stretch = 1;
+    P->nx = pcc_statics_n_unknowns(method);
+    P->n = P->nx + PCC_ST_N_TENDONS;
+    P->tau = NULL;
+    P->free_lengths = free_lengths;
+    P->stiffness = stiffness;
+    P->ft = tip_force;
+    P->lt = tip_moment;
+}
+
+int pcc_statics_factorise_stretch(int method, const double *free_lengths, double stiffness, const double *tip_force,
+                                  const double *tip_moment, const double *x, const double *tensions,
+                                  pcc_statics_work *work) {
+    problem P;
+    int nx = pcc_statics_n_unknowns(method), T = PCC_ST_N_TENDONS;
+    if (!nx || !free_lengths || !tip_force || !tip_moment || !x || !tensions || !work) return PCC_ST_INVALID_ARGUMENT;
+    if (!finite_all(free_lengths, T, INPUT_LIMIT) || !(stiffness > 0.0 && stiffness <= INPUT_LIMIT) ||
+        !finite_all(tip_force, 3, INPUT_LIMIT) || !finite_all(tip_moment, 3, INPUT_LIMIT) ||
+        !finite_all(x, nx, INPUT_LIMIT) || !finite_all(tensions, T, INPUT_LIMIT))
+        return PCC_ST_INVALID_INPUT;
+    stretch_problem(&P, method, free_lengths, stiffness, tip_force, tip_moment);
+    memcpy(work->z, x, sizeof(double) * (size_t)nx);
+    memcpy(work->z + nx, tensions, sizeof(double) * (size_t)T);
+    return factorise(&P, work->z, work);
+}
+
+int pcc_statics_kept_solve(int method, int stretch, double *B, int ncols, pcc_statics_work *work) {
+    int nx = pcc_statics_n_unknowns(method), n, j, i;
+    if (!nx || !B || ncols < 0 || !work) return PCC_ST_INVALID_ARGUMENT;
+    if (work->lu_method != method + 2 * (stretch ? 1 : 0)) return PCC_ST_INVALID_ARGUMENT;
+    n = nx + (stretch ? PCC_ST_N_TENDONS : 0);
+    for (j = 0; j < ncols; ++j) { /* lu_step solves J dx = -r: r = -B_j gives dx = J^-1 B_j */
+        for (i = 0; i < n; ++i) work->r[i] = -B[i + j * n];
+        lu_step(n, work);
+        memcpy(B + j * n, work->dx, sizeof(double) * (size_t)n);
+    }
+    return PCC_ST_OK;
+}
