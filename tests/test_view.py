@@ -226,3 +226,39 @@ def test_the_ekf_view_draws_the_tip_covariance_ellipsoid(model):
         assert "EKF-estimated" in viewer.gui_status.content and "95 % ellipsoid" in viewer.gui_status.content
     finally:
         viewer.stop()
+
+
+def test_the_rod_view_draws_the_estimated_and_the_applied_tip_force(model):
+    """--estimator rod --plant disks --load steps+sine: the estimated tip force's arrow starts at the
+    rod estimate's tip and ends FORCE_SCALE metres per newton along its force; the applied load's
+    starts at the plant's tip with the load function's force at that time; the panel gives both."""
+    from pcckit.sim.rod_plant import tip_load
+    from pcckit.viz.view import FORCE_SCALE, Viewer
+
+    with pytest.raises(ValueError, match="rod plant"):
+        Viewer(model, "qp", port=free_port(), estimator="rod")
+    viewer = Viewer(model, "qp", port=free_port(), estimator="rod", plant="disks", load="steps+sine")
+    viewer.start()
+    try:
+        deadline = time.monotonic() + 60
+        while not (viewer.state()["tip_force"].keys() >= {"estimated", "true"} and viewer.sim_time > 1.2) \
+                and time.monotonic() < deadline:
+            time.sleep(0.05)
+        with viewer.lock:
+            viewer.paused = True
+        time.sleep(0.3)
+        with viewer.lock:
+            est, t = viewer.loop.estimate, viewer.sim_time
+            tip = viewer.loop.plant.tip_position()
+            viewer._draw_all()
+        arrows = viewer.state()["tip_force"]
+        e, a = arrows["estimated"], arrows["true"]
+        np.testing.assert_allclose(e["start"], est.tip_position)
+        np.testing.assert_allclose(e["end"], est.tip_position + FORCE_SCALE * est.tip_force)
+        np.testing.assert_allclose(a["force"], tip_load("steps+sine")(t - viewer.loop.dt), atol=1e-12)
+        np.testing.assert_allclose(a["start"], tip)
+        assert np.linalg.norm(a["force"]) > 0.1  # the load is on: 1.2 s in, the steps' +x and the sine
+        viewer._panel()
+        assert "tip force estimated" in viewer.gui_status.content and "tip force applied" in viewer.gui_status.content
+    finally:
+        viewer.stop()

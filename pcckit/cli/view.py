@@ -15,9 +15,13 @@ from pcckit.sim.simulate import SCENARIOS
 def add_arguments(p) -> None:
     p.add_argument("--model", metavar="FILE", help="robot model file or shipped model name (default: hku-triple)")
     p.add_argument("--controller", choices=CONTROLLERS + ("none",), default="qp")
-    p.add_argument("--estimator", choices=("fk", "ekf"), default="fk",
+    p.add_argument("--estimator", choices=("fk", "ekf", "rod"), default="fk",
                    help="the estimated shape: FK of the IMUs' attitudes, or the iterated EKF of the raw IMUs and "
-                        "the encoders, drawn with the tip's 95 %% covariance ellipsoid")
+                        "the encoders, drawn with the tip's 95 %% covariance ellipsoid; rod: the rod-model estimator "
+                        "(a rod plant), its tip with its ellipsoid and its tip force as an arrow")
+    p.add_argument("--plant", choices=("pcc", "disks", "cosserat"), default="pcc", help="the simulated robot")
+    p.add_argument("--load", choices=("steps", "sine", "steps+sine"),
+                   help="a time-varying external tip force on the rod plant, drawn as an arrow")
     p.add_argument("--scenario", choices=SCENARIOS, help="play a Fig. 8 or Fig. 9 path as the moving target")
     p.add_argument("--speed", type=float, metavar="W", help="circle3d angular speed in rad/s")
     p.add_argument("--replay", metavar="RUN.mcap", help="play a recorded run (simulate --record) with a time slider")
@@ -49,7 +53,7 @@ def run(args) -> int:
     try:
         viewer = Viewer(model, args.controller, args.scenario, args.speed, args.replay, args.host, args.port,
                         allow_remote=args.allow_remote, port_retries=args.port_retries, record_dir=args.record_dir,
-                        estimator=args.estimator)
+                        estimator=args.estimator, plant=args.plant, load=args.load)
         url = viewer.start()
     except ValueError as exc:  # ServeError included
         raise UsageError(str(exc)) from None

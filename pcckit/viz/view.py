@@ -5,7 +5,10 @@ Three shapes are drawn, each as backbone arcs, end disks, tendons and IMU frames
 - **desired** (orange): the IK solution for the interactor's target;
 - **true** (blue): the simulated robot, which the chosen controller drives towards it;
 - **estimated** (green): FK on the simulated IMUs, or with ``estimator="ekf"`` the iterated EKF of
-  the raw IMUs and the encoders, with the tip's 95 % covariance ellipsoid.
+  the raw IMUs and the encoders, with the tip's 95 % covariance ellipsoid. With
+  ``estimator="rod"`` (a rod plant: ``plant="disks"`` or ``"cosserat"``) the rod-model estimator
+  gives the tip, its ellipsoid and the estimated tip force, drawn as an arrow (green) beside the
+  force the plant applies (``load``, blue).
 
 The plant simulator runs in real time in a background thread, one ``ClosedLoop`` period (IMUs,
 FK, IK, controller, plant, as ``pcckit simulate``) per control period. Every move of the
@@ -44,6 +47,7 @@ COLORS = {"desired": (255, 140, 0), "true": (30, 100, 230), "estimated": (40, 17
 #: the tip ellipsoid's semi-axes in standard deviations: the 95 % quantile of chi-square with 3
 #: degrees of freedom, square-rooted
 ELLIPSOID_SIGMAS = 2.7954834
+FORCE_SCALE = 0.2  # m per N: the tip-force arrows' length (the loads' 0.3 N: 6 cm)
 SCENE_RATE = 30.0  # Hz: scene updates sent to the browsers
 PANEL_RATE = 4.0  # Hz: panel text updates
 MAX_STEPS_PER_TICK = 200  # periods simulated per tick at most (the sim falls behind rather than freezing)
@@ -66,8 +70,12 @@ class Viewer:
     def __init__(self, model: RobotModel, controller: str = "qp", scenario: str | None = None,
                  speed: float | None = None, replay: str | Path | None = None, host: str = "127.0.0.1",
                  port: int = 8080, seed: int = 0, *, allow_remote: bool = False, port_retries: int = 0,
-                 record_dir: str | Path = ".", estimator: str = "fk"):
+                 record_dir: str | Path = ".", estimator: str = "fk", plant: str = "pcc", load: str | None = None):
         self.model, self.controller, self.host, self.port, self.seed = model, controller, host, port, seed
+        if (estimator == "rod" or load is not None) and plant == "pcc":
+            raise ValueError("--estimator rod and --load need a rod plant (--plant disks or cosserat)")
+        if replay and (load is not None or estimator != "fk" or plant != "pcc"):
+            raise ValueError("--replay plays what was recorded: --estimator, --plant and --load are the simulation's")
         self.estimator = estimator
         self.allow_remote, self.port_retries = allow_remote, port_retries
         self.record_dir = Path(record_dir)
@@ -88,7 +96,12 @@ class Viewer:
         self.stop_event = threading.Event()
         self.paused = False
         self.position_only = False
-        self.loop = None if self.replay else ClosedLoop(model, controller, seed=seed, estimator=estimator)
+        self.loop = None if self.replay else ClosedLoop(model, controller, seed=seed, estimator=estimator,
+                                                        plant=plant)
+        from pcckit.sim.rod_plant import tip_load
+
+        self.load = None if load is None else tip_load(load)  # t (s) -> the force the plant applies at its tip
+        self.arrows = {}  # the tip-force arrows as drawn: start, force (N), end (m)
         self.ellipsoid = None  # the tip's covariance ellipsoid as drawn: centre, semi-axes (m), axes
         self.lib = self.loop.lib if self.loop else _load(model)
         p, R, _ = self.lib.maps(np.zeros(model.n_config))
@@ -371,6 +384,8 @@ class Viewer:
         if self.scenario is not None:
             self.target_p = self.scenario.path(self.sim_time % self.scenario.duration)
         R = None if self.position_only else self.target_R
+        if self.load is not None:
+            self.loop.plant.tip_force = self.load(self.sim_time)
         out = self.loop.step(self.target_p, R)
         self.sim_time += self.loop.dt
         if self.loop.last["ik_status"] >= 0:
@@ -407,6 +422,13 @@ class Viewer:
             self._draw(name, u)
         if est is not None:
             self._draw_ellipsoid(est.tip_position, est.tip_covariance)
+        if est is not None and hasattr(est, "tip_force"):
+            self._draw_force("estimated", est.tip_position, est.tip_force)
+        if self.load is not None and self.loop is not None:
+            with self.lock:
+                plant = self.loop.plant
+                applied, tip = np.array(plant.tip_force, float), np.array(plant.tip_position(), float)
+            self._draw_force("true", tip, applied)
         now = time.perf_counter()
         if now - getattr(self, "_panel_at", 0.0) >= 1.0 / PANEL_RATE:
             self._panel()
@@ -431,6 +453,8 @@ class Viewer:
     def _draw_ellipsoid(self, centre, covariance):
         """The tip's 95 % covariance ellipsoid: the unit sphere stretched along the covariance's
         eigenvectors by ELLIPSOID_SIGMAS square roots of its eigenvalues."""
+        if not np.all(np.isfinite(covariance)):  # no linearisation yet (a first update that failed)
+            return
         w, V = np.linalg.eigh(np.asarray(covariance, float))
         axes = ELLIPSOID_SIGMAS * np.sqrt(np.maximum(w, 0.0))
         vertices, faces = _SPHERE
@@ -439,6 +463,25 @@ class Viewer:
             self.server.scene.add_mesh_simple("/estimated/tip_covariance", points.astype(np.float32), faces,
                                               color=COLORS["estimated"], opacity=0.35)
             self.ellipsoid = {"centre": np.array(centre, float), "semi_axes": axes, "axes": V}
+
+    def _draw_force(self, name, start, force):
+        """A tip-force arrow from ``start``, FORCE_SCALE metres per newton: its shaft and a head of
+        two strokes in the plane of the shaft and the base's z axis (or x, for a vertical force)."""
+        start, force = np.asarray(start, float), np.asarray(force, float)
+        end = start + FORCE_SCALE * force
+        shaft = end - start
+        length = float(np.linalg.norm(shaft))
+        segments = [[start, end]]
+        if length > 1e-9:
+            d = shaft / length
+            side = np.cross(d, [0.0, 0.0, 1.0] if abs(d[2]) < 0.9 else [1.0, 0.0, 0.0])
+            side /= np.linalg.norm(side)
+            head = 0.25 * length
+            segments += [[end, end - head * d + 0.5 * head * side], [end, end - head * d - 0.5 * head * side]]
+        with self.draw_lock:
+            self.server.scene.add_line_segments(f"/{name}/tip_force", np.array(segments, np.float32), COLORS[name],
+                                                thickness=0.004 if name == "true" else 0.0025)
+            self.arrows[name] = {"start": start, "force": force, "end": end}
 
     def _panel(self):
         if self._panel_dirty:
@@ -450,6 +493,10 @@ class Viewer:
                  f"{s['tip_error_estimated'] * 1e3:.2f} mm"]
         if s["tip_ellipsoid"] is not None:
             lines.append(f"tip 95 % ellipsoid: largest semi-axis {s['tip_ellipsoid']['semi_axes'].max() * 1e3:.3f} mm")
+        for name, what in (("estimated", "estimated"), ("true", "applied")):
+            if name in s["tip_force"]:
+                f = s["tip_force"][name]["force"]
+                lines.append(f"tip force {what}: ({f[0]:+.3f}, {f[1]:+.3f}, {f[2]:+.3f}) N")
         rec = self.recording
         if rec is not None:
             lines.append(f"recording: {rec.periods * self.loop.dt:.1f} s to {rec.path.name}")
@@ -478,7 +525,8 @@ class Viewer:
                     "tip_error_true": float(np.linalg.norm(tips["true"] - self.target_p)),
                     "tip_error_estimated": float(np.linalg.norm(tips["estimated"] - self.target_p)),
                     "controller": self.controller, "rtf": self.rtf, "estimator": self.estimator,
-                    "tip_ellipsoid": None if self.ellipsoid is None else dict(self.ellipsoid)}
+                    "tip_ellipsoid": None if self.ellipsoid is None else dict(self.ellipsoid),
+                    "tip_force": {k: dict(v) for k, v in self.arrows.items()}}
 
     # ---- recording ----------------------------------------------------------------------------
     def _on_record(self):
