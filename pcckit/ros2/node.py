@@ -339,14 +339,13 @@ class KinematicsNode(Node):
         # estimate, one a set, while the IMUs stream: never between a set's arrival and its answer
         self._due: dict[str, float] = {}  # output -> when it fell due (monotonic s)
         self._last_set = -math.inf  # when the last IMU set was answered (monotonic s)
+        self._background_work = {"idle": self._idle_tick, "shape": self._shape, "diagnostics": self._diagnostics}
         if s.controller == "none":
-            self.create_timer(idle_period, lambda: self._guarded(self._background, "idle", self._idle_tick))
+            self.create_timer(idle_period, lambda: self._guarded(self._background, "idle"))
         else:
             self.create_timer(idle_period, lambda: self._guarded(self._idle_tick))
-        self.create_timer(SHAPE_PERIOD, lambda: self._guarded(self._background, "shape", self._shape))
-        self.create_timer(DIAGNOSTICS_PERIOD, lambda: self._guarded(self._background, "diagnostics",
-                                                                    self._diagnostics))
-        self._background_work = {"idle": self._idle_tick, "shape": self._shape, "diagnostics": self._diagnostics}
+        self.create_timer(SHAPE_PERIOD, lambda: self._guarded(self._background, "shape"))
+        self.create_timer(DIAGNOSTICS_PERIOD, lambda: self._guarded(self._background, "diagnostics"))
         shape_markers(m, np.zeros(m.n_config), ARC_POINTS)  # its CasADi function built now, not at the first set
 
     # ---- input ------------------------------------------------------------------------------
@@ -407,7 +406,7 @@ class KinematicsNode(Node):
                 del self._due[name]
                 self._background_work[name]()
 
-    def _background(self, name: str, work) -> None:
+    def _background(self, name: str) -> None:
         """A periodic output at its timer: kept for the slack after the next IMU set's answer
         while the sets stream (one came within STREAMING), done now otherwise or when it has
         waited a whole STREAMING already."""
@@ -417,7 +416,7 @@ class KinematicsNode(Node):
             self._due.setdefault(name, now)
             return
         self._due.pop(name, None)
-        work()
+        self._background_work[name]()
 
     def _estimate(self) -> None:
         if self.ekf is not None:

@@ -26,7 +26,8 @@ from pcckit.sim.control import CONTROLLERS, LoopController
 #: raw IMUs and the encoders (pcckit.solvers.estimate), or FK corrected by the rod-model estimator
 #: (pcckit.solvers.rod_estimate) of the tip and its force
 ESTIMATORS = ("fk", "fkf", "ekf", "rod")
-#: the rod-model estimator's rate in the loop (Hz): its update takes tens of milliseconds in Python
+#: the rod-model estimator's rate in the loop (Hz): one update in five refreshes its kept
+#: factorisation, at about 3.5 ms (docs/bench/rod_estimation.json)
 ROD_RATE = 50.0
 from pcckit.symbolic.evaluator import Evaluator
 from pcckit.sim.plant import IMUs, Plant

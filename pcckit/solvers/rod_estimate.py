@@ -337,20 +337,18 @@ class CRodEstimator(_RodEstimatorBase):
         self.NX = disks_statics(model).n_unknowns
         L = self.lib = c_statics(model).lib
 
-        Settings, Info = _RodSettings, _RodInfo
         L.pcc_rod_est_size.restype = L.pcc_rod_est_struct_size.restype = ctypes.c_size_t
         L.pcc_rod_est_struct_size.argtypes = [ctypes.c_int]
-        for index, struct in ((0, Settings), (1, Info)):
+        for index, struct in ((0, _RodSettings), (1, _RodInfo)):
             if L.pcc_rod_est_struct_size(index) != ctypes.sizeof(struct):
                 raise RuntimeError(f"pcc_rod_est: {struct.__name__} is {L.pcc_rod_est_struct_size(index)} bytes in C, "
                                    f"{ctypes.sizeof(struct)} here")
         dp, vp = ctypes.POINTER(ctypes.c_double), ctypes.c_void_p
-        L.pcc_rod_est_init.argtypes = [vp, ctypes.POINTER(Settings)]
+        L.pcc_rod_est_init.argtypes = [vp, ctypes.POINTER(_RodSettings)]
         L.pcc_rod_est_home.argtypes = [vp, dp]
-        L.pcc_rod_est_step.argtypes = [vp, dp, dp, dp, ctypes.c_double, ctypes.POINTER(Info)]
+        L.pcc_rod_est_step.argtypes = [vp, dp, dp, dp, ctypes.c_double, ctypes.POINTER(_RodInfo)]
         L.pcc_rod_est_estimate.argtypes = [vp, ctypes.POINTER(ctypes.c_int), dp, dp, dp, dp, dp, dp, dp]
-        self.Info, self._c = Info, ctypes
-        self.c_settings = Settings(*(float(getattr(s, f)) for f, _ in Settings._fields_[:9]),
+        self.c_settings = _RodSettings(*(float(getattr(s, f)) for f, _ in _RodSettings._fields_[:9]),
                                    int(s.max_iterations), int(self.measure_tensions), int(self.offsets),
                                    int(s.refactor_every))
         self.state = ctypes.create_string_buffer(int(L.pcc_rod_est_size()))
@@ -375,11 +373,11 @@ class CRodEstimator(_RodEstimatorBase):
     def step(self, accel, encoders, tensions=None, dt: float | None = None) -> RodEstimate:
         """As `RodEstimator.step`."""
         a, e, t = self._checked(accel, encoders, tensions, dt)
-        info = self.Info()
+        info = _RodInfo()
         with self._lock:
             t0 = time.perf_counter()
             rc = self.lib.pcc_rod_est_step(self.state, self._ptr(a), self._ptr(e), self._ptr(t),
-                                           float(self.dt if dt is None else dt), self._c.byref(info))
+                                           float(self.dt if dt is None else dt), ctypes.byref(info))
             self.update_seconds = time.perf_counter() - t0  # the C update's wall time (and one ctypes call)
             self.update_jacobians = int(info.jacobians)  # exact statics Jacobians it evaluated
             if rc < 0:
@@ -391,22 +389,23 @@ class CRodEstimator(_RodEstimatorBase):
     def theta(self) -> np.ndarray:
         """The state: the tip force, then the offsets when estimated."""
         out = np.zeros(self.nt)
-        self.lib.pcc_rod_est_estimate(self.state, None, self._ptr(out), *([None] * 6))
+        with self._lock:
+            self.lib.pcc_rod_est_estimate(self.state, None, self._ptr(out), *([None] * 6))
         return out
 
     @property
     def P(self) -> np.ndarray:
         """The state's covariance."""
         out = np.zeros((self.nt, self.nt))
-        self.lib.pcc_rod_est_estimate(self.state, None, None, self._ptr(out), *([None] * 5))
+        with self._lock:
+            self.lib.pcc_rod_est_estimate(self.state, None, None, self._ptr(out), *([None] * 5))
         return out.T.copy()
 
     def _estimate(self, info) -> RodEstimate:
         nt, M = self.nt, self.M
         theta, P = np.zeros(nt), np.zeros((nt, nt))
         tip, tip_cov, T, T_cov, x = np.zeros(3), np.zeros((3, 3)), np.zeros(M), np.zeros((M, M)), np.zeros(self.NX)
-        n = self._c.c_int()
-        self.lib.pcc_rod_est_estimate(self.state, self._c.byref(n), *map(self._ptr, (theta, P, tip, tip_cov, T, T_cov, x)))
+        self.lib.pcc_rod_est_estimate(self.state, None, *map(self._ptr, (theta, P, tip, tip_cov, T, T_cov, x)))
         status = self.STATUS[info.status]  # column-major matrices, symmetric
         return RodEstimate(theta[:3].copy(), theta[3:].copy() if self.offsets else np.zeros(M), P.T.copy(), T,
                            T_cov.T.copy(), tip, tip_cov.T.copy(), x, int(info.iterations), status == "solved", status)
