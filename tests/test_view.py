@@ -92,9 +92,10 @@ def test_live_view_draws_the_robot_and_follows_the_target(browser, model, tmp_pa
         assert sum(before.values()) > 200, before  # the robot's colours are on the canvas
         goal = np.array([0.05, 0.03, 0.33])
         inputs = page.locator("input:visible")
-        for i, value in enumerate(goal):  # the page's own target fields
-            inputs.nth(i).fill(str(value))
+        for i, value in enumerate(goal):  # the page's own target fields, one after another as a user
+            inputs.nth(i).fill(str(value))  # types them: each applied before the next is typed
             inputs.nth(i).press("Enter")
+            assert wait_until(lambda: np.isclose(viewer.state()["target"][i], value), 20), (i, viewer.state()["target"])
         assert wait_until(lambda: np.allclose(viewer.state()["target"], goal), 20)
         state = viewer.state()
         assert state["ik"]["converged"] and np.linalg.norm(state["tips"]["desired"] - goal) < 1e-6

@@ -338,8 +338,10 @@ class Viewer:
                 f"{ik['time_us']:.0f} us  \nposition error {ik['position_error'] * 1e3:.3g} mm")
         if not self.position_only:
             text += f", orientation error {np.degrees(ik['orientation_error']):.3g} deg"
+        shown = tuple(float(x) for x in np.round(self.target_p, 6))
         with self.draw_lock:  # the lock order is always self.lock, then draw_lock
-            self.gui_target.value = tuple(np.round(self.target_p, 6))
+            if tuple(float(x) for x in self.gui_target.value) != shown:  # not written back to the
+                self.gui_target.value = shown  # field that sent it: a field being typed in keeps its text
             self.gui_ik.content = text
 
     # ---- the live loop ------------------------------------------------------------------------
