@@ -437,6 +437,23 @@ def rod_estimation():
     return out
 
 
+def rod_loop_true_tip():
+    d = _load("rod_loop_true_tip")
+    c, goal, n = d["for_comparison"], d["goal_loop_rms_mm"], len(d["seeds"])
+    on_estimate = _load("rod_estimation")["summary"]["rod_loop"]
+    rows = [["the rod estimate (measured tensions), steps+sine", f"{c['loop_on_rod_estimate_mm_median']:.2f} mm",
+             f"{on_estimate['seeds_met']} of {len(_load('rod_estimation')['seeds'])}", "", "docs/bench/rod_estimation.json"]]
+    for name, s in d["summary"].items():
+        nearer = s.get("seeds_where_the_rod_estimate_loop_is_nearer")
+        rows.append([name, f"{s['loop_rms_tip_error_mm_median']:.2f} mm (min {s['loop_rms_tip_error_mm_min']:.2f}, "
+                           f"max {s['loop_rms_tip_error_mm_max']:.2f}; seed 20261221: "
+                           f"{s['loop_rms_tip_error_mm_untuned_seed']:.2f})", f"{s['seeds_met']} of {n}",
+                     "" if nearer is None else f"{nearer} of {s['seeds_compared_with_the_rod_estimate']}",
+                     "docs/bench/rod_loop_true_tip.json"])
+    return _table(["the QP's loop (simulate --estimator rod) with its tip offset from", "RMS tip error, median",
+                   f"seeds <= {goal:g} mm", "seeds where the loop on the rod estimate is nearer", "from"], rows)
+
+
 def headline():
     """The README's summary: one row per area, each figure from its results file."""
     k, c, b, f = _load("kinematics"), _load("c"), _load("batch"), _load("firmware")
@@ -469,6 +486,7 @@ TABLES = {
     "build-solve": build_solve, "build-first-use": build_first_use, "calibration": calibration,
     "rod-calibration": rod_calibration, "calibration-experiment": calibration_experiment, "record": record, "view": view, "startup": startup, "headline": headline, "ros2": ros2,
     "estimation": estimation, "estimation-goals": estimation_goals, "rod-estimation": rod_estimation,
+    "rod-loop-true-tip": rod_loop_true_tip,
 }
 
 
