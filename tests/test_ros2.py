@@ -373,14 +373,15 @@ def test_refilled_messages_are_the_serialization_of_their_numbers():
 
 def test_the_node_outputs_carry_their_numbers():
     """Each output of the node, refilled from its template, deserializes to what it was given: a pose
-    with the rotation's quaternion (scipy's, up to sign), a joint state with and without velocities,
-    a covariance, an IMU, a point, and the shape's markers (`shape_markers`' numbers, frame and ids)."""
+    with the rotation's quaternion (scipy's, up to sign), a joint state with and without velocities
+    and efforts, a wrench, a covariance, an IMU, a point, and the shape's markers (`shape_markers`'
+    numbers, frame and ids)."""
     from rclpy.serialization import deserialize_message
     from scipy.spatial.transform import Rotation
 
-    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from geometry_msgs.msg import PoseWithCovarianceStamped, WrenchStamped
     from pcckit.io.record import shape_markers
-    from pcckit.ros2.node import ImuOut, JointsOut, PointOut, PoseCovarianceOut, PoseOut, ShapeOut
+    from pcckit.ros2.node import ImuOut, JointsOut, PointOut, PoseCovarianceOut, PoseOut, ShapeOut, WrenchOut
 
     rng = np.random.default_rng(8)
     stamp = (1766320000, 123456789)
@@ -406,15 +407,29 @@ def test_the_node_outputs_carry_their_numbers():
 
         names = [f"tendon_{j}" for j in range(1, 10)]
         out = JointsOut(_Captured(), "base_link", names)
-        pos, vel = rng.normal(size=9), rng.normal(size=9)
+        pos, vel, eff = rng.normal(size=9), rng.normal(size=9), rng.normal(size=9)
         out.publish(stamp, pos)
         out.publish(stamp, pos, vel)
-        a, b = (deserialize_message(x, JointState) for x in out.publisher.sent)
-        assert stamped(a) and stamped(b) and list(a.name) == names == list(b.name)
+        out.publish(stamp, pos, vel, eff)
+        out.publish(stamp, pos, effort=eff)
+        a, b, c, d = (deserialize_message(x, JointState) for x in out.publisher.sent)
+        assert all(stamped(x) and list(x.name) == names for x in (a, b, c, d))
         assert np.array_equal(a.position, pos) and len(a.velocity) == 0 and len(a.effort) == 0
-        assert np.array_equal(b.position, pos) and np.array_equal(b.velocity, vel)
-        with pytest.raises(ValueError):
-            out.publish(stamp, pos[:8])
+        assert np.array_equal(b.position, pos) and np.array_equal(b.velocity, vel) and len(b.effort) == 0
+        assert np.array_equal(c.position, pos) and np.array_equal(c.velocity, vel) and np.array_equal(c.effort, eff)
+        assert np.array_equal(d.position, pos) and len(d.velocity) == 0 and np.array_equal(d.effort, eff)
+        for bad in ((pos[:8],), (pos, vel[:8]), (pos, vel, eff[:8])):
+            with pytest.raises(ValueError):
+                out.publish(stamp, *bad)
+
+        out = WrenchOut(_Captured(), "base_link")
+        force, torque = rng.normal(size=3), rng.normal(size=3)
+        out.publish(stamp, force, torque)
+        out.publish(stamp, force)
+        a, b = (deserialize_message(x, WrenchStamped) for x in out.publisher.sent)
+        for m, t in ((a, torque), (b, np.zeros(3))):
+            f, q = m.wrench.force, m.wrench.torque
+            assert stamped(m) and np.array_equal([f.x, f.y, f.z], force) and np.array_equal([q.x, q.y, q.z], t)
 
         out = ImuOut(_Captured(), "imu_2", [0.5] * 9)
         q, w, acc = R.as_quat(), rng.normal(size=3), rng.normal(size=3)
@@ -444,3 +459,19 @@ def test_the_node_outputs_carry_their_numbers():
                                   np.reshape(mk["points"], (-1, 3)))
             assert np.allclose([m.scale.x, m.scale.y, m.scale.z], mk["scale"])
             assert np.allclose([m.color.r, m.color.g, m.color.b, m.color.a], (*mk["color"], 1.0), atol=1e-7)
+
+
+def test_the_rod_estimator_and_the_load_need_what_they_name(tmp_path):
+    """--estimator rod on a model without a [mechanics] table, and --load without a rod plant, stop
+    `pcckit ros2` with one line and exit 2."""
+    text = (ROOT / "pcckit" / "model" / "models" / "hku-triple.toml").read_text()
+    start, stop = text.index("\n[mechanics]"), text.index("\n[control]")
+    bare = tmp_path / "no-mechanics.toml"
+    bare.write_text(text[:start] + text[stop:])
+    for args, words in ((["--model", str(bare), "--estimator", "rod"], "[mechanics]"),
+                        (["--sim", "--load", "steps"], "--load needs"),
+                        (["--sim", "--plant", "disks", "--load", "gale"], "unknown load")):
+        proc = _start(*args)
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 2 and words in err and "Traceback" not in err, (args, err[-2000:])
+        assert len([line for line in err.splitlines() if line.strip()]) == 1, err

@@ -132,3 +132,78 @@ def test_the_ekf_node_closes_the_loop_and_publishes_its_covariance(ros):
     for m in covs[-50:]:
         C = np.asarray(m.pose.covariance, float).reshape(6, 6)
         assert np.allclose(C, C.T) and np.linalg.eigvalsh(C).min() > 0
+
+
+def _vec(v):
+    return np.array([v.x, v.y, v.z])
+
+
+def test_the_rod_estimator_node_sees_the_tip_load(ros):
+    """--estimator rod on the disks robot under the steps load (0.3 N), the motors held (controller
+    none): in the second half of each load phase the estimated tip force (tip/force/estimated) is
+    the force the simulated robot applies (tip/force/true) within 0.1 N across the robot (along it,
+    the force is not observable and is not checked; measured here 0.02 to 0.04 N off across), and
+    the corrected tip (tip/estimated) is within 1.5 mm of the robot's true tip (measured up to
+    1.25), under a load less than half as far as FK's tip (the PCC tip of configuration/estimated;
+    measured 0.3 mm against 4.5 to 7); tip/estimated/covariance is symmetric and positive definite
+    in its position block."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped, WrenchStamped
+    from rclpy.experimental import EventsExecutor
+    from sensor_msgs.msg import JointState
+
+    from pcckit.geometry import to_bending
+    from pcckit.native.clib import load
+
+    watch = rclpy.create_node("pcckit_test_rod", namespace="/pcckit")
+    kinds = {"tip/force/true": WrenchStamped, "tip/force/estimated": WrenchStamped, "tip/true": PoseStamped,
+             "tip/estimated": PoseStamped, "configuration/estimated": JointState,
+             "tip/estimated/covariance": PoseWithCovarianceStamped}
+    raw = {topic: [] for topic in kinds}
+    for topic, kind in kinds.items():  # taken raw (the 1 kHz streams), with this process's arrival time
+        watch.create_subscription(kind, topic, lambda b, t=topic: raw[t].append((time.monotonic(), b)), 10, raw=True)
+    executor = EventsExecutor()
+    executor.add_node(watch)
+    proc = _start("--sim", "--plant", "disks", "--load", "steps", "--estimator", "rod", "--controller", "none")
+    try:
+        end = time.monotonic() + 90
+        while time.monotonic() < end and len(raw["tip/force/true"]) < 4500:  # the robot's first 4.5 s, at least
+            executor.spin_once(timeout_sec=0.02)
+        assert proc.poll() is None
+    finally:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+        executor.shutdown()
+        watch.destroy_node()
+    assert proc.returncode == 0 and "Traceback" not in err, err[-2000:]
+    msgs = {t: [(when, deserialize_message(b, kinds[t])) for when, b in raw[t]] for t in kinds}
+    assert len(msgs["tip/force/estimated"]) > 100, {t: len(v) for t, v in msgs.items()}
+    # the load's phases, by the arrival of the true force (1 kHz): where it changes
+    true = [(when, _vec(m.wrench.force)) for when, m in msgs["tip/force/true"]]
+    changes = [k for k in range(1, len(true)) if np.linalg.norm(true[k][1] - true[k - 1][1]) > 1e-9]
+    assert len(changes) >= 3, "the load did not step"
+    lib = load(MODEL, "double")
+    checked = 0
+    for a, b in zip(changes, changes[1:] + [len(true)]):
+        start, stop, force = true[a][0], true[b - 1][0], true[a][1]
+        if stop - start < 0.6:
+            continue
+        half = (start + stop) / 2
+        est = [_vec(m.wrench.force) for when, m in msgs["tip/force/estimated"] if half < when < stop]
+        assert est, (start, stop)
+        assert np.abs(np.array(est)[:, :2] - force[:2]).max() < 0.1, (force, est[-1])
+        tips = [_vec(m.pose.position) for when, m in msgs["tip/true"] if half < when < stop]
+        corrected = [_vec(m.pose.position) for when, m in msgs["tip/estimated"] if half < when < stop]
+        configs = [np.array(m.position) for when, m in msgs["configuration/estimated"] if half < when < stop]
+        truth = np.mean(tips, axis=0)  # the motors are held: the tip is still within the half phase
+        assert np.ptp(np.array(tips), axis=0).max() < 1e-3
+        fk = [lib.maps(to_bending(np.column_stack([u[0::2], u[1::2]])))[0] for u in configs]
+        err_rod = np.linalg.norm(np.array(corrected) - truth, axis=1)
+        err_fk = np.linalg.norm(np.array(fk) - truth, axis=1)
+        assert err_rod.max() < 1.5e-3, (force, err_rod.max())
+        if np.linalg.norm(force) > 0.1:  # loaded: FK's arcs miss the bent rod's tip by millimetres
+            assert np.median(err_rod) < 0.5 * np.median(err_fk), (force, np.median(err_rod), np.median(err_fk))
+        checked += 1
+    assert checked >= 2
+    for _, m in msgs["tip/estimated/covariance"][-20:]:
+        C = np.asarray(m.pose.covariance, float).reshape(6, 6)[:3, :3]
+        assert np.allclose(C, C.T) and np.linalg.eigvalsh(C).min() > 0

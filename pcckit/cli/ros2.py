@@ -21,10 +21,12 @@ def add_arguments(p) -> None:
                    help="control rate (default: the model's, 1 / [plant] time_step)")
     p.add_argument("--frame-id", default="base", help="the frame of every output and of the targets (default base)")
     p.add_argument("--backend", default="c", metavar="c|python", help="the solvers' backend (default c)")
-    p.add_argument("--estimator", default="fk", metavar="fk|fkf|ekf",
+    p.add_argument("--estimator", default="fk", metavar="fk|fkf|ekf|rod",
                    help="the estimate: FK of the IMUs' orientations; the FK filter on FK's solutions (the firmware's); "
-                        "or the iterated EKF of their accelerometers and gyroscopes and the motors' encoders "
-                        "(publishes tip/estimated/covariance too)")
+                        "the iterated EKF of their accelerometers and gyroscopes and the motors' encoders "
+                        "(publishes tip/estimated/covariance too); or FK corrected by the rod-model estimator of the "
+                        "tip and its force, from the accelerometers, the encoders and the tensions in joint_states' "
+                        "effort (a [mechanics] table; publishes tip/estimated/covariance and tip/force/estimated)")
     p.add_argument("--sim", action="store_true",
                    help="also run the simulated robot (the plant of pcckit simulate) on the graph")
     p.add_argument("--plant", choices=PLANTS, default="pcc", help="--sim: the simulated robot (default pcc)")
@@ -32,6 +34,9 @@ def add_arguments(p) -> None:
                    help="--sim: publish a scenario's tip targets on target/position, as pcckit simulate moves them")
     p.add_argument("--speed", type=float, metavar="W", help="--sim --scenario circle3d: angular speed in rad/s")
     p.add_argument("--seed", type=int, default=0, help="--sim: the simulated sensors' noise seed")
+    p.add_argument("--load", metavar="NAME",
+                   help="--sim with a rod plant: an external tip force (steps, sine, steps+sine), as pcckit simulate "
+                        "--load applies it (published on tip/force/true)")
     p.add_argument("--ros-args", nargs=argparse.REMAINDER, default=[], dest="ros_args", metavar="ARG",
                    help="the rest of the command line goes to ROS, e.g. --ros-args -p rate:=500 -r __ns:=/robot2 (parameters: controller, "
                         "rate, frame_id, backend, estimator)")
@@ -49,6 +54,13 @@ def run(args) -> int:
         raise UsageError(f"--plant {args.plant} needs a [mechanics] table in the model file ({model.source})")
     if args.scenario and not args.sim:
         raise UsageError("--scenario needs --sim")
+    if args.load is not None:
+        from pcckit.sim.rod_plant import LOADS
+
+        if not args.sim or args.plant == "pcc":
+            raise UsageError("--load needs --sim with a rod plant (--plant disks or cosserat)")
+        if args.load not in LOADS:
+            raise UsageError(f"unknown load '{args.load}' (expected one of: {', '.join(LOADS)})")
     if args.scenario:
         from pcckit.sim.simulate import scenarios
 
@@ -61,4 +73,4 @@ def run(args) -> int:
     from pcckit.ros2.run import run as spin
 
     return spin(model, args.controller, args.rate, args.frame_id, args.backend, args.sim, args.plant, args.scenario,
-                args.speed, args.seed, args.ros_args, args.estimator)
+                args.speed, args.seed, args.ros_args, args.estimator, args.load)

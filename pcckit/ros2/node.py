@@ -11,10 +11,14 @@ alike in Foxglove:
          target                   geometry_msgs/PoseStamped: a 6-DOF tip target
          target/position          geometry_msgs/PointStamped: a position-only tip target
          joint_states             sensor_msgs/JointState of tendon_<j>: position = encoder length,
-                                  velocity = motor velocity (optional; the controllers need it)
+                                  velocity = motor velocity (optional; the controllers need it),
+                                  effort = tension (N; the rod estimator needs it)
     out  configuration/estimated  sensor_msgs/JointState alpha_i, beta_i: FK of the IMUs
          configuration/desired    sensor_msgs/JointState alpha_i, beta_i: IK of the target
-         tip/estimated, tip/desired  geometry_msgs/PoseStamped
+         tip/estimated, tip/desired  geometry_msgs/PoseStamped (with the rod estimator: moved by
+                                  its tip's offset from the PCC model's)
+         tip/estimated/covariance geometry_msgs/PoseWithCovarianceStamped (estimator ekf or rod)
+         tip/force/estimated      geometry_msgs/WrenchStamped: the rod estimator's tip force, 50 Hz
          tendons/desired          sensor_msgs/JointState tendon_<j>: position = the desired
                                   configuration's tendon lengths, velocity = the controller's command
          shape                    visualization_msgs/MarkerArray of the estimated shape, 10 Hz
@@ -26,7 +30,9 @@ A bad message (NaN, a non-unit quaternion, an unknown frame, an unreachable targ
 
 `RobotSimNode` (node ``pcckit_sim``) is the robot of `pcckit simulate` on the graph: a PCC or
 Cosserat-rod plant stepped at the model's control rate, publishing ``imu_<i>``, ``tip/true`` and
-``joint_states`` and moving its motors as ``tendons/desired`` commands.
+``joint_states`` (the tensions with their load cells' noise as effort) and moving its motors as
+``tendons/desired`` commands; on a rod plant, optionally under simulate's tip load (published on
+``tip/force/true``).
 """
 
 from __future__ import annotations
@@ -40,7 +46,8 @@ from dataclasses import dataclass
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, PointStamped, Pose, PoseStamped, PoseWithCovarianceStamped, Quaternion, Vector3
+from geometry_msgs.msg import (Point, PointStamped, Pose, PoseStamped, PoseWithCovarianceStamped, Quaternion, Vector3,
+                               WrenchStamped)
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.serialization import deserialize_message, serialize_message
@@ -59,7 +66,8 @@ from pcckit.sim.control import CONTROLLERS, LoopController
 
 NAMESPACE = "/pcckit"
 BACKENDS = ("c", "python")
-ESTIMATORS = ("fk", "fkf", "ekf")  # FK alone, the FK filter on it, the shape's EKF
+#: FK alone, the FK filter on it, the shape's EKF, FK corrected by the rod-model estimator
+ESTIMATORS = ("fk", "fkf", "ekf", "rod")
 #: an IMU whose last reading is older than this (s) is stale: FK waits for it, and /diagnostics says so
 STALE_AFTER = 0.1
 SHAPE_PERIOD = 0.1  # s
@@ -95,6 +103,9 @@ class Settings:
             raise ValueError(f"parameter backend: {self.backend!r} is not one of {', '.join(BACKENDS)}")
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"parameter estimator: {self.estimator!r} is not one of {', '.join(ESTIMATORS)}")
+        if self.estimator == "rod" and not (self.model.has_mechanics and float(np.linalg.norm(self.model.gravity)) > 0):
+            raise ValueError(f"parameter estimator: rod needs a [mechanics] table and gravity in the model file "
+                             f"({self.model.source})")
         rate = self.rate or 1.0 / self.model.plant.time_step
         if not (isinstance(rate, (int, float)) and math.isfinite(rate) and 1.0 <= rate <= 10000.0):
             raise ValueError(f"parameter rate: {self.rate!r} Hz is not between 1 and 10000")
@@ -190,7 +201,7 @@ class PoseCovarianceOut(_Out):
 
 
 class JointsOut(_Out):
-    """A JointState output (its names fixed): positions, and velocities when given."""
+    """A JointState output (its names fixed): positions, and velocities and efforts when given."""
 
     def __init__(self, publisher, frame_id: str, names):
         super().__init__(publisher, frame_id)
@@ -200,19 +211,34 @@ class JointsOut(_Out):
         msg = JointState()
         self._header(msg, stamp)
         msg.name = self.names
-        n = len(self.names)
+        n, k = len(self.names), 1
         msg.position = array("d", v[:n])
-        if layout:
-            msg.velocity = array("d", v[n:2 * n])
+        for field, given in zip(("velocity", "effort"), layout):
+            if given:
+                setattr(msg, field, array("d", v[k * n:(k + 1) * n]))
+                k += 1
         return msg
 
-    def publish(self, stamp: tuple[int, int], position, velocity=None) -> None:
+    def publish(self, stamp: tuple[int, int], position, velocity=None, effort=None) -> None:
+        parts = [np.asarray(v, float).ravel() for v in (position, velocity, effort) if v is not None]
         n = len(self.names)
-        values = np.empty(2 * n if velocity is not None else n)
-        values[:n] = np.asarray(position, float).ravel()  # a wrong count fails here
-        if velocity is not None:
-            values[n:] = np.asarray(velocity, float).ravel()
-        self._send(velocity is not None, values, stamp)
+        if any(v.size != n for v in parts):
+            raise ValueError(f"joint state of {n} joints given {[v.size for v in parts]} values")
+        self._send((velocity is not None, effort is not None), np.concatenate(parts), stamp)
+
+
+class WrenchOut(_Out):
+    """A WrenchStamped output: force and torque (N, N m), in the output frame."""
+
+    def message(self, layout, v, stamp) -> WrenchStamped:
+        msg = WrenchStamped()
+        self._header(msg, stamp)
+        msg.wrench.force = Vector3(x=v[0], y=v[1], z=v[2])
+        msg.wrench.torque = Vector3(x=v[3], y=v[4], z=v[5])
+        return msg
+
+    def publish(self, stamp: tuple[int, int], force, torque=(0.0, 0.0, 0.0)) -> None:
+        self._send(None, np.concatenate([np.asarray(force, float).ravel(), np.asarray(torque, float).ravel()]), stamp)
 
 
 class ImuOut(_Out):
@@ -311,9 +337,25 @@ class KinematicsNode(Node):
             "tendons": JointsOut(self.create_publisher(JointState, "tendons/desired", 10), fid, self.tendons),
             "shape": ShapeOut(self.create_publisher(MarkerArray, "shape", 10), fid),
         }
-        if self.ekf is not None:
+        if self.ekf is not None or s.estimator == "rod":
             self.out["tip_covariance"] = PoseCovarianceOut(
                 self.create_publisher(PoseWithCovarianceStamped, "tip/estimated/covariance", 10), fid)
+        # the rod-model estimator (estimator rod): FK every IMU set, and at ROD_RATE the rod model's tip
+        # and tip force from the accelerometers, the encoders and the tensions (joint_states effort)
+        # on a thread of its own; the tips and the IK's target are moved by its tip's offset from the
+        # PCC model's tip, as simulate --estimator rod moves them
+        self.rod, self.tip_offset, self.tensions, self.goal = None, np.zeros(3), None, None
+        if s.estimator == "rod":
+            from pcckit.sim.simulate import ROD_RATE
+            from pcckit.solvers.rod_estimate import rod_estimator
+            from pcckit.symbolic.rod_estimation import RodEstimatorSettings
+
+            self.rod = RodWorker(rod_estimator(m, RodEstimatorSettings.for_model(m), measure_tensions=True,
+                                               backend=s.backend))
+            self.rod_homed, self._rod_last, self.rod_estimate = False, -math.inf, None
+            self.counts.update({"rod_updates": 0, "rod_failures": 0, "rod_not_converged": 0})
+            self.times["rod"] = 0.0
+            self.out["force"] = WrenchOut(self.create_publisher(WrenchStamped, "tip/force/estimated", 10), fid)
         self.pub = {
             "diagnostics": self.create_publisher(DiagnosticArray, "/diagnostics", 10),
         }
@@ -339,13 +381,16 @@ class KinematicsNode(Node):
         # estimate, one a set, while the IMUs stream: never between a set's arrival and its answer
         self._due: dict[str, float] = {}  # output -> when it fell due (monotonic s)
         self._last_set = -math.inf  # when the last IMU set was answered (monotonic s)
-        self._background_work = {"idle": self._idle_tick, "shape": self._shape, "diagnostics": self._diagnostics}
+        self._background_work = {"idle": self._idle_tick, "shape": self._shape, "diagnostics": self._diagnostics,
+                                 "rod": self._rod_tick}
         if s.controller == "none":
             self.create_timer(idle_period, lambda: self._guarded(self._background, "idle"))
         else:
             self.create_timer(idle_period, lambda: self._guarded(self._idle_tick))
         self.create_timer(SHAPE_PERIOD, lambda: self._guarded(self._background, "shape"))
         self.create_timer(DIAGNOSTICS_PERIOD, lambda: self._guarded(self._background, "diagnostics"))
+        if self.rod is not None:
+            self.create_timer(1.0 / ROD_RATE, lambda: self._guarded(self._background, "rod"))
         shape_markers(m, np.zeros(m.n_config), ARC_POINTS)  # its CasADi function built now, not at the first set
 
     # ---- input ------------------------------------------------------------------------------
@@ -361,7 +406,7 @@ class KinematicsNode(Node):
             self._problem("internal", f"{type(exc).__name__}: {exc}")
 
     def _problem(self, what: str, message: str) -> None:
-        self.counts["bad_messages"] += what not in ("fk", "ik", "internal")
+        self.counts["bad_messages"] += what not in ("fk", "ik", "rod", "internal")
         new = what not in self.problems
         self.problems[what] = message
         if new and time.monotonic() - self._last_urgent > 0.1:  # a new kind of problem: said at once
@@ -485,13 +530,24 @@ class KinematicsNode(Node):
         self._solve_target(pos, None, msg.header.stamp)
 
     def _solve_target(self, p, R, stamp: Time) -> None:
+        self.goal = (np.asarray(p, float), R)
+        if self._solve_goal():
+            self._desire(stamp)
+            if self.settings.controller == "none":
+                self._idle_tick()
+
+    def _solve_goal(self) -> bool:
+        """IK for the last target, moved by the rod estimate's tip offset (zero without it): the desired
+        configuration and its tip published; False (a problem said) when IK found none."""
+        p, R = self.goal
+        target = p - self.tip_offset  # where the PCC model must put its tip
         t0 = time.perf_counter()
         if self.settings.backend == "c":
-            st, u, _ = self.lib.ik_raw(p, R, self.u_d, self.ik_settings)
+            st, u, _ = self.lib.ik_raw(target, R, self.u_d, self.ik_settings)
         else:
             from pcckit.solvers.ik import Target, solve_ik
 
-            sol = solve_ik(self.model, Target(p, R), start=self.u_d)
+            sol = solve_ik(self.model, Target(target, R), start=self.u_d)
             st, u = {"solved": 0, "nearest": 2}.get(sol.status, 1), sol.u
         self.times["ik"] = time.perf_counter() - t0
         self.counts["ik_solves"] += 1
@@ -499,16 +555,14 @@ class KinematicsNode(Node):
             self.counts["ik_failures"] += 1
             self._problem("ik", f"IK found no configuration for the target at {np.round(p, 6).tolist()} "
                                 f"(status {st}); the last desired configuration stays")
-            return
+            return False
         if st == 2:
             self.counts["ik_nearest"] += 1
             self._problem("ik", f"the target at {np.round(p, 6).tolist()} is out of reach: the nearest reachable "
                                 "pose is desired")
-        self.u_d, self.p_d = u, np.asarray(p, float)
-        self._desire(stamp)
+        self.u_d, self.p_d = u, target
         self._publish_configuration("desired", "tip_desired", u)
-        if self.settings.controller == "none":
-            self._idle_tick()
+        return True
 
     def _on_joints(self, msg: JointState) -> None:
         index = {name: k for k, name in enumerate(msg.name)}
@@ -520,13 +574,17 @@ class KinematicsNode(Node):
         try:
             enc = finite([msg.position[j] for j in k], "joint_states position")
             vel = finite([msg.velocity[j] for j in k], "joint_states velocity") if len(msg.velocity) else None
+            eff = finite([msg.effort[j] for j in k], "joint_states effort") if len(msg.effort) else None
         except (BadMessage, IndexError) as exc:
-            err = BadMessage(str(exc) if isinstance(exc, BadMessage) else "joint_states has too few positions")
+            err = BadMessage(str(exc) if isinstance(exc, BadMessage) else
+                             "joint_states has fewer positions, velocities or efforts than names")
             err.source = "joint_states"
             raise err from None
         self.encoder = enc
         if vel is not None:
             self.motor_velocity = vel
+        if eff is not None:  # the tendons' tensions (N): the rod estimator's readings
+            self.tensions = eff
         now = time.monotonic()
         if now - self._last_control >= 0.999 / self.settings.rate:
             self._last_control = now
@@ -545,7 +603,7 @@ class KinematicsNode(Node):
             self.out[configuration].publish(stamp, to_alpha_beta(u).ravel())
         if self.out[tip].wanted:
             p, R, _ = self.lib.maps(u)
-            self.out[tip].publish(stamp, p, R)
+            self.out[tip].publish(stamp, p + self.tip_offset, R)  # the rod estimate's correction (or none)
 
     def _desire(self, stamp: Time) -> None:
         """The new target to the controller, its rates taken over the time since the last one: by
@@ -573,6 +631,48 @@ class KinematicsNode(Node):
                 cmd = control.command(self.u_c, self.imu, self.imu_rate, self.encoder, self.motor_velocity)
         self.out["tendons"].publish(_now(), self.lib.maps(control.u_d)[2], cmd)
 
+    def _rod_tick(self) -> None:
+        """The rod estimator at ROD_RATE: its last result taken (the offset, the force, the tip's
+        covariance, the target solved again with the new offset), then the latest readings handed
+        to its thread. It homes at its first readings (the robot straight, at rest, pretensioned
+        and unloaded, as the EKF homes)."""
+        result = self.rod.take()
+        if result is not None:
+            self._rod_result(*result)
+        if self.encoder is None or self.tensions is None or self.u_c is None or self._stale():
+            self._problem("rod", "the rod estimator waits for fresh IMUs and joint_states with efforts "
+                                 "(the tendons' tensions)")
+            return
+        now = time.monotonic()
+        if not self.rod_homed:
+            self.rod.estimator.home(self.encoder)  # the thread is idle: nothing was handed to it yet
+            self.rod_homed, self._rod_last = True, now
+        dt = min(max(now - self._rod_last, 1e-3), 1.0)
+        self._rod_last = now
+        self.rod.submit(self.accel.copy(), self.encoder.copy(), self.tensions.copy(), dt, self.u_c.copy())
+
+    def _rod_result(self, est, u_c, error, seconds) -> None:
+        self.times["rod"] = seconds
+        self.counts["rod_updates"] += 1
+        if error is not None or est.status == "failed":
+            self.counts["rod_failures"] += 1
+            self._problem("rod", error or "the rod estimator found no equilibrium for the readings; the last "
+                                          "offset stays")
+            return
+        if not est.converged:
+            self.counts["rod_not_converged"] += 1
+        p_c, R_c, _ = self.lib.maps(u_c)
+        self.tip_offset, self.rod_estimate = est.tip_position - p_c, est
+        stamp = _now()
+        if self.out["force"].wanted:
+            self.out["force"].publish(stamp, est.tip_force)
+        if self.out["tip_covariance"].wanted and np.all(np.isfinite(est.tip_covariance)):
+            cov = np.diag(np.r_[np.zeros(3), np.full(3, 1e6)])  # the orientation is not estimated (as the IMUs' yaw)
+            cov[:3, :3] = est.tip_covariance
+            self.out["tip_covariance"].publish(stamp, est.tip_position, R_c, cov)
+        if self.goal is not None:  # the held target, moved by the new offset
+            self._solve_goal()
+
     def _stale(self) -> bool:
         return bool(np.any(time.monotonic() - self.imu_time > STALE_AFTER))
 
@@ -598,6 +698,14 @@ class KinematicsNode(Node):
                       f"{key}_time_s": self.times[key]} if key else {}
             statuses.append(self._status(f"pcckit: {what}", DiagnosticStatus.WARN if problem else DiagnosticStatus.OK,
                                          problem or "ok", values))
+        if self.rod is not None:
+            problem, est = self.problems.get("rod"), self.rod_estimate
+            values = {k: self.counts[k] for k in ("rod_updates", "rod_failures", "rod_not_converged")}
+            values["rod_time_s"] = self.times["rod"]
+            if est is not None:
+                values.update({f"force_{a}_n": float(v) for a, v in zip("xyz", est.tip_force)})
+            statuses.append(self._status("pcckit: rod", DiagnosticStatus.WARN if problem else DiagnosticStatus.OK,
+                                         problem or "ok", values))
         msg = DiagnosticArray()
         msg.header.stamp = _stamp(self)
         msg.status = statuses
@@ -612,7 +720,61 @@ class KinematicsNode(Node):
         return st
 
     def close(self) -> None:
+        if self.rod is not None:
+            self.rod.close()
         self.control.close()
+
+
+class RodWorker:
+    """The rod estimator's updates on a thread of their own. The C update releases the interpreter
+    (a ctypes call), so it runs beside the executor, on the other core, and never holds up an IMU
+    set's answer: `submit` hands it the latest readings (newer ones replace any not yet begun),
+    `take` gives the last result, (estimate, the FK configuration handed with the readings, an
+    error's one line or None, the update's wall time)."""
+
+    def __init__(self, estimator):
+        self.estimator = estimator
+        self._cv = threading.Condition()
+        self._job = self._result = None
+        self._stop = False
+        self.thread = threading.Thread(target=self._run, name="pcckit-rod", daemon=True)
+        self.thread.start()
+
+    def submit(self, accel, encoders, tensions, dt: float, u_c) -> None:
+        with self._cv:
+            self._job = (accel, encoders, tensions, dt, u_c)
+            self._cv.notify()
+
+    def take(self):
+        with self._cv:
+            result, self._result = self._result, None
+            return result
+
+    def _run(self) -> None:
+        from pcckit.results import InputError
+
+        while True:
+            with self._cv:
+                while self._job is None and not self._stop:
+                    self._cv.wait()
+                if self._stop:
+                    return
+                (accel, encoders, tensions, dt, u_c), self._job = self._job, None
+            t0, est, error = time.perf_counter(), None, None
+            try:
+                est = self.estimator.step(accel, encoders, tensions, dt=dt)
+            except InputError as exc:
+                error = str(exc)
+            except Exception as exc:  # noqa: BLE001 - said on /diagnostics, never the thread's end
+                error = f"rod estimator: {type(exc).__name__}: {exc}"
+            with self._cv:
+                self._result = (est, u_c, error, time.perf_counter() - t0)
+
+    def close(self) -> None:
+        with self._cv:
+            self._stop = True
+            self._cv.notify()
+        self.thread.join(timeout=5)
 
 
 class RobotSimNode(Node):
@@ -621,10 +783,10 @@ class RobotSimNode(Node):
     period."""
 
     def __init__(self, model: RobotModel, plant: str = "pcc", seed: int = 0, frame_id: str = "base",
-                 scenario: str | None = None, speed: float | None = None):
+                 scenario: str | None = None, speed: float | None = None, load_scenario: str | None = None):
         super().__init__("pcckit_sim", namespace=NAMESPACE)
         from pcckit.sim.plant import IMUs, Plant
-        from pcckit.sim.rod_plant import RodPlant
+        from pcckit.sim.rod_plant import RodPlant, tip_load
 
         self.model, self.frame_id = model, frame_id
         self.plant = Plant(model, seed) if plant == "pcc" else RodPlant(model, plant, seed, 10, None)
@@ -641,6 +803,16 @@ class RobotSimNode(Node):
         self.out_tip = PoseOut(self.create_publisher(PoseStamped, "tip/true", 10), frame_id)
         self.out_joints = JointsOut(self.create_publisher(JointState, "joint_states", 10), frame_id, self.tendons)
         self.pcc = plant == "pcc"
+        # the tendons' tensions as load cells read them (the model's tension noise), in joint_states' effort
+        self.tension_rng, self.tension_noise = np.random.default_rng((seed, 29)), model.plant.tension_noise
+        self.tensions = np.asarray(self.plant.tensions(), float).ravel()
+        # an external tip force on a rod plant (simulate --load)
+        self.load = tip_load(load_scenario) if load_scenario else None
+        from pcckit.sim.simulate import APPROACH_TIME
+
+        self.approach = APPROACH_TIME
+        self.out_force = WrenchOut(self.create_publisher(WrenchStamped, "tip/force/true", 10), frame_id) \
+            if self.load else None
         self.out_target = PointOut(self.create_publisher(PointStamped, "target/position", 10), frame_id) \
             if scenario else None
         self.create_subscription(JointState, "tendons/desired", self._on_command, 10)
@@ -695,15 +867,23 @@ class RobotSimNode(Node):
         for i, out in enumerate(self.out_imu):
             out.publish(stamp, imu_orientation(float(rp[2 * i]), float(rp[2 * i + 1])), gyro[i],  # body rates
                         self.imus.accel[i])  # the accelerometer, with its noise
+        start = self.scenario_start
         if self.out_target is not None:
-            start = self.scenario_start
             self.out_target.publish(stamp, self.target(0.0 if start is None else (self.steps - start) * self.dt))
-        plant.step(self.command)
+        if self.load is not None:  # with a scenario, from its path's start (as simulate applies it); else from now
+            t = self.steps * self.dt if self.path is None else \
+                -1.0 if start is None else (self.steps - start) * self.dt - self.approach
+            plant.tip_force = self.load(t) if t >= 0 else np.zeros(3)
+            if self.out_force.wanted:
+                self.out_force.publish(stamp, plant.tip_force)
+        info = plant.step(self.command)
         self.steps += 1
         if self.out_tip.wanted:  # the truth, for whoever scores the loop
             p, R, _ = self.lib.maps(plant.state.u)  # the PCC plant's tip; a rod's is its own
             self.out_tip.publish(stamp, p if self.pcc else plant.tip_position(), R)
-        self.out_joints.publish(stamp, plant.state.encoder, plant.state.motor_velocity)
+        self.tensions = np.asarray(info.tension, float).ravel()
+        measured = self.tensions + self.tension_rng.normal(0.0, self.tension_noise, self.tensions.size)
+        self.out_joints.publish(stamp, plant.state.encoder, plant.state.motor_velocity, measured)
 
     def real_time_factor(self) -> float:
         return self.steps * self.dt / max(time.monotonic() - self.started, 1e-9)

@@ -8,7 +8,8 @@ import sys
 
 
 def run(model, controller: str, rate: float, frame_id: str, backend: str, sim: bool, plant: str,
-        scenario: str | None, speed: float | None, seed: int, ros_args: list[str], estimator: str = "fk") -> int:
+        scenario: str | None, speed: float | None, seed: int, ros_args: list[str], estimator: str = "fk",
+        load: str | None = None) -> int:
     """Spin the nodes; 0 on SIGINT/SIGTERM, 2 (one line on stderr) on a bad parameter."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -43,13 +44,13 @@ def run(model, controller: str, rate: float, frame_id: str, backend: str, sim: b
         node = KinematicsNode(settings)
         nodes.append(node)
         if sim:  # the robot in a process of its own, as a real one is: the two share no interpreter
-            robot = _start_robot(model, plant, seed, settings.frame_id, scenario, speed, ros_args)
+            robot = _start_robot(model, plant, seed, settings.frame_id, scenario, speed, ros_args, load)
         executor = Executor()
         for n in nodes:
             executor.add_node(n)
         _freeze_heap()
         node.get_logger().info(f"pcckit ros2: model {model.name}, controller {settings.controller}, "
-                               f"{settings.rate:g} Hz, backend {settings.backend}, estimator {settings.estimator}" + (f", simulated {plant} robot" if sim else ""))
+                               f"{settings.rate:g} Hz, backend {settings.backend}, estimator {settings.estimator}" + (f", simulated {plant} robot" if sim else "") + (f" under the {load} tip load" if load else ""))
         stop = []
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, lambda signum, frame: stop.append(signum))
@@ -96,18 +97,18 @@ class _Robot:
             self.process.join(timeout=5)
 
 
-def _start_robot(model, plant, seed, frame_id, scenario, speed, ros_args) -> _Robot:
+def _start_robot(model, plant, seed, frame_id, scenario, speed, ros_args, load=None) -> _Robot:
     import multiprocessing
 
     ctx = multiprocessing.get_context("spawn")
     stop_event = ctx.Event()
-    process = ctx.Process(target=_robot_main, args=(model, plant, seed, frame_id, scenario, speed, ros_args, stop_event),
+    process = ctx.Process(target=_robot_main, args=(model, plant, seed, frame_id, scenario, speed, ros_args, load, stop_event),
                           name="pcckit-sim", daemon=True)
     process.start()
     return _Robot(process, stop_event)
 
 
-def _robot_main(model, plant, seed, frame_id, scenario, speed, ros_args, stop_event) -> None:
+def _robot_main(model, plant, seed, frame_id, scenario, speed, ros_args, load, stop_event) -> None:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
@@ -120,7 +121,7 @@ def _robot_main(model, plant, seed, frame_id, scenario, speed, ros_args, stop_ev
         from rclpy.experimental import EventsExecutor as Executor
     except ImportError:  # pragma: no cover
         from rclpy.executors import SingleThreadedExecutor as Executor
-    node = RobotSimNode(model, plant, seed, frame_id, scenario, speed)
+    node = RobotSimNode(model, plant, seed, frame_id, scenario, speed, load)
     executor = Executor()
     executor.add_node(node)
     _freeze_heap()
