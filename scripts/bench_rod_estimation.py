@@ -10,7 +10,10 @@ then given to the rod estimator (the C update, pcc_rod_est.h), every EVERY-th pe
 
 - ``tensions``: accelerometers, encoders and measured tensions; the tendons' free-length offsets
   are states;
-- ``imu+encoders``: accelerometers and encoders alone; the offsets are states held by their prior.
+- ``imu+encoders``: accelerometers and encoders alone; the offsets are states held by their prior;
+- with ``--setups tensions+tracker,imu+encoders+tracker`` (docs/bench/rod_estimation_tracker.json):
+  the same with a tip tracker's position too (the plant's tip with the model's tracker_noise per
+  axis, at each update), the sections' length errors then states.
 
 The estimator's model is the model file's (the nominal geometry); its model errors are the
 mismatch's own tolerances (`rod_tolerances`: its uniform draws' standard deviations, the IMUs
@@ -36,6 +39,8 @@ beside it. The Python reference (pcckit.solvers.rod_estimate.RodEstimator, exact
 every iterate) runs on the same readings in the first two set-ups, its figures beside the C's.
 
     python scripts/bench_rod_estimation.py [--seeds 20] [--every 20] [--out docs/bench/rod_estimation.json]
+    python scripts/bench_rod_estimation.py --setups tensions+tracker,imu+encoders+tracker --no-loop \
+        --out docs/bench/rod_estimation_tracker.json
 """
 
 from __future__ import annotations
@@ -67,7 +72,15 @@ SETUPS = {  # the model errors: the mismatch's tolerances (rod_tolerances), adde
                                                         "known": "mountings+routing", "settings": {"force_walk": 0.1}},
     "imu+encoders, the plant's whole robot": {"measure_tensions": False, "estimate_offsets": False,
                                               "known": "robot", "settings": {"force_walk": 0.1}},
+    # with a tip tracker (the model's tracker_noise per axis): the sections' length errors are states
+    "tensions+tracker": {"measure_tensions": True, "measure_tip": True, "settings": {}, "reference": True},
+    "imu+encoders+tracker": {"measure_tensions": False, "estimate_offsets": True, "measure_tip": True,
+                             "reference": True,
+                             "settings": {"initial_offset": 5e-4, "offset_walk": 1e-8, "force_walk": 0.1}},
 }
+#: the set-ups run by default (--setups picks others): the tracker's are in a file of their own
+DEFAULT_SETUPS = ("tensions", "imu+encoders", "imu+encoders, the plant's mountings and routing",
+                  "imu+encoders, the plant's whole robot")
 
 
 def known_model(model, mismatch, known: str | None):
@@ -133,9 +146,10 @@ def c_update_times(binary, readings, dt, setup, settings) -> tuple[list[float], 
     with tempfile.NamedTemporaryFile(suffix=".bin") as f:
         np.ascontiguousarray(readings, "<f8").tofile(f.name)
         flags = (["tensions"] if setup["measure_tensions"] else []) + \
-            (["offsets"] if setup.get("estimate_offsets", setup["measure_tensions"]) else [])
+            (["offsets"] if setup.get("estimate_offsets", setup["measure_tensions"]) else []) + \
+            (["tip"] if setup.get("measure_tip") else [])
         names = ("accel_noise", "attitude_error", "length_error", "tension_noise", "force_walk", "offset_walk",
-                 "initial_force", "initial_offset", "step_tol", "max_iterations", "refactor_every")
+                 "initial_force", "initial_offset", "step_tol", "tracker_noise", "max_iterations", "refactor_every")
         out = subprocess.run([str(binary), f.name, repr(dt), *flags, *(f"{k}={getattr(settings, k)!r}" for k in names)],
                              check=True, capture_output=True, text=True).stdout.split("\n")
     rows = [line.split() for line in out if line.strip()]
@@ -143,7 +157,7 @@ def c_update_times(binary, readings, dt, setup, settings) -> tuple[list[float], 
 
 
 def run(args) -> dict:
-    seed, seconds, every, closed_loop, limits, binary = args
+    seed, seconds, every, closed_loop, limits, binary, names = args
     from pcckit.model import load_model
     from pcckit.sim.rod_plant import LOAD_AMPLITUDE, Mismatch
     from pcckit.sim.simulate import simulate
@@ -158,30 +172,33 @@ def run(args) -> dict:
     payload = mis.payload * np.asarray(model.gravity, float)
     out = {"seed": seed}
     for name, setup in SETUPS.items():
-        if setup.get("known") and not limits:
+        if name not in names or (setup.get("known") and not limits):
             continue
         m_est = known_model(model, mis, setup.get("known"))
         settings = RodEstimatorSettings.for_model(m_est, **rod_tolerances(mis), **setup["settings"])
-        kw = {"measure_tensions": setup["measure_tensions"], "estimate_offsets": setup.get("estimate_offsets")}
+        kw = {"measure_tensions": setup["measure_tensions"], "estimate_offsets": setup.get("estimate_offsets"),
+              "measure_tip": bool(setup.get("measure_tip"))}
         est = CRodEstimator(m_est, settings, **kw)  # the figures are the C update's
         reference = RodEstimator(m_est, settings, **kw) if setup.get("reference") else None  # Python's, beside them
         for e in (est, reference):
             if e is not None:
                 e.home(log["encoder"][0])
         rng = np.random.default_rng((seed, 29))  # the load cells' noise
+        tracker = np.random.default_rng((seed, 31))  # the tip tracker's
         tip_err, fk_err, f_err, q_tip, q_force, walls, status, ref_err, rows, forces = [], [], [], [], [], [], {}, [], [], []
         dt = every * model.plant.time_step
         for k in range(0, len(res.actual), every):
             tensions = log["tension"][k] + rng.normal(0.0, model.plant.tension_noise, model.n_tendons) \
                 if setup["measure_tensions"] else None
+            tip = res.actual[k] + tracker.normal(0.0, model.plant.tracker_noise, 3) if setup.get("measure_tip") else None
             reading = (log["imu_accel"][k].reshape(-1, 3), log["encoder"][k], tensions)
-            rows.append(np.concatenate([np.ravel(v) for v in reading if v is not None]))
-            e = est.step(*reading, dt=dt)
+            rows.append(np.concatenate([np.ravel(v) for v in (*reading, tip) if v is not None]))
+            e = est.step(*reading, dt=dt, tip=tip)
             walls.append(est.update_seconds)
             forces.append(e.tip_force)
             status[e.status] = status.get(e.status, 0) + 1
             if reference is not None:
-                ref = reference.step(*reading, dt=dt)
+                ref = reference.step(*reading, dt=dt, tip=tip)
                 if res.scored[k]:
                     ref_err.append((ref.tip_position - res.actual[k], ref.tip_force - log["tip_force"][k] - payload))
             if not res.scored[k]:
@@ -233,8 +250,12 @@ def main() -> int:
     ap.add_argument("--no-loop", action="store_true", help="leave out the runs closing the loop on the rod estimator")
     ap.add_argument("--no-limits", action="store_true",
                     help="leave out the runs given parts of the plant's own robot (each builds its own C statics)")
+    ap.add_argument("--setups", default=",".join(DEFAULT_SETUPS), help=f"comma-separated, of: {', '.join(SETUPS)}")
     ap.add_argument("--out", default=str(ROOT / "docs" / "bench" / "rod_estimation.json"))
     args = ap.parse_args()
+    names = tuple(args.setups.split(","))
+    if not set(names) <= set(SETUPS):
+        ap.error(f"--setups: unknown set-up(s) {sorted(set(names) - set(SETUPS))}")
     from pcckit.model import load_model
 
     model = load_model(None)
@@ -244,7 +265,7 @@ def main() -> int:
 
     with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(args.jobs) as ex:
         binary = replay_binary(Path(tmp))
-        runs = list(ex.map(run, [(s, args.seconds, args.every, not args.no_loop, not args.no_limits, binary)
+        runs = list(ex.map(run, [(s, args.seconds, args.every, not args.no_loop, not args.no_limits, binary, names)
                                  for s in seeds]))
     summary = {}
     for name in SETUPS:
@@ -298,7 +319,8 @@ def main() -> int:
     result = {"model": model.name, "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]},
               "scenario": f"circle3d at 1.3 rad/s, qp controller on FK, disks plant with --mismatch (seeded), gravity, "
                           f"--load {LOAD}; the rod estimator offline every {args.every} periods",
-              "seeds": seeds, "goals": GOALS, "setups": {k: {kk: vv for kk, vv in v.items()} for k, v in SETUPS.items()},
+              "seeds": seeds, "goals": GOALS,
+              "setups": {k: {kk: vv for kk, vv in v.items()} for k, v in SETUPS.items() if k in names},
               "wall_s": time.perf_counter() - t0, "summary": summary, "runs": runs}
     Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
     print(json.dumps(summary, indent=1))

@@ -387,8 +387,8 @@ def estimation_goals():
     return out
 
 
-def rod_estimation():
-    d = _load("rod_estimation")
+def rod_estimation(name_of_file: str = "rod_estimation"):
+    d = _load(name_of_file)
     g, summ = d["goals"], d["summary"]
     met = lambda ok: "met" if ok else "not met"  # noqa: E731
     rows, limits, reference = [], [], []
@@ -400,7 +400,7 @@ def rod_estimation():
             limits.append([name.split(", ", 1)[1], f"{s['tip_ratio_median']:.2f} (max {s['tip_ratio_max']:.2f})",
                            f"x {fx:.1%}, y {fy:.1%}"])
             continue
-        goal_f = g["force_rmse_of_range_tensions"] if name == "tensions" else g["force_rmse_of_range_imu"]
+        goal_f = g["force_rmse_of_range_tensions"] if name.startswith("tensions") else g["force_rmse_of_range_imu"]
         fx, fy = s["force_rmse_of_range_xy_median"]
         fn = s["force_rmse_n_median"]
         rows.append([name, f"{s['estimate_rms_tip_error_mm_median']:.2f} mm (FK {s['fk_rms_tip_error_mm_median']:.2f})",
@@ -486,7 +486,7 @@ TABLES = {
     "build-solve": build_solve, "build-first-use": build_first_use, "calibration": calibration,
     "rod-calibration": rod_calibration, "calibration-experiment": calibration_experiment, "record": record, "view": view, "startup": startup, "headline": headline, "ros2": ros2,
     "estimation": estimation, "estimation-goals": estimation_goals, "rod-estimation": rod_estimation,
-    "rod-loop-true-tip": rod_loop_true_tip,
+    "rod-loop-true-tip": rod_loop_true_tip, "rod-estimation-tracker": lambda: rod_estimation("rod_estimation_tracker"),
 }
 
 

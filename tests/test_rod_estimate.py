@@ -5,6 +5,7 @@ the rod plant's readings (a round trip through the plant's own solve), and bad i
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from pcckit.model import load_model
 from pcckit.native.clib import load
 from pcckit.results import InputError
 from pcckit.sim.plant import roll_pitch_of_rotations
-from pcckit.sim.rod_plant import RodPlant
+from pcckit.sim.rod_plant import Mismatch, RodPlant, mismatched
 from pcckit.solvers.rod_estimate import RodEstimator, rod_estimator
 from pcckit.solvers.statics import c_statics
 from pcckit.symbolic import model_functions
@@ -78,28 +79,36 @@ def test_the_readings_are_the_c_statics_frames_and_lengths(model):
     np.testing.assert_allclose(Ht[3 * n:], -np.eye(model.n_tendons) / model.plant.tendon_stiffness, atol=1e-15)
 
 
-@pytest.mark.parametrize("measure_tensions", [False, True])
-def test_the_sensitivities_match_finite_differences_of_the_equilibrium(model, measure_tensions):
+@pytest.mark.parametrize("measure_tensions, measure_tip", [(False, False), (True, False), (True, True)])
+def test_the_sensitivities_match_finite_differences_of_the_equilibrium(model, measure_tensions, measure_tip):
     """H = dh/dtheta and dtip/dtheta by the implicit function theorem, against central differences
-    of the readings at the equilibria of theta +- a step (each solved by the C statics)."""
-    est = RodEstimator(model, measure_tensions=measure_tensions)
+    of the readings at the equilibria of theta +- a step (each solved by the C statics). With a
+    tracker, the length errors' columns too, and each column at length errors of zero and of up to
+    1.5 %: the tip's move along the end disks' axes is taken at the linearisation's axes (their
+    turn with the force times the length errors, a second-order term, is left out), so there the
+    columns of the force and the offsets hold to 2 % of the tip's."""
+    settings = RodEstimatorSettings.for_model(model, length_error=0.02)
+    est = RodEstimator(model, settings, measure_tensions=measure_tensions, measure_tip=measure_tip)
+    assert est.nt == 3 + model.n_tendons * measure_tensions + model.n_sections * measure_tip
     plant, e = _bent(model)
     est.home(RodPlant(model, "disks").state.encoder)
     theta = np.zeros(est.nt)
     theta[:3] = (0.04, -0.03, 0.02)
     if measure_tensions:
-        theta[3:] = np.linspace(-5e-5, 5e-5, model.n_tendons)
-    x, T = est._equilibrium(theta, e, est.x, est.T)
-    h, H, tip, G, dT = est.measure(x, T, theta)
-    steps = np.r_[np.full(3, 1e-5), np.full(est.nt - 3, 1e-8)]
-    for j in range(est.nt):
-        d = np.zeros(est.nt)
-        d[j] = steps[j]
-        (xp, Tp), (xm, Tm) = est._equilibrium(theta + d, e, x, T), est._equilibrium(theta - d, e, x, T)
-        hp, _, tp, _, _ = est.measure(xp, Tp, theta + d)
-        hm, _, tm, _, _ = est.measure(xm, Tm, theta - d)
-        np.testing.assert_allclose(H[:, j], (hp - hm) / (2 * steps[j]), rtol=1e-4, atol=1e-4 * np.abs(H).max())
-        np.testing.assert_allclose(G[:, j], (tp - tm) / (2 * steps[j]), rtol=1e-4, atol=1e-4 * np.abs(G).max())
+        theta[3:3 + model.n_tendons] = np.linspace(-5e-5, 5e-5, model.n_tendons)
+    steps = np.r_[np.full(3, 1e-5), np.full(est.ne - 3, 1e-8), np.full(est.nl, 1e-5)]
+    for lengths, rtol in (((0.0, 0.0, 0.0), 1e-4),) + (((0.01, -0.015, 0.005), 2e-2),) * measure_tip:
+        theta[est.ne:] = lengths[:est.nl]
+        x, T = est._equilibrium(theta, e, est.x, est.T)
+        h, H, tip, G, dT = est.measure(x, T, theta)
+        for j in range(est.nt):
+            d = np.zeros(est.nt)
+            d[j] = steps[j]
+            (xp, Tp), (xm, Tm) = est._equilibrium(theta + d, e, x, T), est._equilibrium(theta - d, e, x, T)
+            hp, _, tp, _, _ = est.measure(xp, Tp, theta + d)
+            hm, _, tm, _, _ = est.measure(xm, Tm, theta - d)
+            np.testing.assert_allclose(H[:, j], (hp - hm) / (2 * steps[j]), rtol=rtol, atol=rtol * np.abs(H).max())
+            np.testing.assert_allclose(G[:, j], (tp - tm) / (2 * steps[j]), rtol=rtol, atol=rtol * np.abs(G).max())
 
 
 @pytest.mark.parametrize("measure_tensions", [False, True])
@@ -157,9 +166,22 @@ def test_bad_input_raises_one_line_and_leaves_the_state(model, backend):
         np.testing.assert_array_equal(est.P, P)
     with pytest.raises(InputError, match="without measure_tensions"):
         rod_estimator(model, backend=backend).step(a, e, t)
+    with pytest.raises(InputError, match="without measure_tip"):
+        est.step(a, e, t, tip=plant.tip_position())
+    tracked = rod_estimator(model, measure_tensions=True, backend=backend, measure_tip=True)
+    tracked.step(a, e, t, tip=plant.tip_position())
+    theta, P = tracked.theta.copy(), tracked.P.copy()
+    for tip, match in ((None, "tip position"), ([0.0, 0.0], "tip position"), ([0.0, np.nan, 0.2], "not finite"),
+                       ([0.0, 0.0, np.inf], "not finite")):
+        with pytest.raises(InputError, match=match) as info:
+            tracked.step(a, e, t, tip=tip)
+        assert "\n" not in str(info.value)
+        np.testing.assert_array_equal(tracked.theta, theta)
+        np.testing.assert_array_equal(tracked.P, P)
     for bad, match in ((RodEstimatorSettings(attitude_error=-1.0), "attitude_error"),
                        (RodEstimatorSettings(force_walk=float("nan")), "force_walk"),
-                       (RodEstimatorSettings(refactor_every=-1), "refactor_every")):
+                       (RodEstimatorSettings(refactor_every=-1), "refactor_every"),
+                       (RodEstimatorSettings(tracker_noise=0.0), "tracker_noise")):
         with pytest.raises(InputError, match=match):
             rod_estimator(model, bad, backend=backend)
     with pytest.raises(InputError, match="home"):
@@ -209,6 +231,18 @@ def test_pcckit_estimate_rod_reads_jsonl_and_refuses_a_bad_line(model, tmp_path,
     sd = np.sqrt(np.diag(ref[-2]["force_covariance"]))
     assert np.all(np.abs(np.array(ref[-2]["tip_force"]) - out[-2]["tip_force"]) < 0.1 * sd)
     assert main(["estimate", "--backend", "c", "--data", str(data)]) == 2  # --backend without --rod: a usage error
+    capsys.readouterr()
+    # with a tip tracker: each line's 'tip' (the plant's, with the tracker's noise) pulls the tip to it
+    tracked = [dict(x, tip=((home if k == 0 else plant).tip_position() + rng.normal(0, 1e-4, 3)).tolist())
+               for k, x in enumerate(lines)]
+    data.write_text("\n".join(json.dumps(x) for x in tracked) + "\n")
+    assert main(["estimate", "--rod", "--tensions", "--tip", "--length-error", "0.01", "--data", str(data)]) == 0
+    got = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert len(got[-1]["length_errors"]) == model.n_sections
+    assert np.linalg.norm(np.array(got[-1]["tip_position"]) - plant.tip_position()) < 2e-4
+    assert main(["estimate", "--rod", "--tensions", "--data", str(data)]) == 2  # 'tip' in the lines without --tip
+    assert "give --tip" in capsys.readouterr().out
+    assert main(["estimate", "--tip", "--data", str(data)]) == 2  # --tip without --rod: a usage error
 
 
 def test_simulate_closes_the_loop_on_the_rod_estimate_and_records_its_force(model, tmp_path):
@@ -272,44 +306,53 @@ def test_an_update_whose_balance_is_singular_says_failed_and_keeps_the_state(mod
     assert est.step(_accel(model, plant, rng, 0.02), e).status == "solved"
 
 
-def _readings(model, plant, e, rng, measure_tensions):
+def _readings(model, plant, e, rng, measure_tensions, measure_tip=False):
     tensions = plant.tensions() + rng.normal(0, model.plant.tension_noise, model.n_tendons) if measure_tensions else None
-    return _accel(model, plant, rng, model.plant.accel_noise), e, tensions
+    tip = plant.tip_position() + rng.normal(0, model.plant.tracker_noise, 3) if measure_tip else None
+    return (_accel(model, plant, rng, model.plant.accel_noise), e, tensions) + ((tip,) if measure_tip else ())
 
 
-@pytest.mark.parametrize("measure_tensions", [False, True])
-def test_the_c_estimator_follows_the_python_reference_on_the_same_readings(model, measure_tensions):
+@pytest.mark.parametrize("measure_tensions, measure_tip", [(False, False), (True, False), (True, True)])
+def test_the_c_estimator_follows_the_python_reference_on_the_same_readings(model, measure_tensions, measure_tip):
     """A second solver: the C update (kept factorisation and linearisation, first-order posterior)
     and the Python reference (exact Jacobians at every iterate) on the same readings of the rod
     plant, its tip force stepping from one value to another. After the transient of the first
     updates (large steps from the prior, where the C linearises afresh only every prior standard
-    deviation; they stay within one): forces within a fifth of the reference's standard deviation,
-    tips within 0.1 mm, standard deviations within 10 %."""
+    deviation; they stay within one, or 1.5 with a tip tracker): forces within a fifth of the
+    reference's standard deviation, tips within 0.1 mm, standard deviations within 10 %."""
     from pcckit.solvers.rod_estimate import CRodEstimator
 
     home = RodPlant(model, "disks").state.encoder
-    settings = RodEstimatorSettings.for_model(model)
-    py = RodEstimator(model, settings, measure_tensions=measure_tensions)
-    c = CRodEstimator(model, settings, measure_tensions=measure_tensions)
+    settings = RodEstimatorSettings.for_model(model, length_error=0.02 if measure_tip else 0.0)
+    py = RodEstimator(model, settings, measure_tensions=measure_tensions, measure_tip=measure_tip)
+    c = CRodEstimator(model, settings, measure_tensions=measure_tensions, measure_tip=measure_tip)
     py.home(home)
     c.home(home)
     rng = np.random.default_rng(21)
     df, dtip, dsd = [], [], []
     for k in range(30):
         plant, e = _bent(model, (0.1, -0.05, 0.0) if k < 15 else (-0.05, 0.1, 0.0))
-        readings = _readings(model, plant, e, rng, measure_tensions)
-        a, b = py.step(*readings, dt=0.02), c.step(*readings, dt=0.02)
+        *readings, tip = _readings(model, plant, e, rng, measure_tensions, True)
+        tip = tip if measure_tip else None
+        a, b = py.step(*readings, dt=0.02, tip=tip), c.step(*readings, dt=0.02, tip=tip)
         assert a.status == "solved" and b.status == "solved", (k, a.status, b.status)
         sd = np.sqrt(np.diag(a.force_covariance))
         df.append(np.max(np.abs(b.tip_force - a.tip_force) / sd))
         dtip.append(np.max(np.abs(b.tip_position - a.tip_position)))
         dsd.append(np.max(np.abs(np.sqrt(np.diag(b.covariance) / np.diag(a.covariance)) - 1)))
-    # the transient from the prior: measured up to 0.62 sd and 0.47 in the sd over the first updates
-    assert max(df[:5]) < 1.0 and max(dsd[:5]) < 0.6, (df[:5], dsd[:5])
-    # then: measured up to 0.14 sd in the force, 5 % in the sds, 47 um at the tip
-    assert max(df[5:]) < 0.2 and max(dtip[5:]) < 1e-4 and max(dsd[5:]) < 0.1, (max(df[5:]), max(dtip[5:]), max(dsd[5:]))
-    np.testing.assert_allclose(c.theta, np.r_[b.tip_force, b.offsets] if c.offsets else b.tip_force)
+    # the transient from the prior: measured up to 0.62 sd and 0.47 in the sd over the first 5
+    # updates; with the tracker, whose tip rows weigh the kept linearisation the most, up to 1.30 sd
+    # and 1.55 in the sd over the first 8
+    n0, (f0, s0) = (8, (1.5, 1.7)) if measure_tip else (5, (1.0, 0.6))
+    assert max(df[:n0]) < f0 and max(dsd[:n0]) < s0, (df[:n0], dsd[:n0])
+    # then: measured up to 0.14 sd in the force (0.17 with the tracker), 5 % in the sds, 47 um at the tip
+    assert max(df[n0:]) < 0.2 and max(dtip[n0:]) < 1e-4 and max(dsd[n0:]) < 0.1, \
+        (max(df[n0:]), max(dtip[n0:]), max(dsd[n0:]))
+    np.testing.assert_allclose(c.theta, np.r_[b.tip_force, b.offsets[:c.ne - 3], b.length_errors[:c.nl]])
     np.testing.assert_allclose(c.P, b.covariance)
+    if measure_tip:  # the length errors at the end: measured within 0.16 of their sds (0.7 to 1.5 %)
+        sd = np.sqrt(np.diag(a.covariance)[c.ne:])
+        assert np.max(np.abs(b.length_errors - a.length_errors) / sd) < 0.25, (a.length_errors, b.length_errors)
 
 
 def test_the_c_estimator_refuses_input_beyond_its_limit_and_says_failed_without_equilibrium(model):
@@ -338,3 +381,43 @@ def test_the_c_estimator_refuses_input_beyond_its_limit_and_says_failed_without_
     np.testing.assert_array_equal(est.theta, theta)
     assert np.all(np.diag(est.P) > np.diag(P))
     assert est.step(a, e, t).status == "solved"
+
+
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_a_tip_tracker_finds_the_sections_length_errors(model, backend):
+    """A rod plant whose sections are longer or shorter than the model file says (by up to 2 %, its
+    only difference), bent and under a known tip force: from the same accelerometers, encoders and
+    tensions, the estimator without a tracker misses the true tip by what the lengths move it (its
+    covariance says so: length_error); with the tracker's tip (the plant's, with the model's
+    tracker noise), the tip is within 0.3 mm and within its covariance, nearer by a factor of 3 or
+    more, and the sections' estimated length errors move the tip as the true ones do, within half
+    of that move. Measured, both backends: 3.48 mm without the tracker (NEES 5.5), 0.073 mm with
+    it (NEES 0.87); the estimated lengths' move of the tip within 0.11 mm of the true ones' 3.46 mm
+    (each section's error alone is not determined: they trade against one another)."""
+    true, _ = mismatched(model, Mismatch(length=0.02, pitch_radius=0.0, tendon_angle_deg=0.0, imu_mounting_deg=0.0,
+                                         tendon_stiffness=0.0, tendon_slack=0.0, payload=0.0, seed=4))
+    rel = np.array([t.length / s.length - 1 for t, s in zip(true.sections, model.sections)])
+    assert np.abs(rel).max() > 0.01  # the draw moves at least one section by more than 1 %
+    force = np.array([0.1, -0.05, 0.0])
+    plant, e = _bent(true, force)
+    home = RodPlant(true, "disks").state.encoder
+    settings = RodEstimatorSettings.for_model(model, length_error=0.02 / math.sqrt(3), force_walk=1e-3)
+    blind = rod_estimator(model, settings, measure_tensions=True, backend=backend)
+    tracked = rod_estimator(model, settings, measure_tensions=True, backend=backend, measure_tip=True)
+    for est in (blind, tracked):
+        est.home(home)
+    rng = np.random.default_rng(5)
+    for _ in range(25):
+        *readings, tip = _readings(model, plant, e, rng, True, True)
+        a, b = blind.step(*readings, dt=0.02), tracked.step(*readings, dt=0.02, tip=tip)
+        assert b.status != "failed"
+    truth = plant.tip_position()
+    err_a, err_b = a.tip_position - truth, b.tip_position - truth
+    assert err_a @ np.linalg.solve(a.tip_covariance, err_a) < CHI2_3_999  # honest without the tracker
+    assert np.linalg.norm(err_b) < 3e-4 and np.linalg.norm(err_b) < np.linalg.norm(err_a) / 3, (err_a, err_b)
+    assert err_b @ np.linalg.solve(b.tip_covariance, err_b) < CHI2_3_999
+    # the estimated length errors' move of the tip against the true ones' (the end disks' axes)
+    cs = c_statics(model)
+    R = cs.frames("disks", b.strains, b.tensions)[1].reshape(3, -1, 3).transpose(1, 0, 2)[end_disks(model)]
+    axes = np.column_stack([R[i][:, 2] * s.length for i, s in enumerate(model.sections)])
+    assert np.linalg.norm(axes @ (b.length_errors - rel)) < 0.5 * np.linalg.norm(axes @ rel), (b.length_errors, rel)

@@ -18,7 +18,7 @@
 /* the rod estimator's model (pcckit.solvers.rod_estimate; its [plant] table's numbers) */
 #define PCC_ST_ROD_ESTIMATOR 1 /* 0: no gravity, no accelerometer readings */
 #define PCC_ST_N_SECTIONS 3
-#define PCC_ST_ROD_NT 12 /* its largest state: the tip force, an offset per tendon */
+#define PCC_ST_ROD_NT 15 /* its largest state: the tip force, an offset per tendon, a length error per section */
 #define PCC_ST_GRAVITY 9.81 /* m/s^2 */
 #define PCC_ST_TENDON_STIFFNESS 20000.0 /* N/m */
 #define PCC_ST_PRETENSION 5.0 /* N */
@@ -33,6 +33,7 @@
 #define PCC_RE_DEFAULT_INITIAL_OFFSET 0.0001
 #define PCC_RE_DEFAULT_MAX_ITERATIONS 8
 #define PCC_RE_DEFAULT_STEP_TOL 0.01
+#define PCC_RE_DEFAULT_TRACKER_NOISE 0.0001
 #define PCC_RE_DEFAULT_REFACTOR_EVERY 5
 
 #endif /* PCC_STATICS_MODEL_H */

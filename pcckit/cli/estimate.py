@@ -16,10 +16,14 @@ for a line the filter cannot use (the filter's state then stays as it was), or
 line was refused.
 
 With ``--rod`` (a model with a [mechanics] table) the lines need ``accel`` and ``encoders``, and
-with ``--tensions`` also ``tensions`` (M, N: load cells or motor current); ``gyro`` is not used.
-Each output line gives ``tip_force`` and its ``force_covariance``, ``tip_position`` and its
-``tip_covariance``, ``tensions``, the tendons' free-length ``offsets``, ``iterations`` and
-``status`` (solved, not converged, or failed: no equilibrium, the prediction kept).
+with ``--tensions`` also ``tensions`` (M, N: load cells or motor current), with ``--tip`` also
+``tip`` (3, m, base frame: a tip tracker's position, its noise the model's [plant] tracker_noise);
+``gyro`` is not used. ``--length-error REL`` gives the sections' relative length tolerance (a
+standard deviation): in the tip's covariance, or with ``--tip`` the prior of each section's length
+error, which the tracker then estimates. Each output line gives ``tip_force`` and its
+``force_covariance``, ``tip_position`` and its ``tip_covariance``, ``tensions``, the tendons'
+free-length ``offsets``, the sections' ``length_errors``, ``iterations`` and ``status`` (solved,
+not converged, or failed: no equilibrium, the prediction kept).
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ from pcckit.cli.common import UsageError, add_common, dumps, model_of
 from pcckit.results import InputError
 
 KEYS = {"t", "accel", "gyro", "encoders"}
-ROD_KEYS = KEYS | {"tensions"}
+ROD_KEYS = KEYS | {"tensions", "tip"}
 
 
 def add_arguments(p) -> None:
@@ -44,6 +48,10 @@ def add_arguments(p) -> None:
     p.add_argument("--rod", action="store_true",
                    help="the rod-model estimator: the tip force on the disks statics (accelerometers and encoders)")
     p.add_argument("--tensions", action="store_true", help="--rod: every line also has the measured 'tensions'")
+    p.add_argument("--tip", action="store_true", help="--rod: every line also has a tip tracker's 'tip' position")
+    p.add_argument("--length-error", type=float, default=None, metavar="REL",
+                   help="--rod: the sections' relative length tolerance, a standard deviation (default 0: the "
+                        "model file's lengths); with --tip, the tracker estimates each section's length error")
     p.add_argument("--backend", choices=("c", "python"), default=None,
                    help="--rod: the C update (default) or the Python reference")
     p.set_defaults(func=run)
@@ -71,7 +79,7 @@ def run(args) -> int:
     from pcckit.solvers.estimate import Estimator, EstimatorSettings
 
     model = model_of(args)
-    if args.rod or args.tensions:
+    if args.rod or args.tensions or args.tip or args.length_error is not None:
         return _run_rod(args, model)
     if args.backend is not None:
         raise UsageError("--backend goes with --rod")
@@ -139,12 +147,16 @@ def _run_rod(args, model) -> int:
     from pcckit.solvers.rod_estimate import rod_estimator
 
     if not args.rod:
-        raise UsageError("--tensions goes with --rod")
+        raise UsageError("--tensions, --tip and --length-error go with --rod")
     if args.imus_only:
         raise UsageError("--imus-only is the EKF's: the rod estimator needs the encoders")
     n, M = model.n_sections, model.n_tendons
+    from pcckit.symbolic.rod_estimation import RodEstimatorSettings
+
+    extra = {} if args.length_error is None else {"length_error": args.length_error}
     try:
-        est = rod_estimator(model, measure_tensions=args.tensions, backend=args.backend or "c")
+        est = rod_estimator(model, RodEstimatorSettings.for_model(model, **extra), measure_tensions=args.tensions,
+                            backend=args.backend or "c", measure_tip=args.tip)
     except InputError as exc:
         raise UsageError(str(exc)) from None
 
@@ -153,13 +165,16 @@ def _run_rod(args, model) -> int:
         if not args.tensions and "tensions" in obj:
             raise InputError("the line has 'tensions': give --tensions to use them")
         tensions = _matrix(obj, "tensions", M, None) if args.tensions else None
+        if not args.tip and "tip" in obj:
+            raise InputError("the line has 'tip': give --tip to use it")
+        tip = _matrix(obj, "tip", 3, None) if args.tip else None
         if first:
             est.home(enc)
-        return est.step(accel, enc, tensions, dt=dt)
+        return est.step(accel, enc, tensions, dt=dt, tip=tip)
 
     def to_json(e):
         return {"tip_force": e.tip_force, "force_covariance": e.force_covariance, "tip_position": e.tip_position,
                 "tip_covariance": e.tip_covariance, "tensions": e.tensions, "offsets": e.offsets,
-                "iterations": e.iterations, "status": e.status}
+                "length_errors": e.length_errors, "iterations": e.iterations, "status": e.status}
 
     return _each_line(args, model, ROD_KEYS, update, to_json)

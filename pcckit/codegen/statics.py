@@ -82,7 +82,8 @@ def statics_header(model: RobotModel, functions: list[ca.Function]) -> str:
         "/* the rod estimator's model (pcckit.solvers.rod_estimate; its [plant] table's numbers) */",
         f"#define PCC_ST_ROD_ESTIMATOR {int(_gravity(model) > 0)} /* 0: no gravity, no accelerometer readings */",
         f"#define PCC_ST_N_SECTIONS {model.n_sections}",
-        f"#define PCC_ST_ROD_NT {rod_state_size(model)} /* its largest state: the tip force, an offset per tendon */",
+        f"#define PCC_ST_ROD_NT {rod_state_size(model)} /* its largest state: the tip force, an offset per tendon, "
+        "a length error per section */",
         f"#define PCC_ST_GRAVITY {_gravity(model)!r} /* m/s^2 */",
         f"#define PCC_ST_TENDON_STIFFNESS {float(model.plant.tendon_stiffness)!r} /* N/m */",
         f"#define PCC_ST_PRETENSION {float(model.plant.pretension)!r} /* N */",

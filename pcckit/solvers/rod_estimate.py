@@ -12,8 +12,12 @@ is the rod model's, with the tendons as springs on the motors' encoders, as the 
   the strains x and tensions T solve the stretch balance G(x, T; f, d) = 0: the disks model's
   F(x, T, f) = 0 with T_j = k max(0, l_j(x) - free length_j) (pcc_statics_solve_stretch, the
   generated C, warm-started from the last period's shape and keeping its Jacobian);
-- the readings are the accelerometers on the rod's end disks (pcckit.symbolic.rod_estimation)
-  and, with ``measure_tensions``, the tensions T.
+- the readings are the accelerometers on the rod's end disks (pcckit.symbolic.rod_estimation),
+  with ``measure_tensions`` the tensions T, and with ``measure_tip`` a tip tracker's position;
+- with a tracker and a length tolerance (``length_error`` > 0), each section's relative length
+  error is a state too (constant, its prior the tolerance): it moves the tip along its end disk's
+  axis by that error times the section's length, to first order, and nothing else (the
+  accelerometers' change with it is left out, as without a tracker).
 
 Jacobians: the readings' with respect to x are CasADi's (rod_measurement_function); (x, T)'s with
 respect to theta follow from the implicit function theorem on G, d(x, T)/dtheta =
@@ -94,6 +98,7 @@ class RodEstimate:
     iterations: int
     converged: bool
     status: str                    # solved | not converged | failed
+    length_errors: np.ndarray | None = None  # relative, per section (zeros unless estimated)
 
     @property
     def force_covariance(self) -> np.ndarray:
@@ -103,7 +108,7 @@ class RodEstimate:
 class _RodEstimatorBase:
     """What both implementations check and hold: the model, the settings, the state's layout."""
 
-    def _setup(self, model, settings, measure_tensions, estimate_offsets) -> RodEstimatorSettings:
+    def _setup(self, model, settings, measure_tensions, estimate_offsets, measure_tip=False) -> RodEstimatorSettings:
         if not model.has_mechanics:
             raise InputError(f"rod estimator: model {model.name!r} has no [mechanics] table")
         if not float(np.linalg.norm(model.gravity)) > 0:
@@ -115,12 +120,21 @@ class _RodEstimatorBase:
         self.model, self.measure_tensions = model, bool(measure_tensions)
         self.n, self.M = model.n_sections, model.n_tendons
         self.offsets = self.measure_tensions if estimate_offsets is None else bool(estimate_offsets)
-        self.nt = 3 + (self.M if self.offsets else 0)
+        self.measure_tip = bool(measure_tip)
+        self.ne = 3 + (self.M if self.offsets else 0)  # the states the equilibrium depends on
+        self.nl = self.n if self.measure_tip and s.length_error > 0 else 0  # the sections' length errors
+        self.nt = self.ne + self.nl
         self.dt = model.plant.time_step
         return s
 
-    def _checked(self, accel, encoders, tensions, dt):
-        """(accelerometers (3N), encoders (M), tensions (M) or None), checked; InputError otherwise."""
+    def _split(self, theta):
+        """(offsets (M; zeros unless estimated), length errors (N; zeros unless estimated)) of theta."""
+        return (theta[3:self.ne].copy() if self.offsets else np.zeros(self.M),
+                theta[self.ne:].copy() if self.nl else np.zeros(self.n))
+
+    def _checked(self, accel, encoders, tensions, dt, tip=None):
+        """(accelerometers (3N), encoders (M), tensions (M) or None, tip (3) or None), checked;
+        InputError otherwise."""
         if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0 < dt <= MAX_DT):
             raise InputError(f"rod estimator: the time since the last reading must be in (0, {MAX_DT:g}] s, not {dt!r}")
         a, e = np.ascontiguousarray(accel, float).ravel(), np.ascontiguousarray(encoders, float).ravel()
@@ -135,9 +149,16 @@ class _RodEstimatorBase:
                 raise InputError(f"rod estimator: expected {self.M} tensions, got {t.size}")
         elif tensions is not None:
             raise InputError("rod estimator: tensions given, but it was made without measure_tensions")
-        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(e)) and (t is None or np.all(np.isfinite(t)))):
+        p = None
+        if self.measure_tip:
+            p = np.ascontiguousarray(tip if tip is not None else [], float).ravel()
+            if p.size != 3:
+                raise InputError(f"rod estimator: expected the tracker's tip position (3 values), got {p.size}")
+        elif tip is not None:
+            raise InputError("rod estimator: a tip position given, but it was made without measure_tip")
+        if not all(v is None or np.all(np.isfinite(v)) for v in (a, e, t, p)):
             raise InputError("rod estimator: a reading is not finite")
-        return a, e, t
+        return a, e, t, p
 
     def _home_encoders(self, encoders):
         if encoders is None:
@@ -152,11 +173,14 @@ class RodEstimator(_RodEstimatorBase):
     """The rod-model iterated EKF of one model with a [mechanics] table (module docstring).
     ``measure_tensions``: the robot reports every tendon's tension (load cells or motor current).
     ``estimate_offsets``: the tendons' free-length offsets are states (by default when the
-    tensions are measured; without them the offsets trade against the force, held by their prior)."""
+    tensions are measured; without them the offsets trade against the force, held by their prior).
+    ``measure_tip``: a tip tracker reports the tip's position (base frame), with noise
+    ``settings.tracker_noise``; with ``settings.length_error`` > 0 the sections' length errors are
+    states then."""
 
     def __init__(self, model: RobotModel, settings: RodEstimatorSettings | None = None,
-                 measure_tensions: bool = False, estimate_offsets: bool | None = None):
-        s = self._setup(model, settings, measure_tensions, estimate_offsets)
+                 measure_tensions: bool = False, estimate_offsets: bool | None = None, measure_tip: bool = False):
+        s = self._setup(model, settings, measure_tensions, estimate_offsets, measure_tip)
         self.k = model.plant.tendon_stiffness
         self.pretension = model.plant.pretension
         self.cs = c_statics(model)
@@ -167,8 +191,10 @@ class RodEstimator(_RodEstimatorBase):
         sigma = [np.full(3 * self.n, math.hypot(s.accel_noise, g * s.attitude_error))]
         if self.measure_tensions:
             sigma.append(np.full(self.M, s.tension_noise))
+        if self.measure_tip:
+            sigma.append(np.full(3, s.tracker_noise))
         self.R = np.diag(np.concatenate(sigma) ** 2)
-        self.Qrate = np.concatenate([np.full(3, s.force_walk), np.full(self.nt - 3, s.offset_walk)])
+        self.Qrate = np.concatenate([np.full(3, s.force_walk), np.full(self.ne - 3, s.offset_walk), np.zeros(self.nl)])
         self._lock = threading.RLock()
         self.encoder_zero = None
         self.home(None)
@@ -195,13 +221,13 @@ class RodEstimator(_RodEstimatorBase):
         with self._lock:
             self.encoder_zero = free - e
             self.theta = np.zeros(self.nt)
-            self.P = np.diag(np.concatenate([np.full(3, s.initial_force ** 2),
-                                             np.full(self.nt - 3, s.initial_offset ** 2)]))
+            self.P = np.diag(np.concatenate([np.full(3, s.initial_force ** 2), np.full(self.ne - 3, s.initial_offset ** 2),
+                                             np.full(self.nl, s.length_error ** 2)]))
             self.x, self.T = x, T
 
     def _free_lengths(self, theta, e) -> np.ndarray:
         free = e + self.encoder_zero
-        return free + theta[3:] if self.offsets else free
+        return free + theta[3:self.ne] if self.offsets else free
 
     def _equilibrium(self, theta, e, x, T):
         """(x, T) of the equilibrium under theta with encoder readings e, from (x, T), or None."""
@@ -227,30 +253,44 @@ class RodEstimator(_RodEstimatorBase):
             Fl[:, j] = self.cs.residual("disks", x, t, ff, zero, work=self.work)[0] - r0
         taut = (T > 0.0).astype(float)
         A = np.block([[Fx, Fl[:, :M]], [-self.k * taut[:, None] * dl_dx, np.eye(M)]])
-        B = np.zeros((NX + M, self.nt))
+        B = np.zeros((NX + M, self.nt))  # the length errors' columns stay zero: they move no equilibrium
         B[:NX, :3] = Fl[:, M:]
         if self.offsets:
-            B[NX:, 3:] = np.diag(self.k * taut)
+            B[NX:, 3:self.ne] = np.diag(self.k * taut)
         return -np.linalg.solve(A, B)
 
+    def _axes(self, x, T) -> np.ndarray:
+        """(3 x N) each section's end-disk axis times its length at (x, T): the tip's move per unit
+        relative length error of that section."""
+        R = self.cs.frames("disks", x, T, work=self.work)[1].reshape(3, -1, 3).transpose(1, 0, 2)
+        return np.column_stack([R[i][:, 2] * sec.length for sec, i in zip(self.model.sections, end_disks(self.model))])
+
     def measure(self, x, T, theta):
-        """(h, H = dh/dtheta, tip, dtip/dtheta, dT/dtheta) of the used sensors at the equilibrium (x, T)."""
+        """(h, H = dh/dtheta, tip, dtip/dtheta, dT/dtheta) of the used sensors at the equilibrium (x, T)
+        and the length errors of theta (the tip moved along the end disks' axes by them)."""
         n3 = 3 * self.n
         h, Hx, _, tip, Tx = self._h(x, T, np.zeros(self.M))
         Y = self.sensitivity(x, T, theta, Hx[n3:])  # the encoder rows' dx part is dl/dx
         dx, dT = Y[:self.NX], Y[self.NX:]
+        tip, G = tip.ravel(), Tx @ dx
+        if self.nl:
+            axes = self._axes(x, T)
+            tip, G = tip + axes @ theta[self.ne:], np.hstack([G[:, :self.ne], axes])
         hv, H = h.ravel()[:n3], Hx[:n3] @ dx
         if self.measure_tensions:
             hv, H = np.concatenate([hv, T]), np.vstack([H, dT])
-        return hv, H, tip.ravel(), Tx @ dx, dT
+        if self.measure_tip:
+            hv, H = np.concatenate([hv, tip]), np.vstack([H, G])
+        return hv, H, tip, G, dT
 
     # -- one period ----------------------------------------------------------------------------
-    def step(self, accel, encoders, tensions=None, dt: float | None = None) -> RodEstimate:
+    def step(self, accel, encoders, tensions=None, dt: float | None = None, tip=None) -> RodEstimate:
         """One period: the random walks over dt (the control period by default), then the iterated
-        update with the accelerometers (N, 3; their IMUs' frames), the encoders (M) and, with
-        ``measure_tensions``, the tensions (M). Bad input raises InputError and leaves the state."""
-        a, e, t = self._checked(accel, encoders, tensions, dt)
-        z = a if t is None else np.concatenate([a, t])
+        update with the accelerometers (N, 3; their IMUs' frames), the encoders (M), with
+        ``measure_tensions`` the tensions (M) and with ``measure_tip`` the tracker's tip position
+        (3, m, base frame). Bad input raises InputError and leaves the state."""
+        a, e, t, p = self._checked(accel, encoders, tensions, dt, tip)
+        z = np.concatenate([v for v in (a, t, p) if v is not None])
         with self._lock:
             try:
                 return self._update(z, e, self.dt if dt is None else dt)
@@ -294,28 +334,31 @@ class RodEstimator(_RodEstimatorBase):
         return self._estimate(x, T, theta, lin, it, converged, "solved" if converged else "not converged")
 
     def _estimate(self, x, T, theta, lin, iterations, converged, status) -> RodEstimate:
+        offsets, lengths = self._split(theta)
         if lin is None:  # no linearisation to be had: the tip and the tensions without their covariances
             positions = self.cs.frames("disks", x, T, work=self.work)[0]
-            return RodEstimate(theta[:3].copy(), theta[3:].copy() if self.offsets else np.zeros(self.M), self.P.copy(),
-                               T.copy(), np.full((self.M, self.M), np.nan), np.asarray(positions[:, -1]).copy(),
-                               np.full((3, 3), np.nan), x.copy(), iterations, converged, status)
+            tip = np.asarray(positions[:, -1]).copy()
+            if self.nl:
+                tip = tip + self._axes(x, T) @ lengths
+            return RodEstimate(theta[:3].copy(), offsets, self.P.copy(), T.copy(), np.full((self.M, self.M), np.nan), tip,
+                               np.full((3, 3), np.nan), x.copy(), iterations, converged, status, lengths)
         _, _, tip, G, dT = lin
-        offsets = theta[3:].copy() if self.offsets else np.zeros(self.M)
         tip_cov = G @ self.P @ G.T
-        if self.settings.length_error > 0:  # each section's length error moves the tip along its end disk's axis
+        if self.settings.length_error > 0 and not self.nl:  # each section's length error moves the tip along its end disk's axis
             R = self.cs.frames("disks", x, T, work=self.work)[1].reshape(3, -1, 3).transpose(1, 0, 2)
             for sec, i in zip(self.model.sections, end_disks(self.model)):
                 axis = R[i][:, 2] * (self.settings.length_error * sec.length)
                 tip_cov = tip_cov + np.outer(axis, axis)
         return RodEstimate(theta[:3].copy(), offsets, self.P.copy(), T.copy(), dT @ self.P @ dT.T, np.asarray(tip).copy(),
-                           tip_cov, x.copy(), iterations, converged, status)
+                           tip_cov, x.copy(), iterations, converged, status, lengths)
 
 
 class _RodSettings(ctypes.Structure):  # pcc_rod_est_settings
     _fields_ = [(f, ctypes.c_double) for f in ("accel_noise", "attitude_error", "length_error", "tension_noise",
                                                "force_walk", "offset_walk", "initial_force", "initial_offset",
-                                               "step_tol")] + \
-               [(f, ctypes.c_int) for f in ("max_iterations", "measure_tensions", "estimate_offsets", "refactor_every")]
+                                               "step_tol", "tracker_noise")] + \
+               [(f, ctypes.c_int) for f in ("max_iterations", "measure_tensions", "estimate_offsets", "refactor_every",
+                                            "measure_tip")]
 
 
 class _RodInfo(ctypes.Structure):  # pcc_rod_est_info
@@ -332,8 +375,8 @@ class CRodEstimator(_RodEstimatorBase):
     STATUS = {0: "solved", 1: "not converged", 2: "failed"}
 
     def __init__(self, model: RobotModel, settings: RodEstimatorSettings | None = None,
-                 measure_tensions: bool = False, estimate_offsets: bool | None = None):
-        s = self._setup(model, settings, measure_tensions, estimate_offsets)
+                 measure_tensions: bool = False, estimate_offsets: bool | None = None, measure_tip: bool = False):
+        s = self._setup(model, settings, measure_tensions, estimate_offsets, measure_tip)
         self.NX = disks_statics(model).n_unknowns
         L = self.lib = c_statics(model).lib
 
@@ -346,11 +389,11 @@ class CRodEstimator(_RodEstimatorBase):
         dp, vp = ctypes.POINTER(ctypes.c_double), ctypes.c_void_p
         L.pcc_rod_est_init.argtypes = [vp, ctypes.POINTER(_RodSettings)]
         L.pcc_rod_est_home.argtypes = [vp, dp]
-        L.pcc_rod_est_step.argtypes = [vp, dp, dp, dp, ctypes.c_double, ctypes.POINTER(_RodInfo)]
+        L.pcc_rod_est_step.argtypes = [vp, dp, dp, dp, dp, ctypes.c_double, ctypes.POINTER(_RodInfo)]
         L.pcc_rod_est_estimate.argtypes = [vp, ctypes.POINTER(ctypes.c_int), dp, dp, dp, dp, dp, dp, dp]
-        self.c_settings = _RodSettings(*(float(getattr(s, f)) for f, _ in _RodSettings._fields_[:9]),
-                                   int(s.max_iterations), int(self.measure_tensions), int(self.offsets),
-                                   int(s.refactor_every))
+        self.c_settings = _RodSettings(*(float(getattr(s, f)) for f, _ in _RodSettings._fields_[:10]),
+                                       int(s.max_iterations), int(self.measure_tensions), int(self.offsets),
+                                       int(s.refactor_every), int(self.measure_tip))
         self.state = ctypes.create_string_buffer(int(L.pcc_rod_est_size()))
         self._lock = threading.Lock()
         rc = L.pcc_rod_est_init(self.state, ctypes.byref(self.c_settings))
@@ -370,13 +413,13 @@ class CRodEstimator(_RodEstimatorBase):
         if rc != 0:
             raise InputError(f"rod estimator: homing failed (status {rc})")
 
-    def step(self, accel, encoders, tensions=None, dt: float | None = None) -> RodEstimate:
+    def step(self, accel, encoders, tensions=None, dt: float | None = None, tip=None) -> RodEstimate:
         """As `RodEstimator.step`."""
-        a, e, t = self._checked(accel, encoders, tensions, dt)
+        a, e, t, p = self._checked(accel, encoders, tensions, dt, tip)
         info = _RodInfo()
         with self._lock:
             t0 = time.perf_counter()
-            rc = self.lib.pcc_rod_est_step(self.state, self._ptr(a), self._ptr(e), self._ptr(t),
+            rc = self.lib.pcc_rod_est_step(self.state, self._ptr(a), self._ptr(e), self._ptr(t), self._ptr(p),
                                            float(self.dt if dt is None else dt), ctypes.byref(info))
             self.update_seconds = time.perf_counter() - t0  # the C update's wall time (and one ctypes call)
             self.update_jacobians = int(info.jacobians)  # exact statics Jacobians it evaluated
@@ -407,8 +450,9 @@ class CRodEstimator(_RodEstimatorBase):
         tip, tip_cov, T, T_cov, x = np.zeros(3), np.zeros((3, 3)), np.zeros(M), np.zeros((M, M)), np.zeros(self.NX)
         self.lib.pcc_rod_est_estimate(self.state, None, *map(self._ptr, (theta, P, tip, tip_cov, T, T_cov, x)))
         status = self.STATUS[info.status]  # column-major matrices, symmetric
-        return RodEstimate(theta[:3].copy(), theta[3:].copy() if self.offsets else np.zeros(M), P.T.copy(), T,
-                           T_cov.T.copy(), tip, tip_cov.T.copy(), x, int(info.iterations), status == "solved", status)
+        offsets, lengths = self._split(theta)
+        return RodEstimate(theta[:3].copy(), offsets, P.T.copy(), T, T_cov.T.copy(), tip, tip_cov.T.copy(), x,
+                           int(info.iterations), status == "solved", status, lengths)
 
 
 #: the rod estimator's implementations: the C update (the default) and the Python reference
@@ -416,9 +460,10 @@ ROD_BACKENDS = ("c", "python")
 
 
 def rod_estimator(model: RobotModel, settings: RodEstimatorSettings | None = None, measure_tensions: bool = False,
-                  estimate_offsets: bool | None = None, backend: str = "c"):
+                  estimate_offsets: bool | None = None, backend: str = "c", measure_tip: bool = False):
     """The rod-model estimator of ``backend``: `CRodEstimator` ("c") or `RodEstimator` ("python")."""
     if backend not in ROD_BACKENDS:
         raise InputError(f"rod estimator: backend {backend!r} is not one of {', '.join(ROD_BACKENDS)}")
     cls = CRodEstimator if backend == "c" else RodEstimator
-    return cls(model, settings, measure_tensions=measure_tensions, estimate_offsets=estimate_offsets)
+    return cls(model, settings, measure_tensions=measure_tensions, estimate_offsets=estimate_offsets,
+               measure_tip=measure_tip)

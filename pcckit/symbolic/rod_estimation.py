@@ -52,6 +52,7 @@ class RodEstimatorSettings:
     initial_offset: float = 1.0e-4  # m: the free-length offsets' prior standard deviation, about zero
     max_iterations: int = 8
     step_tol: float = 1.0e-2  # an update step below this many prior standard deviations has converged
+    tracker_noise: float = 5.0e-4  # m, per axis: a tip tracker's noise (measure_tip)
     #: the C estimator's (pcc_rod_est.h): its kept factorisation of the balance is refreshed at the
     #: equilibrium after this many updates (0: only when its solve refactors); Python's is exact
     refactor_every: int = 5
@@ -60,12 +61,13 @@ class RodEstimatorSettings:
     def for_model(cls, model: RobotModel, **overrides) -> "RodEstimatorSettings":
         p = model.plant
         base = cls(accel_noise=p.accel_noise if p.accel_noise > 0 else cls.accel_noise,
-                   tension_noise=p.tension_noise if p.tension_noise > 0 else cls.tension_noise)
+                   tension_noise=p.tension_noise if p.tension_noise > 0 else cls.tension_noise,
+                   tracker_noise=p.tracker_noise if p.tracker_noise > 0 else cls.tracker_noise)
         return replace(base, **overrides)
 
     def check(self) -> "RodEstimatorSettings":
         for name in ("accel_noise", "tension_noise", "force_walk", "offset_walk", "initial_force", "initial_offset",
-                     "step_tol"):
+                     "step_tol", "tracker_noise"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"rod estimator setting {name} must be a positive finite number, not {v!r}")
@@ -106,8 +108,9 @@ def rod_measurement_function(model: RobotModel) -> ca.Function:
 
 
 def rod_state_size(model: RobotModel) -> int:
-    """The rod estimator's largest state: the tip force and one free-length offset per tendon."""
-    return 3 + model.n_tendons
+    """The rod estimator's largest state: the tip force, one free-length offset per tendon and one
+    relative length error per section (with a tip tracker)."""
+    return 3 + model.n_tendons + model.n_sections
 
 
 @lru_cache(maxsize=None)

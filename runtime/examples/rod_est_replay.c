@@ -1,13 +1,14 @@
 /* The rod-model estimator (pcc_rod_est.h) on recorded readings, timed: what a C program embedding
  * it does at each period, and the C figure of scripts/bench_rod_estimation.py.
  *
- *   rod_est_replay READINGS.bin DT [tensions] [offsets] [NAME=VALUE ...]
+ *   rod_est_replay READINGS.bin DT [tensions] [offsets] [tip] [NAME=VALUE ...]
  *
  * READINGS.bin: float64 little-endian rows of 3 N_SECTIONS accelerometer values (m/s^2, in the IMUs'
- * frames), N_TENDONS encoder lengths (m) and, with "tensions", N_TENDONS tensions (N); the first
- * row's encoders home the estimator. DT: the period between rows (s). NAME=VALUE sets a field of
- * pcc_rod_est_settings (accel_noise, attitude_error, length_error, tension_noise, force_walk,
- * offset_walk, initial_force, initial_offset, step_tol, max_iterations, refactor_every).
+ * frames), N_TENDONS encoder lengths (m), with "tensions" N_TENDONS tensions (N) and with "tip" a
+ * tip tracker's 3 coordinates (m); the first row's encoders home the estimator. DT: the period
+ * between rows (s). NAME=VALUE sets a field of pcc_rod_est_settings (accel_noise, attitude_error,
+ * length_error, tension_noise, force_walk, offset_walk, initial_force, initial_offset, step_tol,
+ * tracker_noise, max_iterations, refactor_every).
  * Per row, one line: status iterations jacobians update_ns fx fy fz tip_x tip_y tip_z. */
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
@@ -22,7 +23,7 @@
 #define NM PCC_ST_N_TENDONS
 
 static pcc_rod_est est; /* large: static, not on the stack */
-static double row[NA + 2 * NM];
+static double row[NA + 2 * NM + 3];
 
 static long long now_ns(void) {
     struct timespec t;
@@ -32,8 +33,8 @@ static long long now_ns(void) {
 
 static int set(pcc_rod_est_settings *s, const char *arg) {
     static const char *names[] = {"accel_noise", "attitude_error", "length_error", "tension_noise", "force_walk",
-                                  "offset_walk", "initial_force", "initial_offset", "step_tol"};
-    double *fields[9];
+                                  "offset_walk", "initial_force", "initial_offset", "step_tol", "tracker_noise"};
+    double *fields[10];
     const char *eq = strchr(arg, '=');
     size_t i, n = eq ? (size_t)(eq - arg) : 0;
     char *end;
@@ -50,7 +51,8 @@ static int set(pcc_rod_est_settings *s, const char *arg) {
     fields[6] = &s->initial_force;
     fields[7] = &s->initial_offset;
     fields[8] = &s->step_tol;
-    for (i = 0; i < 9; ++i)
+    fields[9] = &s->tracker_noise;
+    for (i = 0; i < 10; ++i)
         if (strlen(names[i]) == n && !strncmp(arg, names[i], n)) {
             *fields[i] = v;
             return 0;
@@ -72,7 +74,7 @@ int main(int argc, char **argv) {
     double dt, theta[PCC_RE_NT], tip[3];
     int i, rows = 0, width;
     if (argc < 3) {
-        fprintf(stderr, "usage: rod_est_replay READINGS.bin DT [tensions] [offsets] [NAME=VALUE ...]\n");
+        fprintf(stderr, "usage: rod_est_replay READINGS.bin DT [tensions] [offsets] [tip] [NAME=VALUE ...]\n");
         return 2;
     }
     dt = strtod(argv[2], NULL);
@@ -82,6 +84,8 @@ int main(int argc, char **argv) {
             s.measure_tensions = 1;
         } else if (!strcmp(argv[i], "offsets")) {
             s.estimate_offsets = 1;
+        } else if (!strcmp(argv[i], "tip")) {
+            s.measure_tip = 1;
         } else if (set(&s, argv[i])) {
             fprintf(stderr, "rod_est_replay: error: %s is not NAME=VALUE of a setting\n", argv[i]);
             return 2;
@@ -96,7 +100,7 @@ int main(int argc, char **argv) {
         fprintf(stderr, "rod_est_replay: error: cannot open %s\n", argv[1]);
         return 2;
     }
-    width = NA + NM + (s.measure_tensions ? NM : 0);
+    width = NA + NM + (s.measure_tensions ? NM : 0) + (s.measure_tip ? 3 : 0);
     while (rows < MAX_ROWS && fread(row, sizeof(double), (size_t)width, f) == (size_t)width) {
         pcc_rod_est_info info;
         long long t0;
@@ -107,7 +111,8 @@ int main(int argc, char **argv) {
             return 2;
         }
         t0 = now_ns();
-        rc = pcc_rod_est_step(&est, row, row + NA, s.measure_tensions ? row + NA + NM : NULL, dt, &info);
+        rc = pcc_rod_est_step(&est, row, row + NA, s.measure_tensions ? row + NA + NM : NULL,
+                              s.measure_tip ? row + width - 3 : NULL, dt, &info);
         t0 = now_ns() - t0;
         if (rc < 0) {
             fprintf(stderr, "rod_est_replay: error: row %d refused (status %d)\n", rows, rc);

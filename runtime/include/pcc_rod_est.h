@@ -1,5 +1,7 @@
 /* The rod-model estimator in C (double): an iterated EKF of the external tip force and, when the
- * tensions are measured, of every tendon's free-length offset, on the disks statics (pcc_statics.h).
+ * tensions are measured, of every tendon's free-length offset, on the disks statics (pcc_statics.h);
+ * with a tip tracker (measure_tip) and a length tolerance (length_error > 0), also of each section's
+ * relative length error, which moves the tip along its end disk's axis.
  * The model is pcckit.solvers.rod_estimate's (its module docstring). The C update keeps what costs
  * the most, so that an update costs a few balance evaluations instead of several exact Jacobians:
  *
@@ -35,24 +37,27 @@ extern "C" {
 #define PCC_RE_INVALID_ARGUMENT (-2)
 
 #define PCC_RE_NT PCC_ST_ROD_NT                        /* largest state */
-#define PCC_RE_NZ (3 * PCC_ST_N_SECTIONS + PCC_ST_N_TENDONS) /* largest reading */
+#define PCC_RE_NZ (3 * PCC_ST_N_SECTIONS + PCC_ST_N_TENDONS + 3) /* largest reading */
 #define PCC_RE_MAX_ITERATIONS 50
 #define PCC_RE_MAX_DT 1.0
 
 typedef struct {
     double accel_noise;    /* m/s^2, per axis */
     double attitude_error; /* rad: the model's error in each IMU's attitude */
-    double length_error;   /* relative, per section: in the tip's covariance */
+    double length_error;   /* relative, per section: in the tip's covariance, or (measure_tip) the
+                            * length errors' prior standard deviation */
     double tension_noise;  /* N */
     double force_walk;     /* N^2/s */
     double offset_walk;    /* m^2/s */
     double initial_force;  /* N, prior standard deviation */
     double initial_offset; /* m, prior standard deviation */
     double step_tol;       /* converged: a step below this many prior standard deviations */
+    double tracker_noise;  /* m, per axis: the tip tracker's noise (measure_tip) */
     int max_iterations;    /* 1 .. PCC_RE_MAX_ITERATIONS */
     int measure_tensions;  /* the readings include every tendon's tension */
     int estimate_offsets;  /* the free-length offsets are states */
     int refactor_every;    /* the kept factorisation is refreshed after this many updates; 0: only when the solve does */
+    int measure_tip;       /* the readings include a tip tracker's position (base frame) */
 } pcc_rod_est_settings;
 
 typedef struct {
@@ -64,6 +69,7 @@ typedef struct {
 typedef struct {
     pcc_rod_est_settings s;
     int nt, nz, age, homed, lin_valid;
+    int ne, nl; /* the states the equilibrium depends on (force, offsets), then the length errors */
     double theta[PCC_RE_NT], P[PCC_RE_NT * PCC_RE_NT];
     double x[PCC_ST_NX_DISKS], T[PCC_ST_N_TENDONS], encoder_zero[PCC_ST_N_TENDONS];
     double tip[3], tip_cov[9], tension_cov[PCC_ST_N_TENDONS * PCC_ST_N_TENDONS];
@@ -85,12 +91,14 @@ int pcc_rod_est_init(pcc_rod_est *est, const pcc_rod_est_settings *settings);
  * encoders NULL: the model's free lengths, read from zero */
 int pcc_rod_est_home(pcc_rod_est *est, const double *encoders);
 /* One period: the random walks over dt (s), then the update with the accelerometers (3 per
- * section, in their IMUs' frames), the encoders (N_TENDONS) and, with measure_tensions, the
- * tensions (N_TENDONS; else NULL). Bad input leaves the state as it was. */
+ * section, in their IMUs' frames), the encoders (N_TENDONS), with measure_tensions the tensions
+ * (N_TENDONS; else NULL) and with measure_tip the tracker's tip position (3, m; else NULL). Bad
+ * input leaves the state as it was. */
 int pcc_rod_est_step(pcc_rod_est *est, const double *accel, const double *encoders, const double *tensions,
-                     double dt, pcc_rod_est_info *info);
+                     const double *tip, double dt, pcc_rod_est_info *info);
 /* The estimate (any pointer may be NULL): theta (nt: the tip force, then the offsets when
- * estimated) and its covariance (nt x nt, column-major), the tip (3) and its covariance (3 x 3),
+ * estimated, then the sections' relative length errors when estimated) and its covariance
+ * (nt x nt, column-major), the tip (3) and its covariance (3 x 3),
  * the tensions (N_TENDONS) and theirs, the strains x (NX_DISKS); nt into *n_state */
 int pcc_rod_est_estimate(const pcc_rod_est *est, int *n_state, double *theta, double *covariance, double *tip,
                          double *tip_covariance, double *tensions, double *tension_covariance, double *strains);

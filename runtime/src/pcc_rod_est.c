@@ -33,10 +33,12 @@ void pcc_rod_est_default_settings(pcc_rod_est_settings *s) {
     s->initial_force = PCC_RE_DEFAULT_INITIAL_FORCE;
     s->initial_offset = PCC_RE_DEFAULT_INITIAL_OFFSET;
     s->step_tol = PCC_RE_DEFAULT_STEP_TOL;
+    s->tracker_noise = PCC_RE_DEFAULT_TRACKER_NOISE;
     s->max_iterations = PCC_RE_DEFAULT_MAX_ITERATIONS;
     s->refactor_every = PCC_RE_DEFAULT_REFACTOR_EVERY;
     s->measure_tensions = 0;
     s->estimate_offsets = 0;
+    s->measure_tip = 0;
 }
 
 int pcc_rod_est_estimate(const pcc_rod_est *e, int *n_state, double *theta, double *covariance, double *tip,
@@ -140,15 +142,19 @@ int pcc_rod_est_init(pcc_rod_est *e, const pcc_rod_est_settings *s) {
     if (!e || !s) return PCC_RE_INVALID_ARGUMENT;
     if (!positive(s->accel_noise) || !positive(s->tension_noise) || !positive(s->force_walk) ||
         !positive(s->offset_walk) || !positive(s->initial_force) || !positive(s->initial_offset) ||
-        !positive(s->step_tol) || !nonnegative(s->attitude_error) || !nonnegative(s->length_error) ||
+        !positive(s->step_tol) || !positive(s->tracker_noise) || !nonnegative(s->attitude_error) ||
+        !nonnegative(s->length_error) ||
         s->max_iterations < 1 || s->max_iterations > PCC_RE_MAX_ITERATIONS || s->refactor_every < 0)
         return PCC_RE_INVALID_ARGUMENT;
     e->s = *s;
-    e->nt = 3 + (s->estimate_offsets ? M : 0);
-    e->nz = 3 * NS + (s->measure_tensions ? M : 0);
+    e->ne = 3 + (s->estimate_offsets ? M : 0);
+    e->nl = s->measure_tip && s->length_error > 0.0 ? NS : 0; /* the tracker sees the lengths' errors */
+    e->nt = e->ne + e->nl;
+    e->nz = 3 * NS + (s->measure_tensions ? M : 0) + (s->measure_tip ? 3 : 0);
     sa = s->accel_noise * s->accel_noise + PCC_ST_GRAVITY * PCC_ST_GRAVITY * s->attitude_error * s->attitude_error;
     for (i = 0; i < 3 * NS; ++i) e->R[i] = sa;
-    for (i = 3 * NS; i < e->nz; ++i) e->R[i] = s->tension_noise * s->tension_noise;
+    for (i = 3 * NS; i < 3 * NS + (s->measure_tensions ? M : 0); ++i) e->R[i] = s->tension_noise * s->tension_noise;
+    for (; i < e->nz; ++i) e->R[i] = s->tracker_noise * s->tracker_noise;
     pcc_statics_init_work(&e->st);
     e->homed = 0;
     return pcc_rod_est_home(e, NULL);
@@ -176,7 +182,7 @@ int pcc_rod_est_home(pcc_rod_est *e, const double *encoders) {
     memset(e->theta, 0, sizeof e->theta);
     memset(e->P, 0, sizeof e->P);
     for (i = 0; i < e->nt; ++i) {
-        double sd = i < 3 ? e->s.initial_force : e->s.initial_offset;
+        double sd = i < 3 ? e->s.initial_force : i < e->ne ? e->s.initial_offset : e->s.length_error;
         e->P[i + i * e->nt] = sd * sd;
     }
     memset(e->dx, 0, sizeof e->dx);
@@ -228,7 +234,7 @@ static int equilibrium(pcc_rod_est *e, const double *theta, const double *encode
 /* the equilibrium's sensitivity to the state at (xs, Ts), Y = -G^-1 G_theta on the kept
  * factorisation, and the readings' along it: H (nz x nt), dtip (3 x nt), dx, dT */
 static int sensitivities(pcc_rod_est *e, const double *theta) {
-    const int n = NX + M, nt = e->nt;
+    const int n = NX + M, nt = e->ne; /* the length errors do not move the equilibrium */
     const double *args[2];
     double *outs[1];
     int i, j;
@@ -244,31 +250,47 @@ static int sensitivities(pcc_rod_est *e, const double *theta) {
         for (i = 0; i < NX; ++i) e->Y[i + j * n] = -e->dFdf[i + j * NX];
     for (j = 3; j < nt; ++j) e->Y[NX + (j - 3) + j * n] = e->Ts[j - 3] > 0.0 ? -PCC_ST_TENDON_STIFFNESS : 0.0;
     if (pcc_statics_kept_solve(PCC_ST_DISKS, 1, e->Y, nt, &e->st) != PCC_ST_OK) return 1;
-    for (j = 0; j < nt; ++j) { /* the sensitivity's columns split: the strains', the tensions' */
-        for (i = 0; i < NX; ++i) e->dx[i + j * NX] = e->Y[i + j * n];
-        for (i = 0; i < M; ++i) e->dT[i + j * M] = e->Y[NX + i + j * n];
+    for (j = 0; j < e->nt; ++j) { /* the sensitivity's columns split: the strains', the tensions' */
+        for (i = 0; i < NX; ++i) e->dx[i + j * NX] = j < nt ? e->Y[i + j * n] : 0.0;
+        for (i = 0; i < M; ++i) e->dT[i + j * M] = j < nt ? e->Y[NX + i + j * n] : 0.0;
     }
     for (j = 0; j < nt; ++j)
         if (readings_forward(e, j)) return 1;
-    for (j = 0; j < nt; ++j) /* H = [daccel; dT], from the forward calls' 3NS x nt block */
-        for (i = 0; i < 3 * NS; ++i) e->H[i + j * e->nz] = e->tmp[i + j * 3 * NS];
+    for (j = 0; j < e->nt; ++j) /* H = [daccel; dT; dtip], from the forward calls' 3NS x nt block */
+        for (i = 0; i < 3 * NS; ++i) e->H[i + j * e->nz] = j < nt ? e->tmp[i + j * 3 * NS] : 0.0;
     if (e->s.measure_tensions)
-        for (j = 0; j < nt; ++j)
+        for (j = 0; j < e->nt; ++j)
             for (i = 0; i < M; ++i) e->H[3 * NS + i + j * e->nz] = e->dT[i + j * M];
-    if (!finite_n(e->H, e->nz * nt) || !finite_n(e->dtip, 3 * nt)) return 1;
-    memcpy(e->theta_sens, theta, sizeof(double) * (size_t)nt);
+    if (!finite_n(e->H, e->nz * e->nt) || !finite_n(e->dtip, 3 * nt)) return 1;
+    memcpy(e->theta_sens, theta, sizeof(double) * (size_t)e->nt);
     e->lin_valid = 1;
     return 0;
 }
 
-/* the readings h = [accel; T] and the tip at the equilibrium (xs, Ts) */
-static int measure(pcc_rod_est *e) {
-    int i;
+/* the readings h = [accel; T; tip] at the equilibrium (xs, Ts) and the length errors of theta: the
+ * rod's tip (tip_lin) moved along each section's end-disk axis by its length error; the tip rows of
+ * H along the length errors are those axes (times the sections' lengths), here */
+static int measure(pcc_rod_est *e, const double *theta) {
+    int i, k;
     if (readings(e, e->xs, e->Ts, e->tip_lin)) return 1;
     for (i = 0; i < 3 * NS; ++i) e->h[i] = e->accel[i];
+    i = 3 * NS;
     if (e->s.measure_tensions)
-        for (i = 0; i < M; ++i) e->h[3 * NS + i] = e->Ts[i];
-    return !finite_n(e->h, e->nz) || !finite_n(e->tip_lin, 3);
+        for (k = 0; k < M; ++k) e->h[i++] = e->Ts[k];
+    for (k = 0; k < e->nl; ++k) { /* dtip's length columns */
+        int a;
+        for (a = 0; a < 3; ++a) e->dtip[a + (e->ne + k) * 3] = e->axes[a + 3 * k];
+    }
+    if (e->s.measure_tip) {
+        int a, j;
+        for (a = 0; a < 3; ++a) {
+            double v = e->tip_lin[a];
+            for (k = 0; k < e->nl; ++k) v += e->axes[a + 3 * k] * theta[e->ne + k];
+            e->h[i + a] = v;
+            for (j = 0; j < e->nt; ++j) e->H[i + a + j * e->nz] = e->dtip[a + j * 3];
+        }
+    }
+    return !finite_n(e->h, e->nz) || !finite_n(e->tip_lin, 3) || !finite_n(e->axes, 3 * NS);
 }
 
 /* the gain K (nt x nz) = Pp H^T (H Pp H^T + R)^-1 */
@@ -297,26 +319,28 @@ static int gain(pcc_rod_est *e) {
     return 0;
 }
 
-int pcc_rod_est_step(pcc_rod_est *e, const double *accel, const double *encoders, const double *tensions, double dt,
-                     pcc_rod_est_info *info) {
+int pcc_rod_est_step(pcc_rod_est *e, const double *accel, const double *encoders, const double *tensions,
+                     const double *tip, double dt, pcc_rod_est_info *info) {
     int nt, nz, i, j, k, it, converged = 0, linearised = 0;
     double prior[NT], theta[NT], scale[NT], delta[NT];
     if (!e || !info) return PCC_RE_INVALID_ARGUMENT;
     info->status = PCC_RE_INVALID_ARGUMENT;
     info->iterations = info->jacobians = 0;
-    if (!e->homed || !accel || !encoders || (e->s.measure_tensions ? !tensions : tensions != NULL))
+    if (!e->homed || !accel || !encoders || (e->s.measure_tensions ? !tensions : tensions != NULL) ||
+        (e->s.measure_tip ? !tip : tip != NULL))
         return PCC_RE_INVALID_ARGUMENT;
     info->status = PCC_RE_INVALID_INPUT;
     if (!finite_n(accel, 3 * NS) || !finite_n(encoders, M) || (tensions && !finite_n(tensions, M)) ||
-        !(dt > 0.0 && dt <= PCC_RE_MAX_DT))
+        (tip && !finite_n(tip, 3)) || !(dt > 0.0 && dt <= PCC_RE_MAX_DT))
         return PCC_RE_INVALID_INPUT;
     nt = e->nt;
     nz = e->nz;
     for (i = 0; i < 3 * NS; ++i) e->z[i] = accel[i];
     for (i = 0; i < (tensions ? M : 0); ++i) e->z[3 * NS + i] = tensions[i];
+    for (i = 0; i < (tip ? 3 : 0); ++i) e->z[nz - 3 + i] = tip[i];
     memcpy(e->Pp, e->P, sizeof(double) * (size_t)(nt * nt));
     for (i = 0; i < nt; ++i) {
-        e->Pp[i + i * nt] += (i < 3 ? e->s.force_walk : e->s.offset_walk) * dt;
+        e->Pp[i + i * nt] += (i < 3 ? e->s.force_walk : i < e->ne ? e->s.offset_walk : 0.0) * dt; /* lengths: constant */
         scale[i] = 1.0 / sqrt(e->Pp[i + i * nt]);
         prior[i] = theta[i] = e->theta[i];
     }
@@ -348,10 +372,10 @@ int pcc_rod_est_step(pcc_rod_est *e, const double *accel, const double *encoders
             }
         }
         moved = 0; /* the iterate this far from where the sensitivities were made: made anew */
-        for (i = 0; i < nt; ++i)
+        for (i = 0; i < e->ne; ++i)
             if (!(fabs(theta[i] - e->theta_sens[i]) * scale[i] <= RELINEARISE)) moved = 1;
         if (equilibrium(e, theta, encoders, info, &refresh, moved)) break; /* after one linearisation: it stands */
-        if ((refresh && sensitivities(e, theta)) || measure(e) || gain(e)) {
+        if ((refresh && sensitivities(e, theta)) || measure(e, theta) || gain(e)) {
             linearised = 0; /* a singular gain or a failed evaluation: no consistent linearisation */
             break;
         }
@@ -396,9 +420,10 @@ int pcc_rod_est_step(pcc_rod_est *e, const double *accel, const double *encoders
         for (k = 0; k < nt; ++k) v += e->dT[i + k * M] * delta[k];
         e->T[i] = v > 0.0 ? v : 0.0;
     }
-    for (i = 0; i < 3; ++i) {
+    for (i = 0; i < 3; ++i) { /* the rod's tip to first order, then moved by the length errors */
         double v = e->tip_lin[i];
-        for (k = 0; k < nt; ++k) v += e->dtip[i + k * 3] * delta[k];
+        for (k = 0; k < e->ne; ++k) v += e->dtip[i + k * 3] * delta[k];
+        for (k = e->ne; k < nt; ++k) v += e->dtip[i + k * 3] * theta[k];
         e->tip[i] = v;
     }
     memcpy(e->theta, theta, sizeof(double) * (size_t)nt);
@@ -441,7 +466,7 @@ int pcc_rod_est_step(pcc_rod_est *e, const double *accel, const double *encoders
             for (b = 0; b < 3; ++b) {
                 double v = 0.0;
                 for (k = 0; k < nt; ++k) v += G[a + k * 3] * e->dtip[b + k * 3];
-                for (k = 0; k < NS; ++k)
+                for (k = 0; k < (e->nl ? 0 : NS); ++k) /* unless estimated (then in P) */
                     v += e->s.length_error * e->s.length_error * e->axes[a + 3 * k] * e->axes[b + 3 * k];
                 e->tip_cov[a + 3 * b] = v;
             }
@@ -472,12 +497,13 @@ int pcc_rod_est_home(pcc_rod_est *e, const double *encoders) {
     (void)encoders;
     return PCC_RE_INVALID_ARGUMENT;
 }
-int pcc_rod_est_step(pcc_rod_est *e, const double *accel, const double *encoders, const double *tensions, double dt,
-                     pcc_rod_est_info *info) {
+int pcc_rod_est_step(pcc_rod_est *e, const double *accel, const double *encoders, const double *tensions,
+                     const double *tip, double dt, pcc_rod_est_info *info) {
     (void)e;
     (void)accel;
     (void)encoders;
     (void)tensions;
+    (void)tip;
     (void)dt;
     if (info) info->status = PCC_RE_INVALID_ARGUMENT;
     return PCC_RE_INVALID_ARGUMENT;
