@@ -11,7 +11,10 @@ then given to the rod estimator (the C update, pcc_rod_est.h), every EVERY-th pe
 - ``tensions``: accelerometers, encoders and measured tensions; the tendons' free-length offsets
   are states;
 - ``imu+encoders``: accelerometers and encoders alone; the offsets are states held by their prior;
-- with ``--setups tensions+tracker,imu+encoders+tracker`` (docs/bench/rod_estimation_tracker.json):
+- with ``--setups "imu+encoders, calibrated"`` (docs/bench/rod_estimation_calibrated.json): the
+  IMUs and encoders alone, no offsets, on the model file calibrated on the plant's own static
+  poses as a user calibrates it (`calibrated_model`);
+- with ``--setups "tensions+tracker;imu+encoders+tracker"`` (docs/bench/rod_estimation_tracker.json):
   the same with a tip tracker's position too (the plant's tip with the model's tracker_noise per
   axis, at each update), the sections' length errors then states.
 
@@ -39,8 +42,10 @@ beside it. The Python reference (pcckit.solvers.rod_estimate.RodEstimator, exact
 every iterate) runs on the same readings in the first two set-ups, its figures beside the C's.
 
     python scripts/bench_rod_estimation.py [--seeds 20] [--every 20] [--out docs/bench/rod_estimation.json]
-    python scripts/bench_rod_estimation.py --setups tensions+tracker,imu+encoders+tracker --no-loop \
+    python scripts/bench_rod_estimation.py --setups "tensions+tracker;imu+encoders+tracker" --no-loop \
         --out docs/bench/rod_estimation_tracker.json
+    python scripts/bench_rod_estimation.py --setups "imu+encoders, calibrated" --no-loop \
+        --out docs/bench/rod_estimation_calibrated.json
 """
 
 from __future__ import annotations
@@ -72,6 +77,9 @@ SETUPS = {  # the model errors: the mismatch's tolerances (rod_tolerances), adde
                                                         "known": "mountings+routing", "settings": {"force_walk": 0.1}},
     "imu+encoders, the plant's whole robot": {"measure_tensions": False, "estimate_offsets": False,
                                               "known": "robot", "settings": {"force_walk": 0.1}},
+    # the user's path to the mountings and routing: the model file calibrated on the plant's own poses
+    "imu+encoders, calibrated": {"measure_tensions": False, "estimate_offsets": False, "known": "calibrated",
+                                 "settings": {"force_walk": 0.1}},
     # with a tip tracker (the model's tracker_noise per axis): the sections' length errors are states
     "tensions+tracker": {"measure_tensions": True, "measure_tip": True, "settings": {}, "reference": True},
     "imu+encoders+tracker": {"measure_tensions": False, "estimate_offsets": True, "measure_tip": True,
@@ -106,6 +114,42 @@ def known_model(model, mismatch, known: str | None):
                                          tendon_angles_deg=t.tendon_angles_deg)
                      for s, t, M in zip(base.sections, true.sections, mounts))
     return dataclasses.replace(base, name=f"{model.name}-{known}-{mismatch.seed}", sections=sections)
+
+
+#: calibrated_model: the static poses held, the fewest whose equilibria must be found (else the
+#: seed's calibrated set-up is skipped, and says so), and the parameter groups calibrated
+CALIBRATION_POSES, CALIBRATION_MIN, CALIBRATION_GROUPS = 100, 30, ("imu_mounting", "tracker", "tendons")
+
+
+def calibrated_model(model, mismatch):
+    """The model file calibrated on the mismatched plant's own static poses, as a user calibrates
+    before estimating: `pcckit collect --plant disks` (CALIBRATION_POSES poses with tensions,
+    encoders and the tracked tip, from this seed's robot) then `pcckit calibrate --shape disks
+    --params imu_mounting,tracker,tendons` (its mountings, its tracker, its pitch radii and tendon
+    angles, its encoders' zeros), written into the model file and loaded back: (that model, the
+    fit's noise ratio, its residuals' RMS over the sensors' noise: about 1 at a good fit), or
+    (None, the number of poses held) when fewer than CALIBRATION_MIN poses found an equilibrium."""
+    import dataclasses
+    import tempfile
+
+    import orjson
+
+    from pcckit.calibration.calibrate import calibrate, calibrated_model_text, check_sufficient, parse_sample
+    from pcckit.model import load_model, shipped_model_path
+    from pcckit.sim.collect import collect
+
+    lines, _ = collect(model, CALIBRATION_POSES, "disks", mismatch, mismatch.seed)
+    if len(lines) < CALIBRATION_MIN:
+        return None, len(lines)
+    samples = [parse_sample(model, json.loads(orjson.dumps(line, option=orjson.OPT_SERIALIZE_NUMPY))) for line in lines]
+    check_sufficient(model, samples, CALIBRATION_GROUPS, "calibration", shape="disks")
+    report = calibrate(model, samples, groups=CALIBRATION_GROUPS, shape="disks")
+    text = calibrated_model_text(shipped_model_path(model.name).read_text(), report, f"seed {mismatch.seed}")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "calibrated.toml"
+        path.write_text(text)
+        calibrated = load_model(str(path))
+    return dataclasses.replace(calibrated, name=f"{model.name}-calibrated-{mismatch.seed}"), float(report.noise_ratio)
 
 
 def _times(seconds) -> dict:
@@ -174,7 +218,14 @@ def run(args) -> dict:
     for name, setup in SETUPS.items():
         if name not in names or (setup.get("known") and not limits):
             continue
-        m_est = known_model(model, mis, setup.get("known"))
+        noise_ratio = None
+        if setup.get("known") == "calibrated":
+            m_est, noise_ratio = calibrated_model(model, mis)
+            if m_est is None:
+                out[name] = {"skipped": f"the plant's equilibrium found at {noise_ratio} of {CALIBRATION_POSES} poses"}
+                continue
+        else:
+            m_est = known_model(model, mis, setup.get("known"))
         settings = RodEstimatorSettings.for_model(m_est, **rod_tolerances(mis), **setup["settings"])
         kw = {"measure_tensions": setup["measure_tensions"], "estimate_offsets": setup.get("estimate_offsets"),
               "measure_tip": bool(setup.get("measure_tip"))}
@@ -217,7 +268,8 @@ def run(args) -> dict:
                      "force_rmse_of_range_xy": (f_axis[:2] / (2 * LOAD_AMPLITUDE)).tolist(),
                      "tip_nees_in_band": _in_band(q_tip), "force_nees_in_band": _in_band(q_force), "steps": len(q_tip),
                      "q_tip": q_tip, "q_force": q_force, "update_ms_median_in_python": float(np.median(walls)) * 1e3,
-                     "updates": len(walls), "status": status}
+                     "updates": len(walls), "status": status,
+                     **({"calibration_noise_ratio": noise_ratio} if noise_ratio is not None else {})}
         if m_est is model:  # the C program's own times, on the same readings (the model's generated statics)
             times, c_out = c_update_times(binary, rows, dt, setup, settings)
             out[name]["c_update_s"] = times
@@ -250,10 +302,11 @@ def main() -> int:
     ap.add_argument("--no-loop", action="store_true", help="leave out the runs closing the loop on the rod estimator")
     ap.add_argument("--no-limits", action="store_true",
                     help="leave out the runs given parts of the plant's own robot (each builds its own C statics)")
-    ap.add_argument("--setups", default=",".join(DEFAULT_SETUPS), help=f"comma-separated, of: {', '.join(SETUPS)}")
+    ap.add_argument("--setups", default=";".join(DEFAULT_SETUPS),
+                    help=f"separated by semicolons (the names hold commas), of: {'; '.join(SETUPS)}")
     ap.add_argument("--out", default=str(ROOT / "docs" / "bench" / "rod_estimation.json"))
     args = ap.parse_args()
-    names = tuple(args.setups.split(","))
+    names = tuple(n.strip() for n in args.setups.split(";"))
     if not set(names) <= set(SETUPS):
         ap.error(f"--setups: unknown set-up(s) {sorted(set(names) - set(SETUPS))}")
     from pcckit.model import load_model
@@ -269,9 +322,11 @@ def main() -> int:
                                  for s in seeds]))
     summary = {}
     for name in SETUPS:
-        if name not in runs[0]:
+        rows = [r[name] for r in runs if name in r and "skipped" not in r[name]]
+        if not rows:
             continue
-        rows = [r[name] for r in runs]
+        untuned = next((r[name] for r in runs if r["seed"] == seeds[-1] and name in r and "skipped" not in r[name]),
+                       None)
         ratio = np.array([r["tip_ratio"] for r in rows])
         f = np.array([r["force_rmse_n"] for r in rows])
         fr = np.array([r["force_rmse_of_range_xy"] for r in rows])
@@ -279,7 +334,8 @@ def main() -> int:
             "estimate_rms_tip_error_mm_median": float(np.median([r["estimate_rms_tip_error_mm"] for r in rows])),
             "fk_rms_tip_error_mm_median": float(np.median([r["fk_rms_tip_error_mm"] for r in rows])),
             "tip_ratio_median": float(np.median(ratio)), "tip_ratio_max": float(ratio.max()),
-            "tip_ratio_untuned_seed": float(rows[-1]["tip_ratio"]),
+            "tip_ratio_untuned_seed": None if untuned is None else float(untuned["tip_ratio"]),
+            "seeds_run": len(rows), "seeds_skipped": int(sum(name in r and "skipped" in r[name] for r in runs)),
             "seeds_tip_ratio_met": int(np.sum(ratio <= GOALS["tip_ratio"])),
             "force_rmse_n_median": np.median(f, axis=0).tolist(), "force_rmse_n_max": f.max(axis=0).tolist(),
             "force_rmse_of_range_xy_median": np.median(fr, axis=0).tolist(),
@@ -296,6 +352,8 @@ def main() -> int:
                 "force_rmse_of_range_xy_median": np.median(
                     [r["python_reference"]["force_rmse_of_range_xy"] for r in rows], axis=0).tolist()}}
                if "python_reference" in rows[0] else {}),
+            **({"calibration_noise_ratio_median": float(np.median([r["calibration_noise_ratio"] for r in rows]))}
+               if "calibration_noise_ratio" in rows[0] else {}),
             "not_converged_updates": int(sum(r["status"].get("not converged", 0) for r in rows)),
             "failed_updates": int(sum(r["status"].get("failed", 0) for r in rows)),
             "updates": int(sum(r["updates"] for r in rows))}
@@ -313,8 +371,8 @@ def main() -> int:
         for name in SETUPS:
             if name not in r:
                 continue
-            r[name].pop("q_tip")
-            r[name].pop("q_force")
+            r[name].pop("q_tip", None)
+            r[name].pop("q_force", None)
             r[name].pop("c_update_s", None)
     result = {"model": model.name, "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]},
               "scenario": f"circle3d at 1.3 rad/s, qp controller on FK, disks plant with --mismatch (seeded), gravity, "

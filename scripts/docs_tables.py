@@ -437,6 +437,24 @@ def rod_estimation(name_of_file: str = "rod_estimation"):
     return out
 
 
+def rod_estimation_calibrated():
+    d = _load("rod_estimation_calibrated")
+    s = d["summary"]["imu+encoders, calibrated"]
+    ref = _load("rod_estimation")["summary"]
+    rows = []
+    for name, r, extra in (("the model file (nominal), offsets held by their prior", ref["imu+encoders"], ""),
+                           ("the plant's own mountings and routing (given, not calibrated)",
+                            ref["imu+encoders, the plant's mountings and routing"], ""),
+                           ("calibrated on the plant's poses", s,
+                            f"{s['seeds_run']} of {len(d['seeds'])} (on {s['seeds_skipped']} the plant held too few poses); "
+                            f"the fit's noise ratio {s['calibration_noise_ratio_median']:.1f}")):
+        fx, fy = r["force_rmse_of_range_xy_median"]
+        rows.append([name, f"{r['tip_ratio_median']:.2f} (max {r['tip_ratio_max']:.2f})", f"x {fx:.1%}, y {fy:.1%}",
+                     f"tip {r['tip_nees_in_band_pooled']:.1%}, force {r['force_nees_in_band_pooled']:.1%}", extra])
+    return _table(["IMUs and encoders alone, the estimator's model", "/ FK's tip error: median",
+                   "tip force RMSE of the range, median", "NEES in the 95 % band, pooled", "seeds run; the calibration's fit (median)"], rows)
+
+
 def rod_loop_true_tip():
     d = _load("rod_loop_true_tip")
     c, goal, n = d["for_comparison"], d["goal_loop_rms_mm"], len(d["seeds"])
@@ -486,7 +504,7 @@ TABLES = {
     "build-solve": build_solve, "build-first-use": build_first_use, "calibration": calibration,
     "rod-calibration": rod_calibration, "calibration-experiment": calibration_experiment, "record": record, "view": view, "startup": startup, "headline": headline, "ros2": ros2,
     "estimation": estimation, "estimation-goals": estimation_goals, "rod-estimation": rod_estimation,
-    "rod-loop-true-tip": rod_loop_true_tip, "rod-estimation-tracker": lambda: rod_estimation("rod_estimation_tracker"),
+    "rod-loop-true-tip": rod_loop_true_tip, "rod-estimation-calibrated": rod_estimation_calibrated, "rod-estimation-tracker": lambda: rod_estimation("rod_estimation_tracker"),
 }
 
 
