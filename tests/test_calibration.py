@@ -296,3 +296,18 @@ def test_default_start_is_fk_of_the_nominal_model():
     a, b = cal.solve(samples), cal.solve(samples, start_u=starts)
     assert a.held == b.held == ["imu_1_yaw"]
     assert np.allclose(a.estimate, b.estimate, atol=1e-9, rtol=0)
+
+
+@pytest.mark.parametrize("shape, groups", [("pcc", ("lengths", "imu_mounting", "tracker")),
+                                           ("disks", ("imu_mounting", "tracker", "tendons"))])
+def test_no_samples_is_one_clear_error(shape, groups):
+    """The library's calibrate and its data check refuse an empty sample list with one line (the
+    CLI says "no samples" for an empty file already), not a CasADi assertion."""
+    from pcckit.calibration.calibrate import DataError, calibrate, check_sufficient
+
+    model = load_model(None)
+    with pytest.raises(DataError, match="no samples") as info:
+        calibrate(model, [], groups=groups, shape=shape)
+    assert "\n" not in str(info.value)
+    with pytest.raises(DataError, match="no samples"):
+        check_sufficient(model, [], groups, "data", shape=shape)

@@ -138,6 +138,8 @@ def check_shape(model: RobotModel, shape: str, groups, loss: str) -> None:
 
 def check_sufficient(model: RobotModel, samples: list[Sample], groups, where: str, hold=(), shape: str = "pcc") -> None:
     """Refuse, before the solve, data that cannot determine the chosen parameters."""
+    if not samples:
+        raise DataError(f"{where}: no samples")
     if shape != "pcc":
         for no, s in enumerate(samples, 1):
             if s.tendon_lengths is None or s.tensions is None:
@@ -305,6 +307,8 @@ def calibrate(model: RobotModel, samples: list[Sample], groups=PARAMETER_GROUPS[
     import time
 
     t0 = time.perf_counter()
+    if not samples:
+        raise DataError("calibrate: no samples")
     check_shape(model, shape, groups, loss)
     if shape == "pcc":
         cal = Calibration(model, groups, loss)
