@@ -97,8 +97,12 @@ def test_live_view_draws_the_robot_and_follows_the_target(browser, model, tmp_pa
             inputs.nth(i).press("Enter")
             assert wait_until(lambda: np.isclose(viewer.state()["target"][i], value), 20), (i, viewer.state()["target"])
         assert wait_until(lambda: np.allclose(viewer.state()["target"], goal), 20)
-        state = viewer.state()
-        assert state["ik"]["converged"] and np.linalg.norm(state["tips"]["desired"] - goal) < 1e-6
+
+        def drawn():  # the desired shape is drawn after the target's IK, outside the lock: wait for it
+            s = viewer.state()
+            return s["ik"]["converged"] and np.linalg.norm(s["tips"]["desired"] - goal) < 1e-6
+
+        assert wait_until(drawn, 20), viewer.state()
 
         def settled():  # the true tip at the goal and the estimate with it, in one state (not in passing)
             s = viewer.state()
