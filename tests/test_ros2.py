@@ -206,7 +206,11 @@ def test_a_bad_imu_message_is_reported_and_the_last_estimate_stays(node_process,
     inbox.got["configuration/estimated"].clear()
     _publish(pubs, msgs)
     assert inbox.spin_until(_diagnostic(inbox, "pcckit: imu_2", words), timeout=5)
-    assert not inbox.got["configuration/estimated"]  # no estimate from a bad set of readings
+    # no estimate of the bad reading: a set is complete when each IMU has a good reading newer than
+    # the last estimate, and the three topics may deliver out of order, so one may still come of the
+    # others' new readings and imu_2's last good one (an earlier test's, of CONFIG as these are)
+    for m in inbox.got["configuration/estimated"]:
+        assert np.all(np.isfinite(m.position)) and _close_configs(_alpha_beta(m), CONFIG, 1e-9), m.position
     assert proc.poll() is None
 
 

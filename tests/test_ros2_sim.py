@@ -84,9 +84,10 @@ def test_the_simulated_robot_tracks_the_circle(ros):
 
     rms, got = _circle(ros, extra={"shape": MarkerArray, "/diagnostics": DiagnosticArray})
     assert rms < TRACKING_FACTOR * _simulates_figure(), rms
-    # at least 4 Hz and 0.6 Hz over the 10 s: measured 61-77 shapes and 8-10 diagnostics here, the
-    # two timers held back by the three loaded processes on two cores, with or without the slack
-    assert len(got["shape"]) >= 40, len(got["shape"])
+    # at least 6 Hz and 0.6 Hz over the 10 s: the IMU sets clock them while they stream, so a loaded
+    # executor late with its timers does not slow them (measured 88-90 shapes, with a busy loop on
+    # one of the two cores beside the three processes; timed by the timers alone, 34)
+    assert len(got["shape"]) >= 60, len(got["shape"])
     fk = [st for m in got["/diagnostics"] for st in m.status if st.name == "pcckit: fk"]
     assert len(fk) >= 6 and fk[-1].message == "ok", fk[-1:]
 

@@ -376,21 +376,24 @@ class KinematicsNode(Node):
         # 1 kHz timer of constant lengths would load the node for nothing)
         self._last_control = -math.inf
         idle_period = SHAPE_PERIOD if s.controller == "none" else 1.0 / s.rate
-        # the periodic outputs that no control period waits for (the shape, the diagnostics, and
-        # with controller none the lengths' republication) run in the slack after an IMU set's
-        # estimate, one a set, while the IMUs stream: never between a set's arrival and its answer
-        self._due: dict[str, float] = {}  # output -> when it fell due (monotonic s)
+        # the periodic outputs that no control period waits for (the shape, the diagnostics, the rod
+        # estimator's tick, and with controller none the lengths' republication) run in the slack
+        # after an IMU set's estimate, one a set, while the IMUs stream: never between a set's
+        # arrival and its answer. While they stream, the sets are the outputs' clock (an output is
+        # due a period after it last ran), so a loaded executor that is late with its timers does
+        # not slow them; the timers keep them going when no set comes
         self._last_set = -math.inf  # when the last IMU set was answered (monotonic s)
-        self._background_work = {"idle": self._idle_tick, "shape": self._shape, "diagnostics": self._diagnostics,
-                                 "rod": self._rod_tick}
+        self._background_work = {"shape": (SHAPE_PERIOD, self._shape),
+                                 "diagnostics": (DIAGNOSTICS_PERIOD, self._diagnostics)}
         if s.controller == "none":
-            self.create_timer(idle_period, lambda: self._guarded(self._background, "idle"))
+            self._background_work["idle"] = (idle_period, self._idle_tick)
         else:
             self.create_timer(idle_period, lambda: self._guarded(self._idle_tick))
-        self.create_timer(SHAPE_PERIOD, lambda: self._guarded(self._background, "shape"))
-        self.create_timer(DIAGNOSTICS_PERIOD, lambda: self._guarded(self._background, "diagnostics"))
         if self.rod is not None:
-            self.create_timer(1.0 / ROD_RATE, lambda: self._guarded(self._background, "rod"))
+            self._background_work["rod"] = (1.0 / ROD_RATE, self._rod_tick)
+        self._last_run = dict.fromkeys(self._background_work, -math.inf)  # output -> monotonic s
+        for name, (period, _) in self._background_work.items():
+            self.create_timer(period, lambda name=name: self._guarded(self._background, name))
         shape_markers(m, np.zeros(m.n_config), ARC_POINTS)  # its CasADi function built now, not at the first set
 
     # ---- input ------------------------------------------------------------------------------
@@ -445,23 +448,23 @@ class KinematicsNode(Node):
         if self.fresh.all():
             self.fresh[:] = False
             self._estimate()
-            self._last_set = time.monotonic()
-            if self._due:  # the oldest output waiting for this slack
-                name = min(self._due, key=self._due.get)
-                del self._due[name]
-                self._background_work[name]()
+            self._last_set = now = time.monotonic()
+            # the output most overdue, if one is: one a set
+            name = min(self._last_run, key=lambda k: self._last_run[k] + self._background_work[k][0])
+            if now - self._last_run[name] >= self._background_work[name][0]:
+                self._run_background(name, now)
 
     def _background(self, name: str) -> None:
-        """A periodic output at its timer: kept for the slack after the next IMU set's answer
-        while the sets stream (one came within STREAMING), done now otherwise or when it has
-        waited a whole STREAMING already."""
+        """A periodic output at its timer: left to the IMU sets while they stream (one came within
+        STREAMING), done now otherwise, unless the sets ran it less than half a period ago."""
         now = time.monotonic()
-        since = self._due.get(name)
-        if now - self._last_set < STREAMING and (since is None or now - since < STREAMING):
-            self._due.setdefault(name, now)
+        if now - self._last_set < STREAMING or now - self._last_run[name] < 0.5 * self._background_work[name][0]:
             return
-        self._due.pop(name, None)
-        self._background_work[name]()
+        self._run_background(name, now)
+
+    def _run_background(self, name: str, now: float) -> None:
+        self._last_run[name] = now
+        self._background_work[name][1]()
 
     def _estimate(self) -> None:
         if self.ekf is not None:
