@@ -118,15 +118,17 @@ def known_model(model, mismatch, known: str | None):
 
 #: calibrated_model: the static poses held, the fewest whose equilibria must be found (else the
 #: seed's calibrated set-up is skipped, and says so), and the parameter groups calibrated
-CALIBRATION_POSES, CALIBRATION_MIN, CALIBRATION_GROUPS = 100, 30, ("imu_mounting", "tracker", "tendons")
+CALIBRATION_POSES, CALIBRATION_MIN, CALIBRATION_GROUPS = 100, 30, ("lengths", "imu_mounting", "tracker", "tendons",
+                                                                    "mechanics")
 
 
 def calibrated_model(model, mismatch):
     """The model file calibrated on the mismatched plant's own static poses, as a user calibrates
     before estimating: `pcckit collect --plant disks` (CALIBRATION_POSES poses with tensions,
     encoders and the tracked tip, from this seed's robot) then `pcckit calibrate --shape disks
-    --params imu_mounting,tracker,tendons` (its mountings, its tracker, its pitch radii and tendon
-    angles, its encoders' zeros), written into the model file and loaded back: (that model, the
+    --params lengths,imu_mounting,tracker,tendons,mechanics` (its sections' lengths, its mountings,
+    its tracker, its pitch radii and every tendon's angle, its encoders' zeros, its tendons'
+    stiffness and its tip mass), written into the model file and loaded back: (that model, the
     fit's noise ratio, its residuals' RMS over the sensors' noise: about 1 at a good fit), or
     (None, the number of poses held) when fewer than CALIBRATION_MIN poses found an equilibrium."""
     import dataclasses

@@ -445,9 +445,11 @@ def rod_estimation_calibrated():
     for name, r, extra in (("the model file (nominal), offsets held by their prior", ref["imu+encoders"], ""),
                            ("the plant's own mountings and routing (given, not calibrated)",
                             ref["imu+encoders, the plant's mountings and routing"], ""),
-                           ("calibrated on the plant's poses", s,
-                            f"{s['seeds_run']} of {len(d['seeds'])} (on {s['seeds_skipped']} the plant held too few poses); "
-                            f"the fit's noise ratio {s['calibration_noise_ratio_median']:.1f}")):
+                           ("calibrated on the plant's poses (lengths, mountings, tracker, routing, mechanics)", s,
+                            f"{s['seeds_run']} of {len(d['seeds'])}"
+                            + (f" (on {s['seeds_skipped']} the plant held too few poses)" if s["seeds_skipped"] else "")
+                            + f"; the fit's noise ratio {s['calibration_noise_ratio_median']:.2f}; tip ratio <= 0.4 on "
+                              f"{s['seeds_tip_ratio_met']}; seed 20261221: {s['tip_ratio_untuned_seed']:.2f}")):
         fx, fy = r["force_rmse_of_range_xy_median"]
         rows.append([name, f"{r['tip_ratio_median']:.2f} (max {r['tip_ratio_max']:.2f})", f"x {fx:.1%}, y {fy:.1%}",
                      f"tip {r['tip_nees_in_band_pooled']:.1%}, force {r['force_nees_in_band_pooled']:.1%}", extra])

@@ -112,11 +112,13 @@ def test_pitch_radii_from_the_rod_plant_within_three_standard_errors(disks_data,
         r = p[f"pitch_radius_{i + 1}"]
         assert abs(r["estimate"] - sec.pitch_radius) < 3 * r["std_error"], r
         assert abs(r["nominal"] - sec.pitch_radius) > 100 * r["std_error"], r  # it had to move
-        assert abs(p[f"tendon_offset_{i + 1}"]["estimate"]) < 3 * p[f"tendon_offset_{i + 1}"]["std_error"]
+    for j in range(true.n_tendons):  # every tendon's own angle (the plant's are the model file's)
+        a = p[f"tendon_angle_offset_{j + 1}"]
+        assert abs(a["estimate"]) < 3 * a["std_error"], a
     assert out.exists() and load_model(out).sections[1].pitch_radius == pytest.approx(p["pitch_radius_2"]["estimate"])
 
 
-def test_the_rod_shape_needs_tensions_mechanics_and_no_lengths(disks_data, tmp_path):
+def test_the_rod_shape_needs_tensions_and_mechanics(disks_data, tmp_path):
     stripped = tmp_path / "no_tensions.jsonl"
     lines = disks_data.read_text().splitlines()
     obj = json.loads(lines[3])
@@ -132,7 +134,8 @@ def test_the_rod_shape_needs_tensions_mechanics_and_no_lengths(disks_data, tmp_p
     bare.write_text(tomlkit.dumps(doc))
     cases = [
         (("--data", str(stripped), "--params", "tendons"), "sample 4 has no tensions"),
-        (("--data", str(disks_data), "--params", "lengths,tendons"), "section lengths set the rod's disk spacing"),
+        (("--data", str(disks_data), "--params", "tendons,mechanics", "--shape", "pcc"),
+         "--params mechanics (the tendons' stiffness and the tip mass) needs the rod's statics"),
         (("--data", str(disks_data), "--params", "tendons", "--loss", "huber"), "--loss l2 only"),
         (("--data", str(disks_data), "--params", "tendons", "--model", str(bare)), "has no [mechanics] table"),
         (("--data", str(disks_data), "--params", "tendons", "--shape", "rod"), "unknown shape 'rod'"),
@@ -184,3 +187,41 @@ def test_no_equilibrium_under_the_logged_tensions_is_not_converged(disks_data, t
     rep = json.loads(res.stdout)
     assert res.returncode == 1 and not rep["converged"] and rep["status"] == "Statics_Failed" and not out.exists()
     assert any("no equilibrium" in w and "2 of 6 samples" in w for w in rep["warnings"]), rep["warnings"][1:]
+
+
+def test_a_mismatched_robots_lengths_stiffness_and_tip_mass_from_the_rod_plant(tmp_path_factory, tmp_path):
+    """`pcckit collect --plant disks --mismatch`: a robot whose sections' lengths, routing (every
+    tendon's angle), IMU mountings, tendons' stiffness and slack and tip mass are all off its model
+    file's; --shape disks with every group explains its data to the noise and finds its tendons'
+    stiffness, its tip mass and its section lengths, each far from the model file's value."""
+    from pcckit.sim.rod_plant import Mismatch, mismatched
+
+    true, _ = mismatched(load_model("hku-triple"), Mismatch())  # the robot collect --mismatch holds
+    data = tmp_path_factory.mktemp("mis") / "mismatched.jsonl"
+    res = run("collect", "--out", str(data), "--poses", "100", "--plant", "disks", "--mismatch", "--json")
+    assert res.returncode == 0, res.stderr
+    assert len(data.read_text().splitlines()) == 100  # every pose held (the robot homed at its pretension)
+    out = tmp_path / "calibrated.toml"
+    res = run("calibrate", "--data", str(data), "--shape", "disks", "--params",
+              "lengths,imu_mounting,tracker,tendons,mechanics", "--out", str(out), "--json")
+    rep = json.loads(res.stdout)
+    assert res.returncode == 0 and rep["converged"], (rep["warnings"], res.stderr)
+    assert rep["noise_ratio"] < 1.5
+    p = {q["name"]: q for q in rep["parameters"]}
+    for name, value in (("tendon_stiffness", true.plant.tendon_stiffness), ("tip_mass", true.mechanics.tip_mass)):
+        assert abs(p[name]["estimate"] - value) < 4 * p[name]["std_error"], p[name]
+        assert abs(p[name]["nominal"] - value) > 4 * p[name]["std_error"], p[name]  # it had to move
+    for i, sec in enumerate(true.sections):  # mismatched by up to 2 % (2.4 mm); found to a tenth of that
+        L = p[f"length_{i + 1}"]
+        assert abs(L["estimate"] - sec.length) < LENGTH_TOL, (L, sec.length)
+    m = load_model(out)
+    assert m.plant.tendon_stiffness == pytest.approx(p["tendon_stiffness"]["estimate"])
+    assert m.mechanics.tip_mass == pytest.approx(p["tip_mass"]["estimate"])
+    assert m.sections[2].length == pytest.approx(p["length_3"]["estimate"])
+
+
+#: the section lengths' tolerance (m) on a mismatched robot: the encoders' zeros and the lengths
+#: are nearly one direction (a length moves every tendon through its section alike), so one
+#: encoder zero per such direction is held at nominal, which biases the length (measured up to
+#: 0.3 mm, hundreds of its standard errors)
+LENGTH_TOL = 0.5e-3

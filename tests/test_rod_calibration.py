@@ -25,15 +25,41 @@ def test_routing_jacobians_are_central_differences(model):
     x[:, 3:5] += rng.uniform(-4, 4, (len(x), 2))  # bent (curvatures in rad/m), unsheared
     x = x.ravel()
     tau = rng.uniform(1, 8, model.n_tendons)
-    rho = np.r_[[s.pitch_radius for s in model.sections], 0.1, -0.2, 0.05]
-    out = [np.asarray(a, float) for a in F(x, tau, rho)]
-    for k, h in enumerate([1e-7] * 3 + [1e-6] * 3):
+    rho = np.r_[[s.pitch_radius for s in model.sections], rng.uniform(-0.2, 0.2, model.n_tendons)]
+    body = np.r_[[s.length * f for s, f in zip(model.sections, (1.02, 0.99, 1.015))], 0.03]
+    out = [np.asarray(a, float) for a in F(x, tau, rho, body)]
+    for k, h in enumerate([1e-7] * 3 + [1e-6] * model.n_tendons):  # the pitch radii, every tendon's angle
         d = np.zeros(rho.size)
         d[k] = h
-        plus, minus = F(x, tau, rho + d), F(x, tau, rho - d)
-        for value, jac in ((0, 3), (4, 6)):  # the balance and the tendon lengths
+        plus, minus = F(x, tau, rho + d, body), F(x, tau, rho - d, body)
+        for value, jac in ((0, 3), (5, 7)):  # the balance and the tendon lengths
             fd = (np.asarray(plus[value]) - np.asarray(minus[value])).ravel() / (2 * h)
             assert np.abs(fd - out[jac][:, k]).max() <= 1e-6 * max(1.0, np.abs(fd).max()), (k, value)
+    for k, h in enumerate([1e-5] * 3 + [1e-6]):  # the section lengths (m: rounding rules below 1e-5), then the tip mass
+        d = np.zeros(body.size)
+        d[k] = h
+        plus, minus = F(x, tau, rho, body + d), F(x, tau, rho, body - d)
+        for value, jac in ((0, 4), (5, 8), (9, 11)):  # the balance, the tendon lengths, the end disks' frames
+            fd = (np.asarray(plus[value]) - np.asarray(minus[value])).ravel(order="F") / (2 * h)
+            assert np.abs(fd - out[jac][:, k]).max() <= 1e-6 * max(1.0, np.abs(fd).max()), (k, value)
+
+
+def test_the_free_statics_at_the_models_own_routing_and_body_are_the_models(model):
+    """disks_routing_statics at the model's routing and body against the generated compact statics
+    (pcckit.symbolic.statics.disks_statics, a graph of its own): the same balance and tendon lengths."""
+    from pcckit.symbolic.mechanics import body_of
+
+    F, S = disks_routing_statics(model), disks_statics(model)
+    rng = np.random.default_rng(8)
+    x = S.strain_start.reshape(-1, 6).copy()
+    x[:, 3:5] += rng.uniform(-4, 4, (len(x), 2))
+    x = x.ravel()
+    tau = rng.uniform(1, 8, model.n_tendons)
+    rho = np.r_[[s.pitch_radius for s in model.sections], np.zeros(model.n_tendons)]
+    out = F(x, tau, rho, body_of(model))
+    r, lengths = S.balance(x, tau, np.zeros(3), np.zeros(3))
+    np.testing.assert_allclose(np.asarray(out[0], float), np.asarray(r, float), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(out[5], float), np.asarray(lengths, float), rtol=0, atol=1e-12)
 
 
 def _samples(model, K=3, seed=5):
@@ -45,7 +71,7 @@ def _samples(model, K=3, seed=5):
 
 
 def test_residual_jacobians_through_the_equilibria_are_central_differences(model):
-    cal = RodCalibration(model, ("imu_mounting", "tracker", "tendons"))
+    cal = RodCalibration(model, ("lengths", "imu_mounting", "tracker", "tendons", "mechanics"))
     samples = _samples(model)
     meas = cal._rod_measurements(samples)
     K = len(samples)

@@ -24,18 +24,19 @@ import orjson
 
 from pcckit.model import RobotModel
 from pcckit.symbolic import model_functions
-from pcckit.calibration.pcc import PARAMETER_GROUPS, Calibration, CalibrationResult, Sample
+from pcckit.calibration.pcc import MECHANICS_PARAMETERS, PARAMETER_GROUPS, Calibration, CalibrationResult, Sample
 from pcckit.calibration.rod import SHAPES
 
 from pcckit.solvers.fk import closed_form_section, imu_disk_gravity
 
 DATA_KEYS = ("imu", "tip_position", "tendon_lengths", "tensions")
 #: what each parameter group needs in the data
-NEEDS = {"lengths": ("tip_position",), "tracker": ("tip_position",), "tendons": ("tendon_lengths",)}
+NEEDS = {"lengths": ("tip_position",), "tracker": ("tip_position",), "tendons": ("tendon_lengths",),
+         "mechanics": ("tendon_lengths",)}
 #: residuals beyond this multiple of the sensor noise are reported as a model that does not fit
 NOISE_RATIO_WARN = 3.0
 UNITS = {"length": "m", "imu": "rad", "tracker_rotation": "rad", "tracker": "m", "pitch_radius": "m",
-         "tendon_offset": "rad", "encoder_offset": "m"}
+         "tendon_offset": "rad", "encoder_offset": "m", "tendon_angle_offset": "rad", "tendon_stiffness": "N/m", "tip_mass": "kg"}
 
 
 class DataError(ValueError):
@@ -115,10 +116,17 @@ def read_samples(model: RobotModel, path: str | Path) -> list[Sample]:
     return samples
 
 
-def parameter_names(model: RobotModel, groups) -> list[str]:
-    """The names of the parameters the groups calibrate, in order."""
-    cal = Calibration(model, groups)
-    return [cal.names[i] for i in cal.zidx]
+def parameter_names(model: RobotModel, groups, shape: str = "pcc") -> list[str]:
+    """The names of the parameters the groups calibrate with this shape, in order (the rod
+    calibration's: every tendon's angle offset for its section's turn, and the mechanics group)."""
+    cal = Calibration(model, [g for g in groups if g != "mechanics"])
+    names = [cal.names[i] for i in cal.zidx]
+    if shape == "pcc":
+        return names
+    if "tendons" in groups:
+        names = [nm for nm in names if not nm.startswith("tendon_offset_")]
+        names += [f"tendon_angle_offset_{j + 1}" for j in range(model.n_tendons)]
+    return names + (list(MECHANICS_PARAMETERS) if "mechanics" in groups else [])
 
 
 def check_shape(model: RobotModel, shape: str, groups, loss: str) -> None:
@@ -126,12 +134,12 @@ def check_shape(model: RobotModel, shape: str, groups, loss: str) -> None:
     if shape not in SHAPES:
         raise ValueError(f"--shape: unknown shape '{shape}' (expected one of: {', '.join(SHAPES)})")
     if shape == "pcc":
+        if "mechanics" in groups:
+            raise ValueError("--params mechanics (the tendons' stiffness and the tip mass) needs the rod's statics: "
+                             "calibrate it with --shape disks")
         return
     if not model.has_mechanics:
         raise ValueError(f"--shape {shape}: model {model.name!r} has no [mechanics] table (the rod's mechanics)")
-    if "lengths" in groups:
-        raise ValueError(f"--shape {shape}: section lengths set the rod's disk spacing and are not calibrated on it; "
-                         "drop lengths from --params or calibrate them with --shape pcc")
     if loss != "l2":
         raise ValueError(f"--shape {shape} takes --loss l2 only")
 
@@ -151,7 +159,7 @@ def check_sufficient(model: RobotModel, samples: list[Sample], groups, where: st
     for g in groups:
         if g in NEEDS and not any(has[k] for k in NEEDS[g]):
             raise DataError(f"{where}: --params {g} needs samples with {' or '.join(NEEDS[g])}; the data has none")
-    unknowns = len(set(parameter_names(model, groups)) - set(hold))
+    unknowns = len(set(parameter_names(model, groups, shape)) - set(hold))
     equations = 3 * has["tip_position"] + model.n_tendons * has["tendon_lengths"]
     if equations < 2 * unknowns:
         count = f"{len(samples)} sample{'s' if len(samples) != 1 else ''}"
@@ -346,7 +354,18 @@ def calibrated_model_text(nominal_text: str, report: Report, data_name: str) -> 
         if "tendons" in cal.groups:
             sec["pitch_radius"] = r.value(f"pitch_radius_{i + 1}")
             offset = math.degrees(r.value(f"tendon_offset_{i + 1}"))
-            sec["tendon_angles_deg"] = [a + offset for a in report.model.sections[i].tendon_angles_deg]
+            first = sum(len(s.tendon_angles_deg) for s in report.model.sections[:i])
+            own = [math.degrees(r.value(f"tendon_angle_offset_{first + j + 1}")) if
+                   f"tendon_angle_offset_{first + j + 1}" in r.names else 0.0
+                   for j in range(len(report.model.sections[i].tendon_angles_deg))]
+            sec["tendon_angles_deg"] = [a + offset + d for a, d in zip(report.model.sections[i].tendon_angles_deg, own)]
+    if "mechanics" in cal.groups:
+        for table_name, key in (("plant", "tendon_stiffness"), ("mechanics", "tip_mass")):
+            table = doc.get(table_name)
+            if table is None:
+                table = tomlkit.table()
+                doc[table_name] = table
+            table[key] = r.value(key)
     if "tracker" in cal.groups:
         table = doc.get("tracker")
         if table is None:

@@ -44,7 +44,10 @@ from pcckit.model.robot import RobotModel
 from pcckit.geometry import (euler_zyx, gravity_rows, quaternion_to_rotation, rotation_to_quaternion,
                              rotation_vector_matrix)
 
-PARAMETER_GROUPS = ("lengths", "imu_mounting", "tracker", "tendons")
+PARAMETER_GROUPS = ("lengths", "imu_mounting", "tracker", "tendons", "mechanics")
+#: the ``mechanics`` group (the rod calibration's only: a PCC shape has no mechanics): the
+#: tendons' stiffness ([plant] tendon_stiffness, N/m) and the tip mass ([mechanics] tip_mass, kg)
+MECHANICS_PARAMETERS = ("tendon_stiffness", "tip_mass")
 LOSSES = ("l2", "huber")
 #: Huber's threshold, in units of each residual's noise (95 % efficiency is 1.345)
 HUBER_DELTA = 1.345
@@ -190,6 +193,7 @@ class Calibration:
             add(f"tendon_offset_{i + 1}", 0.0, 1.0, "tendons")
         for j in range(model.n_tendons):
             add(f"encoder_offset_{j + 1}", 0.0, 1e-3, "tendons")
+        self._extra_parameters(add)  # a shape's own, appended: the others keep their places
         self.compliance = 1.0 / model.plant.tendon_stiffness  # m/N: tension / stiffness is the stretch
         self.names, self.group_of = names, group_of
         self.nominal, self.scale = np.array(nominal), np.array(scale)
@@ -200,6 +204,12 @@ class Calibration:
         self._sample_functions: dict = {}
         self._solvers: dict = {}
         self._maps: dict = {}
+
+    def _extra_parameters(self, add) -> None:
+        """Parameters of this shape's own, after the shared ones (none for PCC shapes)."""
+        if "mechanics" in self.groups:
+            raise ValueError("the mechanics group (tendon stiffness, tip mass) needs the rod's statics: "
+                             "calibrate it with the disks shape, on a model with a [mechanics] table")
 
     # -- one sample, symbolic ------------------------------------------------------------------
     def parameters(self, z):

@@ -8,16 +8,17 @@ the shape follows from the mechanics of the model file's ``[mechanics]`` table (
 and the tendon tensions, so the data must log ``tensions`` (load cells or motor current) with
 every encoder reading.
 
-Unknowns: the chosen parameters (every IMU's mounting, the tracker transform, each section's pitch
-radius and tendon angle offset, each encoder's zero; the conventions of
-`pcckit.calibration.pcc`; section lengths are not calibrated here: they set the rod's disk
-spacing) and every sample's tensions tau_k. Each sample's strains x_k solve the balance
-F(x_k, tau_k, routing) = 0 of `pcckit.symbolic.mechanics.disks_routing_statics`: they are
-eliminated by Newton's method and their sensitivities by the implicit function theorem,
-dx/d(tau, routing) = -F_x^-1 F_(tau, routing). Residuals, each divided by its sensor's noise:
+Unknowns: the chosen parameters (each section's length, every IMU's mounting, the tracker
+transform, each section's pitch radius and tendon angle offset, each encoder's zero; the
+conventions of `pcckit.calibration.pcc`; and the ``mechanics`` group: the tendons' stiffness and
+the tip mass) and every sample's tensions tau_k. A section's length is its rod's: its disks keep
+their even spacing along it. Each sample's strains x_k solve the balance F(x_k, tau_k, q) = 0 of
+`pcckit.symbolic.mechanics.disks_routing_statics`, q the routing and the body (the lengths and
+the tip mass): they are eliminated by Newton's method and their sensitivities by the implicit
+function theorem, dx/d(tau, q) = -F_x^-1 F_(tau, q). Residuals, each divided by its sensor's noise:
 each IMU's gravity direction against the reading (whitened into roll and pitch errors, as the PCC
 calibration's), the tracked tip, each taut tendon's encoder (path minus stretch tau / k plus its
-zero) and each logged tension against tau_k (the tensions are measured, not known).
+zero, k the tendons' stiffness) and each logged tension against tau_k (the tensions are measured, not known).
 
 The solve is Levenberg-Marquardt on the parameters and tensions, the tensions eliminated per
 sample by a Schur complement (the samples couple only through the parameters). Its Jacobians are
@@ -36,7 +37,7 @@ import numpy as np
 from pcckit.calibration.pcc import (MAP, SLACK_TENSION, Calibration, CalibrationResult, Sample, gravity_rows,
                                      hold_weak_directions, imu_rows, rms_max)
 from pcckit.geometry import euler_zyx, rotation_vector_matrix
-from pcckit.symbolic.mechanics import disks_routing_statics
+from pcckit.symbolic.mechanics import body_of, disks_routing_statics
 from pcckit.symbolic.statics import disks_statics
 from pcckit.model.robot import RobotModel
 
@@ -61,14 +62,15 @@ class RodCalibration(Calibration):
 
     def __init__(self, model: RobotModel, groups=("imu_mounting", "tracker", "tendons"), loss: str = "l2",
                  imu_noise=None, tracker_noise=None, encoder_noise=None, tension_noise=None):
-        if "lengths" in groups:
-            raise ValueError("the rod calibration does not calibrate section lengths (they set its disk spacing): "
-                             "calibrate them with the PCC shape")
         if loss != "l2":
             raise ValueError("the rod calibration takes the l2 loss only")
         if not model.has_mechanics:
             raise ValueError(f"model {model.name!r} has no [mechanics] table: the rod calibration needs one")
         super().__init__(model, groups, loss, imu_noise, tracker_noise, encoder_noise)
+        if "tendons" in self.groups:  # every tendon's own angle offset takes the place of its section's turn
+            self.free[[self.names.index(f"tendon_offset_{i + 1}") for i in range(self.n)]] = False
+            self.zidx = np.nonzero(self.free)[0]
+            self.zset = set(int(i) for i in self.zidx)
         p = model.plant
         self.tension_noise = float(p.tension_noise if tension_noise is None else tension_noise) or 1e-2
         # expanded to SX: the balance alone then costs a twentieth of the Jacobians
@@ -76,18 +78,37 @@ class RodCalibration(Calibration):
         self.NX = disks_statics(model).n_unknowns
         self.x0 = disks_statics(model).strain_start
         n = self.n
-        self.routing_idx = np.arange(4 * n + 6, 6 * n + 6)  # pitch radii, then tendon angle offsets
-        # d routing / d z: routing = nominal + scale * z on its calibrated entries
-        self.routing_of_z = np.zeros((2 * n, self.zidx.size))
+        # the statics' parameters q: the routing (pitch radii, then tendon angle offsets), then the
+        # body (the section lengths, then the tip mass: the model's own unless calibrated)
+        self.stiffness_idx = self.names.index("tendon_stiffness") if "mechanics" in self.groups else None
+        self.body = body_of(model)
+        M = self.m
+        self.routing_idx = np.r_[np.arange(4 * n + 6, 5 * n + 6),
+                                 [self.names.index(f"tendon_angle_offset_{j + 1}") for j in range(M)], np.arange(n),
+                                 [self.names.index("tip_mass") if "mechanics" in self.groups else -1]]
+        self.nr = n + M  # the routing's size in q
+        # d q / d z: q = nominal + scale * z on its calibrated entries
+        self.routing_of_z = np.zeros((self.nr + n + 1, self.zidx.size))
         for a, idx in enumerate(self.routing_idx):
             if idx in self.zset:
                 self.routing_of_z[a, list(self.zidx).index(idx)] = self.scale[idx]
-        x, t, r = (ca.MX.sym(s, k) for s, k in (("x", self.NX), ("tensions", self.m), ("routing", 2 * n)))
-        res, J = self.statics(x, t, r)[:2]
+        x, t, r = (ca.MX.sym(s, k) for s, k in (("x", self.NX), ("tensions", self.m), ("q", self.nr + n + 1)))
+        res, J = self.statics(x, t, r[:self.nr], r[self.nr:])[:2]
         self.newton_fn = ca.Function("rod_newton", [x, t, r], [res, J]).expand()
         self.balance_fn = ca.Function("rod_balance", [x, t, r], [res]).expand()
         self._measure = self._measurement_function()
         self._rod_maps: dict = {}
+
+    def _extra_parameters(self, add) -> None:
+        """Every tendon's angle offset (rad: its hole's turn about the axis; group tendons), then
+        the tendons' stiffness and the tip mass (group mechanics)."""
+        if not self.model.has_mechanics:
+            return  # refused below
+        for j in range(self.model.n_tendons):
+            add(f"tendon_angle_offset_{j + 1}", 0.0, 1.0, "tendons")
+        if "mechanics" in self.groups:
+            add("tendon_stiffness", self.model.plant.tendon_stiffness, self.model.plant.tendon_stiffness, "mechanics")
+            add("tip_mass", self.model.mechanics.tip_mass, 0.01, "mechanics")
 
     def _map(self, fn: ca.Function, K: int) -> ca.Function:
         key = (fn.name(), K)
@@ -111,7 +132,8 @@ class RodCalibration(Calibration):
         w, t = theta[4 * n:4 * n + 3], theta[4 * n + 3:4 * n + 6]
         tip = ca.mtimes(ca.mtimes(ca.DM(self.R0), rotation_vector_matrix(w)), E[12 * (n - 1):12 * (n - 1) + 3]) + t
         zero = theta[6 * n + 6:6 * n + 6 + m]
-        enc = L - self.compliance * tau + zero  # an encoder reads the path minus the stretch, from its zero
+        compliance = self.compliance if self.stiffness_idx is None else 1.0 / theta[self.stiffness_idx]
+        enc = L - compliance * tau + zero  # an encoder reads the path minus the stretch, from its zero
         r = ca.vertcat(imu_rows(ca.vertcat(*g), gm, n) / self.imu_noise, ht * (tip - tm) / self.tracker_noise,
                        hl * (enc - lm) / self.encoder_noise, (tau - taum) / self.tension_noise)
         return ca.Function("rod_measurement", [L, E, tau, z, gm, tm, lm, taum, ht, hl],
@@ -138,7 +160,12 @@ class RodCalibration(Calibration):
 
     # -- evaluation ----------------------------------------------------------------------------
     def _routing(self, z: np.ndarray) -> np.ndarray:
-        return self.parameters(z)[self.routing_idx]
+        """The statics' parameters q (the routing, then the body) of z."""
+        theta = self.parameters(z)
+        q = theta[self.routing_idx]
+        if self.routing_idx[-1] < 0:  # the tip mass not calibrated: the model's
+            q[-1] = self.body[-1]
+        return q
 
     def strains_of(self, U: np.ndarray) -> np.ndarray:
         """The disks model's strains (NX x K) of PCC configurations U (2n x K): every subsegment of
@@ -243,17 +270,19 @@ class RodCalibration(Calibration):
     def _linearise(self, z, X, Tau, meas, free):
         """(residuals rows x K, J_tau K x rows x M, J_z K x rows x nfree) at the equilibria X."""
         K, NX, m, n = X.shape[1], self.NX, self.m, self.n
-        routing = np.tile(self._routing(z)[:, None], (1, K))
-        out = [np.asarray(a, float) for a in self._map(self.statics, K)(X, Tau, routing)]
-        _, Fx, Ft, Fr, L, dl, dlr, E, dE = out
+        q = np.tile(self._routing(z)[:, None], (1, K))
+        nr = self.nr
+        out = [np.asarray(a, float) for a in self._map(self.statics, K)(X, Tau, q[:nr], q[nr:])]
+        _, Fx, Ft, Fr, Fb, L, dl, dlr, dlb, E, dE, dEb = out
         Fx = Fx.reshape(NX, K, NX).transpose(1, 0, 2)
         Ft = Ft.reshape(NX, K, m).transpose(1, 0, 2)
-        Fr = Fr.reshape(NX, K, 2 * n).transpose(1, 0, 2)
+        Fq = np.concatenate([Fr.reshape(NX, K, nr), Fb.reshape(NX, K, n + 1)], axis=2).transpose(1, 0, 2)
         Fx_inv = np.linalg.inv(Fx)
-        sens = -Fx_inv @ np.concatenate([Ft, Fr], axis=2)                  # dx/d(tau, routing): K x NX x (m + 2n)
+        sens = -Fx_inv @ np.concatenate([Ft, Fq], axis=2)                  # dx/d(tau, q): K x NX x (m + 3n + 1)
         dl = dl.reshape(m, K, NX).transpose(1, 0, 2)
-        dlr = dlr.reshape(m, K, 2 * n).transpose(1, 0, 2)
+        dlq = np.concatenate([dlr.reshape(m, K, nr), dlb.reshape(m, K, n + 1)], axis=2).transpose(1, 0, 2)
         dE = dE.reshape(12 * n, K, NX).transpose(1, 0, 2)
+        dEq = np.concatenate([np.zeros((12 * n, K, nr)), dEb.reshape(12 * n, K, n + 1)], axis=2).transpose(1, 0, 2)
         Ev = E.reshape(12, K, n).transpose(2, 0, 1).reshape(12 * n, K)     # columns: each sample's vec(ends)
         G, T, Lm, Tm, HT, HL = meas
         r, hL, hE, ht, hz = self._map(self._measure, K)(L, Ev, Tau, np.repeat(z[:, None], K, axis=1), G, T, Lm, Tm,
@@ -268,7 +297,7 @@ class RodCalibration(Calibration):
         hx = hL @ dl + hE @ dE                                              # K x rows x NX
         Jt = ht + hx @ sens[:, :, :m]
         dr_dz = self.routing_of_z
-        Jz = hz + (hx @ sens[:, :, m:] + hL @ dlr) @ dr_dz
+        Jz = hz + (hx @ sens[:, :, m:] + hL @ dlq + hE @ dEq) @ dr_dz
         self._last_sens = (sens[:, :, :m], sens[:, :, m:] @ dr_dz, Fx_inv)  # the LM's predictor and chord
         return r, Jt, Jz[:, :, free]
 

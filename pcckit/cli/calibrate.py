@@ -44,7 +44,7 @@ def run(args) -> int:
         raise UsageError(f"--params: unknown parameter group '{bad[0] if bad else args.params}' "
                          f"(expected a comma-separated list of {', '.join(CALIBRATION_GROUPS)})")
     hold = [h.strip() for h in (args.hold or "").split(",") if h.strip()]
-    names = parameter_names(model, groups)
+    names = parameter_names(model, groups, args.shape)
     unknown = [h for h in hold if h not in names]
     if unknown:
         raise UsageError(f"--hold: '{unknown[0]}' is not a parameter of --params {','.join(groups)} "

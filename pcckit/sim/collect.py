@@ -85,12 +85,18 @@ def collect(model: RobotModel, poses: int = 200, plant: str = "pcc", mismatch: M
     n = model.n_sections
     bounds = np.array(model.max_bending) * max_bend
     lines, skipped = [], 0
+    # a rod plant is homed as a robot is: straight, every tendon reeled to its pretension (the
+    # plant's own lengths, which a mismatched robot's model file does not know), each pose then
+    # commanded as the model's change of the tendon lengths from straight; the PCC plant is its
+    # model, and takes the model's lengths
+    straight = np.asarray(fns.tendon_lengths(np.zeros(2 * n))[0], float).ravel()
+    home = sim.state.encoder.copy() if isinstance(sim, RodPlant) else straight - sensors.zero
     for _ in range(poses):
         alpha = bounds * np.sqrt(rng.uniform(0, 1, n))
         beta = rng.uniform(-math.pi, math.pi, n)
         u = np.column_stack([alpha * np.sin(beta), alpha * np.cos(beta)]).ravel()
         # the encoder lengths that put every tendon of the model at its pretension at u
-        command = np.asarray(fns.tendon_lengths(u)[0], float).ravel() - sensors.zero
+        command = home + np.asarray(fns.tendon_lengths(u)[0], float).ravel() - straight
         if not sim.hold(command):
             skipped += 1
             continue

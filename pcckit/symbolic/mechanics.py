@@ -226,38 +226,52 @@ def disks_statics_unrolled(model: RobotModel) -> Statics:
 
 def routing_holes(model: RobotModel, routing):
     """Each tendon's hole (3-vectors, the model's tendon order) for the routing parameters
-    (2n: every section's pitch radius, then a turn of all its tendon angles, rad)."""
+    (n + M: every section's pitch radius, then every tendon's angle offset, rad)."""
     n = model.n_sections
-    return [ca.vertcat(routing[i] * ca.cos(t + routing[n + i]), routing[i] * ca.sin(t + routing[n + i]), 0)
-            for i, s in enumerate(model.sections) for t in s.tendon_angles]
+    angles = [t for s in model.sections for t in s.tendon_angles]
+    sec = [i for i, s in enumerate(model.sections) for _ in s.tendon_angles]
+    return [ca.vertcat(routing[sec[j]] * ca.cos(t + routing[n + j]), routing[sec[j]] * ca.sin(t + routing[n + j]), 0)
+            for j, t in enumerate(angles)]
 
 
-@lru_cache(maxsize=None)
 def disks_routing_statics(model: RobotModel) -> ca.Function:
-    """The ``disks`` model with the tendon routing free (for calibration): (x, tensions, routing)
-    -> (r, dr/dx, dr/dtensions, dr/drouting, lengths, dl/dx, dl/drouting, the section-end disk
-    frames (12 x n: p, vec R) and their Jacobian w.r.t. x (12n x NX)), no tip load; ``routing`` as
-    `routing_holes` takes it, and at the model's own routing it is `disks_statics`."""
+    """The ``disks`` model with the tendon routing and the body free (for calibration): (x, tensions,
+    routing, body) -> (r, dr/dx, dr/dtensions, dr/drouting, dr/dbody, lengths, dl/dx, dl/drouting,
+    dl/dbody, the section-end disk frames (12 x n: p, vec R), their Jacobians w.r.t. x (12n x NX)
+    and w.r.t. the body), no tip load; ``routing`` as `routing_holes` takes it, ``body`` every
+    section's length (m; its subsegments share it evenly) and the tip mass (kg). At the model's own
+    routing and body it is `disks_statics`."""
     n = model.n_sections
     x, tau, f_tip, l_tip = _symbols(model, 6 * sum(model.mechanics.disks_per_section))
-    routing = ca.MX.sym("routing", 2 * n)
-    (r, J, Jt, lengths, dl, _), frames = _disks_graph(model, routing_holes(model, routing), x, tau, f_tip, l_tip)
+    routing, body = ca.MX.sym("routing", n + model.n_tendons), ca.MX.sym("body", n + 1)
+    (r, J, Jt, lengths, dl, _), frames = _disks_graph(model, routing_holes(model, routing), x, tau, f_tip, l_tip,
+                                                      [body[i] for i in range(n)], body[n])
     ends = np.cumsum(model.mechanics.disks_per_section)
     E = ca.horzcat(*[frames[e][0] for e in ends])
     dE = ca.vertcat(*[frames[e][1] for e in ends])
     zero = ca.DM.zeros(3)
-    fn = ca.Function("disks_routing", [x, tau, routing, f_tip, l_tip],
-                     [r, ca.densify(J), ca.densify(Jt), ca.densify(ca.jacobian(r, routing)), lengths, ca.densify(dl),
-                      ca.densify(ca.jacobian(lengths, routing)), E, ca.densify(dE)])
-    xs, ts, rs = ca.MX.sym("x", x.numel()), ca.MX.sym("tensions", tau.numel()), ca.MX.sym("routing", 2 * n)
-    return ca.Function("disks_routing_statics", [xs, ts, rs], fn(xs, ts, rs, zero, zero),
-                       ["x", "tensions", "routing"],
-                       ["r", "J", "J_tau", "J_routing", "lengths", "dl_dx", "dl_drouting", "ends", "dends_dx"])
+    fn = ca.Function("disks_routing", [x, tau, routing, body, f_tip, l_tip],
+                     [r, ca.densify(J), ca.densify(Jt), ca.densify(ca.jacobian(r, routing)),
+                      ca.densify(ca.jacobian(r, body)), lengths, ca.densify(dl),
+                      ca.densify(ca.jacobian(lengths, routing)), ca.densify(ca.jacobian(lengths, body)), E,
+                      ca.densify(dE), ca.densify(ca.jacobian(ca.vec(E), body))])
+    xs, ts = ca.MX.sym("x", x.numel()), ca.MX.sym("tensions", tau.numel())
+    rs, bs = ca.MX.sym("routing", n + model.n_tendons), ca.MX.sym("body", n + 1)
+    return ca.Function("disks_routing_statics", [xs, ts, rs, bs], fn(xs, ts, rs, bs, zero, zero),
+                       ["x", "tensions", "routing", "body"],
+                       ["r", "J", "J_tau", "J_routing", "J_body", "lengths", "dl_dx", "dl_drouting", "dl_dbody",
+                        "ends", "dends_dx", "dends_dbody"])
 
 
-def _disks_graph(model: RobotModel, holes, x, tau, f_tip, l_tip):
+def body_of(model: RobotModel) -> np.ndarray:
+    """The model's own body for `disks_routing_statics`: every section's length, then the tip mass."""
+    return np.array([s.length for s in model.sections] + [model.mechanics.tip_mass], float)
+
+
+def _disks_graph(model: RobotModel, holes, x, tau, f_tip, l_tip, section_lengths=None, tip_mass=None):
     """((r, J, J_tau, lengths, dl/dx, dl/dtau), [(frame, dframe/dx) of the base and every disk])
-    of the disks model with its tendons' holes at ``holes`` (DM, or symbols)."""
+    of the disks model with its tendons' holes at ``holes`` (DM, or symbols), and its sections'
+    lengths and tip mass the model's or ``section_lengths`` and ``tip_mass`` (symbols)."""
     mech = model.mechanics
     Kse, Kbt = stiffness(model)
     g = np.asarray(mech.gravity, float)
@@ -274,7 +288,7 @@ def _disks_graph(model: RobotModel, holes, x, tau, f_tip, l_tip):
     frames = [(y[0:12], ca.MX(12, NX))]
     ends = []
     for i in range(D):
-        h = seg_len[i] / RK4_STEPS
+        h = (seg_len[i] if section_lengths is None else section_lengths[seg_sec[i]] / counts[seg_sec[i]]) / RK4_STEPS
         Phi = None
         for _ in range(RK4_STEPS):  # the subsegment's transition matrix, then the sensitivities once
             y, Phi_k = step(y, h)
@@ -324,7 +338,7 @@ def _disks_graph(model: RobotModel, holes, x, tau, f_tip, l_tip):
                         Jn = Jn - Wo
                     Jtau = Jtau - ca.mtimes(Wt, _selection(1, T, k))
         if i == D:
-            b = b - ca.vertcat(mech.tip_mass * g + f_tip, l_tip)
+            b = b - ca.vertcat((mech.tip_mass if tip_mass is None else tip_mass) * g + f_tip, l_tip)
         after = frames[i + 1][1] if i < D else ca.MX(12, NX)
         res.append(b)
         J.append(ca.mtimes(Jf, frames[i][1]) + ca.mtimes(Jp, frames[i - 1][1]) + ca.mtimes(Jn, after)
