@@ -1,4 +1,4 @@
-"""The known defect of position-only IK at the bending bound (tests/test_solvers.py, BOUND_BAND):
+"""Position-only IK at the bending bound (tests/test_solvers.py, test_ik_reaches_targets_at_the_bending_bound):
 how often the C runtime's IK (from straight, 12 restarts) fails on targets that need one section
 bent to within a given distance of its bound.
 

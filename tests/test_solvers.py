@@ -104,20 +104,13 @@ def test_ik_pose_round_trip(model, fns, ab):
     np.testing.assert_allclose(arr(R2), arr(R), atol=1e-8)
 
 
-#: position-only IK stalls on the bending bound for some targets that need a section within about
-#: 0.003 rad of its full bend: a known defect of the solver, Python and C alike. The C runtime's IK
-#: (from straight, 12 restarts) failed on 13, 8, 6, 1 and 0 of 40 such targets with a section at
-#: 0, 0.0003, 0.0008, 0.0028 and 0.0058 rad from the bound (seed 20261221: 8, 10, 10, 0, 0), ending
-#: at most 0.18 mm from the target (scripts/bench_ik_bound_band.py, docs/bench/ik_bound_band.json).
-#: It says so (failed, never converged: test_ik_at_the_bending_bound_says_what_it_reached) and is
-#: recorded by the strict xfail below; the position round trip keeps clear of that band.
-BOUND_BAND = 0.005
-clear_of_the_bound = st.lists(st.tuples(st.floats(0, math.pi / 2 - BOUND_BAND), beta), min_size=3, max_size=3)
-#: one such target: section 1 bent 0.0005 rad short of its bound towards beta 0, the others straight
+#: the target on which the position round trip first found position-only IK stalled on the bending
+#: bound (before a step that would leave a bound outwards was held in every mode, not only 6-DOF):
+#: section 1 bent 0.0005 rad short of its bound towards beta 0, the others straight
 AT_THE_BOUND = [(1.5703125, 0.0), (0.0, 0.0), (0.0, 0.0)]
 
 
-@given(clear_of_the_bound)
+@given(st.lists(st.tuples(st.floats(0, math.pi / 2), beta), min_size=3, max_size=3))
 @settings(max_examples=40, deadline=None)
 def test_ik_position_round_trip(model, fns, ab):
     u = to_bending(ab)
@@ -126,21 +119,24 @@ def test_ik_position_round_trip(model, fns, ab):
     assert sol.converged and sol.position_error <= 1e-9 and sol.orientation_error is None
 
 
-def test_ik_at_the_bending_bound_says_what_it_reached(model, fns):
-    """Where the known defect strikes (BOUND_BAND), the outcome is honest: not converged, status
-    failed, and its position error is the tip's own distance from the target, above the tolerance."""
-    p = arr(fns.tip_pose(to_bending(AT_THE_BOUND))[0]).ravel()
-    sol = solve_ik(model, Target.from_values(p))
-    if not sol.converged:
-        assert sol.status == "failed"
-        tip = arr(fns.tip_pose(sol.u)[0]).ravel()
-        assert abs(np.linalg.norm(tip - p) - sol.position_error) < 1e-12 and sol.position_error > 1e-9
-
-
-@pytest.mark.xfail(strict=True, reason="known defect: position-only IK stalls on the bending bound (BOUND_BAND)")
-def test_ik_reaches_a_target_at_the_bending_bound(model, fns):
-    p = arr(fns.tip_pose(to_bending(AT_THE_BOUND))[0]).ravel()
-    assert solve_ik(model, Target.from_values(p)).converged
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_ik_reaches_targets_at_the_bending_bound(model, fns, backend):
+    """Position-only targets that need a section at, or within 1 mrad of, its full bend: where the
+    projection onto the bound used to bend an outward step into a stall (failed on 13 to 30 % of
+    such targets: scripts/bench_ik_bound_band.py). Both implementations, with default settings;
+    each answer's tip is checked on the model's own map."""
+    rng = np.random.default_rng(5)
+    bound = float(model.sections[0].max_bending)
+    configs = [AT_THE_BOUND]
+    for k in range(11):
+        ab = [(bound - (0.0, 0.0003, 0.0008)[k % 3], rng.uniform(-math.pi, math.pi)),
+              (rng.uniform(0, 0.3) * (k % 2), rng.uniform(-math.pi, math.pi)), (0.0, 0.0)]
+        configs.append([ab[i] for i in rng.permutation(3)])
+    for ab in configs:
+        p = arr(fns.tip_pose(to_bending(ab))[0]).ravel()
+        sol = solve_ik(model, Target.from_values(p), backend=backend)
+        assert sol.converged and sol.status == "solved", (ab, sol.status, sol.position_error)
+        assert np.linalg.norm(arr(fns.tip_pose(sol.u)[0]).ravel() - p) <= 1e-9
 
 
 def test_ik_position_redundancy_resolves_towards_start(model, fns):

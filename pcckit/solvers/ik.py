@@ -273,7 +273,7 @@ def _solve_lm(model, target, u0, settings) -> Solution:
             anchor = s
             pre = levenberg_marquardt(lambda u: evaluate_reg(u, anchor), s, done_reg,
                                       budget(settings.max_iter // 2), radii, lambda_init=settings.lambda_init,
-                                      scaled=True)
+                                      scaled=True, hold=True)
             total += pre.iterations
             if pre.status == "done":  # the position reached
                 return _solution(model, fns, pre.u, target, "lm", total, attempt, settings)
@@ -286,7 +286,7 @@ def _solve_lm(model, target, u0, settings) -> Solution:
         if target.rotation is not None and attempt > 0:  # a restart, from a start near the target's pose
             mu = settings.lambda_init * RESTART_DAMPING
         out = levenberg_marquardt(evaluate, s, done, steps, radii, lambda_init=mu, scaled=True, abandon=True,
-                                  extend=extend, hold=target.rotation is not None)
+                                  extend=extend, hold=True)
         extended = extended or out.extended
         total += out.iterations
         cost = float(out.r @ out.r)
@@ -308,11 +308,11 @@ def _solve_lm(model, target, u0, settings) -> Solution:
         start = best_u
         if target.rotation is None:
             pre = levenberg_marquardt(lambda u: evaluate_reg(u, u0), best_u, done_reg, budget(settings.max_iter),
-                                      radii, lambda_init=settings.lambda_init, scaled=True)
+                                      radii, lambda_init=settings.lambda_init, scaled=True, hold=True)
             total += pre.iterations
             start = pre.u
         out = levenberg_marquardt(evaluate, start, done, budget(4 * settings.max_iter), radii,
-                                  lambda_init=settings.lambda_init, scaled=True, hold=target.rotation is not None)
+                                  lambda_init=settings.lambda_init, scaled=True, hold=True)
         total += out.iterations
         if out.status == "done" or float(out.r @ out.r) < best_cost:
             best_u = out.u

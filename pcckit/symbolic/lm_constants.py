@@ -18,7 +18,7 @@ SINGULAR = 10.0
 #: a 6-DOF IK restart starts from the start table's row nearest the target's pose, closer than the
 #: straight start: its damping factor starts at RESTART_DAMPING x the first attempt's
 RESTART_DAMPING = 0.1
-#: a 6-DOF step that would leave a section's bending bound outwards from a point on it is solved
+#: an IK step that would leave a section's bending bound outwards from a point on it is solved
 #: again with HOLD_WEIGHT x (trace J^T J + lambda) added in that section's radial direction
 HOLD_WEIGHT = 100.0
 #: weight of |u - u_start| in the first, regularised phase of a position-only IK attempt

@@ -428,15 +428,15 @@ PCC_INTERNAL void job_evaluated(ik_job *j, int ok) {
     job_step_from_iterate(j);
 }
 
-/* A 6-DOF step that would leave a section's bending bound outwards from a point on it is solved
- * again with that section's radial direction held: HOLD_WEIGHT x (trace A + lambda) added to the
- * system in that direction, so that the projection onto the bounds does not bend the step into
- * one that raises the cost (an active bound, held as in an active-set method). */
+/* A step that would leave a section's bending bound outwards from a point on it is solved again
+ * with that section's radial direction held: HOLD_WEIGHT x (trace A + lambda) added to the system
+ * in that direction, so that the projection onto the bounds does not bend the step into one that
+ * raises the cost (an active bound, held as in an active-set method). In every mode: without it a
+ * position-only solve whose solution lies within a few mrad of a bound stalls on the bound. */
 static void hold_bounds(ik_job *j) {
     lm_run *r = &j->run;
     pcc_real A[NU * NU], du[NU], weight = PCC_R(0.0);
     int i, k, held = 0;
-    if (j->p->mode != MODE_POSE) return;
     for (i = 0; i < NS; ++i) {
         pcc_real n0, n1;
         if (!bound_normal(j->m, r->u, i, &n0, &n1)) continue;
