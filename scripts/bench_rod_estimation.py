@@ -24,8 +24,9 @@ turned by up to 1 degree about each axis, twice that for the geometry's share, t
 to 2 %, and 0.5 N in the measured tensions). Each seed is also run closing the loop on the rod
 estimator (`simulate --estimator rod`: FK every period, the IK's target moved by the rod
 estimate's tip less the PCC model's, at 50 Hz); its loop error has the goal <= 1.0 mm.
-The true tip force is the load plus the mismatch's payload weight (20 g at the tip, which the model
-file does not have: to any estimator it is a tip load).
+The true tip force is the load plus the weight of the tip mass the estimator's model does not
+hold: the mismatch's payload (20 g) on the model file, none on the plant's whole robot, and the
+calibration's leftover on a calibrated model (it calibrates the tip mass).
 
 What limits the IMUs and encoders alone is measured by two more set-ups without offsets: the
 estimator given the plant's own IMU mountings and tendon routing (what the rod calibration
@@ -80,6 +81,7 @@ SETUPS = {  # the model errors: the mismatch's tolerances (rod_tolerances), adde
     # the user's path to the mountings and routing: the model file calibrated on the plant's own poses
     "imu+encoders, calibrated": {"measure_tensions": False, "estimate_offsets": False, "known": "calibrated",
                                  "settings": {"force_walk": 0.1}},
+    "tensions, calibrated": {"measure_tensions": True, "known": "calibrated", "settings": {}},
     # with a tip tracker (the model's tracker_noise per axis): the sections' length errors are states
     "tensions+tracker": {"measure_tensions": True, "measure_tip": True, "settings": {}, "reference": True},
     "imu+encoders+tracker": {"measure_tensions": False, "estimate_offsets": True, "measure_tip": True,
@@ -215,19 +217,23 @@ def run(args) -> dict:
     res = simulate(model, "circle3d", "qp", speed=1.3, seed=seed, duration=seconds, plant="disks", mismatch=mis,
                    estimator="fk", load=LOAD, record=True)
     log = res.log
-    payload = mis.payload * np.asarray(model.gravity, float)
+    true_tip_mass = model.mechanics.tip_mass + mis.payload
     out = {"seed": seed}
+    calibration = None  # this seed's calibrated model, made once for the set-ups that take it
     for name, setup in SETUPS.items():
         if name not in names or (setup.get("known") and not limits):
             continue
         noise_ratio = None
         if setup.get("known") == "calibrated":
-            m_est, noise_ratio = calibrated_model(model, mis)
+            calibration = calibration or calibrated_model(model, mis)
+            m_est, noise_ratio = calibration
             if m_est is None:
                 out[name] = {"skipped": f"the plant's equilibrium found at {noise_ratio} of {CALIBRATION_POSES} poses"}
                 continue
         else:
             m_est = known_model(model, mis, setup.get("known"))
+        # the weight of the tip mass the estimator's model does not hold: to it, a tip load
+        payload = (true_tip_mass - m_est.mechanics.tip_mass) * np.asarray(model.gravity, float)
         settings = RodEstimatorSettings.for_model(m_est, **rod_tolerances(mis), **setup["settings"])
         kw = {"measure_tensions": setup["measure_tensions"], "estimate_offsets": setup.get("estimate_offsets"),
               "measure_tip": bool(setup.get("measure_tip"))}

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from pcckit.results import InputError
 from pcckit.solvers.fk import solve_fk
-from pcckit.geometry import (gravity_from_roll_pitch, quaternion_to_rotation, rotation_to_quaternion, to_alpha_beta,
+from pcckit.geometry import (gravity_from_roll_pitch, quaternion_to_rotation, rotation_to_quaternion,
                              to_bending)
 from pcckit.solvers.ik import IKSettings, Target, solve_ik
 from pcckit.model import load_model
