@@ -11,9 +11,11 @@ then given to the rod estimator (the C update, pcc_rod_est.h), every EVERY-th pe
 - ``tensions``: accelerometers, encoders and measured tensions; the tendons' free-length offsets
   are states;
 - ``imu+encoders``: accelerometers and encoders alone; the offsets are states held by their prior;
-- with ``--setups "imu+encoders, calibrated"`` (docs/bench/rod_estimation_calibrated.json): the
-  IMUs and encoders alone, no offsets, on the model file calibrated on the plant's own static
-  poses as a user calibrates it (`calibrated_model`);
+- with ``--setups "imu+encoders, calibrated;tensions, calibrated"``
+  (docs/bench/rod_estimation_calibrated.json): the IMUs and encoders alone (no offsets), and the
+  same with the measured tensions, on the model file calibrated on the plant's own static poses
+  as a user calibrates it (`calibrated_model`); their model errors are the calibration's fit's
+  (its residuals), not the mismatch's tolerances;
 - with ``--setups "tensions+tracker;imu+encoders+tracker"`` (docs/bench/rod_estimation_tracker.json):
   the same with a tip tracker's position too (the plant's tip with the model's tracker_noise per
   axis, at each update), the sections' length errors then states.
@@ -45,7 +47,7 @@ every iterate) runs on the same readings in the first two set-ups, its figures b
     python scripts/bench_rod_estimation.py [--seeds 20] [--every 20] [--out docs/bench/rod_estimation.json]
     python scripts/bench_rod_estimation.py --setups "tensions+tracker;imu+encoders+tracker" --no-loop \
         --out docs/bench/rod_estimation_tracker.json
-    python scripts/bench_rod_estimation.py --setups "imu+encoders, calibrated" --no-loop \
+    python scripts/bench_rod_estimation.py --setups "imu+encoders, calibrated;tensions, calibrated" --no-loop \
         --out docs/bench/rod_estimation_calibrated.json
 """
 
@@ -144,7 +146,7 @@ def calibrated_model(model, mismatch):
 
     lines, _ = collect(model, CALIBRATION_POSES, "disks", mismatch, mismatch.seed)
     if len(lines) < CALIBRATION_MIN:
-        return None, len(lines)
+        return None, len(lines), None
     samples = [parse_sample(model, json.loads(orjson.dumps(line, option=orjson.OPT_SERIALIZE_NUMPY))) for line in lines]
     check_sufficient(model, samples, CALIBRATION_GROUPS, "calibration", shape="disks")
     report = calibrate(model, samples, groups=CALIBRATION_GROUPS, shape="disks")
@@ -153,7 +155,14 @@ def calibrated_model(model, mismatch):
         path = Path(tmp) / "calibrated.toml"
         path.write_text(text)
         calibrated = load_model(str(path))
-    return dataclasses.replace(calibrated, name=f"{model.name}-calibrated-{mismatch.seed}"), float(report.noise_ratio)
+    # the calibrated model's own errors, from its fit (what the user has): the IMU residuals (rad)
+    # for the attitudes, the tracked tip's over the robot's length for the lengths, the tensions'
+    # (never below the load cells' noise)
+    res = report.result.residuals_after
+    tolerances = {"attitude_error": res["imu_rms"], "length_error": res["tip_rms"] / sum(s.length for s in model.sections),
+                  "tension_noise": max(res["tension_rms"], model.plant.tension_noise)}
+    return (dataclasses.replace(calibrated, name=f"{model.name}-calibrated-{mismatch.seed}"), float(report.noise_ratio),
+            tolerances)
 
 
 def _times(seconds) -> dict:
@@ -226,15 +235,15 @@ def run(args) -> dict:
         noise_ratio = None
         if setup.get("known") == "calibrated":
             calibration = calibration or calibrated_model(model, mis)
-            m_est, noise_ratio = calibration
+            m_est, noise_ratio, tolerances = calibration
             if m_est is None:
                 out[name] = {"skipped": f"the plant's equilibrium found at {noise_ratio} of {CALIBRATION_POSES} poses"}
                 continue
         else:
-            m_est = known_model(model, mis, setup.get("known"))
+            m_est, tolerances = known_model(model, mis, setup.get("known")), rod_tolerances(mis)
         # the weight of the tip mass the estimator's model does not hold: to it, a tip load
         payload = (true_tip_mass - m_est.mechanics.tip_mass) * np.asarray(model.gravity, float)
-        settings = RodEstimatorSettings.for_model(m_est, **rod_tolerances(mis), **setup["settings"])
+        settings = RodEstimatorSettings.for_model(m_est, **tolerances, **setup["settings"])
         kw = {"measure_tensions": setup["measure_tensions"], "estimate_offsets": setup.get("estimate_offsets"),
               "measure_tip": bool(setup.get("measure_tip"))}
         est = CRodEstimator(m_est, settings, **kw)  # the figures are the C update's
@@ -349,6 +358,11 @@ def main() -> int:
             "force_rmse_of_range_xy_median": np.median(fr, axis=0).tolist(),
             "tip_nees_in_band_pooled": _in_band(sum((r["q_tip"] for r in rows), [])),
             "force_nees_in_band_pooled": _in_band(sum((r["q_force"] for r in rows), [])),
+            # out of the band, which side: below, a covariance too large; above, too small
+            **{f"{what}_nees_below_and_above_band_pooled": [
+                float(np.mean(np.array(sum((r[f"q_{what}"] for r in rows), [])) < CHI2_3_95[0])),
+                float(np.mean(np.array(sum((r[f"q_{what}"] for r in rows), [])) > CHI2_3_95[1]))]
+               for what in ("tip", "force")},
             "update_ms_median_in_python": float(np.median([r["update_ms_median_in_python"] for r in rows])),
             **({"c_update_ms": _times([t for r in rows for t in r["c_update_s"]]),
                 "c_program_force_difference_n_max": float(max(r["c_program_force_difference_n"] for r in rows))}

@@ -439,21 +439,27 @@ def rod_estimation(name_of_file: str = "rod_estimation"):
 
 def rod_estimation_calibrated():
     d = _load("rod_estimation_calibrated")
-    s = d["summary"]["imu+encoders, calibrated"]
     ref = _load("rod_estimation")["summary"]
+    n = len(d["seeds"])
     rows = []
-    for name, r, extra in (("the model file (nominal), offsets held by their prior", ref["imu+encoders"], ""),
-                           ("the plant's own mountings and routing (given, not calibrated)",
-                            ref["imu+encoders, the plant's mountings and routing"], ""),
-                           ("calibrated on the plant's poses (lengths, mountings, tracker, routing, mechanics)", s,
-                            f"{s['seeds_run']} of {len(d['seeds'])}"
-                            + (f" (on {s['seeds_skipped']} the plant held too few poses)" if s["seeds_skipped"] else "")
-                            + f"; the fit's noise ratio {s['calibration_noise_ratio_median']:.2f}; tip ratio <= 0.4 on "
-                              f"{s['seeds_tip_ratio_met']}; seed 20261221: {s['tip_ratio_untuned_seed']:.2f}")):
+
+    def fit(s):
+        return (f"{s['seeds_run']} of {n}" + (f" (on {s['seeds_skipped']} the plant held too few poses)" if s["seeds_skipped"] else "")
+                + f"; the fit's noise ratio {s['calibration_noise_ratio_median']:.2f}; tip ratio <= 0.4 on "
+                  f"{s['seeds_tip_ratio_met']}; seed 20261221: {s['tip_ratio_untuned_seed']:.2f}")
+
+    cases = [("IMUs and encoders, the model file (nominal), offsets held by their prior", ref["imu+encoders"], ""),
+             ("IMUs and encoders, the plant's own mountings and routing (given, not calibrated)",
+              ref["imu+encoders, the plant's mountings and routing"], "")]
+    for key, label in (("imu+encoders, calibrated", "IMUs and encoders"), ("tensions, calibrated", "with tensions")):
+        if key in d["summary"]:
+            cases.append((f"{label}, calibrated on the plant's poses (lengths, mountings, tracker, routing, mechanics)",
+                          d["summary"][key], fit(d["summary"][key])))
+    for name, r, extra in cases:
         fx, fy = r["force_rmse_of_range_xy_median"]
         rows.append([name, f"{r['tip_ratio_median']:.2f} (max {r['tip_ratio_max']:.2f})", f"x {fx:.1%}, y {fy:.1%}",
                      f"tip {r['tip_nees_in_band_pooled']:.1%}, force {r['force_nees_in_band_pooled']:.1%}", extra])
-    return _table(["IMUs and encoders alone, the estimator's model", "/ FK's tip error: median",
+    return _table(["the estimator's readings and model", "/ FK's tip error: median",
                    "tip force RMSE of the range, median", "NEES in the 95 % band, pooled", "seeds run; the calibration's fit (median)"], rows)
 
 
