@@ -9,9 +9,10 @@ and the tendon tensions, so the data must log ``tensions`` (load cells or motor 
 every encoder reading.
 
 Unknowns: the chosen parameters (each section's length, every IMU's mounting, the tracker
-transform, each section's pitch radius and tendon angle offset, each encoder's zero; the
-conventions of `pcckit.calibration.pcc`; and the ``mechanics`` group: the tendons' stiffness and
-the tip mass) and every sample's tensions tau_k. A section's length is its rod's: its disks keep
+transform, each section's pitch radius, every tendon's angle offset (in place of the PCC
+calibration's turn of a section's tendons: on a rod the tendons' moment arms differ one by one),
+each encoder's zero; the conventions of `pcckit.calibration.pcc`; and the ``mechanics`` group:
+the tendons' stiffness and the tip mass) and every sample's tensions tau_k. A section's length is its rod's: its disks keep
 their even spacing along it. Each sample's strains x_k solve the balance F(x_k, tau_k, q) = 0 of
 `pcckit.symbolic.mechanics.disks_routing_statics`, q the routing and the body (the lengths and
 the tip mass): they are eliminated by Newton's method and their sensitivities by the implicit
@@ -278,7 +279,7 @@ class RodCalibration(Calibration):
         Ft = Ft.reshape(NX, K, m).transpose(1, 0, 2)
         Fq = np.concatenate([Fr.reshape(NX, K, nr), Fb.reshape(NX, K, n + 1)], axis=2).transpose(1, 0, 2)
         Fx_inv = np.linalg.inv(Fx)
-        sens = -Fx_inv @ np.concatenate([Ft, Fq], axis=2)                  # dx/d(tau, q): K x NX x (m + 3n + 1)
+        sens = -Fx_inv @ np.concatenate([Ft, Fq], axis=2)                  # dx/d(tau, q): K x NX x (m + n + M + n + 1)
         dl = dl.reshape(m, K, NX).transpose(1, 0, 2)
         dlq = np.concatenate([dlr.reshape(m, K, nr), dlb.reshape(m, K, n + 1)], axis=2).transpose(1, 0, 2)
         dE = dE.reshape(12 * n, K, NX).transpose(1, 0, 2)
