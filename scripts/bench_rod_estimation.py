@@ -133,8 +133,9 @@ def calibrated_model(model, mismatch):
     --params lengths,imu_mounting,tracker,tendons,mechanics` (its sections' lengths, its mountings,
     its tracker, its pitch radii and every tendon's angle, its encoders' zeros, its tendons'
     stiffness and its tip mass), written into the model file and loaded back: (that model, the
-    fit's noise ratio, its residuals' RMS over the sensors' noise: about 1 at a good fit), or
-    (None, the number of poses held) when fewer than CALIBRATION_MIN poses found an equilibrium."""
+    fit's noise ratio (its residuals' RMS over the sensors' noise: about 1 at a good fit), the
+    model errors its fit leaves for the estimator), or (None, the number of poses held, None) when
+    fewer than CALIBRATION_MIN poses found an equilibrium."""
     import dataclasses
     import tempfile
 
@@ -347,6 +348,7 @@ def main() -> int:
         ratio = np.array([r["tip_ratio"] for r in rows])
         f = np.array([r["force_rmse_n"] for r in rows])
         fr = np.array([r["force_rmse_of_range_xy"] for r in rows])
+        pooled = {what: np.array(sum((r[f"q_{what}"] for r in rows), [])) for what in ("tip", "force")}
         summary[name] = {
             "estimate_rms_tip_error_mm_median": float(np.median([r["estimate_rms_tip_error_mm"] for r in rows])),
             "fk_rms_tip_error_mm_median": float(np.median([r["fk_rms_tip_error_mm"] for r in rows])),
@@ -356,13 +358,12 @@ def main() -> int:
             "seeds_tip_ratio_met": int(np.sum(ratio <= GOALS["tip_ratio"])),
             "force_rmse_n_median": np.median(f, axis=0).tolist(), "force_rmse_n_max": f.max(axis=0).tolist(),
             "force_rmse_of_range_xy_median": np.median(fr, axis=0).tolist(),
-            "tip_nees_in_band_pooled": _in_band(sum((r["q_tip"] for r in rows), [])),
-            "force_nees_in_band_pooled": _in_band(sum((r["q_force"] for r in rows), [])),
+            "tip_nees_in_band_pooled": _in_band(pooled["tip"]),
+            "force_nees_in_band_pooled": _in_band(pooled["force"]),
             # out of the band, which side: below, a covariance too large; above, too small
-            **{f"{what}_nees_below_and_above_band_pooled": [
-                float(np.mean(np.array(sum((r[f"q_{what}"] for r in rows), [])) < CHI2_3_95[0])),
-                float(np.mean(np.array(sum((r[f"q_{what}"] for r in rows), [])) > CHI2_3_95[1]))]
-               for what in ("tip", "force")},
+            **{f"{what}_nees_below_and_above_band_pooled": [float(np.mean(q < CHI2_3_95[0])),
+                                                             float(np.mean(q > CHI2_3_95[1]))]
+               for what, q in pooled.items()},
             "update_ms_median_in_python": float(np.median([r["update_ms_median_in_python"] for r in rows])),
             **({"c_update_ms": _times([t for r in rows for t in r["c_update_s"]]),
                 "c_program_force_difference_n_max": float(max(r["c_program_force_difference_n"] for r in rows))}

@@ -47,8 +47,6 @@ def test_routing_jacobians_are_central_differences(model):
 def test_the_free_statics_at_the_models_own_routing_and_body_are_the_models(model):
     """disks_routing_statics at the model's routing and body against the generated compact statics
     (pcckit.symbolic.statics.disks_statics, a graph of its own): the same balance and tendon lengths."""
-    from pcckit.symbolic.mechanics import body_of
-
     F, S = disks_routing_statics(model), disks_statics(model)
     rng = np.random.default_rng(8)
     x = S.strain_start.reshape(-1, 6).copy()
@@ -56,7 +54,7 @@ def test_the_free_statics_at_the_models_own_routing_and_body_are_the_models(mode
     x = x.ravel()
     tau = rng.uniform(1, 8, model.n_tendons)
     rho = np.r_[[s.pitch_radius for s in model.sections], np.zeros(model.n_tendons)]
-    out = F(x, tau, rho, body_of(model))
+    out = F(x, tau, rho, [s.length for s in model.sections] + [model.mechanics.tip_mass])
     r, lengths = S.balance(x, tau, np.zeros(3), np.zeros(3))
     np.testing.assert_allclose(np.asarray(out[0], float), np.asarray(r, float), rtol=0, atol=1e-9)
     np.testing.assert_allclose(np.asarray(out[5], float), np.asarray(lengths, float), rtol=0, atol=1e-12)

@@ -24,8 +24,8 @@ import orjson
 
 from pcckit.model import RobotModel
 from pcckit.symbolic import model_functions
-from pcckit.calibration.pcc import MECHANICS_PARAMETERS, PARAMETER_GROUPS, Calibration, CalibrationResult, Sample
-from pcckit.calibration.rod import SHAPES
+from pcckit.calibration.pcc import PARAMETER_GROUPS, Calibration, CalibrationResult, Sample
+from pcckit.calibration.rod import REPLACED, SHAPES, rod_parameters
 
 from pcckit.solvers.fk import closed_form_section, imu_disk_gravity
 
@@ -123,10 +123,8 @@ def parameter_names(model: RobotModel, groups, shape: str = "pcc") -> list[str]:
     names = [cal.names[i] for i in cal.zidx]
     if shape == "pcc":
         return names
-    if "tendons" in groups:
-        names = [nm for nm in names if not nm.startswith("tendon_offset_")]
-        names += [f"tendon_angle_offset_{j + 1}" for j in range(model.n_tendons)]
-    return names + (list(MECHANICS_PARAMETERS) if "mechanics" in groups else [])
+    return ([nm for nm in names if not ("tendons" in groups and nm.startswith(REPLACED))]
+            + [name for name, _, _, group in rod_parameters(model) if group in groups])
 
 
 def check_shape(model: RobotModel, shape: str, groups, loss: str) -> None:

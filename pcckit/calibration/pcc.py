@@ -44,10 +44,9 @@ from pcckit.model.robot import RobotModel
 from pcckit.geometry import (euler_zyx, gravity_rows, quaternion_to_rotation, rotation_to_quaternion,
                              rotation_vector_matrix)
 
+#: ``mechanics`` is the rod calibration's only (a PCC shape has no mechanics): the tendons'
+#: stiffness ([plant] tendon_stiffness, N/m) and the tip mass ([mechanics] tip_mass, kg)
 PARAMETER_GROUPS = ("lengths", "imu_mounting", "tracker", "tendons", "mechanics")
-#: the ``mechanics`` group (the rod calibration's only: a PCC shape has no mechanics): the
-#: tendons' stiffness ([plant] tendon_stiffness, N/m) and the tip mass ([mechanics] tip_mass, kg)
-MECHANICS_PARAMETERS = ("tendon_stiffness", "tip_mass")
 LOSSES = ("l2", "huber")
 #: Huber's threshold, in units of each residual's noise (95 % efficiency is 1.345)
 HUBER_DELTA = 1.345

@@ -38,12 +38,25 @@ import numpy as np
 from pcckit.calibration.pcc import (MAP, SLACK_TENSION, Calibration, CalibrationResult, Sample, gravity_rows,
                                      hold_weak_directions, imu_rows, rms_max)
 from pcckit.geometry import euler_zyx, rotation_vector_matrix
-from pcckit.symbolic.mechanics import body_of, disks_routing_statics
+from pcckit.symbolic.mechanics import disks_routing_statics
 from pcckit.symbolic.statics import disks_statics
 from pcckit.model.robot import RobotModel
 
 #: every sample's shape: a fitted PCC configuration (pcckit.calibration.pcc) or the ``disks`` statics' equilibrium
 SHAPES = ("pcc", "disks")
+#: the shared parameters the rod calibration leaves at nominal: a section's turn of its tendons,
+#: whose place every tendon's own angle offset takes (on a rod the moment arms differ one by one)
+REPLACED = "tendon_offset_"
+
+
+def rod_parameters(model: RobotModel) -> list[tuple[str, float, float, str]]:
+    """(name, nominal, scale, group) of the rod calibration's own parameters, after the shared ones:
+    every tendon's angle offset (rad: its hole's turn about the axis; group tendons), the tendons'
+    stiffness and the tip mass (group mechanics)."""
+    k = model.plant.tendon_stiffness
+    tip_mass = model.mechanics.tip_mass if model.has_mechanics else 0.0
+    return ([(f"tendon_angle_offset_{j + 1}", 0.0, 1.0, "tendons") for j in range(model.n_tendons)]
+            + [("tendon_stiffness", k, k, "mechanics"), ("tip_mass", tip_mass, 0.01, "mechanics")])
 MAX_ITER = 60
 #: Newton's method on every sample's balance: at most this many steps, to |F| <= NEWTON_TOL (N, N m)
 NEWTON_MAX_ITER = 30
@@ -69,7 +82,7 @@ class RodCalibration(Calibration):
             raise ValueError(f"model {model.name!r} has no [mechanics] table: the rod calibration needs one")
         super().__init__(model, groups, loss, imu_noise, tracker_noise, encoder_noise)
         if "tendons" in self.groups:  # every tendon's own angle offset takes the place of its section's turn
-            self.free[[self.names.index(f"tendon_offset_{i + 1}") for i in range(self.n)]] = False
+            self.free[[self.names.index(f"{REPLACED}{i + 1}") for i in range(self.n)]] = False
             self.zidx = np.nonzero(self.free)[0]
             self.zset = set(int(i) for i in self.zidx)
         p = model.plant
@@ -80,13 +93,12 @@ class RodCalibration(Calibration):
         self.x0 = disks_statics(model).strain_start
         n = self.n
         # the statics' parameters q: the routing (pitch radii, then tendon angle offsets), then the
-        # body (the section lengths, then the tip mass: the model's own unless calibrated)
-        self.stiffness_idx = self.names.index("tendon_stiffness") if "mechanics" in self.groups else None
-        self.body = body_of(model)
+        # body (the section lengths, then the tip mass)
+        self.stiffness_idx = self.names.index("tendon_stiffness")
         M = self.m
         self.routing_idx = np.r_[np.arange(4 * n + 6, 5 * n + 6),
                                  [self.names.index(f"tendon_angle_offset_{j + 1}") for j in range(M)], np.arange(n),
-                                 [self.names.index("tip_mass") if "mechanics" in self.groups else -1]]
+                                 [self.names.index("tip_mass")]]
         self.nr = n + M  # the routing's size in q
         # d q / d z: q = nominal + scale * z on its calibrated entries
         self.routing_of_z = np.zeros((self.nr + n + 1, self.zidx.size))
@@ -101,15 +113,8 @@ class RodCalibration(Calibration):
         self._rod_maps: dict = {}
 
     def _extra_parameters(self, add) -> None:
-        """Every tendon's angle offset (rad: its hole's turn about the axis; group tendons), then
-        the tendons' stiffness and the tip mass (group mechanics)."""
-        if not self.model.has_mechanics:
-            return  # refused below
-        for j in range(self.model.n_tendons):
-            add(f"tendon_angle_offset_{j + 1}", 0.0, 1.0, "tendons")
-        if "mechanics" in self.groups:
-            add("tendon_stiffness", self.model.plant.tendon_stiffness, self.model.plant.tendon_stiffness, "mechanics")
-            add("tip_mass", self.model.mechanics.tip_mass, 0.01, "mechanics")
+        for parameter in rod_parameters(self.model):
+            add(*parameter)
 
     def _map(self, fn: ca.Function, K: int) -> ca.Function:
         key = (fn.name(), K)
@@ -133,8 +138,7 @@ class RodCalibration(Calibration):
         w, t = theta[4 * n:4 * n + 3], theta[4 * n + 3:4 * n + 6]
         tip = ca.mtimes(ca.mtimes(ca.DM(self.R0), rotation_vector_matrix(w)), E[12 * (n - 1):12 * (n - 1) + 3]) + t
         zero = theta[6 * n + 6:6 * n + 6 + m]
-        compliance = self.compliance if self.stiffness_idx is None else 1.0 / theta[self.stiffness_idx]
-        enc = L - compliance * tau + zero  # an encoder reads the path minus the stretch, from its zero
+        enc = L - tau / theta[self.stiffness_idx] + zero  # an encoder reads the path minus the stretch, from its zero
         r = ca.vertcat(imu_rows(ca.vertcat(*g), gm, n) / self.imu_noise, ht * (tip - tm) / self.tracker_noise,
                        hl * (enc - lm) / self.encoder_noise, (tau - taum) / self.tension_noise)
         return ca.Function("rod_measurement", [L, E, tau, z, gm, tm, lm, taum, ht, hl],
@@ -162,11 +166,7 @@ class RodCalibration(Calibration):
     # -- evaluation ----------------------------------------------------------------------------
     def _routing(self, z: np.ndarray) -> np.ndarray:
         """The statics' parameters q (the routing, then the body) of z."""
-        theta = self.parameters(z)
-        q = theta[self.routing_idx]
-        if self.routing_idx[-1] < 0:  # the tip mass not calibrated: the model's
-            q[-1] = self.body[-1]
-        return q
+        return self.parameters(z)[self.routing_idx]
 
     def strains_of(self, U: np.ndarray) -> np.ndarray:
         """The disks model's strains (NX x K) of PCC configurations U (2n x K): every subsegment of

@@ -234,6 +234,7 @@ def routing_holes(model: RobotModel, routing):
             for j, t in enumerate(angles)]
 
 
+@lru_cache(maxsize=None)
 def disks_routing_statics(model: RobotModel) -> ca.Function:
     """The ``disks`` model with the tendon routing and the body free (for calibration): (x, tensions,
     routing, body) -> (r, dr/dx, dr/dtensions, dr/drouting, dr/dbody, lengths, dl/dx, dl/drouting,
@@ -261,11 +262,6 @@ def disks_routing_statics(model: RobotModel) -> ca.Function:
                        ["x", "tensions", "routing", "body"],
                        ["r", "J", "J_tau", "J_routing", "J_body", "lengths", "dl_dx", "dl_drouting", "dl_dbody",
                         "ends", "dends_dx", "dends_dbody"])
-
-
-def body_of(model: RobotModel) -> np.ndarray:
-    """The model's own body for `disks_routing_statics`: every section's length, then the tip mass."""
-    return np.array([s.length for s in model.sections] + [model.mechanics.tip_mass], float)
 
 
 def _disks_graph(model: RobotModel, holes, x, tau, f_tip, l_tip, section_lengths=None, tip_mass=None):
