@@ -144,8 +144,8 @@ def test_the_rod_estimator_node_sees_the_tip_load(ros):
     none): in the second half of each load phase the estimated tip force (tip/force/estimated) is
     the force the simulated robot applies (tip/force/true) within 0.1 N across the robot (along it,
     the force is not observable and is not checked; measured here 0.02 to 0.04 N off across), and
-    the corrected tip (tip/estimated) is within 1.5 mm of the robot's true tip (measured up to
-    1.25), under a load less than half as far as FK's tip (the PCC tip of configuration/estimated;
+    the corrected tip (tip/estimated) is near the robot's true tip (median within 0.6 mm, 95 % of
+    the periods within 1.2 mm), under a load less than half as far as FK's tip (the PCC tip of configuration/estimated;
     measured 0.3 mm against 4.5 to 7); tip/estimated/covariance is symmetric and positive definite
     in its position block."""
     from geometry_msgs.msg import PoseWithCovarianceStamped, WrenchStamped
@@ -200,7 +200,12 @@ def test_the_rod_estimator_node_sees_the_tip_load(ros):
         fk = [lib.maps(to_bending(np.column_stack([u[0::2], u[1::2]])))[0] for u in configs]
         err_rod = np.linalg.norm(np.array(corrected) - truth, axis=1)
         err_fk = np.linalg.norm(np.array(fk) - truth, axis=1)
-        assert err_rod.max() < 1.5e-3, (force, err_rod.max())
+        # tip/estimated is every period's FK tip (the IMUs' noise at 1 kHz) moved by the rod estimate's
+        # offset (50 Hz): its median is the estimate's, its tail FK's noise, whose maximum grows with the
+        # number of messages this process took in (144-612 a phase); measured over 56 phases: median
+        # 0.33-0.45 mm, 95th percentile 0.64-0.90 mm, maximum 0.82-1.48 mm
+        assert np.median(err_rod) < 0.6e-3 and np.percentile(err_rod, 95) < 1.2e-3, \
+            (force, np.median(err_rod), np.percentile(err_rod, 95))
         if np.linalg.norm(force) > 0.1:  # loaded: FK's arcs miss the bent rod's tip by millimetres
             assert np.median(err_rod) < 0.5 * np.median(err_fk), (force, np.median(err_rod), np.median(err_fk))
         checked += 1
