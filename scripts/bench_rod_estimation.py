@@ -217,7 +217,7 @@ def c_update_times(binary, readings, dt, setup, settings) -> tuple[list[float], 
 def run(args) -> dict:
     seed, seconds, every, closed_loop, limits, binary, names = args
     from pcckit.model import load_model
-    from pcckit.sim.rod_plant import LOAD_AMPLITUDE, Mismatch
+    from pcckit.sim.rod_plant import LOAD_AMPLITUDE, Mismatch, mismatched
     from pcckit.sim.simulate import simulate
     from pcckit.solvers.rod_estimate import CRodEstimator, RodEstimator, rod_tolerances
     from pcckit.symbolic.rod_estimation import RodEstimatorSettings
@@ -288,6 +288,10 @@ def run(args) -> dict:
                      "q_tip": q_tip, "q_force": q_force, "update_ms_median_in_python": float(np.median(walls)) * 1e3,
                      "updates": len(walls), "status": status,
                      **({"calibration_noise_ratio": noise_ratio} if noise_ratio is not None else {})}
+        if setup.get("known") == "calibrated":  # the calibrated sections' lengths against the plant's
+            plant_model, _ = mismatched(model, mis)
+            out[name]["calibrated_length_error_mm"] = [(a.length - b.length) * 1e3 for a, b in
+                                                       zip(m_est.sections, plant_model.sections)]
         if m_est is model:  # the C program's own times, on the same readings (the model's generated statics)
             times, c_out = c_update_times(binary, rows, dt, setup, settings)
             out[name]["c_update_s"] = times
@@ -377,6 +381,8 @@ def main() -> int:
                if "python_reference" in rows[0] else {}),
             **({"calibration_noise_ratio_median": float(np.median([r["calibration_noise_ratio"] for r in rows]))}
                if "calibration_noise_ratio" in rows[0] else {}),
+            **({"calibrated_length_error_mm_max": float(np.max(np.abs([r["calibrated_length_error_mm"] for r in rows])))}
+               if "calibrated_length_error_mm" in rows[0] else {}),
             "not_converged_updates": int(sum(r["status"].get("not converged", 0) for r in rows)),
             "failed_updates": int(sum(r["status"].get("failed", 0) for r in rows)),
             "updates": int(sum(r["updates"] for r in rows))}

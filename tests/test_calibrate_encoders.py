@@ -211,7 +211,7 @@ def test_a_mismatched_robots_lengths_stiffness_and_tip_mass_from_the_rod_plant(t
     for name, value in (("tendon_stiffness", true.plant.tendon_stiffness), ("tip_mass", true.mechanics.tip_mass)):
         assert abs(p[name]["estimate"] - value) < 4 * p[name]["std_error"], p[name]
         assert abs(p[name]["nominal"] - value) > 4 * p[name]["std_error"], p[name]  # it had to move
-    for i, sec in enumerate(true.sections):  # mismatched by up to 2 % (2.4 mm); found to a tenth of that
+    for i, sec in enumerate(true.sections):  # mismatched by up to 2 % (2.4 mm); found to 0.1 mm
         L = p[f"length_{i + 1}"]
         assert abs(L["estimate"] - sec.length) < LENGTH_TOL, (L, sec.length)
     m = load_model(out)
@@ -222,6 +222,7 @@ def test_a_mismatched_robots_lengths_stiffness_and_tip_mass_from_the_rod_plant(t
 
 #: the section lengths' tolerance (m) on a mismatched robot: the encoders' zeros and the lengths
 #: are nearly one direction (a length moves every tendon through its section alike), so one
-#: encoder zero per such direction is held at nominal, which biases the length (measured up to
-#: 0.3 mm, hundreds of its standard errors)
-LENGTH_TOL = 0.5e-3
+#: encoder zero per such direction is held at its nominal value, the pretension's stretch; the
+#: robot's own zero differs from it by its tendon's slack error (up to a quarter of 0.2 mm), which
+#: moves the lengths (measured up to 0.05 mm over bench_rod_estimation.py's 20 seeds, 0.04 mm here)
+LENGTH_TOL = 0.1e-3

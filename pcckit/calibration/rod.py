@@ -86,6 +86,12 @@ class RodCalibration(Calibration):
             self.zidx = np.nonzero(self.free)[0]
             self.zset = set(int(i) for i in self.zidx)
         p = model.plant
+        # the data's encoders read the model's tendon lengths at the straight, pretensioned start
+        # (pcckit.sim.collect, docs/calibration.md); here an encoder reads its path less its stretch
+        # from its zero, so the nominal zero is the pretension's stretch (the slack is the plant's
+        # part of the zero): the value a zero the data cannot determine is held at
+        for j in range(self.m):
+            self.nominal[self.names.index(f"encoder_offset_{j + 1}")] = p.pretension / p.tendon_stiffness
         self.tension_noise = float(p.tension_noise if tension_noise is None else tension_noise) or 1e-2
         # expanded to SX: the balance alone then costs a twentieth of the Jacobians
         self.statics = disks_routing_statics(model).expand()
