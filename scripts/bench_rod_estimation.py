@@ -166,6 +166,21 @@ def calibrated_model(model, mismatch):
             tolerances)
 
 
+def lag_settings(model, every, response_time, plant_divider) -> dict:
+    """The estimator's response time and force-rate walk: the rod plant's shape follows its motors
+    and its load one plant period late (pcckit.sim.rod_plant, PLANT_DIVIDER control periods; a step
+    test of a robot measures it), unless ``response_time`` (s) says otherwise (0: the quasi-static
+    estimator, no rate state). The rate's walk comes from the load scenario before any run: the
+    sine's peak force acceleration, 0.3 N (2 pi 0.25 Hz)^2 = 0.74 N/s^2, squared, times the update
+    period (the steps are the force's own walk)."""
+    from pcckit.sim.rod_plant import LOAD_AMPLITUDE, LOAD_SINE_HZ
+
+    t = plant_divider * model.plant.time_step if response_time is None else response_time
+    dt = every * model.plant.time_step
+    peak = LOAD_AMPLITUDE * (2 * np.pi * LOAD_SINE_HZ) ** 2  # N/s^2
+    return {"response_time": t, "force_rate_walk": peak ** 2 * dt} if t > 0 else {}
+
+
 def _times(seconds) -> dict:
     """Median, 90th percentile, mean and maximum of update times (s), in ms."""
     t = np.asarray(seconds) * 1e3
@@ -207,7 +222,8 @@ def c_update_times(binary, readings, dt, setup, settings) -> tuple[list[float], 
             (["offsets"] if setup.get("estimate_offsets", setup["measure_tensions"]) else []) + \
             (["tip"] if setup.get("measure_tip") else [])
         names = ("accel_noise", "attitude_error", "length_error", "tension_noise", "force_walk", "offset_walk",
-                 "initial_force", "initial_offset", "step_tol", "tracker_noise", "max_iterations", "refactor_every")
+                 "initial_force", "initial_offset", "step_tol", "tracker_noise", "response_time", "force_rate_walk",
+                 "max_iterations", "refactor_every")
         out = subprocess.run([str(binary), f.name, repr(dt), *flags, *(f"{k}={getattr(settings, k)!r}" for k in names)],
                              check=True, capture_output=True, text=True).stdout.split("\n")
     rows = [line.split() for line in out if line.strip()]
@@ -215,9 +231,9 @@ def c_update_times(binary, readings, dt, setup, settings) -> tuple[list[float], 
 
 
 def run(args) -> dict:
-    seed, seconds, every, closed_loop, limits, binary, names = args
+    seed, seconds, every, closed_loop, limits, binary, names, response_time = args
     from pcckit.model import load_model
-    from pcckit.sim.rod_plant import LOAD_AMPLITUDE, Mismatch, mismatched
+    from pcckit.sim.rod_plant import LOAD_AMPLITUDE, PLANT_DIVIDER, Mismatch, mismatched
     from pcckit.sim.simulate import simulate
     from pcckit.solvers.rod_estimate import CRodEstimator, RodEstimator, rod_tolerances
     from pcckit.symbolic.rod_estimation import RodEstimatorSettings
@@ -244,7 +260,8 @@ def run(args) -> dict:
             m_est, tolerances = known_model(model, mis, setup.get("known")), rod_tolerances(mis)
         # the weight of the tip mass the estimator's model does not hold: to it, a tip load
         payload = (true_tip_mass - m_est.mechanics.tip_mass) * np.asarray(model.gravity, float)
-        settings = RodEstimatorSettings.for_model(m_est, **tolerances, **setup["settings"])
+        settings = RodEstimatorSettings.for_model(m_est, **tolerances, **setup["settings"],
+                                                  **lag_settings(model, every, response_time, PLANT_DIVIDER))
         kw = {"measure_tensions": setup["measure_tensions"], "estimate_offsets": setup.get("estimate_offsets"),
               "measure_tip": bool(setup.get("measure_tip"))}
         est = CRodEstimator(m_est, settings, **kw)  # the figures are the C update's
@@ -324,6 +341,8 @@ def main() -> int:
     ap.add_argument("--no-loop", action="store_true", help="leave out the runs closing the loop on the rod estimator")
     ap.add_argument("--no-limits", action="store_true",
                     help="leave out the runs given parts of the plant's own robot (each builds its own C statics)")
+    ap.add_argument("--response-time", type=float, default=None,
+                    help="the estimator's response time (s; default the rod plant's period, 0: quasi-static)")
     ap.add_argument("--setups", default=";".join(DEFAULT_SETUPS),
                     help=f"separated by semicolons (the names hold commas), of: {'; '.join(SETUPS)}")
     ap.add_argument("--out", default=str(ROOT / "docs" / "bench" / "rod_estimation.json"))
@@ -332,7 +351,10 @@ def main() -> int:
     if not set(names) <= set(SETUPS):
         ap.error(f"--setups: unknown set-up(s) {sorted(set(names) - set(SETUPS))}")
     from pcckit.model import load_model
+    from pcckit.sim.rod_plant import PLANT_DIVIDER
 
+    if args.response_time is not None and not 0 <= args.response_time <= 1.0:
+        ap.error("--response-time: a number of seconds in [0, 1]")
     model = load_model(None)
     seeds = list(range(args.seeds - 1)) + [20261221]  # 0 .. seeds-2 and one never tuned on
     t0 = time.perf_counter()
@@ -340,7 +362,8 @@ def main() -> int:
 
     with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(args.jobs) as ex:
         binary = replay_binary(Path(tmp))
-        runs = list(ex.map(run, [(s, args.seconds, args.every, not args.no_loop, not args.no_limits, binary, names)
+        runs = list(ex.map(run, [(s, args.seconds, args.every, not args.no_loop, not args.no_limits, binary, names,
+                                  args.response_time)
                                  for s in seeds]))
     summary = {}
     for name in SETUPS:
@@ -408,6 +431,7 @@ def main() -> int:
                           f"--load {LOAD}; the rod estimator offline every {args.every} periods",
               "seeds": seeds, "goals": GOALS,
               "setups": {k: {kk: vv for kk, vv in v.items()} for k, v in SETUPS.items() if k in names},
+              "estimator_lag": lag_settings(model, args.every, args.response_time, PLANT_DIVIDER),
               "wall_s": time.perf_counter() - t0, "summary": summary, "runs": runs}
     Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
     print(json.dumps(summary, indent=1))

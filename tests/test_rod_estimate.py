@@ -79,26 +79,30 @@ def test_the_readings_are_the_c_statics_frames_and_lengths(model):
     np.testing.assert_allclose(Ht[3 * n:], -np.eye(model.n_tendons) / model.plant.tendon_stiffness, atol=1e-15)
 
 
-@pytest.mark.parametrize("measure_tensions, measure_tip", [(False, False), (True, False), (True, True)])
-def test_the_sensitivities_match_finite_differences_of_the_equilibrium(model, measure_tensions, measure_tip):
+@pytest.mark.parametrize("measure_tensions, measure_tip, response_time",
+                         [(False, False, 0.0), (True, False, 0.0), (True, True, 0.0), (False, False, 0.01), (True, True, 0.01)])
+def test_the_sensitivities_match_finite_differences_of_the_equilibrium(model, measure_tensions, measure_tip,
+                                                                       response_time):
     """H = dh/dtheta and dtip/dtheta by the implicit function theorem, against central differences
     of the readings at the equilibria of theta +- a step (each solved by the C statics). With a
     tracker, the length errors' columns too, and each column at length errors of zero and of up to
     1.5 %: the tip's move along the end disks' axes is taken at the linearisation's axes (their
     turn with the force times the length errors, a second-order term, is left out), so there the
-    columns of the force and the offsets hold to 2 % of the tip's."""
-    settings = RodEstimatorSettings.for_model(model, length_error=0.02)
+    columns of the force and the offsets hold to 2 % of the tip's. With a response time, the force
+    rate's columns too (the equilibrium under the force less response_time times its rate)."""
+    settings = RodEstimatorSettings.for_model(model, length_error=0.02, response_time=response_time)
     est = RodEstimator(model, settings, measure_tensions=measure_tensions, measure_tip=measure_tip)
-    assert est.nt == 3 + model.n_tendons * measure_tensions + model.n_sections * measure_tip
+    assert est.nt == 3 + model.n_tendons * measure_tensions + 3 * (response_time > 0) + model.n_sections * measure_tip
     plant, e = _bent(model)
     est.home(RodPlant(model, "disks").state.encoder)
     theta = np.zeros(est.nt)
     theta[:3] = (0.04, -0.03, 0.02)
     if measure_tensions:
         theta[3:3 + model.n_tendons] = np.linspace(-5e-5, 5e-5, model.n_tendons)
-    steps = np.r_[np.full(3, 1e-5), np.full(est.ne - 3, 1e-8), np.full(est.nl, 1e-5)]
+    theta[est.ne:est.nq] = (0.5, 0.8, -0.2)[:est.nr]  # N/s
+    steps = np.r_[np.full(3, 1e-5), np.full(est.ne - 3, 1e-8), np.full(est.nr, 1e-3), np.full(est.nl, 1e-5)]
     for lengths, rtol in (((0.0, 0.0, 0.0), 1e-4),) + (((0.01, -0.015, 0.005), 2e-2),) * measure_tip:
-        theta[est.ne:] = lengths[:est.nl]
+        theta[est.nq:] = lengths[:est.nl]
         x, T = est._equilibrium(theta, e, est.x, est.T)
         h, H, tip, G, dT = est.measure(x, T, theta)
         for j in range(est.nt):
@@ -181,7 +185,11 @@ def test_bad_input_raises_one_line_and_leaves_the_state(model, backend):
     for bad, match in ((RodEstimatorSettings(attitude_error=-1.0), "attitude_error"),
                        (RodEstimatorSettings(force_walk=float("nan")), "force_walk"),
                        (RodEstimatorSettings(refactor_every=-1), "refactor_every"),
-                       (RodEstimatorSettings(tracker_noise=0.0), "tracker_noise")):
+                       (RodEstimatorSettings(tracker_noise=0.0), "tracker_noise"),
+                       (RodEstimatorSettings(response_time=-0.01), "response_time"),
+                       (RodEstimatorSettings(response_time=float("nan")), "response_time"),
+                       (RodEstimatorSettings(response_time=2.0), "response_time"),
+                       (RodEstimatorSettings(response_time=0.01, force_rate_walk=0.0), "force_rate_walk")):
         with pytest.raises(InputError, match=match):
             rod_estimator(model, bad, backend=backend)
     with pytest.raises(InputError, match="home"):
@@ -312,18 +320,22 @@ def _readings(model, plant, e, rng, measure_tensions, measure_tip=False):
     return (_accel(model, plant, rng, model.plant.accel_noise), e, tensions) + ((tip,) if measure_tip else ())
 
 
-@pytest.mark.parametrize("measure_tensions, measure_tip", [(False, False), (True, False), (True, True)])
-def test_the_c_estimator_follows_the_python_reference_on_the_same_readings(model, measure_tensions, measure_tip):
+@pytest.mark.parametrize("measure_tensions, measure_tip, response_time",
+                         [(False, False, 0.0), (True, False, 0.0), (True, True, 0.0), (True, False, 0.01)])
+def test_the_c_estimator_follows_the_python_reference_on_the_same_readings(model, measure_tensions, measure_tip,
+                                                                           response_time):
     """A second solver: the C update (kept factorisation and linearisation, first-order posterior)
     and the Python reference (exact Jacobians at every iterate) on the same readings of the rod
     plant, its tip force stepping from one value to another. After the transient of the first
     updates (large steps from the prior, where the C linearises afresh only every prior standard
     deviation; they stay within one, or 1.5 with a tip tracker): forces within a fifth of the
-    reference's standard deviation, tips within 0.1 mm, standard deviations within 10 %."""
+    reference's standard deviation, tips within 0.1 mm, standard deviations within 10 %. With a
+    response time the force ramps instead (its rate a state)."""
     from pcckit.solvers.rod_estimate import CRodEstimator
 
     home = RodPlant(model, "disks").state.encoder
-    settings = RodEstimatorSettings.for_model(model, length_error=0.02 if measure_tip else 0.0)
+    settings = RodEstimatorSettings.for_model(model, length_error=0.02 if measure_tip else 0.0,
+                                              response_time=response_time)
     py = RodEstimator(model, settings, measure_tensions=measure_tensions, measure_tip=measure_tip)
     c = CRodEstimator(model, settings, measure_tensions=measure_tensions, measure_tip=measure_tip)
     py.home(home)
@@ -331,7 +343,10 @@ def test_the_c_estimator_follows_the_python_reference_on_the_same_readings(model
     rng = np.random.default_rng(21)
     df, dtip, dsd = [], [], []
     for k in range(30):
-        plant, e = _bent(model, (0.1, -0.05, 0.0) if k < 15 else (-0.05, 0.1, 0.0))
+        if response_time:  # a ramp of (-0.25, 0.25, 0) N/s
+            plant, e = _bent(model, (0.1 - 0.005 * k, -0.05 + 0.005 * k, 0.0))
+        else:
+            plant, e = _bent(model, (0.1, -0.05, 0.0) if k < 15 else (-0.05, 0.1, 0.0))
         *readings, tip = _readings(model, plant, e, rng, measure_tensions, True)
         tip = tip if measure_tip else None
         a, b = py.step(*readings, dt=0.02, tip=tip), c.step(*readings, dt=0.02, tip=tip)
@@ -348,10 +363,11 @@ def test_the_c_estimator_follows_the_python_reference_on_the_same_readings(model
     # then: measured up to 0.14 sd in the force (0.17 with the tracker), 5 % in the sds, 47 um at the tip
     assert max(df[n0:]) < 0.2 and max(dtip[n0:]) < 1e-4 and max(dsd[n0:]) < 0.1, \
         (max(df[n0:]), max(dtip[n0:]), max(dsd[n0:]))
-    np.testing.assert_allclose(c.theta, np.r_[b.tip_force, b.offsets[:c.ne - 3], b.length_errors[:c.nl]])
+    np.testing.assert_allclose(c.theta, np.r_[b.tip_force, b.offsets[:c.ne - 3], b.force_rate[:c.nr],
+                                              b.length_errors[:c.nl]])
     np.testing.assert_allclose(c.P, b.covariance)
     if measure_tip:  # the length errors at the end: measured within 0.16 of their sds (0.7 to 1.5 %)
-        sd = np.sqrt(np.diag(a.covariance)[c.ne:])
+        sd = np.sqrt(np.diag(a.covariance)[c.nq:])
         assert np.max(np.abs(b.length_errors - a.length_errors) / sd) < 0.25, (a.length_errors, b.length_errors)
 
 
@@ -421,3 +437,47 @@ def test_a_tip_tracker_finds_the_sections_length_errors(model, backend):
     R = cs.frames("disks", b.strains, b.tensions)[1].reshape(3, -1, 3).transpose(1, 0, 2)[end_disks(model)]
     axes = np.column_stack([R[i][:, 2] * s.length for i, s in enumerate(model.sections)])
     assert np.linalg.norm(axes @ (b.length_errors - rel)) < 0.5 * np.linalg.norm(axes @ rel), (b.length_errors, rel)
+
+
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_a_response_time_estimates_the_force_now_on_the_lagging_rod_plant(model, backend):
+    """The rod plant's shape follows its load one plant period late (its stand-in for the disks'
+    dynamics: each period's equilibrium, reached over the next). Under a load ramping at 0.3 N/s
+    along x, the quasi-static estimator's force is the force of that period ago, 3 mN behind the
+    load, outside its own covariance; with the plant's period as its response time, the estimate is
+    of the force now: unbiased, nearer, and within its covariance."""
+    plant = RodPlant(model, "disks", seed=3)
+    e = plant.state.encoder.copy()
+    e[0] -= 1.5e-3
+    assert plant.hold(e)
+    lag = plant.divider * plant.dt
+    assert lag == pytest.approx(0.01)
+    kw = dict(force_walk=1e-3, force_rate_walk=0.01)  # a slow load
+    quasi, lagged = (rod_estimator(model, RodEstimatorSettings.for_model(model, response_time=t, **kw),
+                                   measure_tensions=True, backend=backend) for t in (0.0, lag))
+    for est in (quasi, lagged):
+        est.home(RodPlant(model, "disks").state.encoder)
+    rng = np.random.default_rng(5)
+    rate, errors = 0.3, {quasi: [], lagged: []}
+    for k in range(1, 1201):  # 1.2 s at 1 kHz, the estimators at 50 Hz
+        plant.tip_force = np.array([rate * k * plant.dt, 0.0, 0.0])
+        plant.step(np.zeros(model.n_tendons))
+        if k % 20:
+            continue
+        readings = (_accel(model, plant, rng, model.plant.accel_noise), e,
+                    plant.tensions() + rng.normal(0, model.plant.tension_noise, model.n_tendons))
+        for est, errs in errors.items():
+            out = est.step(*readings, dt=0.02)
+            assert out.status != "failed", k  # measured: one update of 60 not converged, the second
+            err = out.tip_force - plant.tip_force
+            errs.append((err, err @ np.linalg.solve(out.force_covariance, err)))
+    late = {est: errs[25:] for est, errs in errors.items()}  # after 0.5 s: the rate found
+    x = {est: np.array([err[0] for err, _ in errs]) for est, errs in late.items()}
+    q = {est: np.array([v for _, v in errs]) for est, errs in late.items()}
+    # measured: the quasi-static estimate 3.5 mN behind on average (sd 1.1 mN), its NEES 10.9 on
+    # average; with the response time 0.24 mN (sd 2.6 mN: the rate's uncertainty), its NEES 2.8
+    assert np.mean(x[quasi]) == pytest.approx(-rate * lag, rel=0.3)  # the lag's 3 mN
+    assert abs(np.mean(x[lagged])) < 1e-3
+    assert np.sqrt(np.mean(x[lagged] ** 2)) < np.sqrt(np.mean(x[quasi] ** 2))
+    assert q[lagged].max() < CHI2_3_999 and np.mean(q[lagged]) < 4.5  # a 3-dof NEES averages 3
+    assert np.mean(q[quasi]) > 6.0  # the quasi-static covariance misses the lag

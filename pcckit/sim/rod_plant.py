@@ -40,6 +40,11 @@ from pcckit.solvers.statics import c_statics, pcc_fit
 PLANT_METHODS = ("pcc", *METHODS)
 
 
+#: control periods per plant period by default: the shape follows the motors and the tip load one
+#: plant period late (its response time, which a step test of the robot measures)
+PLANT_DIVIDER = 10
+
+
 @dataclass(frozen=True)
 class Mismatch:
     """How far the plant's robot is from its model file (uniform draws within these bounds)."""
@@ -93,7 +98,7 @@ class RodState(PlantState):
 class RodPlant(TendonMotors):
     """The simulated robot as a Cosserat rod; same interface as `pcckit.sim.plant.Plant`."""
 
-    def __init__(self, model: RobotModel, method: str = "disks", seed: int = 0, divider: int = 10,
+    def __init__(self, model: RobotModel, method: str = "disks", seed: int = 0, divider: int = PLANT_DIVIDER,
                  mismatch: Mismatch | None = None):
         if method not in METHODS:
             raise ValueError(f"unknown rod plant {method!r} (expected disks or cosserat)")
@@ -221,6 +226,7 @@ class RodPlant(TendonMotors):
 #: a slow sine of 0.3 N along x (0.25 Hz); and the two added (at most 0.3 N in each axis)
 LOADS = ("steps", "sine", "steps+sine")
 LOAD_AMPLITUDE = 0.3  # N
+LOAD_SINE_HZ = 0.25
 
 
 def tip_load(name: str):
@@ -234,7 +240,7 @@ def tip_load(name: str):
         return a * np.array([(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (-0.5, -0.5)][phase] + (0.0,))
 
     def sine(t):
-        return np.array([a * math.sin(2 * math.pi * 0.25 * t), 0.0, 0.0])
+        return np.array([a * math.sin(2 * math.pi * LOAD_SINE_HZ * t), 0.0, 0.0])
 
     if name == "steps":
         return steps

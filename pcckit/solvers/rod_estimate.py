@@ -99,6 +99,7 @@ class RodEstimate:
     converged: bool
     status: str                    # solved | not converged | failed
     length_errors: np.ndarray | None = None  # relative, per section (zeros unless estimated)
+    force_rate: np.ndarray | None = None     # N/s, base frame (zeros unless estimated: response_time > 0)
 
     @property
     def force_covariance(self) -> np.ndarray:
@@ -121,16 +122,27 @@ class _RodEstimatorBase:
         self.n, self.M = model.n_sections, model.n_tendons
         self.offsets = self.measure_tensions if estimate_offsets is None else bool(estimate_offsets)
         self.measure_tip = bool(measure_tip)
-        self.ne = 3 + (self.M if self.offsets else 0)  # the states the equilibrium depends on
+        self.ne = 3 + (self.M if self.offsets else 0)  # the force and the offsets
+        self.nr = 3 if s.response_time > 0 else 0  # the force's rate
+        self.nq = self.ne + self.nr  # the states the equilibrium depends on
         self.nl = self.n if self.measure_tip and s.length_error > 0 else 0  # the sections' length errors
-        self.nt = self.ne + self.nl
+        self.nt = self.nq + self.nl
         self.dt = model.plant.time_step
         return s
 
     def _split(self, theta):
-        """(offsets (M; zeros unless estimated), length errors (N; zeros unless estimated)) of theta."""
+        """(offsets (M), length errors (N), force rate (3)) of theta, each zeros unless estimated."""
         return (theta[3:self.ne].copy() if self.offsets else np.zeros(self.M),
-                theta[self.ne:].copy() if self.nl else np.zeros(self.n))
+                theta[self.nq:].copy() if self.nl else np.zeros(self.n),
+                theta[self.ne:self.nq].copy() if self.nr else np.zeros(3))
+
+    def _lagged(self, e, dt):
+        """The encoders the shape shows (response_time ago, between the last reading and e, never
+        beyond the last), and e kept as the last reading."""
+        lag = min(self.settings.response_time / dt, 1.0) if self.nr else 0.0
+        out = e - lag * (e - self.last_encoders)
+        self.last_encoders = e.copy()
+        return out
 
     def _checked(self, accel, encoders, tensions, dt, tip=None):
         """(accelerometers (3N), encoders (M), tensions (M) or None, tip (3) or None), checked;
@@ -194,7 +206,8 @@ class RodEstimator(_RodEstimatorBase):
         if self.measure_tip:
             sigma.append(np.full(3, s.tracker_noise))
         self.R = np.diag(np.concatenate(sigma) ** 2)
-        self.Qrate = np.concatenate([np.full(3, s.force_walk), np.full(self.ne - 3, s.offset_walk), np.zeros(self.nl)])
+        self.Qrate = np.concatenate([np.full(3, s.force_walk), np.full(self.ne - 3, s.offset_walk),
+                                     np.full(self.nr, s.force_rate_walk), np.zeros(self.nl)])
         self._lock = threading.RLock()
         self.encoder_zero = None
         self.home(None)
@@ -220,8 +233,10 @@ class RodEstimator(_RodEstimatorBase):
         s = self.settings
         with self._lock:
             self.encoder_zero = free - e
+            self.last_encoders = e.copy()  # at rest: the reading of the last period
             self.theta = np.zeros(self.nt)
             self.P = np.diag(np.concatenate([np.full(3, s.initial_force ** 2), np.full(self.ne - 3, s.initial_offset ** 2),
+                                             np.full(self.nr, s.initial_force ** 2),  # N/s: initial_force per second
                                              np.full(self.nl, s.length_error ** 2)]))
             self.x, self.T = x, T
 
@@ -229,10 +244,21 @@ class RodEstimator(_RodEstimatorBase):
         free = e + self.encoder_zero
         return free + theta[3:self.ne] if self.offsets else free
 
+    def _force(self, theta) -> np.ndarray:
+        """The force the shape shows: response_time ago, by the force's rate."""
+        f = theta[:3] - self.settings.response_time * theta[self.ne:self.nq] if self.nr else theta[:3]
+        return np.ascontiguousarray(f, float)
+
+    def _predict(self, dt):
+        """(theta, P) predicted over dt: the force moved by its rate, the random walks added."""
+        A = np.eye(self.nt)
+        A[:self.nr, self.ne:self.nq] = dt * np.eye(self.nr)
+        return A @ self.theta, A @ self.P @ A.T + np.diag(self.Qrate * dt)
+
     def _equilibrium(self, theta, e, x, T):
         """(x, T) of the equilibrium under theta with encoder readings e, from (x, T), or None."""
         x, T = np.array(x, float), np.array(T, float)
-        free, f = self._free_lengths(theta, e), np.ascontiguousarray(theta[:3])
+        free, f = self._free_lengths(theta, e), self._force(theta)
         info = self.cs.solve_stretch_raw("disks", free, self.k, f, np.zeros(3), x, T, tol=NEWTON_TOL,
                                          max_iter=NEWTON_MAX_ITER, reuse_jacobian=True, work=self.work)
         ok = info.status == 0 and np.all(np.isfinite(x)) and np.all(np.isfinite(T))
@@ -241,7 +267,7 @@ class RodEstimator(_RodEstimatorBase):
     def sensitivity(self, x, T, theta, dl_dx) -> np.ndarray:
         """d(x, T)/dtheta ((NX + M) x nt) at the equilibrium (x, T): -G_(x,T)^-1 G_theta."""
         NX, M = self.NX, self.M
-        f, zero = np.ascontiguousarray(theta[:3]), np.zeros(3)
+        f, zero = self._force(theta), np.zeros(3)
         r0, Fx = self.cs.residual("disks", x, T, f, zero, jacobian=True, work=self.work)
         Fl = np.empty((NX, M + 3))  # dF/dT, dF/df: affine in both, so a unit step gives each column exactly
         for j in range(M + 3):
@@ -257,6 +283,8 @@ class RodEstimator(_RodEstimatorBase):
         B[:NX, :3] = Fl[:, M:]
         if self.offsets:
             B[NX:, 3:self.ne] = np.diag(self.k * taut)
+        if self.nr:  # the force's rate moves the equilibrium as -response_time times the force
+            B[:NX, self.ne:self.nq] = -self.settings.response_time * Fl[:, M:]
         return -np.linalg.solve(A, B)
 
     def _axes(self, x, T) -> np.ndarray:
@@ -275,7 +303,7 @@ class RodEstimator(_RodEstimatorBase):
         tip, G = tip.ravel(), Tx @ dx
         if self.nl:
             axes = self._axes(x, T)
-            tip, G = tip + axes @ theta[self.ne:], np.hstack([G[:, :self.ne], axes])
+            tip, G = tip + axes @ theta[self.nq:], np.hstack([G[:, :self.nq], axes])
         hv, H = h.ravel()[:n3], Hx[:n3] @ dx
         if self.measure_tensions:
             hv, H = np.concatenate([hv, T]), np.vstack([H, dT])
@@ -291,16 +319,18 @@ class RodEstimator(_RodEstimatorBase):
         (3, m, base frame). Bad input raises InputError and leaves the state."""
         a, e, t, p = self._checked(accel, encoders, tensions, dt, tip)
         z = np.concatenate([v for v in (a, t, p) if v is not None])
+        dt = self.dt if dt is None else dt
         with self._lock:
+            e = self._lagged(e, dt)
             try:
-                return self._update(z, e, self.dt if dt is None else dt)
+                return self._update(z, e, dt)
             except (np.linalg.LinAlgError, RuntimeError):  # a singular balance, or a generated function failed
-                self.P = self.P + np.diag(self.Qrate * (self.dt if dt is None else dt))
+                self.theta, self.P = self._predict(dt)
                 return self._estimate(self.x, self.T, self.theta, None, 0, False, "failed")
 
     def _update(self, z, e, dt) -> RodEstimate:
         s = self.settings
-        prior, P = self.theta.copy(), self.P + np.diag(self.Qrate * dt)
+        prior, P = self._predict(dt)
         scale = 1.0 / np.sqrt(np.diag(P))
         theta, x, T = prior.copy(), self.x, self.T
         converged, it, lin = False, 0, None
@@ -320,7 +350,7 @@ class RodEstimator(_RodEstimatorBase):
                 break
         eq = None if lin is None else self._equilibrium(theta, e, x, T)
         if eq is None:  # no equilibrium: the prediction stands, and the estimate says so
-            self.P = P
+            self.theta, self.P = prior, P
             lin = self.measure(self.x, self.T, self.theta)
             return self._estimate(self.x, self.T, self.theta, lin, it, False, "failed")
         x, T = eq
@@ -334,14 +364,14 @@ class RodEstimator(_RodEstimatorBase):
         return self._estimate(x, T, theta, lin, it, converged, "solved" if converged else "not converged")
 
     def _estimate(self, x, T, theta, lin, iterations, converged, status) -> RodEstimate:
-        offsets, lengths = self._split(theta)
+        offsets, lengths, rate = self._split(theta)
         if lin is None:  # no linearisation to be had: the tip and the tensions without their covariances
             positions = self.cs.frames("disks", x, T, work=self.work)[0]
             tip = np.asarray(positions[:, -1]).copy()
             if self.nl:
                 tip = tip + self._axes(x, T) @ lengths
             return RodEstimate(theta[:3].copy(), offsets, self.P.copy(), T.copy(), np.full((self.M, self.M), np.nan), tip,
-                               np.full((3, 3), np.nan), x.copy(), iterations, converged, status, lengths)
+                               np.full((3, 3), np.nan), x.copy(), iterations, converged, status, lengths, rate)
         _, _, tip, G, dT = lin
         tip_cov = G @ self.P @ G.T
         if self.settings.length_error > 0 and not self.nl:  # each section's length error moves the tip along its end disk's axis
@@ -350,13 +380,13 @@ class RodEstimator(_RodEstimatorBase):
                 axis = R[i][:, 2] * (self.settings.length_error * sec.length)
                 tip_cov = tip_cov + np.outer(axis, axis)
         return RodEstimate(theta[:3].copy(), offsets, self.P.copy(), T.copy(), dT @ self.P @ dT.T, np.asarray(tip).copy(),
-                           tip_cov, x.copy(), iterations, converged, status, lengths)
+                           tip_cov, x.copy(), iterations, converged, status, lengths, rate)
 
 
 class _RodSettings(ctypes.Structure):  # pcc_rod_est_settings
     _fields_ = [(f, ctypes.c_double) for f in ("accel_noise", "attitude_error", "length_error", "tension_noise",
                                                "force_walk", "offset_walk", "initial_force", "initial_offset",
-                                               "step_tol", "tracker_noise")] + \
+                                               "step_tol", "tracker_noise", "response_time", "force_rate_walk")] + \
                [(f, ctypes.c_int) for f in ("max_iterations", "measure_tensions", "estimate_offsets", "refactor_every",
                                             "measure_tip")]
 
@@ -391,7 +421,7 @@ class CRodEstimator(_RodEstimatorBase):
         L.pcc_rod_est_home.argtypes = [vp, dp]
         L.pcc_rod_est_step.argtypes = [vp, dp, dp, dp, dp, ctypes.c_double, ctypes.POINTER(_RodInfo)]
         L.pcc_rod_est_estimate.argtypes = [vp, ctypes.POINTER(ctypes.c_int), dp, dp, dp, dp, dp, dp, dp]
-        self.c_settings = _RodSettings(*(float(getattr(s, f)) for f, _ in _RodSettings._fields_[:10]),
+        self.c_settings = _RodSettings(*(float(getattr(s, f)) for f, _ in _RodSettings._fields_[:12]),
                                        int(s.max_iterations), int(self.measure_tensions), int(self.offsets),
                                        int(s.refactor_every), int(self.measure_tip))
         self.state = ctypes.create_string_buffer(int(L.pcc_rod_est_size()))
@@ -450,9 +480,9 @@ class CRodEstimator(_RodEstimatorBase):
         tip, tip_cov, T, T_cov, x = np.zeros(3), np.zeros((3, 3)), np.zeros(M), np.zeros((M, M)), np.zeros(self.NX)
         self.lib.pcc_rod_est_estimate(self.state, None, *map(self._ptr, (theta, P, tip, tip_cov, T, T_cov, x)))
         status = self.STATUS[info.status]  # column-major matrices, symmetric
-        offsets, lengths = self._split(theta)
+        offsets, lengths, rate = self._split(theta)
         return RodEstimate(theta[:3].copy(), offsets, P.T.copy(), T, T_cov.T.copy(), tip, tip_cov.T.copy(), x,
-                           int(info.iterations), status == "solved", status, lengths)
+                           int(info.iterations), status == "solved", status, lengths, rate)
 
 
 #: the rod estimator's implementations: the C update (the default) and the Python reference

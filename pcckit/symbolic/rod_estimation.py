@@ -40,7 +40,10 @@ class RodEstimatorSettings:
     model cannot explain (its geometry and the IMUs' mountings are the model file's, not the
     robot's); it is added to the accelerometers' own noise so that the covariance covers it.
     ``length_error`` is the sections' length tolerance: no reading reveals it, so it enters the
-    tip's covariance directly, each section's error moving the tip along its end disk's axis."""
+    tip's covariance directly, each section's error moving the tip along its end disk's axis.
+    ``response_time`` is how long the robot's shape takes to follow its motors and its load (a
+    step test measures it); with it the filter estimates the force now, not the force the lagging
+    shape still shows."""
 
     accel_noise: float = 0.02  # m/s^2, per axis: the accelerometers' own noise
     attitude_error: float = 0.0  # rad: the model's error in each IMU's attitude (mounting, geometry)
@@ -53,6 +56,11 @@ class RodEstimatorSettings:
     max_iterations: int = 8
     step_tol: float = 1.0e-2  # an update step below this many prior standard deviations has converged
     tracker_noise: float = 5.0e-4  # m, per axis: a tip tracker's noise (measure_tip)
+    #: s: the robot's shape lags its motors and its tip load by this much (its dynamics, which the
+    #: quasi-static model leaves out); > 0 makes the tip force's rate a state, and the readings show
+    #: the equilibrium under the force and the encoders of this long ago (at most MAX_DT)
+    response_time: float = 0.0
+    force_rate_walk: float = 1.0  # N^2/s^3: the force rate's random walk; its prior sd is initial_force per second
     #: the C estimator's (pcc_rod_est.h): its kept factorisation of the balance is refreshed at the
     #: equilibrium after this many updates (0: only when its solve refactors); Python's is exact
     refactor_every: int = 5
@@ -67,7 +75,7 @@ class RodEstimatorSettings:
 
     def check(self) -> "RodEstimatorSettings":
         for name in ("accel_noise", "tension_noise", "force_walk", "offset_walk", "initial_force", "initial_offset",
-                     "step_tol", "tracker_noise"):
+                     "step_tol", "tracker_noise", "force_rate_walk"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"rod estimator setting {name} must be a positive finite number, not {v!r}")
@@ -75,6 +83,9 @@ class RodEstimatorSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"rod estimator setting {name} must be a finite number >= 0, not {v!r}")
+        if not (isinstance(self.response_time, (int, float)) and 0 <= self.response_time <= 1.0):
+            raise ValueError(f"rod estimator setting response_time must be a number of seconds in [0, 1], "
+                             f"not {self.response_time!r}")
         if not (isinstance(self.refactor_every, int) and 0 <= self.refactor_every <= 1_000_000):
             raise ValueError(f"rod estimator setting refactor_every must be an integer in 0..1000000, "
                              f"not {self.refactor_every!r}")
@@ -108,8 +119,8 @@ def rod_measurement_function(model: RobotModel) -> ca.Function:
 
 
 def rod_state_size(model: RobotModel) -> int:
-    """The rod estimator's largest state: the tip force, one free-length offset per tendon and one
-    relative length error per section (with a tip tracker)."""
+    """The rod estimator's largest state without the force's rate: the tip force, one free-length
+    offset per tendon and one relative length error per section (with a tip tracker)."""
     return 3 + model.n_tendons + model.n_sections
 
 

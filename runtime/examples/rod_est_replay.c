@@ -8,7 +8,7 @@
  * tip tracker's 3 coordinates (m); the first row's encoders home the estimator. DT: the period
  * between rows (s). NAME=VALUE sets a field of pcc_rod_est_settings (accel_noise, attitude_error,
  * length_error, tension_noise, force_walk, offset_walk, initial_force, initial_offset, step_tol,
- * tracker_noise, max_iterations, refactor_every).
+ * tracker_noise, response_time, force_rate_walk, max_iterations, refactor_every).
  * Per row, one line: status iterations jacobians update_ns fx fy fz tip_x tip_y tip_z. */
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
@@ -33,8 +33,9 @@ static long long now_ns(void) {
 
 static int set(pcc_rod_est_settings *s, const char *arg) {
     static const char *names[] = {"accel_noise", "attitude_error", "length_error", "tension_noise", "force_walk",
-                                  "offset_walk", "initial_force", "initial_offset", "step_tol", "tracker_noise"};
-    double *fields[10];
+                                  "offset_walk", "initial_force", "initial_offset", "step_tol", "tracker_noise",
+                                  "response_time", "force_rate_walk"};
+    double *fields[12];
     const char *eq = strchr(arg, '=');
     size_t i, n = eq ? (size_t)(eq - arg) : 0;
     char *end;
@@ -52,7 +53,9 @@ static int set(pcc_rod_est_settings *s, const char *arg) {
     fields[7] = &s->initial_offset;
     fields[8] = &s->step_tol;
     fields[9] = &s->tracker_noise;
-    for (i = 0; i < 10; ++i)
+    fields[10] = &s->response_time;
+    fields[11] = &s->force_rate_walk;
+    for (i = 0; i < 12; ++i)
         if (strlen(names[i]) == n && !strncmp(arg, names[i], n)) {
             *fields[i] = v;
             return 0;

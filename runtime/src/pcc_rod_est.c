@@ -34,6 +34,8 @@ void pcc_rod_est_default_settings(pcc_rod_est_settings *s) {
     s->initial_offset = PCC_RE_DEFAULT_INITIAL_OFFSET;
     s->step_tol = PCC_RE_DEFAULT_STEP_TOL;
     s->tracker_noise = PCC_RE_DEFAULT_TRACKER_NOISE;
+    s->response_time = PCC_RE_DEFAULT_RESPONSE_TIME;
+    s->force_rate_walk = PCC_RE_DEFAULT_FORCE_RATE_WALK;
     s->max_iterations = PCC_RE_DEFAULT_MAX_ITERATIONS;
     s->refactor_every = PCC_RE_DEFAULT_REFACTOR_EVERY;
     s->measure_tensions = 0;
@@ -143,13 +145,16 @@ int pcc_rod_est_init(pcc_rod_est *e, const pcc_rod_est_settings *s) {
     if (!positive(s->accel_noise) || !positive(s->tension_noise) || !positive(s->force_walk) ||
         !positive(s->offset_walk) || !positive(s->initial_force) || !positive(s->initial_offset) ||
         !positive(s->step_tol) || !positive(s->tracker_noise) || !nonnegative(s->attitude_error) ||
-        !nonnegative(s->length_error) ||
+        !nonnegative(s->length_error) || !(s->response_time >= 0.0 && s->response_time <= PCC_RE_MAX_DT) ||
+        !positive(s->force_rate_walk) ||
         s->max_iterations < 1 || s->max_iterations > PCC_RE_MAX_ITERATIONS || s->refactor_every < 0)
         return PCC_RE_INVALID_ARGUMENT;
     e->s = *s;
     e->ne = 3 + (s->estimate_offsets ? M : 0);
+    e->nr = s->response_time > 0.0 ? 3 : 0; /* the force's rate: the shape shows the force of response_time ago */
+    e->nq = e->ne + e->nr;
     e->nl = s->measure_tip && s->length_error > 0.0 ? NS : 0; /* the tracker sees the lengths' errors */
-    e->nt = e->ne + e->nl;
+    e->nt = e->nq + e->nl;
     e->nz = 3 * NS + (s->measure_tensions ? M : 0) + (s->measure_tip ? 3 : 0);
     sa = s->accel_noise * s->accel_noise + PCC_ST_GRAVITY * PCC_ST_GRAVITY * s->attitude_error * s->attitude_error;
     for (i = 0; i < 3 * NS; ++i) e->R[i] = sa;
@@ -178,11 +183,13 @@ int pcc_rod_est_home(pcc_rod_est *e, const double *encoders) {
     for (j = 0; j < M; ++j) {
         double free_length = lengths[j] - e->T[j] / PCC_ST_TENDON_STIFFNESS;
         e->encoder_zero[j] = free_length - (encoders ? encoders[j] : free_length);
+        e->last_encoders[j] = encoders ? encoders[j] : free_length; /* at rest: the robot's reading of the last period */
     }
     memset(e->theta, 0, sizeof e->theta);
     memset(e->P, 0, sizeof e->P);
-    for (i = 0; i < e->nt; ++i) {
-        double sd = i < 3 ? e->s.initial_force : i < e->ne ? e->s.initial_offset : e->s.length_error;
+    for (i = 0; i < e->nt; ++i) { /* the force's rate: initial_force per second */
+        double sd = i < 3 ? e->s.initial_force : i < e->ne ? e->s.initial_offset : i < e->nq ? e->s.initial_force
+                                                                                              : e->s.length_error;
         e->P[i + i * e->nt] = sd * sd;
     }
     memset(e->dx, 0, sizeof e->dx);
@@ -209,11 +216,13 @@ static int equilibrium(pcc_rod_est *e, const double *theta, const double *encode
     int j, rc;
     for (j = 0; j < M; ++j)
         e->free_lengths[j] = encoders[j] + e->encoder_zero[j] + (e->s.estimate_offsets ? theta[3 + j] : 0.0);
+    for (j = 0; j < 3; ++j) /* the force the shape shows: response_time ago */
+        e->force_eq[j] = theta[j] - (e->nr ? e->s.response_time * theta[e->ne + j] : 0.0);
     pcc_statics_default_settings(&ss);
     ss.tol = NEWTON_TOL;
     ss.max_iter = NEWTON_MAX_ITER;
     ss.reuse_jacobian = 1;
-    rc = pcc_statics_solve_stretch(PCC_ST_DISKS, e->free_lengths, PCC_ST_TENDON_STIFFNESS, theta, zero3, e->xs, e->Ts,
+    rc = pcc_statics_solve_stretch(PCC_ST_DISKS, e->free_lengths, PCC_ST_TENDON_STIFFNESS, e->force_eq, zero3, e->xs, e->Ts,
                                    &ss, &e->st, &si);
     info->jacobians += si.jacobians;
     if (rc != PCC_ST_OK || !finite_n(e->xs, NX) || !finite_n(e->Ts, M)) return 1;
@@ -221,7 +230,7 @@ static int equilibrium(pcc_rod_est *e, const double *theta, const double *encode
         *refresh = 1;
     } else if (e->st.lu_method != STRETCH_KEY || !e->lin_valid || moved ||
                (e->s.refactor_every > 0 && e->age >= e->s.refactor_every)) {
-        if (pcc_statics_factorise_stretch(PCC_ST_DISKS, e->free_lengths, PCC_ST_TENDON_STIFFNESS, theta, zero3, e->xs,
+        if (pcc_statics_factorise_stretch(PCC_ST_DISKS, e->free_lengths, PCC_ST_TENDON_STIFFNESS, e->force_eq, zero3, e->xs,
                                           e->Ts, &e->st) != PCC_ST_OK)
             return 1;
         info->jacobians++;
@@ -232,7 +241,8 @@ static int equilibrium(pcc_rod_est *e, const double *theta, const double *encode
 }
 
 /* the equilibrium's sensitivity to the state at (xs, Ts), Y = -G^-1 G_theta on the kept
- * factorisation, and the readings' along it: H (nz x nt), dtip (3 x nt), dx, dT */
+ * factorisation, and the readings' along it: H (nz x nt), dtip (3 x nt), dx, dT; the force's rate
+ * moves the equilibrium as -response_time times the force does */
 static int sensitivities(pcc_rod_est *e, const double *theta) {
     const int n = NX + M, nt = e->ne; /* the length errors do not move the equilibrium */
     const double *args[2];
@@ -256,12 +266,19 @@ static int sensitivities(pcc_rod_est *e, const double *theta) {
     }
     for (j = 0; j < nt; ++j)
         if (readings_forward(e, j)) return 1;
-    for (j = 0; j < e->nt; ++j) /* H = [daccel; dT; dtip], from the forward calls' 3NS x nt block */
-        for (i = 0; i < 3 * NS; ++i) e->H[i + j * e->nz] = j < nt ? e->tmp[i + j * 3 * NS] : 0.0;
+    for (j = nt; j < e->nq; ++j) { /* the rate's columns: -response_time times the force's */
+        const double c = -e->s.response_time;
+        for (i = 0; i < NX; ++i) e->dx[i + j * NX] = c * e->dx[i + (j - nt) * NX];
+        for (i = 0; i < M; ++i) e->dT[i + j * M] = c * e->dT[i + (j - nt) * M];
+        for (i = 0; i < 3 * NS; ++i) e->tmp[i + j * 3 * NS] = c * e->tmp[i + (j - nt) * 3 * NS];
+        for (i = 0; i < 3; ++i) e->dtip[i + j * 3] = c * e->dtip[i + (j - nt) * 3];
+    }
+    for (j = 0; j < e->nt; ++j) /* H = [daccel; dT; dtip], from the forward calls' 3NS x nq block */
+        for (i = 0; i < 3 * NS; ++i) e->H[i + j * e->nz] = j < e->nq ? e->tmp[i + j * 3 * NS] : 0.0;
     if (e->s.measure_tensions)
         for (j = 0; j < e->nt; ++j)
             for (i = 0; i < M; ++i) e->H[3 * NS + i + j * e->nz] = e->dT[i + j * M];
-    if (!finite_n(e->H, e->nz * e->nt) || !finite_n(e->dtip, 3 * nt)) return 1;
+    if (!finite_n(e->H, e->nz * e->nt) || !finite_n(e->dtip, 3 * e->nq)) return 1;
     memcpy(e->theta_sens, theta, sizeof(double) * (size_t)e->nt);
     e->lin_valid = 1;
     return 0;
@@ -279,13 +296,13 @@ static int measure(pcc_rod_est *e, const double *theta) {
         for (k = 0; k < M; ++k) e->h[i++] = e->Ts[k];
     for (k = 0; k < e->nl; ++k) { /* dtip's length columns */
         int a;
-        for (a = 0; a < 3; ++a) e->dtip[a + (e->ne + k) * 3] = e->axes[a + 3 * k];
+        for (a = 0; a < 3; ++a) e->dtip[a + (e->nq + k) * 3] = e->axes[a + 3 * k];
     }
     if (e->s.measure_tip) {
         int a, j;
         for (a = 0; a < 3; ++a) {
             double v = e->tip_lin[a];
-            for (k = 0; k < e->nl; ++k) v += e->axes[a + 3 * k] * theta[e->ne + k];
+            for (k = 0; k < e->nl; ++k) v += e->axes[a + 3 * k] * theta[e->nq + k];
             e->h[i + a] = v;
             for (j = 0; j < e->nt; ++j) e->H[i + a + j * e->nz] = e->dtip[a + j * 3];
         }
@@ -338,11 +355,28 @@ int pcc_rod_est_step(pcc_rod_est *e, const double *accel, const double *encoders
     for (i = 0; i < 3 * NS; ++i) e->z[i] = accel[i];
     for (i = 0; i < (tensions ? M : 0); ++i) e->z[3 * NS + i] = tensions[i];
     for (i = 0; i < (tip ? 3 : 0); ++i) e->z[nz - 3 + i] = tip[i];
+    { /* the encoders the shape shows: response_time ago, between the last reading and this one
+       * (never beyond the last) */
+        const double lag = e->nr ? (e->s.response_time < dt ? e->s.response_time / dt : 1.0) : 0.0;
+        for (j = 0; j < M; ++j) {
+            e->lagged[j] = encoders[j] - lag * (encoders[j] - e->last_encoders[j]);
+            e->last_encoders[j] = encoders[j];
+        }
+    }
+    /* the prediction: the force moved by its rate over dt (A = I + dt E), P = A P A^T + Q */
     memcpy(e->Pp, e->P, sizeof(double) * (size_t)(nt * nt));
+    for (i = 0; i < nt; ++i) prior[i] = e->theta[i];
+    for (k = 0; k < e->nr; ++k) {
+        const int r = e->ne + k;
+        prior[k] += dt * e->theta[r];
+        for (j = 0; j < nt; ++j) e->Pp[k + j * nt] += dt * e->Pp[r + j * nt]; /* rows: A P */
+        for (i = 0; i < nt; ++i) e->Pp[i + k * nt] += dt * e->Pp[i + r * nt]; /* columns: (A P) A^T */
+    }
     for (i = 0; i < nt; ++i) {
-        e->Pp[i + i * nt] += (i < 3 ? e->s.force_walk : i < e->ne ? e->s.offset_walk : 0.0) * dt; /* lengths: constant */
+        e->Pp[i + i * nt] += (i < 3 ? e->s.force_walk : i < e->ne ? e->s.offset_walk
+                              : i < e->nq ? e->s.force_rate_walk : 0.0) * dt; /* lengths: constant */
         scale[i] = 1.0 / sqrt(e->Pp[i + i * nt]);
-        prior[i] = theta[i] = e->theta[i];
+        theta[i] = prior[i];
     }
     e->age++;
     memcpy(e->xs, e->x, sizeof e->xs);
@@ -350,7 +384,7 @@ int pcc_rod_est_step(pcc_rod_est *e, const double *accel, const double *encoders
     if (e->lin_valid && e->s.estimate_offsets) { /* the encoders move the free lengths as the offsets do:
                                                   * the solve starts from their first-order move */
         for (j = 0; j < M; ++j) {
-            double d = encoders[j] - e->encoders[j];
+            double d = e->lagged[j] - e->encoders[j];
             for (i = 0; i < NX; ++i) e->xs[i] += e->dx[i + (3 + j) * NX] * d;
             for (i = 0; i < M; ++i) e->Ts[i] += e->dT[i + (3 + j) * M] * d;
         }
@@ -372,9 +406,9 @@ int pcc_rod_est_step(pcc_rod_est *e, const double *accel, const double *encoders
             }
         }
         moved = 0; /* the iterate this far from where the sensitivities were made: made anew */
-        for (i = 0; i < e->ne; ++i)
+        for (i = 0; i < e->nq; ++i)
             if (!(fabs(theta[i] - e->theta_sens[i]) * scale[i] <= RELINEARISE)) moved = 1;
-        if (equilibrium(e, theta, encoders, info, &refresh, moved)) break; /* after one linearisation: it stands */
+        if (equilibrium(e, theta, e->lagged, info, &refresh, moved)) break; /* after one linearisation: it stands */
         if ((refresh && sensitivities(e, theta)) || measure(e, theta) || gain(e)) {
             linearised = 0; /* a singular gain or a failed evaluation: no consistent linearisation */
             break;
@@ -403,6 +437,7 @@ int pcc_rod_est_step(pcc_rod_est *e, const double *accel, const double *encoders
     }
     if (!linearised || !finite_n(theta, nt)) { /* no equilibrium: the prediction stands */
         memcpy(e->P, e->Pp, sizeof(double) * (size_t)(nt * nt));
+        memcpy(e->theta, prior, sizeof(double) * (size_t)nt);
         e->st.lu_method = -1;
         e->lin_valid = 0;
         info->status = PCC_RE_FAILED;
@@ -422,12 +457,12 @@ int pcc_rod_est_step(pcc_rod_est *e, const double *accel, const double *encoders
     }
     for (i = 0; i < 3; ++i) { /* the rod's tip to first order, then moved by the length errors */
         double v = e->tip_lin[i];
-        for (k = 0; k < e->ne; ++k) v += e->dtip[i + k * 3] * delta[k];
-        for (k = e->ne; k < nt; ++k) v += e->dtip[i + k * 3] * theta[k];
+        for (k = 0; k < e->nq; ++k) v += e->dtip[i + k * 3] * delta[k];
+        for (k = e->nq; k < nt; ++k) v += e->dtip[i + k * 3] * theta[k];
         e->tip[i] = v;
     }
     memcpy(e->theta, theta, sizeof(double) * (size_t)nt);
-    memcpy(e->encoders, encoders, sizeof e->encoders);
+    memcpy(e->encoders, e->lagged, sizeof e->encoders); /* the linearisation's */
     { /* P = (I - K H) Pp (I - K H)^T + K R K^T */
         double *A = e->S; /* I - K H (nt x nt), scratch */
         double *B = e->tmp;
