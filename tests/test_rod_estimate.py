@@ -248,6 +248,24 @@ def test_pcckit_estimate_rod_reads_jsonl_and_refuses_a_bad_line(model, tmp_path,
     got = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
     assert len(got[-1]["length_errors"]) == model.n_sections
     assert np.linalg.norm(np.array(got[-1]["tip_position"]) - plant.tip_position()) < 2e-4
+    # with a response time: every line's estimate is the library's with that setting, its force rate given
+    plain = tmp_path / "plain.jsonl"
+    plain.write_text("\n".join(json.dumps(x) for x in lines) + "\n")
+    assert main(["estimate", "--rod", "--tensions", "--response-time", "0.01", "--data", str(plain)]) == 0
+    lagged = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    lib = rod_estimator(model, RodEstimatorSettings.for_model(model, response_time=0.01), measure_tensions=True)
+    lib.home(lines[0]["encoders"])
+    for k, (obj, o) in enumerate(zip(lines, lagged)):
+        want = lib.step(obj["accel"], obj["encoders"], obj["tensions"], dt=None if k == 0 else 0.02)
+        np.testing.assert_allclose(o["tip_force"], want.tip_force, rtol=0, atol=1e-9)  # N, as printed
+        np.testing.assert_allclose(o["force_rate"], want.force_rate, rtol=0, atol=1e-9)
+    assert np.abs(np.array(lagged[-1]["tip_force"])[:2] - force[:2]).max() < 0.02
+    for bad_time in ("-0.01", "nan", "2"):
+        assert main(["estimate", "--rod", "--response-time", bad_time, "--data", str(plain)]) == 2
+        err = capsys.readouterr().err
+        assert "response_time" in err and len(err.strip().splitlines()) == 1, err
+    assert main(["estimate", "--response-time", "0.01", "--data", str(plain)]) == 2  # without --rod
+    capsys.readouterr()
     assert main(["estimate", "--rod", "--tensions", "--data", str(data)]) == 2  # 'tip' in the lines without --tip
     assert "give --tip" in capsys.readouterr().out
     assert main(["estimate", "--tip", "--data", str(data)]) == 2  # --tip without --rod: a usage error

@@ -20,7 +20,9 @@ with ``--tensions`` also ``tensions`` (M, N: load cells or motor current), with 
 ``tip`` (3, m, base frame: a tip tracker's position, its noise the model's [plant] tracker_noise);
 ``gyro`` is not used. ``--length-error REL`` gives the sections' relative length tolerance (a
 standard deviation): in the tip's covariance, or with ``--tip`` the prior of each section's length
-error, which the tracker then estimates. Each output line gives ``tip_force`` and its
+error, which the tracker then estimates. ``--response-time S`` gives how late the robot's shape
+follows its motors and its load (s; a step test measures it): the force's rate is then a state,
+and each line also gives ``force_rate``. Each output line gives ``tip_force`` and its
 ``force_covariance``, ``tip_position`` and its ``tip_covariance``, ``tensions``, the tendons'
 free-length ``offsets``, the sections' ``length_errors``, ``iterations`` and ``status`` (solved,
 not converged, or failed: no equilibrium, the prediction kept).
@@ -52,6 +54,9 @@ def add_arguments(p) -> None:
     p.add_argument("--length-error", type=float, default=None, metavar="REL",
                    help="--rod: the sections' relative length tolerance, a standard deviation (default 0: the "
                         "model file's lengths); with --tip, the tracker estimates each section's length error")
+    p.add_argument("--response-time", type=float, default=None, metavar="S",
+                   help="--rod: how late the robot's shape follows its motors and its load (s, at most 1; "
+                        "default 0: quasi-static); the force's rate is then a state")
     p.add_argument("--backend", choices=("c", "python"), default=None,
                    help="--rod: the C update (default) or the Python reference")
     p.set_defaults(func=run)
@@ -79,7 +84,7 @@ def run(args) -> int:
     from pcckit.solvers.estimate import Estimator, EstimatorSettings
 
     model = model_of(args)
-    if args.rod or args.tensions or args.tip or args.length_error is not None:
+    if args.rod or args.tensions or args.tip or args.length_error is not None or args.response_time is not None:
         return _run_rod(args, model)
     if args.backend is not None:
         raise UsageError("--backend goes with --rod")
@@ -147,13 +152,14 @@ def _run_rod(args, model) -> int:
     from pcckit.solvers.rod_estimate import rod_estimator
 
     if not args.rod:
-        raise UsageError("--tensions, --tip and --length-error go with --rod")
+        raise UsageError("--tensions, --tip, --length-error and --response-time go with --rod")
     if args.imus_only:
         raise UsageError("--imus-only is the EKF's: the rod estimator needs the encoders")
     n, M = model.n_sections, model.n_tendons
     from pcckit.symbolic.rod_estimation import RodEstimatorSettings
 
-    extra = {} if args.length_error is None else {"length_error": args.length_error}
+    extra = {name: v for name, v in (("length_error", args.length_error), ("response_time", args.response_time))
+             if v is not None}
     try:
         est = rod_estimator(model, RodEstimatorSettings.for_model(model, **extra), measure_tensions=args.tensions,
                             backend=args.backend or "c", measure_tip=args.tip)
@@ -175,6 +181,7 @@ def _run_rod(args, model) -> int:
     def to_json(e):
         return {"tip_force": e.tip_force, "force_covariance": e.force_covariance, "tip_position": e.tip_position,
                 "tip_covariance": e.tip_covariance, "tensions": e.tensions, "offsets": e.offsets,
-                "length_errors": e.length_errors, "iterations": e.iterations, "status": e.status}
+                "length_errors": e.length_errors, "iterations": e.iterations, "status": e.status,
+                **({"force_rate": e.force_rate} if args.response_time else {})}
 
     return _each_line(args, model, ROD_KEYS, update, to_json)
