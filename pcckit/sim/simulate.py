@@ -31,7 +31,7 @@ ESTIMATORS = ("fk", "fkf", "ekf", "rod")
 ROD_RATE = 50.0
 from pcckit.symbolic.evaluator import Evaluator
 from pcckit.sim.plant import IMUs, Plant
-from pcckit.sim.rod_plant import PLANT_METHODS, Mismatch, RodPlant, tip_load
+from pcckit.sim.rod_plant import PLANT_DIVIDER, PLANT_METHODS, Mismatch, RodPlant, tip_load
 
 SETTLE_TOLERANCE = 2e-3  # m: settled once the tip error stays below this
 APPROACH_TIME = 1.5      # s: from the straight pose to the start of the path, not scored
@@ -192,7 +192,7 @@ class ClosedLoop:
     runs one period; ``simulate`` and the live viewer drive it."""
 
     def __init__(self, model: RobotModel, controller: str = "qp", imu_mode: str = "attitude", seed: int = 0,
-                 plant: str = "pcc", mismatch=None, plant_divider: int = 10, plant_model: RobotModel | None = None,
+                 plant: str = "pcc", mismatch=None, plant_divider: int = PLANT_DIVIDER, plant_model: RobotModel | None = None,
                  estimator: str = "fk", estimator_settings: dict | None = None):
         if estimator not in ESTIMATORS:
             raise SimulationError(f"unknown estimator '{estimator}' (expected one of: {', '.join(ESTIMATORS)})")
@@ -339,7 +339,7 @@ def tip_target(scenario: Scenario, p_home) -> Callable[[float], np.ndarray]:
 def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid", speed: float | None = None,
              imu_mode: str = "attitude", seed: int = 0, progress: bool = False,
              duration: float | None = None, record: bool = False, plant: str = "pcc",
-             mismatch: Mismatch | None = None, plant_divider: int = 10,
+             mismatch: Mismatch | None = None, plant_divider: int = PLANT_DIVIDER,
              log_every: float | None = None, plant_model: RobotModel | None = None,
              recorder=None, estimator: str = "fk", load: str | None = None,
              raw_log: bool = False) -> SimulationResult:
