@@ -7,7 +7,9 @@ is the rod model's, with the tendons as springs on the motors' encoders, as the 
 
 - the state theta is the tip force f (N, base frame) and, when the tensions are measured, every
   tendon's free-length offset d (m; what the nominal model gets wrong about its routing, slack
-  and stretch);
+  and stretch); with a response time (``response_time`` > 0), also the force's rate (N/s): the
+  shape is then the equilibrium under f less response_time times its rate, and under the
+  encoders of response_time ago (the robot's dynamics lag it behind its motors and its load);
 - tendon j's free length is its encoder's reading plus its zero (set when homing) plus d_j, and
   the strains x and tensions T solve the stretch balance G(x, T; f, d) = 0: the disks model's
   F(x, T, f) = 0 with T_j = k max(0, l_j(x) - free length_j) (pcc_statics_solve_stretch, the
@@ -25,7 +27,8 @@ respect to theta follow from the implicit function theorem on G, d(x, T)/dtheta 
 balance's change under a unit step of each (exact up to rounding: the balance is affine in the
 tensions and the tip force).
 
-Process: random walks (``force_walk``, ``offset_walk``). The update is Gauss-Newton on the maximum
+Process: random walks (``force_walk``, ``offset_walk``, ``force_rate_walk``), the force moved by
+its rate. The update is Gauss-Newton on the maximum
 a posteriori theta (the iterated EKF), each iterate at its own equilibrium; it stops when a step is
 below ``step_tol`` prior standard deviations (converged) or after ``max_iterations`` (not converged,
 and the estimate says so). A period whose equilibrium cannot be found keeps the prediction and
@@ -39,7 +42,7 @@ and `pcckit estimate --rod` use; `rod_estimator` makes either.
 Observability: from the IMUs and the encoders alone the offsets are not estimated (they would
 trade against the force); the force along the robot's own axis moves the attitudes little and is
 the least determined (its covariance says so). Not modelled: the gyroscopes (the model is
-quasi-static) and the disks' dynamics.
+quasi-static) and the disks' dynamics beyond a response time.
 """
 
 from __future__ import annotations
@@ -89,7 +92,8 @@ class RodEstimate:
 
     tip_force: np.ndarray          # N, base frame
     offsets: np.ndarray            # m: the tendons' free-length offsets (zeros unless estimated)
-    covariance: np.ndarray         # of theta: the tip force, then the offsets when estimated
+    covariance: np.ndarray         # of theta: the tip force, then the offsets, the force's rate and
+                                   # the sections' length errors, each when estimated
     tensions: np.ndarray           # N
     tension_covariance: np.ndarray
     tip_position: np.ndarray       # m, base frame
@@ -460,7 +464,8 @@ class CRodEstimator(_RodEstimatorBase):
 
     @property
     def theta(self) -> np.ndarray:
-        """The state: the tip force, then the offsets when estimated."""
+        """The state: the tip force, then the offsets, the force's rate and the length errors, each
+        when estimated."""
         out = np.zeros(self.nt)
         with self._lock:
             self.lib.pcc_rod_est_estimate(self.state, None, self._ptr(out), *([None] * 6))
