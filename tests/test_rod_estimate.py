@@ -310,6 +310,29 @@ def test_simulate_closes_the_loop_on_the_rod_estimate_and_records_its_force(mode
     assert np.sqrt(np.mean(err ** 2)) < 0.06
 
 
+def test_simulate_gives_the_rod_estimator_its_response_time(model, capsys):
+    """simulate --estimator rod --response-time on the rod plant (its own robot, which lags its load
+    by its 10 ms period) under the sine load: with the plant's period as the response time, the
+    estimated force across the robot is nearer the load than the quasi-static one on the same seed;
+    a bad --response-time, or one without --estimator rod, is one line and exit 2."""
+    from pcckit.cli import main
+    from pcckit.sim.simulate import APPROACH_TIME, simulate
+
+    common = dict(speed=1.3, seed=0, duration=1.0, plant="disks", load="sine", record=True)
+    err = {}
+    for t in (0.0, 0.01):
+        res = simulate(model, "circle3d", "qp", estimator="rod", estimator_settings={"response_time": t}, **common)
+        k = np.nonzero(res.t >= APPROACH_TIME + 0.3)[0]
+        err[t] = np.sqrt(np.mean((res.log["force_estimated"][k, 0] - res.log["tip_force"][k, 0]) ** 2))
+    # measured: 4.3 against 5.7 mN (the rest is the load's change while an estimate is held 20 periods)
+    assert err[0.01] < 0.85 * err[0.0], err
+    for args in (["--estimator", "rod", "--response-time", "-0.01"], ["--estimator", "rod", "--response-time", "nan"],
+                 ["--response-time", "0.01"]):
+        assert main(["simulate", "--scenario", "circle3d", "--plant", "disks", *args]) == 2
+        out = capsys.readouterr().err
+        assert "--response-time" in out and len(out.strip().splitlines()) == 1, out
+
+
 def test_an_update_whose_balance_is_singular_says_failed_and_keeps_the_state(model, monkeypatch):
     """A singular balance Jacobian (or a failed generated function) mid-update: the estimate says
     "failed", the state stays the prediction's, and the next update goes on."""

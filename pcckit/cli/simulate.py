@@ -58,6 +58,9 @@ def add_arguments(p) -> None:
     p.add_argument("--raw-log", metavar="RAW.jsonl",
                    help="with --estimator ekf: every period's raw IMU samples and encoder lengths, as the estimator "
                         "got them (the lines pcckit estimate reads)")
+    p.add_argument("--response-time", type=float, default=None, metavar="S",
+                   help="with --estimator rod: how late the robot's shape follows its motors and its load (s, at most "
+                        "1; default 0: quasi-static); the rod estimator's force rate is then a state")
     p.add_argument("--log-every", type=float, default=0.1, metavar="S",
                    help="--log: one sample every S seconds (default 0.1)")
     p.set_defaults(func=run)
@@ -86,6 +89,11 @@ def run(args) -> int:
         raise UsageError(f"--duration must be at least one control period ({dt:g} s), got {args.duration}")
     if args.seed < 0:
         raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
+    if args.response_time is not None:
+        if args.estimator != "rod":
+            raise UsageError("--response-time is the rod estimator's: it needs --estimator rod")
+        if not (math.isfinite(args.response_time) and 0 <= args.response_time <= 1):
+            raise UsageError(f"--response-time must be a number of seconds in [0, 1], got {args.response_time}")
     rate = args.plant_rate
     divider = round(1.0 / (rate * dt)) if math.isfinite(rate) and rate > 0 else 0
     if args.plant != "pcc" and not (1 <= divider <= 1000 and math.isclose(divider * rate * dt, 1.0, rel_tol=1e-6)):
@@ -106,7 +114,9 @@ def run(args) -> int:
                           mismatch=Mismatch() if args.mismatch else None, plant_divider=max(divider, 1),
                           log_every=args.log_every if args.log else None,
                           plant_model=load_model(args.plant_model) if args.plant_model else None, recorder=recorder,
-                          estimator=args.estimator, load=args.load, raw_log=bool(args.raw_log))
+                          estimator=args.estimator, load=args.load, raw_log=bool(args.raw_log),
+                          estimator_settings=None if args.response_time is None else
+                          {"response_time": args.response_time})
     except BaseException as exc:
         if recorder is not None:
             recorder.abort()

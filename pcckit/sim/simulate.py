@@ -342,7 +342,7 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
              mismatch: Mismatch | None = None, plant_divider: int = PLANT_DIVIDER,
              log_every: float | None = None, plant_model: RobotModel | None = None,
              recorder=None, estimator: str = "fk", load: str | None = None,
-             raw_log: bool = False) -> SimulationResult:
+             raw_log: bool = False, estimator_settings: dict | None = None) -> SimulationResult:
     """Run one scenario in closed loop; ``duration`` shortens the scored phase. ``record`` keeps
     every period's configurations, IMU readings, encoder lengths and tensions in ``result.log``
     (for pcckit.io.record.write_mcap). ``log_every`` (s) records a calibration sample from
@@ -352,7 +352,9 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
     McapRecorder or RecorderProcess given the recorded periods in chunks of RECORD_CHUNK as the
     run goes (the caller closes it). ``raw_log`` (with the EKF): every period's raw IMU samples and
     encoder lengths, as the estimator got them, in ``result.raw_samples`` (the lines
-    ``pcckit estimate`` reads)."""
+    ``pcckit estimate`` reads). ``estimator_settings``: overrides of the estimator's settings
+    (EstimatorSettings, FKFilterSettings or RodEstimatorSettings fields, e.g. the rod estimator's
+    ``response_time``)."""
     if raw_log and estimator != "ekf":
         raise SimulationError("the raw samples are logged with --estimator ekf only")
     if controller not in CONTROLLERS:
@@ -370,7 +372,8 @@ def simulate(model: RobotModel, scenario: str | Scenario, controller: str = "pid
         sc = all_sc[scenario]
     scenario = sc.name
     tip_of = Evaluator(model_functions(model).tip_pose)
-    loop = ClosedLoop(model, controller, imu_mode, seed, plant, mismatch, plant_divider, plant_model, estimator)
+    loop = ClosedLoop(model, controller, imu_mode, seed, plant, mismatch, plant_divider, plant_model, estimator,
+                      estimator_settings)
     plant = loop.plant
     force = None
     if load is not None:
