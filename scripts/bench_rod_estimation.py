@@ -166,16 +166,16 @@ def calibrated_model(model, mismatch):
             tolerances)
 
 
-def lag_settings(model, every, response_time, plant_divider) -> dict:
+def lag_settings(model, every, response_time) -> dict:
     """The estimator's response time and force-rate walk: the rod plant's shape follows its motors
     and its load one plant period late (pcckit.sim.rod_plant, PLANT_DIVIDER control periods; a step
     test of a robot measures it), unless ``response_time`` (s) says otherwise (0: the quasi-static
     estimator, no rate state). The rate's walk comes from the load scenario before any run: the
     sine's peak force acceleration, 0.3 N (2 pi 0.25 Hz)^2 = 0.74 N/s^2, squared, times the update
     period (the steps are the force's own walk)."""
-    from pcckit.sim.rod_plant import LOAD_AMPLITUDE, LOAD_SINE_HZ
+    from pcckit.sim.rod_plant import LOAD_AMPLITUDE, LOAD_SINE_HZ, PLANT_DIVIDER
 
-    t = plant_divider * model.plant.time_step if response_time is None else response_time
+    t = PLANT_DIVIDER * model.plant.time_step if response_time is None else response_time
     dt = every * model.plant.time_step
     peak = LOAD_AMPLITUDE * (2 * np.pi * LOAD_SINE_HZ) ** 2  # N/s^2
     return {"response_time": t, "force_rate_walk": peak ** 2 * dt} if t > 0 else {}
@@ -233,7 +233,7 @@ def c_update_times(binary, readings, dt, setup, settings) -> tuple[list[float], 
 def run(args) -> dict:
     seed, seconds, every, closed_loop, limits, binary, names, response_time = args
     from pcckit.model import load_model
-    from pcckit.sim.rod_plant import LOAD_AMPLITUDE, PLANT_DIVIDER, Mismatch, mismatched
+    from pcckit.sim.rod_plant import LOAD_AMPLITUDE, Mismatch, mismatched
     from pcckit.sim.simulate import simulate
     from pcckit.solvers.rod_estimate import CRodEstimator, RodEstimator, rod_tolerances
     from pcckit.symbolic.rod_estimation import RodEstimatorSettings
@@ -261,7 +261,7 @@ def run(args) -> dict:
         # the weight of the tip mass the estimator's model does not hold: to it, a tip load
         payload = (true_tip_mass - m_est.mechanics.tip_mass) * np.asarray(model.gravity, float)
         settings = RodEstimatorSettings.for_model(m_est, **tolerances, **setup["settings"],
-                                                  **lag_settings(model, every, response_time, PLANT_DIVIDER))
+                                                  **lag_settings(model, every, response_time))
         kw = {"measure_tensions": setup["measure_tensions"], "estimate_offsets": setup.get("estimate_offsets"),
               "measure_tip": bool(setup.get("measure_tip"))}
         est = CRodEstimator(m_est, settings, **kw)  # the figures are the C update's
@@ -351,10 +351,14 @@ def main() -> int:
     if not set(names) <= set(SETUPS):
         ap.error(f"--setups: unknown set-up(s) {sorted(set(names) - set(SETUPS))}")
     from pcckit.model import load_model
-    from pcckit.sim.rod_plant import PLANT_DIVIDER
 
-    if args.response_time is not None and not 0 <= args.response_time <= 1.0:
-        ap.error("--response-time: a number of seconds in [0, 1]")
+    if args.response_time is not None:
+        from pcckit.symbolic.rod_estimation import RodEstimatorSettings
+
+        try:  # the estimator's own check
+            RodEstimatorSettings(response_time=args.response_time).check()
+        except ValueError as exc:
+            ap.error(f"--response-time: {exc}")
     model = load_model(None)
     seeds = list(range(args.seeds - 1)) + [20261221]  # 0 .. seeds-2 and one never tuned on
     t0 = time.perf_counter()
@@ -431,7 +435,7 @@ def main() -> int:
                           f"--load {LOAD}; the rod estimator offline every {args.every} periods",
               "seeds": seeds, "goals": GOALS,
               "setups": {k: {kk: vv for kk, vv in v.items()} for k, v in SETUPS.items() if k in names},
-              "estimator_lag": lag_settings(model, args.every, args.response_time, PLANT_DIVIDER),
+              "estimator_lag": lag_settings(model, args.every, args.response_time),
               "wall_s": time.perf_counter() - t0, "summary": summary, "runs": runs}
     Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
     print(json.dumps(summary, indent=1))

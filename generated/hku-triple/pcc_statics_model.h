@@ -18,10 +18,11 @@
 /* the rod estimator's model (pcckit.solvers.rod_estimate; its [plant] table's numbers) */
 #define PCC_ST_ROD_ESTIMATOR 1 /* 0: no gravity, no accelerometer readings */
 #define PCC_ST_N_SECTIONS 3
-#define PCC_ST_ROD_NT 15 /* its largest state: the tip force, an offset per tendon, a length error per section */
+#define PCC_ST_ROD_NT 18 /* its largest state: the tip force, an offset per tendon, the force's rate, a length error per section */
 #define PCC_ST_GRAVITY 9.81 /* m/s^2 */
 #define PCC_ST_TENDON_STIFFNESS 20000.0 /* N/m */
 #define PCC_ST_PRETENSION 5.0 /* N */
+#define PCC_RE_MAX_DT 1.0 /* s: the longest time between updates and response time (MAX_DT) */
 /* pcc_rod_est_default_settings: RodEstimatorSettings.for_model */
 #define PCC_RE_DEFAULT_ACCEL_NOISE 0.02
 #define PCC_RE_DEFAULT_ATTITUDE_ERROR 0.0

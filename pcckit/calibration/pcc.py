@@ -191,7 +191,7 @@ class Calibration:
         for i in range(n):
             add(f"tendon_offset_{i + 1}", 0.0, 1.0, "tendons")
         for j in range(model.n_tendons):
-            add(f"encoder_offset_{j + 1}", 0.0, 1e-3, "tendons")
+            add(f"encoder_offset_{j + 1}", self._nominal_encoder_zero(), 1e-3, "tendons")
         self._extra_parameters(add)  # a shape's own, appended: the others keep their places
         self.compliance = 1.0 / model.plant.tendon_stiffness  # m/N: tension / stiffness is the stretch
         self.names, self.group_of = names, group_of
@@ -203,6 +203,11 @@ class Calibration:
         self._sample_functions: dict = {}
         self._solvers: dict = {}
         self._maps: dict = {}
+
+    def _nominal_encoder_zero(self) -> float:
+        """An encoder's zero (m) where the data leaves it: 0, the data's encoders reading the PCC
+        model's tendon lengths at the straight, pretensioned start."""
+        return 0.0
 
     def _extra_parameters(self, add) -> None:
         """Parameters of this shape's own, after the shared ones (none for PCC shapes)."""

@@ -86,12 +86,6 @@ class RodCalibration(Calibration):
             self.zidx = np.nonzero(self.free)[0]
             self.zset = set(int(i) for i in self.zidx)
         p = model.plant
-        # the data's encoders read the model's tendon lengths at the straight, pretensioned start
-        # (pcckit.sim.collect, docs/calibration.md); here an encoder reads its path less its stretch
-        # from its zero, so the nominal zero is the pretension's stretch (the slack is the plant's
-        # part of the zero): the value a zero the data cannot determine is held at
-        for j in range(self.m):
-            self.nominal[self.names.index(f"encoder_offset_{j + 1}")] = p.pretension / p.tendon_stiffness
         self.tension_noise = float(p.tension_noise if tension_noise is None else tension_noise) or 1e-2
         # expanded to SX: the balance alone then costs a twentieth of the Jacobians
         self.statics = disks_routing_statics(model).expand()
@@ -117,6 +111,13 @@ class RodCalibration(Calibration):
         self.balance_fn = ca.Function("rod_balance", [x, t, r], [res]).expand()
         self._measure = self._measurement_function()
         self._rod_maps: dict = {}
+
+    def _nominal_encoder_zero(self) -> float:
+        """The data's encoders read the model's tendon lengths at the straight, pretensioned start
+        (pcckit.sim.collect, docs/calibration.md); here an encoder reads its path less its stretch
+        from its zero, so the nominal zero is the pretension's stretch (the slack is the plant's
+        part of the zero): the value a zero the data cannot determine is held at."""
+        return self.model.plant.pretension / self.model.plant.tendon_stiffness
 
     def _extra_parameters(self, add) -> None:
         for parameter in rod_parameters(self.model):

@@ -92,8 +92,12 @@ def run(args) -> int:
     if args.response_time is not None:
         if args.estimator != "rod":
             raise UsageError("--response-time is the rod estimator's: it needs --estimator rod")
-        if not (math.isfinite(args.response_time) and 0 <= args.response_time <= 1):
-            raise UsageError(f"--response-time must be a number of seconds in [0, 1], got {args.response_time}")
+        from pcckit.symbolic.rod_estimation import RodEstimatorSettings
+
+        try:  # the estimator's own check
+            RodEstimatorSettings(response_time=args.response_time).check()
+        except ValueError as exc:
+            raise UsageError(f"--response-time: {exc}") from None
     rate = args.plant_rate
     divider = round(1.0 / (rate * dt)) if math.isfinite(rate) and rate > 0 else 0
     if args.plant != "pcc" and not (1 <= divider <= 1000 and math.isclose(divider * rate * dt, 1.0, rel_tol=1e-6)):

@@ -22,7 +22,7 @@ import numpy as np
 from pcckit.model.limits import INPUT_LIMIT
 from pcckit.model import RobotModel
 from pcckit.symbolic.mechanics import METHODS, cosserat_statics_unrolled, disks_statics_unrolled
-from pcckit.symbolic.rod_estimation import (RodEstimatorSettings, rod_force_jacobian_function, rod_readings_forward_function,
+from pcckit.symbolic.rod_estimation import (MAX_DT, RodEstimatorSettings, rod_force_jacobian_function, rod_readings_forward_function,
                                              rod_readings_function, rod_state_size)
 from pcckit.symbolic.statics import statics_model
 
@@ -83,10 +83,11 @@ def statics_header(model: RobotModel, functions: list[ca.Function]) -> str:
         f"#define PCC_ST_ROD_ESTIMATOR {int(_gravity(model) > 0)} /* 0: no gravity, no accelerometer readings */",
         f"#define PCC_ST_N_SECTIONS {model.n_sections}",
         f"#define PCC_ST_ROD_NT {rod_state_size(model)} /* its largest state: the tip force, an offset per tendon, "
-        "a length error per section */",
+        "the force's rate, a length error per section */",
         f"#define PCC_ST_GRAVITY {_gravity(model)!r} /* m/s^2 */",
         f"#define PCC_ST_TENDON_STIFFNESS {float(model.plant.tendon_stiffness)!r} /* N/m */",
         f"#define PCC_ST_PRETENSION {float(model.plant.pretension)!r} /* N */",
+        f"#define PCC_RE_MAX_DT {MAX_DT!r} /* s: the longest time between updates and response time (MAX_DT) */",
         "/* pcc_rod_est_default_settings: RodEstimatorSettings.for_model */",
         *[f"#define PCC_RE_DEFAULT_{name.upper()} {value!r}" for name, value in
           dataclasses.asdict(RodEstimatorSettings.for_model(model)).items()],

@@ -61,13 +61,12 @@ from pcckit.results import InputError
 from pcckit.solvers.statics import c_statics
 from pcckit.symbolic.evaluator import Evaluator
 from pcckit.symbolic.mechanics import end_disks
-from pcckit.symbolic.rod_estimation import RodEstimatorSettings, rod_measurement_function
+from pcckit.symbolic.rod_estimation import MAX_DT, RodEstimatorSettings, rod_measurement_function
 from pcckit.symbolic.statics import disks_statics
 
 #: every equilibrium is solved to this balance (N, N m)
 NEWTON_TOL = 1e-9
 NEWTON_MAX_ITER = 50
-MAX_DT = 1.0
 
 
 #: the measured tensions' model error (N): the nominal rod's stiffness and routing make its
@@ -140,13 +139,6 @@ class _RodEstimatorBase:
                 theta[self.nq:].copy() if self.nl else np.zeros(self.n),
                 theta[self.ne:self.nq].copy() if self.nr else np.zeros(3))
 
-    def _lagged(self, e, dt):
-        """The encoders the shape shows (response_time ago, between the last reading and e, never
-        beyond the last), and e kept as the last reading."""
-        lag = min(self.settings.response_time / dt, 1.0) if self.nr else 0.0
-        out = e - lag * (e - self.last_encoders)
-        self.last_encoders = e.copy()
-        return out
 
     def _checked(self, accel, encoders, tensions, dt, tip=None):
         """(accelerometers (3N), encoders (M), tensions (M) or None, tip (3) or None), checked;
@@ -247,6 +239,14 @@ class RodEstimator(_RodEstimatorBase):
     def _free_lengths(self, theta, e) -> np.ndarray:
         free = e + self.encoder_zero
         return free + theta[3:self.ne] if self.offsets else free
+
+    def _lagged(self, e, dt):
+        """The encoders the shape shows (response_time ago, between the last reading and e, never
+        beyond the last), and e kept as the last reading."""
+        lag = min(self.settings.response_time / dt, 1.0) if self.nr else 0.0
+        out = e - lag * (e - self.last_encoders)
+        self.last_encoders = e.copy()
+        return out
 
     def _force(self, theta) -> np.ndarray:
         """The force the shape shows: response_time ago, by the force's rate."""

@@ -33,6 +33,10 @@ from pcckit.symbolic.mechanics import end_disks
 from pcckit.symbolic.statics import disks_statics
 
 
+#: s: the longest time between two updates, and the longest response time (PCC_RE_MAX_DT in C)
+MAX_DT = 1.0
+
+
 @dataclass(frozen=True)
 class RodEstimatorSettings:
     """The rod estimator's noise model and limits. ``for_model`` takes the sensors' noise from the
@@ -83,8 +87,8 @@ class RodEstimatorSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"rod estimator setting {name} must be a finite number >= 0, not {v!r}")
-        if not (isinstance(self.response_time, (int, float)) and 0 <= self.response_time <= 1.0):
-            raise ValueError(f"rod estimator setting response_time must be a number of seconds in [0, 1], "
+        if not (isinstance(self.response_time, (int, float)) and 0 <= self.response_time <= MAX_DT):
+            raise ValueError(f"rod estimator setting response_time must be a number of seconds in [0, {MAX_DT:g}], "
                              f"not {self.response_time!r}")
         if not (isinstance(self.refactor_every, int) and 0 <= self.refactor_every <= 1_000_000):
             raise ValueError(f"rod estimator setting refactor_every must be an integer in 0..1000000, "
@@ -119,9 +123,10 @@ def rod_measurement_function(model: RobotModel) -> ca.Function:
 
 
 def rod_state_size(model: RobotModel) -> int:
-    """The rod estimator's largest state without the force's rate: the tip force, one free-length
-    offset per tendon and one relative length error per section (with a tip tracker)."""
-    return 3 + model.n_tendons + model.n_sections
+    """The rod estimator's largest state: the tip force, one free-length offset per tendon, the
+    force's rate (with a response time) and one relative length error per section (with a tip
+    tracker)."""
+    return 3 + model.n_tendons + 3 + model.n_sections
 
 
 @lru_cache(maxsize=None)

@@ -39,10 +39,9 @@ extern "C" {
 #define PCC_RE_INVALID_INPUT (-1)
 #define PCC_RE_INVALID_ARGUMENT (-2)
 
-#define PCC_RE_NT (PCC_ST_ROD_NT + 3)                  /* largest state: with the force's rate */
+#define PCC_RE_NT PCC_ST_ROD_NT                        /* largest state */
 #define PCC_RE_NZ (3 * PCC_ST_N_SECTIONS + PCC_ST_N_TENDONS + 3) /* largest reading */
 #define PCC_RE_MAX_ITERATIONS 50
-#define PCC_RE_MAX_DT 1.0
 
 typedef struct {
     double accel_noise;    /* m/s^2, per axis */
